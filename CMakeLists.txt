@@ -1,0 +1,45 @@
+cmake_minimum_required(VERSION 3.22)
+# C is enabled as well: PCL's VTK config needs MPI::MPI_C (see ../shared/TOOLCHAIN.md).
+project(mapalign VERSION 0.1.0 LANGUAGES C CXX)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+option(MAPALIGN_BUILD_TESTS "Build the unit, service and end-to-end tests" ON)
+option(MAPALIGN_BUILD_BENCHMARKS "Build the benchmark targets (Google Benchmark)" ON)
+option(MAPALIGN_BUILD_PEER_BENCH "Build the peer benchmark against Open3D and PCL (needs libopen3d-dev)" OFF)
+set(MAPALIGN_DATA_DIR "${PROJECT_SOURCE_DIR}/../shared/data" CACHE PATH "Recorded point clouds for tests")
+
+find_program(CCACHE_PROGRAM ccache)
+if(CCACHE_PROGRAM)
+  set(CMAKE_CXX_COMPILER_LAUNCHER ${CCACHE_PROGRAM})
+  set(CMAKE_C_COMPILER_LAUNCHER ${CCACHE_PROGRAM})
+endif()
+
+list(APPEND CMAKE_MODULE_PATH ${PROJECT_SOURCE_DIR}/cmake)
+include(MapalignTargets)
+
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(PCL 1.13 REQUIRED COMPONENTS common io features keypoints registration segmentation
+             filters sample_consensus search kdtree)
+find_package(absl CONFIG REQUIRED)
+find_package(OpenMP REQUIRED)
+find_package(nlohmann_json 3 REQUIRED)
+find_package(Threads REQUIRED)
+
+add_subdirectory(core)
+add_subdirectory(tools)
+if(MAPALIGN_BUILD_TESTS)
+  enable_testing()
+  find_package(GTest REQUIRED)
+  add_subdirectory(tests)
+endif()
+if(MAPALIGN_BUILD_BENCHMARKS)
+  find_package(benchmark REQUIRED)
+  add_subdirectory(bench)
+endif()

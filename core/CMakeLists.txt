@@ -1,0 +1,49 @@
+# One library per module (mapalign::<module>); dependencies point one way, down this list.
+mapalign_library(NAME eval SOURCES eval/metrics.cc PUBLIC_DEPS Eigen3::Eigen)
+
+mapalign_library(NAME cloud
+  SOURCES cloud/io.cc cloud/las_reader.cc cloud/filters.cc
+  PUBLIC_DEPS absl::status absl::statusor Eigen3::Eigen pcl_common
+  PRIVATE_DEPS pcl_io pcl_filters pcl_features pcl_search pcl_kdtree pcl_segmentation
+               pcl_sample_consensus absl::strings OpenMP::OpenMP_CXX)
+
+mapalign_library(NAME features
+  SOURCES features/iss.cc features/segmentation.cc
+  PUBLIC_DEPS mapalign::cloud
+  PRIVATE_DEPS pcl_keypoints pcl_segmentation pcl_search pcl_kdtree OpenMP::OpenMP_CXX)
+
+mapalign_library(NAME descriptors
+  SOURCES descriptors/descriptor_set.cc descriptors/fpfh.cc descriptors/shot.cc descriptors/esf.cc
+          descriptors/segment_descriptors.cc
+  PUBLIC_DEPS mapalign::cloud mapalign::features
+  PRIVATE_DEPS pcl_features pcl_search pcl_kdtree OpenMP::OpenMP_CXX)
+
+mapalign_library(NAME matching
+  SOURCES matching/matcher.cc
+  PUBLIC_DEPS mapalign::descriptors
+  PRIVATE_DEPS FLANN::FLANN OpenMP::OpenMP_CXX)
+
+mapalign_library(NAME estimation
+  SOURCES estimation/correspondence.cc estimation/ransac.cc estimation/fgr.cc
+  PUBLIC_DEPS absl::status absl::statusor Eigen3::Eigen
+  PRIVATE_DEPS OpenMP::OpenMP_CXX)
+
+mapalign_library(NAME refine
+  SOURCES refine/icp.cc
+  PUBLIC_DEPS mapalign::cloud
+  PRIVATE_DEPS pcl_registration pcl_search pcl_kdtree OpenMP::OpenMP_CXX)
+
+mapalign_library(NAME sim
+  SOURCES sim/scene.cc
+  PUBLIC_DEPS mapalign::cloud)
+
+mapalign_library(NAME pipeline
+  SOURCES pipeline/presets.cc pipeline/extract.cc pipeline/map_index.cc pipeline/aligner.cc pipeline/hypotheses.cc
+  PUBLIC_DEPS mapalign::cloud mapalign::features mapalign::descriptors mapalign::matching
+              mapalign::estimation mapalign::refine mapalign::eval absl::strings
+  PRIVATE_DEPS pcl_search pcl_kdtree OpenMP::OpenMP_CXX)
+
+# Everything in core, for tools and tests.
+add_library(mapalign_core INTERFACE)
+add_library(mapalign::core ALIAS mapalign_core)
+target_link_libraries(mapalign_core INTERFACE mapalign::pipeline mapalign::sim mapalign::eval)

@@ -1,0 +1,248 @@
+#include "core/cloud/filters.h"
+
+#include <omp.h>
+#include <pcl/ModelCoefficients.h>
+#include <pcl/PointIndices.h>
+#include <pcl/features/normal_3d_omp.h>
+#include <pcl/filters/statistical_outlier_removal.h>
+#include <pcl/sample_consensus/method_types.h>
+#include <pcl/sample_consensus/model_types.h>
+#include <pcl/search/kdtree.h>
+#include <pcl/segmentation/sac_segmentation.h>
+
+#include <cmath>
+#include <cstdint>
+#include <exception>
+#include <functional>
+#include <memory>
+#include <new>
+#include <unordered_map>
+#include <vector>
+
+#include "absl/status/status.h"
+#include "absl/strings/str_cat.h"
+#include "absl/strings/string_view.h"
+
+namespace mapalign {
+namespace {
+
+struct VoxelKey {
+  std::int64_t x, y, z;
+  bool operator==(const VoxelKey& o) const { return x == o.x && y == o.y && z == o.z; }
+};
+
+struct VoxelKeyHash {
+  std::size_t operator()(const VoxelKey& k) const {
+    // Large odd multipliers spread neighbouring voxels over the table (Teschner et al. 2003).
+    const auto h = static_cast<std::uint64_t>(k.x) * 73856093ULL ^
+                   static_cast<std::uint64_t>(k.y) * 19349663ULL ^
+                   static_cast<std::uint64_t>(k.z) * 83492791ULL;
+    return std::hash<std::uint64_t>{}(h);
+  }
+};
+
+struct VoxelSum {
+  double x = 0, y = 0, z = 0;
+  std::size_t n = 0;
+};
+
+bool IsFinite(const PointT& p) {
+  return std::isfinite(p.x) && std::isfinite(p.y) && std::isfinite(p.z);
+}
+
+// PCL's kd-tree trusts is_dense and indexes NaN points when it is set; a cloud that claims to be
+// dense but is not is therefore passed on as a shallow copy with the flag corrected.
+CloudConstPtr WithHonestDenseFlag(const CloudConstPtr& cloud) {
+  if (!cloud->is_dense) return cloud;
+  for (const PointT& p : *cloud) {
+    if (!IsFinite(p)) {
+      auto copy = std::make_shared<Cloud>(*cloud);
+      copy->is_dense = false;
+      return copy;
+    }
+  }
+  return cloud;
+}
+
+absl::Status PclFailure(absl::string_view where, const std::exception& e) {
+  if (dynamic_cast<const std::bad_alloc*>(&e) != nullptr) {
+    return absl::ResourceExhaustedError(absl::StrCat(where, ": out of memory"));
+  }
+  return absl::InternalError(absl::StrCat(where, ": ", e.what()));
+}
+
+}  // namespace
+
+absl::StatusOr<CloudPtr> VoxelDownsample(const Cloud& cloud, double leaf_size) {
+  if (!(leaf_size > 0.0) || !std::isfinite(leaf_size)) {
+    return absl::InvalidArgumentError(absl::StrCat("voxel leaf size must be > 0, got ", leaf_size));
+  }
+  // Keys beyond 2^62 would overflow the int64 conversion (undefined behaviour).
+  constexpr double kMaxKey = 4.6e18;
+  const double inv_leaf = 1.0 / leaf_size;
+  std::unordered_map<VoxelKey, std::size_t, VoxelKeyHash> slot_of;
+  slot_of.reserve(cloud.size());
+  std::vector<VoxelSum> sums;  // in order of first appearance, so the output is deterministic
+  for (const PointT& p : cloud) {
+    if (!IsFinite(p)) return absl::InvalidArgumentError("voxel downsampling: non-finite point");
+    const double fx = std::floor(p.x * inv_leaf);
+    const double fy = std::floor(p.y * inv_leaf);
+    const double fz = std::floor(p.z * inv_leaf);
+    if (std::abs(fx) > kMaxKey || std::abs(fy) > kMaxKey || std::abs(fz) > kMaxKey) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("voxel leaf ", leaf_size, " is too small for the cloud's extent"));
+    }
+    const VoxelKey key{static_cast<std::int64_t>(fx), static_cast<std::int64_t>(fy),
+                       static_cast<std::int64_t>(fz)};
+    const auto [it, inserted] = slot_of.try_emplace(key, sums.size());
+    if (inserted) sums.emplace_back();
+    VoxelSum& s = sums[it->second];
+    s.x += p.x;
+    s.y += p.y;
+    s.z += p.z;
+    ++s.n;
+  }
+  auto out = std::make_shared<Cloud>();
+  out->header = cloud.header;
+  out->reserve(sums.size());
+  for (const VoxelSum& s : sums) {
+    const double inv_n = 1.0 / static_cast<double>(s.n);
+    out->push_back(PointT(static_cast<float>(s.x * inv_n), static_cast<float>(s.y * inv_n),
+                          static_cast<float>(s.z * inv_n)));
+  }
+  out->is_dense = true;
+  return out;
+}
+
+absl::StatusOr<CloudPtr> RemoveStatisticalOutliers(const CloudConstPtr& cloud,
+                                                   const OutlierParams& params) {
+  if (cloud == nullptr) return absl::InvalidArgumentError("outlier removal: null cloud");
+  if (params.mean_k < 1) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("outlier removal: mean_k must be >= 1, got ", params.mean_k));
+  }
+  if (!std::isfinite(params.stddev_mul) || params.stddev_mul < 0.0) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("outlier removal: stddev_mul must be >= 0, got ", params.stddev_mul));
+  }
+  auto out = std::make_shared<Cloud>();
+  if (cloud->empty()) {
+    out->header = cloud->header;
+    return out;
+  }
+  try {
+    pcl::StatisticalOutlierRemoval<PointT> sor;
+    sor.setInputCloud(WithHonestDenseFlag(cloud));
+    sor.setMeanK(params.mean_k);
+    sor.setStddevMulThresh(params.stddev_mul);
+    sor.filter(*out);
+  } catch (const std::exception& e) {
+    return PclFailure("outlier removal", e);
+  }
+  return out;
+}
+
+absl::StatusOr<NormalCloudPtr> EstimateNormals(const CloudConstPtr& cloud,
+                                               const NormalParams& params) {
+  if (cloud == nullptr || cloud->empty()) {
+    return absl::InvalidArgumentError("normal estimation: empty cloud");
+  }
+  if (params.k <= 0 && !(params.radius > 0.0 && std::isfinite(params.radius))) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("normal estimation: radius must be > 0, got ", params.radius));
+  }
+  if (params.threads < 0) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("normal estimation: threads must be >= 0, got ", params.threads));
+  }
+  auto normals = std::make_shared<NormalCloud>();
+  try {
+    pcl::NormalEstimationOMP<PointT, pcl::Normal> ne(params.threads == 0 ? omp_get_max_threads()
+                                                                         : params.threads);
+    ne.setInputCloud(WithHonestDenseFlag(cloud));
+    ne.setSearchMethod(std::make_shared<pcl::search::KdTree<PointT>>());
+    if (params.k > 0) {
+      ne.setKSearch(params.k);
+    } else {
+      ne.setRadiusSearch(params.radius);
+    }
+    ne.setViewPoint(0.0f, 0.0f, 0.0f);
+    ne.compute(*normals);
+  } catch (const std::exception& e) {
+    return PclFailure("normal estimation", e);
+  }
+  if (normals->size() != cloud->size()) {
+    return absl::InternalError("normal estimation: output size differs from input");
+  }
+  return normals;
+}
+
+absl::StatusOr<GroundRemoval> RemoveGround(const CloudConstPtr& cloud, const GroundParams& params) {
+  if (cloud == nullptr || cloud->empty()) {
+    return absl::InvalidArgumentError("ground removal: empty cloud");
+  }
+  if (!(params.distance_threshold > 0.0) || !std::isfinite(params.distance_threshold)) {
+    return absl::InvalidArgumentError("ground removal: distance_threshold must be > 0");
+  }
+  if (params.max_iterations < 1) {
+    return absl::InvalidArgumentError("ground removal: max_iterations must be >= 1");
+  }
+  const bool constrained = !params.axis.isZero();
+  if (constrained &&
+      (!params.axis.allFinite() || !(params.max_angle > 0.0) || !std::isfinite(params.max_angle))) {
+    return absl::InvalidArgumentError("ground removal: need a finite axis and max_angle > 0");
+  }
+  if (!(params.min_inlier_fraction >= 0.0 && params.min_inlier_fraction <= 1.0)) {
+    return absl::InvalidArgumentError("ground removal: min_inlier_fraction must be in [0, 1]");
+  }
+
+  GroundRemoval result;
+  pcl::PointIndices inliers;
+  pcl::ModelCoefficients coefficients;
+  try {
+    // random = false seeds PCL's generator with a constant, so the plane found is reproducible;
+    // RANSAC stays single-threaded (PCL's default) for the same reason.
+    pcl::SACSegmentation<PointT> seg(/*random=*/false);
+    seg.setOptimizeCoefficients(true);
+    seg.setModelType(constrained ? pcl::SACMODEL_PERPENDICULAR_PLANE : pcl::SACMODEL_PLANE);
+    seg.setMethodType(pcl::SAC_RANSAC);
+    seg.setMaxIterations(params.max_iterations);
+    seg.setDistanceThreshold(params.distance_threshold);
+    if (constrained) {
+      seg.setAxis(params.axis.normalized());
+      seg.setEpsAngle(params.max_angle);
+    }
+    seg.setInputCloud(cloud);
+    seg.segment(inliers, coefficients);
+  } catch (const std::exception& e) {
+    return PclFailure("ground removal", e);
+  }
+
+  const double needed = params.min_inlier_fraction * static_cast<double>(cloud->size());
+  if (inliers.indices.empty() || coefficients.values.size() != 4 ||
+      static_cast<double>(inliers.indices.size()) < needed) {
+    result.non_ground = std::make_shared<Cloud>(*cloud);
+    return result;
+  }
+
+  Eigen::Vector4f plane(coefficients.values[0], coefficients.values[1], coefficients.values[2],
+                        coefficients.values[3]);
+  // RANSAC's normal sign is arbitrary; pointing it along the axis (or +z) makes "above" positive.
+  const Eigen::Vector3f up = constrained ? params.axis : Eigen::Vector3f::UnitZ();
+  if (plane.head<3>().dot(up) < 0.0f) plane = -plane;
+  result.plane = plane;
+
+  std::vector<bool> is_ground(cloud->size(), false);
+  for (const pcl::index_t i : inliers.indices) is_ground[static_cast<std::size_t>(i)] = true;
+  result.non_ground = std::make_shared<Cloud>();
+  result.non_ground->header = cloud->header;
+  result.non_ground->reserve(cloud->size() - inliers.indices.size());
+  for (std::size_t i = 0; i < cloud->size(); ++i) {
+    if (!is_ground[i]) result.non_ground->push_back((*cloud)[i]);
+  }
+  result.non_ground->is_dense = cloud->is_dense;
+  result.removed = cloud->size() - result.non_ground->size();
+  return result;
+}
+
+}  // namespace mapalign

@@ -1,0 +1,66 @@
+// Cloud filters: voxel downsampling, statistical outlier removal, normals, ground removal.
+#pragma once
+
+#include <Eigen/Core>
+#include <cstddef>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "core/cloud/cloud_types.h"
+
+namespace mapalign {
+
+/// Replaces the points of each occupied voxel by their centroid. Uses a hash of voxel keys, so it
+/// does not overflow on large extents with small leaves (PCL's VoxelGrid does).
+/// Errors: INVALID_ARGUMENT for leaf_size <= 0 or a non-finite point.
+absl::StatusOr<CloudPtr> VoxelDownsample(const Cloud& cloud, double leaf_size /* [m] */);
+
+/// Parameters of statistical outlier removal (PCL StatisticalOutlierRemoval).
+struct OutlierParams {
+  int mean_k = 16;          ///< neighbours used for the mean distance
+  double stddev_mul = 2.0;  ///< points beyond mean + stddev_mul * sigma are removed
+};
+
+/// Removes points whose mean neighbour distance is an outlier. Errors: INVALID_ARGUMENT on bad
+/// params.
+absl::StatusOr<CloudPtr> RemoveStatisticalOutliers(const CloudConstPtr& cloud,
+                                                   const OutlierParams& params = {});
+
+/// Parameters of normal estimation (PCL NormalEstimationOMP).
+struct NormalParams {
+  double radius = 0.3;  ///< neighbourhood radius [m]
+  int k = 0;            ///< if > 0, use the k nearest neighbours instead of the radius
+  int threads = 0;      ///< 0: all cores
+};
+
+/// Estimates unit normals; points whose neighbourhood is too small get a NaN normal (kept in place,
+/// so indices stay aligned with `cloud`). Errors: INVALID_ARGUMENT for an empty cloud or radius <=
+/// 0.
+absl::StatusOr<NormalCloudPtr> EstimateNormals(const CloudConstPtr& cloud,
+                                               const NormalParams& params = {});
+
+/// Parameters of ground removal (RANSAC plane, PCL SACSegmentation).
+struct GroundParams {
+  double distance_threshold = 0.2;  ///< max point-to-plane distance of a ground point [m]
+  int max_iterations = 500;
+  /// If non-zero, the plane normal must be within max_angle of this axis (gravity known).
+  Eigen::Vector3f axis = Eigen::Vector3f::Zero();
+  double max_angle = 0.26;            ///< [rad], used only when axis is non-zero
+  double min_inlier_fraction = 0.05;  ///< a plane supported by fewer points is not removed
+};
+
+/// Result of ground removal: the remaining cloud and the plane found (if any).
+struct GroundRemoval {
+  CloudPtr non_ground;
+  /// ax+by+cz+d=0 with (a,b,c) a unit normal pointing along GroundParams::axis (or +z if unset);
+  /// zero if none removed.
+  Eigen::Vector4f plane = Eigen::Vector4f::Zero();
+  std::size_t removed = 0;
+};
+
+/// Removes the dominant plane (the ground) found by RANSAC. If none is supported, returns the
+/// input. Deterministic (fixed seed). Errors: INVALID_ARGUMENT for an empty cloud or bad params.
+absl::StatusOr<GroundRemoval> RemoveGround(const CloudConstPtr& cloud,
+                                           const GroundParams& params = {});
+
+}  // namespace mapalign

@@ -1,0 +1,344 @@
+#include "core/cloud/io.h"
+
+#include <pcl/PCLPointCloud2.h>
+#include <pcl/io/pcd_io.h>
+#include <pcl/io/ply_io.h>
+
+#include <algorithm>
+#include <array>
+#include <cctype>
+#include <cmath>
+#include <cstdint>
+#include <cstring>
+#include <exception>
+#include <filesystem>
+#include <fstream>
+#include <limits>
+#include <new>
+#include <sstream>
+#include <system_error>
+#include <utility>
+#include <vector>
+
+#include "absl/status/status.h"
+#include "absl/strings/str_cat.h"
+#include "absl/strings/string_view.h"
+#include "core/cloud/las_reader.h"
+
+namespace mapalign {
+namespace {
+
+constexpr double kFootInMetres = 0.3048;
+
+std::string LowerExtension(const std::string& path) {
+  std::string ext = std::filesystem::path(path).extension().string();
+  std::transform(ext.begin(), ext.end(), ext.begin(),
+                 [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
+  return ext;
+}
+
+bool IsFinite(const PointT& p) {
+  return std::isfinite(p.x) && std::isfinite(p.y) && std::isfinite(p.z);
+}
+
+// Reads one scalar of any PCL field type as float; PLY files written by CloudCompare and others
+// store double or integer vertices, which pcl::fromPCLPointCloud2 would silently zero for XYZ.
+float ReadField(const std::uint8_t* at, std::uint8_t datatype) {
+  auto read = [at](auto tag) {
+    decltype(tag) v;
+    std::memcpy(&v, at, sizeof(v));
+    return static_cast<float>(v);
+  };
+  switch (datatype) {
+    case pcl::PCLPointField::INT8:
+      return read(std::int8_t{});
+    case pcl::PCLPointField::UINT8:
+      return read(std::uint8_t{});
+    case pcl::PCLPointField::INT16:
+      return read(std::int16_t{});
+    case pcl::PCLPointField::UINT16:
+      return read(std::uint16_t{});
+    case pcl::PCLPointField::INT32:
+      return read(std::int32_t{});
+    case pcl::PCLPointField::UINT32:
+      return read(std::uint32_t{});
+    case pcl::PCLPointField::FLOAT32:
+      return read(float{});
+    case pcl::PCLPointField::FLOAT64:
+      return read(double{});
+    default:
+      return std::numeric_limits<float>::quiet_NaN();
+  }
+}
+
+std::size_t FieldSize(std::uint8_t datatype) {
+  switch (datatype) {
+    case pcl::PCLPointField::INT8:
+    case pcl::PCLPointField::UINT8:
+      return 1;
+    case pcl::PCLPointField::INT16:
+    case pcl::PCLPointField::UINT16:
+      return 2;
+    case pcl::PCLPointField::INT32:
+    case pcl::PCLPointField::UINT32:
+    case pcl::PCLPointField::FLOAT32:
+      return 4;
+    case pcl::PCLPointField::FLOAT64:
+      return 8;
+    default:
+      return 0;
+  }
+}
+
+// Extracts x/y/z from a loaded blob, checking every offset against the blob so that a header that
+// disagrees with its data cannot make us read out of bounds.
+absl::StatusOr<CloudPtr> XyzFromBlob(const pcl::PCLPointCloud2& blob, const std::string& path) {
+  std::array<const pcl::PCLPointField*, 3> fields = {nullptr, nullptr, nullptr};
+  constexpr std::array<const char*, 3> kNames = {"x", "y", "z"};
+  for (const pcl::PCLPointField& f : blob.fields) {
+    for (int axis = 0; axis < 3; ++axis) {
+      if (f.name == kNames[axis] && fields[axis] == nullptr) fields[axis] = &f;
+    }
+  }
+  for (int axis = 0; axis < 3; ++axis) {
+    const pcl::PCLPointField* f = fields[axis];
+    if (f == nullptr) {
+      return absl::InvalidArgumentError(absl::StrCat("no '", kNames[axis], "' field in ", path));
+    }
+    const std::size_t size = FieldSize(f->datatype);
+    if (size == 0 || std::size_t{f->offset} + size > blob.point_step) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("unsupported or malformed '", kNames[axis], "' field in ", path));
+    }
+  }
+  const std::size_t width = blob.width;
+  const std::size_t height = blob.height;
+  if (width != 0 && height != 0 &&
+      (std::size_t{blob.row_step} < width * blob.point_step ||
+       blob.data.size() / blob.row_step < height)) {
+    return absl::InvalidArgumentError(absl::StrCat("point data shorter than declared in ", path));
+  }
+  auto cloud = std::make_shared<Cloud>();
+  cloud->reserve(width * height);
+  for (std::size_t row = 0; row < height; ++row) {
+    for (std::size_t col = 0; col < width; ++col) {
+      const std::uint8_t* point = blob.data.data() + row * blob.row_step + col * blob.point_step;
+      cloud->push_back(PointT(ReadField(point + fields[0]->offset, fields[0]->datatype),
+                              ReadField(point + fields[1]->offset, fields[1]->datatype),
+                              ReadField(point + fields[2]->offset, fields[2]->datatype)));
+    }
+  }
+  return cloud;
+}
+
+// Parses a whole token as an unsigned integer that fits in 32 bits (PCD counts are uint32).
+bool ParseCount(const std::string& token, std::uint64_t* value) {
+  if (token.empty() || token.size() > 10) return false;
+  std::uint64_t v = 0;
+  for (char c : token) {
+    if (c < '0' || c > '9') return false;
+    v = v * 10 + static_cast<std::uint64_t>(c - '0');
+  }
+  if (v > std::numeric_limits<std::uint32_t>::max()) return false;
+  *value = v;
+  return true;
+}
+
+// PCL 1.13's PCD reader crashes on some malformed headers (e.g. one declaring no field: it then
+// dereferences fields[0], fixed upstream in PCL PR #5855), so the header is checked here against
+// the PCD v0.7 format before PCL sees the file.
+absl::Status CheckPcdHeader(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return absl::InvalidArgumentError(absl::StrCat("cannot open ", path));
+  // Only the start is read: the header precedes DATA, and binary data must not be scanned whole.
+  std::string head(64 * 1024, '\0');
+  in.read(head.data(), static_cast<std::streamsize>(head.size()));
+  head.resize(static_cast<std::size_t>(in.gcount()));
+  auto bad = [&path](absl::string_view why) {
+    return absl::InvalidArgumentError(absl::StrCat("malformed PCD header (", why, "): ", path));
+  };
+
+  std::vector<std::string> fields, sizes, types, counts;
+  std::uint64_t width = 0, height = 1, points = 0;
+  bool has_width = false, has_points = false, has_data = false;
+  std::istringstream lines(head);
+  std::string line;
+  while (!has_data && std::getline(lines, line)) {
+    std::istringstream words(line);
+    std::string key;
+    if (!(words >> key) || key[0] == '#') continue;
+    std::vector<std::string> values;
+    for (std::string w; words >> w;) values.push_back(w);
+    if (key == "FIELDS" || key == "COLUMNS") {
+      fields = values;
+    } else if (key == "SIZE") {
+      sizes = values;
+    } else if (key == "TYPE") {
+      types = values;
+    } else if (key == "COUNT") {
+      counts = values;
+    } else if (key == "WIDTH" || key == "HEIGHT" || key == "POINTS") {
+      std::uint64_t v = 0;
+      if (values.size() != 1 || !ParseCount(values[0], &v)) return bad(key);
+      if (key == "WIDTH") width = v, has_width = true;
+      if (key == "HEIGHT") height = v;
+      if (key == "POINTS") points = v, has_points = true;
+    } else if (key == "DATA") {
+      if (values.size() != 1 ||
+          (values[0] != "ascii" && values[0] != "binary" && values[0] != "binary_compressed")) {
+        return bad("DATA");
+      }
+      has_data = true;
+    } else if (key != "VERSION" && key != "VIEWPOINT") {
+      return bad(absl::StrCat("unknown line '", key, "'"));
+    }
+  }
+  if (fields.empty()) return bad("no FIELDS");
+  if (sizes.size() != fields.size() || types.size() != fields.size()) return bad("SIZE/TYPE");
+  if (!counts.empty() && counts.size() != fields.size()) return bad("COUNT");
+  for (std::size_t i = 0; i < fields.size(); ++i) {
+    const std::string& t = types[i];
+    const std::string& z = sizes[i];
+    const bool size_ok = z == "1" || z == "2" || z == "4" || z == "8";
+    if (!size_ok || (t != "I" && t != "U" && t != "F") || (t == "F" && z != "4" && z != "8")) {
+      return bad(absl::StrCat("type of field '", fields[i], "'"));
+    }
+    std::uint64_t count = 1;
+    if (!counts.empty() && (!ParseCount(counts[i], &count) || count == 0)) return bad("COUNT");
+  }
+  if (!has_width || !has_data) return bad("no WIDTH or DATA");
+  if (has_points && points != width * height) return bad("POINTS != WIDTH * HEIGHT");
+  return absl::OkStatus();
+}
+
+absl::StatusOr<CloudPtr> LoadPclFile(const std::string& path, bool ply) {
+  if (!ply) {
+    if (absl::Status status = CheckPcdHeader(path); !status.ok()) return status;
+  }
+  pcl::PCLPointCloud2 blob;
+  int result = -1;
+  try {
+    result = ply ? pcl::io::loadPLYFile(path, blob) : pcl::io::loadPCDFile(path, blob);
+  } catch (const std::bad_alloc&) {
+    return absl::ResourceExhaustedError(absl::StrCat("out of memory reading ", path));
+  } catch (const std::exception& e) {
+    return absl::InvalidArgumentError(absl::StrCat("cannot parse ", path, ": ", e.what()));
+  } catch (...) {
+    return absl::InvalidArgumentError(absl::StrCat("cannot parse ", path));
+  }
+  if (result < 0) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("cannot parse ", ply ? "PLY" : "PCD", " file ", path));
+  }
+  return XyzFromBlob(blob, path);
+}
+
+// LAS coordinates are geo-referenced (often 1e5-1e6 m): float keeps only ~0.1 m there, so the
+// bounding-box centre is subtracted in double before the conversion.
+absl::StatusOr<LoadedCloud> LoadLas(const std::string& path, const LoadOptions& options) {
+  absl::StatusOr<LasPoints> las = ReadLas(path);
+  if (!las.ok()) return las.status();
+  const double unit = options.las_units == LengthUnit::kFeet ? kFootInMetres : 1.0;
+
+  Eigen::Vector3d lo = Eigen::Vector3d::Constant(std::numeric_limits<double>::infinity());
+  Eigen::Vector3d hi = -lo;
+  for (Eigen::Vector3d& p : las->xyz) {
+    p *= unit;
+    if (p.allFinite()) {
+      lo = lo.cwiseMin(p);
+      hi = hi.cwiseMax(p);
+    }
+  }
+  LoadedCloud out;
+  out.points_read = las->xyz.size();
+  if (lo.allFinite()) {
+    const Eigen::Vector3d centre = 0.5 * (lo + hi);
+    if (centre.norm() > options.recentre_threshold) out.offset = centre.array().round().matrix();
+  }
+  Cloud raw;
+  raw.reserve(las->xyz.size());
+  for (const Eigen::Vector3d& p : las->xyz) {
+    const Eigen::Vector3f q = (p - out.offset).cast<float>();
+    raw.push_back(PointT(q.x(), q.y(), q.z()));
+  }
+  out.cloud = RemoveNonFinite(raw, &out.dropped_nonfinite);
+  return out;
+}
+
+}  // namespace
+
+absl::StatusOr<LoadedCloud> LoadCloud(const std::string& path, const LoadOptions& options) {
+  std::error_code ec;
+  const std::filesystem::file_status status = std::filesystem::status(path, ec);
+  if (!std::filesystem::exists(status)) {
+    return absl::NotFoundError(absl::StrCat("no such file: ", path));
+  }
+  if (!std::filesystem::is_regular_file(status)) {
+    return absl::InvalidArgumentError(absl::StrCat("not a regular file: ", path));
+  }
+  const std::string ext = LowerExtension(path);
+  if (ext != ".pcd" && ext != ".ply" && ext != ".las") {
+    return absl::InvalidArgumentError(
+        absl::StrCat("unknown cloud extension '", ext, "' (expected .pcd, .ply or .las): ", path));
+  }
+  const std::uintmax_t size = std::filesystem::file_size(path, ec);
+  if (ec) return absl::InvalidArgumentError(absl::StrCat("cannot stat ", path, ": ", ec.message()));
+  if (size == 0) return absl::InvalidArgumentError(absl::StrCat("empty file: ", path));
+
+  LoadedCloud out;
+  if (ext == ".las") {
+    absl::StatusOr<LoadedCloud> las = LoadLas(path, options);
+    if (!las.ok()) return las.status();
+    out = *std::move(las);
+  } else {
+    absl::StatusOr<CloudPtr> cloud = LoadPclFile(path, ext == ".ply");
+    if (!cloud.ok()) return cloud.status();
+    out.points_read = (*cloud)->size();
+    out.cloud = RemoveNonFinite(**cloud, &out.dropped_nonfinite);
+  }
+  if (out.cloud->empty()) {
+    return absl::InvalidArgumentError(absl::StrCat("no finite points in ", path, " (",
+                                                   out.points_read, " read, ",
+                                                   out.dropped_nonfinite, " non-finite)"));
+  }
+  return out;
+}
+
+CloudPtr RemoveNonFinite(const Cloud& cloud, std::size_t* dropped) {
+  auto out = std::make_shared<Cloud>();
+  out->header = cloud.header;
+  out->sensor_origin_ = cloud.sensor_origin_;
+  out->sensor_orientation_ = cloud.sensor_orientation_;
+  out->reserve(cloud.size());
+  for (const PointT& p : cloud) {
+    if (IsFinite(p)) out->push_back(p);
+  }
+  // push_back already keeps width = size and height = 1 (an organised cloud is unorganised now).
+  out->is_dense = true;
+  if (dropped != nullptr) *dropped = cloud.size() - out->size();
+  return out;
+}
+
+absl::Status SavePcd(const std::string& path, const Cloud& cloud) {
+  // PCL's writer requires width * height == size; a cloud filled by hand may not keep that.
+  const Cloud* to_write = &cloud;
+  Cloud flat;
+  if (std::size_t{cloud.width} * cloud.height != cloud.size()) {
+    flat = cloud;
+    flat.width = static_cast<std::uint32_t>(flat.size());
+    flat.height = 1;
+    to_write = &flat;
+  }
+  int result = -1;
+  try {
+    result = pcl::io::savePCDFileBinary(path, *to_write);
+  } catch (const std::exception& e) {
+    return absl::InternalError(absl::StrCat("cannot write ", path, ": ", e.what()));
+  } catch (...) {
+    return absl::InternalError(absl::StrCat("cannot write ", path));
+  }
+  if (result < 0) return absl::InternalError(absl::StrCat("cannot write ", path));
+  return absl::OkStatus();
+}
+
+}  // namespace mapalign

@@ -1,0 +1,364 @@
+// RANSAC (Fischler & Bolles 1981) over putative correspondences, with the polygonal edge-length
+// pre-rejection of Buch et al., "Pose Estimation using Local Structure-Specific Shape and
+// Appearance Context", ICRA 2013: a rigid transform preserves distances, so a 3-sample whose
+// source and target triangles have dissimilar edges cannot be all-inlier and is dropped before the
+// (expensive) inlier count. Gawel et al. 2017 register with exactly this kind of 3-point RANSAC.
+//
+// Determinism: iteration i draws its sample from its own generator seeded by (seed, i), iterations
+// run in fixed-size batches, and everything that depends on the order of results (best count,
+// model pool, early termination) is reduced serially in iteration order after each batch. The
+// outcome is therefore a function of the seed alone, whatever the thread count or scheduling.
+#include "core/estimation/ransac.h"
+
+#include <omp.h>
+
+#include <Eigen/Core>
+#include <Eigen/Geometry>
+#include <Eigen/SVD>
+#include <algorithm>
+#include <cmath>
+#include <cstddef>
+#include <cstdint>
+#include <limits>
+#include <numeric>
+#include <vector>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+
+namespace mapalign {
+namespace {
+
+// Iterations per deterministic batch: large enough to amortise the OpenMP fork/join and the
+// serial reduction, small enough that early termination does not overshoot by much.
+constexpr int kBatchSize = 2048;
+// Least-squares re-fits per candidate (fit on inliers, recount, repeat): the inlier set of a
+// 3-point model is biased by the sample's noise; two or three rounds settle it in practice.
+constexpr int kRefitRounds = 3;
+// A sample is degenerate when the sine of its triangle's angle at the first vertex,
+// |e1 x e2| / (|e1| |e2|), is below ~sin(3 deg): the three points are then nearly collinear and the
+// rotation about their common line is decided by noise.
+constexpr double kMinSinAngle = 0.05;
+// Extra pool slots beyond max_candidates, so that merging and the final re-fit (which can reorder
+// models) still leave max_candidates distinct ones to return.
+constexpr int kPoolFactor = 4;
+constexpr int kPoolExtra = 8;
+
+// splitmix64 finaliser (Steele, Lea, Flood, "Fast splittable pseudorandom number generators",
+// OOPSLA 2014): a bijective 64-bit mixer, good enough to decorrelate (seed, iteration) streams.
+std::uint64_t SplitMix64(std::uint64_t x) {
+  x += 0x9e3779b97f4a7c15ULL;
+  x = (x ^ (x >> 30)) * 0xbf58476d1ce4e5b9ULL;
+  x = (x ^ (x >> 27)) * 0x94d049bb133111ebULL;
+  return x ^ (x >> 31);
+}
+
+// Counter-based stream for one RANSAC iteration: no state is shared between iterations, so any
+// thread may run any iteration and draw the same sample.
+class IterationRng {
+ public:
+  IterationRng(std::uint64_t seed, std::uint64_t iteration)
+      : state_(SplitMix64(SplitMix64(seed) ^ iteration)) {}
+
+  std::uint64_t Next() {
+    state_ += 0x9e3779b97f4a7c15ULL;
+    std::uint64_t z = state_;
+    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
+    z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
+    return z ^ (z >> 31);
+  }
+
+  // Uniform in [0, n) by Lemire's multiply-shift (bias < n / 2^32, negligible here).
+  std::uint32_t Below(std::uint32_t n) {
+    return static_cast<std::uint32_t>(((Next() >> 32) * static_cast<std::uint64_t>(n)) >> 32);
+  }
+
+ private:
+  std::uint64_t state_;
+};
+
+struct Model {
+  Eigen::Isometry3d transform = Eigen::Isometry3d::Identity();
+  int inliers = 0;
+  std::int64_t iteration = 0;  // tie-break: the earlier iteration wins
+};
+
+bool Better(const Model& a, const Model& b) {
+  return a.inliers != b.inliers ? a.inliers > b.inliers : a.iteration < b.iteration;
+}
+
+double RotationAngle(const Eigen::Matrix3d& a, const Eigen::Matrix3d& b) {
+  const double c = ((a.transpose() * b).trace() - 1.0) / 2.0;
+  return std::acos(std::clamp(c, -1.0, 1.0));
+}
+
+bool Close(const Eigen::Isometry3d& a, const Eigen::Isometry3d& b, const RansacParams& params) {
+  return (a.translation() - b.translation()).norm() < params.distinct_translation &&
+         RotationAngle(a.linear(), b.linear()) < params.distinct_rotation;
+}
+
+// Pre-rejection of a 3-sample (Buch et al. 2013) plus degeneracy checks; squared lengths throughout
+// (min/max >= r  <=>  min^2 >= r^2 max^2).
+bool AcceptSample(const Eigen::Vector3d s[3], const Eigen::Vector3d t[3], double similarity2,
+                  double min_edge2) {
+  for (int e = 0; e < 3; ++e) {
+    const int f = (e + 1) % 3;
+    const double ls = (s[e] - s[f]).squaredNorm();
+    const double lt = (t[e] - t[f]).squaredNorm();
+    const double lo = std::min(ls, lt);
+    const double hi = std::max(ls, lt);
+    if (lo < min_edge2 || lo < similarity2 * hi) return false;
+  }
+  // Collinear or coincident points: |e1 x e2|^2 <= sin^2 * |e1|^2 |e2|^2 (also rejects zero edges).
+  constexpr double kMinSin2 = kMinSinAngle * kMinSinAngle;
+  const Eigen::Vector3d s1 = s[1] - s[0];
+  const Eigen::Vector3d s2 = s[2] - s[0];
+  if (s1.cross(s2).squaredNorm() <= kMinSin2 * s1.squaredNorm() * s2.squaredNorm()) return false;
+  const Eigen::Vector3d t1 = t[1] - t[0];
+  const Eigen::Vector3d t2 = t[2] - t[0];
+  if (t1.cross(t2).squaredNorm() <= kMinSin2 * t1.squaredNorm() * t2.squaredNorm()) return false;
+  return true;
+}
+
+// Kabsch on exactly three pairs, without the allocations of SolveRigid (this runs in the hot loop).
+Eigen::Isometry3d SolveThree(const Eigen::Vector3d s[3], const Eigen::Vector3d t[3]) {
+  const Eigen::Vector3d cs = (s[0] + s[1] + s[2]) / 3.0;
+  const Eigen::Vector3d ct = (t[0] + t[1] + t[2]) / 3.0;
+  Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+  for (int k = 0; k < 3; ++k) cov.noalias() += (s[k] - cs) * (t[k] - ct).transpose();
+  const Eigen::JacobiSVD<Eigen::Matrix3d> svd(cov, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  Eigen::Vector3d sign(1.0, 1.0, 1.0);
+  if ((svd.matrixV() * svd.matrixU().transpose()).determinant() < 0.0) sign.z() = -1.0;
+  Eigen::Isometry3d transform = Eigen::Isometry3d::Identity();
+  transform.linear() = svd.matrixV() * sign.asDiagonal() * svd.matrixU().transpose();
+  transform.translation() = ct - transform.linear() * cs;
+  return transform;
+}
+
+int CountInliers(const PointPairs& pairs, const Eigen::Isometry3d& transform, double threshold2) {
+  const Eigen::Matrix3d r = transform.linear();
+  const Eigen::Vector3d p = transform.translation();
+  const std::size_t n = pairs.size();
+  int count = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    count += ((r * pairs.source[i] + p - pairs.target[i]).squaredNorm() < threshold2) ? 1 : 0;
+  }
+  return count;
+}
+
+std::vector<int> InlierIndices(const PointPairs& pairs, const Eigen::Isometry3d& transform,
+                               double threshold2) {
+  const Eigen::Matrix3d r = transform.linear();
+  const Eigen::Vector3d p = transform.translation();
+  std::vector<int> idx;
+  for (std::size_t i = 0; i < pairs.size(); ++i) {
+    if ((r * pairs.source[i] + p - pairs.target[i]).squaredNorm() < threshold2) {
+      idx.push_back(static_cast<int>(i));
+    }
+  }
+  return idx;
+}
+
+// Bounded set of good, mutually distinct models. Insertion is serial and in iteration order, so
+// the content is deterministic.
+class ModelPool {
+ public:
+  ModelPool(const RansacParams& params, std::size_t capacity)
+      : params_(params), capacity_(capacity) {}
+
+  void Offer(const Model& model) {
+    // Merge with the best nearby model: keep whichever has more support.
+    int near = -1;
+    for (std::size_t k = 0; k < models_.size(); ++k) {
+      if (Close(models_[k].transform, model.transform, params_) &&
+          (near < 0 || Better(models_[k], models_[static_cast<std::size_t>(near)]))) {
+        near = static_cast<int>(k);
+      }
+    }
+    if (near >= 0) {
+      Model& existing = models_[static_cast<std::size_t>(near)];
+      if (Better(model, existing)) existing = model;
+      return;
+    }
+    if (models_.size() < capacity_) {
+      models_.push_back(model);
+      return;
+    }
+    auto worst = std::min_element(models_.begin(), models_.end(),
+                                  [](const Model& a, const Model& b) { return Better(b, a); });
+    if (Better(model, *worst)) *worst = model;
+  }
+
+  const std::vector<Model>& models() const { return models_; }
+
+ private:
+  const RansacParams& params_;
+  std::size_t capacity_;
+  std::vector<Model> models_;
+};
+
+// Iterations needed so that an all-inlier sample has been drawn with probability `confidence`
+// given the inlier ratio w: N = log(1 - confidence) / log(1 - w^3) (Hartley & Zisserman, Sec. 4.7).
+std::int64_t RequiredIterations(double inlier_ratio, double confidence, std::int64_t cap) {
+  if (confidence >= 1.0) return cap;
+  if (inlier_ratio >= 1.0) return 1;
+  const double good_sample = inlier_ratio * inlier_ratio * inlier_ratio;
+  if (good_sample <= 0.0) return cap;
+  const double denom = std::log1p(-good_sample);
+  if (!(denom < 0.0)) return cap;
+  const double needed = std::ceil(std::log(1.0 - confidence) / denom);
+  if (!(needed < static_cast<double>(cap))) return cap;
+  return std::max<std::int64_t>(1, static_cast<std::int64_t>(needed));
+}
+
+absl::Status Validate(const PointPairs& pairs, const RansacParams& params) {
+  if (pairs.source.size() != pairs.target.size()) {
+    return absl::InvalidArgumentError("EstimateRansac: source and target sizes differ");
+  }
+  if (!pairs.weight.empty() && pairs.weight.size() != pairs.source.size()) {
+    return absl::InvalidArgumentError("EstimateRansac: weight size differs from the pair count");
+  }
+  if (pairs.size() > static_cast<std::size_t>(std::numeric_limits<int>::max())) {
+    return absl::InvalidArgumentError("EstimateRansac: too many pairs for int indices");
+  }
+  if (!(params.inlier_threshold > 0.0) || !std::isfinite(params.inlier_threshold)) {
+    return absl::InvalidArgumentError("EstimateRansac: inlier_threshold must be finite and > 0");
+  }
+  if (params.max_iterations < 1) {
+    return absl::InvalidArgumentError("EstimateRansac: max_iterations must be >= 1");
+  }
+  if (!(params.confidence >= 0.0 && params.confidence <= 1.0)) {
+    return absl::InvalidArgumentError("EstimateRansac: confidence must be in [0, 1]");
+  }
+  if (!(params.edge_similarity >= 0.0 && params.edge_similarity <= 1.0)) {
+    return absl::InvalidArgumentError("EstimateRansac: edge_similarity must be in [0, 1]");
+  }
+  if (!(params.min_sample_edge >= 0.0) || !std::isfinite(params.min_sample_edge)) {
+    return absl::InvalidArgumentError("EstimateRansac: min_sample_edge must be finite and >= 0");
+  }
+  if (params.max_candidates < 1) {
+    return absl::InvalidArgumentError("EstimateRansac: max_candidates must be >= 1");
+  }
+  if (!(params.distinct_translation >= 0.0) || !(params.distinct_rotation >= 0.0)) {
+    return absl::InvalidArgumentError("EstimateRansac: distinct_* must be >= 0");
+  }
+  if (params.threads < 0) {
+    return absl::InvalidArgumentError("EstimateRansac: threads must be >= 0");
+  }
+  for (std::size_t i = 0; i < pairs.size(); ++i) {
+    if (!pairs.source[i].allFinite() || !pairs.target[i].allFinite()) {
+      return absl::InvalidArgumentError("EstimateRansac: non-finite point in the pairs");
+    }
+  }
+  return absl::OkStatus();
+}
+
+// Least-squares re-fit on the inliers, repeated while the support does not shrink.
+Candidate Refit(const PointPairs& pairs, const Model& model, double threshold2) {
+  Candidate best;
+  best.T_target_source = model.transform;
+  best.inlier_indices = InlierIndices(pairs, model.transform, threshold2);
+  for (int round = 0; round < kRefitRounds && best.inlier_indices.size() >= 3; ++round) {
+    const Eigen::Isometry3d refit = SolveRigid(pairs, best.inlier_indices);
+    std::vector<int> idx = InlierIndices(pairs, refit, threshold2);
+    if (idx.size() < best.inlier_indices.size()) break;
+    const bool unchanged = idx == best.inlier_indices;
+    best.T_target_source = refit;
+    best.inlier_indices = std::move(idx);
+    if (unchanged) break;
+  }
+  best.inliers = static_cast<int>(best.inlier_indices.size());
+  double sum2 = 0.0;
+  for (int i : best.inlier_indices) {
+    const auto k = static_cast<std::size_t>(i);
+    sum2 += (best.T_target_source * pairs.source[k] - pairs.target[k]).squaredNorm();
+  }
+  best.inlier_rmse = best.inliers > 0 ? std::sqrt(sum2 / best.inliers) : 0.0;
+  return best;
+}
+
+}  // namespace
+
+absl::StatusOr<std::vector<Candidate>> EstimateRansac(const PointPairs& pairs,
+                                                      const RansacParams& params) {
+  if (absl::Status status = Validate(pairs, params); !status.ok()) return status;
+  const std::size_t n = pairs.size();
+  if (n < 3) return std::vector<Candidate>{};
+
+  const int threads = params.threads > 0 ? params.threads : omp_get_max_threads();
+  const double threshold2 = params.inlier_threshold * params.inlier_threshold;
+  const double similarity2 = params.edge_similarity * params.edge_similarity;
+  const double min_edge2 = params.min_sample_edge * params.min_sample_edge;
+  const auto n32 = static_cast<std::uint32_t>(n);
+  const auto max_iterations = static_cast<std::int64_t>(params.max_iterations);
+
+  ModelPool pool(params,
+                 static_cast<std::size_t>(kPoolFactor * params.max_candidates + kPoolExtra));
+  std::vector<Eigen::Isometry3d> batch_transform(kBatchSize);
+  std::vector<int> batch_inliers(kBatchSize);
+  int best_inliers = 0;
+  std::int64_t done = 0;
+  std::int64_t required = max_iterations;
+
+  while (done < required) {
+    const int count = static_cast<int>(std::min<std::int64_t>(kBatchSize, required - done));
+#pragma omp parallel for schedule(dynamic, 64) num_threads(threads)
+    for (int k = 0; k < count; ++k) {
+      batch_inliers[static_cast<std::size_t>(k)] = 0;
+      IterationRng rng(params.seed, static_cast<std::uint64_t>(done + k));
+      const std::uint32_t a = rng.Below(n32);
+      std::uint32_t b = rng.Below(n32);
+      while (b == a) b = rng.Below(n32);
+      std::uint32_t c = rng.Below(n32);
+      while (c == a || c == b) c = rng.Below(n32);
+      const Eigen::Vector3d s[3] = {pairs.source[a], pairs.source[b], pairs.source[c]};
+      const Eigen::Vector3d t[3] = {pairs.target[a], pairs.target[b], pairs.target[c]};
+      if (!AcceptSample(s, t, similarity2, min_edge2)) continue;
+      const Eigen::Isometry3d transform = SolveThree(s, t);
+      batch_transform[static_cast<std::size_t>(k)] = transform;
+      batch_inliers[static_cast<std::size_t>(k)] = CountInliers(pairs, transform, threshold2);
+    }
+    // Serial, in iteration order: deterministic pool content and tie-breaks.
+    for (int k = 0; k < count; ++k) {
+      const int inliers = batch_inliers[static_cast<std::size_t>(k)];
+      if (inliers < 3) continue;  // the sample itself did not fit: degenerate model
+      best_inliers = std::max(best_inliers, inliers);
+      pool.Offer({batch_transform[static_cast<std::size_t>(k)], inliers, done + k});
+    }
+    done += count;
+    const double ratio = static_cast<double>(best_inliers) / static_cast<double>(n);
+    required =
+        std::min(max_iterations,
+                 std::max(done, RequiredIterations(ratio, params.confidence, max_iterations)));
+  }
+
+  // Re-fit every pooled model (independent tasks, so parallel and still deterministic).
+  const std::vector<Model>& models = pool.models();
+  std::vector<Candidate> refit(models.size());
+  std::vector<std::int64_t> origin(models.size());
+#pragma omp parallel for schedule(dynamic, 1) num_threads(threads)
+  for (std::size_t k = 0; k < models.size(); ++k) {
+    refit[k] = Refit(pairs, models[k], threshold2);
+    origin[k] = models[k].iteration;
+  }
+  std::vector<std::size_t> order(refit.size());
+  std::iota(order.begin(), order.end(), std::size_t{0});
+  std::sort(order.begin(), order.end(), [&](std::size_t x, std::size_t y) {
+    return refit[x].inliers != refit[y].inliers ? refit[x].inliers > refit[y].inliers
+                                                : origin[x] < origin[y];
+  });
+
+  // Re-fitting can pull models from the same basin together: merge again, best first.
+  std::vector<Candidate> out;
+  for (std::size_t k : order) {
+    if (static_cast<int>(out.size()) >= params.max_candidates) break;
+    if (refit[k].inliers < 3) continue;
+    const bool duplicate = std::any_of(out.begin(), out.end(), [&](const Candidate& kept) {
+      return Close(kept.T_target_source, refit[k].T_target_source, params);
+    });
+    if (!duplicate) out.push_back(std::move(refit[k]));
+  }
+  return out;
+}
+
+}  // namespace mapalign

@@ -1,0 +1,51 @@
+// RANSAC over putative correspondences with edge-length pre-rejection.
+#pragma once
+
+#include <Eigen/Geometry>
+#include <cstdint>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "core/estimation/correspondence.h"
+
+namespace mapalign {
+
+/// A transform proposed by an estimator, with its support among the correspondences.
+struct Candidate {
+  Eigen::Isometry3d T_target_source = Eigen::Isometry3d::Identity();
+  int inliers = 0;                  ///< correspondences within the inlier threshold
+  double inlier_rmse = 0.0;         ///< RMS residual of the inliers [m]
+  std::vector<int> inlier_indices;  ///< indices into the PointPairs
+};
+
+/// RANSAC parameters. Sampling is seeded per iteration (seed, iteration), so the result depends on
+/// the seed only, not on the thread count or scheduling.
+struct RansacParams {
+  double inlier_threshold = 0.3;  ///< max residual |T*s - t| of an inlier [m]
+  int max_iterations = 100000;    ///< upper bound of samples drawn
+  double confidence = 0.9999;     ///< stop when the chance of a better model drops below 1 - this
+  /// Pre-rejection (Buch et al. 2013): every edge length ratio of a 3-sample must exceed this.
+  double edge_similarity = 0.9;
+  double min_sample_edge = 0.0;       ///< reject samples with an edge shorter than this [m]
+  int max_candidates = 8;             ///< distinct candidates returned, best first
+  double distinct_translation = 1.0;  ///< candidates closer than this and ...
+  double distinct_rotation = 0.0873;  ///< ... this [rad] are merged (kept: the better one)
+  std::uint64_t seed = 42;
+  int threads = 0;  ///< 0: all cores
+};
+
+/// Estimates up to max_candidates distinct transforms mapping source onto target, best
+/// (most inliers) first, each re-fitted by least squares on its inliers (and re-counted).
+/// Iterations run in batches of 2048; after each batch the iteration count needed for
+/// `confidence` at the best inlier ratio w, log(1 - confidence) / log(1 - w^3), is updated and the
+/// loop stops once it is reached (never beyond max_iterations). A bounded pool of distinct good
+/// models is kept besides the best one; models closer than distinct_translation and
+/// distinct_rotation are merged (more inliers kept, ties to the earlier iteration), before and
+/// after the re-fit. pairs.weight is not used. Fewer than 3 pairs gives an empty list.
+/// Errors: INVALID_ARGUMENT for mismatched sizes (source/target, or a non-empty weight), non-finite
+/// points, or bad params (inlier_threshold <= 0, max_iterations < 1, confidence or edge_similarity
+/// outside [0, 1], max_candidates < 1, negative min_sample_edge, distinct_* or threads).
+absl::StatusOr<std::vector<Candidate>> EstimateRansac(const PointPairs& pairs,
+                                                      const RansacParams& params = {});
+
+}  // namespace mapalign

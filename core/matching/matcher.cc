@@ -1,0 +1,149 @@
+#include "core/matching/matcher.h"
+
+#include <algorithm>
+#include <cmath>
+#include <mutex>
+
+#include <flann/flann.hpp>
+#include <omp.h>
+
+#include "absl/strings/str_cat.h"
+
+namespace mapalign {
+
+struct DescriptorIndex::Impl {
+  std::vector<float> data;  // FLANN keeps a pointer to it: it lives as long as the index
+  int dim = 0;
+  std::size_t rows = 0;
+  std::unique_ptr<flann::Index<flann::L2<float>>> index;
+};
+
+DescriptorIndex::DescriptorIndex() = default;
+DescriptorIndex::~DescriptorIndex() = default;
+DescriptorIndex::DescriptorIndex(DescriptorIndex&&) noexcept = default;
+DescriptorIndex& DescriptorIndex::operator=(DescriptorIndex&&) noexcept = default;
+
+std::size_t DescriptorIndex::size() const { return impl_ ? impl_->rows : 0; }
+int DescriptorIndex::dim() const { return impl_ ? impl_->dim : 0; }
+
+absl::StatusOr<DescriptorIndex> DescriptorIndex::Build(const DescriptorSet& set, int trees,
+                                                       std::uint32_t seed) {
+  if (set.size() == 0) return absl::InvalidArgumentError("descriptor index: no descriptors");
+  if (trees < 1) return absl::InvalidArgumentError("descriptor index: trees must be >= 1");
+  DescriptorIndex out;
+  out.impl_ = std::make_unique<Impl>();
+  out.impl_->data = set.data;
+  out.impl_->dim = set.dim;
+  out.impl_->rows = set.size();
+  flann::Matrix<float> m(out.impl_->data.data(), out.impl_->rows, set.dim);
+  // FLANN draws its split dimensions from the C library's rand(): seed it, one build at a time,
+  // so that an index (and so the matches) is reproducible.
+  static std::mutex rand_mutex;
+  std::lock_guard<std::mutex> lock(rand_mutex);
+  flann::seed_random(seed);
+  out.impl_->index =
+      std::make_unique<flann::Index<flann::L2<float>>>(m, flann::KDTreeIndexParams(trees));
+  out.impl_->index->buildIndex();
+  return out;
+}
+
+absl::Status DescriptorIndex::Knn(const float* queries, std::size_t n, int dim, int k, int checks,
+                                  int threads, std::vector<int>* indices,
+                                  std::vector<float>* sq_distances) const {
+  if (!impl_) return absl::FailedPreconditionError("descriptor index not built");
+  if (dim != impl_->dim) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("descriptor dim ", dim, " does not match the index (", impl_->dim, ")"));
+  }
+  if (k < 1) return absl::InvalidArgumentError("k must be >= 1");
+  indices->assign(n * k, -1);
+  sq_distances->assign(n * k, 0.0f);
+  if (n == 0) return absl::OkStatus();
+  const int kk = static_cast<int>(std::min<std::size_t>(k, impl_->rows));
+  std::vector<int> idx(n * kk, -1);
+  std::vector<float> dst(n * kk, 0.0f);
+  flann::Matrix<float> q(const_cast<float*>(queries), n, dim);
+  flann::Matrix<int> mi(idx.data(), n, kk);
+  flann::Matrix<float> md(dst.data(), n, kk);
+  flann::SearchParams sp(checks);
+  sp.cores = threads > 0 ? threads : omp_get_max_threads();
+  impl_->index->knnSearch(q, mi, md, kk, sp);
+  for (std::size_t i = 0; i < n; ++i) {
+    for (int j = 0; j < kk; ++j) {
+      (*indices)[i * k + j] = idx[i * kk + j];
+      (*sq_distances)[i * k + j] = dst[i * kk + j];
+    }
+  }
+  return absl::OkStatus();
+}
+
+absl::StatusOr<std::vector<DescriptorMatch>> MatchDescriptors(const DescriptorSet& source,
+                                                              const DescriptorSet& target,
+                                                              const DescriptorIndex& target_index,
+                                                              const MatchParams& params) {
+  if (source.kind != target.kind || source.dim != target.dim) {
+    return absl::InvalidArgumentError("matching: descriptor kinds differ");
+  }
+  if (target_index.size() != target.size()) {
+    return absl::InvalidArgumentError("matching: index was not built over the target set");
+  }
+  std::vector<DescriptorMatch> matches;
+  if (source.size() == 0 || target.size() == 0) return matches;
+  const bool use_ratio = params.ratio > 0.0 && params.ratio < 1.0;
+  const int k = std::max(params.k, use_ratio ? 2 : 1);
+  std::vector<int> idx;
+  std::vector<float> dist;
+  if (absl::Status s = target_index.Knn(source.data.data(), source.size(), source.dim, k,
+                                        params.checks, params.threads, &idx, &dist);
+      !s.ok()) {
+    return s;
+  }
+  for (std::size_t i = 0; i < source.size(); ++i) {
+    if (use_ratio) {
+      const int second = idx[i * k + 1];
+      // Squared distances: d1 < r * d2  <=>  d1^2 < r^2 * d2^2.
+      if (second >= 0 && !(dist[i * k] < params.ratio * params.ratio * dist[i * k + 1])) continue;
+    }
+    for (int j = 0; j < params.k; ++j) {
+      const int t = idx[i * k + j];
+      if (t < 0) continue;
+      matches.push_back({static_cast<int>(i), t, std::sqrt(dist[i * k + j])});
+    }
+  }
+  if (!params.mutual || matches.empty()) return matches;
+
+  // Mutual filter: query each matched target row against the source rows.
+  auto source_index = DescriptorIndex::Build(source, params.trees);
+  if (!source_index.ok()) return source_index.status();
+  std::vector<int> targets;
+  targets.reserve(matches.size());
+  for (const auto& m : matches) targets.push_back(m.target);
+  std::sort(targets.begin(), targets.end());
+  targets.erase(std::unique(targets.begin(), targets.end()), targets.end());
+  std::vector<float> queries;
+  queries.reserve(targets.size() * target.dim);
+  for (int t : targets) queries.insert(queries.end(), target.row(t), target.row(t) + target.dim);
+  const int kb = std::max(1, params.k);
+  std::vector<int> back;
+  std::vector<float> back_dist;
+  if (absl::Status s = source_index->Knn(queries.data(), targets.size(), target.dim, kb,
+                                         params.checks, params.threads, &back, &back_dist);
+      !s.ok()) {
+    return s;
+  }
+  std::vector<DescriptorMatch> kept;
+  kept.reserve(matches.size());
+  for (const auto& m : matches) {
+    const std::size_t ti =
+        std::lower_bound(targets.begin(), targets.end(), m.target) - targets.begin();
+    for (int j = 0; j < kb; ++j) {
+      if (back[ti * kb + j] == m.source) {
+        kept.push_back(m);
+        break;
+      }
+    }
+  }
+  return kept;
+}
+
+}  // namespace mapalign

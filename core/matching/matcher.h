@@ -1,0 +1,61 @@
+// Nearest neighbours in descriptor space (FLANN kd-forest), with mutual and ratio filters.
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "core/descriptors/descriptor_set.h"
+
+namespace mapalign {
+
+/// Matching parameters.
+struct MatchParams {
+  int trees = 4;       ///< randomised kd-trees in the forest
+  int checks = 128;    ///< leaves visited per query (more: exact-er, slower)
+  int k = 1;           ///< target candidates kept per source descriptor
+  bool mutual = true;  ///< keep a pair only if the source is among the target's k nearest sources
+  double ratio = 0.0;  ///< Lowe's ratio test d1 < ratio * d2 when in (0, 1); 0 disables it
+  int threads = 0;     ///< 0: all cores
+};
+
+/// A FLANN kd-forest over the rows of a DescriptorSet; immutable and safe to query concurrently.
+class DescriptorIndex {
+ public:
+  /// Builds the forest (deterministic for a given seed). Errors: INVALID_ARGUMENT for an empty set.
+  static absl::StatusOr<DescriptorIndex> Build(const DescriptorSet& set, int trees = 4,
+                                               std::uint32_t seed = 42);
+  DescriptorIndex();
+  ~DescriptorIndex();
+  DescriptorIndex(DescriptorIndex&&) noexcept;
+  DescriptorIndex& operator=(DescriptorIndex&&) noexcept;
+
+  /// For each of `n` query rows (dim floats each) finds the k nearest rows: indices and squared
+  /// distances, n*k each (-1 where fewer exist). Errors: INVALID_ARGUMENT on a dim mismatch.
+  absl::Status Knn(const float* queries, std::size_t n, int dim, int k, int checks, int threads,
+                   std::vector<int>* indices, std::vector<float>* sq_distances) const;
+
+  std::size_t size() const;
+  int dim() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+/// A putative correspondence: source row, target row, descriptor distance.
+struct DescriptorMatch {
+  int source = -1;
+  int target = -1;
+  float distance = 0.0f;
+};
+
+/// Matches every source row against `target_index` (built over `target`), then applies the
+/// mutual and ratio filters. Errors: INVALID_ARGUMENT for kinds or dims that differ.
+absl::StatusOr<std::vector<DescriptorMatch>> MatchDescriptors(const DescriptorSet& source,
+                                                              const DescriptorSet& target,
+                                                              const DescriptorIndex& target_index,
+                                                              const MatchParams& params = {});
+
+}  // namespace mapalign

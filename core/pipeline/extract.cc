@@ -1,0 +1,129 @@
+#include "core/pipeline/extract.h"
+
+#include <chrono>
+#include <cmath>
+
+#include "absl/strings/str_cat.h"
+#include "core/cloud/filters.h"
+#include "core/features/iss.h"
+#include "core/features/segmentation.h"
+
+namespace mapalign {
+namespace {
+
+double MsSince(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+
+absl::Status Check(const std::function<absl::Status()>& check) {
+  return check ? check() : absl::OkStatus();
+}
+
+}  // namespace
+
+absl::StatusOr<SideFeatures> ExtractFeatures(const Cloud& raw, const FeatureParams& params,
+                                             StageTimings* timings,
+                                             const std::function<absl::Status()>& check) {
+  StageTimings local;
+  StageTimings& t = timings != nullptr ? *timings : local;
+  SideFeatures out;
+  out.input_points = raw.size();
+  if (raw.empty()) return absl::InvalidArgumentError("cloud is empty");
+
+  auto t0 = std::chrono::steady_clock::now();
+  auto voxel = VoxelDownsample(raw, params.voxel_size);
+  if (!voxel.ok()) return voxel.status();
+  CloudPtr cloud = *voxel;
+  if (params.remove_outliers && cloud->size() > static_cast<std::size_t>(params.outliers.mean_k)) {
+    auto cleaned = RemoveStatisticalOutliers(cloud, params.outliers);
+    if (!cleaned.ok()) return cleaned.status();
+    cloud = *cleaned;
+  }
+  if (cloud->size() < 10) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "cloud has only ", cloud->size(), " points after a ", params.voxel_size,
+        " m voxel filter; too few to register (is the voxel size right for this cloud's units?)"));
+  }
+  auto normals = EstimateNormals(cloud, params.normals);
+  if (!normals.ok()) return normals.status();
+  out.cloud = cloud;
+  out.normals = *normals;
+
+  // Key-points (or segments) are chosen among non-ground points; the descriptors still see the
+  // whole cloud, ground included, as their support.
+  std::vector<int> candidates(cloud->size());
+  for (std::size_t i = 0; i < cloud->size(); ++i) candidates[i] = static_cast<int>(i);
+  if (params.remove_ground) {
+    auto ground = RemoveGround(cloud, params.ground);
+    if (!ground.ok()) return ground.status();
+    if (ground->removed > 0) {
+      const Eigen::Vector4f plane = ground->plane;
+      const float norm = plane.head<3>().norm();
+      candidates.clear();
+      for (std::size_t i = 0; i < cloud->size(); ++i) {
+        const float d = std::abs(plane.head<3>().dot((*cloud)[i].getVector3fMap()) + plane[3]) / norm;
+        if (d > params.ground.distance_threshold) candidates.push_back(static_cast<int>(i));
+      }
+      out.ground_removed = cloud->size() - candidates.size();
+    }
+  }
+  t.preprocessing += MsSince(t0);
+  if (absl::Status s = Check(check); !s.ok()) return s;
+  if (candidates.size() < 3) {
+    return absl::InvalidArgumentError("no points left after ground removal");
+  }
+  auto candidate_cloud = std::make_shared<Cloud>();
+  candidate_cloud->reserve(candidates.size());
+  for (int i : candidates) candidate_cloud->push_back((*cloud)[i]);
+
+  t0 = std::chrono::steady_clock::now();
+  std::vector<int> keypoints;
+  std::vector<Segment> segments;
+  switch (params.keypoints) {
+    case KeypointMethod::kVoxel:
+      keypoints = candidates;
+      break;
+    case KeypointMethod::kIss: {
+      auto iss = DetectIssKeypoints(candidate_cloud, params.iss);
+      if (!iss.ok()) return iss.status();
+      keypoints.reserve(iss->size());
+      for (int k : *iss) keypoints.push_back(candidates[k]);
+      break;
+    }
+    case KeypointMethod::kSegments: {
+      auto seg = SegmentEuclidean(candidate_cloud, params.segmentation);
+      if (!seg.ok()) return seg.status();
+      segments = std::move(*seg);
+      for (auto& s : segments) {
+        for (int& i : s.indices) i = candidates[i];
+      }
+      break;
+    }
+  }
+  out.keypoints = params.keypoints == KeypointMethod::kSegments ? segments.size() : keypoints.size();
+  t.keypoints += MsSince(t0);
+  if (absl::Status s = Check(check); !s.ok()) return s;
+
+  t0 = std::chrono::steady_clock::now();
+  absl::StatusOr<DescriptorSet> desc;
+  if (params.keypoints == KeypointMethod::kSegments) {
+    desc = params.descriptor == DescriptorKind::kEsf
+               ? ComputeEsf(cloud, segments)
+               : ComputeSegmentDescriptors(params.descriptor, cloud, out.normals, segments,
+                                           params.descriptor_params);
+  } else if (params.descriptor == DescriptorKind::kEsf) {
+    return absl::InvalidArgumentError("ESF describes segments: use key-points = segments");
+  } else if (keypoints.empty()) {
+    desc = DescriptorSet{params.descriptor, DescriptorDim(params.descriptor), {}, {}, {}};
+  } else {
+    desc = params.descriptor == DescriptorKind::kFpfh
+               ? ComputeFpfh(cloud, out.normals, keypoints, params.descriptor_params)
+               : ComputeShot(cloud, out.normals, keypoints, params.descriptor_params);
+  }
+  if (!desc.ok()) return desc.status();
+  out.descriptors = std::move(*desc);
+  t.descriptors += MsSince(t0);
+  return out;
+}
+
+}  // namespace mapalign

@@ -1,0 +1,280 @@
+#include "core/pipeline/map_index.h"
+
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <iterator>
+
+#include "absl/strings/str_cat.h"
+#include "core/pipeline/presets.h"
+
+namespace mapalign {
+
+struct MapIndex::State {
+  MapIndexInfo info;
+  SideFeatures features;
+  DescriptorIndex descriptor_index;
+  std::shared_ptr<const MapSurface> surface;
+};
+
+namespace {
+
+constexpr char kMagic[8] = {'M', 'A', 'P', 'I', 'D', 'X', '0', '1'};
+constexpr std::uint32_t kFormatVersion = 1;
+
+std::uint64_t Fnv1a(const void* data, std::size_t n, std::uint64_t h = 1469598103934665603ULL) {
+  const auto* p = static_cast<const unsigned char*>(data);
+  for (std::size_t i = 0; i < n; ++i) {
+    h ^= p[i];
+    h *= 1099511628211ULL;
+  }
+  return h;
+}
+
+// Little binary writer/reader; the reader never reads past the end (corrupt files fail cleanly).
+class Writer {
+ public:
+  template <typename T>
+  void Pod(const T& v) {
+    Bytes(&v, sizeof(T));
+  }
+  void Bytes(const void* p, std::size_t n) {
+    const auto* c = static_cast<const char*>(p);
+    buf_.insert(buf_.end(), c, c + n);
+  }
+  void Str(const std::string& s) {
+    Pod<std::uint64_t>(s.size());
+    Bytes(s.data(), s.size());
+  }
+  std::string& buffer() { return buf_; }
+
+ private:
+  std::string buf_;
+};
+
+class Reader {
+ public:
+  Reader(const char* p, std::size_t n) : p_(p), n_(n) {}
+  template <typename T>
+  bool Pod(T* v) {
+    return Bytes(v, sizeof(T));
+  }
+  bool Bytes(void* out, std::size_t n) {
+    if (n > n_ - pos_) return false;
+    std::memcpy(out, p_ + pos_, n);
+    pos_ += n;
+    return true;
+  }
+  bool Str(std::string* s) {
+    std::uint64_t len = 0;
+    if (!Pod(&len) || len > n_ - pos_) return false;
+    s->assign(p_ + pos_, len);
+    pos_ += len;
+    return true;
+  }
+  // A count of records of `record` bytes each that must fit in what is left.
+  bool Count(std::uint64_t* c, std::size_t record) {
+    return Pod(c) && record > 0 && *c <= (n_ - pos_) / record;
+  }
+
+ private:
+  const char* p_;
+  std::size_t n_;
+  std::size_t pos_ = 0;
+};
+
+}  // namespace
+
+std::uint64_t MapIndex::HashCloud(const Cloud& cloud) {
+  std::uint64_t h = Fnv1a(nullptr, 0);
+  for (const auto& p : cloud) {
+    const float xyz[3] = {p.x, p.y, p.z};
+    h = Fnv1a(xyz, sizeof(xyz), h);
+  }
+  return h;
+}
+
+absl::StatusOr<MapIndex> MapIndex::FromFeatures(SideFeatures features, MapIndexInfo info) {
+  if (features.descriptors.size() == 0) {
+    return absl::InvalidArgumentError("the map yields no descriptor (too small or featureless?)");
+  }
+  auto state = std::make_shared<State>();
+  auto index = DescriptorIndex::Build(features.descriptors, 4);
+  if (!index.ok()) return index.status();
+  auto surface = MapSurface::Build(features.cloud, features.normals);
+  if (!surface.ok()) return surface.status();
+  info.voxel_points = features.cloud->size();
+  info.descriptors = features.descriptors.size();
+  state->descriptor_index = std::move(*index);
+  state->surface = *surface;
+  state->features = std::move(features);
+  state->info = std::move(info);
+  MapIndex out;
+  out.state_ = std::move(state);
+  return out;
+}
+
+absl::StatusOr<MapIndex> MapIndex::Build(const Cloud& map, const AlignOptions& options) {
+  MapIndexInfo info;
+  info.preset = options.preset;
+  info.params_key = FeatureParamsKey(options.features);
+  info.voxel_size = options.features.voxel_size;
+  info.descriptor_radius = options.features.descriptor_params.radius;
+  info.content_hash = HashCloud(map);
+  info.input_points = map.size();
+  const auto t0 = std::chrono::steady_clock::now();
+  auto features = ExtractFeatures(map, options.features, &info.build_timings, options.check_continue);
+  if (!features.ok()) return features.status();
+  info.keypoints = features->keypoints;
+  info.build_timings.total =
+      std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  return FromFeatures(std::move(*features), std::move(info));
+}
+
+const MapIndexInfo& MapIndex::info() const { return state_->info; }
+const SideFeatures& MapIndex::features() const { return state_->features; }
+const DescriptorIndex& MapIndex::descriptor_index() const { return state_->descriptor_index; }
+const MapSurface& MapIndex::surface() const { return *state_->surface; }
+
+absl::Status MapIndex::Save(const std::string& path) const {
+  if (!state_) return absl::FailedPreconditionError("empty map index");
+  const State& s = *state_;
+  Writer w;
+  w.Bytes(kMagic, sizeof(kMagic));
+  w.Pod(kFormatVersion);
+  w.Str(s.info.preset);
+  w.Str(s.info.params_key);
+  w.Pod<std::uint64_t>(s.info.content_hash);
+  w.Pod(s.info.voxel_size);
+  w.Pod(s.info.descriptor_radius);
+  w.Pod<std::uint64_t>(s.info.input_points);
+  w.Pod<std::uint64_t>(s.info.keypoints);
+  w.Pod(s.info.build_timings);
+  w.Pod<std::uint64_t>(s.features.input_points);
+  w.Pod<std::uint64_t>(s.features.ground_removed);
+  const Cloud& c = *s.features.cloud;
+  w.Pod<std::uint64_t>(c.size());
+  for (std::size_t i = 0; i < c.size(); ++i) {
+    const float v[7] = {c[i].x,
+                        c[i].y,
+                        c[i].z,
+                        (*s.features.normals)[i].normal_x,
+                        (*s.features.normals)[i].normal_y,
+                        (*s.features.normals)[i].normal_z,
+                        (*s.features.normals)[i].curvature};
+    w.Bytes(v, sizeof(v));
+  }
+  const DescriptorSet& d = s.features.descriptors;
+  w.Pod<std::int32_t>(static_cast<std::int32_t>(d.kind));
+  w.Pod<std::int32_t>(d.dim);
+  w.Pod<std::uint64_t>(d.size());
+  w.Bytes(d.data.data(), d.data.size() * sizeof(float));
+  w.Bytes(d.positions.data(), d.positions.size() * sizeof(Eigen::Vector3f));
+  w.Bytes(d.anchors.data(), d.anchors.size() * sizeof(int));
+  const std::uint64_t checksum = Fnv1a(w.buffer().data(), w.buffer().size());
+  w.Pod(checksum);
+
+  // Atomic replace: a reader (or a crash) sees the old file or the new one, never half of one.
+  const std::string tmp = absl::StrCat(path, ".tmp.", ::getpid());
+  {
+    std::FILE* f = std::fopen(tmp.c_str(), "wb");
+    if (f == nullptr) return absl::InternalError(absl::StrCat("cannot write ", tmp));
+    const std::string& b = w.buffer();
+    const bool ok = std::fwrite(b.data(), 1, b.size(), f) == b.size() && std::fflush(f) == 0 &&
+                    ::fsync(fileno(f)) == 0;
+    if (std::fclose(f) != 0 || !ok) {
+      std::remove(tmp.c_str());
+      return absl::InternalError(absl::StrCat("cannot write ", tmp));
+    }
+  }
+  std::error_code ec;
+  std::filesystem::rename(tmp, path, ec);
+  if (ec) {
+    std::remove(tmp.c_str());
+    return absl::InternalError(absl::StrCat("cannot rename to ", path, ": ", ec.message()));
+  }
+  return absl::OkStatus();
+}
+
+absl::StatusOr<MapIndex> MapIndex::Load(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) {
+    if (!std::filesystem::exists(path)) {
+      return absl::NotFoundError(absl::StrCat("map index not found: ", path));
+    }
+    return absl::PermissionDeniedError(absl::StrCat("cannot read map index: ", path));
+  }
+  const std::string buf((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  auto corrupt = [&](const char* what) {
+    return absl::DataLossError(absl::StrCat("map index ", path, " is corrupt: ", what));
+  };
+  if (buf.size() < sizeof(kMagic) + sizeof(std::uint64_t) ||
+      std::memcmp(buf.data(), kMagic, sizeof(kMagic)) != 0) {
+    return corrupt("not a mapalign index");
+  }
+  const std::size_t body = buf.size() - sizeof(std::uint64_t);
+  std::uint64_t stored = 0;
+  std::memcpy(&stored, buf.data() + body, sizeof(stored));
+  if (Fnv1a(buf.data(), body) != stored) return corrupt("checksum mismatch");
+
+  Reader r(buf.data() + sizeof(kMagic), body - sizeof(kMagic));
+  std::uint32_t version = 0;
+  if (!r.Pod(&version)) return corrupt("truncated header");
+  if (version != kFormatVersion) return corrupt("unsupported format version");
+  MapIndexInfo info;
+  SideFeatures f;
+  std::uint64_t input_points = 0, keypoints = 0, f_input = 0, f_ground = 0, n = 0;
+  if (!r.Str(&info.preset) || !r.Str(&info.params_key) || !r.Pod(&info.content_hash) ||
+      !r.Pod(&info.voxel_size) || !r.Pod(&info.descriptor_radius) ||
+      !r.Pod(&input_points) || !r.Pod(&keypoints) || !r.Pod(&info.build_timings) ||
+      !r.Pod(&f_input) || !r.Pod(&f_ground) || !r.Count(&n, 7 * sizeof(float))) {
+    return corrupt("truncated header");
+  }
+  info.input_points = input_points;
+  info.keypoints = keypoints;
+  f.input_points = f_input;
+  f.ground_removed = f_ground;
+  f.keypoints = keypoints;
+  f.cloud = std::make_shared<Cloud>();
+  f.normals = std::make_shared<NormalCloud>();
+  f.cloud->resize(n);
+  f.normals->resize(n);
+  for (std::uint64_t i = 0; i < n; ++i) {
+    float v[7];
+    if (!r.Bytes(v, sizeof(v))) return corrupt("truncated points");
+    (*f.cloud)[i] = PointT(v[0], v[1], v[2]);
+    auto& nn = (*f.normals)[i];
+    nn.normal_x = v[3];
+    nn.normal_y = v[4];
+    nn.normal_z = v[5];
+    nn.curvature = v[6];
+  }
+  std::int32_t kind = 0, dim = 0;
+  std::uint64_t rows = 0;
+  if (!r.Pod(&kind) || !r.Pod(&dim)) return corrupt("truncated descriptors");
+  if (kind < 0 || kind > 2 || dim != DescriptorDim(static_cast<DescriptorKind>(kind))) {
+    return corrupt("bad descriptor kind");
+  }
+  const std::size_t row_bytes = dim * sizeof(float) + sizeof(Eigen::Vector3f) + sizeof(int);
+  if (!r.Count(&rows, row_bytes)) return corrupt("truncated descriptors");
+  DescriptorSet& d = f.descriptors;
+  d.kind = static_cast<DescriptorKind>(kind);
+  d.dim = dim;
+  d.data.resize(rows * dim);
+  d.positions.resize(rows);
+  d.anchors.resize(rows);
+  if (!r.Bytes(d.data.data(), d.data.size() * sizeof(float)) ||
+      !r.Bytes(d.positions.data(), rows * sizeof(Eigen::Vector3f)) ||
+      !r.Bytes(d.anchors.data(), rows * sizeof(int))) {
+    return corrupt("truncated descriptors");
+  }
+  auto out = FromFeatures(std::move(f), std::move(info));
+  if (!out.ok()) return corrupt(std::string(out.status().message()).c_str());
+  return out;
+}
+
+}  // namespace mapalign

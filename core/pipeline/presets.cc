@@ -1,0 +1,134 @@
+#include "core/pipeline/presets.h"
+
+#include <algorithm>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+
+namespace mapalign {
+namespace {
+
+// The default working voxel: the sub-metre scale of the paper's outdoor maps, fine enough for rubble.
+constexpr double kDefaultVoxel = 0.25;
+
+struct PresetShape {
+  const char* name;
+  DescriptorKind descriptor;
+  KeypointMethod keypoints;
+  EstimatorKind estimator;
+  bool ground_removal;
+};
+
+// Table I of Gawel et al.: "gr" = ground removal before key-points; "seg" = segments (ground is
+// always removed first, since segmentation needs separated objects).
+constexpr PresetShape kShapes[] = {
+    {"default", DescriptorKind::kFpfh, KeypointMethod::kVoxel, EstimatorKind::kRansac, false},
+    {"fpfh", DescriptorKind::kFpfh, KeypointMethod::kIss, EstimatorKind::kRansac, false},
+    {"fpfh-gr", DescriptorKind::kFpfh, KeypointMethod::kIss, EstimatorKind::kRansac, true},
+    {"fpfh-fgr", DescriptorKind::kFpfh, KeypointMethod::kIss, EstimatorKind::kFgr, false},
+    {"fpfh-fgr-gr", DescriptorKind::kFpfh, KeypointMethod::kIss, EstimatorKind::kFgr, true},
+    {"shot", DescriptorKind::kShot, KeypointMethod::kIss, EstimatorKind::kRansac, false},
+    {"shot-gr", DescriptorKind::kShot, KeypointMethod::kIss, EstimatorKind::kRansac, true},
+    {"shot-fgr", DescriptorKind::kShot, KeypointMethod::kIss, EstimatorKind::kFgr, false},
+    {"shot-fgr-gr", DescriptorKind::kShot, KeypointMethod::kIss, EstimatorKind::kFgr, true},
+    {"fpfh-seg", DescriptorKind::kFpfh, KeypointMethod::kSegments, EstimatorKind::kRansac, true},
+    {"shot-seg", DescriptorKind::kShot, KeypointMethod::kSegments, EstimatorKind::kRansac, true},
+    {"esf-seg", DescriptorKind::kEsf, KeypointMethod::kSegments, EstimatorKind::kRansac, true},
+};
+
+}  // namespace
+
+const std::vector<std::string>& PresetNames() {
+  static const std::vector<std::string> names = [] {
+    std::vector<std::string> n;
+    for (const auto& s : kShapes) n.emplace_back(s.name);
+    return n;
+  }();
+  return names;
+}
+
+void PropagateCommon(AlignOptions& o) {
+  o.features.normals.threads = o.threads;
+  o.features.iss.threads = o.threads;
+  o.features.descriptor_params.threads = o.threads;
+  o.matching.threads = o.threads;
+  o.ransac.threads = o.threads;
+  o.ransac.seed = o.seed;
+  o.fgr.seed = o.seed;
+}
+
+absl::StatusOr<AlignOptions> MakePreset(std::string_view name, const PresetOverrides& ov) {
+  const PresetShape* shape = nullptr;
+  for (const auto& s : kShapes) {
+    if (name == s.name) shape = &s;
+  }
+  if (shape == nullptr) {
+    return absl::InvalidArgumentError(absl::StrCat("unknown preset '", std::string(name), "'"));
+  }
+  const double v = ov.voxel_size > 0 ? ov.voxel_size : kDefaultVoxel;
+  if (!(v > 0) || !std::isfinite(v)) return absl::InvalidArgumentError("voxel size must be > 0");
+  if (ov.descriptor_radius < 0) return absl::InvalidArgumentError("descriptor radius must be >= 0");
+
+  AlignOptions o;
+  o.preset = std::string(name);
+  o.threads = ov.threads;
+  o.seed = ov.seed;
+  FeatureParams& f = o.features;
+  f.voxel_size = v;
+  f.normals.radius = 2.5 * v;
+  f.outliers.mean_k = 16;
+  f.outliers.stddev_mul = 3.0;
+  f.remove_ground = shape->ground_removal;
+  f.ground.distance_threshold = 1.0 * v;
+  f.keypoints = shape->keypoints;
+  // ISS radii as is usual for voxelised clouds (salient ~6 voxels, non-max ~4 voxels).
+  f.iss.salient_radius = 6.0 * v;
+  f.iss.non_max_radius = 4.0 * v;
+  f.iss.min_neighbors = 5;
+  f.segmentation.cluster_tolerance = 2.5 * v;
+  f.segmentation.min_points = 20;
+  f.descriptor = shape->descriptor;
+  f.descriptor_params.radius = ov.descriptor_radius > 0 ? ov.descriptor_radius : 5.0 * v;
+
+  o.matching.k = 1;
+  o.matching.mutual = shape->keypoints != KeypointMethod::kSegments;
+  o.matching.checks = 128;
+  if (shape->keypoints == KeypointMethod::kSegments) {
+    // Few segments: keep several candidates each and let RANSAC sort them out.
+    o.matching.k = 3;
+  }
+  o.estimator = shape->estimator;
+  o.ransac.inlier_threshold = 1.5 * v;
+  o.ransac.max_iterations = 200000;
+  o.ransac.confidence = 0.9999;
+  o.ransac.edge_similarity = 0.9;
+  o.ransac.min_sample_edge = 2.0 * v;
+  o.ransac.max_candidates = 8;
+  o.fgr.max_correspondence_distance = 1.0 * v;
+  o.fgr.inlier_threshold = 1.5 * v;
+  if (shape->keypoints == KeypointMethod::kSegments) {
+    // Segment centroids move with what each side saw of an object: be lenient.
+    o.ransac.inlier_threshold = 4.0 * v;
+    o.fgr.inlier_threshold = 4.0 * v;
+  }
+  o.icp.max_correspondence_distance = 3.0 * v;
+  o.icp.max_iterations = 30;
+  o.hypotheses.overlap_distance = 2.0 * v;
+  PropagateCommon(o);
+  return o;
+}
+
+std::string FeatureParamsKey(const FeatureParams& f) {
+  return absl::StrFormat(
+      "v=%.6g;out=%d,%d,%.6g;n=%.6g,%d;gr=%d,%.6g,%d,%.6g,%.6g,%.6g,%.6g,%.6g;kp=%d;"
+      "iss=%.6g,%.6g,%.6g,%.6g,%d;seg=%.6g,%d,%d;d=%s,%.6g,%.6g",
+      f.voxel_size, f.remove_outliers, f.outliers.mean_k, f.outliers.stddev_mul, f.normals.radius,
+      f.normals.k, f.remove_ground, f.ground.distance_threshold, f.ground.max_iterations,
+      f.ground.axis.x(), f.ground.axis.y(), f.ground.axis.z(), f.ground.max_angle,
+      f.ground.min_inlier_fraction, static_cast<int>(f.keypoints), f.iss.salient_radius,
+      f.iss.non_max_radius, f.iss.gamma_21, f.iss.gamma_32, f.iss.min_neighbors,
+      f.segmentation.cluster_tolerance, f.segmentation.min_points, f.segmentation.max_points,
+      DescriptorKindName(f.descriptor), f.descriptor_params.radius, f.descriptor_params.lrf_radius);
+}
+
+}  // namespace mapalign

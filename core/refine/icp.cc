@@ -1,0 +1,132 @@
+#include "core/refine/icp.h"
+
+#include <cmath>
+
+#include <pcl/registration/icp.h>
+#include <pcl/search/kdtree.h>
+
+#include "absl/strings/str_cat.h"
+
+namespace mapalign {
+
+using PointN = pcl::PointNormal;
+
+struct MapSurface::Impl {
+  pcl::PointCloud<PointN>::Ptr cloud;
+  pcl::search::KdTree<PointN>::Ptr tree;
+};
+
+MapSurface::MapSurface() : impl_(std::make_unique<Impl>()) {}
+MapSurface::~MapSurface() = default;
+std::size_t MapSurface::size() const { return impl_->cloud->size(); }
+
+absl::StatusOr<std::shared_ptr<const MapSurface>> MapSurface::Build(
+    const CloudConstPtr& points, const NormalCloudConstPtr& normals) {
+  if (points == nullptr || points->empty()) {
+    return absl::InvalidArgumentError("map surface: empty cloud");
+  }
+  if (normals == nullptr || normals->size() != points->size()) {
+    return absl::InvalidArgumentError("map surface: normals do not match the points");
+  }
+  std::shared_ptr<MapSurface> s(new MapSurface());
+  s->impl_->cloud = std::make_shared<pcl::PointCloud<PointN>>();
+  s->impl_->cloud->reserve(points->size());
+  for (std::size_t i = 0; i < points->size(); ++i) {
+    const auto& n = (*normals)[i];
+    // Point-to-plane needs a normal everywhere; points without one cannot constrain ICP.
+    if (!std::isfinite(n.normal_x) || !std::isfinite(n.normal_y) || !std::isfinite(n.normal_z)) {
+      continue;
+    }
+    PointN p;
+    p.getVector3fMap() = (*points)[i].getVector3fMap();
+    p.getNormalVector3fMap() = n.getNormalVector3fMap();
+    p.curvature = n.curvature;
+    s->impl_->cloud->push_back(p);
+  }
+  if (s->impl_->cloud->empty()) return absl::InvalidArgumentError("map surface: no valid normal");
+  s->impl_->tree = std::make_shared<pcl::search::KdTree<PointN>>();
+  s->impl_->tree->setInputCloud(s->impl_->cloud);
+  return std::shared_ptr<const MapSurface>(std::move(s));
+}
+
+absl::StatusOr<IcpResult> MapSurface::Refine(const Cloud& source, const Eigen::Isometry3d& init,
+                                             const IcpParams& params) const {
+  if (source.empty()) return absl::InvalidArgumentError("ICP: empty source");
+  auto src = std::make_shared<pcl::PointCloud<PointN>>();
+  src->reserve(source.size());
+  for (const auto& q : source) {
+    PointN p;
+    p.getVector3fMap() = q.getVector3fMap();
+    p.normal_x = p.normal_y = p.normal_z = 0.0f;
+    src->push_back(p);
+  }
+  pcl::PointCloud<PointN> aligned;
+  IcpResult result;
+  try {
+    std::unique_ptr<pcl::IterativeClosestPoint<PointN, PointN>> icp;
+    if (params.point_to_plane) {
+      icp = std::make_unique<pcl::IterativeClosestPointWithNormals<PointN, PointN>>();
+    } else {
+      icp = std::make_unique<pcl::IterativeClosestPoint<PointN, PointN>>();
+    }
+    icp->setInputSource(src);
+    icp->setInputTarget(impl_->cloud);
+    // The map's tree is built once; reusing it keeps a refinement independent of the map size.
+    icp->setSearchMethodTarget(impl_->tree, /*force_no_recompute=*/true);
+    icp->setMaxCorrespondenceDistance(params.max_correspondence_distance);
+    icp->setMaximumIterations(params.max_iterations);
+    icp->setTransformationEpsilon(params.transformation_epsilon);
+    icp->align(aligned, init.matrix().cast<float>());
+    result.converged = icp->hasConverged();
+    Eigen::Matrix4d m = icp->getFinalTransformation().cast<double>();
+    // Re-orthonormalise: the float chain leaves the rotation slightly off SO(3).
+    Eigen::JacobiSVD<Eigen::Matrix3d> svd(m.topLeftCorner<3, 3>(),
+                                          Eigen::ComputeFullU | Eigen::ComputeFullV);
+    Eigen::Matrix3d r = svd.matrixU() * svd.matrixV().transpose();
+    if (r.determinant() < 0) {
+      Eigen::Matrix3d u = svd.matrixU();
+      u.col(2) *= -1;
+      r = u * svd.matrixV().transpose();
+    }
+    result.T_target_source.linear() = r;
+    result.T_target_source.translation() = m.topRightCorner<3, 1>();
+  } catch (const std::exception& e) {
+    return absl::InternalError(absl::StrCat("ICP failed: ", e.what()));
+  }
+  if (!result.T_target_source.matrix().allFinite()) {
+    result.T_target_source = init;
+    result.converged = false;
+  }
+  return result;
+}
+
+OverlapScore MapSurface::Score(const Cloud& source, const Eigen::Isometry3d& T_target_source,
+                               double inlier_distance) const {
+  OverlapScore score;
+  if (source.empty()) return score;
+  const Eigen::Isometry3f t = T_target_source.cast<float>();
+  const double max_sq = inlier_distance * inlier_distance;
+  const int n = static_cast<int>(source.size());
+  double sum_sq = 0.0;
+  int matched = 0;
+#pragma omp parallel reduction(+ : sum_sq, matched)
+  {
+    pcl::Indices idx(1);
+    std::vector<float> d(1);
+#pragma omp for schedule(static)
+    for (int i = 0; i < n; ++i) {
+      PointN p;
+      p.getVector3fMap() = t * source[i].getVector3fMap();
+      if (impl_->tree->nearestKSearch(p, 1, idx, d) == 1 && d[0] <= max_sq) {
+        sum_sq += d[0];
+        ++matched;
+      }
+    }
+  }
+  score.matched = matched;
+  score.overlap = static_cast<double>(matched) / n;
+  score.rmse = matched > 0 ? std::sqrt(sum_sq / matched) : 0.0;
+  return score;
+}
+
+}  // namespace mapalign

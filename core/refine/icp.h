@@ -1,0 +1,62 @@
+// ICP refinement (point-to-plane, PCL) and overlap scoring against a fixed map surface.
+#pragma once
+
+#include <memory>
+
+#include <Eigen/Geometry>
+
+#include "absl/status/statusor.h"
+#include "core/cloud/cloud_types.h"
+
+namespace mapalign {
+
+/// ICP parameters.
+struct IcpParams {
+  double max_correspondence_distance = 1.0;  ///< pairs farther apart are ignored [m]
+  int max_iterations = 30;
+  double transformation_epsilon = 1e-6;  ///< stop when the update is this small [m^2-ish, PCL]
+  bool point_to_plane = true;            ///< false: point-to-point
+};
+
+/// Result of ICP: the refined pose and whether PCL reports convergence.
+struct IcpResult {
+  Eigen::Isometry3d T_target_source = Eigen::Isometry3d::Identity();
+  bool converged = false;
+};
+
+/// How well a transformed source cloud lies on the target surface.
+struct OverlapScore {
+  double overlap = 0.0;  ///< share of source points with a target point within the distance [0,1]
+  double rmse = 0.0;     ///< RMS distance of those points [m]
+  int matched = 0;       ///< number of those points
+};
+
+/// A target surface (points, normals, kd-tree) built once and shared by many refinements; immutable
+/// after Build and safe to use from several threads.
+class MapSurface {
+ public:
+  /// Builds the surface. Errors: INVALID_ARGUMENT when empty or normals do not match the points.
+  static absl::StatusOr<std::shared_ptr<const MapSurface>> Build(const CloudConstPtr& points,
+                                                                 const NormalCloudConstPtr& normals);
+  ~MapSurface();
+  MapSurface(const MapSurface&) = delete;
+  MapSurface& operator=(const MapSurface&) = delete;
+
+  /// Refines `init` (T_target_source) by ICP of `source` onto this surface.
+  /// Errors: INVALID_ARGUMENT for an empty source.
+  absl::StatusOr<IcpResult> Refine(const Cloud& source, const Eigen::Isometry3d& init,
+                                   const IcpParams& params) const;
+
+  /// Scores `source` transformed by T_target_source against this surface.
+  OverlapScore Score(const Cloud& source, const Eigen::Isometry3d& T_target_source,
+                     double inlier_distance /* [m] */) const;
+
+  std::size_t size() const;
+
+ private:
+  MapSurface();
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace mapalign

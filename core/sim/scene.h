@@ -1,0 +1,37 @@
+// Synthetic structured scenes for tests and the demo: ground, boxes, cylinders and walls, sampled
+// as an aerial-like map (dense, noisier, seen from above) or a ground-like scan (sparser, local).
+#pragma once
+
+#include <cstdint>
+
+#include <Eigen/Geometry>
+
+#include "absl/status/statusor.h"
+#include "core/cloud/cloud_types.h"
+
+namespace mapalign {
+
+/// Scene and sampling parameters.
+struct SceneParams {
+  double extent = 40.0;        ///< square site side [m]
+  int objects = 40;            ///< boxes and cylinders placed at random
+  double spacing = 0.1;        ///< surface sampling step [m]
+  double noise = 0.01;         ///< Gaussian noise sigma per axis [m]
+  bool aerial = false;         ///< true: drop surfaces facing down and cut walls' lowest part
+  Eigen::Vector2d crop_centre = Eigen::Vector2d::Zero();  ///< sub-map centre [m]
+  double crop_radius = 0.0;    ///< > 0: keep points within this horizontal radius [m]
+  std::uint64_t layout_seed = 1;  ///< the scene's layout (same seed: same site)
+  std::uint64_t noise_seed = 2;   ///< sampling noise (differs between map and sub-map)
+};
+
+/// Samples the scene. Errors: INVALID_ARGUMENT for non-positive extent or spacing.
+absl::StatusOr<CloudPtr> MakeStructuredScene(const SceneParams& params);
+
+/// A random rigid transform: any rotation (uniform on SO(3)) and a translation within
+/// max_translation per axis [m], from `seed`.
+Eigen::Isometry3d RandomTransform(std::uint64_t seed, double max_translation);
+
+/// Returns `cloud` transformed by T.
+CloudPtr TransformCloud(const Cloud& cloud, const Eigen::Isometry3d& T);
+
+}  // namespace mapalign

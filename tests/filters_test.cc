@@ -1,0 +1,266 @@
+// Tests of the cloud filters on synthetic clouds whose answer is known by construction.
+#include "core/cloud/filters.h"
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <random>
+#include <set>
+#include <tuple>
+#include <vector>
+
+#include "absl/status/status.h"
+
+namespace mapalign {
+namespace {
+
+CloudPtr MakeCloud(const std::vector<Eigen::Vector3f>& points) {
+  auto cloud = std::make_shared<Cloud>();
+  for (const Eigen::Vector3f& p : points) cloud->push_back(PointT(p.x(), p.y(), p.z()));
+  return cloud;
+}
+
+// n x n points on the z = height plane with spacing `step`, optionally jittered in z.
+void AddPlane(Cloud& cloud, int n, float step, float height, float z_noise, std::mt19937& rng) {
+  std::uniform_real_distribution<float> noise(-z_noise, z_noise);
+  for (int i = 0; i < n; ++i) {
+    for (int j = 0; j < n; ++j) {
+      cloud.push_back(PointT(i * step, j * step, height + (z_noise > 0 ? noise(rng) : 0.0f)));
+    }
+  }
+}
+
+TEST(VoxelDownsampleTest, KnownGridGivesOneCentroidPerVoxel) {
+  // A 4x4x4 lattice with spacing 0.25 starting at 0.125: leaf 0.5 puts exactly 2x2x2 points in
+  // each of 2x2x2 voxels, whose centroids are at 0.25 and 0.75 on each axis.
+  Cloud cloud;
+  for (int i = 0; i < 4; ++i)
+    for (int j = 0; j < 4; ++j)
+      for (int k = 0; k < 4; ++k)
+        cloud.push_back(PointT(0.125f + 0.25f * i, 0.125f + 0.25f * j, 0.125f + 0.25f * k));
+  absl::StatusOr<CloudPtr> out = VoxelDownsample(cloud, 0.5);
+  ASSERT_TRUE(out.ok()) << out.status();
+  ASSERT_EQ((*out)->size(), 8u);
+  std::set<std::tuple<float, float, float>> centroids;
+  for (const PointT& p : **out) centroids.insert({p.x, p.y, p.z});
+  for (float x : {0.25f, 0.75f})
+    for (float y : {0.25f, 0.75f})
+      for (float z : {0.25f, 0.75f}) EXPECT_EQ(centroids.count({x, y, z}), 1u) << x << y << z;
+  EXPECT_EQ((*out)->width, 8u);
+  EXPECT_EQ((*out)->height, 1u);
+}
+
+TEST(VoxelDownsampleTest, NegativeCoordinatesUseFloor) {
+  // -0.1 and 0.1 straddle zero: truncation toward zero would merge them into one voxel.
+  CloudPtr cloud = MakeCloud({{-0.1f, 0, 0}, {0.1f, 0, 0}, {-0.3f, 0, 0}});
+  absl::StatusOr<CloudPtr> out = VoxelDownsample(*cloud, 1.0);
+  ASSERT_TRUE(out.ok()) << out.status();
+  ASSERT_EQ((*out)->size(), 2u);
+  // First-appearance order: the voxel of -0.1 (holding -0.3 too) comes first.
+  EXPECT_NEAR((**out)[0].x, -0.2f, 1e-6f);
+  EXPECT_NEAR((**out)[1].x, 0.1f, 1e-6f);
+}
+
+TEST(VoxelDownsampleTest, LargeExtentSmallLeafAndDeterminism) {
+  // 1e5 m extent at 1 mm leaf: 1e8 voxels per axis, which overflows PCL's 32-bit voxel index.
+  CloudPtr cloud = MakeCloud({{-5e4f, -5e4f, 0}, {5e4f, 5e4f, 10}, {5e4f, 5e4f, 10}, {0, 0, 0}});
+  absl::StatusOr<CloudPtr> a = VoxelDownsample(*cloud, 0.001);
+  ASSERT_TRUE(a.ok()) << a.status();
+  EXPECT_EQ((*a)->size(), 3u);
+  absl::StatusOr<CloudPtr> b = VoxelDownsample(*cloud, 0.001);
+  ASSERT_TRUE(b.ok());
+  ASSERT_EQ((*a)->size(), (*b)->size());
+  for (std::size_t i = 0; i < (*a)->size(); ++i) {
+    EXPECT_EQ((**a)[i].getVector3fMap(), (**b)[i].getVector3fMap());
+  }
+}
+
+TEST(VoxelDownsampleTest, RejectsBadInput) {
+  CloudPtr cloud = MakeCloud({{0, 0, 0}});
+  EXPECT_EQ(VoxelDownsample(*cloud, 0.0).status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(VoxelDownsample(*cloud, -1.0).status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(VoxelDownsample(*cloud, std::nan("")).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  CloudPtr with_nan = MakeCloud({{0, 0, 0}, {std::numeric_limits<float>::quiet_NaN(), 0, 0}});
+  EXPECT_EQ(VoxelDownsample(*with_nan, 0.1).status().code(), absl::StatusCode::kInvalidArgument);
+  CloudPtr huge = MakeCloud({{3e38f, 0, 0}});
+  EXPECT_EQ(VoxelDownsample(*huge, 1e-9).status().code(), absl::StatusCode::kInvalidArgument);
+  absl::StatusOr<CloudPtr> empty = VoxelDownsample(Cloud(), 0.1);
+  ASSERT_TRUE(empty.ok());
+  EXPECT_TRUE((*empty)->empty());
+}
+
+TEST(EstimateNormalsTest, TiltedPlaneHasItsNormal) {
+  // The plane z = 0.5 x (normal (-0.5, 0, 1)/|.|), sampled on a 30x30 grid with 0.1 m spacing.
+  auto cloud = std::make_shared<Cloud>();
+  for (int i = 0; i < 30; ++i)
+    for (int j = 0; j < 30; ++j) cloud->push_back(PointT(0.1f * i, 0.1f * j, 0.05f * i));
+  const Eigen::Vector3f truth = Eigen::Vector3f(-0.5f, 0.0f, 1.0f).normalized();
+  for (const NormalParams& params :
+       {NormalParams{0.25, 0, 0}, NormalParams{0.3, 12, 1}, NormalParams{0.25, 0, 2}}) {
+    absl::StatusOr<NormalCloudPtr> normals = EstimateNormals(cloud, params);
+    ASSERT_TRUE(normals.ok()) << normals.status();
+    ASSERT_EQ((*normals)->size(), cloud->size());
+    for (const pcl::Normal& n : **normals) {
+      const Eigen::Vector3f v = n.getNormalVector3fMap();
+      ASSERT_TRUE(v.allFinite());
+      EXPECT_NEAR(v.norm(), 1.0f, 1e-4f);
+      EXPECT_GT(std::abs(v.dot(truth)), 0.999f) << v.transpose();
+      EXPECT_LT(n.curvature, 1e-4f);
+    }
+  }
+}
+
+TEST(EstimateNormalsTest, IsolatedPointGetsNaNNormalInPlace) {
+  auto cloud = std::make_shared<Cloud>();
+  std::mt19937 rng(1);
+  AddPlane(*cloud, 10, 0.05f, 0.0f, 0.0f, rng);
+  cloud->push_back(PointT(100, 100, 100));  // alone within any 0.2 m radius
+  absl::StatusOr<NormalCloudPtr> normals = EstimateNormals(cloud, NormalParams{0.2, 0, 0});
+  ASSERT_TRUE(normals.ok()) << normals.status();
+  ASSERT_EQ((*normals)->size(), cloud->size());
+  EXPECT_TRUE(std::isnan((*normals)->back().normal_x));
+  EXPECT_NEAR(std::abs((**normals)[0].normal_z), 1.0f, 1e-4f);
+}
+
+TEST(EstimateNormalsTest, RejectsBadInput) {
+  EXPECT_EQ(EstimateNormals(std::make_shared<Cloud>()).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(EstimateNormals(nullptr).status().code(), absl::StatusCode::kInvalidArgument);
+  CloudPtr cloud = MakeCloud({{0, 0, 0}, {1, 0, 0}, {0, 1, 0}});
+  EXPECT_EQ(EstimateNormals(cloud, NormalParams{0.0, 0, 0}).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(EstimateNormals(cloud, NormalParams{-1.0, 0, 0}).status().code(),
+            absl::StatusCode::kInvalidArgument);
+}
+
+TEST(RemoveStatisticalOutliersTest, RemovesFarOutliersOnly) {
+  auto cloud = std::make_shared<Cloud>();
+  std::mt19937 rng(3);
+  AddPlane(*cloud, 40, 0.05f, 0.0f, 0.005f, rng);
+  const std::size_t inliers = cloud->size();
+  const std::vector<Eigen::Vector3f> outliers = {{10, 10, 10}, {-8, 3, 5}, {1, 1, 20}, {0, -9, -9}};
+  for (const auto& p : outliers) cloud->push_back(PointT(p.x(), p.y(), p.z()));
+  absl::StatusOr<CloudPtr> out = RemoveStatisticalOutliers(cloud, OutlierParams{16, 2.0});
+  ASSERT_TRUE(out.ok()) << out.status();
+  for (const PointT& p : **out) {
+    ASSERT_LT(std::abs(p.z), 0.01f) << "an outlier survived: " << p;
+  }
+  // Only a few border points of the plane may go with them.
+  EXPECT_GT((*out)->size(), inliers * 95 / 100);
+  EXPECT_LE((*out)->size(), inliers);
+}
+
+TEST(RemoveStatisticalOutliersTest, RejectsBadParamsAndKeepsEmpty) {
+  CloudPtr cloud = MakeCloud({{0, 0, 0}, {1, 0, 0}});
+  EXPECT_EQ(RemoveStatisticalOutliers(cloud, OutlierParams{0, 2.0}).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(RemoveStatisticalOutliers(cloud, OutlierParams{8, -1.0}).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(RemoveStatisticalOutliers(nullptr).status().code(), absl::StatusCode::kInvalidArgument);
+  absl::StatusOr<CloudPtr> empty = RemoveStatisticalOutliers(std::make_shared<Cloud>());
+  ASSERT_TRUE(empty.ok());
+  EXPECT_TRUE((*empty)->empty());
+}
+
+// A noisy ground plane at z = -1.5 (60x60 points, 10 cm) plus a 1 m box whose bottom edge is
+// 0.5 m above it (two side faces and the top).
+CloudPtr PlaneAndBox(std::size_t* box_points) {
+  auto cloud = std::make_shared<Cloud>();
+  std::mt19937 rng(11);
+  AddPlane(*cloud, 60, 0.1f, -1.5f, 0.02f, rng);
+  const std::size_t ground = cloud->size();
+  for (int i = 0; i <= 10; ++i) {
+    for (int j = 0; j <= 10; ++j) {
+      const float u = 2.0f + 0.1f * i, v = 0.1f * j;
+      cloud->push_back(PointT(u, 2.0f, -1.0f + v));  // two vertical faces
+      cloud->push_back(PointT(2.0f, u, -1.0f + v));
+      cloud->push_back(PointT(u, 2.0f + 0.1f * j, 0.0f));  // the top, 1.5 m above ground
+    }
+  }
+  *box_points = cloud->size() - ground;
+  return cloud;
+}
+
+TEST(RemoveGroundTest, RemovesThePlaneAndKeepsTheBox) {
+  std::size_t box_points = 0;
+  CloudPtr cloud = PlaneAndBox(&box_points);
+  const std::size_t ground_points = cloud->size() - box_points;
+  for (const Eigen::Vector3f& axis : {Eigen::Vector3f(0, 0, 0), Eigen::Vector3f(0, 0, 1)}) {
+    GroundParams params;
+    params.distance_threshold = 0.1;
+    params.axis = axis;
+    absl::StatusOr<GroundRemoval> result = RemoveGround(cloud, params);
+    ASSERT_TRUE(result.ok()) << result.status();
+    EXPECT_EQ(result->removed, ground_points) << axis.transpose();
+    EXPECT_EQ(result->non_ground->size(), box_points);
+    for (const PointT& p : *result->non_ground) EXPECT_GT(p.z, -1.2f) << p;
+    // Plane z = -1.5 with its normal pointing up: (0, 0, 1, 1.5).
+    EXPECT_NEAR(result->plane[2], 1.0f, 1e-3f);
+    EXPECT_NEAR(result->plane[3], 1.5f, 0.01f);
+    EXPECT_NEAR(result->plane.head<3>().norm(), 1.0f, 1e-4f);
+
+    // Same input, same answer (fixed seed).
+    absl::StatusOr<GroundRemoval> again = RemoveGround(cloud, params);
+    ASSERT_TRUE(again.ok());
+    EXPECT_EQ(again->plane, result->plane);
+    EXPECT_EQ(again->removed, result->removed);
+  }
+}
+
+TEST(RemoveGroundTest, AxisConstraintRejectsAWallAndFractionGuardKeepsAll) {
+  // A dominant vertical wall x = 0 (1500 points) and a floor z = -0.5 (1000 points). A horizontal
+  // plane meets the wall in one row of 50 points, so with gravity along z the floor must win.
+  auto cloud = std::make_shared<Cloud>();
+  for (int i = 0; i < 50; ++i)
+    for (int j = 0; j < 30; ++j) cloud->push_back(PointT(0.0f, 0.1f * i, 0.1f * j));
+  for (int i = 1; i <= 40; ++i)
+    for (int j = 0; j < 25; ++j) cloud->push_back(PointT(0.1f * i, 0.1f * j, -0.5f));
+  GroundParams params;
+  params.distance_threshold = 0.03;
+  params.axis = Eigen::Vector3f(0, 0, 2);  // need not be unit
+  params.min_inlier_fraction = 0.5;        // the floor holds 1000 / 2500 = 40 %
+  absl::StatusOr<GroundRemoval> result = RemoveGround(cloud, params);
+  ASSERT_TRUE(result.ok()) << result.status();
+  EXPECT_EQ(result->removed, 0u);
+  EXPECT_EQ(result->non_ground->size(), cloud->size());
+  EXPECT_EQ(result->plane, Eigen::Vector4f::Zero());
+
+  // Without the fraction guard the floor is removed, not the (larger) wall.
+  params.min_inlier_fraction = 0.05;
+  result = RemoveGround(cloud, params);
+  ASSERT_TRUE(result.ok()) << result.status();
+  EXPECT_EQ(result->removed, 1000u);
+  EXPECT_NEAR(result->plane[2], 1.0f, 1e-3f);
+  EXPECT_NEAR(result->plane[3], 0.5f, 1e-3f);
+
+  // Unconstrained, the wall wins.
+  params.axis.setZero();
+  result = RemoveGround(cloud, params);
+  ASSERT_TRUE(result.ok()) << result.status();
+  EXPECT_EQ(result->removed, 1500u);
+  EXPECT_NEAR(std::abs(result->plane[0]), 1.0f, 1e-3f);
+}
+
+TEST(RemoveGroundTest, RejectsBadInput) {
+  EXPECT_EQ(RemoveGround(std::make_shared<Cloud>()).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(RemoveGround(nullptr).status().code(), absl::StatusCode::kInvalidArgument);
+  CloudPtr cloud = MakeCloud({{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, {1, 1, 0}});
+  GroundParams bad;
+  bad.distance_threshold = 0;
+  EXPECT_EQ(RemoveGround(cloud, bad).status().code(), absl::StatusCode::kInvalidArgument);
+  bad = GroundParams{};
+  bad.max_iterations = 0;
+  EXPECT_EQ(RemoveGround(cloud, bad).status().code(), absl::StatusCode::kInvalidArgument);
+  // Too few points for a plane is not an error: nothing is removed.
+  absl::StatusOr<GroundRemoval> tiny = RemoveGround(MakeCloud({{0, 0, 0}, {1, 0, 0}}));
+  ASSERT_TRUE(tiny.ok()) << tiny.status();
+  EXPECT_EQ(tiny->removed, 0u);
+  EXPECT_EQ(tiny->non_ground->size(), 2u);
+}
+
+}  // namespace
+}  // namespace mapalign

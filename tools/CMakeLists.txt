@@ -1,0 +1,11 @@
+add_library(mapalign_tooling common/args.cc common/result_json.cc)
+add_library(mapalign::tooling ALIAS mapalign_tooling)
+target_include_directories(mapalign_tooling PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(mapalign_tooling PUBLIC mapalign::pipeline nlohmann_json::nlohmann_json
+                      absl::statusor absl::strings)
+mapalign_set_warnings(mapalign_tooling)
+
+add_executable(mapalign mapalign/main.cc)
+target_link_libraries(mapalign PRIVATE mapalign::core mapalign::tooling pcl_common)
+mapalign_set_warnings(mapalign)
+install(TARGETS mapalign RUNTIME DESTINATION bin)

@@ -1,0 +1,76 @@
+#include "tools/common/args.h"
+
+#include <cerrno>
+#include <cmath>
+#include <cstdlib>
+
+#include "absl/strings/str_cat.h"
+
+namespace mapalign::tools {
+
+absl::StatusOr<Args> Args::Parse(int argc, char** argv, int first,
+                                 const std::set<std::string>& valued,
+                                 const std::set<std::string>& flags) {
+  Args a;
+  for (int i = first; i < argc; ++i) {
+    std::string arg = argv[i];
+    if (arg.rfind("--", 0) != 0) {
+      return absl::InvalidArgumentError(absl::StrCat("unexpected argument '", arg, "'"));
+    }
+    std::string key = arg.substr(2);
+    std::optional<std::string> value;
+    if (const auto eq = key.find('='); eq != std::string::npos) {
+      value = key.substr(eq + 1);
+      key = key.substr(0, eq);
+    }
+    if (flags.count(key) != 0) {
+      if (value) return absl::InvalidArgumentError(absl::StrCat("--", key, " takes no value"));
+      a.flags_.insert(key);
+    } else if (valued.count(key) != 0) {
+      if (!value) {
+        if (i + 1 >= argc) return absl::InvalidArgumentError(absl::StrCat("--", key, " needs a value"));
+        value = argv[++i];
+      }
+      a.values_[key] = *value;
+    } else {
+      return absl::InvalidArgumentError(absl::StrCat("unknown option --", key));
+    }
+  }
+  return a;
+}
+
+bool Args::Has(const std::string& name) const {
+  return flags_.count(name) != 0 || values_.count(name) != 0;
+}
+
+std::optional<std::string> Args::Get(const std::string& name) const {
+  const auto it = values_.find(name);
+  if (it == values_.end()) return std::nullopt;
+  return it->second;
+}
+
+absl::StatusOr<double> Args::GetDouble(const std::string& name, double fallback) const {
+  const auto v = Get(name);
+  if (!v) return fallback;
+  char* end = nullptr;
+  errno = 0;
+  const double d = std::strtod(v->c_str(), &end);
+  if (v->empty() || *end != '\0' || errno != 0 || !std::isfinite(d)) {
+    return absl::InvalidArgumentError(absl::StrCat("--", name, ": not a number: '", *v, "'"));
+  }
+  return d;
+}
+
+absl::StatusOr<long long> Args::GetInt(const std::string& name, long long fallback) const {
+  const auto v = Get(name);
+  if (!v) return fallback;
+  char* end = nullptr;
+  errno = 0;
+  const long long n = std::strtoll(v->c_str(), &end, 10);
+  if (v->empty() || *end != '\0' || errno != 0) {
+    return absl::InvalidArgumentError(absl::StrCat("--", name, ": not an integer: '", *v, "'"));
+  }
+  return n;
+}
+
+}  // namespace mapalign::tools

@@ -1,0 +1,38 @@
+// A small command-line parser for sub-command tools: --key value, --key=value and --flag.
+#pragma once
+
+#include <map>
+#include <optional>
+#include <set>
+#include <string>
+#include <vector>
+
+#include "absl/status/statusor.h"
+
+namespace mapalign::tools {
+
+/// Parsed options of one sub-command.
+class Args {
+ public:
+  /// Parses argv[first..]; `flags` are the options that take no value, `valued` those that take
+  /// one. Errors: INVALID_ARGUMENT for an unknown option, a missing value or a positional argument.
+  static absl::StatusOr<Args> Parse(int argc, char** argv, int first,
+                                    const std::set<std::string>& valued,
+                                    const std::set<std::string>& flags);
+
+  /// True when --name was given.
+  bool Has(const std::string& name) const;
+  /// The value of --name, or nullopt.
+  std::optional<std::string> Get(const std::string& name) const;
+  /// The value of --name parsed as a number; `fallback` when absent. INVALID_ARGUMENT when not a
+  /// finite number.
+  absl::StatusOr<double> GetDouble(const std::string& name, double fallback) const;
+  /// As GetDouble, for integers (INVALID_ARGUMENT when not an integer in range).
+  absl::StatusOr<long long> GetInt(const std::string& name, long long fallback) const;
+
+ private:
+  std::map<std::string, std::string> values_;
+  std::set<std::string> flags_;
+};
+
+}  // namespace mapalign::tools

@@ -1,0 +1,52 @@
+#include "tools/common/result_json.h"
+
+namespace mapalign::tools {
+
+nlohmann::json MatrixToJson(const Eigen::Isometry3d& T) {
+  nlohmann::json m = nlohmann::json::array();
+  for (int r = 0; r < 4; ++r) {
+    for (int c = 0; c < 4; ++c) m.push_back(T.matrix()(r, c));
+  }
+  return m;
+}
+
+Eigen::Isometry3d ToFileFrame(const Eigen::Isometry3d& T_map_submap,
+                              const Eigen::Vector3d& map_offset,
+                              const Eigen::Vector3d& submap_offset) {
+  return Eigen::Translation3d(map_offset) * T_map_submap * Eigen::Translation3d(-submap_offset);
+}
+
+nlohmann::json ResultToJson(const AlignResult& result, const std::string& preset,
+                            const Eigen::Vector3d& map_offset,
+                            const Eigen::Vector3d& submap_offset) {
+  nlohmann::json hyps = nlohmann::json::array();
+  for (const auto& h : result.hypotheses) {
+    hyps.push_back({{"T_map_submap", MatrixToJson(ToFileFrame(h.T_map_submap, map_offset,
+                                                              submap_offset))},
+                    {"confidence", h.confidence},
+                    {"inliers", h.inliers},
+                    {"fitness", h.fitness},
+                    {"rmse", h.rmse}});
+  }
+  const StageTimings& t = result.timings_ms;
+  const AlignDiagnostics& d = result.diagnostics;
+  return {{"hypotheses", hyps},
+          {"timings_ms",
+           {{"preprocessing", t.preprocessing},
+            {"keypoints", t.keypoints},
+            {"descriptors", t.descriptors},
+            {"matching", t.matching},
+            {"estimation", t.estimation},
+            {"refinement", t.refinement},
+            {"total", t.total}}},
+          {"preset", preset},
+          {"diagnostics",
+           {{"submap_points", d.submap_points},
+            {"voxel_points", d.voxel_points},
+            {"keypoints", d.keypoints},
+            {"descriptors", d.descriptors},
+            {"correspondences", d.correspondences},
+            {"candidates", d.candidates}}}};
+}
+
+}  // namespace mapalign::tools

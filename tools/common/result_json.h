@@ -1,0 +1,28 @@
+// The JSON shape of a registration result (a contract: mapalign register and mapalign-client align
+// print it, other tools read it; see ../shared/ARCHITECTURE.md).
+#pragma once
+
+#include <string>
+
+#include <Eigen/Geometry>
+#include <nlohmann/json.hpp>
+
+#include "core/pipeline/aligner.h"
+
+namespace mapalign::tools {
+
+/// Row-major 16 numbers of a transform.
+nlohmann::json MatrixToJson(const Eigen::Isometry3d& T);
+
+/// {"hypotheses": [...], "timings_ms": {...}, "preset": ..., "diagnostics": {...}}; transforms are
+/// mapped into the files' frames: T_file = Translate(map_offset) * T * Translate(-submap_offset).
+nlohmann::json ResultToJson(const AlignResult& result, const std::string& preset,
+                            const Eigen::Vector3d& map_offset = Eigen::Vector3d::Zero(),
+                            const Eigen::Vector3d& submap_offset = Eigen::Vector3d::Zero());
+
+/// T_file_map_file_submap from a T_map_submap of recentred clouds.
+Eigen::Isometry3d ToFileFrame(const Eigen::Isometry3d& T_map_submap,
+                              const Eigen::Vector3d& map_offset,
+                              const Eigen::Vector3d& submap_offset);
+
+}  // namespace mapalign::tools

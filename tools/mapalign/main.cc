@@ -1,0 +1,298 @@
+// mapalign: the offline tool. Registers a sub-map into a map, builds map indexes, runs the demo.
+#include <pcl/console/print.h>
+
+#include <cmath>
+#include <cstdio>
+#include <iostream>
+#include <string>
+
+#include "absl/status/statusor.h"
+#include "absl/strings/str_cat.h"
+#include "core/cloud/io.h"
+#include "core/eval/metrics.h"
+#include "core/pipeline/aligner.h"
+#include "core/pipeline/presets.h"
+#include "core/sim/scene.h"
+#include "tools/common/args.h"
+#include "tools/common/result_json.h"
+
+namespace mapalign::tools {
+namespace {
+
+constexpr int kExitOk = 0;
+constexpr int kExitInternal = 1;
+constexpr int kExitBadInput = 2;
+
+constexpr char kUsage[] = R"(usage: mapalign <command> [options]
+
+commands:
+  register  --map MAP | --map-index FILE  --submap SUBMAP  [--preset NAME] [--voxel-size M]
+            [--descriptor-radius M] [--estimator ransac|fgr] [--seed N] [--threads N]
+            [--max-hypotheses K] [--min-confidence C] [--units metres|feet] [--json]
+            Registers SUBMAP into MAP; prints ranked hypotheses T_map_submap (p_map = T * p_sub).
+  index     --map MAP --out FILE [--preset NAME] [--voxel-size M] [--descriptor-radius M]
+            [--threads N] [--units metres|feet]
+            Computes the map side once and saves it; `register --map-index FILE` reuses it.
+  demo      [--seed N] [--preset NAME] [--json]
+            Synthesises a site (aerial-like map, ground-like sub-map under a random SE(3)),
+            registers it and reports the error against the ground truth.
+  presets   Lists preset names.
+
+Files: .pcd, .ply, .las (uncompressed LAS 1.2-1.4; --units sets their unit, default metres).
+Exit codes: 0 success (also when no hypothesis is confident), 2 bad input, 1 internal error.
+)";
+
+int Fail(const absl::Status& s) {
+  std::cerr << "mapalign: " << s.message() << "\n";
+  switch (s.code()) {
+    case absl::StatusCode::kInvalidArgument:
+    case absl::StatusCode::kNotFound:
+    case absl::StatusCode::kFailedPrecondition:
+    case absl::StatusCode::kDataLoss:
+    case absl::StatusCode::kPermissionDenied:
+    case absl::StatusCode::kOutOfRange:
+      return kExitBadInput;
+    default:
+      return kExitInternal;
+  }
+}
+
+absl::StatusOr<LoadOptions> LoadOptionsFrom(const Args& a) {
+  LoadOptions o;
+  const std::string units = a.Get("units").value_or("metres");
+  if (units == "feet" || units == "ft") {
+    o.las_units = LengthUnit::kFeet;
+  } else if (units != "metres" && units != "meters" && units != "m") {
+    return absl::InvalidArgumentError(absl::StrCat("--units: expected metres or feet, got '", units, "'"));
+  }
+  return o;
+}
+
+// Options from --preset and the overrides; `fallback_*` come from a loaded index.
+absl::StatusOr<AlignOptions> OptionsFrom(const Args& a, const std::string& fallback_preset,
+                                         double fallback_voxel, double fallback_radius) {
+  PresetOverrides ov;
+  auto voxel = a.GetDouble("voxel-size", fallback_voxel);
+  auto radius = a.GetDouble("descriptor-radius", fallback_radius);
+  auto threads = a.GetInt("threads", 0);
+  auto seed = a.GetInt("seed", 42);
+  for (const absl::Status& s : {voxel.status(), radius.status(), threads.status(), seed.status()}) {
+    if (!s.ok()) return s;
+  }
+  if (a.Has("voxel-size") && !(*voxel > 0)) return absl::InvalidArgumentError("--voxel-size must be > 0");
+  if (*threads < 0 || *threads > 1024) return absl::InvalidArgumentError("--threads must be 0..1024");
+  if (*seed < 0) return absl::InvalidArgumentError("--seed must be >= 0");
+  ov.voxel_size = *voxel;
+  ov.descriptor_radius = *radius;
+  ov.threads = static_cast<int>(*threads);
+  ov.seed = static_cast<std::uint64_t>(*seed);
+  auto o = MakePreset(a.Get("preset").value_or(fallback_preset), ov);
+  if (!o.ok()) return o.status();
+  if (auto e = a.Get("estimator")) {
+    if (*e == "ransac") {
+      o->estimator = EstimatorKind::kRansac;
+    } else if (*e == "fgr") {
+      o->estimator = EstimatorKind::kFgr;
+    } else {
+      return absl::InvalidArgumentError(absl::StrCat("--estimator: expected ransac or fgr, got '", *e, "'"));
+    }
+  }
+  auto k = a.GetInt("max-hypotheses", o->hypotheses.max_hypotheses);
+  if (!k.ok()) return k.status();
+  if (*k < 1 || *k > 100) return absl::InvalidArgumentError("--max-hypotheses must be 1..100");
+  o->hypotheses.max_hypotheses = static_cast<int>(*k);
+  auto c = a.GetDouble("min-confidence", o->hypotheses.min_confidence);
+  if (!c.ok()) return c.status();
+  if (*c < 0 || *c > 1) return absl::InvalidArgumentError("--min-confidence must be in [0,1]");
+  o->hypotheses.min_confidence = *c;
+  return o;
+}
+
+void PrintText(const AlignResult& r, const std::string& preset, const Eigen::Vector3d& map_off,
+               const Eigen::Vector3d& sub_off) {
+  std::printf("preset %s: %zu hypotheses (%zu correspondences, %zu sub-map key-points)\n",
+              preset.c_str(), r.hypotheses.size(), r.diagnostics.correspondences,
+              r.diagnostics.keypoints);
+  for (std::size_t i = 0; i < r.hypotheses.size(); ++i) {
+    const auto& h = r.hypotheses[i];
+    const Eigen::Isometry3d T = ToFileFrame(h.T_map_submap, map_off, sub_off);
+    std::printf("#%zu confidence %.3f inliers %d fitness %.3f rmse %.3f m\n", i + 1, h.confidence,
+                h.inliers, h.fitness, h.rmse);
+    for (int row = 0; row < 4; ++row) {
+      std::printf("   %12.6f %12.6f %12.6f %14.6f\n", T(row, 0), T(row, 1), T(row, 2), T(row, 3));
+    }
+  }
+  if (r.hypotheses.empty()) std::printf("no confident answer\n");
+  const auto& t = r.timings_ms;
+  std::printf(
+      "time [ms]: preprocessing %.1f, keypoints %.1f, descriptors %.1f, matching %.1f, "
+      "estimation %.1f, refinement %.1f, total %.1f\n",
+      t.preprocessing, t.keypoints, t.descriptors, t.matching, t.estimation, t.refinement, t.total);
+}
+
+int Register(int argc, char** argv) {
+  auto a = Args::Parse(argc, argv, 2,
+                       {"map", "map-index", "submap", "preset", "voxel-size", "descriptor-radius",
+                        "estimator", "seed", "threads", "max-hypotheses", "min-confidence", "units"},
+                       {"json"});
+  if (!a.ok()) return Fail(a.status());
+  if (a->Has("map") == a->Has("map-index")) {
+    return Fail(absl::InvalidArgumentError("give exactly one of --map or --map-index"));
+  }
+  if (!a->Has("submap")) return Fail(absl::InvalidArgumentError("--submap is required"));
+  auto load = LoadOptionsFrom(*a);
+  if (!load.ok()) return Fail(load.status());
+
+  absl::StatusOr<MapIndex> index = absl::UnknownError("unset");
+  Eigen::Vector3d map_offset = Eigen::Vector3d::Zero();
+  absl::StatusOr<AlignOptions> options = absl::UnknownError("unset");
+  if (auto path = a->Get("map-index")) {
+    index = MapIndex::Load(*path);
+    if (!index.ok()) return Fail(index.status());
+    // The index knows its preset and radii; flags may only restate them.
+    options = OptionsFrom(*a, index->info().preset, index->info().voxel_size,
+                          index->info().descriptor_radius);
+    // Offsets of recentred map files are not stored in the index: such maps are indexed in the
+    // recentred frame, stated in `mapalign index` output.
+  } else {
+    options = OptionsFrom(*a, "default", 0.0, 0.0);
+    if (!options.ok()) return Fail(options.status());
+    auto map = LoadCloud(*a->Get("map"), *load);
+    if (!map.ok()) return Fail(map.status());
+    map_offset = map->offset;
+    index = MapIndex::Build(*map->cloud, *options);
+    if (!index.ok()) return Fail(index.status());
+  }
+  if (!options.ok()) return Fail(options.status());
+  auto sub = LoadCloud(*a->Get("submap"), *load);
+  if (!sub.ok()) return Fail(sub.status());
+  auto result = Align(*index, *sub->cloud, *options);
+  if (!result.ok()) return Fail(result.status());
+  if (a->Has("json")) {
+    std::cout << ResultToJson(*result, options->preset, map_offset, sub->offset).dump() << "\n";
+  } else {
+    PrintText(*result, options->preset, map_offset, sub->offset);
+  }
+  return kExitOk;
+}
+
+int Index(int argc, char** argv) {
+  auto a = Args::Parse(argc, argv, 2,
+                       {"map", "out", "preset", "voxel-size", "descriptor-radius", "threads", "units"},
+                       {});
+  if (!a.ok()) return Fail(a.status());
+  if (!a->Has("map") || !a->Has("out")) {
+    return Fail(absl::InvalidArgumentError("--map and --out are required"));
+  }
+  auto load = LoadOptionsFrom(*a);
+  if (!load.ok()) return Fail(load.status());
+  auto options = OptionsFrom(*a, "default", 0.0, 0.0);
+  if (!options.ok()) return Fail(options.status());
+  auto map = LoadCloud(*a->Get("map"), *load);
+  if (!map.ok()) return Fail(map.status());
+  auto index = MapIndex::Build(*map->cloud, *options);
+  if (!index.ok()) return Fail(index.status());
+  if (absl::Status s = index->Save(*a->Get("out")); !s.ok()) return Fail(s);
+  const auto& i = index->info();
+  std::printf("indexed %zu points (%zu after voxel %.3f m): %zu key-points, %zu %s descriptors in %.0f ms\n",
+              i.input_points, i.voxel_points, i.voxel_size, i.keypoints, i.descriptors,
+              std::string(DescriptorKindName(options->features.descriptor)).c_str(),
+              i.build_timings.total);
+  if (map->offset.norm() > 0) {
+    std::printf("note: the map was recentred by (%.3f, %.3f, %.3f) m; poses from this index are in the recentred frame\n",
+                map->offset.x(), map->offset.y(), map->offset.z());
+  }
+  return kExitOk;
+}
+
+int Demo(int argc, char** argv) {
+  auto a = Args::Parse(argc, argv, 2, {"seed", "preset"}, {"json"});
+  if (!a.ok()) return Fail(a.status());
+  auto seed = a->GetInt("seed", 7);
+  if (!seed.ok()) return Fail(seed.status());
+  SceneParams map_params;
+  map_params.extent = 60.0;
+  map_params.objects = 60;
+  map_params.spacing = 0.1;
+  map_params.noise = 0.03;
+  map_params.aerial = true;
+  map_params.layout_seed = static_cast<std::uint64_t>(*seed);
+  map_params.noise_seed = static_cast<std::uint64_t>(*seed) + 100;
+  SceneParams sub_params = map_params;
+  sub_params.aerial = false;
+  sub_params.spacing = 0.15;
+  sub_params.noise = 0.02;
+  sub_params.crop_centre = Eigen::Vector2d(6.0, -4.0);
+  sub_params.crop_radius = 15.0;
+  sub_params.noise_seed = static_cast<std::uint64_t>(*seed) + 200;
+  auto map = MakeStructuredScene(map_params);
+  auto sub_map_frame = MakeStructuredScene(sub_params);
+  if (!map.ok()) return Fail(map.status());
+  if (!sub_map_frame.ok()) return Fail(sub_map_frame.status());
+  // The robot's frame: the sub-map seen under an unknown rigid motion (ground truth = its inverse).
+  const Eigen::Isometry3d T_sub_map = RandomTransform(static_cast<std::uint64_t>(*seed), 20.0);
+  const Eigen::Isometry3d T_map_sub_true = T_sub_map.inverse();
+  CloudPtr sub = TransformCloud(**sub_map_frame, T_sub_map);
+  PresetOverrides ov;
+  ov.seed = static_cast<std::uint64_t>(*seed);
+  auto options = MakePreset(a->Get("preset").value_or("default"), ov);
+  if (!options.ok()) return Fail(options.status());
+  auto index = MapIndex::Build(**map, *options);
+  if (!index.ok()) return Fail(index.status());
+  auto result = Align(*index, *sub, *options);
+  if (!result.ok()) return Fail(result.status());
+  if (a->Has("json")) {
+    nlohmann::json j = ResultToJson(*result, options->preset);
+    j["ground_truth"] = MatrixToJson(T_map_sub_true);
+    j["map_index_ms"] = index->info().build_timings.total;
+    std::cout << j.dump() << "\n";
+    return kExitOk;
+  }
+  std::printf("demo site: %zu-point aerial-like map, %zu-point ground sub-map under a random SE(3)\n",
+              (*map)->size(), sub->size());
+  std::printf("map side computed once in %.0f ms (%zu descriptors)\n",
+              index->info().build_timings.total, index->info().descriptors);
+  PrintText(*result, options->preset, Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero());
+  if (!result->hypotheses.empty()) {
+    const PoseError e = ComputePoseError(result->hypotheses[0].T_map_submap, T_map_sub_true);
+    std::printf("best hypothesis vs ground truth: e_t %.3f m, e_r %.3f deg -> %s\n", e.translation,
+                e.rotation * 180.0 / M_PI,
+                IsSuccess(e, 3.0, 5.0 * M_PI / 180.0) ? "SUCCESS (3 m / 5 deg)" : "FAILURE");
+  }
+  return kExitOk;
+}
+
+int Main(int argc, char** argv) {
+  // PCL prints warnings of its own; the tool reports errors itself, once.
+  pcl::console::setVerbosityLevel(pcl::console::L_ALWAYS);
+  if (argc < 2) {
+    std::cerr << kUsage;
+    return kExitBadInput;
+  }
+  const std::string cmd = argv[1];
+  if (cmd == "--help" || cmd == "-h" || cmd == "help") {
+    std::cout << kUsage;
+    return kExitOk;
+  }
+  if (cmd == "register") return Register(argc, argv);
+  if (cmd == "index") return Index(argc, argv);
+  if (cmd == "demo") return Demo(argc, argv);
+  if (cmd == "presets") {
+    for (const auto& n : PresetNames()) std::cout << n << "\n";
+    return kExitOk;
+  }
+  std::cerr << "mapalign: unknown command '" << cmd << "'\n" << kUsage;
+  return kExitBadInput;
+}
+
+}  // namespace
+}  // namespace mapalign::tools
+
+int main(int argc, char** argv) {
+  try {
+    return mapalign::tools::Main(argc, argv);
+  } catch (const std::exception& e) {
+    std::cerr << "mapalign: internal error: " << e.what() << "\n";
+    return 1;
+  }
+}
