@@ -180,9 +180,15 @@ absl::Status CheckPcdHeader(const std::string& path) {
     } else if (key == "WIDTH" || key == "HEIGHT" || key == "POINTS") {
       std::uint64_t v = 0;
       if (values.size() != 1 || !ParseCount(values[0], &v)) return bad(key);
-      if (key == "WIDTH") width = v, has_width = true;
-      if (key == "HEIGHT") height = v;
-      if (key == "POINTS") points = v, has_points = true;
+      if (key == "WIDTH") {
+        width = v;
+        has_width = true;
+      } else if (key == "HEIGHT") {
+        height = v;
+      } else {
+        points = v;
+        has_points = true;
+      }
     } else if (key == "DATA") {
       if (values.size() != 1 ||
           (values[0] != "ascii" && values[0] != "binary" && values[0] != "binary_compressed")) {

@@ -1,10 +1,9 @@
 // Reading point clouds from PCD, PLY and uncompressed LAS files, with validation.
 #pragma once
 
+#include <Eigen/Geometry>
 #include <cstddef>
 #include <string>
-
-#include <Eigen/Geometry>
 
 #include "absl/status/statusor.h"
 #include "core/cloud/cloud_types.h"
@@ -16,7 +15,8 @@ enum class LengthUnit { kMetres, kFeet };
 
 /// Options for LoadCloud.
 struct LoadOptions {
-  LengthUnit las_units = LengthUnit::kMetres;  ///< unit of LAS coordinates; feet are scaled by 0.3048
+  LengthUnit las_units =
+      LengthUnit::kMetres;  ///< unit of LAS coordinates; feet are scaled by 0.3048
   /// Coordinates whose bounding-box centre is farther than this from the origin are recentred in
   /// double precision before conversion to float. [m]
   double recentre_threshold = 1000.0;
@@ -34,7 +34,8 @@ struct LoadedCloud {
 /// Errors: NOT_FOUND (missing), INVALID_ARGUMENT (unknown extension, corrupt, or no finite point).
 absl::StatusOr<LoadedCloud> LoadCloud(const std::string& path, const LoadOptions& options = {});
 
-/// Returns a copy of `cloud` without NaN/Inf points; `dropped` (optional) receives the count removed.
+/// Returns a copy of `cloud` without NaN/Inf points; `dropped` (optional) receives the count
+/// removed.
 CloudPtr RemoveNonFinite(const Cloud& cloud, std::size_t* dropped = nullptr);
 
 /// Writes `cloud` as a binary PCD file. Errors: INTERNAL when the file cannot be written.

@@ -2,12 +2,11 @@
 // No Debian package reads LAS (no PDAL, libLAS or LASzip), hence this reader.
 #pragma once
 
+#include <Eigen/Core>
 #include <cstddef>
 #include <cstdint>
 #include <string>
 #include <vector>
-
-#include <Eigen/Core>
 
 #include "absl/status/statusor.h"
 
@@ -17,9 +16,9 @@ namespace mapalign {
 struct LasHeader {
   int version_major = 0;
   int version_minor = 0;
-  int point_format = 0;             ///< 0-10
-  int point_record_length = 0;      ///< bytes per point record
-  std::uint64_t point_count = 0;    ///< from the legacy or the 1.4 64-bit count
+  int point_format = 0;           ///< 0-10
+  int point_record_length = 0;    ///< bytes per point record
+  std::uint64_t point_count = 0;  ///< from the legacy or the 1.4 64-bit count
   std::uint32_t offset_to_points = 0;
   Eigen::Vector3d scale = Eigen::Vector3d::Ones();
   Eigen::Vector3d offset = Eigen::Vector3d::Zero();
@@ -30,7 +29,7 @@ struct LasHeader {
 /// Points of a LAS file in the file's own unit, in double precision.
 struct LasPoints {
   LasHeader header;
-  std::vector<Eigen::Vector3d> xyz;         ///< X*scale+offset, in the file's unit
+  std::vector<Eigen::Vector3d> xyz;          ///< X*scale+offset, in the file's unit
   std::vector<std::uint8_t> classification;  ///< ASPRS class per point (ground = 2)
   std::vector<std::uint16_t> intensity;
 };

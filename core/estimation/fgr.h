@@ -26,7 +26,7 @@ struct FgrParams {
   /// division_factor) to anneal further on large maps.
   double division_factor = 1.4;
   double max_correspondence_distance = 0.1;  ///< final scale of the Geman-McClure kernel [m]
-  int iterations = 64;
+  int iterations = 200;
   int annealing_period = 4;
   double inlier_threshold = 0.3;  ///< residual that counts an inlier in the returned Candidate [m]
   std::uint64_t seed = 42;

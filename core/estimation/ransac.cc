@@ -29,9 +29,13 @@
 namespace mapalign {
 namespace {
 
-// Iterations per deterministic batch: large enough to amortise the OpenMP fork/join and the
-// serial reduction, small enough that early termination does not overshoot by much.
-constexpr int kBatchSize = 2048;
+// Iterations per deterministic batch: the first batch is small, so that easy problems stop early,
+// and each following one doubles up to kMaxBatch. Every batch ends in a barrier plus a serial
+// reduction; on a loaded machine a barrier can cost a scheduler time slice (ms) when one worker
+// was preempted, so hard problems (tens of thousands of iterations) should need few of them.
+// A batch never runs past the iteration count required when it starts.
+constexpr std::int64_t kFirstBatch = 2048;
+constexpr std::int64_t kMaxBatch = 16384;
 // Least-squares re-fits per candidate (fit on inliers, recount, repeat): the inlier set of a
 // 3-point model is biased by the sample's noise; two or three rounds settle it in practice.
 constexpr int kRefitRounds = 3;
@@ -294,38 +298,50 @@ absl::StatusOr<std::vector<Candidate>> EstimateRansac(const PointPairs& pairs,
 
   ModelPool pool(params,
                  static_cast<std::size_t>(kPoolFactor * params.max_candidates + kPoolExtra));
-  std::vector<Eigen::Isometry3d> batch_transform(kBatchSize);
-  std::vector<int> batch_inliers(kBatchSize);
   int best_inliers = 0;
   std::int64_t done = 0;
   std::int64_t required = max_iterations;
+  std::int64_t batch = kFirstBatch;
+  std::vector<Model> found;  // this batch's models with support, in iteration order
 
   while (done < required) {
-    const int count = static_cast<int>(std::min<std::int64_t>(kBatchSize, required - done));
-#pragma omp parallel for schedule(dynamic, 64) num_threads(threads)
-    for (int k = 0; k < count; ++k) {
-      batch_inliers[static_cast<std::size_t>(k)] = 0;
-      IterationRng rng(params.seed, static_cast<std::uint64_t>(done + k));
-      const std::uint32_t a = rng.Below(n32);
-      std::uint32_t b = rng.Below(n32);
-      while (b == a) b = rng.Below(n32);
-      std::uint32_t c = rng.Below(n32);
-      while (c == a || c == b) c = rng.Below(n32);
-      const Eigen::Vector3d s[3] = {pairs.source[a], pairs.source[b], pairs.source[c]};
-      const Eigen::Vector3d t[3] = {pairs.target[a], pairs.target[b], pairs.target[c]};
-      if (!AcceptSample(s, t, similarity2, min_edge2)) continue;
-      const Eigen::Isometry3d transform = SolveThree(s, t);
-      batch_transform[static_cast<std::size_t>(k)] = transform;
-      batch_inliers[static_cast<std::size_t>(k)] = CountInliers(pairs, transform, threshold2);
+    const std::int64_t begin = done;
+    const std::int64_t end = begin + std::min(batch, required - done);
+    found.clear();
+#pragma omp parallel num_threads(threads)
+    {
+      // Only the few samples that pass pre-rejection and fit produce a model: collect them per
+      // thread and merge after the loop (sorted by iteration, so the order is scheduling-free).
+      std::vector<Model> local;
+#pragma omp for schedule(dynamic, 64) nowait
+      for (std::int64_t it = begin; it < end; ++it) {
+        IterationRng rng(params.seed, static_cast<std::uint64_t>(it));
+        const std::uint32_t a = rng.Below(n32);
+        std::uint32_t b = rng.Below(n32);
+        while (b == a) b = rng.Below(n32);
+        std::uint32_t c = rng.Below(n32);
+        while (c == a || c == b) c = rng.Below(n32);
+        const Eigen::Vector3d s[3] = {pairs.source[a], pairs.source[b], pairs.source[c]};
+        const Eigen::Vector3d t[3] = {pairs.target[a], pairs.target[b], pairs.target[c]};
+        if (!AcceptSample(s, t, similarity2, min_edge2)) continue;
+        const Eigen::Isometry3d transform = SolveThree(s, t);
+        const int inliers = CountInliers(pairs, transform, threshold2);
+        // Fewer than 3: the sample does not even fit itself (dissimilar triangles within the
+        // edge ratio tolerance), not a model.
+        if (inliers >= 3) local.push_back({transform, inliers, it});
+      }
+#pragma omp critical(mapalign_ransac_merge)
+      found.insert(found.end(), local.begin(), local.end());
     }
+    std::sort(found.begin(), found.end(),
+              [](const Model& x, const Model& y) { return x.iteration < y.iteration; });
     // Serial, in iteration order: deterministic pool content and tie-breaks.
-    for (int k = 0; k < count; ++k) {
-      const int inliers = batch_inliers[static_cast<std::size_t>(k)];
-      if (inliers < 3) continue;  // the sample itself did not fit: degenerate model
-      best_inliers = std::max(best_inliers, inliers);
-      pool.Offer({batch_transform[static_cast<std::size_t>(k)], inliers, done + k});
+    for (const Model& model : found) {
+      best_inliers = std::max(best_inliers, model.inliers);
+      pool.Offer(model);
     }
-    done += count;
+    done = end;
+    batch = std::min(2 * batch, kMaxBatch);
     const double ratio = static_cast<double>(best_inliers) / static_cast<double>(n);
     required =
         std::min(max_iterations,

@@ -36,7 +36,7 @@ struct RansacParams {
 
 /// Estimates up to max_candidates distinct transforms mapping source onto target, best
 /// (most inliers) first, each re-fitted by least squares on its inliers (and re-counted).
-/// Iterations run in batches of 2048; after each batch the iteration count needed for
+/// Iterations run in batches (2048, doubling up to 16384); after each the iteration count for
 /// `confidence` at the best inlier ratio w, log(1 - confidence) / log(1 - w^3), is updated and the
 /// loop stops once it is reached (never beyond max_iterations). A bounded pool of distinct good
 /// models is kept besides the best one; models closer than distinct_translation and

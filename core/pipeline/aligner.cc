@@ -100,16 +100,28 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
   if (absl::Status s = Check(options); !s.ok()) return s;
 
   t0 = Clock::now();
-  const std::size_t n_refine =
-      std::min<std::size_t>(candidates.size(), std::max(0, options.hypotheses.refine_candidates));
-  result.diagnostics.candidates = n_refine;
-  // ICP and scoring on a thinned copy: their cost is then bounded whatever the sub-map size.
+  // Two passes keep the cost bounded whatever the sub-map size: every candidate is pre-scored on a
+  // small probe (cheap), and only the best few are refined by ICP and scored on a larger one.
+  const CloudPtr coarse_probe = Thin(*sub->cloud, 1000);
   const CloudPtr probe = Thin(*sub->cloud, 5000);
+  const HypothesisParams& hp = options.hypotheses;
+  std::vector<std::pair<double, int>> prescore;
+  for (int i = 0; i < static_cast<int>(candidates.size()); ++i) {
+    const OverlapScore o =
+        map.surface().Score(*coarse_probe, candidates[i].T_target_source, hp.overlap_distance);
+    prescore.emplace_back(o.overlap * candidates[i].inliers, i);
+  }
+  std::stable_sort(prescore.begin(), prescore.end(),
+                   [](const auto& a, const auto& b) { return a.first > b.first; });
+  const std::size_t n_refine =
+      std::min<std::size_t>(prescore.size(), std::max(0, hp.refine_candidates));
+  result.diagnostics.candidates = n_refine;
   std::vector<ScoredCandidate> scored(n_refine);
   std::vector<absl::Status> errors(n_refine);
-#pragma omp parallel for schedule(dynamic) num_threads(options.threads > 0 ? options.threads : omp_get_max_threads())
+  const int threads = options.threads > 0 ? options.threads : omp_get_max_threads();
+#pragma omp parallel for schedule(dynamic) num_threads(threads)
   for (int i = 0; i < static_cast<int>(n_refine); ++i) {
-    Eigen::Isometry3d T = candidates[i].T_target_source;
+    Eigen::Isometry3d T = candidates[prescore[i].second].T_target_source;
     if (options.refine) {
       auto r = map.surface().Refine(*probe, T, options.icp);
       if (!r.ok()) {
@@ -120,7 +132,7 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
     }
     scored[i].T_map_submap = T;
     scored[i].inliers = CountInliers(pairs, T, inlier_threshold);
-    scored[i].overlap = map.surface().Score(*probe, T, options.hypotheses.overlap_distance);
+    scored[i].overlap = map.surface().Score(*probe, T, hp.overlap_distance);
   }
   for (const auto& e : errors) {
     if (!e.ok()) return e;

@@ -50,7 +50,9 @@ std::vector<Hypothesis> RankHypotheses(std::vector<ScoredCandidate> candidates,
       if (j != i) other = std::max(other, distinct[j].score);
     }
     const auto& c = distinct[i].c;
-    const double share = distinct[i].score > 0 ? distinct[i].score / (distinct[i].score + other) : 0;
+    // The margin over the runner-up, squared so that a clearly better answer takes most of it.
+    const double si = distinct[i].score * distinct[i].score;
+    const double share = si > 0 ? si / (si + other * other) : 0.0;
     const double span = std::max(p.overlap_full - p.overlap_floor, 1e-9);
     const double overlap = std::clamp((c.overlap.overlap - p.overlap_floor) / span, 0.0, 1.0);
     Hypothesis h;

@@ -35,7 +35,7 @@ bool IsNearDuplicate(const Eigen::Isometry3d& a, const Eigen::Isometry3d& b, dou
 ///   support  = 1 - exp(-(inliers - 3) / support_scale)
 ///   overlap  = clamp((fitness - overlap_floor) / (overlap_full - overlap_floor), 0, 1)
 ///   score    = matched points x support
-///   share    = score / (score + best other score)          (1 when alone, 1/2 when tied)
+///   share    = score^2 / (score^2 + best other score^2)    (1 when alone, 1/2 when tied)
 /// confidence = overlap x support x share.
 std::vector<Hypothesis> RankHypotheses(std::vector<ScoredCandidate> candidates,
                                        const HypothesisParams& params);

@@ -47,7 +47,7 @@ struct FeatureParams {
 /// README: confidence = evidence x share).
 struct HypothesisParams {
   int max_hypotheses = 5;        ///< at most this many returned
-  int refine_candidates = 8;     ///< estimator candidates refined by ICP and scored
+  int refine_candidates = 3;     ///< best pre-scored estimator candidates refined by ICP
   double min_confidence = 0.25;  ///< hypotheses below are dropped ([0,1])
   int min_inliers = 6;           ///< fewer supporting correspondences: not a hypothesis
   double merge_translation = 1.0;  ///< hypotheses closer than this and ... [m]

@@ -83,7 +83,7 @@ absl::StatusOr<AlignOptions> MakePreset(std::string_view name, const PresetOverr
   f.keypoints = shape->keypoints;
   // ISS radii as is usual for voxelised clouds (salient ~6 voxels, non-max ~4 voxels).
   f.iss.salient_radius = 6.0 * v;
-  f.iss.non_max_radius = 4.0 * v;
+  f.iss.non_max_radius = 2.0 * v;
   f.iss.min_neighbors = 5;
   f.segmentation.cluster_tolerance = 2.5 * v;
   f.segmentation.min_points = 20;
