@@ -1,1 +1,38 @@
-# benchmarks: see bench/
+# Benchmarks. mapalign_pipeline_bench (Google Benchmark) is built with MAPALIGN_BUILD_BENCHMARKS;
+# mapalign_peer_bench (Open3D + PCL peers) only with MAPALIGN_BUILD_PEER_BENCH. See
+# docs/benchmarks.md.
+
+add_executable(mapalign_pipeline_bench pipeline_bench.cc)
+target_link_libraries(mapalign_pipeline_bench PRIVATE mapalign::core benchmark::benchmark)
+mapalign_set_warnings(mapalign_pipeline_bench)
+
+if(MAPALIGN_BUILD_PEER_BENCH)
+  # Open3D's version file accepts only an exact version request: ask for none and check.
+  find_package(Open3D CONFIG REQUIRED)
+  if(Open3D_VERSION VERSION_LESS 0.16)
+    message(FATAL_ERROR "mapalign_peer_bench needs Open3D >= 0.16 (found ${Open3D_VERSION})")
+  endif()
+
+  # Open3D peers in their own object library: no PCL header, none of PCL's flags.
+  add_library(mapalign_peers_open3d OBJECT peers_open3d.cc)
+  target_include_directories(mapalign_peers_open3d PRIVATE ${PROJECT_SOURCE_DIR})
+  target_link_libraries(mapalign_peers_open3d PRIVATE Open3D::Open3D Eigen3::Eigen)
+  mapalign_set_warnings(mapalign_peers_open3d)
+
+  # PCL peer in its own object library.
+  add_library(mapalign_peers_pcl OBJECT peers_pcl.cc)
+  target_include_directories(mapalign_peers_pcl PRIVATE ${PROJECT_SOURCE_DIR})
+  target_link_libraries(mapalign_peers_pcl PRIVATE pcl_common pcl_features pcl_filters
+                        pcl_registration pcl_search pcl_kdtree OpenMP::OpenMP_CXX Eigen3::Eigen)
+  mapalign_set_warnings(mapalign_peers_pcl)
+
+  add_executable(mapalign_peer_bench peer_bench.cc)
+  target_compile_definitions(mapalign_peer_bench PRIVATE
+                             MAPALIGN_DATA_DIR="${MAPALIGN_DATA_DIR}")
+  target_link_libraries(mapalign_peer_bench PRIVATE
+                        mapalign_peers_open3d mapalign_peers_pcl
+                        mapalign::core nlohmann_json::nlohmann_json
+                        Open3D::Open3D pcl_common pcl_features pcl_filters pcl_registration
+                        pcl_search pcl_kdtree OpenMP::OpenMP_CXX)
+  mapalign_set_warnings(mapalign_peer_bench)
+endif()

@@ -2,11 +2,10 @@
 // it, so each peer lives in its own translation unit (their headers and flags do not mix).
 #pragma once
 
+#include <Eigen/Core>
 #include <cstdint>
 #include <string>
 #include <vector>
-
-#include <Eigen/Core>
 
 namespace mapalign::bench {
 
@@ -15,13 +14,14 @@ using Points = std::vector<Eigen::Vector3d>;
 /// One peer's answer for registering `source` (sub-map) into `target` (map).
 struct PeerResult {
   std::string method;
-  bool ok = false;                                  ///< the method returned a transform
-  std::string error;                                ///< why not, when !ok
+  bool ok = false;    ///< the method returned a transform
+  std::string error;  ///< why not, when !ok
   Eigen::Matrix4d T_target_source = Eigen::Matrix4d::Identity();
-  double preprocessing_ms = 0.0;  ///< voxel filter, normals and FPFH of both clouds
-  double registration_ms = 0.0;   ///< matching + estimation
-  double total_ms = 0.0;          ///< preprocessing + registration
-  std::size_t source_points = 0;  ///< after the voxel filter
+  double preprocessing_ms = 0.0;         ///< voxel filter, normals and FPFH of both clouds
+  double source_preprocessing_ms = 0.0;  ///< the sub-map's share of preprocessing_ms
+  double registration_ms = 0.0;          ///< matching + estimation
+  double total_ms = 0.0;                 ///< preprocessing + registration
+  std::size_t source_points = 0;         ///< after the voxel filter
   std::size_t target_points = 0;
   double fitness = 0.0;  ///< the method's own fitness / inlier fraction
 };

@@ -1,9 +1,4 @@
 // Open3D peers (this file includes no PCL header; see peers.h).
-#include <chrono>
-#include <exception>
-#include <functional>
-#include <memory>
-
 #include <open3d/geometry/KDTreeSearchParam.h>
 #include <open3d/geometry/PointCloud.h>
 #include <open3d/pipelines/registration/CorrespondenceChecker.h>
@@ -13,6 +8,11 @@
 #include <open3d/pipelines/registration/TransformationEstimation.h>
 #include <open3d/utility/Logging.h>
 #include <open3d/utility/Random.h>
+
+#include <chrono>
+#include <exception>
+#include <functional>
+#include <memory>
 
 #include "bench/peers.h"
 
@@ -37,8 +37,8 @@ Prepared Preprocess(const Points& points, double voxel) {
   Prepared p;
   p.down = cloud.VoxelDownSample(voxel);
   p.down->EstimateNormals(open3d::geometry::KDTreeSearchParamHybrid(2.0 * voxel, 30));
-  p.fpfh = reg::ComputeFPFHFeature(*p.down,
-                                   open3d::geometry::KDTreeSearchParamHybrid(5.0 * voxel, 100));
+  p.fpfh =
+      reg::ComputeFPFHFeature(*p.down, open3d::geometry::KDTreeSearchParamHybrid(5.0 * voxel, 100));
   return p;
 }
 
@@ -55,10 +55,12 @@ std::vector<PeerResult> RunOpen3dPeers(const Points& source, const Points& targe
   try {
     const auto t0 = Clock::now();
     const Prepared src = Preprocess(source, voxel);
+    const double src_ms = MsSince(t0);
     const Prepared tgt = Preprocess(target, voxel);
     const double pre_ms = MsSince(t0);
     for (PeerResult* r : {&ransac, &fgr}) {
       r->preprocessing_ms = pre_ms;
+      r->source_preprocessing_ms = src_ms;
       r->source_points = src.down->points_.size();
       r->target_points = tgt.down->points_.size();
     }

@@ -1,6 +1,7 @@
 #include "core/pipeline/presets.h"
 
 #include <algorithm>
+#include <cmath>
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
@@ -65,8 +66,10 @@ absl::StatusOr<AlignOptions> MakePreset(std::string_view name, const PresetOverr
   if (shape == nullptr) {
     return absl::InvalidArgumentError(absl::StrCat("unknown preset '", std::string(name), "'"));
   }
+  if (ov.voxel_size < 0 || !std::isfinite(ov.voxel_size)) {
+    return absl::InvalidArgumentError("voxel size must be > 0 (0: the preset's default)");
+  }
   const double v = ov.voxel_size > 0 ? ov.voxel_size : kDefaultVoxel;
-  if (!(v > 0) || !std::isfinite(v)) return absl::InvalidArgumentError("voxel size must be > 0");
   if (ov.descriptor_radius < 0) return absl::InvalidArgumentError("descriptor radius must be >= 0");
 
   AlignOptions o;

@@ -1,0 +1,248 @@
+// Pipeline tests: every preset recovers a seeded random SE(3) on a synthetic structured scene; the
+// map index round-trips; bad input and mismatched options get the right status.
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+
+#include <gtest/gtest.h>
+
+#include "core/eval/metrics.h"
+#include "core/pipeline/aligner.h"
+#include "core/pipeline/presets.h"
+#include "core/sim/scene.h"
+
+namespace mapalign {
+namespace {
+
+constexpr double kDeg = M_PI / 180.0;
+
+SceneParams SiteParams() {
+  SceneParams p;
+  p.extent = 40.0;
+  p.objects = 60;
+  p.spacing = 0.1;
+  p.noise = 0.01;
+  p.layout_seed = 11;
+  p.noise_seed = 1;
+  return p;
+}
+
+CloudPtr Site() {
+  static const CloudPtr cloud = *MakeStructuredScene(SiteParams());
+  return cloud;
+}
+
+// A sub-map of the site seen from another sensor (other noise), cropped around a point.
+CloudPtr SubmapOfSite(std::uint64_t noise_seed, double radius = 14.0) {
+  SceneParams p = SiteParams();
+  p.noise_seed = noise_seed;
+  p.spacing = 0.12;
+  p.crop_centre = Eigen::Vector2d(3.0, -2.0);
+  p.crop_radius = radius;
+  return *MakeStructuredScene(p);
+}
+
+class PresetRecovery : public ::testing::TestWithParam<std::string> {};
+
+TEST_P(PresetRecovery, RecoversSeededRandomTransform) {
+  PresetOverrides ov;
+  ov.voxel_size = 0.25;
+  auto options = MakePreset(GetParam(), ov);
+  ASSERT_TRUE(options.ok()) << options.status();
+  auto index = MapIndex::Build(*Site(), *options);
+  ASSERT_TRUE(index.ok()) << index.status();
+  // Any yaw, any tilt: a uniform random rotation and a translation of up to 20 m per axis.
+  const Eigen::Isometry3d T_sub_map = RandomTransform(1234, 20.0);
+  const CloudPtr sub = TransformCloud(*SubmapOfSite(77), T_sub_map);
+  auto result = Align(*index, *sub, *options);
+  ASSERT_TRUE(result.ok()) << result.status();
+  ASSERT_FALSE(result->hypotheses.empty())
+      << GetParam() << ": no hypothesis, correspondences " << result->diagnostics.correspondences;
+  const PoseError e = ComputePoseError(result->hypotheses[0].T_map_submap, T_sub_map.inverse());
+  EXPECT_LT(e.translation, 0.5) << GetParam();
+  EXPECT_LT(e.rotation, 2.0 * kDeg) << GetParam();
+  // The paper's sparse key-point presets find few consistent correspondences, so their confidence
+  // is honestly lower than the dense default's; each must still rank the right answer first.
+  EXPECT_GE(result->hypotheses[0].confidence, options->hypotheses.min_confidence) << GetParam();
+}
+
+INSTANTIATE_TEST_SUITE_P(AllPresets, PresetRecovery, ::testing::ValuesIn(PresetNames()),
+                         [](const auto& info) {
+                           std::string n = info.param;
+                           for (char& c : n) c = c == '-' ? '_' : c;
+                           return n;
+                         });
+
+class PipelineTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    PresetOverrides ov;
+    ov.voxel_size = 0.25;
+    options_ = new AlignOptions(*MakePreset("default", ov));
+    index_ = new MapIndex(*MapIndex::Build(*Site(), *options_));
+  }
+  static void TearDownTestSuite() {
+    delete index_;
+    delete options_;
+  }
+  static AlignOptions* options_;
+  static MapIndex* index_;
+};
+AlignOptions* PipelineTest::options_ = nullptr;
+MapIndex* PipelineTest::index_ = nullptr;
+
+TEST_F(PipelineTest, PresetNamesHaveTheElevenOfThePaperAndADefault) {
+  EXPECT_EQ(PresetNames().size(), 12u);
+  for (const char* n : {"fpfh", "fpfh-gr", "fpfh-fgr", "fpfh-fgr-gr", "shot", "shot-gr", "shot-fgr",
+                        "shot-fgr-gr", "fpfh-seg", "shot-seg", "esf-seg", "default"}) {
+    EXPECT_TRUE(MakePreset(n).ok()) << n;
+  }
+  EXPECT_EQ(MakePreset("sift").status().code(), absl::StatusCode::kInvalidArgument);
+  PresetOverrides bad;
+  bad.voxel_size = -1.0;
+  EXPECT_FALSE(MakePreset("shot", bad).ok());
+}
+
+TEST_F(PipelineTest, RadiiDeriveFromTheVoxelSize) {
+  PresetOverrides ov;
+  ov.voxel_size = 0.4;
+  auto o = MakePreset("shot", ov);
+  ASSERT_TRUE(o.ok());
+  EXPECT_DOUBLE_EQ(o->features.voxel_size, 0.4);
+  EXPECT_DOUBLE_EQ(o->features.descriptor_params.radius, 2.0);
+  EXPECT_DOUBLE_EQ(o->ransac.inlier_threshold, 0.6);
+  ov.descriptor_radius = 2.5;
+  EXPECT_DOUBLE_EQ(MakePreset("shot", ov)->features.descriptor_params.radius, 2.5);
+}
+
+TEST_F(PipelineTest, EmptySubmapIsInvalidArgument) {
+  Cloud empty;
+  EXPECT_EQ(Align(*index_, empty, *options_).status().code(), absl::StatusCode::kInvalidArgument);
+}
+
+TEST_F(PipelineTest, TinySubmapIsInvalidArgument) {
+  Cloud few;
+  for (int i = 0; i < 5; ++i) few.push_back(PointT(i, 0, 0));
+  EXPECT_EQ(Align(*index_, few, *options_).status().code(), absl::StatusCode::kInvalidArgument);
+}
+
+TEST_F(PipelineTest, SubmapOfAnotherSiteGetsNoConfidentAnswer) {
+  SceneParams other = SiteParams();
+  other.layout_seed = 999;  // a different site altogether
+  other.noise_seed = 5;
+  other.crop_radius = 11.0;
+  other.crop_centre = Eigen::Vector2d(3.0, -2.0);
+  const CloudPtr sub = TransformCloud(**MakeStructuredScene(other), RandomTransform(5, 10.0));
+  auto result = Align(*index_, *sub, *options_);
+  ASSERT_TRUE(result.ok()) << result.status();
+  for (const auto& h : result->hypotheses) {
+    EXPECT_LT(h.confidence, 0.5) << "a confident answer for a sub-map of another site: inliers "
+                                 << h.inliers << " fitness " << h.fitness << " of "
+                                 << result->diagnostics.correspondences << " correspondences";
+  }
+}
+
+// FLANN 1.9 shuffles its kd-forest with std::random_device, so matches (and so the last digits
+// of a pose) can differ between runs; RANSAC itself is seeded (see estimation_test). Two runs
+// must agree on the answer.
+TEST_F(PipelineTest, RepeatedRunsAgreeOnTheAnswer) {
+  const CloudPtr sub = TransformCloud(*SubmapOfSite(3), RandomTransform(9, 5.0));
+  auto a = Align(*index_, *sub, *options_);
+  auto b = Align(*index_, *sub, *options_);
+  ASSERT_TRUE(a.ok() && b.ok());
+  ASSERT_FALSE(a->hypotheses.empty());
+  ASSERT_FALSE(b->hypotheses.empty());
+  const PoseError e = ComputePoseError(a->hypotheses[0].T_map_submap, b->hypotheses[0].T_map_submap);
+  EXPECT_LT(e.translation, 0.05);
+  EXPECT_LT(e.rotation, 0.5 * kDeg);
+}
+
+TEST_F(PipelineTest, MismatchedOptionsAreFailedPrecondition) {
+  auto shot = MakePreset("shot");
+  ASSERT_TRUE(shot.ok());
+  const CloudPtr sub = SubmapOfSite(3);
+  EXPECT_EQ(Align(*index_, *sub, *shot).status().code(), absl::StatusCode::kFailedPrecondition);
+}
+
+TEST_F(PipelineTest, CheckContinueStopsBetweenStages) {
+  AlignOptions o = *options_;
+  int calls = 0;
+  o.check_continue = [&calls]() {
+    return ++calls > 1 ? absl::CancelledError("cancelled by caller") : absl::OkStatus();
+  };
+  EXPECT_EQ(Align(*index_, *SubmapOfSite(3), o).status().code(), absl::StatusCode::kCancelled);
+  EXPECT_EQ(calls, 2);
+}
+
+TEST_F(PipelineTest, IndexRoundTripsThroughAFile) {
+  const std::string path = ::testing::TempDir() + "/pipeline_test.idx";
+  ASSERT_TRUE(index_->Save(path).ok());
+  auto loaded = MapIndex::Load(path);
+  ASSERT_TRUE(loaded.ok()) << loaded.status();
+  EXPECT_EQ(loaded->info().params_key, index_->info().params_key);
+  EXPECT_EQ(loaded->info().content_hash, index_->info().content_hash);
+  EXPECT_EQ(loaded->info().descriptors, index_->info().descriptors);
+  EXPECT_EQ(loaded->features().cloud->size(), index_->features().cloud->size());
+  const CloudPtr sub = TransformCloud(*SubmapOfSite(3), RandomTransform(21, 5.0));
+  auto a = Align(*index_, *sub, *options_);
+  auto b = Align(*loaded, *sub, *options_);
+  ASSERT_TRUE(a.ok() && b.ok());
+  ASSERT_FALSE(a->hypotheses.empty());
+  ASSERT_FALSE(b->hypotheses.empty());
+  const PoseError e = ComputePoseError(a->hypotheses[0].T_map_submap, b->hypotheses[0].T_map_submap);
+  EXPECT_LT(e.translation, 0.05);
+  EXPECT_LT(e.rotation, 0.5 * kDeg);
+  std::filesystem::remove(path);
+}
+
+TEST_F(PipelineTest, CorruptOrTruncatedIndexIsDataLoss) {
+  const std::string path = ::testing::TempDir() + "/pipeline_test_corrupt.idx";
+  ASSERT_TRUE(index_->Save(path).ok());
+  const auto size = std::filesystem::file_size(path);
+  {
+    std::fstream f(path, std::ios::in | std::ios::out | std::ios::binary);
+    f.seekp(static_cast<std::streamoff>(size / 2));
+    f.put('\x5a');
+  }
+  EXPECT_EQ(MapIndex::Load(path).status().code(), absl::StatusCode::kDataLoss);
+  ASSERT_TRUE(index_->Save(path).ok());
+  std::filesystem::resize_file(path, size / 3);
+  EXPECT_EQ(MapIndex::Load(path).status().code(), absl::StatusCode::kDataLoss);
+  {
+    std::ofstream f(path, std::ios::binary | std::ios::trunc);
+    f << "not an index";
+  }
+  EXPECT_EQ(MapIndex::Load(path).status().code(), absl::StatusCode::kDataLoss);
+  EXPECT_EQ(MapIndex::Load(path + ".missing").status().code(), absl::StatusCode::kNotFound);
+  std::filesystem::remove(path);
+}
+
+TEST(Hypotheses, NearDuplicatesMergeAndTiesHalveConfidence) {
+  HypothesisParams p;
+  p.min_confidence = 0.0;
+  ScoredCandidate a;
+  a.inliers = 60;
+  a.overlap = {0.9, 0.05, 900};
+  ScoredCandidate a_dup = a;
+  a_dup.T_map_submap.translation() = Eigen::Vector3d(0.2, 0, 0);
+  a_dup.inliers = 50;
+  auto merged = RankHypotheses({a, a_dup}, p);
+  ASSERT_EQ(merged.size(), 1u);
+  EXPECT_EQ(merged[0].inliers, 60);
+  EXPECT_NEAR(merged[0].confidence, 1.0, 0.01);
+
+  ScoredCandidate b = a;
+  b.T_map_submap.translation() = Eigen::Vector3d(10, 0, 0);
+  auto tied = RankHypotheses({a, b}, p);
+  ASSERT_EQ(tied.size(), 2u);
+  EXPECT_NEAR(tied[0].confidence, 0.5, 0.01);
+  EXPECT_NEAR(tied[1].confidence, 0.5, 0.01);
+
+  ScoredCandidate weak = a;
+  weak.inliers = 4;  // below min_inliers
+  EXPECT_TRUE(RankHypotheses({weak}, p).empty());
+}
+
+}  // namespace
+}  // namespace mapalign
