@@ -1,0 +1,120 @@
+// The default preset on recorded data from ../shared/data (see SOURCES.md there).
+#include <cmath>
+#include <fstream>
+#include <string>
+
+#include <gtest/gtest.h>
+
+#include "core/cloud/io.h"
+#include "core/eval/metrics.h"
+#include "core/pipeline/aligner.h"
+#include "core/pipeline/presets.h"
+#include "core/sim/scene.h"
+#include "tests/test_util.h"
+
+namespace mapalign {
+namespace {
+
+constexpr double kDeg = M_PI / 180.0;
+
+Eigen::Isometry3d ReadMatrix(const std::string& path) {
+  std::ifstream in(path);
+  Eigen::Matrix4d m;
+  for (int r = 0; r < 4; ++r) {
+    for (int c = 0; c < 4; ++c) in >> m(r, c);
+  }
+  EXPECT_TRUE(in.good() || in.eof()) << "cannot read " << path;
+  Eigen::Isometry3d T;
+  T.matrix() = m;
+  return T;
+}
+
+struct PairCase {
+  std::string name;
+  std::string map;     // relative to the data dir: the target
+  std::string submap;  // the source
+  std::string truth;   // T_target_source
+  double voxel;
+  double max_translation;
+  double max_rotation_deg;
+  bool extra_rotation;  // apply a random rotation to the sub-map (and to the ground truth)
+};
+
+class RealData : public ::testing::TestWithParam<PairCase> {};
+
+TEST_P(RealData, DefaultPresetRegistersThePair) {
+  const PairCase& c = GetParam();
+  const std::string dir = testing::DataDir() + "/";
+  MAPALIGN_REQUIRE_DATA(dir + c.map);
+  auto map = LoadCloud(dir + c.map);
+  auto sub = LoadCloud(dir + c.submap);
+  ASSERT_TRUE(map.ok()) << map.status();
+  ASSERT_TRUE(sub.ok()) << sub.status();
+  Eigen::Isometry3d truth = ReadMatrix(dir + c.truth);
+  CloudPtr submap = sub->cloud;
+  if (c.extra_rotation) {
+    // p_map = truth * p_sub = truth * R^-1 * (R * p_sub).
+    Eigen::Isometry3d R = RandomTransform(2024, 0.0);
+    submap = TransformCloud(*submap, R);
+    truth = truth * R.inverse();
+  }
+  PresetOverrides ov;
+  ov.voxel_size = c.voxel;
+  auto options = MakePreset("default", ov);
+  ASSERT_TRUE(options.ok());
+  auto index = MapIndex::Build(*map->cloud, *options);
+  ASSERT_TRUE(index.ok()) << index.status();
+  auto result = Align(*index, *submap, *options);
+  ASSERT_TRUE(result.ok()) << result.status();
+  ASSERT_FALSE(result->hypotheses.empty()) << c.name << ": no confident answer";
+  const PoseError e = ComputePoseError(result->hypotheses[0].T_map_submap, truth);
+  EXPECT_LE(e.translation, c.max_translation) << c.name;
+  EXPECT_LE(e.rotation, c.max_rotation_deg * kDeg) << c.name;
+  RecordProperty("e_t_m", std::to_string(e.translation));
+  RecordProperty("e_r_deg", std::to_string(e.rotation / kDeg));
+  RecordProperty("align_ms", std::to_string(result->timings_ms.total));
+}
+
+INSTANTIATE_TEST_SUITE_P(
+    SharedPairs, RealData,
+    ::testing::Values(
+        PairCase{"redkitchen", "3dmatch-redkitchen/cloud_bin_0.ply",
+                 "3dmatch-redkitchen/cloud_bin_4.ply", "3dmatch-redkitchen/T_0_4.txt", 0.05, 0.3,
+                 5.0, false},
+        PairCase{"kitti00", "kitti00/000000.pcd", "kitti00/000001.pcd", "kitti00/T_0_1.txt", 0.5,
+                 2.0, 5.0, true},
+        PairCase{"hdl400", "hdl400/target.ply", "hdl400/source.ply",
+                 "hdl400/T_target_source.txt", 0.3, 0.5, 2.0, false}),
+    [](const auto& info) { return info.param.name; });
+
+TEST(RealDataLas, AutzenTileLoadsInMetresWithAnOffset) {
+  const std::string path = testing::DataDir() + "/aerial/autzen_trim.las";
+  MAPALIGN_REQUIRE_DATA(path);
+  LoadOptions o;
+  o.las_units = LengthUnit::kFeet;
+  auto tile = LoadCloud(path, o);
+  ASSERT_TRUE(tile.ok()) << tile.status();
+  EXPECT_EQ(tile->cloud->size(), 110000u);
+  EXPECT_GT(tile->offset.norm(), 1e5);  // recentred: float keeps centimetres
+  // A sub-map cut from the tile under a random motion registers back.
+  PresetOverrides ov;
+  ov.voxel_size = 1.0;
+  auto options = MakePreset("default", ov);
+  ASSERT_TRUE(options.ok());
+  auto index = MapIndex::Build(*tile->cloud, *options);
+  ASSERT_TRUE(index.ok()) << index.status();
+  auto crop = std::make_shared<Cloud>();
+  for (const auto& p : *tile->cloud) {
+    if (std::hypot(p.x - 20.0f, p.y + 10.0f) < 45.0f) crop->push_back(p);
+  }
+  const Eigen::Isometry3d T_sub_map = RandomTransform(77, 30.0);
+  auto result = Align(*index, *TransformCloud(*crop, T_sub_map), *options);
+  ASSERT_TRUE(result.ok()) << result.status();
+  ASSERT_FALSE(result->hypotheses.empty());
+  const PoseError e = ComputePoseError(result->hypotheses[0].T_map_submap, T_sub_map.inverse());
+  EXPECT_LT(e.translation, 1.0);
+  EXPECT_LT(e.rotation, 2.0 * kDeg);
+}
+
+}  // namespace
+}  // namespace mapalign

@@ -1,0 +1,161 @@
+// End-to-end tests of the `mapalign` binary: exit codes, one-line errors, the JSON contract.
+#include <sys/wait.h>
+
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <string>
+#include <vector>
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+
+#include "core/cloud/io.h"
+#include "core/eval/metrics.h"
+#include "core/sim/scene.h"
+
+namespace mapalign {
+namespace {
+
+struct ToolRun {
+  int exit_code = -1;
+  std::string out;
+  std::string err;
+};
+
+ToolRun RunTool(const std::string& args) {
+  const std::string err_path = ::testing::TempDir() + "/tool_test_stderr.txt";
+  const std::string cmd = std::string(MAPALIGN_TOOL_PATH) + " " + args + " 2>" + err_path;
+  ToolRun r;
+  FILE* p = popen(cmd.c_str(), "r");
+  if (p == nullptr) return r;
+  char buf[4096];
+  std::size_t n;
+  while ((n = fread(buf, 1, sizeof(buf), p)) > 0) r.out.append(buf, n);
+  const int status = pclose(p);
+  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  std::ifstream e(err_path);
+  r.err.assign(std::istreambuf_iterator<char>(e), std::istreambuf_iterator<char>());
+  return r;
+}
+
+class ToolTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    dir_ = new std::string(::testing::TempDir() + "/mapalign_tool_test");
+    std::filesystem::create_directories(*dir_);
+    SceneParams p;
+    p.extent = 40.0;
+    p.objects = 60;
+    p.layout_seed = 11;
+    auto map = MakeStructuredScene(p);
+    p.noise_seed = 9;
+    p.spacing = 0.12;
+    p.crop_centre = Eigen::Vector2d(3, -2);
+    p.crop_radius = 14.0;
+    auto sub = MakeStructuredScene(p);
+    truth_ = new Eigen::Isometry3d(RandomTransform(31, 10.0).inverse());
+    ASSERT_TRUE(SavePcd(*dir_ + "/map.pcd", **map).ok());
+    ASSERT_TRUE(SavePcd(*dir_ + "/sub.pcd", *TransformCloud(**sub, truth_->inverse())).ok());
+    std::ofstream(*dir_ + "/garbage.ply") << "ply\nformat nonsense\n";
+    std::ofstream(*dir_ + "/empty.pcd");
+    Cloud nan_cloud;
+    for (int i = 0; i < 20; ++i) nan_cloud.push_back(PointT(NAN, 0, 0));
+    std::ofstream(*dir_ + "/nan.pcd")
+        << "# .PCD v0.7\nVERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\n"
+           "WIDTH 2\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS 2\nDATA ascii\nnan 0 0\n0 nan 0\n";
+  }
+  static void TearDownTestSuite() {
+    std::filesystem::remove_all(*dir_);
+    delete dir_;
+    delete truth_;
+  }
+  static std::string* dir_;
+  static Eigen::Isometry3d* truth_;
+};
+std::string* ToolTest::dir_ = nullptr;
+Eigen::Isometry3d* ToolTest::truth_ = nullptr;
+
+Eigen::Isometry3d FromJson(const nlohmann::json& m) {
+  Eigen::Isometry3d T;
+  for (int r = 0; r < 4; ++r) {
+    for (int c = 0; c < 4; ++c) T.matrix()(r, c) = m.at(r * 4 + c).get<double>();
+  }
+  return T;
+}
+
+TEST_F(ToolTest, RegisterPrintsTheJsonContract) {
+  const ToolRun r = RunTool("register --map " + *dir_ + "/map.pcd --submap " + *dir_ +
+                        "/sub.pcd --voxel-size 0.25 --json");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto j = nlohmann::json::parse(r.out);
+  ASSERT_TRUE(j.contains("hypotheses") && j.contains("timings_ms") && j.contains("preset"));
+  EXPECT_EQ(j["preset"], "default");
+  for (const char* k : {"keypoints", "descriptors", "matching", "estimation", "refinement", "total"}) {
+    EXPECT_TRUE(j["timings_ms"].contains(k)) << k;
+  }
+  ASSERT_FALSE(j["hypotheses"].empty());
+  const auto& h = j["hypotheses"][0];
+  ASSERT_EQ(h["T_map_submap"].size(), 16u);
+  EXPECT_GE(h["confidence"].get<double>(), 0.0);
+  EXPECT_LE(h["confidence"].get<double>(), 1.0);
+  EXPECT_GT(h["inliers"].get<int>(), 0);
+  const PoseError e = ComputePoseError(FromJson(h["T_map_submap"]), *truth_);
+  EXPECT_LT(e.translation, 0.5);
+  EXPECT_LT(e.rotation, 2.0 * M_PI / 180.0);
+}
+
+TEST_F(ToolTest, SavedIndexGivesTheSameAnswer) {
+  const std::string idx = *dir_ + "/map.idx";
+  const ToolRun build = RunTool("index --map " + *dir_ + "/map.pcd --out " + idx + " --voxel-size 0.25");
+  ASSERT_EQ(build.exit_code, 0) << build.err;
+  const ToolRun direct = RunTool("register --map " + *dir_ + "/map.pcd --submap " + *dir_ +
+                             "/sub.pcd --voxel-size 0.25 --json");
+  const ToolRun cached = RunTool("register --map-index " + idx + " --submap " + *dir_ + "/sub.pcd --json");
+  ASSERT_EQ(direct.exit_code, 0) << direct.err;
+  ASSERT_EQ(cached.exit_code, 0) << cached.err;
+  const auto a = nlohmann::json::parse(direct.out)["hypotheses"];
+  const auto b = nlohmann::json::parse(cached.out)["hypotheses"];
+  ASSERT_FALSE(a.empty());
+  ASSERT_FALSE(b.empty());
+  const PoseError e = ComputePoseError(FromJson(a[0]["T_map_submap"]), FromJson(b[0]["T_map_submap"]));
+  EXPECT_LT(e.translation, 0.05);
+  // Another preset than the index's is refused, not silently mixed.
+  const ToolRun mixed =
+      RunTool("register --map-index " + idx + " --submap " + *dir_ + "/sub.pcd --preset shot");
+  EXPECT_EQ(mixed.exit_code, 2);
+  EXPECT_NE(mixed.err.find("other feature parameters"), std::string::npos) << mixed.err;
+}
+
+TEST_F(ToolTest, BadInputExitsTwoWithOneLine) {
+  const std::string sub = " --submap " + *dir_ + "/sub.pcd";
+  const std::vector<std::string> cases = {
+       std::string(""), "register", "register --map " + *dir_ + "/missing.pcd" + sub,
+        "register --map " + *dir_ + "/garbage.ply" + sub, "register --map " + *dir_ + "/empty.pcd" + sub,
+        "register --map " + *dir_ + "/nan.pcd" + sub, "register --map " + *dir_ + "/map.pcd" + sub + " --preset nope",
+        "register --map " + *dir_ + "/map.pcd" + sub + " --voxel-size -1",
+        "register --map " + *dir_ + "/map.pcd" + sub + " --voxel-size abc",
+        "register --map " + *dir_ + "/map.pcd" + sub + " --bogus",
+        "register --map-index " + *dir_ + "/garbage.ply" + sub, "frobnicate"};
+  for (const std::string& args : cases) {
+    const ToolRun r = RunTool(args);
+    EXPECT_EQ(r.exit_code, 2) << "args: " << args << "\nstderr: " << r.err;
+    EXPECT_FALSE(r.err.empty()) << args;
+    if (args.rfind("register --", 0) == 0) {
+      // One line of our own, nothing from PCL.
+      EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << args << "\n" << r.err;
+    }
+  }
+}
+
+TEST_F(ToolTest, HelpAndPresets) {
+  EXPECT_EQ(RunTool("--help").exit_code, 0);
+  const ToolRun p = RunTool("presets");
+  EXPECT_EQ(p.exit_code, 0);
+  EXPECT_NE(p.out.find("shot-fgr-gr"), std::string::npos);
+  EXPECT_NE(p.out.find("esf-seg"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace mapalign
