@@ -1,0 +1,158 @@
+// ISS key-points, Euclidean segments, descriptors and descriptor matching.
+#include <cmath>
+
+#include <gtest/gtest.h>
+
+#include "core/cloud/filters.h"
+#include "core/descriptors/descriptor_set.h"
+#include "core/features/iss.h"
+#include "core/features/segmentation.h"
+#include "core/matching/matcher.h"
+#include "core/sim/scene.h"
+
+namespace mapalign {
+namespace {
+
+CloudPtr Scene(std::uint64_t noise_seed = 1) {
+  SceneParams p;
+  p.extent = 20.0;
+  p.objects = 12;
+  p.spacing = 0.1;
+  p.noise = 0.005;
+  p.layout_seed = 3;
+  p.noise_seed = noise_seed;
+  return *VoxelDownsample(**MakeStructuredScene(p), 0.2);
+}
+
+TEST(Iss, FindsKeypointsOnStructureAndRejectsBadInput) {
+  const CloudPtr cloud = Scene();
+  IssParams p;
+  p.salient_radius = 1.2;
+  p.non_max_radius = 0.4;
+  auto kp = DetectIssKeypoints(cloud, p);
+  ASSERT_TRUE(kp.ok()) << kp.status();
+  EXPECT_GT(kp->size(), 20u);
+  EXPECT_LT(kp->size(), cloud->size() / 2);
+  for (int i : *kp) ASSERT_LT(static_cast<std::size_t>(i), cloud->size());
+  EXPECT_FALSE(DetectIssKeypoints(std::make_shared<Cloud>(), p).ok());
+  p.salient_radius = 0;
+  EXPECT_EQ(DetectIssKeypoints(cloud, p).status().code(), absl::StatusCode::kInvalidArgument);
+}
+
+TEST(Segmentation, SeparatesTwoBlobs) {
+  auto cloud = std::make_shared<Cloud>();
+  for (int i = 0; i < 100; ++i) {
+    cloud->push_back(PointT(0.05f * (i % 10), 0.05f * (i / 10), 0));
+    cloud->push_back(PointT(5 + 0.05f * (i % 10), 0.05f * (i / 10), 0));
+  }
+  for (int i = 0; i < 150; ++i) cloud->push_back(PointT(0.05f * (i % 10), 9 + 0.05f * (i / 10), 0));
+  SegmentationParams p;
+  p.cluster_tolerance = 0.2;
+  p.min_points = 10;
+  auto segs = SegmentEuclidean(cloud, p);
+  ASSERT_TRUE(segs.ok());
+  ASSERT_EQ(segs->size(), 3u);
+  EXPECT_EQ((*segs)[0].indices.size(), 150u);  // largest first
+  EXPECT_NEAR((*segs)[0].centroid.y(), 9.35, 0.01);
+}
+
+// FPFH and SHOT are rotation invariant: a rotated copy's descriptor matches its original's.
+// Normals are oriented toward each cloud's origin (its sensor), so the rotation is about it; FPFH
+// depends on that orientation (see the README's limits), SHOT disambiguates its own frame.
+class DescriptorInvariance : public ::testing::TestWithParam<DescriptorKind> {};
+
+TEST_P(DescriptorInvariance, RotatedCopyMatchesItself) {
+  const CloudPtr cloud = Scene();
+  const Eigen::Isometry3d T = RandomTransform(5, 0.0);
+  const CloudPtr moved = TransformCloud(*cloud, T);
+  NormalParams np;
+  np.radius = 0.5;
+  auto n1 = EstimateNormals(cloud, np);
+  auto n2 = EstimateNormals(moved, np);
+  ASSERT_TRUE(n1.ok() && n2.ok());
+  std::vector<int> keypoints;
+  for (std::size_t i = 0; i < cloud->size(); i += 37) keypoints.push_back(static_cast<int>(i));
+  DescriptorParams dp;
+  dp.radius = 1.0;
+  auto compute = [&](const CloudPtr& c, const NormalCloudPtr& n) {
+    return GetParam() == DescriptorKind::kFpfh ? ComputeFpfh(c, n, keypoints, dp)
+                                               : ComputeShot(c, n, keypoints, dp);
+  };
+  auto a = compute(cloud, *n1);
+  auto b = compute(moved, *n2);
+  ASSERT_TRUE(a.ok() && b.ok());
+  ASSERT_GT(a->size(), 30u);
+  EXPECT_EQ(a->dim, DescriptorDim(GetParam()));
+  auto index = DescriptorIndex::Build(*b);
+  ASSERT_TRUE(index.ok());
+  MatchParams mp;
+  mp.mutual = false;
+  auto matches = MatchDescriptors(*a, *b, *index, mp);
+  ASSERT_TRUE(matches.ok());
+  // Same anchor (the same point index) on both sides: a correct match.
+  int correct = 0;
+  for (const auto& m : *matches) correct += a->anchors[m.source] == b->anchors[m.target];
+  EXPECT_GT(correct, static_cast<int>(0.7 * a->size()))
+      << "of " << a->size() << " descriptors, " << correct << " matched their rotated copy";
+}
+
+INSTANTIATE_TEST_SUITE_P(FpfhAndShot, DescriptorInvariance,
+                         ::testing::Values(DescriptorKind::kFpfh, DescriptorKind::kShot));
+
+TEST(Descriptors, RejectBadInput) {
+  const CloudPtr cloud = Scene();
+  auto normals = EstimateNormals(cloud, {});
+  ASSERT_TRUE(normals.ok());
+  DescriptorParams dp;
+  EXPECT_FALSE(ComputeFpfh(cloud, *normals, {static_cast<int>(cloud->size())}, dp).ok());
+  EXPECT_FALSE(ComputeShot(cloud, std::make_shared<NormalCloud>(), {0}, dp).ok());
+  dp.radius = 0.0;
+  EXPECT_FALSE(ComputeFpfh(cloud, *normals, {0}, dp).ok());
+  EXPECT_EQ(ParseDescriptorKind("sift").status().code(), absl::StatusCode::kInvalidArgument);
+}
+
+TEST(Esf, DescribesSegments) {
+  const CloudPtr cloud = Scene();
+  std::vector<Segment> segs(2);
+  for (int i = 0; i < 200; ++i) segs[0].indices.push_back(i);
+  for (int i = 200; i < 400; ++i) segs[1].indices.push_back(i);
+  auto d = ComputeEsf(cloud, segs);
+  ASSERT_TRUE(d.ok());
+  EXPECT_EQ(d->dim, 640);
+  EXPECT_EQ(d->size(), 2u);
+}
+
+TEST(Matching, MutualAndRatioFilters) {
+  DescriptorSet target;
+  target.kind = DescriptorKind::kFpfh;
+  target.dim = 33;
+  DescriptorSet source = target;
+  // Target rows: e_i (distinct); source rows: e_0 (clear match) and (e_1+e_2)/2 (ambiguous).
+  for (int i = 0; i < 33; ++i) {
+    std::vector<float> row(33, 0.0f);
+    row[i] = 1.0f;
+    AppendIfFinite(target, row.data(), Eigen::Vector3f::Zero(), i);
+  }
+  std::vector<float> clear(33, 0.0f), ambiguous(33, 0.0f);
+  clear[0] = 1.0f;
+  ambiguous[1] = ambiguous[2] = 0.5f;
+  AppendIfFinite(source, clear.data(), Eigen::Vector3f::Zero(), 0);
+  AppendIfFinite(source, ambiguous.data(), Eigen::Vector3f::Zero(), 1);
+  auto index = DescriptorIndex::Build(target);
+  ASSERT_TRUE(index.ok());
+  MatchParams p;
+  p.mutual = false;
+  p.ratio = 0.8;
+  auto m = MatchDescriptors(source, target, *index, p);
+  ASSERT_TRUE(m.ok());
+  ASSERT_EQ(m->size(), 1u);  // the ambiguous one fails the ratio test
+  EXPECT_EQ((*m)[0].target, 0);
+  DescriptorSet shot;
+  shot.kind = DescriptorKind::kShot;
+  shot.dim = 352;
+  EXPECT_EQ(MatchDescriptors(shot, target, *index, p).status().code(),
+            absl::StatusCode::kInvalidArgument);
+}
+
+}  // namespace
+}  // namespace mapalign
