@@ -6,8 +6,11 @@
 namespace mapalign {
 namespace {
 
-double Support(int inliers, double scale) {
-  return inliers <= 3 ? 0.0 : 1.0 - std::exp(-(inliers - 3) / std::max(scale, 1e-9));
+// Evidence from descriptor correspondences: inliers beyond the 3 of a minimal sample and beyond
+// those a wrong pose keeps by chance among many correspondences.
+double Support(const ScoredCandidate& c, const HypothesisParams& p) {
+  const double excess = c.inliers - 3.0 - p.chance_inlier_ratio * c.correspondences;
+  return excess <= 0 ? 0.0 : 1.0 - std::exp(-excess / std::max(p.support_scale, 1e-9));
 }
 
 }  // namespace
@@ -29,7 +32,7 @@ std::vector<Hypothesis> RankHypotheses(std::vector<ScoredCandidate> candidates,
   std::vector<Ranked> ranked;
   for (auto& c : candidates) {
     if (c.inliers < p.min_inliers || !c.T_map_submap.matrix().allFinite()) continue;
-    ranked.push_back({c, c.overlap.matched * Support(c.inliers, p.support_scale)});
+    ranked.push_back({c, c.overlap.matched * Support(c, p)});
   }
   std::stable_sort(ranked.begin(), ranked.end(),
                    [](const Ranked& a, const Ranked& b) { return a.score > b.score; });
@@ -60,7 +63,7 @@ std::vector<Hypothesis> RankHypotheses(std::vector<ScoredCandidate> candidates,
     h.inliers = c.inliers;
     h.fitness = c.overlap.overlap;
     h.rmse = c.overlap.rmse;
-    h.confidence = std::clamp(overlap * Support(c.inliers, p.support_scale) * share, 0.0, 1.0);
+    h.confidence = std::clamp(overlap * Support(c, p) * share, 0.0, 1.0);
     if (h.confidence >= p.min_confidence) out.push_back(h);
   }
   std::stable_sort(out.begin(), out.end(), [](const Hypothesis& a, const Hypothesis& b) {

@@ -23,6 +23,7 @@ struct Hypothesis {
 struct ScoredCandidate {
   Eigen::Isometry3d T_map_submap = Eigen::Isometry3d::Identity();
   int inliers = 0;
+  int correspondences = 0;  ///< putative correspondences the inliers were counted among
   OverlapScore overlap;
 };
 
@@ -32,7 +33,8 @@ bool IsNearDuplicate(const Eigen::Isometry3d& a, const Eigen::Isometry3d& b, dou
 
 /// Merges near-duplicates, ranks by score and assigns confidences; drops those below
 /// params.min_confidence or with fewer than params.min_inliers. With
-///   support  = 1 - exp(-(inliers - 3) / support_scale)
+///   chance   = chance_inlier_ratio x correspondences   (inliers a wrong pose gets by luck)
+///   support  = 1 - exp(-(inliers - 3 - chance) / support_scale), 0 when negative
 ///   overlap  = clamp((fitness - overlap_floor) / (overlap_full - overlap_floor), 0, 1)
 ///   score    = matched points x support
 ///   share    = score^2 / (score^2 + best other score^2)    (1 when alone, 1/2 when tied)

@@ -55,7 +55,10 @@ struct HypothesisParams {
   double overlap_distance = 0.2;   ///< a sub-map point within this of the map overlaps [m]
   double overlap_floor = 0.1;      ///< overlap at or below which evidence is zero
   double overlap_full = 0.5;       ///< overlap at or above which the overlap term is one
-  double support_scale = 8.0;      ///< inliers beyond 3 needed for ~63% support evidence
+  double support_scale = 8.0;      ///< inliers beyond 3 + chance needed for ~63% support evidence
+  /// Share of all correspondences that a wrong pose keeps as inliers by chance; measured ~0.5% on a
+  /// sub-map of another site (12 of 2662), so 1% keeps that case at zero support.
+  double chance_inlier_ratio = 0.01;
 };
 
 /// Complete options of one registration.
