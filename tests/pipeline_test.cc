@@ -46,11 +46,6 @@ CloudPtr SubmapOfSite(std::uint64_t noise_seed, double radius = 14.0) {
 class PresetRecovery : public ::testing::TestWithParam<std::string> {};
 
 TEST_P(PresetRecovery, RecoversSeededRandomTransform) {
-  // Known failure, reported in the session note: FGR on the ~140 sparse ISS/SHOT correspondences of
-  // this scene finds the pose only in some runs (FLANN's unseeded kd-forest changes the matches).
-  if (GetParam() == "shot-fgr" || GetParam() == "shot-fgr-gr") {
-    GTEST_SKIP() << GetParam() << ": unreliable on this scene (known issue, see the README limits)";
-  }
   PresetOverrides ov;
   ov.voxel_size = 0.25;
   auto options = MakePreset(GetParam(), ov);
@@ -152,19 +147,23 @@ TEST_F(PipelineTest, SubmapOfAnotherSiteGetsNoConfidentAnswer) {
   }
 }
 
-// FLANN 1.9 shuffles its kd-forest with std::random_device, so matches (and so the last digits
-// of a pose) can differ between runs; RANSAC itself is seeded (see estimation_test). Two runs
-// must agree on the answer.
-TEST_F(PipelineTest, RepeatedRunsAgreeOnTheAnswer) {
-  const CloudPtr sub = TransformCloud(*SubmapOfSite(3), RandomTransform(9, 5.0));
-  auto a = Align(*index_, *sub, *options_);
-  auto b = Align(*index_, *sub, *options_);
-  ASSERT_TRUE(a.ok() && b.ok());
+// The same inputs give the same answer, to the last bit: RANSAC is seeded per iteration and the
+// map's descriptor index is a seeded k-means tree (FLANN's kd-forest would not be reproducible).
+void ExpectSameAnswer(const absl::StatusOr<AlignResult>& a, const absl::StatusOr<AlignResult>& b) {
+  ASSERT_TRUE(a.ok()) << a.status();
+  ASSERT_TRUE(b.ok()) << b.status();
   ASSERT_FALSE(a->hypotheses.empty());
-  ASSERT_FALSE(b->hypotheses.empty());
-  const PoseError e = ComputePoseError(a->hypotheses[0].T_map_submap, b->hypotheses[0].T_map_submap);
-  EXPECT_LT(e.translation, 0.05);
-  EXPECT_LT(e.rotation, 0.5 * kDeg);
+  ASSERT_EQ(a->hypotheses.size(), b->hypotheses.size());
+  for (std::size_t i = 0; i < a->hypotheses.size(); ++i) {
+    EXPECT_TRUE(a->hypotheses[i].T_map_submap.isApprox(b->hypotheses[i].T_map_submap, 1e-12)) << i;
+    EXPECT_EQ(a->hypotheses[i].inliers, b->hypotheses[i].inliers) << i;
+  }
+  EXPECT_EQ(a->diagnostics.correspondences, b->diagnostics.correspondences);
+}
+
+TEST_F(PipelineTest, SameInputsGiveTheSameAnswer) {
+  const CloudPtr sub = TransformCloud(*SubmapOfSite(3), RandomTransform(9, 5.0));
+  ExpectSameAnswer(Align(*index_, *sub, *options_), Align(*index_, *sub, *options_));
 }
 
 TEST_F(PipelineTest, MismatchedOptionsAreFailedPrecondition) {
@@ -194,14 +193,7 @@ TEST_F(PipelineTest, IndexRoundTripsThroughAFile) {
   EXPECT_EQ(loaded->info().descriptors, index_->info().descriptors);
   EXPECT_EQ(loaded->features().cloud->size(), index_->features().cloud->size());
   const CloudPtr sub = TransformCloud(*SubmapOfSite(3), RandomTransform(21, 5.0));
-  auto a = Align(*index_, *sub, *options_);
-  auto b = Align(*loaded, *sub, *options_);
-  ASSERT_TRUE(a.ok() && b.ok());
-  ASSERT_FALSE(a->hypotheses.empty());
-  ASSERT_FALSE(b->hypotheses.empty());
-  const PoseError e = ComputePoseError(a->hypotheses[0].T_map_submap, b->hypotheses[0].T_map_submap);
-  EXPECT_LT(e.translation, 0.05);
-  EXPECT_LT(e.rotation, 0.5 * kDeg);
+  ExpectSameAnswer(Align(*index_, *sub, *options_), Align(*loaded, *sub, *options_));
   std::filesystem::remove(path);
 }
 

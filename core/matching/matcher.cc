@@ -26,23 +26,32 @@ DescriptorIndex& DescriptorIndex::operator=(DescriptorIndex&&) noexcept = defaul
 std::size_t DescriptorIndex::size() const { return impl_ ? impl_->rows : 0; }
 int DescriptorIndex::dim() const { return impl_ ? impl_->dim : 0; }
 
-absl::StatusOr<DescriptorIndex> DescriptorIndex::Build(const DescriptorSet& set, int trees,
-                                                       std::uint32_t seed) {
+absl::StatusOr<DescriptorIndex> DescriptorIndex::Build(const DescriptorSet& set,
+                                                       const DescriptorIndexParams& params) {
   if (set.size() == 0) return absl::InvalidArgumentError("descriptor index: no descriptors");
-  if (trees < 1) return absl::InvalidArgumentError("descriptor index: trees must be >= 1");
+  if (params.trees < 1 || params.branching < 2 || params.iterations < 1) {
+    return absl::InvalidArgumentError("descriptor index: trees >= 1, branching >= 2, iterations >= 1");
+  }
   DescriptorIndex out;
   out.impl_ = std::make_unique<Impl>();
   out.impl_->data = set.data;
   out.impl_->dim = set.dim;
   out.impl_->rows = set.size();
   flann::Matrix<float> m(out.impl_->data.data(), out.impl_->rows, set.dim);
-  // FLANN draws its split dimensions from the C library's rand(): seed it, one build at a time,
-  // so that an index (and so the matches) is reproducible.
+  flann::IndexParams index_params;
+  if (params.algorithm == DescriptorIndexParams::Algorithm::kKMeansTree) {
+    index_params = flann::KMeansIndexParams(params.branching, params.iterations,
+                                            flann::FLANN_CENTERS_KMEANSPP);
+  } else if (params.algorithm == DescriptorIndexParams::Algorithm::kKdForest) {
+    index_params = flann::KDTreeIndexParams(params.trees);
+  } else {
+    index_params = flann::KDTreeSingleIndexParams();
+  }
+  // The k-means++ seeds come from the C library's rand(): seed it and build one index at a time.
   static std::mutex rand_mutex;
   std::lock_guard<std::mutex> lock(rand_mutex);
-  flann::seed_random(seed);
-  out.impl_->index =
-      std::make_unique<flann::Index<flann::L2<float>>>(m, flann::KDTreeIndexParams(trees));
+  flann::seed_random(params.seed);
+  out.impl_->index = std::make_unique<flann::Index<flann::L2<float>>>(m, index_params);
   out.impl_->index->buildIndex();
   return out;
 }
@@ -113,7 +122,7 @@ absl::StatusOr<std::vector<DescriptorMatch>> MatchDescriptors(const DescriptorSe
   if (!params.mutual || matches.empty()) return matches;
 
   // Mutual filter: query each matched target row against the source rows.
-  auto source_index = DescriptorIndex::Build(source, params.trees);
+  auto source_index = DescriptorIndex::Build(source, params.index);
   if (!source_index.ok()) return source_index.status();
   std::vector<int> targets;
   targets.reserve(matches.size());

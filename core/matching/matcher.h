@@ -1,4 +1,4 @@
-// Nearest neighbours in descriptor space (FLANN kd-forest), with mutual and ratio filters.
+// Nearest neighbours in descriptor space (FLANN), with mutual and ratio filters.
 #pragma once
 
 #include <cstdint>
@@ -10,9 +10,28 @@
 
 namespace mapalign {
 
+/// How a DescriptorIndex is organised (FLANN, Muja & Lowe 2014).
+struct DescriptorIndexParams {
+  enum class Algorithm {
+    /// Hierarchical k-means tree with k-means++ seeds drawn from the seeded C rand(): the same
+    /// descriptors give the same index, so registrations are reproducible.
+    kKMeansTree,
+    /// Randomised kd-forest. FLANN 1.9 shuffles it with std::random_device: not reproducible.
+    kKdForest,
+    /// One exact kd-tree: reproducible, cheap to build, for small sets (the sub-map side).
+    kExact,
+  };
+  Algorithm algorithm = Algorithm::kKMeansTree;
+  int branching = 32;      ///< k-means tree: children per node
+  int iterations = 11;     ///< k-means tree: Lloyd iterations per node
+  int trees = 4;           ///< kd-forest: trees
+  std::uint32_t seed = 42;
+};
+
 /// Matching parameters.
 struct MatchParams {
-  int trees = 4;       ///< randomised kd-trees in the forest
+  /// The sub-map's own index (mutual filter): built per request, so cheap to build matters.
+  DescriptorIndexParams index{DescriptorIndexParams::Algorithm::kExact};
   int checks = 128;    ///< leaves visited per query (more: exact-er, slower)
   int k = 1;           ///< target candidates kept per source descriptor
   bool mutual = true;  ///< keep a pair only if the source is among the target's k nearest sources
@@ -20,12 +39,13 @@ struct MatchParams {
   int threads = 0;     ///< 0: all cores
 };
 
-/// A FLANN kd-forest over the rows of a DescriptorSet; immutable and safe to query concurrently.
+/// A FLANN index over the rows of a DescriptorSet; immutable and safe to query concurrently.
 class DescriptorIndex {
  public:
-  /// Builds the forest (deterministic for a given seed). Errors: INVALID_ARGUMENT for an empty set.
-  static absl::StatusOr<DescriptorIndex> Build(const DescriptorSet& set, int trees = 4,
-                                               std::uint32_t seed = 42);
+  /// Builds the index (reproducible for kKMeansTree and a given seed). Errors: INVALID_ARGUMENT for
+  /// an empty set or bad params.
+  static absl::StatusOr<DescriptorIndex> Build(const DescriptorSet& set,
+                                               const DescriptorIndexParams& params = {});
   DescriptorIndex();
   ~DescriptorIndex();
   DescriptorIndex(DescriptorIndex&&) noexcept;
