@@ -120,25 +120,12 @@ std::optional<Pair> LoadShared(const std::string& dir, const std::string& name,
 // A synthetic cross-modal pair: dense, noisier aerial-like map; sparser, local ground sub-map
 // under a random SE(3).
 std::optional<Pair> MakeSynthetic(int seed) {
-  SceneParams map_params;
-  map_params.extent = 40.0;
-  map_params.objects = 40;
-  map_params.spacing = 0.1;
-  map_params.noise = 0.04;
-  map_params.aerial = true;
-  map_params.layout_seed = static_cast<std::uint64_t>(seed);
-  map_params.noise_seed = static_cast<std::uint64_t>(seed) + 100;
-  SceneParams sub_params = map_params;
-  sub_params.aerial = false;
-  sub_params.spacing = 0.2;
-  sub_params.noise = 0.02;
-  sub_params.crop_radius = 12.0;
-  const Eigen::Isometry3d c = RandomTransform(static_cast<std::uint64_t>(seed) + 300, 8.0);
-  sub_params.crop_centre = c.translation().head<2>();
-  sub_params.noise_seed = static_cast<std::uint64_t>(seed) + 200;
-  auto map = MakeStructuredScene(map_params);
-  auto sub = MakeStructuredScene(sub_params);
-  if (!map.ok() || !sub.ok()) {
+  CrossModalPairParams params;
+  params.seed = static_cast<std::uint64_t>(seed);
+  params.crop_centre =
+      RandomTransform(static_cast<std::uint64_t>(seed) + 300, 8.0).translation().head<2>();
+  auto pair = MakeCrossModalPair(params);
+  if (!pair.ok()) {
     std::fprintf(stderr, "SKIPPING synthetic seed %d: scene generation failed\n", seed);
     return std::nullopt;
   }
@@ -148,10 +135,9 @@ std::optional<Pair> MakeSynthetic(int seed) {
   p.max_t = 1.0;
   p.max_r = 5.0;
   p.synthetic = true;
-  p.map = *map;
-  const Eigen::Isometry3d T_sub_map = RandomTransform(static_cast<std::uint64_t>(seed), 20.0);
-  p.submap = TransformCloud(**sub, T_sub_map);
-  p.T_map_submap = T_sub_map.inverse();
+  p.map = pair->map;
+  p.submap = pair->submap;
+  p.T_map_submap = pair->T_map_submap;
   return p;
 }
 

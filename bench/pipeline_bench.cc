@@ -24,30 +24,16 @@ struct Scene {
 // Built once for all benchmarks (what is measured is registration, not scene synthesis).
 const Scene& TheScene() {
   static const Scene scene = [] {
-    SceneParams map_params;
-    map_params.extent = 40.0;
-    map_params.objects = 40;
-    map_params.spacing = 0.1;
-    map_params.noise = 0.04;
-    map_params.aerial = true;
-    map_params.layout_seed = 7;
-    map_params.noise_seed = 107;
-    SceneParams sub_params = map_params;
-    sub_params.aerial = false;
-    sub_params.spacing = 0.2;
-    sub_params.noise = 0.02;
-    sub_params.crop_centre = Eigen::Vector2d(4.0, -3.0);
-    sub_params.crop_radius = 12.0;
-    sub_params.noise_seed = 207;
-    auto map = MakeStructuredScene(map_params);
-    auto sub = MakeStructuredScene(sub_params);
-    if (!map.ok() || !sub.ok()) {
+    // The cross-modal pair of core/sim with its defaults (40 m site, 0.1 m / 4 cm aerial map,
+    // 0.2 m / 2 cm ground sub-map of 12 m radius, seed 7).
+    auto pair = MakeCrossModalPair();
+    if (!pair.ok()) {
       std::fprintf(stderr, "scene generation failed\n");
       std::abort();
     }
     Scene s;
-    s.map = *map;
-    s.submap = TransformCloud(**sub, RandomTransform(7, 20.0));
+    s.map = pair->map;
+    s.submap = pair->submap;
     return s;
   }();
   return scene;

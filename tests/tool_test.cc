@@ -1,5 +1,6 @@
 // End-to-end tests of the `mapalign` binary: exit codes, one-line errors, the JSON contract.
 #include <sys/wait.h>
+#include <unistd.h>
 
 #include <cmath>
 #include <cstdio>
@@ -25,7 +26,9 @@ struct ToolRun {
 };
 
 ToolRun RunTool(const std::string& args) {
-  const std::string err_path = ::testing::TempDir() + "/tool_test_stderr.txt";
+  // Per process: ctest runs the cases of this file as parallel processes.
+  const std::string err_path =
+      ::testing::TempDir() + "/tool_test_stderr." + std::to_string(::getpid()) + ".txt";
   const std::string cmd = std::string(MAPALIGN_TOOL_PATH) + " " + args + " 2>" + err_path;
   ToolRun r;
   FILE* p = popen(cmd.c_str(), "r");
@@ -43,7 +46,7 @@ ToolRun RunTool(const std::string& args) {
 class ToolTest : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
-    dir_ = new std::string(::testing::TempDir() + "/mapalign_tool_test");
+    dir_ = new std::string(::testing::TempDir() + "/mapalign_tool_test." + std::to_string(::getpid()));
     std::filesystem::create_directories(*dir_);
     SceneParams p;
     p.extent = 40.0;

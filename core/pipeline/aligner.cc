@@ -7,19 +7,16 @@
 
 #include "absl/strings/str_cat.h"
 #include "core/pipeline/presets.h"
+#include "core/pipeline/stage_util.h"
 
 namespace mapalign {
 namespace {
 
 using Clock = std::chrono::steady_clock;
 
-double MsSince(Clock::time_point t0) {
-  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
-}
+using internal::MsSince;
 
-absl::Status Check(const AlignOptions& o) {
-  return o.check_continue ? o.check_continue() : absl::OkStatus();
-}
+absl::Status Check(const AlignOptions& o) { return internal::CheckContinue(o.check_continue); }
 
 // Every n-th point so that at most max_points remain (deterministic).
 CloudPtr Thin(const Cloud& cloud, std::size_t max_points) {
@@ -53,7 +50,8 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
   if (submap.empty()) return absl::InvalidArgumentError("sub-map is empty");
   if (absl::Status s = Check(options); !s.ok()) return s;
 
-  auto sub = ExtractFeatures(submap, options.features, &result.timings_ms, options.check_continue);
+  auto sub = ExtractFeatures(submap, options.features, &result.timings_ms, options.check_continue,
+                             options.submap_keypoint_spacing);
   if (!sub.ok()) return sub.status();
   result.diagnostics.submap_points = submap.size();
   result.diagnostics.voxel_points = sub->cloud->size();
@@ -102,8 +100,8 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
   t0 = Clock::now();
   // Two passes keep the cost bounded whatever the sub-map size: every candidate is pre-scored on a
   // small probe (cheap), and only the best few are refined by ICP and scored on a larger one.
-  const CloudPtr coarse_probe = Thin(*sub->cloud, 1000);
-  const CloudPtr probe = Thin(*sub->cloud, 5000);
+  const CloudPtr coarse_probe = Thin(*sub->cloud, 500);
+  const CloudPtr probe = Thin(*sub->cloud, 2000);
   const HypothesisParams& hp = options.hypotheses;
   std::vector<std::pair<double, int>> prescore;
   for (int i = 0; i < static_cast<int>(candidates.size()); ++i) {
@@ -113,8 +111,12 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
   }
   std::stable_sort(prescore.begin(), prescore.end(),
                    [](const auto& a, const auto& b) { return a.first > b.first; });
-  const std::size_t n_refine =
-      std::min<std::size_t>(prescore.size(), std::max(0, hp.refine_candidates));
+  // Candidates far behind the best cannot end up confident (the margin term is squared): do not
+  // spend ICP on them.
+  std::size_t n_refine = std::min<std::size_t>(prescore.size(), std::max(0, hp.refine_candidates));
+  while (n_refine > 1 && prescore[n_refine - 1].first < hp.refine_min_prescore * prescore[0].first) {
+    --n_refine;
+  }
   result.diagnostics.candidates = n_refine;
   std::vector<ScoredCandidate> scored(n_refine);
   std::vector<absl::Status> errors(n_refine);

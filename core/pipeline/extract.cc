@@ -2,28 +2,49 @@
 
 #include <chrono>
 #include <cmath>
+#include <cstdint>
+#include <unordered_set>
 
 #include "absl/strings/str_cat.h"
 #include "core/cloud/filters.h"
 #include "core/features/iss.h"
 #include "core/features/segmentation.h"
+#include "core/pipeline/stage_util.h"
 
 namespace mapalign {
 namespace {
 
-double MsSince(std::chrono::steady_clock::time_point t0) {
-  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-}
+using internal::MsSince;
 
 absl::Status Check(const std::function<absl::Status()>& check) {
-  return check ? check() : absl::OkStatus();
+  return internal::CheckContinue(check);
+}
+
+// The first of `indices` in each grid cell of side `spacing`, in input order (deterministic).
+std::vector<int> ThinOnGrid(const Cloud& cloud, const std::vector<int>& indices, double spacing) {
+  std::unordered_set<std::uint64_t> seen;
+  seen.reserve(indices.size());
+  std::vector<int> out;
+  const double inv = 1.0 / spacing;
+  for (int i : indices) {
+    const auto& p = cloud[i];
+    // 21 bits per axis: unique within +-1e6 cells, far beyond any sub-map.
+    const auto key = [inv](float v) {
+      return static_cast<std::uint64_t>(static_cast<std::int64_t>(std::floor(v * inv)) + (1 << 20)) &
+             0x1FFFFF;
+    };
+    const std::uint64_t k = key(p.x) | (key(p.y) << 21) | (key(p.z) << 42);
+    if (seen.insert(k).second) out.push_back(i);
+  }
+  return out;
 }
 
 }  // namespace
 
 absl::StatusOr<SideFeatures> ExtractFeatures(const Cloud& raw, const FeatureParams& params,
                                              StageTimings* timings,
-                                             const std::function<absl::Status()>& check) {
+                                             const std::function<absl::Status()>& check,
+                                             double keypoint_spacing) {
   StageTimings local;
   StageTimings& t = timings != nullptr ? *timings : local;
   SideFeatures out;
@@ -81,7 +102,8 @@ absl::StatusOr<SideFeatures> ExtractFeatures(const Cloud& raw, const FeaturePara
   std::vector<Segment> segments;
   switch (params.keypoints) {
     case KeypointMethod::kVoxel:
-      keypoints = candidates;
+      keypoints = keypoint_spacing > 0 ? ThinOnGrid(*cloud, candidates, keypoint_spacing)
+                                       : candidates;
       break;
     case KeypointMethod::kIss: {
       auto iss = DetectIssKeypoints(candidate_cloud, params.iss);

@@ -11,6 +11,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "core/pipeline/presets.h"
+#include "core/pipeline/stage_util.h"
 
 namespace mapalign {
 
@@ -103,7 +104,7 @@ absl::StatusOr<MapIndex> MapIndex::FromFeatures(SideFeatures features, MapIndexI
     return absl::InvalidArgumentError("the map yields no descriptor (too small or featureless?)");
   }
   auto state = std::make_shared<State>();
-  auto index = DescriptorIndex::Build(features.descriptors, 4);
+  auto index = DescriptorIndex::Build(features.descriptors);
   if (!index.ok()) return index.status();
   auto surface = MapSurface::Build(features.cloud, features.normals);
   if (!surface.ok()) return surface.status();
@@ -130,8 +131,7 @@ absl::StatusOr<MapIndex> MapIndex::Build(const Cloud& map, const AlignOptions& o
   auto features = ExtractFeatures(map, options.features, &info.build_timings, options.check_continue);
   if (!features.ok()) return features.status();
   info.keypoints = features->keypoints;
-  info.build_timings.total =
-      std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  info.build_timings.total = internal::MsSince(t0);
   return FromFeatures(std::move(*features), std::move(info));
 }
 

@@ -48,6 +48,7 @@ struct FeatureParams {
 struct HypothesisParams {
   int max_hypotheses = 5;        ///< at most this many returned
   int refine_candidates = 3;     ///< best pre-scored estimator candidates refined by ICP
+  double refine_min_prescore = 0.3;  ///< ... if their pre-score is at least this share of the best
   double min_confidence = 0.25;  ///< hypotheses below are dropped ([0,1])
   int min_inliers = 6;           ///< fewer supporting correspondences: not a hypothesis
   double merge_translation = 1.0;  ///< hypotheses closer than this and ... [m]
@@ -65,6 +66,9 @@ struct HypothesisParams {
 struct AlignOptions {
   std::string preset = "default";
   FeatureParams features;
+  /// Sub-map key-points on a grid this coarse [m] when key-points are every voxel point (the map
+  /// side keeps them all, precomputed); 0: every voxel point. Fewer queries, same map recall.
+  double submap_keypoint_spacing = 0.0;
   MatchParams matching;
   EstimatorKind estimator = EstimatorKind::kRansac;
   RansacParams ransac;

@@ -146,6 +146,34 @@ absl::StatusOr<CloudPtr> MakeStructuredScene(const SceneParams& p) {
   return cloud;
 }
 
+absl::StatusOr<CrossModalPair> MakeCrossModalPair(const CrossModalPairParams& p) {
+  SceneParams map_params;
+  map_params.extent = p.extent;
+  map_params.objects = p.objects;
+  map_params.spacing = p.map_spacing;
+  map_params.noise = p.map_noise;
+  map_params.aerial = true;
+  map_params.layout_seed = p.seed;
+  map_params.noise_seed = p.seed + 100;
+  SceneParams sub_params = map_params;
+  sub_params.aerial = false;
+  sub_params.spacing = p.submap_spacing;
+  sub_params.noise = p.submap_noise;
+  sub_params.crop_centre = p.crop_centre;
+  sub_params.crop_radius = p.crop_radius;
+  sub_params.noise_seed = p.seed + 200;
+  auto map = MakeStructuredScene(map_params);
+  if (!map.ok()) return map.status();
+  auto sub = MakeStructuredScene(sub_params);
+  if (!sub.ok()) return sub.status();
+  const Eigen::Isometry3d T_sub_map = RandomTransform(p.seed, p.max_translation);
+  CrossModalPair out;
+  out.map = *map;
+  out.submap = TransformCloud(**sub, T_sub_map);
+  out.T_map_submap = T_sub_map.inverse();
+  return out;
+}
+
 Eigen::Isometry3d RandomTransform(std::uint64_t seed, double max_translation) {
   std::mt19937_64 rng(seed);
   std::normal_distribution<double> g(0.0, 1.0);

@@ -27,6 +27,31 @@ struct SceneParams {
 /// Samples the scene. Errors: INVALID_ARGUMENT for non-positive extent or spacing.
 absl::StatusOr<CloudPtr> MakeStructuredScene(const SceneParams& params);
 
+/// A cross-modal pair: a dense, noisier aerial-like map of a site and a sparser ground-like sub-map
+/// of part of it, seen under a random SE(3).
+struct CrossModalPairParams {
+  double extent = 40.0;        ///< site side [m]
+  int objects = 40;
+  double map_spacing = 0.1;    ///< [m]
+  double map_noise = 0.04;     ///< [m]
+  double submap_spacing = 0.2;  ///< [m]
+  double submap_noise = 0.02;   ///< [m]
+  Eigen::Vector2d crop_centre = Eigen::Vector2d(4.0, -3.0);  ///< sub-map centre in the site [m]
+  double crop_radius = 12.0;     ///< [m]
+  double max_translation = 20.0;  ///< of the random motion, per axis [m]
+  std::uint64_t seed = 7;  ///< layout = seed, noise = seed + 100 / + 200, motion from seed
+};
+
+/// The map, the sub-map in its own frame, and the ground truth p_map = T_map_submap * p_submap.
+struct CrossModalPair {
+  CloudPtr map;
+  CloudPtr submap;
+  Eigen::Isometry3d T_map_submap = Eigen::Isometry3d::Identity();
+};
+
+/// Builds the pair. Errors as MakeStructuredScene.
+absl::StatusOr<CrossModalPair> MakeCrossModalPair(const CrossModalPairParams& params = {});
+
 /// A random rigid transform: any rotation (uniform on SO(3)) and a translation within
 /// max_translation per axis [m], from `seed`.
 Eigen::Isometry3d RandomTransform(std::uint64_t seed, double max_translation);

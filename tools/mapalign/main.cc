@@ -210,34 +210,24 @@ int Demo(int argc, char** argv) {
   if (!a.ok()) return Fail(a.status());
   auto seed = a->GetInt("seed", 7);
   if (!seed.ok()) return Fail(seed.status());
-  SceneParams map_params;
-  map_params.extent = 60.0;
-  map_params.objects = 60;
-  map_params.spacing = 0.1;
-  map_params.noise = 0.03;
-  map_params.aerial = true;
-  map_params.layout_seed = static_cast<std::uint64_t>(*seed);
-  map_params.noise_seed = static_cast<std::uint64_t>(*seed) + 100;
-  SceneParams sub_params = map_params;
-  sub_params.aerial = false;
-  sub_params.spacing = 0.15;
-  sub_params.noise = 0.02;
-  sub_params.crop_centre = Eigen::Vector2d(6.0, -4.0);
-  sub_params.crop_radius = 15.0;
-  sub_params.noise_seed = static_cast<std::uint64_t>(*seed) + 200;
-  auto map = MakeStructuredScene(map_params);
-  auto sub_map_frame = MakeStructuredScene(sub_params);
-  if (!map.ok()) return Fail(map.status());
-  if (!sub_map_frame.ok()) return Fail(sub_map_frame.status());
-  // The robot's frame: the sub-map seen under an unknown rigid motion (ground truth = its inverse).
-  const Eigen::Isometry3d T_sub_map = RandomTransform(static_cast<std::uint64_t>(*seed), 20.0);
-  const Eigen::Isometry3d T_map_sub_true = T_sub_map.inverse();
-  CloudPtr sub = TransformCloud(**sub_map_frame, T_sub_map);
+  CrossModalPairParams pair_params;
+  pair_params.extent = 60.0;
+  pair_params.objects = 60;
+  pair_params.map_noise = 0.03;
+  pair_params.submap_spacing = 0.15;
+  pair_params.crop_centre = Eigen::Vector2d(6.0, -4.0);
+  pair_params.crop_radius = 15.0;
+  pair_params.seed = static_cast<std::uint64_t>(*seed);
+  auto pair = MakeCrossModalPair(pair_params);
+  if (!pair.ok()) return Fail(pair.status());
+  const CloudPtr map = pair->map;
+  const CloudPtr sub = pair->submap;
+  const Eigen::Isometry3d T_map_sub_true = pair->T_map_submap;
   PresetOverrides ov;
   ov.seed = static_cast<std::uint64_t>(*seed);
   auto options = MakePreset(a->Get("preset").value_or("default"), ov);
   if (!options.ok()) return Fail(options.status());
-  auto index = MapIndex::Build(**map, *options);
+  auto index = MapIndex::Build(*map, *options);
   if (!index.ok()) return Fail(index.status());
   auto result = Align(*index, *sub, *options);
   if (!result.ok()) return Fail(result.status());
@@ -249,7 +239,7 @@ int Demo(int argc, char** argv) {
     return kExitOk;
   }
   std::printf("demo site: %zu-point aerial-like map, %zu-point ground sub-map under a random SE(3)\n",
-              (*map)->size(), sub->size());
+              map->size(), sub->size());
   std::printf("map side computed once in %.0f ms (%zu descriptors)\n",
               index->info().build_timings.total, index->info().descriptors);
   PrintText(*result, options->preset, Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero());
