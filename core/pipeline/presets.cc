@@ -100,7 +100,7 @@ absl::StatusOr<AlignOptions> MakePreset(std::string_view name, const PresetOverr
   }
   o.matching.k = 1;
   o.matching.mutual = shape->keypoints != KeypointMethod::kSegments;
-  o.matching.checks = 128;
+  o.matching.checks = 32;
   if (shape->keypoints == KeypointMethod::kSegments) {
     // Few segments: keep several candidates each and let RANSAC sort them out.
     o.matching.k = 3;

@@ -33,7 +33,7 @@ commands:
   index     --map MAP --out FILE [--preset NAME] [--voxel-size M] [--descriptor-radius M]
             [--threads N] [--units metres|feet]
             Computes the map side once and saves it; `register --map-index FILE` reuses it.
-  demo      [--seed N] [--preset NAME] [--json]
+  demo      [--seed N] [--preset NAME] [--voxel-size M] [--descriptor-radius M] [--json]
             Synthesises a site (aerial-like map, ground-like sub-map under a random SE(3)),
             registers it and reports the error against the ground truth.
   presets   Lists preset names.
@@ -206,7 +206,7 @@ int Index(int argc, char** argv) {
 }
 
 int Demo(int argc, char** argv) {
-  auto a = Args::Parse(argc, argv, 2, {"seed", "preset"}, {"json"});
+  auto a = Args::Parse(argc, argv, 2, {"seed", "preset", "voxel-size", "descriptor-radius"}, {"json"});
   if (!a.ok()) return Fail(a.status());
   auto seed = a->GetInt("seed", 7);
   if (!seed.ok()) return Fail(seed.status());
@@ -223,9 +223,7 @@ int Demo(int argc, char** argv) {
   const CloudPtr map = pair->map;
   const CloudPtr sub = pair->submap;
   const Eigen::Isometry3d T_map_sub_true = pair->T_map_submap;
-  PresetOverrides ov;
-  ov.seed = static_cast<std::uint64_t>(*seed);
-  auto options = MakePreset(a->Get("preset").value_or("default"), ov);
+  auto options = OptionsFrom(*a, "default", 0.0, 0.0);
   if (!options.ok()) return Fail(options.status());
   auto index = MapIndex::Build(*map, *options);
   if (!index.ok()) return Fail(index.status());
