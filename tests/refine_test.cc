@@ -1,0 +1,107 @@
+// ICP refinement and overlap scoring against a map surface; the synthetic scene generator.
+#include <cmath>
+
+#include <gtest/gtest.h>
+
+#include "core/cloud/filters.h"
+#include "core/eval/metrics.h"
+#include "core/refine/icp.h"
+#include "core/sim/scene.h"
+
+namespace mapalign {
+namespace {
+
+class RefineTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    SceneParams p;
+    p.extent = 20.0;
+    p.objects = 15;
+    p.layout_seed = 4;
+    cloud_ = *VoxelDownsample(**MakeStructuredScene(p), 0.15);
+    NormalParams np;
+    np.radius = 0.4;
+    auto normals = EstimateNormals(cloud_, np);
+    ASSERT_TRUE(normals.ok());
+    auto surface = MapSurface::Build(cloud_, *normals);
+    ASSERT_TRUE(surface.ok()) << surface.status();
+    surface_ = *surface;
+  }
+  CloudPtr cloud_;
+  std::shared_ptr<const MapSurface> surface_;
+};
+
+TEST_F(RefineTest, IcpRemovesASmallPerturbation) {
+  Eigen::Isometry3d delta = Eigen::Isometry3d::Identity();
+  delta.linear() = Eigen::AngleAxisd(0.04, Eigen::Vector3d(0.3, 0.2, 1.0).normalized()).matrix();
+  delta.translation() = Eigen::Vector3d(0.15, -0.1, 0.05);
+  IcpParams p;
+  p.max_correspondence_distance = 0.6;
+  auto r = surface_->Refine(*cloud_, delta, p);
+  ASSERT_TRUE(r.ok()) << r.status();
+  const PoseError e = ComputePoseError(r->T_target_source, Eigen::Isometry3d::Identity());
+  EXPECT_LT(e.translation, 0.02);
+  EXPECT_LT(e.rotation, 0.2 * M_PI / 180.0);
+  // The result is a rigid transform.
+  EXPECT_NEAR(r->T_target_source.linear().determinant(), 1.0, 1e-9);
+}
+
+TEST_F(RefineTest, ScoreIsFullOnItselfAndLowWhenShifted) {
+  const OverlapScore same = surface_->Score(*cloud_, Eigen::Isometry3d::Identity(), 0.05);
+  EXPECT_NEAR(same.overlap, 1.0, 0.02);
+  EXPECT_LT(same.rmse, 0.01);
+  Eigen::Isometry3d far = Eigen::Isometry3d::Identity();
+  far.translation() = Eigen::Vector3d(0, 0, 30.0);
+  EXPECT_EQ(surface_->Score(*cloud_, far, 0.05).matched, 0);
+}
+
+TEST_F(RefineTest, BadInput) {
+  EXPECT_EQ(surface_->Refine(Cloud(), Eigen::Isometry3d::Identity(), {}).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  EXPECT_FALSE(MapSurface::Build(cloud_, std::make_shared<NormalCloud>()).ok());
+  EXPECT_FALSE(MapSurface::Build(std::make_shared<Cloud>(), std::make_shared<NormalCloud>()).ok());
+}
+
+TEST(Scene, DeterministicBySeedAndDifferentAcrossSeeds) {
+  SceneParams p;
+  p.extent = 10.0;
+  p.objects = 5;
+  auto a = MakeStructuredScene(p);
+  auto b = MakeStructuredScene(p);
+  ASSERT_TRUE(a.ok() && b.ok());
+  ASSERT_EQ((*a)->size(), (*b)->size());
+  for (std::size_t i = 0; i < (*a)->size(); i += 97) {
+    EXPECT_EQ((**a)[i].getVector3fMap(), (**b)[i].getVector3fMap());
+  }
+  p.layout_seed = 2;
+  EXPECT_NE((*MakeStructuredScene(p))->size(), (*a)->size());
+  p.spacing = 0;
+  EXPECT_EQ(MakeStructuredScene(p).status().code(), absl::StatusCode::kInvalidArgument);
+}
+
+TEST(Scene, CropAndCrossModalPair) {
+  SceneParams p;
+  p.crop_radius = 5.0;
+  p.crop_centre = Eigen::Vector2d(2, 3);
+  auto c = MakeStructuredScene(p);
+  ASSERT_TRUE(c.ok());
+  for (const auto& q : **c) {
+    ASSERT_LE(std::hypot(q.x - 2.0, q.y - 3.0), 5.0 + 0.1);  // noise on top of the crop
+  }
+  auto pair = MakeCrossModalPair();
+  ASSERT_TRUE(pair.ok());
+  EXPECT_GT(pair->map->size(), pair->submap->size());
+  EXPECT_NEAR(pair->T_map_submap.linear().determinant(), 1.0, 1e-9);
+}
+
+TEST(Scene, RandomTransformIsRigidAndBounded) {
+  for (std::uint64_t s = 0; s < 20; ++s) {
+    const Eigen::Isometry3d T = RandomTransform(s, 3.0);
+    EXPECT_NEAR(T.linear().determinant(), 1.0, 1e-9);
+    EXPECT_TRUE((T.linear() * T.linear().transpose()).isIdentity(1e-9));
+    EXPECT_LE(T.translation().cwiseAbs().maxCoeff(), 3.0);
+  }
+}
+
+}  // namespace
+}  // namespace mapalign
