@@ -121,6 +121,7 @@ absl::StatusOr<AlignOptions> MakePreset(std::string_view name, const PresetOverr
   }
   o.icp.max_correspondence_distance = 3.0 * v;
   o.icp.max_iterations = 30;
+  o.icp.fine_correspondence_distance = 1.0 * v;
   o.hypotheses.overlap_distance = 2.0 * v;
   PropagateCommon(o);
   return o;

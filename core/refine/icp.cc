@@ -78,6 +78,12 @@ absl::StatusOr<IcpResult> MapSurface::Refine(const Cloud& source, const Eigen::I
     icp->setTransformationEpsilon(params.transformation_epsilon);
     icp->align(aligned, init.matrix().cast<float>());
     result.converged = icp->hasConverged();
+    if (params.fine_correspondence_distance > 0) {
+      const Eigen::Matrix4f coarse = icp->getFinalTransformation();
+      icp->setMaxCorrespondenceDistance(params.fine_correspondence_distance);
+      icp->align(aligned, coarse);
+      result.converged = result.converged && icp->hasConverged();
+    }
     Eigen::Matrix4d m = icp->getFinalTransformation().cast<double>();
     // Re-orthonormalise: the float chain leaves the rotation slightly off SO(3).
     Eigen::JacobiSVD<Eigen::Matrix3d> svd(m.topLeftCorner<3, 3>(),

@@ -16,6 +16,10 @@ struct IcpParams {
   int max_iterations = 30;
   double transformation_epsilon = 1e-6;  ///< stop when the update is this small [m^2-ish, PCL]
   bool point_to_plane = true;            ///< false: point-to-point
+  /// > 0: a second pass at this distance after the first converges [m]. A wide first pass pulls in
+  /// a coarse pose; on partial overlap it then slides to gain overlap, and a narrow pass that only
+  /// sees the true overlap takes that back.
+  double fine_correspondence_distance = 0.0;
 };
 
 /// Result of ICP: the refined pose and whether PCL reports convergence.
