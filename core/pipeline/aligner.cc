@@ -50,11 +50,26 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
   if (submap.empty()) return absl::InvalidArgumentError("sub-map is empty");
   if (absl::Status s = Check(options); !s.ok()) return s;
 
-  auto sub = ExtractFeatures(submap, options.features, &result.timings_ms, options.check_continue,
-                             options.submap_keypoint_spacing);
+  FeatureParams sub_params = options.features;
+  const double descriptor_voxel = options.submap_descriptor_voxel;
+  const bool coarse = descriptor_voxel > 0 && descriptor_voxel != options.features.voxel_size;
+  if (coarse) {
+    sub_params.normals.radius *= descriptor_voxel / options.features.voxel_size;
+    sub_params.voxel_size = descriptor_voxel;
+  }
+  auto sub = ExtractFeatures(submap, sub_params, &result.timings_ms, options.check_continue);
   if (!sub.ok()) return sub.status();
+  // ICP and scoring work on the sub-map at the map's voxel size.
+  CloudPtr geometry = sub->cloud;
+  if (coarse) {
+    const auto t_geo = Clock::now();
+    auto g = CleanAndVoxelise(submap, options.features);
+    if (!g.ok()) return g.status();
+    geometry = *g;
+    result.timings_ms.preprocessing += MsSince(t_geo);
+  }
   result.diagnostics.submap_points = submap.size();
-  result.diagnostics.voxel_points = sub->cloud->size();
+  result.diagnostics.voxel_points = geometry->size();
   result.diagnostics.keypoints = sub->keypoints;
   result.diagnostics.descriptors = sub->descriptors.size();
   if (absl::Status s = Check(options); !s.ok()) return s;
@@ -100,8 +115,8 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
   t0 = Clock::now();
   // Two passes keep the cost bounded whatever the sub-map size: every candidate is pre-scored on a
   // small probe (cheap), and only the best few are refined by ICP and scored on a larger one.
-  const CloudPtr coarse_probe = Thin(*sub->cloud, 500);
-  const CloudPtr probe = Thin(*sub->cloud, 2000);
+  const CloudPtr coarse_probe = Thin(*geometry, 500);
+  const CloudPtr probe = Thin(*geometry, 2000);
   const HypothesisParams& hp = options.hypotheses;
   std::vector<std::pair<double, int>> prescore;
   for (int i = 0; i < static_cast<int>(candidates.size()); ++i) {

@@ -2,8 +2,6 @@
 
 #include <chrono>
 #include <cmath>
-#include <cstdint>
-#include <unordered_set>
 
 #include "absl/strings/str_cat.h"
 #include "core/cloud/filters.h"
@@ -20,38 +18,10 @@ absl::Status Check(const std::function<absl::Status()>& check) {
   return internal::CheckContinue(check);
 }
 
-// The first of `indices` in each grid cell of side `spacing`, in input order (deterministic).
-std::vector<int> ThinOnGrid(const Cloud& cloud, const std::vector<int>& indices, double spacing) {
-  std::unordered_set<std::uint64_t> seen;
-  seen.reserve(indices.size());
-  std::vector<int> out;
-  const double inv = 1.0 / spacing;
-  for (int i : indices) {
-    const auto& p = cloud[i];
-    // 21 bits per axis: unique within +-1e6 cells, far beyond any sub-map.
-    const auto key = [inv](float v) {
-      return static_cast<std::uint64_t>(static_cast<std::int64_t>(std::floor(v * inv)) + (1 << 20)) &
-             0x1FFFFF;
-    };
-    const std::uint64_t k = key(p.x) | (key(p.y) << 21) | (key(p.z) << 42);
-    if (seen.insert(k).second) out.push_back(i);
-  }
-  return out;
-}
-
 }  // namespace
 
-absl::StatusOr<SideFeatures> ExtractFeatures(const Cloud& raw, const FeatureParams& params,
-                                             StageTimings* timings,
-                                             const std::function<absl::Status()>& check,
-                                             double keypoint_spacing) {
-  StageTimings local;
-  StageTimings& t = timings != nullptr ? *timings : local;
-  SideFeatures out;
-  out.input_points = raw.size();
+absl::StatusOr<CloudPtr> CleanAndVoxelise(const Cloud& raw, const FeatureParams& params) {
   if (raw.empty()) return absl::InvalidArgumentError("cloud is empty");
-
-  auto t0 = std::chrono::steady_clock::now();
   auto voxel = VoxelDownsample(raw, params.voxel_size);
   if (!voxel.ok()) return voxel.status();
   CloudPtr cloud = *voxel;
@@ -65,6 +35,22 @@ absl::StatusOr<SideFeatures> ExtractFeatures(const Cloud& raw, const FeaturePara
         "cloud has only ", cloud->size(), " points after a ", params.voxel_size,
         " m voxel filter; too few to register (is the voxel size right for this cloud's units?)"));
   }
+  return cloud;
+}
+
+absl::StatusOr<SideFeatures> ExtractFeatures(const Cloud& raw, const FeatureParams& params,
+                                             StageTimings* timings,
+                                             const std::function<absl::Status()>& check) {
+  StageTimings local;
+  StageTimings& t = timings != nullptr ? *timings : local;
+  SideFeatures out;
+  out.input_points = raw.size();
+  if (raw.empty()) return absl::InvalidArgumentError("cloud is empty");
+
+  auto t0 = std::chrono::steady_clock::now();
+  auto cleaned = CleanAndVoxelise(raw, params);
+  if (!cleaned.ok()) return cleaned.status();
+  CloudPtr cloud = *cleaned;
   auto normals = EstimateNormals(cloud, params.normals);
   if (!normals.ok()) return normals.status();
   out.cloud = cloud;
@@ -102,8 +88,7 @@ absl::StatusOr<SideFeatures> ExtractFeatures(const Cloud& raw, const FeaturePara
   std::vector<Segment> segments;
   switch (params.keypoints) {
     case KeypointMethod::kVoxel:
-      keypoints = keypoint_spacing > 0 ? ThinOnGrid(*cloud, candidates, keypoint_spacing)
-                                       : candidates;
+      keypoints = candidates;
       break;
     case KeypointMethod::kIss: {
       auto iss = DetectIssKeypoints(candidate_cloud, params.iss);

@@ -32,13 +32,13 @@ struct SideFeatures {
   std::size_t ground_removed = 0;   ///< voxel points removed as ground (0 when off)
 };
 
-/// Runs the feature stages on `raw` (finite points only). With KeypointMethod::kVoxel and
-/// keypoint_spacing > 0, one key-point is kept per cell of that size [m] (the sub-map side; the
-/// map side keeps every point). `check` (optional) is called between stages and stops with its
-/// status. Errors: INVALID_ARGUMENT for an empty or too small cloud.
+/// Runs the feature stages on `raw` (finite points only). `check` (optional) is called between
+/// stages and stops with its status. Errors: INVALID_ARGUMENT for an empty or too small cloud.
 absl::StatusOr<SideFeatures> ExtractFeatures(const Cloud& raw, const FeatureParams& params,
                                              StageTimings* timings = nullptr,
-                                             const std::function<absl::Status()>& check = {},
-                                             double keypoint_spacing = 0.0);
+                                             const std::function<absl::Status()>& check = {});
+
+/// The cleaned, voxelised cloud of ExtractFeatures' first stage. Errors as ExtractFeatures.
+absl::StatusOr<CloudPtr> CleanAndVoxelise(const Cloud& raw, const FeatureParams& params);
 
 }  // namespace mapalign

@@ -66,9 +66,11 @@ struct HypothesisParams {
 struct AlignOptions {
   std::string preset = "default";
   FeatureParams features;
-  /// Sub-map key-points on a grid this coarse [m] when key-points are every voxel point (the map
-  /// side keeps them all, precomputed); 0: every voxel point. Fewer queries, same map recall.
-  double submap_keypoint_spacing = 0.0;
+  /// The sub-map's descriptors are computed on a cloud voxelised this coarse [m] (normal radius
+  /// scaled alike); 0: features.voxel_size. A speed/recall trade: at 1.5 voxels the sub-map's
+  /// features cost ~1/3, but 6 of 10 synthetic cross-modal sites registered instead of 9 of 10, so
+  /// it is off by default. ICP and scoring keep the sub-map at features.voxel_size.
+  double submap_descriptor_voxel = 0.0;
   MatchParams matching;
   EstimatorKind estimator = EstimatorKind::kRansac;
   RansacParams ransac;

@@ -11,8 +11,6 @@ namespace {
 
 // The default working voxel: the sub-metre scale of the paper's outdoor maps, fine enough for rubble.
 constexpr double kDefaultVoxel = 0.25;
-// Sub-map key-point grid of the dense default, in voxels (measured in docs/benchmarks.md).
-constexpr double kSubmapKeypointSpacing = 2.0;
 
 struct PresetShape {
   const char* name;
@@ -95,9 +93,6 @@ absl::StatusOr<AlignOptions> MakePreset(std::string_view name, const PresetOverr
   f.descriptor = shape->descriptor;
   f.descriptor_params.radius = ov.descriptor_radius > 0 ? ov.descriptor_radius : 5.0 * v;
 
-  if (shape->keypoints == KeypointMethod::kVoxel) {
-    o.submap_keypoint_spacing = kSubmapKeypointSpacing * v;
-  }
   o.matching.k = 1;
   o.matching.mutual = shape->keypoints != KeypointMethod::kSegments;
   o.matching.checks = 32;
