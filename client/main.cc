@@ -1,0 +1,475 @@
+// mapalign-client: talks to mapalign-server (maps, info, load, upload, align, health).
+#include <pcl/console/print.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cstdio>
+#include <filesystem>
+#include <iostream>
+#include <mutex>
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <set>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "absl/strings/str_cat.h"
+#include "client/robot_client.h"
+#include "core/cloud/io.h"
+#include "core/eval/metrics.h"
+#include "tools/common/args.h"
+#include "tools/common/result_json.h"
+#include "tools/common/run_manifest.h"
+
+namespace mapalign::client {
+namespace {
+
+constexpr int kExitOk = 0;
+constexpr int kExitBadInput = 2;
+constexpr int kExitServer = 3;
+
+constexpr char kUsage[] = R"(usage: mapalign-client [--server HOST:PORT] <command> [options]
+
+commands:
+  maps      [--json]                       maps on the server and their state
+  info      --map-id ID [--json]           one map (state, progress, from_cache, sizes)
+  load      --map-id ID --path SERVER_PATH the server loads one of its files as map ID
+  upload    --map-id ID --map FILE         streams a local map file to the server
+  align     --map-id ID --submap FILE [--preset NAME] [--voxel-size M] [--max-hypotheses K]
+            [--min-confidence C] [--seed N] [--units metres|feet] [--timeout S] [--json]
+            registers FILE into map ID; --json prints what `mapalign register --json` prints
+  health    exits 0 when the server is SERVING
+  bench     --map-id ID --submap FILE [--repeat N] [--concurrency C] [--preset NAME]
+            [--voxel-size M]   N alignments from C threads; prints one JSON object: round trip,
+            server-side pipeline time, receive and queue time (percentiles, ms) and throughput
+
+--server defaults to 127.0.0.1:50051. Exit codes: 0 success (also when no hypothesis is
+confident), 2 bad input (flags, unreadable file, rejected by the server as invalid or unknown),
+3 server or connection error (unreachable, busy, not ready, deadline, internal).
+  localize  --map-id ID --run MANIFEST [--max-scans N] [--preset NAME] [--voxel-size M]
+            [--max-submap-points N] [--json]   replays a simulated UGV run (`mapalign simulate`)
+            scan by scan in a Localize session; prints each T_map_odom update as it arrives and,
+            per update, its error against the manifest's ground truth
+)";
+
+// Exit code of a status: input the user can fix (2) vs the server or the network (3).
+int Fail(const absl::Status& s, bool from_server) {
+  std::cerr << "mapalign-client: " << (from_server ? "server: " : "") << s.message() << " ["
+            << absl::StatusCodeToString(s.code()) << "]\n";
+  if (!from_server) return kExitBadInput;
+  switch (s.code()) {
+    case absl::StatusCode::kInvalidArgument:
+    case absl::StatusCode::kNotFound:
+    case absl::StatusCode::kAlreadyExists:
+    case absl::StatusCode::kOutOfRange:
+      return kExitBadInput;
+    default:
+      return kExitServer;
+  }
+}
+
+const char* StateName(v1::MapState s) {
+  switch (s) {
+    case v1::MAP_STATE_LOADING:
+      return "LOADING";
+    case v1::MAP_STATE_READY:
+      return "READY";
+    case v1::MAP_STATE_FAILED:
+      return "FAILED";
+    default:
+      return "UNSPECIFIED";
+  }
+}
+
+nlohmann::json MapJson(const v1::MapInfo& m) {
+  return {{"map_id", m.map_id()},
+          {"state", StateName(m.state())},
+          {"progress", m.progress()},
+          {"error", m.error()},
+          {"source", m.source()},
+          {"from_cache", m.from_cache()},
+          {"cache_path", m.cache_path()},
+          {"preset", m.preset()},
+          {"voxel_size", m.voxel_size()},
+          {"input_points", m.input_points()},
+          {"voxel_points", m.voxel_points()},
+          {"descriptors", m.descriptors()},
+          {"build_ms", m.build_ms()},
+          {"load_ms", m.load_ms()}};
+}
+
+void PrintMap(const v1::MapInfo& m) {
+  std::printf("%-20s %-8s %5.0f%%  %9llu points  %s%s%s\n", m.map_id().c_str(),
+              StateName(m.state()), 100.0 * m.progress(),
+              static_cast<unsigned long long>(m.input_points()), m.source().c_str(),
+              m.from_cache() ? "  (from cache)" : "",
+              m.error().empty() ? "" : ("  error: " + m.error()).c_str());
+}
+
+std::string RequireId(const tools::Args& a, absl::Status* s) {
+  auto id = a.Get("map-id");
+  if (!id) *s = absl::InvalidArgumentError("--map-id is required");
+  return id.value_or("");
+}
+
+double Percentile(std::vector<double> v, double q) {
+  if (v.empty()) return 0.0;
+  std::sort(v.begin(), v.end());
+  return v[static_cast<std::size_t>(q * (v.size() - 1) + 0.5)];
+}
+
+nlohmann::json Summary(const std::vector<double>& v) {
+  return {{"p50", Percentile(v, 0.5)},
+          {"p90", Percentile(v, 0.9)},
+          {"max", Percentile(v, 1.0)},
+          {"min", Percentile(v, 0.0)}};
+}
+
+// Latency of the service on one sub-map: what a robot sees (round trip) against what the pipeline
+// costs on the server (the same Align the offline tool runs), the rest being transfer and queueing.
+int Bench(RobotClient& client, const std::string& id, const tools::Args& a,
+          const LoadOptions& load) {
+  if (!a.Has("submap")) return Fail(absl::InvalidArgumentError("--submap is required"), false);
+  auto repeat = a.GetInt("repeat", 10);
+  auto conc = a.GetInt("concurrency", 1);
+  auto voxel = a.GetDouble("voxel-size", 0.0);
+  for (const absl::Status& st : {repeat.status(), conc.status(), voxel.status()}) {
+    if (!st.ok()) return Fail(st, false);
+  }
+  if (*repeat < 1 || *repeat > 100000 || *conc < 1 || *conc > 256) {
+    return Fail(absl::InvalidArgumentError("--repeat must be >= 1, --concurrency 1..256"), false);
+  }
+  auto sub = LoadCloud(*a.Get("submap"), load);
+  if (!sub.ok()) return Fail(sub.status(), false);
+  AlignCall call;
+  call.preset = a.Get("preset").value_or("");
+  call.voxel_size = *voxel;
+  std::mutex mu;
+  std::vector<double> round_trip, pipeline, receive, queue;
+  absl::Status first_error;
+  int errors = 0;
+  std::atomic<long long> next{0};
+  const auto t0 = std::chrono::steady_clock::now();
+  std::vector<std::thread> threads;
+  for (long long t = 0; t < *conc; ++t) {
+    threads.emplace_back([&] {
+      while (next.fetch_add(1) < *repeat) {
+        auto r = client.Align(id, *sub->cloud, call);
+        std::lock_guard<std::mutex> lock(mu);
+        if (!r.ok()) {
+          if (errors++ == 0) first_error = r.status();
+          continue;
+        }
+        round_trip.push_back(r->round_trip_ms);
+        pipeline.push_back(r->result.timings_ms.total);
+        receive.push_back(r->receive_ms);
+        queue.push_back(r->queue_ms);
+      }
+    });
+  }
+  for (auto& t : threads) t.join();
+  const double wall_s =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  if (round_trip.empty()) return Fail(first_error, true);
+  std::vector<double> overhead;
+  for (std::size_t i = 0; i < round_trip.size(); ++i)
+    overhead.push_back(round_trip[i] - pipeline[i]);
+  nlohmann::json j = {{"map_id", id},
+                      {"submap_points", sub->cloud->size()},
+                      {"requests", *repeat},
+                      {"concurrency", *conc},
+                      {"errors", errors},
+                      {"throughput_per_s", round_trip.size() / wall_s},
+                      {"round_trip_ms", Summary(round_trip)},
+                      {"server_pipeline_ms", Summary(pipeline)},
+                      {"service_overhead_ms", Summary(overhead)},
+                      {"receive_ms", Summary(receive)},
+                      {"queue_ms", Summary(queue)}};
+  if (errors > 0) j["first_error"] = std::string(first_error.message());
+  std::cout << j.dump() << "\n";
+  return kExitOk;
+}
+
+// Replays a run manifest's scans in one Localize session.
+int Localize(RobotClient& client, const std::string& id, const tools::Args& a) {
+  if (!a.Has("run")) return Fail(absl::InvalidArgumentError("--run is required"), false);
+  auto run = tools::ReadManifest(*a.Get("run"));
+  if (!run.ok()) return Fail(run.status(), false);
+  auto max_scans = a.GetInt("max-scans", static_cast<long long>(run->scans.size()));
+  auto voxel = a.GetDouble("voxel-size", 0.0);
+  auto max_points = a.GetInt("max-submap-points", 0);
+  for (const absl::Status& st : {max_scans.status(), voxel.status(), max_points.status()}) {
+    if (!st.ok()) return Fail(st, false);
+  }
+  if (*max_scans < 1 || *max_points < 0) {
+    return Fail(absl::InvalidArgumentError("--max-scans must be >= 1, --max-submap-points >= 0"),
+                false);
+  }
+  const std::filesystem::path folder = std::filesystem::path(*a.Get("run")).parent_path();
+  const std::size_t n = std::min<std::size_t>(run->scans.size(), *max_scans);
+  // Load every scan first: a bad file is bad input, reported before the session starts.
+  std::vector<LocalizeScan> scans;
+  for (std::size_t i = 0; i < n; ++i) {
+    auto cloud = LoadCloud((folder / run->scans[i].file).string());
+    if (!cloud.ok()) return Fail(cloud.status(), false);
+    if (cloud->offset.norm() > 0) {
+      return Fail(absl::InvalidArgumentError("a scan far from its sensor origin (recentred)"),
+                  false);
+    }
+    LocalizeScan s;
+    s.seq = i;
+    s.stamp = static_cast<double>(i);
+    s.T_odom_scan = run->scans[i].T_odom_scan;
+    s.cloud = cloud->cloud;
+    scans.push_back(std::move(s));
+  }
+  // Ground truth in the map file's frame (the frame the server answers in).
+  const Eigen::Isometry3d truth = Eigen::Translation3d(run->map_offset) * run->T_map_odom;
+  LocalizeCall call;
+  call.align.preset = a.Get("preset").value_or("");
+  call.align.voxel_size = *voxel;
+  call.max_submap_points = static_cast<std::size_t>(*max_points);
+  const bool json = a.Has("json");
+  std::size_t next = 0;
+  std::optional<PoseError> last_error;
+  const absl::Status s = client.Localize(
+      id,
+      [&]() -> std::optional<LocalizeScan> {
+        if (next >= scans.size()) return std::nullopt;
+        return scans[next++];
+      },
+      [&](const LocalizeUpdate& u) {
+        nlohmann::json hyps = nlohmann::json::array();
+        for (const auto& h : u.hypotheses) {
+          hyps.push_back({{"T_map_odom", tools::MatrixToJson(h.T_map_submap)},
+                          {"confidence", h.confidence},
+                          {"inliers", h.inliers},
+                          {"fitness", h.fitness},
+                          {"rmse", h.rmse}});
+        }
+        std::optional<PoseError> e;
+        if (!u.hypotheses.empty()) e = ComputePoseError(u.hypotheses[0].T_map_submap, truth);
+        last_error = e;
+        if (json) {
+          nlohmann::json j = {{"seq", u.seq},
+                              {"scans", u.scans},
+                              {"submap_points", u.submap_points},
+                              {"align_ms", u.timings_ms.total},
+                              {"hypotheses", hyps}};
+          if (e)
+            j["error"] = {{"translation_m", e->translation},
+                          {"rotation_deg", e->rotation * 180.0 / M_PI}};
+          std::cout << j.dump() << std::endl;
+        } else if (e) {
+          std::printf(
+              "scan %llu (%zu scans, %zu points): confidence %.3f, e_t %.2f m, e_r %.2f deg\n",
+              static_cast<unsigned long long>(u.seq), u.scans, u.submap_points,
+              u.hypotheses[0].confidence, e->translation, e->rotation * 180.0 / M_PI);
+          std::fflush(stdout);
+        } else {
+          std::printf("scan %llu (%zu scans, %zu points): no confident answer yet\n",
+                      static_cast<unsigned long long>(u.seq), u.scans, u.submap_points);
+          std::fflush(stdout);
+        }
+      },
+      call);
+  if (!s.ok()) return Fail(s, true);
+  if (!json) {
+    if (last_error) {
+      const bool ok = IsSuccess(*last_error, 3.0, 5.0 * M_PI / 180.0);
+      std::printf("final: e_t %.2f m, e_r %.2f deg -> %s\n", last_error->translation,
+                  last_error->rotation * 180.0 / M_PI, ok ? "SUCCESS (3 m / 5 deg)" : "FAILURE");
+    } else {
+      std::printf("final: no confident answer\n");
+    }
+  }
+  return kExitOk;
+}
+
+int Run(const std::string& server, const std::string& cmd, int argc, char** argv) {
+  std::set<std::string> valued = {"map-id"}, flags = {"json"};
+  if (cmd == "load") valued.insert("path");
+  if (cmd == "upload") valued.insert({"map", "units"});
+  if (cmd == "localize") {
+    valued.insert({"run", "max-scans", "preset", "voxel-size", "max-submap-points"});
+  }
+  if (cmd == "bench") {
+    valued.insert({"submap", "repeat", "concurrency", "preset", "voxel-size", "units"});
+  }
+  if (cmd == "align") {
+    valued.insert({"submap", "preset", "voxel-size", "max-hypotheses", "min-confidence", "seed",
+                   "units", "timeout"});
+  }
+  if (cmd != "maps" && cmd != "info" && cmd != "load" && cmd != "upload" && cmd != "align" &&
+      cmd != "health" && cmd != "bench" && cmd != "localize") {
+    std::cerr << "mapalign-client: unknown command '" << cmd << "'\n" << kUsage;
+    return kExitBadInput;
+  }
+  auto a = tools::Args::Parse(argc, argv, 2, valued, flags);
+  if (!a.ok()) return Fail(a.status(), false);
+  LoadOptions load;
+  if (auto u = a->Get("units")) {
+    if (*u == "feet" || *u == "ft") {
+      load.las_units = LengthUnit::kFeet;
+    } else if (*u != "metres" && *u != "meters" && *u != "m") {
+      return Fail(absl::InvalidArgumentError("--units: expected metres or feet"), false);
+    }
+  }
+  RobotClientOptions copts;
+  if (cmd == "align") {
+    auto t = a->GetDouble("timeout", 120.0);
+    if (!t.ok()) return Fail(t.status(), false);
+    if (!(*t > 0)) return Fail(absl::InvalidArgumentError("--timeout must be > 0"), false);
+    copts.timeout = std::chrono::milliseconds(static_cast<long long>(*t * 1000));
+  }
+  auto client = RobotClient::Connect(server, copts);
+
+  if (cmd == "health") {
+    auto serving = client->IsServing();
+    if (!serving.ok()) return Fail(serving.status(), true);
+    std::printf("%s\n", *serving ? "SERVING" : "NOT_SERVING");
+    return *serving ? kExitOk : kExitServer;
+  }
+  if (cmd == "maps") {
+    auto maps = client->ListMaps();
+    if (!maps.ok()) return Fail(maps.status(), true);
+    if (a->Has("json")) {
+      nlohmann::json j = nlohmann::json::array();
+      for (const auto& m : *maps) j.push_back(MapJson(m));
+      std::cout << j.dump() << "\n";
+    } else {
+      if (maps->empty()) std::printf("no maps\n");
+      for (const auto& m : *maps) PrintMap(m);
+    }
+    return kExitOk;
+  }
+  absl::Status s;
+  const std::string id = RequireId(*a, &s);
+  if (!s.ok()) return Fail(s, false);
+  if (cmd == "info" || cmd == "load" || cmd == "upload") {
+    absl::StatusOr<v1::MapInfo> info = absl::UnknownError("unset");
+    if (cmd == "info") {
+      info = client->GetMapInfo(id);
+    } else if (cmd == "load") {
+      if (!a->Has("path")) return Fail(absl::InvalidArgumentError("--path is required"), false);
+      info = client->LoadMap(id, *a->Get("path"));
+    } else {
+      if (!a->Has("map")) return Fail(absl::InvalidArgumentError("--map is required"), false);
+      auto map = LoadCloud(*a->Get("map"), load);
+      if (!map.ok()) return Fail(map.status(), false);
+      info = client->UploadMap(id, *map->cloud);
+    }
+    if (!info.ok()) return Fail(info.status(), true);
+    if (a->Has("json")) {
+      std::cout << MapJson(*info).dump() << "\n";
+    } else {
+      PrintMap(*info);
+    }
+    return kExitOk;
+  }
+
+  if (cmd == "bench") return Bench(*client, id, *a, load);
+  if (cmd == "localize") return Localize(*client, id, *a);
+
+  // align
+  if (!a->Has("submap")) return Fail(absl::InvalidArgumentError("--submap is required"), false);
+  AlignCall call;
+  call.preset = a->Get("preset").value_or("");
+  auto voxel = a->GetDouble("voxel-size", 0.0);
+  auto k = a->GetInt("max-hypotheses", 0);
+  auto seed = a->GetInt("seed", 42);
+  for (const absl::Status& st : {voxel.status(), k.status(), seed.status()}) {
+    if (!st.ok()) return Fail(st, false);
+  }
+  if (a->Has("voxel-size") && !(*voxel > 0)) {
+    return Fail(absl::InvalidArgumentError("--voxel-size must be > 0"), false);
+  }
+  if (a->Has("max-hypotheses") && (*k < 1 || *k > 100)) {
+    return Fail(absl::InvalidArgumentError("--max-hypotheses must be 1..100"), false);
+  }
+  if (*seed < 0) return Fail(absl::InvalidArgumentError("--seed must be >= 0"), false);
+  call.voxel_size = *voxel;
+  call.max_hypotheses = static_cast<int>(*k);
+  call.seed = static_cast<std::uint64_t>(*seed);
+  if (a->Has("min-confidence")) {
+    auto c = a->GetDouble("min-confidence", 0.25);
+    if (!c.ok()) return Fail(c.status(), false);
+    if (*c < 0 || *c > 1) {
+      return Fail(absl::InvalidArgumentError("--min-confidence must be in [0,1]"), false);
+    }
+    call.min_confidence = *c;
+  }
+  // Read locally first so that a bad file is bad input (2), never a server error.
+  auto sub = LoadCloud(*a->Get("submap"), load);
+  if (!sub.ok()) return Fail(sub.status(), false);
+  auto reply = client->Align(id, *sub->cloud, call);
+  if (!reply.ok()) return Fail(reply.status(), true);
+  if (a->Has("json")) {
+    std::cout << tools::ResultToJson(reply->result, reply->preset, Eigen::Vector3d::Zero(),
+                                     sub->offset)
+                     .dump()
+              << "\n";
+    return kExitOk;
+  }
+  const auto& r = reply->result;
+  std::printf("map %s, preset %s, request %s: %zu hypotheses (%zu correspondences)\n",
+              reply->map_id.c_str(), reply->preset.c_str(), reply->request_id.c_str(),
+              r.hypotheses.size(), r.diagnostics.correspondences);
+  for (std::size_t i = 0; i < r.hypotheses.size(); ++i) {
+    const auto& h = r.hypotheses[i];
+    const Eigen::Isometry3d T =
+        tools::ToFileFrame(h.T_map_submap, Eigen::Vector3d::Zero(), sub->offset);
+    std::printf("#%zu confidence %.3f inliers %d fitness %.3f rmse %.3f m\n", i + 1, h.confidence,
+                h.inliers, h.fitness, h.rmse);
+    for (int row = 0; row < 4; ++row) {
+      std::printf("   %12.6f %12.6f %12.6f %14.6f\n", T(row, 0), T(row, 1), T(row, 2), T(row, 3));
+    }
+  }
+  if (r.hypotheses.empty()) std::printf("no confident answer\n");
+  std::printf("time [ms]: align %.1f on the server, queue %.1f, receive %.1f, round trip %.1f\n",
+              r.timings_ms.total, reply->queue_ms, reply->receive_ms, reply->round_trip_ms);
+  return kExitOk;
+}
+
+int Main(int argc, char** argv) {
+  pcl::console::setVerbosityLevel(pcl::console::L_ALWAYS);
+  std::string server = "127.0.0.1:50051";
+  // --server may come before the command (or after it, with the command's options).
+  std::vector<char*> args(argv, argv + argc);
+  for (std::size_t i = 1; i + 1 < args.size(); ++i) {
+    const std::string arg = args[i];
+    if (arg == "--server") {
+      server = args[i + 1];
+      args.erase(args.begin() + i, args.begin() + i + 2);
+      break;
+    }
+    if (arg.rfind("--server=", 0) == 0) {
+      server = arg.substr(9);
+      args.erase(args.begin() + i);
+      break;
+    }
+  }
+  if (args.size() < 2) {
+    std::cerr << kUsage;
+    return kExitBadInput;
+  }
+  const std::string cmd = args[1];
+  if (cmd == "--help" || cmd == "-h" || cmd == "help") {
+    std::cout << kUsage;
+    return kExitOk;
+  }
+  return Run(server, cmd, static_cast<int>(args.size()), args.data());
+}
+
+}  // namespace
+}  // namespace mapalign::client
+
+int main(int argc, char** argv) {
+  try {
+    return mapalign::client::Main(argc, argv);
+  } catch (const std::exception& e) {
+    std::cerr << "mapalign-client: internal error: " << e.what() << "\n";
+    return 1;
+  }
+}

@@ -1,0 +1,31 @@
+# The wire contract: generated protobuf + gRPC code in its own library (no -Werror: not our code),
+# and the one conversion module between wire and core types (ours, warnings as errors).
+set(MAPALIGN_PROTOS mapalign/v1/mapalign.proto grpc/health/v1/health.proto)
+set(MAPALIGN_PROTO_OUT ${CMAKE_CURRENT_BINARY_DIR}/gen)
+file(MAKE_DIRECTORY ${MAPALIGN_PROTO_OUT})
+set(MAPALIGN_PROTO_SRCS)
+foreach(proto ${MAPALIGN_PROTOS})
+  string(REGEX REPLACE "\\.proto$" "" stem ${proto})
+  set(outs ${MAPALIGN_PROTO_OUT}/${stem}.pb.cc ${MAPALIGN_PROTO_OUT}/${stem}.pb.h
+           ${MAPALIGN_PROTO_OUT}/${stem}.grpc.pb.cc ${MAPALIGN_PROTO_OUT}/${stem}.grpc.pb.h)
+  add_custom_command(
+    OUTPUT ${outs}
+    COMMAND protobuf::protoc
+    ARGS --proto_path=${CMAKE_CURRENT_SOURCE_DIR} --cpp_out=${MAPALIGN_PROTO_OUT}
+         --grpc_out=${MAPALIGN_PROTO_OUT}
+         --plugin=protoc-gen-grpc=$<TARGET_FILE:gRPC::grpc_cpp_plugin>
+         ${CMAKE_CURRENT_SOURCE_DIR}/${proto}
+    DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${proto} protobuf::protoc gRPC::grpc_cpp_plugin
+    COMMENT "protoc ${proto}")
+  list(APPEND MAPALIGN_PROTO_SRCS ${outs})
+endforeach()
+
+add_library(mapalign_proto ${MAPALIGN_PROTO_SRCS})
+add_library(mapalign::proto ALIAS mapalign_proto)
+target_include_directories(mapalign_proto PUBLIC ${MAPALIGN_PROTO_OUT})
+target_link_libraries(mapalign_proto PUBLIC protobuf::libprotobuf gRPC::grpc++)
+
+mapalign_library(NAME convert
+  SOURCES convert.cc
+  PUBLIC_DEPS mapalign::proto mapalign::pipeline absl::status absl::statusor gRPC::grpc++
+  PRIVATE_DEPS absl::strings)

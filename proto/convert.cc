@@ -1,0 +1,246 @@
+#include "proto/convert.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+
+#include "absl/strings/str_cat.h"
+
+namespace mapalign::wire {
+namespace {
+
+// The wire is little-endian; on a big-endian host the bytes of each float are swapped.
+constexpr bool kHostLittleEndian = __BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__;
+
+void PutFloat(float v, char* out) {
+  std::memcpy(out, &v, 4);
+  if constexpr (!kHostLittleEndian) {
+    std::swap(out[0], out[3]);
+    std::swap(out[1], out[2]);
+  }
+}
+
+float GetFloat(const char* in) {
+  char b[4] = {in[0], in[1], in[2], in[3]};
+  if constexpr (!kHostLittleEndian) {
+    std::swap(b[0], b[3]);
+    std::swap(b[1], b[2]);
+  }
+  float v;
+  std::memcpy(&v, b, 4);
+  return v;
+}
+
+}  // namespace
+
+std::uint64_t Fnv1a64(std::string_view bytes, std::uint64_t h) {
+  for (unsigned char c : bytes) {
+    h ^= c;
+    h *= 1099511628211ULL;
+  }
+  return h;
+}
+
+void AppendPointBytes(const Cloud& cloud, std::size_t begin, std::size_t end, std::string* out) {
+  end = std::min(end, cloud.size());
+  if (begin >= end) return;
+  const std::size_t at = out->size();
+  out->resize(at + (end - begin) * kBytesPerPoint);
+  char* p = out->data() + at;
+  for (std::size_t i = begin; i < end; ++i, p += kBytesPerPoint) {
+    PutFloat(cloud[i].x, p);
+    PutFloat(cloud[i].y, p + 4);
+    PutFloat(cloud[i].z, p + 8);
+  }
+}
+
+v1::CloudHeader MakeCloudHeader(const Cloud& cloud) {
+  v1::CloudHeader h;
+  h.set_point_count(cloud.size());
+  h.set_layout(v1::POINT_LAYOUT_XYZ_F32_LE);
+  std::uint64_t sum = kFnv1a64Offset;
+  std::string buf;
+  for (std::size_t i = 0; i < cloud.size(); i += kDefaultChunkPoints) {
+    buf.clear();
+    AppendPointBytes(cloud, i, i + kDefaultChunkPoints, &buf);
+    sum = Fnv1a64(buf, sum);
+  }
+  h.set_checksum_fnv1a64(sum);
+  return h;
+}
+
+bool ForEachChunk(const Cloud& cloud, std::size_t chunk_points,
+                  const std::function<bool(std::string&& bytes)>& emit) {
+  chunk_points = std::max<std::size_t>(1, chunk_points);
+  for (std::size_t i = 0; i < cloud.size(); i += chunk_points) {
+    std::string buf;
+    AppendPointBytes(cloud, i, i + chunk_points, &buf);
+    if (!emit(std::move(buf))) return false;
+  }
+  return true;
+}
+
+absl::StatusOr<PointStreamReceiver> PointStreamReceiver::Start(const v1::CloudHeader& header,
+                                                               std::size_t max_points) {
+  if (header.layout() != v1::POINT_LAYOUT_UNSPECIFIED &&
+      header.layout() != v1::POINT_LAYOUT_XYZ_F32_LE) {
+    return absl::InvalidArgumentError(absl::StrCat("unknown point layout ", header.layout()));
+  }
+  if (header.point_count() == 0) return absl::InvalidArgumentError("the cloud has no points");
+  if (header.point_count() > max_points) {
+    return absl::ResourceExhaustedError(absl::StrCat("the cloud has ", header.point_count(),
+                                                     " points; this server accepts at most ",
+                                                     max_points));
+  }
+  PointStreamReceiver r;
+  r.expected_ = header.point_count();
+  r.expected_checksum_ = header.checksum_fnv1a64();
+  r.cloud_ = std::make_shared<Cloud>();
+  // Reserve at most ~16 MiB up front: a header alone must not commit memory for a map that may
+  // never arrive; larger clouds grow as their chunks come.
+  r.cloud_->reserve(std::min<std::size_t>(r.expected_, std::size_t{1} << 20));
+  return r;
+}
+
+absl::Status PointStreamReceiver::Add(std::string_view bytes) {
+  if (bytes.size() % kBytesPerPoint != 0) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("a chunk of ", bytes.size(), " bytes holds a partial point (12 bytes each)"));
+  }
+  const std::size_t n = bytes.size() / kBytesPerPoint;
+  if (n > expected_ - received_points()) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("more points than the header announced (", expected_, ")"));
+  }
+  checksum_ = Fnv1a64(bytes, checksum_);
+  const char* p = bytes.data();
+  for (std::size_t i = 0; i < n; ++i, p += kBytesPerPoint) {
+    const PointT pt(GetFloat(p), GetFloat(p + 4), GetFloat(p + 8));
+    if (std::isfinite(pt.x) && std::isfinite(pt.y) && std::isfinite(pt.z)) {
+      cloud_->push_back(pt);
+    } else {
+      ++dropped_;
+    }
+  }
+  return absl::OkStatus();
+}
+
+absl::StatusOr<CloudPtr> PointStreamReceiver::Finish(std::size_t* dropped) {
+  if (received_points() != expected_) {
+    return absl::InvalidArgumentError(absl::StrCat("the header announced ", expected_,
+                                                   " points but ", received_points(), " arrived"));
+  }
+  if (checksum_ != expected_checksum_) {
+    return absl::InvalidArgumentError("checksum mismatch: the point bytes were altered in transit");
+  }
+  if (cloud_->empty()) {
+    return absl::InvalidArgumentError("the cloud has no finite point (all NaN or Inf)");
+  }
+  if (dropped != nullptr) *dropped = dropped_;
+  cloud_->width = static_cast<std::uint32_t>(cloud_->size());
+  cloud_->height = 1;
+  cloud_->is_dense = true;
+  return cloud_;
+}
+
+void PoseToProto(const Eigen::Isometry3d& T, google::protobuf::RepeatedField<double>* out) {
+  out->Clear();
+  out->Reserve(16);
+  for (int r = 0; r < 4; ++r) {
+    for (int c = 0; c < 4; ++c) out->Add(T.matrix()(r, c));
+  }
+}
+
+absl::StatusOr<Eigen::Isometry3d> PoseFromProto(const google::protobuf::RepeatedField<double>& m) {
+  if (m.size() != 16) {
+    return absl::InvalidArgumentError(absl::StrCat("a pose has 16 numbers, got ", m.size()));
+  }
+  Eigen::Matrix4d M;
+  for (int i = 0; i < 16; ++i) {
+    if (!std::isfinite(m.Get(i)))
+      return absl::InvalidArgumentError("a pose has a non-finite number");
+    M(i / 4, i % 4) = m.Get(i);
+  }
+  const Eigen::Matrix3d R = M.topLeftCorner<3, 3>();
+  if ((R * R.transpose() - Eigen::Matrix3d::Identity()).norm() > 1e-4 || R.determinant() < 0 ||
+      M.row(3).cwiseAbs().head<3>().maxCoeff() > 1e-9 || std::abs(M(3, 3) - 1.0) > 1e-9) {
+    return absl::InvalidArgumentError("a pose is not a rigid transform");
+  }
+  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+  T.matrix() = M;
+  return T;
+}
+
+void ResultToProto(const AlignResult& result, v1::AlignResponse* out) {
+  out->clear_hypotheses();
+  for (const Hypothesis& h : result.hypotheses) {
+    v1::Hypothesis* p = out->add_hypotheses();
+    PoseToProto(h.T_map_submap, p->mutable_t_map_submap());
+    p->set_confidence(h.confidence);
+    p->set_inliers(h.inliers);
+    p->set_fitness(h.fitness);
+    p->set_rmse(h.rmse);
+  }
+  const StageTimings& t = result.timings_ms;
+  v1::StageTimings* pt = out->mutable_timings_ms();
+  pt->set_preprocessing(t.preprocessing);
+  pt->set_keypoints(t.keypoints);
+  pt->set_descriptors(t.descriptors);
+  pt->set_matching(t.matching);
+  pt->set_estimation(t.estimation);
+  pt->set_refinement(t.refinement);
+  pt->set_total(t.total);
+  const AlignDiagnostics& d = result.diagnostics;
+  v1::AlignDiagnostics* pd = out->mutable_diagnostics();
+  pd->set_submap_points(d.submap_points);
+  pd->set_voxel_points(d.voxel_points);
+  pd->set_keypoints(d.keypoints);
+  pd->set_descriptors(d.descriptors);
+  pd->set_correspondences(d.correspondences);
+  pd->set_candidates(d.candidates);
+}
+
+absl::StatusOr<AlignResult> ResultFromProto(const v1::AlignResponse& response) {
+  AlignResult r;
+  for (const v1::Hypothesis& p : response.hypotheses()) {
+    auto T = PoseFromProto(p.t_map_submap());
+    if (!T.ok()) return T.status();
+    Hypothesis h;
+    h.T_map_submap = *T;
+    h.confidence = p.confidence();
+    h.inliers = p.inliers();
+    h.fitness = p.fitness();
+    h.rmse = p.rmse();
+    r.hypotheses.push_back(h);
+  }
+  const v1::StageTimings& t = response.timings_ms();
+  r.timings_ms.preprocessing = t.preprocessing();
+  r.timings_ms.keypoints = t.keypoints();
+  r.timings_ms.descriptors = t.descriptors();
+  r.timings_ms.matching = t.matching();
+  r.timings_ms.estimation = t.estimation();
+  r.timings_ms.refinement = t.refinement();
+  r.timings_ms.total = t.total();
+  const v1::AlignDiagnostics& d = response.diagnostics();
+  r.diagnostics.submap_points = d.submap_points();
+  r.diagnostics.voxel_points = d.voxel_points();
+  r.diagnostics.keypoints = d.keypoints();
+  r.diagnostics.descriptors = d.descriptors();
+  r.diagnostics.correspondences = d.correspondences();
+  r.diagnostics.candidates = d.candidates();
+  return r;
+}
+
+grpc::Status ToGrpcStatus(const absl::Status& status) {
+  if (status.ok()) return grpc::Status::OK;
+  return grpc::Status(static_cast<grpc::StatusCode>(static_cast<int>(status.code())),
+                      std::string(status.message()));
+}
+
+absl::Status FromGrpcStatus(const grpc::Status& status) {
+  if (status.ok()) return absl::OkStatus();
+  return absl::Status(static_cast<absl::StatusCode>(static_cast<int>(status.error_code())),
+                      status.error_message());
+}
+
+}  // namespace mapalign::wire

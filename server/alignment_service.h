@@ -1,0 +1,30 @@
+// mapalign.v1.AlignmentService (callback API). Handlers: align.cc, localize.cc.
+#pragma once
+
+#include "mapalign/v1/mapalign.grpc.pb.h"
+#include "server/service_context.h"
+
+namespace mapalign::server {
+
+/// A READY map, or why it cannot be aligned against (NOT_FOUND, FAILED_PRECONDITION).
+absl::StatusOr<MapSnapshot> ReadyMap(const MapStore& maps, const std::string& id);
+
+/// A request's options: the map's feature parameters unless restated (FAILED_PRECONDITION when
+/// they differ), the request's selection of hypotheses; INVALID_ARGUMENT for bad values.
+absl::StatusOr<AlignOptions> RequestOptions(const v1::AlignParams& p, const MapSnapshot& map,
+                                            const ServerOptions& server);
+
+class AlignmentServiceImpl final : public v1::AlignmentService::CallbackService {
+ public:
+  explicit AlignmentServiceImpl(ServiceContext* svc) : svc_(svc) {}
+
+  grpc::ServerReadReactor<v1::AlignRequest>* Align(grpc::CallbackServerContext* ctx,
+                                                   v1::AlignResponse* response) override;
+  grpc::ServerBidiReactor<v1::LocalizeRequest, v1::LocalizeResponse>* Localize(
+      grpc::CallbackServerContext* ctx) override;
+
+ private:
+  ServiceContext* svc_;
+};
+
+}  // namespace mapalign::server

@@ -1,0 +1,220 @@
+// AlignmentService.Localize: a robot session. Scans are accumulated in the odometry frame into a
+// bounded sub-map; whenever no alignment of this session is running and new scans arrived, one is
+// queued on the worker pool, and its result streams back as T_map_odom. The reactor never blocks.
+#include <spdlog/spdlog.h>
+
+#include <chrono>
+#include <deque>
+#include <mutex>
+#include <optional>
+
+#include "absl/strings/str_cat.h"
+#include "core/cloud/filters.h"
+#include "core/pipeline/aligner.h"
+#include "proto/convert.h"
+#include "server/alignment_service.h"
+
+namespace mapalign::server {
+namespace {
+
+constexpr std::size_t kDefaultSubmapPoints = 200000;
+
+class LocalizeReactor final
+    : public grpc::ServerBidiReactor<v1::LocalizeRequest, v1::LocalizeResponse> {
+ public:
+  LocalizeReactor(ServiceContext* svc, grpc::CallbackServerContext* ctx)
+      : svc_(svc), ctx_(ctx), rec_(svc, "Localize", svc->RequestId(ctx)) {
+    StartRead(&request_);
+  }
+
+  void OnReadDone(bool ok) override {
+    std::unique_lock<std::recursive_mutex> lock(mu_);
+    if (!ok) {
+      reading_done_ = true;
+    } else if (absl::Status s = Handle(); !s.ok()) {
+      error_ = s;
+      reading_done_ = true;  // stop reading; finish once nothing is in flight
+    } else {
+      request_.Clear();
+      StartRead(&request_);
+    }
+    Advance(lock);
+  }
+
+  void OnWriteDone(bool ok) override {
+    std::unique_lock<std::recursive_mutex> lock(mu_);
+    writing_ = false;
+    if (!ok && error_.ok()) error_ = absl::CancelledError("the client went away");
+    Advance(lock);
+  }
+
+  void OnCancel() override { cancelled_ = true; }
+  void OnDone() override { delete this; }
+
+ private:
+  absl::Status Handle() {
+    if (request_.has_start()) {
+      if (started_) return absl::InvalidArgumentError("a second start in one session");
+      const auto& st = request_.start();
+      auto map = ReadyMap(*svc_->maps, st.map_id());
+      if (!map.ok()) return map.status();
+      auto options = RequestOptions(st.params(), *map, *svc_->options);
+      if (!options.ok()) return options.status();
+      map_ = std::move(*map);
+      options_ = std::move(*options);
+      options_.check_continue = [this]() -> absl::Status {
+        if (cancelled_ || ctx_->IsCancelled()) return absl::CancelledError("the session ended");
+        return absl::OkStatus();
+      };
+      max_points_ = st.max_submap_points() > 0
+                        ? std::min<std::size_t>(st.max_submap_points(), svc_->options->max_points)
+                        : std::min(kDefaultSubmapPoints, svc_->options->max_points);
+      if (!st.session_id().empty()) rec_.set_request_id(st.session_id().substr(0, 128));
+      submap_ = std::make_shared<Cloud>();
+      started_ = true;
+      return absl::OkStatus();
+    }
+    if (!request_.has_scan()) return absl::InvalidArgumentError("a message with no payload");
+    if (!started_) return absl::InvalidArgumentError("the session must begin with a start");
+    const auto& scan = request_.scan();
+    if (scans_ > 0 && scan.seq() <= last_seq_) {
+      return absl::InvalidArgumentError(absl::StrCat("scan seq ", scan.seq(), " after ", last_seq_,
+                                                     ": sequence numbers must increase"));
+    }
+    auto T = wire::PoseFromProto(scan.t_odom_scan());
+    if (!T.ok()) return T.status();
+    auto rx = wire::PointStreamReceiver::Start(scan.cloud(), svc_->options->max_points);
+    if (!rx.ok()) return rx.status();
+    if (absl::Status s = rx->Add(scan.points()); !s.ok()) return s;
+    auto cloud = rx->Finish();
+    if (!cloud.ok()) return cloud.status();
+    const Eigen::Affine3f Tf = T->cast<float>();
+    for (const PointT& p : **cloud) {
+      PointT q;
+      q.getVector3fMap() = Tf * p.getVector3fMap();
+      submap_->push_back(q);
+    }
+    if (submap_->size() > max_points_) {
+      auto down = VoxelDownsample(*submap_, map_.info.voxel_size);
+      if (down.ok()) submap_ = *down;
+      if (submap_->size() > max_points_) {
+        // Still too many: the oldest points go (they come first).
+        submap_->erase(submap_->begin(), submap_->begin() + (submap_->size() - max_points_));
+      }
+    }
+    submap_->width = static_cast<std::uint32_t>(submap_->size());
+    submap_->height = 1;
+    last_seq_ = scan.seq();
+    ++scans_;
+    pending_ = true;
+    return absl::OkStatus();
+  }
+
+  // Steps under the lock, then finishes (if it is time) without it: OnDone deletes this.
+  void Advance(std::unique_lock<std::recursive_mutex>& lock) {
+    std::optional<grpc::Status> finish = Step();
+    lock.unlock();
+    if (finish) Finish(*finish);
+  }
+
+  // Under mu_: starts what can start (an alignment, a write); the final status when all is done.
+  std::optional<grpc::Status> Step() {
+    if (finished_) return std::nullopt;
+    if (error_.ok() && !aligning_ && started_ && pending_) {
+      auto snapshot = std::make_shared<const Cloud>(*submap_);
+      const std::uint64_t seq = last_seq_;
+      aligning_ = true;
+      pending_ = false;
+      const bool accepted = svc_->pool->TrySubmit([this, snapshot, seq] { Run(snapshot, seq); },
+                                                  [this] { AfterRun(); });
+      if (!accepted) {
+        aligning_ = false;
+        pending_ = true;
+        // Busy: try again on the next scan; at the end of the session there is no next scan.
+        if (reading_done_) {
+          error_ = absl::ResourceExhaustedError("the server is busy: retry the session later");
+        }
+      }
+    }
+    if (!writing_ && !outbox_.empty()) {
+      writing_ = true;
+      current_ = std::move(outbox_.front());
+      outbox_.pop_front();
+      StartWrite(&current_);
+      return std::nullopt;
+    }
+    const bool idle = !aligning_ && !writing_ && outbox_.empty();
+    const bool nothing_left = !error_.ok() || !pending_ || !started_;
+    if (reading_done_ && idle && nothing_left) {
+      finished_ = true;
+      absl::Status s = error_;
+      if (s.ok() && !started_) s = absl::InvalidArgumentError("an empty session (no start)");
+      if (s.ok() && (cancelled_ || ctx_->IsCancelled())) s = absl::CancelledError("cancelled");
+      spdlog::info("rpc=Localize request_id={} map_id={} scans={} alignments={}", rec_.request_id(),
+                   map_.id, scans_, alignments_);
+      return wire::ToGrpcStatus(rec_.Done(s));
+    }
+    return std::nullopt;
+  }
+
+  // On a worker.
+  void Run(const std::shared_ptr<const Cloud>& submap, std::uint64_t seq) {
+    auto result = mapalign::Align(*map_.index, *submap, options_);
+    std::lock_guard<std::recursive_mutex> lock(mu_);
+    ++alignments_;
+    if (!result.ok()) {
+      // A sub-map still too small or featureless is not an error of the session: wait for more.
+      if (result.status().code() != absl::StatusCode::kInvalidArgument && error_.ok()) {
+        error_ = result.status();
+      }
+      return;
+    }
+    v1::LocalizeResponse r;
+    r.set_seq(seq);
+    r.set_submap_points(submap->size());
+    r.set_scans(scans_);
+    for (Hypothesis& h : result->hypotheses) {
+      h.T_map_submap = Eigen::Translation3d(map_.offset) * h.T_map_submap;
+    }
+    v1::AlignResponse tmp;
+    wire::ResultToProto(*result, &tmp);
+    *r.mutable_hypotheses() = std::move(*tmp.mutable_hypotheses());
+    *r.mutable_timings_ms() = tmp.timings_ms();
+    outbox_.push_back(std::move(r));
+  }
+
+  void AfterRun() {
+    std::unique_lock<std::recursive_mutex> lock(mu_);
+    aligning_ = false;
+    Advance(lock);
+  }
+
+  ServiceContext* svc_;
+  grpc::CallbackServerContext* ctx_;
+  RpcRecord rec_;
+  // Reactions and the worker's completion may run on different threads: one (recursive, since a
+  // reaction may in principle run inline from StartWrite) mutex guards everything below.
+  std::recursive_mutex mu_;
+  v1::LocalizeRequest request_;
+  v1::LocalizeResponse current_;
+  std::deque<v1::LocalizeResponse> outbox_;
+  MapSnapshot map_;
+  AlignOptions options_;
+  std::size_t max_points_ = kDefaultSubmapPoints;
+  CloudPtr submap_;
+  bool started_ = false, reading_done_ = false, aligning_ = false, writing_ = false;
+  bool finished_ = false;
+  bool pending_ = false;  ///< scans arrived since the last alignment was queued
+  std::uint64_t last_seq_ = 0, scans_ = 0, alignments_ = 0;
+  absl::Status error_;
+  std::atomic<bool> cancelled_{false};
+};
+
+}  // namespace
+
+grpc::ServerBidiReactor<v1::LocalizeRequest, v1::LocalizeResponse>* AlignmentServiceImpl::Localize(
+    grpc::CallbackServerContext* ctx) {
+  return new LocalizeReactor(svc_, ctx);
+}
+
+}  // namespace mapalign::server

@@ -1,0 +1,248 @@
+#include "server/map_store.h"
+
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cctype>
+#include <chrono>
+#include <filesystem>
+#include <utility>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "core/pipeline/presets.h"
+#include "proto/convert.h"
+#include "server/metrics.h"
+
+namespace mapalign::server {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+double MsSince(Clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+}
+
+// Feature extraction calls its check between stages; about this many times for one map.
+constexpr double kBuildChecks = 4.0;
+
+}  // namespace
+
+std::string CachePath(const std::string& cache_dir, std::uint64_t hash,
+                      const std::string& params_key) {
+  // The parameters' text is long; its hash keeps the name short and still changes with any of them.
+  const std::uint64_t key_hash = wire::Fnv1a64(params_key);
+  return (std::filesystem::path(cache_dir) /
+          absl::StrFormat("map-%016x-%016x.mapidx", hash, key_hash))
+      .string();
+}
+
+MapStore::MapStore(MapStoreOptions options, Metrics* metrics)
+    : options_(std::move(options)), metrics_(metrics) {
+  loader_ = std::thread([this] { Loop(); });
+}
+
+MapStore::~MapStore() {
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    stop_ = true;
+  }
+  jobs_cv_.notify_all();
+  settled_cv_.notify_all();
+  loader_.join();
+}
+
+absl::Status MapStore::ValidateId(const std::string& id) {
+  if (id.empty() || id.size() > 64) {
+    return absl::InvalidArgumentError("a map id has 1 to 64 characters");
+  }
+  for (char c : id) {
+    if (!std::isalnum(static_cast<unsigned char>(c)) && c != '.' && c != '_' && c != '-') {
+      return absl::InvalidArgumentError(
+          absl::StrCat("map id '", id, "': only letters, digits, '.', '_' and '-' are allowed"));
+    }
+  }
+  return absl::OkStatus();
+}
+
+absl::Status MapStore::LoadFile(const std::string& id, const std::string& path) {
+  if (path.empty()) return absl::InvalidArgumentError("no map path given");
+  std::error_code ec;
+  if (!std::filesystem::is_regular_file(path, ec)) {
+    return absl::NotFoundError(absl::StrCat("map file not found on the server: ", path));
+  }
+  return Enqueue(Job{id, path, nullptr}, path);
+}
+
+absl::Status MapStore::AddCloud(const std::string& id, CloudPtr cloud, const std::string& source) {
+  if (cloud == nullptr || cloud->empty())
+    return absl::InvalidArgumentError("the map has no points");
+  return Enqueue(Job{id, "", std::move(cloud)}, source);
+}
+
+absl::Status MapStore::Enqueue(Job job, const std::string& source) {
+  if (absl::Status s = ValidateId(job.id); !s.ok()) return s;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    if (stop_) return absl::UnavailableError("the server is shutting down");
+    if (maps_.count(job.id) != 0) {
+      return absl::AlreadyExistsError(absl::StrCat("map '", job.id, "' exists already"));
+    }
+    MapSnapshot& m = maps_[job.id];
+    m.id = job.id;
+    m.source = source;
+    m.state = MapState::kLoading;
+    jobs_.push_back(std::move(job));
+  }
+  jobs_cv_.notify_one();
+  return absl::OkStatus();
+}
+
+absl::StatusOr<MapSnapshot> MapStore::Get(const std::string& id) const {
+  std::lock_guard<std::mutex> lock(mu_);
+  auto it = maps_.find(id);
+  if (it == maps_.end()) return absl::NotFoundError(absl::StrCat("unknown map '", id, "'"));
+  return it->second;
+}
+
+std::vector<MapSnapshot> MapStore::List() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  std::vector<MapSnapshot> out;
+  out.reserve(maps_.size());
+  for (const auto& [id, m] : maps_) out.push_back(m);
+  return out;
+}
+
+absl::StatusOr<MapSnapshot> MapStore::WaitSettled(const std::string& id) const {
+  std::unique_lock<std::mutex> lock(mu_);
+  auto it = maps_.find(id);
+  if (it == maps_.end()) return absl::NotFoundError(absl::StrCat("unknown map '", id, "'"));
+  settled_cv_.wait(lock, [&] { return it->second.state != MapState::kLoading || stop_; });
+  return it->second;
+}
+
+void MapStore::SetListener(std::function<void()> on_change) {
+  std::lock_guard<std::mutex> lock(mu_);
+  on_change_ = std::move(on_change);
+}
+
+void MapStore::Loop() {
+  for (;;) {
+    Job job;
+    {
+      std::unique_lock<std::mutex> lock(mu_);
+      jobs_cv_.wait(lock, [this] { return stop_ || !jobs_.empty(); });
+      if (stop_) return;
+      job = std::move(jobs_.front());
+      jobs_.pop_front();
+    }
+    Process(job);
+  }
+}
+
+void MapStore::SetProgress(const std::string& id, double progress) {
+  std::lock_guard<std::mutex> lock(mu_);
+  auto& m = maps_[id];
+  m.progress = std::max(m.progress, std::min(progress, 0.99));
+}
+
+void MapStore::Settle(const std::string& id, MapSnapshot done) {
+  std::function<void()> listener;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    MapSnapshot& m = maps_[id];
+    done.id = m.id;
+    done.source = m.source;
+    done.progress = done.state == MapState::kReady ? 1.0 : m.progress;
+    m = std::move(done);
+    listener = on_change_;
+  }
+  settled_cv_.notify_all();
+  if (listener) listener();
+}
+
+void MapStore::Process(const Job& job) {
+  const auto t0 = Clock::now();
+  MapSnapshot out;
+  auto fail = [&](const absl::Status& s) {
+    spdlog::error("map_id={} state=FAILED error=\"{}\"", job.id, std::string(s.message()));
+    out.state = MapState::kFailed;
+    out.error = std::string(s.message());
+    Settle(job.id, std::move(out));
+  };
+  if (options_.before_build) options_.before_build(job.id);
+
+  CloudPtr cloud = job.cloud;
+  if (!job.path.empty()) {
+    auto loaded = LoadCloud(job.path, options_.load);
+    if (!loaded.ok()) return fail(loaded.status());
+    cloud = loaded->cloud;
+    out.offset = loaded->offset;
+    spdlog::info("map_id={} read path={} points={} dropped_nonfinite={} ms={:.0f}", job.id,
+                 job.path, loaded->points_read, loaded->dropped_nonfinite, MsSince(t0));
+  }
+  SetProgress(job.id, 0.1);
+
+  const std::uint64_t hash = MapIndex::HashCloud(*cloud);
+  const std::string key = FeatureParamsKey(options_.align.features);
+  SetProgress(job.id, 0.2);
+
+  if (!options_.cache_dir.empty()) {
+    out.cache_path = CachePath(options_.cache_dir, hash, key);
+    std::error_code ec;
+    if (std::filesystem::exists(out.cache_path, ec)) {
+      auto cached = MapIndex::Load(out.cache_path);
+      if (!cached.ok()) {
+        spdlog::warn("map_id={} cache={} unusable, rebuilding: {}", job.id, out.cache_path,
+                     std::string(cached.status().message()));
+      } else if (cached->info().content_hash != hash || cached->info().params_key != key) {
+        spdlog::warn("map_id={} cache={} is stale (other content or parameters), rebuilding",
+                     job.id, out.cache_path);
+      } else {
+        out.from_cache = true;
+        out.index = std::make_shared<const MapIndex>(std::move(*cached));
+      }
+    }
+  }
+
+  if (out.index == nullptr) {
+    AlignOptions build = options_.align;
+    auto checks = std::make_shared<std::atomic<int>>(0);
+    build.check_continue = [this, checks, id = job.id]() -> absl::Status {
+      {
+        std::lock_guard<std::mutex> lock(mu_);
+        if (stop_) return absl::CancelledError("the server is shutting down");
+      }
+      SetProgress(id, 0.2 + 0.75 * (++*checks) / kBuildChecks);
+      return absl::OkStatus();
+    };
+    auto built = MapIndex::Build(*cloud, build);
+    if (!built.ok()) return fail(built.status());
+    out.index = std::make_shared<const MapIndex>(std::move(*built));
+    if (!out.cache_path.empty()) {
+      std::error_code ec;
+      std::filesystem::create_directories(options_.cache_dir, ec);
+      if (absl::Status s = out.index->Save(out.cache_path); !s.ok()) {
+        spdlog::warn("map_id={} cannot write cache: {}", job.id, std::string(s.message()));
+      }
+    }
+  }
+
+  out.info = out.index->info();
+  out.state = MapState::kReady;
+  out.load_ms = MsSince(t0);
+  if (metrics_ != nullptr) {
+    metrics_->SetMapSize(job.id, static_cast<double>(out.info.input_points),
+                         static_cast<double>(out.info.voxel_points),
+                         static_cast<double>(out.info.descriptors));
+  }
+  spdlog::info(
+      "map_id={} state=READY from_cache={} points={} voxel_points={} descriptors={} "
+      "build_ms={:.0f} load_ms={:.0f}",
+      job.id, out.from_cache, out.info.input_points, out.info.voxel_points, out.info.descriptors,
+      out.info.build_timings.total, out.load_ms);
+  Settle(job.id, std::move(out));
+}
+
+}  // namespace mapalign::server

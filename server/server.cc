@@ -1,0 +1,153 @@
+#include "server/server.h"
+
+#include <grpcpp/ext/proto_server_reflection_plugin.h>
+#include <grpcpp/grpcpp.h>
+#include <grpcpp/health_check_service_interface.h>
+#include <signal.h>
+#include <spdlog/spdlog.h>
+
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+
+#include "absl/strings/str_cat.h"
+#include "core/pipeline/presets.h"
+#include "server/alignment_service.h"
+#include "server/map_service.h"
+
+namespace mapalign::server {
+namespace {
+
+absl::Status WritePortFile(const std::string& path, int port) {
+  const std::string tmp = path + ".tmp";
+  {
+    std::ofstream f(tmp);
+    f << port << "\n";
+    if (!f) return absl::InternalError(absl::StrCat("cannot write ", tmp));
+  }
+  std::error_code ec;
+  std::filesystem::rename(tmp, path, ec);
+  if (ec) return absl::InternalError(absl::StrCat("cannot write ", path, ": ", ec.message()));
+  return absl::OkStatus();
+}
+
+}  // namespace
+
+absl::StatusOr<std::unique_ptr<Server>> Server::Start(const ServerOptions& options,
+                                                      ServerHooks hooks) {
+  PresetOverrides ov;
+  ov.voxel_size = options.voxel_size;
+  ov.descriptor_radius = options.descriptor_radius;
+  ov.threads = options.threads;
+  auto align = MakePreset(options.preset, ov);
+  if (!align.ok()) return align.status();
+  for (const MapSpec& m : options.maps) {
+    if (absl::Status s = MapStore::ValidateId(m.id); !s.ok()) return s;
+    std::error_code ec;
+    if (!std::filesystem::is_regular_file(m.path, ec)) {
+      return absl::NotFoundError(absl::StrCat("--map ", m.id, ": file not found: ", m.path));
+    }
+  }
+
+  std::unique_ptr<Server> s(new Server());
+  s->options_ = options;
+  s->metrics_ = std::make_unique<Metrics>();
+  if (!options.metrics.empty()) {
+    if (absl::Status st = s->metrics_->Expose(options.metrics); !st.ok()) return st;
+  }
+  MapStoreOptions store;
+  store.cache_dir = options.cache_dir;
+  store.align = *align;
+  store.load.las_units = options.units;
+  store.before_build = hooks.before_build;
+  s->maps_ = std::make_unique<MapStore>(std::move(store), s->metrics_.get());
+  s->pool_ = std::make_unique<WorkerPool>(options.workers, options.max_queue);
+  s->context_ = std::make_unique<ServiceContext>();
+  s->context_->options = &s->options_;
+  s->context_->maps = s->maps_.get();
+  s->context_->pool = s->pool_.get();
+  s->context_->metrics = s->metrics_.get();
+  s->context_->hooks = std::move(hooks);
+  s->map_service_ = std::make_unique<MapServiceImpl>(s->context_.get());
+  s->alignment_service_ = std::make_unique<AlignmentServiceImpl>(s->context_.get());
+
+  grpc::EnableDefaultHealthCheckService(true);
+  grpc::reflection::InitProtoReflectionServerBuilderPlugin();
+  grpc::ServerBuilder builder;
+  builder.AddListeningPort(options.listen, grpc::InsecureServerCredentials(), &s->port_);
+  builder.SetMaxReceiveMessageSize(options.max_message_bytes);
+  builder.RegisterService(s->map_service_.get());
+  builder.RegisterService(s->alignment_service_.get());
+  s->grpc_ = builder.BuildAndStart();
+  if (s->grpc_ == nullptr || s->port_ == 0) {
+    return absl::UnavailableError(absl::StrCat("cannot listen on ", options.listen));
+  }
+  for (const MapSpec& m : options.maps) s->startup_maps_.push_back(m.id);
+  s->UpdateHealth();
+  Server* raw = s.get();
+  s->maps_->SetListener([raw] { raw->UpdateHealth(); });
+  for (const MapSpec& m : options.maps) {
+    if (absl::Status st = s->maps_->LoadFile(m.id, m.path); !st.ok()) return st;
+  }
+  s->UpdateHealth();
+  spdlog::info("listening on port {} (address {}), {} workers, queue {}, preset {}, cache {}",
+               s->port_, options.listen, options.workers, options.max_queue, align->preset,
+               options.cache_dir.empty() ? "off" : options.cache_dir);
+  return s;
+}
+
+Server::~Server() {
+  Shutdown(std::chrono::milliseconds(static_cast<long long>(options_.shutdown_grace_s * 1000)));
+}
+
+bool Server::serving() const { return serving_; }
+
+void Server::UpdateHealth() {
+  if (shut_down_ || grpc_ == nullptr) return;
+  bool all_ready = true;
+  for (const std::string& id : startup_maps_) {
+    auto m = maps_->Get(id);
+    if (!m.ok() || m->state != MapState::kReady) all_ready = false;
+  }
+  if (all_ready != serving_.exchange(all_ready) || !all_ready) {
+    grpc_->GetHealthCheckService()->SetServingStatus(all_ready);
+    if (all_ready) spdlog::info("health SERVING: all {} start-up maps ready", startup_maps_.size());
+  }
+}
+
+void Server::Shutdown(std::chrono::milliseconds grace) {
+  if (shut_down_.exchange(true)) return;
+  if (grpc_ != nullptr) {
+    grpc_->GetHealthCheckService()->SetServingStatus(false);
+    // After the grace period gRPC cancels what is still running; alignments see it at the next
+    // stage boundary and finish, so Shutdown returns.
+    grpc_->Shutdown(std::chrono::system_clock::now() + grace);
+    grpc_->Wait();
+  }
+  pool_.reset();  // runs what was accepted (cancelled by now), joins
+  maps_.reset();  // cancels a build in progress
+  spdlog::info("server stopped");
+}
+
+absl::Status RunServer(const ServerOptions& options) {
+  // Block the signals in every thread (threads inherit the mask) and take them synchronously here:
+  // no async-signal-safety concerns.
+  sigset_t set;
+  sigemptyset(&set);
+  sigaddset(&set, SIGINT);
+  sigaddset(&set, SIGTERM);
+  pthread_sigmask(SIG_BLOCK, &set, nullptr);
+  auto server = Server::Start(options);
+  if (!server.ok()) return server.status();
+  if (!options.port_file.empty()) {
+    if (absl::Status s = WritePortFile(options.port_file, (*server)->port()); !s.ok()) return s;
+  }
+  int sig = 0;
+  sigwait(&set, &sig);
+  spdlog::info("signal {} received: shutting down (grace {:.1f} s)", sig, options.shutdown_grace_s);
+  (*server)->Shutdown(
+      std::chrono::milliseconds(static_cast<long long>(options.shutdown_grace_s * 1000)));
+  return absl::OkStatus();
+}
+
+}  // namespace mapalign::server

@@ -1,0 +1,66 @@
+// The ground-station server: MapService, AlignmentService, grpc.health.v1 and reflection on one
+// port, a bounded worker pool for alignments, a map store with a disk cache, Prometheus metrics.
+#pragma once
+
+#include <chrono>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "server/options.h"
+#include "server/service_context.h"
+
+namespace grpc {
+class Server;
+}
+
+namespace mapalign::server {
+
+class MapServiceImpl;
+class AlignmentServiceImpl;
+
+class Server {
+ public:
+  /// Builds and starts the server and queues options.maps for loading. Health is NOT_SERVING
+  /// until every one of them is READY. Errors: INVALID_ARGUMENT for a bad preset or map flag,
+  /// NOT_FOUND for a missing map file, UNAVAILABLE when an address cannot be bound.
+  static absl::StatusOr<std::unique_ptr<Server>> Start(const ServerOptions& options,
+                                                       ServerHooks hooks = {});
+  /// Shutdown(grace from the options), then releases everything.
+  ~Server();
+
+  /// The bound gRPC port.
+  int port() const { return port_; }
+  MapStore& maps() { return *maps_; }
+  Metrics& metrics() { return *metrics_; }
+  /// True once every start-up map is READY (what health reports).
+  bool serving() const;
+
+  /// Stops accepting RPCs, gives in-flight ones `grace`, then cancels them (they stop at the next
+  /// stage boundary). Idempotent.
+  void Shutdown(std::chrono::milliseconds grace);
+
+ private:
+  Server() = default;
+  void UpdateHealth();
+
+  ServerOptions options_;
+  std::vector<std::string> startup_maps_;
+  std::unique_ptr<Metrics> metrics_;
+  std::unique_ptr<MapStore> maps_;
+  std::unique_ptr<WorkerPool> pool_;
+  std::unique_ptr<ServiceContext> context_;
+  std::unique_ptr<MapServiceImpl> map_service_;
+  std::unique_ptr<AlignmentServiceImpl> alignment_service_;
+  std::unique_ptr<grpc::Server> grpc_;
+  std::atomic<bool> serving_{false};
+  std::atomic<bool> shut_down_{false};
+  int port_ = 0;
+};
+
+/// Runs a server until SIGINT or SIGTERM, then shuts down gracefully. Writes the bound port to
+/// options.port_file when set.
+absl::Status RunServer(const ServerOptions& options);
+
+}  // namespace mapalign::server

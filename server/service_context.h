@@ -1,0 +1,63 @@
+// What every RPC handler shares: options, the map store, the worker pool, metrics, and helpers for
+// request ids and per-RPC bookkeeping.
+#pragma once
+
+#include <grpcpp/server_context.h>
+
+#include <atomic>
+#include <chrono>
+#include <cstdint>
+#include <functional>
+#include <string>
+
+#include "absl/status/status.h"
+#include "mapalign/v1/mapalign.pb.h"
+#include "server/map_store.h"
+#include "server/metrics.h"
+#include "server/options.h"
+#include "server/worker_pool.h"
+
+namespace mapalign::server {
+
+/// Test hooks (empty in production): called on the worker before a map is aligned against.
+struct ServerHooks {
+  std::function<void(const std::string& map_id)> before_align;
+  std::function<void(const std::string& map_id)> before_build;
+};
+
+struct ServiceContext {
+  const ServerOptions* options = nullptr;
+  MapStore* maps = nullptr;
+  WorkerPool* pool = nullptr;
+  Metrics* metrics = nullptr;
+  ServerHooks hooks;
+  std::atomic<std::uint64_t> next_request = 1;
+
+  /// The client's x-request-id metadata or `given`, else a new "req-<n>" id.
+  std::string RequestId(const grpc::CallbackServerContext* ctx, const std::string& given = "");
+};
+
+/// Counts an RPC in flight from construction to Done(): logs and records its final status once.
+class RpcRecord {
+ public:
+  RpcRecord(ServiceContext* svc, std::string method, std::string request_id);
+  /// Records `status` (first call only) and returns it.
+  const absl::Status& Done(const absl::Status& status);
+  const std::string& request_id() const { return request_id_; }
+  /// Replaces the id (a request id given in the stream's header); call before Done.
+  void set_request_id(std::string id) { request_id_ = std::move(id); }
+  double elapsed_ms() const;
+
+ private:
+  ServiceContext* svc_;
+  std::string method_;
+  std::string request_id_;
+  std::chrono::steady_clock::time_point start_;
+  std::atomic<bool> done_{false};
+  absl::Status status_;
+};
+
+/// The wire form of a map's state.
+v1::MapInfo MapInfoToProto(const MapSnapshot& m);
+
+}  // namespace mapalign::server

@@ -1,0 +1,261 @@
+// End to end: the real mapalign-server binary on a loopback port, driven by the real
+// mapalign-client, compared with the offline `mapalign register` on the same files.
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "client/robot_client.h"
+#include "core/cloud/io.h"
+#include "core/eval/metrics.h"
+#include "core/sim/scene.h"
+
+namespace mapalign {
+namespace {
+
+struct CommandRun {
+  int exit_code = -1;
+  std::string out;
+  std::string err;
+};
+
+CommandRun RunCommand(const std::string& cmd, const std::string& err_path) {
+  CommandRun r;
+  FILE* p = popen((cmd + " 2>" + err_path).c_str(), "r");
+  if (p == nullptr) return r;
+  char buf[4096];
+  std::size_t n;
+  while ((n = fread(buf, 1, sizeof(buf), p)) > 0) r.out.append(buf, n);
+  const int status = pclose(p);
+  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  std::ifstream e(err_path);
+  r.err.assign(std::istreambuf_iterator<char>(e), std::istreambuf_iterator<char>());
+  return r;
+}
+
+Eigen::Isometry3d FromJson(const nlohmann::json& m) {
+  Eigen::Isometry3d T;
+  for (int r = 0; r < 4; ++r) {
+    for (int c = 0; c < 4; ++c) T.matrix()(r, c) = m.at(r * 4 + c).get<double>();
+  }
+  return T;
+}
+
+// A mapalign-server child process, stopped with SIGTERM.
+class ServerProcess {
+ public:
+  ServerProcess(const std::string& dir, const std::vector<std::string>& args) : dir_(dir) {
+    port_file_ = dir + "/port";
+    std::filesystem::remove(port_file_);
+    log_ = dir + "/server.log";
+    std::vector<std::string> argv = {
+        MAPALIGN_SERVER_PATH, "--listen", "127.0.0.1:0", "--port-file", port_file_,
+        "--workers",          "1"};
+    argv.insert(argv.end(), args.begin(), args.end());
+    pid_ = fork();
+    if (pid_ == 0) {
+      FILE* f = std::freopen(log_.c_str(), "a", stderr);
+      (void)f;
+      std::vector<char*> cargv;
+      for (auto& a : argv) cargv.push_back(a.data());
+      cargv.push_back(nullptr);
+      execv(cargv[0], cargv.data());
+      _exit(127);
+    }
+  }
+  ~ServerProcess() {
+    if (pid_ > 0) Stop();
+  }
+
+  // The bound port once the server wrote it (bounded wait), or 0 when the process died.
+  int WaitForPort() {
+    for (int i = 0; i < 3000; ++i) {
+      std::ifstream f(port_file_);
+      int port = 0;
+      if (f >> port && port > 0) return port;
+      int status = 0;
+      if (waitpid(pid_, &status, WNOHANG) == pid_) {
+        pid_ = -1;
+        return 0;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+    return 0;
+  }
+
+  // SIGTERM, then the exit code (-1 when it did not exit normally).
+  int Stop() {
+    if (pid_ <= 0) return -1;
+    kill(pid_, SIGTERM);
+    int status = 0;
+    waitpid(pid_, &status, 0);
+    pid_ = -1;
+    return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  }
+
+  std::string Log() const {
+    std::ifstream e(log_);
+    return std::string(std::istreambuf_iterator<char>(e), std::istreambuf_iterator<char>());
+  }
+
+ private:
+  std::string dir_, port_file_, log_;
+  pid_t pid_ = -1;
+};
+
+class E2eTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = ::testing::TempDir() + "/mapalign_e2e_" + std::to_string(::getpid());
+    std::filesystem::remove_all(dir_);
+    std::filesystem::create_directories(dir_);
+  }
+  void TearDown() override { std::filesystem::remove_all(dir_); }
+
+  // The tool test's site: a 40 m map and a sub-map of it under a random rigid motion; `offset`
+  // moves the map file far from the origin (the reader recentres it).
+  void WriteSite(const Eigen::Vector3d& offset = Eigen::Vector3d::Zero()) {
+    SceneParams p;
+    p.extent = 40.0;
+    p.objects = 60;
+    p.layout_seed = 11;
+    auto map = MakeStructuredScene(p);
+    ASSERT_TRUE(map.ok());
+    p.noise_seed = 9;
+    p.spacing = 0.12;
+    p.crop_centre = Eigen::Vector2d(3, -2);
+    p.crop_radius = 14.0;
+    auto sub = MakeStructuredScene(p);
+    ASSERT_TRUE(sub.ok());
+    const Eigen::Isometry3d T_map_sub = RandomTransform(31, 10.0).inverse();
+    truth_ = Eigen::Translation3d(offset) * T_map_sub;  // in the map file's frame
+    ASSERT_TRUE(SavePcd(dir_ + "/map.pcd",
+                        *TransformCloud(**map, Eigen::Isometry3d(Eigen::Translation3d(offset))))
+                    .ok());
+    ASSERT_TRUE(SavePcd(dir_ + "/sub.pcd", *TransformCloud(**sub, T_map_sub.inverse())).ok());
+  }
+
+  CommandRun Client(int port, const std::string& args) {
+    return RunCommand(std::string(MAPALIGN_CLIENT_PATH) +
+                          " --server 127.0.0.1:" + std::to_string(port) + " " + args,
+                      dir_ + "/client.err");
+  }
+
+  std::string dir_;
+  Eigen::Isometry3d truth_ = Eigen::Isometry3d::Identity();
+};
+
+void ExpectSameBest(const nlohmann::json& a, const nlohmann::json& b) {
+  ASSERT_FALSE(a["hypotheses"].empty());
+  ASSERT_FALSE(b["hypotheses"].empty());
+  const PoseError e = ComputePoseError(FromJson(a["hypotheses"][0]["T_map_submap"]),
+                                       FromJson(b["hypotheses"][0]["T_map_submap"]));
+  EXPECT_LT(e.translation, 0.05);
+  EXPECT_LT(e.rotation, 0.5 * M_PI / 180.0);
+}
+
+TEST_F(E2eTest, ClientAlignMatchesOfflineRegister) {
+  WriteSite();
+  ServerProcess server(dir_, {"--map", "site=" + dir_ + "/map.pcd"});
+  const int port = server.WaitForPort();
+  ASSERT_GT(port, 0) << server.Log();
+  auto rc = client::RobotClient::Connect("127.0.0.1:" + std::to_string(port));
+  ASSERT_TRUE(rc->WaitForServing(std::chrono::minutes(4)).ok()) << server.Log();
+
+  const CommandRun served =
+      Client(port, "align --map-id site --submap " + dir_ + "/sub.pcd --json");
+  ASSERT_EQ(served.exit_code, 0) << served.err;
+  const CommandRun offline = RunCommand(std::string(MAPALIGN_TOOL_PATH) + " register --map " +
+                                            dir_ + "/map.pcd --submap " + dir_ + "/sub.pcd --json",
+                                        dir_ + "/tool.err");
+  ASSERT_EQ(offline.exit_code, 0) << offline.err;
+  const auto a = nlohmann::json::parse(served.out);
+  const auto b = nlohmann::json::parse(offline.out);
+  // The same contract: the same keys at the top and in the timings, diagnostics and hypotheses.
+  for (const char* k : {"hypotheses", "timings_ms", "preset", "diagnostics"}) {
+    EXPECT_TRUE(a.contains(k)) << k;
+  }
+  for (const char* part : {"timings_ms", "diagnostics"}) {
+    for (const auto& [k, v] : b[part].items()) EXPECT_TRUE(a[part].contains(k)) << part << "." << k;
+  }
+  EXPECT_EQ(a["preset"], b["preset"]);
+  ExpectSameBest(a, b);
+  for (const auto& [k, v] : b["hypotheses"][0].items()) EXPECT_TRUE(a["hypotheses"][0].contains(k));
+  const PoseError e = ComputePoseError(FromJson(a["hypotheses"][0]["T_map_submap"]), truth_);
+  EXPECT_LT(e.translation, 0.5);
+  EXPECT_LT(e.rotation, 2.0 * M_PI / 180.0);
+
+  // `maps` lists it; exit codes: bad input 2 (one line), server/connection errors 3.
+  const CommandRun maps = Client(port, "maps --json");
+  ASSERT_EQ(maps.exit_code, 0) << maps.err;
+  EXPECT_EQ(nlohmann::json::parse(maps.out)[0]["state"], "READY");
+  const CommandRun unknown = Client(port, "align --map-id nope --submap " + dir_ + "/sub.pcd");
+  EXPECT_EQ(unknown.exit_code, 2) << unknown.err;
+  const CommandRun missing = Client(port, "align --map-id site --submap " + dir_ + "/missing.pcd");
+  EXPECT_EQ(missing.exit_code, 2);
+  EXPECT_EQ(std::count(missing.err.begin(), missing.err.end(), '\n'), 1) << missing.err;
+  const CommandRun no_flag = Client(port, "align --map-id site");
+  EXPECT_EQ(no_flag.exit_code, 2);
+  const CommandRun other =
+      Client(port, "align --map-id site --preset shot --submap " + dir_ + "/sub.pcd");
+  EXPECT_EQ(other.exit_code, 3) << other.err;  // FAILED_PRECONDITION: the map's parameters differ
+  EXPECT_EQ(server.Stop(), 0) << server.Log();
+  const CommandRun down = Client(port, "maps");
+  EXPECT_EQ(down.exit_code, 3) << down.err;
+}
+
+TEST_F(E2eTest, RestartLoadsTheCacheAndRebuildsACorruptOne) {
+  WriteSite();
+  const std::vector<std::string> args = {"--map", "site=" + dir_ + "/map.pcd", "--cache-dir",
+                                         dir_ + "/cache"};
+  auto start = [&](bool expect_cache) -> std::string {
+    ServerProcess server(dir_, args);
+    const int port = server.WaitForPort();
+    EXPECT_GT(port, 0) << server.Log();
+    if (port <= 0) return "";
+    auto rc = client::RobotClient::Connect("127.0.0.1:" + std::to_string(port));
+    EXPECT_TRUE(rc->WaitForServing(std::chrono::minutes(4)).ok()) << server.Log();
+    auto info = rc->GetMapInfo("site");
+    EXPECT_TRUE(info.ok()) << info.status();
+    if (!info.ok()) return "";
+    EXPECT_EQ(info->state(), v1::MAP_STATE_READY);
+    EXPECT_EQ(info->from_cache(), expect_cache) << server.Log();
+    const CommandRun info_cli = Client(port, "info --map-id site --json");
+    EXPECT_EQ(info_cli.exit_code, 0) << info_cli.err;
+    EXPECT_EQ(nlohmann::json::parse(info_cli.out)["from_cache"].get<bool>(), expect_cache);
+    const CommandRun served =
+        Client(port, "align --map-id site --submap " + dir_ + "/sub.pcd --json");
+    EXPECT_EQ(served.exit_code, 0) << served.err;
+    EXPECT_FALSE(nlohmann::json::parse(served.out)["hypotheses"].empty());
+    EXPECT_EQ(server.Stop(), 0) << server.Log();
+    std::printf("start (%s): map READY in %.0f ms (index built in %.0f ms)\n",
+                expect_cache ? "warm" : "cold", info->load_ms(), info->build_ms());
+    return info->cache_path();
+  };
+  const std::string cache = start(false);
+  ASSERT_FALSE(cache.empty());
+  ASSERT_TRUE(std::filesystem::exists(cache));
+  start(true);
+  // A corrupt cache file is detected (checksum), logged, rebuilt and rewritten.
+  {
+    std::fstream f(cache, std::ios::in | std::ios::out | std::ios::binary);
+    f.seekp(100);
+    f.put('\x5a');
+  }
+  start(false);
+  start(true);
+}
+
+}  // namespace
+}  // namespace mapalign

@@ -1,0 +1,227 @@
+// The conversion module (points <-> bytes, checksum, poses, results, statuses), the worker pool's
+// bound, and the server's flag parser: the pieces under the service, without a network.
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <cmath>
+#include <condition_variable>
+#include <mutex>
+
+#include "core/sim/scene.h"
+#include "proto/convert.h"
+#include "server/options.h"
+#include "server/worker_pool.h"
+
+namespace mapalign {
+namespace {
+
+Cloud SmallCloud(std::size_t n) {
+  Cloud c;
+  for (std::size_t i = 0; i < n; ++i) {
+    c.push_back(PointT(0.5f * i, -1.25f * i, 3.0f + 0.001f * i));
+  }
+  return c;
+}
+
+TEST(ConvertTest, PointsSurviveChunkingAndChecksum) {
+  const Cloud c = SmallCloud(10000);
+  const v1::CloudHeader h = wire::MakeCloudHeader(c);
+  EXPECT_EQ(h.point_count(), 10000u);
+  auto r = wire::PointStreamReceiver::Start(h, 1000000);
+  ASSERT_TRUE(r.ok()) << r.status();
+  int chunks = 0;
+  wire::ForEachChunk(c, 777, [&](std::string&& bytes) {
+    EXPECT_LE(bytes.size(), 777 * wire::kBytesPerPoint);
+    ++chunks;
+    return r->Add(bytes).ok();
+  });
+  EXPECT_EQ(chunks, 13);
+  auto out = r->Finish();
+  ASSERT_TRUE(out.ok()) << out.status();
+  ASSERT_EQ((*out)->size(), c.size());
+  for (std::size_t i = 0; i < c.size(); ++i) {
+    EXPECT_EQ((**out)[i].x, c[i].x);
+    EXPECT_EQ((**out)[i].z, c[i].z);
+  }
+}
+
+TEST(ConvertTest, WireIsLittleEndianFloat32) {
+  Cloud c;
+  c.push_back(PointT(1.0f, -2.0f, 0.5f));
+  std::string b;
+  wire::AppendPointBytes(c, 0, 1, &b);
+  ASSERT_EQ(b.size(), 12u);
+  // 1.0f = 0x3f800000, little-endian: 00 00 80 3f.
+  EXPECT_EQ(static_cast<unsigned char>(b[2]), 0x80);
+  EXPECT_EQ(static_cast<unsigned char>(b[3]), 0x3f);
+  // FNV-1a 64 of "a" (published test vector).
+  EXPECT_EQ(wire::Fnv1a64("a"), 0xaf63dc4c8601ec8cULL);
+}
+
+TEST(ConvertTest, ReceiverRejectsBadStreams) {
+  const Cloud c = SmallCloud(100);
+  v1::CloudHeader h = wire::MakeCloudHeader(c);
+  std::string all;
+  wire::AppendPointBytes(c, 0, c.size(), &all);
+
+  v1::CloudHeader empty;
+  EXPECT_EQ(wire::PointStreamReceiver::Start(empty, 1000).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(wire::PointStreamReceiver::Start(h, 99).status().code(),
+            absl::StatusCode::kResourceExhausted);
+
+  auto partial = wire::PointStreamReceiver::Start(h, 1000);
+  EXPECT_EQ(partial->Add(all.substr(0, 13)).code(), absl::StatusCode::kInvalidArgument);
+
+  auto too_many = wire::PointStreamReceiver::Start(h, 1000);
+  ASSERT_TRUE(too_many->Add(all).ok());
+  EXPECT_EQ(too_many->Add(all.substr(0, 12)).code(), absl::StatusCode::kInvalidArgument);
+
+  auto too_few = wire::PointStreamReceiver::Start(h, 1000);
+  ASSERT_TRUE(too_few->Add(all.substr(0, 120)).ok());
+  EXPECT_EQ(too_few->Finish().status().code(), absl::StatusCode::kInvalidArgument);
+
+  v1::CloudHeader wrong_sum = h;
+  wrong_sum.set_checksum_fnv1a64(h.checksum_fnv1a64() ^ 1);
+  auto bad = wire::PointStreamReceiver::Start(wrong_sum, 1000);
+  ASSERT_TRUE(bad->Add(all).ok());
+  EXPECT_EQ(bad->Finish().status().code(), absl::StatusCode::kInvalidArgument);
+
+  Cloud nans;
+  for (int i = 0; i < 5; ++i) nans.push_back(PointT(NAN, 1, 2));
+  auto nan_rx = wire::PointStreamReceiver::Start(wire::MakeCloudHeader(nans), 1000);
+  std::string nb;
+  wire::AppendPointBytes(nans, 0, nans.size(), &nb);
+  ASSERT_TRUE(nan_rx->Add(nb).ok());
+  const auto nan_out = nan_rx->Finish();
+  EXPECT_EQ(nan_out.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(std::string(nan_out.status().message()).find("finite"), std::string::npos);
+}
+
+TEST(ConvertTest, NonFinitePointsAreDroppedAndCounted) {
+  Cloud c = SmallCloud(10);
+  c[3].y = std::numeric_limits<float>::infinity();
+  auto r = wire::PointStreamReceiver::Start(wire::MakeCloudHeader(c), 100);
+  std::string b;
+  wire::AppendPointBytes(c, 0, c.size(), &b);
+  ASSERT_TRUE(r->Add(b).ok());
+  std::size_t dropped = 0;
+  auto out = r->Finish(&dropped);
+  ASSERT_TRUE(out.ok());
+  EXPECT_EQ((*out)->size(), 9u);
+  EXPECT_EQ(dropped, 1u);
+}
+
+TEST(ConvertTest, PosesAndResultsRoundTrip) {
+  AlignResult r;
+  Hypothesis h;
+  h.T_map_submap = RandomTransform(5, 20.0);
+  h.confidence = 0.8;
+  h.inliers = 42;
+  h.fitness = 0.6;
+  h.rmse = 0.05;
+  r.hypotheses.push_back(h);
+  r.timings_ms.matching = 12.5;
+  r.timings_ms.total = 99.0;
+  r.diagnostics.correspondences = 321;
+  v1::AlignResponse p;
+  wire::ResultToProto(r, &p);
+  ASSERT_EQ(p.hypotheses(0).t_map_submap_size(), 16);
+  // Row-major: element 3 is the x translation.
+  EXPECT_DOUBLE_EQ(p.hypotheses(0).t_map_submap(3), h.T_map_submap.translation().x());
+  auto back = wire::ResultFromProto(p);
+  ASSERT_TRUE(back.ok()) << back.status();
+  ASSERT_EQ(back->hypotheses.size(), 1u);
+  EXPECT_TRUE(back->hypotheses[0].T_map_submap.isApprox(h.T_map_submap, 1e-12));
+  EXPECT_EQ(back->hypotheses[0].inliers, 42);
+  EXPECT_DOUBLE_EQ(back->timings_ms.matching, 12.5);
+  EXPECT_EQ(back->diagnostics.correspondences, 321u);
+
+  p.mutable_hypotheses(0)->mutable_t_map_submap()->RemoveLast();
+  EXPECT_EQ(wire::ResultFromProto(p).status().code(), absl::StatusCode::kInvalidArgument);
+  google::protobuf::RepeatedField<double> scaled;
+  for (int i = 0; i < 16; ++i) scaled.Add(i % 5 == 0 ? 2.0 : 0.0);
+  EXPECT_EQ(wire::PoseFromProto(scaled).status().code(), absl::StatusCode::kInvalidArgument);
+}
+
+TEST(ConvertTest, StatusCodesMapOneToOne) {
+  for (absl::StatusCode code :
+       {absl::StatusCode::kInvalidArgument, absl::StatusCode::kNotFound,
+        absl::StatusCode::kFailedPrecondition, absl::StatusCode::kResourceExhausted,
+        absl::StatusCode::kDeadlineExceeded, absl::StatusCode::kCancelled}) {
+    const absl::Status s(code, "why");
+    const grpc::Status g = wire::ToGrpcStatus(s);
+    EXPECT_EQ(static_cast<int>(g.error_code()), static_cast<int>(code));
+    EXPECT_EQ(g.error_message(), "why");
+    EXPECT_EQ(wire::FromGrpcStatus(g), s);
+  }
+  EXPECT_TRUE(wire::ToGrpcStatus(absl::OkStatus()).ok());
+}
+
+TEST(WorkerPoolTest, FullPoolRefusesAtOnceAndRunsWhatItAccepted) {
+  std::mutex mu;
+  std::condition_variable cv;
+  bool release = false;
+  int started = 0;
+  std::atomic<int> done{0};
+  {
+    server::WorkerPool pool(1, 1);
+    auto blocking = [&] {
+      std::unique_lock<std::mutex> lock(mu);
+      ++started;
+      cv.notify_all();
+      cv.wait(lock, [&] { return release; });
+      ++done;
+    };
+    ASSERT_TRUE(pool.TrySubmit(blocking));
+    {
+      std::unique_lock<std::mutex> lock(mu);
+      cv.wait(lock, [&] { return started == 1; });
+    }
+    EXPECT_TRUE(pool.TrySubmit([&] { ++done; }));   // the queue slot
+    EXPECT_FALSE(pool.TrySubmit([&] { ++done; }));  // worker busy, queue full
+    EXPECT_EQ(pool.queued(), 1u);
+    EXPECT_EQ(pool.running(), 1u);
+    {
+      std::lock_guard<std::mutex> lock(mu);
+      release = true;
+    }
+    cv.notify_all();
+  }  // the destructor runs the queued job
+  EXPECT_EQ(done.load(), 2);
+}
+
+TEST(ServerFlagsTest, ParsesEveryFlagAndRejectsBadOnes) {
+  const char* argv[] = {
+      "mapalign-server", "--listen", "127.0.0.1:0", "--map", "a=/x/a.pcd",   "--map=b=/y/b.ply",
+      "--workers",       "3",        "--max-queue", "0",     "--voxel-size", "0.3",
+      "--max-points",    "1000",     "--units",     "feet"};
+  bool help = false;
+  auto o = server::ParseServerFlags(static_cast<int>(std::size(argv)), argv, &help);
+  ASSERT_TRUE(o.ok()) << o.status();
+  EXPECT_EQ(o->listen, "127.0.0.1:0");
+  ASSERT_EQ(o->maps.size(), 2u);
+  EXPECT_EQ(o->maps[1].id, "b");
+  EXPECT_EQ(o->maps[1].path, "/y/b.ply");
+  EXPECT_EQ(o->workers, 3);
+  EXPECT_EQ(o->max_queue, 0);
+  EXPECT_DOUBLE_EQ(o->voxel_size, 0.3);
+  EXPECT_EQ(o->max_points, 1000u);
+  EXPECT_EQ(o->units, LengthUnit::kFeet);
+
+  for (std::vector<const char*> bad : {std::vector<const char*>{"s", "--workers", "0"},
+                                       {"s", "--map", "noequals"},
+                                       {"s", "--map", "a=1", "--map", "a=2"},
+                                       {"s", "--listen", "nohost"},
+                                       {"s", "--bogus", "1"},
+                                       {"s", "--voxel-size"},
+                                       {"s", "positional"}}) {
+    EXPECT_EQ(
+        server::ParseServerFlags(static_cast<int>(bad.size()), bad.data(), &help).status().code(),
+        absl::StatusCode::kInvalidArgument)
+        << bad[1];
+  }
+}
+
+}  // namespace
+}  // namespace mapalign
