@@ -34,8 +34,9 @@ mapalign_library(NAME refine
   PRIVATE_DEPS pcl_registration pcl_search pcl_kdtree OpenMP::OpenMP_CXX)
 
 mapalign_library(NAME sim
-  SOURCES sim/scene.cc
-  PUBLIC_DEPS mapalign::cloud)
+  SOURCES sim/scene.cc sim/raycast.cc sim/scenario.cc
+  PUBLIC_DEPS mapalign::cloud
+  PRIVATE_DEPS OpenMP::OpenMP_CXX)
 
 mapalign_library(NAME pipeline
   SOURCES pipeline/presets.cc pipeline/extract.cc pipeline/map_index.cc pipeline/aligner.cc pipeline/hypotheses.cc
@@ -43,7 +44,14 @@ mapalign_library(NAME pipeline
               mapalign::estimation mapalign::refine mapalign::eval absl::strings
   PRIVATE_DEPS pcl_search pcl_kdtree OpenMP::OpenMP_CXX)
 
+# The evaluation protocol sits above the pipeline (metrics, below it, are what the pipeline uses).
+mapalign_library(NAME eval_protocol
+  SOURCES eval/protocol.cc
+  PUBLIC_DEPS mapalign::pipeline mapalign::eval mapalign::sim absl::strings
+  PRIVATE_DEPS Threads::Threads)
+
 # Everything in core, for tools and tests.
 add_library(mapalign_core INTERFACE)
 add_library(mapalign::core ALIAS mapalign_core)
-target_link_libraries(mapalign_core INTERFACE mapalign::pipeline mapalign::sim mapalign::eval)
+target_link_libraries(mapalign_core INTERFACE mapalign::pipeline mapalign::sim mapalign::eval
+                      mapalign::eval_protocol)

@@ -7,6 +7,7 @@ PACKAGES=(
   libgrpc++-dev protobuf-compiler-grpc libprotobuf-dev protobuf-compiler
   libgtest-dev libgmock-dev libbenchmark-dev prometheus-cpp-dev
   nlohmann-json3-dev libspdlog-dev
+  python3-matplotlib  # scripts/plot_eval.py (evaluation plots)
 )
 missing=()
 for p in "${PACKAGES[@]}"; do

@@ -1,11 +1,13 @@
-add_library(mapalign_tooling common/args.cc common/result_json.cc)
+add_library(mapalign_tooling common/args.cc common/result_json.cc common/run_manifest.cc)
 add_library(mapalign::tooling ALIAS mapalign_tooling)
 target_include_directories(mapalign_tooling PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(mapalign_tooling PUBLIC mapalign::pipeline nlohmann_json::nlohmann_json
                       absl::statusor absl::strings)
 mapalign_set_warnings(mapalign_tooling)
 
-add_executable(mapalign mapalign/main.cc)
+add_executable(mapalign mapalign/main.cc mapalign/simulate_cmd.cc mapalign/eval_cmd.cc)
 target_link_libraries(mapalign PRIVATE mapalign::core mapalign::tooling pcl_common)
+target_compile_definitions(mapalign PRIVATE
+                           MAPALIGN_DEFAULT_TILE="${MAPALIGN_DATA_DIR}/aerial/autzen_trim.las")
 mapalign_set_warnings(mapalign)
 install(TARGETS mapalign RUNTIME DESTINATION bin)

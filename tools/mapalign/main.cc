@@ -15,6 +15,7 @@
 #include "core/sim/scene.h"
 #include "tools/common/args.h"
 #include "tools/common/result_json.h"
+#include "tools/mapalign/commands.h"
 
 namespace mapalign::tools {
 namespace {
@@ -28,7 +29,8 @@ constexpr char kUsage[] = R"(usage: mapalign <command> [options]
 commands:
   register  --map MAP | --map-index FILE  --submap SUBMAP  [--preset NAME] [--voxel-size M]
             [--descriptor-radius M] [--estimator ransac|fgr] [--seed N] [--threads N]
-            [--max-hypotheses K] [--min-confidence C] [--units metres|feet] [--json]
+            [--max-hypotheses K] [--min-confidence C] [--units metres|feet]
+            [--submap-descriptor-voxel M] [--json]
             Registers SUBMAP into MAP; prints ranked hypotheses T_map_submap (p_map = T * p_sub).
   index     --map MAP --out FILE [--preset NAME] [--voxel-size M] [--descriptor-radius M]
             [--threads N] [--units metres|feet]
@@ -36,6 +38,16 @@ commands:
   demo      [--seed N] [--preset NAME] [--voxel-size M] [--descriptor-radius M] [--json]
             Synthesises a site (aerial-like map, ground-like sub-map under a random SE(3)),
             registers it and reports the error against the ground truth.
+  simulate  --scene outdoor|indoor|autzen --out DIR [--seed N] [--scans N] [--drift T[,YAW]]
+            [--spacing M] [--scale-error S] [--uav-ray-spacing M] [--map-voxel M] [--tile LAS]
+            Simulates a search-and-rescue run: DIR/map.pcd (UAV map), DIR/scans/scan_XXXX.pcd
+            (sensor frame) and DIR/manifest.json (odometry poses, ground truth T_map_odom).
+            --drift: odometry error per metre driven (fraction, yaw deg).
+  eval      --run DIR/manifest.json [--presets a,b,...|all] [--max-scans N] [--trials R]
+            [--setups basic,intermediate,complex] [--out DIR] [--seed N] [--k-step S]
+            [--voxel-size M] [--descriptor-radius M] [--jobs J] [--margin M] [--quiet]
+            The paper's protocol: local maps of k = 1..N scans under R random SE(3) perturbations;
+            writes results.json and results.csv (plots: scripts/plot_eval.py).
   presets   Lists preset names.
 
 Files: .pcd, .ply, .las (uncompressed LAS 1.2-1.4; --units sets their unit, default metres).
@@ -97,6 +109,10 @@ absl::StatusOr<AlignOptions> OptionsFrom(const Args& a, const std::string& fallb
       return absl::InvalidArgumentError(absl::StrCat("--estimator: expected ransac or fgr, got '", *e, "'"));
     }
   }
+  auto dv = a.GetDouble("submap-descriptor-voxel", 0.0);
+  if (!dv.ok()) return dv.status();
+  if (*dv < 0) return absl::InvalidArgumentError("--submap-descriptor-voxel must be >= 0");
+  o->submap_descriptor_voxel = *dv;
   auto k = a.GetInt("max-hypotheses", o->hypotheses.max_hypotheses);
   if (!k.ok()) return k.status();
   if (*k < 1 || *k > 100) return absl::InvalidArgumentError("--max-hypotheses must be 1..100");
@@ -133,7 +149,8 @@ void PrintText(const AlignResult& r, const std::string& preset, const Eigen::Vec
 int Register(int argc, char** argv) {
   auto a = Args::Parse(argc, argv, 2,
                        {"map", "map-index", "submap", "preset", "voxel-size", "descriptor-radius",
-                        "estimator", "seed", "threads", "max-hypotheses", "min-confidence", "units"},
+                        "estimator", "seed", "threads", "max-hypotheses", "min-confidence", "units",
+                        "submap-descriptor-voxel"},
                        {"json"});
   if (!a.ok()) return Fail(a.status());
   if (a->Has("map") == a->Has("map-index")) {
@@ -265,6 +282,8 @@ int Main(int argc, char** argv) {
   if (cmd == "register") return Register(argc, argv);
   if (cmd == "index") return Index(argc, argv);
   if (cmd == "demo") return Demo(argc, argv);
+  if (cmd == "simulate") return SimulateCommand(argc, argv);
+  if (cmd == "eval") return EvalCommand(argc, argv);
   if (cmd == "presets") {
     for (const auto& n : PresetNames()) std::cout << n << "\n";
     return kExitOk;

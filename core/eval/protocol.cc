@@ -1,0 +1,336 @@
+// The paper's evaluation protocol (Gawel et al., Sec. V-B, Tables II and III, Fig. 5).
+#include "core/eval/protocol.h"
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <map>
+#include <thread>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "core/cloud/filters.h"
+#include "core/pipeline/aligner.h"
+#include "core/pipeline/map_index.h"
+#include "core/sim/scene.h"
+
+namespace mapalign {
+namespace {
+
+std::uint64_t Mix(std::uint64_t x) {
+  x += 0x9e3779b97f4a7c15ULL;
+  x = (x ^ (x >> 30)) * 0xbf58476d1ce4e5b9ULL;
+  x = (x ^ (x >> 27)) * 0x94d049bb133111ebULL;
+  return x ^ (x >> 31);
+}
+
+double Seconds(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+struct CropBox {
+  Eigen::Vector2d lo, hi;
+  bool full = false;
+  std::string Key() const {
+    return full ? "full" : absl::StrFormat("%.3f,%.3f,%.3f,%.3f", lo.x(), lo.y(), hi.x(), hi.y());
+  }
+};
+
+CropBox FootprintBox(const Cloud& local, const Eigen::Isometry3d& T_map_odom, double margin,
+                     double snap) {
+  Eigen::Vector2d lo = Eigen::Vector2d::Constant(std::numeric_limits<double>::infinity());
+  Eigen::Vector2d hi = -lo;
+  for (const auto& p : local) {
+    const Eigen::Vector3d q = T_map_odom * p.getVector3fMap().cast<double>();
+    lo = lo.cwiseMin(q.head<2>());
+    hi = hi.cwiseMax(q.head<2>());
+  }
+  CropBox box;
+  box.lo = lo - Eigen::Vector2d::Constant(margin);
+  box.hi = hi + Eigen::Vector2d::Constant(margin);
+  if (snap > 0) {
+    box.lo = (box.lo / snap).array().floor() * snap;
+    box.hi = (box.hi / snap).array().ceil() * snap;
+  }
+  return box;
+}
+
+CloudPtr Crop(const Cloud& map, CropBox* box) {
+  auto out = std::make_shared<Cloud>();
+  for (const auto& p : map) {
+    if (p.x >= box->lo.x() && p.x <= box->hi.x() && p.y >= box->lo.y() && p.y <= box->hi.y()) {
+      out->push_back(p);
+    }
+  }
+  out->width = out->size();
+  out->height = 1;
+  box->full = out->size() == map.size();
+  return out;
+}
+
+// Runs fn(i) for i in [0, n) on `jobs` threads.
+void ParallelFor(int n, int jobs, const std::function<void(int)>& fn) {
+  jobs = std::max(1, std::min(jobs, n));
+  if (jobs == 1) {
+    for (int i = 0; i < n; ++i) fn(i);
+    return;
+  }
+  std::atomic<int> next{0};
+  std::vector<std::thread> pool;
+  for (int j = 0; j < jobs; ++j) {
+    pool.emplace_back([&] {
+      for (int i = next++; i < n; i = next++) fn(i);
+    });
+  }
+  for (auto& t : pool) t.join();
+}
+
+void AddScaled(StageTimings& acc, const StageTimings& t, double s) {
+  acc.preprocessing += s * t.preprocessing;
+  acc.keypoints += s * t.keypoints;
+  acc.descriptors += s * t.descriptors;
+  acc.matching += s * t.matching;
+  acc.estimation += s * t.estimation;
+  acc.refinement += s * t.refinement;
+  acc.total += s * t.total;
+}
+
+}  // namespace
+
+const char* EvalSetupName(EvalSetup setup) {
+  switch (setup) {
+    case EvalSetup::kBasic:
+      return "basic";
+    case EvalSetup::kIntermediate:
+      return "intermediate";
+    case EvalSetup::kComplex:
+      return "complex";
+  }
+  return "unknown";
+}
+
+absl::StatusOr<EvalSetup> ParseEvalSetup(const std::string& name) {
+  for (const EvalSetup s : {EvalSetup::kBasic, EvalSetup::kIntermediate, EvalSetup::kComplex}) {
+    if (name == EvalSetupName(s)) return s;
+  }
+  return absl::InvalidArgumentError(
+      absl::StrCat("unknown set-up '", name, "' (basic, intermediate, complex)"));
+}
+
+MinScans ComputeMinScans(const std::vector<TrialOutcome>& outcomes, double reliable_fraction) {
+  std::map<int, std::pair<int, int>> per_k;  // k -> (successes, trials)
+  for (const auto& o : outcomes) {
+    auto& c = per_k[o.k];
+    c.first += o.success ? 1 : 0;
+    c.second += 1;
+  }
+  MinScans m;
+  for (const auto& [k, c] : per_k) {
+    // A small tolerance so that 9 of 10 counts as 90 % despite rounding.
+    const bool reliable = c.second > 0 && c.first >= reliable_fraction * c.second - 1e-9;
+    if (reliable) {
+      if (!m.first) m.first = k;
+      if (!m.stable) m.stable = k;
+    } else {
+      m.stable.reset();
+    }
+  }
+  return m;
+}
+
+TimingStats ComputeTimingStats(const std::vector<TrialOutcome>& outcomes) {
+  TimingStats s;
+  s.samples = static_cast<int>(outcomes.size());
+  if (outcomes.empty()) return s;
+  const double w = 1.0 / outcomes.size();
+  for (const auto& o : outcomes) AddScaled(s.mean, o.timings_ms, w);
+  const auto var = [&](double StageTimings::*f) {
+    double acc = 0;
+    for (const auto& o : outcomes) acc += std::pow(o.timings_ms.*f - s.mean.*f, 2);
+    return std::sqrt(acc * w);
+  };
+  s.stddev.preprocessing = var(&StageTimings::preprocessing);
+  s.stddev.keypoints = var(&StageTimings::keypoints);
+  s.stddev.descriptors = var(&StageTimings::descriptors);
+  s.stddev.matching = var(&StageTimings::matching);
+  s.stddev.estimation = var(&StageTimings::estimation);
+  s.stddev.refinement = var(&StageTimings::refinement);
+  s.stddev.total = var(&StageTimings::total);
+  return s;
+}
+
+absl::StatusOr<CloudPtr> AccumulateLocalMap(const EvalRun& run, int k, double voxel) {
+  if (k < 1 || k > static_cast<int>(run.scans.size()) ||
+      run.scans.size() != run.T_odom_scan.size()) {
+    return absl::InvalidArgumentError(absl::StrCat("local map: bad k ", k));
+  }
+  auto local = std::make_shared<Cloud>();
+  for (int i = 0; i < k; ++i) {
+    if (run.scans[i] == nullptr) return absl::InvalidArgumentError("local map: missing scan");
+    *local += *TransformCloud(*run.scans[i], run.T_odom_scan[i]);
+  }
+  if (local->empty()) return absl::InvalidArgumentError("local map: no points");
+  if (voxel > 0) return VoxelDownsample(*local, voxel);
+  return local;
+}
+
+absl::StatusOr<EvalReport> RunEvaluation(const EvalRun& run, const EvalParams& params) {
+  const auto t_start = std::chrono::steady_clock::now();
+  if (run.map == nullptr || run.map->empty()) return absl::InvalidArgumentError("eval: empty map");
+  if (run.scans.empty() || run.scans.size() != run.T_odom_scan.size()) {
+    return absl::InvalidArgumentError("eval: scans and poses differ in number (or none)");
+  }
+  if (params.trials < 1 || params.k_step < 1 || params.max_scans < 0 || params.setups.empty() ||
+      !(params.reliable_fraction > 0 && params.reliable_fraction <= 1) || params.crop_margin < 0 ||
+      params.local_map_voxel < 0 || params.crop_snap < 0) {
+    return absl::InvalidArgumentError("eval: bad parameters");
+  }
+  const std::vector<std::string> presets = params.presets.empty() ? PresetNames() : params.presets;
+  for (const auto& name : presets) {
+    if (auto o = MakePreset(name, params.overrides); !o.ok()) return o.status();
+  }
+  const int n = params.max_scans > 0
+                    ? std::min<int>(params.max_scans, static_cast<int>(run.scans.size()))
+                    : static_cast<int>(run.scans.size());
+  EvalReport report;
+  for (int k = 1; k <= n; k += params.k_step) report.ks.push_back(k);
+  if (report.ks.back() != n) report.ks.push_back(n);
+  const auto say = [&](const std::string& line) {
+    if (params.progress) params.progress(line);
+  };
+
+  // Local maps and their crop boxes, shared by every configuration.
+  std::map<int, CloudPtr> local;
+  std::map<int, CropBox> footprint;
+  for (const int k : report.ks) {
+    auto l = AccumulateLocalMap(run, k, params.local_map_voxel);
+    if (!l.ok()) return l.status();
+    local[k] = *l;
+    footprint[k] = FootprintBox(**l, run.T_map_odom, params.crop_margin, params.crop_snap);
+  }
+  say(absl::StrFormat("eval: %zu presets x %zu set-ups x %zu k x %d trials; local map %zu -> %zu points",
+                      presets.size(), params.setups.size(), report.ks.size(), params.trials,
+                      local[report.ks.front()]->size(), local[n]->size()));
+  std::string final_key;
+  {
+    CropBox final_box = footprint[n];
+    Crop(*run.map, &final_box);
+    final_key = final_box.Key();
+  }
+  const int jobs = params.jobs > 0 ? params.jobs
+                                   : std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
+
+  for (std::size_t pi = 0; pi < presets.size(); ++pi) {
+    const std::string& preset = presets[pi];
+    auto build_options = MakePreset(preset, params.overrides);
+    if (!build_options.ok()) return build_options.status();
+    build_options->threads = 0;
+    build_options->hypotheses.min_confidence = params.min_confidence;
+    PropagateCommon(*build_options);
+    AlignOptions align_options = *build_options;
+    align_options.threads = 1;  // trials run in parallel instead
+    PropagateCommon(align_options);
+
+    // Map side per crop; the basic set-up keeps only its latest crop besides the full map.
+    std::map<std::string, std::shared_ptr<const absl::StatusOr<MapIndex>>> cache;
+    std::map<EvalSetup, double> build_ms;
+    const auto index_for = [&](EvalSetup setup, CropBox box)
+        -> std::pair<std::shared_ptr<const absl::StatusOr<MapIndex>>, std::size_t> {
+      CloudPtr cropped = run.map;
+      if (setup == EvalSetup::kComplex) {
+        box.full = true;
+      } else {
+        cropped = Crop(*run.map, &box);
+      }
+      const std::string key = box.Key();
+      auto it = cache.find(key);
+      if (it == cache.end()) {
+        if (setup == EvalSetup::kBasic) {
+          for (auto c = cache.begin(); c != cache.end();) {
+            c = c->first != "full" && c->first != final_key ? cache.erase(c) : std::next(c);
+          }
+        }
+        const auto t0 = std::chrono::steady_clock::now();
+        auto built = std::make_shared<const absl::StatusOr<MapIndex>>(
+            cropped->empty() ? absl::StatusOr<MapIndex>(absl::InvalidArgumentError("empty crop"))
+                             : MapIndex::Build(*cropped, *build_options));
+        build_ms[setup] += 1000.0 * Seconds(t0);
+        ++report.index_builds;
+        it = cache.emplace(key, built).first;
+      }
+      return {it->second, cropped->size()};
+    };
+
+    for (const EvalSetup setup : params.setups) {
+      std::vector<TrialOutcome> config_outcomes;
+      for (const int k : report.ks) {
+        const CropBox box = setup == EvalSetup::kBasic ? footprint[k] : footprint[n];
+        auto [index, map_points] = index_for(setup, box);
+        const CloudPtr& lm = local[k];
+        std::vector<TrialOutcome> outcomes(params.trials);
+        const auto t0 = std::chrono::steady_clock::now();
+        ParallelFor(params.trials, jobs, [&](int trial) {
+          TrialOutcome& o = outcomes[trial];
+          o.preset = preset;
+          o.setup = setup;
+          o.k = k;
+          o.trial = trial;
+          o.map_points = map_points;
+          o.local_points = lm->size();
+          o.error.translation = o.error.rotation = std::numeric_limits<double>::infinity();
+          if (!index->ok()) return;
+          const std::uint64_t key =
+              Mix(params.seed * 1000003ULL + static_cast<std::uint64_t>(k) * 1009ULL +
+                  static_cast<std::uint64_t>(trial));
+          const Eigen::Isometry3d T_sub_odom = RandomTransform(key, params.perturbation_translation);
+          const Eigen::Isometry3d T_map_sub_true = run.T_map_odom * T_sub_odom.inverse();
+          const CloudPtr sub = TransformCloud(*lm, T_sub_odom);
+          auto result = Align(**index, *sub, align_options);
+          if (!result.ok()) return;  // a degenerate sub-map is a failed trial, not a failed run
+          o.timings_ms = result->timings_ms;
+          if (result->hypotheses.empty()) return;
+          o.answered = true;
+          o.confidence = result->hypotheses.front().confidence;
+          o.error = ComputePoseError(result->hypotheses.front().T_map_submap, T_map_sub_true);
+          o.success = IsSuccess(o.error, params.max_translation_error, params.max_rotation_error);
+        });
+        int ok = 0;
+        for (const auto& o : outcomes) ok += o.success ? 1 : 0;
+        say(absl::StrFormat("[%zu/%zu] %-12s %-12s k=%3d  %2d/%d ok  map %zu pts%s  %.1f s", pi + 1,
+                            presets.size(), preset, EvalSetupName(setup), k, ok, params.trials,
+                            map_points, index->ok() ? "" : " (no index)", Seconds(t0)));
+        config_outcomes.insert(config_outcomes.end(), outcomes.begin(), outcomes.end());
+      }
+      ConfigSummary s;
+      s.preset = preset;
+      s.setup = setup;
+      s.ks = report.ks;
+      for (const int k : report.ks) {
+        int ok = 0, all = 0;
+        for (const auto& o : config_outcomes) {
+          if (o.k != k) continue;
+          ++all;
+          ok += o.success ? 1 : 0;
+        }
+        s.success_rate.push_back(all > 0 ? static_cast<double>(ok) / all : 0.0);
+      }
+      const MinScans m = ComputeMinScans(config_outcomes, params.reliable_fraction);
+      s.min_scans = m.first;
+      s.reliable_from = m.stable;
+      std::vector<TrialOutcome> timed;
+      for (const auto& o : config_outcomes) {
+        if (o.timings_ms.total > 0) timed.push_back(o);
+      }
+      s.timings = ComputeTimingStats(timed);
+      s.index_build_ms = build_ms[setup];
+      report.summaries.push_back(s);
+      report.outcomes.insert(report.outcomes.end(), config_outcomes.begin(), config_outcomes.end());
+    }
+  }
+  report.wall_seconds = Seconds(t_start);
+  return report;
+}
+
+}  // namespace mapalign

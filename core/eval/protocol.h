@@ -1,0 +1,130 @@
+// The evaluation protocol of Gawel et al. (Sec. V-B): register the UGV's local map after k = 1..N
+// scans into the UAV map under random initial perturbations, in three set-ups, for each
+// configuration; success is e_t <= 3 m and e_r <= 5 deg, reliable is >= 90 % of trials.
+#pragma once
+
+#include <cmath>
+#include <cstdint>
+#include <functional>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <Eigen/Geometry>
+
+#include "absl/status/statusor.h"
+#include "core/cloud/cloud_types.h"
+#include "core/eval/metrics.h"
+#include "core/pipeline/extract.h"
+#include "core/pipeline/presets.h"
+
+namespace mapalign {
+
+/// How much of the UAV map the registration searches (the paper's three set-ups).
+enum class EvalSetup {
+  kBasic,         ///< cropped to the current local map's footprint plus a margin
+  kIntermediate,  ///< cropped to the final local map's footprint plus a margin
+  kComplex,       ///< the full map
+};
+
+/// "basic", "intermediate", "complex".
+const char* EvalSetupName(EvalSetup setup);
+/// Parses a set-up name. Errors: INVALID_ARGUMENT.
+absl::StatusOr<EvalSetup> ParseEvalSetup(const std::string& name);
+
+/// A run to evaluate: the UAV map and the UGV's scans with their odometry poses.
+struct EvalRun {
+  std::string scene;
+  CloudPtr map;                                ///< UAV map, map frame
+  std::vector<CloudPtr> scans;                 ///< sensor frame each
+  std::vector<Eigen::Isometry3d> T_odom_scan;  ///< one per scan
+  Eigen::Isometry3d T_map_odom = Eigen::Isometry3d::Identity();  ///< ground truth
+};
+
+struct EvalParams {
+  std::vector<std::string> presets;  ///< empty: every preset (PresetNames())
+  std::vector<EvalSetup> setups = {EvalSetup::kBasic, EvalSetup::kIntermediate,
+                                   EvalSetup::kComplex};
+  int max_scans = 0;  ///< N; 0: every scan of the run
+  int k_step = 1;     ///< evaluate k = 1, 1 + k_step, ... and always N
+  int trials = 10;    ///< R random perturbations per k
+  std::uint64_t seed = 1;  ///< perturbations (the same for every configuration and set-up)
+  double perturbation_translation = 20.0;  ///< per axis [m]; the rotation is uniform on SO(3)
+  double local_map_voxel = 0.1;  ///< the accumulated local map is voxelised to this [m]
+  double crop_margin = 5.0;      ///< added around a footprint [m]
+  /// Crop boxes are rounded outward to this grid [m] so that a slowly growing footprint reuses the
+  /// map side already computed (basic set-up).
+  double crop_snap = 2.0;
+  double max_translation_error = 3.0;  ///< success threshold [m]
+  double max_rotation_error = 5.0 * M_PI / 180.0;  ///< success threshold [rad]
+  double reliable_fraction = 0.9;      ///< share of successful trials that makes k reliable
+  PresetOverrides overrides;           ///< voxel size, descriptor radius for every preset
+  /// The best hypothesis is judged whatever its confidence (as the paper judged the estimate);
+  /// the confidence is recorded. Raise it to evaluate only confident answers.
+  double min_confidence = 0.0;
+  int jobs = 0;  ///< trials registered in parallel (each single-threaded); 0: all cores
+  /// Called with one line of progress (the caller decides where it goes); may be empty.
+  std::function<void(const std::string&)> progress;
+};
+
+/// One registration of one trial.
+struct TrialOutcome {
+  std::string preset;
+  EvalSetup setup = EvalSetup::kComplex;
+  int k = 0;      ///< scans in the local map
+  int trial = 0;
+  bool answered = false;  ///< at least one hypothesis
+  bool success = false;
+  PoseError error;  ///< of the best hypothesis (infinite when none)
+  double confidence = 0.0;
+  StageTimings timings_ms;
+  std::size_t map_points = 0;    ///< in the (cropped) map
+  std::size_t local_points = 0;  ///< in the local map
+};
+
+/// Per-stage mean and standard deviation [ms].
+struct TimingStats {
+  StageTimings mean;
+  StageTimings stddev;
+  int samples = 0;
+};
+
+/// One configuration in one set-up.
+struct ConfigSummary {
+  std::string preset;
+  EvalSetup setup = EvalSetup::kComplex;
+  std::vector<int> ks;                ///< evaluated k, ascending
+  std::vector<double> success_rate;   ///< per k
+  std::optional<int> min_scans;       ///< first reliable k (Table II); none: never reliable
+  std::optional<int> reliable_from;   ///< reliable at this k and every later evaluated one
+  TimingStats timings;                ///< over every trial (Table III)
+  double index_build_ms = 0.0;        ///< map side, summed over the crops this needed
+};
+
+struct EvalReport {
+  std::vector<TrialOutcome> outcomes;
+  std::vector<ConfigSummary> summaries;
+  std::vector<int> ks;
+  double wall_seconds = 0.0;
+  int index_builds = 0;
+};
+
+/// First k at which at least `reliable_fraction` of the trials succeeded, and the first k from
+/// which every evaluated k is reliable. `outcomes` are of one configuration and set-up.
+struct MinScans {
+  std::optional<int> first;
+  std::optional<int> stable;
+};
+MinScans ComputeMinScans(const std::vector<TrialOutcome>& outcomes, double reliable_fraction);
+
+/// Mean and standard deviation of each stage's time over `outcomes`.
+TimingStats ComputeTimingStats(const std::vector<TrialOutcome>& outcomes);
+
+/// The local map after `k` scans in the odometry frame, voxelised. Errors: INVALID_ARGUMENT.
+absl::StatusOr<CloudPtr> AccumulateLocalMap(const EvalRun& run, int k, double voxel);
+
+/// Runs the protocol. Errors: INVALID_ARGUMENT for an inconsistent run or bad parameters, and
+/// whatever map indexing returns.
+absl::StatusOr<EvalReport> RunEvaluation(const EvalRun& run, const EvalParams& params);
+
+}  // namespace mapalign

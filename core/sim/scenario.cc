@@ -1,0 +1,641 @@
+#include "core/sim/scenario.h"
+
+#include <algorithm>
+#include <cmath>
+#include <functional>
+#include <limits>
+#include <random>
+
+#include "core/cloud/filters.h"
+
+namespace mapalign {
+namespace {
+
+// Counter-based noise: the same key gives the same value on any thread count (splitmix64).
+std::uint64_t Mix(std::uint64_t x) {
+  x += 0x9e3779b97f4a7c15ULL;
+  x = (x ^ (x >> 30)) * 0xbf58476d1ce4e5b9ULL;
+  x = (x ^ (x >> 27)) * 0x94d049bb133111ebULL;
+  return x ^ (x >> 31);
+}
+double HashUniform(std::uint64_t key) {
+  return (static_cast<double>(Mix(key) >> 11) + 0.5) * (1.0 / 9007199254740992.0);
+}
+double HashGaussian(std::uint64_t key) {
+  const double u1 = HashUniform(key), u2 = HashUniform(key ^ 0x5851f42d4c957f2dULL);
+  return std::sqrt(-2.0 * std::log(u1)) * std::cos(2.0 * M_PI * u2);
+}
+
+Eigen::Isometry3d Pose(const Eigen::Vector3d& t, double yaw, double pitch = 0.0,
+                       double roll = 0.0) {
+  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+  T.translation() = t;
+  T.linear() = (Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitZ()) *
+                Eigen::AngleAxisd(pitch, Eigen::Vector3d::UnitY()) *
+                Eigen::AngleAxisd(roll, Eigen::Vector3d::UnitX()))
+                   .toRotationMatrix();
+  return T;
+}
+
+SceneBox Box(const Eigen::Vector3d& centre, const Eigen::Vector3d& size, double yaw = 0.0,
+             double pitch = 0.0, double roll = 0.0) {
+  return {Pose(centre, yaw, pitch, roll), size / 2};
+}
+
+double DistanceToPath(const std::vector<Eigen::Vector2d>& path, const Eigen::Vector2d& p) {
+  double best = std::numeric_limits<double>::infinity();
+  for (std::size_t i = 0; i + 1 < path.size(); ++i) {
+    const Eigen::Vector2d a = path[i], ab = path[i + 1] - path[i];
+    const double t = std::clamp((p - a).dot(ab) / std::max(ab.squaredNorm(), 1e-12), 0.0, 1.0);
+    best = std::min(best, (a + t * ab - p).norm());
+  }
+  return best;
+}
+
+HeightGrid SampleGround(const Eigen::Vector2d& lo, const Eigen::Vector2d& hi, double cell,
+                        const std::function<double(double, double)>& f) {
+  HeightGrid g;
+  g.origin = lo;
+  g.cell = cell;
+  g.nx = static_cast<int>(std::ceil((hi.x() - lo.x()) / cell)) + 1;
+  g.ny = static_cast<int>(std::ceil((hi.y() - lo.y()) / cell)) + 1;
+  g.z.resize(static_cast<std::size_t>(g.nx) * g.ny);
+  for (int iy = 0; iy < g.ny; ++iy) {
+    for (int ix = 0; ix < g.nx; ++ix) {
+      g.z[ix + g.nx * iy] = static_cast<float>(f(lo.x() + ix * cell, lo.y() + iy * cell));
+    }
+  }
+  return g;
+}
+
+// Places objects at random where they keep `clearance` from the path and from other footprints.
+class Placer {
+ public:
+  Placer(std::mt19937_64* rng, const std::vector<Eigen::Vector2d>& path, Eigen::Vector2d lo,
+         Eigen::Vector2d hi)
+      : rng_(rng), path_(path), lo_(lo), hi_(hi) {}
+  void Reserve(const Eigen::Vector2d& c, double r) { taken_.push_back({c, r}); }
+  // A free centre for a footprint of radius r, or false after many tries.
+  bool Find(double r, double path_clearance, Eigen::Vector2d* out, bool allow_overlap = false) {
+    std::uniform_real_distribution<double> ux(lo_.x() + r, hi_.x() - r), uy(lo_.y() + r, hi_.y() - r);
+    for (int attempt = 0; attempt < 500; ++attempt) {
+      const Eigen::Vector2d c(ux(*rng_), uy(*rng_));
+      if (DistanceToPath(path_, c) < r + path_clearance) continue;
+      bool ok = true;
+      for (const auto& [tc, tr] : taken_) {
+        if (!allow_overlap && (tc - c).norm() < tr + r + 0.5) ok = false;
+      }
+      if (!ok) continue;
+      *out = c;
+      return true;
+    }
+    return false;
+  }
+  bool Clear(const Eigen::Vector2d& c, double r, double path_clearance) const {
+    if (DistanceToPath(path_, c) < r + path_clearance) return false;
+    for (const auto& [tc, tr] : taken_) {
+      if ((tc - c).norm() < tr + r + 0.3) return false;
+    }
+    return true;
+  }
+
+ private:
+  std::mt19937_64* rng_;
+  const std::vector<Eigen::Vector2d>& path_;
+  Eigen::Vector2d lo_, hi_;
+  std::vector<std::pair<Eigen::Vector2d, double>> taken_;
+};
+
+std::vector<Eigen::Vector3d> CameraGrid(const Eigen::Vector2d& lo, const Eigen::Vector2d& hi,
+                                        double spacing, double z) {
+  std::vector<Eigen::Vector3d> out;
+  for (double y = lo.y(); y <= hi.y() + 1e-9; y += spacing) {
+    for (double x = lo.x(); x <= hi.x() + 1e-9; x += spacing) out.emplace_back(x, y, z);
+  }
+  return out;
+}
+
+}  // namespace
+
+bool InsideBox(const SceneBox& box, const Eigen::Vector3d& p) {
+  const Eigen::Vector3d l = box.T_world_box.inverse() * p;
+  return (l.cwiseAbs().array() <= box.half_extents.array()).all();
+}
+
+absl::StatusOr<SiteModel> MakeOutdoorSite(const OutdoorSiteParams& p) {
+  if (p.cars < 0 || p.rubble_piles < 0 || p.rubble_per_pile < 0 || p.barrels < 0 || p.trees < 0 ||
+      !(p.camera_altitude > 5) || !(p.camera_spacing > 1) || !(p.camera_half_angle > 0) ||
+      !(p.camera_half_angle < 1.4)) {
+    return absl::InvalidArgumentError("outdoor site: bad parameters");
+  }
+  std::mt19937_64 rng(p.seed);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  SiteModel site;
+  site.name = "outdoor";
+  site.min_xy = Eigen::Vector2d(-40, -40);
+  site.max_xy = Eigen::Vector2d(40, 40);
+  // Rolling ground: two long waves, a slope and a few seeded hills.
+  struct Hill {
+    Eigen::Vector2d c;
+    double a, s;
+  };
+  std::vector<Hill> hills;
+  for (int i = 0; i < 6; ++i) {
+    hills.push_back({Eigen::Vector2d(-35 + 70 * unit(rng), -35 + 70 * unit(rng)),
+                     -0.5 + 1.0 * unit(rng), 6 + 6 * unit(rng)});
+  }
+  const auto ground = [hills](double x, double y) {
+    double z = 0.4 * std::sin(0.07 * x + 0.5) + 0.3 * std::cos(0.09 * y) + 0.008 * x;
+    for (const auto& h : hills) {
+      z += h.a * std::exp(-(Eigen::Vector2d(x, y) - h.c).squaredNorm() / (2 * h.s * h.s));
+    }
+    return z;
+  };
+  site.geometry.ground = SampleGround(site.min_xy, site.max_xy, 0.5, ground);
+  // The UGV enters the tunnel from the west after ~8 m, leaves it east and loops round the site.
+  site.path = {{-18, -15}, {14, -15}, {24, -6}, {25, 12}, {6, 24}, {-20, 23}, {-30, 6}, {-26, -4}};
+  auto& boxes = site.geometry.boxes;
+  auto& cylinders = site.geometry.cylinders;
+  Placer placer(&rng, site.path, site.min_xy + Eigen::Vector2d(2, 2),
+                site.max_xy - Eigen::Vector2d(2, 2));
+
+  // Tunnel along x (x in [-10, 10], y = -15): two walls and a roof; inside 6 m wide, 4.5 m high.
+  {
+    const double x0 = -10, x1 = 10, yc = -15, half_in = 3.0, wall = 0.5, height = 4.5;
+    double base = std::numeric_limits<double>::infinity(), top = -base;
+    for (double x = x0; x <= x1; x += 0.5) {
+      for (double y = yc - half_in - wall; y <= yc + half_in + wall; y += 0.5) {
+        base = std::min(base, ground(x, y));
+        top = std::max(top, ground(x, y));
+      }
+    }
+    base -= 0.5;
+    top += height;
+    const double len = x1 - x0, xm = (x0 + x1) / 2;
+    for (const double s : {-1.0, 1.0}) {
+      boxes.push_back(Box({xm, yc + s * (half_in + wall / 2), (base + top) / 2},
+                          {len, wall, top - base}));
+    }
+    boxes.push_back(Box({xm, yc, top + 0.3}, {len, 2 * (half_in + wall) + 0.4, 0.6}));
+    // A camera ray within the cone reaches at most height * tan(half angle) past a portal.
+    const double reach = (top - base) * std::tan(p.camera_half_angle) + 0.5;
+    site.hidden_from_uav.push_back(
+        Box({xm, yc, (base + top) / 2}, {len - 2 * reach, 2 * half_in, top - base}));
+    placer.Reserve({xm, yc}, 0.0);
+    for (double x = x0; x <= x1; x += 2.0) placer.Reserve({x, yc}, half_in + wall + 0.5);
+  }
+  // Buildings at the edges, one with a canopy (an overhang).
+  struct Building {
+    Eigen::Vector2d c;
+    Eigen::Vector3d size;
+    double yaw;
+  };
+  const Building buildings[] = {{{-29, -31}, {14, 8, 9}, 0.1},  {{30, -30}, {10, 12, 7}, -0.05},
+                                {{31, 31}, {12, 10, 12}, 0.0},  {{-30, 33}, {16, 7, 6}, 0.02},
+                                {{3, 7}, {12, 8, 5}, 0.3}};
+  for (const auto& b : buildings) {
+    const double g = ground(b.c.x(), b.c.y()) - 0.5;
+    boxes.push_back(Box({b.c.x(), b.c.y(), g + (b.size.z() + 0.5) / 2},
+                        {b.size.x(), b.size.y(), b.size.z() + 0.5}, b.yaw));
+    placer.Reserve(b.c, 0.5 * std::hypot(b.size.x(), b.size.y()));
+  }
+  {
+    // Canopy on the north-east building: 3 m deep, at 4 m.
+    const double g = ground(31, 24.5);
+    boxes.push_back(Box({31, 24.0, g + 4.0}, {8, 3.0, 0.25}));
+    // A shelter roof on four posts (an overhang in the open).
+    const Eigen::Vector2d c(-6, 32);
+    const double gs = ground(c.x(), c.y());
+    boxes.push_back(Box({c.x(), c.y(), gs + 3.6}, {9, 5, 0.25}, 0.05));
+    for (const double sx : {-4.0, 4.0}) {
+      for (const double sy : {-2.0, 2.0}) {
+        const Eigen::Vector2d q = c + Eigen::Rotation2Dd(0.05) * Eigen::Vector2d(sx, sy);
+        cylinders.push_back({{q.x(), q.y(), ground(q.x(), q.y()) - 0.2}, 0.12, 3.7});
+      }
+    }
+    placer.Reserve(c, 5.3);
+  }
+  // Crashed cars: body and cabin, at random yaw, tilted, some on their side or roof.
+  for (int i = 0; i < p.cars; ++i) {
+    Eigen::Vector2d c;
+    if (!placer.Find(2.4, 1.5, &c)) break;
+    placer.Reserve(c, 2.4);
+    const double yaw = 2 * M_PI * unit(rng);
+    const double kind = unit(rng);
+    double roll = (unit(rng) - 0.5) * 0.5, pitch = (unit(rng) - 0.5) * 0.4, lift = 0.0;
+    if (kind < 0.15) {
+      roll = M_PI;  // on its roof
+      lift = 2.2;
+    } else if (kind < 0.3) {
+      roll = M_PI / 2;  // on its side
+      lift = 0.2;
+    }
+    const Eigen::Isometry3d T_world_car =
+        Pose({c.x(), c.y(), ground(c.x(), c.y()) + lift}, yaw, pitch, roll);
+    boxes.push_back({T_world_car * Pose({0, 0, 0.75}, 0), Eigen::Vector3d(2.15, 0.9, 0.45)});
+    boxes.push_back({T_world_car * Pose({-0.2, 0, 1.5}, 0), Eigen::Vector3d(1.1, 0.8, 0.3)});
+  }
+  // Rubble piles: many small boxes at random orientations, heaped around a centre.
+  for (int pile = 0; pile < p.rubble_piles; ++pile) {
+    Eigen::Vector2d c;
+    if (!placer.Find(3.5, 1.0, &c)) break;
+    placer.Reserve(c, 3.5);
+    std::normal_distribution<double> spread(0.0, 1.3);
+    for (int i = 0; i < p.rubble_per_pile; ++i) {
+      const Eigen::Vector2d q = c + Eigen::Vector2d(spread(rng), spread(rng));
+      const double heap = 1.5 * std::exp(-(q - c).squaredNorm() / 4.0);
+      const Eigen::Vector3d size(0.2 + 0.9 * unit(rng), 0.2 + 0.9 * unit(rng),
+                                 0.15 + 0.6 * unit(rng));
+      boxes.push_back(Box({q.x(), q.y(), ground(q.x(), q.y()) + heap * unit(rng)}, size,
+                          2 * M_PI * unit(rng), (unit(rng) - 0.5) * 1.2, (unit(rng) - 0.5) * 1.2));
+    }
+    // A slab leaning on the pile.
+    boxes.push_back(Box({c.x(), c.y(), ground(c.x(), c.y()) + 1.0}, {3.0, 2.0, 0.2},
+                        2 * M_PI * unit(rng), 0.5 * unit(rng), 0.3));
+  }
+  // Barrels and posts.
+  for (int i = 0; i < p.barrels; ++i) {
+    Eigen::Vector2d c;
+    if (!placer.Find(0.4, 0.8, &c)) break;
+    const bool post = unit(rng) < 0.3;
+    const double r = post ? 0.12 + 0.05 * unit(rng) : 0.28 + 0.1 * unit(rng);
+    const double h = post ? 3 + 4 * unit(rng) : 0.8 + 0.4 * unit(rng);
+    placer.Reserve(c, r);
+    cylinders.push_back({{c.x(), c.y(), ground(c.x(), c.y()) - 0.1}, r, h + 0.1});
+  }
+  // Trees: trunk and a crown (a box) the UAV sees from above but not under.
+  for (int i = 0; i < p.trees; ++i) {
+    Eigen::Vector2d c;
+    if (!placer.Find(1.8, 0.6, &c)) break;
+    placer.Reserve(c, 1.8);
+    const double h = 4 + 3 * unit(rng);
+    const double g = ground(c.x(), c.y());
+    cylinders.push_back({{c.x(), c.y(), g - 0.1}, 0.2 + 0.1 * unit(rng), h + 0.1});
+    boxes.push_back(Box({c.x(), c.y(), g + h + 0.6}, {3.2, 3.2, 2.4}, unit(rng) * M_PI));
+  }
+  site.camera_positions =
+      CameraGrid(site.min_xy + Eigen::Vector2d(4, 4), site.max_xy - Eigen::Vector2d(4, 4),
+                 p.camera_spacing, p.camera_altitude);
+  site.camera_half_angle = p.camera_half_angle;
+  return site;
+}
+
+absl::StatusOr<SiteModel> MakeIndoorSite(const IndoorSiteParams& p) {
+  if (p.machines < 0 || p.tanks < 0 || !(p.camera_height > 1) || !(p.camera_height < 10) ||
+      !(p.camera_spacing > 0.5) || !(p.camera_half_angle > 0) || !(p.camera_half_angle < 1.4)) {
+    return absl::InvalidArgumentError("indoor site: bad parameters");
+  }
+  std::mt19937_64 rng(p.seed);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  SiteModel site;
+  site.name = "indoor";
+  const double hx = 50, hy = 10, roof = 10;
+  site.min_xy = Eigen::Vector2d(-hx, -hy);
+  site.max_xy = Eigen::Vector2d(hx, hy);
+  // A nearly flat floor (1 cm waves: concrete is not a perfect plane).
+  site.geometry.ground = SampleGround(site.min_xy - Eigen::Vector2d(1, 1),
+                                      site.max_xy + Eigen::Vector2d(1, 1), 0.5,
+                                      [](double x, double y) {
+                                        return 0.01 * std::sin(0.3 * x) * std::cos(0.4 * y);
+                                      });
+  site.path = {{-44, 0}, {-25, 1.0}, {-5, -1.0}, {15, 1.0}, {30, -0.5}, {44, 0.5}};
+  auto& boxes = site.geometry.boxes;
+  auto& cylinders = site.geometry.cylinders;
+  // Walls and roof.
+  boxes.push_back(Box({0, hy + 0.2, roof / 2}, {2 * hx + 0.8, 0.4, roof + 1}));
+  boxes.push_back(Box({0, -hy - 0.2, roof / 2}, {2 * hx + 0.8, 0.4, roof + 1}));
+  boxes.push_back(Box({hx + 0.2, 0, roof / 2}, {0.4, 2 * hy, roof + 1}));
+  boxes.push_back(Box({-hx - 0.2, 0, roof / 2}, {0.4, 2 * hy, roof + 1}));
+  boxes.push_back(Box({0, 0, roof + 0.25}, {2 * hx + 0.8, 2 * hy + 0.8, 0.5}));
+  Placer placer(&rng, site.path, site.min_xy + Eigen::Vector2d(1, 1),
+                site.max_xy - Eigen::Vector2d(1, 1));
+  // Two rows of square pillars, every 8 m.
+  for (double x = -44; x <= 44; x += 8) {
+    for (const double y : {-7.0, 7.0}) {
+      boxes.push_back(Box({x, y, roof / 2}, {0.6, 0.6, roof}));
+      placer.Reserve({x, y}, 0.5);
+    }
+  }
+  // A mezzanine along the south wall (an overhang) on posts, and a crane beam across the hall.
+  boxes.push_back(Box({27, -7.5, 4.15}, {14, 5, 0.3}));
+  for (const double x : {21.0, 27.0, 33.0}) {
+    cylinders.push_back({{x, -5.2, 0}, 0.15, 4.0});
+    placer.Reserve({x, -5.2}, 0.3);
+  }
+  placer.Reserve({27, -7.5}, 0.0);
+  boxes.push_back(Box({-12, 0, 8.2}, {0.8, 2 * hy - 0.2, 1.0}));
+  // Machinery: boxes of many sizes beside the aisle, some with a smaller part on top.
+  for (int i = 0; i < p.machines; ++i) {
+    const Eigen::Vector3d size(1 + 4 * unit(rng), 1 + 2.5 * unit(rng), 0.8 + 3 * unit(rng));
+    const double r = 0.5 * std::hypot(size.x(), size.y());
+    Eigen::Vector2d c;
+    if (!placer.Find(r, 1.4, &c)) continue;
+    if (c.x() > 20 && c.x() < 34 && c.y() < -4.5 && size.z() > 3.5) continue;  // under mezzanine
+    placer.Reserve(c, r);
+    const double yaw = unit(rng) < 0.7 ? 0.0 : (unit(rng) - 0.5) * 0.6;
+    boxes.push_back(Box({c.x(), c.y(), size.z() / 2}, size, yaw));
+    if (unit(rng) < 0.5) {
+      const Eigen::Vector3d top(size.x() * (0.3 + 0.4 * unit(rng)), size.y() * (0.3 + 0.4 * unit(rng)),
+                                0.4 + 1.2 * unit(rng));
+      boxes.push_back(Box({c.x(), c.y(), size.z() + top.z() / 2}, top, yaw));
+    }
+  }
+  for (int i = 0; i < p.tanks; ++i) {
+    const double r = 0.6 + 0.9 * unit(rng);
+    Eigen::Vector2d c;
+    if (!placer.Find(r, 1.4, &c)) continue;
+    placer.Reserve(c, r);
+    cylinders.push_back({{c.x(), c.y(), 0}, r, 2 + 3 * unit(rng)});
+  }
+  site.camera_positions =
+      CameraGrid(site.min_xy + Eigen::Vector2d(5, 4), site.max_xy - Eigen::Vector2d(5, 4),
+                 p.camera_spacing, p.camera_height);
+  site.camera_half_angle = p.camera_half_angle;
+  return site;
+}
+
+absl::StatusOr<SiteModel> MakeAerialTileSite(const CloudPtr& cloud, const AerialTileSiteParams& p) {
+  if (cloud == nullptr || cloud->empty()) return absl::InvalidArgumentError("aerial tile: empty cloud");
+  if (!(p.cell > 0) || !(p.path_length > 0) || p.border < 0 || !(p.max_step > 0)) {
+    return absl::InvalidArgumentError("aerial tile: bad parameters");
+  }
+  Eigen::Vector2d lo = Eigen::Vector2d::Constant(std::numeric_limits<double>::infinity());
+  Eigen::Vector2d hi = -lo;
+  for (const auto& q : *cloud) {
+    lo = lo.cwiseMin(Eigen::Vector2d(q.x, q.y));
+    hi = hi.cwiseMax(Eigen::Vector2d(q.x, q.y));
+  }
+  if ((hi - lo).minCoeff() < 2 * p.border + 10) {
+    return absl::InvalidArgumentError("aerial tile: too small for the border");
+  }
+  SiteModel site;
+  site.name = "aerial-tile";
+  site.min_xy = lo;
+  site.max_xy = hi;
+  site.aerial_cloud = cloud;
+  HeightGrid& g = site.geometry.ground;
+  g.origin = lo;
+  g.cell = p.cell;
+  g.nx = static_cast<int>(std::ceil((hi.x() - lo.x()) / p.cell)) + 1;
+  g.ny = static_cast<int>(std::ceil((hi.y() - lo.y()) / p.cell)) + 1;
+  const float kEmpty = -std::numeric_limits<float>::infinity();
+  g.z.assign(static_cast<std::size_t>(g.nx) * g.ny, kEmpty);
+  for (const auto& q : *cloud) {
+    const int ix = std::clamp(static_cast<int>(std::lround((q.x - lo.x()) / p.cell)), 0, g.nx - 1);
+    const int iy = std::clamp(static_cast<int>(std::lround((q.y - lo.y()) / p.cell)), 0, g.ny - 1);
+    float& z = g.z[ix + g.nx * iy];
+    z = std::max(z, q.z);  // the highest return: a surface model (roofs, crowns)
+  }
+  // Fill empty cells from filled neighbours, ring by ring.
+  for (bool changed = true; changed;) {
+    changed = false;
+    std::vector<float> next = g.z;
+    for (int iy = 0; iy < g.ny; ++iy) {
+      for (int ix = 0; ix < g.nx; ++ix) {
+        if (g.z[ix + g.nx * iy] != kEmpty) continue;
+        double sum = 0;
+        int n = 0;
+        for (int dy = -1; dy <= 1; ++dy) {
+          for (int dx = -1; dx <= 1; ++dx) {
+            const int jx = ix + dx, jy = iy + dy;
+            if (jx < 0 || jy < 0 || jx >= g.nx || jy >= g.ny) continue;
+            const float v = g.z[jx + g.nx * jy];
+            if (v != kEmpty) {
+              sum += v;
+              ++n;
+            }
+          }
+        }
+        if (n > 0) {
+          next[ix + g.nx * iy] = static_cast<float>(sum / n);
+          changed = true;
+        }
+      }
+    }
+    g.z.swap(next);
+  }
+  // Terrain: the lowest sample within ~6 m; a cell is drivable when close to it.
+  const int w = std::max(1, static_cast<int>(std::lround(6.0 / p.cell)));
+  std::vector<float> terrain(g.z.size());
+  for (int iy = 0; iy < g.ny; ++iy) {
+    for (int ix = 0; ix < g.nx; ++ix) {
+      float m = std::numeric_limits<float>::infinity();
+      for (int jy = std::max(0, iy - w); jy <= std::min(g.ny - 1, iy + w); ++jy) {
+        for (int jx = std::max(0, ix - w); jx <= std::min(g.nx - 1, ix + w); ++jx) {
+          m = std::min(m, g.z[jx + g.nx * jy]);
+        }
+      }
+      terrain[ix + g.nx * iy] = m;
+    }
+  }
+  const auto free_at = [&](const Eigen::Vector2d& q) {
+    if (q.x() < lo.x() + p.border || q.y() < lo.y() + p.border || q.x() > hi.x() - p.border ||
+        q.y() > hi.y() - p.border) {
+      return false;
+    }
+    const int ix = static_cast<int>(std::lround((q.x() - lo.x()) / p.cell));
+    const int iy = static_cast<int>(std::lround((q.y() - lo.y()) / p.cell));
+    for (int dy = -1; dy <= 1; ++dy) {
+      for (int dx = -1; dx <= 1; ++dx) {
+        const int jx = std::clamp(ix + dx, 0, g.nx - 1), jy = std::clamp(iy + dy, 0, g.ny - 1);
+        if (g.z[jx + g.nx * jy] - terrain[jx + g.nx * jy] > p.max_step) return false;
+      }
+    }
+    return true;
+  };
+  // Start at the free cell nearest the centre; then a seeded walk that keeps 4 m ahead free.
+  std::mt19937_64 rng(p.seed);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  const Eigen::Vector2d centre = (lo + hi) / 2;
+  Eigen::Vector2d pos = centre;
+  double best = std::numeric_limits<double>::infinity();
+  for (double y = lo.y() + p.border; y <= hi.y() - p.border; y += p.cell) {
+    for (double x = lo.x() + p.border; x <= hi.x() - p.border; x += p.cell) {
+      const Eigen::Vector2d q(x, y);
+      const double d = (q - centre).norm();
+      if (d < best && free_at(q)) {
+        best = d;
+        pos = q;
+      }
+    }
+  }
+  if (!std::isfinite(best)) return absl::FailedPreconditionError("aerial tile: no drivable cell");
+  double heading = 2 * M_PI * unit(rng);
+  const double step = 0.8;
+  site.path.push_back(pos);
+  for (double s = 0; s < p.path_length; s += step) {
+    heading += (unit(rng) - 0.5) * 0.15;
+    const double sign = unit(rng) < 0.5 ? 1.0 : -1.0;
+    bool moved = false;
+    for (int k = 0; k <= 18 && !moved; ++k) {
+      const double h = heading + sign * ((k + 1) / 2) * (k % 2 == 0 ? 1 : -1) * 0.1745;
+      const Eigen::Vector2d dir(std::cos(h), std::sin(h));
+      bool ok = true;
+      for (double a = step; a <= 4.0 && ok; a += step) ok = free_at(pos + a * dir);
+      if (ok) {
+        heading = h;
+        pos += step * dir;
+        moved = true;
+      }
+    }
+    if (!moved) {
+      heading += M_PI;  // dead end: turn round
+      continue;
+    }
+    site.path.push_back(pos);
+  }
+  return site;
+}
+
+absl::StatusOr<CloudPtr> SimulateUavMap(const SiteModel& site, const UavMapParams& p) {
+  if (site.camera_positions.empty()) return absl::InvalidArgumentError("uav map: no camera poses");
+  if (!(p.ray_spacing > 0) || p.noise_base < 0 || p.noise_per_m2 < 0 || p.voxel < 0 ||
+      !(std::abs(p.scale_error) < 0.5) || !(p.max_range > 0)) {
+    return absl::InvalidArgumentError("uav map: bad parameters");
+  }
+  const RayCaster caster(site.geometry);
+  const int cams = static_cast<int>(site.camera_positions.size());
+  std::vector<std::vector<Eigen::Vector3f>> per_camera(cams);
+  const double ground_z = site.geometry.ground.nx > 0 ? site.geometry.ground.HeightAt(0, 0) : 0.0;
+#pragma omp parallel for schedule(dynamic)
+  for (int c = 0; c < cams; ++c) {
+    const Eigen::Vector3d cam = site.camera_positions[c];
+    const double depth = std::max(cam.z() - ground_z, 1.0);
+    const double r = depth * std::tan(site.camera_half_angle);
+    const int rays = static_cast<int>(M_PI * r * r / (p.ray_spacing * p.ray_spacing));
+    const std::uint64_t key = Mix(p.seed * 1000003ULL + static_cast<std::uint64_t>(c));
+    auto& out = per_camera[c];
+    out.reserve(rays);
+    for (int i = 0; i < rays; ++i) {
+      const std::uint64_t k = Mix(key + 4 * static_cast<std::uint64_t>(i));
+      const double rr = r * std::sqrt(HashUniform(k)), th = 2 * M_PI * HashUniform(k + 1);
+      const Eigen::Vector3d dir(rr * std::cos(th), rr * std::sin(th), -depth);
+      const auto hit = caster.Cast(cam, dir, p.max_range);
+      if (!hit) continue;
+      const double sigma = p.noise_base + p.noise_per_m2 * hit->range * hit->range;
+      const Eigen::Vector3d q = hit->point + dir.normalized() * (sigma * HashGaussian(k + 2));
+      out.push_back(q.cast<float>());
+    }
+  }
+  auto cloud = std::make_shared<Cloud>();
+  const Eigen::Vector3d centre(0.5 * (site.min_xy.x() + site.max_xy.x()),
+                               0.5 * (site.min_xy.y() + site.max_xy.y()), ground_z);
+  for (const auto& v : per_camera) {
+    for (const auto& q : v) {
+      const Eigen::Vector3d s = centre + (1.0 + p.scale_error) * (q.cast<double>() - centre);
+      cloud->push_back(PointT(static_cast<float>(s.x()), static_cast<float>(s.y()),
+                              static_cast<float>(s.z())));
+    }
+  }
+  cloud->width = cloud->size();
+  cloud->height = 1;
+  if (cloud->empty()) return absl::InvalidArgumentError("uav map: no ray hit the scene");
+  if (p.voxel > 0) return VoxelDownsample(*cloud, p.voxel);
+  return cloud;
+}
+
+CloudPtr SimulateLidarScan(const RayCaster& caster, const Eigen::Isometry3d& T_map_sensor,
+                           const LidarParams& lidar, std::uint64_t noise_key) {
+  const int cols = std::max(1, static_cast<int>(std::lround(2 * M_PI / lidar.azimuth_step)));
+  const int rows = std::max(1, lidar.channels);
+  std::vector<Eigen::Vector3f> pts(static_cast<std::size_t>(rows) * cols);
+  std::vector<char> valid(pts.size(), 0);
+  const Eigen::Vector3d o = T_map_sensor.translation();
+  const Eigen::Matrix3d R = T_map_sensor.linear();
+#pragma omp parallel for schedule(static)
+  for (int row = 0; row < rows; ++row) {
+    const double e = rows == 1 ? lidar.min_elevation
+                               : lidar.min_elevation + row * (lidar.max_elevation - lidar.min_elevation) /
+                                                           (rows - 1);
+    for (int col = 0; col < cols; ++col) {
+      const double a = col * 2 * M_PI / cols;
+      const Eigen::Vector3d ds(std::cos(e) * std::cos(a), std::cos(e) * std::sin(a), std::sin(e));
+      const auto hit = caster.Cast(o, R * ds, lidar.max_range, lidar.min_range);
+      if (!hit) continue;
+      const std::size_t idx = static_cast<std::size_t>(row) * cols + col;
+      const double range = hit->range + lidar.range_noise * HashGaussian(Mix(noise_key) + idx);
+      pts[idx] = (ds * range).cast<float>();
+      valid[idx] = 1;
+    }
+  }
+  auto cloud = std::make_shared<Cloud>();
+  for (std::size_t i = 0; i < pts.size(); ++i) {
+    if (valid[i]) cloud->push_back(PointT(pts[i].x(), pts[i].y(), pts[i].z()));
+  }
+  cloud->width = cloud->size();
+  cloud->height = 1;
+  return cloud;
+}
+
+absl::StatusOr<UgvRun> SimulateUgvRun(const SiteModel& site, const UgvRunParams& p) {
+  if (p.scans < 1 || !(p.spacing > 0) || p.start_offset < 0 || p.lidar.channels < 1 ||
+      !(p.lidar.azimuth_step > 0) || !(p.lidar.max_range > p.lidar.min_range) ||
+      p.lidar.range_noise < 0 || p.drift.translation < 0 || p.drift.yaw < 0) {
+    return absl::InvalidArgumentError("ugv run: bad parameters");
+  }
+  // Arc-length positions along the path.
+  std::vector<double> acc = {0.0};
+  for (std::size_t i = 0; i + 1 < site.path.size(); ++i) {
+    acc.push_back(acc.back() + (site.path[i + 1] - site.path[i]).norm());
+  }
+  const double needed = p.start_offset + (p.scans - 1) * p.spacing;
+  if (site.path.size() < 2 || acc.back() < needed) {
+    return absl::InvalidArgumentError("ugv run: the path is shorter than the run (" +
+                                      std::to_string(acc.back()) + " m < " +
+                                      std::to_string(needed) + " m)");
+  }
+  const HeightGrid& g = site.geometry.ground;
+  const RayCaster caster(site.geometry);
+  std::vector<Eigen::Isometry3d> truth;
+  for (int i = 0; i < p.scans; ++i) {
+    const double s = p.start_offset + i * p.spacing;
+    std::size_t seg = 0;
+    while (seg + 2 < acc.size() && acc[seg + 1] < s) ++seg;
+    const Eigen::Vector2d a = site.path[seg], b = site.path[seg + 1];
+    const double u = (s - acc[seg]) / std::max(acc[seg + 1] - acc[seg], 1e-9);
+    const Eigen::Vector2d xy = a + u * (b - a);
+    // Heading along the path; the robot's z axis follows the ground's normal.
+    const Eigen::Vector2d h2 = (b - a).normalized();
+    const double e = 0.4;
+    const double gx = (g.HeightAt(xy.x() + e, xy.y()) - g.HeightAt(xy.x() - e, xy.y())) / (2 * e);
+    const double gy = (g.HeightAt(xy.x(), xy.y() + e) - g.HeightAt(xy.x(), xy.y() - e)) / (2 * e);
+    const Eigen::Vector3d z = Eigen::Vector3d(-gx, -gy, 1.0).normalized();
+    Eigen::Vector3d x(h2.x(), h2.y(), 0.0);
+    x = (x - x.dot(z) * z).normalized();
+    Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+    T.linear().col(0) = x;
+    T.linear().col(1) = z.cross(x);
+    T.linear().col(2) = z;
+    T.translation() = Eigen::Vector3d(xy.x(), xy.y(), g.HeightAt(xy.x(), xy.y())) +
+                      p.lidar.sensor_height * z;
+    truth.push_back(T);
+  }
+  UgvRun run;
+  run.T_map_odom = truth.front();
+  std::mt19937_64 rng(Mix(p.seed ^ 0xd1f7ULL));
+  std::normal_distribution<double> n01(0.0, 1.0);
+  Eigen::Isometry3d T_odom = Eigen::Isometry3d::Identity();
+  run.scans.resize(p.scans);
+  for (int i = 0; i < p.scans; ++i) {
+    if (i > 0) {
+      Eigen::Isometry3d delta = truth[i - 1].inverse() * truth[i];
+      const double dist = delta.translation().norm();
+      // Odometry errors grow with the distance driven: a random walk per metre.
+      delta.translation().x() += p.drift.translation * dist * n01(rng);
+      delta.translation().y() += p.drift.translation * dist * n01(rng);
+      delta.linear() = delta.linear() *
+                       Eigen::AngleAxisd(p.drift.yaw * dist * n01(rng), Eigen::Vector3d::UnitZ())
+                           .toRotationMatrix();
+      T_odom = T_odom * delta;
+    }
+    run.scans[i].T_odom_scan = T_odom;
+    run.scans[i].T_map_scan = truth[i];
+  }
+  for (int i = 0; i < p.scans; ++i) {
+    run.scans[i].points = SimulateLidarScan(caster, truth[i], p.lidar,
+                                            Mix(p.seed * 7919ULL + static_cast<std::uint64_t>(i)));
+  }
+  return run;
+}
+
+}  // namespace mapalign

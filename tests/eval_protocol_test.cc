@@ -1,0 +1,191 @@
+// Tests of the evaluation protocol: the fewest-scans computation on hand-made outcomes, timing
+// statistics, and a small evaluation end to end (core API and the `mapalign simulate/eval` tool).
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <string>
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+
+#include "core/eval/protocol.h"
+#include "core/sim/scenario.h"
+
+namespace mapalign {
+namespace {
+
+std::vector<TrialOutcome> Outcomes(const std::vector<std::pair<int, int>>& successes_per_k,
+                                   int trials) {
+  std::vector<TrialOutcome> out;
+  for (const auto& [k, ok] : successes_per_k) {
+    for (int t = 0; t < trials; ++t) {
+      TrialOutcome o;
+      o.k = k;
+      o.trial = t;
+      o.success = t < ok;
+      out.push_back(o);
+    }
+  }
+  return out;
+}
+
+TEST(MinScansTest, FirstReliableAndReliableFrom) {
+  // k=1: 5/10, k=2: 9/10 (reliable: exactly 90 %), k=3: 8/10, k=4: 10/10, k=5: 9/10.
+  const auto o = Outcomes({{1, 5}, {2, 9}, {3, 8}, {4, 10}, {5, 9}}, 10);
+  const MinScans m = ComputeMinScans(o, 0.9);
+  ASSERT_TRUE(m.first.has_value());
+  EXPECT_EQ(*m.first, 2);
+  ASSERT_TRUE(m.stable.has_value());
+  EXPECT_EQ(*m.stable, 4);
+}
+
+TEST(MinScansTest, NeverReliableAndOrderIndependent) {
+  auto o = Outcomes({{10, 8}, {1, 0}, {5, 3}}, 10);
+  const MinScans never = ComputeMinScans(o, 0.9);
+  EXPECT_FALSE(never.first.has_value());
+  EXPECT_FALSE(never.stable.has_value());
+  EXPECT_FALSE(ComputeMinScans({}, 0.9).first.has_value());
+  // Unsorted input, reliable only at the last k.
+  o = Outcomes({{20, 10}, {1, 2}, {10, 7}}, 10);
+  const MinScans last = ComputeMinScans(o, 0.9);
+  ASSERT_TRUE(last.first && last.stable);
+  EXPECT_EQ(*last.first, 20);
+  EXPECT_EQ(*last.stable, 20);
+  // A failing last k leaves no "reliable from".
+  o = Outcomes({{1, 10}, {2, 10}, {3, 1}}, 10);
+  const MinScans dropped = ComputeMinScans(o, 0.9);
+  EXPECT_EQ(*dropped.first, 1);
+  EXPECT_FALSE(dropped.stable.has_value());
+}
+
+TEST(TimingStatsTest, MeanAndStd) {
+  std::vector<TrialOutcome> o(2);
+  o[0].timings_ms.matching = 10;
+  o[1].timings_ms.matching = 30;
+  o[0].timings_ms.total = o[1].timings_ms.total = 50;
+  const TimingStats s = ComputeTimingStats(o);
+  EXPECT_EQ(s.samples, 2);
+  EXPECT_DOUBLE_EQ(s.mean.matching, 20.0);
+  EXPECT_DOUBLE_EQ(s.stddev.matching, 10.0);
+  EXPECT_DOUBLE_EQ(s.stddev.total, 0.0);
+}
+
+TEST(SetupNamesTest, RoundTrip) {
+  for (const EvalSetup s : {EvalSetup::kBasic, EvalSetup::kIntermediate, EvalSetup::kComplex}) {
+    auto p = ParseEvalSetup(EvalSetupName(s));
+    ASSERT_TRUE(p.ok());
+    EXPECT_EQ(*p, s);
+  }
+  EXPECT_FALSE(ParseEvalSetup("hard").ok());
+}
+
+EvalRun SmallRun(int scans) {
+  auto site = MakeIndoorSite();
+  EXPECT_TRUE(site.ok());
+  UavMapParams u;
+  u.ray_spacing = 0.5;
+  u.voxel = 0.2;
+  auto map = SimulateUavMap(*site, u);
+  EXPECT_TRUE(map.ok());
+  UgvRunParams r;
+  r.scans = scans;
+  r.lidar.azimuth_step = 0.0175;
+  auto run = SimulateUgvRun(*site, r);
+  EXPECT_TRUE(run.ok());
+  EvalRun e;
+  e.scene = "indoor";
+  e.map = *map;
+  e.T_map_odom = run->T_map_odom;
+  for (const auto& s : run->scans) {
+    e.scans.push_back(s.points);
+    e.T_odom_scan.push_back(s.T_odom_scan);
+  }
+  return e;
+}
+
+TEST(EvaluationTest, SmallRunEndToEnd) {
+  const EvalRun run = SmallRun(3);
+  EvalParams p;
+  p.presets = {"default"};
+  p.setups = {EvalSetup::kBasic, EvalSetup::kComplex};
+  p.trials = 2;
+  p.k_step = 2;  // k = 1, 3
+  p.overrides.voxel_size = 0.4;
+  int lines = 0;
+  p.progress = [&](const std::string&) { ++lines; };
+  auto report = RunEvaluation(run, p);
+  ASSERT_TRUE(report.ok()) << report.status();
+  EXPECT_EQ(report->ks, (std::vector<int>{1, 3}));
+  EXPECT_EQ(report->outcomes.size(), 2u * 2u * 2u);
+  ASSERT_EQ(report->summaries.size(), 2u);
+  EXPECT_EQ(report->summaries[0].setup, EvalSetup::kBasic);
+  EXPECT_EQ(report->summaries[0].success_rate.size(), 2u);
+  EXPECT_GT(lines, 4);
+  for (const auto& o : report->outcomes) {
+    EXPECT_GT(o.local_points, 0u);
+    EXPECT_GT(o.map_points, 0u);
+    if (o.setup == EvalSetup::kBasic) {
+      EXPECT_LE(o.map_points, run.map->size());
+    }
+    if (o.answered) {
+      EXPECT_TRUE(std::isfinite(o.error.translation));
+    }
+  }
+  // Bad parameters are refused.
+  p.trials = 0;
+  EXPECT_EQ(RunEvaluation(run, p).status().code(), absl::StatusCode::kInvalidArgument);
+  p.trials = 1;
+  p.presets = {"nope"};
+  EXPECT_EQ(RunEvaluation(run, p).status().code(), absl::StatusCode::kInvalidArgument);
+}
+
+int RunTool(const std::string& args) {
+  const int status = std::system((std::string(MAPALIGN_TOOL_PATH) + " " + args).c_str());
+  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+}
+
+TEST(EvaluationToolTest, SimulateThenEval) {
+  const std::string dir =
+      ::testing::TempDir() + "/mapalign_eval_test." + std::to_string(::getpid());
+  std::filesystem::remove_all(dir);
+  ASSERT_EQ(RunTool("simulate --scene indoor --out " + dir + " --scans 2 --seed 5 --uav-ray-spacing 0.6"
+                " --map-voxel 0.2 --drift 0.01,0.1 > /dev/null"),
+            0);
+  std::ifstream mf(dir + "/manifest.json");
+  const nlohmann::json m = nlohmann::json::parse(mf);
+  EXPECT_EQ(m["format"], "mapalign-run");
+  EXPECT_EQ(m["version"], 1);
+  EXPECT_EQ(m["scene"], "indoor");
+  ASSERT_EQ(m["scans"].size(), 2u);
+  EXPECT_EQ(m["scans"][1]["file"], "scans/scan_0001.pcd");
+  EXPECT_EQ(m["scans"][1]["T_odom_scan"].size(), 16u);
+  EXPECT_EQ(m["T_map_odom"].size(), 16u);
+  EXPECT_TRUE(std::filesystem::exists(dir + "/map.pcd"));
+  EXPECT_TRUE(std::filesystem::exists(dir + "/scans/scan_0001.pcd"));
+
+  ASSERT_EQ(RunTool("eval --run " + dir + "/manifest.json --presets default --trials 1 --setups "
+                "intermediate,complex --voxel-size 0.4 --out " + dir + "/eval --quiet > /dev/null"),
+            0);
+  std::ifstream rf(dir + "/eval/results.json");
+  const nlohmann::json r = nlohmann::json::parse(rf);
+  EXPECT_EQ(r["format"], "mapalign-eval");
+  EXPECT_EQ(r["ks"], (std::vector<int>{1, 2}));
+  ASSERT_EQ(r["summaries"].size(), 2u);
+  EXPECT_EQ(r["summaries"][0]["setup"], "intermediate");
+  EXPECT_TRUE(r["summaries"][0].contains("min_scans"));
+  EXPECT_EQ(r["trials"].size(), 4u);
+  std::ifstream cf(dir + "/eval/results.csv");
+  int rows = 0;
+  for (std::string line; std::getline(cf, line);) ++rows;
+  EXPECT_EQ(rows, 1 + 4);
+  // Bad input: exit code 2.
+  EXPECT_EQ(RunTool("eval --run " + dir + "/missing.json 2> /dev/null"), 2);
+  EXPECT_EQ(RunTool("simulate --scene moon --out " + dir + " 2> /dev/null"), 2);
+  std::filesystem::remove_all(dir);
+}
+
+}  // namespace
+}  // namespace mapalign

@@ -1,0 +1,230 @@
+// Tests of the search-and-rescue simulator: ray casting by construction, determinism by seed, the
+// UAV map's visibility contract (nothing inside the tunnel) and the UGV run's poses.
+#include <cmath>
+
+#include <gtest/gtest.h>
+
+#include "core/cloud/io.h"
+#include "core/sim/raycast.h"
+#include "core/sim/scenario.h"
+#include "test_util.h"
+
+namespace mapalign {
+namespace {
+
+HeightGrid FlatGround(double z, double half = 20.0, double cell = 0.5) {
+  HeightGrid g;
+  g.origin = Eigen::Vector2d(-half, -half);
+  g.cell = cell;
+  g.nx = g.ny = static_cast<int>(2 * half / cell) + 1;
+  g.z.assign(static_cast<std::size_t>(g.nx) * g.ny, static_cast<float>(z));
+  return g;
+}
+
+TEST(RayCastTest, PlaneAtKnownDistance) {
+  SceneGeometry geo;
+  geo.ground = FlatGround(0.0);
+  const RayCaster caster(geo);
+  auto down = caster.Cast({1, 2, 10}, {0, 0, -1}, 50);
+  ASSERT_TRUE(down.has_value());
+  EXPECT_NEAR(down->range, 10.0, 1e-6);
+  EXPECT_NEAR(down->normal.z(), 1.0, 1e-9);
+  auto oblique = caster.Cast({0, 0, 5}, {1, 0, -1}, 50);
+  ASSERT_TRUE(oblique.has_value());
+  EXPECT_NEAR(oblique->range, 5.0 * std::sqrt(2.0), 1e-6);
+  EXPECT_NEAR(oblique->point.x(), 5.0, 1e-6);
+  EXPECT_FALSE(caster.Cast({0, 0, 5}, {0, 0, -1}, 4.9).has_value());  // beyond max range
+  EXPECT_FALSE(caster.Cast({0, 0, 5}, {0, 0, 1}, 50).has_value());    // looking up
+}
+
+TEST(RayCastTest, BoxesAndCylinders) {
+  SceneGeometry geo;
+  SceneBox box;
+  box.T_world_box.translation() = Eigen::Vector3d(10, 0, 0);
+  box.half_extents = Eigen::Vector3d(1, 1, 1);
+  geo.boxes.push_back(box);
+  SceneBox turned;  // a unit cube turned 45 deg about z: its edge faces the ray
+  turned.T_world_box.translation() = Eigen::Vector3d(0, -10, 0);
+  turned.T_world_box.linear() = Eigen::AngleAxisd(M_PI / 4, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+  turned.half_extents = Eigen::Vector3d(1, 1, 1);
+  geo.boxes.push_back(turned);
+  geo.cylinders.push_back({Eigen::Vector3d(0, 5, 0), 1.0, 2.0});
+  const RayCaster caster(geo, 1.0);
+  auto hx = caster.Cast({0, 0, 0}, {1, 0, 0}, 50);
+  ASSERT_TRUE(hx.has_value());
+  EXPECT_NEAR(hx->range, 9.0, 1e-9);
+  EXPECT_NEAR(hx->normal.x(), -1.0, 1e-9);
+  auto ht = caster.Cast({0, 0, 0}, {0, -1, 0}, 50);
+  ASSERT_TRUE(ht.has_value());
+  EXPECT_NEAR(ht->range, 10.0 - std::sqrt(2.0), 1e-9);
+  auto hc = caster.Cast({0, 0, 1}, {0, 1, 0}, 50);
+  ASSERT_TRUE(hc.has_value());
+  EXPECT_NEAR(hc->range, 4.0, 1e-9);
+  auto top = caster.Cast({0, 5, 10}, {0, 0, -1}, 50);  // onto the cylinder's top disc
+  ASSERT_TRUE(top.has_value());
+  EXPECT_NEAR(top->range, 8.0, 1e-9);
+  EXPECT_FALSE(caster.Cast({0, 0, 5}, {1, 0, 0}, 50).has_value());  // above the box
+  EXPECT_FALSE(caster.Cast({10, 0, 0}, {1, 0, 0}, 50).has_value());  // from inside the box
+}
+
+TEST(LidarTest, FlatGroundRings) {
+  SceneGeometry geo;
+  geo.ground = FlatGround(0.0, 60.0, 1.0);
+  const RayCaster caster(geo);
+  LidarParams lidar;
+  lidar.range_noise = 0.0;
+  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+  T.translation() = Eigen::Vector3d(0, 0, 1.0);
+  const CloudPtr scan = SimulateLidarScan(caster, T, lidar, 1);
+  // 8 of 16 channels look down; the -1 deg one meets the plane at 57 m, beyond the 45 m range.
+  ASSERT_EQ(scan->size(), 7u * 900u);
+  double min_range = 1e9;
+  for (const auto& p : *scan) {
+    EXPECT_NEAR(p.z, -1.0, 1e-4);
+    min_range = std::min(min_range, static_cast<double>(p.getVector3fMap().norm()));
+  }
+  EXPECT_NEAR(min_range, 1.0 / std::sin(lidar.max_elevation), 1e-3);  // the -15 deg beam
+}
+
+UavMapParams SparseUav() {
+  UavMapParams p;
+  p.ray_spacing = 0.8;
+  p.voxel = 0.2;
+  return p;
+}
+
+UgvRunParams ShortRun(int scans) {
+  UgvRunParams p;
+  p.scans = scans;
+  p.lidar.azimuth_step = 0.0175;  // 1 deg: a coarse, fast sensor
+  return p;
+}
+
+TEST(ScenarioTest, DeterministicBySeed) {
+  OutdoorSiteParams sp;
+  sp.seed = 3;
+  auto a = MakeOutdoorSite(sp);
+  auto b = MakeOutdoorSite(sp);
+  ASSERT_TRUE(a.ok() && b.ok());
+  ASSERT_EQ(a->geometry.boxes.size(), b->geometry.boxes.size());
+  auto ma = SimulateUavMap(*a, SparseUav());
+  auto mb = SimulateUavMap(*b, SparseUav());
+  ASSERT_TRUE(ma.ok() && mb.ok());
+  ASSERT_EQ((*ma)->size(), (*mb)->size());
+  for (std::size_t i = 0; i < (*ma)->size(); ++i) {
+    ASSERT_EQ((**ma)[i].getVector3fMap(), (**mb)[i].getVector3fMap()) << i;
+  }
+  auto ra = SimulateUgvRun(*a, ShortRun(3));
+  auto rb = SimulateUgvRun(*b, ShortRun(3));
+  ASSERT_TRUE(ra.ok() && rb.ok());
+  for (int i = 0; i < 3; ++i) {
+    ASSERT_EQ(ra->scans[i].points->size(), rb->scans[i].points->size());
+    for (std::size_t j = 0; j < ra->scans[i].points->size(); ++j) {
+      ASSERT_EQ((*ra->scans[i].points)[j].getVector3fMap(), (*rb->scans[i].points)[j].getVector3fMap());
+    }
+  }
+  // Another seed: another layout and other noise.
+  sp.seed = 4;
+  auto c = MakeOutdoorSite(sp);
+  ASSERT_TRUE(c.ok());
+  auto mc = SimulateUavMap(*c, SparseUav());
+  ASSERT_TRUE(mc.ok());
+  EXPECT_NE((*ma)->size(), (*mc)->size());
+}
+
+TEST(ScenarioTest, NothingInsideTheTunnelFromTheAir) {
+  auto site = MakeOutdoorSite();
+  ASSERT_TRUE(site.ok());
+  ASSERT_EQ(site->hidden_from_uav.size(), 1u);
+  UavMapParams p = SparseUav();
+  p.ray_spacing = 0.4;
+  auto map = SimulateUavMap(*site, p);
+  ASSERT_TRUE(map.ok());
+  ASSERT_GT((*map)->size(), 50000u);
+  std::size_t inside = 0, on_roof = 0;
+  const SceneBox& tunnel = site->hidden_from_uav.front();
+  SceneBox roof = tunnel;  // the slab above the interior
+  roof.T_world_box.translation().z() += tunnel.half_extents.z() + 0.6;
+  roof.half_extents.z() = 0.6;
+  for (const auto& q : **map) {
+    const Eigen::Vector3d v = q.getVector3fMap().cast<double>();
+    inside += InsideBox(tunnel, v) ? 1 : 0;
+    on_roof += InsideBox(roof, v) ? 1 : 0;
+  }
+  EXPECT_EQ(inside, 0u);
+  EXPECT_GT(on_roof, 500u);  // the tunnel is seen, from above
+  // The UGV, driving through, does see the interior.
+  UgvRunParams r = ShortRun(30);
+  auto run = SimulateUgvRun(*site, r);
+  ASSERT_TRUE(run.ok());
+  std::size_t ugv_inside = 0;
+  for (const auto& s : run->scans) {
+    for (const auto& q : *s.points) {
+      ugv_inside += InsideBox(tunnel, s.T_map_scan * q.getVector3fMap().cast<double>()) ? 1 : 0;
+    }
+  }
+  EXPECT_GT(ugv_inside, 1000u);
+}
+
+TEST(ScenarioTest, RunPosesAndDrift) {
+  auto site = MakeIndoorSite();
+  ASSERT_TRUE(site.ok());
+  UgvRunParams p = ShortRun(12);
+  auto run = SimulateUgvRun(*site, p);
+  ASSERT_TRUE(run.ok());
+  ASSERT_EQ(run->scans.size(), 12u);
+  EXPECT_TRUE(run->scans[0].T_odom_scan.isApprox(Eigen::Isometry3d::Identity()));
+  for (const auto& s : run->scans) {
+    EXPECT_TRUE((run->T_map_odom * s.T_odom_scan).isApprox(s.T_map_scan, 1e-9));
+    EXPECT_GT(s.points->size(), 5000u);
+    for (const auto& q : *s.points) ASSERT_LE(q.getVector3fMap().norm(), p.lidar.max_range + 0.2);
+  }
+  EXPECT_NEAR((run->scans[1].T_map_scan.translation() - run->scans[0].T_map_scan.translation()).norm(),
+              0.8, 0.01);
+  p.drift.translation = 0.05;
+  p.drift.yaw = 0.01;
+  auto drifted = SimulateUgvRun(*site, p);
+  ASSERT_TRUE(drifted.ok());
+  const auto& last = drifted->scans.back();
+  const double err = (drifted->T_map_odom * last.T_odom_scan).translation().x() -
+                     last.T_map_scan.translation().x();
+  EXPECT_GT(std::abs(err) + std::abs((drifted->T_map_odom * last.T_odom_scan).translation().y() -
+                                     last.T_map_scan.translation().y()),
+            1e-3);
+  // Same points: drift changes the odometry, not what the sensor sees.
+  EXPECT_EQ(drifted->scans[5].points->size(), run->scans[5].points->size());
+}
+
+TEST(ScenarioTest, RejectsBadParameters) {
+  auto site = MakeOutdoorSite();
+  ASSERT_TRUE(site.ok());
+  UgvRunParams p;
+  p.scans = 100000;  // longer than the path
+  EXPECT_EQ(SimulateUgvRun(*site, p).status().code(), absl::StatusCode::kInvalidArgument);
+  UavMapParams u;
+  u.ray_spacing = 0;
+  EXPECT_EQ(SimulateUavMap(*site, u).status().code(), absl::StatusCode::kInvalidArgument);
+  OutdoorSiteParams o;
+  o.camera_altitude = -1;
+  EXPECT_FALSE(MakeOutdoorSite(o).ok());
+}
+
+TEST(ScenarioTest, AerialTileSite) {
+  const std::string path = testing::DataDir() + "/aerial/autzen_trim.las";
+  MAPALIGN_REQUIRE_DATA(path);
+  LoadOptions lo;
+  lo.las_units = LengthUnit::kFeet;
+  auto tile = LoadCloud(path, lo);
+  ASSERT_TRUE(tile.ok()) << tile.status();
+  AerialTileSiteParams p;
+  p.path_length = 20;
+  auto site = MakeAerialTileSite(tile->cloud, p);
+  ASSERT_TRUE(site.ok()) << site.status();
+  EXPECT_GE(site->path.size(), 10u);
+  auto run = SimulateUgvRun(*site, ShortRun(5));
+  ASSERT_TRUE(run.ok()) << run.status();
+  for (const auto& s : run->scans) EXPECT_GT(s.points->size(), 1000u);
+}
+
+}  // namespace
+}  // namespace mapalign

@@ -1,0 +1,245 @@
+// mapalign eval: the paper's protocol (core/eval/protocol.h) on a run manifest; writes results.json
+// and results.csv for scripts/plot_eval.py.
+#include <pcl/console/print.h>
+
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <string>
+#include <thread>
+
+#include <nlohmann/json.hpp>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "absl/strings/str_split.h"
+#include "core/cloud/io.h"
+#include "core/eval/protocol.h"
+#include "core/pipeline/presets.h"
+#include "tools/common/args.h"
+#include "tools/mapalign/commands.h"
+#include "tools/common/run_manifest.h"
+
+namespace mapalign::tools {
+namespace {
+
+constexpr double kDeg = M_PI / 180.0;
+
+nlohmann::json TimingsToJson(const StageTimings& t) {
+  return {{"preprocessing", t.preprocessing}, {"keypoints", t.keypoints},
+          {"descriptors", t.descriptors},     {"matching", t.matching},
+          {"estimation", t.estimation},       {"refinement", t.refinement},
+          {"total", t.total}};
+}
+
+nlohmann::json Finite(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(); }
+
+nlohmann::json OptionalInt(const std::optional<int>& v) {
+  return v ? nlohmann::json(*v) : nlohmann::json();
+}
+
+absl::Status WriteText(const std::filesystem::path& path, const std::string& text) {
+  const std::string tmp = path.string() + ".tmp";
+  {
+    std::ofstream out(tmp);
+    out << text;
+    out.flush();
+    if (!out) return absl::InternalError(absl::StrCat("cannot write ", tmp));
+  }
+  std::error_code ec;
+  std::filesystem::rename(tmp, path, ec);
+  if (ec) return absl::InternalError(absl::StrCat("cannot write ", path.string()));
+  return absl::OkStatus();
+}
+
+std::string ToCsv(const EvalReport& r, const std::string& scene) {
+  std::string s =
+      "scene,preset,setup,k,trial,answered,success,e_t,e_r_deg,confidence,map_points,local_points,"
+      "t_preprocessing,t_keypoints,t_descriptors,t_matching,t_estimation,t_refinement,t_total\n";
+  for (const auto& o : r.outcomes) {
+    const auto num = [](double v) { return std::isfinite(v) ? absl::StrFormat("%.4f", v) : std::string(); };
+    const auto& t = o.timings_ms;
+    absl::StrAppend(&s, scene, ",", o.preset, ",", EvalSetupName(o.setup), ",", o.k, ",", o.trial,
+                    ",", o.answered ? 1 : 0, ",", o.success ? 1 : 0, ",", num(o.error.translation),
+                    ",", num(o.error.rotation / kDeg), ",", absl::StrFormat("%.4f", o.confidence),
+                    ",", o.map_points, ",", o.local_points, ",",
+                    absl::StrFormat("%.2f,%.2f,%.2f,%.2f,%.2f,%.2f,%.2f\n", t.preprocessing,
+                                    t.keypoints, t.descriptors, t.matching, t.estimation,
+                                    t.refinement, t.total));
+  }
+  return s;
+}
+
+}  // namespace
+
+int EvalCommand(int argc, char** argv) {
+  pcl::console::setVerbosityLevel(pcl::console::L_ALWAYS);
+  auto a = Args::Parse(argc, argv, 2,
+                       {"run", "presets", "max-scans", "trials", "setups", "out", "seed", "k-step",
+                        "voxel-size", "descriptor-radius", "jobs", "margin", "perturbation",
+                        "local-voxel"},
+                       {"quiet"});
+  if (!a.ok()) return ReportFailure(a.status());
+  if (!a->Has("run")) return ReportFailure(absl::InvalidArgumentError("--run MANIFEST is required"));
+  namespace fs = std::filesystem;
+  const fs::path manifest_path = *a->Get("run");
+  auto manifest = ReadManifest(manifest_path.string());
+  if (!manifest.ok()) return ReportFailure(manifest.status());
+  const fs::path base = manifest_path.parent_path();
+
+  EvalParams p;
+  auto max_scans = a->GetInt("max-scans", 0);
+  auto trials = a->GetInt("trials", 10);
+  auto seed = a->GetInt("seed", 1);
+  auto k_step = a->GetInt("k-step", 1);
+  auto voxel = a->GetDouble("voxel-size", 0.0);
+  auto radius = a->GetDouble("descriptor-radius", 0.0);
+  auto jobs = a->GetInt("jobs", 0);
+  auto margin = a->GetDouble("margin", p.crop_margin);
+  auto perturbation = a->GetDouble("perturbation", p.perturbation_translation);
+  auto local_voxel = a->GetDouble("local-voxel", p.local_map_voxel);
+  for (const absl::Status& s :
+       {max_scans.status(), trials.status(), seed.status(), k_step.status(), voxel.status(),
+        radius.status(), jobs.status(), margin.status(), perturbation.status(),
+        local_voxel.status()}) {
+    if (!s.ok()) return ReportFailure(s);
+  }
+  if (*max_scans < 0 || *trials < 1 || *trials > 10000 || *seed < 0 || *k_step < 1 || *voxel < 0 ||
+      *radius < 0 || *jobs < 0 || *jobs > 256 || *margin < 0 || *perturbation < 0 ||
+      *local_voxel < 0) {
+    return ReportFailure(absl::InvalidArgumentError(
+        "eval: --trials >= 1, --k-step >= 1, and the other numbers >= 0"));
+  }
+  p.max_scans = static_cast<int>(*max_scans);
+  p.trials = static_cast<int>(*trials);
+  p.seed = static_cast<std::uint64_t>(*seed);
+  p.k_step = static_cast<int>(*k_step);
+  p.overrides.voxel_size = *voxel;
+  p.overrides.descriptor_radius = *radius;
+  p.jobs = static_cast<int>(*jobs);
+  p.crop_margin = *margin;
+  p.perturbation_translation = *perturbation;
+  p.local_map_voxel = *local_voxel;
+  if (auto list = a->Get("presets")) {
+    if (*list != "all") p.presets = absl::StrSplit(*list, ',', absl::SkipEmpty());
+  }
+  if (auto list = a->Get("setups")) {
+    p.setups.clear();
+    for (const absl::string_view name : absl::StrSplit(*list, ',', absl::SkipEmpty())) {
+      auto s = ParseEvalSetup(std::string(name));
+      if (!s.ok()) return ReportFailure(s.status());
+      p.setups.push_back(*s);
+    }
+    if (p.setups.empty()) return ReportFailure(absl::InvalidArgumentError("--setups: empty"));
+  }
+  if (!a->Has("quiet")) {
+    p.progress = [](const std::string& line) { std::cerr << line << std::endl; };
+  }
+
+  EvalRun run;
+  run.scene = manifest->scene;
+  run.T_map_odom = manifest->T_map_odom;
+  auto map = LoadCloud((base / manifest->map).string());
+  if (!map.ok()) return ReportFailure(map.status());
+  if (map->offset.norm() > 0) {
+    return ReportFailure(absl::InvalidArgumentError(
+        "eval: the map file is far from the origin; simulate writes it recentred"));
+  }
+  run.map = map->cloud;
+  const std::size_t n_load = p.max_scans > 0
+                                 ? std::min<std::size_t>(p.max_scans, manifest->scans.size())
+                                 : manifest->scans.size();
+  for (std::size_t i = 0; i < n_load; ++i) {
+    auto scan = LoadCloud((base / manifest->scans[i].file).string());
+    if (!scan.ok()) return ReportFailure(scan.status());
+    if (scan->offset.norm() > 0) {
+      return ReportFailure(absl::InvalidArgumentError("eval: a scan is far from its sensor origin"));
+    }
+    run.scans.push_back(scan->cloud);
+    run.T_odom_scan.push_back(manifest->scans[i].T_odom_scan);
+  }
+
+  auto report = RunEvaluation(run, p);
+  if (!report.ok()) return ReportFailure(report.status());
+
+  nlohmann::json j;
+  j["format"] = "mapalign-eval";
+  j["version"] = 1;
+  j["run"] = manifest_path.string();
+  j["scene"] = manifest->scene;
+  j["machine"] = {{"cores", std::thread::hardware_concurrency()}};
+  j["params"] = {{"trials", p.trials},
+                 {"seed", p.seed},
+                 {"k_step", p.k_step},
+                 {"max_scans", report->ks.back()},
+                 {"perturbation_translation", p.perturbation_translation},
+                 {"perturbation_rotation", "uniform on SO(3)"},
+                 {"local_map_voxel", p.local_map_voxel},
+                 {"crop_margin", p.crop_margin},
+                 {"crop_snap", p.crop_snap},
+                 {"max_translation_error", p.max_translation_error},
+                 {"max_rotation_error_deg", p.max_rotation_error / kDeg},
+                 {"reliable_fraction", p.reliable_fraction},
+                 {"voxel_size", p.overrides.voxel_size},
+                 {"descriptor_radius", p.overrides.descriptor_radius}};
+  j["ks"] = report->ks;
+  j["wall_seconds"] = report->wall_seconds;
+  j["index_builds"] = report->index_builds;
+  nlohmann::json summaries = nlohmann::json::array();
+  for (const auto& s : report->summaries) {
+    summaries.push_back({{"preset", s.preset},
+                         {"setup", EvalSetupName(s.setup)},
+                         {"min_scans", OptionalInt(s.min_scans)},
+                         {"reliable_from", OptionalInt(s.reliable_from)},
+                         {"ks", s.ks},
+                         {"success_rate", s.success_rate},
+                         {"timings_ms",
+                          {{"mean", TimingsToJson(s.timings.mean)},
+                           {"std", TimingsToJson(s.timings.stddev)},
+                           {"samples", s.timings.samples}}},
+                         {"index_build_ms", s.index_build_ms}});
+  }
+  j["summaries"] = summaries;
+  nlohmann::json trials_json = nlohmann::json::array();
+  for (const auto& o : report->outcomes) {
+    trials_json.push_back({{"preset", o.preset},
+                           {"setup", EvalSetupName(o.setup)},
+                           {"k", o.k},
+                           {"trial", o.trial},
+                           {"answered", o.answered},
+                           {"success", o.success},
+                           {"e_t", Finite(o.error.translation)},
+                           {"e_r_deg", Finite(o.error.rotation / kDeg)},
+                           {"confidence", o.confidence},
+                           {"map_points", o.map_points},
+                           {"local_points", o.local_points},
+                           {"timings_ms", TimingsToJson(o.timings_ms)}});
+  }
+  j["trials"] = trials_json;
+
+  const fs::path out = a->Get("out").value_or((base / "eval").string());
+  std::error_code ec;
+  fs::create_directories(out, ec);
+  if (ec) return ReportFailure(absl::InternalError(absl::StrCat("cannot create ", out.string())));
+  if (absl::Status s = WriteText(out / "results.json", j.dump(1) + "\n"); !s.ok()) {
+    return ReportFailure(s);
+  }
+  if (absl::Status s = WriteText(out / "results.csv", ToCsv(*report, manifest->scene)); !s.ok()) {
+    return ReportFailure(s);
+  }
+  std::printf("%-12s %-13s %9s %13s %12s\n", "preset", "setup", "min scans", "reliable from",
+              "mean total");
+  for (const auto& s : report->summaries) {
+    std::printf("%-12s %-13s %9s %13s %9.0f ms\n", s.preset.c_str(), EvalSetupName(s.setup),
+                s.min_scans ? std::to_string(*s.min_scans).c_str() : "N/A",
+                s.reliable_from ? std::to_string(*s.reliable_from).c_str() : "N/A",
+                s.timings.mean.total);
+  }
+  std::printf("%zu registrations, %d map indexes, %.1f s -> %s\n", report->outcomes.size(),
+              report->index_builds, report->wall_seconds, (out / "results.json").string().c_str());
+  return 0;
+}
+
+}  // namespace mapalign::tools
