@@ -7,17 +7,13 @@
 #include <random>
 
 #include "core/cloud/filters.h"
+#include "core/sim/scene.h"
 
 namespace mapalign {
 namespace {
 
 // Counter-based noise: the same key gives the same value on any thread count (splitmix64).
-std::uint64_t Mix(std::uint64_t x) {
-  x += 0x9e3779b97f4a7c15ULL;
-  x = (x ^ (x >> 30)) * 0xbf58476d1ce4e5b9ULL;
-  x = (x ^ (x >> 27)) * 0x94d049bb133111ebULL;
-  return x ^ (x >> 31);
-}
+std::uint64_t Mix(std::uint64_t x) { return SplitMix64(x); }
 double HashUniform(std::uint64_t key) {
   return (static_cast<double>(Mix(key) >> 11) + 0.5) * (1.0 / 9007199254740992.0);
 }

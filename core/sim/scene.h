@@ -59,4 +59,13 @@ Eigen::Isometry3d RandomTransform(std::uint64_t seed, double max_translation);
 /// Returns `cloud` transformed by T.
 CloudPtr TransformCloud(const Cloud& cloud, const Eigen::Isometry3d& T);
 
+/// splitmix64 finaliser (Steele, Lea, Flood 2014): counter-based randomness, so a value depends on
+/// its key only, not on the thread that draws it.
+inline std::uint64_t SplitMix64(std::uint64_t x) {
+  x += 0x9e3779b97f4a7c15ULL;
+  x = (x ^ (x >> 30)) * 0xbf58476d1ce4e5b9ULL;
+  x = (x ^ (x >> 27)) * 0x94d049bb133111ebULL;
+  return x ^ (x >> 31);
+}
+
 }  // namespace mapalign

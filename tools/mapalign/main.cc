@@ -15,13 +15,13 @@
 #include "core/sim/scene.h"
 #include "tools/common/args.h"
 #include "tools/common/result_json.h"
+#include "tools/common/run_manifest.h"
 #include "tools/mapalign/commands.h"
 
 namespace mapalign::tools {
 namespace {
 
 constexpr int kExitOk = 0;
-constexpr int kExitInternal = 1;
 constexpr int kExitBadInput = 2;
 
 constexpr char kUsage[] = R"(usage: mapalign <command> [options]
@@ -54,20 +54,8 @@ Files: .pcd, .ply, .las (uncompressed LAS 1.2-1.4; --units sets their unit, defa
 Exit codes: 0 success (also when no hypothesis is confident), 2 bad input, 1 internal error.
 )";
 
-int Fail(const absl::Status& s) {
-  std::cerr << "mapalign: " << s.message() << "\n";
-  switch (s.code()) {
-    case absl::StatusCode::kInvalidArgument:
-    case absl::StatusCode::kNotFound:
-    case absl::StatusCode::kFailedPrecondition:
-    case absl::StatusCode::kDataLoss:
-    case absl::StatusCode::kPermissionDenied:
-    case absl::StatusCode::kOutOfRange:
-      return kExitBadInput;
-    default:
-      return kExitInternal;
-  }
-}
+// One line on stderr and the tool's exit code for `s` (shared with simulate/eval).
+int Fail(const absl::Status& s) { return ReportFailure(s); }
 
 absl::StatusOr<LoadOptions> LoadOptionsFrom(const Args& a) {
   LoadOptions o;
