@@ -523,15 +523,16 @@ TEST_F(ServiceTest, FarFromOriginFilesAnswerInTheFilesFrame) {
                                        Eigen::Translation3d(-sub->offset);
     EXPECT_TRUE(reply->result.hypotheses[i].T_map_submap.isApprox(expected, 1e-9)) << i;
   }
-  if (!direct->hypotheses.empty() && std::getenv("MAPALIGN_CHECK_FAR_TRUTH") != nullptr) {
-    // And the pose is the truth moved into the files' frames. Off by default: the library itself
-    // answers ~5.6 m off (rotation exact, confidence 1) on these recentred files; reported to the
-    // core pipeline's owner. The frame handling above is what this test guards.
-    const Eigen::Isometry3d truth =
-        Eigen::Translation3d(map_shift) * *truth_ * Eigen::Translation3d(-sub_shift);
-    const PoseError e = ComputePoseError(reply->result.hypotheses[0].T_map_submap, truth);
-    EXPECT_LT(e.translation, 0.5);
-  }
+  // And the pose is the truth moved into the files' frames. The error is measured at the data: the
+  // sub-map file's origin lies 40 km from its points, where a 0.01 deg rotation error alone moves
+  // the origin by 7 m while every point is placed within millimetres.
+  ASSERT_FALSE(reply->result.hypotheses.empty());
+  const Eigen::Isometry3d truth =
+      Eigen::Translation3d(map_shift) * *truth_ * Eigen::Translation3d(-sub_shift);
+  const PoseError e =
+      ComputePoseErrorAt(reply->result.hypotheses[0].T_map_submap, truth, sub->offset);
+  EXPECT_LT(e.translation, 0.1);
+  EXPECT_LT(e.rotation, 1.0 * M_PI / 180.0);
 }
 
 // A robot drives through the site: four scans, each in its own sensor frame, with odometry poses

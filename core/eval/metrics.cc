@@ -17,6 +17,13 @@ PoseError ComputePoseError(const Eigen::Isometry3d& estimate, const Eigen::Isome
   return error;
 }
 
+PoseError ComputePoseErrorAt(const Eigen::Isometry3d& estimate, const Eigen::Isometry3d& truth,
+                             const Eigen::Vector3d& at) {
+  PoseError error = ComputePoseError(estimate, truth);
+  error.translation = (estimate * at - truth * at).norm();
+  return error;
+}
+
 bool IsSuccess(const PoseError& error, double max_translation, double max_rotation) {
   return error.translation <= max_translation && error.rotation <= max_rotation;
 }
