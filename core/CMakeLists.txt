@@ -24,7 +24,7 @@ mapalign_library(NAME matching
   PRIVATE_DEPS FLANN::FLANN OpenMP::OpenMP_CXX)
 
 mapalign_library(NAME estimation
-  SOURCES estimation/correspondence.cc estimation/ransac.cc estimation/fgr.cc
+  SOURCES estimation/correspondence.cc estimation/ransac.cc estimation/fgr.cc estimation/clique.cc
   PUBLIC_DEPS absl::status absl::statusor Eigen3::Eigen
   PRIVATE_DEPS OpenMP::OpenMP_CXX)
 

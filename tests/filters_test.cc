@@ -92,6 +92,15 @@ TEST(VoxelDownsampleTest, RejectsBadInput) {
   EXPECT_TRUE((*empty)->empty());
 }
 
+// NormalParams with radius [m], k and threads; orientation toward the origin.
+NormalParams Np(double radius, int k, int threads) {
+  NormalParams p;
+  p.radius = radius;
+  p.k = k;
+  p.threads = threads;
+  return p;
+}
+
 TEST(EstimateNormalsTest, TiltedPlaneHasItsNormal) {
   // The plane z = 0.5 x (normal (-0.5, 0, 1)/|.|), sampled on a 30x30 grid with 0.1 m spacing.
   auto cloud = std::make_shared<Cloud>();
@@ -99,7 +108,7 @@ TEST(EstimateNormalsTest, TiltedPlaneHasItsNormal) {
     for (int j = 0; j < 30; ++j) cloud->push_back(PointT(0.1f * i, 0.1f * j, 0.05f * i));
   const Eigen::Vector3f truth = Eigen::Vector3f(-0.5f, 0.0f, 1.0f).normalized();
   for (const NormalParams& params :
-       {NormalParams{0.25, 0, 0}, NormalParams{0.3, 12, 1}, NormalParams{0.25, 0, 2}}) {
+       {Np(0.25, 0, 0), Np(0.3, 12, 1), Np(0.25, 0, 2)}) {
     absl::StatusOr<NormalCloudPtr> normals = EstimateNormals(cloud, params);
     ASSERT_TRUE(normals.ok()) << normals.status();
     ASSERT_EQ((*normals)->size(), cloud->size());
@@ -118,11 +127,49 @@ TEST(EstimateNormalsTest, IsolatedPointGetsNaNNormalInPlace) {
   std::mt19937 rng(1);
   AddPlane(*cloud, 10, 0.05f, 0.0f, 0.0f, rng);
   cloud->push_back(PointT(100, 100, 100));  // alone within any 0.2 m radius
-  absl::StatusOr<NormalCloudPtr> normals = EstimateNormals(cloud, NormalParams{0.2, 0, 0});
+  absl::StatusOr<NormalCloudPtr> normals = EstimateNormals(cloud, Np(0.2, 0, 0));
   ASSERT_TRUE(normals.ok()) << normals.status();
   ASSERT_EQ((*normals)->size(), cloud->size());
   EXPECT_TRUE(std::isnan((*normals)->back().normal_x));
   EXPECT_NEAR(std::abs((**normals)[0].normal_z), 1.0f, 1e-4f);
+}
+
+TEST(EstimateNormalsTest, OrientsTowardTheNearestViewpointOrUp) {
+  // A roof at z = 5 (PCL points it down, toward the origin below) and two walls x = -3 and x = 3.
+  auto cloud = std::make_shared<Cloud>();
+  for (int i = 0; i < 20; ++i) {
+    for (int j = 0; j < 20; ++j) {
+      cloud->push_back(PointT(0.1f * i, 0.1f * j, 5.0f));
+      cloud->push_back(PointT(-3.0f, 0.1f * i, 0.1f * j));
+      cloud->push_back(PointT(3.0f, 0.1f * i, 0.1f * j));
+    }
+  }
+  auto normal_at = [&](const NormalCloud& n, std::size_t i) {
+    return Eigen::Vector3f(n[i].getNormalVector3fMap());
+  };
+  const NormalParams toward_origin = Np(0.25, 0, 1);
+  auto n0 = EstimateNormals(cloud, toward_origin);
+  ASSERT_TRUE(n0.ok());
+  EXPECT_LT(normal_at(**n0, 0).z(), -0.99f);  // roof seen from below
+  EXPECT_GT(normal_at(**n0, 1).x(), 0.99f);   // wall x = -3 faces +x
+  EXPECT_LT(normal_at(**n0, 2).x(), -0.99f);  // wall x = 3 faces -x
+
+  NormalParams up = toward_origin;
+  up.orientation = NormalOrientation::kUp;
+  auto n1 = EstimateNormals(cloud, up);
+  ASSERT_TRUE(n1.ok());
+  EXPECT_GT(normal_at(**n1, 0).z(), 0.99f);  // roof seen from above
+
+  // Sensors outside both walls and one above the roof: each normal faces its nearest sensor.
+  NormalParams sensors = toward_origin;
+  sensors.viewpoints = {Eigen::Vector3f(-6, 1, 1), Eigen::Vector3f(6, 1, 1), Eigen::Vector3f(1, 1, 9)};
+  auto n2 = EstimateNormals(cloud, sensors);
+  ASSERT_TRUE(n2.ok());
+  for (std::size_t i = 0; i < cloud->size(); i += 3) {
+    EXPECT_GT(normal_at(**n2, i).z(), 0.99f) << i;
+    EXPECT_LT(normal_at(**n2, i + 1).x(), -0.99f) << i;
+    EXPECT_GT(normal_at(**n2, i + 2).x(), 0.99f) << i;
+  }
 }
 
 TEST(EstimateNormalsTest, RejectsBadInput) {
@@ -130,9 +177,9 @@ TEST(EstimateNormalsTest, RejectsBadInput) {
             absl::StatusCode::kInvalidArgument);
   EXPECT_EQ(EstimateNormals(nullptr).status().code(), absl::StatusCode::kInvalidArgument);
   CloudPtr cloud = MakeCloud({{0, 0, 0}, {1, 0, 0}, {0, 1, 0}});
-  EXPECT_EQ(EstimateNormals(cloud, NormalParams{0.0, 0, 0}).status().code(),
+  EXPECT_EQ(EstimateNormals(cloud, Np(0.0, 0, 0)).status().code(),
             absl::StatusCode::kInvalidArgument);
-  EXPECT_EQ(EstimateNormals(cloud, NormalParams{-1.0, 0, 0}).status().code(),
+  EXPECT_EQ(EstimateNormals(cloud, Np(-1.0, 0, 0)).status().code(),
             absl::StatusCode::kInvalidArgument);
 }
 

@@ -1,6 +1,8 @@
 #include "core/cloud/filters.h"
 
 #include <omp.h>
+
+#include <limits>
 #include <pcl/ModelCoefficients.h>
 #include <pcl/PointIndices.h>
 #include <pcl/features/normal_3d_omp.h>
@@ -142,6 +144,35 @@ absl::StatusOr<CloudPtr> RemoveStatisticalOutliers(const CloudConstPtr& cloud,
   return out;
 }
 
+namespace {
+
+// Flips each finite normal to follow params.orientation (PCL oriented them toward the origin).
+void OrientNormals(const Cloud& cloud, const NormalParams& params, NormalCloud& normals) {
+  const bool up = params.orientation == NormalOrientation::kUp;
+  if (!up && params.viewpoints.empty()) return;
+  const std::vector<Eigen::Vector3f>& vps = params.viewpoints;
+#pragma omp parallel for schedule(static)
+  for (std::ptrdiff_t i = 0; i < static_cast<std::ptrdiff_t>(cloud.size()); ++i) {
+    Eigen::Map<Eigen::Vector3f> n = normals[i].getNormalVector3fMap();
+    if (!n.allFinite()) continue;
+    const Eigen::Vector3f p = cloud[i].getVector3fMap();
+    Eigen::Vector3f toward = Eigen::Vector3f::UnitZ();
+    if (!up) {
+      float best = std::numeric_limits<float>::infinity();
+      for (const Eigen::Vector3f& v : vps) {
+        const float d = (v - p).squaredNorm();
+        if (d < best) {
+          best = d;
+          toward = v - p;
+        }
+      }
+    }
+    if (n.dot(toward) < 0.0f) n = -n;
+  }
+}
+
+}  // namespace
+
 absl::StatusOr<NormalCloudPtr> EstimateNormals(const CloudConstPtr& cloud,
                                                const NormalParams& params) {
   if (cloud == nullptr || cloud->empty()) {
@@ -174,6 +205,7 @@ absl::StatusOr<NormalCloudPtr> EstimateNormals(const CloudConstPtr& cloud,
   if (normals->size() != cloud->size()) {
     return absl::InternalError("normal estimation: output size differs from input");
   }
+  OrientNormals(*cloud, params, *normals);
   return normals;
 }
 

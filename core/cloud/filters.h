@@ -27,10 +27,21 @@ absl::StatusOr<CloudPtr> RemoveStatisticalOutliers(const CloudConstPtr& cloud,
                                                    const OutlierParams& params = {});
 
 /// Parameters of normal estimation (PCL NormalEstimationOMP).
+/// How normal signs are chosen. PCA leaves a normal's sign open, and FPFH and SHOT change with it,
+/// so both clouds of a registration must follow rules that agree: pointing out of solids into the
+/// free space their sensor looked through.
+enum class NormalOrientation {
+  kViewpoint,  ///< toward the nearest of NormalParams::viewpoints (the origin when empty)
+  kUp,         ///< n.z >= 0: a gravity-aligned map seen from above (a UAV survey)
+};
+
 struct NormalParams {
   double radius = 0.3;  ///< neighbourhood radius [m]
   int k = 0;            ///< if > 0, use the k nearest neighbours instead of the radius
   int threads = 0;      ///< 0: all cores
+  NormalOrientation orientation = NormalOrientation::kViewpoint;
+  /// Sensor positions in the cloud's frame [m] (a robot's scan origins); empty: the origin.
+  std::vector<Eigen::Vector3f> viewpoints;
 };
 
 /// Estimates unit normals; points whose neighbourhood is too small get a NaN normal (kept in place,

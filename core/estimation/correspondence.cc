@@ -94,4 +94,50 @@ Eigen::Isometry3d SolveRigidWeighted(const PointPairs& pairs, const std::vector<
   return Compose(RotationFromCovariance(cov), cs, ct);
 }
 
+Eigen::Isometry3d SolveYaw(const PointPairs& pairs, const std::vector<int>& idx,
+                           const std::vector<double>& weights) {
+  const std::size_t n_all = std::min(pairs.source.size(), pairs.target.size());
+  if (!weights.empty() && weights.size() != n_all) return Eigen::Isometry3d::Identity();
+  const std::size_t n = idx.empty() ? n_all : idx.size();
+  auto at = [&](std::size_t k) -> std::size_t {
+    return idx.empty() ? k : static_cast<std::size_t>(idx[k]);
+  };
+  auto weight = [&](std::size_t i) {
+    if (weights.empty()) return 1.0;
+    const double w = weights[i];
+    return (w > 0.0 && std::isfinite(w)) ? w : 0.0;
+  };
+  double total = 0.0;
+  std::size_t positive = 0;
+  Eigen::Vector3d cs = Eigen::Vector3d::Zero();
+  Eigen::Vector3d ct = Eigen::Vector3d::Zero();
+  for (std::size_t k = 0; k < n; ++k) {
+    const std::size_t i = at(k);
+    const double w = weight(i);
+    if (w <= 0.0) continue;
+    total += w;
+    ++positive;
+    cs += w * pairs.source[i];
+    ct += w * pairs.target[i];
+  }
+  if (positive < 2 || !(total > 0.0)) return Eigen::Isometry3d::Identity();
+  cs /= total;
+  ct /= total;
+  // max_theta sum w <R(theta) a, b> over centred xy: theta = atan2(sum w a x b, sum w a . b).
+  double sin_sum = 0.0;
+  double cos_sum = 0.0;
+  for (std::size_t k = 0; k < n; ++k) {
+    const std::size_t i = at(k);
+    const double w = weight(i);
+    if (w <= 0.0) continue;
+    const Eigen::Vector2d a = (pairs.source[i] - cs).head<2>();
+    const Eigen::Vector2d b = (pairs.target[i] - ct).head<2>();
+    sin_sum += w * (a.x() * b.y() - a.y() * b.x());
+    cos_sum += w * a.dot(b);
+  }
+  const double yaw = std::atan2(sin_sum, cos_sum);
+  const Eigen::Matrix3d rotation = Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+  return Compose(rotation, cs, ct);
+}
+
 }  // namespace mapalign

@@ -26,4 +26,13 @@ Eigen::Isometry3d SolveRigid(const PointPairs& pairs, const std::vector<int>& id
 /// wrong or fewer than 3 pairs have positive weight.
 Eigen::Isometry3d SolveRigidWeighted(const PointPairs& pairs, const std::vector<double>& weights);
 
+/// Weighted least-squares transform restricted to a rotation about z plus a translation (4-DoF:
+/// both frames gravity-aligned, gravity = -z): the yaw maximises the weighted 2D Procrustes
+/// objective of the centred xy coordinates, the translation maps the weighted source centroid onto
+/// the target's (z included). `weights` empty: all 1; otherwise one per pair, non-positive or
+/// non-finite ones drop their pair. `idx` empty: every pair. Returns identity when fewer than 2
+/// pairs remain or the weight count is wrong. Indices must be valid (not checked).
+Eigen::Isometry3d SolveYaw(const PointPairs& pairs, const std::vector<int>& idx = {},
+                           const std::vector<double>& weights = {});
+
 }  // namespace mapalign

@@ -202,11 +202,14 @@ class ModelPool {
 };
 
 // Iterations needed so that an all-inlier sample has been drawn with probability `confidence`
-// given the inlier ratio w: N = log(1 - confidence) / log(1 - w^3) (Hartley & Zisserman, Sec. 4.7).
-std::int64_t RequiredIterations(double inlier_ratio, double confidence, std::int64_t cap) {
+// given the inlier ratio w: N = log(1 - confidence) / log(1 - w^s) for s-point samples (Hartley &
+// Zisserman, Sec. 4.7).
+std::int64_t RequiredIterations(double inlier_ratio, double confidence, std::int64_t cap,
+                                int sample_size) {
   if (confidence >= 1.0) return cap;
   if (inlier_ratio >= 1.0) return 1;
-  const double good_sample = inlier_ratio * inlier_ratio * inlier_ratio;
+  const double good_sample = sample_size == 2 ? inlier_ratio * inlier_ratio
+                                             : inlier_ratio * inlier_ratio * inlier_ratio;
   if (good_sample <= 0.0) return cap;
   const double denom = std::log1p(-good_sample);
   if (!(denom < 0.0)) return cap;
@@ -249,6 +252,9 @@ absl::Status Validate(const PointPairs& pairs, const RansacParams& params) {
   if (params.threads < 0) {
     return absl::InvalidArgumentError("EstimateRansac: threads must be >= 0");
   }
+  if (!(params.max_tilt >= 0.0) || !(params.max_tilt < M_PI / 2)) {
+    return absl::InvalidArgumentError("EstimateRansac: max_tilt must be in [0, pi/2)");
+  }
   for (std::size_t i = 0; i < pairs.size(); ++i) {
     if (!pairs.source[i].allFinite() || !pairs.target[i].allFinite()) {
       return absl::InvalidArgumentError("EstimateRansac: non-finite point in the pairs");
@@ -257,13 +263,38 @@ absl::Status Validate(const PointPairs& pairs, const RansacParams& params) {
   return absl::OkStatus();
 }
 
+// 2-point sample of the 4-DoF model: horizontal edges must agree in length (as Buch et al.'s
+// ratio) and the height differences within the noise and the tolerated tilt.
+bool AcceptYawSample(const Eigen::Vector3d& ds, const Eigen::Vector3d& dt, double similarity2,
+                     double min_edge2, double dz_tol, double sin_tilt) {
+  const double ls = ds.head<2>().squaredNorm();
+  const double lt = dt.head<2>().squaredNorm();
+  const double lo = std::min(ls, lt);
+  const double hi = std::max(ls, lt);
+  if (lo <= 0.0 || lo < min_edge2 || lo < similarity2 * hi) return false;
+  return std::abs(ds.z() - dt.z()) <= dz_tol + sin_tilt * std::sqrt(std::max(ds.squaredNorm(), dt.squaredNorm()));
+}
+
+// Yaw and translation of two pairs: the yaw turns the horizontal source edge onto the target's,
+// the translation maps the source midpoint onto the target midpoint.
+Eigen::Isometry3d SolveTwoYaw(const Eigen::Vector3d s[2], const Eigen::Vector3d t[2]) {
+  const Eigen::Vector2d a = (s[1] - s[0]).head<2>();
+  const Eigen::Vector2d b = (t[1] - t[0]).head<2>();
+  const double yaw = std::atan2(a.x() * b.y() - a.y() * b.x(), a.dot(b));
+  Eigen::Isometry3d transform = Eigen::Isometry3d::Identity();
+  transform.linear() = Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+  transform.translation() = 0.5 * (t[0] + t[1]) - transform.linear() * (0.5 * (s[0] + s[1]));
+  return transform;
+}
+
 // Least-squares re-fit on the inliers, repeated while the support does not shrink.
-Candidate Refit(const PointPairs& pairs, const Model& model, double threshold2) {
+Candidate Refit(const PointPairs& pairs, const Model& model, double threshold2, bool yaw_only) {
   Candidate best;
   best.T_target_source = model.transform;
   best.inlier_indices = InlierIndices(pairs, model.transform, threshold2);
   for (int round = 0; round < kRefitRounds && best.inlier_indices.size() >= 3; ++round) {
-    const Eigen::Isometry3d refit = SolveRigid(pairs, best.inlier_indices);
+    const Eigen::Isometry3d refit =
+        yaw_only ? SolveYaw(pairs, best.inlier_indices) : SolveRigid(pairs, best.inlier_indices);
     std::vector<int> idx = InlierIndices(pairs, refit, threshold2);
     if (idx.size() < best.inlier_indices.size()) break;
     const bool unchanged = idx == best.inlier_indices;
@@ -295,6 +326,10 @@ absl::StatusOr<std::vector<Candidate>> EstimateRansac(const PointPairs& pairs,
   const double min_edge2 = params.min_sample_edge * params.min_sample_edge;
   const auto n32 = static_cast<std::uint32_t>(n);
   const auto max_iterations = static_cast<std::int64_t>(params.max_iterations);
+  const bool yaw_only = params.yaw_only;
+  const int sample_size = yaw_only ? 2 : 3;
+  const double dz_tol = 2.0 * params.inlier_threshold;
+  const double sin_tilt = std::sin(params.max_tilt);
 
   ModelPool pool(params,
                  static_cast<std::size_t>(kPoolFactor * params.max_candidates + kPoolExtra));
@@ -319,6 +354,18 @@ absl::StatusOr<std::vector<Candidate>> EstimateRansac(const PointPairs& pairs,
         const std::uint32_t a = rng.Below(n32);
         std::uint32_t b = rng.Below(n32);
         while (b == a) b = rng.Below(n32);
+        if (yaw_only) {
+          const Eigen::Vector3d s2[2] = {pairs.source[a], pairs.source[b]};
+          const Eigen::Vector3d t2[2] = {pairs.target[a], pairs.target[b]};
+          if (!AcceptYawSample(s2[1] - s2[0], t2[1] - t2[0], similarity2, min_edge2, dz_tol,
+                               sin_tilt)) {
+            continue;
+          }
+          const Eigen::Isometry3d transform = SolveTwoYaw(s2, t2);
+          const int inliers = CountInliers(pairs, transform, threshold2);
+          if (inliers >= 3) local.push_back({transform, inliers, it});
+          continue;
+        }
         std::uint32_t c = rng.Below(n32);
         while (c == a || c == b) c = rng.Below(n32);
         const Eigen::Vector3d s[3] = {pairs.source[a], pairs.source[b], pairs.source[c]};
@@ -345,7 +392,7 @@ absl::StatusOr<std::vector<Candidate>> EstimateRansac(const PointPairs& pairs,
     const double ratio = static_cast<double>(best_inliers) / static_cast<double>(n);
     required =
         std::min(max_iterations,
-                 std::max(done, RequiredIterations(ratio, params.confidence, max_iterations)));
+                 std::max(done, RequiredIterations(ratio, params.confidence, max_iterations, sample_size)));
   }
 
   // Re-fit every pooled model (independent tasks, so parallel and still deterministic).
@@ -354,7 +401,7 @@ absl::StatusOr<std::vector<Candidate>> EstimateRansac(const PointPairs& pairs,
   std::vector<std::int64_t> origin(models.size());
 #pragma omp parallel for schedule(dynamic, 1) num_threads(threads)
   for (std::size_t k = 0; k < models.size(); ++k) {
-    refit[k] = Refit(pairs, models[k], threshold2);
+    refit[k] = Refit(pairs, models[k], threshold2, yaw_only);
     origin[k] = models[k].iteration;
   }
   std::vector<std::size_t> order(refit.size());

@@ -32,6 +32,12 @@ struct RansacParams {
   double distinct_rotation = 0.0873;  ///< ... this [rad] are merged (kept: the better one)
   std::uint64_t seed = 42;
   int threads = 0;  ///< 0: all cores
+  /// 4-DoF (gravity-aligned inputs, gravity = -z): yaw + translation from 2-point samples, which
+  /// need w^2 instead of w^3 good draws. Pre-rejection then compares horizontal edge lengths
+  /// (edge_similarity, min_sample_edge) and height differences (within 2 inlier_threshold plus
+  /// edge length x sin(max_tilt)); re-fits stay 4-DoF (SolveYaw).
+  bool yaw_only = false;
+  double max_tilt = 0.035;  ///< yaw_only: tolerated tilt between the frames [rad] (2 deg)
 };
 
 /// Estimates up to max_candidates distinct transforms mapping source onto target, best
@@ -41,7 +47,8 @@ struct RansacParams {
 /// loop stops once it is reached (never beyond max_iterations). A bounded pool of distinct good
 /// models is kept besides the best one; models closer than distinct_translation and
 /// distinct_rotation are merged (more inliers kept, ties to the earlier iteration), before and
-/// after the re-fit. pairs.weight is not used. Fewer than 3 pairs gives an empty list.
+/// after the re-fit. pairs.weight is not used. Fewer than 3 pairs gives an empty list (also when
+/// yaw_only). max_tilt must be in [0, pi/2).
 /// Errors: INVALID_ARGUMENT for mismatched sizes (source/target, or a non-empty weight), non-finite
 /// points, or bad params (inlier_threshold <= 0, max_iterations < 1, confidence or edge_similarity
 /// outside [0, 1], max_candidates < 1, negative min_sample_edge, distinct_* or threads).

@@ -11,6 +11,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "absl/strings/str_split.h"
 #include "core/cloud/filters.h"
 #include "core/pipeline/aligner.h"
 #include "core/pipeline/map_index.h"
@@ -114,6 +115,96 @@ absl::StatusOr<EvalSetup> ParseEvalSetup(const std::string& name) {
       absl::StrCat("unknown set-up '", name, "' (basic, intermediate, complex)"));
 }
 
+const char* EstimatorKindName(EstimatorKind kind) {
+  switch (kind) {
+    case EstimatorKind::kRansac:
+      return "ransac";
+    case EstimatorKind::kFgr:
+      return "fgr";
+    case EstimatorKind::kClique:
+      return "clique";
+  }
+  return "unknown";
+}
+
+absl::StatusOr<EstimatorKind> ParseEstimatorKind(const std::string& name) {
+  for (const EstimatorKind k : {EstimatorKind::kRansac, EstimatorKind::kFgr, EstimatorKind::kClique}) {
+    if (name == EstimatorKindName(k)) return k;
+  }
+  return absl::InvalidArgumentError(
+      absl::StrCat("unknown estimator '", name, "' (ransac, fgr, clique)"));
+}
+
+absl::StatusOr<EvalConfig> ParseEvalConfig(const std::string& name) {
+  EvalConfig c;
+  c.name = name;
+  std::string spec = name;
+  if (spec == "clique" || spec == "gravity") spec = "default+" + spec;
+  std::vector<std::string> parts = absl::StrSplit(spec, '+');
+  c.preset = parts[0];
+  bool known = false;
+  for (const auto& p : PresetNames()) known = known || p == c.preset;
+  if (!known) return absl::InvalidArgumentError(absl::StrCat("unknown preset '", c.preset, "'"));
+  for (std::size_t i = 1; i < parts.size(); ++i) {
+    if (parts[i] == "gravity") {
+      c.gravity = true;
+    } else if (parts[i] == "prior") {
+      c.prior = true;
+    } else if (auto e = ParseEstimatorKind(parts[i]); e.ok()) {
+      c.estimator = *e;
+    } else {
+      return absl::InvalidArgumentError(absl::StrCat(
+          "configuration '", name, "': unknown modifier '", parts[i],
+          "' (ransac, fgr, clique, gravity, prior)"));
+    }
+  }
+  return c;
+}
+
+std::vector<ReliabilityBin> ComputeReliability(const std::vector<TrialOutcome>& outcomes,
+                                               int bins) {
+  bins = std::max(1, bins);
+  std::vector<ReliabilityBin> out(bins);
+  for (int b = 0; b < bins; ++b) {
+    out[b].lo = static_cast<double>(b) / bins;
+    out[b].hi = static_cast<double>(b + 1) / bins;
+  }
+  for (const auto& o : outcomes) {
+    if (!o.answered) continue;
+    const int b = std::clamp(static_cast<int>(std::floor(o.confidence * bins)), 0, bins - 1);
+    ++out[b].count;
+    out[b].correct += o.success ? 1 : 0;
+  }
+  return out;
+}
+
+std::vector<AcceptanceRow> ComputeAcceptance(const std::vector<TrialOutcome>& outcomes,
+                                             const std::vector<double>& thresholds) {
+  int correct_total = 0;
+  for (const auto& o : outcomes) correct_total += o.success ? 1 : 0;
+  std::vector<AcceptanceRow> rows;
+  for (const double t : thresholds) {
+    AcceptanceRow r;
+    r.threshold = t;
+    r.correct_total = correct_total;
+    for (const auto& o : outcomes) {
+      if (!o.answered || o.confidence < t) continue;
+      ++r.accepted;
+      r.wrong += o.success ? 0 : 1;
+    }
+    rows.push_back(r);
+  }
+  return rows;
+}
+
+std::optional<double> PickAcceptanceThreshold(const std::vector<AcceptanceRow>& rows,
+                                              double max_wrong_share) {
+  for (const auto& r : rows) {
+    if (r.accepted > 0 && r.wrong <= max_wrong_share * r.accepted) return r.threshold;
+  }
+  return std::nullopt;
+}
+
 MinScans ComputeMinScans(const std::vector<TrialOutcome>& outcomes, double reliable_fraction) {
   std::map<int, std::pair<int, int>> per_k;  // k -> (successes, trials)
   for (const auto& o : outcomes) {
@@ -183,8 +274,17 @@ absl::StatusOr<EvalReport> RunEvaluation(const EvalRun& run, const EvalParams& p
     return absl::InvalidArgumentError("eval: bad parameters");
   }
   const std::vector<std::string> presets = params.presets.empty() ? PresetNames() : params.presets;
+  std::vector<EvalConfig> configs;
   for (const auto& name : presets) {
-    if (auto o = MakePreset(name, params.overrides); !o.ok()) return o.status();
+    auto c = ParseEvalConfig(name);
+    if (!c.ok()) return c.status();
+    if (auto o = MakePreset(c->preset, params.overrides); !o.ok()) return o.status();
+    configs.push_back(*c);
+  }
+  if (!(params.gravity_tilt_error >= 0) || !(params.gravity_tilt_error < M_PI / 2) ||
+      !(params.prior_error >= 0) || !std::isfinite(params.prior_error) ||
+      !(params.prior_radius > 0) || !std::isfinite(params.prior_radius)) {
+    return absl::InvalidArgumentError("eval: bad gravity tilt or prior parameters");
   }
   const int n = params.max_scans > 0
                     ? std::min<int>(params.max_scans, static_cast<int>(run.scans.size()))
@@ -217,19 +317,30 @@ absl::StatusOr<EvalReport> RunEvaluation(const EvalRun& run, const EvalParams& p
   const int jobs = params.jobs > 0 ? params.jobs
                                    : std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
 
+  // Map side per crop, shared by consecutive configurations with the same feature parameters; the
+  // basic set-up keeps only its latest crop besides the full and the final one.
+  std::map<std::string, std::shared_ptr<const absl::StatusOr<MapIndex>>> cache;
+  std::string cache_features;
   for (std::size_t pi = 0; pi < presets.size(); ++pi) {
-    const std::string& preset = presets[pi];
-    auto build_options = MakePreset(preset, params.overrides);
+    const EvalConfig& config = configs[pi];
+    const std::string& preset = config.name;
+    auto build_options = MakePreset(config.preset, params.overrides);
     if (!build_options.ok()) return build_options.status();
     build_options->threads = 0;
     build_options->hypotheses.min_confidence = params.min_confidence;
+    if (config.estimator) {
+      build_options->estimator = *config.estimator;
+    } else if (params.estimator) {
+      build_options->estimator = *params.estimator;
+    }
     PropagateCommon(*build_options);
     AlignOptions align_options = *build_options;
     align_options.threads = 1;  // trials run in parallel instead
     PropagateCommon(align_options);
-
-    // Map side per crop; the basic set-up keeps only its latest crop besides the full map.
-    std::map<std::string, std::shared_ptr<const absl::StatusOr<MapIndex>>> cache;
+    if (const std::string key = FeatureParamsKey(build_options->features); key != cache_features) {
+      cache.clear();
+      cache_features = key;
+    }
     std::map<EvalSetup, double> build_ms;
     const auto index_for = [&](EvalSetup setup, CropBox box)
         -> std::pair<std::shared_ptr<const absl::StatusOr<MapIndex>>, std::size_t> {
@@ -282,12 +393,35 @@ absl::StatusOr<EvalReport> RunEvaluation(const EvalRun& run, const EvalParams& p
           const Eigen::Isometry3d T_sub_odom = RandomTransform(key, params.perturbation_translation);
           const Eigen::Isometry3d T_map_sub_true = run.T_map_odom * T_sub_odom.inverse();
           const CloudPtr sub = TransformCloud(*lm, T_sub_odom);
-          auto result = Align(**index, *sub, align_options);
+          AlignOptions trial_options = align_options;
+          if (config.gravity) {
+            // The true gravity in the sub-map frame, tilted about a random horizontal axis.
+            const Eigen::Vector3d g = T_map_sub_true.linear().transpose() * -Eigen::Vector3d::UnitZ();
+            const double phi = 2.0 * M_PI * static_cast<double>(Mix(key ^ 0x67726176ULL) >> 11) * 0x1.0p-53;
+            const Eigen::Vector3d axis_map(std::cos(phi), std::sin(phi), 0.0);
+            const Eigen::Vector3d axis = T_map_sub_true.linear().transpose() * axis_map;
+            trial_options.submap_gravity =
+                Eigen::AngleAxisd(params.gravity_tilt_error, axis) * g;
+          }
+          if (config.prior) {
+            const Eigen::Vector3d robot =
+                run.T_map_odom * run.T_odom_scan[static_cast<std::size_t>(k) - 1].translation();
+            const double phi = 2.0 * M_PI * static_cast<double>(Mix(key ^ 0x7072696fULL) >> 11) * 0x1.0p-53;
+            PositionPrior prior;
+            prior.position = robot + params.prior_error * Eigen::Vector3d(std::cos(phi), std::sin(phi), 0.0);
+            prior.radius = params.prior_radius;
+            trial_options.prior = prior;
+          }
+          auto result = Align(**index, *sub, trial_options);
           if (!result.ok()) return;  // a degenerate sub-map is a failed trial, not a failed run
           o.timings_ms = result->timings_ms;
+          o.correspondences = result->diagnostics.correspondences;
+          o.clique_size = result->diagnostics.clique.max_clique;
           if (result->hypotheses.empty()) return;
           o.answered = true;
           o.confidence = result->hypotheses.front().confidence;
+          o.inliers = result->hypotheses.front().inliers;
+          o.fitness = result->hypotheses.front().fitness;
           o.error = ComputePoseError(result->hypotheses.front().T_map_submap, T_map_sub_true);
           o.success = IsSuccess(o.error, params.max_translation_error, params.max_rotation_error);
         });
@@ -324,6 +458,10 @@ absl::StatusOr<EvalReport> RunEvaluation(const EvalRun& run, const EvalParams& p
       report.outcomes.insert(report.outcomes.end(), config_outcomes.begin(), config_outcomes.end());
     }
   }
+  report.reliability = ComputeReliability(report.outcomes);
+  std::vector<double> thresholds;
+  for (int i = 1; i <= 19; ++i) thresholds.push_back(0.05 * i);
+  report.acceptance = ComputeAcceptance(report.outcomes, thresholds);
   report.wall_seconds = Seconds(t_start);
   return report;
 }

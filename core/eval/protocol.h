@@ -41,8 +41,39 @@ struct EvalRun {
   Eigen::Isometry3d T_map_odom = Eigen::Isometry3d::Identity();  ///< ground truth
 };
 
+/// One evaluated configuration: a preset plus the modes beyond the paper (issue #8).
+struct EvalConfig {
+  std::string name;    ///< as given, e.g. "default", "clique", "default+clique+gravity"
+  std::string preset;  ///< a PresetNames() entry
+  std::optional<EstimatorKind> estimator;  ///< overrides the preset's estimator
+  bool gravity = false;  ///< gives each trial the sub-map's gravity (with EvalParams' tilt error)
+  bool prior = false;    ///< gives each trial a position prior (EvalParams' radius and error)
+};
+
+/// Parses "PRESET[+ransac|+fgr|+clique][+gravity][+prior]"; the aliases "clique" and "gravity"
+/// stand for "default+clique" and "default+gravity". Errors: INVALID_ARGUMENT for an unknown preset
+/// or modifier.
+absl::StatusOr<EvalConfig> ParseEvalConfig(const std::string& name);
+
+/// Parses "ransac", "fgr" or "clique". Errors: INVALID_ARGUMENT.
+absl::StatusOr<EstimatorKind> ParseEstimatorKind(const std::string& name);
+
+/// "ransac", "fgr", "clique".
+const char* EstimatorKindName(EstimatorKind kind);
+
 struct EvalParams {
-  std::vector<std::string> presets;  ///< empty: every preset (PresetNames())
+  /// Configuration names (ParseEvalConfig); empty: every preset (PresetNames()). Consecutive
+  /// configurations with the same feature parameters share their map indexes.
+  std::vector<std::string> presets;
+  /// Estimator for every configuration that does not name one; none: each preset's own.
+  std::optional<EstimatorKind> estimator;
+  /// Gravity configurations: the true gravity of the trial's sub-map, tilted by this angle about a
+  /// random horizontal axis (an IMU's attitude error) [rad].
+  double gravity_tilt_error = 1.0 * M_PI / 180.0;
+  /// Prior configurations: the robot's true position at scan k (map frame) moved this far in xy in
+  /// a random direction (a GNSS error) [m] ...
+  double prior_error = 5.0;
+  double prior_radius = 60.0;  ///< ... with this radius [m] (sensor range + path + error)
   std::vector<EvalSetup> setups = {EvalSetup::kBasic, EvalSetup::kIntermediate,
                                    EvalSetup::kComplex};
   int max_scans = 0;  ///< N; 0: every scan of the run
@@ -77,6 +108,10 @@ struct TrialOutcome {
   bool success = false;
   PoseError error;  ///< of the best hypothesis (infinite when none)
   double confidence = 0.0;
+  int inliers = 0;        ///< of the best hypothesis
+  double fitness = 0.0;   ///< of the best hypothesis (overlap share)
+  std::size_t correspondences = 0;  ///< putative correspondences of the registration
+  int clique_size = 0;    ///< largest clique (clique estimator only)
   StageTimings timings_ms;
   std::size_t map_points = 0;    ///< in the (cropped) map
   std::size_t local_points = 0;  ///< in the local map
@@ -101,9 +136,41 @@ struct ConfigSummary {
   double index_build_ms = 0.0;        ///< map side, summed over the crops this needed
 };
 
+/// Reliability of the reported confidence: of the trials whose best hypothesis had a confidence
+/// in [lo, hi), how many were right.
+struct ReliabilityBin {
+  double lo = 0.0;
+  double hi = 0.0;
+  int count = 0;    ///< answered trials in the bin
+  int correct = 0;  ///< ... that succeeded (e_t and e_r within the thresholds)
+};
+
+/// What accepting answers at confidence >= threshold would have given.
+struct AcceptanceRow {
+  double threshold = 0.0;
+  int accepted = 0;  ///< answered trials at or above the threshold
+  int wrong = 0;     ///< ... that were not successes (confident wrong answers)
+  int correct_total = 0;  ///< successful trials at any confidence (recall denominator)
+};
+
+/// Bins of width 1 / bins over [0, 1] (the last includes 1) over every answered outcome.
+std::vector<ReliabilityBin> ComputeReliability(const std::vector<TrialOutcome>& outcomes,
+                                               int bins = 10);
+
+/// One row per threshold (ascending) over every answered outcome.
+std::vector<AcceptanceRow> ComputeAcceptance(const std::vector<TrialOutcome>& outcomes,
+                                             const std::vector<double>& thresholds);
+
+/// The smallest threshold whose accepted answers are wrong at most `max_wrong_share` of the time
+/// and that accepts at least one answer; none when no threshold qualifies.
+std::optional<double> PickAcceptanceThreshold(const std::vector<AcceptanceRow>& rows,
+                                              double max_wrong_share);
+
 struct EvalReport {
   std::vector<TrialOutcome> outcomes;
   std::vector<ConfigSummary> summaries;
+  std::vector<ReliabilityBin> reliability;  ///< over every configuration's trials
+  std::vector<AcceptanceRow> acceptance;    ///< thresholds 0.05, 0.10, ..., 0.95
   std::vector<int> ks;
   double wall_seconds = 0.0;
   int index_builds = 0;

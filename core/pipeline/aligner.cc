@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cmath>
 
 #include <omp.h>
 
@@ -27,6 +28,99 @@ CloudPtr Thin(const Cloud& cloud, std::size_t max_points) {
   return out;
 }
 
+// The sub-map rotated by R (gravity alignment), points only.
+CloudPtr Rotate(const Cloud& cloud, const Eigen::Matrix3d& rotation) {
+  auto out = std::make_shared<Cloud>(cloud);
+  const Eigen::Matrix3f r = rotation.cast<float>();
+  for (auto& p : out->points) p.getVector3fMap() = r * p.getVector3fMap();
+  return out;
+}
+
+absl::Status ValidateModes(const AlignOptions& o) {
+  if (o.submap_gravity) {
+    if (absl::StatusOr<Eigen::Matrix3d> r = GravityAlignment(*o.submap_gravity); !r.ok()) {
+      return r.status();
+    }
+  }
+  if (o.prior) {
+    if (!o.prior->position.allFinite()) {
+      return absl::InvalidArgumentError("position prior: non-finite position");
+    }
+    if (!(o.prior->radius > 0.0) || !std::isfinite(o.prior->radius)) {
+      return absl::InvalidArgumentError("position prior: radius must be finite and > 0");
+    }
+  }
+  if (o.prior_candidates < 1 || o.prior_candidates > 64) {
+    return absl::InvalidArgumentError("prior_candidates must be 1..64");
+  }
+  return absl::OkStatus();
+}
+
+// Mutual nearest-neighbour matching restricted to the map descriptors in the prior's region
+// (`inside`, one flag per map descriptor): each sub-map descriptor takes the nearest of its
+// `candidates` nearest map descriptors that is inside, then the mutual check (that map
+// descriptor's nearest sub-map descriptor is this one) as in MatchDescriptors. Querying the full
+// map index with a few more neighbours avoids building an index over the region per request.
+absl::StatusOr<std::vector<DescriptorMatch>> MatchInRegion(const DescriptorSet& source,
+                                                           const DescriptorSet& target,
+                                                           const DescriptorIndex& target_index,
+                                                           const std::vector<char>& inside,
+                                                           int candidates,
+                                                           const MatchParams& params) {
+  std::vector<DescriptorMatch> matches;
+  if (source.size() == 0 || target.size() == 0) return matches;
+  if (source.kind != target.kind || source.dim != target.dim) {
+    return absl::InvalidArgumentError("matching: descriptor kinds differ");
+  }
+  const int k = std::max(candidates, params.k);
+  std::vector<int> idx;
+  std::vector<float> dist;
+  if (absl::Status s = target_index.Knn(source.data.data(), source.size(), source.dim, k,
+                                        params.checks, params.threads, &idx, &dist);
+      !s.ok()) {
+    return s;
+  }
+  for (std::size_t i = 0; i < source.size(); ++i) {
+    int kept = 0;
+    for (int j = 0; j < k && kept < params.k; ++j) {
+      const int t = idx[i * k + j];
+      if (t < 0 || !inside[static_cast<std::size_t>(t)]) continue;
+      matches.push_back({static_cast<int>(i), t, std::sqrt(dist[i * k + j])});
+      ++kept;
+    }
+  }
+  if (!params.mutual || matches.empty()) return matches;
+  auto source_index = DescriptorIndex::Build(source, params.index);
+  if (!source_index.ok()) return source_index.status();
+  std::vector<int> targets;
+  for (const auto& m : matches) targets.push_back(m.target);
+  std::sort(targets.begin(), targets.end());
+  targets.erase(std::unique(targets.begin(), targets.end()), targets.end());
+  std::vector<float> queries;
+  queries.reserve(targets.size() * target.dim);
+  for (int t : targets) queries.insert(queries.end(), target.row(t), target.row(t) + target.dim);
+  const int kb = std::max(1, params.k);
+  std::vector<int> back;
+  std::vector<float> back_dist;
+  if (absl::Status s = source_index->Knn(queries.data(), targets.size(), target.dim, kb,
+                                         params.checks, params.threads, &back, &back_dist);
+      !s.ok()) {
+    return s;
+  }
+  std::vector<DescriptorMatch> kept;
+  for (const auto& m : matches) {
+    const std::size_t ti =
+        std::lower_bound(targets.begin(), targets.end(), m.target) - targets.begin();
+    for (int j = 0; j < kb; ++j) {
+      if (back[ti * kb + j] == m.source) {
+        kept.push_back(m);
+        break;
+      }
+    }
+  }
+  return kept;
+}
+
 int CountInliers(const PointPairs& pairs, const Eigen::Isometry3d& T, double threshold) {
   int n = 0;
   const double t2 = threshold * threshold;
@@ -38,6 +132,18 @@ int CountInliers(const PointPairs& pairs, const Eigen::Isometry3d& T, double thr
 
 }  // namespace
 
+bool InPriorRegion(const PositionPrior& prior, const Eigen::Vector3d& p) {
+  return (p.head<2>() - prior.position.head<2>()).squaredNorm() <= prior.radius * prior.radius;
+}
+
+absl::StatusOr<Eigen::Matrix3d> GravityAlignment(const Eigen::Vector3d& gravity) {
+  if (!gravity.allFinite()) return absl::InvalidArgumentError("gravity: non-finite vector");
+  const double norm = gravity.norm();
+  if (!(norm > 1e-9)) return absl::InvalidArgumentError("gravity: zero-length vector");
+  return Eigen::Quaterniond::FromTwoVectors(gravity / norm, -Eigen::Vector3d::UnitZ())
+      .toRotationMatrix();
+}
+
 absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
                                   const AlignOptions& options) {
   const auto t_start = Clock::now();
@@ -48,22 +154,39 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
         "'); use the same preset and voxel size, or rebuild the index"));
   }
   if (submap.empty()) return absl::InvalidArgumentError("sub-map is empty");
+  if (absl::Status s = ValidateModes(options); !s.ok()) return s;
   if (absl::Status s = Check(options); !s.ok()) return s;
 
+  // Gravity-aware: work in a sub-map frame whose gravity is -z (as the map's), so that the
+  // estimators need only yaw and translation; T_map_submap = T_map_aligned * R_aligned_submap.
+  Eigen::Matrix3d R_aligned_submap = Eigen::Matrix3d::Identity();
+  CloudPtr aligned;
+  if (options.submap_gravity) {
+    R_aligned_submap = *GravityAlignment(*options.submap_gravity);
+    aligned = Rotate(submap, R_aligned_submap);
+    result.diagnostics.gravity_aligned = true;
+  }
+  const Cloud& input = aligned ? *aligned : submap;
+
   FeatureParams sub_params = options.features;
+  sub_params.normals.orientation = NormalOrientation::kViewpoint;
+  sub_params.normals.viewpoints.clear();
+  for (const Eigen::Vector3f& v : options.submap_viewpoints) {
+    sub_params.normals.viewpoints.push_back(R_aligned_submap.cast<float>() * v);
+  }
   const double descriptor_voxel = options.submap_descriptor_voxel;
   const bool coarse = descriptor_voxel > 0 && descriptor_voxel != options.features.voxel_size;
   if (coarse) {
     sub_params.normals.radius *= descriptor_voxel / options.features.voxel_size;
     sub_params.voxel_size = descriptor_voxel;
   }
-  auto sub = ExtractFeatures(submap, sub_params, &result.timings_ms, options.check_continue);
+  auto sub = ExtractFeatures(input, sub_params, &result.timings_ms, options.check_continue);
   if (!sub.ok()) return sub.status();
   // ICP and scoring work on the sub-map at the map's voxel size.
   CloudPtr geometry = sub->cloud;
   if (coarse) {
     const auto t_geo = Clock::now();
-    auto g = CleanAndVoxelise(submap, options.features);
+    auto g = CleanAndVoxelise(input, options.features);
     if (!g.ok()) return g.status();
     geometry = *g;
     result.timings_ms.preprocessing += MsSince(t_geo);
@@ -77,7 +200,17 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
   auto t0 = Clock::now();
   const SideFeatures& m = map.features();
   std::vector<DescriptorMatch> matches;
-  if (sub->descriptors.size() > 0) {
+  if (sub->descriptors.size() > 0 && options.prior) {
+    std::vector<char> inside(m.descriptors.size(), 0);
+    for (std::size_t i = 0; i < inside.size(); ++i) {
+      inside[i] = InPriorRegion(*options.prior, m.descriptors.positions[i].cast<double>()) ? 1 : 0;
+      result.diagnostics.prior_map_descriptors += inside[i];
+    }
+    auto mm = MatchInRegion(sub->descriptors, m.descriptors, map.descriptor_index(), inside,
+                            options.prior_candidates, options.matching);
+    if (!mm.ok()) return mm.status();
+    matches = std::move(*mm);
+  } else if (sub->descriptors.size() > 0) {
     auto mm = MatchDescriptors(sub->descriptors, m.descriptors, map.descriptor_index(),
                                options.matching);
     if (!mm.ok()) return mm.status();
@@ -90,6 +223,11 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
     pairs.source.push_back(sub->descriptors.positions[c.source].cast<double>());
     pairs.target.push_back(m.descriptors.positions[c.target].cast<double>());
   }
+  if (options.estimator == EstimatorKind::kClique) {
+    // The clique estimator's vertex cap keeps the most similar descriptors first.
+    pairs.weight.reserve(matches.size());
+    for (const auto& c : matches) pairs.weight.push_back(1.0 / (1.0 + c.distance));
+  }
   result.diagnostics.correspondences = pairs.size();
   result.timings_ms.matching = MsSince(t0);
   if (absl::Status s = Check(options); !s.ok()) return s;
@@ -99,9 +237,19 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
   double inlier_threshold = options.ransac.inlier_threshold;
   if (pairs.size() >= 3) {
     if (options.estimator == EstimatorKind::kRansac) {
-      auto c = EstimateRansac(pairs, options.ransac);
+      RansacParams ransac = options.ransac;
+      ransac.yaw_only = options.submap_gravity.has_value();
+      auto c = EstimateRansac(pairs, ransac);
       if (!c.ok()) return c.status();
       candidates = std::move(*c);
+    } else if (options.estimator == EstimatorKind::kClique) {
+      CliqueParams clique = options.clique;
+      clique.yaw_only = options.submap_gravity.has_value();
+      auto c = EstimateClique(pairs, clique);
+      if (!c.ok()) return c.status();
+      inlier_threshold = clique.inlier_threshold > 0 ? clique.inlier_threshold : clique.noise_bound;
+      result.diagnostics.clique = c->stats;
+      candidates = std::move(c->candidates);
     } else {
       auto c = EstimateFgr(pairs, options.fgr);
       if (!c.ok()) return c.status();
@@ -156,6 +304,9 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
     if (!e.ok()) return e;
   }
   result.hypotheses = RankHypotheses(std::move(scored), options.hypotheses);
+  if (options.submap_gravity) {
+    for (Hypothesis& h : result.hypotheses) h.T_map_submap.linear() *= R_aligned_submap;
+  }
   result.timings_ms.refinement = MsSince(t0);
   result.timings_ms.total = MsSince(t_start);
   return result;

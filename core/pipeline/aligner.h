@@ -18,6 +18,10 @@ struct AlignDiagnostics {
   std::size_t descriptors = 0;
   std::size_t correspondences = 0;  ///< after the mutual / ratio filters
   std::size_t candidates = 0;       ///< estimator candidates refined and scored
+  /// Map descriptors inside the position prior's region (0 without a prior).
+  std::size_t prior_map_descriptors = 0;
+  bool gravity_aligned = false;  ///< the sub-map was rotated to the given gravity (4-DoF search)
+  CliqueStats clique;            ///< the clique estimator's graph and search (when it ran)
 };
 
 /// Ranked distinct hypotheses (possibly none: "no confident answer") and time per stage.
@@ -29,8 +33,17 @@ struct AlignResult {
 
 /// Registers `submap` (finite points, sub-map frame) into `map`. The options' feature parameters
 /// must be those the index was built with. Errors: INVALID_ARGUMENT for an empty or degenerate
-/// sub-map; FAILED_PRECONDITION when options and index disagree; whatever check_continue returns.
+/// sub-map, a zero-length or non-finite submap_gravity, a prior with radius <= 0 or non-finite
+/// values, or prior_candidates < 1; FAILED_PRECONDITION when options and index disagree; whatever
+/// check_continue returns.
 absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
                                   const AlignOptions& options);
+
+/// True when map point `p` lies in the prior's region: xy distance to prior.position <= radius.
+bool InPriorRegion(const PositionPrior& prior, const Eigen::Vector3d& p);
+
+/// The rotation that turns `gravity` (sub-map frame, non-zero) into -z, leaving yaw arbitrary but
+/// fixed (the shortest rotation). Errors: INVALID_ARGUMENT for zero length or non-finite values.
+absl::StatusOr<Eigen::Matrix3d> GravityAlignment(const Eigen::Vector3d& gravity);
 
 }  // namespace mapalign

@@ -1,5 +1,6 @@
 #include "core/pipeline/map_index.h"
 
+#include <fcntl.h>
 #include <unistd.h>
 
 #include <chrono>
@@ -128,7 +129,10 @@ absl::StatusOr<MapIndex> MapIndex::Build(const Cloud& map, const AlignOptions& o
   info.content_hash = HashCloud(map);
   info.input_points = map.size();
   const auto t0 = std::chrono::steady_clock::now();
-  auto features = ExtractFeatures(map, options.features, &info.build_timings, options.check_continue);
+  FeatureParams map_params = options.features;
+  map_params.normals.orientation = options.features.map_normals;
+  map_params.normals.viewpoints.clear();
+  auto features = ExtractFeatures(map, map_params, &info.build_timings, options.check_continue);
   if (!features.ok()) return features.status();
   info.keypoints = features->keypoints;
   info.build_timings.total = internal::MsSince(t0);
@@ -196,6 +200,14 @@ absl::Status MapIndex::Save(const std::string& path) const {
   if (ec) {
     std::remove(tmp.c_str());
     return absl::InternalError(absl::StrCat("cannot rename to ", path, ": ", ec.message()));
+  }
+  // The rename is durable only once the directory is flushed too (after a power cut the old
+  // entry, i.e. no cache or the previous one, would come back: safe, but a rebuild).
+  std::filesystem::path dir = std::filesystem::path(path).parent_path();
+  if (dir.empty()) dir = ".";
+  if (const int fd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY); fd >= 0) {
+    ::fsync(fd);
+    ::close(fd);
   }
   return absl::OkStatus();
 }

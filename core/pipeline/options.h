@@ -3,11 +3,15 @@
 
 #include <cstdint>
 #include <functional>
+#include <optional>
 #include <string>
+
+#include <Eigen/Core>
 
 #include "absl/status/status.h"
 #include "core/cloud/filters.h"
 #include "core/descriptors/descriptor_set.h"
+#include "core/estimation/clique.h"
 #include "core/estimation/fgr.h"
 #include "core/estimation/ransac.h"
 #include "core/features/iss.h"
@@ -25,7 +29,20 @@ enum class KeypointMethod {
 };
 
 /// Transformation estimator.
-enum class EstimatorKind { kRansac, kFgr };
+enum class EstimatorKind {
+  kRansac,  ///< 3-point RANSAC with pre-rejection (2-point, 4-DoF, when gravity is given)
+  kFgr,     ///< Fast Global Registration (6-DoF always; gravity only pre-rotates the sub-map)
+  kClique,  ///< compatibility graph + maximum clique + GNC-TLS (4-DoF when gravity is given)
+};
+
+/// An approximate position of the sub-map in the map (GNSS, last known pose).
+struct PositionPrior {
+  Eigen::Vector3d position = Eigen::Vector3d::Zero();  ///< map frame [m]; z is not used
+  /// Map key-points farther than this from `position`, measured in xy (the map is gravity-aligned
+  /// and a GNSS height is poor), are not matched [m]; must be > 0. It must cover the sub-map's
+  /// extent around the position plus the prior's error.
+  double radius = 0.0;
+};
 
 /// Everything that determines the features of one side; map and sub-map use the same values, and a
 /// MapIndex is valid only for the FeatureParams it was built with.
@@ -34,6 +51,9 @@ struct FeatureParams {
   bool remove_outliers = true;
   OutlierParams outliers;
   NormalParams normals;
+  /// Normal signs on the map side (MapIndex::Build); the sub-map side always points toward its
+  /// viewpoints (AlignOptions::submap_viewpoints, else its origin). kUp suits a UAV survey.
+  NormalOrientation map_normals = NormalOrientation::kViewpoint;
   bool remove_ground = false;  ///< remove the dominant RANSAC plane before key-points
   GroundParams ground;
   KeypointMethod keypoints = KeypointMethod::kIss;
@@ -75,6 +95,25 @@ struct AlignOptions {
   EstimatorKind estimator = EstimatorKind::kRansac;
   RansacParams ransac;
   FgrParams fgr;
+  CliqueParams clique;
+  /// Gravity direction in the sub-map frame (any length > 0; the map's gravity is -z). When set,
+  /// the sub-map is first rotated so that its gravity is -z and RANSAC and the clique estimator
+  /// search yaw + translation only (4-DoF); ICP stays 6-DoF and absorbs the IMU's tilt error.
+  /// Tolerated tilt error: ransac.max_tilt / clique.max_tilt (2 deg by default) in the estimate;
+  /// beyond that the inlier support of far correspondences shrinks (a point r metres from the
+  /// sub-map centre moves r x tilt vertically). Zero length or non-finite: INVALID_ARGUMENT.
+  std::optional<Eigen::Vector3d> submap_gravity;
+  /// The sensor positions the sub-map was seen from, in the sub-map frame [m] (a robot's scan
+  /// origins); its normals point toward the nearest. Empty: the sub-map frame's origin.
+  std::vector<Eigen::Vector3f> submap_viewpoints;
+  /// Restricts the map side used in matching (see PositionPrior). Radius <= 0 or non-finite:
+  /// INVALID_ARGUMENT.
+  std::optional<PositionPrior> prior;
+  /// With a prior, each sub-map descriptor's prior_candidates nearest map descriptors are fetched
+  /// and the nearest inside the region is kept (then the mutual check); a descriptor whose
+  /// candidates all lie outside gets no match. 1: plain matching, then dropping outside targets.
+  /// Lowe's ratio test (MatchParams::ratio) is not applied when a prior is given.
+  int prior_candidates = 4;
   bool refine = true;
   IcpParams icp;
   HypothesisParams hypotheses;

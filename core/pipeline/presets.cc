@@ -54,6 +54,7 @@ void PropagateCommon(AlignOptions& o) {
   o.features.descriptor_params.threads = o.threads;
   o.matching.threads = o.threads;
   o.ransac.threads = o.threads;
+  o.clique.threads = o.threads;
   o.ransac.seed = o.seed;
   o.fgr.seed = o.seed;
 }
@@ -109,10 +110,18 @@ absl::StatusOr<AlignOptions> MakePreset(std::string_view name, const PresetOverr
   o.ransac.max_candidates = 8;
   o.fgr.max_correspondence_distance = 1.0 * v;
   o.fgr.inlier_threshold = 1.5 * v;
+  // Pairwise consistency 2 beta = 2 v: two dense key-points each sit within ~v of their true
+  // counterpart (voxel grids on both sides); inliers are counted at RANSAC's threshold so that the
+  // hypotheses of either estimator are scored alike.
+  o.clique.noise_bound = 1.0 * v;
+  o.clique.inlier_threshold = 1.5 * v;
+  o.clique.max_candidates = 8;
   if (shape->keypoints == KeypointMethod::kSegments) {
     // Segment centroids move with what each side saw of an object: be lenient.
     o.ransac.inlier_threshold = 4.0 * v;
     o.fgr.inlier_threshold = 4.0 * v;
+    o.clique.noise_bound = 2.5 * v;
+    o.clique.inlier_threshold = 4.0 * v;
   }
   o.icp.max_correspondence_distance = 3.0 * v;
   o.icp.max_iterations = 30;
@@ -125,14 +134,15 @@ absl::StatusOr<AlignOptions> MakePreset(std::string_view name, const PresetOverr
 std::string FeatureParamsKey(const FeatureParams& f) {
   return absl::StrFormat(
       "v=%.6g;out=%d,%d,%.6g;n=%.6g,%d;gr=%d,%.6g,%d,%.6g,%.6g,%.6g,%.6g,%.6g;kp=%d;"
-      "iss=%.6g,%.6g,%.6g,%.6g,%d;seg=%.6g,%d,%d;d=%s,%.6g,%.6g",
+      "iss=%.6g,%.6g,%.6g,%.6g,%d;seg=%.6g,%d,%d;d=%s,%.6g,%.6g;mn=%d",
       f.voxel_size, f.remove_outliers, f.outliers.mean_k, f.outliers.stddev_mul, f.normals.radius,
       f.normals.k, f.remove_ground, f.ground.distance_threshold, f.ground.max_iterations,
       f.ground.axis.x(), f.ground.axis.y(), f.ground.axis.z(), f.ground.max_angle,
       f.ground.min_inlier_fraction, static_cast<int>(f.keypoints), f.iss.salient_radius,
       f.iss.non_max_radius, f.iss.gamma_21, f.iss.gamma_32, f.iss.min_neighbors,
       f.segmentation.cluster_tolerance, f.segmentation.min_points, f.segmentation.max_points,
-      DescriptorKindName(f.descriptor), f.descriptor_params.radius, f.descriptor_params.lrf_radius);
+      DescriptorKindName(f.descriptor), f.descriptor_params.radius, f.descriptor_params.lrf_radius,
+      static_cast<int>(f.map_normals));
 }
 
 }  // namespace mapalign

@@ -79,7 +79,7 @@ int EvalCommand(int argc, char** argv) {
   auto a = Args::Parse(argc, argv, 2,
                        {"run", "presets", "max-scans", "trials", "setups", "out", "seed", "k-step",
                         "voxel-size", "descriptor-radius", "jobs", "margin", "perturbation",
-                        "local-voxel"},
+                        "local-voxel", "estimator", "gravity-tilt", "prior-radius", "prior-error"},
                        {"quiet"});
   if (!a.ok()) return ReportFailure(a.status());
   if (!a->Has("run")) return ReportFailure(absl::InvalidArgumentError("--run MANIFEST is required"));
@@ -100,11 +100,26 @@ int EvalCommand(int argc, char** argv) {
   auto margin = a->GetDouble("margin", p.crop_margin);
   auto perturbation = a->GetDouble("perturbation", p.perturbation_translation);
   auto local_voxel = a->GetDouble("local-voxel", p.local_map_voxel);
+  auto tilt = a->GetDouble("gravity-tilt", p.gravity_tilt_error / kDeg);
+  auto prior_radius = a->GetDouble("prior-radius", p.prior_radius);
+  auto prior_error = a->GetDouble("prior-error", p.prior_error);
   for (const absl::Status& s :
        {max_scans.status(), trials.status(), seed.status(), k_step.status(), voxel.status(),
         radius.status(), jobs.status(), margin.status(), perturbation.status(),
-        local_voxel.status()}) {
+        local_voxel.status(), tilt.status(), prior_radius.status(), prior_error.status()}) {
     if (!s.ok()) return ReportFailure(s);
+  }
+  if (*tilt < 0 || *tilt >= 90 || !(*prior_radius > 0) || *prior_error < 0) {
+    return ReportFailure(absl::InvalidArgumentError(
+        "eval: --gravity-tilt in [0, 90) deg, --prior-radius > 0, --prior-error >= 0"));
+  }
+  p.gravity_tilt_error = *tilt * kDeg;
+  p.prior_radius = *prior_radius;
+  p.prior_error = *prior_error;
+  if (auto e = a->Get("estimator")) {
+    auto kind = ParseEstimatorKind(*e);
+    if (!kind.ok()) return ReportFailure(kind.status());
+    p.estimator = *kind;
   }
   if (*max_scans < 0 || *trials < 1 || *trials > 10000 || *seed < 0 || *k_step < 1 || *voxel < 0 ||
       *radius < 0 || *jobs < 0 || *jobs > 256 || *margin < 0 || *perturbation < 0 ||
@@ -123,7 +138,16 @@ int EvalCommand(int argc, char** argv) {
   p.perturbation_translation = *perturbation;
   p.local_map_voxel = *local_voxel;
   if (auto list = a->Get("presets")) {
-    if (*list != "all") p.presets = absl::StrSplit(*list, ',', absl::SkipEmpty());
+    // "all" stands for the 12 presets, and may be followed by more configurations ("all,clique").
+    for (const absl::string_view name : absl::StrSplit(*list, ',', absl::SkipEmpty())) {
+      if (name == "all") {
+        p.presets.insert(p.presets.end(), PresetNames().begin(), PresetNames().end());
+      } else {
+        auto c = ParseEvalConfig(std::string(name));
+        if (!c.ok()) return ReportFailure(c.status());
+        p.presets.emplace_back(name);
+      }
+    }
   }
   if (auto list = a->Get("setups")) {
     p.setups.clear();
@@ -183,7 +207,11 @@ int EvalCommand(int argc, char** argv) {
                  {"max_rotation_error_deg", p.max_rotation_error / kDeg},
                  {"reliable_fraction", p.reliable_fraction},
                  {"voxel_size", p.overrides.voxel_size},
-                 {"descriptor_radius", p.overrides.descriptor_radius}};
+                 {"descriptor_radius", p.overrides.descriptor_radius},
+                 {"estimator", p.estimator ? EstimatorKindName(*p.estimator) : "preset"},
+                 {"gravity_tilt_error_deg", p.gravity_tilt_error / kDeg},
+                 {"prior_radius", p.prior_radius},
+                 {"prior_error", p.prior_error}};
   j["ks"] = report->ks;
   j["wall_seconds"] = report->wall_seconds;
   j["index_builds"] = report->index_builds;
@@ -213,11 +241,35 @@ int EvalCommand(int argc, char** argv) {
                            {"e_t", Finite(o.error.translation)},
                            {"e_r_deg", Finite(o.error.rotation / kDeg)},
                            {"confidence", o.confidence},
+                           {"inliers", o.inliers},
+                           {"fitness", o.fitness},
+                           {"correspondences", o.correspondences},
+                           {"clique_size", o.clique_size},
                            {"map_points", o.map_points},
                            {"local_points", o.local_points},
                            {"timings_ms", TimingsToJson(o.timings_ms)}});
   }
   j["trials"] = trials_json;
+  // Calibration (issue #8): of the best hypotheses reported at confidence c, the share that was
+  // right; and what an acceptance threshold would let through.
+  nlohmann::json reliability = nlohmann::json::array();
+  for (const auto& b : report->reliability) {
+    reliability.push_back({{"lo", b.lo}, {"hi", b.hi}, {"count", b.count}, {"correct", b.correct},
+                           {"share_correct", b.count > 0 ? nlohmann::json(static_cast<double>(b.correct) / b.count)
+                                                         : nlohmann::json()}});
+  }
+  j["reliability"] = reliability;
+  nlohmann::json acceptance = nlohmann::json::array();
+  for (const auto& r : report->acceptance) {
+    acceptance.push_back({{"threshold", r.threshold}, {"accepted", r.accepted}, {"wrong", r.wrong},
+                          {"wrong_share", r.accepted > 0 ? nlohmann::json(static_cast<double>(r.wrong) / r.accepted)
+                                                         : nlohmann::json()},
+                          {"recall", r.correct_total > 0 ? nlohmann::json(static_cast<double>(r.accepted - r.wrong) / r.correct_total)
+                                                         : nlohmann::json()}});
+  }
+  j["acceptance"] = acceptance;
+  const auto pick = PickAcceptanceThreshold(report->acceptance, 0.01);
+  j["acceptance_threshold_1pct"] = pick ? nlohmann::json(*pick) : nlohmann::json();
 
   const fs::path out = a->Get("out").value_or((base / "eval").string());
   std::error_code ec;
@@ -229,14 +281,29 @@ int EvalCommand(int argc, char** argv) {
   if (absl::Status s = WriteText(out / "results.csv", ToCsv(*report, manifest->scene)); !s.ok()) {
     return ReportFailure(s);
   }
-  std::printf("%-12s %-13s %9s %13s %12s\n", "preset", "setup", "min scans", "reliable from",
+  std::string rel = "scene,lo,hi,count,correct,share_correct\n";
+  for (const auto& b : report->reliability) {
+    absl::StrAppend(&rel, manifest->scene, ",", absl::StrFormat("%.2f,%.2f", b.lo, b.hi), ",", b.count,
+                    ",", b.correct, ",",
+                    b.count > 0 ? absl::StrFormat("%.4f", static_cast<double>(b.correct) / b.count)
+                                : std::string(),
+                    "\n");
+  }
+  if (absl::Status s = WriteText(out / "reliability.csv", rel); !s.ok()) return ReportFailure(s);
+  std::printf("%-24s %-13s %9s %13s %12s\n", "preset", "setup", "min scans", "reliable from",
               "mean total");
   for (const auto& s : report->summaries) {
-    std::printf("%-12s %-13s %9s %13s %9.0f ms\n", s.preset.c_str(), EvalSetupName(s.setup),
+    std::printf("%-24s %-13s %9s %13s %9.0f ms\n", s.preset.c_str(), EvalSetupName(s.setup),
                 s.min_scans ? std::to_string(*s.min_scans).c_str() : "N/A",
                 s.reliable_from ? std::to_string(*s.reliable_from).c_str() : "N/A",
                 s.timings.mean.total);
   }
+  std::printf("reliability (best hypothesis, all configurations): confidence bin: right/answered\n");
+  for (const auto& b : report->reliability) {
+    std::printf("  [%.1f, %.1f%s %4d/%-4d\n", b.lo, b.hi, b.hi >= 1.0 ? "]" : ")", b.correct, b.count);
+  }
+  std::printf("acceptance threshold with <= 1%% wrong among accepted: %s\n",
+              pick ? absl::StrFormat("%.2f", *pick).c_str() : "none");
   std::printf("%zu registrations, %d map indexes, %.1f s -> %s\n", report->outcomes.size(),
               report->index_builds, report->wall_seconds, (out / "results.json").string().c_str());
   return 0;

@@ -7,7 +7,10 @@
 #include <string>
 
 #include "absl/status/statusor.h"
+#include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_split.h"
+#include "core/eval/protocol.h"
 #include "core/cloud/io.h"
 #include "core/eval/metrics.h"
 #include "core/pipeline/aligner.h"
@@ -28,16 +31,22 @@ constexpr char kUsage[] = R"(usage: mapalign <command> [options]
 
 commands:
   register  --map MAP | --map-index FILE  --submap SUBMAP  [--preset NAME] [--voxel-size M]
-            [--descriptor-radius M] [--estimator ransac|fgr] [--seed N] [--threads N]
+            [--descriptor-radius M] [--estimator ransac|fgr|clique] [--seed N] [--threads N]
             [--max-hypotheses K] [--min-confidence C] [--units metres|feet]
-            [--submap-descriptor-voxel M] [--json]
+            [--submap-descriptor-voxel M] [--gravity X,Y,Z] [--prior X,Y,Z,R] [--json]
             Registers SUBMAP into MAP; prints ranked hypotheses T_map_submap (p_map = T * p_sub).
+            --gravity: the sub-map's gravity direction in its own frame (IMU; any length > 0):
+            yaw + translation are searched (4-DoF), ICP stays 6-DoF.
+            --prior: approximate position in the map file's frame [m] and radius R > 0 [m]:
+            only map key-points within R in xy of it are matched.
   index     --map MAP --out FILE [--preset NAME] [--voxel-size M] [--descriptor-radius M]
             [--threads N] [--units metres|feet]
             Computes the map side once and saves it; `register --map-index FILE` reuses it.
   demo      [--seed N] [--preset NAME] [--voxel-size M] [--descriptor-radius M] [--json]
+            [--estimator ransac|fgr|clique] [--with-gravity]
             Synthesises a site (aerial-like map, ground-like sub-map under a random SE(3)),
-            registers it and reports the error against the ground truth.
+            registers it and reports the error against the ground truth; --with-gravity gives
+            the registration the sub-map's true gravity (4-DoF search).
   simulate  --scene outdoor|indoor|autzen --out DIR [--seed N] [--scans N] [--drift T[,YAW]]
             [--spacing M] [--scale-error S] [--uav-ray-spacing M] [--map-voxel M] [--tile LAS]
             Simulates a search-and-rescue run: DIR/map.pcd (UAV map), DIR/scans/scan_XXXX.pcd
@@ -46,8 +55,15 @@ commands:
   eval      --run DIR/manifest.json [--presets a,b,...|all] [--max-scans N] [--trials R]
             [--setups basic,intermediate,complex] [--out DIR] [--seed N] [--k-step S]
             [--voxel-size M] [--descriptor-radius M] [--jobs J] [--margin M] [--quiet]
+            [--estimator ransac|fgr|clique] [--gravity-tilt DEG] [--prior-radius M]
+            [--prior-error M]
             The paper's protocol: local maps of k = 1..N scans under R random SE(3) perturbations;
-            writes results.json and results.csv (plots: scripts/plot_eval.py).
+            writes results.json, results.csv and reliability.csv (plots: scripts/plot_eval.py).
+            Configurations: PRESET[+ransac|+fgr|+clique][+gravity][+prior], "clique" and
+            "gravity" (= default+clique, default+gravity), "all" (the 12 presets).
+            --estimator applies to configurations that do not name one; gravity rows get the
+            true gravity tilted by --gravity-tilt (default 1 deg), prior rows the robot's
+            position moved --prior-error m (default 5) with radius --prior-radius (default 60).
   presets   Lists preset names.
 
 Files: .pcd, .ply, .las (uncompressed LAS 1.2-1.4; --units sets their unit, default metres).
@@ -56,6 +72,25 @@ Exit codes: 0 success (also when no hypothesis is confident), 2 bad input, 1 int
 
 // One line on stderr and the tool's exit code for `s` (shared with simulate/eval).
 int Fail(const absl::Status& s) { return ReportFailure(s); }
+
+// "a,b,c" with exactly `n` finite numbers. Errors: INVALID_ARGUMENT naming `flag`.
+absl::StatusOr<std::vector<double>> ParseNumbers(const std::string& flag, const std::string& text,
+                                                 std::size_t n) {
+  std::vector<double> out;
+  for (const absl::string_view part : absl::StrSplit(text, ',')) {
+    double v = 0.0;
+    if (!absl::SimpleAtod(part, &v) || !std::isfinite(v)) {
+      return absl::InvalidArgumentError(absl::StrCat("--", flag, ": '", text, "' is not ", n,
+                                                     " comma-separated numbers"));
+    }
+    out.push_back(v);
+  }
+  if (out.size() != n) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("--", flag, ": expected ", n, " comma-separated numbers, got '", text, "'"));
+  }
+  return out;
+}
 
 absl::StatusOr<LoadOptions> LoadOptionsFrom(const Args& a) {
   LoadOptions o;
@@ -89,13 +124,30 @@ absl::StatusOr<AlignOptions> OptionsFrom(const Args& a, const std::string& fallb
   auto o = MakePreset(a.Get("preset").value_or(fallback_preset), ov);
   if (!o.ok()) return o.status();
   if (auto e = a.Get("estimator")) {
-    if (*e == "ransac") {
-      o->estimator = EstimatorKind::kRansac;
-    } else if (*e == "fgr") {
-      o->estimator = EstimatorKind::kFgr;
-    } else {
-      return absl::InvalidArgumentError(absl::StrCat("--estimator: expected ransac or fgr, got '", *e, "'"));
+    auto kind = ParseEstimatorKind(*e);
+    if (!kind.ok()) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("--estimator: expected ransac, fgr or clique, got '", *e, "'"));
     }
+    o->estimator = *kind;
+  }
+  if (auto g = a.Get("gravity")) {
+    auto v = ParseNumbers("gravity", *g, 3);
+    if (!v.ok()) return v.status();
+    const Eigen::Vector3d gravity((*v)[0], (*v)[1], (*v)[2]);
+    if (auto r = GravityAlignment(gravity); !r.ok()) {
+      return absl::InvalidArgumentError(absl::StrCat("--gravity: ", r.status().message()));
+    }
+    o->submap_gravity = gravity;
+  }
+  if (auto p = a.Get("prior")) {
+    auto v = ParseNumbers("prior", *p, 4);
+    if (!v.ok()) return v.status();
+    if (!((*v)[3] > 0)) return absl::InvalidArgumentError("--prior: the radius must be > 0");
+    PositionPrior prior;
+    prior.position = Eigen::Vector3d((*v)[0], (*v)[1], (*v)[2]);
+    prior.radius = (*v)[3];
+    o->prior = prior;
   }
   auto dv = a.GetDouble("submap-descriptor-voxel", 0.0);
   if (!dv.ok()) return dv.status();
@@ -138,7 +190,7 @@ int Register(int argc, char** argv) {
   auto a = Args::Parse(argc, argv, 2,
                        {"map", "map-index", "submap", "preset", "voxel-size", "descriptor-radius",
                         "estimator", "seed", "threads", "max-hypotheses", "min-confidence", "units",
-                        "submap-descriptor-voxel"},
+                        "submap-descriptor-voxel", "gravity", "prior"},
                        {"json"});
   if (!a.ok()) return Fail(a.status());
   if (a->Has("map") == a->Has("map-index")) {
@@ -165,6 +217,8 @@ int Register(int argc, char** argv) {
     auto map = LoadCloud(*a->Get("map"), *load);
     if (!map.ok()) return Fail(map.status());
     map_offset = map->offset;
+    // The prior is given in the file's coordinates; the map is processed recentred.
+    if (options->prior) options->prior->position -= map_offset;
     index = MapIndex::Build(*map->cloud, *options);
     if (!index.ok()) return Fail(index.status());
   }
@@ -211,7 +265,8 @@ int Index(int argc, char** argv) {
 }
 
 int Demo(int argc, char** argv) {
-  auto a = Args::Parse(argc, argv, 2, {"seed", "preset", "voxel-size", "descriptor-radius"}, {"json"});
+  auto a = Args::Parse(argc, argv, 2, {"seed", "preset", "voxel-size", "descriptor-radius", "estimator"},
+                       {"json", "with-gravity"});
   if (!a.ok()) return Fail(a.status());
   auto seed = a->GetInt("seed", 7);
   if (!seed.ok()) return Fail(seed.status());
@@ -230,6 +285,9 @@ int Demo(int argc, char** argv) {
   const Eigen::Isometry3d T_map_sub_true = pair->T_map_submap;
   auto options = OptionsFrom(*a, "default", 0.0, 0.0);
   if (!options.ok()) return Fail(options.status());
+  if (a->Has("with-gravity")) {
+    options->submap_gravity = T_map_sub_true.linear().transpose() * -Eigen::Vector3d::UnitZ();
+  }
   auto index = MapIndex::Build(*map, *options);
   if (!index.ok()) return Fail(index.status());
   auto result = Align(*index, *sub, *options);
