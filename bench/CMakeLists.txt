@@ -36,3 +36,11 @@ if(MAPALIGN_BUILD_PEER_BENCH)
                         pcl_search pcl_kdtree OpenMP::OpenMP_CXX)
   mapalign_set_warnings(mapalign_peer_bench)
 endif()
+
+# Fused-map figures (insertion rate, GetOctoMap latency) on the simulated outdoor site.
+if(MAPALIGN_BUILD_SERVICE)
+  add_executable(mapalign_fusion_bench fusion_bench.cc)
+  target_link_libraries(mapalign_fusion_bench PRIVATE mapalign::core mapalign::server
+                        mapalign::client nlohmann_json::nlohmann_json spdlog::spdlog)
+  mapalign_set_warnings(mapalign_fusion_bench)
+endif()

@@ -4,7 +4,9 @@
 #include <algorithm>
 #include <atomic>
 #include <cstdio>
+#include <cctype>
 #include <filesystem>
+#include <fstream>
 #include <iostream>
 #include <mutex>
 #include <nlohmann/json.hpp>
@@ -12,9 +14,11 @@
 #include <set>
 #include <string>
 #include <thread>
+#include <utility>
 #include <vector>
 
 #include "absl/strings/str_cat.h"
+#include "client/fusion_cmd.h"
 #include "client/robot_client.h"
 #include "core/cloud/io.h"
 #include "core/eval/metrics.h"
@@ -38,15 +42,33 @@ commands:
   upload    --map-id ID --map FILE         streams a local map file to the server
   align     --map-id ID --submap FILE [--preset NAME] [--voxel-size M] [--max-hypotheses K]
             [--min-confidence C] [--seed N] [--units metres|feet] [--timeout S] [--json]
+            [--estimator ransac|fgr|clique] [--gravity GX,GY,GZ] [--prior X,Y,Z,R]
             registers FILE into map ID; --json prints what `mapalign register --json` prints
   health    exits 0 when the server is SERVING
   bench     --map-id ID --submap FILE [--repeat N] [--concurrency C] [--preset NAME]
             [--voxel-size M]   N alignments from C threads; prints one JSON object: round trip,
             server-side pipeline time, receive and queue time (percentiles, ms) and throughput
+  octomap   --map-id ID --out FILE.bt [--bbox minx,miny,minz,maxx,maxy,maxz] [--known-version V]
+            [--json]   the fused OctoMap (or a box of it, fused-map frame) as a .bt file, checked
+            with OctoMap's reader; with the current --known-version nothing is sent or written
+  traversability --map-id ID [--png FILE] [--source-png FILE] [--bbox ...] [--cell-size M]
+            [--max-slope DEG] [--max-step M] [--max-roughness M] [--robot-height M]
+            [--pixels-per-cell N] [--json]   the 2.5D traversability grid (green/red/grey PNG;
+            source PNG: UAV blue, robot orange); --json adds the classes as rows (T/N/?)
+  watch     --map-id ID [--max-updates N] [--json]   prints the fused map's version and the box
+            changed by each update as they happen (N > 0: stop after N updates)
 
---server defaults to 127.0.0.1:50051. Exit codes: 0 success (also when no hypothesis is
+connection (before or after the command):
+  --server HOST:PORT   default 127.0.0.1:50051
+  --ca FILE            TLS: PEM CA the server's certificate must chain to (implies TLS)
+  --tls                TLS with the system's CA roots
+  --cert FILE --key FILE   client certificate and key for mutual TLS (imply TLS)
+  --token TOKEN | --token-file FILE   bearer token (the file's first line; keeps it out of `ps`)
+
+Exit codes: 0 success (also when no hypothesis is
 confident), 2 bad input (flags, unreadable file, rejected by the server as invalid or unknown),
-3 server or connection error (unreachable, busy, not ready, deadline, internal).
+3 server or connection error (unreachable, TLS handshake refused, busy, not ready, deadline,
+internal). A missing, wrong or insufficient token (UNAUTHENTICATED, PERMISSION_DENIED) is 2.
   localize  --map-id ID --run MANIFEST [--max-scans N] [--preset NAME] [--voxel-size M]
             [--max-submap-points N] [--json]   replays a simulated UGV run (`mapalign simulate`)
             scan by scan in a Localize session; prints each T_map_odom update as it arrives and,
@@ -63,6 +85,8 @@ int Fail(const absl::Status& s, bool from_server) {
     case absl::StatusCode::kNotFound:
     case absl::StatusCode::kAlreadyExists:
     case absl::StatusCode::kOutOfRange:
+    case absl::StatusCode::kUnauthenticated:
+    case absl::StatusCode::kPermissionDenied:
       return kExitBadInput;
     default:
       return kExitServer;
@@ -287,7 +311,8 @@ int Localize(RobotClient& client, const std::string& id, const tools::Args& a) {
   return kExitOk;
 }
 
-int Run(const std::string& server, const std::string& cmd, int argc, char** argv) {
+int Run(const std::string& server, const RobotClientOptions& connection, const std::string& cmd,
+        int argc, char** argv) {
   std::set<std::string> valued = {"map-id"}, flags = {"json"};
   if (cmd == "load") valued.insert("path");
   if (cmd == "upload") valued.insert({"map", "units"});
@@ -297,12 +322,13 @@ int Run(const std::string& server, const std::string& cmd, int argc, char** argv
   if (cmd == "bench") {
     valued.insert({"submap", "repeat", "concurrency", "preset", "voxel-size", "units"});
   }
+  for (const std::string& o : FusionCommandOptions(cmd)) valued.insert(o);
   if (cmd == "align") {
     valued.insert({"submap", "preset", "voxel-size", "max-hypotheses", "min-confidence", "seed",
-                   "units", "timeout"});
+                   "units", "timeout", "estimator", "gravity", "prior"});
   }
   if (cmd != "maps" && cmd != "info" && cmd != "load" && cmd != "upload" && cmd != "align" &&
-      cmd != "health" && cmd != "bench" && cmd != "localize") {
+      cmd != "health" && cmd != "bench" && cmd != "localize" && !IsFusionCommand(cmd)) {
     std::cerr << "mapalign-client: unknown command '" << cmd << "'\n" << kUsage;
     return kExitBadInput;
   }
@@ -316,14 +342,16 @@ int Run(const std::string& server, const std::string& cmd, int argc, char** argv
       return Fail(absl::InvalidArgumentError("--units: expected metres or feet"), false);
     }
   }
-  RobotClientOptions copts;
+  RobotClientOptions copts = connection;
   if (cmd == "align") {
     auto t = a->GetDouble("timeout", 120.0);
     if (!t.ok()) return Fail(t.status(), false);
     if (!(*t > 0)) return Fail(absl::InvalidArgumentError("--timeout must be > 0"), false);
     copts.timeout = std::chrono::milliseconds(static_cast<long long>(*t * 1000));
   }
-  auto client = RobotClient::Connect(server, copts);
+  auto created = RobotClient::Create(server, copts);
+  if (!created.ok()) return Fail(created.status(), false);
+  auto client = std::move(*created);
 
   if (cmd == "health") {
     auto serving = client->IsServing();
@@ -371,6 +399,7 @@ int Run(const std::string& server, const std::string& cmd, int argc, char** argv
 
   if (cmd == "bench") return Bench(*client, id, *a, load);
   if (cmd == "localize") return Localize(*client, id, *a);
+  if (IsFusionCommand(cmd)) return RunFusionCommand(*client, cmd, id, *a, Fail);
 
   // align
   if (!a->Has("submap")) return Fail(absl::InvalidArgumentError("--submap is required"), false);
@@ -399,6 +428,28 @@ int Run(const std::string& server, const std::string& cmd, int argc, char** argv
       return Fail(absl::InvalidArgumentError("--min-confidence must be in [0,1]"), false);
     }
     call.min_confidence = *c;
+  }
+  call.estimator = a->Get("estimator").value_or("");
+  if (!call.estimator.empty() && call.estimator != "ransac" && call.estimator != "fgr" &&
+      call.estimator != "clique") {
+    return Fail(absl::InvalidArgumentError("--estimator: expected ransac, fgr or clique"), false);
+  }
+  if (a->Has("gravity")) {
+    auto g = a->GetNumbers("gravity", 3);
+    if (!g.ok()) return Fail(g.status(), false);
+    call.gravity = Eigen::Vector3d((*g)[0], (*g)[1], (*g)[2]);
+    if (!(call.gravity->norm() > 1e-9)) {
+      return Fail(absl::InvalidArgumentError("--gravity must be a non-zero vector"), false);
+    }
+  }
+  if (a->Has("prior")) {
+    auto p = a->GetNumbers("prior", 4);
+    if (!p.ok()) return Fail(p.status(), false);
+    if (!((*p)[3] > 0)) return Fail(absl::InvalidArgumentError("--prior: radius must be > 0"), false);
+    PositionPrior prior;
+    prior.position = Eigen::Vector3d((*p)[0], (*p)[1], (*p)[2]);
+    prior.radius = (*p)[3];
+    call.prior = prior;
   }
   // Read locally first so that a bad file is bad input (2), never a server error.
   auto sub = LoadCloud(*a->Get("submap"), load);
@@ -435,19 +486,53 @@ int Run(const std::string& server, const std::string& cmd, int argc, char** argv
 int Main(int argc, char** argv) {
   pcl::console::setVerbosityLevel(pcl::console::L_ALWAYS);
   std::string server = "127.0.0.1:50051";
-  // --server may come before the command (or after it, with the command's options).
+  RobotClientOptions connection;
+  std::string token_file;
+  // Connection flags may come before the command (or after it, with the command's options).
+  const std::vector<std::pair<std::string, std::string*>> valued = {
+      {"server", &server},      {"ca", &connection.ca},       {"cert", &connection.cert},
+      {"key", &connection.key}, {"token", &connection.token}, {"token-file", &token_file}};
   std::vector<char*> args(argv, argv + argc);
-  for (std::size_t i = 1; i + 1 < args.size(); ++i) {
+  for (std::size_t i = 1; i < args.size();) {
     const std::string arg = args[i];
-    if (arg == "--server") {
-      server = args[i + 1];
-      args.erase(args.begin() + i, args.begin() + i + 2);
-      break;
-    }
-    if (arg.rfind("--server=", 0) == 0) {
-      server = arg.substr(9);
+    if (arg == "--tls") {
+      connection.tls = true;
       args.erase(args.begin() + i);
-      break;
+      continue;
+    }
+    bool taken = false;
+    for (const auto& [name, out] : valued) {
+      const std::string flag = "--" + name;
+      if (arg == flag) {
+        if (i + 1 >= args.size()) {
+          std::cerr << "mapalign-client: " << flag << ": missing value\n";
+          return kExitBadInput;
+        }
+        *out = args[i + 1];
+        args.erase(args.begin() + i, args.begin() + i + 2);
+        taken = true;
+      } else if (arg.rfind(flag + "=", 0) == 0) {
+        *out = arg.substr(flag.size() + 1);
+        args.erase(args.begin() + i);
+        taken = true;
+      }
+      if (taken) break;
+    }
+    if (!taken) ++i;
+  }
+  if (!token_file.empty()) {
+    if (!connection.token.empty()) {
+      std::cerr << "mapalign-client: give --token or --token-file, not both\n";
+      return kExitBadInput;
+    }
+    std::ifstream f(token_file);
+    if (!f || !std::getline(f, connection.token)) {
+      std::cerr << "mapalign-client: cannot read a token from " << token_file << "\n";
+      return kExitBadInput;
+    }
+    while (!connection.token.empty() &&
+           std::isspace(static_cast<unsigned char>(connection.token.back()))) {
+      connection.token.pop_back();
     }
   }
   if (args.size() < 2) {
@@ -459,7 +544,7 @@ int Main(int argc, char** argv) {
     std::cout << kUsage;
     return kExitOk;
   }
-  return Run(server, cmd, static_cast<int>(args.size()), args.data());
+  return Run(server, connection, cmd, static_cast<int>(args.size()), args.data());
 }
 
 }  // namespace

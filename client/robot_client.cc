@@ -3,12 +3,37 @@
 #include <grpcpp/create_channel.h>
 #include <grpcpp/security/credentials.h>
 
+#include <cstdio>
+#include <fstream>
 #include <thread>
 
 #include "proto/convert.h"
+#include "proto/fusion_convert.h"
+#include "server/tls.h"
 
 namespace mapalign::client {
 namespace {
+
+// The request's AlignParams from the call's options.
+void FillParams(const AlignCall& call, v1::AlignParams* p) {
+  p->set_preset(call.preset);
+  p->set_voxel_size(call.voxel_size);
+  p->set_max_hypotheses(call.max_hypotheses);
+  if (call.min_confidence) p->set_min_confidence(*call.min_confidence);
+  if (call.seed) p->set_seed(*call.seed);
+  p->set_estimator(call.estimator);
+  if (call.gravity) {
+    p->mutable_gravity()->set_x(call.gravity->x());
+    p->mutable_gravity()->set_y(call.gravity->y());
+    p->mutable_gravity()->set_z(call.gravity->z());
+  }
+  if (call.prior) {
+    p->mutable_prior()->mutable_position()->set_x(call.prior->position.x());
+    p->mutable_prior()->mutable_position()->set_y(call.prior->position.y());
+    p->mutable_prior()->mutable_position()->set_z(call.prior->position.z());
+    p->mutable_prior()->set_radius(call.prior->radius);
+  }
+}
 
 using Clock = std::chrono::steady_clock;
 
@@ -23,7 +48,8 @@ RobotClient::RobotClient(std::shared_ptr<grpc::Channel> channel, RobotClientOpti
       channel_(std::move(channel)),
       maps_(v1::MapService::NewStub(channel_)),
       alignment_(v1::AlignmentService::NewStub(channel_)),
-      health_(grpc::health::v1::Health::NewStub(channel_)) {}
+      health_(grpc::health::v1::Health::NewStub(channel_)),
+      fusion_(v1::FusionService::NewStub(channel_)) {}
 
 std::unique_ptr<RobotClient> RobotClient::Connect(const std::string& target,
                                                   RobotClientOptions options) {
@@ -31,9 +57,25 @@ std::unique_ptr<RobotClient> RobotClient::Connect(const std::string& target,
       grpc::CreateChannel(target, grpc::InsecureChannelCredentials()), options);
 }
 
+absl::StatusOr<std::unique_ptr<RobotClient>> RobotClient::Create(const std::string& target,
+                                                                 RobotClientOptions options) {
+  if (!options.tls && options.ca.empty() && options.cert.empty() && options.key.empty()) {
+    return Connect(target, std::move(options));
+  }
+  auto creds =
+      tls::MakeChannelCredentials(tls::ClientTlsFiles{options.ca, options.cert, options.key});
+  if (!creds.ok()) return creds.status();
+  return std::make_unique<RobotClient>(grpc::CreateChannel(target, *creds), std::move(options));
+}
+
+void RobotClient::AddCredentials(grpc::ClientContext* ctx) const {
+  if (!options_.token.empty()) ctx->AddMetadata("authorization", "Bearer " + options_.token);
+}
+
 void RobotClient::SetDeadline(grpc::ClientContext* ctx, std::chrono::milliseconds timeout) const {
   ctx->set_deadline(std::chrono::system_clock::now() +
                     (timeout.count() > 0 ? timeout : options_.timeout));
+  AddCredentials(ctx);
 }
 
 absl::StatusOr<std::vector<v1::MapInfo>> RobotClient::ListMaps() {
@@ -114,11 +156,7 @@ absl::StatusOr<AlignReply> RobotClient::Align(const std::string& map_id, const C
   auto* h = req.mutable_header();
   h->set_map_id(map_id);
   h->set_request_id(call.request_id);
-  h->mutable_params()->set_preset(call.preset);
-  h->mutable_params()->set_voxel_size(call.voxel_size);
-  h->mutable_params()->set_max_hypotheses(call.max_hypotheses);
-  if (call.min_confidence) h->mutable_params()->set_min_confidence(*call.min_confidence);
-  if (call.seed) h->mutable_params()->set_seed(*call.seed);
+  FillParams(call, h->mutable_params());
   *h->mutable_cloud() = wire::MakeCloudHeader(submap);
   // A failed Write means the server has already answered (e.g. an unknown map): stop sending and
   // read its status from Finish.
@@ -163,19 +201,18 @@ absl::Status RobotClient::Localize(const std::string& map_id,
                                    const std::function<void(const LocalizeUpdate&)>& on_update,
                                    const LocalizeCall& call) {
   grpc::ClientContext ctx;
-  if (call.align.timeout.count() > 0) SetDeadline(&ctx, call.align.timeout);
+  if (call.align.timeout.count() > 0) {
+    SetDeadline(&ctx, call.align.timeout);
+  } else {
+    AddCredentials(&ctx);
+  }
   auto stream = alignment_->Localize(&ctx);
   v1::LocalizeRequest start;
   auto* st = start.mutable_start();
   st->set_map_id(map_id);
   st->set_session_id(call.session_id);
   st->set_max_submap_points(call.max_submap_points);
-  st->mutable_params()->set_preset(call.align.preset);
-  st->mutable_params()->set_voxel_size(call.align.voxel_size);
-  st->mutable_params()->set_max_hypotheses(call.align.max_hypotheses);
-  if (call.align.min_confidence)
-    st->mutable_params()->set_min_confidence(*call.align.min_confidence);
-  if (call.align.seed) st->mutable_params()->set_seed(*call.align.seed);
+  FillParams(call.align, st->mutable_params());
   // Reads and writes of one stream may run on two threads (one each).
   std::thread writer([&] {
     if (stream->Write(start)) {
@@ -239,6 +276,120 @@ absl::Status RobotClient::WaitForServing(std::chrono::milliseconds timeout) {
   }
   return absl::DeadlineExceededError(
       "the server did not become SERVING in time (last: " + std::string(last.message()) + ")");
+}
+
+absl::StatusOr<OctoMapReply> RobotClient::GetOctoMap(const std::string& map_id,
+                                                     const OctoMapCall& call) {
+  const auto t0 = Clock::now();
+  grpc::ClientContext ctx;
+  SetDeadline(&ctx, call.timeout);
+  v1::GetOctoMapRequest req;
+  req.set_map_id(map_id);
+  if (call.bbox) wire::BoxToProto(*call.bbox, req.mutable_bbox());
+  if (call.known_version) req.set_known_version(*call.known_version);
+  req.set_known_uid(call.known_uid);
+  req.set_chunk_bytes(call.chunk_bytes);
+  auto reader = fusion_->GetOctoMap(&ctx, req);
+  OctoMapReply reply;
+  v1::GetOctoMapResponse msg;
+  bool have_header = false;
+  absl::Status bad;
+  while (reader->Read(&msg)) {
+    if (msg.has_header()) {
+      if (have_header && bad.ok()) bad = absl::DataLossError("a second header in the stream");
+      reply.header = msg.header();
+      have_header = true;
+      if (reply.header.total_bytes() < (1ull << 32)) reply.bt.reserve(reply.header.total_bytes());
+    } else if (msg.has_chunk()) {
+      if (!have_header && bad.ok()) bad = absl::DataLossError("a chunk before the header");
+      reply.bt += msg.chunk();
+      ++reply.chunks;
+    }
+  }
+  const grpc::Status s = reader->Finish();
+  if (!s.ok()) return wire::FromGrpcStatus(s);
+  if (!bad.ok()) return bad;
+  if (!have_header) return absl::DataLossError("the server sent no header");
+  if (!reply.header.up_to_date()) {
+    if (reply.bt.size() != reply.header.total_bytes() ||
+        wire::Fnv1a64(reply.bt) != reply.header.checksum_fnv1a64()) {
+      return absl::DataLossError("the received .bt does not match its header (size or checksum)");
+    }
+  }
+  reply.round_trip_ms = std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+  return reply;
+}
+
+absl::StatusOr<OctoMapReply> RobotClient::GetOctoMapToFile(const std::string& map_id,
+                                                           const std::string& path,
+                                                           const OctoMapCall& call) {
+  auto reply = GetOctoMap(map_id, call);
+  if (!reply.ok() || reply->header.up_to_date()) return reply;
+  const std::string tmp = path + ".part";
+  {
+    std::ofstream f(tmp, std::ios::binary | std::ios::trunc);
+    f.write(reply->bt.data(), static_cast<std::streamsize>(reply->bt.size()));
+    f.flush();
+    if (!f) {
+      std::remove(tmp.c_str());
+      return absl::InternalError("cannot write " + tmp);
+    }
+  }
+  if (std::rename(tmp.c_str(), path.c_str()) != 0) {
+    std::remove(tmp.c_str());
+    return absl::InternalError("cannot rename " + tmp + " to " + path);
+  }
+  return reply;
+}
+
+absl::Status RobotClient::WatchOctoMap(
+    const std::string& map_id, const std::function<bool(const v1::OctoMapUpdate&)>& on_update,
+    std::uint64_t max_updates, std::chrono::milliseconds timeout) {
+  grpc::ClientContext ctx;
+  if (timeout.count() > 0) {
+    SetDeadline(&ctx, timeout);
+  } else {
+    AddCredentials(&ctx);
+  }
+  v1::WatchOctoMapRequest req;
+  req.set_map_id(map_id);
+  req.set_max_updates(max_updates);
+  auto reader = fusion_->WatchOctoMap(&ctx, req);
+  v1::OctoMapUpdate u;
+  bool stopped = false;
+  while (reader->Read(&u)) {
+    if (!stopped && !on_update(u)) {
+      stopped = true;
+      ctx.TryCancel();  // drain what is in flight, then Finish reports CANCELLED
+    }
+  }
+  const grpc::Status s = reader->Finish();
+  if (stopped && s.error_code() == grpc::StatusCode::CANCELLED) return absl::OkStatus();
+  return wire::FromGrpcStatus(s);
+}
+
+absl::StatusOr<TraversabilityReply> RobotClient::GetTraversability(
+    const std::string& map_id, const TraversabilityCall& call) {
+  grpc::ClientContext ctx;
+  SetDeadline(&ctx, call.timeout);
+  v1::GetTraversabilityRequest req;
+  req.set_map_id(map_id);
+  if (call.bbox) wire::BoxToProto(*call.bbox, req.mutable_bbox());
+  wire::TraversabilityParamsToProto(call.params, req.mutable_params());
+  req.set_want_png(call.want_png);
+  req.set_png_pixels_per_cell(static_cast<std::uint32_t>(std::max(0, call.png_pixels_per_cell)));
+  req.set_want_source_png(call.want_source_png);
+  v1::GetTraversabilityResponse resp;
+  const grpc::Status s = fusion_->GetTraversability(&ctx, req, &resp);
+  if (!s.ok()) return wire::FromGrpcStatus(s);
+  auto grid = wire::GridFromProto(resp);
+  if (!grid.ok()) return grid.status();
+  TraversabilityReply reply;
+  reply.grid = std::move(*grid);
+  reply.png = std::move(*resp.mutable_png());
+  reply.source_png = std::move(*resp.mutable_source_png());
+  reply.uid = resp.uid();
+  return reply;
 }
 
 }  // namespace mapalign::client

@@ -14,6 +14,7 @@
 
 #include "absl/status/statusor.h"
 #include "core/cloud/io.h"
+#include "core/fusion/traversability.h"
 #include "core/pipeline/aligner.h"
 #include "grpc/health/v1/health.grpc.pb.h"
 #include "mapalign/v1/mapalign.grpc.pb.h"
@@ -23,6 +24,11 @@ namespace mapalign::client {
 struct RobotClientOptions {
   std::chrono::milliseconds timeout{120000};  ///< deadline of each call
   std::size_t chunk_points = 0;               ///< points per chunk; 0: ~64 KiB chunks
+  std::string token;  ///< bearer token sent as `authorization: Bearer <token>`; empty: none
+  bool tls = false;   ///< TLS channel (Create); implied by any of the files below
+  std::string ca;     ///< PEM CA the server's certificate must chain to; empty: system roots
+  std::string cert;   ///< PEM client certificate (mutual TLS), with `key`
+  std::string key;    ///< PEM client private key
 };
 
 /// Per-request alignment options (empty / unset: the server's and the map's).
@@ -32,6 +38,9 @@ struct AlignCall {
   int max_hypotheses = 0;                ///< 0: the preset's
   std::optional<double> min_confidence;  ///< [0,1]
   std::optional<std::uint64_t> seed;     ///< unset: 42 (as the offline tool)
+  std::string estimator;                 ///< "", "ransac", "fgr" or "clique" ("": the preset's)
+  std::optional<Eigen::Vector3d> gravity;  ///< sub-map (odometry) frame, from the IMU: 4-DoF
+  std::optional<PositionPrior> prior;    ///< map file's frame [m]; restricts the map side
   std::string request_id;                ///< empty: the server makes one
   std::chrono::milliseconds timeout{0};  ///< 0: the client's
 };
@@ -63,6 +72,40 @@ struct LocalizeUpdate {
   std::size_t scans = 0;
 };
 
+/// A GetOctoMap request (fused map; boxes in the fused map's frame: p_file = p + offset).
+struct OctoMapCall {
+  std::optional<Eigen::AlignedBox3d> bbox;     ///< unset: the whole map [m]
+  std::optional<std::uint64_t> known_version;  ///< the client's copy: current -> no data sent
+  std::uint64_t known_uid = 0;                 ///< with known_version: its map uid (0: any)
+  std::uint32_t chunk_bytes = 0;               ///< 0: the server's (64 KiB)
+  std::chrono::milliseconds timeout{0};        ///< 0: the client's
+};
+
+/// A fused map as received: the header and the .bt bytes (checked against its size and checksum).
+struct OctoMapReply {
+  v1::OctoMapHeader header;  ///< version, uid, up_to_date, leaf_nodes, resolution, box, offset
+  std::string bt;            ///< OctoMap binary file; empty when header.up_to_date()
+  std::size_t chunks = 0;
+  double round_trip_ms = 0.0;
+};
+
+/// A GetTraversability request.
+struct TraversabilityCall {
+  TraversabilityParams params;              ///< robot limits (max_cells is the server's)
+  std::optional<Eigen::AlignedBox3d> bbox;  ///< unset: the map's extent [m]
+  bool want_png = false;                    ///< green / red / grey render
+  int png_pixels_per_cell = 0;              ///< 0: 4
+  bool want_source_png = false;             ///< top-down render by source (UAV / robot)
+  std::chrono::milliseconds timeout{0};     ///< 0: the client's
+};
+
+struct TraversabilityReply {
+  TraversabilityGrid grid;
+  std::string png;         ///< PNG file bytes when asked for
+  std::string source_png;  ///< PNG file bytes when asked for
+  std::uint64_t uid = 0;   ///< of the fused map
+};
+
 struct LocalizeCall {
   AlignCall align;                    ///< timeout 0: no deadline for the session
   std::size_t max_submap_points = 0;  ///< 0: the server's default
@@ -72,9 +115,14 @@ struct LocalizeCall {
 class RobotClient {
  public:
   explicit RobotClient(std::shared_ptr<grpc::Channel> channel, RobotClientOptions options = {});
-  /// An insecure channel to HOST:PORT.
+  /// An insecure (plaintext) channel to HOST:PORT; options.token is still sent.
   static std::unique_ptr<RobotClient> Connect(const std::string& target,
                                               RobotClientOptions options = {});
+  /// A channel to HOST:PORT: TLS when options.tls or any of ca/cert/key is set, else plaintext.
+  /// Errors: NOT_FOUND / INVALID_ARGUMENT for unreadable or malformed PEM files, a key that does
+  /// not match its certificate, or a cert without a key.
+  static absl::StatusOr<std::unique_ptr<RobotClient>> Create(const std::string& target,
+                                                             RobotClientOptions options = {});
 
   absl::StatusOr<std::vector<v1::MapInfo>> ListMaps();
   absl::StatusOr<v1::MapInfo> GetMapInfo(const std::string& map_id);
@@ -109,14 +157,40 @@ class RobotClient {
 
   v1::AlignmentService::Stub& alignment_stub() { return *alignment_; }
   v1::MapService::Stub& map_stub() { return *maps_; }
+  v1::FusionService::Stub& fusion_stub() { return *fusion_; }
+
+  /// Fetches the fused map of `map_id` (or a box of it) as OctoMap .bt bytes. Errors: the
+  /// server's status (NOT_FOUND, FAILED_PRECONDITION, INVALID_ARGUMENT); DATA_LOSS when the bytes
+  /// do not match the header's size or checksum.
+  absl::StatusOr<OctoMapReply> GetOctoMap(const std::string& map_id, const OctoMapCall& call = {});
+  /// As GetOctoMap, and writes the .bt to `path` (atomically: a temporary file renamed) unless the
+  /// known version was current. Errors: those of GetOctoMap; INTERNAL when `path` cannot be
+  /// written.
+  absl::StatusOr<OctoMapReply> GetOctoMapToFile(const std::string& map_id, const std::string& path,
+                                                const OctoMapCall& call = {});
+  /// Streams updates of the fused map: `on_update` gets the initial version first, then every
+  /// update; returning false ends the watch (then OK). `max_updates` > 0: the server ends it after
+  /// that many updates. `timeout` 0: no deadline. Returns the stream's status.
+  absl::Status WatchOctoMap(const std::string& map_id,
+                            const std::function<bool(const v1::OctoMapUpdate&)>& on_update,
+                            std::uint64_t max_updates = 0,
+                            std::chrono::milliseconds timeout = std::chrono::milliseconds(0));
+  /// The traversability grid of the fused map. Errors: the server's status; INVALID_ARGUMENT for a
+  /// malformed grid.
+  absl::StatusOr<TraversabilityReply> GetTraversability(const std::string& map_id,
+                                                        const TraversabilityCall& call = {});
 
  private:
+  // Sets the deadline (`timeout`, 0: the client's) and the credentials of one call.
   void SetDeadline(grpc::ClientContext* ctx, std::chrono::milliseconds timeout) const;
+  // Adds the bearer token (if any) to one call.
+  void AddCredentials(grpc::ClientContext* ctx) const;
   RobotClientOptions options_;
   std::shared_ptr<grpc::Channel> channel_;
   std::unique_ptr<v1::MapService::Stub> maps_;
   std::unique_ptr<v1::AlignmentService::Stub> alignment_;
   std::unique_ptr<grpc::health::v1::Health::Stub> health_;
+  std::unique_ptr<v1::FusionService::Stub> fusion_;
 };
 
 }  // namespace mapalign::client

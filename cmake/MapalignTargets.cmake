@@ -2,8 +2,9 @@
 function(mapalign_set_warnings target)
   target_compile_options(${target} PRIVATE -Wall -Wextra -Wpedantic -Werror
                          -Wno-deprecated-declarations
-                         # GCC 12 false positives inside Eigen at -O3.
-                         -Wno-array-bounds -Wno-stringop-overflow)
+                         # GCC 12 false positives inside Eigen at -O3 (clang, for the fuzzers, has
+                         # no -Wstringop-overflow).
+                         $<$<CXX_COMPILER_ID:GNU>:-Wno-array-bounds -Wno-stringop-overflow>)
 endfunction()
 
 # mapalign_library(NAME name SOURCES ... PUBLIC_DEPS ... PRIVATE_DEPS ...)

@@ -44,6 +44,13 @@ mapalign_library(NAME pipeline
               mapalign::estimation mapalign::refine mapalign::eval absl::strings
   PRIVATE_DEPS pcl_search pcl_kdtree OpenMP::OpenMP_CXX)
 
+# The fused OctoMap (UAV base + robot scans), traversability and PNG renders.
+mapalign_library(NAME fusion
+  SOURCES fusion/fused_map.cc fusion/traversability.cc fusion/render.cc
+  PUBLIC_DEPS mapalign::cloud absl::status absl::statusor Eigen3::Eigen ${OCTOMAP_LIBRARIES}
+  PRIVATE_DEPS absl::strings PNG::PNG)
+target_include_directories(mapalign_fusion SYSTEM PUBLIC ${OCTOMAP_INCLUDE_DIRS})
+
 # The evaluation protocol sits above the pipeline (metrics, below it, are what the pipeline uses).
 mapalign_library(NAME eval_protocol
   SOURCES eval/protocol.cc
@@ -54,4 +61,4 @@ mapalign_library(NAME eval_protocol
 add_library(mapalign_core INTERFACE)
 add_library(mapalign::core ALIAS mapalign_core)
 target_link_libraries(mapalign_core INTERFACE mapalign::pipeline mapalign::sim mapalign::eval
-                      mapalign::eval_protocol)
+                      mapalign::eval_protocol mapalign::fusion)

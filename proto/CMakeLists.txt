@@ -29,3 +29,9 @@ mapalign_library(NAME convert
   SOURCES convert.cc
   PUBLIC_DEPS mapalign::proto mapalign::pipeline absl::status absl::statusor gRPC::grpc++
   PRIVATE_DEPS absl::strings)
+
+# Wire <-> core conversion of the fusion types (server and client).
+mapalign_library(NAME fusion_convert
+  SOURCES fusion_convert.cc
+  PUBLIC_DEPS mapalign::proto mapalign::fusion absl::status absl::statusor
+  PRIVATE_DEPS absl::strings)

@@ -1,5 +1,6 @@
 #include "proto/convert.h"
 
+#include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <cmath>
 #include <cstring>
@@ -80,8 +81,49 @@ bool ForEachChunk(const Cloud& cloud, std::size_t chunk_points,
   return true;
 }
 
+absl::Status CheckCloudGeometry(const Cloud& cloud, double max_abs, bool require_area,
+                                double min_spread) {
+  if (cloud.empty()) return absl::OkStatus();
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+  double far = 0.0;
+  for (const PointT& p : cloud) {
+    far = std::max({far, std::abs(double{p.x}), std::abs(double{p.y}), std::abs(double{p.z})});
+    mean += p.getVector3fMap().cast<double>();
+  }
+  if (max_abs > 0 && !(far <= max_abs)) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "a coordinate of ", far, " m exceeds the server's limit of ", max_abs,
+        " m: recentre far-from-origin clouds (subtract an offset in double) before sending"));
+  }
+  if (!require_area) return absl::OkStatus();
+  mean /= static_cast<double>(cloud.size());
+  Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+  for (const PointT& p : cloud) {
+    const Eigen::Vector3d d = p.getVector3fMap().cast<double>() - mean;
+    cov += d * d.transpose();
+  }
+  cov /= static_cast<double>(cloud.size());
+  // Eigenvalues in increasing order: the middle one is the spread across the main axis.
+  const Eigen::Vector3d ev = Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(cov).eigenvalues();
+  if (!(ev(1) >= min_spread * min_spread)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("the cloud has no area: its ", cloud.size(),
+                     " points are all identical or on one line (nothing to register)"));
+  }
+  return absl::OkStatus();
+}
+
 absl::StatusOr<PointStreamReceiver> PointStreamReceiver::Start(const v1::CloudHeader& header,
                                                                std::size_t max_points) {
+  StreamLimits limits;
+  limits.max_points = max_points;
+  limits.max_abs_coordinate = 0.0;
+  return Start(header, limits);
+}
+
+absl::StatusOr<PointStreamReceiver> PointStreamReceiver::Start(const v1::CloudHeader& header,
+                                                               const StreamLimits& limits) {
+  const std::size_t max_points = limits.max_points;
   if (header.layout() != v1::POINT_LAYOUT_UNSPECIFIED &&
       header.layout() != v1::POINT_LAYOUT_XYZ_F32_LE) {
     return absl::InvalidArgumentError(absl::StrCat("unknown point layout ", header.layout()));
@@ -93,6 +135,7 @@ absl::StatusOr<PointStreamReceiver> PointStreamReceiver::Start(const v1::CloudHe
                                                      max_points));
   }
   PointStreamReceiver r;
+  r.limits_ = limits;
   r.expected_ = header.point_count();
   r.expected_checksum_ = header.checksum_fnv1a64();
   r.cloud_ = std::make_shared<Cloud>();
@@ -103,6 +146,10 @@ absl::StatusOr<PointStreamReceiver> PointStreamReceiver::Start(const v1::CloudHe
 }
 
 absl::Status PointStreamReceiver::Add(std::string_view bytes) {
+  if (++chunks_ > limits_.max_chunks) {
+    return absl::ResourceExhaustedError(absl::StrCat("more than ", limits_.max_chunks,
+                                                     " chunks in one stream: send larger chunks"));
+  }
   if (bytes.size() % kBytesPerPoint != 0) {
     return absl::InvalidArgumentError(
         absl::StrCat("a chunk of ", bytes.size(), " bytes holds a partial point (12 bytes each)"));
@@ -131,10 +178,15 @@ absl::StatusOr<CloudPtr> PointStreamReceiver::Finish(std::size_t* dropped) {
                                                    " points but ", received_points(), " arrived"));
   }
   if (checksum_ != expected_checksum_) {
-    return absl::InvalidArgumentError("checksum mismatch: the point bytes were altered in transit");
+    return absl::DataLossError("checksum mismatch: the point bytes were altered in transit");
   }
   if (cloud_->empty()) {
     return absl::InvalidArgumentError("the cloud has no finite point (all NaN or Inf)");
+  }
+  if (absl::Status s = CheckCloudGeometry(*cloud_, limits_.max_abs_coordinate, limits_.require_area,
+                                          limits_.min_spread);
+      !s.ok()) {
+    return s;
   }
   if (dropped != nullptr) *dropped = dropped_;
   cloud_->width = static_cast<std::uint32_t>(cloud_->size());

@@ -38,6 +38,22 @@ v1::CloudHeader MakeCloudHeader(const Cloud& cloud);
 bool ForEachChunk(const Cloud& cloud, std::size_t chunk_points,
                   const std::function<bool(std::string&& bytes)>& emit);
 
+/// What a receiver accepts from one stream (hostile input: every count is bounded).
+struct StreamLimits {
+  std::size_t max_points = 0;  ///< points the header may announce (required, > 0)
+  std::size_t max_chunks = std::size_t{1} << 32;  ///< Add calls (empty chunks count too)
+  double max_abs_coordinate = 1e6;  ///< [m] largest |x|,|y|,|z| of a finite point; 0: no limit
+  /// Refuse a cloud whose points all lie on one line or one spot (no area: nothing to register).
+  bool require_area = false;
+  double min_spread = 1e-3;  ///< [m] second principal standard deviation below which there is none
+};
+
+/// Why `cloud` cannot be registered: INVALID_ARGUMENT when a coordinate exceeds `max_abs` (0: no
+/// limit) or, with `require_area`, all points are collinear or identical (spread below
+/// `min_spread` [m] across the main axis). OK otherwise (also for an empty cloud).
+absl::Status CheckCloudGeometry(const Cloud& cloud, double max_abs, bool require_area,
+                                double min_spread = 1e-3);
+
 /// Receives a point stream announced by a CloudHeader and checks it. Not thread-safe.
 class PointStreamReceiver {
  public:
@@ -45,13 +61,17 @@ class PointStreamReceiver {
   /// header announces more than `max_points`.
   static absl::StatusOr<PointStreamReceiver> Start(const v1::CloudHeader& header,
                                                    std::size_t max_points);
+  /// As above with every limit of `limits`.
+  static absl::StatusOr<PointStreamReceiver> Start(const v1::CloudHeader& header,
+                                                   const StreamLimits& limits);
 
   /// Adds one chunk. Errors: INVALID_ARGUMENT when it holds a partial point or more points than
-  /// announced.
+  /// announced; RESOURCE_EXHAUSTED past `max_chunks` chunks.
   absl::Status Add(std::string_view bytes);
 
   /// The finite points, once every announced point arrived. Errors: INVALID_ARGUMENT for a wrong
-  /// count, a checksum mismatch or no finite point (NaN-only). `dropped` gets the non-finite count.
+  /// count, no finite point (NaN-only), an absurd coordinate or (require_area) a cloud without
+  /// area; DATA_LOSS for a checksum mismatch. `dropped` gets the non-finite count.
   absl::StatusOr<CloudPtr> Finish(std::size_t* dropped = nullptr);
 
   std::size_t expected_points() const { return expected_; }
@@ -63,6 +83,8 @@ class PointStreamReceiver {
   std::uint64_t expected_checksum_ = 0;
   std::uint64_t checksum_ = kFnv1a64Offset;
   std::size_t dropped_ = 0;
+  std::size_t chunks_ = 0;
+  StreamLimits limits_;
   CloudPtr cloud_;
 };
 

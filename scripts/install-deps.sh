@@ -5,10 +5,20 @@ PACKAGES=(
   build-essential cmake ninja-build ccache pkg-config git
   libpcl-dev libeigen3-dev libflann-dev liboctomap-dev libabsl-dev
   libgrpc++-dev protobuf-compiler-grpc libprotobuf-dev protobuf-compiler
+  libpng-dev  # core/fusion PNG renders
   libgtest-dev libgmock-dev libbenchmark-dev prometheus-cpp-dev
   nlohmann-json3-dev libspdlog-dev
+  libssl-dev  # server/tls.cc (PEM checks), server/auth.cc (SHA-256, CRYPTO_memcmp)
   python3-matplotlib  # scripts/plot_eval.py (evaluation plots)
 )
+# docker-compose validates docker-compose.yml without an engine (tests/deploy_compose_test.sh).
+# MAPALIGN_DEPS=build (the Dockerfile's build stage) leaves out what only the tests use.
+if [ "${MAPALIGN_DEPS:-all}" != build ]; then PACKAGES+=(docker-compose); fi
+# Tests only: openssl makes the TLS test certificates; clang + compiler-rt (libFuzzer, ASan, UBSan)
+# and llvm (llvm-symbolizer) build and run scripts/fuzz.sh.
+if [ "${MAPALIGN_DEPS:-all}" != build ]; then
+  PACKAGES+=(openssl clang libclang-rt-14-dev llvm)
+fi
 missing=()
 for p in "${PACKAGES[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

@@ -71,6 +71,34 @@ absl::StatusOr<AlignOptions> RequestOptions(const v1::AlignParams& p, const MapS
     }
     o->hypotheses.min_confidence = p.min_confidence();
   }
+  if (p.estimator() == "ransac") {
+    o->estimator = EstimatorKind::kRansac;
+  } else if (p.estimator() == "fgr") {
+    o->estimator = EstimatorKind::kFgr;
+  } else if (p.estimator() == "clique") {
+    o->estimator = EstimatorKind::kClique;
+  } else if (!p.estimator().empty()) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("unknown estimator '", p.estimator(), "' (expected ransac, fgr or clique)"));
+  }
+  if (p.has_gravity()) {
+    const Eigen::Vector3d g(p.gravity().x(), p.gravity().y(), p.gravity().z());
+    if (!g.allFinite() || !(g.norm() > 1e-9)) {
+      return absl::InvalidArgumentError("gravity must be a finite, non-zero vector");
+    }
+    o->submap_gravity = g;
+  }
+  if (p.has_prior()) {
+    const auto& q = p.prior();
+    const Eigen::Vector3d at(q.position().x(), q.position().y(), q.position().z());
+    if (!at.allFinite() || !(q.radius() > 0) || !std::isfinite(q.radius())) {
+      return absl::InvalidArgumentError("prior needs a finite position and a radius > 0");
+    }
+    PositionPrior prior;
+    prior.position = at - map.offset;  // the index works in the recentred frame
+    prior.radius = q.radius();
+    o->prior = prior;
+  }
   return o;
 }
 
@@ -80,11 +108,25 @@ class AlignReactor final : public grpc::ServerReadReactor<v1::AlignRequest> {
  public:
   AlignReactor(ServiceContext* svc, grpc::CallbackServerContext* ctx, v1::AlignResponse* response)
       : svc_(svc), ctx_(ctx), response_(response), rec_(svc, "Align", svc->RequestId(ctx)) {
+    absl::Status s = svc_->Authorize(ctx, Role::kRobot, &caller_);
+    if (s.ok()) s = svc_->streams->TryAcquire(&slot_);
+    if (!s.ok()) {
+      FinishWith(s);
+      return;
+    }
+    // The watchdog bounds the receive phase (idle and total); the alignment itself is bounded
+    // by the client's deadline and the pool.
+    guard_ = svc_->watchdog->Watch(SecondsToMs(svc_->options->idle_timeout_s),
+                                   SecondsToMs(svc_->options->max_stream_s),
+                                   [this](const absl::Status& why) { FinishWith(why); });
     StartRead(&request_);
   }
 
   void OnReadDone(bool ok) override {
+    auto lock = guard_->Lock();
+    if (finished_) return;
     if (!ok) return EndOfStream();
+    guard_->Touch();
     absl::Status s = Handle();
     if (!s.ok()) return FinishWith(s);
     request_.Clear();
@@ -92,7 +134,13 @@ class AlignReactor final : public grpc::ServerReadReactor<v1::AlignRequest> {
   }
 
   void OnCancel() override { cancelled_ = true; }
-  void OnDone() override { delete this; }
+  void OnDone() override {
+    if (guard_) {
+      auto lock = guard_->Lock();
+      guard_->Disarm();
+    }
+    delete this;
+  }
 
  private:
   absl::Status Handle() {
@@ -107,7 +155,12 @@ class AlignReactor final : public grpc::ServerReadReactor<v1::AlignRequest> {
       if (!map.ok()) return map.status();
       auto options = RequestOptions(h.params(), *map, *svc_->options);
       if (!options.ok()) return options.status();
-      auto r = wire::PointStreamReceiver::Start(h.cloud(), svc_->options->max_points);
+      wire::StreamLimits limits;
+      limits.max_points = svc_->options->max_points;
+      limits.max_chunks = svc_->options->max_chunks;
+      limits.max_abs_coordinate = svc_->options->max_abs_coordinate;
+      limits.require_area = true;
+      auto r = wire::PointStreamReceiver::Start(h.cloud(), limits);
       if (!r.ok()) return r.status();
       map_ = std::move(*map);
       options_ = std::move(*options);
@@ -120,6 +173,7 @@ class AlignReactor final : public grpc::ServerReadReactor<v1::AlignRequest> {
   }
 
   void EndOfStream() {
+    guard_->Disarm();  // receiving is over: from here the deadline and the pool bound the call
     if (cancelled_ || ctx_->IsCancelled()) {
       return FinishWith(absl::CancelledError("the client cancelled the request"));
     }
@@ -177,16 +231,21 @@ class AlignReactor final : public grpc::ServerReadReactor<v1::AlignRequest> {
     response_->set_receive_ms(receive_ms_);
     svc_->metrics->AlignStages(result->timings_ms, queue_ms);
     spdlog::info(
-        "rpc=Align request_id={} map_id={} points={} dropped_nonfinite={} hypotheses={} "
-        "best_confidence={:.3f} queue_ms={:.1f} receive_ms={:.1f} align_ms={:.1f}",
-        request_id_, map_.id, result->diagnostics.submap_points, dropped_,
+        "rpc=Align request_id={} robot_id={} map_id={} points={} dropped_nonfinite={} "
+        "hypotheses={} best_confidence={:.3f} queue_ms={:.1f} receive_ms={:.1f} align_ms={:.1f}",
+        request_id_, caller_.robot_id, map_.id, result->diagnostics.submap_points, dropped_,
         result->hypotheses.size(),
         result->hypotheses.empty() ? 0.0 : result->hypotheses[0].confidence, queue_ms, receive_ms_,
         result->timings_ms.total);
     return absl::OkStatus();
   }
 
-  void FinishWith(const absl::Status& s) { Finish(wire::ToGrpcStatus(rec_.Done(s))); }
+  // The watchdog, the reactions and the worker may each want to finish: the first one does.
+  void FinishWith(const absl::Status& s) {
+    if (finished_.exchange(true)) return;
+    slot_.Reset();  // before the client sees the status, so it may open its next stream at once
+    Finish(wire::ToGrpcStatus(rec_.Done(s)));
+  }
 
   ServiceContext* svc_;
   grpc::CallbackServerContext* ctx_;
@@ -203,6 +262,10 @@ class AlignReactor final : public grpc::ServerReadReactor<v1::AlignRequest> {
   double receive_ms_ = 0.0;
   absl::Status outcome_;
   std::atomic<bool> cancelled_{false};
+  std::atomic<bool> finished_{false};
+  Caller caller_;
+  Slots::Lease slot_;
+  std::shared_ptr<StreamGuard> guard_;
 };
 
 }  // namespace

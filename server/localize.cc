@@ -1,6 +1,8 @@
 // AlignmentService.Localize: a robot session. Scans are accumulated in the odometry frame into a
 // bounded sub-map; whenever no alignment of this session is running and new scans arrived, one is
 // queued on the worker pool, and its result streams back as T_map_odom. The reactor never blocks.
+// While the best hypothesis is confident (>= --fusion-min-confidence), the session's scans are
+// inserted into the map's fused OctoMap in the map frame, from their sensor origins, on the worker.
 #include <spdlog/spdlog.h>
 
 #include <chrono>
@@ -24,13 +26,27 @@ class LocalizeReactor final
  public:
   LocalizeReactor(ServiceContext* svc, grpc::CallbackServerContext* ctx)
       : svc_(svc), ctx_(ctx), rec_(svc, "Localize", svc->RequestId(ctx)) {
+    absl::Status s = svc_->Authorize(ctx, Role::kRobot, &caller_);
+    if (s.ok()) s = svc_->sessions->TryAcquire(&slot_);
+    if (!s.ok()) {
+      finished_ = true;
+      Finish(wire::ToGrpcStatus(rec_.Done(s)));
+      return;
+    }
+    guard_ = svc_->watchdog->Watch(SecondsToMs(svc_->options->idle_timeout_s),
+                                   SecondsToMs(svc_->options->max_session_s),
+                                   [this](const absl::Status& why) { Expire(why); });
     StartRead(&request_);
   }
 
   void OnReadDone(bool ok) override {
+    auto guard_lock = guard_->Lock();  // lock order: the guard's, then mu_
     std::unique_lock<std::recursive_mutex> lock(mu_);
+    if (finished_) return;  // the watchdog ended the session; this is the pending read
+    guard_->Touch();
     if (!ok) {
       reading_done_ = true;
+      guard_->Disarm();  // the client half-closed: what is left is bounded by the pool
     } else if (absl::Status s = Handle(); !s.ok()) {
       error_ = s;
       reading_done_ = true;  // stop reading; finish once nothing is in flight
@@ -49,9 +65,25 @@ class LocalizeReactor final
   }
 
   void OnCancel() override { cancelled_ = true; }
-  void OnDone() override { delete this; }
+  void OnDone() override {
+    if (guard_) {
+      auto lock = guard_->Lock();
+      guard_->Disarm();
+    }
+    delete this;
+  }
 
  private:
+  // On the watchdog thread (guard lock held): the client was idle or the session too long. No
+  // new alignment starts; the session finishes once the running one and the writes are done.
+  void Expire(const absl::Status& why) {
+    std::unique_lock<std::recursive_mutex> lock(mu_);
+    if (finished_) return;
+    if (error_.ok()) error_ = why;
+    expired_ = true;
+    Advance(lock);
+  }
+
   absl::Status Handle() {
     if (request_.has_start()) {
       if (started_) return absl::InvalidArgumentError("a second start in one session");
@@ -83,11 +115,24 @@ class LocalizeReactor final
     }
     auto T = wire::PoseFromProto(scan.t_odom_scan());
     if (!T.ok()) return T.status();
-    auto rx = wire::PointStreamReceiver::Start(scan.cloud(), svc_->options->max_points);
+    wire::StreamLimits limits;
+    limits.max_points = svc_->options->max_points;
+    limits.max_abs_coordinate = svc_->options->max_abs_coordinate;
+    auto rx = wire::PointStreamReceiver::Start(scan.cloud(), limits);
     if (!rx.ok()) return rx.status();
     if (absl::Status s = rx->Add(scan.points()); !s.ok()) return s;
     auto cloud = rx->Finish();
     if (!cloud.ok()) return cloud.status();
+    if (map_.fused != nullptr && WritesFusedMap(*svc_->options, map_.id)) {
+      // Kept in the scan frame with its pose until an alignment accepts the session; bounded like
+      // the sub-map (oldest first).
+      unfused_.push_back(PendingScan{*T, *cloud});
+      unfused_points_ += (*cloud)->size();
+      while (unfused_points_ > max_points_ && unfused_.size() > 1) {
+        unfused_points_ -= unfused_.front().cloud->size();
+        unfused_.pop_front();
+      }
+    }
     const Eigen::Affine3f Tf = T->cast<float>();
     for (const PointT& p : **cloud) {
       PointT q;
@@ -145,13 +190,14 @@ class LocalizeReactor final
     }
     const bool idle = !aligning_ && !writing_ && outbox_.empty();
     const bool nothing_left = !error_.ok() || !pending_ || !started_;
-    if (reading_done_ && idle && nothing_left) {
+    if ((reading_done_ || expired_) && idle && nothing_left) {
       finished_ = true;
+      slot_.Reset();  // before the client sees the status: its next session may start at once
       absl::Status s = error_;
       if (s.ok() && !started_) s = absl::InvalidArgumentError("an empty session (no start)");
       if (s.ok() && (cancelled_ || ctx_->IsCancelled())) s = absl::CancelledError("cancelled");
-      spdlog::info("rpc=Localize request_id={} map_id={} scans={} alignments={}", rec_.request_id(),
-                   map_.id, scans_, alignments_);
+      spdlog::info("rpc=Localize request_id={} robot_id={} map_id={} scans={} alignments={}",
+                   rec_.request_id(), caller_.robot_id, map_.id, scans_, alignments_);
       return wire::ToGrpcStatus(rec_.Done(s));
     }
     return std::nullopt;
@@ -160,7 +206,7 @@ class LocalizeReactor final
   // On a worker.
   void Run(const std::shared_ptr<const Cloud>& submap, std::uint64_t seq) {
     auto result = mapalign::Align(*map_.index, *submap, options_);
-    std::lock_guard<std::recursive_mutex> lock(mu_);
+    std::unique_lock<std::recursive_mutex> lock(mu_);
     ++alignments_;
     if (!result.ok()) {
       // A sub-map still too small or featureless is not an error of the session: wait for more.
@@ -173,6 +219,12 @@ class LocalizeReactor final
     r.set_seq(seq);
     r.set_submap_points(submap->size());
     r.set_scans(scans_);
+    std::optional<Eigen::Isometry3d> fuse_T;  // T_map_odom in the index's (recentred) frame
+    if (map_.fused != nullptr && WritesFusedMap(*svc_->options, map_.id) &&
+        !result->hypotheses.empty() &&
+        result->hypotheses[0].confidence >= svc_->options->fusion_min_confidence) {
+      fuse_T = result->hypotheses[0].T_map_submap;
+    }
     for (Hypothesis& h : result->hypotheses) {
       h.T_map_submap = Eigen::Translation3d(map_.offset) * h.T_map_submap;
     }
@@ -181,6 +233,45 @@ class LocalizeReactor final
     *r.mutable_hypotheses() = std::move(*tmp.mutable_hypotheses());
     *r.mutable_timings_ms() = tmp.timings_ms();
     outbox_.push_back(std::move(r));
+    if (fuse_T) FuseScans(lock, *fuse_T);
+  }
+
+  // On a worker, mu_ held on entry and on return: inserts the scans not fused yet with the accepted
+  // T_map_odom. mu_ is released meanwhile (tens of ms a scan): reads go on; no other alignment of
+  // this session starts (aligning_), and the answer is written after, so a client that sees the
+  // stream end also sees its scans in the fused map.
+  void FuseScans(std::unique_lock<std::recursive_mutex>& lock,
+                 const Eigen::Isometry3d& T_map_odom) {
+    std::deque<PendingScan> scans;
+    scans.swap(unfused_);
+    unfused_points_ = 0;
+    lock.unlock();
+    const auto t0 = std::chrono::steady_clock::now();
+    std::size_t fused = 0, points = 0;
+    std::uint64_t version = 0;
+    absl::Status first;
+    for (const PendingScan& scan : scans) {
+      auto u = map_.fused->InsertScan(*scan.cloud, T_map_odom * scan.T_odom_scan);
+      if (u.ok()) {
+        ++fused;
+        points += u->points;
+        version = u->version;
+      } else if (first.ok()) {
+        first = u.status();
+      }
+    }
+    const double ms =
+        std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    lock.lock();
+    fused_scans_ += fused;
+    if (!first.ok()) {
+      spdlog::warn("rpc=Localize request_id={} map_id={} fusion skipped a scan: {}",
+                   rec_.request_id(), map_.id, std::string(first.message()));
+    }
+    spdlog::debug(
+        "rpc=Localize request_id={} map_id={} fused_scans={} (session {}) points={} version={} "
+        "ms={:.1f}",
+        rec_.request_id(), map_.id, fused, fused_scans_, points, version, ms);
   }
 
   void AfterRun() {
@@ -204,10 +295,21 @@ class LocalizeReactor final
   CloudPtr submap_;
   bool started_ = false, reading_done_ = false, aligning_ = false, writing_ = false;
   bool finished_ = false;
+  bool expired_ = false;  ///< the watchdog ended the session (idle or too long)
   bool pending_ = false;  ///< scans arrived since the last alignment was queued
   std::uint64_t last_seq_ = 0, scans_ = 0, alignments_ = 0;
   absl::Status error_;
   std::atomic<bool> cancelled_{false};
+  Caller caller_;
+  Slots::Lease slot_;
+  std::shared_ptr<StreamGuard> guard_;
+  struct PendingScan {
+    Eigen::Isometry3d T_odom_scan;
+    CloudConstPtr cloud;  ///< scan frame
+  };
+  std::deque<PendingScan> unfused_;  ///< scans not yet in the fused map
+  std::size_t unfused_points_ = 0;
+  std::uint64_t fused_scans_ = 0;
 };
 
 }  // namespace

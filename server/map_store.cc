@@ -40,6 +40,7 @@ std::string CachePath(const std::string& cache_dir, std::uint64_t hash,
 
 MapStore::MapStore(MapStoreOptions options, Metrics* metrics)
     : options_(std::move(options)), metrics_(metrics) {
+  fused_ = std::make_unique<FusedMaps>(options_.cache_dir, options_.fusion);
   loader_ = std::thread([this] { Loop(); });
 }
 
@@ -71,6 +72,12 @@ absl::Status MapStore::LoadFile(const std::string& id, const std::string& path) 
   std::error_code ec;
   if (!std::filesystem::is_regular_file(path, ec)) {
     return absl::NotFoundError(absl::StrCat("map file not found on the server: ", path));
+  }
+  const std::uintmax_t bytes = std::filesystem::file_size(path, ec);
+  if (!ec && options_.max_file_bytes > 0 && bytes > options_.max_file_bytes) {
+    return absl::ResourceExhaustedError(absl::StrCat("the map file has ", bytes,
+                                                     " bytes; this server reads at most ",
+                                                     options_.max_file_bytes));
   }
   return Enqueue(Job{id, path, nullptr}, path);
 }
@@ -179,6 +186,15 @@ void MapStore::Process(const Job& job) {
     if (!loaded.ok()) return fail(loaded.status());
     cloud = loaded->cloud;
     out.offset = loaded->offset;
+    if (options_.max_points > 0 && cloud->size() > options_.max_points) {
+      return fail(absl::ResourceExhaustedError(absl::StrCat(
+          "the map has ", cloud->size(), " points; this server indexes at most ",
+          options_.max_points)));
+    }
+    if (absl::Status s = wire::CheckCloudGeometry(*cloud, options_.max_abs_coordinate, true);
+        !s.ok()) {
+      return fail(s);
+    }
     spdlog::info("map_id={} read path={} points={} dropped_nonfinite={} ms={:.0f}", job.id,
                  job.path, loaded->points_read, loaded->dropped_nonfinite, MsSince(t0));
   }
@@ -230,6 +246,15 @@ void MapStore::Process(const Job& job) {
   }
 
   out.info = out.index->info();
+  if (options_.fusion.enabled) {
+    auto fused = fused_->Open(job.id, hash, *cloud, &out.fused_from_snapshot);
+    if (fused.ok()) {
+      out.fused = *fused;
+    } else {
+      out.fusion_error = std::string(fused.status().message());
+      spdlog::warn("map_id={} no fused map: {}", job.id, out.fusion_error);
+    }
+  }
   out.state = MapState::kReady;
   out.load_ms = MsSince(t0);
   if (metrics_ != nullptr) {

@@ -19,6 +19,7 @@
 #include "core/cloud/io.h"
 #include "core/pipeline/map_index.h"
 #include "core/pipeline/options.h"
+#include "server/fused_maps.h"
 
 namespace mapalign::server {
 
@@ -39,12 +40,21 @@ struct MapSnapshot {
   Eigen::Vector3d offset = Eigen::Vector3d::Zero();  ///< file coordinates = map frame + offset [m]
   double load_ms = 0.0;                              ///< time to become READY [ms]
   std::shared_ptr<const MapIndex> index;             ///< set when kReady
+  /// The fused OctoMap (shared, internally synchronised); set when kReady unless fusion is off
+  /// or failed (then fusion_error says why).
+  std::shared_ptr<FusedMap> fused;
+  std::string fusion_error;
+  bool fused_from_snapshot = false;  ///< the fused map was reloaded from the cache dir
 };
 
 struct MapStoreOptions {
   std::string cache_dir;  ///< empty: no cache
   AlignOptions align;     ///< the feature parameters every map is indexed with
   LoadOptions load;       ///< how map files are read
+  FusionOptions fusion;   ///< fused maps (snapshots in cache_dir)
+  std::uint64_t max_file_bytes = 0;  ///< larger map files are refused (RESOURCE_EXHAUSTED); 0: any
+  std::size_t max_points = 0;        ///< maps with more points FAIL; 0: any
+  double max_abs_coordinate = 0.0;   ///< [m] a farther point (after recentring) FAILs it; 0: any
   /// Called (from the loader thread) before a map's index is looked up or built: a test hook that
   /// can hold a map in LOADING. Empty: none.
   std::function<void(const std::string& id)> before_build;
@@ -59,7 +69,9 @@ class MapStore {
   MapStore& operator=(const MapStore&) = delete;
 
   /// Queues loading `path` as map `id` (returns at once; the map is LOADING). Errors:
-  /// INVALID_ARGUMENT for a bad id, ALREADY_EXISTS for a known id, NOT_FOUND for a missing file.
+  /// INVALID_ARGUMENT for a bad id, ALREADY_EXISTS for a known id, NOT_FOUND for a missing file,
+  /// RESOURCE_EXHAUSTED for a file above max_file_bytes. A file with too many points, an absurd
+  /// coordinate or no area makes the map FAILED with the reason.
   absl::Status LoadFile(const std::string& id, const std::string& path);
   /// Queues indexing `cloud` (finite points) as map `id`. Errors as LoadFile.
   absl::Status AddCloud(const std::string& id, CloudPtr cloud, const std::string& source);
@@ -97,6 +109,7 @@ class MapStore {
   std::deque<Job> jobs_;
   bool stop_ = false;
   std::function<void()> on_change_;
+  std::unique_ptr<FusedMaps> fused_;  ///< created before the loader starts, saved at destruction
   std::thread loader_;
 };
 

@@ -1,5 +1,6 @@
 #include "server/options.h"
 
+#include <algorithm>
 #include <cmath>
 #include <set>
 
@@ -33,6 +34,28 @@ absl::Status ParseDouble(absl::string_view flag, const std::string& v, double* o
   return absl::OkStatus();
 }
 
+// --fusion-maps: '*' (all), 'none', or comma-separated map ids ([A-Za-z0-9._-]{1,64}).
+absl::Status ParseFusionMaps(const std::string& v, ServerOptions* o) {
+  o->fusion_maps.clear();
+  o->fusion_all_maps = v == "*";
+  if (v == "*" || v == "none") return absl::OkStatus();
+  std::size_t begin = 0;
+  while (begin <= v.size()) {
+    const std::size_t end = std::min(v.find(',', begin), v.size());
+    const std::string id = v.substr(begin, end - begin);
+    const bool valid = !id.empty() && id.size() <= 64 &&
+                       id.find_first_not_of("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz"
+                                            "0123456789._-") == std::string::npos;
+    if (!valid) {
+      return Bad("fusion-maps", absl::StrCat("expected *, none or map ids ([A-Za-z0-9._-]{1,64}) "
+                                             "separated by commas, got '", v, "'"));
+    }
+    o->fusion_maps.insert(id);
+    begin = end + 1;
+  }
+  return absl::OkStatus();
+}
+
 bool ValidHostPort(const std::string& s) {
   const auto colon = s.rfind(':');
   if (colon == std::string::npos || colon == 0 || colon + 1 == s.size()) return false;
@@ -61,6 +84,34 @@ const char* ServerUsage() {
   --port-file PATH          write the bound port there once listening
   --shutdown-grace S        seconds in-flight RPCs get on SIGINT/SIGTERM (default 5)
   --log-level LEVEL         trace, debug, info, warn, error (default info)
+fused OctoMap (FusionService):
+  --fusion-resolution M     voxel edge of the fused maps [m] (default 0.2)
+  --fusion-min-confidence C Localize scans are fused while the session's best hypothesis has
+                            at least this confidence (default 0.8, from the calibration
+                            in docs/evaluation.md; above 1: never)
+  --fusion-snapshot-interval S  changed fused maps are saved to --cache-dir every S seconds
+                            (default 60; 0: at shutdown only)
+  --fusion-maps ID,...|*|none  maps whose fused map this replica writes (default *: all);
+                            several replicas: exactly one owner per map (docs/deployment.md)
+  --health-listen HOST:PORT plaintext listener with only grpc.health.v1, for Kubernetes' gRPC
+                            probes when the main port uses TLS (default: none)
+security (TLS and --tokens are required unless --insecure is given):
+  --tls-cert FILE           PEM server certificate chain
+  --tls-key FILE            PEM private key of the certificate
+  --tls-client-ca FILE      PEM CA bundle: clients must present a certificate it signed (mTLS)
+  --tokens FILE             bearer tokens, one 'TOKEN ROBOT_ID robot|operator' a line ('#' comments)
+  --insecure                allow plaintext and/or no tokens (loopback tests, demos); warns at start
+  --map-root DIR            LoadMap paths must lie under DIR (symlinks resolved); default: any
+limits (per request unless said otherwise):
+  --max-chunks N            messages per Align/UploadMap stream (default 100000)
+  --max-stream-seconds S    receive phase of an Align/UploadMap stream (default 300)
+  --max-session-seconds S   length of a Localize session (default 3600)
+  --idle-timeout S          a stream with no message for S seconds ends (default 30)
+  --max-streams N           Align/UploadMap streams receiving at once (default 32)
+  --max-sessions N          Localize sessions at once (default 8)
+  --max-uploads N           UploadMap streams at once (default 1)
+  --max-coordinate M        largest |x|,|y|,|z| of a point after recentring [m] (default 1e6)
+  --max-map-file-bytes N    largest map file LoadMap/--map reads (default 8589934592)
 )";
 }
 
@@ -73,6 +124,10 @@ absl::StatusOr<ServerOptions> ParseServerFlags(int argc, const char* const* argv
     if (arg == "--help" || arg == "-h") {
       *help = true;
       return o;
+    }
+    if (arg == "--insecure") {
+      o.insecure = true;
+      continue;
     }
     if (arg.rfind("--", 0) != 0) {
       return absl::InvalidArgumentError(absl::StrCat("unexpected argument '", arg, "'"));
@@ -143,17 +198,85 @@ absl::StatusOr<ServerOptions> ParseServerFlags(int argc, const char* const* argv
       o.port_file = value;
     } else if (key == "shutdown-grace") {
       s = ParseDouble(key, value, &o.shutdown_grace_s);
+    } else if (key == "fusion-resolution") {
+      s = ParseDouble(key, value, &o.fusion_resolution);
+      if (s.ok() && !(o.fusion_resolution >= 0.01 && o.fusion_resolution <= 10.0)) {
+        s = Bad(key, "must be in [0.01, 10] m");
+      }
+    } else if (key == "fusion-min-confidence") {
+      s = ParseDouble(key, value, &o.fusion_min_confidence);
+    } else if (key == "fusion-snapshot-interval") {
+      s = ParseDouble(key, value, &o.fusion_snapshot_interval_s);
+    } else if (key == "fusion-maps") {
+      s = ParseFusionMaps(value, &o);
+    } else if (key == "health-listen") {
+      if (!ValidHostPort(value)) {
+        return Bad(key, absl::StrCat("expected HOST:PORT, got '", value, "'"));
+      }
+      o.health_listen = value;
     } else if (key == "log-level") {
       static const std::set<std::string> kLevels = {"trace", "debug", "info",
                                                     "warn",  "error", "off"};
       if (kLevels.count(value) == 0) return Bad(key, absl::StrCat("unknown level '", value, "'"));
       o.log_level = value;
+    } else if (key == "tls-cert") {
+      o.tls_cert = value;
+    } else if (key == "tls-key") {
+      o.tls_key = value;
+    } else if (key == "tls-client-ca") {
+      o.tls_client_ca = value;
+    } else if (key == "tokens") {
+      o.tokens_file = value;
+    } else if (key == "map-root") {
+      o.map_root = value;
+    } else if (key == "max-chunks") {
+      s = ParseInt(key, value, 1, 1LL << 32, &n);
+      o.max_chunks = static_cast<std::size_t>(n);
+    } else if (key == "max-stream-seconds") {
+      s = ParseDouble(key, value, &o.max_stream_s);
+      if (s.ok() && o.max_stream_s <= 0) s = Bad(key, "must be > 0");
+    } else if (key == "max-session-seconds") {
+      s = ParseDouble(key, value, &o.max_session_s);
+      if (s.ok() && o.max_session_s <= 0) s = Bad(key, "must be > 0");
+    } else if (key == "idle-timeout") {
+      s = ParseDouble(key, value, &o.idle_timeout_s);
+      if (s.ok() && o.idle_timeout_s <= 0) s = Bad(key, "must be > 0");
+    } else if (key == "max-streams") {
+      s = ParseInt(key, value, 1, 100000, &n);
+      o.max_streams = static_cast<int>(n);
+    } else if (key == "max-sessions") {
+      s = ParseInt(key, value, 1, 100000, &n);
+      o.max_sessions = static_cast<int>(n);
+    } else if (key == "max-uploads") {
+      s = ParseInt(key, value, 1, 1000, &n);
+      o.max_uploads = static_cast<int>(n);
+    } else if (key == "max-coordinate") {
+      s = ParseDouble(key, value, &o.max_abs_coordinate);
+      if (s.ok() && o.max_abs_coordinate <= 0) s = Bad(key, "must be > 0");
+    } else if (key == "max-map-file-bytes") {
+      s = ParseInt(key, value, 1, 1LL << 50, &n);
+      o.max_map_file_bytes = static_cast<std::uint64_t>(n);
     } else {
       return absl::InvalidArgumentError(absl::StrCat("unknown flag --", key));
     }
     if (!s.ok()) return s;
   }
+  if (o.tls_cert.empty() != o.tls_key.empty()) {
+    return absl::InvalidArgumentError("--tls-cert and --tls-key go together");
+  }
+  if (!o.tls_client_ca.empty() && o.tls_cert.empty()) {
+    return absl::InvalidArgumentError("--tls-client-ca needs --tls-cert and --tls-key");
+  }
+  if (!o.insecure && (o.tls_cert.empty() || o.tokens_file.empty())) {
+    return absl::InvalidArgumentError(
+        "refusing to start without TLS and tokens: give --tls-cert, --tls-key and --tokens, or "
+        "--insecure to run without them (loopback tests and demos only)");
+  }
   return o;
+}
+
+bool WritesFusedMap(const ServerOptions& options, const std::string& map_id) {
+  return options.fusion_all_maps || options.fusion_maps.count(map_id) > 0;
 }
 
 }  // namespace mapalign::server

@@ -3,6 +3,7 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -35,13 +36,50 @@ struct ServerOptions {
   std::string port_file;                    ///< written with the bound port once listening
   double shutdown_grace_s = 5.0;            ///< in-flight RPCs get this long at shutdown [s]
   std::string log_level = "info";           ///< spdlog level
+  double fusion_resolution = 0.2;           ///< voxel edge of the fused maps [m]
+  /// Localize scans are inserted into the fused map while the session's best hypothesis has at
+  /// least this confidence. 0.8: the only threshold at which the calibration runs (945 trials,
+  /// docs/evaluation.md) accepted no wrong pose (0 of 32; 0.5 let 5.5% through); a wrong pose
+  /// would write phantom obstacles into every robot's map. It keeps few right answers (7%).
+  double fusion_min_confidence = 0.8;
+  double fusion_snapshot_interval_s = 60.0;  ///< changed fused maps saved this often [s]; 0: exit
+  /// Maps whose fused map this replica writes (--fusion-maps): with several replicas every map has
+  /// exactly one owner (docs/deployment.md). true: every map (a single server).
+  bool fusion_all_maps = true;
+  std::set<std::string> fusion_maps;  ///< owned map ids when !fusion_all_maps (empty: none)
+  /// HOST:PORT of a plaintext listener serving only grpc.health.v1 (Kubernetes' native gRPC
+  /// probes cannot speak TLS); empty: none.
+  std::string health_listen;
+
+  // Transport and identity (see server/auth.h for the token file format).
+  std::string tls_cert;       ///< PEM server certificate chain; empty: plaintext (needs insecure)
+  std::string tls_key;        ///< PEM private key of tls_cert
+  std::string tls_client_ca;  ///< PEM CA: clients must present a certificate it signed (mTLS)
+  std::string tokens_file;    ///< bearer tokens (token robot_id role); empty: none (needs insecure)
+  bool insecure = false;      ///< --insecure: allow running without TLS or tokens (warned at start)
+  std::string map_root;       ///< LoadMap paths must lie under it; empty: any readable path
+
+  // Hostile-input limits (per request unless said otherwise).
+  std::size_t max_chunks = 100'000;               ///< messages per Align/UploadMap stream
+  double max_stream_s = 300.0;                    ///< Align/UploadMap receive phase [s]
+  double max_session_s = 3600.0;                  ///< Localize session [s]
+  double idle_timeout_s = 30.0;                   ///< no message from the client for this long [s]
+  int max_streams = 32;                           ///< Align/UploadMap streams receiving at once
+  int max_sessions = 8;                           ///< Localize sessions at once
+  int max_uploads = 1;                            ///< UploadMap streams at once (maps are large)
+  double max_abs_coordinate = 1e6;                ///< |x|,|y|,|z| of a received or loaded point [m]
+  std::uint64_t max_map_file_bytes = 8ULL << 30;  ///< LoadMap / --map file size [bytes]
 };
 
 /// Usage text of the flags.
 const char* ServerUsage();
 
-/// Parses argv[1..] (--key value or --key=value; --map repeatable). Errors: INVALID_ARGUMENT for an
-/// unknown flag, a missing or malformed value, or a duplicate map id. `help` is set for --help.
+/// Parses argv[1..] (--key value or --key=value; --map repeatable; --insecure takes no value).
+/// Errors: INVALID_ARGUMENT for an unknown flag, a missing or malformed value, a duplicate map id,
+/// or neither TLS (--tls-cert, --tls-key) with --tokens nor --insecure. `help` is set for --help.
 absl::StatusOr<ServerOptions> ParseServerFlags(int argc, const char* const* argv, bool* help);
+
+/// True when this replica writes the fused map of `map_id` (--fusion-maps).
+bool WritesFusedMap(const ServerOptions& options, const std::string& map_id);
 
 }  // namespace mapalign::server

@@ -13,7 +13,9 @@
 #include "absl/strings/str_cat.h"
 #include "core/pipeline/presets.h"
 #include "server/alignment_service.h"
+#include "server/fusion_service.h"
 #include "server/map_service.h"
+#include "server/tls.h"
 
 namespace mapalign::server {
 namespace {
@@ -49,8 +51,39 @@ absl::StatusOr<std::unique_ptr<Server>> Server::Start(const ServerOptions& optio
     }
   }
 
+  std::shared_ptr<grpc::ServerCredentials> credentials = grpc::InsecureServerCredentials();
+  if (!options.tls_cert.empty() || !options.tls_key.empty() || !options.tls_client_ca.empty()) {
+    auto c = tls::MakeServerCredentials(
+        tls::TlsFiles{options.tls_cert, options.tls_key, options.tls_client_ca});
+    if (!c.ok()) return c.status();
+    credentials = *c;
+  }
+  std::unique_ptr<TokenTable> tokens;
+  if (!options.tokens_file.empty()) {
+    auto t = TokenTable::Load(options.tokens_file);
+    if (!t.ok()) return t.status();
+    tokens = std::make_unique<TokenTable>(std::move(*t));
+  }
+  if (options.tls_cert.empty()) {
+    spdlog::warn(
+        "INSECURE: plaintext gRPC (no --tls-cert): traffic{} can be read and altered on the "
+        "network",
+        tokens ? " and bearer tokens" : "");
+  }
+  if (!tokens) {
+    spdlog::warn(
+        "INSECURE: no --tokens: every caller may do everything, including LoadMap and "
+        "UploadMap");
+  }
+
   std::unique_ptr<Server> s(new Server());
   s->options_ = options;
+  s->tokens_ = std::move(tokens);
+  s->auth_ = std::make_unique<Authenticator>(s->tokens_.get());
+  s->watchdog_ = std::make_unique<StreamWatchdog>();
+  s->stream_slots_ = std::make_unique<Slots>(options.max_streams, "Align/UploadMap streams");
+  s->upload_slots_ = std::make_unique<Slots>(options.max_uploads, "UploadMap streams");
+  s->session_slots_ = std::make_unique<Slots>(options.max_sessions, "Localize sessions");
   s->metrics_ = std::make_unique<Metrics>();
   if (!options.metrics.empty()) {
     if (absl::Status st = s->metrics_->Expose(options.metrics); !st.ok()) return st;
@@ -59,7 +92,12 @@ absl::StatusOr<std::unique_ptr<Server>> Server::Start(const ServerOptions& optio
   store.cache_dir = options.cache_dir;
   store.align = *align;
   store.load.las_units = options.units;
+  store.max_file_bytes = options.max_map_file_bytes;
+  store.max_points = options.max_map_points;
+  store.max_abs_coordinate = options.max_abs_coordinate;
   store.before_build = hooks.before_build;
+  store.fusion.map.resolution = options.fusion_resolution;
+  store.fusion.snapshot_interval_s = options.fusion_snapshot_interval_s;
   s->maps_ = std::make_unique<MapStore>(std::move(store), s->metrics_.get());
   s->pool_ = std::make_unique<WorkerPool>(options.workers, options.max_queue);
   s->context_ = std::make_unique<ServiceContext>();
@@ -68,16 +106,23 @@ absl::StatusOr<std::unique_ptr<Server>> Server::Start(const ServerOptions& optio
   s->context_->pool = s->pool_.get();
   s->context_->metrics = s->metrics_.get();
   s->context_->hooks = std::move(hooks);
+  s->context_->auth = s->auth_.get();
+  s->context_->watchdog = s->watchdog_.get();
+  s->context_->streams = s->stream_slots_.get();
+  s->context_->uploads = s->upload_slots_.get();
+  s->context_->sessions = s->session_slots_.get();
   s->map_service_ = std::make_unique<MapServiceImpl>(s->context_.get());
   s->alignment_service_ = std::make_unique<AlignmentServiceImpl>(s->context_.get());
+  s->fusion_service_ = std::make_unique<FusionServiceImpl>(s->context_.get());
 
   grpc::EnableDefaultHealthCheckService(true);
   grpc::reflection::InitProtoReflectionServerBuilderPlugin();
   grpc::ServerBuilder builder;
-  builder.AddListeningPort(options.listen, grpc::InsecureServerCredentials(), &s->port_);
+  builder.AddListeningPort(options.listen, credentials, &s->port_);
   builder.SetMaxReceiveMessageSize(options.max_message_bytes);
   builder.RegisterService(s->map_service_.get());
   builder.RegisterService(s->alignment_service_.get());
+  builder.RegisterService(s->fusion_service_.get());
   s->grpc_ = builder.BuildAndStart();
   if (s->grpc_ == nullptr || s->port_ == 0) {
     return absl::UnavailableError(absl::StrCat("cannot listen on ", options.listen));
@@ -93,6 +138,9 @@ absl::StatusOr<std::unique_ptr<Server>> Server::Start(const ServerOptions& optio
   spdlog::info("listening on port {} (address {}), {} workers, queue {}, preset {}, cache {}",
                s->port_, options.listen, options.workers, options.max_queue, align->preset,
                options.cache_dir.empty() ? "off" : options.cache_dir);
+  spdlog::info("security: tls={} mtls={} tokens={}", options.tls_cert.empty() ? "off" : "on",
+               options.tls_client_ca.empty() ? "off" : "on",
+               s->tokens_ ? std::to_string(s->tokens_->size()) : std::string("off"));
   return s;
 }
 

@@ -8,8 +8,10 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
+#include "server/auth.h"
 #include "server/options.h"
 #include "server/service_context.h"
+#include "server/stream_guard.h"
 
 namespace grpc {
 class Server;
@@ -19,12 +21,15 @@ namespace mapalign::server {
 
 class MapServiceImpl;
 class AlignmentServiceImpl;
+class FusionServiceImpl;
 
 class Server {
  public:
   /// Builds and starts the server and queues options.maps for loading. Health is NOT_SERVING
-  /// until every one of them is READY. Errors: INVALID_ARGUMENT for a bad preset or map flag,
-  /// NOT_FOUND for a missing map file, UNAVAILABLE when an address cannot be bound.
+  /// until every one of them is READY. Errors: INVALID_ARGUMENT for a bad preset or map flag, a
+  /// malformed token file or TLS file; NOT_FOUND for a missing map, token or TLS file;
+  /// UNAVAILABLE when an address cannot be bound. Without TLS or tokens it logs a warning (the
+  /// flag parser demands --insecure for that; in-process callers set options.insecure).
   static absl::StatusOr<std::unique_ptr<Server>> Start(const ServerOptions& options,
                                                        ServerHooks hooks = {});
   /// Shutdown(grace from the options), then releases everything.
@@ -51,8 +56,13 @@ class Server {
   std::unique_ptr<MapStore> maps_;
   std::unique_ptr<WorkerPool> pool_;
   std::unique_ptr<ServiceContext> context_;
+  std::unique_ptr<TokenTable> tokens_;
+  std::unique_ptr<Authenticator> auth_;
+  std::unique_ptr<StreamWatchdog> watchdog_;
+  std::unique_ptr<Slots> stream_slots_, upload_slots_, session_slots_;
   std::unique_ptr<MapServiceImpl> map_service_;
   std::unique_ptr<AlignmentServiceImpl> alignment_service_;
+  std::unique_ptr<FusionServiceImpl> fusion_service_;
   std::unique_ptr<grpc::Server> grpc_;
   std::atomic<bool> serving_{false};
   std::atomic<bool> shut_down_{false};

@@ -19,6 +19,18 @@ std::string ServiceContext::RequestId(const grpc::CallbackServerContext* ctx,
   return absl::StrCat("req-", next_request.fetch_add(1));
 }
 
+absl::Status ServiceContext::Authorize(const grpc::ServerContextBase* ctx, Role needed,
+                                       Caller* caller) const {
+  if (auth == nullptr) {
+    return absl::InternalError("the server has no authenticator (not started through Server)");
+  }
+  if (ctx == nullptr) return absl::UnauthenticatedError("no call context");
+  auto c = auth->Authorize(*ctx, needed);
+  if (!c.ok()) return c.status();
+  if (caller != nullptr) *caller = std::move(*c);
+  return absl::OkStatus();
+}
+
 RpcRecord::RpcRecord(ServiceContext* svc, std::string method, std::string request_id)
     : svc_(svc),
       method_(std::move(method)),

@@ -12,9 +12,11 @@
 
 #include "absl/status/status.h"
 #include "mapalign/v1/mapalign.pb.h"
+#include "server/auth.h"
 #include "server/map_store.h"
 #include "server/metrics.h"
 #include "server/options.h"
+#include "server/stream_guard.h"
 #include "server/worker_pool.h"
 
 namespace mapalign::server {
@@ -32,9 +34,23 @@ struct ServiceContext {
   Metrics* metrics = nullptr;
   ServerHooks hooks;
   std::atomic<std::uint64_t> next_request = 1;
+  /// Who may call what (server/auth.h); never null once the server started.
+  const Authenticator* auth = nullptr;
+  /// Ends idle or overlong client streams; never null once the server started.
+  StreamWatchdog* watchdog = nullptr;
+  /// Caps on streams in flight (Align + UploadMap), uploads and Localize sessions.
+  Slots* streams = nullptr;
+  Slots* uploads = nullptr;
+  Slots* sessions = nullptr;
 
   /// The client's x-request-id metadata or `given`, else a new "req-<n>" id.
   std::string RequestId(const grpc::CallbackServerContext* ctx, const std::string& given = "");
+
+  /// OK when the caller of `ctx` may act as `needed`: every handler calls this first and finishes
+  /// with the status when it is not OK (UNAUTHENTICATED: missing, malformed or unknown token;
+  /// PERMISSION_DENIED: role below `needed`). `caller` (optional) gets who called.
+  absl::Status Authorize(const grpc::ServerContextBase* ctx, Role needed,
+                         Caller* caller = nullptr) const;
 };
 
 /// Counts an RPC in flight from construction to Done(): logs and records its final status once.

@@ -12,11 +12,26 @@ class UploadMapReactor final : public grpc::ServerReadReactor<v1::UploadMapReque
  public:
   UploadMapReactor(ServiceContext* svc, grpc::CallbackServerContext* ctx, v1::MapInfo* response)
       : svc_(svc), response_(response), rec_(svc, "UploadMap", svc->RequestId(ctx)) {
+    absl::Status s = svc_->Authorize(ctx, Role::kOperator);
+    if (s.ok()) s = svc_->streams->TryAcquire(&stream_slot_);
+    if (s.ok()) s = svc_->uploads->TryAcquire(&upload_slot_);
+    if (!s.ok()) {
+      FinishWith(s);
+      return;
+    }
+    // The watchdog finishes a stream that stalls or takes too long; a pending read then
+    // completes with ok = false and OnReadDone sees finished_.
+    guard_ = svc_->watchdog->Watch(SecondsToMs(svc_->options->idle_timeout_s),
+                                   SecondsToMs(svc_->options->max_stream_s),
+                                   [this](const absl::Status& why) { FinishWith(why); });
     StartRead(&request_);
   }
 
   void OnReadDone(bool ok) override {
+    auto lock = guard_->Lock();
+    if (finished_) return;
     if (!ok) return End();
+    guard_->Touch();
     absl::Status s = Handle();
     if (!s.ok()) return FinishWith(s);
     request_.Clear();
@@ -24,7 +39,13 @@ class UploadMapReactor final : public grpc::ServerReadReactor<v1::UploadMapReque
   }
 
   void OnCancel() override { cancelled_ = true; }
-  void OnDone() override { delete this; }
+  void OnDone() override {
+    if (guard_) {
+      auto lock = guard_->Lock();
+      guard_->Disarm();
+    }
+    delete this;
+  }
 
  private:
   absl::Status Handle() {
@@ -35,8 +56,12 @@ class UploadMapReactor final : public grpc::ServerReadReactor<v1::UploadMapReque
       if (svc_->maps->Get(map_id_).ok()) {
         return absl::AlreadyExistsError(absl::StrCat("map '", map_id_, "' exists already"));
       }
-      auto r = wire::PointStreamReceiver::Start(request_.header().cloud(),
-                                                svc_->options->max_map_points);
+      wire::StreamLimits limits;
+      limits.max_points = svc_->options->max_map_points;
+      limits.max_chunks = svc_->options->max_chunks;
+      limits.max_abs_coordinate = svc_->options->max_abs_coordinate;
+      limits.require_area = true;
+      auto r = wire::PointStreamReceiver::Start(request_.header().cloud(), limits);
       if (!r.ok()) return r.status();
       receiver_.emplace(std::move(*r));
       return absl::OkStatus();
@@ -47,6 +72,7 @@ class UploadMapReactor final : public grpc::ServerReadReactor<v1::UploadMapReque
   }
 
   void End() {
+    guard_->Disarm();
     if (cancelled_) return FinishWith(absl::CancelledError("the client cancelled the upload"));
     if (!receiver_) return FinishWith(absl::InvalidArgumentError("an empty stream (no header)"));
     auto cloud = receiver_->Finish();
@@ -60,7 +86,13 @@ class UploadMapReactor final : public grpc::ServerReadReactor<v1::UploadMapReque
     FinishWith(s);
   }
 
-  void FinishWith(const absl::Status& s) { Finish(wire::ToGrpcStatus(rec_.Done(s))); }
+  // The watchdog and the reactions may both want to finish: the first one does.
+  void FinishWith(const absl::Status& s) {
+    if (finished_.exchange(true)) return;
+    stream_slot_.Reset();  // before the client sees the status: its next stream may start at once
+    upload_slot_.Reset();
+    Finish(wire::ToGrpcStatus(rec_.Done(s)));
+  }
 
   ServiceContext* svc_;
   v1::MapInfo* response_;
@@ -69,6 +101,9 @@ class UploadMapReactor final : public grpc::ServerReadReactor<v1::UploadMapReque
   std::string map_id_;
   std::optional<wire::PointStreamReceiver> receiver_;
   std::atomic<bool> cancelled_{false};
+  std::atomic<bool> finished_{false};
+  Slots::Lease stream_slot_, upload_slot_;
+  std::shared_ptr<StreamGuard> guard_;
 };
 
 }  // namespace

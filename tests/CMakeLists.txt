@@ -32,3 +32,27 @@ if(MAPALIGN_BUILD_SERVICE)
     gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
   endforeach()
 endif()
+
+# e2e_load_test drives the real server with the load generator (client/load_main.cc).
+if(TARGET e2e_load_test)
+  target_compile_definitions(e2e_load_test PRIVATE
+                             MAPALIGN_LOAD_PATH="$<TARGET_FILE:mapalign-load>")
+  add_dependencies(e2e_load_test mapalign-load)
+endif()
+
+# Deployment files: docker-compose.yml (Debian's docker-compose) and k8s/ (kubernetes-models from
+# npm, installed under the build tree). Exit 77 = skipped (tool missing outside CI; fails in CI).
+add_test(NAME deploy_compose_test
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/deploy_compose_test.sh ${PROJECT_SOURCE_DIR})
+add_test(NAME deploy_k8s_test
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/deploy_k8s_test.sh ${PROJECT_SOURCE_DIR}
+                 ${CMAKE_BINARY_DIR}/deploy-validate)
+set_tests_properties(deploy_compose_test deploy_k8s_test PROPERTIES SKIP_RETURN_CODE 77
+                     TIMEOUT 300 LABELS deploy)
+if(MAPALIGN_BUILD_SERVICE)
+  # The native demo topology (scripts/demo_stack.sh) on loopback with a small site.
+  add_test(NAME deploy_demo_stack_test
+           COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/deploy_demo_stack_test.sh ${PROJECT_SOURCE_DIR}
+                   ${CMAKE_BINARY_DIR})
+  set_tests_properties(deploy_demo_stack_test PROPERTIES TIMEOUT 600 LABELS deploy)
+endif()

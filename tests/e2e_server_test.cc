@@ -59,9 +59,10 @@ class ServerProcess {
     port_file_ = dir + "/port";
     std::filesystem::remove(port_file_);
     log_ = dir + "/server.log";
+    // Loopback test: plaintext and no tokens (tests/e2e_security_test.cc covers TLS and tokens).
     std::vector<std::string> argv = {
         MAPALIGN_SERVER_PATH, "--listen", "127.0.0.1:0", "--port-file", port_file_,
-        "--workers",          "1"};
+        "--workers",          "1",        "--insecure"};
     argv.insert(argv.end(), args.begin(), args.end());
     pid_ = fork();
     if (pid_ == 0) {

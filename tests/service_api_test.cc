@@ -209,6 +209,49 @@ TEST_F(ServiceTest, ListAndGetMapInfo) {
   EXPECT_EQ(client_->GetMapInfo("nope").status().code(), absl::StatusCode::kNotFound);
 }
 
+// Issue #8 on the wire: the estimator, the sub-map's gravity (4-DoF) and a position prior travel in
+// AlignParams; bad values are INVALID_ARGUMENT.
+TEST_F(ServiceTest, AlignTakesEstimatorGravityAndPrior) {
+  client::AlignCall call;
+  call.estimator = "clique";
+  call.gravity = truth_->linear().transpose() * Eigen::Vector3d(0, 0, -9.81);  // sub-map frame
+  PositionPrior prior;
+  prior.position = truth_->translation();
+  prior.radius = 20.0;
+  call.prior = prior;
+  auto reply = client_->Align("site", **submap_, call);
+  ASSERT_TRUE(reply.ok()) << reply.status();
+  ASSERT_FALSE(reply->result.hypotheses.empty());
+  const PoseError e = ComputePoseError(reply->result.hypotheses[0].T_map_submap, *truth_);
+  EXPECT_LT(e.translation, 0.3);
+  EXPECT_LT(e.rotation, 2.0 * M_PI / 180.0);
+
+  // A prior far from the sub-map leaves no right match to find.
+  client::AlignCall elsewhere;
+  elsewhere.prior = prior;
+  elsewhere.prior->position += Eigen::Vector3d(500.0, 0.0, 0.0);
+  elsewhere.prior->radius = 5.0;
+  auto away = client_->Align("site", **submap_, elsewhere);
+  ASSERT_TRUE(away.ok()) << away.status();
+  for (const Hypothesis& h : away->result.hypotheses) {
+    EXPECT_GT(ComputePoseError(h.T_map_submap, *truth_).translation, 3.0);
+  }
+
+  client::AlignCall bad;
+  bad.estimator = "magic";
+  EXPECT_EQ(client_->Align("site", **submap_, bad).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  bad = client::AlignCall();
+  bad.gravity = Eigen::Vector3d::Zero();
+  EXPECT_EQ(client_->Align("site", **submap_, bad).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  bad = client::AlignCall();
+  bad.prior = prior;
+  bad.prior->radius = 0.0;
+  EXPECT_EQ(client_->Align("site", **submap_, bad).status().code(),
+            absl::StatusCode::kInvalidArgument);
+}
+
 TEST_F(ServiceTest, AlignRecoversTheTruthAndMatchesTheLibrary) {
   client::AlignCall call;
   call.request_id = "test-42";
@@ -239,8 +282,11 @@ TEST_F(ServiceTest, AlignRecoversTheTruthAndMatchesTheLibrary) {
 }
 
 TEST_F(ServiceTest, AlignWithSmallChunksAndRequestOptions) {
-  auto small = client::RobotClient::Connect("127.0.0.1:" + std::to_string(server_->port()),
-                                            client::RobotClientOptions{milliseconds(60000), 100});
+  client::RobotClientOptions small_chunks;
+  small_chunks.timeout = milliseconds(60000);
+  small_chunks.chunk_points = 100;
+  auto small =
+      client::RobotClient::Connect("127.0.0.1:" + std::to_string(server_->port()), small_chunks);
   client::AlignCall call;
   call.preset = "default";
   call.max_hypotheses = 1;
@@ -279,7 +325,7 @@ TEST_F(ServiceTest, AlignRejectsMalformedStreams) {
   std::vector<v1::AlignRequest> flipped = Stream("site", sub);
   (*flipped[1].mutable_chunk()->mutable_points())[5] ^= 0x01;
   const grpc::Status s = RawAlign(flipped);
-  EXPECT_EQ(code(s), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_EQ(code(s), grpc::StatusCode::DATA_LOSS);
   EXPECT_NE(s.error_message().find("checksum"), std::string::npos) << s.error_message();
 
   // NaN-only.
@@ -456,7 +502,7 @@ TEST_F(ServiceTest, UploadMapErrors) {
   w->Write(c);  // one large chunk; may exceed the receive limit, which is refused as well
   w->WritesDone();
   const grpc::Status s = w->Finish();
-  EXPECT_TRUE(s.error_code() == grpc::StatusCode::INVALID_ARGUMENT ||
+  EXPECT_TRUE(s.error_code() == grpc::StatusCode::DATA_LOSS ||
               s.error_code() == grpc::StatusCode::RESOURCE_EXHAUSTED)
       << s.error_message();
   EXPECT_EQ(client_->GetMapInfo("corrupt").status().code(), absl::StatusCode::kNotFound);

@@ -85,7 +85,7 @@ TEST(ConvertTest, ReceiverRejectsBadStreams) {
   wrong_sum.set_checksum_fnv1a64(h.checksum_fnv1a64() ^ 1);
   auto bad = wire::PointStreamReceiver::Start(wrong_sum, 1000);
   ASSERT_TRUE(bad->Add(all).ok());
-  EXPECT_EQ(bad->Finish().status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(bad->Finish().status().code(), absl::StatusCode::kDataLoss);
 
   Cloud nans;
   for (int i = 0; i < 5; ++i) nans.push_back(PointT(NAN, 1, 2));
@@ -195,7 +195,7 @@ TEST(ServerFlagsTest, ParsesEveryFlagAndRejectsBadOnes) {
   const char* argv[] = {
       "mapalign-server", "--listen", "127.0.0.1:0", "--map", "a=/x/a.pcd",   "--map=b=/y/b.ply",
       "--workers",       "3",        "--max-queue", "0",     "--voxel-size", "0.3",
-      "--max-points",    "1000",     "--units",     "feet"};
+      "--max-points",    "1000",     "--units",     "feet",  "--insecure"};
   bool help = false;
   auto o = server::ParseServerFlags(static_cast<int>(std::size(argv)), argv, &help);
   ASSERT_TRUE(o.ok()) << o.status();
@@ -208,6 +208,29 @@ TEST(ServerFlagsTest, ParsesEveryFlagAndRejectsBadOnes) {
   EXPECT_DOUBLE_EQ(o->voxel_size, 0.3);
   EXPECT_EQ(o->max_points, 1000u);
   EXPECT_EQ(o->units, LengthUnit::kFeet);
+  EXPECT_TRUE(o->insecure);
+
+  // Neither TLS with tokens nor --insecure; TLS halves; mTLS without TLS.
+  for (std::vector<const char*> bad :
+       {std::vector<const char*>{"s"},
+        {"s", "--tls-cert", "c.pem", "--tls-key", "k.pem"},
+        {"s", "--tokens", "t.txt"},
+        {"s", "--tls-cert", "c.pem", "--tokens", "t.txt"},
+        {"s", "--insecure", "--tls-client-ca", "ca.pem"}}) {
+    EXPECT_EQ(
+        server::ParseServerFlags(static_cast<int>(bad.size()), bad.data(), &help).status().code(),
+        absl::StatusCode::kInvalidArgument)
+        << bad.size();
+  }
+  const char* secure[] = {"s",         "--tls-cert",      "c.pem",  "--tls-key", "k.pem",
+                          "--tokens",  "t.txt",           "--tls-client-ca", "ca.pem",
+                          "--idle-timeout", "2.5",        "--max-chunks", "10"};
+  auto so = server::ParseServerFlags(static_cast<int>(std::size(secure)), secure, &help);
+  ASSERT_TRUE(so.ok()) << so.status();
+  EXPECT_FALSE(so->insecure);
+  EXPECT_EQ(so->tls_client_ca, "ca.pem");
+  EXPECT_DOUBLE_EQ(so->idle_timeout_s, 2.5);
+  EXPECT_EQ(so->max_chunks, 10u);
 
   for (std::vector<const char*> bad : {std::vector<const char*>{"s", "--workers", "0"},
                                        {"s", "--map", "noequals"},

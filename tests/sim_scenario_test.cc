@@ -1,8 +1,17 @@
 // Tests of the search-and-rescue simulator: ray casting by construction, determinism by seed, the
-// UAV map's visibility contract (nothing inside the tunnel) and the UGV run's poses.
-#include <cmath>
-
+// UAV map's visibility contract (nothing inside the tunnel), its colour and the UGV run's poses.
 #include <gtest/gtest.h>
+#include <pcl/io/pcd_io.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <set>
+#include <string>
 
 #include "core/cloud/io.h"
 #include "core/sim/raycast.h"
@@ -35,6 +44,22 @@ TEST(RayCastTest, PlaneAtKnownDistance) {
   EXPECT_NEAR(oblique->point.x(), 5.0, 1e-6);
   EXPECT_FALSE(caster.Cast({0, 0, 5}, {0, 0, -1}, 4.9).has_value());  // beyond max range
   EXPECT_FALSE(caster.Cast({0, 0, 5}, {0, 0, 1}, 50).has_value());    // looking up
+  EXPECT_EQ(down->albedo, kDefaultAlbedo);                            // no albedo grid
+  // An albedo grid red in x < 0 and blue in x >= 0: a hit between samples is interpolated.
+  geo.ground.albedo.resize(geo.ground.z.size());
+  for (int iy = 0; iy < geo.ground.ny; ++iy) {
+    for (int ix = 0; ix < geo.ground.nx; ++ix) {
+      const bool west = geo.ground.origin.x() + ix * geo.ground.cell < 0;
+      geo.ground.albedo[ix + geo.ground.nx * iy] =
+          west ? Eigen::Vector3f(1, 0, 0) : Eigen::Vector3f(0, 0, 1);
+    }
+  }
+  const RayCaster painted(geo);
+  auto west = painted.Cast({-3, 1, 10}, {0, 0, -1}, 50);
+  auto mid = painted.Cast({-0.25, 1, 10}, {0, 0, -1}, 50);
+  ASSERT_TRUE(west.has_value() && mid.has_value());
+  EXPECT_TRUE(west->albedo.isApprox(Eigen::Vector3f(1, 0, 0)));
+  EXPECT_TRUE(mid->albedo.isApprox(Eigen::Vector3f(0.5f, 0, 0.5f), 1e-5f));
 }
 
 TEST(RayCastTest, BoxesAndCylinders) {
@@ -42,24 +67,27 @@ TEST(RayCastTest, BoxesAndCylinders) {
   SceneBox box;
   box.T_world_box.translation() = Eigen::Vector3d(10, 0, 0);
   box.half_extents = Eigen::Vector3d(1, 1, 1);
+  box.albedo = Eigen::Vector3f(0.1f, 0.2f, 0.3f);
   geo.boxes.push_back(box);
   SceneBox turned;  // a unit cube turned 45 deg about z: its edge faces the ray
   turned.T_world_box.translation() = Eigen::Vector3d(0, -10, 0);
   turned.T_world_box.linear() = Eigen::AngleAxisd(M_PI / 4, Eigen::Vector3d::UnitZ()).toRotationMatrix();
   turned.half_extents = Eigen::Vector3d(1, 1, 1);
   geo.boxes.push_back(turned);
-  geo.cylinders.push_back({Eigen::Vector3d(0, 5, 0), 1.0, 2.0});
+  geo.cylinders.push_back({Eigen::Vector3d(0, 5, 0), 1.0, 2.0, Eigen::Vector3f(0.7f, 0.6f, 0.5f)});
   const RayCaster caster(geo, 1.0);
   auto hx = caster.Cast({0, 0, 0}, {1, 0, 0}, 50);
   ASSERT_TRUE(hx.has_value());
   EXPECT_NEAR(hx->range, 9.0, 1e-9);
   EXPECT_NEAR(hx->normal.x(), -1.0, 1e-9);
+  EXPECT_EQ(hx->albedo, Eigen::Vector3f(0.1f, 0.2f, 0.3f));  // the colour rides on the hit
   auto ht = caster.Cast({0, 0, 0}, {0, -1, 0}, 50);
   ASSERT_TRUE(ht.has_value());
   EXPECT_NEAR(ht->range, 10.0 - std::sqrt(2.0), 1e-9);
   auto hc = caster.Cast({0, 0, 1}, {0, 1, 0}, 50);
   ASSERT_TRUE(hc.has_value());
   EXPECT_NEAR(hc->range, 4.0, 1e-9);
+  EXPECT_EQ(hc->albedo, Eigen::Vector3f(0.7f, 0.6f, 0.5f));
   auto top = caster.Cast({0, 5, 10}, {0, 0, -1}, 50);  // onto the cylinder's top disc
   ASSERT_TRUE(top.has_value());
   EXPECT_NEAR(top->range, 8.0, 1e-9);
@@ -123,6 +151,16 @@ TEST(ScenarioTest, DeterministicBySeed) {
       ASSERT_EQ((*ra->scans[i].points)[j].getVector3fMap(), (*rb->scans[i].points)[j].getVector3fMap());
     }
   }
+  // The coloured map: the same points, bit for bit, and the same colours for the same seed.
+  auto ca = SimulateColouredUavMap(*a, SparseUav());
+  auto cb = SimulateColouredUavMap(*b, SparseUav());
+  ASSERT_TRUE(ca.ok() && cb.ok());
+  ASSERT_EQ((*ca)->size(), (*ma)->size());
+  ASSERT_EQ((*cb)->size(), (*ma)->size());
+  for (std::size_t i = 0; i < (*ca)->size(); ++i) {
+    ASSERT_EQ((**ca)[i].getVector3fMap(), (**ma)[i].getVector3fMap()) << i;
+    ASSERT_EQ((**ca)[i].rgba, (**cb)[i].rgba) << i;
+  }
   // Another seed: another layout and other noise.
   sp.seed = 4;
   auto c = MakeOutdoorSite(sp);
@@ -130,6 +168,114 @@ TEST(ScenarioTest, DeterministicBySeed) {
   auto mc = SimulateUavMap(*c, SparseUav());
   ASSERT_TRUE(mc.ok());
   EXPECT_NE((*ma)->size(), (*mc)->size());
+}
+
+// Mean 8-bit colour of the map's points inside `box`, and how many there are.
+Eigen::Vector3d MeanColour(const ColourCloud& map, const SceneBox& box, std::size_t* count) {
+  Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+  *count = 0;
+  for (const auto& q : map) {
+    if (!InsideBox(box, q.getVector3fMap().cast<double>())) continue;
+    sum += Eigen::Vector3d(q.r, q.g, q.b);
+    ++*count;
+  }
+  return *count > 0 ? Eigen::Vector3d(sum / static_cast<double>(*count)) : sum;
+}
+
+TEST(ScenarioTest, ColouredUavMap) {
+  auto site = MakeOutdoorSite();
+  ASSERT_TRUE(site.ok());
+  auto map = SimulateColouredUavMap(*site, SparseUav());
+  ASSERT_TRUE(map.ok()) << map.status();
+  std::set<std::uint32_t> distinct;
+  std::size_t grey = 0;
+  for (const auto& q : **map) {
+    distinct.insert(q.rgba & 0xffffffu);
+    grey += (q.r == q.g && q.g == q.b) ? 1 : 0;
+  }
+  EXPECT_GT(distinct.size(), 2000u);     // shading and noise, not a few flat colours
+  EXPECT_LT(grey, (*map)->size() / 20);  // coloured, not grey
+  // Open ground at the UGV's start (the path keeps objects away) against the first building's roof.
+  const HeightGrid& g = site->geometry.ground;
+  SceneBox ground_patch;
+  ground_patch.T_world_box.translation() = Eigen::Vector3d(-16, -15, g.HeightAt(-16, -15));
+  ground_patch.half_extents = Eigen::Vector3d(2.0, 0.8, 0.3);
+  const SceneBox& building = site->geometry.boxes[3];  // after the tunnel's walls and roof
+  ASSERT_GT(building.half_extents.z(), 4.0);
+  SceneBox roof = building;
+  roof.T_world_box.translation() +=
+      building.T_world_box.linear().col(2) * building.half_extents.z();
+  roof.half_extents = building.half_extents - Eigen::Vector3d(0.5, 0.5, 0.0);
+  roof.half_extents.z() = 0.3;
+  std::size_t n_ground = 0, n_roof = 0;
+  const Eigen::Vector3d c_ground = MeanColour(**map, ground_patch, &n_ground);
+  const Eigen::Vector3d c_roof = MeanColour(**map, roof, &n_roof);
+  ASSERT_GT(n_ground, 10u);
+  ASSERT_GT(n_roof, 100u);
+  EXPECT_GT((c_ground - c_roof).lpNorm<1>(), 20.0)
+      << c_ground.transpose() << " / " << c_roof.transpose();
+  // Earthy ground: red over blue.
+  EXPECT_GT(c_ground.x(), c_ground.z() + 10.0) << c_ground.transpose();
+}
+
+TEST(ScenarioTest, ColourPcdReadsBack) {
+  auto site = MakeIndoorSite();
+  ASSERT_TRUE(site.ok());
+  UavMapParams u = SparseUav();
+  u.ray_spacing = 1.0;
+  u.voxel = 0.5;
+  auto map = SimulateColouredUavMap(*site, u);
+  ASSERT_TRUE(map.ok()) << map.status();
+  const std::string path =
+      (std::filesystem::path(::testing::TempDir()) / "sim_colour_map.pcd").string();
+  ASSERT_TRUE(SaveColourPcd(path, **map).ok());
+  // core/cloud/io.cc takes x y z of it, as every map reader does.
+  auto xyz = LoadCloud(path);
+  ASSERT_TRUE(xyz.ok()) << xyz.status();
+  ASSERT_EQ(xyz->cloud->size(), (*map)->size());
+  EXPECT_EQ(xyz->dropped_nonfinite, 0u);
+  for (std::size_t i = 0; i < (*map)->size(); ++i) {
+    ASSERT_EQ(xyz->cloud->at(i).getVector3fMap(), (*map)->at(i).getVector3fMap()) << i;
+  }
+  // PCL reads it as pcl::PointXYZRGB, colour included.
+  pcl::PointCloud<pcl::PointXYZRGB> back;
+  ASSERT_EQ(pcl::io::loadPCDFile(path, back), 0);
+  ASSERT_EQ(back.size(), (*map)->size());
+  for (std::size_t i = 0; i < back.size(); ++i) {
+    ASSERT_EQ(back[i].getVector3fMap(), (*map)->at(i).getVector3fMap()) << i;
+    ASSERT_EQ(back[i].rgba, (*map)->at(i).rgba) << i;
+  }
+  std::filesystem::remove(path);
+}
+
+// The FIELDS line of a PCD file's header.
+std::string PcdFields(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  for (std::string line; std::getline(in, line);) {
+    if (line.rfind("FIELDS", 0) == 0) return line;
+  }
+  return "";
+}
+
+TEST(SimulateToolTest, ColouredMapXyzScansAndManifest) {
+  const std::string dir =
+      ::testing::TempDir() + "/mapalign_sim_colour." + std::to_string(::getpid());
+  std::filesystem::remove_all(dir);
+  const std::string cmd = std::string(MAPALIGN_TOOL_PATH) + " simulate --scene indoor --out " +
+                          dir + " --scans 1 --uav-ray-spacing 1.0 --map-voxel 0.5 > /dev/null";
+  const int status = std::system(cmd.c_str());
+  ASSERT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << cmd;
+  std::ifstream mf(dir + "/manifest.json");
+  const nlohmann::json m = nlohmann::json::parse(mf);
+  EXPECT_EQ(m["version"], 1);  // an optional key: no version change
+  EXPECT_EQ(m["map_fields"], nlohmann::json::array({"x", "y", "z", "rgb"}));
+  EXPECT_EQ(PcdFields(dir + "/map.pcd"), "FIELDS x y z rgb");
+  EXPECT_EQ(PcdFields(dir + "/scans/scan_0000.pcd"), "FIELDS x y z");  // a LiDAR has no colour
+  auto map = LoadCloud(dir + "/map.pcd");
+  ASSERT_TRUE(map.ok()) << map.status();
+  EXPECT_GT(map->cloud->size(), 1000u);
+  EXPECT_TRUE(std::filesystem::exists(dir + "/map_topdown.png"));
+  std::filesystem::remove_all(dir);
 }
 
 TEST(ScenarioTest, NothingInsideTheTunnelFromTheAir) {

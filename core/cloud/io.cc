@@ -196,7 +196,8 @@ absl::Status CheckPcdHeader(const std::string& path) {
       }
       has_data = true;
     } else if (key != "VERSION" && key != "VIEWPOINT") {
-      return bad(absl::StrCat("unknown line '", key, "'"));
+      // Cut: the "key" of a garbage file can be megabytes long, and it ends up in logs.
+      return bad(absl::StrCat("unknown line '", key.substr(0, 32), key.size() > 32 ? "...'" : "'"));
     }
   }
   if (fields.empty()) return bad("no FIELDS");
@@ -217,9 +218,95 @@ absl::Status CheckPcdHeader(const std::string& path) {
   return absl::OkStatus();
 }
 
+bool IsPlyScalarType(const std::string& t) {
+  static const std::array<const char*, 16> kTypes = {
+      "char", "uchar", "short", "ushort", "int",   "uint",   "float",   "double",
+      "int8", "uint8", "int16", "uint16", "int32", "uint32", "float32", "float64"};
+  return std::find(kTypes.begin(), kTypes.end(), t) != kTypes.end();
+}
+
+// PCL 1.13's PLY reader aborts (assert, also in Debian's release build) or misreads on some
+// malformed headers, e.g. a list property inside the vertex element (found by tests/fuzz/fuzz_ply),
+// so the header is checked here against the PLY format first. Only a file whose header is well
+// formed, whose vertex element has scalar properties only, and whose counts are sane reaches PCL.
+absl::Status CheckPlyHeader(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return absl::InvalidArgumentError(absl::StrCat("cannot open ", path));
+  std::string head(64 * 1024, '\0');
+  in.read(head.data(), static_cast<std::streamsize>(head.size()));
+  head.resize(static_cast<std::size_t>(in.gcount()));
+  auto bad = [&path](absl::string_view why) {
+    return absl::InvalidArgumentError(absl::StrCat("malformed PLY header (", why, "): ", path));
+  };
+  std::istringstream lines(head);
+  std::string line;
+  if (!std::getline(lines, line) || (line != "ply" && line != "ply\r")) return bad("no 'ply'");
+  std::string element;
+  bool has_format = false, has_end = false, has_vertex = false;
+  std::array<bool, 3> xyz = {false, false, false};
+  while (!has_end && std::getline(lines, line)) {
+    if (!line.empty() && line.back() == '\r') line.pop_back();
+    std::istringstream words(line);
+    std::string key;
+    if (!(words >> key)) return bad("empty line");
+    std::vector<std::string> v;
+    for (std::string w; words >> w;) v.push_back(w);
+    if (key == "comment" || key == "obj_info") continue;
+    if (key == "format") {
+      if (has_format || v.size() != 2 || v[1] != "1.0" ||
+          (v[0] != "ascii" && v[0] != "binary_little_endian" && v[0] != "binary_big_endian")) {
+        return bad("format");
+      }
+      has_format = true;
+    } else if (key == "element") {
+      std::uint64_t count = 0;
+      // PCL keeps element counts in int.
+      if (!has_format || v.size() != 2 || !ParseCount(v[1], &count) ||
+          count > static_cast<std::uint64_t>(std::numeric_limits<int>::max())) {
+        return bad("element");
+      }
+      element = v[0];
+      if (element == "vertex") {
+        if (has_vertex) return bad("two vertex elements");
+        has_vertex = true;
+      }
+    } else if (key == "property") {
+      if (element.empty()) return bad("property before any element");
+      const bool list = !v.empty() && v[0] == "list";
+      if (list) {
+        // A list in the vertex element (or in PCL's camera element) is what PCL asserts on; we
+        // only read x, y, z scalars anyway.
+        if (element == "vertex" || element == "camera") {
+          return bad(absl::StrCat("list property in element '", element.substr(0, 32), "'"));
+        }
+        if (v.size() != 4 || !IsPlyScalarType(v[1]) || !IsPlyScalarType(v[2])) {
+          return bad("list property");
+        }
+      } else {
+        if (v.size() != 2 || !IsPlyScalarType(v[0])) return bad("property");
+        if (element == "vertex") {
+          for (int axis = 0; axis < 3; ++axis) {
+            if (v[1] == std::string(1, static_cast<char>('x' + axis))) {
+              if (xyz[axis]) return bad("duplicate vertex property");
+              xyz[axis] = true;
+            }
+          }
+        }
+      }
+    } else if (key == "end_header") {
+      has_end = true;
+    } else {
+      return bad(absl::StrCat("unknown line '", key.substr(0, 32), key.size() > 32 ? "...'" : "'"));
+    }
+  }
+  if (!has_end) return bad("no end_header in the first 64 KiB");
+  if (!has_vertex || !xyz[0] || !xyz[1] || !xyz[2]) return bad("no vertex x, y, z");
+  return absl::OkStatus();
+}
+
 absl::StatusOr<CloudPtr> LoadPclFile(const std::string& path, bool ply) {
-  if (!ply) {
-    if (absl::Status status = CheckPcdHeader(path); !status.ok()) return status;
+  if (absl::Status status = ply ? CheckPlyHeader(path) : CheckPcdHeader(path); !status.ok()) {
+    return status;
   }
   pcl::PCLPointCloud2 blob;
   int result = -1;

@@ -53,6 +53,7 @@ bool HitBox(const SceneBox& box, const Eigen::Isometry3d& T_box_world, const Eig
   hit->range = t_near;
   hit->point = o + t_near * d;
   hit->normal = box.T_world_box.linear() * n_local;
+  hit->albedo = box.albedo;
   return true;
 }
 
@@ -91,7 +92,21 @@ bool HitCylinder(const SceneCylinder& c, const Eigen::Vector3d& o, const Eigen::
   hit->range = best;
   hit->point = o + best * d;
   hit->normal = normal;
+  hit->albedo = c.albedo;
   return true;
+}
+
+// Bilinear weights of (x, y) over a grid's samples, clamped to the border.
+struct GridCorners {
+  int ix, iy, jx, jy;
+  double u, v;
+};
+GridCorners Corners(const HeightGrid& g, double x, double y) {
+  const double fx = std::clamp((x - g.origin.x()) / g.cell, 0.0, static_cast<double>(g.nx - 1));
+  const double fy = std::clamp((y - g.origin.y()) / g.cell, 0.0, static_cast<double>(g.ny - 1));
+  const int ix = std::min(static_cast<int>(fx), std::max(g.nx - 2, 0));
+  const int iy = std::min(static_cast<int>(fy), std::max(g.ny - 2, 0));
+  return {ix, iy, std::min(ix + 1, g.nx - 1), std::min(iy + 1, g.ny - 1), fx - ix, fy - iy};
 }
 
 }  // namespace
@@ -104,15 +119,25 @@ bool HeightGrid::Contains(double x, double y) const {
 
 double HeightGrid::HeightAt(double x, double y) const {
   if (nx < 1 || ny < 1) return 0.0;
-  const double fx = std::clamp((x - origin.x()) / cell, 0.0, static_cast<double>(nx - 1));
-  const double fy = std::clamp((y - origin.y()) / cell, 0.0, static_cast<double>(ny - 1));
-  const int ix = std::min(static_cast<int>(fx), std::max(nx - 2, 0));
-  const int iy = std::min(static_cast<int>(fy), std::max(ny - 2, 0));
-  const int jx = std::min(ix + 1, nx - 1), jy = std::min(iy + 1, ny - 1);
-  const double u = fx - ix, v = fy - iy;
+  const GridCorners c = Corners(*this, x, y);
+  const int ix = c.ix, iy = c.iy, jx = c.jx, jy = c.jy;
+  const double u = c.u, v = c.v;
   const auto at = [&](int i, int j) { return static_cast<double>(z[i + nx * j]); };
   return (1 - u) * (1 - v) * at(ix, iy) + u * (1 - v) * at(jx, iy) + (1 - u) * v * at(ix, jy) +
          u * v * at(jx, jy);
+}
+
+Eigen::Vector3f HeightGrid::AlbedoAt(double x, double y) const {
+  if (nx < 1 || ny < 1 || albedo.size() != z.size()) return kDefaultAlbedo;
+  const GridCorners c = Corners(*this, x, y);
+  const int ix = c.ix, iy = c.iy, jx = c.jx, jy = c.jy;
+  const double u = c.u, v = c.v;
+  const auto at = [&](int i, int j) -> Eigen::Vector3d {
+    return albedo[i + nx * j].cast<double>();
+  };
+  const Eigen::Vector3d a = (1 - u) * (1 - v) * at(ix, iy) + u * (1 - v) * at(jx, iy) +
+                            (1 - u) * v * at(ix, jy) + u * v * at(jx, jy);
+  return a.cast<float>();
 }
 
 double HeightGrid::MaxHeight() const {
@@ -199,6 +224,7 @@ std::optional<RayHit> RayCaster::CastGround(const Eigen::Vector3d& o, const Eige
       const double gy = (g.HeightAt(hit.point.x(), hit.point.y() + e) -
                          g.HeightAt(hit.point.x(), hit.point.y() - e)) / (2 * e);
       hit.normal = Eigen::Vector3d(-gx, -gy, 1.0).normalized();
+      hit.albedo = g.AlbedoAt(hit.point.x(), hit.point.y());
       return hit;
     }
     ta = tb;

@@ -1,5 +1,6 @@
 // A ray-castable scene model for the search-and-rescue simulator: a ground height field plus
-// oriented boxes and vertical cylinders, with a 2D grid that makes casting millions of rays cheap.
+// oriented boxes and vertical cylinders, each with a diffuse colour (albedo), with a 2D grid that
+// makes casting millions of rays cheap.
 #pragma once
 
 #include <cstdint>
@@ -17,6 +18,9 @@ struct HeightGrid {
   int nx = 0;                                        ///< samples along x
   int ny = 0;                                        ///< samples along y
   std::vector<float> z;                              ///< heights [m], index ix + nx * iy
+  /// Optional diffuse colour per sample (linear RGB in [0, 1], indexed as z); empty:
+  /// kDefaultAlbedo.
+  std::vector<Eigen::Vector3f> albedo;
 
   /// True when (x, y) lies within the sampled area.
   bool Contains(double x, double y) const;
@@ -24,12 +28,18 @@ struct HeightGrid {
   double HeightAt(double x, double y) const;
   /// Highest sample [m] (-inf for an empty grid).
   double MaxHeight() const;
+  /// Interpolated albedo at (x, y), clamped to the border; kDefaultAlbedo without an albedo grid.
+  Eigen::Vector3f AlbedoAt(double x, double y) const;
 };
+
+/// The albedo of a surface that was given none: mid grey (linear RGB).
+inline const Eigen::Vector3f kDefaultAlbedo = Eigen::Vector3f::Constant(0.5f);
 
 /// A solid box: points p with |(T_world_box^-1 p)_i| <= half_extents_i.
 struct SceneBox {
   Eigen::Isometry3d T_world_box = Eigen::Isometry3d::Identity();
   Eigen::Vector3d half_extents = Eigen::Vector3d::Constant(0.5);  ///< [m]
+  Eigen::Vector3f albedo = kDefaultAlbedo;  ///< diffuse colour, linear RGB in [0, 1]
 };
 
 /// A solid vertical cylinder standing on `base` (centre of its bottom disc).
@@ -37,6 +47,7 @@ struct SceneCylinder {
   Eigen::Vector3d base = Eigen::Vector3d::Zero();  ///< [m]
   double radius = 0.5;                             ///< [m]
   double height = 1.0;                             ///< [m]
+  Eigen::Vector3f albedo = kDefaultAlbedo;         ///< diffuse colour, linear RGB in [0, 1]
 };
 
 /// Everything a ray can hit.
@@ -51,6 +62,7 @@ struct RayHit {
   double range = 0.0;                                ///< distance along the unit ray [m]
   Eigen::Vector3d point = Eigen::Vector3d::Zero();   ///< [m]
   Eigen::Vector3d normal = Eigen::Vector3d::UnitZ();  ///< surface normal, facing the ray origin
+  Eigen::Vector3f albedo = kDefaultAlbedo;  ///< diffuse colour of the surface hit, linear RGB
 };
 
 /// Casts rays against a fixed SceneGeometry. Immutable after construction; Cast is thread-safe.

@@ -2,10 +2,16 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
+#include <cstring>
+#include <fstream>
 #include <functional>
+#include <initializer_list>
 #include <limits>
 #include <random>
+#include <unordered_map>
 
+#include "absl/strings/str_cat.h"
 #include "core/cloud/filters.h"
 #include "core/sim/scene.h"
 
@@ -20,6 +26,58 @@ double HashUniform(std::uint64_t key) {
 double HashGaussian(std::uint64_t key) {
   const double u1 = HashUniform(key), u2 = HashUniform(key ^ 0x5851f42d4c957f2dULL);
   return std::sqrt(-2.0 * std::log(u1)) * std::cos(2.0 * M_PI * u2);
+}
+
+// Seeded value noise in [0, 1], smooth at the scale of `cell` [m]: hashed lattice values,
+// interpolated with a smoothstep so the ground's colour varies in patches, not per sample.
+double ValueNoise(std::uint64_t seed, double x, double y, double cell) {
+  const double fx = x / cell, fy = y / cell;
+  const double ix = std::floor(fx), iy = std::floor(fy);
+  const auto lattice = [seed](double i, double j) {
+    const auto ki = static_cast<std::uint64_t>(static_cast<std::int64_t>(i));
+    const auto kj = static_cast<std::uint64_t>(static_cast<std::int64_t>(j));
+    return HashUniform(Mix(seed) ^ Mix(ki * 0x9e3779b97f4a7c15ULL + kj));
+  };
+  const auto smooth = [](double t) { return t * t * (3 - 2 * t); };
+  const double u = smooth(fx - ix), v = smooth(fy - iy);
+  return (1 - u) * (1 - v) * lattice(ix, iy) + u * (1 - v) * lattice(ix + 1, iy) +
+         (1 - u) * v * lattice(ix, iy + 1) + u * v * lattice(ix + 1, iy + 1);
+}
+
+// Colours drawn from a hash, not from the layout's generator, so painting a site leaves its
+// geometry exactly as it was.
+class Painter {
+ public:
+  explicit Painter(std::uint64_t seed) : key_(Mix(seed ^ 0xa1bed0c0105ULL)) {}
+  // One colour of `palette` (linear RGB), its brightness varied by +-`spread` (relative).
+  Eigen::Vector3f Pick(std::initializer_list<Eigen::Vector3f> palette, double spread = 0.08) {
+    const std::uint64_t k = Mix(key_ + 2 * count_++);
+    const std::size_t n = palette.size();
+    const std::size_t i = std::min(n - 1, static_cast<std::size_t>(HashUniform(k) * n));
+    const float f = static_cast<float>(1.0 + spread * (2.0 * HashUniform(k + 1) - 1.0));
+    return (palette.begin()[i] * f).cwiseMin(1.0f);
+  }
+  // The base key, for textures hashed from position (the ground's value noise).
+  std::uint64_t key() const { return key_; }
+
+ private:
+  std::uint64_t key_;
+  std::uint64_t count_ = 0;
+};
+
+// Fills the ground's albedo grid from `colour(x, y)` at every sample.
+void PaintGround(HeightGrid* g, const std::function<Eigen::Vector3f(double, double)>& colour) {
+  g->albedo.resize(g->z.size());
+  for (int iy = 0; iy < g->ny; ++iy) {
+    for (int ix = 0; ix < g->nx; ++ix) {
+      g->albedo[ix + g->nx * iy] =
+          colour(g->origin.x() + ix * g->cell, g->origin.y() + iy * g->cell);
+    }
+  }
+}
+
+void PaintBoxes(std::vector<SceneBox>* boxes, std::size_t from, const Eigen::Vector3f& albedo) {
+  for (std::size_t i = from; i < boxes->size(); ++i) (*boxes)[i].albedo = albedo;
 }
 
 Eigen::Isometry3d Pose(const Eigen::Vector3d& t, double yaw, double pitch = 0.0,
@@ -148,6 +206,19 @@ absl::StatusOr<SiteModel> MakeOutdoorSite(const OutdoorSiteParams& p) {
     return z;
   };
   site.geometry.ground = SampleGround(site.min_xy, site.max_xy, 0.5, ground);
+  Painter paint(p.seed);
+  {
+    // Earth: dark and dry soil in patches of ~10 m with 3 m detail, olive where grass grows.
+    const std::uint64_t k = paint.key();
+    PaintGround(&site.geometry.ground, [k](double x, double y) {
+      const double t = 0.65 * ValueNoise(k, x, y, 11.0) + 0.35 * ValueNoise(k + 1, x, y, 3.5);
+      const double grass = std::clamp((ValueNoise(k + 2, x, y, 17.0) - 0.55) / 0.25, 0.0, 1.0);
+      const Eigen::Vector3f dry(0.45f, 0.36f, 0.25f), dark(0.26f, 0.19f, 0.13f);
+      const Eigen::Vector3f olive(0.27f, 0.32f, 0.14f);
+      const Eigen::Vector3f soil = dark + static_cast<float>(t) * (dry - dark);
+      return Eigen::Vector3f(soil + static_cast<float>(0.8 * grass) * (olive - soil));
+    });
+  }
   // The UGV enters the tunnel from the west after ~8 m, leaves it east and loops round the site.
   site.path = {{-18, -15}, {14, -15}, {24, -6}, {25, 12}, {6, 24}, {-20, 23}, {-30, 6}, {-26, -4}};
   auto& boxes = site.geometry.boxes;
@@ -168,11 +239,13 @@ absl::StatusOr<SiteModel> MakeOutdoorSite(const OutdoorSiteParams& p) {
     base -= 0.5;
     top += height;
     const double len = x1 - x0, xm = (x0 + x1) / 2;
+    const std::size_t first = boxes.size();
     for (const double s : {-1.0, 1.0}) {
       boxes.push_back(Box({xm, yc + s * (half_in + wall / 2), (base + top) / 2},
                           {len, wall, top - base}));
     }
     boxes.push_back(Box({xm, yc, top + 0.3}, {len, 2 * (half_in + wall) + 0.4, 0.6}));
+    PaintBoxes(&boxes, first, paint.Pick({{0.44f, 0.43f, 0.40f}}, 0.03));  // weathered concrete
     // A camera ray within the cone reaches at most height * tan(half angle) past a portal.
     const double reach = (top - base) * std::tan(p.camera_half_angle) + 0.5;
     site.hidden_from_uav.push_back(
@@ -193,20 +266,29 @@ absl::StatusOr<SiteModel> MakeOutdoorSite(const OutdoorSiteParams& p) {
     const double g = ground(b.c.x(), b.c.y()) - 0.5;
     boxes.push_back(Box({b.c.x(), b.c.y(), g + (b.size.z() + 0.5) / 2},
                         {b.size.x(), b.size.y(), b.size.z() + 0.5}, b.yaw));
+    // Brick, concrete, plaster, grey render, white paint.
+    boxes.back().albedo = paint.Pick({{0.50f, 0.24f, 0.16f},
+                                      {0.62f, 0.60f, 0.56f},
+                                      {0.72f, 0.64f, 0.50f},
+                                      {0.45f, 0.46f, 0.48f},
+                                      {0.80f, 0.79f, 0.76f}});
     placer.Reserve(b.c, 0.5 * std::hypot(b.size.x(), b.size.y()));
   }
   {
     // Canopy on the north-east building: 3 m deep, at 4 m.
     const double g = ground(31, 24.5);
     boxes.push_back(Box({31, 24.0, g + 4.0}, {8, 3.0, 0.25}));
+    boxes.back().albedo = paint.Pick({{0.55f, 0.58f, 0.60f}}, 0.03);  // sheet metal
     // A shelter roof on four posts (an overhang in the open).
     const Eigen::Vector2d c(-6, 32);
     const double gs = ground(c.x(), c.y());
     boxes.push_back(Box({c.x(), c.y(), gs + 3.6}, {9, 5, 0.25}, 0.05));
+    boxes.back().albedo = paint.Pick({{0.48f, 0.30f, 0.18f}}, 0.05);  // rusty corrugated roof
     for (const double sx : {-4.0, 4.0}) {
       for (const double sy : {-2.0, 2.0}) {
         const Eigen::Vector2d q = c + Eigen::Rotation2Dd(0.05) * Eigen::Vector2d(sx, sy);
         cylinders.push_back({{q.x(), q.y(), ground(q.x(), q.y()) - 0.2}, 0.12, 3.7});
+        cylinders.back().albedo = Eigen::Vector3f(0.35f, 0.35f, 0.36f);
       }
     }
     placer.Reserve(c, 5.3);
@@ -228,8 +310,17 @@ absl::StatusOr<SiteModel> MakeOutdoorSite(const OutdoorSiteParams& p) {
     }
     const Eigen::Isometry3d T_world_car =
         Pose({c.x(), c.y(), ground(c.x(), c.y()) + lift}, yaw, pitch, roll);
-    boxes.push_back({T_world_car * Pose({0, 0, 0.75}, 0), Eigen::Vector3d(2.15, 0.9, 0.45)});
-    boxes.push_back({T_world_car * Pose({-0.2, 0, 1.5}, 0), Eigen::Vector3d(1.1, 0.8, 0.3)});
+    // Paint: red, blue, white, silver, black, yellow, green; the cabin (glass, roof) darker.
+    const Eigen::Vector3f car = paint.Pick({{0.60f, 0.06f, 0.05f},
+                                            {0.08f, 0.16f, 0.45f},
+                                            {0.82f, 0.82f, 0.80f},
+                                            {0.55f, 0.56f, 0.58f},
+                                            {0.06f, 0.06f, 0.07f},
+                                            {0.75f, 0.60f, 0.08f},
+                                            {0.10f, 0.30f, 0.15f}});
+    boxes.push_back({T_world_car * Pose({0, 0, 0.75}, 0), Eigen::Vector3d(2.15, 0.9, 0.45), car});
+    boxes.push_back(
+        {T_world_car * Pose({-0.2, 0, 1.5}, 0), Eigen::Vector3d(1.1, 0.8, 0.3), 0.7f * car});
   }
   // Rubble piles: many small boxes at random orientations, heaped around a centre.
   for (int pile = 0; pile < p.rubble_piles; ++pile) {
@@ -244,10 +335,17 @@ absl::StatusOr<SiteModel> MakeOutdoorSite(const OutdoorSiteParams& p) {
                                  0.15 + 0.6 * unit(rng));
       boxes.push_back(Box({q.x(), q.y(), ground(q.x(), q.y()) + heap * unit(rng)}, size,
                           2 * M_PI * unit(rng), (unit(rng) - 0.5) * 1.2, (unit(rng) - 0.5) * 1.2));
+      // Broken concrete, dark debris, brick, dust.
+      boxes.back().albedo = paint.Pick({{0.55f, 0.54f, 0.51f},
+                                        {0.35f, 0.34f, 0.32f},
+                                        {0.50f, 0.27f, 0.18f},
+                                        {0.60f, 0.55f, 0.45f}},
+                                       0.15);
     }
     // A slab leaning on the pile.
     boxes.push_back(Box({c.x(), c.y(), ground(c.x(), c.y()) + 1.0}, {3.0, 2.0, 0.2},
                         2 * M_PI * unit(rng), 0.5 * unit(rng), 0.3));
+    boxes.back().albedo = paint.Pick({{0.58f, 0.57f, 0.54f}}, 0.05);  // concrete slab
   }
   // Barrels and posts.
   for (int i = 0; i < p.barrels; ++i) {
@@ -258,6 +356,10 @@ absl::StatusOr<SiteModel> MakeOutdoorSite(const OutdoorSiteParams& p) {
     const double h = post ? 3 + 4 * unit(rng) : 0.8 + 0.4 * unit(rng);
     placer.Reserve(c, r);
     cylinders.push_back({{c.x(), c.y(), ground(c.x(), c.y()) - 0.1}, r, h + 0.1});
+    // Barrels orange, blue or rusty; posts grey.
+    cylinders.back().albedo =
+        post ? paint.Pick({{0.40f, 0.40f, 0.40f}})
+             : paint.Pick({{0.75f, 0.30f, 0.05f}, {0.10f, 0.22f, 0.55f}, {0.40f, 0.22f, 0.12f}});
   }
   // Trees: trunk and a crown (a box) the UAV sees from above but not under.
   for (int i = 0; i < p.trees; ++i) {
@@ -267,7 +369,10 @@ absl::StatusOr<SiteModel> MakeOutdoorSite(const OutdoorSiteParams& p) {
     const double h = 4 + 3 * unit(rng);
     const double g = ground(c.x(), c.y());
     cylinders.push_back({{c.x(), c.y(), g - 0.1}, 0.2 + 0.1 * unit(rng), h + 0.1});
+    cylinders.back().albedo = paint.Pick({{0.28f, 0.19f, 0.11f}});  // bark
     boxes.push_back(Box({c.x(), c.y(), g + h + 0.6}, {3.2, 3.2, 2.4}, unit(rng) * M_PI));
+    boxes.back().albedo =
+        paint.Pick({{0.13f, 0.30f, 0.09f}, {0.18f, 0.36f, 0.12f}, {0.22f, 0.30f, 0.10f}}, 0.15);
   }
   site.camera_positions =
       CameraGrid(site.min_xy + Eigen::Vector2d(4, 4), site.max_xy - Eigen::Vector2d(4, 4),
@@ -294,6 +399,16 @@ absl::StatusOr<SiteModel> MakeIndoorSite(const IndoorSiteParams& p) {
                                       [](double x, double y) {
                                         return 0.01 * std::sin(0.3 * x) * std::cos(0.4 * y);
                                       });
+  Painter paint(p.seed);
+  {
+    // Concrete floor with darker stains of a few metres.
+    const std::uint64_t k = paint.key();
+    PaintGround(&site.geometry.ground, [k](double x, double y) {
+      const double t = 0.7 * ValueNoise(k, x, y, 6.0) + 0.3 * ValueNoise(k + 1, x, y, 1.5);
+      return Eigen::Vector3f(Eigen::Vector3f(0.52f, 0.52f, 0.49f) *
+                             static_cast<float>(0.8 + 0.3 * t));
+    });
+  }
   site.path = {{-44, 0}, {-25, 1.0}, {-5, -1.0}, {15, 1.0}, {30, -0.5}, {44, 0.5}};
   auto& boxes = site.geometry.boxes;
   auto& cylinders = site.geometry.cylinders;
@@ -302,24 +417,30 @@ absl::StatusOr<SiteModel> MakeIndoorSite(const IndoorSiteParams& p) {
   boxes.push_back(Box({0, -hy - 0.2, roof / 2}, {2 * hx + 0.8, 0.4, roof + 1}));
   boxes.push_back(Box({hx + 0.2, 0, roof / 2}, {0.4, 2 * hy, roof + 1}));
   boxes.push_back(Box({-hx - 0.2, 0, roof / 2}, {0.4, 2 * hy, roof + 1}));
+  PaintBoxes(&boxes, 0, Eigen::Vector3f(0.70f, 0.70f, 0.66f));  // painted block walls
   boxes.push_back(Box({0, 0, roof + 0.25}, {2 * hx + 0.8, 2 * hy + 0.8, 0.5}));
+  boxes.back().albedo = Eigen::Vector3f(0.60f, 0.60f, 0.60f);
   Placer placer(&rng, site.path, site.min_xy + Eigen::Vector2d(1, 1),
                 site.max_xy - Eigen::Vector2d(1, 1));
   // Two rows of square pillars, every 8 m.
   for (double x = -44; x <= 44; x += 8) {
     for (const double y : {-7.0, 7.0}) {
       boxes.push_back(Box({x, y, roof / 2}, {0.6, 0.6, roof}));
+      boxes.back().albedo = paint.Pick({{0.62f, 0.61f, 0.58f}}, 0.04);  // concrete pillar
       placer.Reserve({x, y}, 0.5);
     }
   }
   // A mezzanine along the south wall (an overhang) on posts, and a crane beam across the hall.
+  const Eigen::Vector3f safety_yellow(0.85f, 0.65f, 0.05f);
   boxes.push_back(Box({27, -7.5, 4.15}, {14, 5, 0.3}));
+  boxes.back().albedo = Eigen::Vector3f(0.35f, 0.36f, 0.38f);  // steel grating
   for (const double x : {21.0, 27.0, 33.0}) {
-    cylinders.push_back({{x, -5.2, 0}, 0.15, 4.0});
+    cylinders.push_back({{x, -5.2, 0}, 0.15, 4.0, safety_yellow});
     placer.Reserve({x, -5.2}, 0.3);
   }
   placer.Reserve({27, -7.5}, 0.0);
   boxes.push_back(Box({-12, 0, 8.2}, {0.8, 2 * hy - 0.2, 1.0}));
+  boxes.back().albedo = safety_yellow;  // crane beam
   // Machinery: boxes of many sizes beside the aisle, some with a smaller part on top.
   for (int i = 0; i < p.machines; ++i) {
     const Eigen::Vector3d size(1 + 4 * unit(rng), 1 + 2.5 * unit(rng), 0.8 + 3 * unit(rng));
@@ -330,10 +451,18 @@ absl::StatusOr<SiteModel> MakeIndoorSite(const IndoorSiteParams& p) {
     placer.Reserve(c, r);
     const double yaw = unit(rng) < 0.7 ? 0.0 : (unit(rng) - 0.5) * 0.6;
     boxes.push_back(Box({c.x(), c.y(), size.z() / 2}, size, yaw));
+    // Machine green, blue, grey, orange, cream; a part on top in a darker shade.
+    boxes.back().albedo = paint.Pick({{0.25f, 0.42f, 0.33f},
+                                      {0.15f, 0.28f, 0.50f},
+                                      {0.50f, 0.50f, 0.52f},
+                                      {0.80f, 0.40f, 0.08f},
+                                      {0.75f, 0.72f, 0.62f}});
     if (unit(rng) < 0.5) {
       const Eigen::Vector3d top(size.x() * (0.3 + 0.4 * unit(rng)), size.y() * (0.3 + 0.4 * unit(rng)),
                                 0.4 + 1.2 * unit(rng));
+      const Eigen::Vector3f body = boxes.back().albedo;
       boxes.push_back(Box({c.x(), c.y(), size.z() + top.z() / 2}, top, yaw));
+      boxes.back().albedo = 0.7f * body;
     }
   }
   for (int i = 0; i < p.tanks; ++i) {
@@ -342,6 +471,8 @@ absl::StatusOr<SiteModel> MakeIndoorSite(const IndoorSiteParams& p) {
     if (!placer.Find(r, 1.4, &c)) continue;
     placer.Reserve(c, r);
     cylinders.push_back({{c.x(), c.y(), 0}, r, 2 + 3 * unit(rng)});
+    cylinders.back().albedo =
+        paint.Pick({{0.80f, 0.80f, 0.78f}, {0.60f, 0.62f, 0.64f}, {0.15f, 0.25f, 0.55f}});
   }
   site.camera_positions =
       CameraGrid(site.min_xy + Eigen::Vector2d(5, 4), site.max_xy - Eigen::Vector2d(5, 4),
@@ -483,16 +614,27 @@ absl::StatusOr<SiteModel> MakeAerialTileSite(const CloudPtr& cloud, const Aerial
   return site;
 }
 
-absl::StatusOr<CloudPtr> SimulateUavMap(const SiteModel& site, const UavMapParams& p) {
+namespace {
+
+// One photogrammetric point: where, and its shaded colour (linear RGB in [0, 1]).
+struct UavPoint {
+  Eigen::Vector3f p;
+  Eigen::Vector3f rgb;
+};
+
+// Every camera ray's hit, with depth noise, shading and the scale error applied; not thinned.
+absl::StatusOr<std::vector<UavPoint>> CastUavPoints(const SiteModel& site, const UavMapParams& p) {
   if (site.camera_positions.empty()) return absl::InvalidArgumentError("uav map: no camera poses");
   if (!(p.ray_spacing > 0) || p.noise_base < 0 || p.noise_per_m2 < 0 || p.voxel < 0 ||
-      !(std::abs(p.scale_error) < 0.5) || !(p.max_range > 0)) {
+      !(std::abs(p.scale_error) < 0.5) || !(p.max_range > 0) || !(p.sun_direction.norm() > 0) ||
+      !(p.ambient >= 0 && p.ambient <= 1) || !(p.colour_noise >= 0)) {
     return absl::InvalidArgumentError("uav map: bad parameters");
   }
   const RayCaster caster(site.geometry);
   const int cams = static_cast<int>(site.camera_positions.size());
-  std::vector<std::vector<Eigen::Vector3f>> per_camera(cams);
+  std::vector<std::vector<UavPoint>> per_camera(cams);
   const double ground_z = site.geometry.ground.nx > 0 ? site.geometry.ground.HeightAt(0, 0) : 0.0;
+  const Eigen::Vector3d sun = p.sun_direction.normalized();
 #pragma omp parallel for schedule(dynamic)
   for (int c = 0; c < cams; ++c) {
     const Eigen::Vector3d cam = site.camera_positions[c];
@@ -510,24 +652,151 @@ absl::StatusOr<CloudPtr> SimulateUavMap(const SiteModel& site, const UavMapParam
       if (!hit) continue;
       const double sigma = p.noise_base + p.noise_per_m2 * hit->range * hit->range;
       const Eigen::Vector3d q = hit->point + dir.normalized() * (sigma * HashGaussian(k + 2));
-      out.push_back(q.cast<float>());
+      // Lambertian: a face turned from the sun keeps only the ambient share of the light.
+      const double light = p.ambient + (1.0 - p.ambient) * std::max(0.0, hit->normal.dot(sun));
+      Eigen::Vector3f rgb;
+      const std::uint64_t kc = Mix(k + 3);
+      for (int ch = 0; ch < 3; ++ch) {
+        const double v = hit->albedo[ch] * light + p.colour_noise * HashGaussian(kc + ch);
+        rgb[ch] = static_cast<float>(std::clamp(v, 0.0, 1.0));
+      }
+      out.push_back({q.cast<float>(), rgb});
     }
   }
-  auto cloud = std::make_shared<Cloud>();
   const Eigen::Vector3d centre(0.5 * (site.min_xy.x() + site.max_xy.x()),
                                0.5 * (site.min_xy.y() + site.max_xy.y()), ground_z);
+  std::vector<UavPoint> all;
   for (const auto& v : per_camera) {
     for (const auto& q : v) {
-      const Eigen::Vector3d s = centre + (1.0 + p.scale_error) * (q.cast<double>() - centre);
-      cloud->push_back(PointT(static_cast<float>(s.x()), static_cast<float>(s.y()),
-                              static_cast<float>(s.z())));
+      const Eigen::Vector3d s = centre + (1.0 + p.scale_error) * (q.p.cast<double>() - centre);
+      all.push_back({s.cast<float>(), q.rgb});
     }
   }
+  if (all.empty()) return absl::InvalidArgumentError("uav map: no ray hit the scene");
+  return all;
+}
+
+// Linear [0, 1] to an 8-bit sRGB-like value (gamma 2.2): what a camera's JPEG would hold.
+std::uint8_t EncodeChannel(double linear) {
+  const double v = std::pow(std::clamp(linear, 0.0, 1.0), 1.0 / 2.2);
+  return static_cast<std::uint8_t>(std::lround(255.0 * v));
+}
+
+ColourPointT MakeColourPoint(const Eigen::Vector3f& p, const Eigen::Vector3d& rgb) {
+  ColourPointT q(EncodeChannel(rgb[0]), EncodeChannel(rgb[1]), EncodeChannel(rgb[2]));
+  q.x = p.x();
+  q.y = p.y();
+  q.z = p.z();
+  return q;
+}
+
+struct VoxelKey {
+  std::int64_t x, y, z;
+  bool operator==(const VoxelKey& o) const { return x == o.x && y == o.y && z == o.z; }
+};
+struct VoxelKeyHash {
+  std::size_t operator()(const VoxelKey& k) const {
+    return static_cast<std::size_t>(
+        Mix(static_cast<std::uint64_t>(k.x) ^
+            Mix(static_cast<std::uint64_t>(k.y) ^ Mix(static_cast<std::uint64_t>(k.z)))));
+  }
+};
+
+// Voxel centroids with their mean colour. The xyz arithmetic is VoxelDownsample's (core/cloud/
+// filters.cc: double sums, voxels in order of first appearance), so the coloured map's points are
+// bit-identical to the xyz map's (tested).
+absl::StatusOr<ColourCloudPtr> ColourVoxelDownsample(const std::vector<UavPoint>& points,
+                                                     double leaf) {
+  constexpr double kMaxKey = 4.6e18;
+  const double inv_leaf = 1.0 / leaf;
+  struct Sum {
+    double x = 0, y = 0, z = 0;
+    Eigen::Vector3d rgb = Eigen::Vector3d::Zero();
+    std::size_t n = 0;
+  };
+  std::unordered_map<VoxelKey, std::size_t, VoxelKeyHash> slot_of;
+  slot_of.reserve(points.size());
+  std::vector<Sum> sums;
+  for (const UavPoint& u : points) {
+    const double fx = std::floor(u.p.x() * inv_leaf);
+    const double fy = std::floor(u.p.y() * inv_leaf);
+    const double fz = std::floor(u.p.z() * inv_leaf);
+    if (std::abs(fx) > kMaxKey || std::abs(fy) > kMaxKey || std::abs(fz) > kMaxKey) {
+      return absl::InvalidArgumentError(absl::StrCat("uav map: voxel ", leaf, " too small"));
+    }
+    const VoxelKey key{static_cast<std::int64_t>(fx), static_cast<std::int64_t>(fy),
+                       static_cast<std::int64_t>(fz)};
+    const auto [it, inserted] = slot_of.try_emplace(key, sums.size());
+    if (inserted) sums.emplace_back();
+    Sum& s = sums[it->second];
+    s.x += u.p.x();
+    s.y += u.p.y();
+    s.z += u.p.z();
+    s.rgb += u.rgb.cast<double>();
+    ++s.n;
+  }
+  auto out = std::make_shared<ColourCloud>();
+  out->reserve(sums.size());
+  for (const Sum& s : sums) {
+    const double inv_n = 1.0 / static_cast<double>(s.n);
+    const Eigen::Vector3f p(static_cast<float>(s.x * inv_n), static_cast<float>(s.y * inv_n),
+                            static_cast<float>(s.z * inv_n));
+    out->push_back(MakeColourPoint(p, s.rgb * inv_n));
+  }
+  out->width = static_cast<std::uint32_t>(out->size());
+  out->height = 1;
+  out->is_dense = true;
+  return out;
+}
+
+}  // namespace
+
+absl::StatusOr<CloudPtr> SimulateUavMap(const SiteModel& site, const UavMapParams& p) {
+  auto points = CastUavPoints(site, p);
+  if (!points.ok()) return points.status();
+  auto cloud = std::make_shared<Cloud>();
+  cloud->reserve(points->size());
+  for (const UavPoint& u : *points) cloud->push_back(PointT(u.p.x(), u.p.y(), u.p.z()));
   cloud->width = cloud->size();
   cloud->height = 1;
-  if (cloud->empty()) return absl::InvalidArgumentError("uav map: no ray hit the scene");
   if (p.voxel > 0) return VoxelDownsample(*cloud, p.voxel);
   return cloud;
+}
+
+absl::StatusOr<ColourCloudPtr> SimulateColouredUavMap(const SiteModel& site,
+                                                      const UavMapParams& p) {
+  auto points = CastUavPoints(site, p);
+  if (!points.ok()) return points.status();
+  if (p.voxel > 0) return ColourVoxelDownsample(*points, p.voxel);
+  auto cloud = std::make_shared<ColourCloud>();
+  cloud->reserve(points->size());
+  for (const UavPoint& u : *points) cloud->push_back(MakeColourPoint(u.p, u.rgb.cast<double>()));
+  cloud->width = static_cast<std::uint32_t>(cloud->size());
+  cloud->height = 1;
+  return cloud;
+}
+
+absl::Status SaveColourPcd(const std::string& path, const ColourCloud& cloud) {
+  // Written by hand (the PCD v0.7 binary layout PCL writes for PointXYZRGB) so core/sim needs no
+  // PCL I/O library; PCL's reader and core/cloud/io.cc read it back (tested).
+  std::ofstream out(path, std::ios::binary | std::ios::trunc);
+  if (!out) return absl::InternalError(absl::StrCat("cannot write ", path));
+  const std::size_t n = cloud.size();
+  out << "# .PCD v0.7 - Point Cloud Data file format\nVERSION 0.7\nFIELDS x y z rgb\n"
+      << "SIZE 4 4 4 4\nTYPE F F F F\nCOUNT 1 1 1 1\nWIDTH " << n << "\nHEIGHT 1\n"
+      << "VIEWPOINT 0 0 0 1 0 0 0\nPOINTS " << n << "\nDATA binary\n";
+  std::vector<char> data(n * 16);
+  for (std::size_t i = 0; i < n; ++i) {
+    const ColourPointT& q = cloud[i];
+    const float xyz[3] = {q.x, q.y, q.z};
+    const std::uint32_t rgba = q.rgba;
+    std::memcpy(&data[16 * i], xyz, 12);
+    std::memcpy(&data[16 * i + 12], &rgba, 4);
+  }
+  out.write(data.data(), static_cast<std::streamsize>(data.size()));
+  out.close();
+  if (!out) return absl::InternalError(absl::StrCat("cannot write ", path));
+  return absl::OkStatus();
 }
 
 CloudPtr SimulateLidarScan(const RayCaster& caster, const Eigen::Isometry3d& T_map_sensor,

@@ -1,20 +1,28 @@
 // Search-and-rescue scenarios after Gawel et al. (Sec. V): an outdoor accident site (as
-// Montelibretti), an indoor machine hall (as Dortmund) and a real aerial tile; a photogrammetry-like
-// UAV map ray-cast from aerial camera poses and a UGV run of rotating-LiDAR scans with odometry.
+// Montelibretti), an indoor machine hall (as Dortmund) and a real aerial tile; a
+// photogrammetry-like UAV map ray-cast from aerial camera poses (coloured, as photogrammetry) and a
+// UGV run of rotating-LiDAR scans (xyz only) with odometry.
 #pragma once
 
+#include <pcl/point_cloud.h>
+#include <pcl/point_types.h>
+
+#include <Eigen/Geometry>
 #include <cmath>
 #include <cstdint>
 #include <string>
 #include <vector>
-
-#include <Eigen/Geometry>
 
 #include "absl/status/statusor.h"
 #include "core/cloud/cloud_types.h"
 #include "core/sim/raycast.h"
 
 namespace mapalign {
+
+/// A coloured cloud: PCL's packed 8-bit rgb (sRGB) beside xyz.
+using ColourPointT = pcl::PointXYZRGB;
+using ColourCloud = pcl::PointCloud<ColourPointT>;
+using ColourCloudPtr = ColourCloud::Ptr;
 
 /// A site: what is there, where the UGV drives and where the UAV flies.
 struct SiteModel {
@@ -81,9 +89,21 @@ struct UavMapParams {
   double scale_error = 0.0;     ///< relative scale error about the site centre (0.01: 1 %)
   double voxel = 0.1;           ///< the dense cloud is thinned to this voxel [m]; 0: not thinned
   double max_range = 80.0;      ///< [m]
+  /// Colour: Lambertian shading of each surface's albedo under a fixed sun. Towards the sun (any
+  /// length).
+  Eigen::Vector3d sun_direction = Eigen::Vector3d(0.35, 0.25, 0.9);
+  double ambient = 0.35;       ///< fraction of the light that does not depend on the normal, [0, 1]
+  double colour_noise = 0.03;  ///< per-point, per-channel sigma on the shaded linear colour, [0, 1]
 };
-/// Errors: INVALID_ARGUMENT for bad parameters or a site without cameras.
+/// The map's points (xyz). Errors: INVALID_ARGUMENT for bad parameters or a site without cameras.
 absl::StatusOr<CloudPtr> SimulateUavMap(const SiteModel& site, const UavMapParams& params = {});
+/// The same map with colour: xyz bit-identical to SimulateUavMap's, rgb the shaded albedo (sRGB),
+/// averaged per voxel. Errors as SimulateUavMap.
+absl::StatusOr<ColourCloudPtr> SimulateColouredUavMap(const SiteModel& site,
+                                                      const UavMapParams& params = {});
+/// Writes `cloud` as a binary PCD with fields x y z rgb (PCL's packed rgb float, as
+/// pcl::PointXYZRGB). Errors: INTERNAL when the file cannot be written.
+absl::Status SaveColourPcd(const std::string& path, const ColourCloud& cloud);
 
 /// A rotating multi-beam LiDAR (defaults: a VLP-16-like sensor).
 struct LidarParams {

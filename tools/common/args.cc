@@ -4,7 +4,9 @@
 #include <cmath>
 #include <cstdlib>
 
+#include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_split.h"
 
 namespace mapalign::tools {
 
@@ -59,6 +61,26 @@ absl::StatusOr<double> Args::GetDouble(const std::string& name, double fallback)
     return absl::InvalidArgumentError(absl::StrCat("--", name, ": not a number: '", *v, "'"));
   }
   return d;
+}
+
+absl::StatusOr<std::vector<double>> Args::GetNumbers(const std::string& name,
+                                                    std::size_t n) const {
+  const auto text = Get(name);
+  if (!text) return absl::InvalidArgumentError(absl::StrCat("--", name, " is required"));
+  std::vector<double> out;
+  for (const absl::string_view part : absl::StrSplit(*text, ',')) {
+    double v = 0.0;
+    if (!absl::SimpleAtod(part, &v) || !std::isfinite(v)) {
+      return absl::InvalidArgumentError(absl::StrCat("--", name, ": '", *text, "' is not ", n,
+                                                     " comma-separated numbers"));
+    }
+    out.push_back(v);
+  }
+  if (out.size() != n) {
+    return absl::InvalidArgumentError(absl::StrCat("--", name, ": expected ", n,
+                                                   " comma-separated numbers, got '", *text, "'"));
+  }
+  return out;
 }
 
 absl::StatusOr<long long> Args::GetInt(const std::string& name, long long fallback) const {

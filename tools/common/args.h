@@ -27,6 +27,9 @@ class Args {
   /// The value of --name parsed as a number; `fallback` when absent. INVALID_ARGUMENT when not a
   /// finite number.
   absl::StatusOr<double> GetDouble(const std::string& name, double fallback) const;
+  /// --name as "a,b,c": exactly `n` finite comma-separated numbers. INVALID_ARGUMENT naming the
+  /// flag otherwise, or when absent.
+  absl::StatusOr<std::vector<double>> GetNumbers(const std::string& name, std::size_t n) const;
   /// As GetDouble, for integers (INVALID_ARGUMENT when not an integer in range).
   absl::StatusOr<long long> GetInt(const std::string& name, long long fallback) const;
 

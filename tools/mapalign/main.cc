@@ -73,25 +73,6 @@ Exit codes: 0 success (also when no hypothesis is confident), 2 bad input, 1 int
 // One line on stderr and the tool's exit code for `s` (shared with simulate/eval).
 int Fail(const absl::Status& s) { return ReportFailure(s); }
 
-// "a,b,c" with exactly `n` finite numbers. Errors: INVALID_ARGUMENT naming `flag`.
-absl::StatusOr<std::vector<double>> ParseNumbers(const std::string& flag, const std::string& text,
-                                                 std::size_t n) {
-  std::vector<double> out;
-  for (const absl::string_view part : absl::StrSplit(text, ',')) {
-    double v = 0.0;
-    if (!absl::SimpleAtod(part, &v) || !std::isfinite(v)) {
-      return absl::InvalidArgumentError(absl::StrCat("--", flag, ": '", text, "' is not ", n,
-                                                     " comma-separated numbers"));
-    }
-    out.push_back(v);
-  }
-  if (out.size() != n) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("--", flag, ": expected ", n, " comma-separated numbers, got '", text, "'"));
-  }
-  return out;
-}
-
 absl::StatusOr<LoadOptions> LoadOptionsFrom(const Args& a) {
   LoadOptions o;
   const std::string units = a.Get("units").value_or("metres");
@@ -132,7 +113,7 @@ absl::StatusOr<AlignOptions> OptionsFrom(const Args& a, const std::string& fallb
     o->estimator = *kind;
   }
   if (auto g = a.Get("gravity")) {
-    auto v = ParseNumbers("gravity", *g, 3);
+    auto v = a.GetNumbers("gravity", 3);
     if (!v.ok()) return v.status();
     const Eigen::Vector3d gravity((*v)[0], (*v)[1], (*v)[2]);
     if (auto r = GravityAlignment(gravity); !r.ok()) {
@@ -141,7 +122,7 @@ absl::StatusOr<AlignOptions> OptionsFrom(const Args& a, const std::string& fallb
     o->submap_gravity = gravity;
   }
   if (auto p = a.Get("prior")) {
-    auto v = ParseNumbers("prior", *p, 4);
+    auto v = a.GetNumbers("prior", 4);
     if (!v.ok()) return v.status();
     if (!((*v)[3] > 0)) return absl::InvalidArgumentError("--prior: the radius must be > 0");
     PositionPrior prior;

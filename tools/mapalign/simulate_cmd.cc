@@ -1,19 +1,25 @@
-// mapalign simulate: a search-and-rescue run (UAV map, UGV scans, manifest) from core/sim.
+// mapalign simulate: a search-and-rescue run (UAV map, UGV scans, manifest) from core/sim. A
+// simulated UAV map is written with colour (x y z rgb), a real tile and the LiDAR scans as xyz.
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <fstream>
 #include <iostream>
+#include <limits>
 #include <string>
+#include <vector>
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_split.h"
 #include "core/cloud/io.h"
+#include "core/fusion/render.h"
 #include "core/sim/scenario.h"
 #include "tools/common/args.h"
-#include "tools/mapalign/commands.h"
 #include "tools/common/run_manifest.h"
+#include "tools/mapalign/commands.h"
 
 #ifndef MAPALIGN_DEFAULT_TILE
 #define MAPALIGN_DEFAULT_TILE "../shared/data/aerial/autzen_trim.las"
@@ -39,6 +45,49 @@ absl::Status ParseDrift(const std::string& text, DriftParams* drift) {
   }
   drift->translation = v[0];
   drift->yaw = v[1] * kDeg;
+  return absl::OkStatus();
+}
+
+// A top-down picture of a coloured map: per `cell` [m] column the colour of its highest point,
+// +y up, empty columns black. Errors: INVALID_ARGUMENT for an empty map or one too large to draw.
+absl::StatusOr<RgbImage> RenderTopDown(const ColourCloud& map, double cell) {
+  if (map.empty() || !(cell > 0)) return absl::InvalidArgumentError("top-down: empty map");
+  Eigen::Vector2f lo = Eigen::Vector2f::Constant(std::numeric_limits<float>::infinity());
+  Eigen::Vector2f hi = -lo;
+  for (const auto& q : map) {
+    lo = lo.cwiseMin(Eigen::Vector2f(q.x, q.y));
+    hi = hi.cwiseMax(Eigen::Vector2f(q.x, q.y));
+  }
+  const double w = std::floor((hi.x() - lo.x()) / cell) + 1,
+               h = std::floor((hi.y() - lo.y()) / cell) + 1;
+  if (!(w * h <= 16e6)) return absl::InvalidArgumentError("top-down: map too large to draw");
+  RgbImage image;
+  image.width = static_cast<int>(w);
+  image.height = static_cast<int>(h);
+  image.rgb.assign(3 * static_cast<std::size_t>(image.width) * image.height, 0);
+  std::vector<float> top(static_cast<std::size_t>(image.width) * image.height,
+                         -std::numeric_limits<float>::infinity());
+  for (const auto& q : map) {
+    const int ix = std::min(image.width - 1, static_cast<int>((q.x - lo.x()) / cell));
+    const int row =
+        image.height - 1 - std::min(image.height - 1, static_cast<int>((q.y - lo.y()) / cell));
+    const std::size_t i = static_cast<std::size_t>(row) * image.width + ix;
+    if (q.z <= top[i]) continue;
+    top[i] = q.z;
+    image.rgb[3 * i] = q.r;
+    image.rgb[3 * i + 1] = q.g;
+    image.rgb[3 * i + 2] = q.b;
+  }
+  return image;
+}
+
+absl::Status WritePng(const std::string& path, const RgbImage& image) {
+  auto png = EncodePng(image);
+  if (!png.ok()) return png.status();
+  std::ofstream out(path, std::ios::binary | std::ios::trunc);
+  out.write(png->data(), static_cast<std::streamsize>(png->size()));
+  out.close();
+  if (!out) return absl::InternalError(absl::StrCat("cannot write ", path));
   return absl::OkStatus();
 }
 
@@ -113,14 +162,16 @@ int SimulateCommand(int argc, char** argv) {
   if (!site.ok()) return ReportFailure(site.status());
   site->name = scene;
 
-  CloudPtr map;
+  CloudPtr map;               // a real aerial tile is the UAV map as it is (xyz)
+  ColourCloudPtr colour_map;  // a simulated one has colour, as photogrammetry
   if (site->aerial_cloud != nullptr) {
-    map = site->aerial_cloud;  // a real aerial tile is the UAV map as it is
+    map = site->aerial_cloud;
   } else {
-    auto m = SimulateUavMap(*site, uav);
+    auto m = SimulateColouredUavMap(*site, uav);
     if (!m.ok()) return ReportFailure(m.status());
-    map = *m;
+    colour_map = *m;
   }
+  const std::size_t map_points = map != nullptr ? map->size() : colour_map->size();
   auto run = SimulateUgvRun(*site, run_params);
   if (!run.ok()) return ReportFailure(run.status());
 
@@ -129,7 +180,20 @@ int SimulateCommand(int argc, char** argv) {
   std::error_code ec;
   fs::create_directories(out / "scans", ec);
   if (ec) return ReportFailure(absl::InternalError(absl::StrCat("cannot create ", out.string())));
-  if (absl::Status s = SavePcd((out / "map.pcd").string(), *map); !s.ok()) return ReportFailure(s);
+  const std::string map_file = (out / "map.pcd").string();
+  if (absl::Status s =
+          map != nullptr ? SavePcd(map_file, *map) : SaveColourPcd(map_file, *colour_map);
+      !s.ok()) {
+    return ReportFailure(s);
+  }
+  if (colour_map != nullptr) {
+    // A look at the coloured map (0.2 m per pixel); informative, no reader needs it.
+    auto image = RenderTopDown(*colour_map, 0.2);
+    if (!image.ok()) return ReportFailure(image.status());
+    if (absl::Status s = WritePng((out / "map_topdown.png").string(), *image); !s.ok()) {
+      return ReportFailure(s);
+    }
+  }
   RunManifest manifest;
   manifest.scene = scene;
   manifest.seed = run_params.seed;
@@ -156,16 +220,22 @@ int SimulateCommand(int argc, char** argv) {
                              {"max_range", l.max_range},
                              {"range_noise", l.range_noise},
                              {"sensor_height", l.sensor_height}};
+  manifest.extra["map_fields"] = map != nullptr ? nlohmann::json::array({"x", "y", "z"})
+                                                : nlohmann::json::array({"x", "y", "z", "rgb"});
   manifest.extra["drift"] = {{"translation_per_m", run_params.drift.translation},
                              {"yaw_deg_per_m", run_params.drift.yaw / kDeg}};
   if (site->aerial_cloud == nullptr) {
-    manifest.extra["uav"] = {{"cameras", site->camera_positions.size()},
-                             {"camera_half_angle_deg", site->camera_half_angle / kDeg},
-                             {"ray_spacing", uav.ray_spacing},
-                             {"noise_base", uav.noise_base},
-                             {"noise_per_m2", uav.noise_per_m2},
-                             {"scale_error", uav.scale_error},
-                             {"voxel", uav.voxel}};
+    manifest.extra["uav"] = {
+        {"cameras", site->camera_positions.size()},
+        {"camera_half_angle_deg", site->camera_half_angle / kDeg},
+        {"ray_spacing", uav.ray_spacing},
+        {"noise_base", uav.noise_base},
+        {"noise_per_m2", uav.noise_per_m2},
+        {"scale_error", uav.scale_error},
+        {"voxel", uav.voxel},
+        {"sun_direction", {uav.sun_direction.x(), uav.sun_direction.y(), uav.sun_direction.z()}},
+        {"ambient", uav.ambient},
+        {"colour_noise", uav.colour_noise}};
   } else {
     manifest.extra["uav"] = {{"tile", tile_path}, {"units", "feet"}};
   }
@@ -175,7 +245,7 @@ int SimulateCommand(int argc, char** argv) {
   const double secs =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   std::printf("simulated %s (seed %llu): map %zu points, %zu scans (%zu points) in %.1f s -> %s\n",
-              scene.c_str(), static_cast<unsigned long long>(run_params.seed), map->size(),
+              scene.c_str(), static_cast<unsigned long long>(run_params.seed), map_points,
               run->scans.size(), scan_points, secs, (out / "manifest.json").string().c_str());
   return 0;
 }

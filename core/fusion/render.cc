@@ -1,0 +1,213 @@
+#include "core/fusion/render.h"
+
+#include <octomap/OcTree.h>
+#include <png.h>
+
+#include <algorithm>
+#include <cmath>
+#include <unordered_map>
+
+#include "absl/strings/str_cat.h"
+
+namespace mapalign {
+namespace {
+
+constexpr std::uint32_t kKeyCentre = 32768;
+constexpr int kTreeDepth = 16;
+
+void AppendBytes(png_structp png, png_bytep data, png_size_t size) {
+  auto* out = static_cast<std::string*>(png_get_io_ptr(png));
+  out->append(reinterpret_cast<const char*>(data), size);
+}
+
+void Flush(png_structp) {}
+
+// libpng reports errors by longjmp through its error handler: give it one that keeps the text and
+// prints nothing.
+struct PngError {
+  std::string message;
+};
+
+void OnPngError(png_structp png, png_const_charp msg) {
+  auto* e = static_cast<PngError*>(png_get_error_ptr(png));
+  if (e != nullptr) e->message = msg;
+  png_longjmp(png, 1);
+}
+
+void OnPngWarning(png_structp, png_const_charp) {}
+
+}  // namespace
+
+absl::StatusOr<std::string> EncodePng(const RgbImage& image) {
+  if (image.width <= 0 || image.height <= 0 ||
+      image.rgb.size() != 3ull * static_cast<std::size_t>(image.width) * image.height) {
+    return absl::InvalidArgumentError("an image needs width x height x 3 bytes and >= 1 pixel");
+  }
+  PngError err;
+  png_structp png = png_create_write_struct(PNG_LIBPNG_VER_STRING, &err, OnPngError, OnPngWarning);
+  if (png == nullptr) return absl::InternalError("libpng: cannot create a write struct");
+  png_infop info = png_create_info_struct(png);
+  if (info == nullptr) {
+    png_destroy_write_struct(&png, nullptr);
+    return absl::InternalError("libpng: cannot create an info struct");
+  }
+  std::string out;
+  std::vector<png_bytep> rows(static_cast<std::size_t>(image.height));
+  for (int y = 0; y < image.height; ++y) {
+    rows[static_cast<std::size_t>(y)] =
+        const_cast<png_bytep>(image.rgb.data() + 3ull * static_cast<std::size_t>(image.width) * y);
+  }
+  if (setjmp(png_jmpbuf(png))) {
+    png_destroy_write_struct(&png, &info);
+    return absl::InternalError(absl::StrCat("libpng: ", err.message));
+  }
+  png_set_write_fn(png, &out, AppendBytes, Flush);
+  png_set_IHDR(png, info, static_cast<png_uint_32>(image.width),
+               static_cast<png_uint_32>(image.height), 8, PNG_COLOR_TYPE_RGB, PNG_INTERLACE_NONE,
+               PNG_COMPRESSION_TYPE_DEFAULT, PNG_FILTER_TYPE_DEFAULT);
+  png_write_info(png, info);
+  png_write_image(png, rows.data());
+  png_write_end(png, nullptr);
+  png_destroy_write_struct(&png, &info);
+  return out;
+}
+
+absl::StatusOr<RgbImage> RenderSources(const FusedMap& map,
+                                       const std::optional<Eigen::AlignedBox3d>& box,
+                                       const SourceRenderParams& params) {
+  absl::StatusOr<RgbImage> result = absl::InternalError("not rendered");
+  map.Read([&](const FusedMapView& view) {
+    const octomap::OcTree& tree = view.tree;
+    const VoxelKeySet& robot = view.robot;
+    const double res = tree.getResolution();
+    Eigen::AlignedBox3d region;
+    if (box) {
+      if (!box->min().allFinite() || !box->max().allFinite() ||
+          (box->min().array() > box->max().array()).any()) {
+        result = absl::InvalidArgumentError("the bounding box is empty or not finite");
+        return;
+      }
+      region = *box;
+    } else {
+      if (tree.getRoot() == nullptr) {
+        result = absl::FailedPreconditionError("the fused map is empty");
+        return;
+      }
+      double x0, y0, z0, x1, y1, z1;
+      tree.getMetricMin(x0, y0, z0);
+      tree.getMetricMax(x1, y1, z1);
+      region = Eigen::AlignedBox3d(Eigen::Vector3d(x0, y0, z0), Eigen::Vector3d(x1, y1, z1));
+    }
+    std::int64_t lo[3], hi[3];
+    for (int a = 0; a < 3; ++a) {
+      lo[a] = std::max<std::int64_t>(
+          0, static_cast<std::int64_t>(std::ceil(region.min()[a] / res - 0.5)) + kKeyCentre);
+      hi[a] = std::min<std::int64_t>(
+          65535, static_cast<std::int64_t>(std::floor(region.max()[a] / res - 0.5)) + kKeyCentre);
+    }
+    const std::int64_t w = std::max<std::int64_t>(1, hi[0] - lo[0] + 1);
+    const std::int64_t h = std::max<std::int64_t>(1, hi[1] - lo[1] + 1);
+    if (static_cast<double>(w) * static_cast<double>(h) > static_cast<double>(params.max_pixels)) {
+      result = absl::InvalidArgumentError(
+          absl::StrCat("the render would have ", w * h, " pixels, more than ", params.max_pixels));
+      return;
+    }
+    // Highest occupied voxel per column: z key + 1 (0: none) and whether a robot hit it.
+    std::vector<std::uint32_t> top(static_cast<std::size_t>(w * h), 0);
+    std::vector<std::uint8_t> by_robot(top.size(), 0);
+    if (tree.getRoot() != nullptr && lo[0] <= hi[0] && lo[1] <= hi[1] && lo[2] <= hi[2]) {
+      const octomap::OcTreeKey klo(lo[0], lo[1], lo[2]), khi(hi[0], hi[1], hi[2]);
+      for (auto it = tree.begin_leafs_bbx(klo, khi), end = tree.end_leafs_bbx(); it != end; ++it) {
+        if (!tree.isNodeOccupied(*it)) continue;
+        const std::int64_t n = std::int64_t{1} << (kTreeDepth - it.getDepth());
+        const octomap::OcTreeKey k = it.getKey();
+        std::int64_t f[3], l[3];
+        for (int a = 0; a < 3; ++a) {
+          const std::int64_t first = n > 1 ? k[a] - n / 2 : k[a];
+          f[a] = std::max(first, lo[a]);
+          l[a] = std::min(first + n - 1, hi[a]);
+        }
+        if (f[0] > l[0] || f[1] > l[1] || f[2] > l[2]) continue;
+        const std::uint32_t z = static_cast<std::uint32_t>(l[2]) + 1;
+        for (std::int64_t x = f[0]; x <= l[0]; ++x) {
+          for (std::int64_t y = f[1]; y <= l[1]; ++y) {
+            const std::size_t i = static_cast<std::size_t>((x - lo[0]) + w * (y - lo[1]));
+            if (z <= top[i]) continue;
+            top[i] = z;
+            by_robot[i] = robot.count(PackVoxelKey(static_cast<std::uint16_t>(x),
+                                                   static_cast<std::uint16_t>(y),
+                                                   static_cast<std::uint16_t>(z - 1))) != 0;
+          }
+        }
+      }
+    }
+    std::uint32_t zmin = UINT32_MAX, zmax = 0;
+    for (std::uint32_t z : top) {
+      if (z == 0) continue;
+      zmin = std::min(zmin, z);
+      zmax = std::max(zmax, z);
+    }
+    RgbImage img;
+    img.width = static_cast<int>(w);
+    img.height = static_cast<int>(h);
+    img.rgb.resize(3 * top.size());
+    for (std::int64_t row = 0; row < h; ++row) {
+      const std::int64_t y = h - 1 - row;  // +y up
+      for (std::int64_t x = 0; x < w; ++x) {
+        const std::size_t i = static_cast<std::size_t>(x + w * y);
+        std::uint8_t* px = &img.rgb[3 * static_cast<std::size_t>(x + w * row)];
+        if (top[i] == 0) {
+          px[0] = px[1] = px[2] = 40;
+          continue;
+        }
+        const double t = zmax > zmin ? double(top[i] - zmin) / double(zmax - zmin) : 1.0;
+        const double shade = 0.45 + 0.55 * t;
+        const double base[2][3] = {{60, 130, 255}, {255, 150, 30}};  // UAV blue, robot orange
+        for (int c = 0; c < 3; ++c) {
+          px[c] = static_cast<std::uint8_t>(std::lround(base[by_robot[i]][c] * shade));
+        }
+      }
+    }
+    result = std::move(img);
+  });
+  return result;
+}
+
+absl::StatusOr<RgbImage> RenderTraversability(const TraversabilityGrid& grid, int pixels_per_cell) {
+  if (grid.width <= 0 || grid.height <= 0) {
+    return absl::InvalidArgumentError("the traversability grid is empty");
+  }
+  if (pixels_per_cell < 1 || pixels_per_cell > 64) {
+    return absl::InvalidArgumentError("pixels_per_cell must be 1..64");
+  }
+  const std::int64_t w = std::int64_t{grid.width} * pixels_per_cell;
+  const std::int64_t h = std::int64_t{grid.height} * pixels_per_cell;
+  if (w * h > 64'000'000) {
+    return absl::InvalidArgumentError("the traversability render would exceed 64 M pixels");
+  }
+  RgbImage img;
+  img.width = static_cast<int>(w);
+  img.height = static_cast<int>(h);
+  img.rgb.resize(static_cast<std::size_t>(3 * w * h));
+  for (std::int64_t row = 0; row < h; ++row) {
+    const int iy = grid.height - 1 - static_cast<int>(row / pixels_per_cell);  // +y up
+    for (std::int64_t col = 0; col < w; ++col) {
+      const int ix = static_cast<int>(col / pixels_per_cell);
+      std::uint8_t* px = &img.rgb[static_cast<std::size_t>(3 * (col + w * row))];
+      switch (grid.at(ix, iy).cls) {
+        case CellClass::kTraversable:
+          px[0] = 40, px[1] = 190, px[2] = 60;
+          break;
+        case CellClass::kNotTraversable:
+          px[0] = 220, px[1] = 40, px[2] = 40;
+          break;
+        case CellClass::kUnknown:
+          px[0] = px[1] = px[2] = 128;
+          break;
+      }
+    }
+  }
+  return img;
+}
+
+}  // namespace mapalign

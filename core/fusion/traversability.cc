@@ -1,0 +1,210 @@
+#include "core/fusion/traversability.h"
+
+#include <octomap/OcTree.h>
+
+#include <Eigen/Dense>
+#include <algorithm>
+#include <limits>
+#include <unordered_map>
+#include <utility>
+
+#include "absl/strings/str_cat.h"
+
+namespace mapalign {
+namespace {
+
+constexpr std::uint32_t kKeyCentre = 32768;
+constexpr int kTreeDepth = 16;
+
+}  // namespace
+
+const TraversabilityCell* TraversabilityGrid::Find(double x, double y) const {
+  if (cell_size <= 0) return nullptr;
+  const double fx = std::floor((x - origin.x()) / cell_size);
+  const double fy = std::floor((y - origin.y()) / cell_size);
+  if (fx < 0 || fy < 0 || fx >= width || fy >= height) return nullptr;
+  return &at(static_cast<int>(fx), static_cast<int>(fy));
+}
+
+std::size_t TraversabilityGrid::Count(CellClass c) const {
+  return static_cast<std::size_t>(
+      std::count_if(cells.begin(), cells.end(), [c](const auto& x) { return x.cls == c; }));
+}
+
+absl::Status ValidateTraversabilityParams(const TraversabilityParams& p) {
+  auto pos = [](double v) { return std::isfinite(v) && v > 0; };
+  if (!pos(p.cell_size) || p.cell_size > 100.0) {
+    return absl::InvalidArgumentError("cell_size must be in (0, 100] m");
+  }
+  if (!pos(p.max_slope_deg) || p.max_slope_deg >= 90.0) {
+    return absl::InvalidArgumentError("max_slope_deg must be in (0, 90)");
+  }
+  if (!pos(p.max_step)) return absl::InvalidArgumentError("max_step must be > 0 m");
+  if (!pos(p.max_roughness)) return absl::InvalidArgumentError("max_roughness must be > 0 m");
+  if (!pos(p.robot_height)) return absl::InvalidArgumentError("robot_height must be > 0 m");
+  if (p.slope_window < 1 || p.slope_window > 10) {
+    return absl::InvalidArgumentError("slope_window must be 1..10 cells");
+  }
+  const int window = (2 * p.slope_window + 1) * (2 * p.slope_window + 1);
+  if (p.min_neighbours < 3 || p.min_neighbours > window) {
+    return absl::InvalidArgumentError("min_neighbours must be 3..(2 slope_window + 1)^2");
+  }
+  if (p.max_cells == 0) return absl::InvalidArgumentError("max_cells must be > 0");
+  return absl::OkStatus();
+}
+
+absl::StatusOr<TraversabilityGrid> ComputeTraversability(
+    const octomap::OcTree& tree, const TraversabilityParams& p,
+    const std::optional<Eigen::AlignedBox3d>& box) {
+  if (absl::Status s = ValidateTraversabilityParams(p); !s.ok()) return s;
+  const double res = tree.getResolution();
+  if (p.cell_size < res * (1.0 - 1e-9)) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "cell_size ", p.cell_size, " m is smaller than the map's voxels (", res, " m)"));
+  }
+  TraversabilityGrid grid;
+  grid.cell_size = p.cell_size;
+  grid.params = p;
+  Eigen::AlignedBox3d region;
+  if (box) {
+    if (!box->min().allFinite() || !box->max().allFinite() ||
+        (box->min().array() > box->max().array()).any()) {
+      return absl::InvalidArgumentError("the bounding box is empty or not finite");
+    }
+    region = *box;
+  } else {
+    if (tree.getRoot() == nullptr) return grid;  // nothing mapped: an empty grid
+    double x0, y0, z0, x1, y1, z1;
+    tree.getMetricMin(x0, y0, z0);
+    tree.getMetricMax(x1, y1, z1);
+    region = Eigen::AlignedBox3d(Eigen::Vector3d(x0, y0, z0), Eigen::Vector3d(x1, y1, z1));
+  }
+  grid.origin = region.min().head<2>();
+  const Eigen::Vector2d extent = region.max().head<2>() - region.min().head<2>();
+  const double wx = std::max(1.0, std::ceil(extent.x() / p.cell_size - 1e-9));
+  const double wy = std::max(1.0, std::ceil(extent.y() / p.cell_size - 1e-9));
+  if (wx * wy > static_cast<double>(p.max_cells)) {
+    return absl::InvalidArgumentError(absl::StrCat("the grid would have ", wx * wy,
+                                                   " cells, more than ", p.max_cells,
+                                                   ": ask for a bounding box or larger cells"));
+  }
+  grid.width = static_cast<int>(wx);
+  grid.height = static_cast<int>(wy);
+  grid.cells.assign(static_cast<std::size_t>(grid.width) * grid.height, TraversabilityCell{});
+
+  // Voxel-key range of the region (voxels whose centre is inside).
+  std::uint32_t lo[3], hi[3];
+  for (int a = 0; a < 3; ++a) {
+    const double kmin = std::max(0.0, std::ceil(region.min()[a] / res - 0.5) + kKeyCentre);
+    const double kmax = std::min(65535.0, std::floor(region.max()[a] / res - 0.5) + kKeyCentre);
+    if (kmin > kmax) return grid;  // no voxel centre in the box: all unknown
+    lo[a] = static_cast<std::uint32_t>(kmin);
+    hi[a] = static_cast<std::uint32_t>(kmax);
+  }
+  if (tree.getRoot() == nullptr) return grid;
+
+  // Occupied z-runs per voxel column (x key << 16 | y key).
+  std::unordered_map<std::uint32_t, std::vector<std::pair<std::uint32_t, std::uint32_t>>> columns;
+  const octomap::OcTreeKey klo(lo[0], lo[1], lo[2]), khi(hi[0], hi[1], hi[2]);
+  for (auto it = tree.begin_leafs_bbx(klo, khi), end = tree.end_leafs_bbx(); it != end; ++it) {
+    if (!tree.isNodeOccupied(*it)) continue;
+    const std::uint32_t n = 1u << (kTreeDepth - it.getDepth());
+    const octomap::OcTreeKey k = it.getKey();
+    std::uint32_t first[3], last[3];
+    bool empty = false;
+    for (int a = 0; a < 3; ++a) {
+      const std::uint32_t f = n > 1 ? k[a] - n / 2 : k[a];
+      first[a] = std::max(f, lo[a]);
+      last[a] = std::min(f + n - 1, hi[a]);
+      if (first[a] > last[a]) empty = true;
+    }
+    if (empty) continue;
+    for (std::uint32_t x = first[0]; x <= last[0]; ++x) {
+      for (std::uint32_t y = first[1]; y <= last[1]; ++y) {
+        columns[(x << 16) | y].emplace_back(first[2], last[2]);
+      }
+    }
+  }
+
+  // Column ground heights; a cell takes its highest column.
+  std::vector<double> top_z(grid.cells.size(), -std::numeric_limits<double>::infinity());
+  for (auto& [xy, runs] : columns) {
+    std::sort(runs.begin(), runs.end());
+    std::uint32_t top = runs[0].second;
+    for (std::size_t i = 1; i < runs.size(); ++i) {
+      if (runs[i].first > top + 1 &&
+          static_cast<double>(runs[i].first - top - 1) * res >= p.robot_height) {
+        break;  // the robot fits under the rest
+      }
+      top = std::max(top, runs[i].second);
+    }
+    const double cx = (static_cast<double>(xy >> 16) - kKeyCentre + 0.5) * res;
+    const double cy = (static_cast<double>(xy & 0xffffu) - kKeyCentre + 0.5) * res;
+    const double fx = std::floor((cx - grid.origin.x()) / p.cell_size);
+    const double fy = std::floor((cy - grid.origin.y()) / p.cell_size);
+    if (fx < 0 || fy < 0 || fx >= grid.width || fy >= grid.height) continue;
+    const std::size_t idx = static_cast<std::size_t>(fx) +
+                            static_cast<std::size_t>(grid.width) * static_cast<std::size_t>(fy);
+    // The voxel's top face: the surface lies somewhere in the voxel.
+    top_z[idx] = std::max(top_z[idx], (static_cast<double>(top) - kKeyCentre + 1.0) * res);
+  }
+  for (std::size_t i = 0; i < grid.cells.size(); ++i) {
+    if (std::isfinite(top_z[i])) grid.cells[i].ground_height = static_cast<float>(top_z[i]);
+  }
+
+  // Plane fit, step and class per cell.
+  const int window = (2 * p.slope_window + 1) * (2 * p.slope_window + 1);
+  for (int iy = 0; iy < grid.height; ++iy) {
+    for (int ix = 0; ix < grid.width; ++ix) {
+      TraversabilityCell& c =
+          grid.cells[static_cast<std::size_t>(ix) + static_cast<std::size_t>(grid.width) * iy];
+      if (std::isnan(c.ground_height)) continue;
+      Eigen::Matrix3d A = Eigen::Matrix3d::Zero();
+      Eigen::Vector3d b = Eigen::Vector3d::Zero();
+      int known = 0, near = 0;
+      double step = 0.0;
+      struct Sample {
+        double x, y, z;
+      };
+      std::vector<Sample> samples;
+      samples.reserve(static_cast<std::size_t>(window));
+      const int w = p.slope_window;
+      for (int dy = -w; dy <= w; ++dy) {
+        for (int dx = -w; dx <= w; ++dx) {
+          const int nx = ix + dx, ny = iy + dy;
+          if (nx < 0 || ny < 0 || nx >= grid.width || ny >= grid.height) continue;
+          const float h = grid.at(nx, ny).ground_height;
+          if (std::isnan(h)) continue;
+          const Eigen::Vector3d r(dx * p.cell_size, dy * p.cell_size, 1.0);
+          A += r * r.transpose();
+          b += r * h;
+          samples.push_back({r.x(), r.y(), h});
+          ++known;
+          if ((dx != 0 || dy != 0) && std::abs(dx) <= 1 && std::abs(dy) <= 1) {
+            step = std::max(step, std::abs(double(h) - c.ground_height));
+            ++near;
+          }
+        }
+      }
+      if (near == 0) continue;  // no 8-neighbour: no step, no class
+      c.step = static_cast<float>(step);
+      // A plane needs the window's xy spread in two directions.
+      const double det_xy = A(0, 0) * A(1, 1) - A(0, 1) * A(1, 0);
+      if (known < p.min_neighbours || det_xy < 1e-6 * std::pow(p.cell_size, 4)) continue;
+      const Eigen::Vector3d plane = A.ldlt().solve(b);  // z = a x + b y + c
+      c.slope_deg = static_cast<float>(std::atan(std::hypot(plane.x(), plane.y())) * 180.0 / M_PI);
+      double sq = 0.0;
+      for (const Sample& smp : samples) {
+        const double e = smp.z - (plane.x() * smp.x + plane.y() * smp.y + plane.z());
+        sq += e * e;
+      }
+      c.roughness = static_cast<float>(std::sqrt(sq / known));
+      const bool ok =
+          c.slope_deg <= p.max_slope_deg && c.step <= p.max_step && c.roughness <= p.max_roughness;
+      c.cls = ok ? CellClass::kTraversable : CellClass::kNotTraversable;
+    }
+  }
+  return grid;
+}
+
+}  // namespace mapalign

@@ -1,0 +1,46 @@
+#!/usr/bin/env bash
+# Builds the libFuzzer targets (tests/fuzz) with clang, ASan and UBSan in a separate build dir and
+# runs each from its seed corpus (tests/fuzz/corpus/<target>) for a bounded time. Fails on any
+# crash, sanitizer report, leak, timeout or out-of-memory; the input that did it is kept in
+# $BUILD/artifacts/ (reproduce: $BUILD/tests/fuzz/<target> <artifact>).
+#   FUZZ_SECONDS (default 30) per target, FUZZ_TARGETS (default all), FUZZ_BUILD_DIR, FUZZ_JOBS.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+SECONDS_EACH=${FUZZ_SECONDS:-30}
+BUILD=${FUZZ_BUILD_DIR:-build-fuzz}
+JOBS=${FUZZ_JOBS:-1}
+TARGETS=(${FUZZ_TARGETS:-fuzz_las fuzz_pcd fuzz_ply fuzz_chunks fuzz_config})
+command -v clang++ > /dev/null || { echo "fuzz.sh: clang++ not found (scripts/install-deps.sh)"; exit 1; }
+
+FLAGS="-fsanitize=address,undefined -fno-sanitize-recover=all -fsanitize=fuzzer-no-link"
+FLAGS+=" -fno-omit-frame-pointer -g"
+mkdir -p "$BUILD"
+CC=clang CXX=clang++ cmake -S . -B "$BUILD" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
+  -DMAPALIGN_BUILD_FUZZERS=ON -DMAPALIGN_BUILD_TESTS=OFF -DMAPALIGN_BUILD_BENCHMARKS=OFF \
+  -DCMAKE_C_FLAGS="$FLAGS" -DCMAKE_CXX_FLAGS="$FLAGS" > "$BUILD/configure.log" 2>&1 ||
+  { cat "$BUILD/configure.log"; exit 1; }
+nice cmake --build "$BUILD" -j "$JOBS" --target "${TARGETS[@]}"
+
+mkdir -p "$BUILD/artifacts"
+export ASAN_OPTIONS=${ASAN_OPTIONS:-abort_on_error=1:detect_leaks=1}
+export UBSAN_OPTIONS=${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}
+failed=()
+for t in "${TARGETS[@]}"; do
+  # The working corpus grows in the build dir; the committed seeds stay as they are.
+  work="$BUILD/corpus/$t"
+  mkdir -p "$work"
+  echo "== $t: ${SECONDS_EACH}s"
+  if ! "$BUILD/tests/fuzz/$t" -max_total_time="$SECONDS_EACH" -timeout=10 -rss_limit_mb=2048 \
+      -max_len=65536 -print_final_stats=1 -artifact_prefix="$BUILD/artifacts/$t-" \
+      "$work" "tests/fuzz/corpus/$t" > "$BUILD/$t.log" 2>&1; then
+    tail -n 60 "$BUILD/$t.log"
+    failed+=("$t")
+  else
+    grep -E "^(stat::number_of_executed_units|stat::new_units_added)" "$BUILD/$t.log" || true
+  fi
+done
+if [ ${#failed[@]} -gt 0 ]; then
+  echo "fuzz.sh: FAILED: ${failed[*]} (inputs in $BUILD/artifacts/)"
+  exit 1
+fi
+echo "fuzz.sh: all ${#TARGETS[@]} targets ran ${SECONDS_EACH}s each without a finding"

@@ -1,0 +1,199 @@
+// Crash safety of the feature cache: the real mapalign-server is killed with SIGKILL while it
+// builds and writes a map's cache entry (at the moment the temporary file appears, or at a random
+// moment of the cold start), then restarted. Every time, a cache file that exists must be whole
+// (its checksum holds), and the restarted server must come up READY, from that file when it was
+// there, rebuilding otherwise.
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <random>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "client/robot_client.h"
+#include "core/cloud/io.h"
+#include "core/pipeline/map_index.h"
+#include "core/sim/scene.h"
+
+namespace mapalign {
+namespace {
+
+namespace fs = std::filesystem;
+using Clock = std::chrono::steady_clock;
+
+class Child {
+ public:
+  Child(const std::string& dir, const std::vector<std::string>& args) : port_file_(dir + "/port") {
+    fs::remove(port_file_);
+    log_ = dir + "/server.log";
+    std::vector<std::string> argv = {MAPALIGN_SERVER_PATH, "--listen", "127.0.0.1:0",
+                                     "--port-file",        port_file_, "--insecure",
+                                     "--workers",          "1"};
+    argv.insert(argv.end(), args.begin(), args.end());
+    pid_ = fork();
+    if (pid_ == 0) {
+      FILE* f = std::freopen(log_.c_str(), "a", stderr);
+      (void)f;
+      std::vector<char*> cargv;
+      for (auto& a : argv) cargv.push_back(a.data());
+      cargv.push_back(nullptr);
+      execv(cargv[0], cargv.data());
+      _exit(127);
+    }
+  }
+  ~Child() {
+    if (pid_ > 0) Signal(SIGKILL);
+  }
+  int WaitForPort() {
+    for (int i = 0; i < 3000; ++i) {
+      std::ifstream f(port_file_);
+      int port = 0;
+      if (f >> port && port > 0) return port;
+      if (Exited()) return 0;
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    }
+    return 0;
+  }
+  bool Exited() {
+    int status = 0;
+    if (pid_ > 0 && waitpid(pid_, &status, WNOHANG) == pid_) pid_ = -1;
+    return pid_ <= 0;
+  }
+  // Sends `sig` and reaps; the exit code, or -1 when killed by a signal.
+  int Signal(int sig) {
+    if (pid_ <= 0) return -1;
+    kill(pid_, sig);
+    int status = 0;
+    waitpid(pid_, &status, 0);
+    pid_ = -1;
+    return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  }
+  std::string Log() const {
+    std::ifstream e(log_);
+    return std::string(std::istreambuf_iterator<char>(e), std::istreambuf_iterator<char>());
+  }
+
+ private:
+  std::string port_file_, log_;
+  pid_t pid_ = -1;
+};
+
+std::vector<fs::path> Files(const std::string& dir, const std::string& needle) {
+  std::vector<fs::path> out;
+  std::error_code ec;
+  for (const auto& e : fs::directory_iterator(dir, ec)) {
+    const std::string name = e.path().filename().string();
+    if (name.find(needle) != std::string::npos) out.push_back(e.path());
+  }
+  return out;
+}
+
+// The finished cache entries (not temporaries).
+std::vector<fs::path> CacheEntries(const std::string& dir) {
+  std::vector<fs::path> out;
+  for (const auto& p : Files(dir, ".mapidx")) {
+    if (p.filename().string().find(".tmp.") == std::string::npos) out.push_back(p);
+  }
+  return out;
+}
+
+TEST(CrashTest, KillDuringCacheWritesThenRestart) {
+  const std::string dir = ::testing::TempDir() + "/mapalign_crash_" + std::to_string(::getpid());
+  const std::string cache = dir + "/cache";
+  fs::remove_all(dir);
+  fs::create_directories(cache);
+  SceneParams p;
+  p.extent = 30.0;
+  p.objects = 40;
+  p.layout_seed = 4;
+  auto map = MakeStructuredScene(p);
+  ASSERT_TRUE(map.ok());
+  ASSERT_TRUE(SavePcd(dir + "/map.pcd", **map).ok());
+  const std::vector<std::string> args = {"--map", "site=" + dir + "/map.pcd", "--cache-dir", cache};
+
+  std::mt19937 rng(20261213);
+  double cold_ms = 4000.0;  // refined by the first clean cold start
+  int killed_while_writing = 0, restarts_from_cache = 0, rebuilds = 0;
+  const auto t_start = Clock::now();
+  constexpr int kRounds = 8;
+  for (int round = 0; round < kRounds; ++round) {
+    // Most rounds start without a finished entry so that the killed server is writing one.
+    if (round % 4 != 3) {
+      for (const auto& e : CacheEntries(cache)) fs::remove(e);
+    }
+    const bool had_entry_before = !CacheEntries(cache).empty();
+    {
+      Child victim(dir, args);
+      const auto t0 = Clock::now();
+      const bool at_write = round % 2 == 0;
+      std::uniform_real_distribution<double> when(0.0, 1.3 * cold_ms);
+      const double kill_at_ms = when(rng);
+      bool killed = false;
+      while (!killed && !victim.Exited()) {
+        const double ms = std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+        if (ms > 60000) break;
+        if (at_write) {
+          // The moment the temporary file exists, the server is writing (or about to rename).
+          if (!Files(cache, ".tmp.").empty()) {
+            std::this_thread::sleep_for(std::chrono::microseconds(rng() % 3000));
+            killed_while_writing += CacheEntries(cache).empty() ? 1 : 0;
+            victim.Signal(SIGKILL);
+            killed = true;
+          }
+        } else if (ms >= kill_at_ms) {
+          victim.Signal(SIGKILL);
+          killed = true;
+        }
+        if (!killed) std::this_thread::sleep_for(std::chrono::microseconds(200));
+      }
+      ASSERT_TRUE(killed) << "round " << round << ": the server exited by itself\n" << victim.Log();
+    }
+    // Whatever is there under the final name is whole: the write is tmp + fsync + rename.
+    const std::vector<fs::path> entries = CacheEntries(cache);
+    ASSERT_LE(entries.size(), 1u);
+    for (const auto& e : entries) {
+      auto idx = MapIndex::Load(e.string());
+      ASSERT_TRUE(idx.ok()) << "round " << round << ": torn cache entry: " << idx.status();
+    }
+    const bool entry_now = !entries.empty();
+    EXPECT_TRUE(entry_now || !had_entry_before) << "a good entry disappeared";
+
+    // A normal restart comes up READY: from the entry when there is one, rebuilt otherwise.
+    Child server(dir, args);
+    const int port = server.WaitForPort();
+    ASSERT_GT(port, 0) << server.Log();
+    auto rc = client::RobotClient::Connect("127.0.0.1:" + std::to_string(port));
+    const auto t_ready = Clock::now();
+    ASSERT_TRUE(rc->WaitForServing(std::chrono::minutes(3)).ok()) << server.Log();
+    auto info = rc->GetMapInfo("site");
+    ASSERT_TRUE(info.ok()) << info.status();
+    ASSERT_EQ(info->state(), v1::MAP_STATE_READY) << info->error();
+    EXPECT_EQ(info->from_cache(), entry_now) << "round " << round << "\n" << server.Log();
+    (info->from_cache() ? restarts_from_cache : rebuilds) += 1;
+    if (!info->from_cache() && round == 0) {
+      cold_ms = std::chrono::duration<double, std::milli>(Clock::now() - t_ready).count() + 500.0;
+    }
+    EXPECT_EQ(server.Signal(SIGTERM), 0) << server.Log();
+    ASSERT_EQ(CacheEntries(cache).size(), 1u) << "a clean run leaves a cache entry";
+    ASSERT_TRUE(MapIndex::Load(CacheEntries(cache)[0].string()).ok());
+  }
+  std::printf(
+      "%d rounds in %.0f s: %d kills while the entry was being written, %d restarts from "
+      "the cache, %d rebuilds; %zu stale temporaries left\n",
+      kRounds, std::chrono::duration<double>(Clock::now() - t_start).count(), killed_while_writing,
+      restarts_from_cache, rebuilds, Files(cache, ".tmp.").size());
+  EXPECT_GT(killed_while_writing, 0) << "no kill landed during a cache write";
+  EXPECT_GT(rebuilds, 0);
+  EXPECT_GT(restarts_from_cache, 0);
+  fs::remove_all(dir);
+}
+
+}  // namespace
+}  // namespace mapalign

@@ -1,0 +1,325 @@
+// End to end under load: the real mapalign-server on a loopback port driven by the real
+// mapalign-load. A bounded run (a few dozen calls, concurrency 4, Align and Localize) must finish
+// with zero failures and correct answers; an overload run beyond the queue bound must reject the
+// excess fast with RESOURCE_EXHAUSTED while the accepted calls still answer correctly, and the
+// server must stay healthy with bounded memory.
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "client/robot_client.h"
+#include "core/cloud/io.h"
+#include "core/sim/scene.h"
+
+namespace mapalign {
+namespace {
+
+struct CommandRun {
+  int exit_code = -1;
+  std::string out;
+  std::string err;
+};
+
+CommandRun RunCommand(const std::string& cmd, const std::string& err_path) {
+  CommandRun r;
+  FILE* p = popen((cmd + " 2>" + err_path).c_str(), "r");
+  if (p == nullptr) return r;
+  char buf[4096];
+  std::size_t n;
+  while ((n = fread(buf, 1, sizeof(buf), p)) > 0) r.out.append(buf, n);
+  const int status = pclose(p);
+  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  std::ifstream e(err_path);
+  r.err.assign(std::istreambuf_iterator<char>(e), std::istreambuf_iterator<char>());
+  return r;
+}
+
+// True when the server has the security flags (it then refuses plaintext without --insecure).
+bool ServerHasInsecureFlag() {
+  const CommandRun help = RunCommand(std::string(MAPALIGN_SERVER_PATH) + " --help", "/dev/null");
+  return help.out.find("--insecure") != std::string::npos;
+}
+
+// A mapalign-server child on 127.0.0.1 (port 0: the kernel picks), stopped with SIGTERM.
+// Plaintext without tokens: loopback only, which is what --insecure is for.
+class ServerProcess {
+ public:
+  ServerProcess(const std::string& dir, const std::vector<std::string>& args) {
+    port_file_ = dir + "/port";
+    std::filesystem::remove(port_file_);
+    log_ = dir + "/server.log";
+    std::vector<std::string> argv = {MAPALIGN_SERVER_PATH, "--listen", "127.0.0.1:0", "--port-file",
+                                     port_file_};
+    if (ServerHasInsecureFlag()) argv.push_back("--insecure");
+    argv.insert(argv.end(), args.begin(), args.end());
+    pid_ = fork();
+    if (pid_ == 0) {
+      FILE* f = std::freopen(log_.c_str(), "a", stderr);
+      (void)f;
+      std::vector<char*> cargv;
+      for (auto& a : argv) cargv.push_back(a.data());
+      cargv.push_back(nullptr);
+      execv(cargv[0], cargv.data());
+      _exit(127);
+    }
+  }
+  ~ServerProcess() {
+    if (pid_ > 0) Stop();
+  }
+
+  int WaitForPort() {
+    for (int i = 0; i < 3000; ++i) {
+      std::ifstream f(port_file_);
+      int port = 0;
+      if (f >> port && port > 0) return port;
+      int status = 0;
+      if (waitpid(pid_, &status, WNOHANG) == pid_) {
+        pid_ = -1;
+        return 0;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+    return 0;
+  }
+
+  // True while the process has not exited.
+  bool Alive() {
+    if (pid_ <= 0) return false;
+    int status = 0;
+    if (waitpid(pid_, &status, WNOHANG) == pid_) {
+      pid_ = -1;
+      return false;
+    }
+    return true;
+  }
+
+  // A field of /proc/PID/status in kB (VmRSS, VmHWM), -1 when unreadable.
+  long StatusKb(const std::string& field) const {
+    std::ifstream f("/proc/" + std::to_string(pid_) + "/status");
+    std::string line;
+    while (std::getline(f, line)) {
+      if (line.rfind(field + ":", 0) == 0) return std::stol(line.substr(field.size() + 1));
+    }
+    return -1;
+  }
+
+  int Stop() {
+    if (pid_ <= 0) return -1;
+    kill(pid_, SIGTERM);
+    int status = 0;
+    waitpid(pid_, &status, 0);
+    pid_ = -1;
+    return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  }
+
+  std::string Log() const {
+    std::ifstream e(log_);
+    return std::string(std::istreambuf_iterator<char>(e), std::istreambuf_iterator<char>());
+  }
+
+ private:
+  std::string port_file_, log_;
+  pid_t pid_ = -1;
+};
+
+class E2eLoadTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = ::testing::TempDir() + "/mapalign_e2e_load_" + std::to_string(::getpid());
+    std::filesystem::remove_all(dir_);
+    std::filesystem::create_directories(dir_);
+    WriteSite();
+  }
+  void TearDown() override { std::filesystem::remove_all(dir_); }
+
+  // A 40 m synthetic site (the e2e server test's) and a 9 m-radius sub-map of it under a random
+  // rigid motion; the truth goes to truth.json for mapalign-load --truth.
+  void WriteSite() {
+    SceneParams p;
+    p.extent = 40.0;
+    p.objects = 60;
+    p.layout_seed = 11;
+    auto map = MakeStructuredScene(p);
+    ASSERT_TRUE(map.ok());
+    p.noise_seed = 9;
+    p.spacing = 0.15;
+    p.crop_centre = Eigen::Vector2d(3, -2);
+    p.crop_radius = 9.0;
+    auto sub = MakeStructuredScene(p);
+    ASSERT_TRUE(sub.ok());
+    submap_points_ = (*sub)->size();
+    const Eigen::Isometry3d T_map_sub = RandomTransform(31, 10.0).inverse();
+    ASSERT_TRUE(SavePcd(dir_ + "/map.pcd", **map).ok());
+    ASSERT_TRUE(SavePcd(dir_ + "/sub.pcd", *TransformCloud(**sub, T_map_sub.inverse())).ok());
+    nlohmann::json truth = nlohmann::json::array();
+    for (int r = 0; r < 4; ++r) {
+      for (int c = 0; c < 4; ++c) truth.push_back(T_map_sub.matrix()(r, c));
+    }
+    std::ofstream(dir_ + "/truth.json") << nlohmann::json{{"T_map_submap", truth}}.dump();
+  }
+
+  CommandRun Load(int port, const std::string& args) {
+    return RunCommand(std::string(MAPALIGN_LOAD_PATH) +
+                          " --server 127.0.0.1:" + std::to_string(port) + " " + args,
+                      dir_ + "/load.err");
+  }
+
+  nlohmann::json ReadJson(const std::string& path) {
+    std::ifstream f(path);
+    return nlohmann::json::parse(f, nullptr, /*allow_exceptions=*/false);
+  }
+
+  // The server answers health SERVING and one more alignment, correctly, through the real client.
+  void ExpectHealthy(int port) {
+    auto rc = client::RobotClient::Connect("127.0.0.1:" + std::to_string(port));
+    auto serving = rc->IsServing();
+    ASSERT_TRUE(serving.ok()) << serving.status();
+    EXPECT_TRUE(*serving);
+    const CommandRun after =
+        Load(port, "--map-id site --submap " + dir_ + "/sub.pcd --requests 1 --concurrency 1 " +
+                       "--truth " + dir_ + "/truth.json --json " + dir_ + "/after.json --quiet");
+    ASSERT_EQ(after.exit_code, 0) << after.err;
+    const auto j = ReadJson(dir_ + "/after.json");
+    EXPECT_EQ(j["ok"], 1) << j.dump(2);
+    EXPECT_EQ(j["truth"]["correct"], 1) << j.dump(2);
+  }
+
+  std::string dir_;
+  std::size_t submap_points_ = 0;
+};
+
+TEST_F(E2eLoadTest, BoundedRunHasNoFailuresAndCorrectAnswers) {
+  ServerProcess server(dir_, {"--map", "site=" + dir_ + "/map.pcd", "--workers", "2", "--max-queue",
+                              "8", "--threads", "1"});
+  const int port = server.WaitForPort();
+  ASSERT_GT(port, 0) << server.Log();
+  auto rc = client::RobotClient::Connect("127.0.0.1:" + std::to_string(port));
+  ASSERT_TRUE(rc->WaitForServing(std::chrono::minutes(4)).ok()) << server.Log();
+
+  // 24 calls, 4 in flight (within workers + queue: none may be refused), 1 in 4 a Localize session.
+  const std::string json = dir_ + "/run.json";
+  const CommandRun run =
+      Load(port, "--map-id site --submap " + dir_ + "/sub.pcd --concurrency 4 --requests 24 " +
+                     "--mix align=0.75,localize=0.25 --truth " + dir_ + "/truth.json --json " +
+                     json + " --max-time 240");
+  ASSERT_EQ(run.exit_code, 0) << run.err << run.out;
+  std::printf("%s", run.out.c_str());
+  // The text report names every figure the issue asks for.
+  for (const char* k : {"count", "requests/s", "fastest", "slowest", "average", "p50", "p90", "p99",
+                        "status codes", "OK"}) {
+    EXPECT_NE(run.out.find(k), std::string::npos) << k;
+  }
+  const auto j = ReadJson(json);
+  ASSERT_TRUE(j.is_object()) << "not JSON";
+  EXPECT_EQ(j["count"], 24);
+  EXPECT_EQ(j["issued"], 24);
+  EXPECT_EQ(j["stopped_by"], "requests");
+  EXPECT_EQ(j["failed"], 0) << j.dump(2);
+  EXPECT_EQ(j["status_codes"].size(), 1u) << j["status_codes"].dump();
+  EXPECT_EQ(j["status_codes"]["OK"], 24);
+  EXPECT_EQ(j["methods"]["align"]["count"], 18);
+  EXPECT_EQ(j["methods"]["localize"]["count"], 6);
+  EXPECT_EQ(j["submap_points"][0], submap_points_);
+  // Every answer (Align, and each session's last update) is the true pose.
+  EXPECT_EQ(j["truth"]["judged"], 24);
+  EXPECT_EQ(j["truth"]["correct"], 24) << j.dump(2);
+  // Sane figures: ordered percentiles inside [fastest, slowest], a rate that matches count / time.
+  const auto& l = j["latency_ms"];
+  const double fastest = l["fastest"], p50 = l["p50"], p90 = l["p90"], p99 = l["p99"],
+               slowest = l["slowest"], avg = l["average"];
+  EXPECT_GT(fastest, 0.0);
+  EXPECT_LE(fastest, p50);
+  EXPECT_LE(p50, p90);
+  EXPECT_LE(p90, p99);
+  EXPECT_LE(p99, slowest);
+  EXPECT_GE(avg, fastest);
+  EXPECT_LE(avg, slowest);
+  const double rate = j["requests_per_s"], wall = j["wall_s"];
+  EXPECT_GT(wall, 0.0);
+  EXPECT_NEAR(rate, 24.0 / wall, 1e-6);
+  // Four in flight on two workers: the server's queue time shows, and the pipeline did run.
+  EXPECT_GT(j["server_align_ms"]["p50"].get<double>(), 1.0);
+
+  EXPECT_TRUE(server.Alive());
+  ExpectHealthy(port);
+  EXPECT_EQ(server.Stop(), 0) << server.Log();
+}
+
+TEST_F(E2eLoadTest, OverloadIsRejectedFastAndTheServerStaysHealthy) {
+  ServerProcess server(dir_, {"--map", "site=" + dir_ + "/map.pcd", "--workers", "1", "--max-queue",
+                              "1", "--threads", "1"});
+  const int port = server.WaitForPort();
+  ASSERT_GT(port, 0) << server.Log();
+  auto rc = client::RobotClient::Connect("127.0.0.1:" + std::to_string(port));
+  ASSERT_TRUE(rc->WaitForServing(std::chrono::minutes(4)).ok()) << server.Log();
+  const long rss_ready = server.StatusKb("VmRSS");
+
+  // 16 in flight against room for 2 (one running, one waiting): the excess is refused at once.
+  const std::string json = dir_ + "/overload.json";
+  const CommandRun run =
+      Load(port, "--map-id site --submap " + dir_ + "/sub.pcd --concurrency 16 --requests 48 " +
+                     "--truth " + dir_ + "/truth.json --json " + json + " --max-time 240");
+  ASSERT_EQ(run.exit_code, 0) << run.err << run.out;
+  std::printf("%s", run.out.c_str());
+  const auto j = ReadJson(json);
+  ASSERT_TRUE(j.is_object()) << "not JSON";
+  EXPECT_EQ(j["count"], 48);
+  const long long ok = j["status_codes"].value("OK", 0LL);
+  const long long busy = j["status_codes"].value("RESOURCE_EXHAUSTED", 0LL);
+  EXPECT_GT(busy, 0) << j.dump(2);
+  EXPECT_GT(ok, 0) << j.dump(2);
+  EXPECT_EQ(ok + busy, 48) << "only OK and RESOURCE_EXHAUSTED expected: " << j.dump(2);
+  // Accepted calls still answer correctly.
+  EXPECT_EQ(j["truth"]["correct"], ok) << j.dump(2);
+  // Rejected fast: a refusal costs less than the quickest accepted alignment.
+  const double busy_p90 = j["latency_ms_by_status"]["RESOURCE_EXHAUSTED"]["p90"];
+  const double ok_fastest = j["latency_ms_by_status"]["OK"]["fastest"];
+  EXPECT_LT(busy_p90, ok_fastest) << j.dump(2);
+  EXPECT_LT(busy_p90, 2000.0);
+  const std::string first = j["first_error"].value("RESOURCE_EXHAUSTED", "");
+  EXPECT_FALSE(first.empty());
+
+  // Still up, still serving, memory bounded (what it held when ready plus a margin for two jobs).
+  EXPECT_TRUE(server.Alive());
+  ExpectHealthy(port);
+  const long hwm = server.StatusKb("VmHWM");
+  std::printf("server RSS when ready %ld kB, peak %ld kB\n", rss_ready, hwm);
+  EXPECT_GT(hwm, 0);
+  EXPECT_LT(hwm, rss_ready + 1024 * 1024) << "peak grew by more than 1 GiB under overload";
+  EXPECT_EQ(server.Stop(), 0) << server.Log();
+}
+
+TEST_F(E2eLoadTest, RefusesRemoteTargetsAndUnboundedRuns) {
+  // Refused before any channel is made: no traffic leaves the machine.
+  CommandRun r = RunCommand(
+      std::string(MAPALIGN_LOAD_PATH) + " --server 203.0.113.7:50051 --map-id site --points 1000",
+      dir_ + "/remote.err");
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("not a loopback address"), std::string::npos) << r.err;
+  for (const std::string bad :
+       {"--requests 100001", "--duration 601", "--concurrency 257", "--concurrency 0",
+        "--mix align=0,localize=0", "--mix foo=1", "--points 10", "--max-time 1000"}) {
+    r = RunCommand(std::string(MAPALIGN_LOAD_PATH) +
+                       " --server 127.0.0.1:1 --map-id site --points 1000 " + bad,
+                   dir_ + "/bad.err");
+    EXPECT_EQ(r.exit_code, 2) << bad << ": " << r.err;
+  }
+  // A loopback target with no server: exit 3 (unreachable), after the pre-flight check only.
+  r = RunCommand(std::string(MAPALIGN_LOAD_PATH) +
+                     " --server 127.0.0.1:1 --map-id site --points 1000 --requests 1",
+                 dir_ + "/down.err");
+  EXPECT_EQ(r.exit_code, 3) << r.err;
+}
+
+}  // namespace
+}  // namespace mapalign
