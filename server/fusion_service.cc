@@ -5,9 +5,15 @@
 
 namespace mapalign::server {
 
-absl::StatusOr<MapSnapshot> FusedMapOf(const MapStore& maps, const std::string& id) {
+absl::StatusOr<MapSnapshot> FusedMapOf(const MapStore& maps, const ServerOptions& options,
+                                       const std::string& id) {
   auto m = ReadyMap(maps, id);
   if (!m.ok()) return m.status();
+  if (!WritesFusedMap(options, id)) {
+    return absl::FailedPreconditionError(absl::StrCat(
+        "this replica does not own the fused map of '", id,
+        "' (--fusion-maps); ask the replica that owns it (docs/deployment.md)"));
+  }
   if (m->fused == nullptr) {
     return absl::FailedPreconditionError(absl::StrCat(
         "map '", id, "' has no fused map",

@@ -12,9 +12,11 @@
 
 namespace mapalign::server {
 
-/// A READY map that has a fused map. Errors: NOT_FOUND (unknown map), FAILED_PRECONDITION (map
-/// LOADING or FAILED, or no fused map: fusion off or failed).
-absl::StatusOr<MapSnapshot> FusedMapOf(const MapStore& maps, const std::string& id);
+/// A READY map that has a fused map this replica writes. Errors: NOT_FOUND (unknown map),
+/// FAILED_PRECONDITION (map LOADING or FAILED, no fused map: fusion off or failed, or another
+/// replica owns it: --fusion-maps).
+absl::StatusOr<MapSnapshot> FusedMapOf(const MapStore& maps, const ServerOptions& options,
+                                       const std::string& id);
 
 class FusionServiceImpl final : public v1::FusionService::CallbackService {
  public:

@@ -87,7 +87,7 @@ class GetOctoMapReactor final : public grpc::ServerWriteReactor<v1::GetOctoMapRe
       if (!box.ok()) return box.status();
       box_ = *box;
     }
-    auto map = FusedMapOf(*svc->maps, r.map_id());
+    auto map = FusedMapOf(*svc->maps, *svc->options, r.map_id());
     if (!map.ok()) return map.status();
     map_ = std::move(*map);
     return absl::OkStatus();

@@ -80,7 +80,7 @@ grpc::ServerUnaryReactor* FusionServiceImpl::GetTraversability(
     if (!b.ok()) return fail(b.status());
     box = *b;
   }
-  auto map = FusedMapOf(*svc_->maps, request->map_id());
+  auto map = FusedMapOf(*svc_->maps, *svc_->options, request->map_id());
   if (!map.ok()) return fail(map.status());
   auto status = std::make_shared<absl::Status>();
   const bool accepted = pool_.TrySubmit(

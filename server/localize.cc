@@ -90,6 +90,12 @@ class LocalizeReactor final
       const auto& st = request_.start();
       auto map = ReadyMap(*svc_->maps, st.map_id());
       if (!map.ok()) return map.status();
+      if (!WritesFusedMap(*svc_->options, st.map_id())) {
+        // A robot on the wrong replica must find out, not silently stop feeding the fused map.
+        return absl::FailedPreconditionError(absl::StrCat(
+            "this replica does not own the fused map of '", st.map_id(),
+            "' (--fusion-maps): run Localize at its owner (docs/deployment.md)"));
+      }
       auto options = RequestOptions(st.params(), *map, *svc_->options);
       if (!options.ok()) return options.status();
       map_ = std::move(*map);

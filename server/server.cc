@@ -127,6 +127,20 @@ absl::StatusOr<std::unique_ptr<Server>> Server::Start(const ServerOptions& optio
   if (s->grpc_ == nullptr || s->port_ == 0) {
     return absl::UnavailableError(absl::StrCat("cannot listen on ", options.listen));
   }
+  if (!options.health_listen.empty()) {
+    // Only grpc.health.v1 (the default service every server gets), plaintext: for probes that
+    // cannot speak TLS (Kubernetes' native gRPC probes). Its status follows the main server's.
+    grpc::ServerBuilder health;
+    health.AddListeningPort(options.health_listen, grpc::InsecureServerCredentials(),
+                            &s->health_port_);
+    s->health_grpc_ = health.BuildAndStart();
+    if (s->health_grpc_ == nullptr || s->health_port_ == 0) {
+      return absl::UnavailableError(
+          absl::StrCat("cannot listen on ", options.health_listen, " (--health-listen)"));
+    }
+    spdlog::info("health-only listener on port {} (address {})", s->health_port_,
+                 options.health_listen);
+  }
   for (const MapSpec& m : options.maps) s->startup_maps_.push_back(m.id);
   s->UpdateHealth();
   Server* raw = s.get();
@@ -159,18 +173,24 @@ void Server::UpdateHealth() {
   }
   if (all_ready != serving_.exchange(all_ready) || !all_ready) {
     grpc_->GetHealthCheckService()->SetServingStatus(all_ready);
+    if (health_grpc_ != nullptr) health_grpc_->GetHealthCheckService()->SetServingStatus(all_ready);
     if (all_ready) spdlog::info("health SERVING: all {} start-up maps ready", startup_maps_.size());
   }
 }
 
 void Server::Shutdown(std::chrono::milliseconds grace) {
   if (shut_down_.exchange(true)) return;
+  if (health_grpc_ != nullptr) health_grpc_->GetHealthCheckService()->SetServingStatus(false);
   if (grpc_ != nullptr) {
     grpc_->GetHealthCheckService()->SetServingStatus(false);
     // After the grace period gRPC cancels what is still running; alignments see it at the next
     // stage boundary and finish, so Shutdown returns.
     grpc_->Shutdown(std::chrono::system_clock::now() + grace);
     grpc_->Wait();
+  }
+  if (health_grpc_ != nullptr) {
+    health_grpc_->Shutdown(std::chrono::system_clock::now());
+    health_grpc_->Wait();
   }
   pool_.reset();  // runs what was accepted (cancelled by now), joins
   maps_.reset();  // cancels a build in progress

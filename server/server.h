@@ -37,6 +37,8 @@ class Server {
 
   /// The bound gRPC port.
   int port() const { return port_; }
+  /// The bound port of the health-only listener (--health-listen); 0 when there is none.
+  int health_port() const { return health_port_; }
   MapStore& maps() { return *maps_; }
   Metrics& metrics() { return *metrics_; }
   /// True once every start-up map is READY (what health reports).
@@ -64,9 +66,11 @@ class Server {
   std::unique_ptr<AlignmentServiceImpl> alignment_service_;
   std::unique_ptr<FusionServiceImpl> fusion_service_;
   std::unique_ptr<grpc::Server> grpc_;
+  std::unique_ptr<grpc::Server> health_grpc_;  ///< --health-listen: grpc.health.v1 only
   std::atomic<bool> serving_{false};
   std::atomic<bool> shut_down_{false};
   int port_ = 0;
+  int health_port_ = 0;
 };
 
 /// Runs a server until SIGINT or SIGTERM, then shuts down gracefully. Writes the bound port to

@@ -18,7 +18,7 @@ class WatchReactor final : public grpc::ServerWriteReactor<v1::OctoMapUpdate> {
       : watches_(watches), rec_(svc, "WatchOctoMap", svc->RequestId(ctx)) {
     absl::Status s = svc->Authorize(ctx, Role::kRobot);
     if (s.ok()) {
-      auto map = FusedMapOf(*svc->maps, request.map_id());
+      auto map = FusedMapOf(*svc->maps, *svc->options, request.map_id());
       if (map.ok()) map_ = std::move(*map);
       s = map.status();
     }
