@@ -8,7 +8,9 @@
 #   ROBOTS=2 SCANS=15 SCENE=indoor bash scripts/demo_stack.sh
 #
 # Environment: BUILD_DIR (default build), OUT (default out/demo-stack), SCENE (outdoor|indoor,
-# default outdoor), ROBOTS (1-3, default 3), SCANS (scans per robot, default 20), SEED (default 1),
+# default outdoor), ROBOTS (1-3, default 3), SCANS (scans per robot, default 50), SEED (default 1),
+# VOXEL (the server's working voxel [m], default 0.5 as in docs/evaluation.md), DRIFT (odometry
+# drift T,YAW per metre, default 0,0: perfect odometry; 0.01,0.05 shows drift costing answers),
 # DEMO_TIMEOUT (default 900 s for the whole run), SKIP_BUILD=1 (use the binaries as they are).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -16,7 +18,9 @@ BUILD_DIR="${BUILD_DIR:-build}"
 OUT="${OUT:-out/demo-stack}"
 SCENE="${SCENE:-outdoor}"
 ROBOTS="${ROBOTS:-3}"
-SCANS="${SCANS:-20}"
+SCANS="${SCANS:-50}"
+VOXEL="${VOXEL:-0.5}"
+DRIFT="${DRIFT:-0,0}"
 SEED="${SEED:-1}"
 DEMO_TIMEOUT="${DEMO_TIMEOUT:-900}"
 case "$ROBOTS" in 1|2|3) ;; *) echo "demo_stack: ROBOTS must be 1-3" >&2; exit 2 ;; esac
@@ -51,16 +55,17 @@ deadline=$(( $(date +%s) + DEMO_TIMEOUT ))
 left() { echo $(( deadline - $(date +%s) )); }
 
 mkdir -p "$OUT"
-# 1. The site: one seed, so one UAV map; robot k starts (k-1) x 60 m along the path (indoor: 30 m).
-step=60; [ "$SCENE" = indoor ] && step=30
+# 1. The site: one seed, so one UAV map; robot k starts (k-1) x 45 m along the path (indoor: 20 m).
+step=45; [ "$SCENE" = indoor ] && step=20
 say "simulating the $SCENE site and $ROBOTS UGV runs ($SCANS scans each) in $OUT"
 for ((r = 1; r <= ROBOTS; r++)); do
   run="$OUT/run-$r"
-  if [ ! -f "$run/manifest.json" ] || [ "$(cat "$run/.params" 2>/dev/null)" != "$SCENE $SEED $SCANS" ]; then
+  params="$SCENE $SEED $SCANS $DRIFT $(( (r - 1) * step ))"
+  if [ ! -f "$run/manifest.json" ] || [ "$(cat "$run/.params" 2>/dev/null)" != "$params" ]; then
     rm -rf "$run"
-    "$TOOL" simulate --scene "$SCENE" --seed "$SEED" --scans "$SCANS" --drift 0.01,0.2 \
+    "$TOOL" simulate --scene "$SCENE" --seed "$SEED" --scans "$SCANS" --drift "$DRIFT" \
       --start $(( (r - 1) * step )) --out "$run"
-    echo "$SCENE $SEED $SCANS" > "$run/.params"
+    echo "$params" > "$run/.params"
   fi
 done
 
@@ -69,7 +74,8 @@ port_file="$OUT/server.port"
 metrics_port="$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')"
 rm -f "$port_file"
 server_args=(--listen 127.0.0.1:0 --port-file "$port_file" --metrics "127.0.0.1:$metrics_port"
-             --map "site=$OUT/run-1/map.pcd" --cache-dir "$OUT/cache" --workers 2 --max-queue 8)
+             --map "site=$OUT/run-1/map.pcd" --cache-dir "$OUT/cache" --workers 2 --max-queue 8
+             --voxel-size "$VOXEL")
 # Plaintext without tokens is only for loopback, and the server requires saying so.
 server_args+=(--insecure)
 say "starting mapalign-server (log: $OUT/server.log)"

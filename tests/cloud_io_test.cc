@@ -164,6 +164,12 @@ TEST_F(CloudIoTest, CorruptAndEmptyFilesAreInvalidWithThePath) {
       {"badcount.pcd",
        "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 2\nHEIGHT 3\n"
        "POINTS 1\nDATA binary\n0123456789ab"},
+      // Binary data that PCL's header loop, which does not stop at DATA, reads as a FIELDS line
+      // (tests/fuzz/fuzz_pcd found it: an out-of-bounds read in PCL).
+      {"data_as_header.pcd",
+       std::string("VERSION .7\nFIELDS x y z intensity\nSIZE 8 8 8 2\nTYPE F F F U\n"
+                   "COUNT 1 1 1 1\nWIDTH 2\nHEIGHT 1\nPOINTS 2\nDATA binary\nCOLUMNS") +
+           std::string(60, '\0')},
       {"zeropoints.pcd",
        "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 0\nHEIGHT 1\n"
        "POINTS 0\nDATA ascii\n"},

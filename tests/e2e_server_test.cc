@@ -12,6 +12,7 @@
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
+#include <regex>
 #include <string>
 #include <thread>
 #include <vector>
@@ -256,6 +257,37 @@ TEST_F(E2eTest, RestartLoadsTheCacheAndRebuildsACorruptOne) {
   }
   start(false);
   start(true);
+}
+
+// A robot drives 40 m through the simulated outdoor site (`mapalign simulate`: ray-cast UAV map,
+// 16-beam LiDAR scans every 0.8 m, odometry frame = the first scan's) and replays it through
+// `mapalign-client localize`: the session converges to the ground truth within 3 m / 5 deg.
+TEST_F(E2eTest, LocalizeOnASimulatedRunConverges) {
+  const std::string run = dir_ + "/run";
+  const CommandRun sim = RunCommand(std::string(MAPALIGN_TOOL_PATH) +
+                                        " simulate --scene outdoor --seed 1 --scans 50 --out " + run,
+                                    dir_ + "/sim.err");
+  ASSERT_EQ(sim.exit_code, 0) << sim.err;
+  ServerProcess server(dir_, {"--map", "site=" + run + "/map.pcd", "--voxel-size", "0.5",
+                              "--cache-dir", dir_ + "/cache"});
+  const int port = server.WaitForPort();
+  ASSERT_GT(port, 0) << server.Log();
+  bool serving = false;
+  for (int i = 0; i < 300 && !serving; ++i) {  // the map index is built at start (~5-20 s)
+    serving = Client(port, "health").exit_code == 0;
+    if (!serving) std::this_thread::sleep_for(std::chrono::milliseconds(500));
+  }
+  ASSERT_TRUE(serving) << server.Log();
+  const CommandRun loc =
+      Client(port, "localize --map-id site --run " + run + "/manifest.json --max-scans 50");
+  ASSERT_EQ(loc.exit_code, 0) << loc.out << loc.err;
+  std::smatch m;
+  ASSERT_TRUE(std::regex_search(loc.out, m,
+                                std::regex(R"(final: e_t ([0-9.]+) m, e_r ([0-9.]+) deg)")))
+      << loc.out;
+  EXPECT_LT(std::stod(m[1]), 3.0) << loc.out;
+  EXPECT_LT(std::stod(m[2]), 5.0) << loc.out;
+  EXPECT_EQ(server.Stop(), 0);
 }
 
 }  // namespace

@@ -215,6 +215,21 @@ absl::Status CheckPcdHeader(const std::string& path) {
   }
   if (!has_width || !has_data) return bad("no WIDTH or DATA");
   if (has_points && points != width * height) return bad("POINTS != WIDTH * HEIGHT");
+  // PCL's header loop does not stop at DATA: it goes on reading lines, skipping empty and '#'
+  // ones, until one does not start with a header keyword, so binary data that begins with, say,
+  // "COLUMNS" redefines the fields and PCL then reads out of bounds (found by tests/fuzz/fuzz_pcd).
+  static constexpr std::array<const char*, 11> kKeywords = {
+      "FIELDS", "COLUMNS", "SIZE", "TYPE", "COUNT", "WIDTH", "HEIGHT", "VIEWPOINT", "POINTS",
+      "DATA", "VERSION"};
+  while (std::getline(lines, line)) {
+    const std::size_t start = line.find_first_not_of("\t\r ");
+    if (start == std::string::npos || line[start] == '#') continue;
+    const std::string first = line.substr(start, line.find_first_of("\t\r ", start) - start);
+    for (const char* k : kKeywords) {
+      if (first.rfind(k, 0) == 0) return bad("data that PCL would read as a header line");
+    }
+    break;
+  }
   return absl::OkStatus();
 }
 
