@@ -30,7 +30,8 @@ for t in "${TARGETS[@]}"; do
   work="$BUILD/corpus/$t"
   mkdir -p "$work"
   echo "== $t: ${SECONDS_EACH}s"
-  if ! "$BUILD/tests/fuzz/$t" -max_total_time="$SECONDS_EACH" -timeout=10 -rss_limit_mb=2048 \
+  # A fixed seed (FUZZ_SEED, default 1; 0: random) makes a CI run repeatable for a given speed.
+  if ! "$BUILD/tests/fuzz/$t" -seed="${FUZZ_SEED:-1}" -max_total_time="$SECONDS_EACH" -timeout=10 -rss_limit_mb=2048 \
       -max_len=65536 -print_final_stats=1 -artifact_prefix="$BUILD/artifacts/$t-" \
       "$work" "tests/fuzz/corpus/$t" > "$BUILD/$t.log" 2>&1; then
     tail -n 60 "$BUILD/$t.log"
