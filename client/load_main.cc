@@ -487,7 +487,15 @@ class Controller {
     std::lock_guard<std::mutex> lock(mu_);
     live_.insert(ctx);
   }
-  void Finished(grpc::ClientContext* ctx, Record r);
+  // A reactor's OnDone: Unregister(its context), delete itself, then Finished(its record). The
+  // reactor (and its ClientContext) must be gone before Finished lets Run return, or the main
+  // thread tears the channel down under a live context (a gRPC ref-count abort at exit); and it
+  // must be out of live_ before deletion, which Run's hard stop walks to cancel calls.
+  void Unregister(grpc::ClientContext* ctx) {
+    std::lock_guard<std::mutex> lock(mu_);
+    live_.erase(ctx);
+  }
+  void Finished(Record r);
 
   v1::AlignmentService::Stub* stub() { return stub_; }
   // Deadline and bearer token of one call.
@@ -553,8 +561,10 @@ class AlignReactor final : public grpc::ClientWriteReactor<v1::AlignRequest> {
       r.server_queue_ms = resp_.queue_ms();
       r.server_align_ms = resp_.timings_ms().total();
     }
-    c_->Finished(&ctx_, std::move(r));
+    Controller* c = c_;
+    c->Unregister(&ctx_);
     delete this;
+    c->Finished(std::move(r));
   }
 
  private:
@@ -624,8 +634,10 @@ class LocalizeReactor final
       if (!c_->options().truth) r.correct.reset();
       r.server_align_ms = last_align_ms_;
     }
-    c_->Finished(&ctx_, std::move(r));
+    Controller* c = c_;
+    c->Unregister(&ctx_);
     delete this;
+    c->Finished(std::move(r));
   }
 
  private:
@@ -676,11 +688,10 @@ void Controller::Launch(long long index) {
   }
 }
 
-void Controller::Finished(grpc::ClientContext* ctx, Record r) {
+void Controller::Finished(Record r) {
   std::optional<long long> next;
   {
     std::lock_guard<std::mutex> lock(mu_);
-    live_.erase(ctx);
     records_.push_back(std::move(r));
     --in_flight_;
     next = TakeNextLocked();
