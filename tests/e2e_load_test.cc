@@ -20,117 +20,14 @@
 #include "client/robot_client.h"
 #include "core/cloud/io.h"
 #include "core/sim/scene.h"
+#include "tests/e2e_util.h"
 
 namespace mapalign {
 namespace {
 
-struct CommandRun {
-  int exit_code = -1;
-  std::string out;
-  std::string err;
-};
-
-CommandRun RunCommand(const std::string& cmd, const std::string& err_path) {
-  CommandRun r;
-  FILE* p = popen((cmd + " 2>" + err_path).c_str(), "r");
-  if (p == nullptr) return r;
-  char buf[4096];
-  std::size_t n;
-  while ((n = fread(buf, 1, sizeof(buf), p)) > 0) r.out.append(buf, n);
-  const int status = pclose(p);
-  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  std::ifstream e(err_path);
-  r.err.assign(std::istreambuf_iterator<char>(e), std::istreambuf_iterator<char>());
-  return r;
-}
-
-// True when the server has the security flags (it then refuses plaintext without --insecure).
-bool ServerHasInsecureFlag() {
-  const CommandRun help = RunCommand(std::string(MAPALIGN_SERVER_PATH) + " --help", "/dev/null");
-  return help.out.find("--insecure") != std::string::npos;
-}
-
-// A mapalign-server child on 127.0.0.1 (port 0: the kernel picks), stopped with SIGTERM.
-// Plaintext without tokens: loopback only, which is what --insecure is for.
-class ServerProcess {
- public:
-  ServerProcess(const std::string& dir, const std::vector<std::string>& args) {
-    port_file_ = dir + "/port";
-    std::filesystem::remove(port_file_);
-    log_ = dir + "/server.log";
-    std::vector<std::string> argv = {MAPALIGN_SERVER_PATH, "--listen", "127.0.0.1:0", "--port-file",
-                                     port_file_};
-    if (ServerHasInsecureFlag()) argv.push_back("--insecure");
-    argv.insert(argv.end(), args.begin(), args.end());
-    pid_ = fork();
-    if (pid_ == 0) {
-      FILE* f = std::freopen(log_.c_str(), "a", stderr);
-      (void)f;
-      std::vector<char*> cargv;
-      for (auto& a : argv) cargv.push_back(a.data());
-      cargv.push_back(nullptr);
-      execv(cargv[0], cargv.data());
-      _exit(127);
-    }
-  }
-  ~ServerProcess() {
-    if (pid_ > 0) Stop();
-  }
-
-  int WaitForPort() {
-    for (int i = 0; i < 3000; ++i) {
-      std::ifstream f(port_file_);
-      int port = 0;
-      if (f >> port && port > 0) return port;
-      int status = 0;
-      if (waitpid(pid_, &status, WNOHANG) == pid_) {
-        pid_ = -1;
-        return 0;
-      }
-      std::this_thread::sleep_for(std::chrono::milliseconds(20));
-    }
-    return 0;
-  }
-
-  // True while the process has not exited.
-  bool Alive() {
-    if (pid_ <= 0) return false;
-    int status = 0;
-    if (waitpid(pid_, &status, WNOHANG) == pid_) {
-      pid_ = -1;
-      return false;
-    }
-    return true;
-  }
-
-  // A field of /proc/PID/status in kB (VmRSS, VmHWM), -1 when unreadable.
-  long StatusKb(const std::string& field) const {
-    std::ifstream f("/proc/" + std::to_string(pid_) + "/status");
-    std::string line;
-    while (std::getline(f, line)) {
-      if (line.rfind(field + ":", 0) == 0) return std::stol(line.substr(field.size() + 1));
-    }
-    return -1;
-  }
-
-  int Stop() {
-    if (pid_ <= 0) return -1;
-    kill(pid_, SIGTERM);
-    int status = 0;
-    waitpid(pid_, &status, 0);
-    pid_ = -1;
-    return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  }
-
-  std::string Log() const {
-    std::ifstream e(log_);
-    return std::string(std::istreambuf_iterator<char>(e), std::istreambuf_iterator<char>());
-  }
-
- private:
-  std::string port_file_, log_;
-  pid_t pid_ = -1;
-};
+using e2e::CommandRun;
+using e2e::RunCommand;
+using e2e::ServerProcess;
 
 class E2eLoadTest : public ::testing::Test {
  protected:

@@ -21,29 +21,10 @@
 #include "core/cloud/io.h"
 #include "core/eval/metrics.h"
 #include "core/sim/scene.h"
+#include "tests/e2e_util.h"
 
 namespace mapalign {
 namespace {
-
-struct CommandRun {
-  int exit_code = -1;
-  std::string out;
-  std::string err;
-};
-
-CommandRun RunCommand(const std::string& cmd, const std::string& err_path) {
-  CommandRun r;
-  FILE* p = popen((cmd + " 2>" + err_path).c_str(), "r");
-  if (p == nullptr) return r;
-  char buf[4096];
-  std::size_t n;
-  while ((n = fread(buf, 1, sizeof(buf), p)) > 0) r.out.append(buf, n);
-  const int status = pclose(p);
-  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  std::ifstream e(err_path);
-  r.err.assign(std::istreambuf_iterator<char>(e), std::istreambuf_iterator<char>());
-  return r;
-}
 
 Eigen::Isometry3d FromJson(const nlohmann::json& m) {
   Eigen::Isometry3d T;
@@ -53,68 +34,9 @@ Eigen::Isometry3d FromJson(const nlohmann::json& m) {
   return T;
 }
 
-// A mapalign-server child process, stopped with SIGTERM.
-class ServerProcess {
- public:
-  ServerProcess(const std::string& dir, const std::vector<std::string>& args) : dir_(dir) {
-    port_file_ = dir + "/port";
-    std::filesystem::remove(port_file_);
-    log_ = dir + "/server.log";
-    // Loopback test: plaintext and no tokens (tests/e2e_security_test.cc covers TLS and tokens).
-    std::vector<std::string> argv = {
-        MAPALIGN_SERVER_PATH, "--listen", "127.0.0.1:0", "--port-file", port_file_,
-        "--workers",          "1",        "--insecure"};
-    argv.insert(argv.end(), args.begin(), args.end());
-    pid_ = fork();
-    if (pid_ == 0) {
-      FILE* f = std::freopen(log_.c_str(), "a", stderr);
-      (void)f;
-      std::vector<char*> cargv;
-      for (auto& a : argv) cargv.push_back(a.data());
-      cargv.push_back(nullptr);
-      execv(cargv[0], cargv.data());
-      _exit(127);
-    }
-  }
-  ~ServerProcess() {
-    if (pid_ > 0) Stop();
-  }
-
-  // The bound port once the server wrote it (bounded wait), or 0 when the process died.
-  int WaitForPort() {
-    for (int i = 0; i < 3000; ++i) {
-      std::ifstream f(port_file_);
-      int port = 0;
-      if (f >> port && port > 0) return port;
-      int status = 0;
-      if (waitpid(pid_, &status, WNOHANG) == pid_) {
-        pid_ = -1;
-        return 0;
-      }
-      std::this_thread::sleep_for(std::chrono::milliseconds(20));
-    }
-    return 0;
-  }
-
-  // SIGTERM, then the exit code (-1 when it did not exit normally).
-  int Stop() {
-    if (pid_ <= 0) return -1;
-    kill(pid_, SIGTERM);
-    int status = 0;
-    waitpid(pid_, &status, 0);
-    pid_ = -1;
-    return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  }
-
-  std::string Log() const {
-    std::ifstream e(log_);
-    return std::string(std::istreambuf_iterator<char>(e), std::istreambuf_iterator<char>());
-  }
-
- private:
-  std::string dir_, port_file_, log_;
-  pid_t pid_ = -1;
-};
+using e2e::CommandRun;
+using e2e::RunCommand;
+using e2e::ServerProcess;
 
 class E2eTest : public ::testing::Test {
  protected:
@@ -169,7 +91,7 @@ void ExpectSameBest(const nlohmann::json& a, const nlohmann::json& b) {
 
 TEST_F(E2eTest, ClientAlignMatchesOfflineRegister) {
   WriteSite();
-  ServerProcess server(dir_, {"--map", "site=" + dir_ + "/map.pcd"});
+  ServerProcess server(dir_, {"--workers", "1", "--map", "site=" + dir_ + "/map.pcd"});
   const int port = server.WaitForPort();
   ASSERT_GT(port, 0) << server.Log();
   auto rc = client::RobotClient::Connect("127.0.0.1:" + std::to_string(port));
@@ -219,8 +141,8 @@ TEST_F(E2eTest, ClientAlignMatchesOfflineRegister) {
 
 TEST_F(E2eTest, RestartLoadsTheCacheAndRebuildsACorruptOne) {
   WriteSite();
-  const std::vector<std::string> args = {"--map", "site=" + dir_ + "/map.pcd", "--cache-dir",
-                                         dir_ + "/cache"};
+  const std::vector<std::string> args = {"--workers", "1", "--map", "site=" + dir_ + "/map.pcd",
+                                         "--cache-dir", dir_ + "/cache"};
   auto start = [&](bool expect_cache) -> std::string {
     ServerProcess server(dir_, args);
     const int port = server.WaitForPort();
@@ -268,7 +190,8 @@ TEST_F(E2eTest, LocalizeOnASimulatedRunConverges) {
                                         " simulate --scene outdoor --seed 1 --scans 50 --out " + run,
                                     dir_ + "/sim.err");
   ASSERT_EQ(sim.exit_code, 0) << sim.err;
-  ServerProcess server(dir_, {"--map", "site=" + run + "/map.pcd", "--voxel-size", "0.5",
+  ServerProcess server(dir_, {"--workers", "1", "--map", "site=" + run + "/map.pcd",
+                              "--voxel-size", "0.5",
                               "--cache-dir", dir_ + "/cache"});
   const int port = server.WaitForPort();
   ASSERT_GT(port, 0) << server.Log();
