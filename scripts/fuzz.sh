@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Builds the libFuzzer targets (tests/fuzz) with clang, ASan and UBSan in a separate build dir and
+# Builds the libFuzzer targets (tests/fuzz) with clang, ASan and UBSan in build-asan (shared with
+# scripts/sanitize.sh) and
 # runs each from its seed corpus (tests/fuzz/corpus/<target>) for a bounded time. Fails on any
 # crash, sanitizer report, leak, timeout or out-of-memory; the input that did it is kept in
 # $BUILD/artifacts/ (reproduce: $BUILD/tests/fuzz/<target> <artifact>).
@@ -7,18 +8,11 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 SECONDS_EACH=${FUZZ_SECONDS:-30}
-BUILD=${FUZZ_BUILD_DIR:-build-fuzz}
+BUILD=${FUZZ_BUILD_DIR:-build-asan}
 JOBS=${FUZZ_JOBS:-1}
 TARGETS=(${FUZZ_TARGETS:-fuzz_las fuzz_pcd fuzz_ply fuzz_chunks fuzz_config})
-command -v clang++ > /dev/null || { echo "fuzz.sh: clang++ not found (scripts/install-deps.sh)"; exit 1; }
-
-FLAGS="-fsanitize=address,undefined -fno-sanitize-recover=all -fsanitize=fuzzer-no-link"
-FLAGS+=" -fno-omit-frame-pointer -g"
-mkdir -p "$BUILD"
-CC=clang CXX=clang++ cmake -S . -B "$BUILD" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
-  -DMAPALIGN_BUILD_FUZZERS=ON -DMAPALIGN_BUILD_TESTS=OFF -DMAPALIGN_BUILD_BENCHMARKS=OFF \
-  -DCMAKE_C_FLAGS="$FLAGS" -DCMAKE_CXX_FLAGS="$FLAGS" > "$BUILD/configure.log" 2>&1 ||
-  { cat "$BUILD/configure.log"; exit 1; }
+source scripts/asan_configure.sh
+asan_configure "$BUILD"
 nice cmake --build "$BUILD" -j "$JOBS" --target "${TARGETS[@]}"
 
 mkdir -p "$BUILD/artifacts"

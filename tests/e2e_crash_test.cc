@@ -1,17 +1,24 @@
-// Crash safety of the feature cache: the real mapalign-server is killed with SIGKILL while it
-// builds and writes a map's cache entry (at the moment the temporary file appears, or at a random
-// moment of the cold start), then restarted. Every time, a cache file that exists must be whole
-// (its checksum holds), and the restarted server must come up READY, from that file when it was
-// there, rebuilding otherwise.
+// Crash safety of what the server writes. The real mapalign-server is killed with SIGKILL
+//  - while it builds and writes a map's cache entry (at the moment the temporary file appears, or
+//    at a random moment of the cold start): a cache file that exists must be whole (its checksum
+//    holds), and the restarted server comes up READY, from that file when it was there;
+//  - while a robot's Localize session is fused into the map and snapshots are written every
+//    0.2 s (at the moment a snapshot's temporary file appears, or at a random moment): the
+//    snapshot that exists must be whole, the restarted server must serve exactly that state
+//    (same uid and version), and only the updates of the last snapshot interval may be lost.
 #include <gtest/gtest.h>
 #include <signal.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <mutex>
+#include <optional>
 #include <random>
 #include <string>
 #include <thread>
@@ -19,8 +26,10 @@
 
 #include "client/robot_client.h"
 #include "core/cloud/io.h"
+#include "core/fusion/fused_map.h"
 #include "core/pipeline/map_index.h"
 #include "core/sim/scene.h"
+#include "tests/e2e_util.h"
 
 namespace mapalign {
 namespace {
@@ -192,6 +201,164 @@ TEST(CrashTest, KillDuringCacheWritesThenRestart) {
   EXPECT_GT(killed_while_writing, 0) << "no kill landed during a cache write";
   EXPECT_GT(rebuilds, 0);
   EXPECT_GT(restarts_from_cache, 0);
+  fs::remove_all(dir);
+}
+
+// The finished fused-map snapshots (not temporaries).
+std::vector<fs::path> Snapshots(const std::string& dir) {
+  std::vector<fs::path> out;
+  for (const auto& p : Files(dir, ".fmap")) {
+    if (p.filename().string().find(".tmp.") == std::string::npos) out.push_back(p);
+  }
+  return out;
+}
+
+// One observation of the fused map's state by a robot polling it.
+struct SeenVersion {
+  Clock::time_point at;
+  std::uint64_t uid = 0;
+  std::uint64_t version = 0;
+};
+
+TEST(CrashTest, KillDuringFusedMapSnapshotsThenRestart) {
+  const std::string dir = ::testing::TempDir() + "/mapalign_snapcrash_" + std::to_string(::getpid());
+  const std::string cache = dir + "/cache";
+  fs::remove_all(dir);
+  fs::create_directories(cache);
+  const std::string run = dir + "/run";
+  const e2e::CommandRun sim = e2e::RunCommand(
+      std::string(MAPALIGN_TOOL_PATH) + " simulate --scene outdoor --seed 1 --scans 40 --out " + run,
+      dir + "/sim.err");
+  ASSERT_EQ(sim.exit_code, 0) << sim.err;
+  constexpr double kIntervalS = 0.2;
+  // Saves are whole-map writes on a machine loaded by the session itself: allow this much beyond
+  // the interval for the pass that was due to finish.
+  constexpr double kSaveSlackS = 2.0;
+  const std::vector<std::string> args = {"--map", "site=" + run + "/map.pcd", "--voxel-size", "0.5",
+                                         "--cache-dir", cache, "--fusion-snapshot-interval",
+                                         std::to_string(kIntervalS)};
+
+  std::mt19937 rng(20261214);
+  int kills_during_write = 0, restarts_from_snapshot = 0, checked_loss_bounds = 0;
+  std::uint64_t max_lost = 0;
+  const auto t_start = Clock::now();
+  constexpr int kRounds = 4;
+  for (int round = 0; round <= kRounds; ++round) {
+    // The state a restart must serve: the snapshot under its final name, if any.
+    std::optional<std::pair<std::uint64_t, std::uint64_t>> saved;  // uid, version
+    {
+      const auto snaps = Snapshots(cache);
+      ASSERT_LE(snaps.size(), 1u);
+      if (!snaps.empty()) {
+        auto loaded = FusedMap::LoadSnapshot(snaps[0].string());
+        ASSERT_TRUE(loaded.ok()) << "round " << round << ": torn snapshot: " << loaded.status();
+        saved = std::make_pair((*loaded)->uid(), (*loaded)->version());
+      }
+    }
+    Child server(dir, args);
+    const int port = server.WaitForPort();
+    ASSERT_GT(port, 0) << server.Log();
+    auto rc = client::RobotClient::Connect("127.0.0.1:" + std::to_string(port));
+    ASSERT_TRUE(rc->WaitForServing(std::chrono::minutes(3)).ok()) << server.Log();
+    auto info = rc->GetMapInfo("site");
+    ASSERT_TRUE(info.ok()) << info.status();
+    ASSERT_EQ(info->state(), v1::MAP_STATE_READY) << info->error();
+    client::OctoMapCall probe;  // a 1 m box: the header tells the version, little data moves
+    probe.bbox = Eigen::AlignedBox3d(Eigen::Vector3d(-0.5, -0.5, -0.5), Eigen::Vector3d(0.5, 0.5, 0.5));
+    auto first = rc->GetOctoMap("site", probe);
+    ASSERT_TRUE(first.ok()) << first.status();
+    if (saved) {
+      EXPECT_EQ(first->header.uid(), saved->first) << "round " << round << ": not the snapshot's map";
+      EXPECT_EQ(first->header.version(), saved->second) << "round " << round;
+      restarts_from_snapshot += first->header.uid() == saved->first ? 1 : 0;
+    }
+    if (round == kRounds) {  // the last restart only checks the state the last kill left
+      EXPECT_EQ(server.Signal(SIGTERM), 0) << server.Log();
+      break;
+    }
+
+    // A robot localizes (its confident answers are fused) while another polls the version.
+    std::thread robot([&] {
+      e2e::RunCommand(std::string(MAPALIGN_CLIENT_PATH) + " --server 127.0.0.1:" +
+                          std::to_string(port) + " localize --map-id site --run " + run +
+                          "/manifest.json",
+                      dir + "/robot.err");
+    });
+    std::mutex seen_mu;
+    std::vector<SeenVersion> seen;
+    std::atomic<bool> stop_polling{false};
+    std::thread poller([&] {
+      while (!stop_polling) {
+        auto r = rc->GetOctoMap("site", probe);
+        if (r.ok()) {
+          std::lock_guard<std::mutex> lock(seen_mu);
+          seen.push_back({Clock::now(), r->header.uid(), r->header.version()});
+        }
+        std::this_thread::sleep_for(std::chrono::milliseconds(20));
+      }
+    });
+    const std::uint64_t v0 = first->header.version();
+    auto latest_version = [&] {
+      std::lock_guard<std::mutex> lock(seen_mu);
+      return seen.empty() ? v0 : seen.back().version;
+    };
+    // Even rounds: the moment a snapshot's temporary file appears once the map has moved on by a
+    // few scans. Odd rounds: a random moment 1-6 s into the session.
+    const bool at_write = round % 2 == 0;
+    const double kill_after_s = std::uniform_real_distribution<double>(1.0, 6.0)(rng);
+    const auto t0 = Clock::now();
+    Clock::time_point t_kill;
+    bool killed = false;
+    while (!killed) {
+      const double s = std::chrono::duration<double>(Clock::now() - t0).count();
+      const bool due = at_write ? latest_version() >= v0 + 3 && !Files(cache, ".fmap.tmp.").empty()
+                                : s >= kill_after_s;
+      if (due || s > 120.0) {
+        if (at_write && due) ++kills_during_write;
+        t_kill = Clock::now();
+        server.Signal(SIGKILL);
+        killed = true;
+      } else {
+        std::this_thread::sleep_for(std::chrono::microseconds(100));
+      }
+    }
+    stop_polling = true;
+    poller.join();
+    robot.join();  // its stream breaks with the server: UNAVAILABLE
+
+    // What a poll saw early enough must be in the snapshot: a save pass that started at least one
+    // interval (plus slack) before the kill has finished.
+    const auto snaps = Snapshots(cache);
+    ASSERT_LE(snaps.size(), 1u);
+    std::uint64_t must_have = v0, last_seen = v0, uid_seen = first->header.uid();
+    const auto deadline = t_kill - std::chrono::duration_cast<Clock::duration>(
+                                       std::chrono::duration<double>(kIntervalS + kSaveSlackS));
+    for (const SeenVersion& v : seen) {
+      if (v.uid != uid_seen) continue;
+      last_seen = std::max(last_seen, v.version);
+      if (v.at <= deadline) must_have = std::max(must_have, v.version);
+    }
+    if (snaps.empty()) {
+      EXPECT_EQ(must_have, v0) << "round " << round << ": updates seen long before the kill were "
+                               << "never saved\n" << server.Log();
+      continue;
+    }
+    auto loaded = FusedMap::LoadSnapshot(snaps[0].string());
+    ASSERT_TRUE(loaded.ok()) << "round " << round << ": torn snapshot: " << loaded.status();
+    EXPECT_EQ((*loaded)->uid(), uid_seen);
+    EXPECT_GE((*loaded)->version(), must_have)
+        << "round " << round << ": lost more than the last snapshot interval\n" << server.Log();
+    if (must_have > v0) ++checked_loss_bounds;
+    if (last_seen > (*loaded)->version()) max_lost = std::max(max_lost, last_seen - (*loaded)->version());
+  }
+  std::printf(
+      "%d rounds in %.0f s: %d kills while a snapshot was being written, %d restarts serving the "
+      "snapshot's uid and version, %d rounds where the loss bound was checked, at most %llu "
+      "updates lost\n",
+      kRounds, std::chrono::duration<double>(Clock::now() - t_start).count(), kills_during_write,
+      restarts_from_snapshot, checked_loss_bounds, static_cast<unsigned long long>(max_lost));
+  EXPECT_GT(kills_during_write, 0) << "no kill landed during a snapshot write";
+  EXPECT_GT(restarts_from_snapshot, 0) << "no restart came back from a snapshot";
   fs::remove_all(dir);
 }
 

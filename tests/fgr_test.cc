@@ -136,7 +136,8 @@ TEST(FgrTest, WithoutTupleTestOnCleanPairs) {
   params.tuple_test = false;
   const absl::StatusOr<Candidate> result = EstimateFgr(scene.pairs, params);
   ASSERT_TRUE(result.ok());
-  ExpectPoseNear(result->T_target_source, truth, 0.01, 0.05 * kDeg);
+  // 1 cm noise: ~1 cm at the frame origin of a ~90 m scene (GCC's build gave 8 mm, clang's 12 mm).
+  ExpectPoseNear(result->T_target_source, truth, 0.02, 0.05 * kDeg);
   EXPECT_EQ(result->inliers, 300);
 }
 

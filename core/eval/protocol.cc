@@ -373,7 +373,10 @@ absl::StatusOr<EvalReport> RunEvaluation(const EvalRun& run, const EvalParams& p
       std::vector<TrialOutcome> config_outcomes;
       for (const int k : report.ks) {
         const CropBox box = setup == EvalSetup::kBasic ? footprint[k] : footprint[n];
-        auto [index, map_points] = index_for(setup, box);
+        // Not a structured binding: C++17 lambdas (clang) cannot capture one.
+        const auto index_and_points = index_for(setup, box);
+        const auto& index = index_and_points.first;
+        const std::size_t map_points = index_and_points.second;
         const CloudPtr& lm = local[k];
         std::vector<TrialOutcome> outcomes(params.trials);
         const auto t0 = std::chrono::steady_clock::now();

@@ -1,0 +1,14 @@
+# Sourced by scripts/sanitize.sh and scripts/fuzz.sh: configures one clang build dir with ASan,
+# UBSan and libFuzzer's coverage instrumentation, holding the tests and the fuzz targets, so the
+# sanitized core is compiled once for both.
+asan_configure() {
+  local build=$1
+  command -v clang++ > /dev/null || { echo "clang++ not found (scripts/install-deps.sh)"; exit 1; }
+  local flags="-fsanitize=address,undefined -fno-sanitize-recover=all -fsanitize=fuzzer-no-link"
+  flags+=" -fno-omit-frame-pointer -g"
+  mkdir -p "$build"
+  CC=clang CXX=clang++ cmake -S . -B "$build" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
+    -DMAPALIGN_BUILD_FUZZERS=ON -DMAPALIGN_BUILD_TESTS=ON -DMAPALIGN_BUILD_BENCHMARKS=OFF \
+    -DCMAKE_C_FLAGS="$flags" -DCMAKE_CXX_FLAGS="$flags" > "$build/configure.log" 2>&1 ||
+    { cat "$build/configure.log"; exit 1; }
+}
