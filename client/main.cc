@@ -270,6 +270,8 @@ int Localize(RobotClient& client, const std::string& id, const tools::Args& a) {
                           {"confidence", h.confidence},
                           {"inliers", h.inliers},
                           {"fitness", h.fitness},
+                          {"structure", h.structure},
+                          {"agreement", h.agreement},
                           {"rmse", h.rmse}});
         }
         std::optional<PoseError> e;
@@ -471,8 +473,8 @@ int Run(const std::string& server, const RobotClientOptions& connection, const s
     const auto& h = r.hypotheses[i];
     const Eigen::Isometry3d T =
         tools::ToFileFrame(h.T_map_submap, Eigen::Vector3d::Zero(), sub->offset);
-    std::printf("#%zu confidence %.3f inliers %d fitness %.3f rmse %.3f m\n", i + 1, h.confidence,
-                h.inliers, h.fitness, h.rmse);
+    std::printf("#%zu confidence %.3f inliers %d fitness %.3f agreement %.3f structure %.3f rmse %.3f m\n",
+                i + 1, h.confidence, h.inliers, h.fitness, h.agreement, h.structure, h.rmse);
     for (int row = 0; row < 4; ++row) {
       std::printf("   %12.6f %12.6f %12.6f %14.6f\n", T(row, 0), T(row, 1), T(row, 2), T(row, 3));
     }

@@ -232,6 +232,8 @@ void ResultToProto(const AlignResult& result, v1::AlignResponse* out) {
     p->set_inliers(h.inliers);
     p->set_fitness(h.fitness);
     p->set_rmse(h.rmse);
+    p->set_structure(h.structure);
+    p->set_agreement(h.agreement);
   }
   const StageTimings& t = result.timings_ms;
   v1::StageTimings* pt = out->mutable_timings_ms();
@@ -263,6 +265,8 @@ absl::StatusOr<AlignResult> ResultFromProto(const v1::AlignResponse& response) {
     h.inliers = p.inliers();
     h.fitness = p.fitness();
     h.rmse = p.rmse();
+    h.structure = p.structure();
+    h.agreement = p.agreement();
     r.hypotheses.push_back(h);
   }
   const v1::StageTimings& t = response.timings_ms();

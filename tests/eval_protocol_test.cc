@@ -11,6 +11,7 @@
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
+#include "core/cloud/io.h"
 #include "core/eval/protocol.h"
 #include "core/sim/scenario.h"
 
@@ -181,6 +182,34 @@ TEST(EvaluationToolTest, SimulateThenEval) {
   int rows = 0;
   for (std::string line; std::getline(cf, line);) ++rows;
   EXPECT_EQ(rows, 1 + 4);
+  for (const auto& t : r["trials"]) {  // every returned hypothesis, judged
+    ASSERT_TRUE(t["hypotheses"].is_array());
+    EXPECT_EQ(t["hypotheses"].empty(), !t["answered"].get<bool>());
+    if (!t["hypotheses"].empty()) {
+      EXPECT_EQ(t["hypotheses"][0]["success"], t["success"]);
+      EXPECT_GE(t["hypotheses"][0]["fitness"].get<double>(), t["hypotheses"][0]["structure"].get<double>());
+    }
+  }
+
+  // `mapalign submap`: the run's first scans in the odometry frame, and its truth.
+  ASSERT_EQ(RunTool("submap --run " + dir + "/manifest.json --scans 2 --out " + dir +
+                    "/sub.pcd --truth-out " + dir + "/truth.json > /dev/null"),
+            0);
+  auto sub = LoadCloud(dir + "/sub.pcd");
+  ASSERT_TRUE(sub.ok()) << sub.status();
+  std::size_t scan_points = 0;
+  for (int i = 0; i < 2; ++i) {
+    auto scan = LoadCloud(dir + "/scans/scan_000" + std::to_string(i) + ".pcd");
+    ASSERT_TRUE(scan.ok());
+    scan_points += scan->cloud->size();
+  }
+  EXPECT_EQ(sub->cloud->size(), scan_points);
+  std::ifstream tf(dir + "/truth.json");
+  const nlohmann::json truth = nlohmann::json::parse(tf);
+  EXPECT_EQ(truth["T_map_submap"], m["T_map_odom"]);
+  EXPECT_EQ(RunTool("submap --run " + dir + "/manifest.json --scans 3 --out " + dir +
+                    "/x.pcd 2> /dev/null"),
+            2);
   // Bad input: exit code 2.
   EXPECT_EQ(RunTool("eval --run " + dir + "/missing.json 2> /dev/null"), 2);
   EXPECT_EQ(RunTool("simulate --scene moon --out " + dir + " 2> /dev/null"), 2);

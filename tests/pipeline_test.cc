@@ -219,12 +219,23 @@ TEST_F(PipelineTest, CorruptOrTruncatedIndexIsDataLoss) {
   std::filesystem::remove(path);
 }
 
-TEST(Hypotheses, NearDuplicatesMergeAndTiesHalveConfidence) {
+// OverlapScore{overlap, rmse, matched, structure, near}.
+OverlapScore Score(double fitness, double structure, double near) {
+  OverlapScore o;
+  o.overlap = fitness;
+  o.rmse = 0.05;
+  o.matched = static_cast<int>(1000 * fitness);
+  o.structure = structure;
+  o.near = near;
+  return o;
+}
+
+TEST(Hypotheses, NearDuplicatesMergeAndTiesAreNoAnswer) {
   HypothesisParams p;
   p.min_confidence = 0.0;
   ScoredCandidate a;
   a.inliers = 60;
-  a.overlap = {0.9, 0.05, 900};
+  a.overlap = Score(0.95, 0.4, 0.96);  // agreement 0.99 + structure 0.4 = 1.39: full evidence
   ScoredCandidate a_dup = a;
   a_dup.T_map_submap.translation() = Eigen::Vector3d(0.2, 0, 0);
   a_dup.inliers = 50;
@@ -232,13 +243,33 @@ TEST(Hypotheses, NearDuplicatesMergeAndTiesHalveConfidence) {
   ASSERT_EQ(merged.size(), 1u);
   EXPECT_EQ(merged[0].inliers, 60);
   EXPECT_NEAR(merged[0].confidence, 1.0, 0.01);
+  EXPECT_NEAR(merged[0].agreement, 0.95 / 0.96, 1e-9);
+  EXPECT_DOUBLE_EQ(merged[0].structure, 0.4);
 
+  // Two different poses that fit equally well (a symmetric site): neither is an answer.
   ScoredCandidate b = a;
   b.T_map_submap.translation() = Eigen::Vector3d(10, 0, 0);
   auto tied = RankHypotheses({a, b}, p);
   ASSERT_EQ(tied.size(), 2u);
-  EXPECT_NEAR(tied[0].confidence, 0.5, 0.01);
-  EXPECT_NEAR(tied[1].confidence, 0.5, 0.01);
+  EXPECT_NEAR(tied[0].confidence, 0.0, 1e-9);
+  EXPECT_NEAR(tied[1].confidence, 0.0, 1e-9);
+
+  // A runner-up at half the evidence: margin 1 - 0.5^2.
+  ScoredCandidate half = b;
+  half.overlap = Score(0.95, 0.16, 0.96);  // evidence 1.15: halfway up the ramp
+  auto ranked = RankHypotheses({half, a}, p);
+  ASSERT_EQ(ranked.size(), 2u);
+  EXPECT_EQ(ranked[0].T_map_submap.translation().x(), 0.0) << "ranked by evidence, not order";
+  EXPECT_NEAR(ranked[0].confidence, 0.75, 0.01);
+
+  // Ground laid on ground: high fitness, but points a little off the map and no structure.
+  ScoredCandidate ground = a;
+  ground.overlap = Score(0.70, 0.10, 0.85);  // agreement 0.82 + 0.10 < evidence_floor
+  auto wrong = RankHypotheses({ground}, p);
+  ASSERT_EQ(wrong.size(), 1u);
+  EXPECT_EQ(wrong[0].confidence, 0.0);
+  p.min_confidence = 0.25;
+  EXPECT_TRUE(RankHypotheses({ground}, p).empty());
 
   ScoredCandidate weak = a;
   weak.inliers = 4;  // below min_inliers

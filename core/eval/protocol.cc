@@ -427,6 +427,17 @@ absl::StatusOr<EvalReport> RunEvaluation(const EvalRun& run, const EvalParams& p
           o.fitness = result->hypotheses.front().fitness;
           o.error = ComputePoseError(result->hypotheses.front().T_map_submap, T_map_sub_true);
           o.success = IsSuccess(o.error, params.max_translation_error, params.max_rotation_error);
+          for (const Hypothesis& h : result->hypotheses) {
+            HypothesisOutcome ho;
+            ho.confidence = h.confidence;
+            ho.fitness = h.fitness;
+            ho.structure = h.structure;
+            ho.agreement = h.agreement;
+            ho.inliers = h.inliers;
+            ho.error = ComputePoseError(h.T_map_submap, T_map_sub_true);
+            ho.success = IsSuccess(ho.error, params.max_translation_error, params.max_rotation_error);
+            o.hypotheses.push_back(ho);
+          }
         });
         int ok = 0;
         for (const auto& o : outcomes) ok += o.success ? 1 : 0;

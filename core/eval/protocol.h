@@ -99,6 +99,17 @@ struct EvalParams {
 };
 
 /// One registration of one trial.
+/// One returned hypothesis of a trial, judged against the truth.
+struct HypothesisOutcome {
+  double confidence = 0.0;
+  double fitness = 0.0;
+  double structure = 0.0;  ///< Hypothesis::structure
+  double agreement = 0.0;  ///< Hypothesis::agreement
+  int inliers = 0;
+  PoseError error;
+  bool success = false;
+};
+
 struct TrialOutcome {
   std::string preset;
   EvalSetup setup = EvalSetup::kComplex;
@@ -115,6 +126,7 @@ struct TrialOutcome {
   StageTimings timings_ms;
   std::size_t map_points = 0;    ///< in the (cropped) map
   std::size_t local_points = 0;  ///< in the local map
+  std::vector<HypothesisOutcome> hypotheses;  ///< every returned hypothesis, best first
 };
 
 /// Per-stage mean and standard deviation [ms].

@@ -298,7 +298,7 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
     scored[i].T_map_submap = T;
     scored[i].inliers = CountInliers(pairs, T, inlier_threshold);
     scored[i].correspondences = static_cast<int>(pairs.size());
-    scored[i].overlap = map.surface().Score(*probe, T, hp.overlap_distance);
+    scored[i].overlap = map.surface().Score(*probe, T, hp.overlap_distance, hp.near_factor);
   }
   for (const auto& e : errors) {
     if (!e.ok()) return e;

@@ -6,11 +6,16 @@
 namespace mapalign {
 namespace {
 
-// Evidence from descriptor correspondences: inliers beyond the 3 of a minimal sample and beyond
-// those a wrong pose keeps by chance among many correspondences.
-double Support(const ScoredCandidate& c, const HypothesisParams& p) {
-  const double excess = c.inliers - 3.0 - p.chance_inlier_ratio * c.correspondences;
-  return excess <= 0 ? 0.0 : 1.0 - std::exp(-excess / std::max(p.support_scale, 1e-9));
+double Ramp(double v, double floor, double full) {
+  return std::clamp((v - floor) / std::max(full - floor, 1e-9), 0.0, 1.0);
+}
+
+double Agreement(const OverlapScore& o) { return o.near > 0 ? std::min(1.0, o.overlap / o.near) : 0.0; }
+
+// The evidence of one refined candidate before the margin (see RankHypotheses).
+double Quality(const OverlapScore& o, const HypothesisParams& p) {
+  return Ramp(Agreement(o) + o.structure, p.evidence_floor, p.evidence_full) *
+         Ramp(o.overlap, p.overlap_floor, p.overlap_full);
 }
 
 }  // namespace
@@ -32,7 +37,8 @@ std::vector<Hypothesis> RankHypotheses(std::vector<ScoredCandidate> candidates,
   std::vector<Ranked> ranked;
   for (auto& c : candidates) {
     if (c.inliers < p.min_inliers || !c.T_map_submap.matrix().allFinite()) continue;
-    ranked.push_back({c, c.overlap.matched * Support(c, p)});
+    // Fitness breaks ties (and ranks candidates that all have q = 0).
+    ranked.push_back({c, Quality(c.overlap, p) + 1e-6 * c.overlap.overlap});
   }
   std::stable_sort(ranked.begin(), ranked.end(),
                    [](const Ranked& a, const Ranked& b) { return a.score > b.score; });
@@ -48,22 +54,21 @@ std::vector<Hypothesis> RankHypotheses(std::vector<ScoredCandidate> candidates,
   }
   std::vector<Hypothesis> out;
   for (std::size_t i = 0; i < distinct.size(); ++i) {
+    const auto& c = distinct[i].c;
     double other = 0.0;
     for (std::size_t j = 0; j < distinct.size(); ++j) {
-      if (j != i) other = std::max(other, distinct[j].score);
+      if (j != i) other = std::max(other, Quality(distinct[j].c.overlap, p));
     }
-    const auto& c = distinct[i].c;
-    // The margin over the runner-up, squared so that a clearly better answer takes most of it.
-    const double si = distinct[i].score * distinct[i].score;
-    const double share = si > 0 ? si / (si + other * other) : 0.0;
-    const double span = std::max(p.overlap_full - p.overlap_floor, 1e-9);
-    const double overlap = std::clamp((c.overlap.overlap - p.overlap_floor) / span, 0.0, 1.0);
+    const double q = Quality(c.overlap, p);
+    const double ratio = q > 0 ? std::min(1.0, other / q) : 1.0;
     Hypothesis h;
     h.T_map_submap = c.T_map_submap;
     h.inliers = c.inliers;
     h.fitness = c.overlap.overlap;
     h.rmse = c.overlap.rmse;
-    h.confidence = std::clamp(overlap * Support(c, p) * share, 0.0, 1.0);
+    h.structure = c.overlap.structure;
+    h.agreement = Agreement(c.overlap);
+    h.confidence = std::clamp(q * (1.0 - ratio * ratio), 0.0, 1.0);
     if (h.confidence >= p.min_confidence) out.push_back(h);
   }
   std::stable_sort(out.begin(), out.end(), [](const Hypothesis& a, const Hypothesis& b) {

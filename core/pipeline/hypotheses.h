@@ -17,6 +17,12 @@ struct Hypothesis {
   int inliers = 0;          ///< descriptor correspondences consistent with the pose
   double fitness = 0.0;     ///< share of sub-map points within overlap_distance of the map [0,1]
   double rmse = 0.0;        ///< RMS distance of those points [m]
+  /// Share of sub-map points within overlap_distance of a non-horizontal map surface [0,1]
+  /// (OverlapScore::structure).
+  double structure = 0.0;
+  /// fitness / OverlapScore::near: of the sub-map points near the map at all (within
+  /// near_factor x overlap_distance), the share that lies on it [0,1].
+  double agreement = 0.0;
 };
 
 /// A refined estimator candidate before ranking.
@@ -31,14 +37,19 @@ struct ScoredCandidate {
 bool IsNearDuplicate(const Eigen::Isometry3d& a, const Eigen::Isometry3d& b, double max_translation,
                      double max_rotation);
 
-/// Merges near-duplicates, ranks by score and assigns confidences; drops those below
-/// params.min_confidence or with fewer than params.min_inliers. With
-///   chance   = chance_inlier_ratio x correspondences   (inliers a wrong pose gets by luck)
-///   support  = 1 - exp(-(inliers - 3 - chance) / support_scale), 0 when negative
-///   overlap  = clamp((fitness - overlap_floor) / (overlap_full - overlap_floor), 0, 1)
-///   score    = matched points x support
-///   share    = score^2 / (score^2 + best other score^2)    (1 when alone, 1/2 when tied)
-/// confidence = overlap x support x share.
+/// Merges near-duplicates, ranks and assigns confidences; drops those below params.min_confidence
+/// or with fewer than params.min_inliers. The evidence is how the sub-map lies on the map after ICP,
+/// not the descriptor inliers (right answers of cross-modal sub-maps often have no more inliers than
+/// a wrong pose gets by chance). With ramp(v, a, b) = clamp((v - a) / (b - a), 0, 1):
+///   q          = ramp(agreement + structure, evidence_floor, evidence_full)
+///              x ramp(fitness, overlap_floor, overlap_full)
+/// Agreement is high when the sub-map lies on the map wherever the map has data near it (a wrong
+/// pose leaves many points a little off a surface); structure is high when walls and objects, not
+/// only the ground, match. Either can be low for a right answer (a UAV map that lacks most of what
+/// a robot sees indoors; an aerial tile of roofs and ground), hardly both.
+///   margin     = 1 - (q_other / q)^2, q_other the best other distinct hypothesis' q (0 alone):
+///                two equally good, different answers (a symmetric site) are no answer
+///   confidence = q x margin; hypotheses are ranked by q (then fitness).
 std::vector<Hypothesis> RankHypotheses(std::vector<ScoredCandidate> candidates,
                                        const HypothesisParams& params);
 

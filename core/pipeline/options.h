@@ -74,12 +74,19 @@ struct HypothesisParams {
   double merge_translation = 1.0;  ///< hypotheses closer than this and ... [m]
   double merge_rotation = 0.0873;  ///< ... this [rad] are one hypothesis
   double overlap_distance = 0.2;   ///< a sub-map point within this of the map overlaps [m]
-  double overlap_floor = 0.1;      ///< overlap at or below which evidence is zero
-  double overlap_full = 0.5;       ///< overlap at or above which the overlap term is one
-  double support_scale = 8.0;      ///< inliers beyond 3 + chance needed for ~63% support evidence
-  /// Share of all correspondences that a wrong pose keeps as inliers by chance; measured ~0.5% on a
-  /// sub-map of another site (12 of 2662), so 1% keeps that case at zero support.
-  double chance_inlier_ratio = 0.01;
+  double overlap_floor = 0.1;      ///< fitness at or below which the overlap term is zero
+  double overlap_full = 0.5;       ///< fitness at or above which the overlap term is one
+  /// "Near the map" is within near_factor x overlap_distance (Hypothesis::agreement).
+  double near_factor = 2.5;
+  /// Evidence e = agreement + structure (Hypothesis) at or below which the evidence term is zero,
+  /// and at or above which it is one. Fitted on the seed-1 evaluation runs and the shared real
+  /// pairs (docs/evaluation.md, "Calibration"): wrong answers e <= 1.01 outdoors (ground laid on
+  /// ground: agreement <= 0.86, structure <= 0.15), <= 1.07 indoors (90/180 deg flips in a
+  /// symmetric hall), 0.99 on the aerial tile; right answers >= 1.29 outdoors, 1.07-1.2 indoors
+  /// (the UAV map lacks most of what the robot sees), >= 1.10 on the tile, 1.11-1.48 on the
+  /// 3DMatch, KITTI and HDL pairs.
+  double evidence_floor = 1.0;
+  double evidence_full = 1.3;
 };
 
 /// Complete options of one registration.

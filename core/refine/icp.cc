@@ -107,15 +107,16 @@ absl::StatusOr<IcpResult> MapSurface::Refine(const Cloud& source, const Eigen::I
 }
 
 OverlapScore MapSurface::Score(const Cloud& source, const Eigen::Isometry3d& T_target_source,
-                               double inlier_distance) const {
+                               double inlier_distance, double near_factor) const {
   OverlapScore score;
   if (source.empty()) return score;
   const Eigen::Isometry3f t = T_target_source.cast<float>();
   const double max_sq = inlier_distance * inlier_distance;
   const int n = static_cast<int>(source.size());
   double sum_sq = 0.0;
-  int matched = 0;
-#pragma omp parallel reduction(+ : sum_sq, matched)
+  const double near_sq = near_factor * near_factor * max_sq;
+  int matched = 0, structure = 0, near = 0;
+#pragma omp parallel reduction(+ : sum_sq, matched, structure, near)
   {
     pcl::Indices idx(1);
     std::vector<float> d(1);
@@ -123,15 +124,21 @@ OverlapScore MapSurface::Score(const Cloud& source, const Eigen::Isometry3d& T_t
     for (int i = 0; i < n; ++i) {
       PointN p;
       p.getVector3fMap() = t * source[i].getVector3fMap();
-      if (impl_->tree->nearestKSearch(p, 1, idx, d) == 1 && d[0] <= max_sq) {
+      if (impl_->tree->nearestKSearch(p, 1, idx, d) != 1) continue;
+      near += d[0] <= near_sq ? 1 : 0;
+      if (d[0] <= max_sq) {
         sum_sq += d[0];
         ++matched;
+        // |n_z| < cos(45 deg): a non-horizontal surface.
+        if (std::abs((*impl_->cloud)[idx[0]].normal_z) < 0.7071f) ++structure;
       }
     }
   }
   score.matched = matched;
   score.overlap = static_cast<double>(matched) / n;
   score.rmse = matched > 0 ? std::sqrt(sum_sq / matched) : 0.0;
+  score.structure = static_cast<double>(structure) / n;
+  score.near = static_cast<double>(std::max(near, matched)) / n;
   return score;
 }
 

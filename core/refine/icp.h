@@ -33,6 +33,13 @@ struct OverlapScore {
   double overlap = 0.0;  ///< share of source points with a target point within the distance [0,1]
   double rmse = 0.0;     ///< RMS distance of those points [m]
   int matched = 0;       ///< number of those points
+  /// Share of source points matched to a map point whose normal is within 45 deg of horizontal
+  /// (walls, objects: not ground or roofs) [0,1]. A wrong pose that only lays ground on ground
+  /// scores high overlap but low structure.
+  double structure = 0.0;
+  /// Share of source points with a map point within near_factor times the distance [0,1]
+  /// (>= overlap): where the map has data at all near the transformed source.
+  double near = 0.0;
 };
 
 /// A target surface (points, normals, kd-tree) built once and shared by many refinements; immutable
@@ -51,9 +58,10 @@ class MapSurface {
   absl::StatusOr<IcpResult> Refine(const Cloud& source, const Eigen::Isometry3d& init,
                                    const IcpParams& params) const;
 
-  /// Scores `source` transformed by T_target_source against this surface.
+  /// Scores `source` transformed by T_target_source against this surface: points within
+  /// `inlier_distance` [m] of it, and (OverlapScore::near) within near_factor times that.
   OverlapScore Score(const Cloud& source, const Eigen::Isometry3d& T_target_source,
-                     double inlier_distance /* [m] */) const;
+                     double inlier_distance /* [m] */, double near_factor = 2.5) const;
 
   std::size_t size() const;
 

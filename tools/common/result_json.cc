@@ -26,6 +26,8 @@ nlohmann::json ResultToJson(const AlignResult& result, const std::string& preset
                     {"confidence", h.confidence},
                     {"inliers", h.inliers},
                     {"fitness", h.fitness},
+                    {"structure", h.structure},
+                    {"agreement", h.agreement},
                     {"rmse", h.rmse}});
   }
   const StageTimings& t = result.timings_ms;

@@ -6,6 +6,9 @@ namespace mapalign::tools {
 /// `mapalign simulate ...`: returns the process exit code.
 int SimulateCommand(int argc, char** argv);
 
+/// `mapalign submap ...`: a run's first scans accumulated in the odometry frame; the exit code.
+int SubmapCommand(int argc, char** argv);
+
 /// `mapalign eval ...`: returns the process exit code.
 int EvalCommand(int argc, char** argv);
 

@@ -2,6 +2,7 @@
 // and results.csv for scripts/plot_eval.py.
 #include <pcl/console/print.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -35,6 +36,21 @@ nlohmann::json TimingsToJson(const StageTimings& t) {
 }
 
 nlohmann::json Finite(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(); }
+
+nlohmann::json HypothesesToJson(const std::vector<HypothesisOutcome>& hs) {
+  nlohmann::json out = nlohmann::json::array();
+  for (const auto& h : hs) {
+    out.push_back({{"confidence", h.confidence},
+                   {"fitness", h.fitness},
+                   {"structure", h.structure},
+                   {"agreement", h.agreement},
+                   {"inliers", h.inliers},
+                   {"e_t", Finite(h.error.translation)},
+                   {"e_r_deg", Finite(h.error.rotation / kDeg)},
+                   {"success", h.success}});
+  }
+  return out;
+}
 
 nlohmann::json OptionalInt(const std::optional<int>& v) {
   return v ? nlohmann::json(*v) : nlohmann::json();
@@ -72,7 +88,74 @@ std::string ToCsv(const EvalReport& r, const std::string& scene) {
   return s;
 }
 
+// The run a manifest describes: its map and its first `max_scans` scans (0: all). Errors: those
+// of LoadCloud; INVALID_ARGUMENT for a map or scan far from its origin (simulate never writes one).
+absl::StatusOr<EvalRun> LoadRun(const RunManifest& manifest, const std::filesystem::path& base,
+                                int max_scans) {
+  EvalRun run;
+  run.scene = manifest.scene;
+  run.T_map_odom = manifest.T_map_odom;
+  auto map = LoadCloud((base / manifest.map).string());
+  if (!map.ok()) return map.status();
+  if (map->offset.norm() > 0) {
+    return absl::InvalidArgumentError("the run's map file is far from the origin; simulate writes it recentred");
+  }
+  run.map = map->cloud;
+  const std::size_t n_load = max_scans > 0
+                                 ? std::min<std::size_t>(max_scans, manifest.scans.size())
+                                 : manifest.scans.size();
+  for (std::size_t i = 0; i < n_load; ++i) {
+    auto scan = LoadCloud((base / manifest.scans[i].file).string());
+    if (!scan.ok()) return scan.status();
+    if (scan->offset.norm() > 0) {
+      return absl::InvalidArgumentError("a scan of the run is far from its sensor origin");
+    }
+    run.scans.push_back(scan->cloud);
+    run.T_odom_scan.push_back(manifest.scans[i].T_odom_scan);
+  }
+  return run;
+}
+
 }  // namespace
+
+int SubmapCommand(int argc, char** argv) {
+  auto a = Args::Parse(argc, argv, 2, {"run", "scans", "voxel-size", "out", "truth-out"}, {});
+  if (!a.ok()) return ReportFailure(a.status());
+  if (!a->Has("run") || !a->Has("out")) {
+    return ReportFailure(absl::InvalidArgumentError("submap: --run MANIFEST and --out FILE are required"));
+  }
+  namespace fs = std::filesystem;
+  const fs::path manifest_path = *a->Get("run");
+  auto manifest = ReadManifest(manifest_path.string());
+  if (!manifest.ok()) return ReportFailure(manifest.status());
+  auto scans = a->GetInt("scans", static_cast<long long>(manifest->scans.size()));
+  auto voxel = a->GetDouble("voxel-size", 0.0);
+  if (!scans.ok()) return ReportFailure(scans.status());
+  if (!voxel.ok()) return ReportFailure(voxel.status());
+  if (*scans < 1 || *scans > static_cast<long long>(manifest->scans.size()) || *voxel < 0) {
+    return ReportFailure(absl::InvalidArgumentError(absl::StrCat(
+        "submap: --scans must be 1..", manifest->scans.size(), ", --voxel-size >= 0")));
+  }
+  auto run = LoadRun(*manifest, manifest_path.parent_path(), static_cast<int>(*scans));
+  if (!run.ok()) return ReportFailure(run.status());
+  auto local = AccumulateLocalMap(*run, static_cast<int>(*scans), *voxel);
+  if (!local.ok()) return ReportFailure(local.status());
+  if (absl::Status s = SavePcd(*a->Get("out"), **local); !s.ok()) return ReportFailure(s);
+  if (auto truth = a->Get("truth-out")) {
+    nlohmann::json t = nlohmann::json::array();
+    const Eigen::Matrix4d T = run->T_map_odom.matrix();
+    for (int r = 0; r < 4; ++r) {
+      for (int c = 0; c < 4; ++c) t.push_back(T(r, c));
+    }
+    if (absl::Status s = WriteText(*truth, nlohmann::json{{"T_map_submap", t}}.dump() + "\n");
+        !s.ok()) {
+      return ReportFailure(s);
+    }
+  }
+  std::printf("sub-map of %lld scans: %zu points -> %s\n", static_cast<long long>(*scans),
+              (*local)->size(), a->Get("out")->c_str());
+  return 0;
+}
 
 int EvalCommand(int argc, char** argv) {
   pcl::console::setVerbosityLevel(pcl::console::L_ALWAYS);
@@ -162,30 +245,10 @@ int EvalCommand(int argc, char** argv) {
     p.progress = [](const std::string& line) { std::cerr << line << std::endl; };
   }
 
-  EvalRun run;
-  run.scene = manifest->scene;
-  run.T_map_odom = manifest->T_map_odom;
-  auto map = LoadCloud((base / manifest->map).string());
-  if (!map.ok()) return ReportFailure(map.status());
-  if (map->offset.norm() > 0) {
-    return ReportFailure(absl::InvalidArgumentError(
-        "eval: the map file is far from the origin; simulate writes it recentred"));
-  }
-  run.map = map->cloud;
-  const std::size_t n_load = p.max_scans > 0
-                                 ? std::min<std::size_t>(p.max_scans, manifest->scans.size())
-                                 : manifest->scans.size();
-  for (std::size_t i = 0; i < n_load; ++i) {
-    auto scan = LoadCloud((base / manifest->scans[i].file).string());
-    if (!scan.ok()) return ReportFailure(scan.status());
-    if (scan->offset.norm() > 0) {
-      return ReportFailure(absl::InvalidArgumentError("eval: a scan is far from its sensor origin"));
-    }
-    run.scans.push_back(scan->cloud);
-    run.T_odom_scan.push_back(manifest->scans[i].T_odom_scan);
-  }
+  auto run = LoadRun(*manifest, base, p.max_scans);
+  if (!run.ok()) return ReportFailure(run.status());
 
-  auto report = RunEvaluation(run, p);
+  auto report = RunEvaluation(*run, p);
   if (!report.ok()) return ReportFailure(report.status());
 
   nlohmann::json j;
@@ -247,6 +310,7 @@ int EvalCommand(int argc, char** argv) {
                            {"clique_size", o.clique_size},
                            {"map_points", o.map_points},
                            {"local_points", o.local_points},
+                           {"hypotheses", HypothesesToJson(o.hypotheses)},
                            {"timings_ms", TimingsToJson(o.timings_ms)}});
   }
   j["trials"] = trials_json;

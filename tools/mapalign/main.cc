@@ -52,6 +52,11 @@ commands:
             Simulates a search-and-rescue run: DIR/map.pcd (UAV map), DIR/scans/scan_XXXX.pcd
             (sensor frame) and DIR/manifest.json (odometry poses, ground truth T_map_odom).
             --drift: odometry error per metre driven (fraction, yaw deg).
+  submap    --run DIR/manifest.json --out FILE.pcd [--scans K] [--voxel-size M]
+            [--truth-out FILE.json]
+            The run's first K scans (default all) accumulated in the odometry frame (the sub-map
+            a robot would send), voxelised if M > 0; --truth-out writes its ground truth
+            {"T_map_submap": [16 numbers, row-major]} (what mapalign-load --truth reads).
   eval      --run DIR/manifest.json [--presets a,b,...|all] [--max-scans N] [--trials R]
             [--setups basic,intermediate,complex] [--out DIR] [--seed N] [--k-step S]
             [--voxel-size M] [--descriptor-radius M] [--jobs J] [--margin M] [--quiet]
@@ -153,8 +158,8 @@ void PrintText(const AlignResult& r, const std::string& preset, const Eigen::Vec
   for (std::size_t i = 0; i < r.hypotheses.size(); ++i) {
     const auto& h = r.hypotheses[i];
     const Eigen::Isometry3d T = ToFileFrame(h.T_map_submap, map_off, sub_off);
-    std::printf("#%zu confidence %.3f inliers %d fitness %.3f rmse %.3f m\n", i + 1, h.confidence,
-                h.inliers, h.fitness, h.rmse);
+    std::printf("#%zu confidence %.3f inliers %d fitness %.3f agreement %.3f structure %.3f rmse %.3f m\n",
+                i + 1, h.confidence, h.inliers, h.fitness, h.agreement, h.structure, h.rmse);
     for (int row = 0; row < 4; ++row) {
       std::printf("   %12.6f %12.6f %12.6f %14.6f\n", T(row, 0), T(row, 1), T(row, 2), T(row, 3));
     }
@@ -311,6 +316,7 @@ int Main(int argc, char** argv) {
   if (cmd == "demo") return Demo(argc, argv);
   if (cmd == "simulate") return SimulateCommand(argc, argv);
   if (cmd == "eval") return EvalCommand(argc, argv);
+  if (cmd == "submap") return SubmapCommand(argc, argv);
   if (cmd == "presets") {
     for (const auto& n : PresetNames()) std::cout << n << "\n";
     return kExitOk;
