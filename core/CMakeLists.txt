@@ -2,10 +2,13 @@
 mapalign_library(NAME eval SOURCES eval/metrics.cc PUBLIC_DEPS Eigen3::Eigen)
 
 mapalign_library(NAME cloud
-  SOURCES cloud/io.cc cloud/las_reader.cc cloud/filters.cc
+  SOURCES cloud/io.cc cloud/las_reader.cc cloud/filters.cc cloud/seeded_rand.cc
   PUBLIC_DEPS absl::status absl::statusor Eigen3::Eigen pcl_common
   PRIVATE_DEPS pcl_io pcl_filters pcl_features pcl_search pcl_kdtree pcl_segmentation
                pcl_sample_consensus absl::strings OpenMP::OpenMP_CXX)
+
+# rand() in our objects goes through core/cloud/seeded_rand.cc (FLANN's k-means++ seeding).
+target_link_options(mapalign_cloud INTERFACE "LINKER:--wrap=rand")
 
 mapalign_library(NAME features
   SOURCES features/iss.cc features/segmentation.cc

@@ -2,12 +2,12 @@
 
 #include <algorithm>
 #include <cmath>
-#include <mutex>
 
 #include <flann/flann.hpp>
 #include <omp.h>
 
 #include "absl/strings/str_cat.h"
+#include "core/cloud/seeded_rand.h"
 
 namespace mapalign {
 
@@ -47,10 +47,9 @@ absl::StatusOr<DescriptorIndex> DescriptorIndex::Build(const DescriptorSet& set,
   } else {
     index_params = flann::KDTreeSingleIndexParams();
   }
-  // The k-means++ seeds come from the C library's rand(): seed it and build one index at a time.
-  static std::mutex rand_mutex;
-  std::lock_guard<std::mutex> lock(rand_mutex);
-  flann::seed_random(params.seed);
+  // The k-means++ seeds come from rand(): on this thread, from a generator of our own for the
+  // build (a global rand() state would be shifted by any other thread calling rand() meanwhile).
+  ScopedSeededRand rand_scope(params.seed);
   out.impl_->index = std::make_unique<flann::Index<flann::L2<float>>>(m, index_params);
   out.impl_->index->buildIndex();
   return out;

@@ -13,8 +13,9 @@ namespace mapalign {
 /// How a DescriptorIndex is organised (FLANN, Muja & Lowe 2014).
 struct DescriptorIndexParams {
   enum class Algorithm {
-    /// Hierarchical k-means tree with k-means++ seeds drawn from the seeded C rand(): the same
-    /// descriptors give the same index, so registrations are reproducible.
+    /// Hierarchical k-means tree with k-means++ seeds drawn from a generator seeded per build
+    /// (ScopedSeededRand): the same descriptors give the same index in any process, whatever other
+    /// threads do, so registrations are reproducible.
     kKMeansTree,
     /// Randomised kd-forest. FLANN 1.9 shuffles it with std::random_device: not reproducible.
     kKdForest,
