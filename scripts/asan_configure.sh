@@ -1,6 +1,11 @@
 # Sourced by scripts/sanitize.sh and scripts/fuzz.sh: configures one clang build dir with ASan,
 # UBSan and libFuzzer's coverage instrumentation, holding the tests and the fuzz targets, so the
 # sanitized core is compiled once for both.
+# ccache: paths relative to the checkout and no working directory in the hash, so that another
+# clone of the same tree (CI) reuses the objects; debug information then names files relative to
+# the build dir.
+export CCACHE_BASEDIR="${CCACHE_BASEDIR:-$PWD}"
+export CCACHE_NOHASHDIR="${CCACHE_NOHASHDIR:-1}"
 asan_configure() {
   local build=$1
   command -v clang++ > /dev/null || { echo "clang++ not found (scripts/install-deps.sh)"; exit 1; }

@@ -87,7 +87,7 @@ const char* ServerUsage() {
 fused OctoMap (FusionService):
   --fusion-resolution M     voxel edge of the fused maps [m] (default 0.2)
   --fusion-min-confidence C Localize scans are fused while the session's best hypothesis has
-                            at least this confidence (default 0.8, from the calibration
+                            at least this confidence (default 0.4, from the calibration
                             in docs/evaluation.md; above 1: never)
   --fusion-snapshot-interval S  changed fused maps are saved to --cache-dir every S seconds
                             (default 60; 0: at shutdown only)

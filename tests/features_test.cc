@@ -1,5 +1,10 @@
 // ISS key-points, Euclidean segments, descriptors and descriptor matching.
+#include <atomic>
 #include <cmath>
+#include <cstdlib>
+#include <random>
+#include <thread>
+#include <vector>
 
 #include <gtest/gtest.h>
 
@@ -152,6 +157,43 @@ TEST(Matching, MutualAndRatioFilters) {
   shot.dim = 352;
   EXPECT_EQ(MatchDescriptors(shot, target, *index, p).status().code(),
             absl::StatusCode::kInvalidArgument);
+}
+
+// The k-means tree is the same whatever other threads do with rand() meanwhile (they did, in the
+// server: every start gave a different tree and different correspondences).
+TEST(Matching, KMeansTreeIgnoresOtherThreadsRand) {
+  DescriptorSet set;
+  set.kind = DescriptorKind::kFpfh;
+  set.dim = 33;
+  std::mt19937 gen(7);
+  std::uniform_real_distribution<float> u(0.0f, 1.0f);
+  for (int i = 0; i < 4000; ++i) {
+    std::vector<float> row(33);
+    for (float& v : row) v = u(gen);
+    AppendIfFinite(set, row.data(), Eigen::Vector3f::Zero(), i);
+  }
+  // Approximate search with few checks: the answers depend on the tree's shape.
+  auto answers = [&](const DescriptorIndex& index) {
+    std::vector<int> idx;
+    std::vector<float> d;
+    EXPECT_TRUE(index.Knn(set.data.data(), 500, 33, 1, 4, 1, &idx, &d).ok());
+    return idx;
+  };
+  auto quiet = DescriptorIndex::Build(set);
+  ASSERT_TRUE(quiet.ok());
+  std::atomic<bool> stop{false};
+  std::thread noise([&] {
+    while (!stop) (void)std::rand();
+  });
+  auto noisy = DescriptorIndex::Build(set);
+  stop = true;
+  noise.join();
+  ASSERT_TRUE(noisy.ok());
+  EXPECT_EQ(answers(*quiet), answers(*noisy));
+  std::srand(12345);  // a caller's own seeding does not matter either
+  auto reseeded = DescriptorIndex::Build(set);
+  ASSERT_TRUE(reseeded.ok());
+  EXPECT_EQ(answers(*quiet), answers(*reseeded));
 }
 
 }  // namespace

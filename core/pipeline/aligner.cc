@@ -265,6 +265,10 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
   // small probe (cheap), and only the best few are refined by ICP and scored on a larger one.
   const CloudPtr coarse_probe = Thin(*geometry, 500);
   const CloudPtr probe = Thin(*geometry, 2000);
+  const CloudPtr icp_probe =
+      options.icp_points > 0 && static_cast<std::size_t>(options.icp_points) < probe->size()
+          ? Thin(*geometry, static_cast<std::size_t>(options.icp_points))
+          : probe;
   const HypothesisParams& hp = options.hypotheses;
   std::vector<std::pair<double, int>> prescore;
   for (int i = 0; i < static_cast<int>(candidates.size()); ++i) {
@@ -288,7 +292,7 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
   for (int i = 0; i < static_cast<int>(n_refine); ++i) {
     Eigen::Isometry3d T = candidates[prescore[i].second].T_target_source;
     if (options.refine) {
-      auto r = map.surface().Refine(*probe, T, options.icp);
+      auto r = map.surface().Refine(*icp_probe, T, options.icp);
       if (!r.ok()) {
         errors[i] = r.status();
         continue;

@@ -123,6 +123,10 @@ struct AlignOptions {
   int prior_candidates = 4;
   bool refine = true;
   IcpParams icp;
+  /// Sub-map points (an even thinning) ICP refines each candidate on; the confidence is always
+  /// scored on 2000. Measured (docs/evaluation.md): 1000 halves refinement (-105 to -125 ms a
+  /// request, same median error) but lost 2 of 42 outdoor full-map successes, so 2000 stays.
+  int icp_points = 2000;
   HypothesisParams hypotheses;
   int threads = 0;         ///< 0: all cores; copied into every stage
   std::uint64_t seed = 42;  ///< copied into every randomised stage
