@@ -63,8 +63,8 @@ struct FeatureParams {
   DescriptorParams descriptor_params;
 };
 
-/// How candidates become ranked hypotheses and how confident they are (see docs/confidence in the
-/// README: confidence = evidence x share).
+/// How candidates become ranked hypotheses and how confident they are (RankHypotheses in
+/// core/pipeline/hypotheses.h; the README's "Confidence": confidence = evidence x margin).
 struct HypothesisParams {
   int max_hypotheses = 5;        ///< at most this many returned
   int refine_candidates = 3;     ///< best pre-scored estimator candidates refined by ICP
