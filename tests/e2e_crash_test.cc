@@ -37,62 +37,11 @@ namespace {
 namespace fs = std::filesystem;
 using Clock = std::chrono::steady_clock;
 
-class Child {
- public:
-  Child(const std::string& dir, const std::vector<std::string>& args) : port_file_(dir + "/port") {
-    fs::remove(port_file_);
-    log_ = dir + "/server.log";
-    std::vector<std::string> argv = {MAPALIGN_SERVER_PATH, "--listen", "127.0.0.1:0",
-                                     "--port-file",        port_file_, "--insecure",
-                                     "--workers",          "1"};
-    argv.insert(argv.end(), args.begin(), args.end());
-    pid_ = fork();
-    if (pid_ == 0) {
-      FILE* f = std::freopen(log_.c_str(), "a", stderr);
-      (void)f;
-      std::vector<char*> cargv;
-      for (auto& a : argv) cargv.push_back(a.data());
-      cargv.push_back(nullptr);
-      execv(cargv[0], cargv.data());
-      _exit(127);
-    }
-  }
-  ~Child() {
-    if (pid_ > 0) Signal(SIGKILL);
-  }
-  int WaitForPort() {
-    for (int i = 0; i < 3000; ++i) {
-      std::ifstream f(port_file_);
-      int port = 0;
-      if (f >> port && port > 0) return port;
-      if (Exited()) return 0;
-      std::this_thread::sleep_for(std::chrono::milliseconds(10));
-    }
-    return 0;
-  }
-  bool Exited() {
-    int status = 0;
-    if (pid_ > 0 && waitpid(pid_, &status, WNOHANG) == pid_) pid_ = -1;
-    return pid_ <= 0;
-  }
-  // Sends `sig` and reaps; the exit code, or -1 when killed by a signal.
-  int Signal(int sig) {
-    if (pid_ <= 0) return -1;
-    kill(pid_, sig);
-    int status = 0;
-    waitpid(pid_, &status, 0);
-    pid_ = -1;
-    return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  }
-  std::string Log() const {
-    std::ifstream e(log_);
-    return std::string(std::istreambuf_iterator<char>(e), std::istreambuf_iterator<char>());
-  }
-
- private:
-  std::string port_file_, log_;
-  pid_t pid_ = -1;
-};
+// One worker, so that a kill lands while the single build or save is under way.
+std::vector<std::string> OneWorker(std::vector<std::string> args) {
+  args.insert(args.begin(), {"--workers", "1"});
+  return args;
+}
 
 std::vector<fs::path> Files(const std::string& dir, const std::string& needle) {
   std::vector<fs::path> out;
@@ -139,13 +88,13 @@ TEST(CrashTest, KillDuringCacheWritesThenRestart) {
     }
     const bool had_entry_before = !CacheEntries(cache).empty();
     {
-      Child victim(dir, args);
+      e2e::ServerProcess victim(dir, OneWorker(args));
       const auto t0 = Clock::now();
       const bool at_write = round % 2 == 0;
       std::uniform_real_distribution<double> when(0.0, 1.3 * cold_ms);
       const double kill_at_ms = when(rng);
       bool killed = false;
-      while (!killed && !victim.Exited()) {
+      while (!killed && victim.Alive()) {
         const double ms = std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
         if (ms > 60000) break;
         if (at_write) {
@@ -175,7 +124,7 @@ TEST(CrashTest, KillDuringCacheWritesThenRestart) {
     EXPECT_TRUE(entry_now || !had_entry_before) << "a good entry disappeared";
 
     // A normal restart comes up READY: from the entry when there is one, rebuilt otherwise.
-    Child server(dir, args);
+    e2e::ServerProcess server(dir, OneWorker(args));
     const int port = server.WaitForPort();
     ASSERT_GT(port, 0) << server.Log();
     auto rc = client::RobotClient::Connect("127.0.0.1:" + std::to_string(port));
@@ -255,7 +204,7 @@ TEST(CrashTest, KillDuringFusedMapSnapshotsThenRestart) {
         saved = std::make_pair((*loaded)->uid(), (*loaded)->version());
       }
     }
-    Child server(dir, args);
+    e2e::ServerProcess server(dir, OneWorker(args));
     const int port = server.WaitForPort();
     ASSERT_GT(port, 0) << server.Log();
     auto rc = client::RobotClient::Connect("127.0.0.1:" + std::to_string(port));

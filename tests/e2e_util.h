@@ -39,7 +39,8 @@ inline CommandRun RunCommand(const std::string& cmd, const std::string& err_path
   return r;
 }
 
-// A mapalign-server child on 127.0.0.1 (port 0: the kernel picks), stopped with SIGTERM.
+// A mapalign-server child on 127.0.0.1 (port 0: the kernel picks), stopped with SIGTERM (or any
+// signal: Signal).
 // Plaintext without tokens: loopback only, which is what --insecure is for.
 class ServerProcess {
  public:
@@ -101,9 +102,13 @@ class ServerProcess {
     return -1;
   }
 
-  int Stop() {
+  // Sends SIGTERM and reaps: the exit code, or -1 when killed by a signal.
+  int Stop() { return Signal(SIGTERM); }
+
+  // Sends `sig` and reaps: the exit code, or -1 when killed by a signal (or already gone).
+  int Signal(int sig) {
     if (pid_ <= 0) return -1;
-    kill(pid_, SIGTERM);
+    kill(pid_, sig);
     int status = 0;
     waitpid(pid_, &status, 0);
     pid_ = -1;
