@@ -6,8 +6,11 @@
 #include <cstdio>
 #include <cstdlib>
 #include <map>
+#include <random>
 #include <string>
 
+#include "core/estimation/clique.h"
+#include "core/estimation/ransac.h"
 #include "core/pipeline/aligner.h"
 #include "core/pipeline/map_index.h"
 #include "core/pipeline/presets.h"
@@ -158,10 +161,66 @@ void BM_BuildAndAlign(benchmark::State& state) {
   }
 }
 
+// `n` correspondences in a 60 x 60 x 20 m site, 5 % of them under a fixed pose with 2 cm noise,
+// the rest uniform (wrong); weights favour nothing.
+PointPairs OutlierPairs(int n) {
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> ux(-30.0, 30.0), uz(0.0, 20.0);
+  std::normal_distribution<double> noise(0.0, 0.02);
+  Eigen::Isometry3d pose = Eigen::Isometry3d::Identity();
+  pose.linear() = Eigen::AngleAxisd(1.1, Eigen::Vector3d(0.2, -0.3, 1.0).normalized()).matrix();
+  pose.translation() = Eigen::Vector3d(12.0, -7.0, 2.5);
+  PointPairs pairs;
+  for (int i = 0; i < n; ++i) {
+    const Eigen::Vector3d s(ux(rng), ux(rng), uz(rng));
+    pairs.source.push_back(s);
+    if (i % 20 == 0) {
+      pairs.target.push_back(pose * s + Eigen::Vector3d(noise(rng), noise(rng), noise(rng)));
+    } else {
+      pairs.target.push_back(Eigen::Vector3d(ux(rng), ux(rng), uz(rng)));
+    }
+  }
+  return pairs;
+}
+
+// The estimators alone at the default preset's settings (voxel 0.25 m), 95 % outliers, by the
+// number of correspondences (range(1)); range(0): 0 RANSAC, 1 clique. "vertices" is the clique
+// graph's size after its cap.
+void BM_Estimator(benchmark::State& state) {
+  const PointPairs pairs = OutlierPairs(static_cast<int>(state.range(1)));
+  const AlignOptions o = Options("default");
+  int vertices = 0;
+  for (auto _ : state) {
+    if (state.range(0) == 0) {
+      auto c = EstimateRansac(pairs, o.ransac);
+      if (!c.ok()) {
+        state.SkipWithError(std::string(c.status().message()).c_str());
+        return;
+      }
+      benchmark::DoNotOptimize(c);
+    } else {
+      auto c = EstimateClique(pairs, o.clique);
+      if (!c.ok()) {
+        state.SkipWithError(std::string(c.status().message()).c_str());
+        return;
+      }
+      vertices = c->stats.vertices;
+      benchmark::DoNotOptimize(c);
+    }
+  }
+  state.SetLabel(state.range(0) == 0 ? "ransac" : "clique");
+  state.counters["vertices"] = vertices;
+}
+
 BENCHMARK(BM_MapIndexBuild)->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(2.0);
 BENCHMARK(BM_AlignPrecomputed)->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(2.0);
 BENCHMARK(BM_Align)->DenseRange(0, 3)->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(2.0);
 BENCHMARK(BM_BuildAndAlign)->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(2.0);
+BENCHMARK(BM_Estimator)
+    ->ArgsProduct({{0, 1}, {1000, 3000, 6000, 40000}})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime()
+    ->MinTime(1.0);
 
 }  // namespace
 }  // namespace mapalign::bench

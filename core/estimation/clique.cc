@@ -393,13 +393,54 @@ absl::StatusOr<CliqueResult> EstimateClique(const PointPairs& pairs, const Cliqu
   const Consistency consistent{2.0 * params.noise_bound, std::sin(params.max_tilt),
                                1.0 - std::cos(params.max_tilt), params.yaw_only};
   BitGraph raw(n);
-#pragma omp parallel for schedule(dynamic, 16) num_threads(threads)
+  // Coordinates in contiguous arrays (structure of arrays), so the 6-DoF test below vectorises.
+  std::vector<double> xyz(6 * static_cast<std::size_t>(n));
+  double* const sx = xyz.data();
+  double* const sy = sx + n;
+  double* const sz = sy + n;
+  double* const tx = sz + n;
+  double* const ty = tx + n;
+  double* const tz = ty + n;
   for (int i = 0; i < n; ++i) {
-    // Upper triangle only; each thread writes only its own rows, the mirror is filled below.
-    const Eigen::Vector3d& si = pairs.source[sel[i]];
-    const Eigen::Vector3d& ti = pairs.target[sel[i]];
-    for (int j = i + 1; j < n; ++j) {
-      if (consistent(pairs.source[sel[j]] - si, pairs.target[sel[j]] - ti)) raw.Set(i, j);
+    const Eigen::Vector3d& a = pairs.source[sel[i]];
+    const Eigen::Vector3d& b = pairs.target[sel[i]];
+    sx[i] = a.x(), sy[i] = a.y(), sz[i] = a.z(), tx[i] = b.x(), ty[i] = b.y(), tz[i] = b.z();
+  }
+  const double tol2 = consistent.tol * consistent.tol;
+#pragma omp parallel num_threads(threads)
+  {
+    std::vector<unsigned char> ok(n);
+#pragma omp for schedule(dynamic, 16)
+    for (int i = 0; i < n; ++i) {
+      // Upper triangle only; each thread writes only its own rows, the mirror is filled below.
+      if (consistent.yaw_only) {
+        const Eigen::Vector3d si(sx[i], sy[i], sz[i]), ti(tx[i], ty[i], tz[i]);
+        for (int j = i + 1; j < n; ++j) {
+          ok[j] = consistent(Eigen::Vector3d(sx[j], sy[j], sz[j]) - si,
+                             Eigen::Vector3d(tx[j], ty[j], tz[j]) - ti);
+        }
+      } else {
+        // | |ds| - |dt| | <= tol without square roots: with a = |ds|^2, b = |dt|^2,
+        // (|ds| - |dt|)^2 <= tol^2  <=>  a + b - tol^2 <= 2 |ds| |dt|
+        //                            <=>  c = a + b - tol^2 <= 0  or  c^2 <= 4 a b.
+        for (int j = i + 1; j < n; ++j) {
+          const double dsx = sx[j] - sx[i], dsy = sy[j] - sy[i], dsz = sz[j] - sz[i];
+          const double dtx = tx[j] - tx[i], dty = ty[j] - ty[i], dtz = tz[j] - tz[i];
+          const double a = dsx * dsx + dsy * dsy + dsz * dsz;
+          const double b = dtx * dtx + dty * dty + dtz * dtz;
+          const double c = a + b - tol2;
+          ok[j] = (c <= 0.0) | (c * c <= 4.0 * a * b);
+        }
+      }
+      // Pack 64 flags per word, branch-free (the bits at or below the diagonal stay zero).
+      Word* row = raw.row(i);
+      for (int w = (i + 1) >> 6; w < raw.words(); ++w) {
+        const int lo = std::max(w << 6, i + 1);
+        const int hi = std::min((w + 1) << 6, n);
+        Word bits = 0;
+        for (int j = lo; j < hi; ++j) bits |= static_cast<Word>(ok[j]) << (j & 63);
+        row[w] = bits;
+      }
     }
   }
   for (int i = 0; i < n; ++i) {
@@ -451,10 +492,16 @@ absl::StatusOr<CliqueResult> EstimateClique(const PointPairs& pairs, const Cliqu
   const auto greedy_clique = [&](int v) {
     std::vector<int> c{v};
     std::copy(g.row(v), g.row(v) + words, scratch.begin());
-    for (int u = FirstBit(scratch.data(), words); u >= 0; u = FirstBit(scratch.data(), words)) {
+    // The bits below the chosen u are zero and stay zero (u is not its own neighbour): every scan
+    // and intersection starts at u's word.
+    int from = 0;
+    for (int u = FirstBit(scratch.data(), words); u >= 0;) {
       c.push_back(u);
+      from = u >> 6;
       const Word* nu = g.row(u);
-      for (int w = 0; w < words; ++w) scratch[w] &= nu[w];
+      for (int w = from; w < words; ++w) scratch[w] &= nu[w];
+      const int rel = FirstBit(scratch.data() + from, words - from);
+      u = rel < 0 ? -1 : rel + (from << 6);
     }
     return c;
   };

@@ -13,13 +13,15 @@
 // re-fitted on every correspondence within the inlier threshold.
 //
 // Bounds (both deterministic, so the result does not depend on time or thread count):
-// - At most max_correspondences vertices (default 3000): the best by pairs.weight (higher first;
+// - At most max_correspondences vertices (default 6000): the best by pairs.weight (higher first;
 //   the pipeline puts the descriptor similarity there), or an even stride when there are no
-//   weights. The graph is a dense bit matrix, N^2 / 8 bytes (1.1 MB at 3000) built from N^2 / 2
-//   length tests (4.5 M); the whole estimate took ~85 ms at 3000 pairs on one (loaded) core. With
-//   95 % outliers 3000 still keeps ~150 inliers, far more than the >= 6 a confident hypothesis
-//   needs, while the clique work grows like N^2 to N^3. Other memory is O(N) (greedy cliques keep
-//   only their sizes).
+//   weights. The graph is a dense bit matrix, N^2 / 8 bytes (4.5 MB at 6000) built from N^2 / 2
+//   length tests (18 M). 6000 holds the two candidates per descriptor that the pipeline feeds it
+//   (AlignOptions::clique_match_k) for sub-maps of up to ~15k voxels; at 3000 the cap cut true
+//   pairs and outdoor successes fell. Measured (mapalign_pipeline_bench BM_Estimator, 95 %
+//   outliers, 2 cores): 2.3 ms at 1000 pairs, 15 ms at 3000, 61 ms at 6000, 323 ms at 40000 (capped
+//   to 6000, but 300 inliers make every greedy clique long); ~90 ms on a real 6000-pair sub-map.
+//   Other memory is O(N) (greedy cliques keep only their sizes).
 // - The exact branch and bound (greedy-colouring bound, Tomita-style, on the degeneracy order as in
 //   PMC, Rossi et al. 2015) visits at most max_search_nodes nodes (default 200000; each costs
 //   O(candidates x N / 64) word operations); when the budget runs out the best clique found so far
@@ -51,7 +53,7 @@ struct CliqueParams {
   /// Residual that counts an inlier in the returned candidates and their re-fit [m] (as RANSAC's);
   /// 0: noise_bound.
   double inlier_threshold = 0.3;
-  int max_correspondences = 3000;  ///< vertex cap (see the header comment)
+  int max_correspondences = 6000;  ///< vertex cap (see the header comment)
   std::int64_t max_search_nodes = 200000;  ///< branch-and-bound budget (see the header comment)
   /// Cliques smaller than this are not solved (3: the minimum that fixes a 6-DoF pose; 2 suffices
   /// for yaw_only, but 3 keeps a lone consistent pair from becoming a candidate).

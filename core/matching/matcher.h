@@ -33,7 +33,7 @@ struct DescriptorIndexParams {
 struct MatchParams {
   /// The sub-map's own index (mutual filter): built per request, so cheap to build matters.
   DescriptorIndexParams index{DescriptorIndexParams::Algorithm::kExact};
-  int checks = 32;     ///< leaves visited per query: 32 keeps 97% of the mutual matches of 128 at 1/4 the time
+  int checks = 32;     ///< leaves visited per query (the dense presets use 16: presets.cc)
   int k = 1;           ///< target candidates kept per source descriptor
   bool mutual = true;  ///< keep a pair only if the source is among the target's k nearest sources
   double ratio = 0.0;  ///< Lowe's ratio test d1 < ratio * d2 when in (0, 1); 0 disables it

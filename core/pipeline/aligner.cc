@@ -50,6 +50,9 @@ absl::Status ValidateModes(const AlignOptions& o) {
       return absl::InvalidArgumentError("position prior: radius must be finite and > 0");
     }
   }
+  if (o.clique_match_k < 1 || o.clique_match_k > 16) {
+    return absl::InvalidArgumentError("clique_match_k must be 1..16");
+  }
   if (o.prior_candidates < 1 || o.prior_candidates > 64) {
     return absl::InvalidArgumentError("prior_candidates must be 1..64");
   }
@@ -119,6 +122,27 @@ absl::StatusOr<std::vector<DescriptorMatch>> MatchInRegion(const DescriptorSet& 
     }
   }
   return kept;
+}
+
+// ICP as IcpParams describes, with the wide pass on `coarse` and the narrow one (if any) on `fine`.
+absl::StatusOr<Eigen::Isometry3d> RefineCandidate(const MapSurface& surface, const Cloud& coarse,
+                                                  const Cloud& fine, const Eigen::Isometry3d& T,
+                                                  const IcpParams& params) {
+  if (&coarse == &fine || !(params.fine_correspondence_distance > 0)) {
+    auto r = surface.Refine(fine, T, params);
+    if (!r.ok()) return r.status();
+    return r->T_target_source;
+  }
+  IcpParams wide = params;
+  wide.fine_correspondence_distance = 0.0;
+  auto r = surface.Refine(coarse, T, wide);
+  if (!r.ok()) return r.status();
+  IcpParams narrow = params;
+  narrow.max_correspondence_distance = params.fine_correspondence_distance;
+  narrow.fine_correspondence_distance = 0.0;
+  r = surface.Refine(fine, r->T_target_source, narrow);
+  if (!r.ok()) return r.status();
+  return r->T_target_source;
 }
 
 int CountInliers(const PointPairs& pairs, const Eigen::Isometry3d& T, double threshold) {
@@ -200,6 +224,10 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
   auto t0 = Clock::now();
   const SideFeatures& m = map.features();
   std::vector<DescriptorMatch> matches;
+  MatchParams match = options.matching;
+  if (options.estimator == EstimatorKind::kClique) {
+    match.k = std::max(match.k, options.clique_match_k);
+  }
   if (sub->descriptors.size() > 0 && options.prior) {
     std::vector<char> inside(m.descriptors.size(), 0);
     for (std::size_t i = 0; i < inside.size(); ++i) {
@@ -207,12 +235,11 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
       result.diagnostics.prior_map_descriptors += inside[i];
     }
     auto mm = MatchInRegion(sub->descriptors, m.descriptors, map.descriptor_index(), inside,
-                            options.prior_candidates, options.matching);
+                            options.prior_candidates, match);
     if (!mm.ok()) return mm.status();
     matches = std::move(*mm);
   } else if (sub->descriptors.size() > 0) {
-    auto mm = MatchDescriptors(sub->descriptors, m.descriptors, map.descriptor_index(),
-                               options.matching);
+    auto mm = MatchDescriptors(sub->descriptors, m.descriptors, map.descriptor_index(), match);
     if (!mm.ok()) return mm.status();
     matches = std::move(*mm);
   }
@@ -269,6 +296,12 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
       options.icp_points > 0 && static_cast<std::size_t>(options.icp_points) < probe->size()
           ? Thin(*geometry, static_cast<std::size_t>(options.icp_points))
           : probe;
+  // The wide first ICP pass only has to pull the pose into the narrow pass's basin: fewer points.
+  const CloudPtr icp_coarse_probe =
+      options.icp_coarse_points > 0 &&
+              static_cast<std::size_t>(options.icp_coarse_points) < icp_probe->size()
+          ? Thin(*geometry, static_cast<std::size_t>(options.icp_coarse_points))
+          : icp_probe;
   const HypothesisParams& hp = options.hypotheses;
   std::vector<std::pair<double, int>> prescore;
   for (int i = 0; i < static_cast<int>(candidates.size()); ++i) {
@@ -292,12 +325,12 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
   for (int i = 0; i < static_cast<int>(n_refine); ++i) {
     Eigen::Isometry3d T = candidates[prescore[i].second].T_target_source;
     if (options.refine) {
-      auto r = map.surface().Refine(*icp_probe, T, options.icp);
+      auto r = RefineCandidate(map.surface(), *icp_coarse_probe, *icp_probe, T, options.icp);
       if (!r.ok()) {
         errors[i] = r.status();
         continue;
       }
-      T = r->T_target_source;
+      T = *r;
     }
     scored[i].T_map_submap = T;
     scored[i].inliers = CountInliers(pairs, T, inlier_threshold);

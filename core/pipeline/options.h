@@ -103,6 +103,13 @@ struct AlignOptions {
   RansacParams ransac;
   FgrParams fgr;
   CliqueParams clique;
+  /// With estimator kClique, each sub-map descriptor keeps its this-many nearest map descriptors
+  /// (at least matching.k; each pair still passes the mutual check against the target's as many
+  /// nearest sub-map descriptors). The compatibility graph tolerates the extra outliers that a
+  /// second candidate brings; RANSAC does not. Measured (docs/evaluation.md, full maps): 2
+  /// instead of 1 turned indoor clique successes from 11 to 18 of 21 (outdoors 15 -> 16, with
+  /// clique.max_correspondences raised to 6000 for the doubled pairs). 1..16.
+  int clique_match_k = 2;
   /// Gravity direction in the sub-map frame (any length > 0; the map's gravity is -z). When set,
   /// the sub-map is first rotated so that its gravity is -z and RANSAC and the clique estimator
   /// search yaw + translation only (4-DoF); ICP stays 6-DoF and absorbs the IMU's tilt error.
@@ -127,6 +134,11 @@ struct AlignOptions {
   /// scored on 2000. Measured (docs/evaluation.md): 1000 halves refinement (-105 to -125 ms a
   /// request, same median error) but lost 2 of 42 outdoor full-map successes, so 2000 stays.
   int icp_points = 2000;
+  /// > 0 (with icp.fine_correspondence_distance > 0): ICP's wide first pass runs on this many
+  /// sub-map points, the narrow second pass on icp_points; 0: both on icp_points. Measured
+  /// (docs/evaluation.md): 500 cuts refinement from 185-222 to 105-122 ms a request on the
+  /// outdoor full map, with the same successes and errors.
+  int icp_coarse_points = 500;
   HypothesisParams hypotheses;
   int threads = 0;         ///< 0: all cores; copied into every stage
   std::uint64_t seed = 42;  ///< copied into every randomised stage
