@@ -155,6 +155,9 @@ class AlignReactor final : public grpc::ServerReadReactor<v1::AlignRequest> {
       if (!map.ok()) return map.status();
       auto options = RequestOptions(h.params(), *map, *svc_->options);
       if (!options.ok()) return options.status();
+      // Admission before the points travel: with every worker busy and the queue full now, the
+      // upload would only be refused at its end (TrySubmit there stays the authority).
+      if (!svc_->pool->HasRoom()) return Busy();
       wire::StreamLimits limits;
       limits.max_points = svc_->options->max_points;
       limits.max_chunks = svc_->options->max_chunks;
@@ -188,11 +191,13 @@ class AlignReactor final : public grpc::ServerReadReactor<v1::AlignRequest> {
     const bool accepted = svc_->pool->TrySubmit([this, queued_at] { outcome_ = Run(queued_at); },
                                                 [this] { FinishWith(outcome_); });
     svc_->metrics->SetQueueDepth(static_cast<double>(svc_->pool->queued()));
-    if (!accepted) {
-      FinishWith(absl::ResourceExhaustedError(
-          absl::StrFormat("the server is busy (%d workers, %d queued): retry later",
-                          svc_->options->workers, svc_->options->max_queue)));
-    }
+    if (!accepted) FinishWith(Busy());
+  }
+
+  absl::Status Busy() const {
+    return absl::ResourceExhaustedError(
+        absl::StrFormat("the server is busy (%d workers, %d queued): retry later",
+                        svc_->options->workers, svc_->options->max_queue));
   }
 
   // On a worker thread; the RPC is answered with the returned status once the worker is free.

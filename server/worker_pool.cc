@@ -20,11 +20,20 @@ WorkerPool::~WorkerPool() {
   for (auto& t : threads_) t.join();
 }
 
+bool WorkerPool::HasRoom() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  return HasRoomLocked();
+}
+
+bool WorkerPool::HasRoomLocked() const {
+  // Counting running jobs too: a job just queued for an idle worker must not be refused.
+  return !stop_ && queue_.size() + running_ < workers_ + max_queue_;
+}
+
 bool WorkerPool::TrySubmit(std::function<void()> job, std::function<void()> then) {
   {
     std::lock_guard<std::mutex> lock(mu_);
-    // Counting running jobs too: a job just queued for an idle worker must not be refused.
-    if (stop_ || queue_.size() + running_ >= workers_ + max_queue_) return false;
+    if (!HasRoomLocked()) return false;
     queue_.push_back(Task{std::move(job), std::move(then)});
   }
   cv_.notify_one();

@@ -27,11 +27,15 @@ class WorkerPool {
   /// there, so a client that sends its next request on the answer finds the slot free.
   bool TrySubmit(std::function<void()> job, std::function<void()> then = {});
 
+  /// Whether a TrySubmit now would be accepted. A hint for refusing early (before a request's
+  /// payload is received): another thread can take or free a slot at once.
+  bool HasRoom() const;
   std::size_t queued() const;   ///< accepted, not started
   std::size_t running() const;  ///< started, not finished
 
  private:
   void Loop();
+  bool HasRoomLocked() const;  // mu_ held
   const std::size_t workers_;
   const std::size_t max_queue_;
   mutable std::mutex mu_;

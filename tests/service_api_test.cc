@@ -394,6 +394,26 @@ TEST_F(ServiceTest, FullQueueAnswersResourceExhaustedAtOnce) {
   EXPECT_TRUE(first.ok()) << first.status();
 }
 
+TEST_F(ServiceTest, FullPoolRefusesAtTheHeaderBeforeThePointsTravel) {
+  align_gate_.Close();
+  absl::StatusOr<client::AlignReply> first = absl::UnknownError("not run");
+  std::thread t([&] { first = client_->Align("site", **submap_); });
+  align_gate_.WaitForWaiters(1);
+  // Only the header is sent and the stream stays open: a server that waited for the points would
+  // answer only at the deadline.
+  grpc::ClientContext ctx;
+  ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(20));
+  v1::AlignResponse response;
+  auto w = client_->alignment_stub().Align(&ctx, &response);
+  ASSERT_TRUE(w->Write(Header("site", wire::MakeCloudHeader(**submap_))));
+  const grpc::Status s = w->Finish();
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED) << s.error_message();
+  align_gate_.Open();
+  t.join();
+  EXPECT_TRUE(first.ok()) << first.status();
+  EXPECT_TRUE(client_->Align("site", **submap_).ok());  // the slot is free again
+}
+
 TEST_F(ServiceTest, DeadlineIsCheckedBetweenStages) {
   align_gate_.Close();
   const double before =
