@@ -424,7 +424,7 @@ int Run(const std::string& server, const RobotClientOptions& connection, const s
   call.max_hypotheses = static_cast<int>(*k);
   call.seed = static_cast<std::uint64_t>(*seed);
   if (a->Has("min-confidence")) {
-    auto c = a->GetDouble("min-confidence", 0.25);
+    auto c = a->GetDouble("min-confidence", 0.3);
     if (!c.ok()) return Fail(c.status(), false);
     if (*c < 0 || *c > 1) {
       return Fail(absl::InvalidArgumentError("--min-confidence must be in [0,1]"), false);

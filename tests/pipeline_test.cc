@@ -166,6 +166,29 @@ TEST_F(PipelineTest, SameInputsGiveTheSameAnswer) {
   ExpectSameAnswer(Align(*index_, *sub, *options_), Align(*index_, *sub, *options_));
 }
 
+TEST_F(PipelineTest, WideIcpPassOnFewerPointsEndsAtTheSamePose) {
+  // icp_coarse_points only changes where ICP's wide pass starts the narrow one from: both
+  // settings must end on the true pose, within a few centimetres of each other.
+  const Eigen::Isometry3d T_sub_map = RandomTransform(31, 5.0);
+  const CloudPtr sub = TransformCloud(*SubmapOfSite(3), T_sub_map);
+  AlignOptions one_probe = *options_;
+  one_probe.icp_coarse_points = 0;
+  auto a = Align(*index_, *sub, one_probe);
+  auto b = Align(*index_, *sub, *options_);
+  ASSERT_TRUE(a.ok()) << a.status();
+  ASSERT_TRUE(b.ok()) << b.status();
+  ASSERT_FALSE(a->hypotheses.empty());
+  ASSERT_FALSE(b->hypotheses.empty());
+  EXPECT_GT(options_->icp_coarse_points, 0);  // the default uses the two probes
+  const PoseError ea = ComputePoseError(a->hypotheses[0].T_map_submap, T_sub_map.inverse());
+  const PoseError eb = ComputePoseError(b->hypotheses[0].T_map_submap, T_sub_map.inverse());
+  EXPECT_LT(ea.translation, 0.1);
+  EXPECT_LT(eb.translation, 0.1);
+  const PoseError ab = ComputePoseError(a->hypotheses[0].T_map_submap, b->hypotheses[0].T_map_submap);
+  EXPECT_LT(ab.translation, 0.05);
+  EXPECT_LT(ab.rotation, 0.5 * kDeg);
+}
+
 TEST_F(PipelineTest, MismatchedOptionsAreFailedPrecondition) {
   auto shot = MakePreset("shot");
   ASSERT_TRUE(shot.ok());

@@ -69,7 +69,7 @@ struct HypothesisParams {
   int max_hypotheses = 5;        ///< at most this many returned
   int refine_candidates = 3;     ///< best pre-scored estimator candidates refined by ICP
   double refine_min_prescore = 0.3;  ///< ... if their pre-score is at least this share of the best
-  double min_confidence = 0.25;  ///< hypotheses below are dropped ([0,1])
+  double min_confidence = 0.3;   ///< hypotheses below are dropped ([0,1]; calibration: docs/evaluation.md)
   int min_inliers = 6;           ///< fewer supporting correspondences: not a hypothesis
   double merge_translation = 1.0;  ///< hypotheses closer than this and ... [m]
   double merge_rotation = 0.0873;  ///< ... this [rad] are one hypothesis
