@@ -19,7 +19,7 @@
 //   length tests (18 M). 6000 holds the two candidates per descriptor that the pipeline feeds it
 //   (AlignOptions::clique_match_k) for sub-maps of up to ~15k voxels; at 3000 the cap cut true
 //   pairs and outdoor successes fell. Measured (mapalign_pipeline_bench BM_Estimator, 95 %
-//   outliers, 2 cores): 2.3 ms at 1000 pairs, 15 ms at 3000, 61 ms at 6000, 323 ms at 40000 (capped
+//   outliers, 2 cores): 1.6 ms at 1000 pairs, 12 ms at 3000, 57 ms at 6000, 303 ms at 40000 (capped
 //   to 6000, but 300 inliers make every greedy clique long); ~90 ms on a real 6000-pair sub-map.
 //   Other memory is O(N) (greedy cliques keep only their sizes).
 // - The exact branch and bound (greedy-colouring bound, Tomita-style, on the degeneracy order as in
