@@ -194,6 +194,7 @@ class AlignReactor final : public grpc::ServerReadReactor<v1::AlignRequest> {
     if (!accepted) FinishWith(Busy());
   }
 
+  // The refusal of a full pool (RESOURCE_EXHAUSTED, with the pool's size).
   absl::Status Busy() const {
     return absl::ResourceExhaustedError(
         absl::StrFormat("the server is busy (%d workers, %d queued): retry later",
