@@ -12,6 +12,7 @@
 #include "core/pipeline/presets.h"
 #include "proto/convert.h"
 #include "server/alignment_service.h"
+#include "server/guarded_reader.h"
 
 namespace mapalign::server {
 namespace {
@@ -104,7 +105,7 @@ absl::StatusOr<AlignOptions> RequestOptions(const v1::AlignParams& p, const MapS
 
 namespace {
 
-class AlignReactor final : public grpc::ServerReadReactor<v1::AlignRequest> {
+class AlignReactor final : public GuardedReadReactor<v1::AlignRequest, AlignReactor> {
  public:
   AlignReactor(ServiceContext* svc, grpc::CallbackServerContext* ctx, v1::AlignResponse* response)
       : svc_(svc), ctx_(ctx), response_(response), rec_(svc, "Align", svc->RequestId(ctx)) {
@@ -116,33 +117,12 @@ class AlignReactor final : public grpc::ServerReadReactor<v1::AlignRequest> {
     }
     // The watchdog bounds the receive phase (idle and total); the alignment itself is bounded
     // by the client's deadline and the pool.
-    guard_ = svc_->watchdog->Watch(SecondsToMs(svc_->options->idle_timeout_s),
-                                   SecondsToMs(svc_->options->max_stream_s),
-                                   [this](const absl::Status& why) { FinishWith(why); });
-    StartRead(&request_);
-  }
-
-  void OnReadDone(bool ok) override {
-    auto lock = guard_->Lock();
-    if (finished_) return;
-    if (!ok) return EndOfStream();
-    guard_->Touch();
-    absl::Status s = Handle();
-    if (!s.ok()) return FinishWith(s);
-    request_.Clear();
-    StartRead(&request_);
-  }
-
-  void OnCancel() override { cancelled_ = true; }
-  void OnDone() override {
-    if (guard_) {
-      auto lock = guard_->Lock();
-      guard_->Disarm();
-    }
-    delete this;
+    StartGuardedReads(svc_);
   }
 
  private:
+  friend class GuardedReadReactor<v1::AlignRequest, AlignReactor>;
+
   absl::Status Handle() {
     if (request_.has_header()) {
       if (receiver_) return absl::InvalidArgumentError("a second header in one stream");
@@ -175,7 +155,7 @@ class AlignReactor final : public grpc::ServerReadReactor<v1::AlignRequest> {
     return receiver_->Add(request_.chunk().points());
   }
 
-  void EndOfStream() {
+  void End() {
     guard_->Disarm();  // receiving is over: from here the deadline and the pool bound the call
     if (cancelled_ || ctx_->IsCancelled()) {
       return FinishWith(absl::CancelledError("the client cancelled the request"));
@@ -257,7 +237,6 @@ class AlignReactor final : public grpc::ServerReadReactor<v1::AlignRequest> {
   grpc::CallbackServerContext* ctx_;
   v1::AlignResponse* response_;
   RpcRecord rec_;
-  v1::AlignRequest request_;
   std::string request_id_ = rec_.request_id();
   MapSnapshot map_;
   AlignOptions options_;
@@ -267,11 +246,8 @@ class AlignReactor final : public grpc::ServerReadReactor<v1::AlignRequest> {
   Clock::time_point header_time_ = Clock::now();
   double receive_ms_ = 0.0;
   absl::Status outcome_;
-  std::atomic<bool> cancelled_{false};
-  std::atomic<bool> finished_{false};
   Caller caller_;
   Slots::Lease slot_;
-  std::shared_ptr<StreamGuard> guard_;
 };
 
 }  // namespace

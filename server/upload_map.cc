@@ -3,12 +3,14 @@
 
 #include "absl/strings/str_cat.h"
 #include "proto/convert.h"
+#include "server/guarded_reader.h"
 #include "server/map_service.h"
 
 namespace mapalign::server {
 namespace {
 
-class UploadMapReactor final : public grpc::ServerReadReactor<v1::UploadMapRequest> {
+class UploadMapReactor final
+    : public GuardedReadReactor<v1::UploadMapRequest, UploadMapReactor> {
  public:
   UploadMapReactor(ServiceContext* svc, grpc::CallbackServerContext* ctx, v1::MapInfo* response)
       : svc_(svc), response_(response), rec_(svc, "UploadMap", svc->RequestId(ctx)) {
@@ -21,33 +23,12 @@ class UploadMapReactor final : public grpc::ServerReadReactor<v1::UploadMapReque
     }
     // The watchdog finishes a stream that stalls or takes too long; a pending read then
     // completes with ok = false and OnReadDone sees finished_.
-    guard_ = svc_->watchdog->Watch(SecondsToMs(svc_->options->idle_timeout_s),
-                                   SecondsToMs(svc_->options->max_stream_s),
-                                   [this](const absl::Status& why) { FinishWith(why); });
-    StartRead(&request_);
-  }
-
-  void OnReadDone(bool ok) override {
-    auto lock = guard_->Lock();
-    if (finished_) return;
-    if (!ok) return End();
-    guard_->Touch();
-    absl::Status s = Handle();
-    if (!s.ok()) return FinishWith(s);
-    request_.Clear();
-    StartRead(&request_);
-  }
-
-  void OnCancel() override { cancelled_ = true; }
-  void OnDone() override {
-    if (guard_) {
-      auto lock = guard_->Lock();
-      guard_->Disarm();
-    }
-    delete this;
+    StartGuardedReads(svc_);
   }
 
  private:
+  friend class GuardedReadReactor<v1::UploadMapRequest, UploadMapReactor>;
+
   absl::Status Handle() {
     if (request_.has_header()) {
       if (receiver_) return absl::InvalidArgumentError("a second header in one stream");
@@ -97,13 +78,9 @@ class UploadMapReactor final : public grpc::ServerReadReactor<v1::UploadMapReque
   ServiceContext* svc_;
   v1::MapInfo* response_;
   RpcRecord rec_;
-  v1::UploadMapRequest request_;
   std::string map_id_;
   std::optional<wire::PointStreamReceiver> receiver_;
-  std::atomic<bool> cancelled_{false};
-  std::atomic<bool> finished_{false};
   Slots::Lease stream_slot_, upload_slot_;
-  std::shared_ptr<StreamGuard> guard_;
 };
 
 }  // namespace
