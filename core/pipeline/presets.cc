@@ -97,11 +97,11 @@ absl::StatusOr<AlignOptions> MakePreset(std::string_view name, const PresetOverr
   o.matching.k = 1;
   o.matching.mutual = shape->keypoints != KeypointMethod::kSegments;
   // The dense map side has one descriptor per voxel: 16 checks keep 94-95 % of the mutual matches
-  // of 1024 (32: 96-98 %) at 1/7 of the time (32: 1/6), and registered as often on the simulated
-  // full maps (docs/evaluation.md). Sparse key-points (ISS, segments) leave a few hundred to a few thousand map
-  // descriptors, where 256 checks are close to exact search at little cost, and the answers do not
-  // depend on the shape of the k-means tree (with 32 the SHOT presets' synthetic recoveries came and
-  // went with the tree's seed).
+  // of 1024 (32: 96-98 %) at 1/7 of the time (32: 1/5 to 1/6), and registered as often on the
+  // simulated full maps (docs/evaluation.md). Sparse key-points (ISS, segments) leave a few hundred
+  // to a few thousand map descriptors, where 256 checks are close to exact search at little cost,
+  // and the answers do not depend on the shape of the k-means tree (with 32 the SHOT presets'
+  // synthetic recoveries came and went with the tree's seed).
   o.matching.checks = shape->keypoints == KeypointMethod::kVoxel ? 16 : 256;
   if (shape->keypoints == KeypointMethod::kSegments) {
     // Few segments: keep several candidates each and let RANSAC sort them out.
