@@ -93,12 +93,13 @@ absl::Status Validate(const PointPairs& pairs, const CliqueParams& p) {
   if (!(p.max_tilt >= 0.0) || !(p.max_tilt < M_PI / 2)) {
     return absl::InvalidArgumentError("EstimateClique: max_tilt must be in [0, pi/2)");
   }
-  if (p.max_correspondences < 3 || p.max_search_nodes < 0 || p.min_clique < 2 ||
+  if (p.max_correspondences < 3 || p.max_search_nodes < 0 || p.max_search_words < 0 ||
+      p.min_clique < 2 ||
       p.max_candidates < 1 || p.gnc_max_iterations < 1 || !(p.gnc_factor > 1.0) ||
       !std::isfinite(p.gnc_factor) || !(p.distinct_translation >= 0.0) ||
       !(p.distinct_rotation >= 0.0) || p.threads < 0) {
     return absl::InvalidArgumentError(
-        "EstimateClique: max_correspondences >= 3, max_search_nodes >= 0, min_clique >= 2, "
+        "EstimateClique: max_correspondences >= 3, max_search_nodes/words >= 0, min_clique >= 2, "
         "max_candidates >= 1, gnc_max_iterations >= 1, gnc_factor > 1, distinct_* and threads >= 0");
   }
   for (std::size_t i = 0; i < pairs.size(); ++i) {
@@ -210,7 +211,8 @@ void CoreDecomposition(const std::vector<std::vector<int>>& adj, std::vector<int
 // bitset form of San Segundo et al. 2011), under a node budget.
 class MaxCliqueSearch {
  public:
-  MaxCliqueSearch(const BitGraph& g, std::int64_t budget) : g_(g), budget_(budget) {}
+  MaxCliqueSearch(const BitGraph& g, std::int64_t node_budget, std::int64_t word_budget)
+      : g_(g), node_budget_(node_budget), word_budget_(word_budget) {}
 
   // Searches cliques containing `seed` within `candidates` (its neighbours later in the
   // degeneracy order); raises best() when a larger one is found.
@@ -226,7 +228,7 @@ class MaxCliqueSearch {
   void SetBest(const std::vector<int>& clique) { best_ = clique; }
   const std::vector<int>& best() const { return best_; }
   std::int64_t nodes() const { return nodes_; }
-  bool exhausted() const { return nodes_ >= budget_; }
+  bool exhausted() const { return exhausted_ || nodes_ >= node_budget_; }
 
  private:
   void Offer() {
@@ -234,11 +236,17 @@ class MaxCliqueSearch {
   }
 
   void Expand(std::vector<Word> p, std::size_t depth) {
-    if (++nodes_ > budget_) {
-      nodes_ = budget_;
+    const int words = g_.words();
+    // A node's colouring costs about 2 |p| words: with large cliques (hundreds of inliers) few
+    // nodes take long, so the work is bounded as well as the node count.
+    std::int64_t size = 0;
+    for (int w = 0; w < words; ++w) size += __builtin_popcountll(p[w]);
+    words_done_ += 2 * (size + 1) * words;
+    if (nodes_ >= node_budget_ || words_done_ > word_budget_) {
+      exhausted_ = true;
       return;
     }
-    const int words = g_.words();
+    ++nodes_;
     if (scratch_.size() <= depth) scratch_.resize(depth + 1);
     std::vector<int>& order = scratch_[depth].order;
     std::vector<int>& color = scratch_[depth].color;
@@ -268,7 +276,7 @@ class MaxCliqueSearch {
     std::vector<Word> np(words);
     for (int i = static_cast<int>(ord.size()) - 1; i >= 0; --i) {
       if (clique_.size() + static_cast<std::size_t>(col[i]) <= best_.size()) return;
-      if (nodes_ >= budget_) return;
+      if (exhausted()) return;
       const int v = ord[i];
       const Word* nv = g_.row(v);
       for (int w = 0; w < words; ++w) np[w] = p[w] & nv[w];
@@ -287,8 +295,11 @@ class MaxCliqueSearch {
     std::vector<int> order, color;
   };
   const BitGraph& g_;
-  std::int64_t budget_;
+  const std::int64_t node_budget_;
+  const std::int64_t word_budget_;
   std::int64_t nodes_ = 0;
+  std::int64_t words_done_ = 0;
+  bool exhausted_ = false;
   std::vector<int> clique_;
   std::vector<int> best_;
   std::vector<Level> scratch_;
@@ -516,7 +527,7 @@ absl::StatusOr<CliqueResult> EstimateClique(const PointPairs& pairs, const Cliqu
       best_seed >= 0 ? greedy_clique(best_seed) : std::vector<int>{};
 
   // 4. Exact maximum clique under the node budget, seeded with the greedy lower bound.
-  MaxCliqueSearch search(g, params.max_search_nodes);
+  MaxCliqueSearch search(g, params.max_search_nodes, params.max_search_words);
   search.SetBest(best_greedy);
   {
     std::vector<Word> p(words);

@@ -23,10 +23,13 @@
 //   to 6000, but 300 inliers make every greedy clique long); ~90 ms on a real 6000-pair sub-map.
 //   Other memory is O(N) (greedy cliques keep only their sizes).
 // - The exact branch and bound (greedy-colouring bound, Tomita-style, on the degeneracy order as in
-//   PMC, Rossi et al. 2015) visits at most max_search_nodes nodes (default 200000; each costs
-//   O(candidates x N / 64) word operations); when the budget runs out the best clique found so far
-//   is used (it is at least the greedy one) and CliqueStats::exact is false. In the synthetic runs
-//   (clique_test, the 95 %-outlier timings) the greedy clique already met the colouring bound.
+//   PMC, Rossi et al. 2015) visits at most max_search_nodes nodes (default 200000) and spends at
+//   most max_search_words word operations (default 2e8, ~0.1-0.3 s; a node costs about
+//   2 x candidates x N / 64 of them). The second bound matters when cliques are large: a structured
+//   synthetic site with a 434-pair clique spent 14.6 s in 200 000 nodes before it existed. When a
+//   budget runs out the best clique found so far is used (it is at least the greedy one) and
+//   CliqueStats::exact is false. In the synthetic runs (clique_test, the 95 %-outlier timings) the
+//   greedy clique already met the colouring bound.
 //
 // Gravity-aware (yaw_only): both sides gravity-aligned (gravity = -z), the transform is a yaw and a
 // translation. Consistency is then tested separately on the horizontal lengths and on the height
@@ -55,6 +58,8 @@ struct CliqueParams {
   double inlier_threshold = 0.3;
   int max_correspondences = 6000;  ///< vertex cap (see the header comment)
   std::int64_t max_search_nodes = 200000;  ///< branch-and-bound budget (see the header comment)
+  /// ... and its work budget in 64-bit word operations (see the header comment).
+  std::int64_t max_search_words = 200000000;
   /// Cliques smaller than this are not solved (3: the minimum that fixes a 6-DoF pose; 2 suffices
   /// for yaw_only, but 3 keeps a lone consistent pair from becoming a candidate).
   int min_clique = 3;
@@ -91,7 +96,7 @@ struct CliqueResult {
 /// thread count. Fewer than min_clique pairs gives no candidate.
 /// Errors: INVALID_ARGUMENT for mismatched sizes (source/target, or a non-empty weight), non-finite
 /// points or weights, or bad params (noise_bound <= 0, negative inlier_threshold or max_tilt,
-/// max_correspondences < 3, max_search_nodes < 0, min_clique < 2, max_candidates < 1,
+/// max_correspondences < 3, max_search_nodes or max_search_words < 0, min_clique < 2, max_candidates < 1,
 /// gnc_factor <= 1, gnc_max_iterations < 1, negative distinct_* or threads).
 absl::StatusOr<CliqueResult> EstimateClique(const PointPairs& pairs, const CliqueParams& params = {});
 
