@@ -38,10 +38,11 @@ struct ServerOptions {
   std::string log_level = "info";           ///< spdlog level
   double fusion_resolution = 0.2;           ///< voxel edge of the fused maps [m]
   /// Localize scans are inserted into the fused map while the session's best hypothesis has at
-  /// least this confidence. 0.4: in the calibration runs (docs/evaluation.md; 1323 trials of six
-  /// simulated runs, seed 1 to fit, seed 2 to check) no wrong answer reached 0.25 (the worst: 0.22,
-  /// a 90-degree flip of one scan in a symmetric hall), and 0.4 keeps 69% of the right answers
-  /// (513 of 743). A wrong pose would write phantom obstacles into every robot's map.
+  /// least this confidence. 0.4: in every calibration run (docs/evaluation.md: seed 1 to fit,
+  /// seed 2 to check, then a full-map run of 16 configurations) the worst wrong answer was 0.279
+  /// (a 90-degree flip of one scan in a symmetric hall); 0.4 accepted 0 wrong of 291 in the last
+  /// run and kept 69% of the right answers in the first two. A wrong pose would write phantom
+  /// obstacles into every robot's map.
   double fusion_min_confidence = 0.4;
   double fusion_snapshot_interval_s = 60.0;  ///< changed fused maps saved this often [s]; 0: exit
   /// Maps whose fused map this replica writes (--fusion-maps): with several replicas every map has

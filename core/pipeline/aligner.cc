@@ -290,18 +290,22 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
   t0 = Clock::now();
   // Two passes keep the cost bounded whatever the sub-map size: every candidate is pre-scored on a
   // small probe (cheap), and only the best few are refined by ICP and scored on a larger one.
-  const CloudPtr coarse_probe = Thin(*geometry, 500);
-  const CloudPtr probe = Thin(*geometry, 2000);
-  const CloudPtr icp_probe =
-      options.icp_points > 0 && static_cast<std::size_t>(options.icp_points) < probe->size()
-          ? Thin(*geometry, static_cast<std::size_t>(options.icp_points))
-          : probe;
-  // The wide first ICP pass only has to pull the pose into the narrow pass's basin: fewer points.
-  const CloudPtr icp_coarse_probe =
-      options.icp_coarse_points > 0 &&
-              static_cast<std::size_t>(options.icp_coarse_points) < icp_probe->size()
-          ? Thin(*geometry, static_cast<std::size_t>(options.icp_coarse_points))
-          : icp_probe;
+  constexpr std::size_t kPrescorePoints = 500;
+  constexpr std::size_t kScorePoints = 2000;
+  const CloudPtr coarse_probe = Thin(*geometry, kPrescorePoints);
+  const CloudPtr probe = Thin(*geometry, kScorePoints);
+  // ICP's probes (its narrow pass on icp_points, its wide pass on icp_coarse_points, which only has
+  // to pull the pose into the narrow pass's basin): `larger` when they would not be smaller, the
+  // scoring probes when the sizes agree (the defaults), else a thinning of their own.
+  const auto icp_thinning = [&](int points, const CloudPtr& larger) -> CloudPtr {
+    const std::size_t n = points > 0 ? static_cast<std::size_t>(points) : larger->size();
+    if (n >= larger->size()) return larger;
+    if (n == kScorePoints) return probe;
+    if (n == kPrescorePoints) return coarse_probe;
+    return Thin(*geometry, n);
+  };
+  const CloudPtr icp_probe = icp_thinning(options.icp_points, probe);
+  const CloudPtr icp_coarse_probe = icp_thinning(options.icp_coarse_points, icp_probe);
   const HypothesisParams& hp = options.hypotheses;
   std::vector<std::pair<double, int>> prescore;
   for (int i = 0; i < static_cast<int>(candidates.size()); ++i) {
