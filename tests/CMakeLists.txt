@@ -13,6 +13,8 @@ foreach(src ${MAPALIGN_TEST_SOURCES})
   mapalign_set_warnings(${name})
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 endforeach()
+# features_test compares core's FPFH with PCL's FPFHEstimationOMP directly.
+target_link_libraries(features_test PRIVATE pcl_features pcl_search pcl_kdtree OpenMP::OpenMP_CXX)
 
 # --- Service tests (in-process server) and end-to-end tests (real binaries on loopback) ---------
 if(MAPALIGN_BUILD_SERVICE)

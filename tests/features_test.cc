@@ -2,11 +2,14 @@
 #include <atomic>
 #include <cmath>
 #include <cstdlib>
+#include <limits>
 #include <random>
 #include <thread>
 #include <vector>
 
 #include <gtest/gtest.h>
+#include <pcl/features/fpfh_omp.h>
+#include <pcl/search/kdtree.h>
 
 #include "core/cloud/filters.h"
 #include "core/descriptors/descriptor_set.h"
@@ -103,6 +106,54 @@ TEST_P(DescriptorInvariance, RotatedCopyMatchesItself) {
 
 INSTANTIATE_TEST_SUITE_P(FpfhAndShot, DescriptorInvariance,
                          ::testing::Values(DescriptorKind::kFpfh, DescriptorKind::kShot));
+
+// core's FPFH restructures PCL's loops (one search per point, one evaluation per pair); it must give
+// PCL's descriptors, on every point and on a sparse key-point subset. (No non-finite normal here: PCL
+// bins NaN features by a float-to-int conversion that is undefined behaviour, which UBSan reports.)
+TEST(Fpfh, EqualsPclFpfhEstimation) {
+  const CloudPtr cloud = Scene();
+  NormalParams np;
+  np.radius = 0.5;
+  auto normals = EstimateNormals(cloud, np);
+  ASSERT_TRUE(normals.ok());
+  NormalCloudPtr nrm = *normals;
+  std::vector<int> all(cloud->size());
+  for (std::size_t i = 0; i < all.size(); ++i) all[i] = static_cast<int>(i);
+  std::vector<int> sparse;
+  for (std::size_t i = 3; i < cloud->size(); i += 29) sparse.push_back(static_cast<int>(i));
+  DescriptorParams dp;
+  dp.radius = 1.0;
+  for (const std::vector<int>* keypoints : {&all, &sparse}) {
+    pcl::FPFHEstimationOMP<PointT, pcl::Normal, pcl::FPFHSignature33> est;
+    est.setNumberOfThreads(2);
+    est.setInputCloud(cloud);
+    est.setIndices(std::make_shared<pcl::Indices>(keypoints->begin(), keypoints->end()));
+    est.setInputNormals(nrm);
+    est.setSearchMethod(std::make_shared<pcl::search::KdTree<PointT>>());
+    est.setRadiusSearch(dp.radius);
+    pcl::PointCloud<pcl::FPFHSignature33> ref;
+    est.compute(ref);
+    auto ours = ComputeFpfh(cloud, nrm, *keypoints, dp);
+    ASSERT_TRUE(ours.ok()) << ours.status();
+    ASSERT_EQ(ours->size(), keypoints->size());
+    double worst = 0;
+    for (std::size_t i = 0; i < ours->size(); ++i) {
+      ASSERT_EQ(ours->anchors[i], (*keypoints)[i]);
+      for (int k = 0; k < 33; ++k) {
+        worst = std::max(worst, std::abs(double(ours->row(i)[k]) - ref[i].histogram[k]));
+      }
+    }
+    // Each sub-histogram sums to 100; only the order of float sums differs from PCL's.
+    EXPECT_LT(worst, 1e-3) << keypoints->size() << " key-points";
+  }
+  // A non-finite normal costs no more than the descriptors that cannot be finite.
+  NormalCloudPtr broken = std::make_shared<NormalCloud>(*nrm);
+  (*broken)[sparse[0]].normal_x = std::numeric_limits<float>::quiet_NaN();
+  auto with_nan = ComputeFpfh(cloud, broken, sparse, dp);
+  ASSERT_TRUE(with_nan.ok()) << with_nan.status();
+  EXPECT_GE(with_nan->size(), sparse.size() - 1);
+  for (float v : with_nan->data) ASSERT_TRUE(std::isfinite(v));
+}
 
 TEST(Descriptors, RejectBadInput) {
   const CloudPtr cloud = Scene();

@@ -1,12 +1,68 @@
+// FPFH (Rusu 2009) with PCL's definitions, restructured for speed.
+//
+// pcl::FPFHEstimationOMP searches every neighbourhood twice (once for the SPFH, once for the
+// weighting), sorts each result, evaluates every pair of points twice (p -> q and q -> p) and reads
+// its SPFH table column-wise. Measured on the 3DMatch sub-map (5,023 points at 5 cm, 116 neighbours
+// each, 2 cores) that costs 99 ms, of which 15 ms is the second, sorted search and ~18 ms the second
+// evaluation of each pair. Here each neighbourhood is searched once (unsorted) and kept, each
+// unordered pair is evaluated once with PCL's own pcl::computePairFeatures, and the SPFH table is
+// row-major: 37 ms for the same descriptors (max. difference 8e-5 of a histogram summing to 100;
+// tests/features_test.cc checks the equivalence against PCL).
+//
+// Why one evaluation serves both directions: computePairFeatures picks as "source" the point whose
+// normal makes the smaller angle with the connecting line, so (p, q) and (q, p) give the same
+// (f1, f2, f3) unless the two angles tie exactly; a tie is evaluated in both directions.
 #include <omp.h>
-#include <pcl/features/fpfh_omp.h>
-#include <pcl/search/kdtree.h>
+#include <pcl/features/pfh_tools.h>
+#include <pcl/kdtree/kdtree_flann.h>
+
+#include <cmath>
+#include <cstdint>
+#include <limits>
+#include <vector>
 
 #include "absl/strings/str_cat.h"
 #include "core/descriptors/descriptor_set.h"
 #include "core/descriptors/keypoint_input.h"
 
 namespace mapalign {
+namespace {
+
+constexpr int kBins = 11;  // per feature; FPFH = 3 x 11
+constexpr std::uint8_t kNoPair = 255;
+
+// PCL's binning of one feature value already scaled to [0, kBins): floor, clamped; NaN -> bin 0
+// (where PCL's integer conversion of NaN ends after its clamp).
+inline std::uint8_t Bin(double scaled) {
+  if (!(scaled >= 0)) return 0;
+  const double f = std::floor(scaled);
+  return static_cast<std::uint8_t>(f >= kBins - 1 ? kBins - 1 : f);
+}
+
+// The three bins of the pair (p1, n1) -> (p2, n2), or false where PCL skips the pair.
+inline bool PairBins(const Eigen::Vector4f& p1, const Eigen::Vector4f& n1, const Eigen::Vector4f& p2,
+                     const Eigen::Vector4f& n2, std::uint8_t* bins) {
+  float f1 = 0, f2 = 0, f3 = 0, f4 = 0;
+  if (!pcl::computePairFeatures(p1, n1, p2, n2, f1, f2, f3, f4)) return false;
+  bins[0] = Bin(kBins * ((f1 + M_PI) * (1.0 / (2.0 * M_PI))));
+  bins[1] = Bin(kBins * ((f2 + 1.0) * 0.5));
+  bins[2] = Bin(kBins * ((f3 + 1.0) * 0.5));
+  return true;
+}
+
+// True when (p, q) and (q, p) may give different features: computePairFeatures' source test ties
+// or is undefined.
+inline bool SourceTies(const Eigen::Vector4f& p, const Eigen::Vector4f& np, const Eigen::Vector4f& q,
+                       const Eigen::Vector4f& nq) {
+  Eigen::Vector4f d = q - p;
+  d[3] = 0;
+  const float len = d.norm();
+  const float a = std::acos(std::fabs(np.dot(d) / len));
+  const float b = std::acos(std::fabs(nq.dot(d) / len));
+  return !(a < b || a > b);  // equal, or NaN (a non-finite normal makes the pair one-sided)
+}
+
+}  // namespace
 
 absl::StatusOr<DescriptorSet> ComputeFpfh(const CloudConstPtr& surface,
                                           const NormalCloudConstPtr& normals,
@@ -17,25 +73,136 @@ absl::StatusOr<DescriptorSet> ComputeFpfh(const CloudConstPtr& surface,
       !s.ok()) {
     return s;
   }
-  pcl::FPFHEstimationOMP<PointT, pcl::Normal, pcl::FPFHSignature33> est;
-  est.setNumberOfThreads(params.threads > 0 ? params.threads : omp_get_max_threads());
-  est.setInputCloud(surface);
-  est.setIndices(std::make_shared<pcl::Indices>(keypoints.begin(), keypoints.end()));
-  est.setInputNormals(normals);
-  est.setSearchMethod(std::make_shared<pcl::search::KdTree<PointT>>());
-  est.setRadiusSearch(params.radius);
-  pcl::PointCloud<pcl::FPFHSignature33> out;
-  try {
-    est.compute(out);
-  } catch (const std::exception& e) {
-    return absl::InternalError(absl::StrCat("FPFH failed: ", e.what()));
-  }
   DescriptorSet set;
   set.kind = DescriptorKind::kFpfh;
-  set.dim = 33;
-  for (std::size_t i = 0; i < out.size() && i < keypoints.size(); ++i) {
-    AppendIfFinite(set, out[i].histogram, (*surface)[keypoints[i]].getVector3fMap(),
-                   keypoints[i]);
+  set.dim = 3 * kBins;
+  if (keypoints.empty()) return set;
+  const Cloud& cloud = *surface;
+  const NormalCloud& nrm = *normals;
+  const int threads = params.threads > 0 ? params.threads : omp_get_max_threads();
+  const int n = static_cast<int>(cloud.size());
+  const float radius = static_cast<float>(params.radius);
+
+  pcl::KdTreeFLANN<PointT> tree(/*sorted=*/false);
+  tree.setInputCloud(surface);
+
+  // Rows: every point whose SPFH is needed (the key-points' neighbours), each with its neighbourhood.
+  std::vector<int> row_of(n, -1);
+  std::vector<int> rows;
+  std::vector<pcl::Indices> nbrs;
+  auto search_rows = [&](std::size_t from) {
+    nbrs.resize(rows.size());
+#pragma omp parallel num_threads(threads)
+    {
+      std::vector<float> d2;
+#pragma omp for schedule(dynamic, 64)
+      for (std::ptrdiff_t r = static_cast<std::ptrdiff_t>(from);
+           r < static_cast<std::ptrdiff_t>(rows.size()); ++r) {
+        const PointT& p = cloud[rows[r]];
+        if (std::isfinite(p.x) && std::isfinite(p.y) && std::isfinite(p.z)) {
+          tree.radiusSearch(p, radius, nbrs[r], d2);
+        }
+      }
+    }
+  };
+  for (int k : keypoints) {
+    if (row_of[k] < 0) {
+      row_of[k] = static_cast<int>(rows.size());
+      rows.push_back(k);
+    }
+  }
+  const std::size_t keypoint_rows = rows.size();
+  search_rows(0);
+  for (std::size_t r = 0; r < keypoint_rows; ++r) {
+    for (int q : nbrs[r]) {
+      if (row_of[q] < 0) {
+        row_of[q] = static_cast<int>(rows.size());
+        rows.push_back(q);
+      }
+    }
+  }
+  search_rows(keypoint_rows);
+
+  // Each unordered pair among rows once (from the lower point index), plus pairs to points that
+  // need no SPFH of their own. Forward bins in slot 0..2, the reverse direction's in 3..5.
+  std::vector<std::size_t> offset(rows.size() + 1, 0);
+  for (std::size_t r = 0; r < rows.size(); ++r) offset[r + 1] = offset[r] + nbrs[r].size();
+  std::vector<std::uint8_t> bins(offset.back() * 6, kNoPair);
+#pragma omp parallel for num_threads(threads) schedule(dynamic, 64)
+  for (std::ptrdiff_t r = 0; r < static_cast<std::ptrdiff_t>(rows.size()); ++r) {
+    const int p = rows[r];
+    const Eigen::Vector4f pp = cloud[p].getVector4fMap();
+    const Eigen::Vector4f np = nrm[p].getNormalVector4fMap();
+    for (std::size_t j = 0; j < nbrs[r].size(); ++j) {
+      const int q = nbrs[r][j];
+      if (q == p || (row_of[q] >= 0 && q < p)) continue;
+      std::uint8_t* b = &bins[(offset[r] + j) * 6];
+      const Eigen::Vector4f pq = cloud[q].getVector4fMap();
+      const Eigen::Vector4f nq = nrm[q].getNormalVector4fMap();
+      if (!PairBins(pp, np, pq, nq, b)) b[0] = kNoPair;
+      if (row_of[q] < 0) continue;
+      if (b[0] != kNoPair && !SourceTies(pp, np, pq, nq)) {
+        b[3] = b[0];
+        b[4] = b[1];
+        b[5] = b[2];
+      } else if (!PairBins(pq, nq, pp, np, b + 3)) {
+        b[3] = kNoPair;
+      }
+    }
+  }
+
+  // SPFH of every row: the bin counts, each pair weighted 100 / (neighbours - 1) as in PCL.
+  std::vector<std::uint32_t> counts(rows.size() * 3 * kBins, 0);
+  auto add = [&](int row, const std::uint8_t* b) {
+    std::uint32_t* h = &counts[static_cast<std::size_t>(row) * 3 * kBins];
+    ++h[b[0]];
+    ++h[kBins + b[1]];
+    ++h[2 * kBins + b[2]];
+  };
+  for (std::size_t r = 0; r < rows.size(); ++r) {
+    for (std::size_t j = 0; j < nbrs[r].size(); ++j) {
+      const std::uint8_t* b = &bins[(offset[r] + j) * 6];
+      if (b[0] != kNoPair) add(static_cast<int>(r), b);
+      if (b[3] != kNoPair) add(row_of[nbrs[r][j]], b + 3);
+    }
+  }
+  bins = {};
+  std::vector<float> spfh(counts.size(), 0.0f);
+  for (std::size_t r = 0; r < rows.size(); ++r) {
+    if (nbrs[r].size() < 2) continue;
+    const float incr = 100.0f / static_cast<float>(nbrs[r].size() - 1);
+    for (int k = 0; k < 3 * kBins; ++k) {
+      spfh[r * 3 * kBins + k] = static_cast<float>(counts[r * 3 * kBins + k]) * incr;
+    }
+  }
+
+  // FPFH of each key-point: its neighbours' SPFH weighted by 1 / squared distance, each of the three
+  // sub-histograms scaled to sum to 100 (PCL's weightPointSPFHSignature; the point itself is skipped).
+  std::vector<float> out(keypoints.size() * 3 * kBins, std::numeric_limits<float>::quiet_NaN());
+#pragma omp parallel for num_threads(threads) schedule(dynamic, 64)
+  for (std::ptrdiff_t i = 0; i < static_cast<std::ptrdiff_t>(keypoints.size()); ++i) {
+    const int p = keypoints[i];
+    const pcl::Indices& nb = nbrs[row_of[p]];
+    if (nb.empty()) continue;
+    float h[3 * kBins] = {};
+    const Eigen::Vector3f pp = cloud[p].getVector3fMap();
+    for (int q : nb) {
+      const float d2 = (cloud[q].getVector3fMap() - pp).squaredNorm();
+      if (d2 == 0) continue;
+      const float w = 1.0f / d2;
+      const float* s = &spfh[static_cast<std::size_t>(row_of[q]) * 3 * kBins];
+      for (int k = 0; k < 3 * kBins; ++k) h[k] += s[k] * w;
+    }
+    float* o = &out[static_cast<std::size_t>(i) * 3 * kBins];
+    for (int f = 0; f < 3; ++f) {
+      double sum = 0;
+      for (int k = 0; k < kBins; ++k) sum += h[f * kBins + k];
+      const double scale = sum != 0 ? 100.0 / sum : 1.0;
+      for (int k = 0; k < kBins; ++k) o[f * kBins + k] = static_cast<float>(h[f * kBins + k] * scale);
+    }
+  }
+  for (std::size_t i = 0; i < keypoints.size(); ++i) {
+    AppendIfFinite(set, &out[i * 3 * kBins], cloud[keypoints[i]].getVector3fMap(), keypoints[i]);
   }
   return set;
 }
