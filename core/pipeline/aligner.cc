@@ -124,27 +124,6 @@ absl::StatusOr<std::vector<DescriptorMatch>> MatchInRegion(const DescriptorSet& 
   return kept;
 }
 
-// ICP as IcpParams describes, with the wide pass on `coarse` and the narrow one (if any) on `fine`.
-absl::StatusOr<Eigen::Isometry3d> RefineCandidate(const MapSurface& surface, const Cloud& coarse,
-                                                  const Cloud& fine, const Eigen::Isometry3d& T,
-                                                  const IcpParams& params) {
-  if (&coarse == &fine || !(params.fine_correspondence_distance > 0)) {
-    auto r = surface.Refine(fine, T, params);
-    if (!r.ok()) return r.status();
-    return r->T_target_source;
-  }
-  IcpParams wide = params;
-  wide.fine_correspondence_distance = 0.0;
-  auto r = surface.Refine(coarse, T, wide);
-  if (!r.ok()) return r.status();
-  IcpParams narrow = params;
-  narrow.max_correspondence_distance = params.fine_correspondence_distance;
-  narrow.fine_correspondence_distance = 0.0;
-  r = surface.Refine(fine, r->T_target_source, narrow);
-  if (!r.ok()) return r.status();
-  return r->T_target_source;
-}
-
 int CountInliers(const PointPairs& pairs, const Eigen::Isometry3d& T, double threshold) {
   int n = 0;
   const double t2 = threshold * threshold;
@@ -321,30 +300,69 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
   while (n_refine > 1 && prescore[n_refine - 1].first < hp.refine_min_prescore * prescore[0].first) {
     --n_refine;
   }
-  result.diagnostics.candidates = n_refine;
-  std::vector<ScoredCandidate> scored(n_refine);
-  std::vector<absl::Status> errors(n_refine);
   const int threads = options.threads > 0 ? options.threads : omp_get_max_threads();
+  std::vector<Eigen::Isometry3d> poses(n_refine);
+  std::vector<absl::Status> errors(n_refine);
+  for (std::size_t i = 0; i < n_refine; ++i) poses[i] = candidates[prescore[i].second].T_target_source;
+  const IcpParams& icp = options.icp;
+  const bool two_pass = options.refine && icp.fine_correspondence_distance > 0 &&
+                        icp_coarse_probe.get() != icp_probe.get();
+  std::vector<char> keep(n_refine, 1);
+  if (two_pass) {
+    // ICP's wide pass for every candidate; then a candidate that has converged onto a better
+    // pre-scored one (within the narrow pass's distance and the merge rotation) is dropped: its
+    // narrow pass would end at the same pose, and ranking would merge the two.
+    IcpParams wide = icp;
+    wide.fine_correspondence_distance = 0.0;
+#pragma omp parallel for schedule(dynamic) num_threads(threads)
+    for (int i = 0; i < static_cast<int>(n_refine); ++i) {
+      auto r = map.surface().Refine(*icp_coarse_probe, poses[i], wide);
+      if (r.ok()) {
+        poses[i] = r->T_target_source;
+      } else {
+        errors[i] = r.status();
+      }
+    }
+    const double same_t = std::min(icp.fine_correspondence_distance, hp.merge_translation);
+    for (std::size_t i = 1; i < n_refine; ++i) {
+      for (std::size_t j = 0; j < i && keep[i]; ++j) {
+        if (keep[j] && IsNearDuplicate(poses[i], poses[j], same_t, hp.merge_rotation)) keep[i] = 0;
+      }
+      if (!keep[i]) ++result.diagnostics.duplicate_candidates;
+    }
+  }
+  result.diagnostics.candidates = n_refine - result.diagnostics.duplicate_candidates;
+  std::vector<ScoredCandidate> scored(n_refine);
 #pragma omp parallel for schedule(dynamic) num_threads(threads)
   for (int i = 0; i < static_cast<int>(n_refine); ++i) {
-    Eigen::Isometry3d T = candidates[prescore[i].second].T_target_source;
+    if (!keep[i] || !errors[i].ok()) continue;
+    Eigen::Isometry3d T = poses[i];
     if (options.refine) {
-      auto r = RefineCandidate(map.surface(), *icp_coarse_probe, *icp_probe, T, options.icp);
+      IcpParams pass = icp;
+      if (two_pass) {  // the narrow pass
+        pass.max_correspondence_distance = icp.fine_correspondence_distance;
+        pass.fine_correspondence_distance = 0.0;
+      }
+      auto r = map.surface().Refine(*icp_probe, T, pass);
       if (!r.ok()) {
         errors[i] = r.status();
         continue;
       }
-      T = *r;
+      T = r->T_target_source;
     }
     scored[i].T_map_submap = T;
     scored[i].inliers = CountInliers(pairs, T, inlier_threshold);
     scored[i].correspondences = static_cast<int>(pairs.size());
     scored[i].overlap = map.surface().Score(*probe, T, hp.overlap_distance, hp.near_factor);
   }
+  std::vector<ScoredCandidate> refined;
+  for (std::size_t i = 0; i < n_refine; ++i) {
+    if (keep[i]) refined.push_back(std::move(scored[i]));
+  }
   for (const auto& e : errors) {
     if (!e.ok()) return e;
   }
-  result.hypotheses = RankHypotheses(std::move(scored), options.hypotheses);
+  result.hypotheses = RankHypotheses(std::move(refined), options.hypotheses);
   if (options.submap_gravity) {
     for (Hypothesis& h : result.hypotheses) h.T_map_submap.linear() *= R_aligned_submap;
   }

@@ -18,6 +18,8 @@ struct AlignDiagnostics {
   std::size_t descriptors = 0;
   std::size_t correspondences = 0;  ///< after the mutual / ratio filters
   std::size_t candidates = 0;       ///< estimator candidates refined and scored
+  /// Candidates not refined because they start near a better one (they would converge with it).
+  std::size_t duplicate_candidates = 0;
   /// Map descriptors inside the position prior's region (0 without a prior).
   std::size_t prior_map_descriptors = 0;
   bool gravity_aligned = false;  ///< the sub-map was rotated to the given gravity (4-DoF search)

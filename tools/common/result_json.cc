@@ -48,7 +48,8 @@ nlohmann::json ResultToJson(const AlignResult& result, const std::string& preset
             {"keypoints", d.keypoints},
             {"descriptors", d.descriptors},
             {"correspondences", d.correspondences},
-            {"candidates", d.candidates}}}};
+            {"candidates", d.candidates},
+            {"duplicate_candidates", d.duplicate_candidates}}}};
 }
 
 }  // namespace mapalign::tools
