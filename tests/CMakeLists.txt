@@ -15,6 +15,8 @@ foreach(src ${MAPALIGN_TEST_SOURCES})
 endforeach()
 # features_test compares core's FPFH with PCL's FPFHEstimationOMP directly.
 target_link_libraries(features_test PRIVATE pcl_features pcl_search pcl_kdtree OpenMP::OpenMP_CXX)
+# filters_test compares the outlier removal with PCL's StatisticalOutlierRemoval.
+target_link_libraries(filters_test PRIVATE pcl_filters pcl_search pcl_kdtree)
 
 # --- Service tests (in-process server) and end-to-end tests (real binaries on loopback) ---------
 if(MAPALIGN_BUILD_SERVICE)

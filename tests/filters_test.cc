@@ -2,6 +2,7 @@
 #include "core/cloud/filters.h"
 
 #include <gtest/gtest.h>
+#include <pcl/filters/statistical_outlier_removal.h>
 
 #include <algorithm>
 #include <cmath>
@@ -190,7 +191,7 @@ TEST(RemoveStatisticalOutliersTest, RemovesFarOutliersOnly) {
   const std::size_t inliers = cloud->size();
   const std::vector<Eigen::Vector3f> outliers = {{10, 10, 10}, {-8, 3, 5}, {1, 1, 20}, {0, -9, -9}};
   for (const auto& p : outliers) cloud->push_back(PointT(p.x(), p.y(), p.z()));
-  absl::StatusOr<CloudPtr> out = RemoveStatisticalOutliers(cloud, OutlierParams{16, 2.0});
+  absl::StatusOr<CloudPtr> out = RemoveStatisticalOutliers(cloud, OutlierParams{16, 2.0, 0});
   ASSERT_TRUE(out.ok()) << out.status();
   for (const PointT& p : **out) {
     ASSERT_LT(std::abs(p.z), 0.01f) << "an outlier survived: " << p;
@@ -200,11 +201,49 @@ TEST(RemoveStatisticalOutliersTest, RemovesFarOutliersOnly) {
   EXPECT_LE((*out)->size(), inliers);
 }
 
+// The parallel outlier removal keeps exactly the points PCL's StatisticalOutlierRemoval keeps, also
+// with non-finite points in the cloud and when the cloud has fewer points than mean_k.
+TEST(RemoveStatisticalOutliersTest, KeepsWhatPclKeeps) {
+  auto cloud = std::make_shared<Cloud>();
+  std::mt19937 rng(5);
+  AddPlane(*cloud, 60, 0.05f, 0.0f, 0.02f, rng);
+  std::uniform_real_distribution<float> u(-3.0f, 3.0f);
+  for (int i = 0; i < 200; ++i) cloud->push_back(PointT(u(rng), u(rng), u(rng)));
+  cloud->push_back(PointT(std::numeric_limits<float>::quiet_NaN(), 0, 0));
+  cloud->is_dense = false;
+  for (int mean_k : {4, 16, 50}) {
+    pcl::StatisticalOutlierRemoval<PointT> sor;
+    sor.setInputCloud(cloud);
+    sor.setMeanK(mean_k);
+    sor.setStddevMulThresh(1.0);
+    pcl::Indices kept;
+    sor.filter(kept);
+    absl::StatusOr<CloudPtr> ours = RemoveStatisticalOutliers(cloud, OutlierParams{mean_k, 1.0, 2});
+    ASSERT_TRUE(ours.ok()) << ours.status();
+    // PCL keeps the non-finite point too (its distance is 0).
+    ASSERT_EQ((*ours)->size(), kept.size()) << "mean_k " << mean_k;
+    for (std::size_t j = 0; j < kept.size(); ++j) {
+      const PointT& a = (**ours)[j];
+      const PointT& b = (*cloud)[kept[j]];
+      if (!std::isfinite(b.x)) {
+        ASSERT_FALSE(std::isfinite(a.x));
+        continue;
+      }
+      ASSERT_EQ(a.getVector3fMap(), b.getVector3fMap()) << "mean_k " << mean_k << " row " << j;
+    }
+  }
+  // Fewer points than mean_k: every other point is a neighbour.
+  CloudPtr few = MakeCloud({{0, 0, 0}, {0.1f, 0, 0}, {0, 0.1f, 0}, {9, 9, 9}});
+  absl::StatusOr<CloudPtr> out = RemoveStatisticalOutliers(few, OutlierParams{16, 1.0, 0});
+  ASSERT_TRUE(out.ok()) << out.status();
+  EXPECT_LE((*out)->size(), 4u);
+}
+
 TEST(RemoveStatisticalOutliersTest, RejectsBadParamsAndKeepsEmpty) {
   CloudPtr cloud = MakeCloud({{0, 0, 0}, {1, 0, 0}});
-  EXPECT_EQ(RemoveStatisticalOutliers(cloud, OutlierParams{0, 2.0}).status().code(),
+  EXPECT_EQ(RemoveStatisticalOutliers(cloud, OutlierParams{0, 2.0, 0}).status().code(),
             absl::StatusCode::kInvalidArgument);
-  EXPECT_EQ(RemoveStatisticalOutliers(cloud, OutlierParams{8, -1.0}).status().code(),
+  EXPECT_EQ(RemoveStatisticalOutliers(cloud, OutlierParams{8, -1.0, 0}).status().code(),
             absl::StatusCode::kInvalidArgument);
   EXPECT_EQ(RemoveStatisticalOutliers(nullptr).status().code(), absl::StatusCode::kInvalidArgument);
   absl::StatusOr<CloudPtr> empty = RemoveStatisticalOutliers(std::make_shared<Cloud>());

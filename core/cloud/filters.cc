@@ -6,7 +6,6 @@
 #include <pcl/ModelCoefficients.h>
 #include <pcl/PointIndices.h>
 #include <pcl/features/normal_3d_omp.h>
-#include <pcl/filters/statistical_outlier_removal.h>
 #include <pcl/sample_consensus/method_types.h>
 #include <pcl/sample_consensus/model_types.h>
 #include <pcl/search/kdtree.h>
@@ -132,15 +131,62 @@ absl::StatusOr<CloudPtr> RemoveStatisticalOutliers(const CloudConstPtr& cloud,
     out->header = cloud->header;
     return out;
   }
+  // PCL's StatisticalOutlierRemoval, computed the same way but with the k-nearest searches spread
+  // over the cores (PCL's runs them on one: 8 ms of a 5,000-point sub-map's 14 ms preprocessing).
+  // Non-finite points get distance 0 and are kept, as in PCL; a cloud with at most mean_k points
+  // uses all the others as neighbours (PCL would read past its result there).
+  const int n = static_cast<int>(cloud->size());
+  std::vector<float> distances(n, 0.0f);
+  std::vector<char> valid(n, 0);
   try {
-    pcl::StatisticalOutlierRemoval<PointT> sor;
-    sor.setInputCloud(WithHonestDenseFlag(cloud));
-    sor.setMeanK(params.mean_k);
-    sor.setStddevMulThresh(params.stddev_mul);
-    sor.filter(*out);
+    pcl::search::KdTree<PointT> tree(/*sorted=*/false);
+    tree.setInputCloud(WithHonestDenseFlag(cloud));
+    const int k = std::min(params.mean_k + 1, n);
+    const int threads = params.threads > 0 ? params.threads : omp_get_max_threads();
+#pragma omp parallel num_threads(threads)
+    {
+      pcl::Indices idx(k);
+      std::vector<float> d2(k);
+#pragma omp for schedule(static)
+      for (int i = 0; i < n; ++i) {
+        if (!IsFinite((*cloud)[i])) continue;
+        const int found = tree.nearestKSearch((*cloud)[i], k, idx, d2);
+        if (found < 2) continue;
+        // The query point is among the results (its own nearest, at distance 0): leave out the
+        // smallest distance.
+        double sum = 0.0;
+        float smallest = std::numeric_limits<float>::max();
+        for (int j = 0; j < found; ++j) {
+          sum += std::sqrt(d2[j]);
+          smallest = std::min(smallest, d2[j]);
+        }
+        distances[i] = static_cast<float>((sum - std::sqrt(smallest)) / (found - 1));
+        valid[i] = 1;
+      }
+    }
   } catch (const std::exception& e) {
     return PclFailure("outlier removal", e);
   }
+  double sum = 0.0, sq_sum = 0.0;
+  int valid_distances = 0;
+  for (int i = 0; i < n; ++i) {
+    sum += distances[i];
+    sq_sum += static_cast<double>(distances[i]) * distances[i];
+    valid_distances += valid[i];
+  }
+  out->header = cloud->header;
+  if (valid_distances < 2) {
+    *out = *cloud;
+    return out;
+  }
+  const double mean = sum / valid_distances;
+  const double variance = (sq_sum - sum * sum / valid_distances) / (valid_distances - 1);
+  const double threshold = mean + params.stddev_mul * std::sqrt(std::max(0.0, variance));
+  out->reserve(cloud->size());
+  for (int i = 0; i < n; ++i) {
+    if (distances[i] <= threshold) out->push_back((*cloud)[i]);
+  }
+  out->is_dense = cloud->is_dense;
   return out;
 }
 

@@ -15,10 +15,11 @@ namespace mapalign {
 /// Errors: INVALID_ARGUMENT for leaf_size <= 0 or a non-finite point.
 absl::StatusOr<CloudPtr> VoxelDownsample(const Cloud& cloud, double leaf_size /* [m] */);
 
-/// Parameters of statistical outlier removal (PCL StatisticalOutlierRemoval).
+/// Parameters of statistical outlier removal (as PCL's StatisticalOutlierRemoval).
 struct OutlierParams {
   int mean_k = 16;          ///< neighbours used for the mean distance
   double stddev_mul = 2.0;  ///< points beyond mean + stddev_mul * sigma are removed
+  int threads = 0;          ///< 0: all cores
 };
 
 /// Removes points whose mean neighbour distance is an outlier. Errors: INVALID_ARGUMENT on bad

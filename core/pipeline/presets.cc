@@ -50,6 +50,7 @@ const std::vector<std::string>& PresetNames() {
 
 void PropagateCommon(AlignOptions& o) {
   o.features.normals.threads = o.threads;
+  o.features.outliers.threads = o.threads;
   o.features.iss.threads = o.threads;
   o.features.descriptor_params.threads = o.threads;
   o.matching.threads = o.threads;
