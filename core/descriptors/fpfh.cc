@@ -6,8 +6,9 @@
 // each, 2 cores) that costs 99 ms, of which 15 ms is the second, sorted search and ~18 ms the second
 // evaluation of each pair. Here each neighbourhood is searched once (unsorted) and kept, each
 // unordered pair is evaluated once with PCL's own pcl::computePairFeatures, and the SPFH table is
-// row-major: 37 ms for the same descriptors (max. difference 8e-5 of a histogram summing to 100;
-// tests/features_test.cc checks the equivalence against PCL).
+// row-major: 45 ms for the same descriptors (at most 1e-4 from PCL's on a histogram summing to 100,
+// here and on the 43k-point simulated outdoor map; tests/features_test.cc checks it against PCL).
+// Memory: one int per neighbour and 6 bytes per pair while it runs (~60 MB for that map).
 //
 // Why one evaluation serves both directions: computePairFeatures picks as "source" the point whose
 // normal makes the smaller angle with the connecting line, so (p, q) and (q, p) give the same
@@ -171,8 +172,11 @@ absl::StatusOr<DescriptorSet> ComputeFpfh(const CloudConstPtr& surface,
   for (std::size_t r = 0; r < rows.size(); ++r) {
     if (nbrs[r].size() < 2) continue;
     const float incr = 100.0f / static_cast<float>(nbrs[r].size() - 1);
+    // PCL adds incr once per pair, in float; m equal addends give the same float in any order.
     for (int k = 0; k < 3 * kBins; ++k) {
-      spfh[r * 3 * kBins + k] = static_cast<float>(counts[r * 3 * kBins + k]) * incr;
+      float v = 0.0f;
+      for (std::uint32_t m = 0; m < counts[r * 3 * kBins + k]; ++m) v += incr;
+      spfh[r * 3 * kBins + k] = v;
     }
   }
 
@@ -184,21 +188,31 @@ absl::StatusOr<DescriptorSet> ComputeFpfh(const CloudConstPtr& surface,
     const int p = keypoints[i];
     const pcl::Indices& nb = nbrs[row_of[p]];
     if (nb.empty()) continue;
+    // PCL's arithmetic: each term s * w rounded to float, the bins summed in float, the
+    // sub-histogram totals in double (here per bin, so that the loop vectorises). It matters: with
+    // the totals taken from the float bins, a sub-histogram with one occupied bin becomes exactly
+    // 100 and many descriptors exact duplicates, which made FLANN's k-means tree of the simulated
+    // outdoor map 30 % slower to search (and 4 fewer successes in 40 trials).
     float h[3 * kBins] = {};
+    double hd[3 * kBins] = {};
     const Eigen::Vector3f pp = cloud[p].getVector3fMap();
     for (int q : nb) {
       const float d2 = (cloud[q].getVector3fMap() - pp).squaredNorm();
       if (d2 == 0) continue;
       const float w = 1.0f / d2;
       const float* s = &spfh[static_cast<std::size_t>(row_of[q]) * 3 * kBins];
-      for (int k = 0; k < 3 * kBins; ++k) h[k] += s[k] * w;
+      for (int k = 0; k < 3 * kBins; ++k) {
+        const float v = s[k] * w;
+        h[k] += v;
+        hd[k] += v;
+      }
     }
+    double sum[3] = {0.0, 0.0, 0.0};
+    for (int k = 0; k < 3 * kBins; ++k) sum[k / kBins] += hd[k];
     float* o = &out[static_cast<std::size_t>(i) * 3 * kBins];
     for (int f = 0; f < 3; ++f) {
-      double sum = 0;
-      for (int k = 0; k < kBins; ++k) sum += h[f * kBins + k];
-      const double scale = sum != 0 ? 100.0 / sum : 1.0;
-      for (int k = 0; k < kBins; ++k) o[f * kBins + k] = static_cast<float>(h[f * kBins + k] * scale);
+      const double scale = sum[f] != 0 ? 100.0 / sum[f] : 1.0;
+      for (int k = f * kBins; k < (f + 1) * kBins; ++k) o[k] = static_cast<float>(h[k] * scale);
     }
   }
   for (std::size_t i = 0; i < keypoints.size(); ++i) {
