@@ -8,7 +8,8 @@
 // unordered pair is evaluated once with PCL's own pcl::computePairFeatures, and the SPFH table is
 // row-major: 45 ms for the same descriptors (at most 1e-4 from PCL's on a histogram summing to 100,
 // here and on the 43k-point simulated outdoor map; tests/features_test.cc checks it against PCL).
-// Memory: one int per neighbour and 6 bytes per pair while it runs (~60 MB for that map).
+// Memory while it runs: 10 bytes per neighbour of each described point (`mapalign index` of the
+// 617k-point simulated outdoor map, 43k points at 0.5 m, 2 m radius, peaks at 141 MB in all).
 //
 // Why one evaluation serves both directions: computePairFeatures picks as "source" the point whose
 // normal makes the smaller angle with the connecting line, so (p, q) and (q, p) give the same
