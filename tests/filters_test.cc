@@ -232,11 +232,13 @@ TEST(RemoveStatisticalOutliersTest, KeepsWhatPclKeeps) {
       ASSERT_EQ(a.getVector3fMap(), b.getVector3fMap()) << "mean_k " << mean_k << " row " << j;
     }
   }
-  // Fewer points than mean_k: every other point is a neighbour.
+  // Fewer points than mean_k: every other point is a neighbour. Mean distances 5.26 (x3) and 15.55
+  // for the far point; the threshold mean + 1 sigma = 12.98 removes only that one.
   CloudPtr few = MakeCloud({{0, 0, 0}, {0.1f, 0, 0}, {0, 0.1f, 0}, {9, 9, 9}});
   absl::StatusOr<CloudPtr> out = RemoveStatisticalOutliers(few, OutlierParams{16, 1.0, 0});
   ASSERT_TRUE(out.ok()) << out.status();
-  EXPECT_LE((*out)->size(), 4u);
+  ASSERT_EQ((*out)->size(), 3u);
+  for (const PointT& p : **out) EXPECT_LT(p.x, 1.0f);
 }
 
 TEST(RemoveStatisticalOutliersTest, RejectsBadParamsAndKeepsEmpty) {
