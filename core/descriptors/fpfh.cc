@@ -6,7 +6,7 @@
 // each, 2 cores) that costs 99 ms, of which 15 ms is the second, sorted search and ~18 ms the second
 // evaluation of each pair. Here each neighbourhood is searched once (unsorted) and kept, each
 // unordered pair is evaluated once with PCL's own pcl::computePairFeatures, and the SPFH table is
-// row-major: 45 ms for the same descriptors (at most 1e-4 from PCL's on a histogram summing to 100,
+// row-major: 44 ms for the same descriptors (at most 1e-4 from PCL's on a histogram summing to 100,
 // here and on the 43k-point simulated outdoor map; tests/features_test.cc checks it against PCL).
 // Memory while it runs: 10 bytes per neighbour of each described point (`mapalign index` of the
 // 617k-point simulated outdoor map, 43k points at 0.5 m, 2 m radius, peaks at 141 MB in all).
@@ -59,8 +59,13 @@ inline bool SourceTies(const Eigen::Vector4f& p, const Eigen::Vector4f& np, cons
   Eigen::Vector4f d = q - p;
   d[3] = 0;
   const float len = d.norm();
-  const float a = std::acos(std::fabs(np.dot(d) / len));
-  const float b = std::acos(std::fabs(nq.dot(d) / len));
+  const float ca = std::fabs(np.dot(d) / len);
+  const float cb = std::fabs(nq.dot(d) / len);
+  // acos is decreasing with slope <= -1 on [0, 1]: cosines 1e-5 apart give angles far more than
+  // acosf's 1-ulp error apart, so only nearer cosines (or NaN) need PCL's own comparison.
+  if (std::fabs(ca - cb) > 1e-5f) return false;
+  const float a = std::acos(ca);
+  const float b = std::acos(cb);
   return !(a < b || a > b);  // equal, or NaN (a non-finite normal makes the pair one-sided)
 }
 
