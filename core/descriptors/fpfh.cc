@@ -15,6 +15,7 @@
 // normal makes the smaller angle with the connecting line, so (p, q) and (q, p) give the same
 // (f1, f2, f3) unless the two angles tie exactly; a tie is evaluated in both directions.
 #include <omp.h>
+#include <pcl/common/point_tests.h>
 #include <pcl/features/pfh_tools.h>
 #include <pcl/kdtree/kdtree_flann.h>
 
@@ -106,7 +107,7 @@ absl::StatusOr<DescriptorSet> ComputeFpfh(const CloudConstPtr& surface,
       for (std::ptrdiff_t r = static_cast<std::ptrdiff_t>(from);
            r < static_cast<std::ptrdiff_t>(rows.size()); ++r) {
         const PointT& p = cloud[rows[r]];
-        if (std::isfinite(p.x) && std::isfinite(p.y) && std::isfinite(p.z)) {
+        if (pcl::isFinite(p)) {
           tree.radiusSearch(p, radius, nbrs[r], d2);
         }
       }
