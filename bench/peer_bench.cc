@@ -2,8 +2,13 @@
 // cross-modal suite, in one run. Prints a table (and writes JSON or markdown with --out FILE).
 //
 //   mapalign_peer_bench [--data DIR] [--synthetic N] [--only SUBSTRING] [--no-peers]
-//                       [--out FILE.json|FILE.md]
+//                       [--repeat N] [--out FILE.json|FILE.md]
+//
+// --repeat N runs every method N times on each pair, the methods interleaved (mapalign, then the
+// peers, N rounds), and reports the run of median time: the host's speed drifts by up to 1.4x
+// between runs, and a ratio of medians of interleaved runs is what can be compared across runs.
 #include <Eigen/Geometry>
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -238,6 +243,28 @@ Row FromPeer(const Pair& pair, const PeerResult& r) {
   return row;
 }
 
+// The run of median time (time_ms) among repeats of one method on one pair; its note says how many
+// repeats there were and, if they did not all agree, how many succeeded.
+Row MedianRun(std::vector<Row> runs) {
+  if (runs.size() == 1) return runs.front();
+  int successes = 0;
+  for (const Row& r : runs) successes += r.success ? 1 : 0;
+  std::vector<double> times;
+  for (const Row& r : runs) times.push_back(r.time_ms);
+  std::sort(runs.begin(), runs.end(),
+            [](const Row& a, const Row& b) { return a.time_ms < b.time_ms; });
+  Row out = runs[(runs.size() - 1) / 2];
+  char buf[96];
+  std::snprintf(buf, sizeof(buf), "; median of %zu runs (%.0f-%.0f ms)", runs.size(),
+                runs.front().time_ms, runs.back().time_ms);
+  out.note += buf;
+  if (successes != 0 && successes != static_cast<int>(runs.size())) {
+    std::snprintf(buf, sizeof(buf), "; %d/%zu runs succeeded", successes, runs.size());
+    out.note += buf;
+  }
+  return out;
+}
+
 std::string Num(double v, int prec) {
   if (!std::isfinite(v)) return "-";
   char buf[32];
@@ -347,7 +374,7 @@ nlohmann::json ToJson(const std::vector<Row>& rows, const std::vector<Ratio>& ra
 int Usage() {
   std::fprintf(stderr,
                "usage: mapalign_peer_bench [--data DIR] [--synthetic N] [--only SUBSTRING] "
-               "[--no-peers] [--out FILE.json|FILE.md]\n");
+               "[--no-peers] [--repeat N] [--out FILE.json|FILE.md]\n");
   return 2;
 }
 
@@ -356,6 +383,7 @@ int Main(int argc, char** argv) {
   std::string out;
   std::string only;
   int synthetic = 5;
+  int repeat = 1;
   bool peers = true;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
@@ -369,6 +397,9 @@ int Main(int argc, char** argv) {
       only = v;
     } else if (a == "--synthetic" && (v = next())) {
       synthetic = std::atoi(v);
+    } else if (a == "--repeat" && (v = next())) {
+      repeat = std::atoi(v);
+      if (repeat < 1 || repeat > 50) return Usage();
     } else if (a == "--no-peers") {
       peers = false;
     } else {
@@ -410,6 +441,23 @@ int Main(int argc, char** argv) {
                 pair->name.c_str(), pair->map->size(), pair->submap->size(), pair->voxel,
                 pair->max_t, pair->max_r);
     std::fflush(stdout);
+    std::vector<std::string> order;             // methods in the order of the first round
+    std::map<std::string, std::vector<Row>> runs;  // method -> one row per round
+    auto collect = [&](const Row& r) {
+      if (runs[r.method].empty()) order.push_back(r.method);
+      runs[r.method].push_back(r);
+    };
+    for (int round = 0; round < repeat; ++round) {
+      for (const std::string& preset : presets) collect(RunMapalign(*pair, preset));
+      if (peers) {
+        const Points source = ToPoints(*pair->submap);
+        const Points target = ToPoints(*pair->map);
+        for (const PeerResult& r : RunOpen3dPeers(source, target, pair->voxel, 42)) {
+          collect(FromPeer(*pair, r));
+        }
+        collect(FromPeer(*pair, RunPclPrerejective(source, target, pair->voxel, 42)));
+      }
+    }
     auto report = [&](const Row& r) {
       std::printf("  %-24s %s  e_t %8s m  e_r %7s deg  %8.0f ms (incl. map %8.0f)  %s  %s\n",
                   r.method.c_str(), r.success ? "y" : "n", Num(r.e_t, 3).c_str(),
@@ -418,15 +466,7 @@ int Main(int argc, char** argv) {
       std::fflush(stdout);
       rows.push_back(r);
     };
-    for (const std::string& preset : presets) report(RunMapalign(*pair, preset));
-    if (peers) {
-      const Points source = ToPoints(*pair->submap);
-      const Points target = ToPoints(*pair->map);
-      for (const PeerResult& r : RunOpen3dPeers(source, target, pair->voxel, 42)) {
-        report(FromPeer(*pair, r));
-      }
-      report(FromPeer(*pair, RunPclPrerejective(source, target, pair->voxel, 42)));
-    }
+    for (const std::string& method : order) report(MedianRun(runs[method]));
   }
   if (rows.empty()) {
     std::fprintf(stderr, "no pair ran (data dir %s)\n", data.c_str());
