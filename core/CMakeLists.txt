@@ -5,7 +5,7 @@ mapalign_library(NAME cloud
   SOURCES cloud/io.cc cloud/las_reader.cc cloud/filters.cc cloud/seeded_rand.cc
   PUBLIC_DEPS absl::status absl::statusor Eigen3::Eigen pcl_common
   PRIVATE_DEPS pcl_io pcl_filters pcl_features pcl_search pcl_kdtree pcl_segmentation
-               pcl_sample_consensus absl::strings OpenMP::OpenMP_CXX)
+               pcl_sample_consensus absl::strings absl::flat_hash_map OpenMP::OpenMP_CXX)
 
 # rand() in our objects goes through core/cloud/seeded_rand.cc (FLANN's k-means++ seeding).
 target_link_options(mapalign_cloud INTERFACE "LINKER:--wrap=rand")

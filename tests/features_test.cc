@@ -146,6 +146,26 @@ TEST(Fpfh, EqualsPclFpfhEstimation) {
     // Each sub-histogram sums to 100; only the order of float sums differs from PCL's.
     EXPECT_LT(worst, 1e-3) << keypoints->size() << " key-points";
   }
+  // Neighbourhoods searched once and shared (the pipeline's dense path) give the same descriptors,
+  // bit for bit; neighbourhoods of another radius or cloud are refused.
+  auto shared = SearchNeighbourhoods(cloud, dp.radius);
+  ASSERT_TRUE(shared.ok()) << shared.status();
+  for (const std::vector<int>* keypoints : {&all, &sparse}) {
+    auto own = ComputeFpfh(cloud, nrm, *keypoints, dp);
+    auto reused = ComputeFpfh(cloud, nrm, *keypoints, dp, &*shared);
+    ASSERT_TRUE(own.ok() && reused.ok()) << reused.status();
+    EXPECT_EQ(own->anchors, reused->anchors);
+    EXPECT_EQ(own->data, reused->data) << keypoints->size() << " key-points";
+  }
+  auto other_radius = SearchNeighbourhoods(cloud, 0.5);
+  ASSERT_TRUE(other_radius.ok());
+  EXPECT_EQ(ComputeFpfh(cloud, nrm, sparse, dp, &*other_radius).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  Neighbourhoods too_few = *shared;
+  too_few.indices.pop_back();
+  EXPECT_EQ(ComputeFpfh(cloud, nrm, sparse, dp, &too_few).status().code(),
+            absl::StatusCode::kInvalidArgument);
+
   // A non-finite normal costs no more than the descriptors that cannot be finite.
   NormalCloudPtr broken = std::make_shared<NormalCloud>(*nrm);
   (*broken)[sparse[0]].normal_x = std::numeric_limits<float>::quiet_NaN();
@@ -207,6 +227,79 @@ TEST(Matching, MutualAndRatioFilters) {
   shot.kind = DescriptorKind::kShot;
   shot.dim = 352;
   EXPECT_EQ(MatchDescriptors(shot, target, *index, p).status().code(),
+            absl::StatusCode::kInvalidArgument);
+}
+
+// The mutual filter against a brute-force reading of its contract, on descriptors with many exact
+// ties (values on a 1/4 grid, so every squared distance is exact in float in any summation order).
+TEST(Matching, MutualFilterIsTheExactKNearestTestWithTiesByIndex) {
+  DescriptorSet source;
+  source.kind = DescriptorKind::kFpfh;
+  source.dim = 33;
+  DescriptorSet target = source;
+  std::mt19937 gen(11);
+  std::uniform_int_distribution<int> level(0, 2);
+  auto add_rows = [&](DescriptorSet& set, int n) {
+    for (int i = 0; i < n; ++i) {
+      std::vector<float> row(33);
+      if (i % 7 == 3 && set.size() > 0) {  // an exact duplicate of an earlier row
+        const float* prev = set.row(set.size() / 2);
+        row.assign(prev, prev + 33);
+      } else {
+        for (float& v : row) v = 0.25f * level(gen);
+      }
+      AppendIfFinite(set, row.data(), Eigen::Vector3f::Zero(), i);
+    }
+  };
+  add_rows(source, 700);
+  add_rows(target, 200);
+  auto sq = [&](int t, int s) {
+    double d = 0;
+    for (int k = 0; k < 33; ++k) {
+      const double e = double(target.row(t)[k]) - source.row(s)[k];
+      d += e * e;
+    }
+    return d;
+  };
+  // Each source row matched to two targets: its nearest by brute force, and a random one.
+  std::uniform_int_distribution<int> any_target(0, 199);
+  std::vector<DescriptorMatch> matches;
+  for (int s = 0; s < 700; ++s) {
+    int best = 0;
+    for (int t = 1; t < 200; ++t) best = sq(t, s) < sq(best, s) ? t : best;
+    matches.push_back({s, best, 0.0f});
+    matches.push_back({s, any_target(gen), 0.0f});
+  }
+  for (int kb : {1, 3}) {
+    std::vector<DescriptorMatch> expected;
+    for (const DescriptorMatch& m : matches) {
+      const double d = sq(m.target, m.source);
+      int before = 0;
+      for (int s = 0; s < 700; ++s) {
+        const double e = sq(m.target, s);
+        before += (e < d || (e == d && s < m.source)) ? 1 : 0;
+      }
+      if (before < kb) expected.push_back(m);
+    }
+    MatchParams p;
+    p.k = kb;
+    auto kept = KeepMutual(source, target, matches, p);
+    ASSERT_TRUE(kept.ok()) << kept.status();
+    ASSERT_EQ(kept->size(), expected.size()) << "k " << kb;
+    for (std::size_t i = 0; i < expected.size(); ++i) {
+      EXPECT_EQ((*kept)[i].source, expected[i].source) << i;
+      EXPECT_EQ((*kept)[i].target, expected[i].target) << i;
+    }
+    EXPECT_GT(expected.size(), 50u);  // the test means something: many kept, many not
+    EXPECT_LT(expected.size(), matches.size() / 2);
+  }
+  std::vector<DescriptorMatch> bad = {{0, 200, 0.0f}};
+  EXPECT_EQ(KeepMutual(source, target, bad, {}).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  DescriptorSet shot;
+  shot.kind = DescriptorKind::kShot;
+  shot.dim = 352;
+  EXPECT_EQ(KeepMutual(shot, target, matches, {}).status().code(),
             absl::StatusCode::kInvalidArgument);
 }
 

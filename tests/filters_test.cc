@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <limits>
 #include <random>
 #include <set>
@@ -62,6 +63,18 @@ TEST(VoxelDownsampleTest, NegativeCoordinatesUseFloor) {
   // First-appearance order: the voxel of -0.1 (holding -0.3 too) comes first.
   EXPECT_NEAR((**out)[0].x, -0.2f, 1e-6f);
   EXPECT_NEAR((**out)[1].x, 0.1f, 1e-6f);
+}
+
+TEST(VoxelDownsampleTest, IntegerBoundariesFloorExactly) {
+  // -1 and just above it share voxel -1; 0 and 1 start voxels of their own; -0.5 lies in -1 too.
+  CloudPtr cloud = MakeCloud({{-1.0f, 0, 0}, {-0.9999f, 0, 0}, {0.0f, 0, 0}, {1.0f, 0, 0},
+                              {-0.5f, 0, 0}, {0.9999f, 0, 0}});
+  absl::StatusOr<CloudPtr> out = VoxelDownsample(*cloud, 1.0);
+  ASSERT_TRUE(out.ok()) << out.status();
+  ASSERT_EQ((*out)->size(), 3u);
+  EXPECT_NEAR((**out)[0].x, (-1.0f - 0.9999f - 0.5f) / 3, 1e-6f);
+  EXPECT_NEAR((**out)[1].x, 0.9999f / 2, 1e-6f);
+  EXPECT_FLOAT_EQ((**out)[2].x, 1.0f);
 }
 
 TEST(VoxelDownsampleTest, LargeExtentSmallLeafAndDeterminism) {
@@ -181,6 +194,87 @@ TEST(EstimateNormalsTest, RejectsBadInput) {
   EXPECT_EQ(EstimateNormals(cloud, Np(0.0, 0, 0)).status().code(),
             absl::StatusCode::kInvalidArgument);
   EXPECT_EQ(EstimateNormals(cloud, Np(-1.0, 0, 0)).status().code(),
+            absl::StatusCode::kInvalidArgument);
+}
+
+// True when a and b hold the same normal and curvature bit for bit (NaN equal to NaN).
+bool SameNormal(const pcl::Normal& a, const pcl::Normal& b) {
+  const float va[4] = {a.normal_x, a.normal_y, a.normal_z, a.curvature};
+  const float vb[4] = {b.normal_x, b.normal_y, b.normal_z, b.curvature};
+  for (int k = 0; k < 4; ++k) {
+    if (std::isnan(va[k]) != std::isnan(vb[k])) return false;
+    if (!std::isnan(va[k]) && std::memcmp(&va[k], &vb[k], sizeof(float)) != 0) return false;
+  }
+  return true;
+}
+
+TEST(NeighbourhoodsTest, NormalsFromASharedSearchAreEstimateNormalsBitForBit) {
+  // Two noisy planes and a sphere of random points, an isolated point (NaN normal), a point with
+  // only two neighbours (too few for a plane) and a non-finite point.
+  auto cloud = std::make_shared<Cloud>();
+  std::mt19937 rng(5);
+  AddPlane(*cloud, 30, 0.04f, 0.0f, 0.01f, rng);
+  for (int i = 0; i < 30; ++i) {
+    for (int j = 0; j < 30; ++j) cloud->push_back(PointT(0.6f, 0.04f * i, 0.04f * j));
+  }
+  std::normal_distribution<float> g(0.0f, 0.3f);
+  for (int i = 0; i < 400; ++i) cloud->push_back(PointT(2 + g(rng), 2 + g(rng), 1 + g(rng)));
+  cloud->push_back(PointT(50, 50, 50));
+  cloud->push_back(PointT(-50, 0, 0));
+  cloud->push_back(PointT(-50.05f, 0, 0));
+  cloud->push_back(PointT(std::numeric_limits<float>::quiet_NaN(), 0, 0));
+  cloud->is_dense = false;
+  for (double searched : {0.3, 0.5}) {
+    auto nb = SearchNeighbourhoods(cloud, searched, 2);
+    ASSERT_TRUE(nb.ok()) << nb.status();
+    ASSERT_EQ(nb->indices.size(), cloud->size());
+    EXPECT_TRUE(nb->indices.back().empty());  // the non-finite point
+    for (double radius : {0.12, 0.3}) {
+      NormalParams np = Np(radius, 0, 2);
+      np.viewpoints = {Eigen::Vector3f(0, 0, 5), Eigen::Vector3f(3, 0, 0)};
+      auto a = EstimateNormals(cloud, np);
+      auto b = EstimateNormalsFrom(cloud, *nb, np);
+      ASSERT_TRUE(a.ok() && b.ok()) << b.status();
+      ASSERT_EQ((*b)->size(), cloud->size());
+      EXPECT_EQ((*a)->is_dense, (*b)->is_dense);
+      int nan = 0;
+      for (std::size_t i = 0; i < cloud->size(); ++i) {
+        ASSERT_TRUE(SameNormal((**a)[i], (**b)[i])) << i << " at radius " << radius;
+        nan += std::isnan((**b)[i].normal_x) ? 1 : 0;
+      }
+      EXPECT_GE(nan, 4);  // isolated, the pair of two, and the non-finite point
+    }
+  }
+}
+
+TEST(NeighbourhoodsTest, RejectsBadInput) {
+  EXPECT_EQ(SearchNeighbourhoods(nullptr, 1.0).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(SearchNeighbourhoods(std::make_shared<Cloud>(), 1.0).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  CloudPtr cloud = MakeCloud({{0, 0, 0}, {0.1f, 0, 0}, {0, 0.1f, 0}, {0.1f, 0.1f, 0.01f}});
+  for (double bad : {0.0, -1.0, std::numeric_limits<double>::quiet_NaN(),
+                     std::numeric_limits<double>::infinity()}) {
+    EXPECT_EQ(SearchNeighbourhoods(cloud, bad).status().code(), absl::StatusCode::kInvalidArgument)
+        << bad;
+  }
+  EXPECT_EQ(SearchNeighbourhoods(cloud, 1.0, -1).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  auto nb = SearchNeighbourhoods(cloud, 0.5);
+  ASSERT_TRUE(nb.ok());
+  EXPECT_EQ(nb->indices[0].size(), 4u);
+  EXPECT_TRUE(EstimateNormalsFrom(cloud, *nb, Np(0.5, 0, 0)).ok());
+  // k neighbours, a larger radius than searched, or another cloud: refused.
+  EXPECT_EQ(EstimateNormalsFrom(cloud, *nb, Np(0.5, 5, 0)).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(EstimateNormalsFrom(cloud, *nb, Np(0.6, 0, 0)).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(EstimateNormalsFrom(cloud, *nb, Np(0.0, 0, 0)).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  CloudPtr other = MakeCloud({{0, 0, 0}, {0.1f, 0, 0}, {0, 0.1f, 0}});
+  EXPECT_EQ(EstimateNormalsFrom(other, *nb, Np(0.5, 0, 0)).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(EstimateNormalsFrom(nullptr, *nb, Np(0.5, 0, 0)).status().code(),
             absl::StatusCode::kInvalidArgument);
 }
 

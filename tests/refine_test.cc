@@ -1,5 +1,6 @@
 // ICP refinement and overlap scoring against a map surface; the synthetic scene generator.
 #include <cmath>
+#include <vector>
 
 #include <gtest/gtest.h>
 
@@ -44,6 +45,36 @@ TEST_F(RefineTest, IcpRemovesASmallPerturbation) {
   EXPECT_LT(e.rotation, 0.2 * M_PI / 180.0);
   // The result is a rigid transform.
   EXPECT_NEAR(r->T_target_source.linear().determinant(), 1.0, 1e-9);
+}
+
+TEST_F(RefineTest, TheSamePoseOnAnyNumberOfThreads) {
+  // The correspondence search runs on `threads` cores, or on the calling thread inside a parallel
+  // region; the correspondences and hence the pose must not depend on it, bit for bit.
+  Eigen::Isometry3d delta = Eigen::Isometry3d::Identity();
+  delta.linear() = Eigen::AngleAxisd(0.05, Eigen::Vector3d(0.1, 0.4, 1.0).normalized()).matrix();
+  delta.translation() = Eigen::Vector3d(-0.2, 0.1, 0.04);
+  for (bool point_to_plane : {true, false}) {
+    IcpParams p;
+    p.max_correspondence_distance = 0.6;
+    p.fine_correspondence_distance = 0.2;
+    p.point_to_plane = point_to_plane;
+    p.threads = 1;
+    auto one = surface_->Refine(*cloud_, delta, p);
+    ASSERT_TRUE(one.ok()) << one.status();
+    for (int threads : {2, 3}) {
+      p.threads = threads;
+      auto many = surface_->Refine(*cloud_, delta, p);
+      ASSERT_TRUE(many.ok()) << many.status();
+      EXPECT_TRUE(many->T_target_source.matrix() == one->T_target_source.matrix()) << threads;
+    }
+    std::vector<Eigen::Matrix4d> nested(2);
+#pragma omp parallel for num_threads(2)
+    for (int i = 0; i < 2; ++i) {
+      auto r = surface_->Refine(*cloud_, delta, p);
+      if (r.ok()) nested[i] = r->T_target_source.matrix();
+    }
+    for (const Eigen::Matrix4d& m : nested) EXPECT_TRUE(m == one->T_target_source.matrix());
+  }
 }
 
 TEST_F(RefineTest, ScoreIsFullOnItselfAndLowWhenShifted) {

@@ -51,6 +51,27 @@ struct NormalParams {
 absl::StatusOr<NormalCloudPtr> EstimateNormals(const CloudConstPtr& cloud,
                                                const NormalParams& params = {});
 
+/// Every point's neighbours within `radius`, in the order the kd-tree finds them, with their
+/// squared distances; a non-finite point has none. One search shared by normals and FPFH.
+struct Neighbourhoods {
+  double radius = 0.0;                          ///< [m]
+  std::vector<std::vector<int>> indices;        ///< per point of the cloud
+  std::vector<std::vector<float>> sq_distances;  ///< [m^2], aligned with indices
+};
+
+/// Radius search of every point of `cloud` (PCL's kd-tree, on `threads` cores, 0: all).
+/// Errors: INVALID_ARGUMENT for an empty cloud or a radius that is not finite and > 0.
+absl::StatusOr<Neighbourhoods> SearchNeighbourhoods(const CloudConstPtr& cloud, double radius,
+                                                    int threads = 0);
+
+/// EstimateNormals by radius, taking each point's neighbours from `neighbourhoods` (searched at a
+/// radius >= params.radius) instead of searching: the same normals, bit for bit. Errors:
+/// INVALID_ARGUMENT when params ask for k neighbours, the radius exceeds the neighbourhoods', or
+/// they were not searched on this cloud.
+absl::StatusOr<NormalCloudPtr> EstimateNormalsFrom(const CloudConstPtr& cloud,
+                                                   const Neighbourhoods& neighbourhoods,
+                                                   const NormalParams& params);
+
 /// Parameters of ground removal (RANSAC plane, PCL SACSegmentation).
 struct GroundParams {
   double distance_threshold = 0.2;  ///< max point-to-plane distance of a ground point [m]

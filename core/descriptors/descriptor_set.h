@@ -10,6 +10,7 @@
 
 #include "absl/status/statusor.h"
 #include "core/cloud/cloud_types.h"
+#include "core/cloud/filters.h"
 #include "core/features/segmentation.h"
 
 namespace mapalign {
@@ -42,12 +43,14 @@ struct DescriptorParams {
 };
 
 /// FPFH at `keypoints` (indices into `surface`), with the whole `surface` (and its normals) as the
-/// search surface. Rows that come out non-finite are dropped. Errors: INVALID_ARGUMENT on empty or
-/// mismatched input.
+/// search surface. Rows that come out non-finite are dropped. `neighbourhoods`, if given, are
+/// `surface`'s searched at params.radius (SearchNeighbourhoods) and replace FPFH's own search, with
+/// the same result. Errors: INVALID_ARGUMENT on empty or mismatched input.
 absl::StatusOr<DescriptorSet> ComputeFpfh(const CloudConstPtr& surface,
                                           const NormalCloudConstPtr& normals,
                                           const std::vector<int>& keypoints,
-                                          const DescriptorParams& params);
+                                          const DescriptorParams& params,
+                                          const Neighbourhoods* neighbourhoods = nullptr);
 
 /// SHOT (352) at `keypoints`, as ComputeFpfh.
 absl::StatusOr<DescriptorSet> ComputeShot(const CloudConstPtr& surface,

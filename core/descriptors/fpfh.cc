@@ -22,6 +22,7 @@
 #include <cmath>
 #include <cstdint>
 #include <limits>
+#include <type_traits>
 #include <vector>
 
 #include "absl/strings/str_cat.h"
@@ -75,11 +76,17 @@ inline bool SourceTies(const Eigen::Vector4f& p, const Eigen::Vector4f& np, cons
 absl::StatusOr<DescriptorSet> ComputeFpfh(const CloudConstPtr& surface,
                                           const NormalCloudConstPtr& normals,
                                           const std::vector<int>& keypoints,
-                                          const DescriptorParams& params) {
+                                          const DescriptorParams& params,
+                                          const Neighbourhoods* neighbourhoods) {
   if (absl::Status s =
           internal::CheckKeypointInput("FPFH", surface, normals, keypoints, params.radius);
       !s.ok()) {
     return s;
+  }
+  if (neighbourhoods != nullptr && (neighbourhoods->radius != params.radius ||
+                                    neighbourhoods->indices.size() != surface->size())) {
+    return absl::InvalidArgumentError(
+        "FPFH: the neighbourhoods given were not searched on this cloud at the descriptor radius");
   }
   DescriptorSet set;
   set.kind = DescriptorKind::kFpfh;
@@ -89,17 +96,25 @@ absl::StatusOr<DescriptorSet> ComputeFpfh(const CloudConstPtr& surface,
   const NormalCloud& nrm = *normals;
   const int threads = params.threads > 0 ? params.threads : omp_get_max_threads();
   const int n = static_cast<int>(cloud.size());
-  const float radius = static_cast<float>(params.radius);
+  static_assert(std::is_same_v<pcl::Indices, std::vector<int>>, "Neighbourhoods hold pcl::Indices");
 
   pcl::KdTreeFLANN<PointT> tree(/*sorted=*/false);
-  tree.setInputCloud(surface);
+  if (neighbourhoods == nullptr) tree.setInputCloud(surface);
 
-  // Rows: every point whose SPFH is needed (the key-points' neighbours), each with its neighbourhood.
+  // Rows: every point whose SPFH is needed (the key-points' neighbours), each with its neighbourhood
+  // (searched here, or taken from `neighbourhoods`).
   std::vector<int> row_of(n, -1);
   std::vector<int> rows;
-  std::vector<pcl::Indices> nbrs;
+  std::vector<pcl::Indices> searched;
+  std::vector<const pcl::Indices*> nbrs;
   auto search_rows = [&](std::size_t from) {
     nbrs.resize(rows.size());
+    if (neighbourhoods != nullptr) {
+      for (std::size_t r = from; r < rows.size(); ++r) nbrs[r] = &neighbourhoods->indices[rows[r]];
+      return;
+    }
+    searched.resize(rows.size());
+    for (std::size_t r = 0; r < rows.size(); ++r) nbrs[r] = &searched[r];
 #pragma omp parallel num_threads(threads)
     {
       std::vector<float> d2;
@@ -108,7 +123,7 @@ absl::StatusOr<DescriptorSet> ComputeFpfh(const CloudConstPtr& surface,
            r < static_cast<std::ptrdiff_t>(rows.size()); ++r) {
         const PointT& p = cloud[rows[r]];
         if (pcl::isFinite(p)) {
-          tree.radiusSearch(p, radius, nbrs[r], d2);
+          tree.radiusSearch(p, params.radius, searched[r], d2);
         }
       }
     }
@@ -122,7 +137,7 @@ absl::StatusOr<DescriptorSet> ComputeFpfh(const CloudConstPtr& surface,
   const std::size_t keypoint_rows = rows.size();
   search_rows(0);
   for (std::size_t r = 0; r < keypoint_rows; ++r) {
-    for (int q : nbrs[r]) {
+    for (int q : *nbrs[r]) {
       if (row_of[q] < 0) {
         row_of[q] = static_cast<int>(rows.size());
         rows.push_back(q);
@@ -134,15 +149,16 @@ absl::StatusOr<DescriptorSet> ComputeFpfh(const CloudConstPtr& surface,
   // Each unordered pair among rows once (from the lower point index), plus pairs to points that
   // need no SPFH of their own. Forward bins in slot 0..2, the reverse direction's in 3..5.
   std::vector<std::size_t> offset(rows.size() + 1, 0);
-  for (std::size_t r = 0; r < rows.size(); ++r) offset[r + 1] = offset[r] + nbrs[r].size();
+  for (std::size_t r = 0; r < rows.size(); ++r) offset[r + 1] = offset[r] + nbrs[r]->size();
   std::vector<std::uint8_t> bins(offset.back() * 6, kNoPair);
 #pragma omp parallel for num_threads(threads) schedule(dynamic, 64)
   for (std::ptrdiff_t r = 0; r < static_cast<std::ptrdiff_t>(rows.size()); ++r) {
     const int p = rows[r];
     const Eigen::Vector4f pp = cloud[p].getVector4fMap();
     const Eigen::Vector4f np = nrm[p].getNormalVector4fMap();
-    for (std::size_t j = 0; j < nbrs[r].size(); ++j) {
-      const int q = nbrs[r][j];
+    const pcl::Indices& nb = *nbrs[r];
+    for (std::size_t j = 0; j < nb.size(); ++j) {
+      const int q = nb[j];
       if (q == p || (row_of[q] >= 0 && q < p)) continue;
       std::uint8_t* b = &bins[(offset[r] + j) * 6];
       const Eigen::Vector4f pq = cloud[q].getVector4fMap();
@@ -168,17 +184,17 @@ absl::StatusOr<DescriptorSet> ComputeFpfh(const CloudConstPtr& surface,
     ++h[2 * kBins + b[2]];
   };
   for (std::size_t r = 0; r < rows.size(); ++r) {
-    for (std::size_t j = 0; j < nbrs[r].size(); ++j) {
+    for (std::size_t j = 0; j < nbrs[r]->size(); ++j) {
       const std::uint8_t* b = &bins[(offset[r] + j) * 6];
       if (b[0] != kNoPair) add(static_cast<int>(r), b);
-      if (b[3] != kNoPair) add(row_of[nbrs[r][j]], b + 3);
+      if (b[3] != kNoPair) add(row_of[(*nbrs[r])[j]], b + 3);
     }
   }
   bins = {};
   std::vector<float> spfh(counts.size(), 0.0f);
   for (std::size_t r = 0; r < rows.size(); ++r) {
-    if (nbrs[r].size() < 2) continue;
-    const float incr = 100.0f / static_cast<float>(nbrs[r].size() - 1);
+    if (nbrs[r]->size() < 2) continue;
+    const float incr = 100.0f / static_cast<float>(nbrs[r]->size() - 1);
     // PCL adds incr once per pair, in float; m equal addends give the same float in any order.
     for (int k = 0; k < 3 * kBins; ++k) {
       float v = 0.0f;
@@ -193,7 +209,7 @@ absl::StatusOr<DescriptorSet> ComputeFpfh(const CloudConstPtr& surface,
 #pragma omp parallel for num_threads(threads) schedule(dynamic, 64)
   for (std::ptrdiff_t i = 0; i < static_cast<std::ptrdiff_t>(keypoints.size()); ++i) {
     const int p = keypoints[i];
-    const pcl::Indices& nb = nbrs[row_of[p]];
+    const pcl::Indices& nb = *nbrs[row_of[p]];
     if (nb.empty()) continue;
     // PCL's arithmetic: each term s * w rounded to float, the bins summed in float, the
     // sub-histogram totals in double (here per bin, so that the loop vectorises). It matters: with

@@ -72,6 +72,16 @@ struct DescriptorMatch {
   float distance = 0.0f;
 };
 
+/// The mutual filter: keeps the matches (s, t) whose source s is among target row t's
+/// max(1, params.k) nearest source rows, i.e. fewer than that many source rows are strictly closer
+/// to t (exact for the default kExact params.index; an approximate index: its k nearest). The
+/// kept matches stay in their order. Errors: INVALID_ARGUMENT for kinds that differ or a match
+/// that refers to no row.
+absl::StatusOr<std::vector<DescriptorMatch>> KeepMutual(const DescriptorSet& source,
+                                                        const DescriptorSet& target,
+                                                        const std::vector<DescriptorMatch>& matches,
+                                                        const MatchParams& params);
+
 /// Matches every source row against `target_index` (built over `target`), then applies the
 /// mutual and ratio filters. Errors: INVALID_ARGUMENT for kinds or dims that differ.
 absl::StatusOr<std::vector<DescriptorMatch>> MatchDescriptors(const DescriptorSet& source,

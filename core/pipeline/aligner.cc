@@ -93,35 +93,7 @@ absl::StatusOr<std::vector<DescriptorMatch>> MatchInRegion(const DescriptorSet& 
     }
   }
   if (!params.mutual || matches.empty()) return matches;
-  auto source_index = DescriptorIndex::Build(source, params.index);
-  if (!source_index.ok()) return source_index.status();
-  std::vector<int> targets;
-  for (const auto& m : matches) targets.push_back(m.target);
-  std::sort(targets.begin(), targets.end());
-  targets.erase(std::unique(targets.begin(), targets.end()), targets.end());
-  std::vector<float> queries;
-  queries.reserve(targets.size() * target.dim);
-  for (int t : targets) queries.insert(queries.end(), target.row(t), target.row(t) + target.dim);
-  const int kb = std::max(1, params.k);
-  std::vector<int> back;
-  std::vector<float> back_dist;
-  if (absl::Status s = source_index->Knn(queries.data(), targets.size(), target.dim, kb,
-                                         params.checks, params.threads, &back, &back_dist);
-      !s.ok()) {
-    return s;
-  }
-  std::vector<DescriptorMatch> kept;
-  for (const auto& m : matches) {
-    const std::size_t ti =
-        std::lower_bound(targets.begin(), targets.end(), m.target) - targets.begin();
-    for (int j = 0; j < kb; ++j) {
-      if (back[ti * kb + j] == m.source) {
-        kept.push_back(m);
-        break;
-      }
-    }
-  }
-  return kept;
+  return KeepMutual(source, target, matches, params);
 }
 
 int CountInliers(const PointPairs& pairs, const Eigen::Isometry3d& T, double threshold) {
@@ -304,7 +276,8 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
   std::vector<Eigen::Isometry3d> poses(n_refine);
   std::vector<absl::Status> errors(n_refine);
   for (std::size_t i = 0; i < n_refine; ++i) poses[i] = candidates[prescore[i].second].T_target_source;
-  const IcpParams& icp = options.icp;
+  IcpParams icp = options.icp;
+  if (icp.threads == 0) icp.threads = threads;
   const bool two_pass = options.refine && icp.fine_correspondence_distance > 0 &&
                         icp_coarse_probe.get() != icp_probe.get();
   std::vector<char> keep(n_refine, 1);
@@ -314,14 +287,21 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
     // narrow pass would end at the same pose, and ranking would merge the two.
     IcpParams wide = icp;
     wide.fine_correspondence_distance = 0.0;
-#pragma omp parallel for schedule(dynamic) num_threads(threads)
-    for (int i = 0; i < static_cast<int>(n_refine); ++i) {
+    const auto wide_pass = [&](int i) {
       auto r = map.surface().Refine(*icp_coarse_probe, poses[i], wide);
       if (r.ok()) {
         poses[i] = r->T_target_source;
       } else {
         errors[i] = r.status();
       }
+    };
+    // One candidate: outside any parallel region, so that ICP's correspondence search uses the
+    // cores (a nested region would start its threads anew); several: one per thread.
+    if (n_refine == 1) {
+      wide_pass(0);
+    } else {
+#pragma omp parallel for schedule(dynamic) num_threads(threads)
+      for (int i = 0; i < static_cast<int>(n_refine); ++i) wide_pass(i);
     }
     const double same_t = std::min(icp.fine_correspondence_distance, hp.merge_translation);
     for (std::size_t i = 1; i < n_refine; ++i) {
@@ -333,9 +313,11 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
   }
   result.diagnostics.candidates = n_refine - result.diagnostics.duplicate_candidates;
   std::vector<ScoredCandidate> scored(n_refine);
-#pragma omp parallel for schedule(dynamic) num_threads(threads)
-  for (int i = 0; i < static_cast<int>(n_refine); ++i) {
-    if (!keep[i] || !errors[i].ok()) continue;
+  std::vector<int> todo;
+  for (std::size_t i = 0; i < n_refine; ++i) {
+    if (keep[i] && errors[i].ok()) todo.push_back(static_cast<int>(i));
+  }
+  const auto refine_and_score = [&](int i) {
     Eigen::Isometry3d T = poses[i];
     if (options.refine) {
       IcpParams pass = icp;
@@ -346,7 +328,7 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
       auto r = map.surface().Refine(*icp_probe, T, pass);
       if (!r.ok()) {
         errors[i] = r.status();
-        continue;
+        return;
       }
       T = r->T_target_source;
     }
@@ -354,6 +336,12 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
     scored[i].inliers = CountInliers(pairs, T, inlier_threshold);
     scored[i].correspondences = static_cast<int>(pairs.size());
     scored[i].overlap = map.surface().Score(*probe, T, hp.overlap_distance, hp.near_factor);
+  };
+  if (todo.size() == 1) {  // as the wide pass
+    refine_and_score(todo[0]);
+  } else {
+#pragma omp parallel for schedule(dynamic) num_threads(threads)
+    for (int k = 0; k < static_cast<int>(todo.size()); ++k) refine_and_score(todo[k]);
   }
   std::vector<ScoredCandidate> refined;
   for (std::size_t i = 0; i < n_refine; ++i) {

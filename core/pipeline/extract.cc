@@ -2,6 +2,7 @@
 
 #include <chrono>
 #include <cmath>
+#include <optional>
 
 #include "absl/strings/str_cat.h"
 #include "core/cloud/filters.h"
@@ -51,8 +52,20 @@ absl::StatusOr<SideFeatures> ExtractFeatures(const Cloud& raw, const FeaturePara
   auto cleaned = CleanAndVoxelise(raw, params);
   if (!cleaned.ok()) return cleaned.status();
   CloudPtr cloud = *cleaned;
-  auto normals = EstimateNormals(cloud, params.normals);
+  // Dense FPFH searches every point's neighbourhood anyway: one search at the descriptor radius
+  // serves the normals too (the same normals as EstimateNormals' own search).
+  std::optional<Neighbourhoods> shared;
+  if (params.keypoints == KeypointMethod::kVoxel && params.descriptor == DescriptorKind::kFpfh &&
+      params.normals.k <= 0 && params.normals.radius <= params.descriptor_params.radius) {
+    auto nb = SearchNeighbourhoods(cloud, params.descriptor_params.radius,
+                                   params.descriptor_params.threads);
+    if (!nb.ok()) return nb.status();
+    shared = std::move(*nb);
+  }
+  auto normals = shared ? EstimateNormalsFrom(cloud, *shared, params.normals)
+                        : EstimateNormals(cloud, params.normals);
   if (!normals.ok()) return normals.status();
+  if (shared) shared->sq_distances = {};  // FPFH needs the indices only
   out.cloud = cloud;
   out.normals = *normals;
 
@@ -124,7 +137,8 @@ absl::StatusOr<SideFeatures> ExtractFeatures(const Cloud& raw, const FeaturePara
     desc = DescriptorSet{params.descriptor, DescriptorDim(params.descriptor), {}, {}, {}};
   } else {
     desc = params.descriptor == DescriptorKind::kFpfh
-               ? ComputeFpfh(cloud, out.normals, keypoints, params.descriptor_params)
+               ? ComputeFpfh(cloud, out.normals, keypoints, params.descriptor_params,
+                             shared ? &*shared : nullptr)
                : ComputeShot(cloud, out.normals, keypoints, params.descriptor_params);
   }
   if (!desc.ok()) return desc.status();

@@ -2,6 +2,8 @@
 
 #include <cmath>
 
+#include <omp.h>
+#include <pcl/registration/correspondence_estimation.h>
 #include <pcl/registration/icp.h>
 #include <pcl/search/kdtree.h>
 
@@ -10,6 +12,55 @@
 namespace mapalign {
 
 using PointN = pcl::PointNormal;
+
+namespace {
+
+// PCL's nearest-neighbour correspondence search (pcl::registration::CorrespondenceEstimation), the
+// same correspondences in the same order, with the queries spread over `threads` OpenMP threads:
+// PCL's runs on one, which left the other cores idle while a single candidate was refined. Inside
+// an active parallel region (several candidates refined at once) it runs on the calling thread.
+class ParallelCorrespondenceEstimation
+    : public pcl::registration::CorrespondenceEstimation<PointN, PointN, float> {
+ public:
+  explicit ParallelCorrespondenceEstimation(int threads) : threads_(threads) {}
+
+  void determineCorrespondences(pcl::Correspondences& correspondences,
+                                double max_distance) override {
+    if (!initCompute()) return;
+    const double max_dist_sqr = max_distance * max_distance;
+    const int n = static_cast<int>(indices_->size());
+    std::vector<int> match(n, -1);  // per query: the match, or -1 beyond max_distance
+    std::vector<float> dist(n, 0.0f);
+#pragma omp parallel num_threads(threads_)
+    {
+      pcl::Indices index(1);
+      std::vector<float> distance(1);
+#pragma omp for schedule(static)
+      for (int i = 0; i < n; ++i) {
+        if (tree_->nearestKSearch((*input_)[(*indices_)[i]], 1, index, distance) != 1) continue;
+        if (distance[0] > max_dist_sqr) continue;
+        match[i] = index[0];
+        dist[i] = distance[0];
+      }
+    }
+    correspondences.clear();
+    correspondences.reserve(n);
+    for (int i = 0; i < n; ++i) {
+      if (match[i] >= 0) correspondences.emplace_back((*indices_)[i], match[i], dist[i]);
+    }
+    deinitCompute();
+  }
+
+  pcl::registration::CorrespondenceEstimationBase<PointN, PointN, float>::Ptr clone()
+      const override {
+    return std::make_shared<ParallelCorrespondenceEstimation>(*this);
+  }
+
+ private:
+  int threads_;
+};
+
+}  // namespace
 
 struct MapSurface::Impl {
   pcl::PointCloud<PointN>::Ptr cloud;
@@ -69,6 +120,8 @@ absl::StatusOr<IcpResult> MapSurface::Refine(const Cloud& source, const Eigen::I
     } else {
       icp = std::make_unique<pcl::IterativeClosestPoint<PointN, PointN>>();
     }
+    icp->setCorrespondenceEstimation(std::make_shared<ParallelCorrespondenceEstimation>(
+        params.threads > 0 ? params.threads : omp_get_max_threads()));
     icp->setInputSource(src);
     icp->setInputTarget(impl_->cloud);
     // The map's tree is built once; reusing it keeps a refinement independent of the map size.

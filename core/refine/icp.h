@@ -20,6 +20,9 @@ struct IcpParams {
   /// a coarse pose; on partial overlap it then slides to gain overlap, and a narrow pass that only
   /// sees the true overlap takes that back.
   double fine_correspondence_distance = 0.0;
+  /// Threads for the correspondence search (0: OpenMP's default). Inside an active parallel
+  /// region (several candidates refined at once) the search runs on the calling thread.
+  int threads = 0;
 };
 
 /// Result of ICP: the refined pose and whether PCL reports convergence.
