@@ -5,13 +5,18 @@
 // its SPFH table column-wise. Measured on the 3DMatch sub-map (5,023 points at 5 cm, 116 neighbours
 // each, 2 cores) that costs 99 ms, of which 15 ms is the second, sorted search and ~18 ms the second
 // evaluation of each pair. Here each neighbourhood is searched once (unsorted) and kept, each
-// unordered pair is evaluated once with PCL's own pcl::computePairFeatures, and the SPFH table is
-// row-major: 44 ms for the same descriptors (at most 1e-4 from PCL's on a histogram summing to 100,
-// here and on the 43k-point simulated outdoor map; tests/features_test.cc checks it against PCL).
+// unordered pair is evaluated once with PCL's pair features, and the SPFH table is row-major: 44 ms
+// for the same descriptors (at most 1e-4 from PCL's on a histogram summing to 100, here and on the
+// 43k-point simulated outdoor map; tests/features_test.cc checks it against PCL). Session 6: the
+// pair features inline (PairFeatures: pcl::computePairFeatures' operations without its two acosf
+// where they cannot matter) and floor-free binning give bit-identical descriptors on the 3DMatch,
+// HDL-400 and KITTI sub-maps and both simulated maps, 32 -> 27 ms on the 3DMatch sub-map; and the
+// pipeline's dense path passes the neighbourhoods it searched for the normals
+// (SearchNeighbourhoods at the descriptor radius), so the search is done once for both.
 // Memory while it runs: 10 bytes per neighbour of each described point (`mapalign index` of the
 // 617k-point simulated outdoor map, 43k points at 0.5 m, 2 m radius, peaks at 141 MB in all).
 //
-// Why one evaluation serves both directions: computePairFeatures picks as "source" the point whose
+// Why one evaluation serves both directions: the pair features pick as "source" the point whose
 // normal makes the smaller angle with the connecting line, so (p, q) and (q, p) give the same
 // (f1, f2, f3) unless the two angles tie exactly; a tie is evaluated in both directions.
 #include <omp.h>
@@ -36,18 +41,61 @@ constexpr int kBins = 11;  // per feature; FPFH = 3 x 11
 constexpr std::uint8_t kNoPair = 255;
 
 // PCL's binning of one feature value already scaled to [0, kBins): floor, clamped; NaN -> bin 0
-// (where PCL's integer conversion of NaN ends after its clamp).
+// (where PCL's integer conversion of NaN ends after its clamp). The features are bounded, so
+// `scaled` is NaN or finite; for finite scaled >= 0 truncation is floor (std::floor is a libm call
+// in the portable build, three per pair).
 inline std::uint8_t Bin(double scaled) {
   if (!(scaled >= 0)) return 0;
-  const double f = std::floor(scaled);
-  return static_cast<std::uint8_t>(f >= kBins - 1 ? kBins - 1 : f);
+  if (scaled >= kBins - 1) return kBins - 1;
+  return static_cast<std::uint8_t>(scaled);
+}
+
+// pcl::computePairFeatures (pcl/features/pfh_tools.h, PCL 1.13), the same operations in the same
+// order, except that its choice of source point compares acos(|cos a|) with acos(|cos b|) through
+// the cosines where they are more than 1e-5 apart (acos is decreasing with slope <= -1 on [0, 1],
+// so such cosines give angles far more than acosf's 1-ulp error apart and the comparison cannot
+// differ); nearer cosines, and NaN, go through acos as in PCL. Two acosf per pair were a tenth of
+// the sub-map's FPFH time.
+inline bool PairFeatures(const Eigen::Vector4f& p1, const Eigen::Vector4f& n1,
+                         const Eigen::Vector4f& p2, const Eigen::Vector4f& n2, float& f1, float& f2,
+                         float& f3) {
+  Eigen::Vector4f dp2p1 = p2 - p1;
+  dp2p1[3] = 0.0f;
+  const float f4 = dp2p1.norm();
+  if (f4 == 0.0f) return false;
+  Eigen::Vector4f n1_copy = n1, n2_copy = n2;
+  n1_copy[3] = n2_copy[3] = 0.0f;
+  const float angle1 = n1_copy.dot(dp2p1) / f4;
+  const float angle2 = n2_copy.dot(dp2p1) / f4;
+  const float c1 = std::fabs(angle1);
+  const float c2 = std::fabs(angle2);
+  const bool swap = std::fabs(c1 - c2) > 1e-5f ? c1 < c2 : std::acos(c1) > std::acos(c2);
+  if (swap) {
+    n1_copy = n2;
+    n2_copy = n1;
+    n1_copy[3] = n2_copy[3] = 0.0f;
+    dp2p1 *= (-1);
+    f3 = -angle2;
+  } else {
+    f3 = angle1;
+  }
+  Eigen::Vector4f v = dp2p1.cross3(n1_copy);
+  const float v_norm = v.norm();
+  if (v_norm == 0.0f) return false;
+  v /= v_norm;
+  Eigen::Vector4f w = n1_copy.cross3(v);
+  v[3] = 0.0f;
+  f2 = v.dot(n2_copy);
+  w[3] = 0.0f;
+  f1 = std::atan2(w.dot(n2_copy), n1_copy.dot(n2_copy));
+  return true;
 }
 
 // The three bins of the pair (p1, n1) -> (p2, n2), or false where PCL skips the pair.
 inline bool PairBins(const Eigen::Vector4f& p1, const Eigen::Vector4f& n1, const Eigen::Vector4f& p2,
                      const Eigen::Vector4f& n2, std::uint8_t* bins) {
-  float f1 = 0, f2 = 0, f3 = 0, f4 = 0;
-  if (!pcl::computePairFeatures(p1, n1, p2, n2, f1, f2, f3, f4)) return false;
+  float f1 = 0, f2 = 0, f3 = 0;
+  if (!PairFeatures(p1, n1, p2, n2, f1, f2, f3)) return false;
   bins[0] = Bin(kBins * ((f1 + M_PI) * (1.0 / (2.0 * M_PI))));
   bins[1] = Bin(kBins * ((f2 + 1.0) * 0.5));
   bins[2] = Bin(kBins * ((f3 + 1.0) * 0.5));
