@@ -34,7 +34,7 @@ mapalign_library(NAME estimation
 mapalign_library(NAME refine
   SOURCES refine/icp.cc
   PUBLIC_DEPS mapalign::cloud
-  PRIVATE_DEPS pcl_registration pcl_search pcl_kdtree OpenMP::OpenMP_CXX)
+  PRIVATE_DEPS pcl_registration pcl_search pcl_kdtree FLANN::FLANN OpenMP::OpenMP_CXX)
 
 mapalign_library(NAME sim
   SOURCES sim/scene.cc sim/raycast.cc sim/scenario.cc

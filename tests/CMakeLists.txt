@@ -17,8 +17,8 @@ endforeach()
 target_link_libraries(features_test PRIVATE pcl_features pcl_search pcl_kdtree OpenMP::OpenMP_CXX)
 # filters_test compares the outlier removal with PCL's StatisticalOutlierRemoval.
 target_link_libraries(filters_test PRIVATE pcl_filters pcl_search pcl_kdtree)
-# refine_test refines inside a parallel region of its own.
-target_link_libraries(refine_test PRIVATE OpenMP::OpenMP_CXX)
+# refine_test refines inside a parallel region of its own, and compares with PCL's own ICP.
+target_link_libraries(refine_test PRIVATE OpenMP::OpenMP_CXX pcl_registration pcl_search pcl_kdtree)
 
 # --- Service tests (in-process server) and end-to-end tests (real binaries on loopback) ---------
 if(MAPALIGN_BUILD_SERVICE)

@@ -3,6 +3,7 @@
 #include <vector>
 
 #include <gtest/gtest.h>
+#include <pcl/registration/icp.h>
 
 #include "core/cloud/filters.h"
 #include "core/eval/metrics.h"
@@ -75,6 +76,58 @@ TEST_F(RefineTest, TheSamePoseOnAnyNumberOfThreads) {
     }
     for (const Eigen::Matrix4d& m : nested) EXPECT_TRUE(m == one->T_target_source.matrix());
   }
+}
+
+// Refine's correspondence search is its own (one FLANN batch query on all cores); PCL's ICP with
+// its own CorrespondenceEstimation on the same clouds must end at the same pose, bit for bit.
+TEST_F(RefineTest, EqualsPclsOwnIcpBitForBit) {
+  using PointN = pcl::PointNormal;
+  NormalParams np;
+  np.radius = 0.4;
+  NormalCloudPtr normals = *EstimateNormals(cloud_, np);
+  auto target = std::make_shared<pcl::PointCloud<PointN>>();
+  for (std::size_t i = 0; i < cloud_->size(); ++i) {
+    if (!std::isfinite((*normals)[i].normal_x)) continue;  // as MapSurface::Build
+    PointN p;
+    p.getVector3fMap() = (*cloud_)[i].getVector3fMap();
+    p.getNormalVector3fMap() = (*normals)[i].getNormalVector3fMap();
+    p.curvature = (*normals)[i].curvature;
+    target->push_back(p);
+  }
+  auto source = std::make_shared<pcl::PointCloud<PointN>>();
+  for (std::size_t i = 0; i < cloud_->size(); i += 3) {
+    PointN p;
+    p.getVector3fMap() = (*cloud_)[i].getVector3fMap();
+    p.normal_x = p.normal_y = p.normal_z = 0.0f;
+    source->push_back(p);
+  }
+  Cloud source_xyz;
+  for (const PointN& p : *source) source_xyz.push_back(PointT(p.x, p.y, p.z));
+  Eigen::Isometry3d init = Eigen::Isometry3d::Identity();
+  init.linear() = Eigen::AngleAxisd(0.03, Eigen::Vector3d(0.2, -0.3, 1.0).normalized()).matrix();
+  init.translation() = Eigen::Vector3d(0.12, 0.05, -0.04);
+  IcpParams p;
+  p.max_correspondence_distance = 0.5;
+  auto ours = surface_->Refine(source_xyz, init, p);
+  ASSERT_TRUE(ours.ok()) << ours.status();
+
+  pcl::IterativeClosestPointWithNormals<PointN, PointN> icp;
+  icp.setInputSource(source);
+  icp.setInputTarget(target);
+  icp.setMaxCorrespondenceDistance(p.max_correspondence_distance);
+  icp.setMaximumIterations(p.max_iterations);
+  icp.setTransformationEpsilon(p.transformation_epsilon);
+  pcl::PointCloud<PointN> aligned;
+  icp.align(aligned, init.matrix().cast<float>());
+  const Eigen::Matrix4d m = icp.getFinalTransformation().cast<double>();
+  // Refine's re-orthonormalisation of the float result.
+  Eigen::JacobiSVD<Eigen::Matrix3d> svd(m.topLeftCorner<3, 3>(),
+                                        Eigen::ComputeFullU | Eigen::ComputeFullV);
+  Eigen::Matrix3d r = svd.matrixU() * svd.matrixV().transpose();
+  ASSERT_GT(r.determinant(), 0.0);
+  EXPECT_TRUE(ours->T_target_source.linear() == r);
+  EXPECT_TRUE(ours->T_target_source.translation() == Eigen::Vector3d(m.topRightCorner<3, 1>()));
+  EXPECT_GT((ours->T_target_source.translation() - init.translation()).norm(), 0.05);  // it moved
 }
 
 TEST_F(RefineTest, ScoreIsFullOnItselfAndLowWhenShifted) {

@@ -3,6 +3,7 @@
 #include <cmath>
 
 #include <omp.h>
+#include <flann/flann.hpp>
 #include <pcl/registration/correspondence_estimation.h>
 #include <pcl/registration/icp.h>
 #include <pcl/search/kdtree.h>
@@ -15,38 +16,74 @@ using PointN = pcl::PointNormal;
 
 namespace {
 
-// PCL's nearest-neighbour correspondence search (pcl::registration::CorrespondenceEstimation), the
-// same correspondences in the same order, with the queries spread over `threads` OpenMP threads:
-// PCL's runs on one, which left the other cores idle while a single candidate was refined. Inside
-// an active parallel region (several candidates refined at once) it runs on the calling thread.
+// Nearest map point of each query, by a FLANN kd-tree built as PCL's KdTreeFLANN builds its own
+// (the xyz rows of the same cloud, at most 15 points per leaf, exact search), so the answers are
+// PCL's, ties included; but one batch call for all queries, on `threads` cores, instead of one
+// call per query through PCL's wrapper (which copies each query and opens an OpenMP region).
+class NearestPoints {
+ public:
+  explicit NearestPoints(const pcl::PointCloud<PointN>& cloud) : xyz_(cloud.size() * 3) {
+    for (std::size_t i = 0; i < cloud.size(); ++i) {
+      xyz_[3 * i] = cloud[i].x;
+      xyz_[3 * i + 1] = cloud[i].y;
+      xyz_[3 * i + 2] = cloud[i].z;
+    }
+    index_ = std::make_unique<Index>(flann::Matrix<float>(xyz_.data(), cloud.size(), 3),
+                                     flann::KDTreeSingleIndexParams(15));
+    index_->buildIndex();
+  }
+
+  // For each of the n queries (xyz, row-major): the nearest point's index and squared distance.
+  // Inside an active parallel region the search runs on the calling thread.
+  void Find(std::vector<float>& queries, int threads, std::vector<std::size_t>* index,
+            std::vector<float>* sq_distance) const {
+    const std::size_t n = queries.size() / 3;
+    index->assign(n, 0);
+    sq_distance->assign(n, 0.0f);
+    if (n == 0) return;
+    flann::Matrix<float> q(queries.data(), n, 3);
+    flann::Matrix<std::size_t> mi(index->data(), n, 1);
+    flann::Matrix<float> md(sq_distance->data(), n, 1);
+    flann::SearchParams params(flann::FLANN_CHECKS_UNLIMITED, 0.0f);
+    params.cores = threads;
+    index_->knnSearch(q, mi, md, 1, params);
+  }
+
+ private:
+  using Index = flann::KDTreeSingleIndex<flann::L2_Simple<float>>;
+  std::vector<float> xyz_;  // FLANN keeps a pointer to it
+  std::unique_ptr<Index> index_;
+};
+
+// PCL's nearest-neighbour correspondence search (pcl::registration::CorrespondenceEstimation): the
+// same correspondences in the same order, from NearestPoints on `threads` cores (PCL's runs on one,
+// one query at a time, which left the other cores idle while a single candidate was refined).
 class ParallelCorrespondenceEstimation
     : public pcl::registration::CorrespondenceEstimation<PointN, PointN, float> {
  public:
-  explicit ParallelCorrespondenceEstimation(int threads) : threads_(threads) {}
+  ParallelCorrespondenceEstimation(const NearestPoints* nearest, int threads)
+      : nearest_(nearest), threads_(threads) {}
 
   void determineCorrespondences(pcl::Correspondences& correspondences,
                                 double max_distance) override {
     if (!initCompute()) return;
     const double max_dist_sqr = max_distance * max_distance;
-    const int n = static_cast<int>(indices_->size());
-    std::vector<int> match(n, -1);  // per query: the match, or -1 beyond max_distance
-    std::vector<float> dist(n, 0.0f);
-#pragma omp parallel num_threads(threads_)
-    {
-      pcl::Indices index(1);
-      std::vector<float> distance(1);
-#pragma omp for schedule(static)
-      for (int i = 0; i < n; ++i) {
-        if (tree_->nearestKSearch((*input_)[(*indices_)[i]], 1, index, distance) != 1) continue;
-        if (distance[0] > max_dist_sqr) continue;
-        match[i] = index[0];
-        dist[i] = distance[0];
-      }
+    const std::size_t n = indices_->size();
+    std::vector<float> queries(3 * n);
+    for (std::size_t i = 0; i < n; ++i) {
+      const PointN& p = (*input_)[(*indices_)[i]];
+      queries[3 * i] = p.x;
+      queries[3 * i + 1] = p.y;
+      queries[3 * i + 2] = p.z;
     }
+    std::vector<std::size_t> match;
+    std::vector<float> dist;
+    nearest_->Find(queries, threads_, &match, &dist);
     correspondences.clear();
     correspondences.reserve(n);
-    for (int i = 0; i < n; ++i) {
-      if (match[i] >= 0) correspondences.emplace_back((*indices_)[i], match[i], dist[i]);
+    for (std::size_t i = 0; i < n; ++i) {
+      if (dist[i] > max_dist_sqr) continue;
+      correspondences.emplace_back((*indices_)[i], static_cast<int>(match[i]), dist[i]);
     }
     deinitCompute();
   }
@@ -57,6 +94,7 @@ class ParallelCorrespondenceEstimation
   }
 
  private:
+  const NearestPoints* nearest_;
   int threads_;
 };
 
@@ -64,7 +102,8 @@ class ParallelCorrespondenceEstimation
 
 struct MapSurface::Impl {
   pcl::PointCloud<PointN>::Ptr cloud;
-  pcl::search::KdTree<PointN>::Ptr tree;
+  pcl::search::KdTree<PointN>::Ptr tree;  // PCL's ICP needs one (built once, force_no_recompute)
+  std::unique_ptr<NearestPoints> nearest;
 };
 
 MapSurface::MapSurface() : impl_(std::make_unique<Impl>()) {}
@@ -97,6 +136,7 @@ absl::StatusOr<std::shared_ptr<const MapSurface>> MapSurface::Build(
   if (s->impl_->cloud->empty()) return absl::InvalidArgumentError("map surface: no valid normal");
   s->impl_->tree = std::make_shared<pcl::search::KdTree<PointN>>();
   s->impl_->tree->setInputCloud(s->impl_->cloud);
+  s->impl_->nearest = std::make_unique<NearestPoints>(*s->impl_->cloud);
   return std::shared_ptr<const MapSurface>(std::move(s));
 }
 
@@ -121,7 +161,7 @@ absl::StatusOr<IcpResult> MapSurface::Refine(const Cloud& source, const Eigen::I
       icp = std::make_unique<pcl::IterativeClosestPoint<PointN, PointN>>();
     }
     icp->setCorrespondenceEstimation(std::make_shared<ParallelCorrespondenceEstimation>(
-        params.threads > 0 ? params.threads : omp_get_max_threads()));
+        impl_->nearest.get(), params.threads > 0 ? params.threads : omp_get_max_threads()));
     icp->setInputSource(src);
     icp->setInputTarget(impl_->cloud);
     // The map's tree is built once; reusing it keeps a refinement independent of the map size.
@@ -169,22 +209,21 @@ OverlapScore MapSurface::Score(const Cloud& source, const Eigen::Isometry3d& T_t
   double sum_sq = 0.0;
   const double near_sq = near_factor * near_factor * max_sq;
   int matched = 0, structure = 0, near = 0;
-#pragma omp parallel reduction(+ : sum_sq, matched, structure, near)
-  {
-    pcl::Indices idx(1);
-    std::vector<float> d(1);
-#pragma omp for schedule(static)
-    for (int i = 0; i < n; ++i) {
-      PointN p;
-      p.getVector3fMap() = t * source[i].getVector3fMap();
-      if (impl_->tree->nearestKSearch(p, 1, idx, d) != 1) continue;
-      near += d[0] <= near_sq ? 1 : 0;
-      if (d[0] <= max_sq) {
-        sum_sq += d[0];
-        ++matched;
-        // |n_z| < cos(45 deg): a non-horizontal surface.
-        if (std::abs((*impl_->cloud)[idx[0]].normal_z) < 0.7071f) ++structure;
-      }
+  std::vector<float> queries(3 * source.size());
+  for (std::size_t i = 0; i < source.size(); ++i) {
+    Eigen::Map<Eigen::Vector3f> q(&queries[3 * i]);
+    q = t * source[i].getVector3fMap();
+  }
+  std::vector<std::size_t> idx;
+  std::vector<float> d;
+  impl_->nearest->Find(queries, omp_get_max_threads(), &idx, &d);
+  for (int i = 0; i < n; ++i) {  // in order: the same sums on any number of threads
+    near += d[i] <= near_sq ? 1 : 0;
+    if (d[i] <= max_sq) {
+      sum_sq += d[i];
+      ++matched;
+      // |n_z| < cos(45 deg): a non-horizontal surface.
+      if (std::abs((*impl_->cloud)[idx[i]].normal_z) < 0.7071f) ++structure;
     }
   }
   score.matched = matched;
