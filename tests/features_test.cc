@@ -1,5 +1,6 @@
 // ISS key-points, Euclidean segments, descriptors and descriptor matching.
 #include <atomic>
+#include <chrono>
 #include <cmath>
 #include <cstdlib>
 #include <limits>
@@ -196,6 +197,11 @@ TEST(Esf, DescribesSegments) {
   ASSERT_TRUE(d.ok());
   EXPECT_EQ(d->dim, 640);
   EXPECT_EQ(d->size(), 2u);
+  // Reproducible: PCL seeds ESF's sampling with the time in seconds, which core overrides.
+  std::this_thread::sleep_for(std::chrono::milliseconds(1100));
+  auto again = ComputeEsf(cloud, segs);
+  ASSERT_TRUE(again.ok());
+  EXPECT_EQ(again->data, d->data);
 }
 
 TEST(Matching, MutualAndRatioFilters) {

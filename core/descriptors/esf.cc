@@ -1,6 +1,16 @@
+// PCL's ESF draws its samples from rand() after srand(time(nullptr)), so the precompiled
+// libpcl_features version gives other descriptors every second (and with the threads' draws
+// interleaved). Compiled here instead, its rand() goes through core's --wrap=rand, and each
+// segment draws from a generator seeded by its index: the same descriptors in any run, on any
+// number of threads.
+#define PCL_NO_PRECOMPILE
 #include <pcl/features/esf.h>
+#undef PCL_NO_PRECOMPILE
+
+#include <cstdint>
 
 #include "absl/strings/str_cat.h"
+#include "core/cloud/seeded_rand.h"
 #include "core/descriptors/descriptor_set.h"
 
 namespace mapalign {
@@ -14,7 +24,6 @@ absl::StatusOr<DescriptorSet> ComputeEsf(const CloudConstPtr& cloud,
   const int n = static_cast<int>(segments.size());
   std::vector<pcl::ESFSignature640> sigs(segments.size());
   std::vector<char> ok(segments.size(), 0);
-  // ESF uses its own random sampling; PCL seeds it per object, so results are reproducible.
 #pragma omp parallel for schedule(dynamic)
   for (int s = 0; s < n; ++s) {
     auto seg = std::make_shared<Cloud>();
@@ -27,6 +36,7 @@ absl::StatusOr<DescriptorSet> ComputeEsf(const CloudConstPtr& cloud,
     est.setInputCloud(seg);
     pcl::PointCloud<pcl::ESFSignature640> out;
     try {
+      const ScopedSeededRand seeded(0x45534600u + static_cast<std::uint32_t>(s));  // "ESF" + index
       est.compute(out);
     } catch (const std::exception&) {
       continue;
