@@ -14,7 +14,8 @@
 // pipeline's dense path passes the neighbourhoods it searched for the normals
 // (SearchNeighbourhoods at the descriptor radius), so the search is done once for both.
 // Memory while it runs: 10 bytes per neighbour of each described point (`mapalign index` of the
-// 617k-point simulated outdoor map, 43k points at 0.5 m, 2 m radius, peaks at 141 MB in all).
+// 617k-point simulated outdoor map, 43k points at 0.5 m, 2 m radius, peaks at 148 MB in all; 141 MB
+// before the shared search, which holds each neighbour's squared distance until the normals are done).
 //
 // Why one evaluation serves both directions: the pair features pick as "source" the point whose
 // normal makes the smaller angle with the connecting line, so (p, q) and (q, p) give the same
@@ -56,9 +57,11 @@ inline std::uint8_t Bin(double scaled) {
 // so such cosines give angles far more than acosf's 1-ulp error apart and the comparison cannot
 // differ); nearer cosines, and NaN, go through acos as in PCL. Two acosf per pair were a tenth of
 // the sub-map's FPFH time.
+// `tie` (if given) is set when (p2, n2) -> (p1, n1) may give other features: the source test ties
+// exactly or is undefined (a non-finite normal makes the pair one-sided).
 inline bool PairFeatures(const Eigen::Vector4f& p1, const Eigen::Vector4f& n1,
                          const Eigen::Vector4f& p2, const Eigen::Vector4f& n2, float& f1, float& f2,
-                         float& f3) {
+                         float& f3, bool* tie = nullptr) {
   Eigen::Vector4f dp2p1 = p2 - p1;
   dp2p1[3] = 0.0f;
   const float f4 = dp2p1.norm();
@@ -69,7 +72,16 @@ inline bool PairFeatures(const Eigen::Vector4f& p1, const Eigen::Vector4f& n1,
   const float angle2 = n2_copy.dot(dp2p1) / f4;
   const float c1 = std::fabs(angle1);
   const float c2 = std::fabs(angle2);
-  const bool swap = std::fabs(c1 - c2) > 1e-5f ? c1 < c2 : std::acos(c1) > std::acos(c2);
+  bool swap = false;
+  if (std::fabs(c1 - c2) > 1e-5f) {
+    swap = c1 < c2;
+    if (tie != nullptr) *tie = false;
+  } else {
+    const float a1 = std::acos(c1);
+    const float a2 = std::acos(c2);
+    swap = a1 > a2;
+    if (tie != nullptr) *tie = !(a1 < a2 || a1 > a2);
+  }
   if (swap) {
     n1_copy = n2;
     n2_copy = n1;
@@ -93,30 +105,13 @@ inline bool PairFeatures(const Eigen::Vector4f& p1, const Eigen::Vector4f& n1,
 
 // The three bins of the pair (p1, n1) -> (p2, n2), or false where PCL skips the pair.
 inline bool PairBins(const Eigen::Vector4f& p1, const Eigen::Vector4f& n1, const Eigen::Vector4f& p2,
-                     const Eigen::Vector4f& n2, std::uint8_t* bins) {
+                     const Eigen::Vector4f& n2, std::uint8_t* bins, bool* tie = nullptr) {
   float f1 = 0, f2 = 0, f3 = 0;
-  if (!PairFeatures(p1, n1, p2, n2, f1, f2, f3)) return false;
+  if (!PairFeatures(p1, n1, p2, n2, f1, f2, f3, tie)) return false;
   bins[0] = Bin(kBins * ((f1 + M_PI) * (1.0 / (2.0 * M_PI))));
   bins[1] = Bin(kBins * ((f2 + 1.0) * 0.5));
   bins[2] = Bin(kBins * ((f3 + 1.0) * 0.5));
   return true;
-}
-
-// True when (p, q) and (q, p) may give different features: computePairFeatures' source test ties
-// or is undefined.
-inline bool SourceTies(const Eigen::Vector4f& p, const Eigen::Vector4f& np, const Eigen::Vector4f& q,
-                       const Eigen::Vector4f& nq) {
-  Eigen::Vector4f d = q - p;
-  d[3] = 0;
-  const float len = d.norm();
-  const float ca = std::fabs(np.dot(d) / len);
-  const float cb = std::fabs(nq.dot(d) / len);
-  // acos is decreasing with slope <= -1 on [0, 1]: cosines 1e-5 apart give angles far more than
-  // acosf's 1-ulp error apart, so only nearer cosines (or NaN) need PCL's own comparison.
-  if (std::fabs(ca - cb) > 1e-5f) return false;
-  const float a = std::acos(ca);
-  const float b = std::acos(cb);
-  return !(a < b || a > b);  // equal, or NaN (a non-finite normal makes the pair one-sided)
 }
 
 }  // namespace
@@ -211,9 +206,10 @@ absl::StatusOr<DescriptorSet> ComputeFpfh(const CloudConstPtr& surface,
       std::uint8_t* b = &bins[(offset[r] + j) * 6];
       const Eigen::Vector4f pq = cloud[q].getVector4fMap();
       const Eigen::Vector4f nq = nrm[q].getNormalVector4fMap();
-      if (!PairBins(pp, np, pq, nq, b)) b[0] = kNoPair;
+      bool tie = true;
+      if (!PairBins(pp, np, pq, nq, b, &tie)) b[0] = kNoPair;
       if (row_of[q] < 0) continue;
-      if (b[0] != kNoPair && !SourceTies(pp, np, pq, nq)) {
+      if (b[0] != kNoPair && !tie) {
         b[3] = b[0];
         b[4] = b[1];
         b[5] = b[2];
