@@ -249,8 +249,6 @@ Row MedianRun(std::vector<Row> runs) {
   if (runs.size() == 1) return runs.front();
   int successes = 0;
   for (const Row& r : runs) successes += r.success ? 1 : 0;
-  std::vector<double> times;
-  for (const Row& r : runs) times.push_back(r.time_ms);
   std::sort(runs.begin(), runs.end(),
             [](const Row& a, const Row& b) { return a.time_ms < b.time_ms; });
   Row out = runs[(runs.size() - 1) / 2];
@@ -447,11 +445,11 @@ int Main(int argc, char** argv) {
       if (runs[r.method].empty()) order.push_back(r.method);
       runs[r.method].push_back(r);
     };
+    const Points source = peers ? ToPoints(*pair->submap) : Points();
+    const Points target = peers ? ToPoints(*pair->map) : Points();
     for (int round = 0; round < repeat; ++round) {
       for (const std::string& preset : presets) collect(RunMapalign(*pair, preset));
       if (peers) {
-        const Points source = ToPoints(*pair->submap);
-        const Points target = ToPoints(*pair->map);
         for (const PeerResult& r : RunOpen3dPeers(source, target, pair->voxel, 42)) {
           collect(FromPeer(*pair, r));
         }
