@@ -21,6 +21,13 @@ mapalign_library(NAME descriptors
   PUBLIC_DEPS mapalign::cloud mapalign::features
   PRIVATE_DEPS pcl_features pcl_search pcl_kdtree OpenMP::OpenMP_CXX)
 
+# PCL's ESF (compiled here for reproducibility, see descriptors/esf.cc) converts acos() of a
+# rounded |dot| > 1, i.e. NaN, to int before its own range check rejects the sample: undefined
+# behaviour in PCL's code that the precompiled library ran unchecked. UBSan's check for it is
+# turned off for this one file (harmless without -fsanitize); every other check stays.
+set_source_files_properties(descriptors/esf.cc PROPERTIES COMPILE_OPTIONS
+                            "-fno-sanitize=float-cast-overflow")
+
 mapalign_library(NAME matching
   SOURCES matching/matcher.cc
   PUBLIC_DEPS mapalign::descriptors
