@@ -170,6 +170,11 @@ TEST_F(CloudIoTest, CorruptAndEmptyFilesAreInvalidWithThePath) {
        std::string("VERSION .7\nFIELDS x y z intensity\nSIZE 8 8 8 2\nTYPE F F F U\n"
                    "COUNT 1 1 1 1\nWIDTH 2\nHEIGHT 1\nPOINTS 2\nDATA binary\nCOLUMNS") +
            std::string(60, '\0')},
+      // A blank (spaces-only) line, at which PCL's header loop stops with no field read
+      // (tests/fuzz/fuzz_pcd found it: a null dereference in PCL).
+      {"blankline.pcd",
+       " \nVERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 1\nHEIGHT 1\n"
+       "POINTS 1\nDATA ascii\n1 2 3\n"},
       {"zeropoints.pcd",
        "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 0\nHEIGHT 1\n"
        "POINTS 0\nDATA ascii\n"},

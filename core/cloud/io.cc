@@ -166,7 +166,13 @@ absl::Status CheckPcdHeader(const std::string& path) {
   while (!has_data && std::getline(lines, line)) {
     std::istringstream words(line);
     std::string key;
-    if (!(words >> key) || key[0] == '#') continue;
+    if (!(words >> key)) {
+      // PCL skips an empty line but ends its header at a blank one (spaces or tabs only), and then
+      // dereferences the first of no fields (found by tests/fuzz/fuzz_pcd).
+      if (line.empty()) continue;
+      return bad("blank line in the header");
+    }
+    if (key[0] == '#') continue;
     std::vector<std::string> values;
     for (std::string w; words >> w;) values.push_back(w);
     if (key == "FIELDS" || key == "COLUMNS") {
