@@ -17,6 +17,22 @@ option(MAPALIGN_BUILD_FUZZERS "Build the libFuzzer targets in tests/fuzz (clang;
 option(MAPALIGN_BUILD_PEER_BENCH "Build the peer benchmark against Open3D and PCL (needs libopen3d-dev)" OFF)
 set(MAPALIGN_DATA_DIR "${PROJECT_SOURCE_DIR}/../shared/data" CACHE PATH "Recorded point clouds for tests")
 
+# The sanitizer build (scripts/asan_configure.sh) compiles with -fsanitize=fuzzer-no-link; this
+# keeps libFuzzer's coverage hooks to the sources the fuzz targets exercise
+# (tests/fuzz/coverage_allowlist.txt), so the rest of the sanitizer suite does not pay for them.
+# The path is relative to the build dir, where Ninja runs the compiler: the command line, and with
+# it ccache's key, is then the same in every clone.
+option(MAPALIGN_COVERAGE_ALLOWLIST "Limit SanitizerCoverage to the fuzzed sources (clang, Ninja)" OFF)
+if(MAPALIGN_COVERAGE_ALLOWLIST)
+  file(RELATIVE_PATH _allowlist ${CMAKE_BINARY_DIR}
+       ${PROJECT_SOURCE_DIR}/tests/fuzz/coverage_allowlist.txt)
+  # The file's hash in the command line: neither Ninja nor ccache sees the list as an input, so an
+  # edit must change the command to rebuild what it affects.
+  file(MD5 ${PROJECT_SOURCE_DIR}/tests/fuzz/coverage_allowlist.txt _allowlist_md5)
+  add_compile_options(-fsanitize-coverage-allowlist=${_allowlist}
+                      -DMAPALIGN_COVERAGE_ALLOWLIST_MD5=${_allowlist_md5})
+endif()
+
 find_program(CCACHE_PROGRAM ccache)
 if(CCACHE_PROGRAM)
   set(CMAKE_CXX_COMPILER_LAUNCHER ${CCACHE_PROGRAM})

@@ -29,9 +29,16 @@ set_source_files_properties(descriptors/esf.cc PROPERTIES COMPILE_OPTIONS
                             "-fno-sanitize=float-cast-overflow")
 
 mapalign_library(NAME matching
-  SOURCES matching/matcher.cc
+  SOURCES matching/matcher.cc matching/descriptor_index.cc
   PUBLIC_DEPS mapalign::descriptors
   PRIVATE_DEPS FLANN::FLANN OpenMP::OpenMP_CXX)
+
+# FLANN's header-only index (k-means tree build and search) is third-party code, like the
+# precompiled FLANN and PCL libraries that sanitizer builds do not instrument either; compiled with
+# the sanitizers its distance loops ran ~100x slower and made up most of the sanitizer suite's time.
+# Harmless without -fsanitize. Our matching logic (matcher.cc) stays instrumented.
+set_source_files_properties(matching/descriptor_index.cc PROPERTIES COMPILE_OPTIONS
+    "-fno-sanitize=all;$<$<CXX_COMPILER_ID:Clang>:-Wno-unused-command-line-argument>")
 
 mapalign_library(NAME estimation
   SOURCES estimation/correspondence.cc estimation/ransac.cc estimation/fgr.cc estimation/clique.cc

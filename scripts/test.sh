@@ -3,15 +3,28 @@
 # missing instead of skipping.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+start=$SECONDS
+phase() { echo "test.sh: $1 done at $((SECONDS - start)) s"; }
 bash scripts/install-deps.sh
+phase install
 bash scripts/build.sh
-ctest --test-dir build --output-on-failure -j 2 --timeout 600
+phase build
+# Two tests at a time, one OpenMP thread each (code that asks for a thread count still gets it):
+# otherwise every test opens a team on both cores and the two cores run four threads.
+OMP_NUM_THREADS=${OMP_NUM_THREADS:-1} ctest --test-dir build --output-on-failure -j 2 \
+  --output-junit "$PWD/build/ctest-junit.xml"
+phase tests
+# The 10 slowest tests, and the suite's summed test time against its budget (README, Tests).
+python3 scripts/test_times.py build/ctest-junit.xml --suite "Release" \
+  --budget "${TEST_BUDGET:-900}"
 # In CI also the whole suite again under ASan + UBSan (clang, build-asan/; scripts/sanitize.sh) and
 # the fuzzers in that build dir: 30 s a target, 5 targets; any sanitizer report or crash fails the
 # run. SANITIZE=0 / FUZZ=0 skip them, =1 forces them outside CI.
 if [ "${SANITIZE:-${CI:+1}}" = 1 ]; then
   bash scripts/sanitize.sh
+  phase sanitizers
 fi
 if [ "${FUZZ:-${CI:+1}}" = 1 ]; then
   FUZZ_SECONDS=${FUZZ_SECONDS:-30} bash scripts/fuzz.sh
+  phase fuzzers
 fi

@@ -1,4 +1,25 @@
 include(GoogleTest)
+# How the GoogleTest executables become CTest tests. By default one CTest test per test case, each
+# in its own process, so a failure names its case. MAPALIGN_TEST_PER_EXECUTABLE (the sanitizer
+# build, scripts/asan_configure.sh) runs each executable once instead: a fixture's SetUpTestSuite
+# (a map index, a synthetic site) is then built once per executable, not once per case, which is
+# most of the sanitizer suite's time. MAPALIGN_TEST_TIMEOUT is the per-test timeout in seconds (a
+# property, so it wins over ctest --timeout).
+option(MAPALIGN_TEST_PER_EXECUTABLE "One CTest test per test executable instead of per case" OFF)
+set(MAPALIGN_TEST_TIMEOUT 300 CACHE STRING "Timeout of one CTest test, seconds")
+function(mapalign_add_gtest name)
+  if(MAPALIGN_TEST_PER_EXECUTABLE)
+    add_test(NAME ${name} COMMAND ${name})
+    set_tests_properties(${name} PROPERTIES TIMEOUT ${MAPALIGN_TEST_TIMEOUT})
+    # The longest executables start first (a fresh build dir has no ctest cost data yet), so that
+    # `ctest -j 2` does not end on one of them alone.
+    if(name MATCHES "^(pipeline|gravity_prior|service_api|e2e_server|e2e_crash|e2e_load|service_fusion)_test$")
+      set_tests_properties(${name} PROPERTIES COST 1000)
+    endif()
+  else()
+    gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT ${MAPALIGN_TEST_TIMEOUT})
+  endif()
+endfunction()
 # Every tests/*_test.cc is one executable linked with all of core; data paths come by definition.
 file(GLOB MAPALIGN_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_test.cc)
 # service_*_test.cc and e2e_*_test.cc need the gRPC libraries: built by the block at the end.
@@ -11,7 +32,7 @@ foreach(src ${MAPALIGN_TEST_SOURCES})
   target_compile_definitions(${name} PRIVATE MAPALIGN_DATA_DIR="${MAPALIGN_DATA_DIR}"
                              MAPALIGN_TOOL_PATH="$<TARGET_FILE:mapalign>")
   mapalign_set_warnings(${name})
-  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+  mapalign_add_gtest(${name})
 endforeach()
 # features_test compares core's FPFH with PCL's FPFHEstimationOMP directly.
 target_link_libraries(features_test PRIVATE pcl_features pcl_search pcl_kdtree OpenMP::OpenMP_CXX)
@@ -35,7 +56,7 @@ if(MAPALIGN_BUILD_SERVICE)
                                MAPALIGN_CLIENT_PATH="$<TARGET_FILE:mapalign-client>")
     add_dependencies(${name} mapalign mapalign-server mapalign-client)
     mapalign_set_warnings(${name})
-    gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+    mapalign_add_gtest(${name})
   endforeach()
 endif()
 

@@ -30,6 +30,7 @@
 #include "core/pipeline/map_index.h"
 #include "core/sim/scene.h"
 #include "tests/e2e_util.h"
+#include "tests/test_util.h"
 
 namespace mapalign {
 namespace {
@@ -67,9 +68,12 @@ TEST(CrashTest, KillDuringCacheWritesThenRestart) {
   const std::string cache = dir + "/cache";
   fs::remove_all(dir);
   fs::create_directories(cache);
+  // Under the sanitizers an 18 m site and four rounds (two killed at a write, one at a random
+  // time, one with an entry kept): every path of the eight (tests/test_util.h, SmallInputs).
+  const bool small = testing::SmallInputs();
   SceneParams p;
-  p.extent = 30.0;
-  p.objects = 40;
+  p.extent = small ? 18.0 : 30.0;
+  p.objects = small ? 15 : 40;
   p.layout_seed = 4;
   auto map = MakeStructuredScene(p);
   ASSERT_TRUE(map.ok());
@@ -80,7 +84,7 @@ TEST(CrashTest, KillDuringCacheWritesThenRestart) {
   double cold_ms = 4000.0;  // refined by the first clean cold start
   int killed_while_writing = 0, restarts_from_cache = 0, rebuilds = 0;
   const auto t_start = Clock::now();
-  constexpr int kRounds = 8;
+  const int kRounds = small ? 4 : 8;
   for (int round = 0; round < kRounds; ++round) {
     // Most rounds start without a finished entry so that the killed server is writing one.
     if (round % 4 != 3) {

@@ -21,6 +21,7 @@
 #include "core/cloud/io.h"
 #include "core/sim/scene.h"
 #include "tests/e2e_util.h"
+#include "tests/test_util.h"
 
 namespace mapalign {
 namespace {
@@ -42,9 +43,11 @@ class E2eLoadTest : public ::testing::Test {
   // A 40 m synthetic site (the e2e server test's) and a 9 m-radius sub-map of it under a random
   // rigid motion; the truth goes to truth.json for mapalign-load --truth.
   void WriteSite() {
+    // Under the sanitizers a 24 m site with 24 objects (tests/test_util.h, SmallInputs).
+    const bool small = testing::SmallInputs();
     SceneParams p;
-    p.extent = 40.0;
-    p.objects = 60;
+    p.extent = small ? 24.0 : 40.0;
+    p.objects = small ? 24 : 60;
     p.layout_seed = 11;
     auto map = MakeStructuredScene(p);
     ASSERT_TRUE(map.ok());
@@ -103,12 +106,17 @@ TEST_F(E2eLoadTest, BoundedRunHasNoFailuresAndCorrectAnswers) {
   auto rc = client::RobotClient::Connect("127.0.0.1:" + std::to_string(port));
   ASSERT_TRUE(rc->WaitForServing(std::chrono::minutes(4)).ok()) << server.Log();
 
-  // 24 calls, 4 in flight (within workers + queue: none may be refused), 1 in 4 a Localize session.
+  // 24 calls (12 under the sanitizers), 4 in flight (within workers + queue: none may be refused),
+  // 1 in 4 a Localize session.
+  // Each call's deadline is generous: a call waits for the one ahead of it on its worker, and this
+  // test is about no failures and right answers, not latency (the sanitizer build is 10x slower).
+  const int n = testing::SmallInputs() ? 12 : 24;
   const std::string json = dir_ + "/run.json";
   const CommandRun run =
-      Load(port, "--map-id site --submap " + dir_ + "/sub.pcd --concurrency 4 --requests 24 " +
+      Load(port, "--map-id site --submap " + dir_ + "/sub.pcd --concurrency 4 --requests " +
+                     std::to_string(n) + " " +
                      "--mix align=0.75,localize=0.25 --truth " + dir_ + "/truth.json --json " +
-                     json + " --max-time 240");
+                     json + " --timeout 240 --max-time 480");
   ASSERT_EQ(run.exit_code, 0) << run.err << run.out;
   std::printf("%s", run.out.c_str());
   // The text report names every figure the issue asks for.
@@ -118,18 +126,18 @@ TEST_F(E2eLoadTest, BoundedRunHasNoFailuresAndCorrectAnswers) {
   }
   const auto j = ReadJson(json);
   ASSERT_TRUE(j.is_object()) << "not JSON";
-  EXPECT_EQ(j["count"], 24);
-  EXPECT_EQ(j["issued"], 24);
+  EXPECT_EQ(j["count"], n);
+  EXPECT_EQ(j["issued"], n);
   EXPECT_EQ(j["stopped_by"], "requests");
   EXPECT_EQ(j["failed"], 0) << j.dump(2);
   EXPECT_EQ(j["status_codes"].size(), 1u) << j["status_codes"].dump();
-  EXPECT_EQ(j["status_codes"]["OK"], 24);
-  EXPECT_EQ(j["methods"]["align"]["count"], 18);
-  EXPECT_EQ(j["methods"]["localize"]["count"], 6);
+  EXPECT_EQ(j["status_codes"]["OK"], n);
+  EXPECT_EQ(j["methods"]["align"]["count"], n * 3 / 4);
+  EXPECT_EQ(j["methods"]["localize"]["count"], n / 4);
   EXPECT_EQ(j["submap_points"][0], submap_points_);
   // Every answer (Align, and each session's last update) is the true pose.
-  EXPECT_EQ(j["truth"]["judged"], 24);
-  EXPECT_EQ(j["truth"]["correct"], 24) << j.dump(2);
+  EXPECT_EQ(j["truth"]["judged"], n);
+  EXPECT_EQ(j["truth"]["correct"], n) << j.dump(2);
   // Sane figures: ordered percentiles inside [fastest, slowest], a rate that matches count / time.
   const auto& l = j["latency_ms"];
   const double fastest = l["fastest"], p50 = l["p50"], p90 = l["p90"], p99 = l["p99"],
@@ -143,7 +151,7 @@ TEST_F(E2eLoadTest, BoundedRunHasNoFailuresAndCorrectAnswers) {
   EXPECT_LE(avg, slowest);
   const double rate = j["requests_per_s"], wall = j["wall_s"];
   EXPECT_GT(wall, 0.0);
-  EXPECT_NEAR(rate, 24.0 / wall, 1e-6);
+  EXPECT_NEAR(rate, n / wall, 1e-6);
   // Four in flight on two workers: the server's queue time shows, and the pipeline did run.
   EXPECT_GT(j["server_align_ms"]["p50"].get<double>(), 1.0);
 

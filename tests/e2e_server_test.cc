@@ -22,6 +22,7 @@
 #include "core/eval/metrics.h"
 #include "core/sim/scene.h"
 #include "tests/e2e_util.h"
+#include "tests/test_util.h"
 
 namespace mapalign {
 namespace {
@@ -50,16 +51,18 @@ class E2eTest : public ::testing::Test {
   // The tool test's site: a 40 m map and a sub-map of it under a random rigid motion; `offset`
   // moves the map file far from the origin (the reader recentres it).
   void WriteSite(const Eigen::Vector3d& offset = Eigen::Vector3d::Zero()) {
+    // Under the sanitizers a 24 m site with 24 objects (tests/test_util.h, SmallInputs).
+    const bool small = testing::SmallInputs();
     SceneParams p;
-    p.extent = 40.0;
-    p.objects = 60;
+    p.extent = small ? 24.0 : 40.0;
+    p.objects = small ? 24 : 60;
     p.layout_seed = 11;
     auto map = MakeStructuredScene(p);
     ASSERT_TRUE(map.ok());
     p.noise_seed = 9;
     p.spacing = 0.12;
     p.crop_centre = Eigen::Vector2d(3, -2);
-    p.crop_radius = 14.0;
+    p.crop_radius = small ? 9.0 : 14.0;
     auto sub = MakeStructuredScene(p);
     ASSERT_TRUE(sub.ok());
     const Eigen::Isometry3d T_map_sub = RandomTransform(31, 10.0).inverse();

@@ -23,6 +23,7 @@
 #include "core/pipeline/aligner.h"
 #include "core/pipeline/presets.h"
 #include "core/sim/scene.h"
+#include "tests/test_util.h"
 
 namespace mapalign {
 namespace {
@@ -33,14 +34,16 @@ constexpr double kDeg = M_PI / 180.0;
 // sub-map under a random SE(3), i.e. tilted as well as turned.
 class GravityPriorTest : public ::testing::Test {
  protected:
+  // Under the sanitizers a 40 m site with 40 objects and a 12 m sub-map (tests/test_util.h).
   static void SetUpTestSuite() {
+    const bool small = testing::SmallInputs();
     CrossModalPairParams p;
-    p.extent = 60.0;
-    p.objects = 60;
+    p.extent = small ? 30.0 : 60.0;
+    p.objects = small ? 24 : 60;
     p.map_noise = 0.03;
     p.submap_spacing = 0.15;
     p.crop_centre = Eigen::Vector2d(6.0, -4.0);
-    p.crop_radius = 15.0;
+    p.crop_radius = small ? 10.0 : 15.0;
     p.seed = 7;
     auto pair = MakeCrossModalPair(p);
     ASSERT_TRUE(pair.ok()) << pair.status();
@@ -157,7 +160,9 @@ TEST_F(GravityPriorTest, PriorCropsTheMapDescriptorsUsed) {
   AlignOptions o = Options(EstimatorKind::kRansac);
   PositionPrior prior;
   prior.position = Eigen::Vector3d(6.0, -4.0, 40.0);  // the sub-map's centre; z far off on purpose
-  prior.radius = 22.0;
+  // Less than half of the site's area in either size.
+  const double radius = testing::SmallInputs() ? 11.0 : 22.0;
+  prior.radius = radius;
   o.prior = prior;
   auto r = Align(*index_, *pair_->submap, o);
   ASSERT_TRUE(r.ok()) << r.status();
@@ -165,7 +170,7 @@ TEST_F(GravityPriorTest, PriorCropsTheMapDescriptorsUsed) {
   std::size_t inside = 0;
   for (std::size_t i = 0; i < d.size(); ++i) {
     const Eigen::Vector2d p = d.positions[i].head<2>().cast<double>();
-    inside += (p - Eigen::Vector2d(6.0, -4.0)).norm() <= 22.0 ? 1 : 0;
+    inside += (p - Eigen::Vector2d(6.0, -4.0)).norm() <= radius ? 1 : 0;
   }
   EXPECT_EQ(r->diagnostics.prior_map_descriptors, inside);
   EXPECT_LT(inside, d.size() / 2);  // the crop is a real restriction

@@ -11,16 +11,20 @@
 #include "core/pipeline/aligner.h"
 #include "core/pipeline/presets.h"
 #include "core/sim/scene.h"
+#include "tests/test_util.h"
 
 namespace mapalign {
 namespace {
 
 constexpr double kDeg = M_PI / 180.0;
 
-SceneParams SiteParams() {
+// `small`: the 24 m site with 24 objects that the PipelineTest fixture uses under the sanitizers
+// (tests/test_util.h). The preset recoveries always use the 40 m site: they are accuracy tests of
+// the eleven presets on this one scene, and several sparse presets lose it on a smaller one.
+SceneParams SiteParams(bool small = false) {
   SceneParams p;
-  p.extent = 40.0;
-  p.objects = 60;
+  p.extent = small ? 24.0 : 40.0;
+  p.objects = small ? 24 : 60;
   p.spacing = 0.1;
   p.noise = 0.01;
   p.layout_seed = 11;
@@ -28,14 +32,16 @@ SceneParams SiteParams() {
   return p;
 }
 
-CloudPtr Site() {
-  static const CloudPtr cloud = *MakeStructuredScene(SiteParams());
-  return cloud;
+CloudPtr Site(bool small = false) {
+  static const CloudPtr full = *MakeStructuredScene(SiteParams(false));
+  if (!small) return full;
+  static const CloudPtr reduced = *MakeStructuredScene(SiteParams(true));
+  return reduced;
 }
 
 // A sub-map of the site seen from another sensor (other noise), cropped around a point.
-CloudPtr SubmapOfSite(std::uint64_t noise_seed, double radius = 14.0) {
-  SceneParams p = SiteParams();
+CloudPtr SubmapOfSite(std::uint64_t noise_seed, double radius = 14.0, bool small = false) {
+  SceneParams p = SiteParams(small);
   p.noise_seed = noise_seed;
   p.spacing = 0.12;
   p.crop_centre = Eigen::Vector2d(3.0, -2.0);
@@ -78,13 +84,19 @@ INSTANTIATE_TEST_SUITE_P(AllPresets, PresetRecovery, ::testing::ValuesIn(PresetN
                            return n;
                          });
 
+// A sub-map of the fixture's site (the small one under the sanitizers, with a 9 m radius).
+CloudPtr FixtureSubmap(std::uint64_t noise_seed) {
+  const bool small = testing::SmallInputs();
+  return SubmapOfSite(noise_seed, small ? 9.0 : 14.0, small);
+}
+
 class PipelineTest : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
     PresetOverrides ov;
     ov.voxel_size = 0.25;
     options_ = new AlignOptions(*MakePreset("default", ov));
-    index_ = new MapIndex(*MapIndex::Build(*Site(), *options_));
+    index_ = new MapIndex(*MapIndex::Build(*Site(testing::SmallInputs()), *options_));
   }
   static void TearDownTestSuite() {
     delete index_;
@@ -162,7 +174,7 @@ void ExpectSameAnswer(const absl::StatusOr<AlignResult>& a, const absl::StatusOr
 }
 
 TEST_F(PipelineTest, SameInputsGiveTheSameAnswer) {
-  const CloudPtr sub = TransformCloud(*SubmapOfSite(3), RandomTransform(9, 5.0));
+  const CloudPtr sub = TransformCloud(*FixtureSubmap(3), RandomTransform(9, 5.0));
   ExpectSameAnswer(Align(*index_, *sub, *options_), Align(*index_, *sub, *options_));
 }
 
@@ -170,7 +182,7 @@ TEST_F(PipelineTest, WideIcpPassOnFewerPointsEndsAtTheSamePose) {
   // icp_coarse_points only changes where ICP's wide pass starts the narrow one from: both
   // settings must end on the true pose, within a few centimetres of each other.
   const Eigen::Isometry3d T_sub_map = RandomTransform(31, 5.0);
-  const CloudPtr sub = TransformCloud(*SubmapOfSite(3), T_sub_map);
+  const CloudPtr sub = TransformCloud(*FixtureSubmap(3), T_sub_map);
   AlignOptions one_probe = *options_;
   one_probe.icp_coarse_points = 0;
   auto a = Align(*index_, *sub, one_probe);
@@ -192,7 +204,7 @@ TEST_F(PipelineTest, WideIcpPassOnFewerPointsEndsAtTheSamePose) {
 TEST_F(PipelineTest, MismatchedOptionsAreFailedPrecondition) {
   auto shot = MakePreset("shot");
   ASSERT_TRUE(shot.ok());
-  const CloudPtr sub = SubmapOfSite(3);
+  const CloudPtr sub = FixtureSubmap(3);
   EXPECT_EQ(Align(*index_, *sub, *shot).status().code(), absl::StatusCode::kFailedPrecondition);
 }
 
@@ -202,7 +214,7 @@ TEST_F(PipelineTest, CheckContinueStopsBetweenStages) {
   o.check_continue = [&calls]() {
     return ++calls > 1 ? absl::CancelledError("cancelled by caller") : absl::OkStatus();
   };
-  EXPECT_EQ(Align(*index_, *SubmapOfSite(3), o).status().code(), absl::StatusCode::kCancelled);
+  EXPECT_EQ(Align(*index_, *FixtureSubmap(3), o).status().code(), absl::StatusCode::kCancelled);
   EXPECT_EQ(calls, 2);
 }
 
@@ -215,7 +227,7 @@ TEST_F(PipelineTest, IndexRoundTripsThroughAFile) {
   EXPECT_EQ(loaded->info().content_hash, index_->info().content_hash);
   EXPECT_EQ(loaded->info().descriptors, index_->info().descriptors);
   EXPECT_EQ(loaded->features().cloud->size(), index_->features().cloud->size());
-  const CloudPtr sub = TransformCloud(*SubmapOfSite(3), RandomTransform(21, 5.0));
+  const CloudPtr sub = TransformCloud(*FixtureSubmap(3), RandomTransform(21, 5.0));
   ExpectSameAnswer(Align(*index_, *sub, *options_), Align(*loaded, *sub, *options_));
   std::filesystem::remove(path);
 }

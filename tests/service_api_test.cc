@@ -18,6 +18,7 @@
 #include "core/eval/metrics.h"
 #include "core/pipeline/presets.h"
 #include "core/sim/scene.h"
+#include "tests/test_util.h"
 #include "proto/convert.h"
 #include "server/server.h"
 
@@ -59,10 +60,12 @@ class Gate {
   int waiting_ = 0;
 };
 
+// Under the sanitizers a 20 m site with 20 objects and an 8 m sub-map (tests/test_util.h).
 SceneParams Site() {
+  const bool small = testing::SmallInputs();
   SceneParams p;
-  p.extent = 30.0;
-  p.objects = 40;
+  p.extent = small ? 20.0 : 30.0;
+  p.objects = small ? 20 : 40;
   p.spacing = 0.12;
   p.layout_seed = 21;
   p.noise_seed = 3;
@@ -83,7 +86,7 @@ class ServiceTest : public ::testing::Test {
     sp.noise_seed = 8;
     sp.spacing = 0.15;
     sp.crop_centre = Eigen::Vector2d(2.0, -1.0);
-    sp.crop_radius = 11.0;
+    sp.crop_radius = testing::SmallInputs() ? 8.0 : 11.0;
     auto sub = MakeStructuredScene(sp);
     ASSERT_TRUE(sub.ok());
     truth_ = new Eigen::Isometry3d(RandomTransform(17, 8.0).inverse());  // T_map_submap

@@ -18,6 +18,22 @@ inline bool InCi() {
   return ci != nullptr && std::string(ci) == "true";
 }
 
+/// True in a build with AddressSanitizer (scripts/sanitize.sh), or when MAPALIGN_TEST_SMALL=1 is set
+/// (to try the small inputs in a normal build). The end-to-end and pipeline tests then run on
+/// smaller sites: the sanitizer suite is there to check memory and UB on the same code paths, and
+/// at full size those tests run 10-20x slower than in the normal suite, which checks accuracy.
+inline bool SmallInputs() {
+#if defined(__SANITIZE_ADDRESS__)
+  return true;
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+  return true;
+#endif
+#endif
+  const char* small = std::getenv("MAPALIGN_TEST_SMALL");
+  return small != nullptr && std::string(small) == "1";
+}
+
 }  // namespace mapalign::testing
 
 /// Skips the test (or fails it under CI=true) when `path` does not exist.

@@ -15,6 +15,7 @@
 #include "core/cloud/io.h"
 #include "core/eval/metrics.h"
 #include "core/sim/scene.h"
+#include "tests/test_util.h"
 
 namespace mapalign {
 namespace {
@@ -48,15 +49,17 @@ class ToolTest : public ::testing::Test {
   static void SetUpTestSuite() {
     dir_ = new std::string(::testing::TempDir() + "/mapalign_tool_test." + std::to_string(::getpid()));
     std::filesystem::create_directories(*dir_);
+    // Under the sanitizers a 24 m site with 24 objects (tests/test_util.h, SmallInputs).
+    const bool small = testing::SmallInputs();
     SceneParams p;
-    p.extent = 40.0;
-    p.objects = 60;
+    p.extent = small ? 24.0 : 40.0;
+    p.objects = small ? 24 : 60;
     p.layout_seed = 11;
     auto map = MakeStructuredScene(p);
     p.noise_seed = 9;
     p.spacing = 0.12;
     p.crop_centre = Eigen::Vector2d(3, -2);
-    p.crop_radius = 14.0;
+    p.crop_radius = small ? 9.0 : 14.0;
     auto sub = MakeStructuredScene(p);
     truth_ = new Eigen::Isometry3d(RandomTransform(31, 10.0).inverse());
     ASSERT_TRUE(SavePcd(*dir_ + "/map.pcd", **map).ok());
