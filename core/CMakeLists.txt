@@ -35,7 +35,7 @@ mapalign_library(NAME matching
 
 # FLANN's header-only index (k-means tree build and search) is third-party code, like the
 # precompiled FLANN and PCL libraries that sanitizer builds do not instrument either; compiled with
-# the sanitizers its distance loops ran ~100x slower and made up most of the sanitizer suite's time.
+# the sanitizers its k-means distance loops took most of each map index build's time (perf).
 # Harmless without -fsanitize. Our matching logic (matcher.cc) stays instrumented.
 set_source_files_properties(matching/descriptor_index.cc PROPERTIES COMPILE_OPTIONS
     "-fno-sanitize=all;$<$<CXX_COMPILER_ID:Clang>:-Wno-unused-command-line-argument>")

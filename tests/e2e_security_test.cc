@@ -17,6 +17,7 @@
 
 #include "client/robot_client.h"
 #include "core/sim/scene.h"
+#include "tests/test_paths.h"
 
 namespace mapalign {
 namespace {

@@ -15,6 +15,8 @@
 #include <thread>
 #include <vector>
 
+#include "tests/test_paths.h"
+
 namespace mapalign::e2e {
 
 /// What a child command printed and how it exited.

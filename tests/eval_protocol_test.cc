@@ -14,6 +14,7 @@
 #include "core/cloud/io.h"
 #include "core/eval/protocol.h"
 #include "core/sim/scenario.h"
+#include "tests/test_paths.h"
 
 namespace mapalign {
 namespace {

@@ -21,6 +21,7 @@
 #include "core/sim/scene.h"
 #include "proto/fusion_convert.h"
 #include "server/server.h"
+#include "tests/test_paths.h"
 
 namespace mapalign {
 namespace {

@@ -7,6 +7,8 @@
 
 #include <gtest/gtest.h>
 
+#include "tests/test_paths.h"
+
 namespace mapalign::testing {
 
 /// The ../shared/data folder given at configure time.

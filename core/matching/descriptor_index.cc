@@ -1,12 +1,12 @@
 // DescriptorIndex: FLANN's index over a descriptor set. In a file of its own so that sanitizer
-// builds can leave FLANN's header-only kernels uninstrumented (core/CMakeLists.txt), as the rest of
-// FLANN and PCL is: instrumented, its distance loops made the sanitizer suite ~100x slower than
-// the normal one in the map index build and matching, for checks of third-party code.
-#include <algorithm>
-#include <memory>
-
-#include <flann/flann.hpp>
+// builds can leave FLANN's header-only code uninstrumented (core/CMakeLists.txt), as the rest of
+// FLANN and PCL is: instrumented, the k-means clustering's distance loops took most of the time
+// of each map index build in the sanitizer suite (perf), for checks of third-party code.
 #include <omp.h>
+
+#include <algorithm>
+#include <flann/flann.hpp>
+#include <memory>
 
 #include "absl/strings/str_cat.h"
 #include "core/cloud/seeded_rand.h"
@@ -33,7 +33,8 @@ absl::StatusOr<DescriptorIndex> DescriptorIndex::Build(const DescriptorSet& set,
                                                        const DescriptorIndexParams& params) {
   if (set.size() == 0) return absl::InvalidArgumentError("descriptor index: no descriptors");
   if (params.trees < 1 || params.branching < 2 || params.iterations < 1) {
-    return absl::InvalidArgumentError("descriptor index: trees >= 1, branching >= 2, iterations >= 1");
+    return absl::InvalidArgumentError(
+        "descriptor index: trees >= 1, branching >= 2, iterations >= 1");
   }
   DescriptorIndex out;
   out.impl_ = std::make_unique<Impl>();
