@@ -114,9 +114,8 @@ TEST_F(E2eLoadTest, BoundedRunHasNoFailuresAndCorrectAnswers) {
   const std::string json = dir_ + "/run.json";
   const CommandRun run =
       Load(port, "--map-id site --submap " + dir_ + "/sub.pcd --concurrency 4 --requests " +
-                     std::to_string(n) + " " +
-                     "--mix align=0.75,localize=0.25 --truth " + dir_ + "/truth.json --json " +
-                     json + " --timeout 240 --max-time 480");
+                     std::to_string(n) + " " + "--mix align=0.75,localize=0.25 --truth " + dir_ +
+                     "/truth.json --json " + json + " --timeout 240 --max-time 480");
   ASSERT_EQ(run.exit_code, 0) << run.err << run.out;
   std::printf("%s", run.out.c_str());
   // The text report names every figure the issue asks for.

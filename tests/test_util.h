@@ -1,11 +1,11 @@
 // Helpers shared by the tests: where the recorded data lives and how a missing folder is reported.
 #pragma once
 
+#include <gtest/gtest.h>
+
 #include <cstdlib>
 #include <filesystem>
 #include <string>
-
-#include <gtest/gtest.h>
 
 #include "tests/test_paths.h"
 
@@ -20,8 +20,8 @@ inline bool InCi() {
   return ci != nullptr && std::string(ci) == "true";
 }
 
-/// True in a build with AddressSanitizer (scripts/sanitize.sh), or when MAPALIGN_TEST_SMALL=1 is set
-/// (to try the small inputs in a normal build). The end-to-end and pipeline tests then run on
+/// True in a build with AddressSanitizer (scripts/sanitize.sh), or when MAPALIGN_TEST_SMALL=1 is
+/// set (to try the small inputs in a normal build). The end-to-end and pipeline tests then run on
 /// smaller sites: the sanitizer suite is there to check memory and UB on the same code paths, and
 /// at full size those tests run 10-20x slower than in the normal suite, which checks accuracy.
 inline bool SmallInputs() {

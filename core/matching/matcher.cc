@@ -7,7 +7,6 @@
 #include <flann/flann.hpp>
 #include <omp.h>
 
-
 namespace mapalign {
 
 absl::StatusOr<std::vector<DescriptorMatch>> MatchDescriptors(const DescriptorSet& source,
