@@ -20,13 +20,6 @@ namespace {
 
 // Counter-based noise: the same key gives the same value on any thread count (splitmix64).
 std::uint64_t Mix(std::uint64_t x) { return SplitMix64(x); }
-double HashUniform(std::uint64_t key) {
-  return (static_cast<double>(Mix(key) >> 11) + 0.5) * (1.0 / 9007199254740992.0);
-}
-double HashGaussian(std::uint64_t key) {
-  const double u1 = HashUniform(key), u2 = HashUniform(key ^ 0x5851f42d4c957f2dULL);
-  return std::sqrt(-2.0 * std::log(u1)) * std::cos(2.0 * M_PI * u2);
-}
 
 // Seeded value noise in [0, 1], smooth at the scale of `cell` [m]: hashed lattice values,
 // interpolated with a smoothstep so the ground's colour varies in patches, not per sample.

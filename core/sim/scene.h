@@ -2,6 +2,7 @@
 // as an aerial-like map (dense, noisier, seen from above) or a ground-like scan (sparser, local).
 #pragma once
 
+#include <cmath>
 #include <cstdint>
 
 #include <Eigen/Geometry>
@@ -66,6 +67,17 @@ inline std::uint64_t SplitMix64(std::uint64_t x) {
   x = (x ^ (x >> 30)) * 0xbf58476d1ce4e5b9ULL;
   x = (x ^ (x >> 27)) * 0x94d049bb133111ebULL;
   return x ^ (x >> 31);
+}
+
+/// A uniform value in (0, 1) that depends on `key` only (53 bits of SplitMix64(key)).
+inline double HashUniform(std::uint64_t key) {
+  return (static_cast<double>(SplitMix64(key) >> 11) + 0.5) * (1.0 / 9007199254740992.0);
+}
+
+/// A standard normal value that depends on `key` only (Box-Muller on two HashUniform values).
+inline double HashGaussian(std::uint64_t key) {
+  const double u1 = HashUniform(key), u2 = HashUniform(key ^ 0x5851f42d4c957f2dULL);
+  return std::sqrt(-2.0 * std::log(u1)) * std::cos(2.0 * M_PI * u2);
 }
 
 }  // namespace mapalign
