@@ -51,7 +51,7 @@ mapalign_library(NAME refine
   PRIVATE_DEPS pcl_registration pcl_search pcl_kdtree FLANN::FLANN OpenMP::OpenMP_CXX)
 
 mapalign_library(NAME sim
-  SOURCES sim/scene.cc sim/raycast.cc sim/scenario.cc
+  SOURCES sim/scene.cc sim/raycast.cc sim/scenario.cc sim/tile_scene.cc sim/photogrammetry.cc
   PUBLIC_DEPS mapalign::cloud
   PRIVATE_DEPS OpenMP::OpenMP_CXX)
 

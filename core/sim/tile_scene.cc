@@ -1,0 +1,631 @@
+#include "core/sim/tile_scene.h"
+
+#include <Eigen/Eigenvalues>
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <random>
+
+#include "absl/strings/str_cat.h"
+#include "core/cloud/las_reader.h"
+#include "core/sim/scene.h"
+
+namespace mapalign {
+namespace {
+
+constexpr float kEmpty = -std::numeric_limits<float>::infinity();
+constexpr std::uint8_t kGroundClass = 2;
+
+bool IsNoise(std::uint8_t c) { return c == 7 || c == 18; }
+
+// A regular xy grid of cells (cell centres at origin + i * cell).
+struct CellGrid {
+  Eigen::Vector2d origin = Eigen::Vector2d::Zero();
+  double cell = 1.0;
+  int nx = 0, ny = 0;
+  std::size_t size() const { return static_cast<std::size_t>(nx) * ny; }
+  int Ix(double x) const {
+    return std::clamp(static_cast<int>(std::lround((x - origin.x()) / cell)), 0, nx - 1);
+  }
+  int Iy(double y) const {
+    return std::clamp(static_cast<int>(std::lround((y - origin.y()) / cell)), 0, ny - 1);
+  }
+  std::size_t At(int ix, int iy) const { return static_cast<std::size_t>(ix) + nx * iy; }
+  Eigen::Vector2d Centre(int ix, int iy) const { return origin + cell * Eigen::Vector2d(ix, iy); }
+};
+
+CellGrid MakeGrid(const Eigen::Vector2d& lo, const Eigen::Vector2d& hi, double cell) {
+  CellGrid g;
+  g.origin = lo;
+  g.cell = cell;
+  g.nx = static_cast<int>(std::ceil((hi.x() - lo.x()) / cell)) + 1;
+  g.ny = static_cast<int>(std::ceil((hi.y() - lo.y()) / cell)) + 1;
+  return g;
+}
+
+// Fills kEmpty cells from the mean of their filled 8-neighbours, ring by ring; returns how many.
+int FillHoles(const CellGrid& g, std::vector<float>* z) {
+  int filled = 0;
+  for (bool changed = true; changed;) {
+    changed = false;
+    std::vector<float> next = *z;
+    for (int iy = 0; iy < g.ny; ++iy) {
+      for (int ix = 0; ix < g.nx; ++ix) {
+        if ((*z)[g.At(ix, iy)] != kEmpty) continue;
+        double sum = 0;
+        int n = 0;
+        for (int dy = -1; dy <= 1; ++dy) {
+          for (int dx = -1; dx <= 1; ++dx) {
+            const int jx = ix + dx, jy = iy + dy;
+            if (jx < 0 || jy < 0 || jx >= g.nx || jy >= g.ny) continue;
+            const float v = (*z)[g.At(jx, jy)];
+            if (v != kEmpty) {
+              sum += v;
+              ++n;
+            }
+          }
+        }
+        if (n > 0) {
+          next[g.At(ix, iy)] = static_cast<float>(sum / n);
+          changed = true;
+          ++filled;
+        }
+      }
+    }
+    z->swap(next);
+  }
+  return filled;
+}
+
+// Separable min (or max) filter over a (2w+1)^2 window, ignoring kEmpty cells.
+std::vector<float> WindowFilter(const CellGrid& g, const std::vector<float>& z, int w,
+                                bool take_min) {
+  const float none = take_min ? std::numeric_limits<float>::infinity() : kEmpty;
+  const auto pick = [take_min](float a, float b) {
+    return take_min ? std::min(a, b) : std::max(a, b);
+  };
+  std::vector<float> rows(z.size(), none), out(z.size(), none);
+  for (int iy = 0; iy < g.ny; ++iy) {
+    for (int ix = 0; ix < g.nx; ++ix) {
+      float m = none;
+      for (int jx = std::max(0, ix - w); jx <= std::min(g.nx - 1, ix + w); ++jx) {
+        const float v = z[g.At(jx, iy)];
+        if (v != kEmpty) m = pick(m, v);
+      }
+      rows[g.At(ix, iy)] = m;
+    }
+  }
+  for (int iy = 0; iy < g.ny; ++iy) {
+    for (int ix = 0; ix < g.nx; ++ix) {
+      float m = none;
+      for (int jy = std::max(0, iy - w); jy <= std::min(g.ny - 1, iy + w); ++jy) {
+        const float v = rows[g.At(ix, jy)];
+        if (std::isfinite(v)) m = pick(m, v);
+      }
+      out[g.At(ix, iy)] = m;
+    }
+  }
+  return out;
+}
+
+// The terrain heights per cell of `g` (filled), from class-2 points or, without any, the lowest
+// points that survive the opening test.
+std::vector<float> MakeTerrain(const Cloud& cloud, const std::vector<std::uint8_t>& cls,
+                               const CellGrid& g, const TileSceneParams& p, TileSceneStats* st) {
+  bool classified = false;
+  for (const std::uint8_t c : cls) classified = classified || c == kGroundClass;
+  st->classified_terrain = classified;
+  std::vector<float> z(g.size(), kEmpty);
+  if (classified) {
+    std::vector<double> sum(g.size(), 0.0);
+    std::vector<int> n(g.size(), 0);
+    for (std::size_t i = 0; i < cloud.size(); ++i) {
+      if (cls[i] != kGroundClass) continue;
+      const std::size_t k = g.At(g.Ix(cloud[i].x), g.Iy(cloud[i].y));
+      sum[k] += cloud[i].z;
+      ++n[k];
+    }
+    for (std::size_t k = 0; k < z.size(); ++k) {
+      if (n[k] > 0) z[k] = static_cast<float>(sum[k] / n[k]);
+    }
+  } else {
+    for (std::size_t i = 0; i < cloud.size(); ++i) {
+      if (!cls.empty() && IsNoise(cls[i])) continue;
+      float& v = z[g.At(g.Ix(cloud[i].x), g.Iy(cloud[i].y))];
+      v = v == kEmpty ? cloud[i].z : std::min(v, cloud[i].z);
+    }
+    const int w = std::max(1, static_cast<int>(std::lround(0.5 * p.terrain_window / g.cell)));
+    const std::vector<float> opened = WindowFilter(g, WindowFilter(g, z, w, true), w, false);
+    const double limit = p.terrain_threshold + p.terrain_slope * 0.5 * p.terrain_window;
+    for (std::size_t k = 0; k < z.size(); ++k) {
+      if (z[k] != kEmpty && std::isfinite(opened[k]) && z[k] - opened[k] > limit) z[k] = kEmpty;
+    }
+  }
+  st->terrain_cells_filled = FillHoles(g, &z);
+  return z;
+}
+
+// Above-ground points of one object cell.
+struct ObjectCell {
+  std::vector<Eigen::Vector3d> pts;  // x, y, height above terrain
+  int total = 0;                     // every point of the cell (ground returns included)
+  int ground = 0;                    // within ground_tolerance of the terrain
+  double top = 0, low = 0;           // highest / lowest above-ground height [m]
+};
+
+// RMS residual of the least-squares plane z = a x + b y + c through `pts` (heights).
+double PlaneRms(const std::vector<Eigen::Vector3d>& pts) {
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+  for (const auto& q : pts) mean += q;
+  mean /= static_cast<double>(pts.size());
+  Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+  for (const auto& q : pts) cov += (q - mean) * (q - mean).transpose();
+  cov /= static_cast<double>(pts.size());
+  // The smallest eigenvalue: the variance along the plane's normal.
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(cov);
+  return std::sqrt(std::max(0.0, es.eigenvalues()(0)));
+}
+
+enum class Kind : std::uint8_t { kNone, kBuilding, kVegetation };
+
+// Labels 8-connected components of cells where `in` is true; returns the size of each label.
+std::vector<int> Components(const CellGrid& g, const std::vector<char>& in,
+                            std::vector<int>* label) {
+  label->assign(g.size(), -1);
+  std::vector<int> sizes;
+  std::vector<std::size_t> stack;
+  for (std::size_t s = 0; s < g.size(); ++s) {
+    if (!in[s] || (*label)[s] >= 0) continue;
+    const int id = static_cast<int>(sizes.size());
+    sizes.push_back(0);
+    stack.push_back(s);
+    (*label)[s] = id;
+    while (!stack.empty()) {
+      const std::size_t k = stack.back();
+      stack.pop_back();
+      ++sizes[id];
+      const int ix = static_cast<int>(k % g.nx), iy = static_cast<int>(k / g.nx);
+      for (int dy = -1; dy <= 1; ++dy) {
+        for (int dx = -1; dx <= 1; ++dx) {
+          const int jx = ix + dx, jy = iy + dy;
+          if (jx < 0 || jy < 0 || jx >= g.nx || jy >= g.ny) continue;
+          const std::size_t j = g.At(jx, jy);
+          if (in[j] && (*label)[j] < 0) {
+            (*label)[j] = id;
+            stack.push_back(j);
+          }
+        }
+      }
+    }
+  }
+  return sizes;
+}
+
+}  // namespace
+
+absl::StatusOr<AerialTile> LoadAerialTile(const std::string& path, LengthUnit unit) {
+  auto las = ReadLas(path);
+  if (!las.ok()) return las.status();
+  const double scale = unit == LengthUnit::kFeet ? 0.3048 : 1.0;
+  const LoadOptions defaults;
+  Eigen::Vector3d lo = Eigen::Vector3d::Constant(std::numeric_limits<double>::infinity());
+  Eigen::Vector3d hi = -lo;
+  for (Eigen::Vector3d& q : las->xyz) {
+    q *= scale;
+    if (q.allFinite()) {
+      lo = lo.cwiseMin(q);
+      hi = hi.cwiseMax(q);
+    }
+  }
+  if (!lo.allFinite())
+    return absl::InvalidArgumentError(absl::StrCat("no finite points in ", path));
+  AerialTile tile;
+  const Eigen::Vector3d centre = 0.5 * (lo + hi);
+  if (centre.norm() > defaults.recentre_threshold) tile.offset = centre.array().round().matrix();
+  tile.cloud = std::make_shared<Cloud>();
+  tile.cloud->reserve(las->xyz.size());
+  const bool has_classes = las->classification.size() == las->xyz.size();
+  for (std::size_t i = 0; i < las->xyz.size(); ++i) {
+    const Eigen::Vector3f q = (las->xyz[i] - tile.offset).cast<float>();
+    if (!q.allFinite()) continue;
+    tile.cloud->push_back(PointT(q.x(), q.y(), q.z()));
+    tile.classification.push_back(has_classes ? las->classification[i] : 0);
+  }
+  tile.cloud->width = static_cast<std::uint32_t>(tile.cloud->size());
+  tile.cloud->height = 1;
+  return tile;
+}
+
+absl::StatusOr<SiteModel> MakeTileScene3d(const CloudPtr& cloud,
+                                          const std::vector<std::uint8_t>& classification,
+                                          const TileSceneParams& p, TileSceneStats* stats) {
+  if (cloud == nullptr || cloud->empty())
+    return absl::InvalidArgumentError("tile scene: empty cloud");
+  if (!classification.empty() && classification.size() != cloud->size()) {
+    return absl::InvalidArgumentError("tile scene: one class per point expected");
+  }
+  if (!(p.terrain_cell > 0) || !(p.object_cell > 0) || !(p.terrain_window > 0) ||
+      p.terrain_threshold < 0 || p.terrain_slope < 0 || !(p.min_object_height > 0) ||
+      p.ground_tolerance < 0 || p.min_points < 3 || p.roof_max_rms < 0 ||
+      !(p.roof_max_ground_share >= 0 && p.roof_max_ground_share <= 1) || p.min_building_area < 0 ||
+      p.roof_merge < 0 || p.crown_base_min < 0 || !(p.crown_base_fraction > 0) ||
+      !(p.crown_base_fraction < 1) || !(p.crown_min_depth > 0) || !(p.trunk_spacing > 0) ||
+      !(p.trunk_radius_min > 0) || p.trunk_radius_max < p.trunk_radius_min ||
+      p.trunk_radius_per_m < 0 || !(p.path_length > 0) || p.border < 0 || !(p.max_slope > 0) ||
+      p.robot_clearance < 0 || p.robot_height < 0 || p.min_goal_distance < 0) {
+    return absl::InvalidArgumentError("tile scene: bad parameters");
+  }
+  TileSceneStats local_stats;
+  TileSceneStats& st = stats != nullptr ? *stats : local_stats;
+  st = {};
+  Eigen::Vector2d lo = Eigen::Vector2d::Constant(std::numeric_limits<double>::infinity());
+  Eigen::Vector2d hi = -lo;
+  for (const auto& q : *cloud) {
+    lo = lo.cwiseMin(Eigen::Vector2d(q.x, q.y));
+    hi = hi.cwiseMax(Eigen::Vector2d(q.x, q.y));
+  }
+  if ((hi - lo).minCoeff() < 2 * p.border + 10) {
+    return absl::InvalidArgumentError("tile scene: tile too small for the border");
+  }
+  const std::vector<std::uint8_t>& cls = classification;
+
+  // 1. Terrain.
+  const CellGrid tg = MakeGrid(lo, hi, p.terrain_cell);
+  SiteModel site;
+  site.name = "aerial-tile-3d";
+  site.min_xy = lo;
+  site.max_xy = hi;
+  site.aerial_cloud = cloud;
+  HeightGrid& ground = site.geometry.ground;
+  ground.origin = tg.origin;
+  ground.cell = tg.cell;
+  ground.nx = tg.nx;
+  ground.ny = tg.ny;
+  ground.z = MakeTerrain(*cloud, cls, tg, p, &st);
+  ground.albedo.assign(ground.z.size(), Eigen::Vector3f(0.30f, 0.33f, 0.20f));  // grass and soil
+
+  // 2. Object cells.
+  const CellGrid og = MakeGrid(lo, hi, p.object_cell);
+  std::vector<ObjectCell> cells(og.size());
+  for (std::size_t i = 0; i < cloud->size(); ++i) {
+    if (!cls.empty() && IsNoise(cls[i])) continue;
+    const auto& q = (*cloud)[i];
+    const double h = q.z - ground.HeightAt(q.x, q.y);
+    ObjectCell& c = cells[og.At(og.Ix(q.x), og.Iy(q.y))];
+    ++c.total;
+    if (std::abs(h) <= p.ground_tolerance) ++c.ground;
+    if ((!cls.empty() && cls[i] == kGroundClass) || h <= p.min_object_height) continue;
+    if (c.pts.empty()) c.low = c.top = h;
+    c.low = std::min(c.low, h);
+    c.top = std::max(c.top, h);
+    c.pts.emplace_back(q.x, q.y, h);
+  }
+  std::vector<Kind> kind(og.size(), Kind::kNone);
+  std::vector<char> flat(og.size(), 0);
+  for (std::size_t k = 0; k < og.size(); ++k) {
+    const ObjectCell& c = cells[k];
+    if (c.pts.size() < 2) continue;
+    flat[k] = static_cast<int>(c.pts.size()) >= p.min_points && PlaneRms(c.pts) <= p.roof_max_rms;
+    const bool roof = flat[k] && c.ground <= p.roof_max_ground_share * c.total;
+    kind[k] = roof ? Kind::kBuilding : Kind::kVegetation;
+  }
+  {
+    std::vector<char> in(og.size());
+    for (std::size_t k = 0; k < og.size(); ++k) in[k] = kind[k] == Kind::kBuilding;
+    std::vector<int> label;
+    const std::vector<int> sizes = Components(og, in, &label);
+    const double cell_area = p.object_cell * p.object_cell;
+    for (std::size_t k = 0; k < og.size(); ++k) {
+      if (label[k] >= 0 && sizes[label[k]] * cell_area < p.min_building_area) {
+        kind[k] = Kind::kVegetation;
+      }
+    }
+    // A roof's edge cells also hold the ground beside the wall, or only a few roof points: flat
+    // or sparse cells next to a building join it when their mean height is within twice
+    // roof_merge of its cell's.
+    const auto mean_z = [&](std::size_t j) {
+      double sum = 0;
+      for (const auto& q : cells[j].pts) sum += q.z() + ground.HeightAt(q.x(), q.y());
+      return sum / static_cast<double>(cells[j].pts.size());
+    };
+    const std::vector<Kind> before = kind;
+    for (int iy = 0; iy < og.ny; ++iy) {
+      for (int ix = 0; ix < og.nx; ++ix) {
+        const std::size_t k = og.At(ix, iy);
+        if (before[k] != Kind::kVegetation) continue;
+        if (!flat[k] && static_cast<int>(cells[k].pts.size()) >= p.min_points) continue;
+        const double zk = mean_z(k);
+        for (int dy = -1; dy <= 1; ++dy) {
+          for (int dx = -1; dx <= 1; ++dx) {
+            const int jx = ix + dx, jy = iy + dy;
+            if (jx < 0 || jy < 0 || jx >= og.nx || jy >= og.ny) continue;
+            const std::size_t j = og.At(jx, jy);
+            if (before[j] == Kind::kBuilding && std::abs(mean_z(j) - zk) <= 2 * p.roof_merge) {
+              kind[k] = Kind::kBuilding;
+            }
+          }
+        }
+      }
+    }
+  }
+  // Terrain minimum under a cell's footprint (so prisms and bushes reach into the ground).
+  const auto footprint_min = [&](const Eigen::Vector2d& c, double half) {
+    double m = std::numeric_limits<double>::infinity();
+    for (const double dx : {-half, 0.0, half}) {
+      for (const double dy : {-half, 0.0, half}) {
+        m = std::min(m, ground.HeightAt(c.x() + dx, c.y() + dy));
+      }
+    }
+    return m;
+  };
+  const double half = 0.5 * p.object_cell;
+
+  // 3a. Buildings: runs along x with similar roofs.
+  auto& boxes = site.geometry.boxes;
+  const Eigen::Vector3f roof_albedo(0.45f, 0.44f, 0.42f);
+  std::vector<char> blocked(og.size(), 0);
+  for (int iy = 0; iy < og.ny; ++iy) {
+    for (int ix = 0; ix < og.nx;) {
+      const std::size_t k = og.At(ix, iy);
+      if (kind[k] != Kind::kBuilding) {
+        ++ix;
+        continue;
+      }
+      const auto roof_of = [&](std::size_t j) {
+        // Mean absolute roof height: terrain under the cell plus the mean height of its points.
+        double s = 0;
+        for (const auto& q : cells[j].pts) s += q.z() + ground.HeightAt(q.x(), q.y());
+        return s / static_cast<double>(cells[j].pts.size());
+      };
+      double roof_sum = roof_of(k), base = footprint_min(og.Centre(ix, iy), half);
+      int n = 1;
+      int jx = ix + 1;
+      for (; jx < og.nx; ++jx) {
+        const std::size_t j = og.At(jx, iy);
+        if (kind[j] != Kind::kBuilding) break;
+        const double r = roof_of(j);
+        if (std::abs(r - roof_sum / n) > p.roof_merge) break;
+        roof_sum += r;
+        ++n;
+        base = std::min(base, footprint_min(og.Centre(jx, iy), half));
+      }
+      const double roof = roof_sum / n;
+      base -= 0.5;
+      const Eigen::Vector2d c0 = og.Centre(ix, iy), c1 = og.Centre(jx - 1, iy);
+      SceneBox b;
+      b.T_world_box.translation() =
+          Eigen::Vector3d(0.5 * (c0.x() + c1.x()), c0.y(), 0.5 * (base + roof));
+      b.half_extents = Eigen::Vector3d(0.5 * (c1.x() - c0.x()) + half, half, 0.5 * (roof - base));
+      b.albedo = roof_albedo;
+      boxes.push_back(b);
+      ++st.buildings;
+      for (int m = ix; m < jx; ++m) blocked[og.At(m, iy)] = 1;
+      st.building_cells += n;
+      ix = jx;
+    }
+  }
+  // 3b. Vegetation: a crown box per cell (or a bush), trunks at crown maxima.
+  const Eigen::Vector3f leaf_albedo(0.14f, 0.30f, 0.10f), bark_albedo(0.28f, 0.19f, 0.11f);
+  std::vector<double> crown_base(og.size(), 0.0);  // above the terrain; 0: no crown
+  for (int iy = 0; iy < og.ny; ++iy) {
+    for (int ix = 0; ix < og.nx; ++ix) {
+      const std::size_t k = og.At(ix, iy);
+      if (kind[k] != Kind::kVegetation) continue;
+      ++st.vegetation_cells;
+      const ObjectCell& c = cells[k];
+      const Eigen::Vector2d xy = og.Centre(ix, iy);
+      const double g0 = ground.HeightAt(xy.x(), xy.y());
+      double base_h;
+      if (c.top < p.crown_base_min + p.crown_min_depth) {
+        base_h = footprint_min(xy, half) - g0 - 0.3;  // a bush: solid from the ground up
+        blocked[k] = 1;
+      } else {
+        base_h = std::min(c.low, p.crown_base_fraction * c.top);
+        base_h = std::clamp(base_h, p.crown_base_min, c.top - p.crown_min_depth);
+        crown_base[k] = base_h;
+        if (base_h < p.robot_height) blocked[k] = 1;
+      }
+      SceneBox b;
+      b.T_world_box.translation() = Eigen::Vector3d(xy.x(), xy.y(), g0 + 0.5 * (base_h + c.top));
+      b.half_extents = Eigen::Vector3d(half, half, 0.5 * (c.top - base_h));
+      b.albedo = leaf_albedo;
+      boxes.push_back(b);
+      ++st.crowns;
+    }
+  }
+  // Trunks: crown maxima, suppressed within trunk_spacing; each placed at the centroid of its
+  // component's crown cells within that distance (a crown's highest cell is seldom its centre).
+  std::vector<int> crown_label;
+  {
+    std::vector<char> in(og.size());
+    for (std::size_t k = 0; k < og.size(); ++k) in[k] = crown_base[k] > 0;
+    Components(og, in, &crown_label);
+  }
+  const double rr = p.trunk_spacing / p.object_cell;
+  const int r = static_cast<int>(std::ceil(rr));
+  std::vector<Eigen::Vector2d> trunks;
+  for (int iy = 0; iy < og.ny; ++iy) {
+    for (int ix = 0; ix < og.nx; ++ix) {
+      const std::size_t k = og.At(ix, iy);
+      if (crown_base[k] <= 0) continue;
+      const double top = cells[k].top;
+      bool is_max = true;
+      Eigen::Vector2d sum = Eigen::Vector2d::Zero();
+      int n = 0;
+      for (int dy = -r; dy <= r && is_max; ++dy) {
+        for (int dx = -r; dx <= r && is_max; ++dx) {
+          const int jx = ix + dx, jy = iy + dy;
+          if (jx < 0 || jy < 0 || jx >= og.nx || jy >= og.ny) continue;
+          if (dx * dx + dy * dy > rr * rr) continue;
+          const std::size_t j = og.At(jx, jy);
+          if (crown_base[j] <= 0) continue;
+          // Ties go to the earlier cell in scan order, so each plateau gets one trunk.
+          if (cells[j].top > top || (cells[j].top == top && j < k)) is_max = false;
+          if (crown_label[j] == crown_label[k]) {
+            sum += og.Centre(jx, jy);
+            ++n;
+          }
+        }
+      }
+      if (!is_max) continue;
+      const Eigen::Vector2d xy = sum / n;
+      const std::size_t kc = og.At(og.Ix(xy.x()), og.Iy(xy.y()));
+      const double base_h = crown_base[kc] > 0 ? crown_base[kc] : crown_base[k];
+      const double g0 = ground.HeightAt(xy.x(), xy.y());
+      SceneCylinder t;
+      t.base = Eigen::Vector3d(xy.x(), xy.y(), footprint_min(xy, 0.5) - 0.3);
+      t.radius = std::clamp(p.trunk_radius_per_m * top, p.trunk_radius_min, p.trunk_radius_max);
+      t.height = g0 + base_h + 0.5 - t.base.z();
+      t.albedo = bark_albedo;
+      site.geometry.cylinders.push_back(t);
+      trunks.push_back(xy);
+      ++st.trunks;
+    }
+  }
+
+  // 4. Free cells and the walk.
+  std::vector<char> free(og.size(), 0);
+  const int cr = static_cast<int>(std::ceil((p.robot_clearance + half) / p.object_cell));
+  for (int iy = 0; iy < og.ny; ++iy) {
+    for (int ix = 0; ix < og.nx; ++ix) {
+      const Eigen::Vector2d xy = og.Centre(ix, iy);
+      if (xy.x() < lo.x() + p.border || xy.y() < lo.y() + p.border || xy.x() > hi.x() - p.border ||
+          xy.y() > hi.y() - p.border) {
+        continue;
+      }
+      const double e = p.object_cell;
+      const double gx =
+          (ground.HeightAt(xy.x() + e, xy.y()) - ground.HeightAt(xy.x() - e, xy.y())) / (2 * e);
+      const double gy =
+          (ground.HeightAt(xy.x(), xy.y() + e) - ground.HeightAt(xy.x(), xy.y() - e)) / (2 * e);
+      if (std::hypot(gx, gy) > p.max_slope) continue;
+      bool ok = true;
+      for (int dy = -cr; dy <= cr && ok; ++dy) {
+        for (int dx = -cr; dx <= cr && ok; ++dx) {
+          const int jx = ix + dx, jy = iy + dy;
+          if (jx < 0 || jy < 0 || jx >= og.nx || jy >= og.ny) continue;
+          const Eigen::Vector2d d = og.Centre(jx, jy) - xy;
+          // Distance from this cell's centre to the other cell's square.
+          const double ddx = std::max(0.0, std::abs(d.x()) - half);
+          const double ddy = std::max(0.0, std::abs(d.y()) - half);
+          if (blocked[og.At(jx, jy)] && std::hypot(ddx, ddy) < p.robot_clearance) ok = false;
+        }
+      }
+      free[og.At(ix, iy)] = ok;
+    }
+  }
+  for (const Eigen::Vector2d& t : trunks) {
+    const int c = static_cast<int>(std::ceil((p.robot_clearance + 0.5) / p.object_cell)) + 1;
+    for (int dy = -c; dy <= c; ++dy) {
+      for (int dx = -c; dx <= c; ++dx) {
+        const int jx = og.Ix(t.x()) + dx, jy = og.Iy(t.y()) + dy;
+        if (jx < 0 || jy < 0 || jx >= og.nx || jy >= og.ny) continue;
+        if ((og.Centre(jx, jy) - t).norm() < p.robot_clearance + p.trunk_radius_max + half) {
+          free[og.At(jx, jy)] = 0;
+        }
+      }
+    }
+  }
+  std::vector<std::size_t> free_list;
+  for (std::size_t k = 0; k < og.size(); ++k) {
+    if (free[k]) free_list.push_back(k);
+  }
+  st.free_cells = static_cast<int>(free_list.size());
+  if (free_list.empty()) return absl::FailedPreconditionError("tile scene: no drivable cell");
+  const auto free_at = [&](const Eigen::Vector2d& q) {
+    if (q.x() < og.origin.x() - half || q.y() < og.origin.y() - half) return false;
+    const int ix = static_cast<int>(std::lround((q.x() - og.origin.x()) / og.cell));
+    const int iy = static_cast<int>(std::lround((q.y() - og.origin.y()) / og.cell));
+    if (ix < 0 || iy < 0 || ix >= og.nx || iy >= og.ny) return false;
+    return free[og.At(ix, iy)] != 0;
+  };
+  std::mt19937_64 rng(SplitMix64(p.seed ^ 0x7113ULL));
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  const auto random_free = [&]() {
+    const std::size_t k = free_list[std::min(
+        free_list.size() - 1, static_cast<std::size_t>(unit(rng) * free_list.size()))];
+    return og.Centre(static_cast<int>(k % og.nx), static_cast<int>(k / og.nx));
+  };
+  Eigen::Vector2d pos = random_free();
+  const auto new_goal = [&](const Eigen::Vector2d& from) {
+    Eigen::Vector2d g = random_free();
+    for (int i = 0; i < 50 && (g - from).norm() < p.min_goal_distance; ++i) g = random_free();
+    return g;
+  };
+  Eigen::Vector2d goal = new_goal(pos);
+  double heading = std::atan2(goal.y() - pos.y(), goal.x() - pos.x());
+  const double step = 0.8;
+  site.path.push_back(pos);
+  int stuck = 0;
+  double driven = 0;
+  for (int iter = 0;
+       driven < p.path_length && iter < 20 * static_cast<int>(p.path_length / step) + 100; ++iter) {
+    if ((goal - pos).norm() < 5.0 || stuck > 40) {
+      goal = new_goal(pos);
+      stuck = 0;
+    }
+    // Steer towards the goal with a little wander; try headings fanning out from there.
+    const double want = std::atan2(goal.y() - pos.y(), goal.x() - pos.x());
+    const double turn = std::remainder(want - heading, 2 * M_PI);
+    heading += std::clamp(turn, -0.25, 0.25) + (unit(rng) - 0.5) * 0.2;
+    const double sign = unit(rng) < 0.5 ? 1.0 : -1.0;
+    bool moved = false;
+    for (int k = 0; k <= 18 && !moved; ++k) {
+      const double h = heading + sign * ((k + 1) / 2) * (k % 2 == 0 ? 1 : -1) * 0.1745;
+      const Eigen::Vector2d dir(std::cos(h), std::sin(h));
+      bool ok = true;
+      for (double a = step; a <= 3.2 && ok; a += step) ok = free_at(pos + a * dir);
+      if (ok) {
+        heading = h;
+        pos += step * dir;
+        moved = true;
+      }
+    }
+    if (!moved) {
+      heading += M_PI;  // dead end: turn round
+      ++stuck;
+      continue;
+    }
+    driven += step;
+    site.path.push_back(pos);
+  }
+  return site;
+}
+
+LidarParams Vlp16Lidar() { return LidarParams{}; }
+
+LidarParams Hdl32Lidar() {
+  LidarParams l;
+  l.channels = 32;
+  l.min_elevation = -30.67 * M_PI / 180.0;
+  l.max_elevation = 10.67 * M_PI / 180.0;
+  l.azimuth_step = 0.16 * M_PI / 180.0;
+  l.max_range = 70.0;
+  l.min_range = 1.0;
+  l.range_noise = 0.02;
+  l.sensor_height = 0.9;
+  return l;
+}
+
+LidarParams Os64Lidar() {
+  LidarParams l;
+  l.channels = 64;
+  l.min_elevation = -22.5 * M_PI / 180.0;
+  l.max_elevation = 22.5 * M_PI / 180.0;
+  l.azimuth_step = 2 * M_PI / 1024;
+  l.max_range = 100.0;
+  l.min_range = 0.5;
+  l.range_noise = 0.03;
+  l.sensor_height = 0.8;
+  return l;
+}
+
+absl::StatusOr<LidarParams> LidarPreset(const std::string& name) {
+  if (name == "vlp16") return Vlp16Lidar();
+  if (name == "hdl32") return Hdl32Lidar();
+  if (name == "os64") return Os64Lidar();
+  return absl::InvalidArgumentError(
+      absl::StrCat("lidar preset: expected vlp16, hdl32 or os64, got '", name, "'"));
+}
+
+}  // namespace mapalign
