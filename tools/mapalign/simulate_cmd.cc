@@ -1,5 +1,16 @@
 // mapalign simulate: a search-and-rescue run (UAV map, UGV scans, manifest) from core/sim. A
-// simulated UAV map is written with colour (x y z rgb), a real tile and the LiDAR scans as xyz.
+// simulated UAV map is written with colour (x y z rgb); a real tile, a photogrammetry-like map and
+// the LiDAR scans as xyz.
+//
+//   --scene outdoor|indoor|autzen|tile  autzen: the real tile as a height grid (as before); tile: a
+//                                       tile (--tile PATH, --tile-units feet|metres) as
+//                                       --tile-scene 3d (default) or height-grid
+//   --lidar vlp16|hdl32|os64            the ground sensor (default vlp16)
+//   --uav-map lidar|photogrammetry      tile scenes: the tile itself (default) or a
+//                                       photogrammetry-like map of the scene (--uav-altitude M,
+//                                       --uav-ray-spacing M, --map-voxel M, --uav-outliers F,
+//                                       --no-obliques); outdoor/indoor: photogrammetry replaces the
+//                                       coloured map by an xyz one
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -16,7 +27,9 @@
 #include "absl/strings/str_split.h"
 #include "core/cloud/io.h"
 #include "core/fusion/render.h"
+#include "core/sim/photogrammetry.h"
 #include "core/sim/scenario.h"
+#include "core/sim/tile_scene.h"
 #include "tools/common/args.h"
 #include "tools/common/run_manifest.h"
 #include "tools/mapalign/commands.h"
@@ -96,8 +109,9 @@ absl::Status WritePng(const std::string& path, const RgbImage& image) {
 int SimulateCommand(int argc, char** argv) {
   auto a = Args::Parse(argc, argv, 2,
                        {"scene", "out", "seed", "scans", "drift", "spacing", "scale-error",
-                        "uav-ray-spacing", "map-voxel", "tile", "start"},
-                       {});
+                        "uav-ray-spacing", "map-voxel", "tile", "start", "tile-scene", "tile-units",
+                        "lidar", "uav-map", "uav-altitude", "uav-outliers"},
+                       {"no-obliques"});
   if (!a.ok()) return ReportFailure(a.status());
   if (!a->Has("scene") || !a->Has("out")) {
     return ReportFailure(absl::InvalidArgumentError("--scene and --out are required"));
@@ -110,10 +124,27 @@ int SimulateCommand(int argc, char** argv) {
   auto ray_spacing = a->GetDouble("uav-ray-spacing", scene == "indoor" ? 0.2 : 0.35);
   auto map_voxel = a->GetDouble("map-voxel", 0.1);
   auto start = a->GetDouble("start", 0.0);
-  for (const absl::Status& s : {seed.status(), scans.status(), spacing.status(), scale.status(),
-                                ray_spacing.status(), map_voxel.status(), start.status()}) {
+  const std::string uav_map =
+      a->Get("uav-map").value_or(scene == "outdoor" || scene == "indoor" ? "simulated" : "lidar");
+  const bool photo = uav_map == "photogrammetry";
+  if (uav_map != "lidar" && uav_map != "photogrammetry" && uav_map != "simulated") {
+    return ReportFailure(absl::InvalidArgumentError(
+        absl::StrCat("--uav-map: expected lidar or photogrammetry, got '", uav_map, "'")));
+  }
+  PhotogrammetryParams photo_params;
+  auto photo_spacing = a->GetDouble("uav-ray-spacing", photo_params.ray_spacing);
+  auto photo_voxel = a->GetDouble("map-voxel", photo_params.voxel);
+  auto photo_altitude = a->GetDouble("uav-altitude", photo_params.altitude);
+  auto photo_outliers = a->GetDouble("uav-outliers", photo_params.outlier_fraction);
+  for (const absl::Status& s :
+       {seed.status(), scans.status(), spacing.status(), scale.status(), ray_spacing.status(),
+        map_voxel.status(), start.status(), photo_spacing.status(), photo_voxel.status(),
+        photo_altitude.status(), photo_outliers.status()}) {
     if (!s.ok()) return ReportFailure(s);
   }
+  const std::string lidar_name = a->Get("lidar").value_or("vlp16");
+  auto lidar = LidarPreset(lidar_name);
+  if (!lidar.ok()) return ReportFailure(lidar.status());
   if (*seed < 0) return ReportFailure(absl::InvalidArgumentError("--seed must be >= 0"));
   if (*scans < 1 || *scans > 10000) {
     return ReportFailure(absl::InvalidArgumentError("--scans must be 1..10000"));
@@ -123,6 +154,7 @@ int SimulateCommand(int argc, char** argv) {
   run_params.scans = static_cast<int>(*scans);
   run_params.spacing = *spacing;
   run_params.start_offset = *start;
+  run_params.lidar = *lidar;
   if (auto d = a->Get("drift")) {
     if (absl::Status s = ParseDrift(*d, &run_params.drift); !s.ok()) return ReportFailure(s);
   }
@@ -131,11 +163,18 @@ int SimulateCommand(int argc, char** argv) {
   uav.scale_error = *scale;
   uav.ray_spacing = *ray_spacing;
   uav.voxel = *map_voxel;
+  photo_params.seed = run_params.seed;
+  photo_params.ray_spacing = *photo_spacing;
+  photo_params.voxel = *photo_voxel;
+  photo_params.altitude = *photo_altitude;
+  photo_params.outlier_fraction = *photo_outliers;
+  photo_params.obliques = !a->Has("no-obliques");
 
   const auto t0 = std::chrono::steady_clock::now();
   absl::StatusOr<SiteModel> site = absl::UnknownError("unset");
   Eigen::Vector3d map_offset = Eigen::Vector3d::Zero();
-  std::string tile_path;
+  std::string tile_path, tile_scene, tile_units;
+  TileSceneStats tile_stats;
   if (scene == "outdoor") {
     OutdoorSiteParams p;
     p.seed = run_params.seed;
@@ -155,22 +194,59 @@ int SimulateCommand(int argc, char** argv) {
     p.seed = run_params.seed;
     p.path_length = run_params.start_offset + run_params.scans * run_params.spacing + 10.0;
     site = MakeAerialTileSite(tile->cloud, p);
+    tile_scene = "height-grid";
+    tile_units = "feet";
+  } else if (scene == "tile") {
+    tile_path = a->Get("tile").value_or(MAPALIGN_DEFAULT_TILE);
+    tile_scene = a->Get("tile-scene").value_or("3d");
+    tile_units = a->Get("tile-units").value_or("feet");
+    if (tile_units != "feet" && tile_units != "metres") {
+      return ReportFailure(absl::InvalidArgumentError("--tile-units: expected feet or metres"));
+    }
+    const double path_length =
+        run_params.start_offset + run_params.scans * run_params.spacing + 10.0;
+    auto tile =
+        LoadAerialTile(tile_path, tile_units == "feet" ? LengthUnit::kFeet : LengthUnit::kMetres);
+    if (!tile.ok()) return ReportFailure(tile.status());
+    map_offset = tile->offset;
+    if (tile_scene == "3d") {
+      TileSceneParams p;
+      p.seed = run_params.seed;
+      p.path_length = path_length;
+      site = MakeTileScene3d(tile->cloud, tile->classification, p, &tile_stats);
+    } else if (tile_scene == "height-grid") {
+      AerialTileSiteParams p;
+      p.seed = run_params.seed;
+      p.path_length = path_length;
+      site = MakeAerialTileSite(tile->cloud, p);
+    } else {
+      return ReportFailure(absl::InvalidArgumentError(
+          absl::StrCat("--tile-scene: expected 3d or height-grid, got '", tile_scene, "'")));
+    }
   } else {
     return ReportFailure(absl::InvalidArgumentError(
-        absl::StrCat("--scene: expected outdoor, indoor or autzen, got '", scene, "'")));
+        absl::StrCat("--scene: expected outdoor, indoor, autzen or tile, got '", scene, "'")));
   }
   if (!site.ok()) return ReportFailure(site.status());
   site->name = scene;
 
   CloudPtr map;               // a real aerial tile is the UAV map as it is (xyz)
   ColourCloudPtr colour_map;  // a simulated one has colour, as photogrammetry
-  if (site->aerial_cloud != nullptr) {
+  PhotogrammetryStats photo_stats;
+  double map_seconds = 0;
+  const auto tm = std::chrono::steady_clock::now();
+  if (photo) {
+    auto m = SimulatePhotogrammetryMap(*site, photo_params, &photo_stats);
+    if (!m.ok()) return ReportFailure(m.status());
+    map = *m;
+  } else if (site->aerial_cloud != nullptr) {
     map = site->aerial_cloud;
   } else {
     auto m = SimulateColouredUavMap(*site, uav);
     if (!m.ok()) return ReportFailure(m.status());
     colour_map = *m;
   }
+  map_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - tm).count();
   const std::size_t map_points = map != nullptr ? map->size() : colour_map->size();
   auto run = SimulateUgvRun(*site, run_params);
   if (!run.ok()) return ReportFailure(run.status());
@@ -213,18 +289,42 @@ int SimulateCommand(int argc, char** argv) {
     manifest.scans.push_back({file, s.T_odom_scan, s.T_map_scan});
   }
   const LidarParams& l = run_params.lidar;
-  manifest.extra["lidar"] = {{"channels", l.channels},
+  manifest.extra["lidar"] = {{"preset", lidar_name},
+                             {"channels", l.channels},
                              {"min_elevation_deg", l.min_elevation / kDeg},
                              {"max_elevation_deg", l.max_elevation / kDeg},
                              {"azimuth_step_deg", l.azimuth_step / kDeg},
                              {"max_range", l.max_range},
+                             {"min_range", l.min_range},
                              {"range_noise", l.range_noise},
                              {"sensor_height", l.sensor_height}};
   manifest.extra["map_fields"] = map != nullptr ? nlohmann::json::array({"x", "y", "z"})
                                                 : nlohmann::json::array({"x", "y", "z", "rgb"});
   manifest.extra["drift"] = {{"translation_per_m", run_params.drift.translation},
                              {"yaw_deg_per_m", run_params.drift.yaw / kDeg}};
-  if (site->aerial_cloud == nullptr) {
+  if (photo) {
+    const PhotogrammetryParams& q = photo_params;
+    manifest.extra["uav"] = {{"kind", "photogrammetry"},
+                             {"altitude", q.altitude},
+                             {"hfov_deg", q.hfov / kDeg},
+                             {"vfov_deg", q.vfov / kDeg},
+                             {"front_overlap", q.front_overlap},
+                             {"side_overlap", q.side_overlap},
+                             {"obliques", q.obliques},
+                             {"oblique_tilt_deg", q.oblique_tilt / kDeg},
+                             {"ray_spacing", q.ray_spacing},
+                             {"noise_base", q.noise_base},
+                             {"noise_per_m2", q.noise_per_m2},
+                             {"outlier_fraction", q.outlier_fraction},
+                             {"voxel", q.voxel},
+                             {"stations", photo_stats.stations},
+                             {"images", photo_stats.images},
+                             {"rays", photo_stats.rays},
+                             {"accepted", photo_stats.accepted},
+                             {"inliers", photo_stats.inliers},
+                             {"outliers", photo_stats.outliers},
+                             {"seconds", map_seconds}};
+  } else if (site->aerial_cloud == nullptr) {
     manifest.extra["uav"] = {
         {"cameras", site->camera_positions.size()},
         {"camera_half_angle_deg", site->camera_half_angle / kDeg},
@@ -237,16 +337,31 @@ int SimulateCommand(int argc, char** argv) {
         {"ambient", uav.ambient},
         {"colour_noise", uav.colour_noise}};
   } else {
-    manifest.extra["uav"] = {{"tile", tile_path}, {"units", "feet"}};
+    manifest.extra["uav"] = {{"tile", tile_path}, {"units", tile_units}};
+  }
+  if (!tile_scene.empty()) {
+    nlohmann::json ts = {{"tile", tile_path}, {"units", tile_units}, {"kind", tile_scene}};
+    if (tile_scene == "3d") {
+      ts["classified_terrain"] = tile_stats.classified_terrain;
+      ts["terrain_cells_filled"] = tile_stats.terrain_cells_filled;
+      ts["building_cells"] = tile_stats.building_cells;
+      ts["vegetation_cells"] = tile_stats.vegetation_cells;
+      ts["buildings"] = tile_stats.buildings;
+      ts["crowns"] = tile_stats.crowns;
+      ts["trunks"] = tile_stats.trunks;
+      ts["free_cells"] = tile_stats.free_cells;
+    }
+    manifest.extra["tile_scene"] = ts;
   }
   if (absl::Status s = WriteManifest((out / "manifest.json").string(), manifest); !s.ok()) {
     return ReportFailure(s);
   }
   const double secs =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  std::printf("simulated %s (seed %llu): map %zu points, %zu scans (%zu points) in %.1f s -> %s\n",
-              scene.c_str(), static_cast<unsigned long long>(run_params.seed), map_points,
-              run->scans.size(), scan_points, secs, (out / "manifest.json").string().c_str());
+  std::printf(
+      "simulated %s (seed %llu): map %zu points (%.1f s), %zu scans (%zu points) in %.1f s -> %s\n",
+      scene.c_str(), static_cast<unsigned long long>(run_params.seed), map_points, map_seconds,
+      run->scans.size(), scan_points, secs, (out / "manifest.json").string().c_str());
   return 0;
 }
 
