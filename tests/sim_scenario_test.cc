@@ -10,12 +10,15 @@
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
+#include <random>
 #include <set>
 #include <string>
 
 #include "core/cloud/io.h"
+#include "core/sim/photogrammetry.h"
 #include "core/sim/raycast.h"
 #include "core/sim/scenario.h"
+#include "core/sim/tile_scene.h"
 #include "test_util.h"
 
 namespace mapalign {
@@ -370,6 +373,341 @@ TEST(ScenarioTest, AerialTileSite) {
   auto run = SimulateUgvRun(*site, ShortRun(5));
   ASSERT_TRUE(run.ok()) << run.status();
   for (const auto& s : run->scans) EXPECT_GT(s.points->size(), 1000u);
+}
+
+// --- 3-D scenes from a tile, ground LiDAR presets, photogrammetry -------------------------------
+
+// A small synthetic ALS tile (~2 points/m^2, like autzen_trim): ground sloping 5 % along x (class
+// 2, half the returns under crowns), a flat-roofed building and trees (crown points scattered
+// between base and top, class 1).
+struct SynthTile {
+  CloudPtr cloud = std::make_shared<Cloud>();
+  std::vector<std::uint8_t> classes;
+};
+double SynthGround(double x, double /*y*/) { return 100.0 + 0.05 * x; }
+constexpr double kRoofZ = 100.0 + 0.05 * 20 + 8.0;  // roof 8 m above the ground at its centre
+bool InBuilding(double x, double y) { return x > 10 && x < 30 && y > -10 && y < 6; }
+const Eigen::Vector2d kTrees[] = {{-25, 0}, {-25, 18}, {-40, -20}};
+constexpr double kCrownRadius = 3.0, kCrownBase = 3.5, kTreeTop = 9.0;
+
+SynthTile MakeSynthTile() {
+  SynthTile t;
+  std::mt19937_64 rng(5);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  std::normal_distribution<double> n(0.0, 0.03);
+  const auto add = [&](double x, double y, double z, std::uint8_t c) {
+    t.cloud->push_back(PointT(static_cast<float>(x), static_cast<float>(y), static_cast<float>(z)));
+    t.classes.push_back(c);
+  };
+  for (double y = -40; y <= 40; y += 0.7) {
+    for (double x = -60; x <= 60; x += 0.7) {
+      const double px = x + 0.6 * u(rng), py = y + 0.6 * u(rng);
+      if (InBuilding(px, py)) {
+        add(px, py, kRoofZ + n(rng), 1);
+        continue;
+      }
+      bool under = false;
+      for (const auto& c : kTrees) {
+        under = under || (Eigen::Vector2d(px, py) - c).norm() < kCrownRadius;
+      }
+      if (under && u(rng) < 0.5) continue;
+      add(px, py, SynthGround(px, py) + n(rng), 2);
+    }
+  }
+  for (const auto& c : kTrees) {
+    for (int i = 0; i < 120; ++i) {
+      const double r = kCrownRadius * std::sqrt(u(rng)), a = 2 * M_PI * u(rng);
+      const double x = c.x() + r * std::cos(a), y = c.y() + r * std::sin(a);
+      add(x, y, SynthGround(x, y) + kCrownBase + (kTreeTop - kCrownBase) * std::sqrt(u(rng)), 1);
+    }
+  }
+  t.cloud->width = static_cast<std::uint32_t>(t.cloud->size());
+  t.cloud->height = 1;
+  return t;
+}
+
+TileSceneParams SynthSceneParams() {
+  TileSceneParams p;
+  p.path_length = 60;
+  p.min_goal_distance = 30;
+  return p;
+}
+
+// The crown box over `xy` (the one whose footprint holds it and whose base is highest), or null.
+const SceneBox* CrownAt(const SceneGeometry& g, const Eigen::Vector2d& xy) {
+  for (const auto& b : g.boxes) {
+    const Eigen::Vector3d l = b.T_world_box.inverse() * Eigen::Vector3d(xy.x(), xy.y(), 0);
+    if (std::abs(l.x()) <= b.half_extents.x() && std::abs(l.y()) <= b.half_extents.y()) return &b;
+  }
+  return nullptr;
+}
+
+TEST(TileSceneTest, BuildingPrismsTreesAndTerrain) {
+  const SynthTile tile = MakeSynthTile();
+  for (const bool classified : {true, false}) {
+    SCOPED_TRACE(classified ? "classified" : "unclassified");
+    TileSceneStats st;
+    auto site = MakeTileScene3d(tile.cloud, classified ? tile.classes : std::vector<std::uint8_t>{},
+                                SynthSceneParams(), &st);
+    ASSERT_TRUE(site.ok()) << site.status();
+    EXPECT_EQ(st.classified_terrain, classified);
+    const auto& g = site->geometry;
+    // Terrain follows the ground, also under the building (no ground return there).
+    for (const Eigen::Vector2d& q : {Eigen::Vector2d(20, -2), Eigen::Vector2d(-25, 0),
+                                     Eigen::Vector2d(0, 20), Eigen::Vector2d(-50, -30)}) {
+      EXPECT_NEAR(g.ground.HeightAt(q.x(), q.y()), SynthGround(q.x(), q.y()), 0.5) << q.transpose();
+    }
+    // The building is a prism from below the terrain to the roof.
+    const SceneBox* roof = CrownAt(g, {20, -2});
+    ASSERT_NE(roof, nullptr);
+    const double roof_top = roof->T_world_box.translation().z() + roof->half_extents.z();
+    const double roof_bottom = roof->T_world_box.translation().z() - roof->half_extents.z();
+    EXPECT_NEAR(roof_top, kRoofZ, 0.2);
+    EXPECT_LT(roof_bottom, SynthGround(20, -2));
+    EXPECT_GT(st.building_cells, 40);
+    // Each tree: a trunk near its centre, a crown over it starting well above the ground.
+    for (const auto& c : kTrees) {
+      double best = 1e9;
+      const SceneCylinder* trunk = nullptr;
+      for (const auto& cyl : g.cylinders) {
+        const double d = (cyl.base.head<2>() - c).norm();
+        if (d < best) {
+          best = d;
+          trunk = &cyl;
+        }
+      }
+      ASSERT_NE(trunk, nullptr);
+      EXPECT_LT(best, 1.5) << c.transpose();
+      const SceneBox* crown = CrownAt(g, trunk->base.head<2>());
+      ASSERT_NE(crown, nullptr);
+      const double base = crown->T_world_box.translation().z() - crown->half_extents.z() -
+                          SynthGround(c.x(), c.y());
+      const double top = crown->T_world_box.translation().z() + crown->half_extents.z() -
+                         SynthGround(c.x(), c.y());
+      EXPECT_GE(base, 2.4);
+      EXPECT_LE(base, 5.5);
+      EXPECT_NEAR(top, kTreeTop, 1.0);
+      // The trunk reaches the crown from below the terrain.
+      EXPECT_LT(trunk->base.z(), SynthGround(c.x(), c.y()));
+      EXPECT_GT(trunk->base.z() + trunk->height,
+                crown->T_world_box.translation().z() - crown->half_extents.z());
+    }
+    std::string trunks;
+    for (const auto& cyl : g.cylinders) {
+      trunks += " (" + std::to_string(cyl.base.x()) + ", " + std::to_string(cyl.base.y()) + ")";
+    }
+    EXPECT_EQ(st.trunks, 3) << trunks;
+    EXPECT_GE(site->path.size(), 60u);
+  }
+}
+
+TEST(TileSceneTest, GroundLidarSeesTrunkAndUnderTheCrown) {
+  const SynthTile tile = MakeSynthTile();
+  auto site = MakeTileScene3d(tile.cloud, tile.classes, SynthSceneParams());
+  ASSERT_TRUE(site.ok()) << site.status();
+  const RayCaster caster(site->geometry);
+  // The scene's trunk of the first tree (within a cell of its true centre, tested above).
+  Eigen::Vector2d tree = kTrees[0];
+  for (const auto& cyl : site->geometry.cylinders) {
+    if ((cyl.base.head<2>() - kTrees[0]).norm() < 2.0) tree = cyl.base.head<2>();
+  }
+  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+  const LidarParams lidar = Hdl32Lidar();
+  T.translation() =
+      Eigen::Vector3d(tree.x() + 6, tree.y(), SynthGround(tree.x() + 6, 0) + lidar.sensor_height);
+  const CloudPtr scan = SimulateLidarScan(caster, T, lidar, 1);
+  int trunk = 0, underside = 0, ground_under = 0;
+  for (const auto& q : *scan) {
+    const Eigen::Vector3d p = T * Eigen::Vector3d(q.x, q.y, q.z);
+    const double h = p.z() - SynthGround(p.x(), p.y());
+    const double r = (p.head<2>() - tree).norm();
+    if (r < 0.8 && h > 0.3 && h < 2.0) ++trunk;
+    if (r < 2.5 && std::abs(h) < 0.15) ++ground_under;
+    if (r < 3.0 && h > 2.4 && h < 5.5) ++underside;  // above the sensor: seen from below
+  }
+  EXPECT_GT(trunk, 20);
+  EXPECT_GT(ground_under, 50);  // the space under the crown is free: the ground there is seen
+  EXPECT_GT(underside, 20);     // and the crown's underside
+}
+
+TEST(TileSceneTest, WalkDiffersBySeedAndFollowsTheSlope) {
+  const SynthTile tile = MakeSynthTile();
+  TileSceneParams p = SynthSceneParams();
+  auto a = MakeTileScene3d(tile.cloud, tile.classes, p);
+  auto b = MakeTileScene3d(tile.cloud, tile.classes, p);
+  p.seed = 2;
+  auto c = MakeTileScene3d(tile.cloud, tile.classes, p);
+  ASSERT_TRUE(a.ok() && b.ok() && c.ok());
+  ASSERT_EQ(a->path.size(), b->path.size());
+  for (std::size_t i = 0; i < a->path.size(); ++i) EXPECT_EQ(a->path[i], b->path[i]);
+  EXPECT_GT((a->path.front() - c->path.front()).norm(), 1.0);
+  UgvRunParams run_params;
+  run_params.scans = 3;
+  run_params.lidar = Os64Lidar();
+  run_params.lidar.azimuth_step = 2 * M_PI / 256;  // coarse: the poses are under test
+  auto run = SimulateUgvRun(*a, run_params);
+  ASSERT_TRUE(run.ok()) << run.status();
+  for (const auto& s : run->scans) {
+    const Eigen::Vector3d up = s.T_map_scan.linear().col(2);
+    EXPECT_NEAR(std::atan2(-up.x(), up.z()), std::atan(0.05), 0.01);  // pitch along the 5 % slope
+    const Eigen::Vector3d o = s.T_map_scan.translation();
+    EXPECT_NEAR(o.z() - SynthGround(o.x(), o.y()), 0.8, 0.05);
+    EXPECT_GT(s.points->size(), 1000u);
+  }
+  // Nothing in the free space: the path keeps off the building.
+  for (const auto& q : a->path) EXPECT_FALSE(InBuilding(q.x(), q.y())) << q.transpose();
+}
+
+TEST(TileSceneTest, LidarPresets) {
+  for (const char* name : {"vlp16", "hdl32", "os64"}) EXPECT_TRUE(LidarPreset(name).ok()) << name;
+  EXPECT_FALSE(LidarPreset("hdl64").ok());
+  const LidarParams h = Hdl32Lidar(), o = Os64Lidar();
+  EXPECT_EQ(h.channels, 32);
+  EXPECT_NEAR(h.min_elevation * 180 / M_PI, -30.67, 1e-9);
+  EXPECT_NEAR(h.max_elevation * 180 / M_PI, 10.67, 1e-9);
+  EXPECT_EQ(h.max_range, 70.0);
+  EXPECT_EQ(o.channels, 64);
+  EXPECT_NEAR(o.max_elevation * 180 / M_PI, 22.5, 1e-9);
+  EXPECT_EQ(o.max_range, 100.0);
+}
+
+PhotogrammetryParams FastPhoto() {
+  PhotogrammetryParams p;
+  p.ray_spacing = 2.0;
+  return p;
+}
+
+// Points on the building's four walls, between 1 m above the ground and 1 m under the roof.
+int WallPoints(const Cloud& cloud) {
+  int n = 0;
+  for (const auto& q : cloud) {
+    const double h = q.z - SynthGround(q.x, q.y);
+    if (h < 1.0 || q.z > kRoofZ - 1.0) continue;
+    // The prism's walls lie on the 2 m object grid, within a metre of the true ones.
+    const bool in_x = q.x > 9 && q.x<31, in_y = q.y> - 11 && q.y < 7;
+    const bool wall_x = (std::abs(q.x - 10) < 1.2 || std::abs(q.x - 30) < 1.2) && in_y;
+    const bool wall_y = (std::abs(q.y + 10) < 1.2 || std::abs(q.y - 6) < 1.2) && in_x;
+    if (wall_x || wall_y) ++n;
+  }
+  return n;
+}
+
+TEST(PhotogrammetryTest, NothingUnderCrownsWallsFromObliques) {
+  const SynthTile tile = MakeSynthTile();
+  auto site = MakeTileScene3d(tile.cloud, tile.classes, SynthSceneParams());
+  ASSERT_TRUE(site.ok()) << site.status();
+  PhotogrammetryParams p = FastPhoto();
+  p.outlier_fraction = 0;
+  PhotogrammetryStats st;
+  auto map = SimulatePhotogrammetryMap(*site, p, &st);
+  ASSERT_TRUE(map.ok()) << map.status();
+  EXPECT_GT(st.images, 100);
+  EXPECT_LT(st.accepted, st.hits);  // some hits are seen by one image only
+  int under = 0, crown_top = 0, ground = 0;
+  for (const auto& q : **map) {
+    const double h = q.z - SynthGround(q.x, q.y);
+    for (const auto& c : kTrees) {
+      const double r = (Eigen::Vector2d(q.x, q.y) - c).norm();
+      if (r < 1.5 && h > 0.5 && h < 2.0) ++under;
+      if (r < 1.5 && h > 8.0) ++crown_top;
+    }
+    if (std::abs(h) < 0.3 && (Eigen::Vector2d(q.x, q.y) - Eigen::Vector2d(0, 20)).norm() < 5)
+      ++ground;
+  }
+  EXPECT_EQ(under, 0);
+  EXPECT_GT(crown_top, 20);
+  EXPECT_GT(ground, 0.5 * M_PI * 25 / (p.voxel * p.voxel));  // open ground is dense
+  p.obliques = false;
+  auto nadir = SimulatePhotogrammetryMap(*site, p);
+  ASSERT_TRUE(nadir.ok()) << nadir.status();
+  const int with = WallPoints(**map), without = WallPoints(**nadir);
+  EXPECT_GT(with, 200);
+  EXPECT_GT(with, 3 * without) << with << " vs " << without;
+}
+
+TEST(PhotogrammetryTest, OutlierShareAndDeterminism) {
+  const SynthTile tile = MakeSynthTile();
+  auto site = MakeTileScene3d(tile.cloud, tile.classes, SynthSceneParams());
+  ASSERT_TRUE(site.ok()) << site.status();
+  PhotogrammetryStats st;
+  auto a = SimulatePhotogrammetryMap(*site, FastPhoto(), &st);
+  auto b = SimulatePhotogrammetryMap(*site, FastPhoto());
+  PhotogrammetryParams other = FastPhoto();
+  other.seed = 2;
+  auto c = SimulatePhotogrammetryMap(*site, other);
+  ASSERT_TRUE(a.ok() && b.ok() && c.ok());
+  EXPECT_NEAR(static_cast<double>(st.outliers) / (*a)->size(), 0.01, 0.001);
+  EXPECT_EQ(st.inliers + st.outliers, (*a)->size());
+  ASSERT_EQ((*a)->size(), (*b)->size());
+  for (std::size_t i = 0; i < (*a)->size(); ++i) {
+    ASSERT_EQ((**a)[i].getVector3fMap(), (**b)[i].getVector3fMap()) << i;
+  }
+  bool differs = (*a)->size() != (*c)->size();
+  for (std::size_t i = 0; !differs && i < (*a)->size(); ++i) {
+    differs = (**a)[i].getVector3fMap() != (**c)[i].getVector3fMap();
+  }
+  EXPECT_TRUE(differs);
+  // Outliers far from any surface: about half of them (the uniform ones) lie > 1 m off the scene.
+  const RayCaster caster(site->geometry);
+  int far = 0;
+  for (const auto& q : **a) {
+    const auto down = caster.Cast(Eigen::Vector3d(q.x, q.y, 200), {0, 0, -1}, 300);
+    if (down && std::abs(down->point.z() - q.z) > 1.0 && q.z > down->point.z()) ++far;
+  }
+  EXPECT_GT(far, 0.3 * st.outliers);
+}
+
+TEST(TileSceneTest, RealTile3d) {
+  const std::string path = testing::DataDir() + "/aerial/autzen_trim.las";
+  MAPALIGN_REQUIRE_DATA(path);
+  auto tile = LoadAerialTile(path, LengthUnit::kFeet);
+  ASSERT_TRUE(tile.ok()) << tile.status();
+  LoadOptions lo;
+  lo.las_units = LengthUnit::kFeet;
+  auto plain = LoadCloud(path, lo);
+  ASSERT_TRUE(plain.ok()) << plain.status();
+  ASSERT_EQ(tile->cloud->size(), plain->cloud->size());  // the same points as LoadCloud
+  EXPECT_EQ(tile->offset, plain->offset);
+  EXPECT_EQ((*tile->cloud)[123].getVector3fMap(), (*plain->cloud)[123].getVector3fMap());
+  TileSceneStats st;
+  TileSceneParams p;
+  p.path_length = 300;
+  auto site = MakeTileScene3d(tile->cloud, tile->classification, p, &st);
+  ASSERT_TRUE(site.ok()) << site.status();
+  EXPECT_TRUE(st.classified_terrain);
+  EXPECT_GT(st.buildings, 5);
+  EXPECT_GT(st.trunks, 20);
+  UgvRunParams run_params;
+  run_params.scans = 2;
+  run_params.lidar = Hdl32Lidar();
+  auto run = SimulateUgvRun(*site, run_params);
+  ASSERT_TRUE(run.ok()) << run.status();
+  for (const auto& s : run->scans) EXPECT_GT(s.points->size(), 10000u);
+}
+
+TEST(SimulateToolTest, TileSceneHdl32Photogrammetry) {
+  const std::string tile = testing::DataDir() + "/aerial/autzen_trim.las";
+  MAPALIGN_REQUIRE_DATA(tile);
+  const std::string dir = ::testing::TempDir() + "/mapalign_sim_tile." + std::to_string(::getpid());
+  std::filesystem::remove_all(dir);
+  const std::string cmd = std::string(MAPALIGN_TOOL_PATH) + " simulate --scene tile --tile " +
+                          tile + " --tile-scene 3d --lidar hdl32 --uav-map photogrammetry" +
+                          " --uav-ray-spacing 4 --map-voxel 0.5 --scans 2 --seed 3 --out " + dir +
+                          " > /dev/null";
+  const int status = std::system(cmd.c_str());
+  ASSERT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << cmd;
+  std::ifstream mf(dir + "/manifest.json");
+  const nlohmann::json m = nlohmann::json::parse(mf);
+  EXPECT_EQ(m["lidar"]["preset"], "hdl32");
+  EXPECT_EQ(m["lidar"]["channels"], 32);
+  EXPECT_EQ(m["uav"]["kind"], "photogrammetry");
+  EXPECT_EQ(m["tile_scene"]["kind"], "3d");
+  EXPECT_EQ(m["map_fields"], nlohmann::json::array({"x", "y", "z"}));
+  auto map = LoadCloud(dir + "/map.pcd");
+  ASSERT_TRUE(map.ok()) << map.status();
+  EXPECT_GT(map->cloud->size(), 10000u);
+  EXPECT_EQ(m["scans"].size(), 2u);
+  std::filesystem::remove_all(dir);
 }
 
 }  // namespace
