@@ -162,6 +162,17 @@ absl::StatusOr<CloudPtr> SimulatePhotogrammetryMap(const SiteModel& site,
     if (l.z() <= 0 || std::abs(l.x()) > tx * l.z() || std::abs(l.y()) > ty * l.z()) return false;
     return true;
   };
+  // Where the source tile had no data (water, outside its outline) nothing is reconstructed.
+  const HeightGrid& g = geo.ground;
+  const bool has_void = g.nx > 0 && site.ground_void.size() == g.z.size();
+  const auto in_void = [&](const Eigen::Vector3d& q) {
+    if (!has_void) return false;
+    const int ix =
+        std::clamp(static_cast<int>(std::lround((q.x() - g.origin.x()) / g.cell)), 0, g.nx - 1);
+    const int iy =
+        std::clamp(static_cast<int>(std::lround((q.y() - g.origin.y()) / g.cell)), 0, g.ny - 1);
+    return site.ground_void[static_cast<std::size_t>(ix) + g.nx * iy] != 0;
+  };
   const double du = p.ray_spacing / p.altitude;
   const int nu = std::max(1, static_cast<int>(std::ceil(2 * tx / du)));
   const int nv = std::max(1, static_cast<int>(std::ceil(2 * ty / du)));
@@ -197,7 +208,7 @@ absl::StatusOr<CloudPtr> SimulatePhotogrammetryMap(const SiteModel& site,
           const auto h2 = caster.Cast(cams[j].centre, w, dist + p.visibility_tolerance);
           seen = h2.has_value() && h2->range >= dist - p.visibility_tolerance;
         }
-        if (!seen) continue;
+        if (!seen || in_void(hit->point)) continue;
         if (p.reject_under_cover) {
           // Under a crown or an overhang: shadowed, matching fails there.
           const Eigen::Vector3d up_from = hit->point + 0.05 * hit->normal;

@@ -2,8 +2,9 @@
 // a nadir and four oblique cameras per station. A surface sample is kept only when at least one
 // other image sees it too (ray-cast visibility), as dense matching needs two views: roofs and open
 // ground come out dense, walls only where obliques (or the edges of nadir images) see them, nothing
-// under a canopy or an overhang. Depth noise grows with range, a share of outliers is added, the
-// cloud is voxel-thinned.
+// under a canopy or an overhang, nor where the site's source tile had no data
+// (SiteModel::ground_void: water, outside the outline). Depth noise grows with range, a share of
+// outliers is added, the cloud is voxel-thinned.
 #pragma once
 
 #include <cmath>

@@ -38,6 +38,10 @@ struct SiteModel {
   Eigen::Vector2d max_xy = Eigen::Vector2d::Zero();
   /// For sites made from a real cloud: that cloud is the UAV map (SimulateUavMap is not used).
   CloudPtr aerial_cloud;
+  /// Optional, one per sample of geometry.ground (same index): 1 where the source tile has no
+  /// data (water, outside its outline), so the ground there is only a fill; a photogrammetry-like
+  /// map leaves it empty. Empty: data everywhere.
+  std::vector<std::uint8_t> ground_void;
 };
 
 /// The outdoor accident site (~80 x 80 m): rolling ground, a 20 m tunnel the UGV passes through,

@@ -1,6 +1,8 @@
 #include "core/sim/tile_scene.h"
 
+#include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
+#include <Eigen/LU>
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -43,8 +45,45 @@ CellGrid MakeGrid(const Eigen::Vector2d& lo, const Eigen::Vector2d& hi, double c
   return g;
 }
 
-// Fills kEmpty cells from the mean of their filled 8-neighbours, ring by ring; returns how many.
+int RingFill(const CellGrid& g, std::vector<float>* z);
+
+// Fills kEmpty cells: first from the mean of their filled 8-neighbours, ring by ring, then
+// relaxed to a harmonic surface (Laplace's equation, successive over-relaxation) with the sampled
+// cells fixed, so a filled hole continues the slopes around it (a plane stays a plane). Returns how
+// many cells were filled.
 int FillHoles(const CellGrid& g, std::vector<float>* z) {
+  const std::vector<char> known = [&] {
+    std::vector<char> k(z->size());
+    for (std::size_t i = 0; i < z->size(); ++i) k[i] = (*z)[i] != kEmpty;
+    return k;
+  }();
+  const int filled = RingFill(g, z);
+  if (filled == 0 || filled == static_cast<int>(z->size())) return filled;
+  std::vector<double> v(z->begin(), z->end());
+  constexpr double kOmega = 1.85;
+  for (int iter = 0; iter < 400; ++iter) {
+    double change = 0;
+    for (int iy = 0; iy < g.ny; ++iy) {
+      for (int ix = 0; ix < g.nx; ++ix) {
+        const std::size_t k = g.At(ix, iy);
+        if (known[k]) continue;
+        // Neighbours beyond the grid's edge mirror this cell (zero slope across the edge).
+        const double sum = (ix > 0 ? v[k - 1] : v[k]) + (ix + 1 < g.nx ? v[k + 1] : v[k]) +
+                           (iy > 0 ? v[k - g.nx] : v[k]) + (iy + 1 < g.ny ? v[k + g.nx] : v[k]);
+        const int n = 4;
+        const double d = kOmega * (sum / n - v[k]);
+        v[k] += d;
+        change = std::max(change, std::abs(d));
+      }
+    }
+    if (change < 1e-4) break;
+  }
+  for (std::size_t k = 0; k < v.size(); ++k) (*z)[k] = static_cast<float>(v[k]);
+  return filled;
+}
+
+// The first fill: ring by ring from the mean of filled 8-neighbours; returns how many.
+int RingFill(const CellGrid& g, std::vector<float>* z) {
   int filled = 0;
   for (bool changed = true; changed;) {
     changed = false;
@@ -108,27 +147,59 @@ std::vector<float> WindowFilter(const CellGrid& g, const std::vector<float>& z, 
   return out;
 }
 
-// The terrain heights per cell of `g` (filled), from class-2 points or, without any, the lowest
-// points that survive the opening test.
+// Terrain heights at the centres of `g` from the points where `ground` is set: per cell that holds
+// one, the least-squares plane through the ground points of its 3 x 3 neighbourhood, evaluated at
+// the centre (a cell's mean would be biased on slopes by where its points happen to lie); the mean
+// when the neighbourhood is degenerate. Cells without a ground point stay kEmpty.
+std::vector<float> FitGround(const Cloud& cloud, const std::vector<char>& ground,
+                             const CellGrid& g) {
+  std::vector<std::vector<std::uint32_t>> in_cell(g.size());
+  for (std::size_t i = 0; i < cloud.size(); ++i) {
+    if (ground[i])
+      in_cell[g.At(g.Ix(cloud[i].x), g.Iy(cloud[i].y))].push_back(static_cast<std::uint32_t>(i));
+  }
+  std::vector<float> z(g.size(), kEmpty);
+  for (int iy = 0; iy < g.ny; ++iy) {
+    for (int ix = 0; ix < g.nx; ++ix) {
+      if (in_cell[g.At(ix, iy)].empty()) continue;
+      const Eigen::Vector2d c = g.Centre(ix, iy);
+      Eigen::Matrix3d A = Eigen::Matrix3d::Zero();
+      Eigen::Vector3d b = Eigen::Vector3d::Zero();
+      double sum = 0;
+      int n = 0;
+      for (int jy = std::max(0, iy - 1); jy <= std::min(g.ny - 1, iy + 1); ++jy) {
+        for (int jx = std::max(0, ix - 1); jx <= std::min(g.nx - 1, ix + 1); ++jx) {
+          for (const std::uint32_t i : in_cell[g.At(jx, jy)]) {
+            const Eigen::Vector3d r(1.0, cloud[i].x - c.x(), cloud[i].y - c.y());
+            A += r * r.transpose();
+            b += r * cloud[i].z;
+            sum += cloud[i].z;
+            ++n;
+          }
+        }
+      }
+      const Eigen::LDLT<Eigen::Matrix3d> ldlt(A);
+      const double det = A.determinant();
+      const double v =
+          n >= 6 && det > 1e-6 * std::pow(g.cell, 4) * n * n * n ? ldlt.solve(b)(0) : sum / n;
+      z[g.At(ix, iy)] = static_cast<float>(v);
+    }
+  }
+  return z;
+}
+
+// The terrain heights per cell of `g` (filled), from class-2 points or, without any, from the
+// points near a first guess made of the lowest points that survive the opening test.
 std::vector<float> MakeTerrain(const Cloud& cloud, const std::vector<std::uint8_t>& cls,
                                const CellGrid& g, const TileSceneParams& p, TileSceneStats* st) {
   bool classified = false;
   for (const std::uint8_t c : cls) classified = classified || c == kGroundClass;
   st->classified_terrain = classified;
-  std::vector<float> z(g.size(), kEmpty);
+  std::vector<char> ground(cloud.size(), 0);
   if (classified) {
-    std::vector<double> sum(g.size(), 0.0);
-    std::vector<int> n(g.size(), 0);
-    for (std::size_t i = 0; i < cloud.size(); ++i) {
-      if (cls[i] != kGroundClass) continue;
-      const std::size_t k = g.At(g.Ix(cloud[i].x), g.Iy(cloud[i].y));
-      sum[k] += cloud[i].z;
-      ++n[k];
-    }
-    for (std::size_t k = 0; k < z.size(); ++k) {
-      if (n[k] > 0) z[k] = static_cast<float>(sum[k] / n[k]);
-    }
+    for (std::size_t i = 0; i < cloud.size(); ++i) ground[i] = cls[i] == kGroundClass;
   } else {
+    std::vector<float> z(g.size(), kEmpty);
     for (std::size_t i = 0; i < cloud.size(); ++i) {
       if (!cls.empty() && IsNoise(cls[i])) continue;
       float& v = z[g.At(g.Ix(cloud[i].x), g.Iy(cloud[i].y))];
@@ -140,7 +211,20 @@ std::vector<float> MakeTerrain(const Cloud& cloud, const std::vector<std::uint8_
     for (std::size_t k = 0; k < z.size(); ++k) {
       if (z[k] != kEmpty && std::isfinite(opened[k]) && z[k] - opened[k] > limit) z[k] = kEmpty;
     }
+    FillHoles(g, &z);
+    HeightGrid guess;
+    guess.origin = g.origin;
+    guess.cell = g.cell;
+    guess.nx = g.nx;
+    guess.ny = g.ny;
+    guess.z = std::move(z);
+    for (std::size_t i = 0; i < cloud.size(); ++i) {
+      if (!cls.empty() && IsNoise(cls[i])) continue;
+      ground[i] =
+          std::abs(cloud[i].z - guess.HeightAt(cloud[i].x, cloud[i].y)) <= p.ground_tolerance;
+    }
   }
+  std::vector<float> z = FitGround(cloud, ground, g);
   st->terrain_cells_filled = FillHoles(g, &z);
   return z;
 }
@@ -252,7 +336,7 @@ absl::StatusOr<SiteModel> MakeTileScene3d(const CloudPtr& cloud,
       !(p.crown_base_fraction < 1) || !(p.crown_min_depth > 0) || !(p.trunk_spacing > 0) ||
       !(p.trunk_radius_min > 0) || p.trunk_radius_max < p.trunk_radius_min ||
       p.trunk_radius_per_m < 0 || !(p.path_length > 0) || p.border < 0 || !(p.max_slope > 0) ||
-      p.robot_clearance < 0 || p.robot_height < 0 || p.min_goal_distance < 0) {
+      p.robot_clearance < 0 || p.robot_height < 0 || p.min_goal_distance < 0 || p.min_density < 0) {
     return absl::InvalidArgumentError("tile scene: bad parameters");
   }
   TileSceneStats local_stats;
@@ -483,14 +567,37 @@ absl::StatusOr<SiteModel> MakeTileScene3d(const CloudPtr& cloud,
     }
   }
 
-  // 4. Free cells and the walk.
+  // 4. Coverage.
+  std::vector<char> covered(og.size(), 0);
+  for (int iy = 0; iy < og.ny; ++iy) {
+    for (int ix = 0; ix < og.nx; ++ix) {
+      int n = 0;
+      for (int dy = -1; dy <= 1; ++dy) {
+        for (int dx = -1; dx <= 1; ++dx) {
+          const int jx = std::clamp(ix + dx, 0, og.nx - 1), jy = std::clamp(iy + dy, 0, og.ny - 1);
+          n += cells[og.At(jx, jy)].total;
+        }
+      }
+      covered[og.At(ix, iy)] = n >= p.min_density * 9 * p.object_cell * p.object_cell;
+      st.void_cells += !covered[og.At(ix, iy)];
+    }
+  }
+  site.ground_void.resize(ground.z.size());
+  for (int iy = 0; iy < tg.ny; ++iy) {
+    for (int ix = 0; ix < tg.nx; ++ix) {
+      const Eigen::Vector2d xy = tg.Centre(ix, iy);
+      site.ground_void[tg.At(ix, iy)] = !covered[og.At(og.Ix(xy.x()), og.Iy(xy.y()))];
+    }
+  }
+
+  // 5. Free cells and the walk.
   std::vector<char> free(og.size(), 0);
   const int cr = static_cast<int>(std::ceil((p.robot_clearance + half) / p.object_cell));
   for (int iy = 0; iy < og.ny; ++iy) {
     for (int ix = 0; ix < og.nx; ++ix) {
       const Eigen::Vector2d xy = og.Centre(ix, iy);
       if (xy.x() < lo.x() + p.border || xy.y() < lo.y() + p.border || xy.x() > hi.x() - p.border ||
-          xy.y() > hi.y() - p.border) {
+          xy.y() > hi.y() - p.border || !covered[og.At(ix, iy)]) {
         continue;
       }
       const double e = p.object_cell;
@@ -525,6 +632,15 @@ absl::StatusOr<SiteModel> MakeTileScene3d(const CloudPtr& cloud,
         }
       }
     }
+  }
+  {
+    // Only the largest connected free area: the robot cannot reach islands (e.g. a patch of
+    // water returns) nor start on one.
+    std::vector<int> label;
+    const std::vector<int> sizes = Components(og, free, &label);
+    const int biggest =
+        static_cast<int>(std::max_element(sizes.begin(), sizes.end()) - sizes.begin());
+    for (std::size_t k = 0; k < og.size(); ++k) free[k] = free[k] && label[k] == biggest;
   }
   std::vector<std::size_t> free_list;
   for (std::size_t k = 0; k < og.size(); ++k) {

@@ -4,11 +4,14 @@
 // presets and a whole-tile random walk.
 //
 // The rule (parameters in TileSceneParams):
-//  1. Terrain. Classified tile (any point of class 2): per `terrain_cell`, the mean height of the
-//     ground points. Unclassified: the lowest point per cell, then cells more than
-//     `terrain_threshold + terrain_slope * distance` above a morphological opening (minimum then
-//     maximum filter over `terrain_window`) are dropped as objects. Empty cells are filled from
-//     their neighbours, ring by ring. Noise classes (7, 18) are ignored everywhere.
+//  1. Terrain. Ground points: class 2 when the tile has any; otherwise the points within
+//     `ground_tolerance` of a first guess made of the lowest point per `terrain_cell`, without the
+//     cells more than `terrain_threshold + terrain_slope * terrain_window / 2` above a
+//     morphological opening (minimum then maximum filter over `terrain_window`). Per cell holding
+//     a ground point, the height at its centre of the least-squares plane through the ground
+//     points of its 3 x 3 neighbourhood. Empty cells are filled (ring by ring, then relaxed to a
+//     harmonic surface, so a filled hole continues the slopes around it). Noise classes (7, 18)
+//     are ignored everywhere.
 //  2. Objects. Points (not class 2) higher than `min_object_height` above the terrain are binned
 //     per `object_cell`. A cell with >= `min_points` such points is a building cell when a
 //     least-squares plane through them leaves an RMS residual <= `roof_max_rms` and at most
@@ -26,12 +29,15 @@
 //     `crown_min_depth`]; a cell lower than `crown_base_min + crown_min_depth` is a bush (a box
 //     from the terrain up). One trunk (SceneCylinder, terrain to half a metre into the crown) per
 //     local maximum of crown height within `trunk_spacing`, at the centroid of the connected crown
-//     cells within half that distance of the maximum, radius `trunk_radius_per_m` * height clamped
-//     to
+//     cells within that distance of the maximum; radius `trunk_radius_per_m` * height, clamped to
 //     [`trunk_radius_min`, `trunk_radius_max`].
-//  4. Path. A seeded walk from a random free cell towards random goals across the tile; a cell is
-//     free when inside `border`, its terrain slope <= `max_slope`, no building, bush or trunk
-//     within `robot_clearance`, and any crown above it starts higher than `robot_height`.
+//  4. Coverage. An object cell whose 3 x 3 neighbourhood holds fewer than `min_density` points
+//     per m^2 has no data (water returns nothing, or the tile's outline ends): its terrain is only
+//     a fill, marked in SiteModel::ground_void.
+//  5. Path. A seeded walk from a random free cell towards random goals across the tile; a cell is
+//     free when inside `border`, covered by data, its terrain slope <= `max_slope`, no building,
+//     bush or trunk within `robot_clearance`, any crown above it starts higher than
+//     `robot_height`, and it belongs to the largest connected area of such cells.
 #pragma once
 
 #include <cstdint>
@@ -80,6 +86,7 @@ struct TileSceneParams {
   double trunk_radius_per_m = 0.015;   ///< trunk radius per metre of tree height
   double trunk_radius_min = 0.12;      ///< [m]
   double trunk_radius_max = 0.45;      ///< [m]
+  double min_density = 0.3;            ///< points per m^2 below which a cell has no data [1/m^2]
   // The robot's walk.
   double path_length = 400.0;       ///< [m]
   double border = 8.0;              ///< keep the walk this far from the tile's edge [m]
@@ -98,7 +105,8 @@ struct TileSceneStats {
   int buildings = 0;  ///< building boxes (after merging runs)
   int crowns = 0;     ///< crown and bush boxes
   int trunks = 0;
-  int free_cells = 0;  ///< drivable object cells
+  int free_cells = 0;  ///< drivable object cells (the largest connected area)
+  int void_cells = 0;  ///< object cells without data
 };
 
 /// A site from a tile following the rule above: geometry = terrain + boxes + trunks, `path` the
