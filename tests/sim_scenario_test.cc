@@ -5,6 +5,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
@@ -387,6 +388,8 @@ struct SynthTile {
 double SynthGround(double x, double /*y*/) { return 100.0 + 0.05 * x; }
 constexpr double kRoofZ = 100.0 + 0.05 * 20 + 8.0;  // roof 8 m above the ground at its centre
 bool InBuilding(double x, double y) { return x > 10 && x < 30 && y > -10 && y < 6; }
+// A pond: water returns nothing, so the tile has no point there.
+bool InPond(double x, double y) { return x > 35 && x < 55 && y > -35 && y < -15; }
 const Eigen::Vector2d kTrees[] = {{-25, 0}, {-25, 18}, {-40, -20}};
 constexpr double kCrownRadius = 3.0, kCrownBase = 3.5, kTreeTop = 9.0;
 
@@ -402,6 +405,7 @@ SynthTile MakeSynthTile() {
   for (double y = -40; y <= 40; y += 0.7) {
     for (double x = -60; x <= 60; x += 0.7) {
       const double px = x + 0.6 * u(rng), py = y + 0.6 * u(rng);
+      if (InPond(px, py)) continue;
       if (InBuilding(px, py)) {
         add(px, py, kRoofZ + n(rng), 1);
         continue;
@@ -497,6 +501,17 @@ TEST(TileSceneTest, BuildingPrismsTreesAndTerrain) {
       trunks += " (" + std::to_string(cyl.base.x()) + ", " + std::to_string(cyl.base.y()) + ")";
     }
     EXPECT_EQ(st.trunks, 3) << trunks;
+    // The pond has no data: marked void (its inner part; the edge cells see the shore's points).
+    const HeightGrid& gr = g.ground;
+    ASSERT_EQ(site->ground_void.size(), gr.z.size());
+    const auto void_at = [&](double x, double y) {
+      const int ix = static_cast<int>(std::lround((x - gr.origin.x()) / gr.cell));
+      const int iy = static_cast<int>(std::lround((y - gr.origin.y()) / gr.cell));
+      return site->ground_void[ix + gr.nx * iy] != 0;
+    };
+    EXPECT_TRUE(void_at(45, -25));
+    EXPECT_FALSE(void_at(0, 20));
+    EXPECT_GT(st.void_cells, 10);
     EXPECT_GE(site->path.size(), 60u);
   }
 }
@@ -512,9 +527,11 @@ TEST(TileSceneTest, GroundLidarSeesTrunkAndUnderTheCrown) {
     if ((cyl.base.head<2>() - kTrees[0]).norm() < 2.0) tree = cyl.base.head<2>();
   }
   Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
-  const LidarParams lidar = Hdl32Lidar();
+  // OS1-64 (+22.5 deg) 7 m away: its upper beams reach the crown base (2.7 m above it) under
+  // the crown; HDL-32's +10.67 deg would need 14 m.
+  const LidarParams lidar = Os64Lidar();
   T.translation() =
-      Eigen::Vector3d(tree.x() + 6, tree.y(), SynthGround(tree.x() + 6, 0) + lidar.sensor_height);
+      Eigen::Vector3d(tree.x() + 7, tree.y(), SynthGround(tree.x() + 7, 0) + lidar.sensor_height);
   const CloudPtr scan = SimulateLidarScan(caster, T, lidar, 1);
   int trunk = 0, underside = 0, ground_under = 0;
   for (const auto& q : *scan) {
@@ -523,7 +540,7 @@ TEST(TileSceneTest, GroundLidarSeesTrunkAndUnderTheCrown) {
     const double r = (p.head<2>() - tree).norm();
     if (r < 0.8 && h > 0.3 && h < 2.0) ++trunk;
     if (r < 2.5 && std::abs(h) < 0.15) ++ground_under;
-    if (r < 3.0 && h > 2.4 && h < 5.5) ++underside;  // above the sensor: seen from below
+    if (r < 2.5 && h > 2.4 && h < 5.5) ++underside;  // inside the crown's footprint, from below
   }
   EXPECT_GT(trunk, 20);
   EXPECT_GT(ground_under, 50);  // the space under the crown is free: the ground there is seen
@@ -548,14 +565,21 @@ TEST(TileSceneTest, WalkDiffersBySeedAndFollowsTheSlope) {
   auto run = SimulateUgvRun(*a, run_params);
   ASSERT_TRUE(run.ok()) << run.status();
   for (const auto& s : run->scans) {
+    // The sensor's z axis is the terrain's normal (5 % along x where the terrain was sampled;
+    // filled terrain, under the building or the pond, is harmonic and keeps that plane).
     const Eigen::Vector3d up = s.T_map_scan.linear().col(2);
-    EXPECT_NEAR(std::atan2(-up.x(), up.z()), std::atan(0.05), 0.01);  // pitch along the 5 % slope
+    EXPECT_NEAR(std::atan2(-up.x(), up.z()), std::atan(0.05), 0.006)
+        << s.T_map_scan.translation().transpose();
+    EXPECT_NEAR(up.y(), 0.0, 0.006);
     const Eigen::Vector3d o = s.T_map_scan.translation();
     EXPECT_NEAR(o.z() - SynthGround(o.x(), o.y()), 0.8, 0.05);
     EXPECT_GT(s.points->size(), 1000u);
   }
   // Nothing in the free space: the path keeps off the building.
-  for (const auto& q : a->path) EXPECT_FALSE(InBuilding(q.x(), q.y())) << q.transpose();
+  for (const auto& q : a->path) {
+    EXPECT_FALSE(InBuilding(q.x(), q.y())) << q.transpose();
+    EXPECT_FALSE(InPond(q.x(), q.y())) << q.transpose();
+  }
 }
 
 TEST(TileSceneTest, LidarPresets) {
@@ -603,8 +627,12 @@ TEST(PhotogrammetryTest, NothingUnderCrownsWallsFromObliques) {
   ASSERT_TRUE(map.ok()) << map.status();
   EXPECT_GT(st.images, 100);
   EXPECT_LT(st.accepted, st.hits);  // some hits are seen by one image only
-  int under = 0, crown_top = 0, ground = 0;
+  int under = 0, crown_top = 0, ground = 0, pond = 0;
   for (const auto& q : **map) {
+    if (InPond(q.x + 4, q.y) && InPond(q.x - 4, q.y) && InPond(q.x, q.y + 4) &&
+        InPond(q.x, q.y - 4)) {
+      ++pond;  // more than a cell and a half from the shore
+    }
     const double h = q.z - SynthGround(q.x, q.y);
     for (const auto& c : kTrees) {
       const double r = (Eigen::Vector2d(q.x, q.y) - c).norm();
@@ -615,6 +643,7 @@ TEST(PhotogrammetryTest, NothingUnderCrownsWallsFromObliques) {
       ++ground;
   }
   EXPECT_EQ(under, 0);
+  EXPECT_EQ(pond, 0);  // no data in the tile: no reconstruction
   EXPECT_GT(crown_top, 20);
   EXPECT_GT(ground, 0.5 * M_PI * 25 / (p.voxel * p.voxel));  // open ground is dense
   p.obliques = false;
@@ -677,6 +706,22 @@ TEST(TileSceneTest, RealTile3d) {
   EXPECT_TRUE(st.classified_terrain);
   EXPECT_GT(st.buildings, 5);
   EXPECT_GT(st.trunks, 20);
+  // Without its classes the tile gives nearly the same terrain where there is data.
+  TileSceneStats st_plain;
+  auto unclassified = MakeTileScene3d(tile->cloud, {}, p, &st_plain);
+  ASSERT_TRUE(unclassified.ok()) << unclassified.status();
+  EXPECT_FALSE(st_plain.classified_terrain);
+  std::vector<double> diff;
+  const HeightGrid& ga = site->geometry.ground;
+  const HeightGrid& gb = unclassified->geometry.ground;
+  ASSERT_EQ(ga.z.size(), gb.z.size());
+  for (std::size_t k = 0; k < ga.z.size(); ++k) {
+    if (!site->ground_void[k]) diff.push_back(std::abs(ga.z[k] - gb.z[k]));
+  }
+  ASSERT_FALSE(diff.empty());
+  std::sort(diff.begin(), diff.end());
+  EXPECT_LT(diff[diff.size() / 2], 0.1);
+  EXPECT_LT(diff[diff.size() * 9 / 10], 0.5);
   UgvRunParams run_params;
   run_params.scans = 2;
   run_params.lidar = Hdl32Lidar();

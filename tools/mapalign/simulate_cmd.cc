@@ -127,6 +127,10 @@ int SimulateCommand(int argc, char** argv) {
   const std::string uav_map =
       a->Get("uav-map").value_or(scene == "outdoor" || scene == "indoor" ? "simulated" : "lidar");
   const bool photo = uav_map == "photogrammetry";
+  if (uav_map == "lidar" && (scene == "outdoor" || scene == "indoor")) {
+    return ReportFailure(absl::InvalidArgumentError(
+        "--uav-map lidar needs a tile scene (autzen, tile); outdoor and indoor have none"));
+  }
   if (uav_map != "lidar" && uav_map != "photogrammetry" && uav_map != "simulated") {
     return ReportFailure(absl::InvalidArgumentError(
         absl::StrCat("--uav-map: expected lidar or photogrammetry, got '", uav_map, "'")));
@@ -350,6 +354,7 @@ int SimulateCommand(int argc, char** argv) {
       ts["crowns"] = tile_stats.crowns;
       ts["trunks"] = tile_stats.trunks;
       ts["free_cells"] = tile_stats.free_cells;
+      ts["void_cells"] = tile_stats.void_cells;
     }
     manifest.extra["tile_scene"] = ts;
   }
