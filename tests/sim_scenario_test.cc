@@ -676,6 +676,22 @@ TEST(PhotogrammetryTest, OutlierShareAndDeterminism) {
     differs = (**a)[i].getVector3fMap() != (**c)[i].getVector3fMap();
   }
   EXPECT_TRUE(differs);
+  // With colour: the same points; crowns green, roofs grey.
+  auto coloured = SimulateColouredPhotogrammetryMap(*site, FastPhoto());
+  ASSERT_TRUE(coloured.ok()) << coloured.status();
+  ASSERT_EQ((*coloured)->size(), (*a)->size());
+  int green = 0, crown = 0;
+  for (std::size_t i = 0; i < (*a)->size(); ++i) {
+    const auto& q = (**coloured)[i];
+    ASSERT_EQ(q.getVector3fMap(), (**a)[i].getVector3fMap()) << i;
+    if (i < st.inliers && (Eigen::Vector2d(q.x, q.y) - kTrees[0]).norm() < 1.5 &&
+        q.z - SynthGround(q.x, q.y) > 8.0) {
+      ++crown;
+      green += q.g > q.r && q.g > q.b;
+    }
+  }
+  EXPECT_GT(crown, 10);
+  EXPECT_GT(green, 0.8 * crown);
   // Outliers far from any surface: about half of them (the uniform ones) lie > 1 m off the scene.
   const RayCaster caster(site->geometry);
   int far = 0;
@@ -747,10 +763,12 @@ TEST(SimulateToolTest, TileSceneHdl32Photogrammetry) {
   EXPECT_EQ(m["lidar"]["channels"], 32);
   EXPECT_EQ(m["uav"]["kind"], "photogrammetry");
   EXPECT_EQ(m["tile_scene"]["kind"], "3d");
-  EXPECT_EQ(m["map_fields"], nlohmann::json::array({"x", "y", "z"}));
+  EXPECT_EQ(m["map_fields"], nlohmann::json::array({"x", "y", "z", "rgb"}));
+  EXPECT_EQ(PcdFields(dir + "/map.pcd"), "FIELDS x y z rgb");
   auto map = LoadCloud(dir + "/map.pcd");
   ASSERT_TRUE(map.ok()) << map.status();
   EXPECT_GT(map->cloud->size(), 10000u);
+  EXPECT_TRUE(std::filesystem::exists(dir + "/map_topdown.png"));
   EXPECT_EQ(m["scans"].size(), 2u);
   std::filesystem::remove_all(dir);
 }

@@ -31,10 +31,13 @@ Camera MakeCamera(const Eigen::Vector3d& centre, const Eigen::Vector3d& axis) {
   return c;
 }
 
-// Accepted sample: where, and the image whose ray found it.
-struct Sample {
-  Eigen::Vector3f p;
-  int image;
+// The accepted samples (with their shaded colour), the image each came from, and the slab the
+// scene occupies.
+struct PhotoSamples {
+  std::vector<ColourSample> samples;
+  std::vector<int> image;                // per sample
+  std::vector<Eigen::Vector3d> centres;  // per image
+  double z_lo = 0, z_top = 0;            // [m]
 };
 
 // Images whose footprint may cover each xy bin.
@@ -61,24 +64,23 @@ double SceneTop(const SceneGeometry& g) {
   return top;
 }
 
-}  // namespace
-
-absl::StatusOr<CloudPtr> SimulatePhotogrammetryMap(const SiteModel& site,
-                                                   const PhotogrammetryParams& p,
-                                                   PhotogrammetryStats* stats) {
+// Every image's accepted samples (seen twice, not void, not under cover), noisy, not thinned.
+absl::StatusOr<PhotoSamples> CastPhotoSamples(const SiteModel& site, const PhotogrammetryParams& p,
+                                              PhotogrammetryStats* stats) {
   if (!(p.altitude > 1) || !(p.hfov > 0 && p.hfov < 2.6) || !(p.vfov > 0 && p.vfov < 2.6) ||
       !(p.front_overlap >= 0 && p.front_overlap <= 0.95) ||
       !(p.side_overlap >= 0 && p.side_overlap <= 0.95) || p.margin < 0 ||
       !(p.oblique_tilt >= 0 && p.oblique_tilt < 1.3) || !(p.ray_spacing > 0) ||
       !(p.max_range > 0) || p.max_checks < 1 || p.visibility_tolerance < 0 || p.noise_base < 0 ||
-      p.noise_per_m2 < 0 || !(p.outlier_fraction >= 0 && p.outlier_fraction < 0.5) || p.voxel < 0) {
+      p.noise_per_m2 < 0 || !(p.outlier_fraction >= 0 && p.outlier_fraction < 0.5) || p.voxel < 0 ||
+      !(p.sun_direction.norm() > 0) || !(p.ambient >= 0 && p.ambient <= 1) ||
+      !(p.colour_noise >= 0)) {
     return absl::InvalidArgumentError("photogrammetry: bad parameters");
   }
   if (!((site.max_xy - site.min_xy).minCoeff() > 0)) {
     return absl::InvalidArgumentError("photogrammetry: the site has no extent");
   }
-  PhotogrammetryStats local_stats;
-  PhotogrammetryStats& st = stats != nullptr ? *stats : local_stats;
+  PhotogrammetryStats& st = *stats;
   st = {};
   const SceneGeometry& geo = site.geometry;
   double z_ref = 0.0, z_lo = 0.0;
@@ -176,7 +178,8 @@ absl::StatusOr<CloudPtr> SimulatePhotogrammetryMap(const SiteModel& site,
   const double du = p.ray_spacing / p.altitude;
   const int nu = std::max(1, static_cast<int>(std::ceil(2 * tx / du)));
   const int nv = std::max(1, static_cast<int>(std::ceil(2 * ty / du)));
-  std::vector<std::vector<Sample>> per_image(n_images);
+  const Eigen::Vector3d sun = p.sun_direction.normalized();
+  std::vector<std::vector<ColourSample>> per_image(n_images);
   std::vector<std::size_t> hits(n_images, 0);
 #pragma omp parallel for schedule(dynamic)
   for (int i = 0; i < n_images; ++i) {
@@ -218,22 +221,81 @@ absl::StatusOr<CloudPtr> SimulatePhotogrammetryMap(const SiteModel& site,
         }
         const double sigma = p.noise_base + p.noise_per_m2 * hit->range * hit->range;
         const Eigen::Vector3d q = hit->point + d * (sigma * HashGaussian(k + 3));
-        out.push_back({q.cast<float>(), i});
+        // Lambertian shading of the surface's albedo under the sun, plus sensor noise.
+        const double light = p.ambient + (1.0 - p.ambient) * std::max(0.0, hit->normal.dot(sun));
+        Eigen::Vector3f rgb;
+        for (int ch = 0; ch < 3; ++ch) {
+          const double c =
+              hit->albedo[ch] * light + p.colour_noise * HashGaussian(SplitMix64(k + 4) + ch);
+          rgb[ch] = static_cast<float>(std::clamp(c, 0.0, 1.0));
+        }
+        out.push_back({q.cast<float>(), rgb});
       }
     }
   }
   st.rays = static_cast<std::size_t>(n_images) * nu * nv;
-  Cloud inliers;
-  std::vector<const Sample*> samples;
+  PhotoSamples out;
   for (int i = 0; i < n_images; ++i) {
     st.hits += hits[i];
-    for (const Sample& s : per_image[i]) {
-      inliers.push_back(PointT(s.p.x(), s.p.y(), s.p.z()));
-      samples.push_back(&s);
+    out.centres.push_back(cams[i].centre);
+    for (const ColourSample& q : per_image[i]) {
+      out.samples.push_back(q);
+      out.image.push_back(i);
     }
   }
-  st.accepted = inliers.size();
-  if (inliers.empty()) return absl::InvalidArgumentError("photogrammetry: no sample seen twice");
+  st.accepted = out.samples.size();
+  if (out.samples.empty())
+    return absl::InvalidArgumentError("photogrammetry: no sample seen twice");
+  out.z_lo = z_lo;
+  out.z_top = z_top;
+  return out;
+}
+
+// Outliers, so that they make `fraction` of them plus `inliers`: half uniform in the site's box,
+// half mismatches along a sample's viewing ray (1-10 m off); random colours.
+std::vector<ColourSample> MakeOutliers(const PhotoSamples& r, const SiteModel& site,
+                                       const PhotogrammetryParams& p, std::size_t inliers) {
+  const auto n_out = static_cast<std::size_t>(
+      std::llround(static_cast<double>(inliers) * p.outlier_fraction / (1 - p.outlier_fraction)));
+  const std::uint64_t okey = SplitMix64(p.seed ^ 0x0071e5ULL);
+  std::vector<ColourSample> out;
+  out.reserve(n_out);
+  const std::size_t n = r.samples.size();
+  for (std::size_t o = 0; o < n_out; ++o) {
+    const std::uint64_t k = SplitMix64(okey + 8 * o);
+    Eigen::Vector3d q;
+    if (o % 2 == 0) {
+      q = Eigen::Vector3d(
+          site.min_xy.x() + HashUniform(k) * (site.max_xy.x() - site.min_xy.x()),
+          site.min_xy.y() + HashUniform(k + 1) * (site.max_xy.y() - site.min_xy.y()),
+          r.z_lo - 2.0 + HashUniform(k + 2) * (r.z_top - r.z_lo + 12.0));
+    } else {
+      const std::size_t i = std::min(n - 1, static_cast<std::size_t>(HashUniform(k) * n));
+      const Eigen::Vector3d ps = r.samples[i].p.cast<double>();
+      const Eigen::Vector3d d = (ps - r.centres[r.image[i]]).normalized();
+      const double shift = (1.0 + 9.0 * HashUniform(k + 1)) * (HashUniform(k + 2) < 0.5 ? -1 : 1);
+      q = ps + shift * d;
+    }
+    const Eigen::Vector3f rgb(static_cast<float>(HashUniform(k + 3)),
+                              static_cast<float>(HashUniform(k + 4)),
+                              static_cast<float>(HashUniform(k + 5)));
+    out.push_back({q.cast<float>(), rgb});
+  }
+  return out;
+}
+
+}  // namespace
+
+absl::StatusOr<CloudPtr> SimulatePhotogrammetryMap(const SiteModel& site,
+                                                   const PhotogrammetryParams& p,
+                                                   PhotogrammetryStats* stats) {
+  PhotogrammetryStats local_stats;
+  PhotogrammetryStats& st = stats != nullptr ? *stats : local_stats;
+  auto r = CastPhotoSamples(site, p, &st);
+  if (!r.ok()) return r.status();
+  Cloud inliers;
+  inliers.reserve(r->samples.size());
+  for (const ColourSample& q : r->samples) inliers.push_back(PointT(q.p.x(), q.p.y(), q.p.z()));
   inliers.width = static_cast<std::uint32_t>(inliers.size());
   inliers.height = 1;
   CloudPtr out;
@@ -245,30 +307,37 @@ absl::StatusOr<CloudPtr> SimulatePhotogrammetryMap(const SiteModel& site,
     out = std::make_shared<Cloud>(inliers);
   }
   st.inliers = out->size();
-  // Outliers: half uniform in the site's box, half mismatches along a sample's viewing ray.
-  const auto n_out = static_cast<std::size_t>(std::llround(
-      static_cast<double>(st.inliers) * p.outlier_fraction / (1 - p.outlier_fraction)));
-  const std::uint64_t okey = SplitMix64(p.seed ^ 0x0071e5ULL);
-  for (std::size_t o = 0; o < n_out; ++o) {
-    const std::uint64_t k = SplitMix64(okey + 4 * o);
-    Eigen::Vector3d q;
-    if (o % 2 == 0) {
-      q = Eigen::Vector3d(
-          site.min_xy.x() + HashUniform(k) * (site.max_xy.x() - site.min_xy.x()),
-          site.min_xy.y() + HashUniform(k + 1) * (site.max_xy.y() - site.min_xy.y()),
-          z_lo - 2.0 + HashUniform(k + 2) * (z_top - z_lo + 12.0));
-    } else {
-      const Sample& s = *samples[std::min(
-          samples.size() - 1, static_cast<std::size_t>(HashUniform(k) * samples.size()))];
-      const Eigen::Vector3d ps = s.p.cast<double>();
-      const Eigen::Vector3d d = (ps - cams[s.image].centre).normalized();
-      const double shift = (1.0 + 9.0 * HashUniform(k + 1)) * (HashUniform(k + 2) < 0.5 ? -1 : 1);
-      q = ps + shift * d;
+  const std::vector<ColourSample> outliers = MakeOutliers(*r, site, p, st.inliers);
+  for (const ColourSample& q : outliers) out->push_back(PointT(q.p.x(), q.p.y(), q.p.z()));
+  st.outliers = outliers.size();
+  out->width = static_cast<std::uint32_t>(out->size());
+  out->height = 1;
+  out->is_dense = true;
+  return out;
+}
+
+absl::StatusOr<ColourCloudPtr> SimulateColouredPhotogrammetryMap(const SiteModel& site,
+                                                                 const PhotogrammetryParams& p,
+                                                                 PhotogrammetryStats* stats) {
+  PhotogrammetryStats local_stats;
+  PhotogrammetryStats& st = stats != nullptr ? *stats : local_stats;
+  auto r = CastPhotoSamples(site, p, &st);
+  if (!r.ok()) return r.status();
+  ColourCloudPtr out;
+  if (p.voxel > 0) {
+    auto thinned = ColourVoxelDownsample(r->samples, p.voxel);
+    if (!thinned.ok()) return thinned.status();
+    out = *thinned;
+  } else {
+    out = std::make_shared<ColourCloud>();
+    for (const ColourSample& q : r->samples) {
+      out->push_back(MakeColourPoint(q.p, q.rgb.cast<double>()));
     }
-    out->push_back(
-        PointT(static_cast<float>(q.x()), static_cast<float>(q.y()), static_cast<float>(q.z())));
   }
-  st.outliers = n_out;
+  st.inliers = out->size();
+  const std::vector<ColourSample> outliers = MakeOutliers(*r, site, p, st.inliers);
+  for (const ColourSample& q : outliers) out->push_back(MakeColourPoint(q.p, q.rgb.cast<double>()));
+  st.outliers = outliers.size();
   out->width = static_cast<std::uint32_t>(out->size());
   out->height = 1;
   out->is_dense = true;

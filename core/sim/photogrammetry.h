@@ -7,6 +7,7 @@
 // outliers is added, the cloud is voxel-thinned.
 #pragma once
 
+#include <Eigen/Core>
 #include <cmath>
 #include <cstdint>
 
@@ -40,6 +41,10 @@ struct PhotogrammetryParams {
   double noise_per_m2 = 1.5e-5;    ///< ... growing with range^2 (stereo depth error) [1/m]
   double outlier_fraction = 0.01;  ///< share of outliers in the output, [0, 0.5)
   double voxel = 0.25;             ///< the inliers are thinned to this voxel [m]; 0: not thinned
+  /// Colour: Lambertian shading of each surface's albedo under a fixed sun. Towards the sun.
+  Eigen::Vector3d sun_direction = Eigen::Vector3d(0.35, 0.25, 0.9);
+  double ambient = 0.35;       ///< light that does not depend on the normal, [0, 1]
+  double colour_noise = 0.03;  ///< per-sample, per-channel sigma on the linear colour, [0, 1]
 };
 
 /// What a map run did.
@@ -59,5 +64,12 @@ struct PhotogrammetryStats {
 absl::StatusOr<CloudPtr> SimulatePhotogrammetryMap(const SiteModel& site,
                                                    const PhotogrammetryParams& params = {},
                                                    PhotogrammetryStats* stats = nullptr);
+
+/// The same map with colour: xyz bit-identical to SimulatePhotogrammetryMap's, rgb the shaded
+/// albedo (8-bit sRGB) averaged per voxel, outliers in random colours. Errors as
+/// SimulatePhotogrammetryMap.
+absl::StatusOr<ColourCloudPtr> SimulateColouredPhotogrammetryMap(
+    const SiteModel& site, const PhotogrammetryParams& params = {},
+    PhotogrammetryStats* stats = nullptr);
 
 }  // namespace mapalign

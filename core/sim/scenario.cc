@@ -609,11 +609,7 @@ absl::StatusOr<SiteModel> MakeAerialTileSite(const CloudPtr& cloud, const Aerial
 
 namespace {
 
-// One photogrammetric point: where, and its shaded colour (linear RGB in [0, 1]).
-struct UavPoint {
-  Eigen::Vector3f p;
-  Eigen::Vector3f rgb;
-};
+using UavPoint = ColourSample;
 
 // Every camera ray's hit, with depth noise, shading and the scale error applied; not thinned.
 absl::StatusOr<std::vector<UavPoint>> CastUavPoints(const SiteModel& site, const UavMapParams& p) {
@@ -675,6 +671,8 @@ std::uint8_t EncodeChannel(double linear) {
   return static_cast<std::uint8_t>(std::lround(255.0 * v));
 }
 
+}  // namespace
+
 ColourPointT MakeColourPoint(const Eigen::Vector3f& p, const Eigen::Vector3d& rgb) {
   ColourPointT q(EncodeChannel(rgb[0]), EncodeChannel(rgb[1]), EncodeChannel(rgb[2]));
   q.x = p.x();
@@ -682,6 +680,8 @@ ColourPointT MakeColourPoint(const Eigen::Vector3f& p, const Eigen::Vector3d& rg
   q.z = p.z();
   return q;
 }
+
+namespace {
 
 struct VoxelKey {
   std::int64_t x, y, z;
@@ -695,10 +695,11 @@ struct VoxelKeyHash {
   }
 };
 
-// Voxel centroids with their mean colour. The xyz arithmetic is VoxelDownsample's (core/cloud/
-// filters.cc: double sums, voxels in order of first appearance), so the coloured map's points are
-// bit-identical to the xyz map's (tested).
-absl::StatusOr<ColourCloudPtr> ColourVoxelDownsample(const std::vector<UavPoint>& points,
+}  // namespace
+
+// The xyz arithmetic is VoxelDownsample's (core/cloud/filters.cc: double sums, voxels in order of
+// first appearance), so the coloured map's points are bit-identical to the xyz map's (tested).
+absl::StatusOr<ColourCloudPtr> ColourVoxelDownsample(const std::vector<ColourSample>& points,
                                                      double leaf) {
   constexpr double kMaxKey = 4.6e18;
   const double inv_leaf = 1.0 / leaf;
@@ -741,8 +742,6 @@ absl::StatusOr<ColourCloudPtr> ColourVoxelDownsample(const std::vector<UavPoint>
   out->is_dense = true;
   return out;
 }
-
-}  // namespace
 
 absl::StatusOr<CloudPtr> SimulateUavMap(const SiteModel& site, const UavMapParams& p) {
   auto points = CastUavPoints(site, p);

@@ -105,6 +105,17 @@ absl::StatusOr<CloudPtr> SimulateUavMap(const SiteModel& site, const UavMapParam
 /// averaged per voxel. Errors as SimulateUavMap.
 absl::StatusOr<ColourCloudPtr> SimulateColouredUavMap(const SiteModel& site,
                                                       const UavMapParams& params = {});
+/// A surface sample and its shaded colour (linear RGB in [0, 1]).
+struct ColourSample {
+  Eigen::Vector3f p;    ///< [m]
+  Eigen::Vector3f rgb;  ///< linear RGB in [0, 1]
+};
+/// Voxel centroids of `points` with their mean colour (8-bit sRGB); xyz bit-identical to
+/// VoxelDownsample's on the same points. Errors: INVALID_ARGUMENT for a leaf too small.
+absl::StatusOr<ColourCloudPtr> ColourVoxelDownsample(const std::vector<ColourSample>& points,
+                                                     double leaf);
+/// The point at `p` with linear colour `rgb` encoded as 8-bit sRGB (gamma 2.2).
+ColourPointT MakeColourPoint(const Eigen::Vector3f& p, const Eigen::Vector3d& rgb);
 /// Writes `cloud` as a binary PCD with fields x y z rgb (PCL's packed rgb float, as
 /// pcl::PointXYZRGB). Errors: INTERNAL when the file cannot be written.
 absl::Status SaveColourPcd(const std::string& path, const ColourCloud& cloud);

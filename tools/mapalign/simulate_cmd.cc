@@ -1,6 +1,6 @@
 // mapalign simulate: a search-and-rescue run (UAV map, UGV scans, manifest) from core/sim. A
-// simulated UAV map is written with colour (x y z rgb); a real tile, a photogrammetry-like map and
-// the LiDAR scans as xyz.
+// simulated UAV map (also the photogrammetry-like map of a tile) is written with colour (x y z
+// rgb), a real tile and the LiDAR scans as xyz.
 //
 //   --scene outdoor|indoor|autzen|tile  autzen: the real tile as a height grid (as before); tile: a
 //                                       tile (--tile PATH, --tile-units feet|metres) as
@@ -9,8 +9,8 @@
 //   --uav-map lidar|photogrammetry      tile scenes: the tile itself (default) or a
 //                                       photogrammetry-like map of the scene (--uav-altitude M,
 //                                       --uav-ray-spacing M, --map-voxel M, --uav-outliers F,
-//                                       --no-obliques); outdoor/indoor: photogrammetry replaces the
-//                                       coloured map by an xyz one
+//                                       --no-obliques); outdoor/indoor: photogrammetry replaces
+//                                       their ray-cast map
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -240,9 +240,9 @@ int SimulateCommand(int argc, char** argv) {
   double map_seconds = 0;
   const auto tm = std::chrono::steady_clock::now();
   if (photo) {
-    auto m = SimulatePhotogrammetryMap(*site, photo_params, &photo_stats);
+    auto m = SimulateColouredPhotogrammetryMap(*site, photo_params, &photo_stats);
     if (!m.ok()) return ReportFailure(m.status());
-    map = *m;
+    colour_map = *m;
   } else if (site->aerial_cloud != nullptr) {
     map = site->aerial_cloud;
   } else {
@@ -308,26 +308,30 @@ int SimulateCommand(int argc, char** argv) {
                              {"yaw_deg_per_m", run_params.drift.yaw / kDeg}};
   if (photo) {
     const PhotogrammetryParams& q = photo_params;
-    manifest.extra["uav"] = {{"kind", "photogrammetry"},
-                             {"altitude", q.altitude},
-                             {"hfov_deg", q.hfov / kDeg},
-                             {"vfov_deg", q.vfov / kDeg},
-                             {"front_overlap", q.front_overlap},
-                             {"side_overlap", q.side_overlap},
-                             {"obliques", q.obliques},
-                             {"oblique_tilt_deg", q.oblique_tilt / kDeg},
-                             {"ray_spacing", q.ray_spacing},
-                             {"noise_base", q.noise_base},
-                             {"noise_per_m2", q.noise_per_m2},
-                             {"outlier_fraction", q.outlier_fraction},
-                             {"voxel", q.voxel},
-                             {"stations", photo_stats.stations},
-                             {"images", photo_stats.images},
-                             {"rays", photo_stats.rays},
-                             {"accepted", photo_stats.accepted},
-                             {"inliers", photo_stats.inliers},
-                             {"outliers", photo_stats.outliers},
-                             {"seconds", map_seconds}};
+    manifest.extra["uav"] = {
+        {"kind", "photogrammetry"},
+        {"altitude", q.altitude},
+        {"hfov_deg", q.hfov / kDeg},
+        {"vfov_deg", q.vfov / kDeg},
+        {"front_overlap", q.front_overlap},
+        {"side_overlap", q.side_overlap},
+        {"obliques", q.obliques},
+        {"oblique_tilt_deg", q.oblique_tilt / kDeg},
+        {"ray_spacing", q.ray_spacing},
+        {"noise_base", q.noise_base},
+        {"noise_per_m2", q.noise_per_m2},
+        {"outlier_fraction", q.outlier_fraction},
+        {"voxel", q.voxel},
+        {"sun_direction", {q.sun_direction.x(), q.sun_direction.y(), q.sun_direction.z()}},
+        {"ambient", q.ambient},
+        {"colour_noise", q.colour_noise},
+        {"stations", photo_stats.stations},
+        {"images", photo_stats.images},
+        {"rays", photo_stats.rays},
+        {"accepted", photo_stats.accepted},
+        {"inliers", photo_stats.inliers},
+        {"outliers", photo_stats.outliers},
+        {"seconds", map_seconds}};
   } else if (site->aerial_cloud == nullptr) {
     manifest.extra["uav"] = {
         {"cameras", site->camera_positions.size()},
