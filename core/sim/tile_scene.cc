@@ -673,6 +673,7 @@ absl::StatusOr<SiteModel> MakeTileScene3d(const CloudPtr& cloud,
   const double step = 0.8;
   site.path.push_back(pos);
   int stuck = 0;
+  double wander = 0;  // turn rate [rad per step]
   double driven = 0;
   for (int iter = 0;
        driven < p.path_length && iter < 20 * static_cast<int>(p.path_length / step) + 100; ++iter) {
@@ -680,10 +681,12 @@ absl::StatusOr<SiteModel> MakeTileScene3d(const CloudPtr& cloud,
       goal = new_goal(pos);
       stuck = 0;
     }
-    // Steer towards the goal with a little wander; try headings fanning out from there.
+    // Steer gently towards the goal plus a wandering turn rate (a damped random walk, so the
+    // path curves as a driven one does); try headings fanning out from there.
     const double want = std::atan2(goal.y() - pos.y(), goal.x() - pos.x());
     const double turn = std::remainder(want - heading, 2 * M_PI);
-    heading += std::clamp(turn, -0.25, 0.25) + (unit(rng) - 0.5) * 0.2;
+    wander = 0.85 * wander + (unit(rng) - 0.5) * 0.12;
+    heading += std::clamp(0.3 * turn, -0.12, 0.12) + wander;
     const double sign = unit(rng) < 0.5 ? 1.0 : -1.0;
     bool moved = false;
     for (int k = 0; k <= 18 && !moved; ++k) {
