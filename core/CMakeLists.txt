@@ -55,10 +55,16 @@ mapalign_library(NAME sim
   PUBLIC_DEPS mapalign::cloud
   PRIVATE_DEPS OpenMP::OpenMP_CXX)
 
+# Cross-view registration on bird's-eye-view height grids (Eigen's FFT) and gravity estimation.
+mapalign_library(NAME crossview
+  SOURCES crossview/gravity.cc crossview/bev.cc
+  PUBLIC_DEPS mapalign::cloud absl::status absl::statusor Eigen3::Eigen
+  PRIVATE_DEPS absl::strings absl::flat_hash_map OpenMP::OpenMP_CXX)
+
 mapalign_library(NAME pipeline
   SOURCES pipeline/presets.cc pipeline/extract.cc pipeline/map_index.cc pipeline/aligner.cc pipeline/hypotheses.cc
   PUBLIC_DEPS mapalign::cloud mapalign::features mapalign::descriptors mapalign::matching
-              mapalign::estimation mapalign::refine mapalign::eval absl::strings
+              mapalign::estimation mapalign::refine mapalign::eval mapalign::crossview absl::strings
   PRIVATE_DEPS pcl_search pcl_kdtree OpenMP::OpenMP_CXX)
 
 # The fused OctoMap (UAV base + robot scans), traversability and PNG renders.

@@ -22,6 +22,23 @@ namespace {
 
 std::uint64_t Mix(std::uint64_t x) { return SplitMix64(x); }
 
+// A uniform number in [0, 1) from a key.
+double Unit(std::uint64_t key) { return static_cast<double>(Mix(key) >> 11) * 0x1.0p-53; }
+
+// The trial's perturbation: RandomTransform's (uniform rotation) at max_tilt >= pi; else a uniform
+// yaw, then a tilt of up to max_tilt about a random horizontal axis, and the same translation.
+Eigen::Isometry3d Perturbation(std::uint64_t key, double max_translation, double max_tilt) {
+  Eigen::Isometry3d T = RandomTransform(key, max_translation);
+  if (max_tilt >= M_PI) return T;
+  const double yaw = 2.0 * M_PI * Unit(key ^ 0x796177ULL);
+  const double phi = 2.0 * M_PI * Unit(key ^ 0x61786973ULL);
+  const double tilt = max_tilt * Unit(key ^ 0x74696c74ULL);
+  T.linear() = (Eigen::AngleAxisd(tilt, Eigen::Vector3d(std::cos(phi), std::sin(phi), 0.0)) *
+                Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitZ()))
+                   .toRotationMatrix();
+  return T;
+}
+
 double Seconds(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
@@ -150,12 +167,16 @@ absl::StatusOr<EvalConfig> ParseEvalConfig(const std::string& name) {
       c.gravity = true;
     } else if (parts[i] == "prior") {
       c.prior = true;
+    } else if (parts[i] == "grid") {
+      c.crossview = CrossViewMode::kOnly;
+    } else if (parts[i] == "nogrid") {
+      c.crossview = CrossViewMode::kOff;
     } else if (auto e = ParseEstimatorKind(parts[i]); e.ok()) {
       c.estimator = *e;
     } else {
       return absl::InvalidArgumentError(absl::StrCat(
           "configuration '", name, "': unknown modifier '", parts[i],
-          "' (ransac, fgr, clique, gravity, prior)"));
+          "' (ransac, fgr, clique, gravity, prior, grid, nogrid)"));
     }
   }
   return c;
@@ -333,11 +354,16 @@ absl::StatusOr<EvalReport> RunEvaluation(const EvalRun& run, const EvalParams& p
     } else if (params.estimator) {
       build_options->estimator = *params.estimator;
     }
+    if (config.crossview) build_options->crossview.mode = *config.crossview;
     PropagateCommon(*build_options);
     AlignOptions align_options = *build_options;
     align_options.threads = 1;  // trials run in parallel instead
     PropagateCommon(align_options);
-    if (const std::string key = FeatureParamsKey(build_options->features); key != cache_features) {
+    // An index holds the cross-view grid only when built with the search on.
+    if (const std::string key =
+            FeatureParamsKey(build_options->features) +
+            (build_options->crossview.mode == CrossViewMode::kOff ? "" : "+grid");
+        key != cache_features) {
       cache.clear();
       cache_features = key;
     }
@@ -393,7 +419,8 @@ absl::StatusOr<EvalReport> RunEvaluation(const EvalRun& run, const EvalParams& p
           const std::uint64_t key =
               Mix(params.seed * 1000003ULL + static_cast<std::uint64_t>(k) * 1009ULL +
                   static_cast<std::uint64_t>(trial));
-          const Eigen::Isometry3d T_sub_odom = RandomTransform(key, params.perturbation_translation);
+          const Eigen::Isometry3d T_sub_odom =
+              Perturbation(key, params.perturbation_translation, params.perturbation_max_tilt);
           const Eigen::Isometry3d T_map_sub_true = run.T_map_odom * T_sub_odom.inverse();
           const CloudPtr sub = TransformCloud(*lm, T_sub_odom);
           AlignOptions trial_options = align_options;
@@ -433,6 +460,9 @@ absl::StatusOr<EvalReport> RunEvaluation(const EvalRun& run, const EvalParams& p
             ho.fitness = h.fitness;
             ho.structure = h.structure;
             ho.agreement = h.agreement;
+            ho.grid_score = h.grid_score;
+            ho.plane_fitness = h.plane_fitness;
+            ho.from_grid = h.from_grid;
             ho.inliers = h.inliers;
             ho.error = ComputePoseError(h.T_map_submap, T_map_sub_true);
             ho.success = IsSuccess(ho.error, params.max_translation_error, params.max_rotation_error);

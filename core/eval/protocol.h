@@ -48,9 +48,12 @@ struct EvalConfig {
   std::optional<EstimatorKind> estimator;  ///< overrides the preset's estimator
   bool gravity = false;  ///< gives each trial the sub-map's gravity (with EvalParams' tilt error)
   bool prior = false;    ///< gives each trial a position prior (EvalParams' radius and error)
+  /// "+grid": the cross-view search alone (CrossViewMode::kOnly); "+nogrid": off; none: the
+  /// preset's.
+  std::optional<CrossViewMode> crossview;
 };
 
-/// Parses "PRESET[+ransac|+fgr|+clique][+gravity][+prior]"; the aliases "clique" and "gravity"
+/// Parses "PRESET[+ransac|+fgr|+clique][+gravity][+prior][+grid|+nogrid]"; the aliases "clique" and "gravity"
 /// stand for "default+clique" and "default+gravity". Errors: INVALID_ARGUMENT for an unknown preset
 /// or modifier.
 absl::StatusOr<EvalConfig> ParseEvalConfig(const std::string& name);
@@ -80,7 +83,11 @@ struct EvalParams {
   int k_step = 1;     ///< evaluate k = 1, 1 + k_step, ... and always N
   int trials = 10;    ///< R random perturbations per k
   std::uint64_t seed = 1;  ///< perturbations (the same for every configuration and set-up)
-  double perturbation_translation = 20.0;  ///< per axis [m]; the rotation is uniform on SO(3)
+  double perturbation_translation = 20.0;  ///< per axis [m]
+  /// The perturbation's rotation: uniform on SO(3) at pi (the paper's protocol); below pi, any yaw
+  /// and a tilt (roll/pitch) up to this about a random horizontal axis [rad] (a ground robot's
+  /// sub-map: its frame's up is roughly up).
+  double perturbation_max_tilt = M_PI;
   double local_map_voxel = 0.1;  ///< the accumulated local map is voxelised to this [m]
   double crop_margin = 5.0;      ///< added around a footprint [m]
   /// Crop boxes are rounded outward to this grid [m] so that a slowly growing footprint reuses the
@@ -105,6 +112,9 @@ struct HypothesisOutcome {
   double fitness = 0.0;
   double structure = 0.0;  ///< Hypothesis::structure
   double agreement = 0.0;  ///< Hypothesis::agreement
+  double grid_score = 0.0;     ///< Hypothesis::grid_score
+  double plane_fitness = 0.0;  ///< Hypothesis::plane_fitness
+  bool from_grid = false;      ///< Hypothesis::from_grid
   int inliers = 0;
   PoseError error;
   bool success = false;

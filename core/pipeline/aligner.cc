@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <limits>
+#include <optional>
 
 #include <omp.h>
 
@@ -56,6 +58,11 @@ absl::Status ValidateModes(const AlignOptions& o) {
   if (o.prior_candidates < 1 || o.prior_candidates > 64) {
     return absl::InvalidArgumentError("prior_candidates must be 1..64");
   }
+  if (o.crossview.refine_candidates < 0 || !(o.crossview.icp_distance_cells > 0) ||
+      !std::isfinite(o.crossview.min_extent)) {
+    return absl::InvalidArgumentError(
+        "crossview: refine_candidates must be >= 0, icp_distance_cells > 0, min_extent finite");
+  }
   return absl::OkStatus();
 }
 
@@ -103,6 +110,115 @@ int CountInliers(const PointPairs& pairs, const Eigen::Isometry3d& T, double thr
     if ((T * pairs.source[i] - pairs.target[i]).squaredNorm() <= t2) ++n;
   }
   return n;
+}
+
+// The cross-view search on one sub-map: its candidates as poses of `geometry`'s frame (the
+// sub-map, or its gravity-aligned copy when gravity was given) in the map, and what scores a pose
+// on the grid later. No candidates when the sub-map is too narrow (kAuto) or shows no ground to
+// estimate gravity from.
+struct GridSearch {
+  // One searched orientation: the sub-map prepared in a gravity-aligned frame.
+  struct Frame {
+    BevSubmap sub;
+    Eigen::Isometry3d T_aligned_geometry = Eigen::Isometry3d::Identity();
+  };
+  std::vector<Eigen::Isometry3d> poses;
+  std::vector<Frame> frames;
+
+  // The best grid score of a pose of `geometry`'s frame in the map over the searched frames (0
+  // without a search).
+  double Score(const MapIndex& map, const Eigen::Isometry3d& T_map_geometry) const {
+    double best = 0.0;
+    for (const Frame& f : frames) {
+      best = std::max(best, ScoreBevPose(*map.bev(), f.sub,
+                                         T_map_geometry * f.T_aligned_geometry.inverse()));
+    }
+    return best;
+  }
+};
+
+// Gravity estimates closer than this are one orientation to search [rad].
+constexpr double kSameGravity = 1.5 * M_PI / 180.0;
+
+absl::StatusOr<GridSearch> GridCandidates(const MapIndex& map, const Cloud& geometry,
+                                          const AlignOptions& options,
+                                          const Eigen::Matrix3d& R_aligned_submap,
+                                          AlignDiagnostics* diagnostics) {
+  GridSearch out;
+  const CrossViewParams& cv = options.crossview;
+  if (geometry.empty() || cv.refine_candidates == 0) return out;
+  Eigen::Vector2f lo(std::numeric_limits<float>::max(), std::numeric_limits<float>::max());
+  Eigen::Vector2f hi = -lo;
+  for (const PointT& p : geometry.points) {
+    lo = lo.cwiseMin(Eigen::Vector2f(p.x, p.y));
+    hi = hi.cwiseMax(Eigen::Vector2f(p.x, p.y));
+  }
+  if (cv.mode == CrossViewMode::kAuto && (hi - lo).maxCoeff() < cv.min_extent) return out;
+  // The aligned frames (gravity -z) to search. Given gravity has already rotated `geometry`;
+  // estimated gravity gives one or two (walls and ground, ground alone) when they disagree.
+  std::vector<Eigen::Matrix3d> rotations;
+  if (options.submap_gravity) {
+    rotations.push_back(Eigen::Matrix3d::Identity());
+  } else {
+    GravityParams gp = cv.gravity;
+    if (gp.threads == 0) gp.threads = options.threads;
+    auto g = EstimateGravity(geometry, gp);
+    if (!g.ok()) {
+      if (absl::IsFailedPrecondition(g.status())) return out;  // no ground to go by
+      return g.status();
+    }
+    diagnostics->gravity_estimated = true;
+    diagnostics->gravity_tilt = g->tilt;
+    rotations.push_back(
+        Eigen::Quaterniond::FromTwoVectors(g->up, Eigen::Vector3d::UnitZ()).toRotationMatrix());
+    if (std::acos(std::clamp(g->up.dot(g->up_ground), -1.0, 1.0)) > kSameGravity) {
+      rotations.push_back(Eigen::Quaterniond::FromTwoVectors(g->up_ground, Eigen::Vector3d::UnitZ())
+                              .toRotationMatrix());
+    }
+  }
+  BevSearchParams sp = cv.search;
+  if (sp.threads == 0) sp.threads = options.threads;
+  // Each frame's candidates, best first; then taken in turn so that each frame gets its share.
+  std::vector<std::vector<BevCandidate>> found;
+  for (const Eigen::Matrix3d& R : rotations) {
+    const CloudPtr aligned = Rotate(geometry, R);
+    // The centre: the robot's scan positions when known (the sub-map is densest around them).
+    Eigen::Vector3d centre = Eigen::Vector3d::Zero();
+    if (!options.submap_viewpoints.empty()) {
+      for (const Eigen::Vector3f& v : options.submap_viewpoints) {
+        centre += R * (R_aligned_submap * v.cast<double>());
+      }
+      centre /= static_cast<double>(options.submap_viewpoints.size());
+    } else {
+      for (const PointT& p : aligned->points) centre += p.getVector3fMap().cast<double>();
+      centre /= static_cast<double>(aligned->size());
+    }
+    auto sub = PrepareBevSubmap(*map.bev(), *aligned, centre);
+    if (!sub.ok()) {
+      if (absl::IsInvalidArgument(sub.status())) continue;  // nothing near its centre
+      return sub.status();
+    }
+    auto c = SearchBev(*map.bev(), *sub, sp, &diagnostics->grid);
+    if (!c.ok()) return c.status();
+    diagnostics->grid_candidates += c->size();
+    GridSearch::Frame f;
+    f.sub = std::move(*sub);
+    f.T_aligned_geometry.linear() = R;
+    out.frames.push_back(std::move(f));
+    found.push_back(std::move(*c));
+  }
+  for (std::size_t rank = 0; static_cast<int>(out.poses.size()) < cv.refine_candidates; ++rank) {
+    bool any = false;
+    for (std::size_t f = 0; f < found.size(); ++f) {
+      if (rank >= found[f].size() || static_cast<int>(out.poses.size()) >= cv.refine_candidates) {
+        continue;
+      }
+      out.poses.push_back(found[f][rank].T_map_aligned * out.frames[f].T_aligned_geometry);
+      any = true;
+    }
+    if (!any) break;
+  }
+  return out;
 }
 
 }  // namespace
@@ -155,11 +271,20 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
     sub_params.normals.radius *= descriptor_voxel / options.features.voxel_size;
     sub_params.voxel_size = descriptor_voxel;
   }
-  auto sub = ExtractFeatures(input, sub_params, &result.timings_ms, options.check_continue);
-  if (!sub.ok()) return sub.status();
+  const CrossViewMode grid_mode = options.crossview.mode;
+  if (grid_mode == CrossViewMode::kOnly && map.bev() == nullptr) {
+    return absl::FailedPreconditionError(
+        "cross-view only: the map index has no grid (built with the cross-view search off)");
+  }
+  const bool use_descriptors = grid_mode != CrossViewMode::kOnly;
+  absl::StatusOr<SideFeatures> sub = SideFeatures{};
+  if (use_descriptors) {
+    sub = ExtractFeatures(input, sub_params, &result.timings_ms, options.check_continue);
+    if (!sub.ok()) return sub.status();
+  }
   // ICP and scoring work on the sub-map at the map's voxel size.
   CloudPtr geometry = sub->cloud;
-  if (coarse) {
+  if (coarse || !use_descriptors) {
     const auto t_geo = Clock::now();
     auto g = CleanAndVoxelise(input, options.features);
     if (!g.ok()) return g.status();
@@ -238,6 +363,17 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
   result.timings_ms.estimation = MsSince(t0);
   if (absl::Status s = Check(options); !s.ok()) return s;
 
+  // The cross-view search: its candidates join the descriptors' after their pre-selection.
+  GridSearch grid;
+  if (grid_mode != CrossViewMode::kOff && map.bev() != nullptr) {
+    t0 = Clock::now();
+    auto g = GridCandidates(map, *geometry, options, R_aligned_submap, &result.diagnostics);
+    if (!g.ok()) return g.status();
+    grid = std::move(*g);
+    result.timings_ms.estimation += MsSince(t0);
+    if (absl::Status s = Check(options); !s.ok()) return s;
+  }
+
   t0 = Clock::now();
   // Two passes keep the cost bounded whatever the sub-map size: every candidate is pre-scored on a
   // small probe (cheap), and only the best few are refined by ICP and scored on a larger one.
@@ -273,11 +409,49 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
     --n_refine;
   }
   const int threads = options.threads > 0 ? options.threads : omp_get_max_threads();
+  const std::size_t n_descriptor = n_refine;
+  n_refine += grid.poses.size();
   std::vector<Eigen::Isometry3d> poses(n_refine);
   std::vector<absl::Status> errors(n_refine);
-  for (std::size_t i = 0; i < n_refine; ++i) poses[i] = candidates[prescore[i].second].T_target_source;
+  for (std::size_t i = 0; i < n_descriptor; ++i) {
+    poses[i] = candidates[prescore[i].second].T_target_source;
+  }
+  for (std::size_t i = 0; i < grid.poses.size(); ++i) poses[n_descriptor + i] = grid.poses[i];
+  // A grid candidate's ICP may not leave the grid's basin: on a ground-dominated sub-map (flat
+  // terrain, few walls) point-to-plane ICP is unconstrained along the ground and can slide off
+  // (measured: hundreds of metres on a synthetic town). Beyond the trust region the grid's own pose
+  // is kept (and scored as it is).
+  const double trust_t = options.crossview.trust_cells * map.info().bev_cell;
+  const double trust_r = options.crossview.trust_rotation;
+  const auto trusted = [&](std::size_t i, const Eigen::Isometry3d& T) {
+    return i < n_descriptor || IsNearDuplicate(T, grid.poses[i - n_descriptor], trust_t, trust_r);
+  };
   IcpParams icp = options.icp;
   if (icp.threads == 0) icp.threads = threads;
+  if (options.refine && !grid.poses.empty()) {
+    // A grid candidate is off by up to a cell and a yaw bin: a first pass at a few cells pulls it
+    // into the wide pass's reach.
+    const std::vector<double> distances = {std::max(
+        icp.max_correspondence_distance, options.crossview.icp_distance_cells * map.info().bev_cell)};
+    const auto pre_pass = [&](int i) {
+      for (double d : distances) {
+        IcpParams pre = icp;
+        pre.max_correspondence_distance = d;
+        pre.fine_correspondence_distance = 0.0;
+        // Point-to-point: slower to converge but well-posed where point-to-plane is not (the
+        // ground constrains neither x, y nor yaw).
+        pre.point_to_plane = false;
+        auto r = map.surface().Refine(*icp_coarse_probe, poses[i], pre);
+        if (!r.ok()) {
+          errors[i] = r.status();
+          return;
+        }
+        if (trusted(i, r->T_target_source)) poses[i] = r->T_target_source;
+      }
+    };
+#pragma omp parallel for schedule(dynamic) num_threads(threads)
+    for (int i = static_cast<int>(n_descriptor); i < static_cast<int>(n_refine); ++i) pre_pass(i);
+  }
   const bool two_pass = options.refine && icp.fine_correspondence_distance > 0 &&
                         icp_coarse_probe.get() != icp_probe.get();
   std::vector<char> keep(n_refine, 1);
@@ -290,7 +464,7 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
     const auto wide_pass = [&](int i) {
       auto r = map.surface().Refine(*icp_coarse_probe, poses[i], wide);
       if (r.ok()) {
-        poses[i] = r->T_target_source;
+        if (trusted(i, r->T_target_source)) poses[i] = r->T_target_source;
       } else {
         errors[i] = r.status();
       }
@@ -330,12 +504,14 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
         errors[i] = r.status();
         return;
       }
-      T = r->T_target_source;
+      if (trusted(i, r->T_target_source)) T = r->T_target_source;
     }
     scored[i].T_map_submap = T;
     scored[i].inliers = CountInliers(pairs, T, inlier_threshold);
     scored[i].correspondences = static_cast<int>(pairs.size());
     scored[i].overlap = map.surface().Score(*probe, T, hp.overlap_distance, hp.near_factor);
+    scored[i].from_grid = static_cast<std::size_t>(i) >= n_descriptor;
+    scored[i].grid_score = grid.Score(map, T);
   };
   if (todo.size() == 1) {  // as the wide pass
     refine_and_score(todo[0]);

@@ -23,6 +23,11 @@ struct AlignDiagnostics {
   /// Map descriptors inside the position prior's region (0 without a prior).
   std::size_t prior_map_descriptors = 0;
   bool gravity_aligned = false;  ///< the sub-map was rotated to the given gravity (4-DoF search)
+  /// The cross-view search ran on gravity estimated from the sub-map (none was given) ...
+  bool gravity_estimated = false;
+  double gravity_tilt = 0.0;  ///< ... tilted this far from the sub-map frame's +z [rad]
+  std::size_t grid_candidates = 0;  ///< cross-view search candidates (before ICP)
+  BevSearchStats grid;              ///< the cross-view search (when it ran)
   CliqueStats clique;            ///< the clique estimator's graph and search (when it ran)
 };
 
@@ -36,8 +41,11 @@ struct AlignResult {
 /// Registers `submap` (finite points, sub-map frame) into `map`. The options' feature parameters
 /// must be those the index was built with. Errors: INVALID_ARGUMENT for an empty or degenerate
 /// sub-map, a zero-length or non-finite submap_gravity, a prior with radius <= 0 or non-finite
-/// values, or prior_candidates < 1; FAILED_PRECONDITION when options and index disagree; whatever
-/// check_continue returns.
+/// values, or prior_candidates < 1; FAILED_PRECONDITION when options and index disagree, or for
+/// CrossViewMode::kOnly with an index built without the grid; whatever check_continue returns.
+/// With the cross-view search on (CrossViewParams) and no submap_gravity, gravity is estimated
+/// from the sub-map for the search alone (diagnostics.gravity_estimated); the descriptor stages
+/// keep their 6-DoF search.
 absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
                                   const AlignOptions& options);
 

@@ -36,7 +36,7 @@ std::vector<Hypothesis> RankHypotheses(std::vector<ScoredCandidate> candidates,
   };
   std::vector<Ranked> ranked;
   for (auto& c : candidates) {
-    if (c.inliers < p.min_inliers || !c.T_map_submap.matrix().allFinite()) continue;
+    if ((!c.from_grid && c.inliers < p.min_inliers) || !c.T_map_submap.matrix().allFinite()) continue;
     // Fitness breaks ties (and ranks candidates that all have q = 0).
     ranked.push_back({c, Quality(c.overlap, p) + 1e-6 * c.overlap.overlap});
   }
@@ -68,6 +68,9 @@ std::vector<Hypothesis> RankHypotheses(std::vector<ScoredCandidate> candidates,
     h.rmse = c.overlap.rmse;
     h.structure = c.overlap.structure;
     h.agreement = Agreement(c.overlap);
+    h.from_grid = c.from_grid;
+    h.grid_score = c.grid_score;
+    h.plane_fitness = c.overlap.plane_overlap;
     h.confidence = std::clamp(q * (1.0 - ratio * ratio), 0.0, 1.0);
     if (h.confidence >= p.min_confidence) out.push_back(h);
   }

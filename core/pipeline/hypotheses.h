@@ -23,6 +23,13 @@ struct Hypothesis {
   /// fitness / OverlapScore::near: of the sub-map points near the map at all (within
   /// near_factor x overlap_distance), the share that lies on it [0,1].
   double agreement = 0.0;
+  /// Found by the cross-view grid search (CrossViewParams), not by descriptor correspondences:
+  /// `inliers` then only counts the correspondences that happen to agree.
+  bool from_grid = false;
+  /// The cross-view grid's normalised correlation at this pose (BevCandidate::score; 0 when the
+  /// grid search did not run).
+  double grid_score = 0.0;
+  double plane_fitness = 0.0;  ///< OverlapScore::plane_overlap of the pose
 };
 
 /// A refined estimator candidate before ranking.
@@ -31,6 +38,8 @@ struct ScoredCandidate {
   int inliers = 0;
   int correspondences = 0;  ///< putative correspondences the inliers were counted among
   OverlapScore overlap;
+  bool from_grid = false;  ///< a cross-view grid candidate: min_inliers does not apply
+  double grid_score = 0.0;  ///< Hypothesis::grid_score
 };
 
 /// True when a and b differ by less than max_translation [m] and max_rotation [rad].
@@ -38,7 +47,7 @@ bool IsNearDuplicate(const Eigen::Isometry3d& a, const Eigen::Isometry3d& b, dou
                      double max_rotation);
 
 /// Merges near-duplicates, ranks and assigns confidences; drops those below params.min_confidence
-/// or with fewer than params.min_inliers. The evidence is how the sub-map lies on the map after ICP,
+/// or (descriptor candidates) with fewer than params.min_inliers. The evidence is how the sub-map lies on the map after ICP,
 /// not the descriptor inliers (right answers of cross-modal sub-maps often have no more inliers than
 /// a wrong pose gets by chance). With ramp(v, a, b) = clamp((v - a) / (b - a), 0, 1):
 ///   q          = ramp(agreement + structure, evidence_floor, evidence_full)

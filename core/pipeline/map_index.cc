@@ -21,12 +21,14 @@ struct MapIndex::State {
   SideFeatures features;
   DescriptorIndex descriptor_index;
   std::shared_ptr<const MapSurface> surface;
+  std::optional<BevMap> bev;
 };
 
 namespace {
 
 constexpr char kMagic[8] = {'M', 'A', 'P', 'I', 'D', 'X', '0', '1'};
-constexpr std::uint32_t kFormatVersion = 1;
+// 2: the cross-view grid (after the descriptors).
+constexpr std::uint32_t kFormatVersion = 2;
 
 std::uint64_t Fnv1a(const void* data, std::size_t n, std::uint64_t h = 1469598103934665603ULL) {
   const auto* p = static_cast<const unsigned char*>(data);
@@ -100,7 +102,8 @@ std::uint64_t MapIndex::HashCloud(const Cloud& cloud) {
   return h;
 }
 
-absl::StatusOr<MapIndex> MapIndex::FromFeatures(SideFeatures features, MapIndexInfo info) {
+absl::StatusOr<MapIndex> MapIndex::FromFeatures(SideFeatures features, MapIndexInfo info,
+                                                std::optional<BevMap> bev) {
   if (features.descriptors.size() == 0) {
     return absl::InvalidArgumentError("the map yields no descriptor (too small or featureless?)");
   }
@@ -111,6 +114,8 @@ absl::StatusOr<MapIndex> MapIndex::FromFeatures(SideFeatures features, MapIndexI
   if (!surface.ok()) return surface.status();
   info.voxel_points = features.cloud->size();
   info.descriptors = features.descriptors.size();
+  info.bev_cell = bev ? bev->grid().cell : 0.0;
+  state->bev = std::move(bev);
   state->descriptor_index = std::move(*index);
   state->surface = *surface;
   state->features = std::move(features);
@@ -135,14 +140,35 @@ absl::StatusOr<MapIndex> MapIndex::Build(const Cloud& map, const AlignOptions& o
   auto features = ExtractFeatures(map, map_params, &info.build_timings, options.check_continue);
   if (!features.ok()) return features.status();
   info.keypoints = features->keypoints;
+  std::optional<BevMap> bev;
+  if (options.crossview.mode != CrossViewMode::kOff) {
+    const auto t_bev = std::chrono::steady_clock::now();
+    // From the cleaned cloud: an isolated outlier above or below the surface would otherwise set
+    // a cell's top or a whole window's terrain (photogrammetry has ~1 % of them).
+    const Cloud& clean = *features->cloud;
+    double cell = options.crossview.cell;
+    if (cell <= 0) {
+      auto c = ChooseBevCell(map);
+      if (!c.ok()) return c.status();
+      cell = *c;
+    }
+    auto grid = BuildBevGrid(clean, cell, options.crossview.grid);
+    if (!grid.ok()) return grid.status();
+    auto b = BevMap::Build(std::move(*grid), options.crossview.grid,
+                           options.crossview.max_submap_radius);
+    if (!b.ok()) return b.status();
+    bev = std::move(*b);
+    info.build_timings.preprocessing += internal::MsSince(t_bev);
+  }
   info.build_timings.total = internal::MsSince(t0);
-  return FromFeatures(std::move(*features), std::move(info));
+  return FromFeatures(std::move(*features), std::move(info), std::move(bev));
 }
 
 const MapIndexInfo& MapIndex::info() const { return state_->info; }
 const SideFeatures& MapIndex::features() const { return state_->features; }
 const DescriptorIndex& MapIndex::descriptor_index() const { return state_->descriptor_index; }
 const MapSurface& MapIndex::surface() const { return *state_->surface; }
+const BevMap* MapIndex::bev() const { return state_->bev ? &*state_->bev : nullptr; }
 
 absl::Status MapIndex::Save(const std::string& path) const {
   if (!state_) return absl::FailedPreconditionError("empty map index");
@@ -179,6 +205,21 @@ absl::Status MapIndex::Save(const std::string& path) const {
   w.Bytes(d.data.data(), d.data.size() * sizeof(float));
   w.Bytes(d.positions.data(), d.positions.size() * sizeof(Eigen::Vector3f));
   w.Bytes(d.anchors.data(), d.anchors.size() * sizeof(int));
+  w.Pod<std::uint8_t>(s.bev ? 1 : 0);
+  if (s.bev) {
+    const BevGrid& g = s.bev->grid();
+    w.Pod(g.cell);
+    w.Pod(g.origin.x());
+    w.Pod(g.origin.y());
+    w.Pod<std::int32_t>(g.nx);
+    w.Pod<std::int32_t>(g.ny);
+    w.Pod(s.bev->params().terrain_window);
+    w.Pod(s.bev->params().height_clamp);
+    w.Pod(s.bev->params().support_distance);
+    w.Pod(s.bev->max_submap_radius());
+    w.Bytes(g.height.data(), g.height.size() * sizeof(float));
+    w.Bytes(g.terrain.data(), g.terrain.size() * sizeof(float));
+  }
   const std::uint64_t checksum = Fnv1a(w.buffer().data(), w.buffer().size());
   w.Pod(checksum);
 
@@ -284,7 +325,36 @@ absl::StatusOr<MapIndex> MapIndex::Load(const std::string& path) {
       !r.Bytes(d.anchors.data(), rows * sizeof(int))) {
     return corrupt("truncated descriptors");
   }
-  auto out = FromFeatures(std::move(f), std::move(info));
+  std::uint8_t has_bev = 0;
+  if (!r.Pod(&has_bev) || has_bev > 1) return corrupt("truncated grid");
+  std::optional<BevMap> bev;
+  if (has_bev) {
+    BevGrid g;
+    BevGridParams gp;
+    double ox = 0, oy = 0, radius = 0;
+    std::int32_t nx = 0, ny = 0;
+    if (!r.Pod(&g.cell) || !r.Pod(&ox) || !r.Pod(&oy) || !r.Pod(&nx) || !r.Pod(&ny) ||
+        !r.Pod(&gp.terrain_window) || !r.Pod(&gp.height_clamp) ||
+        !r.Pod(&gp.support_distance) || !r.Pod(&radius)) {
+      return corrupt("truncated grid");
+    }
+    if (nx <= 0 || ny <= 0 || static_cast<std::uint64_t>(nx) * static_cast<std::uint64_t>(ny) > (1u << 26)) {
+      return corrupt("bad grid size");
+    }
+    g.origin = Eigen::Vector2d(ox, oy);
+    g.nx = nx;
+    g.ny = ny;
+    g.height.resize(static_cast<std::size_t>(nx) * ny);
+    g.terrain.resize(g.height.size());
+    if (!r.Bytes(g.height.data(), g.height.size() * sizeof(float)) ||
+        !r.Bytes(g.terrain.data(), g.terrain.size() * sizeof(float))) {
+      return corrupt("truncated grid");
+    }
+    auto b = BevMap::Build(std::move(g), gp, radius);
+    if (!b.ok()) return corrupt(std::string(b.status().message()).c_str());
+    bev = std::move(*b);
+  }
+  auto out = FromFeatures(std::move(f), std::move(info), std::move(bev));
   if (!out.ok()) return corrupt(std::string(out.status().message()).c_str());
   return out;
 }

@@ -3,6 +3,7 @@
 
 #include <cstdint>
 #include <memory>
+#include <optional>
 #include <string>
 
 #include "absl/status/statusor.h"
@@ -26,6 +27,7 @@ struct MapIndexInfo {
   std::size_t keypoints = 0;
   std::size_t descriptors = 0;
   StageTimings build_timings;  ///< how long the map side took to compute [ms]
+  double bev_cell = 0.0;       ///< the cross-view grid's cell [m]; 0: the index has no grid
 };
 
 /// Map points, normals, descriptors, their FLANN index and the ICP surface. Immutable once built;
@@ -48,13 +50,16 @@ class MapIndex {
   const SideFeatures& features() const;
   const DescriptorIndex& descriptor_index() const;
   const MapSurface& surface() const;
+  /// The cross-view grid (CrossViewParams), or null when built with CrossViewMode::kOff.
+  const BevMap* bev() const;
 
   /// FNV-1a 64-bit hash of a cloud's coordinates (the cache key of a map's content).
   static std::uint64_t HashCloud(const Cloud& cloud);
 
  private:
   struct State;
-  static absl::StatusOr<MapIndex> FromFeatures(SideFeatures features, MapIndexInfo info);
+  static absl::StatusOr<MapIndex> FromFeatures(SideFeatures features, MapIndexInfo info,
+                                               std::optional<BevMap> bev);
   std::shared_ptr<const State> state_;
 };
 

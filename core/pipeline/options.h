@@ -10,6 +10,8 @@
 
 #include "absl/status/status.h"
 #include "core/cloud/filters.h"
+#include "core/crossview/bev.h"
+#include "core/crossview/gravity.h"
 #include "core/descriptors/descriptor_set.h"
 #include "core/estimation/clique.h"
 #include "core/estimation/fgr.h"
@@ -89,6 +91,40 @@ struct HypothesisParams {
   double evidence_full = 1.3;
 };
 
+/// When the bird's-eye-view search (core/crossview/bev.h) adds candidates.
+enum class CrossViewMode {
+  kOff,   ///< never; the map index holds no grid
+  kAuto,  ///< when the index has a grid and the sub-map spans at least min_extent
+  kOnly,  ///< always, and the descriptor stages are skipped (faster; needs a gravity-aligned map)
+};
+
+/// The cross-view search: both clouds as gravity-aligned grids of height above terrain, searched
+/// exhaustively over (x, y, yaw) by FFT correlation; its candidates are verified and refined in 3-D
+/// with the descriptors' candidates and ranked with them. The map is gravity-aligned (+z up, as a
+/// UAV map is); the sub-map's gravity is AlignOptions::submap_gravity or estimated (gravity).
+struct CrossViewParams {
+  CrossViewMode mode = CrossViewMode::kAuto;
+  /// Map side (MapIndex::Build): grid cell [m]; 0: ChooseBevCell from the map's point density.
+  double cell = 0.0;
+  BevGridParams grid;
+  /// Map side: sub-map points farther than this from the sub-map's centre (xy) are not used [m].
+  double max_submap_radius = 60.0;
+  /// Sub-maps narrower than this (the larger side of their xy bounding box) are not searched in
+  /// kAuto [m]: a grid of a few cells carries no pattern.
+  double min_extent = 20.0;
+  BevSearchParams search;
+  GravityParams gravity;
+  /// The best this-many search candidates are refined by ICP (after a first pass at
+  /// icp_distance_cells grid cells, which pulls in the grid's quantisation). Measured: wider first
+  /// passes (4 cells, then halved) let ground-dominated sub-maps slide off on the Autzen runs.
+  int refine_candidates = 8;
+  double icp_distance_cells = 2.0;
+  /// ICP may move a grid candidate at most this many cells and this far in rotation [rad] from
+  /// the grid's pose; a pass that goes farther is undone (the grid's pose is kept).
+  double trust_cells = 3.0;
+  double trust_rotation = 6.0 * M_PI / 180.0;
+};
+
 /// Complete options of one registration.
 struct AlignOptions {
   std::string preset = "default";
@@ -140,6 +176,7 @@ struct AlignOptions {
   /// outdoor full map, with the same successes and errors.
   int icp_coarse_points = 500;
   HypothesisParams hypotheses;
+  CrossViewParams crossview;
   int threads = 0;         ///< 0: all cores; copied into every stage
   std::uint64_t seed = 42;  ///< copied into every randomised stage
   /// Called between stages; a non-OK status stops the registration and is returned (deadlines,

@@ -56,6 +56,8 @@ void PropagateCommon(AlignOptions& o) {
   o.matching.threads = o.threads;
   o.ransac.threads = o.threads;
   o.clique.threads = o.threads;
+  o.crossview.search.threads = o.threads;
+  o.crossview.gravity.threads = o.threads;
   o.ransac.seed = o.seed;
   o.fgr.seed = o.seed;
 }
@@ -134,6 +136,9 @@ absl::StatusOr<AlignOptions> MakePreset(std::string_view name, const PresetOverr
   o.icp.max_iterations = 30;
   o.icp.fine_correspondence_distance = 1.0 * v;
   o.hypotheses.overlap_distance = 2.0 * v;
+  // The cross-view grid search is the product default's; the paper's configurations keep their
+  // definitions.
+  o.crossview.mode = name == "default" ? CrossViewMode::kAuto : CrossViewMode::kOff;
   PropagateCommon(o);
   return o;
 }

@@ -208,7 +208,7 @@ OverlapScore MapSurface::Score(const Cloud& source, const Eigen::Isometry3d& T_t
   const int n = static_cast<int>(source.size());
   double sum_sq = 0.0;
   const double near_sq = near_factor * near_factor * max_sq;
-  int matched = 0, structure = 0, near = 0;
+  int matched = 0, structure = 0, near = 0, on_plane = 0;
   std::vector<float> queries(3 * source.size());
   for (std::size_t i = 0; i < source.size(); ++i) {
     Eigen::Map<Eigen::Vector3f> q(&queries[3 * i]);
@@ -219,6 +219,12 @@ OverlapScore MapSurface::Score(const Cloud& source, const Eigen::Isometry3d& T_t
   impl_->nearest->Find(queries, omp_get_max_threads(), &idx, &d);
   for (int i = 0; i < n; ++i) {  // in order: the same sums on any number of threads
     near += d[i] <= near_sq ? 1 : 0;
+    if (d[i] <= near_sq) {
+      const auto& m = (*impl_->cloud)[idx[i]];
+      const Eigen::Vector3f nrm(m.normal_x, m.normal_y, m.normal_z);
+      const Eigen::Vector3f q(&queries[3 * i]);
+      if (nrm.allFinite() && std::abs(nrm.dot(q - m.getVector3fMap())) <= inlier_distance) ++on_plane;
+    }
     if (d[i] <= max_sq) {
       sum_sq += d[i];
       ++matched;
@@ -231,6 +237,7 @@ OverlapScore MapSurface::Score(const Cloud& source, const Eigen::Isometry3d& T_t
   score.rmse = matched > 0 ? std::sqrt(sum_sq / matched) : 0.0;
   score.structure = static_cast<double>(structure) / n;
   score.near = static_cast<double>(std::max(near, matched)) / n;
+  score.plane_overlap = static_cast<double>(on_plane) / n;
   return score;
 }
 

@@ -43,6 +43,11 @@ struct OverlapScore {
   /// Share of source points with a map point within near_factor times the distance [0,1]
   /// (>= overlap): where the map has data at all near the transformed source.
   double near = 0.0;
+  /// Share of source points within near_factor times the distance of a map point and within the
+  /// distance of that point's tangent plane [0,1]: as `overlap`, but not capped by the map's
+  /// sampling (a right pose on a map sampled every 0.7 m leaves most points 0.2-0.4 m from the
+  /// nearest map point, on its surface).
+  double plane_overlap = 0.0;
 };
 
 /// A target surface (points, normals, kd-tree) built once and shared by many refinements; immutable

@@ -1,5 +1,7 @@
 #include "tools/common/result_json.h"
 
+#include <cmath>
+
 namespace mapalign::tools {
 
 nlohmann::json MatrixToJson(const Eigen::Isometry3d& T) {
@@ -28,7 +30,10 @@ nlohmann::json ResultToJson(const AlignResult& result, const std::string& preset
                     {"fitness", h.fitness},
                     {"structure", h.structure},
                     {"agreement", h.agreement},
-                    {"rmse", h.rmse}});
+                    {"rmse", h.rmse},
+                    {"source", h.from_grid ? "grid" : "descriptors"},
+                    {"grid_score", h.grid_score},
+                    {"plane_fitness", h.plane_fitness}});
   }
   const StageTimings& t = result.timings_ms;
   const AlignDiagnostics& d = result.diagnostics;
@@ -49,7 +54,10 @@ nlohmann::json ResultToJson(const AlignResult& result, const std::string& preset
             {"descriptors", d.descriptors},
             {"correspondences", d.correspondences},
             {"candidates", d.candidates},
-            {"duplicate_candidates", d.duplicate_candidates}}}};
+            {"duplicate_candidates", d.duplicate_candidates},
+            {"grid_candidates", d.grid_candidates},
+            {"gravity_estimated", d.gravity_estimated},
+            {"gravity_tilt_deg", d.gravity_tilt * 180.0 / M_PI}}}};
 }
 
 }  // namespace mapalign::tools

@@ -44,6 +44,9 @@ nlohmann::json HypothesesToJson(const std::vector<HypothesisOutcome>& hs) {
                    {"fitness", h.fitness},
                    {"structure", h.structure},
                    {"agreement", h.agreement},
+                   {"grid_score", h.grid_score},
+                   {"plane_fitness", h.plane_fitness},
+                   {"from_grid", h.from_grid},
                    {"inliers", h.inliers},
                    {"e_t", Finite(h.error.translation)},
                    {"e_r_deg", Finite(h.error.rotation / kDeg)},
@@ -162,7 +165,8 @@ int EvalCommand(int argc, char** argv) {
   auto a = Args::Parse(argc, argv, 2,
                        {"run", "presets", "max-scans", "trials", "setups", "out", "seed", "k-step",
                         "voxel-size", "descriptor-radius", "jobs", "margin", "perturbation",
-                        "local-voxel", "estimator", "gravity-tilt", "prior-radius", "prior-error"},
+                        "local-voxel", "estimator", "gravity-tilt", "prior-radius", "prior-error",
+                        "max-tilt"},
                        {"quiet"});
   if (!a.ok()) return ReportFailure(a.status());
   if (!a->Has("run")) return ReportFailure(absl::InvalidArgumentError("--run MANIFEST is required"));
@@ -186,16 +190,22 @@ int EvalCommand(int argc, char** argv) {
   auto tilt = a->GetDouble("gravity-tilt", p.gravity_tilt_error / kDeg);
   auto prior_radius = a->GetDouble("prior-radius", p.prior_radius);
   auto prior_error = a->GetDouble("prior-error", p.prior_error);
+  auto max_tilt = a->GetDouble("max-tilt", p.perturbation_max_tilt / kDeg);
   for (const absl::Status& s :
        {max_scans.status(), trials.status(), seed.status(), k_step.status(), voxel.status(),
         radius.status(), jobs.status(), margin.status(), perturbation.status(),
-        local_voxel.status(), tilt.status(), prior_radius.status(), prior_error.status()}) {
+        local_voxel.status(), tilt.status(), prior_radius.status(), prior_error.status(),
+        max_tilt.status()}) {
     if (!s.ok()) return ReportFailure(s);
   }
   if (*tilt < 0 || *tilt >= 90 || !(*prior_radius > 0) || *prior_error < 0) {
     return ReportFailure(absl::InvalidArgumentError(
         "eval: --gravity-tilt in [0, 90) deg, --prior-radius > 0, --prior-error >= 0"));
   }
+  if (!(*max_tilt >= 0 && *max_tilt <= 180)) {
+    return ReportFailure(absl::InvalidArgumentError("eval: --max-tilt in [0, 180] deg"));
+  }
+  p.perturbation_max_tilt = *max_tilt * kDeg;
   p.gravity_tilt_error = *tilt * kDeg;
   p.prior_radius = *prior_radius;
   p.prior_error = *prior_error;
@@ -262,6 +272,7 @@ int EvalCommand(int argc, char** argv) {
                  {"k_step", p.k_step},
                  {"max_scans", report->ks.back()},
                  {"perturbation_translation", p.perturbation_translation},
+                 {"perturbation_max_tilt_deg", p.perturbation_max_tilt / kDeg},
                  {"perturbation_rotation", "uniform on SO(3)"},
                  {"local_map_voxel", p.local_map_voxel},
                  {"crop_margin", p.crop_margin},

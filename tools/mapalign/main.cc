@@ -34,24 +34,33 @@ commands:
             [--descriptor-radius M] [--estimator ransac|fgr|clique] [--seed N] [--threads N]
             [--max-hypotheses K] [--min-confidence C] [--units metres|feet]
             [--submap-descriptor-voxel M] [--gravity X,Y,Z] [--prior X,Y,Z,R] [--json]
+            [--grid auto|only|off]
             Registers SUBMAP into MAP; prints ranked hypotheses T_map_submap (p_map = T * p_sub).
+            --grid: the cross-view search on height-above-terrain grids (gravity estimated from
+            the sub-map when --gravity is not given): auto (the default preset's: with the
+            descriptors, for sub-maps >= 20 m across), only (descriptor stages skipped), off.
             --gravity: the sub-map's gravity direction in its own frame (IMU; any length > 0):
             yaw + translation are searched (4-DoF), ICP stays 6-DoF.
             --prior: approximate position in the map file's frame [m] and radius R > 0 [m]:
             only map key-points within R in xy of it are matched.
   index     --map MAP --out FILE [--preset NAME] [--voxel-size M] [--descriptor-radius M]
-            [--threads N] [--units metres|feet]
+            [--threads N] [--units metres|feet] [--grid auto|only|off]
             Computes the map side once and saves it; `register --map-index FILE` reuses it.
   demo      [--seed N] [--preset NAME] [--voxel-size M] [--descriptor-radius M] [--json]
             [--estimator ransac|fgr|clique] [--with-gravity]
             Synthesises a site (aerial-like map, ground-like sub-map under a random SE(3)),
             registers it and reports the error against the ground truth; --with-gravity gives
             the registration the sub-map's true gravity (4-DoF search).
-  simulate  --scene outdoor|indoor|autzen --out DIR [--seed N] [--scans N] [--drift T[,YAW]]
+  simulate  --scene outdoor|indoor|autzen|tile --out DIR [--seed N] [--scans N] [--drift T[,YAW]]
             [--spacing M] [--scale-error S] [--uav-ray-spacing M] [--map-voxel M] [--tile LAS]
             Simulates a search-and-rescue run: DIR/map.pcd (UAV map), DIR/scans/scan_XXXX.pcd
             (sensor frame) and DIR/manifest.json (odometry poses, ground truth T_map_odom).
             --drift: odometry error per metre driven (fraction, yaw deg).
+            --scene tile: ground runs over a real airborne tile [--tile-scene 3d|height-grid]
+            [--tile-units feet|metres] [--lidar vlp16|hdl32|os64] [--uav-map lidar|photogrammetry]
+            [--uav-altitude M] [--uav-outliers F] [--no-obliques]: 3d builds terrain, building
+            prisms and trees (trunk + crown) from the tile; the map is the tile itself (lidar)
+            or a multi-view-stereo-like map from nadir and oblique images (photogrammetry).
   submap    --run DIR/manifest.json --out FILE.pcd [--scans K] [--voxel-size M]
             [--truth-out FILE.json]
             The run's first K scans (default all) accumulated in the odometry frame (the sub-map
@@ -61,14 +70,16 @@ commands:
             [--setups basic,intermediate,complex] [--out DIR] [--seed N] [--k-step S]
             [--voxel-size M] [--descriptor-radius M] [--jobs J] [--margin M] [--quiet]
             [--estimator ransac|fgr|clique] [--gravity-tilt DEG] [--prior-radius M]
-            [--prior-error M]
+            [--prior-error M] [--max-tilt DEG]
             The paper's protocol: local maps of k = 1..N scans under R random SE(3) perturbations;
             writes results.json, results.csv and reliability.csv (plots: scripts/plot_eval.py).
-            Configurations: PRESET[+ransac|+fgr|+clique][+gravity][+prior], "clique" and
+            Configurations: PRESET[+ransac|+fgr|+clique][+gravity][+prior][+grid|+nogrid]
+            (+grid: the cross-view search alone, +nogrid: without it), "clique" and
             "gravity" (= default+clique, default+gravity), "all" (the 12 presets).
             --estimator applies to configurations that do not name one; gravity rows get the
             true gravity tilted by --gravity-tilt (default 1 deg), prior rows the robot's
             position moved --prior-error m (default 5) with radius --prior-radius (default 60).
+            --max-tilt: perturbations of any yaw and at most this tilt (default 180: uniform).
   presets   Lists preset names.
 
 Files: .pcd, .ply, .las (uncompressed LAS 1.2-1.4; --units sets their unit, default metres).
@@ -109,6 +120,18 @@ absl::StatusOr<AlignOptions> OptionsFrom(const Args& a, const std::string& fallb
   ov.seed = static_cast<std::uint64_t>(*seed);
   auto o = MakePreset(a.Get("preset").value_or(fallback_preset), ov);
   if (!o.ok()) return o.status();
+  if (auto g = a.Get("grid")) {
+    if (*g == "auto") {
+      o->crossview.mode = CrossViewMode::kAuto;
+    } else if (*g == "only") {
+      o->crossview.mode = CrossViewMode::kOnly;
+    } else if (*g == "off") {
+      o->crossview.mode = CrossViewMode::kOff;
+    } else {
+      return absl::InvalidArgumentError(
+          absl::StrCat("--grid: expected auto, only or off, got '", *g, "'"));
+    }
+  }
   if (auto e = a.Get("estimator")) {
     auto kind = ParseEstimatorKind(*e);
     if (!kind.ok()) {
@@ -176,7 +199,7 @@ int Register(int argc, char** argv) {
   auto a = Args::Parse(argc, argv, 2,
                        {"map", "map-index", "submap", "preset", "voxel-size", "descriptor-radius",
                         "estimator", "seed", "threads", "max-hypotheses", "min-confidence", "units",
-                        "submap-descriptor-voxel", "gravity", "prior"},
+                        "submap-descriptor-voxel", "gravity", "prior", "grid"},
                        {"json"});
   if (!a.ok()) return Fail(a.status());
   if (a->Has("map") == a->Has("map-index")) {
@@ -223,7 +246,8 @@ int Register(int argc, char** argv) {
 
 int Index(int argc, char** argv) {
   auto a = Args::Parse(argc, argv, 2,
-                       {"map", "out", "preset", "voxel-size", "descriptor-radius", "threads", "units"},
+                       {"map", "out", "preset", "voxel-size", "descriptor-radius", "threads", "units",
+                        "grid"},
                        {});
   if (!a.ok()) return Fail(a.status());
   if (!a->Has("map") || !a->Has("out")) {

@@ -1,0 +1,54 @@
+// Gravity from a ground robot's sub-map alone: the ground's normals point up, and walls, trunks and
+// poles are vertical whatever the slope they stand on.
+#pragma once
+
+#include <cmath>
+
+#include <Eigen/Core>
+
+#include "absl/status/statusor.h"
+#include "core/cloud/cloud_types.h"
+
+namespace mapalign {
+
+/// Parameters of EstimateGravity.
+struct GravityParams {
+  double voxel = 0.4;          ///< the sub-map is thinned to this voxel first [m]
+  double normal_radius = 1.2;  ///< PCA neighbourhood of a normal [m]
+  /// Up is sought within this angle of the sub-map frame's +z [rad]: a robot knows roughly how its
+  /// LiDAR is mounted, not its attitude on a slope.
+  double max_tilt = 35.0 * M_PI / 180.0;
+  /// A normal within this angle of up is ground [rad].
+  double band = 20.0 * M_PI / 180.0;
+  /// After a first estimate from the ground alone, a normal within this angle of horizontal is a
+  /// wall [rad]: narrow, so that steep slopes (embankments, rubble) do not pass for walls.
+  double wall_band = 6.0 * M_PI / 180.0;
+  /// Surfaces flatter than this PCA curvature (smallest eigenvalue / sum) count; rubble and
+  /// foliage, whose normals say little, do not.
+  double max_curvature = 0.04;
+  /// Walls weigh this many times the ground in the estimate: a wall's verticality does not depend
+  /// on the slope of the terrain, the ground's normal does.
+  double wall_weight = 4.0;
+  int min_wall_normals = 100;  ///< fewer wall normals: the ground alone decides
+  int iterations = 3;          ///< re-classify ground and walls against the new up this often
+  int threads = 0;             ///< 0: all cores
+};
+
+/// Where up is in the sub-map frame, and what decided it.
+struct GravityEstimate {
+  Eigen::Vector3d up = Eigen::Vector3d::UnitZ();  ///< unit; gravity is -up
+  /// The same estimate from the ground alone (wall_weight 0): on a slope it leans with the
+  /// slope, while `up` can be pulled off by steep surfaces that are not walls. Where they differ,
+  /// a caller can try both and let 3-D verification decide.
+  Eigen::Vector3d up_ground = Eigen::Vector3d::UnitZ();
+  double tilt = 0.0;        ///< angle between up and the sub-map frame's +z [rad]
+  int ground_normals = 0;   ///< planar normals classified as ground in the last iteration
+  int wall_normals = 0;     ///< ... as walls (used when >= min_wall_normals)
+};
+
+/// Estimates up from `cloud` (finite points, sub-map frame, +z roughly up). Errors:
+/// INVALID_ARGUMENT for an empty cloud or bad parameters; FAILED_PRECONDITION when too few planar
+/// ground normals are found within max_tilt of +z (no ground to go by).
+absl::StatusOr<GravityEstimate> EstimateGravity(const Cloud& cloud, const GravityParams& params = {});
+
+}  // namespace mapalign

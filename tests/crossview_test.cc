@@ -1,0 +1,330 @@
+// The cross-view stages: gravity from a sub-map, height-above-terrain grids, the exhaustive grid
+// search, and the pipeline with them (core/crossview, CrossViewParams), on a synthetic town.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstring>
+#include <filesystem>
+#include <random>
+
+#include "core/crossview/bev.h"
+#include "core/crossview/gravity.h"
+#include "core/pipeline/aligner.h"
+#include "core/pipeline/map_index.h"
+#include "core/pipeline/presets.h"
+
+namespace mapalign {
+namespace {
+
+constexpr double kDeg = M_PI / 180.0;
+
+struct Building {
+  double x0, y0, x1, y1, height;
+};
+
+// Terrain of the town: a gentle slope with a bump [m].
+double Terrain(double x, double y) { return 0.02 * x + 0.01 * y + 0.5 * std::sin(x / 15.0); }
+
+// A 120 x 120 m town of `n` buildings, seeded.
+std::vector<Building> Town(std::uint64_t seed, int n = 26) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> pos(-55.0, 50.0), size(4.0, 14.0), h(3.0, 12.0);
+  std::vector<Building> out;
+  while (static_cast<int>(out.size()) < n) {
+    Building b;
+    b.x0 = pos(rng);
+    b.y0 = pos(rng);
+    b.x1 = b.x0 + size(rng);
+    b.y1 = b.y0 + size(rng);
+    b.height = h(rng);
+    bool overlaps = false;
+    for (const Building& o : out) {
+      overlaps = overlaps || (b.x0 < o.x1 + 4 && o.x0 < b.x1 + 4 && b.y0 < o.y1 + 4 && o.y0 < b.y1 + 4);
+    }
+    if (!overlaps) out.push_back(b);
+  }
+  return out;
+}
+
+const Building* Inside(const std::vector<Building>& town, double x, double y) {
+  for (const Building& b : town) {
+    if (x >= b.x0 && x <= b.x1 && y >= b.y0 && y <= b.y1) return &b;
+  }
+  return nullptr;
+}
+
+// Seeded sensor noise (a perfectly regular grid gives identical descriptors, on which FLANN's
+// k-means clustering of the map side crawls).
+float Jitter(std::mt19937_64& rng) {
+  return static_cast<float>(std::normal_distribution<double>(0.0, 0.02)(rng));
+}
+
+// What a drone sees: terrain and roofs every `step` m (z up, map frame).
+CloudPtr AerialMap(const std::vector<Building>& town, double step = 0.5) {
+  std::mt19937_64 rng(7);
+  auto c = std::make_shared<Cloud>();
+  for (double x = -60; x <= 60; x += step) {
+    for (double y = -60; y <= 60; y += step) {
+      const Building* b = Inside(town, x, y);
+      const double z = Terrain(x, y) + (b != nullptr ? b->height : 0.0);
+      c->push_back(PointT(static_cast<float>(x) + Jitter(rng), static_cast<float>(y) + Jitter(rng),
+                          static_cast<float>(z) + Jitter(rng)));
+    }
+  }
+  return c;
+}
+
+// What a ground robot at (cx, cy) sees within `range` m: the terrain around it and the walls of
+// the buildings up to 2.5 m above the terrain (map frame).
+CloudPtr GroundView(const std::vector<Building>& town, double cx, double cy, double range) {
+  auto c = std::make_shared<Cloud>();
+  const auto near = [&](double x, double y) {
+    return (x - cx) * (x - cx) + (y - cy) * (y - cy) <= range * range;
+  };
+  for (double x = cx - range; x <= cx + range; x += 0.3) {
+    for (double y = cy - range; y <= cy + range; y += 0.3) {
+      if (near(x, y) && Inside(town, x, y) == nullptr) {
+        c->push_back(PointT(static_cast<float>(x), static_cast<float>(y),
+                            static_cast<float>(Terrain(x, y))));
+      }
+    }
+  }
+  for (const Building& b : town) {
+    const double e = 0.25;
+    for (double t = 0; t <= 1.0; t += 0.01) {
+      const double xs[4] = {b.x0 + t * (b.x1 - b.x0), b.x1, b.x0 + t * (b.x1 - b.x0), b.x0};
+      const double ys[4] = {b.y0, b.y0 + t * (b.y1 - b.y0), b.y1, b.y0 + t * (b.y1 - b.y0)};
+      for (int s = 0; s < 4; ++s) {
+        if (!near(xs[s], ys[s])) continue;
+        for (double h = 0; h <= 2.5; h += e) {
+          c->push_back(PointT(static_cast<float>(xs[s]), static_cast<float>(ys[s]),
+                              static_cast<float>(Terrain(xs[s], ys[s]) + h)));
+        }
+      }
+    }
+  }
+  return c;
+}
+
+CloudPtr Transformed(const Cloud& cloud, const Eigen::Isometry3d& T) {
+  auto out = std::make_shared<Cloud>();
+  for (const PointT& p : cloud.points) {
+    PointT q;
+    q.getVector3fMap() = (T * p.getVector3fMap().cast<double>()).cast<float>();
+    out->push_back(q);
+  }
+  return out;
+}
+
+// T_sub_map: the sub-map frame is the map frame turned by `yaw`, tilted by `tilt` about a
+// horizontal axis, and shifted.
+Eigen::Isometry3d SubFromMap(double yaw, double tilt) {
+  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+  T.linear() = (Eigen::AngleAxisd(tilt, Eigen::Vector3d(0.6, 0.8, 0.0)) *
+                Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitZ()))
+                   .toRotationMatrix();
+  T.translation() = Eigen::Vector3d(13.0, -41.0, 3.5);
+  return T;
+}
+
+double RotationError(const Eigen::Matrix3d& a, const Eigen::Matrix3d& b) {
+  const Eigen::Matrix3d d = a.transpose() * b;
+  return std::acos(std::clamp((d.trace() - 1.0) / 2.0, -1.0, 1.0));
+}
+
+TEST(Gravity, RecoversTheTiltOfASubmap) {
+  const auto town = Town(1);
+  const Eigen::Isometry3d T_sub_map = SubFromMap(0.7, 8.0 * kDeg);
+  const CloudPtr sub = Transformed(*GroundView(town, 5.0, 2.0, 35.0), T_sub_map);
+  auto g = EstimateGravity(*sub);
+  ASSERT_TRUE(g.ok()) << g.status();
+  const Eigen::Vector3d true_up = T_sub_map.linear() * Eigen::Vector3d::UnitZ();
+  EXPECT_LT(std::acos(std::min(1.0, g->up.dot(true_up))), 1.5 * kDeg);
+  EXPECT_NEAR(g->tilt, 8.0 * kDeg, 1.5 * kDeg);
+  EXPECT_GT(g->ground_normals, 100);
+}
+
+TEST(Gravity, BadInputAndNoGround) {
+  EXPECT_EQ(EstimateGravity(Cloud()).status().code(), absl::StatusCode::kInvalidArgument);
+  GravityParams bad;
+  bad.voxel = 0;
+  Cloud one;
+  one.push_back(PointT(0, 0, 0));
+  EXPECT_EQ(EstimateGravity(one, bad).status().code(), absl::StatusCode::kInvalidArgument);
+  // A single wall: no ground within the allowed tilt of +z.
+  Cloud wall;
+  for (double x = 0; x < 20; x += 0.2) {
+    for (double z = 0; z < 5; z += 0.2) wall.push_back(PointT(x, 0.0f, z));
+  }
+  EXPECT_EQ(EstimateGravity(wall).status().code(), absl::StatusCode::kFailedPrecondition);
+}
+
+TEST(BevGrid, HeightAboveTerrainIsClampedAndTerrainFollowsTheGround) {
+  Cloud c;
+  for (double x = 0; x < 40; x += 0.5) {
+    for (double y = 0; y < 40; y += 0.5) {
+      const bool box = x >= 10 && x < 16 && y >= 10 && y < 16;
+      c.push_back(PointT(x, y, box ? 7.0f : 1.0f));
+    }
+  }
+  auto g = BuildBevGrid(c, 1.0);
+  ASSERT_TRUE(g.ok()) << g.status();
+  EXPECT_EQ(g->nx, 40);
+  EXPECT_EQ(g->ny, 40);
+  const auto at = [&](const std::vector<float>& v, int x, int y) { return v[x + g->nx * y]; };
+  EXPECT_FLOAT_EQ(at(g->height, 12, 12), 2.0f);  // 6 m above the terrain, clamped
+  EXPECT_FLOAT_EQ(at(g->terrain, 12, 12), 1.0f);  // the roof is not terrain
+  EXPECT_FLOAT_EQ(at(g->height, 30, 30), 0.0f);
+  EXPECT_FLOAT_EQ(at(g->terrain, 30, 30), 1.0f);
+  EXPECT_EQ(BuildBevGrid(Cloud(), 1.0).status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(BuildBevGrid(c, 0.0).status().code(), absl::StatusCode::kInvalidArgument);
+  auto cell = ChooseBevCell(c);
+  ASSERT_TRUE(cell.ok());
+  EXPECT_NEAR(*cell, 1.25, 1e-6);  // 4 points per m^2: 0.5 m spacing, x 2.5
+}
+
+TEST(BevSearch, FindsTheYawAndPositionOfAGroundView) {
+  const auto town = Town(1);
+  auto grid = BuildBevGrid(*AerialMap(town), 1.0);
+  ASSERT_TRUE(grid.ok());
+  auto map = BevMap::Build(std::move(*grid), {}, 50.0);
+  ASSERT_TRUE(map.ok()) << map.status();
+  const Eigen::Isometry3d T_sub_map = SubFromMap(2.3, 0.0);
+  const CloudPtr sub = Transformed(*GroundView(town, -10.0, 8.0, 35.0), T_sub_map);
+  const Eigen::Vector3d centre = T_sub_map * Eigen::Vector3d(-10.0, 8.0, 0.0);
+  auto prepared = PrepareBevSubmap(*map, *sub, centre);
+  ASSERT_TRUE(prepared.ok()) << prepared.status();
+  BevSearchStats stats;
+  auto c = SearchBev(*map, *prepared, {}, &stats);
+  ASSERT_TRUE(c.ok()) << c.status();
+  ASSERT_FALSE(c->empty());
+  EXPECT_EQ(stats.yaw_bins, 90);
+  const Eigen::Isometry3d truth = T_sub_map.inverse();
+  const Eigen::Isometry3d& best = c->front().T_map_aligned;
+  EXPECT_LT(RotationError(best.linear(), truth.linear()), 2.0 * kDeg);
+  EXPECT_LT((best * centre - truth * centre).norm(), 1.5);
+  EXPECT_GT(c->front().score, 0.5);
+  // The score at the true pose is at least as good as a shifted one's.
+  EXPECT_GT(ScoreBevPose(*map, *prepared, truth),
+            ScoreBevPose(*map, *prepared, Eigen::Translation3d(8, 0, 0) * truth));
+}
+
+TEST(BevSearch, BadInput) {
+  const auto town = Town(1);
+  auto grid = BuildBevGrid(*AerialMap(town, 1.0), 1.0);
+  ASSERT_TRUE(grid.ok());
+  EXPECT_EQ(BevMap::Build(*grid, {}, 0.0).status().code(), absl::StatusCode::kInvalidArgument);
+  auto map = BevMap::Build(*grid, {}, 40.0);
+  ASSERT_TRUE(map.ok());
+  EXPECT_EQ(PrepareBevSubmap(*map, Cloud(), Eigen::Vector3d::Zero()).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  const CloudPtr sub = GroundView(town, 0, 0, 20);
+  EXPECT_EQ(PrepareBevSubmap(*map, *sub, Eigen::Vector3d(NAN, 0, 0)).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  // Nothing of the sub-map within the radius of the centre.
+  EXPECT_EQ(PrepareBevSubmap(*map, *sub, Eigen::Vector3d(500, 0, 0)).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  auto prepared = PrepareBevSubmap(*map, *sub, Eigen::Vector3d::Zero());
+  ASSERT_TRUE(prepared.ok());
+  BevSearchParams bad;
+  bad.yaw_step = 0;
+  EXPECT_EQ(SearchBev(*map, *prepared, bad).status().code(), absl::StatusCode::kInvalidArgument);
+  bad = {};
+  bad.fine_yaw_step = 2 * bad.yaw_step;
+  EXPECT_EQ(SearchBev(*map, *prepared, bad).status().code(), absl::StatusCode::kInvalidArgument);
+}
+
+// The pipeline: the default preset with no gravity given and a tilted, turned sub-map.
+class CrossViewAlign : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    PresetOverrides ov;
+    ov.voxel_size = 0.5;
+    ov.descriptor_radius = 1.0;  // the tests use the grid; small supports keep the map side cheap
+    auto o = MakePreset("default", ov);
+    ASSERT_TRUE(o.ok());
+    options_ = new AlignOptions(*o);
+    town_ = new std::vector<Building>(Town(1));
+    auto index = MapIndex::Build(*AerialMap(*town_), *options_);
+    ASSERT_TRUE(index.ok()) << index.status();
+    index_ = new MapIndex(std::move(*index));
+  }
+  static void TearDownTestSuite() {
+    delete index_;
+    delete options_;
+    delete town_;
+  }
+  static AlignOptions* options_;
+  static MapIndex* index_;
+  static std::vector<Building>* town_;
+};
+AlignOptions* CrossViewAlign::options_ = nullptr;
+MapIndex* CrossViewAlign::index_ = nullptr;
+std::vector<Building>* CrossViewAlign::town_ = nullptr;
+
+TEST_F(CrossViewAlign, RegistersATiltedSubmapWithoutGravityGiven) {
+  ASSERT_NE(index_->bev(), nullptr);
+  EXPECT_GT(index_->info().bev_cell, 0.0);
+  const Eigen::Isometry3d T_sub_map = SubFromMap(-2.0, 6.0 * kDeg);
+  const CloudPtr sub = Transformed(*GroundView(*town_, 12.0, -6.0, 35.0), T_sub_map);
+  AlignOptions o = *options_;
+  o.crossview.mode = CrossViewMode::kOnly;
+  o.hypotheses.min_confidence = 0.0;
+  auto r = Align(*index_, *sub, o);
+  ASSERT_TRUE(r.ok()) << r.status();
+  EXPECT_TRUE(r->diagnostics.gravity_estimated);
+  EXPECT_NEAR(r->diagnostics.gravity_tilt, 6.0 * kDeg, 1.5 * kDeg);
+  EXPECT_EQ(r->diagnostics.descriptors, 0u);  // kOnly skips the descriptor stages
+  ASSERT_FALSE(r->hypotheses.empty());
+  const Hypothesis& h = r->hypotheses.front();
+  const Eigen::Isometry3d truth = T_sub_map.inverse();
+  EXPECT_TRUE(h.from_grid);
+  // Within a grid cell at the robot (the aerial map has roofs, not the walls the robot sees, so
+  // ICP has little to pull on here) and within the 3 m / 5 deg of a success by far.
+  const Eigen::Vector3d robot = T_sub_map * Eigen::Vector3d(12.0, -6.0, Terrain(12.0, -6.0));
+  EXPECT_LT((h.T_map_submap * robot - truth * robot).norm(), 1.5);
+  EXPECT_LT(RotationError(h.T_map_submap.linear(), truth.linear()), 1.0 * kDeg);
+  EXPECT_GT(h.grid_score, 0.5);
+}
+
+TEST_F(CrossViewAlign, OnlyModeNeedsAGridAndTheIndexKeepsItOnDisk) {
+  const std::string path = (std::filesystem::temp_directory_path() / "crossview_test.idx").string();
+  ASSERT_TRUE(index_->Save(path).ok());
+  auto loaded = MapIndex::Load(path);
+  std::filesystem::remove(path);
+  ASSERT_TRUE(loaded.ok()) << loaded.status();
+  ASSERT_NE(loaded->bev(), nullptr);
+  EXPECT_EQ(loaded->info().bev_cell, index_->info().bev_cell);
+  // Bit for bit, NaN (unobserved) included.
+  const auto& a = loaded->bev()->grid().height;
+  const auto& b = index_->bev()->grid().height;
+  ASSERT_EQ(a.size(), b.size());
+  EXPECT_EQ(std::memcmp(a.data(), b.data(), a.size() * sizeof(float)), 0);
+  EXPECT_EQ(loaded->bev()->grid().nx, index_->bev()->grid().nx);
+
+  // An index built with the search off has no grid; asking for the search alone is refused.
+  PresetOverrides ov;
+  ov.voxel_size = 1.0;
+  ov.descriptor_radius = 2.0;
+  auto o = MakePreset("default", ov);
+  ASSERT_TRUE(o.ok());
+  o->crossview.mode = CrossViewMode::kOff;
+  auto plain = MapIndex::Build(*AerialMap(*town_, 1.0), *o);
+  ASSERT_TRUE(plain.ok());
+  EXPECT_EQ(plain->bev(), nullptr);
+  o->crossview.mode = CrossViewMode::kOnly;
+  EXPECT_EQ(Align(*plain, *GroundView(*town_, 0, 0, 30), *o).status().code(),
+            absl::StatusCode::kFailedPrecondition);
+}
+
+TEST(CrossViewPresets, OnlyTheDefaultSearchesTheGrid) {
+  for (const std::string& name : PresetNames()) {
+    auto o = MakePreset(name);
+    ASSERT_TRUE(o.ok());
+    EXPECT_EQ(o->crossview.mode, name == "default" ? CrossViewMode::kAuto : CrossViewMode::kOff)
+        << name;
+  }
+}
+
+}  // namespace
+}  // namespace mapalign
