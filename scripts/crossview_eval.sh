@@ -1,0 +1,63 @@
+#!/bin/bash
+# The cross-view evaluation (issue #16): ground LiDAR runs over a real airborne tile, registered
+# into the tile itself (airborne LiDAR), into a photogrammetry-like map of it, and into a
+# synthetic aerial site; the new default against the same preset without the grid search (the
+# previous default); then negatives (sub-maps registered into another site's map).
+# Raw results go to OUT (default docs/eval/crossview); scripts/crossview_table.py renders them.
+#
+# usage: bash scripts/crossview_eval.sh [OUT]   (env: SEEDS_LIDAR, SEEDS_PHOTO, TRIALS, CONFIGS,
+#        BUILD_DIR, RUNS_DIR)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+OUT=${1:-docs/eval/crossview}
+BUILD_DIR=${BUILD_DIR:-build}
+RUNS_DIR=${RUNS_DIR:-runs/crossview}
+SEEDS_LIDAR=${SEEDS_LIDAR:-"1 2 3 4"}
+SEEDS_PHOTO=${SEEDS_PHOTO:-"1 2 3"}
+TRIALS=${TRIALS:-3}
+CONFIGS=${CONFIGS:-default,default+nogrid}
+TILE=${TILE:-../shared/data/aerial/autzen_trim.las}
+TOOL="$BUILD_DIR/tools/mapalign"
+[ -x "$TOOL" ] || { echo "build first: $TOOL missing" >&2; exit 2; }
+[ -f "$TILE" ] || { echo "tile missing: $TILE" >&2; exit 2; }
+mkdir -p "$OUT" "$RUNS_DIR"
+
+# Every sub-map: an unknown yaw and a tilt of up to 10 deg (a ground robot's frame), 20 m shifts;
+# k = 1, 11, 21, 31, 40 scans (0.8 m apart), the full map (the "complex" set-up).
+eval_run() {  # name manifest
+  "$TOOL" eval --run "$2" --presets "$CONFIGS" --max-scans 40 --k-step 10 --trials "$TRIALS" \
+    --setups complex --max-tilt 10 --out "$OUT/$1" --quiet
+}
+
+for s in $SEEDS_LIDAR; do
+  run="$RUNS_DIR/lidar-$s"
+  [ -f "$run/manifest.json" ] || "$TOOL" simulate --scene tile --tile "$TILE" --tile-units feet \
+    --tile-scene 3d --lidar hdl32 --seed "$s" --scans 40 --out "$run"
+  eval_run "lidar-$s" "$run/manifest.json"
+done
+for s in $SEEDS_PHOTO; do
+  run="$RUNS_DIR/photo-$s"
+  [ -f "$run/manifest.json" ] || "$TOOL" simulate --scene tile --tile "$TILE" --tile-units feet \
+    --tile-scene 3d --lidar os64 --uav-map photogrammetry --seed "$s" --scans 40 --out "$run"
+  eval_run "photo-$s" "$run/manifest.json"
+done
+run="$RUNS_DIR/synthetic-1"
+[ -f "$run/manifest.json" ] || "$TOOL" simulate --scene outdoor --seed 1 --scans 40 --out "$run"
+eval_run synthetic-1 "$run/manifest.json"
+
+# Negatives: 20-scan sub-maps of the tile runs into the synthetic site's map, and the synthetic
+# run's into the tile: any answer is wrong, so none may be confident.
+neg="$OUT/negatives.csv"
+echo "submap,map,hypotheses,best_confidence" > "$neg"
+negative() {  # run-dir map-file label
+  local sub="$RUNS_DIR/neg-$3.pcd"
+  "$TOOL" submap --run "$1/manifest.json" --out "$sub" --scans 20 --voxel-size 0.1 > /dev/null
+  "$TOOL" register --map "$2" --submap "$sub" --json --min-confidence 0 |
+    python3 -c 'import json,sys; h=json.load(sys.stdin)["hypotheses"]; print(len(h), max([x["confidence"] for x in h], default=0))' |
+    { read -r n c; echo "$3,$(basename "$(dirname "$2")"),$n,$c" >> "$neg"; }
+}
+for s in $SEEDS_LIDAR; do negative "$RUNS_DIR/lidar-$s" "$RUNS_DIR/synthetic-1/map.pcd" "lidar-$s"; done
+for s in $SEEDS_PHOTO; do negative "$RUNS_DIR/photo-$s" "$RUNS_DIR/synthetic-1/map.pcd" "photo-$s"; done
+negative "$RUNS_DIR/synthetic-1" "$RUNS_DIR/lidar-1/map.pcd" "synthetic-1"
+negative "$RUNS_DIR/synthetic-1" "$RUNS_DIR/photo-1/map.pcd" "synthetic-1-photo"
+python3 scripts/crossview_table.py "$OUT"
