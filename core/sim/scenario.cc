@@ -586,19 +586,7 @@ absl::StatusOr<SiteModel> MakeAerialTileSite(const CloudPtr& cloud, const Aerial
   for (double s = 0; s < p.path_length; s += step) {
     heading += (unit(rng) - 0.5) * 0.15;
     const double sign = unit(rng) < 0.5 ? 1.0 : -1.0;
-    bool moved = false;
-    for (int k = 0; k <= 18 && !moved; ++k) {
-      const double h = heading + sign * ((k + 1) / 2) * (k % 2 == 0 ? 1 : -1) * 0.1745;
-      const Eigen::Vector2d dir(std::cos(h), std::sin(h));
-      bool ok = true;
-      for (double a = step; a <= 4.0 && ok; a += step) ok = free_at(pos + a * dir);
-      if (ok) {
-        heading = h;
-        pos += step * dir;
-        moved = true;
-      }
-    }
-    if (!moved) {
+    if (!FanStep(&pos, &heading, sign, step, 4.0, free_at)) {
       heading += M_PI;  // dead end: turn round
       continue;
     }

@@ -80,4 +80,25 @@ inline double HashGaussian(std::uint64_t key) {
   return std::sqrt(-2.0 * std::log(u1)) * std::cos(2.0 * M_PI * u2);
 }
 
+/// One step of a robot's walk over free ground: headings fanning out from `*heading` in 10 deg
+/// steps to either side (first towards `sign`, +1 or -1), up to 90 deg; the first whose next
+/// `lookahead` metres are free (`free(xy)` true at every `step`) is taken: `*pos` moves `step`
+/// along it and `*heading` becomes it. False when none is free (a dead end; nothing moves).
+template <typename Free>
+bool FanStep(Eigen::Vector2d* pos, double* heading, double sign, double step, double lookahead,
+             const Free& free) {
+  for (int k = 0; k <= 18; ++k) {
+    const double h = *heading + sign * ((k + 1) / 2) * (k % 2 == 0 ? 1 : -1) * 0.1745;
+    const Eigen::Vector2d dir(std::cos(h), std::sin(h));
+    bool ok = true;
+    for (double a = step; a <= lookahead && ok; a += step) ok = free(*pos + a * dir);
+    if (ok) {
+      *heading = h;
+      *pos += step * dir;
+      return true;
+    }
+  }
+  return false;
+}
+
 }  // namespace mapalign

@@ -688,19 +688,7 @@ absl::StatusOr<SiteModel> MakeTileScene3d(const CloudPtr& cloud,
     wander = 0.85 * wander + (unit(rng) - 0.5) * 0.12;
     heading += std::clamp(0.3 * turn, -0.12, 0.12) + wander;
     const double sign = unit(rng) < 0.5 ? 1.0 : -1.0;
-    bool moved = false;
-    for (int k = 0; k <= 18 && !moved; ++k) {
-      const double h = heading + sign * ((k + 1) / 2) * (k % 2 == 0 ? 1 : -1) * 0.1745;
-      const Eigen::Vector2d dir(std::cos(h), std::sin(h));
-      bool ok = true;
-      for (double a = step; a <= 3.2 && ok; a += step) ok = free_at(pos + a * dir);
-      if (ok) {
-        heading = h;
-        pos += step * dir;
-        moved = true;
-      }
-    }
-    if (!moved) {
+    if (!FanStep(&pos, &heading, sign, step, 3.2, free_at)) {
       heading += M_PI;  // dead end: turn round
       ++stuck;
       continue;
