@@ -421,10 +421,19 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
   // terrain, few walls) point-to-plane ICP is unconstrained along the ground and can slide off
   // (measured: hundreds of metres on a synthetic town). Beyond the trust region the grid's own pose
   // is kept (and scored as it is).
+  // The motion is measured at the sub-map's centroid, not at its frame's origin (which may lie far
+  // from the points, where a small turn moves it far).
   const double trust_t = options.crossview.trust_cells * map.info().bev_cell;
   const double trust_r = options.crossview.trust_rotation;
+  Eigen::Vector3d centroid = Eigen::Vector3d::Zero();
+  for (const PointT& p : geometry->points) centroid += p.getVector3fMap().cast<double>();
+  if (!geometry->empty()) centroid /= static_cast<double>(geometry->size());
   const auto trusted = [&](std::size_t i, const Eigen::Isometry3d& T) {
-    return i < n_descriptor || IsNearDuplicate(T, grid.poses[i - n_descriptor], trust_t, trust_r);
+    if (i < n_descriptor) return true;
+    const Eigen::Isometry3d& start = grid.poses[i - n_descriptor];
+    const Eigen::Matrix3d d = start.linear().transpose() * T.linear();
+    const double angle = std::acos(std::clamp((d.trace() - 1.0) / 2.0, -1.0, 1.0));
+    return (T * centroid - start * centroid).norm() <= trust_t && angle <= trust_r;
   };
   IcpParams icp = options.icp;
   if (icp.threads == 0) icp.threads = threads;

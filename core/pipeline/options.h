@@ -119,8 +119,9 @@ struct CrossViewParams {
   /// passes (4 cells, then halved) let ground-dominated sub-maps slide off on the Autzen runs.
   int refine_candidates = 8;
   double icp_distance_cells = 2.0;
-  /// ICP may move a grid candidate at most this many cells and this far in rotation [rad] from
-  /// the grid's pose; a pass that goes farther is undone (the grid's pose is kept).
+  /// ICP may move a grid candidate at most this many cells (at the sub-map's centroid) and this far
+  /// in rotation [rad] from the grid's pose; a pass that goes farther is undone (the grid's pose is
+  /// kept).
   double trust_cells = 3.0;
   double trust_rotation = 6.0 * M_PI / 180.0;
 };
