@@ -39,7 +39,8 @@ std::vector<Building> Town(std::uint64_t seed, int n = 26) {
     b.height = h(rng);
     bool overlaps = false;
     for (const Building& o : out) {
-      overlaps = overlaps || (b.x0 < o.x1 + 4 && o.x0 < b.x1 + 4 && b.y0 < o.y1 + 4 && o.y0 < b.y1 + 4);
+      overlaps =
+          overlaps || (b.x0 < o.x1 + 4 && o.x0 < b.x1 + 4 && b.y0 < o.y1 + 4 && o.y0 < b.y1 + 4);
     }
     if (!overlaps) out.push_back(b);
   }
@@ -172,7 +173,7 @@ TEST(BevGrid, HeightAboveTerrainIsClampedAndTerrainFollowsTheGround) {
   EXPECT_EQ(g->nx, 40);
   EXPECT_EQ(g->ny, 40);
   const auto at = [&](const std::vector<float>& v, int x, int y) { return v[x + g->nx * y]; };
-  EXPECT_FLOAT_EQ(at(g->height, 12, 12), 2.0f);  // 6 m above the terrain, clamped
+  EXPECT_FLOAT_EQ(at(g->height, 12, 12), 2.0f);   // 6 m above the terrain, clamped
   EXPECT_FLOAT_EQ(at(g->terrain, 12, 12), 1.0f);  // the roof is not terrain
   EXPECT_FLOAT_EQ(at(g->height, 30, 30), 0.0f);
   EXPECT_FLOAT_EQ(at(g->terrain, 30, 30), 1.0f);

@@ -1,11 +1,10 @@
 #include "core/crossview/bev.h"
 
+#include <omp.h>
+
 #include <algorithm>
 #include <cmath>
 #include <limits>
-
-#include <omp.h>
-
 #include <unsupported/Eigen/FFT>
 
 #include "absl/container/flat_hash_map.h"
@@ -41,14 +40,18 @@ class RealFft2d {
   int half_width() const { return hx_; }
 
   void Forward(const float* in, Complex* out) {
-    for (int y = 0; y < ny_; ++y) fft_.fwd(out + static_cast<std::size_t>(hx_) * y, in + static_cast<std::size_t>(nx_) * y, nx_);
+    for (int y = 0; y < ny_; ++y)
+      fft_.fwd(out + static_cast<std::size_t>(hx_) * y, in + static_cast<std::size_t>(nx_) * y,
+               nx_);
     Columns(out, /*forward=*/true);
   }
 
   // Overwrites `spec`.
   void Inverse(Complex* spec, float* out) {
     Columns(spec, /*forward=*/false);
-    for (int y = 0; y < ny_; ++y) fft_.inv(out + static_cast<std::size_t>(nx_) * y, spec + static_cast<std::size_t>(hx_) * y, nx_);
+    for (int y = 0; y < ny_; ++y)
+      fft_.inv(out + static_cast<std::size_t>(nx_) * y, spec + static_cast<std::size_t>(hx_) * y,
+               nx_);
   }
 
  private:
@@ -79,14 +82,16 @@ std::vector<float> WindowMin(const std::vector<float>& a, int nx, int ny, int r)
   for (int y = 0; y < ny; ++y) {
     for (int x = 0; x < nx; ++x) {
       float m = kNaN;
-      for (int d = std::max(0, x - r); d <= std::min(nx - 1, x + r); ++d) m = fmin_nan(m, a[d + nx * y]);
+      for (int d = std::max(0, x - r); d <= std::min(nx - 1, x + r); ++d)
+        m = fmin_nan(m, a[d + nx * y]);
       tmp[x + nx * y] = m;
     }
   }
   for (int y = 0; y < ny; ++y) {
     for (int x = 0; x < nx; ++x) {
       float m = kNaN;
-      for (int d = std::max(0, y - r); d <= std::min(ny - 1, y + r); ++d) m = fmin_nan(m, tmp[x + nx * d]);
+      for (int d = std::max(0, y - r); d <= std::min(ny - 1, y + r); ++d)
+        m = fmin_nan(m, tmp[x + nx * d]);
       out[x + nx * y] = m;
     }
   }
@@ -96,7 +101,8 @@ std::vector<float> WindowMin(const std::vector<float>& a, int nx, int ny, int r)
 // The terrain under every cell from the cells' lowest points: blocks of `block` x `block` cells
 // each take a low percentile of their cells' lows (a few outlier cells below the ground do not
 // count); a block more than `jump` above the lowest of the 3 x 3 blocks around takes that one's
-// level (a building filling a block is not terrain); and a cell takes the bilinear blend of the blocks around it (the terrain follows slopes).
+// level (a building filling a block is not terrain); and a cell takes the bilinear blend of the
+// blocks around it (the terrain follows slopes).
 std::vector<float> RobustTerrain(const std::vector<float>& low, int nx, int ny, int block,
                                  float jump) {
   constexpr double kPercentile = 0.1;
@@ -114,7 +120,8 @@ std::vector<float> RobustTerrain(const std::vector<float>& low, int nx, int ny, 
         }
       }
       if (v.empty()) continue;
-      const std::size_t k = static_cast<std::size_t>(kPercentile * static_cast<double>(v.size() - 1));
+      const std::size_t k =
+          static_cast<std::size_t>(kPercentile * static_cast<double>(v.size() - 1));
       std::nth_element(v.begin(), v.begin() + k, v.end());
       level[i + static_cast<std::size_t>(bx) * j] = v[k];
     }
@@ -174,7 +181,9 @@ struct Level {
   std::vector<Complex> spectrum;  // of the map's centred heights, zero where unobserved
 };
 
-absl::StatusOr<Level> MakeLevel(BevGrid grid, double radius) {
+// `spectrum`: whether the level is searched by FFT (the coarse one); the fine level is only
+// scored cell by cell.
+absl::StatusOr<Level> MakeLevel(BevGrid grid, double radius, bool spectrum) {
   Level l;
   l.half = static_cast<int>(std::ceil(radius / grid.cell));
   const int S = 2 * l.half + 1;
@@ -189,6 +198,10 @@ absl::StatusOr<Level> MakeLevel(BevGrid grid, double radius) {
     }
   }
   if (n == 0) return absl::InvalidArgumentError("BEV map: no observed cell");
+  if (!spectrum) {
+    l.grid = std::move(grid);
+    return l;
+  }
   const float mean = static_cast<float>(sum / n);
   std::vector<float> padded(static_cast<std::size_t>(l.fft_nx) * l.fft_ny, 0.0f);
   for (int y = 0; y < grid.ny; ++y) {
@@ -221,7 +234,8 @@ BevGrid Coarsen(const BevGrid& g) {
         c.height[k] = std::isnan(c.height[k]) ? g.height[i] : std::max(c.height[k], g.height[i]);
       }
       if (std::isfinite(g.terrain[i])) {
-        c.terrain[k] = std::isnan(c.terrain[k]) ? g.terrain[i] : std::min(c.terrain[k], g.terrain[i]);
+        c.terrain[k] =
+            std::isnan(c.terrain[k]) ? g.terrain[i] : std::min(c.terrain[k], g.terrain[i]);
       }
     }
   }
@@ -298,10 +312,12 @@ void Compact(double side, std::vector<Eigen::Vector3f>* pts, std::vector<float>*
   for (std::size_t i = 0; i < pts->size(); ++i) {
     const auto ix = static_cast<std::int64_t>(std::floor((*pts)[i].x() * inv));
     const auto iy = static_cast<std::int64_t>(std::floor((*pts)[i].y() * inv));
-    const std::uint64_t key = (static_cast<std::uint64_t>(ix) << 32) ^ static_cast<std::uint32_t>(iy);
+    const std::uint64_t key =
+        (static_cast<std::uint64_t>(ix) << 32) ^ static_cast<std::uint32_t>(iy);
     auto [it, inserted] = column.try_emplace(key, p2.size());
     if (inserted) {
-      p2.emplace_back(static_cast<float>((ix + 0.5) * side), static_cast<float>((iy + 0.5) * side), 0.0f);
+      p2.emplace_back(static_cast<float>((ix + 0.5) * side), static_cast<float>((iy + 0.5) * side),
+                      0.0f);
       h2.push_back((*hag)[i]);
       t2.push_back((*terrain)[i]);
     } else {
@@ -329,7 +345,8 @@ std::size_t BevGrid::observed() const {
 
 absl::StatusOr<BevGrid> BuildBevGrid(const Cloud& cloud, double cell, const BevGridParams& params) {
   if (cloud.empty()) return absl::InvalidArgumentError("BEV grid: empty cloud");
-  if (!(cell > 0) || !std::isfinite(cell)) return absl::InvalidArgumentError("BEV grid: cell must be > 0");
+  if (!(cell > 0) || !std::isfinite(cell))
+    return absl::InvalidArgumentError("BEV grid: cell must be > 0");
   if (!(params.terrain_window > 0) || !(params.height_clamp > 0) ||
       !(params.support_distance >= 0) || !std::isfinite(params.support_distance)) {
     return absl::InvalidArgumentError(
@@ -419,9 +436,10 @@ absl::StatusOr<BevGrid> BuildBevGrid(const Cloud& cloud, double cell, const BevG
       }
     }
   }
-  g.terrain = RobustTerrain(zmin, g.nx, g.ny,
-                            std::max(1, static_cast<int>(std::lround(params.terrain_window / (2 * cell)))),
-                            static_cast<float>(params.height_clamp));
+  g.terrain =
+      RobustTerrain(zmin, g.nx, g.ny,
+                    std::max(1, static_cast<int>(std::lround(params.terrain_window / (2 * cell)))),
+                    static_cast<float>(params.height_clamp));
   g.height.assign(n, kNaN);
   const float clamp = static_cast<float>(params.height_clamp);
   for (std::size_t i = 0; i < n; ++i) {
@@ -446,7 +464,6 @@ absl::StatusOr<double> ChooseBevCell(const Cloud& cloud) {
   return std::clamp(2.5 * spacing, 1.0, 3.0);
 }
 
-
 struct BevMap::State {
   BevGridParams params;
   double max_submap_radius = 0.0;
@@ -465,9 +482,9 @@ absl::StatusOr<BevMap> BevMap::Build(BevGrid grid, const BevGridParams& params,
     return absl::InvalidArgumentError("BEV map: max_submap_radius must be > 0");
   }
   auto s = std::make_shared<State>();
-  auto coarse = MakeLevel(Coarsen(grid), max_submap_radius);
+  auto coarse = MakeLevel(Coarsen(grid), max_submap_radius, /*spectrum=*/true);
   if (!coarse.ok()) return coarse.status();
-  auto fine = MakeLevel(std::move(grid), max_submap_radius);
+  auto fine = MakeLevel(std::move(grid), max_submap_radius, /*spectrum=*/false);
   if (!fine.ok()) return fine.status();
   s->coarse = std::move(*coarse);
   s->fine = std::move(*fine);
@@ -543,7 +560,8 @@ std::vector<Peak> CoarsePeaks(const Level& l, const Raster& r, double yaw, RealF
                       [](const auto& a, const auto& b) { return a.first > b.first; });
     raw.resize(look * 8);
   } else {
-    std::sort(raw.begin(), raw.end(), [](const auto& a, const auto& b) { return a.first > b.first; });
+    std::sort(raw.begin(), raw.end(),
+              [](const auto& a, const auto& b) { return a.first > b.first; });
   }
   const int merge = std::max(1, static_cast<int>(params.merge_translation / g.cell));
   std::vector<Peak> kept;
@@ -551,7 +569,8 @@ std::vector<Peak> CoarsePeaks(const Level& l, const Raster& r, double yaw, RealF
     if (kept.size() >= look) break;
     bool near = false;
     for (const Peak& k : kept) {
-      near = near || (std::abs(k.ux - c.second.first) <= merge && std::abs(k.uy - c.second.second) <= merge);
+      near = near || (std::abs(k.ux - c.second.first) <= merge &&
+                      std::abs(k.uy - c.second.second) <= merge);
     }
     if (near) continue;
     Peak p;
@@ -573,16 +592,18 @@ std::vector<Peak> CoarsePeaks(const Level& l, const Raster& r, double yaw, RealF
 // within merge_yaw).
 std::vector<Peak> Distinct(std::vector<Peak> peaks, const Level& l, const BevSearchParams& params,
                            std::size_t limit) {
-  std::stable_sort(peaks.begin(), peaks.end(), [](const Peak& a, const Peak& b) { return a.score > b.score; });
+  std::stable_sort(peaks.begin(), peaks.end(),
+                   [](const Peak& a, const Peak& b) { return a.score > b.score; });
   std::vector<Peak> out;
   for (const Peak& p : peaks) {
     if (out.size() >= limit) break;
     bool dup = false;
     for (const Peak& d : out) {
       const double dyaw = std::abs(std::remainder(p.yaw - d.yaw, 2 * M_PI));
-      dup = dup || ((CentreInMap(l, p.ux + p.dx, p.uy + p.dy) - CentreInMap(l, d.ux + d.dx, d.uy + d.dy)).norm() <
-                        params.merge_translation &&
-                    dyaw < params.merge_yaw);
+      dup = dup ||
+            ((CentreInMap(l, p.ux + p.dx, p.uy + p.dy) - CentreInMap(l, d.ux + d.dx, d.uy + d.dy))
+                     .norm() < params.merge_translation &&
+             dyaw < params.merge_yaw);
     }
     if (!dup) out.push_back(p);
   }
@@ -597,10 +618,15 @@ Peak RefinePeak(const Level& fine, const Level& coarse, const Peak& c,
                 const std::vector<float>& terrain, const BevSearchParams& params) {
   const Eigen::Vector2d centre = CentreInMap(coarse, c.ux, c.uy);
   // Raster cell 0 of the fine level on map cell u puts the centre at CentreInMap(fine, u).
-  const int cx = static_cast<int>(std::lround((centre.x() - fine.grid.origin.x()) / fine.grid.cell)) - fine.half;
-  const int cy = static_cast<int>(std::lround((centre.y() - fine.grid.origin.y()) / fine.grid.cell)) - fine.half;
+  const int cx =
+      static_cast<int>(std::lround((centre.x() - fine.grid.origin.x()) / fine.grid.cell)) -
+      fine.half;
+  const int cy =
+      static_cast<int>(std::lround((centre.y() - fine.grid.origin.y()) / fine.grid.cell)) -
+      fine.half;
   const int reach = 3;
-  const int steps = std::max(1, static_cast<int>(std::ceil(params.yaw_step / params.fine_yaw_step)));
+  const int steps =
+      std::max(1, static_cast<int>(std::ceil(params.yaw_step / params.fine_yaw_step)));
   Peak best = c;
   best.score = -1.0;
   std::vector<double> window((2 * reach + 1) * (2 * reach + 1));
@@ -629,8 +655,12 @@ Peak RefinePeak(const Level& fine, const Level& coarse, const Peak& c,
         const double den = m - 2 * c0 + p;
         return den < 0 ? std::clamp(0.5 * (m - p) / den, -0.5, 0.5) : 0.0;
       };
-      best.dx = (bx > 0 && bx < w - 1) ? sub(window[bx - 1 + w * by], window[bx + w * by], window[bx + 1 + w * by]) : 0.0;
-      best.dy = (by > 0 && by < w - 1) ? sub(window[bx + w * (by - 1)], window[bx + w * by], window[bx + w * (by + 1)]) : 0.0;
+      best.dx = (bx > 0 && bx < w - 1)
+                    ? sub(window[bx - 1 + w * by], window[bx + w * by], window[bx + 1 + w * by])
+                    : 0.0;
+      best.dy = (by > 0 && by < w - 1)
+                    ? sub(window[bx + w * (by - 1)], window[bx + w * by], window[bx + w * (by + 1)])
+                    : 0.0;
     }
   }
   return best;
@@ -678,8 +708,10 @@ double ScoreBevPose(const BevMap& map, const BevSubmap& sub, const Eigen::Isomet
   const Eigen::Matrix3d& R = T_map_aligned.linear();
   const double yaw = std::atan2(R(1, 0), R(0, 0));
   const Eigen::Vector3d c = T_map_aligned * Eigen::Vector3d(sub.centre.x(), sub.centre.y(), 0.0);
-  const int ux = static_cast<int>(std::lround((c.x() - fine.grid.origin.x()) / fine.grid.cell)) - fine.half;
-  const int uy = static_cast<int>(std::lround((c.y() - fine.grid.origin.y()) / fine.grid.cell)) - fine.half;
+  const int ux =
+      static_cast<int>(std::lround((c.x() - fine.grid.origin.x()) / fine.grid.cell)) - fine.half;
+  const int uy =
+      static_cast<int>(std::lround((c.y() - fine.grid.origin.y()) / fine.grid.cell)) - fine.half;
   const Raster r = Rasterise(fine, sub.points, sub.height, sub.terrain, yaw);
   double ov = 0.0;
   const double s = Ncc(fine, r, ux, uy, &ov);

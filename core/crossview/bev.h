@@ -7,13 +7,12 @@
 // After Fankhauser et al., "Collaborative navigation for flying and walking robots", IROS 2016.
 #pragma once
 
+#include <Eigen/Geometry>
 #include <cmath>
 #include <complex>
 #include <cstdint>
 #include <memory>
 #include <vector>
-
-#include <Eigen/Geometry>
 
 #include "absl/status/statusor.h"
 #include "core/cloud/cloud_types.h"
@@ -37,18 +36,19 @@ struct BevGridParams {
 /// A gravity-aligned 2.5-D grid. Cell (ix, iy) covers [origin + (ix, iy) * cell, + cell); index
 /// ix + nx * iy. Unobserved cells are NaN.
 struct BevGrid {
-  double cell = 1.0;  ///< [m]
+  double cell = 1.0;                                 ///< [m]
   Eigen::Vector2d origin = Eigen::Vector2d::Zero();  ///< corner of cell (0, 0) [m]
   int nx = 0;
   int ny = 0;
-  std::vector<float> height;   ///< clamped height above the terrain [m]
-  std::vector<float> terrain;  ///< terrain elevation [m]
+  std::vector<float> height;     ///< clamped height above the terrain [m]
+  std::vector<float> terrain;    ///< terrain elevation [m]
   std::size_t observed() const;  ///< cells with a finite height
 };
 
 /// The grid of `cloud` (finite points, gravity-aligned: up is +z) at `cell` [m]. Errors:
 /// INVALID_ARGUMENT for an empty cloud, cell <= 0 or a grid over 2^26 cells.
-absl::StatusOr<BevGrid> BuildBevGrid(const Cloud& cloud, double cell, const BevGridParams& params = {});
+absl::StatusOr<BevGrid> BuildBevGrid(const Cloud& cloud, double cell,
+                                     const BevGridParams& params = {});
 
 /// The cell size the map side uses when none is given: 2.5 x the cloud's median nearest-neighbour
 /// spacing, within [0.5, 3] m (a grid finer than the sampling has holes; coarser loses walls).
@@ -92,15 +92,15 @@ struct BevSearchParams {
 /// One candidate pose of the gravity-aligned sub-map in the map.
 struct BevCandidate {
   Eigen::Isometry3d T_map_aligned = Eigen::Isometry3d::Identity();
-  double yaw = 0.0;    ///< [rad]
-  double score = 0.0;  ///< normalised correlation over the overlap x overlap share, <= 1
+  double yaw = 0.0;      ///< [rad]
+  double score = 0.0;    ///< normalised correlation over the overlap x overlap share, <= 1
   double overlap = 0.0;  ///< share of the sub-map's observed cells on observed map cells
 };
 
 /// What the search did.
 struct BevSearchStats {
-  int yaw_bins = 0;    ///< coarse yaw bins
-  int fft_width = 0;   ///< coarse FFT size
+  int yaw_bins = 0;   ///< coarse yaw bins
+  int fft_width = 0;  ///< coarse FFT size
   int fft_height = 0;
   std::size_t submap_cells = 0;  ///< observed cells of the sub-map's grid (yaw 0)
 };

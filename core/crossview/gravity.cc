@@ -1,8 +1,7 @@
 #include "core/crossview/gravity.h"
 
-#include <cmath>
-
 #include <Eigen/Eigenvalues>
+#include <cmath>
 
 #include "core/cloud/filters.h"
 
@@ -15,8 +14,9 @@ constexpr int kMinGroundNormals = 30;
 
 absl::StatusOr<GravityEstimate> EstimateGravity(const Cloud& cloud, const GravityParams& p) {
   if (cloud.empty()) return absl::InvalidArgumentError("gravity: empty cloud");
-  if (!(p.voxel > 0) || !(p.normal_radius > 0) || !(p.band > 0 && p.band < M_PI / 4) || !(p.wall_band > 0 && p.wall_band < M_PI / 4) ||
-      !(p.max_tilt > 0 && p.max_tilt < M_PI / 2) || p.iterations < 1 || !(p.wall_weight >= 0)) {
+  if (!(p.voxel > 0) || !(p.normal_radius > 0) || !(p.band > 0 && p.band < M_PI / 4) ||
+      !(p.wall_band > 0 && p.wall_band < M_PI / 4) || !(p.max_tilt > 0 && p.max_tilt < M_PI / 2) ||
+      p.iterations < 1 || !(p.wall_weight >= 0)) {
     return absl::InvalidArgumentError("gravity: bad parameters");
   }
   auto thin = VoxelDownsample(cloud, p.voxel);

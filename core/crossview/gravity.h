@@ -2,9 +2,8 @@
 // poles are vertical whatever the slope they stand on.
 #pragma once
 
-#include <cmath>
-
 #include <Eigen/Core>
+#include <cmath>
 
 #include "absl/status/statusor.h"
 #include "core/cloud/cloud_types.h"
@@ -41,14 +40,15 @@ struct GravityEstimate {
   /// slope, while `up` can be pulled off by steep surfaces that are not walls. Where they differ,
   /// a caller can try both and let 3-D verification decide.
   Eigen::Vector3d up_ground = Eigen::Vector3d::UnitZ();
-  double tilt = 0.0;        ///< angle between up and the sub-map frame's +z [rad]
-  int ground_normals = 0;   ///< planar normals classified as ground in the last iteration
-  int wall_normals = 0;     ///< ... as walls (used when >= min_wall_normals)
+  double tilt = 0.0;       ///< angle between up and the sub-map frame's +z [rad]
+  int ground_normals = 0;  ///< planar normals classified as ground in the last iteration
+  int wall_normals = 0;    ///< ... as walls (used when >= min_wall_normals)
 };
 
 /// Estimates up from `cloud` (finite points, sub-map frame, +z roughly up). Errors:
 /// INVALID_ARGUMENT for an empty cloud or bad parameters; FAILED_PRECONDITION when too few planar
 /// ground normals are found within max_tilt of +z (no ground to go by).
-absl::StatusOr<GravityEstimate> EstimateGravity(const Cloud& cloud, const GravityParams& params = {});
+absl::StatusOr<GravityEstimate> EstimateGravity(const Cloud& cloud,
+                                                const GravityParams& params = {});
 
 }  // namespace mapalign
