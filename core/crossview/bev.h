@@ -78,12 +78,14 @@ class BevMap {
 struct BevSearchParams {
   double yaw_step = 4.0 * M_PI / 180.0;       ///< coarse yaw bins over the full turn [rad]
   double fine_yaw_step = 1.0 * M_PI / 180.0;  ///< refinement within one coarse bin [rad]
-  int peaks_per_yaw = 3;                      ///< local maxima kept per coarse yaw bin
-  int coarse_candidates = 24;                 ///< best distinct coarse peaks refined
+  int peaks_per_yaw = 8;                      ///< local maxima kept per coarse yaw bin
+  int coarse_candidates = 96;                 ///< best distinct coarse peaks refined
   int candidates = 8;                         ///< best distinct refined candidates returned
-  /// Peaks closer than this [m] and this [rad] to a better one are the same candidate.
-  double merge_translation = 4.0;
-  double merge_yaw = 6.0 * M_PI / 180.0;
+  /// Peaks closer than this [m] and this [rad] to a better one are the same candidate. Narrow: on
+  /// the Autzen runs a near miss (7 m and 6-7 deg off, a higher grid score) absorbed the right
+  /// pose at 4 m and 6 deg; candidates that ICP brings together are merged after it.
+  double merge_translation = 2.0;
+  double merge_yaw = 3.0 * M_PI / 180.0;
   /// Share of the sub-map's observed cells that must fall on observed map cells.
   double min_overlap = 0.5;
   int threads = 0;  ///< 0: all cores

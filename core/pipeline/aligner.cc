@@ -58,10 +58,10 @@ absl::Status ValidateModes(const AlignOptions& o) {
   if (o.prior_candidates < 1 || o.prior_candidates > 64) {
     return absl::InvalidArgumentError("prior_candidates must be 1..64");
   }
-  if (o.crossview.refine_candidates < 0 || !(o.crossview.icp_distance_cells > 0) ||
+  if (o.crossview.refine_candidates < 0 || o.crossview.prescore_candidates < 0 || !(o.crossview.icp_distance_cells > 0) ||
       !std::isfinite(o.crossview.min_extent)) {
     return absl::InvalidArgumentError(
-        "crossview: refine_candidates must be >= 0, icp_distance_cells > 0, min_extent finite");
+        "crossview: refine_candidates and prescore_candidates must be >= 0, icp_distance_cells > 0, min_extent finite");
   }
   return absl::OkStatus();
 }
@@ -146,6 +146,7 @@ absl::StatusOr<GridSearch> GridCandidates(const MapIndex& map, const Cloud& geom
                                           AlignDiagnostics* diagnostics) {
   GridSearch out;
   const CrossViewParams& cv = options.crossview;
+  const int wanted = std::max(cv.refine_candidates, cv.prescore_candidates);
   if (geometry.empty() || cv.refine_candidates == 0) return out;
   Eigen::Vector2f lo(std::numeric_limits<float>::max(), std::numeric_limits<float>::max());
   Eigen::Vector2f hi = -lo;
@@ -178,6 +179,7 @@ absl::StatusOr<GridSearch> GridCandidates(const MapIndex& map, const Cloud& geom
   }
   BevSearchParams sp = cv.search;
   if (sp.threads == 0) sp.threads = options.threads;
+  sp.candidates = std::max(sp.candidates, wanted);
   // Each frame's candidates, best first; then taken in turn so that each frame gets its share.
   std::vector<std::vector<BevCandidate>> found;
   for (const Eigen::Matrix3d& R : rotations) {
@@ -207,10 +209,10 @@ absl::StatusOr<GridSearch> GridCandidates(const MapIndex& map, const Cloud& geom
     out.frames.push_back(std::move(f));
     found.push_back(std::move(*c));
   }
-  for (std::size_t rank = 0; static_cast<int>(out.poses.size()) < cv.refine_candidates; ++rank) {
+  for (std::size_t rank = 0; static_cast<int>(out.poses.size()) < wanted; ++rank) {
     bool any = false;
     for (std::size_t f = 0; f < found.size(); ++f) {
-      if (rank >= found[f].size() || static_cast<int>(out.poses.size()) >= cv.refine_candidates) {
+      if (rank >= found[f].size() || static_cast<int>(out.poses.size()) >= wanted) {
         continue;
       }
       out.poses.push_back(found[f][rank].T_map_aligned * out.frames[f].T_aligned_geometry);
@@ -417,6 +419,8 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
     poses[i] = candidates[prescore[i].second].T_target_source;
   }
   for (std::size_t i = 0; i < grid.poses.size(); ++i) poses[n_descriptor + i] = grid.poses[i];
+  // Where each grid candidate started (the trust region's centre), in the order of `poses`.
+  std::vector<Eigen::Isometry3d> grid_start = grid.poses;
   // A grid candidate's ICP may not leave the grid's basin: on a ground-dominated sub-map (flat
   // terrain, few walls) point-to-plane ICP is unconstrained along the ground and can slide off
   // (measured: hundreds of metres on a synthetic town). Beyond the trust region the grid's own pose
@@ -430,7 +434,7 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
   if (!geometry->empty()) centroid /= static_cast<double>(geometry->size());
   const auto trusted = [&](std::size_t i, const Eigen::Isometry3d& T) {
     if (i < n_descriptor) return true;
-    const Eigen::Isometry3d& start = grid.poses[i - n_descriptor];
+    const Eigen::Isometry3d& start = grid_start[i - n_descriptor];
     const Eigen::Matrix3d d = start.linear().transpose() * T.linear();
     const double angle = std::acos(std::clamp((d.trace() - 1.0) / 2.0, -1.0, 1.0));
     return (T * centroid - start * centroid).norm() <= trust_t && angle <= trust_r;
@@ -460,6 +464,34 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
     };
 #pragma omp parallel for schedule(dynamic) num_threads(threads)
     for (int i = static_cast<int>(n_descriptor); i < static_cast<int>(n_refine); ++i) pre_pass(i);
+  }
+  for (const auto& e : errors) {
+    if (!e.ok()) return e;
+  }
+  // The grid candidates' 3-D pre-score (after the first pass): the share of the small probe on the
+  // map's surface. Only the best refine_candidates go on to the full passes.
+  const std::size_t grid_keep =
+      static_cast<std::size_t>(std::max(0, options.crossview.refine_candidates));
+  if (grid_start.size() > grid_keep) {
+    std::vector<std::pair<double, std::size_t>> order;
+    for (std::size_t g = 0; g < grid_start.size(); ++g) {
+      const OverlapScore o = map.surface().Score(*coarse_probe, poses[n_descriptor + g],
+                                                 hp.overlap_distance, hp.near_factor);
+      order.emplace_back(o.plane_overlap, g);
+    }
+    std::stable_sort(order.begin(), order.end(),
+                     [](const auto& a, const auto& b) { return a.first > b.first; });
+    order.resize(grid_keep);
+    std::vector<Eigen::Isometry3d> kept_poses(poses.begin(), poses.begin() + n_descriptor);
+    std::vector<Eigen::Isometry3d> kept_start;
+    for (const auto& [score, g] : order) {
+      kept_poses.push_back(poses[n_descriptor + g]);
+      kept_start.push_back(grid_start[g]);
+    }
+    poses = std::move(kept_poses);
+    grid_start = std::move(kept_start);
+    n_refine = poses.size();
+    errors.assign(n_refine, absl::OkStatus());
   }
   const bool two_pass = options.refine && icp.fine_correspondence_distance > 0 &&
                         icp_coarse_probe.get() != icp_probe.get();
