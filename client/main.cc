@@ -272,7 +272,10 @@ int Localize(RobotClient& client, const std::string& id, const tools::Args& a) {
                           {"fitness", h.fitness},
                           {"structure", h.structure},
                           {"agreement", h.agreement},
-                          {"rmse", h.rmse}});
+                          {"rmse", h.rmse},
+                          {"source", h.from_grid ? "grid" : "descriptors"},
+                          {"grid_score", h.grid_score},
+                          {"plane_fitness", h.plane_fitness}});
         }
         std::optional<PoseError> e;
         if (!u.hypotheses.empty()) e = ComputePoseError(u.hypotheses[0].T_map_submap, truth);

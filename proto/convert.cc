@@ -234,6 +234,9 @@ void ResultToProto(const AlignResult& result, v1::AlignResponse* out) {
     p->set_rmse(h.rmse);
     p->set_structure(h.structure);
     p->set_agreement(h.agreement);
+    p->set_source(h.from_grid ? v1::HYPOTHESIS_SOURCE_GRID : v1::HYPOTHESIS_SOURCE_DESCRIPTORS);
+    p->set_grid_score(h.grid_score);
+    p->set_plane_fitness(h.plane_fitness);
   }
   const StageTimings& t = result.timings_ms;
   v1::StageTimings* pt = out->mutable_timings_ms();
@@ -252,6 +255,9 @@ void ResultToProto(const AlignResult& result, v1::AlignResponse* out) {
   pd->set_descriptors(d.descriptors);
   pd->set_correspondences(d.correspondences);
   pd->set_candidates(d.candidates);
+  pd->set_gravity_estimated(d.gravity_estimated);
+  pd->set_gravity_tilt_deg(d.gravity_tilt * 180.0 / M_PI);
+  pd->set_grid_candidates(d.grid_candidates);
 }
 
 absl::StatusOr<AlignResult> ResultFromProto(const v1::AlignResponse& response) {
@@ -267,6 +273,9 @@ absl::StatusOr<AlignResult> ResultFromProto(const v1::AlignResponse& response) {
     h.rmse = p.rmse();
     h.structure = p.structure();
     h.agreement = p.agreement();
+    h.from_grid = p.source() == v1::HYPOTHESIS_SOURCE_GRID;
+    h.grid_score = p.grid_score();
+    h.plane_fitness = p.plane_fitness();
     r.hypotheses.push_back(h);
   }
   const v1::StageTimings& t = response.timings_ms();
@@ -284,6 +293,9 @@ absl::StatusOr<AlignResult> ResultFromProto(const v1::AlignResponse& response) {
   r.diagnostics.descriptors = d.descriptors();
   r.diagnostics.correspondences = d.correspondences();
   r.diagnostics.candidates = d.candidates();
+  r.diagnostics.gravity_estimated = d.gravity_estimated();
+  r.diagnostics.gravity_tilt = d.gravity_tilt_deg() * M_PI / 180.0;
+  r.diagnostics.grid_candidates = d.grid_candidates();
   return r;
 }
 
