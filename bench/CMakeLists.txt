@@ -6,6 +6,11 @@ add_executable(mapalign_pipeline_bench pipeline_bench.cc)
 target_link_libraries(mapalign_pipeline_bench PRIVATE mapalign::core benchmark::benchmark)
 mapalign_set_warnings(mapalign_pipeline_bench)
 
+# Cross-view diagnostics for one sub-map with a known pose (docs/evaluation.md, issue #16).
+add_executable(mapalign_crossview_probe crossview_probe.cc)
+target_link_libraries(mapalign_crossview_probe PRIVATE mapalign::core nlohmann_json::nlohmann_json)
+mapalign_set_warnings(mapalign_crossview_probe)
+
 if(MAPALIGN_BUILD_PEER_BENCH)
   # Open3D's version file accepts only an exact version request: ask for none and check.
   find_package(Open3D CONFIG REQUIRED)

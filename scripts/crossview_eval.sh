@@ -12,9 +12,9 @@ cd "$(dirname "$0")/.."
 OUT=${1:-docs/eval/crossview}
 BUILD_DIR=${BUILD_DIR:-build}
 RUNS_DIR=${RUNS_DIR:-runs/crossview}
-SEEDS_LIDAR=${SEEDS_LIDAR:-"1 2 3 4"}
+SEEDS_LIDAR=${SEEDS_LIDAR:-"1 2 3 4 5 6"}
 SEEDS_PHOTO=${SEEDS_PHOTO:-"1 2 3"}
-TRIALS=${TRIALS:-3}
+TRIALS=${TRIALS:-2}
 CONFIGS=${CONFIGS:-default,default+nogrid}
 TILE=${TILE:-../shared/data/aerial/autzen_trim.las}
 TOOL="$BUILD_DIR/tools/mapalign"
