@@ -37,8 +37,13 @@ std::vector<Hypothesis> RankHypotheses(std::vector<ScoredCandidate> candidates,
   std::vector<Ranked> ranked;
   for (auto& c : candidates) {
     if ((!c.from_grid && c.inliers < p.min_inliers) || !c.T_map_submap.matrix().allFinite()) continue;
-    // Fitness breaks ties (and ranks candidates that all have q = 0).
-    ranked.push_back({c, Quality(c.overlap, p) + 1e-6 * c.overlap.overlap});
+    // Fitness plus the share of points on the map's tangent planes breaks ties (and ranks
+    // candidates that all have q = 0). Fitness alone is capped by the map's sampling, which
+    // penalised right poses on a sparse aerial tile; the tangent-plane share alone let a synthetic
+    // town's ground outweigh its walls (25 vs 22 and 26 of 48 tile sub-maps,
+    // docs/eval/crossview-ablation/).
+    ranked.push_back(
+        {c, Quality(c.overlap, p) + 1e-6 * (c.overlap.overlap + c.overlap.plane_overlap)});
   }
   std::stable_sort(ranked.begin(), ranked.end(),
                    [](const Ranked& a, const Ranked& b) { return a.score > b.score; });
