@@ -58,10 +58,11 @@ absl::Status ValidateModes(const AlignOptions& o) {
   if (o.prior_candidates < 1 || o.prior_candidates > 64) {
     return absl::InvalidArgumentError("prior_candidates must be 1..64");
   }
-  if (o.crossview.refine_candidates < 0 || o.crossview.prescore_candidates < 0 || !(o.crossview.icp_distance_cells > 0) ||
-      !std::isfinite(o.crossview.min_extent)) {
+  if (o.crossview.refine_candidates < 0 || o.crossview.prescore_candidates < 0 ||
+      !(o.crossview.icp_distance_cells > 0) || !std::isfinite(o.crossview.min_extent)) {
     return absl::InvalidArgumentError(
-        "crossview: refine_candidates and prescore_candidates must be >= 0, icp_distance_cells > 0, min_extent finite");
+        "crossview: refine_candidates and prescore_candidates must be >= 0, icp_distance_cells > "
+        "0, min_extent finite");
   }
   return absl::OkStatus();
 }
@@ -469,7 +470,7 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
     if (!e.ok()) return e;
   }
   // The grid candidates' 3-D pre-score (after the first pass): the share of the small probe on the
-  // map's surface. Only the best refine_candidates go on to the full passes.
+  // map's tangent planes. Only the best refine_candidates go on to the full passes.
   const std::size_t grid_keep =
       static_cast<std::size_t>(std::max(0, options.crossview.refine_candidates));
   if (grid_start.size() > grid_keep) {
