@@ -289,6 +289,15 @@ TEST_F(CrossViewAlign, RegistersATiltedSubmapWithoutGravityGiven) {
   EXPECT_GT(h.grid_score, 0.5);
 }
 
+TEST_F(CrossViewAlign, NegativeCandidateCountsAreInvalid) {
+  const CloudPtr sub = GroundView(*town_, 12.0, -6.0, 35.0);
+  for (int which = 0; which < 2; ++which) {
+    AlignOptions o = *options_;
+    (which == 0 ? o.crossview.refine_candidates : o.crossview.prescore_candidates) = -1;
+    EXPECT_EQ(Align(*index_, *sub, o).status().code(), absl::StatusCode::kInvalidArgument) << which;
+  }
+}
+
 TEST_F(CrossViewAlign, OnlyModeNeedsAGridAndTheIndexKeepsItOnDisk) {
   const std::string path = (std::filesystem::temp_directory_path() / "crossview_test.idx").string();
   ASSERT_TRUE(index_->Save(path).ok());
