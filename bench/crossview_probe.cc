@@ -7,21 +7,22 @@
 // usage: mapalign_crossview_probe MAP_INDEX SUBMAP.pcd TRUTH.json
 //   MAP_INDEX: from `mapalign index --map M --out FILE` (default preset, grid on);
 //   SUBMAP, TRUTH: from `mapalign submap --run R --scans K --out S --truth-out T`.
-// Prints one line per candidate (grid rank, grid score, error of the pose at the sub-map's centroid,
-// 3-D pre-score after ICP's first pass and its rank), then the grid agreement at the true pose.
+// Prints one line per candidate (grid rank, grid score, error of the pose at the sub-map's
+// centroid, 3-D pre-score after ICP's first pass and its rank), then the grid agreement at the true
+// pose.
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
+#include <nlohmann/json.hpp>
 #include <numeric>
 #include <string>
 #include <vector>
 
-#include <nlohmann/json.hpp>
-
 #include "core/cloud/io.h"
 #include "core/crossview/bev.h"
 #include "core/crossview/gravity.h"
+#include "core/eval/metrics.h"
 #include "core/pipeline/extract.h"
 #include "core/pipeline/map_index.h"
 #include "core/pipeline/presets.h"
@@ -32,11 +33,6 @@ namespace {
 using mapalign::Cloud;
 
 constexpr double kDeg = 180.0 / M_PI;
-
-double RotationDeg(const Eigen::Matrix3d& a, const Eigen::Matrix3d& b) {
-  const Eigen::Matrix3d d = a.transpose() * b;
-  return std::acos(std::clamp((d.trace() - 1.0) / 2.0, -1.0, 1.0)) * kDeg;
-}
 
 // Every n-th point, about `count` in all.
 Cloud Thin(const Cloud& c, std::size_t count) {
@@ -53,8 +49,9 @@ int Run(int argc, char** argv) {
   }
   auto index = mapalign::MapIndex::Load(argv[1]);
   if (!index.ok() || index->bev() == nullptr) {
-    std::fprintf(stderr, "map index: %s\n",
-                 index.ok() ? "no grid (index it with the grid on)" : index.status().ToString().c_str());
+    std::fprintf(
+        stderr, "map index: %s\n",
+        index.ok() ? "no grid (index it with the grid on)" : index.status().ToString().c_str());
     return 2;
   }
   auto sub = mapalign::LoadCloud(argv[2]);
@@ -123,6 +120,7 @@ int Run(int argc, char** argv) {
   struct Row {
     int grid_rank;
     double grid_score, e_t, e_r, prescore;
+    bool right;
   };
   std::vector<Row> rows;
   Eigen::Isometry3d R_iso = Eigen::Isometry3d::Identity();
@@ -132,9 +130,9 @@ int Run(int argc, char** argv) {
     auto refined = index->surface().Refine(probe, T, pre);
     const Eigen::Isometry3d Tr = refined.ok() ? refined->T_target_source : T;
     const auto o = index->surface().Score(probe, Tr, hp.overlap_distance, hp.near_factor);
-    rows.push_back({static_cast<int>(i) + 1, (*candidates)[i].score,
-                    (T * centroid - truth * centroid).norm(), RotationDeg(truth.linear(), T.linear()),
-                    o.plane_overlap});
+    const mapalign::PoseError e = mapalign::ComputePoseErrorAt(T, truth, centroid);
+    rows.push_back({static_cast<int>(i) + 1, (*candidates)[i].score, e.translation,
+                    e.rotation * kDeg, o.plane_overlap, mapalign::IsSuccess(e, 3.0, 5.0 / kDeg)});
   }
   std::vector<int> by_prescore(rows.size());
   std::iota(by_prescore.begin(), by_prescore.end(), 0);
@@ -148,13 +146,14 @@ int Run(int argc, char** argv) {
   for (std::size_t i = 0; i < rows.size(); ++i) {
     const Row& r = rows[i];
     std::printf("%d %.3f %.2f %.2f %.3f %d %d\n", r.grid_rank, r.grid_score, r.e_t, r.e_r,
-                r.prescore, prescore_rank[i], r.e_t <= 3.0 && r.e_r <= 5.0 ? 1 : 0);
+                r.prescore, prescore_rank[i], r.right ? 1 : 0);
   }
 
   // At the true pose: grid score, 3-D fit, and how the two grids' heights agree.
   const Eigen::Isometry3d T_true_aligned = truth * R_iso.inverse();
   double overlap = 0.0;
-  const double true_score = mapalign::ScoreBevPose(*index->bev(), *bev_sub, T_true_aligned, &overlap);
+  const double true_score =
+      mapalign::ScoreBevPose(*index->bev(), *bev_sub, T_true_aligned, &overlap);
   const Cloud probe2k = Thin(geo, 2000);
   const auto fit = index->surface().Score(probe2k, truth, hp.overlap_distance, hp.near_factor);
   std::printf("truth: grid score %.3f (overlap %.3f), fitness %.3f, plane fitness %.3f\n",
@@ -175,7 +174,8 @@ int Run(int argc, char** argv) {
     }
     ++table[bucket(bev_sub->height[i])][col];
   }
-  std::printf("height above terrain at the true pose, sub-map columns (rows) on map cells (cols)\n");
+  std::printf(
+      "height above terrain at the true pose, sub-map columns (rows) on map cells (cols)\n");
   std::printf("sub\\map <0.3 <0.8 <1.5 >=1.5 none\n");
   const char* names[4] = {"<0.3", "<0.8", "<1.5", ">=1.5"};
   for (int a = 0; a < 4; ++a) {
