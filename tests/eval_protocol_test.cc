@@ -144,6 +144,30 @@ TEST(EvaluationTest, SmallRunEndToEnd) {
   EXPECT_EQ(RunEvaluation(run, p).status().code(), absl::StatusCode::kInvalidArgument);
 }
 
+// --all-candidates: every grid candidate refined and every distinct hypothesis returned, more
+// than the 5 that the product returns; the best answer's hypotheses are ranked the same way.
+TEST(EvaluationTest, AllCandidatesReturnsEveryHypothesis) {
+  const EvalRun run = SmallRun(1);
+  EvalParams p;
+  p.presets = {"default+grid"};
+  p.setups = {EvalSetup::kComplex};
+  p.trials = 1;
+  p.overrides.voxel_size = 0.4;
+  auto product = RunEvaluation(run, p);
+  ASSERT_TRUE(product.ok()) << product.status();
+  p.all_candidates = true;
+  auto study = RunEvaluation(run, p);
+  ASSERT_TRUE(study.ok()) << study.status();
+  ASSERT_EQ(study->outcomes.size(), product->outcomes.size());
+  std::size_t most = 0;
+  for (std::size_t i = 0; i < study->outcomes.size(); ++i) {
+    EXPECT_LE(product->outcomes[i].hypotheses.size(), 5u);
+    EXPECT_GE(study->outcomes[i].hypotheses.size(), product->outcomes[i].hypotheses.size());
+    most = std::max(most, study->outcomes[i].hypotheses.size());
+  }
+  EXPECT_GT(most, 5u);
+}
+
 int RunTool(const std::string& args) {
   const int status = std::system((std::string(MAPALIGN_TOOL_PATH) + " " + args).c_str());
   return WIFEXITED(status) ? WEXITSTATUS(status) : -1;

@@ -349,6 +349,13 @@ absl::StatusOr<EvalReport> RunEvaluation(const EvalRun& run, const EvalParams& p
     if (!build_options.ok()) return build_options.status();
     build_options->threads = 0;
     build_options->hypotheses.min_confidence = params.min_confidence;
+    if (params.refine_candidates > 0) {
+      build_options->crossview.refine_candidates = params.refine_candidates;
+    }
+    if (params.all_candidates) {
+      build_options->crossview.refine_candidates = build_options->crossview.prescore_candidates;
+      build_options->hypotheses.max_hypotheses = 64;
+    }
     if (config.estimator) {
       build_options->estimator = *config.estimator;
     } else if (params.estimator) {

@@ -100,6 +100,14 @@ struct EvalParams {
   /// The best hypothesis is judged whatever its confidence (as the paper judged the estimate);
   /// the confidence is recorded. Raise it to evaluate only confident answers.
   double min_confidence = 0.0;
+  /// Every cross-view candidate gets the full refinement (refine_candidates = prescore_candidates)
+  /// and every distinct hypothesis is returned (max_hypotheses 64): what a study of the ranking
+  /// needs (each trial's hypotheses with their scores and errors). Slower; not the product's
+  /// behaviour.
+  bool all_candidates = false;
+  /// CrossViewParams::refine_candidates for every configuration; 0: the preset's (ignored with
+  /// all_candidates).
+  int refine_candidates = 0;
   int jobs = 0;  ///< trials registered in parallel (each single-threaded); 0: all cores
   /// Called with one line of progress (the caller decides where it goes); may be empty.
   std::function<void(const std::string&)> progress;

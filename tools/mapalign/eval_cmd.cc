@@ -8,6 +8,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <set>
 #include <string>
 #include <thread>
 
@@ -162,12 +163,12 @@ int SubmapCommand(int argc, char** argv) {
 
 int EvalCommand(int argc, char** argv) {
   pcl::console::setVerbosityLevel(pcl::console::L_ALWAYS);
-  auto a = Args::Parse(argc, argv, 2,
-                       {"run", "presets", "max-scans", "trials", "setups", "out", "seed", "k-step",
-                        "voxel-size", "descriptor-radius", "jobs", "margin", "perturbation",
-                        "local-voxel", "estimator", "gravity-tilt", "prior-radius", "prior-error",
-                        "max-tilt"},
-                       {"quiet"});
+  const std::set<std::string> valued = {
+      "run",          "presets",      "max-scans",    "trials",      "setups",
+      "out",          "seed",         "k-step",       "voxel-size",  "descriptor-radius",
+      "jobs",         "margin",       "perturbation", "local-voxel", "estimator",
+      "gravity-tilt", "prior-radius", "prior-error",  "max-tilt",    "refine-candidates"};
+  auto a = Args::Parse(argc, argv, 2, valued, {"quiet", "all-candidates"});
   if (!a.ok()) return ReportFailure(a.status());
   if (!a->Has("run")) return ReportFailure(absl::InvalidArgumentError("--run MANIFEST is required"));
   namespace fs = std::filesystem;
@@ -251,6 +252,13 @@ int EvalCommand(int argc, char** argv) {
     }
     if (p.setups.empty()) return ReportFailure(absl::InvalidArgumentError("--setups: empty"));
   }
+  p.all_candidates = a->Has("all-candidates");
+  auto refine = a->GetInt("refine-candidates", 0);
+  if (!refine.ok()) return ReportFailure(refine.status());
+  if (*refine < 0 || *refine > 256) {
+    return ReportFailure(absl::InvalidArgumentError("eval: --refine-candidates in [0, 256]"));
+  }
+  p.refine_candidates = static_cast<int>(*refine);
   if (!a->Has("quiet")) {
     p.progress = [](const std::string& line) { std::cerr << line << std::endl; };
   }

@@ -70,7 +70,8 @@ commands:
             [--setups basic,intermediate,complex] [--out DIR] [--seed N] [--k-step S]
             [--voxel-size M] [--descriptor-radius M] [--jobs J] [--margin M] [--quiet]
             [--estimator ransac|fgr|clique] [--gravity-tilt DEG] [--prior-radius M]
-            [--prior-error M] [--max-tilt DEG]
+            [--prior-error M] [--max-tilt DEG] [--all-candidates]
+            [--refine-candidates N]
             The paper's protocol: local maps of k = 1..N scans under R random SE(3) perturbations;
             writes results.json, results.csv and reliability.csv (plots: scripts/plot_eval.py).
             Configurations: PRESET[+ransac|+fgr|+clique][+gravity][+prior][+grid|+nogrid]
@@ -80,6 +81,9 @@ commands:
             true gravity tilted by --gravity-tilt (default 1 deg), prior rows the robot's
             position moved --prior-error m (default 5) with radius --prior-radius (default 60).
             --max-tilt: perturbations of any yaw and at most this tilt (default 180: uniform).
+            --all-candidates: every grid candidate refined and every hypothesis returned (a
+            study of the ranking; slower than the product). --refine-candidates: grid
+            candidates refined in full (default: the preset's, 8).
   presets   Lists preset names.
 
 Files: .pcd, .ply, .las (uncompressed LAS 1.2-1.4; --units sets their unit, default metres).
