@@ -1,15 +1,15 @@
 // Cross-view diagnostics for one sub-map with a known pose: how the grid search and the 3-D
 // pre-score rank the right pose among the search's candidates, and how the grids agree at it.
 // It repeats the steps of Align's grid path (default preset: gravity from the sub-map, the search,
-// ICP's first pass, the 3-D pre-score) outside Align, so that each score can be printed per
-// candidate. A diagnostic for docs/evaluation.md, not a benchmark of speed.
+// ICP's first and wide passes, the 3-D pre-score) outside Align, so that each score can be printed
+// per candidate. A diagnostic for docs/evaluation.md, not a benchmark of speed.
 //
 // usage: mapalign_crossview_probe MAP_INDEX SUBMAP.pcd TRUTH.json
 //   MAP_INDEX: from `mapalign index --map M --out FILE` (default preset, grid on);
 //   SUBMAP, TRUTH: from `mapalign submap --run R --scans K --out S --truth-out T`.
 // Prints one line per candidate (grid rank, grid score, error of the pose at the sub-map's
-// centroid, 3-D pre-score after ICP's first pass and its rank), then the grid agreement at the true
-// pose.
+// centroid, 3-D pre-score after ICP's first and wide passes and its rank), then the grid agreement
+// at the true pose.
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -108,7 +108,7 @@ int Run(int argc, char** argv) {
   auto candidates = mapalign::SearchBev(*index->bev(), *bev_sub, sp);
   if (!candidates.ok()) return 1;
 
-  // The product's first ICP pass and 3-D pre-score of each candidate.
+  // The product's first and wide ICP passes and the 3-D pre-score of each candidate.
   const double cell = index->info().bev_cell;
   const Cloud probe = Thin(geo, 500);
   mapalign::IcpParams pre = options->icp;
@@ -128,7 +128,10 @@ int Run(int argc, char** argv) {
   for (std::size_t i = 0; i < candidates->size(); ++i) {
     const Eigen::Isometry3d T = (*candidates)[i].T_map_aligned * R_iso;
     auto refined = index->surface().Refine(probe, T, pre);
-    const Eigen::Isometry3d Tr = refined.ok() ? refined->T_target_source : T;
+    Eigen::Isometry3d Tr = refined.ok() ? refined->T_target_source : T;
+    mapalign::IcpParams wide = options->icp;
+    wide.fine_correspondence_distance = 0.0;
+    if (auto w = index->surface().Refine(probe, Tr, wide); w.ok()) Tr = w->T_target_source;
     const auto o = index->surface().Score(probe, Tr, hp.overlap_distance, hp.near_factor);
     const mapalign::PoseError e = mapalign::ComputePoseErrorAt(T, truth, centroid);
     rows.push_back({static_cast<int>(i) + 1, (*candidates)[i].score, e.translation,

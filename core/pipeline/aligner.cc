@@ -442,6 +442,10 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
   };
   IcpParams icp = options.icp;
   if (icp.threads == 0) icp.threads = threads;
+  const bool two_pass = options.refine && icp.fine_correspondence_distance > 0 &&
+                        icp_coarse_probe.get() != icp_probe.get();
+  IcpParams wide = icp;
+  wide.fine_correspondence_distance = 0.0;
   if (options.refine && !grid.poses.empty()) {
     // A grid candidate is off by up to a cell and a yaw bin: a first pass at a few cells pulls it
     // into the wide pass's reach.
@@ -462,6 +466,18 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
         }
         if (trusted(i, r->T_target_source)) poses[i] = r->T_target_source;
       }
+      // ICP's wide pass too, before the pre-score: after the first pass alone the pre-score
+      // left right poses out of the refined few (tile sub-maps of 11 scans or more: 26 of 48
+      // right with 8 refined, 27 with 16; with the wide pass first, 32 with 8;
+      // docs/eval/crossview-ablation/).
+      if (two_pass) {
+        auto r = map.surface().Refine(*icp_coarse_probe, poses[i], wide);
+        if (!r.ok()) {
+          errors[i] = r.status();
+          return;
+        }
+        if (trusted(i, r->T_target_source)) poses[i] = r->T_target_source;
+      }
     };
 #pragma omp parallel for schedule(dynamic) num_threads(threads)
     for (int i = static_cast<int>(n_descriptor); i < static_cast<int>(n_refine); ++i) pre_pass(i);
@@ -469,8 +485,8 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
   for (const auto& e : errors) {
     if (!e.ok()) return e;
   }
-  // The grid candidates' 3-D pre-score (after the first pass): the share of the small probe on the
-  // map's tangent planes. Only the best refine_candidates go on to the full passes.
+  // The grid candidates' 3-D pre-score (after the first and the wide pass): the share of the small
+  // probe on the map's tangent planes. Only the best refine_candidates go on to the narrow pass.
   const std::size_t grid_keep =
       static_cast<std::size_t>(std::max(0, options.crossview.refine_candidates));
   if (grid_start.size() > grid_keep) {
@@ -494,15 +510,12 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
     n_refine = poses.size();
     errors.assign(n_refine, absl::OkStatus());
   }
-  const bool two_pass = options.refine && icp.fine_correspondence_distance > 0 &&
-                        icp_coarse_probe.get() != icp_probe.get();
   std::vector<char> keep(n_refine, 1);
   if (two_pass) {
-    // ICP's wide pass for every candidate; then a candidate that has converged onto a better
-    // pre-scored one (within the narrow pass's distance and the merge rotation) is dropped: its
-    // narrow pass would end at the same pose, and ranking would merge the two.
-    IcpParams wide = icp;
-    wide.fine_correspondence_distance = 0.0;
+    // ICP's wide pass for every descriptor candidate (the grid's had theirs before the
+    // pre-score); then a candidate that has converged onto a better pre-scored one (within the
+    // narrow pass's distance and the merge rotation) is dropped: its narrow pass would end at the
+    // same pose, and ranking would merge the two.
     const auto wide_pass = [&](int i) {
       auto r = map.surface().Refine(*icp_coarse_probe, poses[i], wide);
       if (r.ok()) {
@@ -513,11 +526,11 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
     };
     // One candidate: outside any parallel region, so that ICP's correspondence search uses the
     // cores (a nested region would start its threads anew); several: one per thread.
-    if (n_refine == 1) {
+    if (n_descriptor == 1) {
       wide_pass(0);
     } else {
 #pragma omp parallel for schedule(dynamic) num_threads(threads)
-      for (int i = 0; i < static_cast<int>(n_refine); ++i) wide_pass(i);
+      for (int i = 0; i < static_cast<int>(n_descriptor); ++i) wide_pass(i);
     }
     const double same_t = std::min(icp.fine_correspondence_distance, hp.merge_translation);
     for (std::size_t i = 1; i < n_refine; ++i) {

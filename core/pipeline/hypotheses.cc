@@ -6,6 +6,11 @@
 namespace mapalign {
 namespace {
 
+// Ties on the evidence q: the tangent-plane share plus this weight of fitness, and candidates
+// with a grid score below kTieGridShare of the best rank after the others (see RankHypotheses).
+constexpr double kTieFitnessWeight = 0.25;
+constexpr double kTieGridShare = 0.6;
+
 double Ramp(double v, double floor, double full) {
   return std::clamp((v - floor) / std::max(full - floor, 1e-9), 0.0, 1.0);
 }
@@ -35,15 +40,24 @@ std::vector<Hypothesis> RankHypotheses(std::vector<ScoredCandidate> candidates,
     double score;
   };
   std::vector<Ranked> ranked;
+  double best_grid = 0.0;
+  for (const auto& c : candidates) best_grid = std::max(best_grid, c.grid_score);
   for (auto& c : candidates) {
     if ((!c.from_grid && c.inliers < p.min_inliers) || !c.T_map_submap.matrix().allFinite()) continue;
-    // Fitness plus the share of points on the map's tangent planes breaks ties (and ranks
-    // candidates that all have q = 0). Fitness alone is capped by the map's sampling, which
-    // penalised right poses on a sparse aerial tile; the tangent-plane share alone let a synthetic
-    // town's ground outweigh its walls (25 vs 22 and 26 of 48 tile sub-maps,
-    // docs/eval/crossview-ablation/).
-    ranked.push_back(
-        {c, Quality(c.overlap, p) + 1e-6 * (c.overlap.overlap + c.overlap.plane_overlap)});
+    // Ties on q (on an airborne tile every candidate has q = 0) are broken mainly by the share of
+    // points on the map's tangent planes: unlike fitness it is not capped by the map's sampling,
+    // which penalised right poses on a sparse tile. A quarter of fitness separates poses whose
+    // ground fits alike (a flat synthetic town: the right pose and one 7 deg off tie on it to
+    // 0.001). A candidate far below the best grid score ranks after the others whatever its 3-D
+    // fit: on that town a pose 16 m off (grid score 0.25, the right one's 0.57) laid its ground on
+    // the map's best. Measured on the tile runs with every grid candidate refined: fitness weights
+    // up to 0.25 and grid shares of 0.5-0.7 lose none of the 32 of 48 right answers that the
+    // tangent-plane share alone picks; fitness plus that share picks 29
+    // (docs/eval/crossview-ablation/).
+    const bool gated = best_grid > 0 && c.grid_score < kTieGridShare * best_grid;
+    const double tie =
+        c.overlap.plane_overlap + kTieFitnessWeight * c.overlap.overlap - (gated ? 2.0 : 0.0);
+    ranked.push_back({c, Quality(c.overlap, p) + 1e-6 * tie});
   }
   std::stable_sort(ranked.begin(), ranked.end(),
                    [](const Ranked& a, const Ranked& b) { return a.score > b.score; });

@@ -116,11 +116,11 @@ struct CrossViewParams {
   GravityParams gravity;
   /// The search's best this-many candidates get ICP's first pass (point-to-point at
   /// icp_distance_cells grid cells, which pulls in the grid's quantisation; on the small pre-score
-  /// probe) and a 3-D pre-score; the best refine_candidates of them by that score are refined in
-  /// full. In the Autzen tile's suburb of similar houses the grid score ranked the right pose 9th
-  /// and 21st, the 3-D score after the first pass first (docs/eval/crossview-probe/). Measured:
-  /// wider first passes (4 cells, then halved) let ground-dominated sub-maps slide off on the
-  /// Autzen runs.
+  /// probe), its wide pass and a 3-D pre-score; the best refine_candidates of them by that score
+  /// get the narrow pass. In the Autzen tile's suburb of similar houses the grid score ranked the
+  /// right pose 9th and 21st, the 3-D score after the first pass first
+  /// (docs/eval/crossview-probe/). Measured: wider first passes (4 cells, then halved) let
+  /// ground-dominated sub-maps slide off on the Autzen runs.
   int prescore_candidates = 48;
   int refine_candidates = 8;
   double icp_distance_cells = 2.0;
