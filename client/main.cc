@@ -275,7 +275,8 @@ int Localize(RobotClient& client, const std::string& id, const tools::Args& a) {
                           {"rmse", h.rmse},
                           {"source", h.from_grid ? "grid" : "descriptors"},
                           {"grid_score", h.grid_score},
-                          {"plane_fitness", h.plane_fitness}});
+                          {"plane_fitness", h.plane_fitness},
+                          {"covariance", tools::CovarianceToJson(h)}});
         }
         std::optional<PoseError> e;
         if (!u.hypotheses.empty()) e = ComputePoseError(u.hypotheses[0].T_map_submap, truth);
@@ -481,6 +482,7 @@ int Run(const std::string& server, const RobotClientOptions& connection, const s
     for (int row = 0; row < 4; ++row) {
       std::printf("   %12.6f %12.6f %12.6f %14.6f\n", T(row, 0), T(row, 1), T(row, 2), T(row, 3));
     }
+    std::printf("   %s\n", tools::StdDevText(h).c_str());
   }
   if (r.hypotheses.empty()) std::printf("no confident answer\n");
   std::printf("time [ms]: align %.1f on the server, queue %.1f, receive %.1f, round trip %.1f\n",

@@ -46,7 +46,7 @@ mapalign_library(NAME estimation
   PRIVATE_DEPS OpenMP::OpenMP_CXX)
 
 mapalign_library(NAME refine
-  SOURCES refine/icp.cc
+  SOURCES refine/icp.cc refine/pose_covariance.cc
   PUBLIC_DEPS mapalign::cloud
   PRIVATE_DEPS pcl_registration pcl_search pcl_kdtree FLANN::FLANN OpenMP::OpenMP_CXX)
 

@@ -237,6 +237,11 @@ void ResultToProto(const AlignResult& result, v1::AlignResponse* out) {
     p->set_source(h.from_grid ? v1::HYPOTHESIS_SOURCE_GRID : v1::HYPOTHESIS_SOURCE_DESCRIPTORS);
     p->set_grid_score(h.grid_score);
     p->set_plane_fitness(h.plane_fitness);
+    if (h.has_covariance) {
+      for (int r = 0; r < 6; ++r) {
+        for (int c = 0; c < 6; ++c) p->add_covariance(h.covariance(r, c));
+      }
+    }
   }
   const StageTimings& t = result.timings_ms;
   v1::StageTimings* pt = out->mutable_timings_ms();
@@ -276,6 +281,13 @@ absl::StatusOr<AlignResult> ResultFromProto(const v1::AlignResponse& response) {
     h.from_grid = p.source() == v1::HYPOTHESIS_SOURCE_GRID;
     h.grid_score = p.grid_score();
     h.plane_fitness = p.plane_fitness();
+    if (p.covariance_size() == 36) {
+      for (int k = 0; k < 36; ++k) h.covariance(k / 6, k % 6) = p.covariance(k);
+      h.has_covariance = h.covariance.allFinite();
+      if (!h.has_covariance) return absl::InvalidArgumentError("hypothesis: non-finite covariance");
+    } else if (p.covariance_size() != 0) {
+      return absl::InvalidArgumentError("hypothesis: covariance needs 36 numbers");
+    }
     r.hypotheses.push_back(h);
   }
   const v1::StageTimings& t = response.timings_ms();

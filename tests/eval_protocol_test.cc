@@ -145,7 +145,7 @@ TEST(EvaluationTest, SmallRunEndToEnd) {
 }
 
 // --all-candidates: every grid candidate refined and every distinct hypothesis returned, more
-// than the 5 that the product returns; the best answer's hypotheses are ranked the same way.
+// than the 5 that the product returns.
 TEST(EvaluationTest, AllCandidatesReturnsEveryHypothesis) {
   const EvalRun run = SmallRun(1);
   EvalParams p;

@@ -74,6 +74,12 @@ TEST_P(PresetRecovery, RecoversSeededRandomTransform) {
   EXPECT_LT(e.rotation, 2.0 * kDeg) << GetParam();
   if (GetParam() == "default") {
     EXPECT_GT(result->hypotheses[0].confidence, 0.5);
+    // A structured site constrains every direction: a covariance well under the error bounds
+    // above.
+    const Hypothesis& h = result->hypotheses[0];
+    ASSERT_TRUE(h.has_covariance);
+    for (int k = 0; k < 3; ++k) EXPECT_LT(std::sqrt(h.covariance(k, k)), 0.1) << k;
+    for (int k = 3; k < 6; ++k) EXPECT_LT(std::sqrt(h.covariance(k, k)), 0.5 * kDeg) << k;
   }
 }
 

@@ -139,6 +139,53 @@ TEST_F(RefineTest, ScoreIsFullOnItselfAndLowWhenShifted) {
   EXPECT_EQ(surface_->Score(*cloud_, far, 0.05).matched, 0);
 }
 
+// On a scene of boxes every direction is constrained: a small, symmetric, positive definite
+// covariance; at the true pose the residuals are the floor (1 cm).
+TEST_F(RefineTest, CovarianceOnStructureIsSmallAndPositiveDefinite) {
+  auto cov = surface_->Covariance(*cloud_, Eigen::Isometry3d::Identity(), PoseCovarianceParams{});
+  ASSERT_TRUE(cov.ok()) << cov.status();
+  EXPECT_LT((*cov - cov->transpose()).cwiseAbs().maxCoeff(), 1e-15);
+  for (int k = 0; k < 20; ++k) {  // v^T cov v > 0 for a spread of directions
+    Eigen::Matrix<double, 6, 1> v;
+    for (int j = 0; j < 6; ++j) v(j) = std::sin(1.7 * k + 2.3 * j + 0.4);
+    EXPECT_GT(v.dot(*cov * v), 0.0) << k;
+  }
+  for (int k = 0; k < 3; ++k) EXPECT_LT(std::sqrt((*cov)(k, k)), 0.01) << k;  // [m]
+  for (int k = 3; k < 6; ++k) EXPECT_LT(std::sqrt((*cov)(k, k)), 0.1 * M_PI / 180.0) << k;
+  // Noisier residuals, larger covariance: 3 cm of noise along z on a copy of the source.
+  Cloud noisy = *cloud_;
+  for (std::size_t i = 0; i < noisy.size(); ++i) {
+    noisy[i].z += (i % 2 == 0 ? 0.03f : -0.03f);
+  }
+  auto wide = surface_->Covariance(noisy, Eigen::Isometry3d::Identity(), PoseCovarianceParams{});
+  ASSERT_TRUE(wide.ok()) << wide.status();
+  EXPECT_GT(wide->trace(), 2.0 * cov->trace());
+}
+
+// A flat plane constrains z, roll and pitch only: x, y and yaw get the cap, and too few points
+// near the surface is FAILED_PRECONDITION.
+TEST(Covariance, FlatGroundLeavesXYAndYawUnconstrained) {
+  auto ground = std::make_shared<Cloud>();
+  auto normals = std::make_shared<NormalCloud>();
+  for (int i = 0; i < 100; ++i) {
+    for (int j = 0; j < 100; ++j) {
+      ground->push_back(PointT(0.2f * i - 10.0f, 0.2f * j - 10.0f, 0.0f));
+      normals->push_back(pcl::Normal(0.0f, 0.0f, 1.0f));
+    }
+  }
+  auto surface = MapSurface::Build(ground, normals);
+  ASSERT_TRUE(surface.ok()) << surface.status();
+  PoseCovarianceParams p;
+  auto cov = (*surface)->Covariance(*ground, Eigen::Isometry3d::Identity(), p);
+  ASSERT_TRUE(cov.ok()) << cov.status();
+  for (int k : {0, 1, 5}) EXPECT_NEAR((*cov)(k, k), p.max_variance, 1e-6 * p.max_variance) << k;
+  for (int k : {2, 3, 4}) EXPECT_LT((*cov)(k, k), 1e-6) << k;
+  Eigen::Isometry3d away = Eigen::Isometry3d::Identity();
+  away.translation().z() = 5.0;
+  EXPECT_EQ((*surface)->Covariance(*ground, away, p).status().code(),
+            absl::StatusCode::kFailedPrecondition);
+}
+
 TEST_F(RefineTest, BadInput) {
   EXPECT_EQ(surface_->Refine(Cloud(), Eigen::Isometry3d::Identity(), {}).status().code(),
             absl::StatusCode::kInvalidArgument);

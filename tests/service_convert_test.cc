@@ -123,9 +123,12 @@ TEST(ConvertTest, PosesAndResultsRoundTrip) {
   h.from_grid = true;
   h.grid_score = 0.45;
   h.plane_fitness = 0.7;
+  for (int k = 0; k < 36; ++k) h.covariance(k / 6, k % 6) = 0.001 * (k + 1);
+  h.has_covariance = true;
   r.hypotheses.push_back(h);
   Hypothesis d = h;
   d.from_grid = false;
+  d.has_covariance = false;
   r.hypotheses.push_back(d);
   r.timings_ms.matching = 12.5;
   r.timings_ms.total = 99.0;
@@ -154,6 +157,21 @@ TEST(ConvertTest, PosesAndResultsRoundTrip) {
   EXPECT_TRUE(back->diagnostics.gravity_estimated);
   EXPECT_NEAR(back->diagnostics.gravity_tilt, 0.1, 1e-12);
   EXPECT_EQ(back->diagnostics.grid_candidates, 48u);
+  // The covariance: 36 numbers row-major, none without one; 35 or a NaN is refused.
+  ASSERT_EQ(p.hypotheses(0).covariance_size(), 36);
+  EXPECT_DOUBLE_EQ(p.hypotheses(0).covariance(7), 0.008);  // row 1, column 1
+  EXPECT_EQ(p.hypotheses(1).covariance_size(), 0);
+  EXPECT_TRUE(back->hypotheses[0].has_covariance);
+  EXPECT_EQ(back->hypotheses[0].covariance, h.covariance);
+  EXPECT_FALSE(back->hypotheses[1].has_covariance);
+  {
+    v1::AlignResponse bad = p;
+    bad.mutable_hypotheses(0)->mutable_covariance()->RemoveLast();
+    EXPECT_EQ(wire::ResultFromProto(bad).status().code(), absl::StatusCode::kInvalidArgument);
+    bad = p;
+    bad.mutable_hypotheses(0)->set_covariance(3, NAN);
+    EXPECT_EQ(wire::ResultFromProto(bad).status().code(), absl::StatusCode::kInvalidArgument);
+  }
 
   p.mutable_hypotheses(0)->mutable_t_map_submap()->RemoveLast();
   EXPECT_EQ(wire::ResultFromProto(p).status().code(), absl::StatusCode::kInvalidArgument);

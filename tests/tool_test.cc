@@ -110,6 +110,15 @@ TEST_F(ToolTest, RegisterPrintsTheJsonContract) {
   const PoseError e = ComputePoseError(FromJson(h["T_map_submap"]), *truth_);
   EXPECT_LT(e.translation, 0.5);
   EXPECT_LT(e.rotation, 2.0 * M_PI / 180.0);
+  // The covariance: 36 numbers, symmetric, positive variances.
+  ASSERT_EQ(h["covariance"].size(), 36u);
+  for (int r = 0; r < 6; ++r) {
+    EXPECT_GT(h["covariance"][r * 6 + r].get<double>(), 0.0) << r;
+    for (int c = 0; c < r; ++c) {
+      EXPECT_NEAR(h["covariance"][r * 6 + c].get<double>(),
+                  h["covariance"][c * 6 + r].get<double>(), 1e-12);
+    }
+  }
 }
 
 TEST_F(ToolTest, SavedIndexGivesTheSameAnswer) {

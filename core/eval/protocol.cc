@@ -9,6 +9,8 @@
 #include <map>
 #include <thread>
 
+#include <Eigen/Cholesky>
+
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_split.h"
@@ -472,6 +474,14 @@ absl::StatusOr<EvalReport> RunEvaluation(const EvalRun& run, const EvalParams& p
             ho.from_grid = h.from_grid;
             ho.inliers = h.inliers;
             ho.error = ComputePoseError(h.T_map_submap, T_map_sub_true);
+            if (h.has_covariance) {
+              Eigen::Matrix<double, 6, 1> e;
+              e.head<3>() = h.T_map_submap.translation() - T_map_sub_true.translation();
+              const Eigen::AngleAxisd d(h.T_map_submap.linear() *
+                                        T_map_sub_true.linear().transpose());
+              e.tail<3>() = d.angle() * d.axis();
+              ho.nees = e.dot(h.covariance.ldlt().solve(e));
+            }
             ho.success = IsSuccess(ho.error, params.max_translation_error, params.max_rotation_error);
             o.hypotheses.push_back(ho);
           }

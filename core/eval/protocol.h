@@ -6,6 +6,7 @@
 #include <cmath>
 #include <cstdint>
 #include <functional>
+#include <limits>
 #include <optional>
 #include <string>
 #include <vector>
@@ -125,6 +126,10 @@ struct HypothesisOutcome {
   bool from_grid = false;      ///< Hypothesis::from_grid
   int inliers = 0;
   PoseError error;
+  /// e^T cov^-1 e of the error e (position [m], then the rotation vector [rad], both in the map's
+  /// axes: Hypothesis::covariance's order) under the hypothesis's covariance; NaN without one.
+  /// For a consistent covariance it follows chi-square with 6 degrees of freedom.
+  double nees = std::numeric_limits<double>::quiet_NaN();
   bool success = false;
 };
 

@@ -582,6 +582,19 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
     if (!e.ok()) return e;
   }
   result.hypotheses = RankHypotheses(std::move(refined), options.hypotheses);
+  // Each answer's covariance, on the scoring probe at its pose (in the frame ICP worked in: the
+  // gravity rotation below turns the sub-map's frame, not the pose's position or the map's axes).
+  PoseCovarianceParams cp;
+  cp.max_distance = hp.overlap_distance;
+  for (Hypothesis& h : result.hypotheses) {
+    auto cov = map.surface().Covariance(*probe, h.T_map_submap, cp);
+    if (cov.ok()) {
+      h.covariance = *cov;
+      h.has_covariance = true;
+    } else if (!absl::IsFailedPrecondition(cov.status())) {
+      return cov.status();
+    }
+  }
   if (options.submap_gravity) {
     for (Hypothesis& h : result.hypotheses) h.T_map_submap.linear() *= R_aligned_submap;
   }

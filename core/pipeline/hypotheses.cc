@@ -53,7 +53,7 @@ std::vector<Hypothesis> RankHypotheses(std::vector<ScoredCandidate> candidates,
     // the map's best. Measured on the tile runs with every grid candidate refined: fitness weights
     // up to 0.25 and grid shares of 0.5-0.7 lose none of the 32 of 48 right answers that the
     // tangent-plane share alone picks; fitness plus that share picks 29
-    // (docs/eval/crossview-ablation/).
+    // (docs/eval/crossview-ranking/).
     const bool gated = best_grid > 0 && c.grid_score < kTieGridShare * best_grid;
     const double tie =
         c.overlap.plane_overlap + kTieFitnessWeight * c.overlap.overlap - (gated ? 2.0 : 0.0);

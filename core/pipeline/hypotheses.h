@@ -30,6 +30,11 @@ struct Hypothesis {
   /// grid search did not run).
   double grid_score = 0.0;
   double plane_fitness = 0.0;  ///< OverlapScore::plane_overlap of the pose
+  /// The pose's 6x6 covariance (MapSurface::Covariance: ROS PoseWithCovariance order x, y, z,
+  /// roll, pitch, yaw about the map's axes; m^2, rad^2), valid when has_covariance (false when
+  /// fewer than 12 sub-map points lie on the map, or after ResultFromProto of a reply without one).
+  Eigen::Matrix<double, 6, 6> covariance = Eigen::Matrix<double, 6, 6>::Zero();
+  bool has_covariance = false;
 };
 
 /// A refined estimator candidate before ranking.

@@ -1,5 +1,6 @@
 #include "core/refine/icp.h"
 
+#include <algorithm>
 #include <cmath>
 
 #include <omp.h>
@@ -9,6 +10,7 @@
 #include <pcl/search/kdtree.h>
 
 #include "absl/strings/str_cat.h"
+#include "core/refine/pose_covariance.h"
 
 namespace mapalign {
 
@@ -199,21 +201,65 @@ absl::StatusOr<IcpResult> MapSurface::Refine(const Cloud& source, const Eigen::I
   return result;
 }
 
+namespace {
+
+// The source's points moved by T, as x, y, z triples (NearestPoints' queries).
+std::vector<float> Transformed(const Cloud& source, const Eigen::Isometry3d& T) {
+  const Eigen::Isometry3f t = T.cast<float>();
+  std::vector<float> out(3 * source.size());
+  for (std::size_t i = 0; i < source.size(); ++i) {
+    Eigen::Map<Eigen::Vector3f> q(&out[3 * i]);
+    q = t * source[i].getVector3fMap();
+  }
+  return out;
+}
+
+}  // namespace
+
+absl::StatusOr<Eigen::Matrix<double, 6, 6>> MapSurface::Covariance(
+    const Cloud& source, const Eigen::Isometry3d& T_target_source,
+    const PoseCovarianceParams& params) const {
+  std::vector<float> queries = Transformed(source, T_target_source);
+  std::vector<std::size_t> idx;
+  std::vector<float> d;
+  if (!source.empty()) impl_->nearest->Find(queries, omp_get_max_threads(), &idx, &d);
+  const double max_sq = params.max_distance * params.max_distance;
+  const Eigen::Vector3d origin = T_target_source.translation();
+  Eigen::Matrix<double, 6, 6> H = Eigen::Matrix<double, 6, 6>::Zero();
+  double sum_sq = 0.0;
+  int n = 0;
+  for (std::size_t i = 0; i < source.size(); ++i) {  // in order: the same sums on any threads
+    if (!(d[i] <= max_sq)) continue;
+    const auto& m = (*impl_->cloud)[idx[i]];
+    const Eigen::Vector3d nrm(m.normal_x, m.normal_y, m.normal_z);
+    if (!nrm.allFinite() || nrm.squaredNorm() < 0.25) continue;
+    const Eigen::Vector3d y = Eigen::Vector3f(&queries[3 * i]).cast<double>();
+    Eigen::Matrix<double, 6, 1> J;
+    J.head<3>() = nrm;
+    J.tail<3>() = (y - origin).cross(nrm);
+    H.noalias() += J * J.transpose();
+    const double r = nrm.dot(y - m.getVector3fMap().cast<double>());
+    sum_sq += r * r;
+    ++n;
+  }
+  if (n < 12) {
+    return absl::FailedPreconditionError(absl::StrCat("covariance: ", n, " points within ",
+                                                      params.max_distance, " m of the map (< 12)"));
+  }
+  const double s2 = std::max(sum_sq / (n - 6), params.min_sigma * params.min_sigma);
+  return CovarianceFromInformation(H, s2, params.max_variance);
+}
+
 OverlapScore MapSurface::Score(const Cloud& source, const Eigen::Isometry3d& T_target_source,
                                double inlier_distance, double near_factor) const {
   OverlapScore score;
   if (source.empty()) return score;
-  const Eigen::Isometry3f t = T_target_source.cast<float>();
   const double max_sq = inlier_distance * inlier_distance;
   const int n = static_cast<int>(source.size());
   double sum_sq = 0.0;
   const double near_sq = near_factor * near_factor * max_sq;
   int matched = 0, structure = 0, near = 0, on_plane = 0;
-  std::vector<float> queries(3 * source.size());
-  for (std::size_t i = 0; i < source.size(); ++i) {
-    Eigen::Map<Eigen::Vector3f> q(&queries[3 * i]);
-    q = t * source[i].getVector3fMap();
-  }
+  std::vector<float> queries = Transformed(source, T_target_source);
   std::vector<std::size_t> idx;
   std::vector<float> d;
   impl_->nearest->Find(queries, omp_get_max_threads(), &idx, &d);

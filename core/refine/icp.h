@@ -50,6 +50,13 @@ struct OverlapScore {
   double plane_overlap = 0.0;
 };
 
+/// What MapSurface::Covariance counts and how it bounds the result.
+struct PoseCovarianceParams {
+  double max_distance = 0.5;  ///< source points farther from the surface are left out [m]
+  double min_sigma = 0.01;    ///< floor of the residuals' standard deviation [m]
+  double max_variance = 1e4;  ///< cap per unconstrained direction [m^2 or rad^2]
+};
+
 /// A target surface (points, normals, kd-tree) built once and shared by many refinements; immutable
 /// after Build and safe to use from several threads.
 class MapSurface {
@@ -70,6 +77,20 @@ class MapSurface {
   /// `inlier_distance` [m] of it, and (OverlapScore::near) within near_factor times that.
   OverlapScore Score(const Cloud& source, const Eigen::Isometry3d& T_target_source,
                      double inlier_distance /* [m] */, double near_factor = 2.5) const;
+
+  /// The 6x6 covariance of the pose T_target_source from point-to-plane ICP's information at it:
+  /// each source point within params.max_distance of the surface gives the row
+  /// J = [n^T, ((T p - t) x n)^T] (n the surface normal, t the pose's translation), and
+  /// cov = s^2 (sum J^T J)^-1 with s^2 the residuals' variance (the plane distances, N - 6
+  /// degrees of freedom, at least min_sigma^2). Order and units as ROS PoseWithCovariance: x, y,
+  /// z [m] of the pose's translation in the target frame, then rotations about the target's x, y,
+  /// z axes [rad] at it. A direction the surface does not constrain (flat ground: x, y and yaw)
+  /// gets the variance max_variance instead of an unbounded one. Points are taken as independent,
+  /// which they are not (neighbours share a surface and its error): the result is a lower bound.
+  /// Errors: FAILED_PRECONDITION when fewer than 12 points lie within max_distance.
+  absl::StatusOr<Eigen::Matrix<double, 6, 6>> Covariance(const Cloud& source,
+                                                         const Eigen::Isometry3d& T_target_source,
+                                                         const PoseCovarianceParams& params) const;
 
   std::size_t size() const;
 

@@ -1,6 +1,7 @@
 #include "tools/common/result_json.h"
 
 #include <cmath>
+#include <cstdio>
 
 namespace mapalign::tools {
 
@@ -18,6 +19,25 @@ Eigen::Isometry3d ToFileFrame(const Eigen::Isometry3d& T_map_submap,
   return Eigen::Translation3d(map_offset) * T_map_submap * Eigen::Translation3d(-submap_offset);
 }
 
+nlohmann::json CovarianceToJson(const Hypothesis& h) {
+  if (!h.has_covariance) return nullptr;
+  nlohmann::json out = nlohmann::json::array();
+  for (int r = 0; r < 6; ++r) {
+    for (int c = 0; c < 6; ++c) out.push_back(h.covariance(r, c));
+  }
+  return out;
+}
+
+std::string StdDevText(const Hypothesis& h) {
+  if (!h.has_covariance) return "std unknown";
+  const Eigen::Matrix<double, 6, 1> s = h.covariance.diagonal().cwiseMax(0.0).cwiseSqrt();
+  const double deg = 180.0 / M_PI;
+  char buf[160];
+  std::snprintf(buf, sizeof buf, "std x %.3f y %.3f z %.3f m, roll %.2f pitch %.2f yaw %.2f deg",
+                s(0), s(1), s(2), s(3) * deg, s(4) * deg, s(5) * deg);
+  return buf;
+}
+
 nlohmann::json ResultToJson(const AlignResult& result, const std::string& preset,
                             const Eigen::Vector3d& map_offset,
                             const Eigen::Vector3d& submap_offset) {
@@ -33,7 +53,8 @@ nlohmann::json ResultToJson(const AlignResult& result, const std::string& preset
                     {"rmse", h.rmse},
                     {"source", h.from_grid ? "grid" : "descriptors"},
                     {"grid_score", h.grid_score},
-                    {"plane_fitness", h.plane_fitness}});
+                    {"plane_fitness", h.plane_fitness},
+                    {"covariance", CovarianceToJson(h)}});
   }
   const StageTimings& t = result.timings_ms;
   const AlignDiagnostics& d = result.diagnostics;

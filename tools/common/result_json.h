@@ -14,6 +14,13 @@ namespace mapalign::tools {
 /// Row-major 16 numbers of a transform.
 nlohmann::json MatrixToJson(const Eigen::Isometry3d& T);
 
+/// Row-major 36 numbers of a hypothesis's covariance (Hypothesis::covariance), or null without one.
+nlohmann::json CovarianceToJson(const Hypothesis& h);
+
+/// "std x 0.031 y 0.040 z 0.012 m, roll 0.10 pitch 0.12 yaw 0.30 deg" (the square roots of the
+/// covariance's diagonal), or "std unknown" without one.
+std::string StdDevText(const Hypothesis& h);
+
 /// {"hypotheses": [...], "timings_ms": {...}, "preset": ..., "diagnostics": {...}}; transforms are
 /// mapped into the files' frames: T_file = Translate(map_offset) * T * Translate(-submap_offset).
 nlohmann::json ResultToJson(const AlignResult& result, const std::string& preset,

@@ -49,6 +49,7 @@ nlohmann::json HypothesesToJson(const std::vector<HypothesisOutcome>& hs) {
                    {"plane_fitness", h.plane_fitness},
                    {"from_grid", h.from_grid},
                    {"inliers", h.inliers},
+                   {"nees", Finite(h.nees)},
                    {"e_t", Finite(h.error.translation)},
                    {"e_r_deg", Finite(h.error.rotation / kDeg)},
                    {"success", h.success}});

@@ -190,6 +190,7 @@ void PrintText(const AlignResult& r, const std::string& preset, const Eigen::Vec
     for (int row = 0; row < 4; ++row) {
       std::printf("   %12.6f %12.6f %12.6f %14.6f\n", T(row, 0), T(row, 1), T(row, 2), T(row, 3));
     }
+    std::printf("   %s\n", StdDevText(h).c_str());
   }
   if (r.hypotheses.empty()) std::printf("no confident answer\n");
   const auto& t = r.timings_ms;
