@@ -446,6 +446,17 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
                         icp_coarse_probe.get() != icp_probe.get();
   IcpParams wide = icp;
   wide.fine_correspondence_distance = 0.0;
+  // One ICP pass of candidate i on the coarse probe from its current pose, kept when it stays in
+  // the trust region; false (and errors[i] set) when ICP fails.
+  const auto coarse_pass = [&](int i, const IcpParams& pass) {
+    auto r = map.surface().Refine(*icp_coarse_probe, poses[i], pass);
+    if (!r.ok()) {
+      errors[i] = r.status();
+      return false;
+    }
+    if (trusted(i, r->T_target_source)) poses[i] = r->T_target_source;
+    return true;
+  };
   if (options.refine && !grid.poses.empty()) {
     // A grid candidate is off by up to a cell and a yaw bin: a first pass at a few cells pulls it
     // into the wide pass's reach.
@@ -459,25 +470,13 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
         // Point-to-point: slower to converge but well-posed where point-to-plane is not (the
         // ground constrains neither x, y nor yaw).
         pre.point_to_plane = false;
-        auto r = map.surface().Refine(*icp_coarse_probe, poses[i], pre);
-        if (!r.ok()) {
-          errors[i] = r.status();
-          return;
-        }
-        if (trusted(i, r->T_target_source)) poses[i] = r->T_target_source;
+        if (!coarse_pass(i, pre)) return;
       }
       // ICP's wide pass too, before the pre-score: after the first pass alone the pre-score
       // left right poses out of the refined few (tile sub-maps of 11 scans or more: 26 of 48
       // right with 8 refined, 27 with 16; with the wide pass first, 32 with 8;
       // docs/eval/crossview-ablation/).
-      if (two_pass) {
-        auto r = map.surface().Refine(*icp_coarse_probe, poses[i], wide);
-        if (!r.ok()) {
-          errors[i] = r.status();
-          return;
-        }
-        if (trusted(i, r->T_target_source)) poses[i] = r->T_target_source;
-      }
+      if (two_pass) coarse_pass(i, wide);
     };
 #pragma omp parallel for schedule(dynamic) num_threads(threads)
     for (int i = static_cast<int>(n_descriptor); i < static_cast<int>(n_refine); ++i) pre_pass(i);
@@ -516,14 +515,7 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
     // pre-score); then a candidate that has converged onto a better pre-scored one (within the
     // narrow pass's distance and the merge rotation) is dropped: its narrow pass would end at the
     // same pose, and ranking would merge the two.
-    const auto wide_pass = [&](int i) {
-      auto r = map.surface().Refine(*icp_coarse_probe, poses[i], wide);
-      if (r.ok()) {
-        if (trusted(i, r->T_target_source)) poses[i] = r->T_target_source;
-      } else {
-        errors[i] = r.status();
-      }
-    };
+    const auto wide_pass = [&](int i) { coarse_pass(i, wide); };
     // One candidate: outside any parallel region, so that ICP's correspondence search uses the
     // cores (a nested region would start its threads anew); several: one per thread.
     if (n_descriptor == 1) {

@@ -43,18 +43,18 @@ nlohmann::json ResultToJson(const AlignResult& result, const std::string& preset
                             const Eigen::Vector3d& submap_offset) {
   nlohmann::json hyps = nlohmann::json::array();
   for (const auto& h : result.hypotheses) {
-    hyps.push_back({{"T_map_submap", MatrixToJson(ToFileFrame(h.T_map_submap, map_offset,
-                                                              submap_offset))},
-                    {"confidence", h.confidence},
-                    {"inliers", h.inliers},
-                    {"fitness", h.fitness},
-                    {"structure", h.structure},
-                    {"agreement", h.agreement},
-                    {"rmse", h.rmse},
-                    {"source", h.from_grid ? "grid" : "descriptors"},
-                    {"grid_score", h.grid_score},
-                    {"plane_fitness", h.plane_fitness},
-                    {"covariance", CovarianceToJson(h)}});
+    hyps.push_back(
+        {{"T_map_submap", MatrixToJson(ToFileFrame(h.T_map_submap, map_offset, submap_offset))},
+         {"confidence", h.confidence},
+         {"inliers", h.inliers},
+         {"fitness", h.fitness},
+         {"structure", h.structure},
+         {"agreement", h.agreement},
+         {"rmse", h.rmse},
+         {"source", h.from_grid ? "grid" : "descriptors"},
+         {"grid_score", h.grid_score},
+         {"plane_fitness", h.plane_fitness},
+         {"covariance", CovarianceToJson(h)}});
   }
   const StageTimings& t = result.timings_ms;
   const AlignDiagnostics& d = result.diagnostics;
