@@ -266,17 +266,7 @@ int Localize(RobotClient& client, const std::string& id, const tools::Args& a) {
       [&](const LocalizeUpdate& u) {
         nlohmann::json hyps = nlohmann::json::array();
         for (const auto& h : u.hypotheses) {
-          hyps.push_back({{"T_map_odom", tools::MatrixToJson(h.T_map_submap)},
-                          {"confidence", h.confidence},
-                          {"inliers", h.inliers},
-                          {"fitness", h.fitness},
-                          {"structure", h.structure},
-                          {"agreement", h.agreement},
-                          {"rmse", h.rmse},
-                          {"source", h.from_grid ? "grid" : "descriptors"},
-                          {"grid_score", h.grid_score},
-                          {"plane_fitness", h.plane_fitness},
-                          {"covariance", tools::CovarianceToJson(h)}});
+          hyps.push_back(tools::HypothesisToJson(h, "T_map_odom", h.T_map_submap));
         }
         std::optional<PoseError> e;
         if (!u.hypotheses.empty()) e = ComputePoseError(u.hypotheses[0].T_map_submap, truth);

@@ -38,23 +38,28 @@ std::string StdDevText(const Hypothesis& h) {
   return buf;
 }
 
+nlohmann::json HypothesisToJson(const Hypothesis& h, const std::string& pose_key,
+                                const Eigen::Isometry3d& pose) {
+  return {{pose_key, MatrixToJson(pose)},
+          {"confidence", h.confidence},
+          {"inliers", h.inliers},
+          {"fitness", h.fitness},
+          {"structure", h.structure},
+          {"agreement", h.agreement},
+          {"rmse", h.rmse},
+          {"source", h.from_grid ? "grid" : "descriptors"},
+          {"grid_score", h.grid_score},
+          {"plane_fitness", h.plane_fitness},
+          {"covariance", CovarianceToJson(h)}};
+}
+
 nlohmann::json ResultToJson(const AlignResult& result, const std::string& preset,
                             const Eigen::Vector3d& map_offset,
                             const Eigen::Vector3d& submap_offset) {
   nlohmann::json hyps = nlohmann::json::array();
   for (const auto& h : result.hypotheses) {
-    hyps.push_back(
-        {{"T_map_submap", MatrixToJson(ToFileFrame(h.T_map_submap, map_offset, submap_offset))},
-         {"confidence", h.confidence},
-         {"inliers", h.inliers},
-         {"fitness", h.fitness},
-         {"structure", h.structure},
-         {"agreement", h.agreement},
-         {"rmse", h.rmse},
-         {"source", h.from_grid ? "grid" : "descriptors"},
-         {"grid_score", h.grid_score},
-         {"plane_fitness", h.plane_fitness},
-         {"covariance", CovarianceToJson(h)}});
+    hyps.push_back(HypothesisToJson(h, "T_map_submap",
+                                    ToFileFrame(h.T_map_submap, map_offset, submap_offset)));
   }
   const StageTimings& t = result.timings_ms;
   const AlignDiagnostics& d = result.diagnostics;

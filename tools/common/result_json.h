@@ -17,6 +17,11 @@ nlohmann::json MatrixToJson(const Eigen::Isometry3d& T);
 /// Row-major 36 numbers of a hypothesis's covariance (Hypothesis::covariance), or null without one.
 nlohmann::json CovarianceToJson(const Hypothesis& h);
 
+/// One hypothesis as in ResultToJson's list, its pose (`pose`, already in the caller's frame)
+/// under `pose_key` ("T_map_submap"; Localize updates: "T_map_odom").
+nlohmann::json HypothesisToJson(const Hypothesis& h, const std::string& pose_key,
+                                const Eigen::Isometry3d& pose);
+
 /// "std x 0.031 y 0.040 z 0.012 m, roll 0.10 pitch 0.12 yaw 0.30 deg" (the square roots of the
 /// covariance's diagonal), or "std unknown" without one.
 std::string StdDevText(const Hypothesis& h);
