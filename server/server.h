@@ -43,6 +43,10 @@ class Server {
   Metrics& metrics() { return *metrics_; }
   /// True once every start-up map is READY (what health reports).
   bool serving() const;
+  /// Align and UploadMap streams holding a slot now (--max-streams).
+  int streams_in_use() const { return stream_slots_->in_use(); }
+  /// Localize sessions holding a slot now (--max-sessions).
+  int sessions_in_use() const { return session_slots_->in_use(); }
 
   /// Stops accepting RPCs, gives in-flight ones `grace`, then cancels them (they stop at the next
   /// stage boundary). Idempotent.

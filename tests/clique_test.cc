@@ -7,7 +7,6 @@
 #include <Eigen/Core>
 #include <Eigen/Geometry>
 #include <algorithm>
-#include <chrono>
 #include <cmath>
 #include <cstdint>
 #include <random>
@@ -125,13 +124,9 @@ TEST(CliqueTest, BoundedOnALargeSet) {
     PointPairs pairs = MakePairs(truth, 2000, 38000, 0.02, 4, weighted);
     CliqueParams p = Params();
     p.max_correspondences = 2000;
-    const auto t0 = std::chrono::steady_clock::now();
     auto r = EstimateClique(pairs, p);
-    const double seconds =
-        std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     ASSERT_TRUE(r.ok());
-    EXPECT_EQ(r->stats.vertices, 2000);
-    EXPECT_LT(seconds, 5.0);  // ~0.1 s on one free core; generous for a loaded CI machine
+    EXPECT_EQ(r->stats.vertices, 2000);  // the cap bounds the work, whatever the machine
     ASSERT_FALSE(r->candidates.empty());
     const PoseError e = ComputePoseError(r->candidates[0].T_target_source, truth);
     EXPECT_LT(SiteError(r->candidates[0].T_target_source, truth), 0.03);

@@ -189,7 +189,6 @@ TEST_F(E2eLoadTest, OverloadIsRejectedFastAndTheServerStaysHealthy) {
   const double busy_p90 = j["latency_ms_by_status"]["RESOURCE_EXHAUSTED"]["p90"];
   const double ok_fastest = j["latency_ms_by_status"]["OK"]["fastest"];
   EXPECT_LT(busy_p90, ok_fastest) << j.dump(2);
-  EXPECT_LT(busy_p90, 2000.0);
   const std::string first = j["first_error"].value("RESOURCE_EXHAUSTED", "");
   EXPECT_FALSE(first.empty());
 

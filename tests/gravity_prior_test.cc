@@ -128,9 +128,11 @@ TEST_F(GravityPriorTest, AWrongGravityConstrainsTheSearch) {
   for (const EstimatorKind e : {EstimatorKind::kRansac, EstimatorKind::kClique}) {
     AlignOptions o = Options(e);
     o.refine = false;  // ICP could walk part of the way back
+    o.hypotheses.min_confidence = 0.0;  // every hypothesis, so that the check below has some to check
     o.submap_gravity = Eigen::AngleAxisd(40.0 * kDeg, Eigen::Vector3d::UnitY()) * TrueGravity();
     auto r = Align(*index_, *pair_->submap, o);
     ASSERT_TRUE(r.ok());
+    ASSERT_FALSE(r->hypotheses.empty());
     for (const auto& h : r->hypotheses) {
       EXPECT_GT(ComputePoseError(h.T_map_submap, pair_->T_map_submap).rotation, 10.0 * kDeg);
     }
@@ -184,8 +186,10 @@ TEST_F(GravityPriorTest, PriorCropsTheMapDescriptorsUsed) {
   prior.position = Eigen::Vector3d(-20.0, 20.0, 0.0);
   prior.radius = 8.0;
   o.prior = prior;
+  o.hypotheses.min_confidence = 0.0;  // every hypothesis, so that the check below has some to check
   auto away = Align(*index_, *pair_->submap, o);
   ASSERT_TRUE(away.ok());
+  ASSERT_FALSE(away->hypotheses.empty());
   for (const auto& h : away->hypotheses) {
     EXPECT_GT(ComputePoseError(h.T_map_submap, pair_->T_map_submap).translation, 3.0);
   }

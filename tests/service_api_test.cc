@@ -234,8 +234,10 @@ TEST_F(ServiceTest, AlignTakesEstimatorGravityAndPrior) {
   elsewhere.prior = prior;
   elsewhere.prior->position += Eigen::Vector3d(500.0, 0.0, 0.0);
   elsewhere.prior->radius = 5.0;
+  elsewhere.min_confidence = 0.0;  // every hypothesis, so that the check below has some to check
   auto away = client_->Align("site", **submap_, elsewhere);
   ASSERT_TRUE(away.ok()) << away.status();
+  ASSERT_FALSE(away->result.hypotheses.empty());
   for (const Hypothesis& h : away->result.hypotheses) {
     EXPECT_GT(ComputePoseError(h.T_map_submap, *truth_).translation, 3.0);
   }
@@ -268,7 +270,7 @@ TEST_F(ServiceTest, AlignRecoversTheTruthAndMatchesTheLibrary) {
   const PoseError e = ComputePoseError(best.T_map_submap, *truth_);
   EXPECT_LT(e.translation, 0.3);
   EXPECT_LT(e.rotation, 2.0 * M_PI / 180.0);
-  EXPECT_GT(best.confidence, 0.25);
+  EXPECT_GE(best.confidence, 0.9);  // measured: 1.0 (the server reports from 0.3)
   EXPECT_EQ(reply->result.diagnostics.submap_points, (*submap_)->size());
   EXPECT_GT(reply->result.timings_ms.total, 0.0);
 

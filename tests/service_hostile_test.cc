@@ -9,11 +9,13 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <limits>
 #include <thread>
 
 #include "client/robot_client.h"
 #include "core/cloud/io.h"
+#include "core/eval/metrics.h"
 #include "core/sim/scene.h"
 #include "proto/convert.h"
 #include "server/server.h"
@@ -54,6 +56,16 @@ class HostileTest : public ::testing::Test {
     auto map = MakeStructuredScene(p);
     ASSERT_TRUE(map.ok());
     map_ = new CloudPtr(*map);
+    // The good sub-map of ExpectStillServing: what a robot sees within 8 m, sampled apart from the
+    // map, under a rigid motion.
+    p.noise_seed = 9;
+    p.spacing = 0.12;
+    p.crop_centre = Eigen::Vector2d(3.0, -2.0);
+    p.crop_radius = 8.0;
+    auto sub = MakeStructuredScene(p);
+    ASSERT_TRUE(sub.ok());
+    truth_ = new Eigen::Isometry3d(RandomTransform(31, 5.0).inverse());
+    good_ = new CloudPtr(TransformCloud(**sub, truth_->inverse()));
 
     server::ServerOptions o;
     o.listen = "127.0.0.1:0";
@@ -87,6 +99,8 @@ class HostileTest : public ::testing::Test {
     std::filesystem::remove_all(*dir_);
     delete dir_;
     delete map_;
+    delete good_;
+    delete truth_;
   }
 
   static std::string Target() { return "127.0.0.1:" + std::to_string(server_->port()); }
@@ -147,22 +161,38 @@ class HostileTest : public ::testing::Test {
     return w->Finish();
   }
 
-  // The server still aligns a good sub-map (nothing stuck, every slot released).
+  // The server still aligns a good sub-map right (nothing stuck, every slot released).
   static void ExpectStillServing() {
-    Cloud sub;
-    for (std::size_t i = 0; i < (*map_)->size(); i += 3) sub.push_back((**map_)[i]);
-    auto r = client_->Align("site", sub);
-    EXPECT_TRUE(r.ok()) << r.status();
+    auto r = client_->Align("site", **good_);
+    ASSERT_TRUE(r.ok()) << r.status();
+    ASSERT_FALSE(r->result.hypotheses.empty());
+    const PoseError e = ComputePoseError(r->result.hypotheses[0].T_map_submap, *truth_);
+    EXPECT_LT(e.translation, 0.05);
+    EXPECT_LT(e.rotation, 0.5 * M_PI / 180.0);
+  }
+
+  // Polls `done` every 5 ms until it holds; false after 60 s (a bound on a hang, not a timing).
+  static bool WaitFor(const std::function<bool()>& done) {
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+    while (!done()) {
+      if (std::chrono::steady_clock::now() > deadline) return false;
+      std::this_thread::sleep_for(milliseconds(5));
+    }
+    return true;
   }
 
   static std::string* dir_;
   static CloudPtr* map_;
+  static CloudPtr* good_;
+  static Eigen::Isometry3d* truth_;
   static server::Server* server_;
   static client::RobotClient* client_;
 };
 
 std::string* HostileTest::dir_ = nullptr;
 CloudPtr* HostileTest::map_ = nullptr;
+CloudPtr* HostileTest::good_ = nullptr;
+Eigen::Isometry3d* HostileTest::truth_ = nullptr;
 server::Server* HostileTest::server_ = nullptr;
 client::RobotClient* HostileTest::client_ = nullptr;
 
@@ -263,7 +293,6 @@ TEST_F(HostileTest, SizeLimits) {
 TEST_F(HostileTest, IdleAndOverlongStreamsEnd) {
   const Cloud g = Grid();
   const v1::CloudHeader h = wire::MakeCloudHeader(g);
-  const auto t0 = std::chrono::steady_clock::now();
   // Nothing at all after opening, header then silence, and silence without a half-close.
   EXPECT_EQ(RawAlign({}, milliseconds(1500), false).error_code(),
             grpc::StatusCode::DEADLINE_EXCEEDED);
@@ -289,10 +318,9 @@ TEST_F(HostileTest, IdleAndOverlongStreamsEnd) {
     grpc::ClientContext ctx;
     v1::MapInfo info;
     auto w = client_->map_stub().UploadMap(&ctx, &info);
-    std::this_thread::sleep_for(milliseconds(1500));
+    // Finish waits for the server's status: the idle timeout is what ends the call.
     EXPECT_EQ(w->Finish().error_code(), grpc::StatusCode::DEADLINE_EXCEEDED);
   }
-  EXPECT_LT(std::chrono::steady_clock::now() - t0, std::chrono::seconds(15));
   ExpectStillServing();
 }
 
@@ -307,7 +335,7 @@ TEST_F(HostileTest, StreamAndSessionCaps) {
     ws.push_back(client_->alignment_stub().Align(ctxs.back().get(), &resps[i]));
     ASSERT_TRUE(ws.back()->Write(Header(h)));
   }
-  std::this_thread::sleep_for(milliseconds(100));
+  ASSERT_TRUE(WaitFor([] { return server_->streams_in_use() == 3; }));
   const grpc::Status refused = RawAlign(Stream(Grid()));
   EXPECT_EQ(refused.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED) << refused.error_message();
   // The idle timeout frees them.
@@ -319,7 +347,7 @@ TEST_F(HostileTest, StreamAndSessionCaps) {
   v1::LocalizeRequest start;
   start.mutable_start()->set_map_id("site");
   ASSERT_TRUE(s1->Write(start));
-  std::this_thread::sleep_for(milliseconds(100));
+  ASSERT_TRUE(WaitFor([] { return server_->sessions_in_use() == 1; }));
   auto s2 = client_->alignment_stub().Localize(&c2);
   s2->Write(start);
   s2->WritesDone();
