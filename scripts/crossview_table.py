@@ -3,8 +3,9 @@
 and configuration, confident wrong answers, time per request, and the negatives.
 
 Reads DIR/<run>/results.csv (one per run, from `mapalign eval`) and DIR/negatives.csv; writes
-DIR/tables.md and prints it; with --compact, prints the one-table summary in the README instead.
-usage: python3 scripts/crossview_table.py DIR [--compact]
+DIR/tables.md and prints it; with --compact, prints the one-table summary in the README instead;
+with --stdout, prints tables.md without writing it (scripts/figures.sh check).
+usage: python3 scripts/crossview_table.py DIR [--compact | --stdout]
 """
 import csv
 import glob
@@ -111,8 +112,9 @@ def main():
                   f"{float(r['best_confidence']):.3f} |" for r in n]
         lines += ["", f"Confident (>= {CONFIDENT}) negatives: {conf} of {len(n)}.", ""]
     text = "\n".join(lines)
-    with open(os.path.join(out_dir, "tables.md"), "w") as f:
-        f.write(text)
+    if "--stdout" not in sys.argv[2:]:
+        with open(os.path.join(out_dir, "tables.md"), "w") as f:
+            f.write(text)
     print(text)
 
 

@@ -8,8 +8,10 @@ Writes, beside results.json or into --out:
   tables.md           Table II (fewest scans for reliable registration) and Table III (mean and
                       std of each module's time)
 
-Needs Debian's python3-matplotlib (scripts/install-deps.sh installs it).
+The plots need Debian's python3-matplotlib (scripts/install-deps.sh installs it); --tables-only
+does not.
 usage: python3 scripts/plot_eval.py RESULTS.json [--out DIR]
+       python3 scripts/plot_eval.py RESULTS.json --tables-only   (prints tables.md, writes nothing)
 """
 import argparse
 import json
@@ -17,11 +19,6 @@ import math
 import os
 import statistics
 import sys
-
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
 
 SETUPS = ["basic", "intermediate", "complex"]
 STAGES = ["preprocessing", "keypoints", "descriptors", "matching", "estimation", "refinement",
@@ -58,7 +55,16 @@ def series(r, preset, setup, key, cap):
     return ks, [statistics.median(by_k[k]) for k in ks]
 
 
+def pyplot():
+    """matplotlib's pyplot on the Agg backend (imported here: the tables need no matplotlib)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
 def plot_errors(r, out):
+    plt = pyplot()
     setups = [s for s in SETUPS if any(x["setup"] == s for x in r["summaries"])]
     presets = presets_in_order(r)
     fig, axes = plt.subplots(2, len(setups), figsize=(5.5 * len(setups), 8), squeeze=False,
@@ -90,6 +96,7 @@ def plot_errors(r, out):
 
 
 def plot_success(r, out):
+    plt = pyplot()
     setups = [s for s in SETUPS if any(x["setup"] == s for x in r["summaries"])]
     fig, axes = plt.subplots(1, len(setups), figsize=(5.5 * len(setups), 4), squeeze=False,
                              sharey=True)
@@ -162,8 +169,13 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("results")
     ap.add_argument("--out", help="folder for the PNGs and tables.md (default: beside results)")
+    ap.add_argument("--tables-only", action="store_true",
+                    help="print tables.md and write nothing (scripts/figures.sh check)")
     a = ap.parse_args()
     r = load(a.results)
+    if a.tables_only:
+        print(tables(r), end="")
+        return
     out = a.out or os.path.dirname(os.path.abspath(a.results))
     os.makedirs(out, exist_ok=True)
     plot_errors(r, out)

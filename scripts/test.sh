@@ -7,6 +7,10 @@ start=$SECONDS
 phase() { echo "test.sh: $1 done at $((SECONDS - start)) s"; }
 bash scripts/install-deps.sh
 phase install
+# Every rendered table of README.md and docs/ against its committed raw results (no benchmark is
+# re-run; scripts/figures.sh list names them).
+figures=$(bash scripts/figures.sh check) || { echo "$figures"; exit 1; }
+echo "$figures" | tail -n 1
 bash scripts/build.sh
 phase build
 # Two tests at a time, one OpenMP thread each (code that asks for a thread count still gets it):
