@@ -39,6 +39,17 @@ if(CCACHE_PROGRAM)
   set(CMAKE_C_COMPILER_LAUNCHER ${CCACHE_PROGRAM})
 endif()
 
+# lld links the PCL/VTK/gRPC-heavy executables faster than GNU ld (scripts/install-deps.sh installs
+# it); without it the default linker is used.
+option(MAPALIGN_USE_LLD "Link with lld when the compiler accepts -fuse-ld=lld" ON)
+if(MAPALIGN_USE_LLD)
+  include(CheckLinkerFlag)
+  check_linker_flag(CXX -fuse-ld=lld MAPALIGN_HAVE_LLD)
+  if(MAPALIGN_HAVE_LLD)
+    add_link_options(-fuse-ld=lld)
+  endif()
+endif()
+
 list(APPEND CMAKE_MODULE_PATH ${PROJECT_SOURCE_DIR}/cmake)
 include(MapalignTargets)
 

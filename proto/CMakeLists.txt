@@ -35,3 +35,21 @@ mapalign_library(NAME fusion_convert
   SOURCES fusion_convert.cc
   PUBLIC_DEPS mapalign::proto mapalign::fusion absl::status absl::statusor
   PRIVATE_DEPS absl::strings)
+
+# Python stubs of the wire contract (python/mapalign, Debian's python3-grpcio and python3-protobuf)
+# into build/python/mapalign/v1, when grpc_python_plugin is installed (protobuf-compiler-grpc).
+find_program(MAPALIGN_GRPC_PYTHON_PLUGIN grpc_python_plugin)
+if(MAPALIGN_GRPC_PYTHON_PLUGIN)
+  set(_py ${CMAKE_BINARY_DIR}/python)
+  set(_py_outs ${_py}/mapalign/v1/mapalign_pb2.py ${_py}/mapalign/v1/mapalign_pb2_grpc.py)
+  add_custom_command(
+    OUTPUT ${_py_outs}
+    COMMAND ${CMAKE_COMMAND} -E make_directory ${_py}
+    COMMAND protobuf::protoc
+    ARGS --proto_path=${CMAKE_CURRENT_SOURCE_DIR} --python_out=${_py} --grpc_out=${_py}
+         --plugin=protoc-gen-grpc=${MAPALIGN_GRPC_PYTHON_PLUGIN}
+         ${CMAKE_CURRENT_SOURCE_DIR}/mapalign/v1/mapalign.proto
+    DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/mapalign/v1/mapalign.proto protobuf::protoc
+    COMMENT "protoc (Python) mapalign/v1/mapalign.proto")
+  add_custom_target(mapalign_python_stubs ALL DEPENDS ${_py_outs})
+endif()

@@ -3,6 +3,7 @@
 set -euo pipefail
 PACKAGES=(
   build-essential cmake ninja-build ccache pkg-config git
+  lld  # faster links (CMakeLists.txt, MAPALIGN_USE_LLD)
   libpcl-dev libeigen3-dev libflann-dev liboctomap-dev libabsl-dev
   libgrpc++-dev protobuf-compiler-grpc libprotobuf-dev protobuf-compiler
   libpng-dev  # core/fusion PNG renders
@@ -18,6 +19,8 @@ if [ "${MAPALIGN_DEPS:-all}" != build ]; then PACKAGES+=(docker-compose); fi
 # and llvm (llvm-symbolizer) build and run scripts/fuzz.sh.
 if [ "${MAPALIGN_DEPS:-all}" != build ]; then
   PACKAGES+=(openssl clang libclang-rt-14-dev llvm)
+  # The Python client's tests (python/, tests/python_client_test.sh).
+  PACKAGES+=(python3-grpcio python3-protobuf python3-numpy python3-pytest)
 fi
 missing=()
 for p in "${PACKAGES[@]}"; do

@@ -2,8 +2,9 @@
 # Builds the whole project and its test suite with clang under AddressSanitizer and
 # UndefinedBehaviorSanitizer (build dir build-asan, shared with scripts/fuzz.sh) and runs the tests.
 # Any sanitizer report aborts the test that triggered it, so ctest fails. Tests labelled `deploy`
-# (they validate YAML and run shell scripts, no C++ of ours beyond what the rest covers) are left
-# out (and one accuracy test, below). Under the sanitizers the end-to-end and pipeline tests use
+# (they validate YAML and run shell scripts, no C++ of ours beyond what the rest covers) and
+# `python` (the Python client against the server: the server paths it drives are the service
+# tests') are left out (and one accuracy test, below). Under the sanitizers the end-to-end and pipeline tests use
 # smaller inputs (tests/test_util.h, SmallInputs): the same code paths, checked for memory and UB.
 # SANITIZE_BUILD_DIR, SANITIZE_JOBS (default 2), SANITIZE_CTEST_ARGS (extra ctest arguments),
 # SANITIZE_TEST_BUDGET (summed test seconds, scripts/test_times.py).
@@ -33,7 +34,7 @@ export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}
 R=AllPresets/PresetRecovery.RecoversSeededRandomTransform
 export GTEST_FILTER=${GTEST_FILTER:--$R/shot_seg:$R/fpfh_gr:$R/fpfh_fgr_gr:$R/shot_fgr:$R/shot_fgr_gr}
 # shellcheck disable=SC2086
-ctest --test-dir "$BUILD" --output-on-failure -j "$JOBS" -LE deploy \
+ctest --test-dir "$BUILD" --output-on-failure -j "$JOBS" -LE 'deploy|python' \
   --output-junit "$(cd "$BUILD" && pwd)/ctest-junit.xml" ${SANITIZE_CTEST_ARGS:-}
 echo "sanitize.sh: the test suite passed under ASan + UBSan"
 python3 scripts/test_times.py "$BUILD/ctest-junit.xml" --suite "ASan + UBSan" \

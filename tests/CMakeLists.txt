@@ -27,8 +27,17 @@ target_include_directories(mapalign_test_paths PUBLIC ${PROJECT_SOURCE_DIR})
 # property, so it wins over ctest --timeout).
 option(MAPALIGN_TEST_PER_EXECUTABLE "One CTest test per test executable instead of per case" OFF)
 set(MAPALIGN_TEST_TIMEOUT 300 CACHE STRING "Timeout of one CTest test, seconds")
+# These run as one CTest test per executable in every build: each case of theirs repeats a fixture
+# that costs more than most cases (a map index, a synthetic site, a server: 1.6-5 s a case in the
+# Release suite, ~130 s of its summed time); a failure is still named in the test's output.
+set(MAPALIGN_WHOLE_EXECUTABLE_TESTS gravity_prior_test pipeline_test service_api_test
+    service_hostile_test)
 function(mapalign_add_gtest name)
-  if(MAPALIGN_TEST_PER_EXECUTABLE)
+  # Test sources at -O1 in optimised builds: what they run is core's code, built as configured;
+  # their own code is assertions and set-up, and -O1 compiles the gRPC-heavy ones about a third
+  # faster than -O3 (service_fusion_test.cc: 32 -> 21 s).
+  target_compile_options(${name} PRIVATE $<$<NOT:$<CONFIG:Debug>>:-O1>)
+  if(MAPALIGN_TEST_PER_EXECUTABLE OR name IN_LIST MAPALIGN_WHOLE_EXECUTABLE_TESTS)
     add_test(NAME ${name} COMMAND ${name})
     set_tests_properties(${name} PROPERTIES TIMEOUT ${MAPALIGN_TEST_TIMEOUT})
     # The longest executables start first (a fresh build dir has no ctest cost data yet), so that
@@ -79,6 +88,19 @@ endif()
 # e2e_load_test drives the real server with the load generator (client/load_main.cc).
 if(TARGET e2e_load_test)
   add_dependencies(e2e_load_test mapalign-load)
+endif()
+
+# The Python client (python/mapalign) against the built server: pytest, with Debian's interpreter
+# (its python3-grpcio and python3-protobuf; another python3 on PATH may not have them).
+if(MAPALIGN_BUILD_SERVICE AND TARGET mapalign_python_stubs)
+  find_program(MAPALIGN_PYTHON python3 PATHS /usr/bin NO_DEFAULT_PATH)
+  find_program(MAPALIGN_PYTHON python3)
+  add_test(NAME python_client_test
+           COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/python_client_test.sh ${MAPALIGN_PYTHON}
+                   ${PROJECT_SOURCE_DIR} ${CMAKE_BINARY_DIR} $<TARGET_FILE:mapalign-server>
+                   $<TARGET_FILE:mapalign-client> $<TARGET_FILE:mapalign>)
+  set_tests_properties(python_client_test PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 600
+                       LABELS python)
 endif()
 
 # Deployment files: docker-compose.yml (Debian's docker-compose) and k8s/ (kubernetes-models from
