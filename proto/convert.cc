@@ -34,14 +34,6 @@ float GetFloat(const char* in) {
 
 }  // namespace
 
-std::uint64_t Fnv1a64(std::string_view bytes, std::uint64_t h) {
-  for (unsigned char c : bytes) {
-    h ^= c;
-    h *= 1099511628211ULL;
-  }
-  return h;
-}
-
 void AppendPointBytes(const Cloud& cloud, std::size_t begin, std::size_t end, std::string* out) {
   end = std::min(end, cloud.size());
   if (begin >= end) return;

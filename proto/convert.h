@@ -15,6 +15,7 @@
 #include "absl/status/statusor.h"
 #include "core/cloud/cloud_types.h"
 #include "core/pipeline/aligner.h"
+#include "core/util/hash.h"
 #include "mapalign/v1/mapalign.pb.h"
 
 namespace mapalign::wire {
@@ -22,10 +23,12 @@ namespace mapalign::wire {
 inline constexpr std::size_t kBytesPerPoint = 12;  ///< x, y, z little-endian float32
 /// Points per chunk that keep a chunk just under 64 KiB.
 inline constexpr std::size_t kDefaultChunkPoints = 65536 / kBytesPerPoint;
-inline constexpr std::uint64_t kFnv1a64Offset = 14695981039346656037ULL;
+using mapalign::kFnv1a64Offset;
 
-/// FNV-1a 64 of `bytes`, continuing from `h` (start with kFnv1a64Offset).
-std::uint64_t Fnv1a64(std::string_view bytes, std::uint64_t h = kFnv1a64Offset);
+/// FNV-1a 64 of `bytes` (core/util/hash.h), continuing from `h` (start with kFnv1a64Offset).
+inline std::uint64_t Fnv1a64(std::string_view bytes, std::uint64_t h = kFnv1a64Offset) {
+  return mapalign::Fnv1a64(bytes.data(), bytes.size(), h);
+}
 
 /// Appends points [begin, end) of `cloud` to `out` as little-endian float32 xyz.
 void AppendPointBytes(const Cloud& cloud, std::size_t begin, std::size_t end, std::string* out);

@@ -23,6 +23,7 @@
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
+#include "core/util/hash.h"
 
 namespace mapalign {
 namespace {
@@ -32,25 +33,6 @@ constexpr std::int64_t kTrialsPerPair = 100;
 // Stop once the kernel reached its final width and the twist update is below this (normalised
 // units, i.e. relative to the extent of the point sets): further steps change nothing measurable.
 constexpr double kConvergedStep = 1e-12;
-
-// splitmix64 (Steele, Lea, Flood, OOPSLA 2014): small, seedable, identical on every platform.
-class SplitMix {
- public:
-  explicit SplitMix(std::uint64_t seed) : state_(seed) {}
-  std::uint64_t Next() {
-    state_ += 0x9e3779b97f4a7c15ULL;
-    std::uint64_t z = state_;
-    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
-    z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
-    return z ^ (z >> 31);
-  }
-  std::uint32_t Below(std::uint32_t n) {
-    return static_cast<std::uint32_t>(((Next() >> 32) * static_cast<std::uint64_t>(n)) >> 32);
-  }
-
- private:
-  std::uint64_t state_;
-};
 
 absl::Status Validate(const PointPairs& pairs, const FgrParams& params) {
   if (pairs.source.empty() && pairs.target.empty()) {
@@ -104,7 +86,7 @@ std::vector<int> TupleTest(const PointPairs& pairs, const FgrParams& params) {
   const auto n32 = static_cast<std::uint32_t>(n);
   const double tau2 = params.tuple_scale * params.tuple_scale;
   const std::int64_t trials = kTrialsPerPair * static_cast<std::int64_t>(n);
-  SplitMix rng(params.seed);
+  SplitMixStream rng(params.seed);
   int accepted = 0;
   for (std::int64_t trial = 0; trial < trials && accepted < params.max_tuples; ++trial) {
     const std::uint32_t idx[3] = {rng.Below(n32), rng.Below(n32), rng.Below(n32)};

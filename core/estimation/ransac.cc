@@ -25,6 +25,7 @@
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
+#include "core/util/hash.h"
 
 namespace mapalign {
 namespace {
@@ -48,37 +49,12 @@ constexpr double kMinSinAngle = 0.05;
 constexpr int kPoolFactor = 4;
 constexpr int kPoolExtra = 8;
 
-// splitmix64 finaliser (Steele, Lea, Flood, "Fast splittable pseudorandom number generators",
-// OOPSLA 2014): a bijective 64-bit mixer, good enough to decorrelate (seed, iteration) streams.
-std::uint64_t SplitMix64(std::uint64_t x) {
-  x += 0x9e3779b97f4a7c15ULL;
-  x = (x ^ (x >> 30)) * 0xbf58476d1ce4e5b9ULL;
-  x = (x ^ (x >> 27)) * 0x94d049bb133111ebULL;
-  return x ^ (x >> 31);
-}
-
 // Counter-based stream for one RANSAC iteration: no state is shared between iterations, so any
 // thread may run any iteration and draw the same sample.
-class IterationRng {
+class IterationRng : public SplitMixStream {
  public:
   IterationRng(std::uint64_t seed, std::uint64_t iteration)
-      : state_(SplitMix64(SplitMix64(seed) ^ iteration)) {}
-
-  std::uint64_t Next() {
-    state_ += 0x9e3779b97f4a7c15ULL;
-    std::uint64_t z = state_;
-    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
-    z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
-    return z ^ (z >> 31);
-  }
-
-  // Uniform in [0, n) by Lemire's multiply-shift (bias < n / 2^32, negligible here).
-  std::uint32_t Below(std::uint32_t n) {
-    return static_cast<std::uint32_t>(((Next() >> 32) * static_cast<std::uint64_t>(n)) >> 32);
-  }
-
- private:
-  std::uint64_t state_;
+      : SplitMixStream(SplitMix64(SplitMix64(seed) ^ iteration)) {}
 };
 
 struct Model {

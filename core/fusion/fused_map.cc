@@ -15,6 +15,7 @@
 #include <sstream>
 
 #include "absl/strings/str_cat.h"
+#include "core/util/hash.h"
 
 namespace mapalign {
 namespace {
@@ -302,15 +303,6 @@ std::uint64_t PackVoxelKey(std::uint16_t x, std::uint16_t y, std::uint16_t z) {
          (static_cast<std::uint64_t>(z) << 32);
 }
 
-std::uint64_t Fnv1a64Bytes(const void* data, std::size_t size, std::uint64_t h) {
-  const auto* p = static_cast<const unsigned char*>(data);
-  for (std::size_t i = 0; i < size; ++i) {
-    h ^= p[i];
-    h *= 1099511628211ULL;
-  }
-  return h;
-}
-
 FusedMap::FusedMap(const FusedMapParams& params, std::uint64_t base_hash)
     : params_(params), base_hash_(base_hash), keyray_(std::make_unique<octomap::KeyRay>()) {}
 
@@ -538,7 +530,7 @@ absl::Status FusedMap::SaveSnapshot(const std::string& path) const {
   std::string file(kMagic, sizeof(kMagic));
   const std::uint32_t format = kFormat;
   const std::uint64_t size = payload.size();
-  const std::uint64_t sum = Fnv1a64Bytes(payload.data(), payload.size());
+  const std::uint64_t sum = Fnv1a64(payload.data(), payload.size());
   file.append(reinterpret_cast<const char*>(&format), sizeof(format));
   file.append(reinterpret_cast<const char*>(&size), sizeof(size));
   file += payload;
@@ -571,7 +563,7 @@ absl::StatusOr<std::unique_ptr<FusedMap>> FusedMap::LoadSnapshot(const std::stri
   }
   const std::string_view payload(file.data() + kHead, size);
   std::memcpy(&sum, file.data() + kHead + size, sizeof(sum));
-  if (Fnv1a64Bytes(payload.data(), payload.size()) != sum) {
+  if (Fnv1a64(payload.data(), payload.size()) != sum) {
     return absl::DataLossError(absl::StrCat(path, ": checksum mismatch (corrupt snapshot)"));
   }
   Reader r(payload);

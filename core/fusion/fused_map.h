@@ -185,8 +185,5 @@ class FusedMap {
 /// The voxel key number of an OctoMap key (see VoxelKeySet).
 std::uint64_t PackVoxelKey(std::uint16_t x, std::uint16_t y, std::uint16_t z);
 
-/// FNV-1a 64-bit hash of `size` bytes (offset basis 14695981039346656037), continuing from `h`.
-std::uint64_t Fnv1a64Bytes(const void* data, std::size_t size,
-                           std::uint64_t h = 14695981039346656037ULL);
 
 }  // namespace mapalign

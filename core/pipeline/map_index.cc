@@ -13,6 +13,7 @@
 #include "absl/strings/str_cat.h"
 #include "core/pipeline/presets.h"
 #include "core/pipeline/stage_util.h"
+#include "core/util/hash.h"
 
 namespace mapalign {
 
@@ -27,17 +28,9 @@ struct MapIndex::State {
 namespace {
 
 constexpr char kMagic[8] = {'M', 'A', 'P', 'I', 'D', 'X', '0', '1'};
-// 2: the cross-view grid (after the descriptors).
-constexpr std::uint32_t kFormatVersion = 2;
-
-std::uint64_t Fnv1a(const void* data, std::size_t n, std::uint64_t h = 1469598103934665603ULL) {
-  const auto* p = static_cast<const unsigned char*>(data);
-  for (std::size_t i = 0; i < n; ++i) {
-    h ^= p[i];
-    h *= 1099511628211ULL;
-  }
-  return h;
-}
+// 2: the cross-view grid (after the descriptors). 3: checksum and content hash are FNV-1a 64
+// (version 2 used a truncated offset basis).
+constexpr std::uint32_t kFormatVersion = 3;
 
 // Little binary writer/reader; the reader never reads past the end (corrupt files fail cleanly).
 class Writer {
@@ -94,10 +87,10 @@ class Reader {
 }  // namespace
 
 std::uint64_t MapIndex::HashCloud(const Cloud& cloud) {
-  std::uint64_t h = Fnv1a(nullptr, 0);
+  std::uint64_t h = kFnv1a64Offset;
   for (const auto& p : cloud) {
     const float xyz[3] = {p.x, p.y, p.z};
-    h = Fnv1a(xyz, sizeof(xyz), h);
+    h = Fnv1a64(xyz, sizeof(xyz), h);
   }
   return h;
 }
@@ -220,7 +213,7 @@ absl::Status MapIndex::Save(const std::string& path) const {
     w.Bytes(g.height.data(), g.height.size() * sizeof(float));
     w.Bytes(g.terrain.data(), g.terrain.size() * sizeof(float));
   }
-  const std::uint64_t checksum = Fnv1a(w.buffer().data(), w.buffer().size());
+  const std::uint64_t checksum = Fnv1a64(w.buffer().data(), w.buffer().size());
   w.Pod(checksum);
 
   // Atomic replace: a reader (or a crash) sees the old file or the new one, never half of one.
@@ -269,10 +262,20 @@ absl::StatusOr<MapIndex> MapIndex::Load(const std::string& path) {
       std::memcmp(buf.data(), kMagic, sizeof(kMagic)) != 0) {
     return corrupt("not a mapalign index");
   }
+  // The version first: a file of another version is refused as such, not as a bad checksum.
+  std::uint32_t file_version = 0;
+  if (buf.size() >= sizeof(kMagic) + sizeof(file_version) + sizeof(std::uint64_t)) {
+    std::memcpy(&file_version, buf.data() + sizeof(kMagic), sizeof(file_version));
+    if (file_version != kFormatVersion) {
+      return corrupt(absl::StrCat("format version ", file_version, ", this build reads ",
+                                  kFormatVersion)
+                         .c_str());
+    }
+  }
   const std::size_t body = buf.size() - sizeof(std::uint64_t);
   std::uint64_t stored = 0;
   std::memcpy(&stored, buf.data() + body, sizeof(stored));
-  if (Fnv1a(buf.data(), body) != stored) return corrupt("checksum mismatch");
+  if (Fnv1a64(buf.data(), body) != stored) return corrupt("checksum mismatch");
 
   Reader r(buf.data() + sizeof(kMagic), body - sizeof(kMagic));
   std::uint32_t version = 0;

@@ -9,6 +9,7 @@
 
 #include "absl/status/statusor.h"
 #include "core/cloud/cloud_types.h"
+#include "core/util/hash.h"
 
 namespace mapalign {
 
@@ -59,15 +60,6 @@ Eigen::Isometry3d RandomTransform(std::uint64_t seed, double max_translation);
 
 /// Returns `cloud` transformed by T.
 CloudPtr TransformCloud(const Cloud& cloud, const Eigen::Isometry3d& T);
-
-/// splitmix64 finaliser (Steele, Lea, Flood 2014): counter-based randomness, so a value depends on
-/// its key only, not on the thread that draws it.
-inline std::uint64_t SplitMix64(std::uint64_t x) {
-  x += 0x9e3779b97f4a7c15ULL;
-  x = (x ^ (x >> 30)) * 0xbf58476d1ce4e5b9ULL;
-  x = (x ^ (x >> 27)) * 0x94d049bb133111ebULL;
-  return x ^ (x >> 31);
-}
 
 /// A uniform value in (0, 1) that depends on `key` only (53 bits of SplitMix64(key)).
 inline double HashUniform(std::uint64_t key) {
