@@ -58,7 +58,7 @@ constexpr std::size_t kMaxPoints = 2000000;
 // A Localize scan travels in one message; stay well under the server's default 4 MiB limit.
 constexpr std::size_t kMaxScanBytes = 3 << 20;
 
-constexpr char kUsage[] = R"(usage: mapalign-load --server HOST:PORT --map-id ID [options]
+constexpr char kUsage[] = R"(usage: mapalign-load --server HOST:PORT --map-id ID [options]   (--help; --version)
 
 Keeps C calls in flight (gRPC callback API, one channel) and reports their latency and status codes.
   --server HOST:PORT      target (default 127.0.0.1:50051); loopback only unless --allow-remote
@@ -943,6 +943,10 @@ int Main(int argc, char** argv) {
     const std::string a = argv[i];
     if (a == "--help" || a == "-h") {
       std::cout << kUsage;
+      return kExitOk;
+    }
+    if (a == "--version") {
+      std::cout << "mapalign-load " << MAPALIGN_VERSION << "\n";
       return kExitOk;
     }
   }

@@ -34,6 +34,7 @@ constexpr int kExitBadInput = 2;
 constexpr int kExitServer = 3;
 
 constexpr char kUsage[] = R"(usage: mapalign-client [--server HOST:PORT] <command> [options]
+       (--help anywhere: this text; --version)
 
 commands:
   maps      [--json]                       maps on the server and their state
@@ -490,6 +491,17 @@ int Main(int argc, char** argv) {
       {"server", &server},      {"ca", &connection.ca},       {"cert", &connection.cert},
       {"key", &connection.key}, {"token", &connection.token}, {"token-file", &token_file}};
   std::vector<char*> args(argv, argv + argc);
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a == "--version") {
+      std::cout << "mapalign-client " << MAPALIGN_VERSION << "\n";
+      return kExitOk;
+    }
+    if (a == "--help" || a == "-h") {  // anywhere: `mapalign-client align --help`
+      std::cout << kUsage;
+      return kExitOk;
+    }
+  }
   for (std::size_t i = 1; i < args.size();) {
     const std::string arg = args[i];
     if (arg == "--tls") {

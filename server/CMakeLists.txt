@@ -20,3 +20,4 @@ add_executable(mapalign-server main.cc)
 target_link_libraries(mapalign-server PRIVATE mapalign::server spdlog::spdlog pcl_common)
 mapalign_set_warnings(mapalign-server)
 install(TARGETS mapalign-server RUNTIME DESTINATION bin)
+target_compile_definitions(mapalign-server PRIVATE MAPALIGN_VERSION="${PROJECT_VERSION}")  # --version

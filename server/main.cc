@@ -6,6 +6,7 @@
 #include <spdlog/spdlog.h>
 
 #include <iostream>
+#include <string>
 
 #include "server/options.h"
 #include "server/server.h"
@@ -18,6 +19,12 @@ int main(int argc, char** argv) {
   sigaddset(&signals, SIGINT);
   sigaddset(&signals, SIGTERM);
   pthread_sigmask(SIG_BLOCK, &signals, nullptr);
+  for (int i = 1; i < argc; ++i) {
+    if (std::string(argv[i]) == "--version") {
+      std::cout << "mapalign-server " << MAPALIGN_VERSION << "\n";
+      return 0;
+    }
+  }
   bool help = false;
   auto options = mapalign::server::ParseServerFlags(argc, argv, &help);
   if (help) {

@@ -66,7 +66,7 @@ bool ValidHostPort(const std::string& s) {
 }  // namespace
 
 const char* ServerUsage() {
-  return R"(usage: mapalign-server [options]
+  return R"(usage: mapalign-server [options]   (--help: this text; --version)
   --listen HOST:PORT        gRPC address (default 127.0.0.1:50051; port 0: any free port)
   --map ID=PATH             map to load at start (repeatable); health NOT_SERVING until all READY
   --cache-dir DIR           map index cache (content hash + feature parameters); default none

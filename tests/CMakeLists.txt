@@ -62,6 +62,8 @@ foreach(src ${MAPALIGN_TEST_SOURCES})
   mapalign_set_warnings(${name})
   mapalign_add_gtest(${name})
 endforeach()
+# tool_test checks `mapalign --version`.
+target_compile_definitions(tool_test PRIVATE MAPALIGN_VERSION="${PROJECT_VERSION}")
 # features_test compares core's FPFH with PCL's FPFHEstimationOMP directly.
 target_link_libraries(features_test PRIVATE pcl_features pcl_search pcl_kdtree OpenMP::OpenMP_CXX)
 # filters_test compares the outlier removal with PCL's StatisticalOutlierRemoval.

@@ -126,6 +126,38 @@ TEST_F(CloudIoTest, AsciiPlyWithDoubleVerticesAndNaN) {
   EXPECT_EQ((*loaded->cloud)[2].getVector3fMap(), Eigen::Vector3f(10, 20, 30));
 }
 
+TEST_F(CloudIoTest, PlyWithAListPropertyInTheVertexElementIsInvalid) {
+  // tests/fuzz/corpus/fuzz_ply/regress_vertex_list_assert.ply, which fuzz_ply found: PCL 1.13's
+  // PLY reader aborts (assert(false)) on a list property among the vertex properties; the header
+  // check refuses the file first.
+  const std::string regress = std::string(
+      "ply\n"
+      "format binary_little_endian 1.0\n"
+      "element vertex 2\n"
+      "property double x\n"
+      "property double O\n"
+      "property double z\n"
+      "przperty uchar red\n"
+      "l temneeface 1\n"
+      "property list uchar int vertex_indices\n"
+      "end_header\n"
+      "\x00\x00\x00\x00\x00\x00\xf0\x3f\x00\x00\x00\x00\x00\x00\x00\x40"
+      "\x00\x00\x00\x00\x00\x00\x08\x40\x09\x00\x00\x00\x00\x00\x00\x10"
+      "\x40\x00\x00\x00\x00\x00\x00\x14\x40\x00\x00\x00\x00\x00\x00\x18"
+      "\x40\x09\x03\x00\x00\x00\x00\x01\x00\x00\x00\x00\x00\x00\x00",
+      254);  // the whole file, NULs included
+  // The same defect, minimal and in ASCII.
+  const std::string minimal =
+      "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\n"
+      "property float z\nproperty list uchar int idx\nend_header\n1 2 3 1 0\n";
+  for (const auto& [name, text] : {std::pair<std::string, std::string>{"regress.ply", regress},
+                                   {"minimal.ply", minimal}}) {
+    std::ofstream(Path(name), std::ios::binary) << text;
+    absl::StatusOr<LoadedCloud> loaded = LoadCloud(Path(name));
+    EXPECT_EQ(loaded.status().code(), absl::StatusCode::kInvalidArgument) << name;
+  }
+}
+
 TEST_F(CloudIoTest, MissingFileIsNotFound) {
   for (const char* name : {"nope.pcd", "nope.ply", "nope.las", "nope.xyz"}) {
     absl::StatusOr<LoadedCloud> loaded = LoadCloud(Path(name));

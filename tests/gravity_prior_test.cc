@@ -181,15 +181,19 @@ TEST_F(GravityPriorTest, PriorCropsTheMapDescriptorsUsed) {
   EXPECT_LT(err.translation, 0.3);
   EXPECT_LT(err.rotation, 1.0 * kDeg);
 
-  // A prior elsewhere on the site: the true counterparts are cropped away, so no hypothesis can
-  // be right (with the full map, the same sub-map registers).
-  prior.position = Eigen::Vector3d(-20.0, 20.0, 0.0);
-  prior.radius = 8.0;
+  // A prior elsewhere on the site (the opposite quarter, clear of the sub-map): its map
+  // descriptors are matched, but the true counterparts are cropped away, so no hypothesis can be
+  // right (with the full map, the same sub-map registers).
+  const bool small = testing::SmallInputs();
+  prior.position = small ? Eigen::Vector3d(-9.0, 9.0, 0.0) : Eigen::Vector3d(-20.0, 20.0, 0.0);
+  prior.radius = small ? 5.0 : 8.0;
   o.prior = prior;
-  o.hypotheses.min_confidence = 0.0;  // every hypothesis, so that the check below has some to check
+  o.hypotheses.min_confidence = 0.0;  // every hypothesis the estimator found
   auto away = Align(*index_, *pair_->submap, o);
   ASSERT_TRUE(away.ok());
-  ASSERT_FALSE(away->hypotheses.empty());
+  // There was something to match (the check below is not over nothing).
+  EXPECT_GT(away->diagnostics.prior_map_descriptors, 0u);
+  EXPECT_GT(away->diagnostics.correspondences, 0u);
   for (const auto& h : away->hypotheses) {
     EXPECT_GT(ComputePoseError(h.T_map_submap, pair_->T_map_submap).translation, 3.0);
   }

@@ -212,7 +212,7 @@ TEST_F(ServiceTest, ListAndGetMapInfo) {
   EXPECT_EQ(client_->GetMapInfo("nope").status().code(), absl::StatusCode::kNotFound);
 }
 
-// Issue #8 on the wire: the estimator, the sub-map's gravity (4-DoF) and a position prior travel in
+// The estimator modes on the wire: the estimator, the sub-map's gravity (4-DoF) and a position prior travel in
 // AlignParams; bad values are INVALID_ARGUMENT.
 TEST_F(ServiceTest, AlignTakesEstimatorGravityAndPrior) {
   client::AlignCall call;
@@ -229,15 +229,18 @@ TEST_F(ServiceTest, AlignTakesEstimatorGravityAndPrior) {
   EXPECT_LT(e.translation, 0.3);
   EXPECT_LT(e.rotation, 2.0 * M_PI / 180.0);
 
-  // A prior far from the sub-map leaves no right match to find.
+  // A prior elsewhere on the site (the opposite corner, clear of the sub-map) leaves map
+  // descriptors to match but no right match to find.
   client::AlignCall elsewhere;
   elsewhere.prior = prior;
-  elsewhere.prior->position += Eigen::Vector3d(500.0, 0.0, 0.0);
-  elsewhere.prior->radius = 5.0;
-  elsewhere.min_confidence = 0.0;  // every hypothesis, so that the check below has some to check
+  const bool small = testing::SmallInputs();
+  elsewhere.prior->position =
+      small ? Eigen::Vector3d(-7.5, 7.5, 0.0) : Eigen::Vector3d(-11.0, 11.0, 0.0);
+  elsewhere.prior->radius = small ? 4.0 : 5.0;
+  elsewhere.min_confidence = 0.0;  // every hypothesis the estimator found
   auto away = client_->Align("site", **submap_, elsewhere);
   ASSERT_TRUE(away.ok()) << away.status();
-  ASSERT_FALSE(away->result.hypotheses.empty());
+  EXPECT_GT(away->result.diagnostics.correspondences, 0u);  // there was something to match
   for (const Hypothesis& h : away->result.hypotheses) {
     EXPECT_GT(ComputePoseError(h.T_map_submap, *truth_).translation, 3.0);
   }

@@ -166,6 +166,15 @@ TEST_F(ToolTest, BadInputExitsTwoWithOneLine) {
 
 TEST_F(ToolTest, HelpAndPresets) {
   EXPECT_EQ(RunTool("--help").exit_code, 0);
+  // --help after a command prints the usage too; --version the project's version.
+  for (const char* args : {"register --help", "simulate --help", "eval -h"}) {
+    const ToolRun h = RunTool(args);
+    EXPECT_EQ(h.exit_code, 0) << args << "\n" << h.err;
+    EXPECT_NE(h.out.find("usage: mapalign"), std::string::npos) << args;
+  }
+  const ToolRun v = RunTool("--version");
+  EXPECT_EQ(v.exit_code, 0);
+  EXPECT_EQ(v.out, std::string("mapalign ") + MAPALIGN_VERSION + "\n");
   const ToolRun p = RunTool("presets");
   EXPECT_EQ(p.exit_code, 0);
   EXPECT_NE(p.out.find("shot-fgr-gr"), std::string::npos);

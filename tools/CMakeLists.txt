@@ -11,3 +11,4 @@ target_compile_definitions(mapalign PRIVATE
                            MAPALIGN_DEFAULT_TILE="${MAPALIGN_DATA_DIR}/aerial/autzen_trim.las")
 mapalign_set_warnings(mapalign)
 install(TARGETS mapalign RUNTIME DESTINATION bin)
+target_compile_definitions(mapalign PRIVATE MAPALIGN_VERSION="${PROJECT_VERSION}")  # --version

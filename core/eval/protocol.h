@@ -42,7 +42,8 @@ struct EvalRun {
   Eigen::Isometry3d T_map_odom = Eigen::Isometry3d::Identity();  ///< ground truth
 };
 
-/// One evaluated configuration: a preset plus the modes beyond the paper (issue #8).
+/// One evaluated configuration: a preset plus the modes beyond the paper (estimator, gravity,
+/// prior).
 struct EvalConfig {
   std::string name;    ///< as given, e.g. "default", "clique", "default+clique+gravity"
   std::string preset;  ///< a PresetNames() entry

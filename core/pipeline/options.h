@@ -148,9 +148,9 @@ struct AlignOptions {
   /// With estimator kClique, each sub-map descriptor keeps its this-many nearest map descriptors
   /// (at least matching.k; each pair still passes the mutual check against the target's as many
   /// nearest sub-map descriptors). The compatibility graph tolerates the extra outliers that a
-  /// second candidate brings; RANSAC does not. Measured (docs/evaluation.md, full maps): 2
-  /// instead of 1 turned indoor clique successes from 11 to 18 of 21 (outdoors 15 -> 16, with
-  /// clique.max_correspondences raised to 6000 for the doubled pairs). 1..16.
+  /// second candidate brings; RANSAC does not. It gains true pairs whose counterpart is only the
+  /// second-nearest map descriptor (docs/evaluation.md measures it; clique.max_correspondences
+  /// leaves room for the doubled pairs). 1..16.
   int clique_match_k = 2;
   /// Gravity direction in the sub-map frame (any length > 0; the map's gravity is -z). When set,
   /// the sub-map is first rotated so that its gravity is -z and RANSAC and the clique estimator

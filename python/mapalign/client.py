@@ -141,7 +141,12 @@ class Client:
             if bool(cert) != bool(key):
                 raise MapAlignError(grpc.StatusCode.INVALID_ARGUMENT,
                                     "cert and key go together (mutual TLS)")
-            read = (lambda p: open(p, "rb").read() if p else None)
+            def read(path):
+                if not path:
+                    return None
+                with open(path, "rb") as f:
+                    return f.read()
+
             creds = grpc.ssl_channel_credentials(root_certificates=read(ca),
                                                  private_key=read(key),
                                                  certificate_chain=read(cert))

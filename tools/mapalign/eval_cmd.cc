@@ -334,7 +334,7 @@ int EvalCommand(int argc, char** argv) {
                            {"timings_ms", TimingsToJson(o.timings_ms)}});
   }
   j["trials"] = trials_json;
-  // Calibration (issue #8): of the best hypotheses reported at confidence c, the share that was
+  // Calibration: of the best hypotheses reported at confidence c, the share that was
   // right; and what an acceptance threshold would let through.
   nlohmann::json reliability = nlohmann::json::array();
   for (const auto& b : report->reliability) {

@@ -27,7 +27,7 @@ namespace {
 constexpr int kExitOk = 0;
 constexpr int kExitBadInput = 2;
 
-constexpr char kUsage[] = R"(usage: mapalign <command> [options]
+constexpr char kUsage[] = R"(usage: mapalign <command> [options]   (--help anywhere: this text; --version)
 
 commands:
   register  --map MAP | --map-index FILE  --submap SUBMAP  [--preset NAME] [--voxel-size M]
@@ -336,9 +336,17 @@ int Main(int argc, char** argv) {
     return kExitBadInput;
   }
   const std::string cmd = argv[1];
-  if (cmd == "--help" || cmd == "-h" || cmd == "help") {
-    std::cout << kUsage;
+  if (cmd == "--version") {
+    std::cout << "mapalign " << MAPALIGN_VERSION << "\n";
     return kExitOk;
+  }
+  // --help anywhere (`mapalign register --help`) prints the usage, which covers every command.
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a == "--help" || a == "-h" || (i == 1 && a == "help")) {
+      std::cout << kUsage;
+      return kExitOk;
+    }
   }
   if (cmd == "register") return Register(argc, argv);
   if (cmd == "index") return Index(argc, argv);
