@@ -38,4 +38,4 @@ ctest --test-dir "$BUILD" --output-on-failure -j "$JOBS" -LE 'deploy|python' \
   --output-junit "$(cd "$BUILD" && pwd)/ctest-junit.xml" ${SANITIZE_CTEST_ARGS:-}
 echo "sanitize.sh: the test suite passed under ASan + UBSan"
 python3 scripts/test_times.py "$BUILD/ctest-junit.xml" --suite "ASan + UBSan" \
-  --budget "${SANITIZE_TEST_BUDGET:-3000}"
+  --budget "${SANITIZE_TEST_BUDGET:-1500}"

@@ -20,7 +20,7 @@ OMP_NUM_THREADS=${OMP_NUM_THREADS:-1} ctest --test-dir build --output-on-failure
 phase tests
 # The 10 slowest tests, and the suite's summed test time against its budget (README, Tests).
 python3 scripts/test_times.py build/ctest-junit.xml --suite "Release" \
-  --budget "${TEST_BUDGET:-900}"
+  --budget "${TEST_BUDGET:-700}"
 # In CI also the whole suite again under ASan + UBSan (clang, build-asan/; scripts/sanitize.sh) and
 # the fuzzers in that build dir: 30 s a target, 5 targets; any sanitizer report or crash fails the
 # run. SANITIZE=0 / FUZZ=0 skip them, =1 forces them outside CI.
