@@ -58,7 +58,8 @@ constexpr std::size_t kMaxPoints = 2000000;
 // A Localize scan travels in one message; stay well under the server's default 4 MiB limit.
 constexpr std::size_t kMaxScanBytes = 3 << 20;
 
-constexpr char kUsage[] = R"(usage: mapalign-load --server HOST:PORT --map-id ID [options]   (--help; --version)
+constexpr char kUsage[] =
+    R"(usage: mapalign-load --server HOST:PORT --map-id ID [options]   (--help; --version)
 
 Keeps C calls in flight (gRPC callback API, one channel) and reports their latency and status codes.
   --server HOST:PORT      target (default 127.0.0.1:50051); loopback only unless --allow-remote

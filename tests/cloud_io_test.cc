@@ -150,8 +150,8 @@ TEST_F(CloudIoTest, PlyWithAListPropertyInTheVertexElementIsInvalid) {
   const std::string minimal =
       "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\n"
       "property float z\nproperty list uchar int idx\nend_header\n1 2 3 1 0\n";
-  for (const auto& [name, text] : {std::pair<std::string, std::string>{"regress.ply", regress},
-                                   {"minimal.ply", minimal}}) {
+  for (const auto& [name, text] :
+       {std::pair<std::string, std::string>{"regress.ply", regress}, {"minimal.ply", minimal}}) {
     std::ofstream(Path(name), std::ios::binary) << text;
     absl::StatusOr<LoadedCloud> loaded = LoadCloud(Path(name));
     EXPECT_EQ(loaded.status().code(), absl::StatusCode::kInvalidArgument) << name;

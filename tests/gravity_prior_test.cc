@@ -128,7 +128,7 @@ TEST_F(GravityPriorTest, AWrongGravityConstrainsTheSearch) {
   for (const EstimatorKind e : {EstimatorKind::kRansac, EstimatorKind::kClique}) {
     AlignOptions o = Options(e);
     o.refine = false;  // ICP could walk part of the way back
-    o.hypotheses.min_confidence = 0.0;  // every hypothesis, so that the check below has some to check
+    o.hypotheses.min_confidence = 0.0;  // every hypothesis, so that the check has some to check
     o.submap_gravity = Eigen::AngleAxisd(40.0 * kDeg, Eigen::Vector3d::UnitY()) * TrueGravity();
     auto r = Align(*index_, *pair_->submap, o);
     ASSERT_TRUE(r.ok());

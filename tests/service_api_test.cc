@@ -212,8 +212,8 @@ TEST_F(ServiceTest, ListAndGetMapInfo) {
   EXPECT_EQ(client_->GetMapInfo("nope").status().code(), absl::StatusCode::kNotFound);
 }
 
-// The estimator modes on the wire: the estimator, the sub-map's gravity (4-DoF) and a position prior travel in
-// AlignParams; bad values are INVALID_ARGUMENT.
+// The estimator modes on the wire: the estimator, the sub-map's gravity (4-DoF) and a position
+// prior travel in AlignParams; bad values are INVALID_ARGUMENT.
 TEST_F(ServiceTest, AlignTakesEstimatorGravityAndPrior) {
   client::AlignCall call;
   call.estimator = "clique";

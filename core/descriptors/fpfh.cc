@@ -3,18 +3,19 @@
 // pcl::FPFHEstimationOMP searches every neighbourhood twice (once for the SPFH, once for the
 // weighting), sorts each result, evaluates every pair of points twice (p -> q and q -> p) and reads
 // its SPFH table column-wise. Measured on the 3DMatch sub-map (5,023 points at 5 cm, 116 neighbours
-// each, 2 cores) that costs 99 ms, of which 15 ms is the second, sorted search and ~18 ms the second
-// evaluation of each pair. Here each neighbourhood is searched once (unsorted) and kept, each
-// unordered pair is evaluated once with PCL's pair features, and the SPFH table is row-major: 44 ms
-// for the same descriptors (at most 1e-4 from PCL's on a histogram summing to 100, here and on the
-// 43k-point simulated outdoor map; tests/features_test.cc checks it against PCL). The pair
+// each, 2 cores) that costs 99 ms, of which 15 ms is the second, sorted search and ~18 ms the
+// second evaluation of each pair. Here each neighbourhood is searched once (unsorted) and kept,
+// each unordered pair is evaluated once with PCL's pair features, and the SPFH table is row-major:
+// 44 ms for the same descriptors (at most 1e-4 from PCL's on a histogram summing to 100, here and
+// on the 43k-point simulated outdoor map; tests/features_test.cc checks it against PCL). The pair
 // features are inline (PairFeatures: pcl::computePairFeatures' operations without its two acosf
 // where they cannot matter) and the binning is floor-free, bit-identical to PCL's operations on the
-// 3DMatch, HDL-400 and KITTI sub-maps and both simulated maps; and the pipeline's dense path passes the neighbourhoods it searched for the normals
-// (SearchNeighbourhoods at the descriptor radius), so the search is done once for both.
-// Memory while it runs: 10 bytes per neighbour of each described point (`mapalign index` of the
-// 617k-point simulated outdoor map, 43k points at 0.5 m, 2 m radius, peaks at 148 MB in all, of
-// which the shared search holds each neighbour's squared distance until the normals are done).
+// 3DMatch, HDL-400 and KITTI sub-maps and both simulated maps; and the pipeline's dense path passes
+// the neighbourhoods it searched for the normals (SearchNeighbourhoods at the descriptor radius),
+// so the search is done once for both. Memory while it runs: 10 bytes per neighbour of each
+// described point (`mapalign index` of the 617k-point simulated outdoor map, 43k points at 0.5 m, 2
+// m radius, peaks at 148 MB in all, of which the shared search holds each neighbour's squared
+// distance until the normals are done).
 //
 // Why one evaluation serves both directions: the pair features pick as "source" the point whose
 // normal makes the smaller angle with the connecting line, so (p, q) and (q, p) give the same

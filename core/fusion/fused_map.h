@@ -185,5 +185,4 @@ class FusedMap {
 /// The voxel key number of an OctoMap key (see VoxelKeySet).
 std::uint64_t PackVoxelKey(std::uint16_t x, std::uint16_t y, std::uint16_t z);
 
-
 }  // namespace mapalign

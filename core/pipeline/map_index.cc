@@ -267,9 +267,9 @@ absl::StatusOr<MapIndex> MapIndex::Load(const std::string& path) {
   if (buf.size() >= sizeof(kMagic) + sizeof(file_version) + sizeof(std::uint64_t)) {
     std::memcpy(&file_version, buf.data() + sizeof(kMagic), sizeof(file_version));
     if (file_version != kFormatVersion) {
-      return corrupt(absl::StrCat("format version ", file_version, ", this build reads ",
-                                  kFormatVersion)
-                         .c_str());
+      return corrupt(
+          absl::StrCat("format version ", file_version, ", this build reads ", kFormatVersion)
+              .c_str());
     }
   }
   const std::size_t body = buf.size() - sizeof(std::uint64_t);

@@ -13,8 +13,7 @@ inline constexpr std::uint64_t kFnv1a64Offset = 14695981039346656037ULL;
 inline constexpr std::uint64_t kFnv1a64Prime = 1099511628211ULL;
 
 /// FNV-1a 64 of `size` bytes at `data`, continuing from `h` (start: kFnv1a64Offset).
-inline std::uint64_t Fnv1a64(const void* data, std::size_t size,
-                             std::uint64_t h = kFnv1a64Offset) {
+inline std::uint64_t Fnv1a64(const void* data, std::size_t size, std::uint64_t h = kFnv1a64Offset) {
   const auto* p = static_cast<const unsigned char*>(data);
   for (std::size_t i = 0; i < size; ++i) {
     h ^= p[i];

@@ -27,7 +27,8 @@ namespace {
 constexpr int kExitOk = 0;
 constexpr int kExitBadInput = 2;
 
-constexpr char kUsage[] = R"(usage: mapalign <command> [options]   (--help anywhere: this text; --version)
+constexpr char kUsage[] =
+    R"(usage: mapalign <command> [options]   (--help anywhere: this text; --version)
 
 commands:
   register  --map MAP | --map-index FILE  --submap SUBMAP  [--preset NAME] [--voxel-size M]
