@@ -36,6 +36,7 @@
 #include "core/cloud/io.h"
 #include "core/eval/metrics.h"
 #include "core/sim/scene.h"
+#include "core/util/file.h"
 #include "proto/convert.h"
 #include "tools/common/args.h"
 
@@ -986,14 +987,8 @@ int Main(int argc, char** argv) {
   j["map_points"] = info->input_points();
   if (!o->quiet) Print(j);
   if (!o->json_path.empty()) {
-    const std::string tmp = o->json_path + ".tmp";
-    {
-      std::ofstream f(tmp);
-      f << j.dump(2) << "\n";
-      if (!f) return Fail(absl::InternalError("cannot write " + tmp), kExitInternal);
-    }
-    if (std::rename(tmp.c_str(), o->json_path.c_str()) != 0) {
-      return Fail(absl::InternalError("cannot write " + o->json_path), kExitInternal);
+    if (absl::Status s = WriteFileAtomically(o->json_path, j.dump(2) + "\n"); !s.ok()) {
+      return Fail(s, kExitInternal);
     }
   }
   return kExitOk;

@@ -284,9 +284,15 @@ int Localize(RobotClient& client, const std::string& id, const tools::Args& a) {
           std::cout << j.dump() << std::endl;
         } else if (e) {
           std::printf(
-              "scan %llu (%zu scans, %zu points): confidence %.3f, e_t %.2f m, e_r %.2f deg\n",
+              "scan %llu (%zu scans, %zu points): best probability %.3f, e_t %.2f m, e_r %.2f "
+              "deg\n",
               static_cast<unsigned long long>(u.seq), u.scans, u.submap_points,
               u.hypotheses[0].confidence, e->translation, e->rotation * 180.0 / M_PI);
+          for (std::size_t i = 0; i < u.hypotheses.size(); ++i) {
+            std::fputs(
+                tools::HypothesisText(i + 1, u.hypotheses[i], u.hypotheses[i].T_map_submap).c_str(),
+                stdout);
+          }
           std::fflush(stdout);
         } else {
           std::printf("scan %llu (%zu scans, %zu points): no confident answer yet\n",
@@ -468,12 +474,7 @@ int Run(const std::string& server, const RobotClientOptions& connection, const s
     const auto& h = r.hypotheses[i];
     const Eigen::Isometry3d T =
         tools::ToFileFrame(h.T_map_submap, Eigen::Vector3d::Zero(), sub->offset);
-    std::printf("#%zu confidence %.3f inliers %d fitness %.3f agreement %.3f structure %.3f rmse %.3f m\n",
-                i + 1, h.confidence, h.inliers, h.fitness, h.agreement, h.structure, h.rmse);
-    for (int row = 0; row < 4; ++row) {
-      std::printf("   %12.6f %12.6f %12.6f %14.6f\n", T(row, 0), T(row, 1), T(row, 2), T(row, 3));
-    }
-    std::printf("   %s\n", tools::StdDevText(h).c_str());
+    std::fputs(tools::HypothesisText(i + 1, h, T).c_str(), stdout);
   }
   if (r.hypotheses.empty()) std::printf("no confident answer\n");
   std::printf("time [ms]: align %.1f on the server, queue %.1f, receive %.1f, round trip %.1f\n",

@@ -7,6 +7,7 @@
 #include <fstream>
 #include <thread>
 
+#include "core/util/file.h"
 #include "proto/convert.h"
 #include "proto/fusion_convert.h"
 #include "server/tls.h"
@@ -325,20 +326,7 @@ absl::StatusOr<OctoMapReply> RobotClient::GetOctoMapToFile(const std::string& ma
                                                            const OctoMapCall& call) {
   auto reply = GetOctoMap(map_id, call);
   if (!reply.ok() || reply->header.up_to_date()) return reply;
-  const std::string tmp = path + ".part";
-  {
-    std::ofstream f(tmp, std::ios::binary | std::ios::trunc);
-    f.write(reply->bt.data(), static_cast<std::streamsize>(reply->bt.size()));
-    f.flush();
-    if (!f) {
-      std::remove(tmp.c_str());
-      return absl::InternalError("cannot write " + tmp);
-    }
-  }
-  if (std::rename(tmp.c_str(), path.c_str()) != 0) {
-    std::remove(tmp.c_str());
-    return absl::InternalError("cannot rename " + tmp + " to " + path);
-  }
+  if (absl::Status s = WriteFileAtomically(path, reply->bt); !s.ok()) return s;
   return reply;
 }
 

@@ -1,4 +1,6 @@
 # One library per module (mapalign::<module>); dependencies point one way, down this list.
+# core/util: small helpers every layer uses (hash.h is header-only; file.cc: atomic writes).
+mapalign_library(NAME util SOURCES util/file.cc PUBLIC_DEPS absl::status PRIVATE_DEPS absl::strings)
 mapalign_library(NAME eval SOURCES eval/metrics.cc PUBLIC_DEPS Eigen3::Eigen)
 
 mapalign_library(NAME cloud
@@ -63,20 +65,21 @@ mapalign_library(NAME crossview
 
 mapalign_library(NAME pipeline
   SOURCES pipeline/presets.cc pipeline/extract.cc pipeline/map_index.cc pipeline/aligner.cc pipeline/hypotheses.cc
+          pipeline/hypothesis_tracker.cc
   PUBLIC_DEPS mapalign::cloud mapalign::features mapalign::descriptors mapalign::matching
               mapalign::estimation mapalign::refine mapalign::eval mapalign::crossview absl::strings
-  PRIVATE_DEPS pcl_search pcl_kdtree OpenMP::OpenMP_CXX)
+  PRIVATE_DEPS pcl_search pcl_kdtree OpenMP::OpenMP_CXX mapalign::util)
 
 # The fused OctoMap (UAV base + robot scans), traversability and PNG renders.
 mapalign_library(NAME fusion
   SOURCES fusion/fused_map.cc fusion/traversability.cc fusion/render.cc
   PUBLIC_DEPS mapalign::cloud absl::status absl::statusor Eigen3::Eigen ${OCTOMAP_LIBRARIES}
-  PRIVATE_DEPS absl::strings PNG::PNG)
+  PRIVATE_DEPS absl::strings PNG::PNG mapalign::util)
 target_include_directories(mapalign_fusion SYSTEM PUBLIC ${OCTOMAP_INCLUDE_DIRS})
 
 # The evaluation protocol sits above the pipeline (metrics, below it, are what the pipeline uses).
 mapalign_library(NAME eval_protocol
-  SOURCES eval/protocol.cc
+  SOURCES eval/protocol.cc eval/sessions.cc
   PUBLIC_DEPS mapalign::pipeline mapalign::eval mapalign::sim absl::strings
   PRIVATE_DEPS Threads::Threads)
 

@@ -14,7 +14,7 @@ mapalign_library(NAME server
               absl::statusor
   PRIVATE_DEPS gRPC::grpc++_reflection prometheus-cpp::pull spdlog::spdlog absl::strings
                OpenSSL::Crypto
-               absl::str_format)
+               absl::str_format mapalign::util)
 
 add_executable(mapalign-server main.cc)
 target_link_libraries(mapalign-server PRIVATE mapalign::server spdlog::spdlog pcl_common)

@@ -1,8 +1,10 @@
 // AlignmentService.Localize: a robot session. Scans are accumulated in the odometry frame into a
 // bounded sub-map; whenever no alignment of this session is running and new scans arrived, one is
 // queued on the worker pool, and its result streams back as T_map_odom. The reactor never blocks.
-// While the best hypothesis is confident (>= --fusion-min-confidence), the session's scans are
-// inserted into the map's fused OctoMap in the map frame, from their sensor origins, on the worker.
+// Each alignment is folded into the session's belief (HypothesisTracker): the hypotheses streamed
+// back are the session's placements with their accumulated probabilities, not one alignment's.
+// While the best is confident (>= --fusion-min-confidence), the session's scans are inserted into
+// the map's fused OctoMap in the map frame, from their sensor origins, on the worker.
 #include <spdlog/spdlog.h>
 
 #include <chrono>
@@ -13,6 +15,7 @@
 #include "absl/strings/str_cat.h"
 #include "core/cloud/filters.h"
 #include "core/pipeline/aligner.h"
+#include "core/pipeline/hypothesis_tracker.h"
 #include "proto/convert.h"
 #include "server/alignment_service.h"
 
@@ -100,6 +103,12 @@ class LocalizeReactor final
       if (!options.ok()) return options.status();
       map_ = std::move(*map);
       options_ = std::move(*options);
+      // The tracker weighs every distinct hypothesis; the request's cut and count apply to what
+      // is streamed back.
+      report_min_confidence_ = options_.hypotheses.min_confidence;
+      report_max_hypotheses_ = options_.hypotheses.max_hypotheses;
+      options_.hypotheses.min_confidence = 0.0;
+      options_.hypotheses.max_hypotheses = 64;
       options_.check_continue = [this]() -> absl::Status {
         if (cancelled_ || ctx_->IsCancelled()) return absl::CancelledError("the session ended");
         return absl::OkStatus();
@@ -225,6 +234,19 @@ class LocalizeReactor final
     r.set_seq(seq);
     r.set_submap_points(submap->size());
     r.set_scans(scans_);
+    // The sub-map is in the odometry frame: each hypothesis is a T_map_odom.
+    tracker_.Update(result->hypotheses, submap->size());
+    result->hypotheses.clear();
+    for (const TrackedHypothesis& t : tracker_.Belief()) {
+      if (t.probability < report_min_confidence_ ||
+          result->hypotheses.size() >= static_cast<std::size_t>(report_max_hypotheses_)) {
+        break;
+      }
+      Hypothesis h = t.latest;
+      h.T_map_submap = t.T_map_odom;
+      h.confidence = t.probability;
+      result->hypotheses.push_back(h);
+    }
     std::optional<Eigen::Isometry3d> fuse_T;  // T_map_odom in the index's (recentred) frame
     if (map_.fused != nullptr && WritesFusedMap(*svc_->options, map_.id) &&
         !result->hypotheses.empty() &&
@@ -297,6 +319,9 @@ class LocalizeReactor final
   std::deque<v1::LocalizeResponse> outbox_;
   MapSnapshot map_;
   AlignOptions options_;
+  HypothesisTracker tracker_;  ///< the session's belief over placements
+  double report_min_confidence_ = 0.3;
+  int report_max_hypotheses_ = 5;
   std::size_t max_points_ = kDefaultSubmapPoints;
   CloudPtr submap_;
   bool started_ = false, reading_done_ = false, aligning_ = false, writing_ = false;

@@ -86,9 +86,9 @@ const char* ServerUsage() {
   --log-level LEVEL         trace, debug, info, warn, error (default info)
 fused OctoMap (FusionService):
   --fusion-resolution M     voxel edge of the fused maps [m] (default 0.2)
-  --fusion-min-confidence C Localize scans are fused while the session's best hypothesis has
-                            at least this confidence (default 0.4, from the calibration
-                            in docs/evaluation.md; above 1: never)
+  --fusion-min-confidence C Localize scans are fused while the session's best placement has
+                            at least this probability (default 0.5; docs/evaluation.md,
+                            Calibration; above 1: never)
   --fusion-snapshot-interval S  changed fused maps are saved to --cache-dir every S seconds
                             (default 60; 0: at shutdown only)
   --fusion-maps ID,...|*|none  maps whose fused map this replica writes (default *: all);

@@ -37,13 +37,12 @@ struct ServerOptions {
   double shutdown_grace_s = 5.0;            ///< in-flight RPCs get this long at shutdown [s]
   std::string log_level = "info";           ///< spdlog level
   double fusion_resolution = 0.2;           ///< voxel edge of the fused maps [m]
-  /// Localize scans are inserted into the fused map while the session's best hypothesis has at
-  /// least this confidence. 0.4: in every calibration run (docs/evaluation.md: seed 1 to fit,
-  /// seed 2 to check, then a full-map run of 16 configurations) the worst wrong answer was 0.279
-  /// (a 90-degree flip of one scan in a symmetric hall); 0.4 accepted 0 wrong of 291 in the last
-  /// run and kept 69% of the right answers in the first two. A wrong pose would write phantom
-  /// obstacles into every robot's map.
-  double fusion_min_confidence = 0.4;
+  /// Localize scans are inserted into the fused map while the session's best placement has at
+  /// least this probability (the session's belief, HypothesisTracker): more likely right than
+  /// not. The confidence model keeps every wrong hypothesis of its fit set under 0.45
+  /// (docs/evaluation.md, Calibration). A wrong pose would write phantom obstacles into every
+  /// robot's map.
+  double fusion_min_confidence = 0.5;
   double fusion_snapshot_interval_s = 60.0;  ///< changed fused maps saved this often [s]; 0: exit
   /// Maps whose fused map this replica writes (--fusion-maps): with several replicas every map has
   /// exactly one owner (docs/deployment.md). true: every map (a single server).

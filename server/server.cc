@@ -12,6 +12,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "core/pipeline/presets.h"
+#include "core/util/file.h"
 #include "server/alignment_service.h"
 #include "server/fusion_service.h"
 #include "server/map_service.h"
@@ -21,16 +22,7 @@ namespace mapalign::server {
 namespace {
 
 absl::Status WritePortFile(const std::string& path, int port) {
-  const std::string tmp = path + ".tmp";
-  {
-    std::ofstream f(tmp);
-    f << port << "\n";
-    if (!f) return absl::InternalError(absl::StrCat("cannot write ", tmp));
-  }
-  std::error_code ec;
-  std::filesystem::rename(tmp, path, ec);
-  if (ec) return absl::InternalError(absl::StrCat("cannot write ", path, ": ", ec.message()));
-  return absl::OkStatus();
+  return WriteFileAtomically(path, absl::StrCat(port, "\n"));
 }
 
 }  // namespace

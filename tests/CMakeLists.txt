@@ -105,6 +105,14 @@ if(MAPALIGN_BUILD_SERVICE AND TARGET mapalign_python_stubs)
                        LABELS python)
 endif()
 
+# The confidence weights in core are the committed calibration runs' fit (scripts/fit_confidence.py).
+find_program(MAPALIGN_PYTHON3 python3 PATHS /usr/bin NO_DEFAULT_PATH)
+find_program(MAPALIGN_PYTHON3 python3)
+add_test(NAME confidence_weights_test
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/confidence_weights_test.sh ${MAPALIGN_PYTHON3}
+                 ${PROJECT_SOURCE_DIR})
+set_tests_properties(confidence_weights_test PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 120)
+
 # Deployment files: docker-compose.yml (Debian's docker-compose) and k8s/ (kubernetes-models from
 # npm, installed under the build tree). Exit 77 = skipped (tool missing outside CI; fails in CI).
 add_test(NAME deploy_compose_test

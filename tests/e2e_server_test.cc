@@ -86,10 +86,9 @@ class E2eTest : public ::testing::Test {
 void ExpectSameBest(const nlohmann::json& a, const nlohmann::json& b) {
   ASSERT_FALSE(a["hypotheses"].empty());
   ASSERT_FALSE(b["hypotheses"].empty());
-  const PoseError e = ComputePoseError(FromJson(a["hypotheses"][0]["T_map_submap"]),
-                                       FromJson(b["hypotheses"][0]["T_map_submap"]));
-  EXPECT_LT(e.translation, 0.05);
-  EXPECT_LT(e.rotation, 0.5 * M_PI / 180.0);
+  // The same inputs give the same answer to the last bit (JSON carries every digit of a double).
+  EXPECT_TRUE(FromJson(a["hypotheses"][0]["T_map_submap"])
+                  .isApprox(FromJson(b["hypotheses"][0]["T_map_submap"]), 1e-12));
 }
 
 TEST_F(E2eTest, ClientAlignMatchesOfflineRegister) {

@@ -1,18 +1,18 @@
 // Tests of the evaluation protocol: the fewest-scans computation on hand-made outcomes, timing
 // statistics, and a small evaluation end to end (core API and the `mapalign simulate/eval` tool).
+#include <gtest/gtest.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
-#include <string>
-
-#include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
+#include <string>
 
 #include "core/cloud/io.h"
 #include "core/eval/protocol.h"
+#include "core/eval/sessions.h"
 #include "core/sim/scenario.h"
 #include "tests/test_paths.h"
 
@@ -126,22 +126,79 @@ TEST(EvaluationTest, SmallRunEndToEnd) {
   EXPECT_EQ(report->summaries[0].setup, EvalSetup::kBasic);
   EXPECT_EQ(report->summaries[0].success_rate.size(), 2u);
   EXPECT_GT(lines, 4);
+  int right = 0;
   for (const auto& o : report->outcomes) {
     EXPECT_GT(o.local_points, 0u);
     EXPECT_GT(o.map_points, 0u);
     if (o.setup == EvalSetup::kBasic) {
       EXPECT_LE(o.map_points, run.map->size());
     }
+    // Success is the best hypothesis within the thresholds, and nothing else.
+    EXPECT_EQ(o.success, o.answered && o.error.translation <= p.max_translation_error &&
+                             o.error.rotation <= p.max_rotation_error);
     if (o.answered) {
       EXPECT_TRUE(std::isfinite(o.error.translation));
     }
+    right += o.success ? 1 : 0;
   }
+  // The summaries count the outcomes: the share right per set-up and k.
+  for (const ConfigSummary& s : report->summaries) {
+    ASSERT_EQ(s.ks, report->ks);
+    for (std::size_t i = 0; i < s.ks.size(); ++i) {
+      int n = 0, ok = 0;
+      for (const auto& o : report->outcomes) {
+        if (o.setup != s.setup || o.k != s.ks[i]) continue;
+        ++n;
+        ok += o.success ? 1 : 0;
+      }
+      ASSERT_GT(n, 0);
+      EXPECT_DOUBLE_EQ(s.success_rate[i], static_cast<double>(ok) / n) << i;
+    }
+  }
+  // Some trials register even on this tiny run at a coarse voxel (measured: the single scan of
+  // trial 0 in both set-ups, 0.03 m off; the rest 34-89 m off).
+  EXPECT_GE(right, 2);
   // Bad parameters are refused.
   p.trials = 0;
   EXPECT_EQ(RunEvaluation(run, p).status().code(), absl::StatusCode::kInvalidArgument);
   p.trials = 1;
   p.presets = {"nope"};
   EXPECT_EQ(RunEvaluation(run, p).status().code(), absl::StatusCode::kInvalidArgument);
+}
+
+TEST(EvaluationTest, SessionsReplayLocalizeAndTrackTheBelief) {
+  const EvalRun run = SmallRun(3);
+  SessionParams p;
+  p.sessions = 2;
+  p.k_step = 1;  // k = 1, 2, 3
+  p.overrides.voxel_size = 0.4;
+  auto report = RunSessions(run, p);
+  ASSERT_TRUE(report.ok()) << report.status();
+  ASSERT_EQ(report->sessions.size(), 2u);
+  for (const SessionOutcome& s : report->sessions) {
+    ASSERT_EQ(s.steps.size(), 3u);
+    for (std::size_t i = 0; i < s.steps.size(); ++i) {
+      const SessionStep& st = s.steps[i];
+      EXPECT_EQ(st.k, static_cast<int>(i) + 1);
+      EXPECT_GT(st.submap_points, 0u);
+      ASSERT_EQ(st.tracked.size(), p.new_data_exponents.size());
+      for (const ShownAnswer& t : st.tracked) {
+        EXPECT_GE(t.probability, 0.0);
+        EXPECT_LE(t.probability, 1.0);
+      }
+    }
+    // The first alignment is all the session knows: every setting shows its answer (to the
+    // tracker's 1e-6 floor on "none").
+    for (const ShownAnswer& t : s.steps[0].tracked) {
+      EXPECT_NEAR(t.probability, s.steps[0].single.probability, 1e-5);
+      EXPECT_EQ(t.right, s.steps[0].single.right);
+    }
+  }
+  p.new_data_exponents = {2.0};
+  EXPECT_EQ(RunSessions(run, p).status().code(), absl::StatusCode::kInvalidArgument);
+  p.new_data_exponents = {1.0};
+  p.k_step = 0;
+  EXPECT_EQ(RunSessions(run, p).status().code(), absl::StatusCode::kInvalidArgument);
 }
 
 // --all-candidates: every grid candidate refined and every distinct hypothesis returned, more

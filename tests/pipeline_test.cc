@@ -70,8 +70,11 @@ TEST_P(PresetRecovery, RecoversSeededRandomTransform) {
   ASSERT_FALSE(result->hypotheses.empty())
       << GetParam() << ": no hypothesis, correspondences " << result->diagnostics.correspondences;
   const PoseError e = ComputePoseError(result->hypotheses[0].T_map_submap, T_sub_map.inverse());
-  EXPECT_LT(e.translation, 0.5) << GetParam();
-  EXPECT_LT(e.rotation, 2.0 * kDeg) << GetParam();
+  RecordProperty("e_t_m", std::to_string(e.translation));
+  RecordProperty("e_r_deg", std::to_string(e.rotation / kDeg));
+  // Measured: 0.0040-0.0043 m and 0.0051-0.0056 deg for every preset (ICP ends on the same pose).
+  EXPECT_LT(e.translation, 0.02) << GetParam();
+  EXPECT_LT(e.rotation, 0.05 * kDeg) << GetParam();
   if (GetParam() == "default") {
     EXPECT_GT(result->hypotheses[0].confidence, 0.5);
     // A structured site constrains every direction: a covariance well under the error bounds
@@ -156,8 +159,12 @@ TEST_F(PipelineTest, SubmapOfAnotherSiteGetsNoConfidentAnswer) {
   other.crop_radius = 11.0;
   other.crop_centre = Eigen::Vector2d(3.0, -2.0);
   const CloudPtr sub = TransformCloud(**MakeStructuredScene(other), RandomTransform(5, 10.0));
-  auto result = Align(*index_, *sub, *options_);
+  AlignOptions all = *options_;
+  all.hypotheses.min_confidence = 0.0;  // every distinct hypothesis, to check each one
+  auto result = Align(*index_, *sub, all);
   ASSERT_TRUE(result.ok()) << result.status();
+  // Nothing may be confident; an empty list is the best answer, but only once matching ran.
+  EXPECT_GT(result->diagnostics.correspondences, 0);
   for (const auto& h : result->hypotheses) {
     EXPECT_LT(h.confidence, 0.5) << "a confident answer for a sub-map of another site: inliers "
                                  << h.inliers << " fitness " << h.fitness << " of "
@@ -271,50 +278,88 @@ OverlapScore Score(double fitness, double structure, double near) {
   return o;
 }
 
-TEST(Hypotheses, NearDuplicatesMergeAndTiesAreNoAnswer) {
+// A right pose on a site with walls: the sub-map lies on the map, on its walls too.
+ScoredCandidate GoodCandidate() {
+  ScoredCandidate c;
+  c.inliers = 60;
+  c.overlap = Score(0.95, 0.4, 0.96);
+  c.overlap.plane_overlap = 0.95;
+  return c;
+}
+
+TEST(Hypotheses, ProbabilitiesOverDistinctHypotheses) {
   HypothesisParams p;
   p.min_confidence = 0.0;
-  ScoredCandidate a;
-  a.inliers = 60;
-  a.overlap = Score(0.95, 0.4, 0.96);  // agreement 0.99 + structure 0.4 = 1.39: full evidence
+  ScoredCandidate a = GoodCandidate();
   ScoredCandidate a_dup = a;
   a_dup.T_map_submap.translation() = Eigen::Vector3d(0.2, 0, 0);
   a_dup.inliers = 50;
-  auto merged = RankHypotheses({a, a_dup}, p);
-  ASSERT_EQ(merged.size(), 1u);
-  EXPECT_EQ(merged[0].inliers, 60);
-  EXPECT_NEAR(merged[0].confidence, 1.0, 0.01);
+  a_dup.overlap.overlap = 0.94;
+  auto merged = RankHypotheses({a_dup, a}, p);
+  ASSERT_EQ(merged.size(), 1u) << "near-duplicates are one answer";
+  EXPECT_EQ(merged[0].inliers, 60) << "the better of the two stays";
+  EXPECT_GT(merged[0].confidence, 0.9) << "one clear answer";
   EXPECT_NEAR(merged[0].agreement, 0.95 / 0.96, 1e-9);
   EXPECT_DOUBLE_EQ(merged[0].structure, 0.4);
 
-  // Two different poses that fit equally well (a symmetric site): neither is an answer.
+  // Two different poses that fit equally well (a symmetric site): two answers of about half each.
   ScoredCandidate b = a;
   b.T_map_submap.translation() = Eigen::Vector3d(10, 0, 0);
   auto tied = RankHypotheses({a, b}, p);
   ASSERT_EQ(tied.size(), 2u);
-  EXPECT_NEAR(tied[0].confidence, 0.0, 1e-9);
-  EXPECT_NEAR(tied[1].confidence, 0.0, 1e-9);
+  EXPECT_DOUBLE_EQ(tied[0].confidence, tied[1].confidence);
+  EXPECT_GT(tied[0].confidence, 0.45);
+  EXPECT_LE(tied[0].confidence + tied[1].confidence, 1.0);
 
-  // A runner-up at half the evidence: margin 1 - 0.5^2.
-  ScoredCandidate half = b;
-  half.overlap = Score(0.95, 0.16, 0.96);  // evidence 1.15: halfway up the ramp
-  auto ranked = RankHypotheses({half, a}, p);
+  // A weaker runner-up: ranked by the evidence, not by the order given; the probabilities add up
+  // to at most 1.
+  ScoredCandidate weaker = b;
+  weaker.overlap = Score(0.6, 0.1, 0.8);
+  weaker.overlap.plane_overlap = 0.65;
+  auto ranked = RankHypotheses({weaker, a}, p);
   ASSERT_EQ(ranked.size(), 2u);
   EXPECT_EQ(ranked[0].T_map_submap.translation().x(), 0.0) << "ranked by evidence, not order";
-  EXPECT_NEAR(ranked[0].confidence, 0.75, 0.01);
+  EXPECT_GT(ranked[0].confidence, ranked[1].confidence);
+  EXPECT_LE(ranked[0].confidence + ranked[1].confidence, 1.0);
+  EXPECT_EQ(ConfidenceLogit(a, p) > ConfidenceLogit(weaker, p), true);
 
-  // Ground laid on ground: high fitness, but points a little off the map and no structure.
+  // Ground laid on ground: part of the sub-map fits, points a little off the map, no structure.
   ScoredCandidate ground = a;
-  ground.overlap = Score(0.70, 0.10, 0.85);  // agreement 0.82 + 0.10 < evidence_floor
+  ground.overlap = Score(0.30, 0.01, 0.60);
+  ground.overlap.plane_overlap = 0.35;
   auto wrong = RankHypotheses({ground}, p);
   ASSERT_EQ(wrong.size(), 1u);
-  EXPECT_EQ(wrong[0].confidence, 0.0);
-  p.min_confidence = 0.25;
-  EXPECT_TRUE(RankHypotheses({ground}, p).empty());
+  EXPECT_LT(wrong[0].confidence, 0.1);
+  p.min_confidence = 0.3;
+  EXPECT_TRUE(RankHypotheses({ground}, p).empty()) << "under min_confidence";
 
   ScoredCandidate weak = a;
   weak.inliers = 4;  // below min_inliers
   EXPECT_TRUE(RankHypotheses({weak}, p).empty());
+  p.max_hypotheses = 1;
+  p.min_confidence = 0.0;
+  EXPECT_EQ(RankHypotheses({a, b}, p).size(), 1u);
+}
+
+TEST(Hypotheses, FeaturesInTheFittersOrder) {
+  // scripts/fit_confidence.py computes the same features in this order (FEATURES).
+  HypothesisParams p;
+  ScoredCandidate c = GoodCandidate();
+  c.overlap.rmse = 0.05;
+  const auto x = ConfidenceFeatures(c, p);
+  EXPECT_DOUBLE_EQ(x[0], 1.0);
+  EXPECT_DOUBLE_EQ(x[1], 0.95);
+  EXPECT_DOUBLE_EQ(x[2], 0.95 / 0.96);
+  EXPECT_DOUBLE_EQ(x[3], 0.4);
+  EXPECT_DOUBLE_EQ(x[4], 0.95);
+  EXPECT_DOUBLE_EQ(x[5], 0.25);
+  // Which search found the pose, its grid score and its descriptor inliers do not count.
+  ScoredCandidate g = c;
+  g.from_grid = true;
+  g.inliers = 3;
+  g.grid_score = 0.5;
+  const auto xg = ConfidenceFeatures(g, p);
+  for (int i = 0; i < kConfidenceFeatures; ++i) EXPECT_DOUBLE_EQ(xg[i], x[i]) << i;
 }
 
 }  // namespace

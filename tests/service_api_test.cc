@@ -277,15 +277,15 @@ TEST_F(ServiceTest, AlignRecoversTheTruthAndMatchesTheLibrary) {
   EXPECT_EQ(reply->result.diagnostics.submap_points, (*submap_)->size());
   EXPECT_GT(reply->result.timings_ms.total, 0.0);
 
-  // The same answer as the library on the same input (within what FLANN's shuffling allows).
+  // The same answer as the library on the same input, to the last bit (seeded search and
+  // RANSAC; the proto carries doubles).
   auto options = MakePreset("default");
   auto snap = server_->maps().Get("site");
   auto direct = Align(*snap->index, **submap_, *options);
   ASSERT_TRUE(direct.ok());
   ASSERT_FALSE(direct->hypotheses.empty());
-  const PoseError d = ComputePoseError(best.T_map_submap, direct->hypotheses[0].T_map_submap);
-  EXPECT_LT(d.translation, 0.05);
-  EXPECT_LT(d.rotation, 0.5 * M_PI / 180.0);
+  EXPECT_TRUE(best.T_map_submap.isApprox(direct->hypotheses[0].T_map_submap, 1e-12));
+  EXPECT_EQ(best.confidence, direct->hypotheses[0].confidence);
   EXPECT_GE(server_->metrics().RequestCount("Align", absl::StatusCode::kOk), 1.0);
 }
 

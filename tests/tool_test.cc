@@ -134,8 +134,8 @@ TEST_F(ToolTest, SavedIndexGivesTheSameAnswer) {
   const auto b = nlohmann::json::parse(cached.out)["hypotheses"];
   ASSERT_FALSE(a.empty());
   ASSERT_FALSE(b.empty());
-  const PoseError e = ComputePoseError(FromJson(a[0]["T_map_submap"]), FromJson(b[0]["T_map_submap"]));
-  EXPECT_LT(e.translation, 0.05);
+  // The saved index holds what was computed: the same answer to the last bit.
+  EXPECT_TRUE(FromJson(a[0]["T_map_submap"]).isApprox(FromJson(b[0]["T_map_submap"]), 1e-12));
   // Another preset than the index's is refused, not silently mixed.
   const ToolRun mixed =
       RunTool("register --map-index " + idx + " --submap " + *dir_ + "/sub.pcd --preset shot");

@@ -1,8 +1,8 @@
 add_library(mapalign_tooling common/args.cc common/result_json.cc common/run_manifest.cc)
 add_library(mapalign::tooling ALIAS mapalign_tooling)
 target_include_directories(mapalign_tooling PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(mapalign_tooling PUBLIC mapalign::pipeline nlohmann_json::nlohmann_json
-                      absl::statusor absl::strings)
+target_link_libraries(mapalign_tooling PUBLIC mapalign::pipeline mapalign::util
+                      nlohmann_json::nlohmann_json absl::statusor absl::strings)
 mapalign_set_warnings(mapalign_tooling)
 
 add_executable(mapalign mapalign/main.cc mapalign/simulate_cmd.cc mapalign/eval_cmd.cc)

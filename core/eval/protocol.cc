@@ -27,9 +27,11 @@ std::uint64_t Mix(std::uint64_t x) { return SplitMix64(x); }
 // A uniform number in [0, 1) from a key.
 double Unit(std::uint64_t key) { return static_cast<double>(Mix(key) >> 11) * 0x1.0p-53; }
 
-// The trial's perturbation: RandomTransform's (uniform rotation) at max_tilt >= pi; else a uniform
-// yaw, then a tilt of up to max_tilt about a random horizontal axis, and the same translation.
-Eigen::Isometry3d Perturbation(std::uint64_t key, double max_translation, double max_tilt) {
+}  // namespace
+
+// RandomTransform's (uniform rotation) at max_tilt >= pi; else a uniform yaw, then a tilt of up
+// to max_tilt about a random horizontal axis, and the same translation.
+Eigen::Isometry3d TrialPerturbation(std::uint64_t key, double max_translation, double max_tilt) {
   Eigen::Isometry3d T = RandomTransform(key, max_translation);
   if (max_tilt >= M_PI) return T;
   const double yaw = 2.0 * M_PI * Unit(key ^ 0x796177ULL);
@@ -40,6 +42,8 @@ Eigen::Isometry3d Perturbation(std::uint64_t key, double max_translation, double
                    .toRotationMatrix();
   return T;
 }
+
+namespace {
 
 double Seconds(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
@@ -354,6 +358,7 @@ absl::StatusOr<EvalReport> RunEvaluation(const EvalRun& run, const EvalParams& p
     if (params.refine_candidates > 0) {
       build_options->crossview.refine_candidates = params.refine_candidates;
     }
+    if (params.max_hypotheses > 0) build_options->hypotheses.max_hypotheses = params.max_hypotheses;
     if (params.all_candidates) {
       build_options->crossview.refine_candidates = build_options->crossview.prescore_candidates;
       build_options->hypotheses.max_hypotheses = 64;
@@ -429,7 +434,7 @@ absl::StatusOr<EvalReport> RunEvaluation(const EvalRun& run, const EvalParams& p
               Mix(params.seed * 1000003ULL + static_cast<std::uint64_t>(k) * 1009ULL +
                   static_cast<std::uint64_t>(trial));
           const Eigen::Isometry3d T_sub_odom =
-              Perturbation(key, params.perturbation_translation, params.perturbation_max_tilt);
+              TrialPerturbation(key, params.perturbation_translation, params.perturbation_max_tilt);
           const Eigen::Isometry3d T_map_sub_true = run.T_map_odom * T_sub_odom.inverse();
           const CloudPtr sub = TransformCloud(*lm, T_sub_odom);
           AlignOptions trial_options = align_options;
@@ -455,6 +460,7 @@ absl::StatusOr<EvalReport> RunEvaluation(const EvalRun& run, const EvalParams& p
           if (!result.ok()) return;  // a degenerate sub-map is a failed trial, not a failed run
           o.timings_ms = result->timings_ms;
           o.correspondences = result->diagnostics.correspondences;
+          o.overlap_distance = result->diagnostics.overlap_distance;
           o.clique_size = result->diagnostics.clique.max_clique;
           if (result->hypotheses.empty()) return;
           o.answered = true;
@@ -471,6 +477,7 @@ absl::StatusOr<EvalReport> RunEvaluation(const EvalRun& run, const EvalParams& p
             ho.agreement = h.agreement;
             ho.grid_score = h.grid_score;
             ho.plane_fitness = h.plane_fitness;
+            ho.rmse = h.rmse;
             ho.from_grid = h.from_grid;
             ho.inliers = h.inliers;
             ho.error = ComputePoseError(h.T_map_submap, T_map_sub_true);

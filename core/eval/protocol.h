@@ -110,6 +110,10 @@ struct EvalParams {
   /// CrossViewParams::refine_candidates for every configuration; 0: the preset's (ignored with
   /// all_candidates).
   int refine_candidates = 0;
+  /// HypothesisParams::max_hypotheses for every configuration; 0: the preset's (5). The
+  /// confidence model's fit (scripts/calibration_eval.sh) records every distinct hypothesis, as
+  /// the probabilities are computed over all of them.
+  int max_hypotheses = 0;
   int jobs = 0;  ///< trials registered in parallel (each single-threaded); 0: all cores
   /// Called with one line of progress (the caller decides where it goes); may be empty.
   std::function<void(const std::string&)> progress;
@@ -124,6 +128,7 @@ struct HypothesisOutcome {
   double agreement = 0.0;  ///< Hypothesis::agreement
   double grid_score = 0.0;     ///< Hypothesis::grid_score
   double plane_fitness = 0.0;  ///< Hypothesis::plane_fitness
+  double rmse = 0.0;           ///< Hypothesis::rmse [m]
   bool from_grid = false;      ///< Hypothesis::from_grid
   int inliers = 0;
   PoseError error;
@@ -146,6 +151,7 @@ struct TrialOutcome {
   int inliers = 0;        ///< of the best hypothesis
   double fitness = 0.0;   ///< of the best hypothesis (overlap share)
   std::size_t correspondences = 0;  ///< putative correspondences of the registration
+  double overlap_distance = 0.0;    ///< AlignDiagnostics::overlap_distance [m]
   int clique_size = 0;    ///< largest clique (clique estimator only)
   StageTimings timings_ms;
   std::size_t map_points = 0;    ///< in the (cropped) map
@@ -222,6 +228,11 @@ MinScans ComputeMinScans(const std::vector<TrialOutcome>& outcomes, double relia
 
 /// Mean and standard deviation of each stage's time over `outcomes`.
 TimingStats ComputeTimingStats(const std::vector<TrialOutcome>& outcomes);
+
+/// The unknown T_sub_odom of one trial (key: seed, k and trial mixed): a translation of up to
+/// max_translation per axis [m] and a uniform rotation (max_tilt >= pi) or a uniform yaw and a
+/// tilt of up to max_tilt about a random horizontal axis [rad].
+Eigen::Isometry3d TrialPerturbation(std::uint64_t key, double max_translation, double max_tilt);
 
 /// The local map after `k` scans in the odometry frame, voxelised. Errors: INVALID_ARGUMENT.
 absl::StatusOr<CloudPtr> AccumulateLocalMap(const EvalRun& run, int k, double voxel);

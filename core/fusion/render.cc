@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <unordered_map>
 
 #include "absl/strings/str_cat.h"
@@ -205,6 +206,90 @@ absl::StatusOr<RgbImage> RenderTraversability(const TraversabilityGrid& grid, in
           px[0] = px[1] = px[2] = 128;
           break;
       }
+    }
+  }
+  return img;
+}
+
+std::array<std::uint8_t, 3> PlacementColour(std::size_t i) {
+  static constexpr std::array<std::array<std::uint8_t, 3>, 6> kColours = {{{230, 60, 40},
+                                                                           {40, 200, 230},
+                                                                           {250, 210, 40},
+                                                                           {120, 220, 80},
+                                                                           {220, 80, 220},
+                                                                           {255, 150, 60}}};
+  return kColours[i % kColours.size()];
+}
+
+absl::StatusOr<RgbImage> RenderPlacements(const Cloud& map, const Cloud& submap,
+                                          const std::vector<Eigen::Isometry3d>& poses,
+                                          const PlacementRenderParams& params) {
+  if (map.empty() || submap.empty()) {
+    return absl::InvalidArgumentError("nothing to draw: the map or the sub-map is empty");
+  }
+  if (poses.empty()) return absl::InvalidArgumentError("nothing to draw: no pose");
+  for (const auto& T : poses) {
+    if (!T.matrix().allFinite()) return absl::InvalidArgumentError("a pose is not finite");
+  }
+  if (!(params.cell >= 0.0) || !std::isfinite(params.cell) || params.max_side < 1) {
+    return absl::InvalidArgumentError("cell must be finite and >= 0, max_side >= 1");
+  }
+  // Bounds over the map and every placed sub-map (finite points only).
+  Eigen::AlignedBox2d box;
+  float zmin = std::numeric_limits<float>::infinity(), zmax = -zmin;
+  for (const auto& p : map) {
+    if (!std::isfinite(p.x) || !std::isfinite(p.y) || !std::isfinite(p.z)) continue;
+    box.extend(Eigen::Vector2d(p.x, p.y));
+    zmin = std::min(zmin, p.z);
+    zmax = std::max(zmax, p.z);
+  }
+  std::vector<std::vector<Eigen::Vector2d>> placed(poses.size());
+  for (std::size_t i = 0; i < poses.size(); ++i) {
+    placed[i].reserve(submap.size());
+    for (const auto& p : submap) {
+      const Eigen::Vector3d q = poses[i] * p.getVector3fMap().cast<double>();
+      if (!q.allFinite()) continue;
+      placed[i].push_back(q.head<2>());
+      box.extend(q.head<2>());
+    }
+  }
+  if (box.isEmpty()) return absl::InvalidArgumentError("no finite point to draw");
+  const Eigen::Vector2d size = box.sizes().cwiseMax(1e-3);
+  const double cell = params.cell > 0 ? params.cell : size.maxCoeff() / params.max_side;
+  const double w = std::ceil(size.x() / cell) + 1, h = std::ceil(size.y() / cell) + 1;
+  if (w * h > static_cast<double>(params.max_pixels)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("a ", w, " x ", h, " picture is above max_pixels: use a coarser cell"));
+  }
+  RgbImage img;
+  img.width = static_cast<int>(w);
+  img.height = static_cast<int>(h);
+  img.rgb.assign(static_cast<std::size_t>(img.width) * img.height * 3, 16);
+  auto pixel = [&](const Eigen::Vector2d& xy) -> std::uint8_t* {
+    const int ix = static_cast<int>((xy.x() - box.min().x()) / cell);
+    const int iy = img.height - 1 - static_cast<int>((xy.y() - box.min().y()) / cell);
+    if (ix < 0 || iy < 0 || ix >= img.width || iy >= img.height) return nullptr;
+    return &img.rgb[(static_cast<std::size_t>(iy) * img.width + ix) * 3];
+  };
+  // The map: the highest point of each pixel, grey from 60 (lowest) to 230 (highest).
+  std::vector<float> top(static_cast<std::size_t>(img.width) * img.height,
+                         -std::numeric_limits<float>::infinity());
+  const float span = std::max(zmax - zmin, 1e-3f);
+  for (const auto& p : map) {
+    if (!std::isfinite(p.x) || !std::isfinite(p.y) || !std::isfinite(p.z)) continue;
+    std::uint8_t* px = pixel(Eigen::Vector2d(p.x, p.y));
+    if (px == nullptr) continue;
+    float& t = top[(px - img.rgb.data()) / 3];
+    if (p.z <= t) continue;
+    t = p.z;
+    const auto g = static_cast<std::uint8_t>(60 + 170 * (p.z - zmin) / span);
+    px[0] = px[1] = px[2] = g;
+  }
+  // The placements, the last first so that the best ends on top.
+  for (std::size_t i = poses.size(); i-- > 0;) {
+    const auto c = PlacementColour(i);
+    for (const auto& xy : placed[i]) {
+      if (std::uint8_t* px = pixel(xy)) std::copy(c.begin(), c.end(), px);
     }
   }
   return img;

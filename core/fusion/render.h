@@ -3,6 +3,7 @@
 #pragma once
 
 #include <Eigen/Geometry>
+#include <array>
 #include <cstddef>
 #include <cstdint>
 #include <optional>
@@ -10,6 +11,7 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
+#include "core/cloud/cloud_types.h"
 #include "core/fusion/fused_map.h"
 #include "core/fusion/traversability.h"
 
@@ -45,5 +47,24 @@ absl::StatusOr<RgbImage> RenderSources(const FusedMap& map,
 /// scale or more than 64 M pixels.
 absl::StatusOr<RgbImage> RenderTraversability(const TraversabilityGrid& grid,
                                               int pixels_per_cell = 4);
+
+/// How RenderPlacements draws.
+struct PlacementRenderParams {
+  /// Metres per pixel; 0: the longer side of the picture is at most max_side pixels.
+  double cell = 0.0;
+  int max_side = 1600;                  ///< [pixels], when cell is 0
+  std::size_t max_pixels = 16'000'000;  ///< larger renders are refused (INVALID_ARGUMENT)
+};
+
+/// The colour RenderPlacements gives the sub-map at pose i (RGB; cycles after 6).
+std::array<std::uint8_t, 3> PlacementColour(std::size_t i);
+
+/// Top-down picture, +y up, of `map` (grey, brighter when higher) with `submap` drawn at each of
+/// `poses` (T_map_submap) in PlacementColour(i), the first pose on top; the picture covers the
+/// map and every placed sub-map. Errors: INVALID_ARGUMENT for an empty map or sub-map, no pose, a
+/// non-finite pose, a bad cell or an image above max_pixels.
+absl::StatusOr<RgbImage> RenderPlacements(const Cloud& map, const Cloud& submap,
+                                          const std::vector<Eigen::Isometry3d>& poses,
+                                          const PlacementRenderParams& params = {});
 
 }  // namespace mapalign

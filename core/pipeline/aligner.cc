@@ -242,6 +242,7 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
                                   const AlignOptions& options) {
   const auto t_start = Clock::now();
   AlignResult result;
+  result.diagnostics.overlap_distance = options.hypotheses.overlap_distance;
   if (FeatureParamsKey(options.features) != map.info().params_key) {
     return absl::FailedPreconditionError(absl::StrCat(
         "the map index was built with other feature parameters (preset '", map.info().preset,

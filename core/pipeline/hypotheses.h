@@ -1,9 +1,9 @@
 // Ranked, distinct SE(3) hypotheses with a confidence derived from evidence.
 #pragma once
 
-#include <vector>
-
 #include <Eigen/Geometry>
+#include <array>
+#include <vector>
 
 #include "core/pipeline/options.h"
 #include "core/refine/icp.h"
@@ -51,19 +51,23 @@ struct ScoredCandidate {
 bool IsNearDuplicate(const Eigen::Isometry3d& a, const Eigen::Isometry3d& b, double max_translation,
                      double max_rotation);
 
-/// Merges near-duplicates, ranks and assigns confidences; drops those below params.min_confidence
-/// or (descriptor candidates) with fewer than params.min_inliers. The evidence is how the sub-map lies on the map after ICP,
-/// not the descriptor inliers (right answers of cross-modal sub-maps often have no more inliers than
-/// a wrong pose gets by chance). With ramp(v, a, b) = clamp((v - a) / (b - a), 0, 1):
-///   q          = ramp(agreement + structure, evidence_floor, evidence_full)
-///              x ramp(fitness, overlap_floor, overlap_full)
-/// Agreement is high when the sub-map lies on the map wherever the map has data near it (a wrong
-/// pose leaves many points a little off a surface); structure is high when walls and objects, not
-/// only the ground, match. Either can be low for a right answer (a UAV map that lacks most of what
-/// a robot sees indoors; an aerial tile of roofs and ground), hardly both.
-///   margin     = 1 - (q_other / q)^2, q_other the best other distinct hypothesis' q (0 alone):
-///                two equally good, different answers (a symmetric site) are no answer
-///   confidence = q x margin; hypotheses are ranked by q (then fitness).
+/// The features of `c` for the confidence model (kConfidenceFeatures, in the order of
+/// HypothesisParams::confidence_weights; scripts/fit_confidence.py computes the same).
+std::array<double, kConfidenceFeatures> ConfidenceFeatures(const ScoredCandidate& c,
+                                                           const HypothesisParams& params);
+
+/// The logit of `c` against "none of these": confidence_weights . ConfidenceFeatures(c).
+double ConfidenceLogit(const ScoredCandidate& c, const HypothesisParams& params);
+
+/// Merges near-duplicates (the best of each group stays), ranks by the logit and assigns each
+/// distinct hypothesis i its probability of being the right one, against the others and "none":
+///   p_i = exp(s_i) / (1 + sum_j exp(s_j)),  s = ConfidenceLogit
+/// so the probabilities of one answer add up to at most 1; two equally good, different answers
+/// (a symmetric site) get about half each. Drops hypotheses under params.min_confidence,
+/// descriptor candidates with fewer than params.min_inliers, and all but the best
+/// params.max_hypotheses. The evidence is how the sub-map lies on the map after ICP; descriptor
+/// inliers weigh little (right answers of cross-modal sub-maps often have no more inliers than a
+/// wrong pose gets by chance).
 std::vector<Hypothesis> RankHypotheses(std::vector<ScoredCandidate> candidates,
                                        const HypothesisParams& params);
 

@@ -1,8 +1,5 @@
 #include "core/pipeline/map_index.h"
 
-#include <fcntl.h>
-#include <unistd.h>
-
 #include <chrono>
 #include <cstdio>
 #include <cstring>
@@ -13,6 +10,7 @@
 #include "absl/strings/str_cat.h"
 #include "core/pipeline/presets.h"
 #include "core/pipeline/stage_util.h"
+#include "core/util/file.h"
 #include "core/util/hash.h"
 
 namespace mapalign {
@@ -217,33 +215,7 @@ absl::Status MapIndex::Save(const std::string& path) const {
   w.Pod(checksum);
 
   // Atomic replace: a reader (or a crash) sees the old file or the new one, never half of one.
-  const std::string tmp = absl::StrCat(path, ".tmp.", ::getpid());
-  {
-    std::FILE* f = std::fopen(tmp.c_str(), "wb");
-    if (f == nullptr) return absl::InternalError(absl::StrCat("cannot write ", tmp));
-    const std::string& b = w.buffer();
-    const bool ok = std::fwrite(b.data(), 1, b.size(), f) == b.size() && std::fflush(f) == 0 &&
-                    ::fsync(fileno(f)) == 0;
-    if (std::fclose(f) != 0 || !ok) {
-      std::remove(tmp.c_str());
-      return absl::InternalError(absl::StrCat("cannot write ", tmp));
-    }
-  }
-  std::error_code ec;
-  std::filesystem::rename(tmp, path, ec);
-  if (ec) {
-    std::remove(tmp.c_str());
-    return absl::InternalError(absl::StrCat("cannot rename to ", path, ": ", ec.message()));
-  }
-  // The rename is durable only once the directory is flushed too (after a power cut the old
-  // entry, i.e. no cache or the previous one, would come back: safe, but a rebuild).
-  std::filesystem::path dir = std::filesystem::path(path).parent_path();
-  if (dir.empty()) dir = ".";
-  if (const int fd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY); fd >= 0) {
-    ::fsync(fd);
-    ::close(fd);
-  }
-  return absl::OkStatus();
+  return WriteFileAtomically(path, w.buffer());
 }
 
 absl::StatusOr<MapIndex> MapIndex::Load(const std::string& path) {

@@ -1,12 +1,12 @@
 // Options of the registration pipeline: one struct per stage, filled by a named preset.
 #pragma once
 
+#include <Eigen/Core>
+#include <array>
 #include <cstdint>
 #include <functional>
 #include <optional>
 #include <string>
-
-#include <Eigen/Core>
 
 #include "absl/status/status.h"
 #include "core/cloud/filters.h"
@@ -65,30 +65,37 @@ struct FeatureParams {
   DescriptorParams descriptor_params;
 };
 
+/// Features of the confidence model, in the order of HypothesisParams::confidence_weights: 1,
+/// fitness, agreement, structure, plane_fitness (Hypothesis), rmse / overlap_distance (capped at
+/// 1). How the sub-map lies on the map, not which search found the pose, its grid score (there
+/// is no grid for a small sub-map) or its descriptor inliers (on repeated structure the mutual
+/// check gives one of two identical places all of them).
+inline constexpr int kConfidenceFeatures = 6;
+
 /// How candidates become ranked hypotheses and how confident they are (RankHypotheses in
-/// core/pipeline/hypotheses.h; the README's "Confidence": confidence = evidence x margin).
+/// core/pipeline/hypotheses.h; the README's "Confidence").
 struct HypothesisParams {
   int max_hypotheses = 5;        ///< at most this many returned
   int refine_candidates = 3;     ///< best pre-scored estimator candidates refined by ICP
   double refine_min_prescore = 0.3;  ///< ... if their pre-score is at least this share of the best
-  double min_confidence = 0.3;   ///< hypotheses below are dropped ([0,1]; calibration: docs/evaluation.md)
+  /// Hypotheses whose probability is below this are dropped ([0,1]; docs/evaluation.md,
+  /// "Calibration").
+  double min_confidence = 0.3;
   int min_inliers = 6;           ///< fewer supporting correspondences: not a hypothesis
-  double merge_translation = 1.0;  ///< hypotheses closer than this and ... [m]
-  double merge_rotation = 0.0873;  ///< ... this [rad] are one hypothesis
-  double overlap_distance = 0.2;   ///< a sub-map point within this of the map overlaps [m]
-  double overlap_floor = 0.1;      ///< fitness at or below which the overlap term is zero
-  double overlap_full = 0.5;       ///< fitness at or above which the overlap term is one
+  /// Hypotheses closer than this and ... [m]
+  double merge_translation = 3.0;
+  /// ... this [rad] are one answer: the success radius (3 m / 5 deg), so that two hypotheses
+  /// that are both right do not split one answer's probability between them.
+  double merge_rotation = 0.0873;
+  double overlap_distance = 0.2;  ///< a sub-map point within this of the map overlaps [m]
   /// "Near the map" is within near_factor x overlap_distance (Hypothesis::agreement).
   double near_factor = 2.5;
-  /// Evidence e = agreement + structure (Hypothesis) at or below which the evidence term is zero,
-  /// and at or above which it is one. Fitted on the seed-1 evaluation runs and the shared real
-  /// pairs (docs/evaluation.md, "Calibration"): wrong answers e <= 1.01 outdoors (ground laid on
-  /// ground: agreement <= 0.86, structure <= 0.15), <= 1.07 indoors (90/180 deg flips in a
-  /// symmetric hall), 0.99 on the aerial tile; right answers >= 1.29 outdoors, 1.07-1.2 indoors
-  /// (the UAV map lacks most of what the robot sees), >= 1.10 on the tile, 1.11-1.48 on the
-  /// 3DMatch, KITTI and HDL pairs.
-  double evidence_floor = 1.0;
-  double evidence_full = 1.3;
+  /// Weights of the logit of a hypothesis (features: kConfidenceFeatures), against 0 for "none
+  /// of these". Fitted by `python3 scripts/fit_confidence.py docs/results/calibration --cpp` on
+  /// the simulated sites' runs only; tested on other seeds, the airborne tile and its
+  /// photogrammetry-like map (docs/evaluation.md, "Calibration").
+  std::array<double, kConfidenceFeatures> confidence_weights = {-21.5066, 9.1111, 17.3708,
+                                                                11.6643,  6.8486, -19.0912};
 };
 
 /// When the bird's-eye-view search (core/crossview/bev.h) adds candidates.

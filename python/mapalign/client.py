@@ -278,7 +278,8 @@ class Client:
                            "correspondences": d.correspondences, "candidates": d.candidates,
                            "duplicate_candidates": 0, "grid_candidates": d.grid_candidates,
                            "gravity_estimated": d.gravity_estimated,
-                           "gravity_tilt_deg": d.gravity_tilt_deg}
+                           "gravity_tilt_deg": d.gravity_tilt_deg,
+                           "overlap_distance": d.overlap_distance}
         out.preset, out.map_id, out.request_id = r.preset, r.map_id, r.request_id
         out.queue_ms, out.receive_ms = r.queue_ms, r.receive_ms
         return out

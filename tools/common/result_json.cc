@@ -38,6 +38,22 @@ std::string StdDevText(const Hypothesis& h) {
   return buf;
 }
 
+std::string HypothesisText(std::size_t rank, const Hypothesis& h, const Eigen::Isometry3d& T) {
+  char line[256];
+  std::snprintf(line, sizeof line,
+                "#%zu probability %.3f (%s; inliers %d, fitness %.3f, agreement %.3f, structure "
+                "%.3f, rmse %.3f m)\n",
+                rank, h.confidence, h.from_grid ? "grid" : "descriptors", h.inliers, h.fitness,
+                h.agreement, h.structure, h.rmse);
+  std::string out = line;
+  for (int row = 0; row < 4; ++row) {
+    std::snprintf(line, sizeof line, "   %12.6f %12.6f %12.6f %14.6f\n", T(row, 0), T(row, 1),
+                  T(row, 2), T(row, 3));
+    out += line;
+  }
+  return out + "   " + StdDevText(h) + "\n";
+}
+
 nlohmann::json HypothesisToJson(const Hypothesis& h, const std::string& pose_key,
                                 const Eigen::Isometry3d& pose) {
   return {{pose_key, MatrixToJson(pose)},
@@ -79,6 +95,7 @@ nlohmann::json ResultToJson(const AlignResult& result, const std::string& preset
             {"keypoints", d.keypoints},
             {"descriptors", d.descriptors},
             {"correspondences", d.correspondences},
+            {"overlap_distance", d.overlap_distance},
             {"candidates", d.candidates},
             {"duplicate_candidates", d.duplicate_candidates},
             {"grid_candidates", d.grid_candidates},

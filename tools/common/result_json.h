@@ -26,6 +26,10 @@ nlohmann::json HypothesisToJson(const Hypothesis& h, const std::string& pose_key
 /// covariance's diagonal), or "std unknown" without one.
 std::string StdDevText(const Hypothesis& h);
 
+/// The text of hypothesis `rank` (1-based) at `pose` (the caller's frame): its probability and
+/// evidence, the 4x4 matrix and StdDevText, one line each (mapalign register, mapalign-client).
+std::string HypothesisText(std::size_t rank, const Hypothesis& h, const Eigen::Isometry3d& pose);
+
 /// {"hypotheses": [...], "timings_ms": {...}, "preset": ..., "diagnostics": {...}}; transforms are
 /// mapped into the files' frames: T_file = Translate(map_offset) * T * Translate(-submap_offset).
 nlohmann::json ResultToJson(const AlignResult& result, const std::string& preset,

@@ -6,6 +6,7 @@
 #include <iostream>
 
 #include "absl/strings/str_cat.h"
+#include "core/util/file.h"
 #include "tools/common/result_json.h"
 
 namespace mapalign::tools {
@@ -32,18 +33,7 @@ nlohmann::json ManifestToJson(const RunManifest& m) {
 }
 
 absl::Status WriteManifest(const std::string& path, const RunManifest& m) {
-  const std::string tmp = path + ".tmp";
-  {
-    std::ofstream out(tmp);
-    if (!out) return absl::InternalError(absl::StrCat("cannot write ", tmp));
-    out << ManifestToJson(m).dump(1) << "\n";
-    out.flush();
-    if (!out) return absl::InternalError(absl::StrCat("cannot write ", tmp));
-  }
-  if (std::rename(tmp.c_str(), path.c_str()) != 0) {
-    return absl::InternalError(absl::StrCat("cannot rename ", tmp, " to ", path));
-  }
-  return absl::OkStatus();
+  return WriteFileAtomically(path, ManifestToJson(m).dump(1) + "\n");
 }
 
 absl::StatusOr<Eigen::Isometry3d> IsometryFromJson(const nlohmann::json& j, const std::string& what) {

@@ -3,26 +3,28 @@
 #include <pcl/console/print.h>
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <nlohmann/json.hpp>
 #include <set>
 #include <string>
 #include <thread>
-
-#include <nlohmann/json.hpp>
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_split.h"
 #include "core/cloud/io.h"
 #include "core/eval/protocol.h"
+#include "core/eval/sessions.h"
 #include "core/pipeline/presets.h"
+#include "core/util/file.h"
 #include "tools/common/args.h"
-#include "tools/mapalign/commands.h"
 #include "tools/common/run_manifest.h"
+#include "tools/mapalign/commands.h"
 
 namespace mapalign::tools {
 namespace {
@@ -47,6 +49,7 @@ nlohmann::json HypothesesToJson(const std::vector<HypothesisOutcome>& hs) {
                    {"agreement", h.agreement},
                    {"grid_score", h.grid_score},
                    {"plane_fitness", h.plane_fitness},
+                   {"rmse", h.rmse},
                    {"from_grid", h.from_grid},
                    {"inliers", h.inliers},
                    {"nees", Finite(h.nees)},
@@ -62,17 +65,7 @@ nlohmann::json OptionalInt(const std::optional<int>& v) {
 }
 
 absl::Status WriteText(const std::filesystem::path& path, const std::string& text) {
-  const std::string tmp = path.string() + ".tmp";
-  {
-    std::ofstream out(tmp);
-    out << text;
-    out.flush();
-    if (!out) return absl::InternalError(absl::StrCat("cannot write ", tmp));
-  }
-  std::error_code ec;
-  std::filesystem::rename(tmp, path, ec);
-  if (ec) return absl::InternalError(absl::StrCat("cannot write ", path.string()));
-  return absl::OkStatus();
+  return WriteFileAtomically(path.string(), text);
 }
 
 std::string ToCsv(const EvalReport& r, const std::string& scene) {
@@ -162,13 +155,107 @@ int SubmapCommand(int argc, char** argv) {
   return 0;
 }
 
+// `eval --sessions N`: Localize sessions replayed (core/eval/sessions.h) with the protocol's
+// parameters (the first configuration's preset, k-step, seed, perturbation, local voxel);
+// writes OUT/sessions.json.
+int SessionsCommand(const EvalRun& run, const EvalParams& e, int sessions,
+                    const std::string& manifest, const std::optional<std::string>& out) {
+  SessionParams p;
+  if (!e.presets.empty()) {
+    auto c = ParseEvalConfig(e.presets.front());
+    if (!c.ok()) return ReportFailure(c.status());
+    p.preset = c->preset;
+  }
+  p.overrides = e.overrides;
+  p.sessions = sessions;
+  p.k_step = e.k_step;
+  p.max_scans = e.max_scans;
+  p.seed = e.seed;
+  p.perturbation_translation = e.perturbation_translation;
+  p.perturbation_max_tilt = e.perturbation_max_tilt;
+  p.local_map_voxel = e.local_map_voxel;
+  p.max_translation_error = e.max_translation_error;
+  p.max_rotation_error = e.max_rotation_error;
+  p.progress = e.progress;
+  const auto t0 = std::chrono::steady_clock::now();
+  auto report = RunSessions(run, p);
+  if (!report.ok()) return ReportFailure(report.status());
+  const auto shown = [](const ShownAnswer& s) {
+    return nlohmann::json{{"probability", s.probability}, {"right", s.right}};
+  };
+  nlohmann::json list = nlohmann::json::array();
+  for (const auto& s : report->sessions) {
+    nlohmann::json steps = nlohmann::json::array();
+    for (const auto& st : s.steps) {
+      nlohmann::json tracked = nlohmann::json::array();
+      for (const auto& t : st.tracked) tracked.push_back(shown(t));
+      steps.push_back({{"k", st.k},
+                       {"submap_points", st.submap_points},
+                       {"align_ms", st.align_ms},
+                       {"single", shown(st.single)},
+                       {"tracked", tracked}});
+    }
+    list.push_back({{"session", s.session}, {"steps", steps}});
+  }
+  nlohmann::json j = {
+      {"format", "mapalign-sessions"},
+      {"version", 1},
+      {"run", manifest},
+      {"scene", report->scene},
+      {"machine", {{"cores", std::thread::hardware_concurrency()}}},
+      {"params",
+       {{"preset", p.preset},
+        {"sessions", p.sessions},
+        {"k_step", p.k_step},
+        {"seed", p.seed},
+        {"perturbation_translation", p.perturbation_translation},
+        {"perturbation_max_tilt_deg", p.perturbation_max_tilt / kDeg},
+        {"local_map_voxel", p.local_map_voxel},
+        {"max_translation_error", p.max_translation_error},
+        {"max_rotation_error_deg", p.max_rotation_error / kDeg},
+        {"match_translation", p.tracker.match_translation},
+        {"match_rotation_deg", p.tracker.match_rotation / kDeg}}},
+      {"new_data_exponents", report->new_data_exponents},
+      {"wall_seconds",
+       std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count()},
+      {"sessions", list}};
+  const std::string text = j.dump(1) + "\n";
+  if (out) {
+    std::error_code ec;
+    std::filesystem::create_directories(*out, ec);
+    const std::string path = (std::filesystem::path(*out) / "sessions.json").string();
+    if (absl::Status s = WriteFileAtomically(path, text); !s.ok()) return ReportFailure(s);
+    std::printf("%zu sessions -> %s\n", report->sessions.size(), path.c_str());
+  } else {
+    std::fputs(text.c_str(), stdout);
+  }
+  return 0;
+}
+
 int EvalCommand(int argc, char** argv) {
   pcl::console::setVerbosityLevel(pcl::console::L_ALWAYS);
-  const std::set<std::string> valued = {
-      "run",          "presets",      "max-scans",    "trials",      "setups",
-      "out",          "seed",         "k-step",       "voxel-size",  "descriptor-radius",
-      "jobs",         "margin",       "perturbation", "local-voxel", "estimator",
-      "gravity-tilt", "prior-radius", "prior-error",  "max-tilt",    "refine-candidates"};
+  const std::set<std::string> valued = {"run",
+                                        "presets",
+                                        "max-scans",
+                                        "trials",
+                                        "setups",
+                                        "out",
+                                        "seed",
+                                        "k-step",
+                                        "voxel-size",
+                                        "descriptor-radius",
+                                        "jobs",
+                                        "margin",
+                                        "perturbation",
+                                        "local-voxel",
+                                        "estimator",
+                                        "gravity-tilt",
+                                        "prior-radius",
+                                        "prior-error",
+                                        "max-tilt",
+                                        "refine-candidates",
+                                        "max-hypotheses",
+                                        "sessions"};
   auto a = Args::Parse(argc, argv, 2, valued, {"quiet", "all-candidates"});
   if (!a.ok()) return ReportFailure(a.status());
   if (!a->Has("run")) return ReportFailure(absl::InvalidArgumentError("--run MANIFEST is required"));
@@ -260,12 +347,27 @@ int EvalCommand(int argc, char** argv) {
     return ReportFailure(absl::InvalidArgumentError("eval: --refine-candidates in [0, 256]"));
   }
   p.refine_candidates = static_cast<int>(*refine);
+  auto max_h = a->GetInt("max-hypotheses", 0);
+  if (!max_h.ok()) return ReportFailure(max_h.status());
+  if (*max_h < 0 || *max_h > 100) {
+    return ReportFailure(absl::InvalidArgumentError("eval: --max-hypotheses in [0, 100]"));
+  }
+  p.max_hypotheses = static_cast<int>(*max_h);
   if (!a->Has("quiet")) {
     p.progress = [](const std::string& line) { std::cerr << line << std::endl; };
   }
 
   auto run = LoadRun(*manifest, base, p.max_scans);
   if (!run.ok()) return ReportFailure(run.status());
+  if (a->Has("sessions")) {
+    auto sessions = a->GetInt("sessions", 3);
+    if (!sessions.ok()) return ReportFailure(sessions.status());
+    if (*sessions < 1 || *sessions > 1000) {
+      return ReportFailure(absl::InvalidArgumentError("eval: --sessions in [1, 1000]"));
+    }
+    return SessionsCommand(*run, p, static_cast<int>(*sessions), manifest_path.string(),
+                           a->Get("out"));
+  }
 
   auto report = RunEvaluation(*run, p);
   if (!report.ok()) return ReportFailure(report.status());
@@ -327,6 +429,7 @@ int EvalCommand(int argc, char** argv) {
                            {"inliers", o.inliers},
                            {"fitness", o.fitness},
                            {"correspondences", o.correspondences},
+                           {"overlap_distance", o.overlap_distance},
                            {"clique_size", o.clique_size},
                            {"map_points", o.map_points},
                            {"local_points", o.local_points},

@@ -10,12 +10,14 @@
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_split.h"
-#include "core/eval/protocol.h"
 #include "core/cloud/io.h"
 #include "core/eval/metrics.h"
+#include "core/eval/protocol.h"
+#include "core/fusion/render.h"
 #include "core/pipeline/aligner.h"
 #include "core/pipeline/presets.h"
 #include "core/sim/scene.h"
+#include "core/util/file.h"
 #include "tools/common/args.h"
 #include "tools/common/result_json.h"
 #include "tools/common/run_manifest.h"
@@ -35,8 +37,10 @@ commands:
             [--descriptor-radius M] [--estimator ransac|fgr|clique] [--seed N] [--threads N]
             [--max-hypotheses K] [--min-confidence C] [--units metres|feet]
             [--submap-descriptor-voxel M] [--gravity X,Y,Z] [--prior X,Y,Z,R] [--json]
-            [--grid auto|only|off]
-            Registers SUBMAP into MAP; prints ranked hypotheses T_map_submap (p_map = T * p_sub).
+            [--grid auto|only|off] [--png FILE]
+            Registers SUBMAP into MAP; prints ranked hypotheses T_map_submap (p_map = T * p_sub),
+            each with its probability (the rest is "none of these") and standard deviations.
+            --png: a top-down picture of the map with the sub-map at each hypothesis.
             --grid: the cross-view search on height-above-terrain grids (gravity estimated from
             the sub-map when --gravity is not given): auto (the default preset's: with the
             descriptors, for sub-maps >= 20 m across), only (descriptor stages skipped), off.
@@ -72,7 +76,7 @@ commands:
             [--voxel-size M] [--descriptor-radius M] [--jobs J] [--margin M] [--quiet]
             [--estimator ransac|fgr|clique] [--gravity-tilt DEG] [--prior-radius M]
             [--prior-error M] [--max-tilt DEG] [--all-candidates]
-            [--refine-candidates N]
+            [--refine-candidates N] [--max-hypotheses N] [--sessions N]
             The paper's protocol: local maps of k = 1..N scans under R random SE(3) perturbations;
             writes results.json, results.csv and reliability.csv (plots: scripts/plot_eval.py).
             Configurations: PRESET[+ransac|+fgr|+clique][+gravity][+prior][+grid|+nogrid]
@@ -84,7 +88,11 @@ commands:
             --max-tilt: perturbations of any yaw and at most this tilt (default 180: uniform).
             --all-candidates: every grid candidate refined and every hypothesis returned (a
             study of the ranking; slower than the product). --refine-candidates: grid
-            candidates refined in full (default: the preset's, 8).
+            candidates refined in full (default: the preset's, 8). --max-hypotheses: distinct
+            hypotheses recorded per trial (default: the preset's, 5).
+            --sessions N: instead, N Localize sessions replayed on the full map (an alignment
+            every --k-step scans of one growing sub-map under one unknown pose), each answer
+            judged alone and as the session's accumulated belief; writes OUT/sessions.json.
   presets   Lists preset names.
 
 Files: .pcd, .ply, .las (uncompressed LAS 1.2-1.4; --units sets their unit, default metres).
@@ -185,13 +193,8 @@ void PrintText(const AlignResult& r, const std::string& preset, const Eigen::Vec
               r.diagnostics.keypoints);
   for (std::size_t i = 0; i < r.hypotheses.size(); ++i) {
     const auto& h = r.hypotheses[i];
-    const Eigen::Isometry3d T = ToFileFrame(h.T_map_submap, map_off, sub_off);
-    std::printf("#%zu confidence %.3f inliers %d fitness %.3f agreement %.3f structure %.3f rmse %.3f m\n",
-                i + 1, h.confidence, h.inliers, h.fitness, h.agreement, h.structure, h.rmse);
-    for (int row = 0; row < 4; ++row) {
-      std::printf("   %12.6f %12.6f %12.6f %14.6f\n", T(row, 0), T(row, 1), T(row, 2), T(row, 3));
-    }
-    std::printf("   %s\n", StdDevText(h).c_str());
+    std::fputs(HypothesisText(i + 1, h, ToFileFrame(h.T_map_submap, map_off, sub_off)).c_str(),
+               stdout);
   }
   if (r.hypotheses.empty()) std::printf("no confident answer\n");
   const auto& t = r.timings_ms;
@@ -205,7 +208,7 @@ int Register(int argc, char** argv) {
   auto a = Args::Parse(argc, argv, 2,
                        {"map", "map-index", "submap", "preset", "voxel-size", "descriptor-radius",
                         "estimator", "seed", "threads", "max-hypotheses", "min-confidence", "units",
-                        "submap-descriptor-voxel", "gravity", "prior", "grid"},
+                        "submap-descriptor-voxel", "gravity", "prior", "grid", "png"},
                        {"json"});
   if (!a.ok()) return Fail(a.status());
   if (a->Has("map") == a->Has("map-index")) {
@@ -246,6 +249,27 @@ int Register(int argc, char** argv) {
     std::cout << ResultToJson(*result, options->preset, map_offset, sub->offset).dump() << "\n";
   } else {
     PrintText(*result, options->preset, map_offset, sub->offset);
+  }
+  if (auto png = a->Get("png")) {
+    // The map as indexed (cleaned, voxelised) and the sub-map at every hypothesis, in the
+    // index's frame.
+    if (result->hypotheses.empty()) {
+      std::fprintf(stderr, "--png: no hypothesis to draw, %s not written\n", png->c_str());
+    } else {
+      std::vector<Eigen::Isometry3d> poses;
+      for (const auto& h : result->hypotheses) poses.push_back(h.T_map_submap);
+      auto image = RenderPlacements(*index->features().cloud, *sub->cloud, poses);
+      if (!image.ok()) return Fail(image.status());
+      auto bytes = EncodePng(*image);
+      if (!bytes.ok()) return Fail(bytes.status());
+      if (absl::Status s = WriteFileAtomically(*png, *bytes); !s.ok()) return Fail(s);
+      if (!a->Has("json")) {
+        std::printf(
+            "picture: %s (%d x %d pixels; the map in grey, the sub-map at #1 red, #2 cyan, "
+            "#3 yellow, #4 green, #5 magenta)\n",
+            png->c_str(), image->width, image->height);
+      }
+    }
   }
   return kExitOk;
 }

@@ -1,0 +1,119 @@
+#include "core/pipeline/hypothesis_tracker.h"
+
+#include <algorithm>
+#include <limits>
+
+namespace mapalign {
+namespace {
+
+// Probabilities are floored so that one alignment that misses a placement cannot rule it out
+// for good (log 0).
+constexpr double kFloor = 1e-6;
+
+}  // namespace
+
+HypothesisTracker::HypothesisTracker(const HypothesisTrackerParams& params) : params_(params) {}
+
+absl::Status HypothesisTracker::Validate(const HypothesisTrackerParams& p) {
+  if (!(p.match_translation > 0) || !std::isfinite(p.match_translation) ||
+      !(p.match_rotation > 0) || !std::isfinite(p.match_rotation)) {
+    return absl::InvalidArgumentError("tracker: match_translation and match_rotation must be > 0");
+  }
+  if (!(p.new_data_exponent >= 0 && p.new_data_exponent <= 1)) {
+    return absl::InvalidArgumentError("tracker: new_data_exponent must be in [0, 1]");
+  }
+  if (p.max_tracks < 1) return absl::InvalidArgumentError("tracker: max_tracks must be >= 1");
+  return absl::OkStatus();
+}
+
+void HypothesisTracker::Update(const std::vector<Hypothesis>& hypotheses,
+                               std::size_t submap_points) {
+  // The alignment's weight: the share of the sub-map that is new, to the configured power.
+  double fresh = 1.0;
+  if (last_points_ > 0 && submap_points > 0) {
+    fresh = submap_points > last_points_
+                ? 1.0 - static_cast<double>(last_points_) / static_cast<double>(submap_points)
+                : kFloor;  // the same or a smaller sub-map (thinned): hardly anything new
+  }
+  const double weight = std::pow(std::max(fresh, kFloor), params_.new_data_exponent);
+  last_points_ = std::max(last_points_, submap_points);
+  ++updates_;
+
+  double listed = 0.0;
+  for (const Hypothesis& h : hypotheses) listed += std::clamp(h.confidence, 0.0, 1.0);
+  const double p_none = std::max(kFloor, 1.0 - listed);
+  const double l_none = std::pow(p_none, weight);
+
+  // Each hypothesis (most probable first) continues the nearest unmatched track in its gate.
+  std::vector<int> match(hypotheses.size(), -1);
+  std::vector<char> taken(tracks_.size(), 0);
+  std::vector<std::size_t> order(hypotheses.size());
+  for (std::size_t i = 0; i < order.size(); ++i) order[i] = i;
+  std::stable_sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) {
+    return hypotheses[a].confidence > hypotheses[b].confidence;
+  });
+  for (const std::size_t i : order) {
+    double best = std::numeric_limits<double>::infinity();
+    for (std::size_t j = 0; j < tracks_.size(); ++j) {
+      if (taken[j] || !IsNearDuplicate(hypotheses[i].T_map_submap, tracks_[j].T_map_odom,
+                                       params_.match_translation, params_.match_rotation)) {
+        continue;
+      }
+      const double d =
+          (hypotheses[i].T_map_submap.translation() - tracks_[j].T_map_odom.translation()).norm();
+      if (d < best) {
+        best = d;
+        match[i] = static_cast<int>(j);
+      }
+    }
+    if (match[i] >= 0) taken[match[i]] = 1;
+  }
+
+  // Bayes, tempered: every belief times its likelihood to the weight, then normalised.
+  std::vector<double> l_track(tracks_.size(), l_none);
+  for (std::size_t i = 0; i < hypotheses.size(); ++i) {
+    if (match[i] < 0) continue;
+    TrackedHypothesis& t = tracks_[match[i]];
+    l_track[match[i]] = std::pow(std::max(kFloor, hypotheses[i].confidence), weight);
+    t.T_map_odom = hypotheses[i].T_map_submap;
+    t.latest = hypotheses[i];
+    ++t.updates;
+  }
+  for (std::size_t j = 0; j < tracks_.size(); ++j) tracks_[j].probability *= l_track[j];
+  const double none_before = none_;
+  for (std::size_t i = 0; i < hypotheses.size(); ++i) {
+    if (match[i] >= 0) continue;
+    TrackedHypothesis t;
+    t.T_map_odom = hypotheses[i].T_map_submap;
+    t.latest = hypotheses[i];
+    t.updates = 1;
+    // A new placement was part of "none" until now.
+    t.probability = none_before * std::pow(std::max(kFloor, hypotheses[i].confidence), weight);
+    tracks_.push_back(t);
+  }
+  none_ = none_before * l_none;
+
+  std::stable_sort(tracks_.begin(), tracks_.end(),
+                   [](const TrackedHypothesis& a, const TrackedHypothesis& b) {
+                     return a.probability > b.probability;
+                   });
+  if (tracks_.size() > static_cast<std::size_t>(params_.max_tracks)) {
+    for (std::size_t j = params_.max_tracks; j < tracks_.size(); ++j) {
+      none_ += tracks_[j].probability;
+    }
+    tracks_.resize(params_.max_tracks);
+  }
+  double total = none_;
+  for (const auto& t : tracks_) total += t.probability;
+  if (!(total > 0) || !std::isfinite(total)) {  // cannot happen with floored likelihoods
+    tracks_.clear();
+    none_ = 1.0;
+    return;
+  }
+  for (auto& t : tracks_) t.probability /= total;
+  none_ /= total;
+}
+
+std::vector<TrackedHypothesis> HypothesisTracker::Belief() const { return tracks_; }
+
+}  // namespace mapalign

@@ -1,0 +1,71 @@
+// Evidence accumulated over one Localize session: successive alignments of a growing sub-map,
+// each a list of hypotheses T_map_odom with probabilities (RankHypotheses), folded into one belief
+// over distinct placements. Consistent answers reinforce each other, conflicting ones compete,
+// and an early leader that later alignments no longer list loses its belief to the new one.
+#pragma once
+
+#include <Eigen/Geometry>
+#include <cmath>
+#include <cstddef>
+#include <vector>
+
+#include "absl/status/status.h"
+#include "core/pipeline/hypotheses.h"
+
+namespace mapalign {
+
+/// How the tracker associates and weighs alignments.
+struct HypothesisTrackerParams {
+  /// A hypothesis continues a track when its T_map_odom is within this of the track's [m] ...
+  double match_translation = 3.0;
+  double match_rotation = 5.0 * M_PI / 180.0;  ///< ... and this [rad]
+  /// The weight of an alignment (the power of its probabilities in the update) is this power of
+  /// the share of its sub-map that is new since the previous update: 0 counts every alignment
+  /// fully, as if independent; 1 in proportion to its new data. Successive alignments of a
+  /// growing sub-map share most of their data, so counting each fully would be overconfident.
+  /// [0, 1]; chosen by the session evaluation (docs/evaluation.md, "Localize sessions").
+  double new_data_exponent = 1.0;
+  int max_tracks = 16;  ///< the weakest tracks beyond this are dropped (their belief to "none")
+};
+
+/// One placement the session believes in.
+struct TrackedHypothesis {
+  Eigen::Isometry3d T_map_odom = Eigen::Isometry3d::Identity();  ///< the latest matched pose
+  double probability = 0.0;  ///< belief that this placement is right [0, 1]
+  int updates = 0;           ///< alignments that listed it
+  Hypothesis latest;         ///< the latest matched hypothesis (evidence, covariance)
+};
+
+/// The belief over placements of one session. Not thread-safe (one session, one tracker).
+class HypothesisTracker {
+ public:
+  explicit HypothesisTracker(const HypothesisTrackerParams& params = {});
+
+  /// Checks the parameters. Errors: INVALID_ARGUMENT for non-finite or out-of-range values.
+  static absl::Status Validate(const HypothesisTrackerParams& params);
+
+  /// Folds in one alignment: `hypotheses` with T_map_submap = T_map_odom (the sub-map in the
+  /// odometry frame) and `confidence` = their probabilities (sum <= 1, the rest "none of these");
+  /// `submap_points` the sub-map's size (its growth since the previous update sets the weight).
+  /// The belief is a Bayes update with the alignment's probabilities as likelihoods, tempered by
+  /// the weight: a track gets the probability of the hypothesis that matches it, or the "none"
+  /// probability when none does; a hypothesis that matches no track starts one from the belief
+  /// in "none". Each track then follows its latest matched pose (odometry drift).
+  void Update(const std::vector<Hypothesis>& hypotheses, std::size_t submap_points);
+
+  /// The tracks, most probable first; their probabilities add up to at most 1 (the rest: none).
+  std::vector<TrackedHypothesis> Belief() const;
+
+  /// The belief in "none of the tracks" [0, 1] (1 before any update).
+  double none() const { return none_; }
+  int updates() const { return updates_; }
+
+ private:
+  HypothesisTrackerParams params_;
+  std::vector<TrackedHypothesis> tracks_;
+  double none_ = 1.0;
+  std::size_t last_points_ = 0;
+  int updates_ = 0;
+};
+
+}  // namespace mapalign

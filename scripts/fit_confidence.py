@@ -1,0 +1,276 @@
+#!/usr/bin/python3
+"""The confidence model of RankHypotheses (core/pipeline/hypotheses.h), fitted and tested.
+
+Each request's distinct hypotheses compete with "none of these": hypothesis i gets the logit
+s_i = w . x_i (features below) and the probability p_i = exp(s_i) / (1 + sum_j exp(s_j)), so the
+probabilities of one answer add up to at most 1 and the rest is "none". w is the maximum
+likelihood fit (Newton, a small L2 penalty) over the requests of the fit set, where a request's
+label is the set of its hypotheses within 3 m / 5 deg of the truth (none when empty).
+The deployed model is that fit with "none" made more likely by a margin delta (every logit lowered
+by delta): the smallest multiple of 0.1 that keeps every wrong hypothesis of the fit set under
+SAFE_BELOW. It trades a little calibration for no confident wrong answer on the fit set; both are
+reported.
+
+Input: the raw results of scripts/calibration_eval.sh: DIR/fit and DIR/test, each with
+`<run>/results.json` (`mapalign eval`, the hypotheses of every trial with their truth) and
+`negatives.jsonl` (`mapalign register --json` of sub-maps into another site's map: all wrong).
+
+usage: python3 scripts/fit_confidence.py DIR [--model-out FILE] [--png FILE] [--cpp]
+  prints the fit and test figures as Markdown tables (docs/evaluation.md, Calibration);
+  --model-out writes the weights and figures as JSON; --png the reliability diagram;
+  --cpp prints the weights as the C++ initialiser of HypothesisParams::confidence_weights.
+"""
+import glob
+import json
+import math
+import os
+import sys
+
+import numpy as np
+
+# The features of one hypothesis; the C++ twin is ConfidenceFeatures in core/pipeline/hypotheses.cc
+# (same order). rmse_share is rmse over the overlap distance the request was scored with
+# (AlignDiagnostics::overlap_distance, twice the working voxel).
+FEATURES = ["bias", "fitness", "agreement", "structure", "plane_fitness", "rmse_share"]
+L2 = 0.01  # on every weight but the bias
+SAFE_BELOW = 0.45  # the deployed model's bound on the fit set's wrong hypotheses
+BINS = 10
+THRESHOLDS = (0.3, 0.5)
+
+
+def features(h, overlap_distance):
+    return [1.0, h["fitness"], h["agreement"], h["structure"], h["plane_fitness"],
+            min(1.0, h["rmse"] / max(overlap_distance, 1e-9))]
+
+
+def _ramp(v, lo, hi):
+    return min(1.0, max(0.0, (v - lo) / (hi - lo)))
+
+
+def previous_rule(hs):
+    """The index of the hypothesis that RankHypotheses ranked first before this model: evidence
+    q = ramp(agreement + structure, 1.0, 1.3) x ramp(fitness, 0.1, 0.5), ties on q broken by
+    plane_fitness + 0.25 fitness, after any under 0.6 of the best grid score (a rule chosen on the
+    airborne tile's runs)."""
+    best_grid = max((h["grid_score"] for h in hs), default=0.0)
+
+    def score(h):
+        q = _ramp(h["agreement"] + h["structure"], 1.0, 1.3) * _ramp(h["fitness"], 0.1, 0.5)
+        gated = best_grid > 0 and h["grid_score"] < 0.6 * best_grid
+        return q + 1e-6 * (h["plane_fitness"] + 0.25 * h["fitness"] - (2.0 if gated else 0.0))
+    return max(range(len(hs)), key=lambda i: score(hs[i])) if hs else None
+
+
+def load(set_dir):
+    """Requests: (group, run, X [n x d], y [n] 0/1, previous rule's pick) for every request."""
+    requests = []
+    for path in sorted(glob.glob(os.path.join(set_dir, "*", "results.json"))):
+        run = os.path.basename(os.path.dirname(path))
+        with open(path) as f:
+            d = json.load(f)
+        group = run.split("-")[0]
+        for t in d["trials"]:
+            hs = t.get("hypotheses", [])
+            X = np.array([features(h, t["overlap_distance"]) for h in hs],
+                         dtype=float).reshape(len(hs), len(FEATURES))
+            y = np.array([1.0 if h["success"] else 0.0 for h in hs])
+            requests.append((group, run, X, y, previous_rule(hs)))
+    neg = os.path.join(set_dir, "negatives.jsonl")
+    if os.path.exists(neg):
+        with open(neg) as f:
+            for line in f:
+                if not line.strip():
+                    continue
+                d = json.loads(line)
+                hs = d["hypotheses"]
+                od = d["diagnostics"]["overlap_distance"]
+                X = np.array([features(h, od) for h in hs],
+                             dtype=float).reshape(len(hs), len(FEATURES))
+                requests.append(("negative", d["label"], X, np.zeros(len(hs)),
+                                 previous_rule(hs)))
+    return requests
+
+
+def probabilities(w, X):
+    if len(X) == 0:
+        return np.zeros(0)
+    s = X @ w
+    m = max(0.0, s.max())
+    e = np.exp(s - m)
+    return e / (math.exp(-m) + e.sum())
+
+
+def fit(requests):
+    d = len(FEATURES)
+    w = np.zeros(d)
+    reg = np.full(d, L2)
+    reg[0] = 0.0
+    for _ in range(100):
+        g = -reg * w
+        H = -np.diag(reg)
+        for _, _, X, y, *_ in requests:
+            if len(X) == 0:
+                continue
+            p = probabilities(w, X)
+            # log-likelihood of the label set: log(sum_{i in Y} p_i), or log(p_none).
+            if y.sum() > 0:
+                q = p * y / max((p * y).sum(), 1e-300)  # posterior over the right ones
+            else:
+                q = np.zeros(len(p))
+            mean = p @ X
+            g += q @ X - mean
+            # Hessian of log-sum-exp (with the none term) minus the label term's.
+            cov = (X * p[:, None]).T @ X - np.outer(mean, mean)
+            H -= cov
+            if y.sum() > 0:
+                mq = q @ X
+                H += (X * q[:, None]).T @ X - np.outer(mq, mq)
+        step = np.linalg.solve(H - 1e-9 * np.eye(d), g)
+        w = w - step
+        if np.abs(step).max() < 1e-8:
+            break
+    return w
+
+
+def safety_margin(w, requests):
+    """The smallest delta (multiple of 0.1) with every wrong hypothesis under SAFE_BELOW."""
+    delta = 0.0
+    while delta < 20.0:
+        shifted = w.copy()
+        shifted[0] -= delta
+        worst = max((p for _, _, X, y, *_ in requests
+                     for p, r in zip(probabilities(shifted, X), y) if r == 0), default=0.0)
+        if worst < SAFE_BELOW:
+            return delta
+        delta = round(delta + 0.1, 1)
+    return delta
+
+
+def evaluate(w, requests):
+    """Per-hypothesis (p, right) pairs, best answers (by p) and the top-1 success counts."""
+    pairs, best = [], []
+    top_model = top_order = answered = 0
+    for _, _, X, y, prev in requests:
+        if len(X) == 0:
+            continue
+        p = probabilities(w, X)
+        pairs += list(zip(p, y))
+        i = int(np.argmax(p))
+        best.append((p[i], y[i]))
+        top_model += int(y[i] > 0)
+        top_order += int(y[prev] > 0)
+        answered += 1
+    return pairs, best, top_model, top_order, answered
+
+
+def ece(pairs):
+    if not pairs:
+        return float("nan"), []
+    total, bins = 0.0, []
+    for b in range(BINS):
+        lo, hi = b / BINS, (b + 1) / BINS
+        sel = [(p, y) for p, y in pairs if lo <= p < hi or (b == BINS - 1 and p == 1.0)]
+        if not sel:
+            bins.append((lo, hi, 0, None, None))
+            continue
+        mp = sum(p for p, _ in sel) / len(sel)
+        my = sum(y for _, y in sel) / len(sel)
+        total += len(sel) * abs(mp - my)
+        bins.append((lo, hi, len(sel), mp, my))
+    return total / len(pairs), bins
+
+
+def summary(w, requests):
+    pairs, best, top_model, top_order, answered = evaluate(w, requests)
+    e_all, bins_all = ece(pairs)
+    e_best, bins_best = ece(best)
+    out = {"requests": len(requests), "answered": answered, "hypotheses": len(pairs),
+           "top1_right_model": top_model, "top1_right_previous": top_order,
+           "ece_hypotheses": e_all, "ece_best": e_best,
+           "brier_hypotheses": sum((p - y) ** 2 for p, y in pairs) / max(1, len(pairs)),
+           "bins_hypotheses": bins_all, "bins_best": bins_best}
+    for t in THRESHOLDS:
+        acc = [(p, y) for p, y in pairs if p >= t]
+        out[f"at_{t}"] = {"accepted": len(acc), "wrong": sum(1 for _, y in acc if y == 0),
+                          "right_best": sum(1 for p, y in best if p >= t and y > 0)}
+    out["worst_wrong"] = max((p for p, y in pairs if y == 0), default=0.0)
+    return out
+
+
+def table(rows):
+    print("| set | requests | right first answer (model / previous rule) | ECE, hypotheses | "
+          "ECE, best answers | right best >= 0.5 | wrong >= 0.3 | wrong >= 0.5 | worst wrong |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for name, s in rows:
+        print(f"| {name} | {s['requests']} | {s['top1_right_model']} / {s['top1_right_previous']} | "
+              f"{s['ece_hypotheses']:.3f} | {s['ece_best']:.3f} | {s['at_0.5']['right_best']} | "
+              f"{s['at_0.3']['wrong']} of {s['at_0.3']['accepted']} | "
+              f"{s['at_0.5']['wrong']} of {s['at_0.5']['accepted']} | {s['worst_wrong']:.3f} |")
+
+
+def main(argv):
+    if not argv or argv[0].startswith("-"):
+        print(__doc__, file=sys.stderr)
+        return 2
+    root, model_out, png, cpp = argv[0], None, None, False
+    i = 1
+    while i < len(argv):
+        if argv[i] == "--model-out":
+            model_out, i = argv[i + 1], i + 2
+        elif argv[i] == "--png":
+            png, i = argv[i + 1], i + 2
+        elif argv[i] == "--cpp":
+            cpp, i = True, i + 1
+        else:
+            print(f"unknown option {argv[i]}", file=sys.stderr)
+            return 2
+    fit_set = load(os.path.join(root, "fit"))
+    test_set = load(os.path.join(root, "test"))
+    if not fit_set:
+        print(f"no fit runs under {root}/fit", file=sys.stderr)
+        return 2
+    fitted = fit(fit_set)
+    delta = safety_margin(fitted, fit_set)
+    w = fitted.copy()
+    w[0] -= delta
+    if cpp:
+        print("{" + ", ".join(f"{v:.4f}" for v in w) + "}")
+        return 0
+    groups = sorted({g for g, *_ in test_set})
+    rows = [("fit, maximum likelihood", summary(fitted, fit_set)),
+            ("fit", summary(w, fit_set)), ("test (all)", summary(w, test_set))]
+    rows += [(f"test: {g}", summary(w, [r for r in test_set if r[0] == g])) for g in groups]
+    print("Deployed weights (" + ", ".join(FEATURES) + "): " +
+          ", ".join(f"{v:+.3f}" for v in w) + f"; margin delta {delta:.1f} on the maximum "
+          "likelihood fit's bias " + f"{fitted[0]:+.3f}.")
+    print()
+    table(rows)
+    if model_out:
+        with open(model_out, "w") as f:
+            json.dump({"features": FEATURES, "weights": list(w), "fitted_weights": list(fitted),
+                       "delta": delta, "l2": L2, "sets": {n: s for n, s in rows}}, f, indent=1)
+    if png:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        fig, axes = plt.subplots(1, 2, figsize=(9, 4.2))
+        for ax, key, title in ((axes[0], "bins_hypotheses", "every hypothesis"),
+                               (axes[1], "bins_best", "best answer of each request")):
+            ax.plot([0, 1], [0, 1], color="grey", lw=0.8, ls="--")
+            for name, s in rows[1:3]:
+                pts = [(mp, my, n) for _, _, n, mp, my in s[key] if n]
+                ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o",
+                        label=f"{name}, ECE {s['ece_' + key.split('_')[1]]:.3f}")
+            ax.set_xlabel("predicted probability")
+            ax.set_ylabel("share right")
+            ax.set_title(title)
+            ax.set_xlim(0, 1)
+            ax.set_ylim(0, 1)
+            ax.legend(fontsize=8, loc="upper left")
+        fig.tight_layout()
+        fig.savefig(png, dpi=110)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
