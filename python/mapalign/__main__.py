@@ -118,8 +118,8 @@ def _run(args):
             print(f"map {r.map_id}, preset {r.preset}, request {r.request_id}: {len(r)} hypotheses "
                   f"({r.diagnostics['correspondences']} correspondences)")
             for n, h in enumerate(r):
-                print(f"#{n} confidence {h.confidence:.3f} inliers {h.inliers} fitness "
-                      f"{h.fitness:.3f} rmse {h.rmse:.3f} m ({h.source})")
+                print(f"#{n + 1} probability {h.confidence:.3f} ({h.source}; inliers {h.inliers}, "
+                      f"fitness {h.fitness:.3f}, rmse {h.rmse:.3f} m)")
                 for row in h.T:
                     print("   " + " ".join(f"{v:12.6f}" for v in row))
             if not r:
