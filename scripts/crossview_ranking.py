@@ -65,7 +65,7 @@ def table(path, by_kind):
         ("agreement", lambda hs, h: h["agreement"]),
         ("grid score x tangent-plane share", lambda hs, h: h["grid_score"] * h["plane_fitness"]),
         ("grid score + tangent-plane share", lambda hs, h: h["grid_score"] + h["plane_fitness"]),
-        ("share + 0.25 fitness, grid gate 0.6 (the code)",
+        ("share + 0.25 fitness, grid gate 0.6 (the build before the probability model)",
          lambda hs, h: h["plane_fitness"] + 0.25 * h["fitness"] - (2 if gated(hs, h) else 0)),
     ]
     print("| rule | " + " | ".join(runs) + " | all |")
