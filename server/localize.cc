@@ -7,6 +7,7 @@
 // the map's fused OctoMap in the map frame, from their sensor origins, on the worker.
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
 #include <chrono>
 #include <deque>
 #include <mutex>
@@ -148,6 +149,7 @@ class LocalizeReactor final
         unfused_.pop_front();
       }
     }
+    untracked_points_ += (*cloud)->size();
     const Eigen::Affine3f Tf = T->cast<float>();
     for (const PointT& p : **cloud) {
       PointT q;
@@ -183,10 +185,11 @@ class LocalizeReactor final
     if (error_.ok() && !aligning_ && started_ && pending_) {
       auto snapshot = std::make_shared<const Cloud>(*submap_);
       const std::uint64_t seq = last_seq_;
+      const std::size_t fresh = untracked_points_;
       aligning_ = true;
       pending_ = false;
-      const bool accepted = svc_->pool->TrySubmit([this, snapshot, seq] { Run(snapshot, seq); },
-                                                  [this] { AfterRun(); });
+      const bool accepted = svc_->pool->TrySubmit(
+          [this, snapshot, seq, fresh] { Run(snapshot, seq, fresh); }, [this] { AfterRun(); });
       if (!accepted) {
         aligning_ = false;
         pending_ = true;
@@ -219,7 +222,9 @@ class LocalizeReactor final
   }
 
   // On a worker.
-  void Run(const std::shared_ptr<const Cloud>& submap, std::uint64_t seq) {
+  // `fresh`: points received since the last alignment that reached the tracker (the sub-map is
+  // capped, so its size alone does not say what is new).
+  void Run(const std::shared_ptr<const Cloud>& submap, std::uint64_t seq, std::size_t fresh) {
     auto result = mapalign::Align(*map_.index, *submap, options_);
     std::unique_lock<std::recursive_mutex> lock(mu_);
     ++alignments_;
@@ -235,7 +240,11 @@ class LocalizeReactor final
     r.set_submap_points(submap->size());
     r.set_scans(scans_);
     // The sub-map is in the odometry frame: each hypothesis is a T_map_odom.
-    tracker_.Update(result->hypotheses, submap->size());
+    tracker_.Update(result->hypotheses,
+                    submap->empty() ? 1.0
+                                    : std::min(1.0, static_cast<double>(fresh) /
+                                                        static_cast<double>(submap->size())));
+    untracked_points_ -= std::min(untracked_points_, fresh);
     result->hypotheses.clear();
     for (const TrackedHypothesis& t : tracker_.Belief()) {
       if (t.probability < report_min_confidence_ ||
@@ -320,6 +329,7 @@ class LocalizeReactor final
   MapSnapshot map_;
   AlignOptions options_;
   HypothesisTracker tracker_;  ///< the session's belief over placements
+  std::size_t untracked_points_ = 0;  ///< points received since the tracker's last update
   double report_min_confidence_ = 0.3;
   int report_max_hypotheses_ = 5;
   std::size_t max_points_ = kDefaultSubmapPoints;

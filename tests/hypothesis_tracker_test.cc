@@ -23,7 +23,7 @@ TEST(HypothesisTracker, FirstUpdateIsTheAlignmentsAnswer) {
   HypothesisTracker t;
   EXPECT_DOUBLE_EQ(t.none(), 1.0);
   EXPECT_TRUE(t.Belief().empty());
-  t.Update({At(0, 0.6), At(50, 0.1)}, 1000);
+  t.Update({At(0, 0.6), At(50, 0.1)}, 1.0);
   const auto b = t.Belief();
   ASSERT_EQ(b.size(), 2u);
   EXPECT_NEAR(b[0].probability, 0.6, 1e-9);
@@ -33,14 +33,14 @@ TEST(HypothesisTracker, FirstUpdateIsTheAlignmentsAnswer) {
 
 TEST(HypothesisTracker, ConsistentAnswersReinforceEachOther) {
   HypothesisTracker t(Independent());
-  t.Update({At(0, 0.6)}, 1000);
-  t.Update({At(0.5, 0.6)}, 2000);  // the same placement, half a metre on (drift)
+  t.Update({At(0, 0.6)}, 1.0);
+  t.Update({At(0.5, 0.6)}, 0.5);  // the same placement, half a metre on (drift)
   auto b = t.Belief();
   ASSERT_EQ(b.size(), 1u);
   EXPECT_NEAR(b[0].probability, 0.36 / (0.36 + 0.16), 1e-9);
   EXPECT_EQ(b[0].updates, 2);
   EXPECT_NEAR(b[0].T_map_odom.translation().x(), 0.5, 1e-12) << "follows the latest pose";
-  t.Update({At(1.0, 0.6)}, 3000);
+  t.Update({At(1.0, 0.6)}, 0.33);
   EXPECT_GT(t.Belief()[0].probability, 0.75);
 }
 
@@ -48,17 +48,18 @@ TEST(HypothesisTracker, ADependentAlignmentCountsLess) {
   HypothesisTrackerParams p;
   p.new_data_exponent = 1.0;
   HypothesisTracker t(p);
-  t.Update({At(0, 0.6)}, 1000);
-  t.Update({At(0, 0.6)}, 1000);  // nothing new: hardly any weight
+  t.Update({At(0, 0.6)}, 0.0);  // the first counts fully whatever it is told
+  EXPECT_NEAR(t.Belief()[0].probability, 0.6, 1e-9);
+  t.Update({At(0, 0.6)}, 0.0);  // nothing new: hardly any weight
   EXPECT_NEAR(t.Belief()[0].probability, 0.6, 1e-3);
-  t.Update({At(0, 0.6)}, 2000);  // half new: weight 0.5
+  t.Update({At(0, 0.6)}, 0.5);  // half new: weight 0.5
   const double a = 0.6 * std::sqrt(0.6), n = 0.4 * std::sqrt(0.4);
   EXPECT_NEAR(t.Belief()[0].probability, a / (a + n), 1e-3);
 }
 
 TEST(HypothesisTracker, TwoEqualPlacementsStayHalfEach) {
   HypothesisTracker t(Independent());
-  for (int i = 0; i < 5; ++i) t.Update({At(0, 0.5), At(200, 0.49)}, 1000 * (i + 1));
+  for (int i = 0; i < 5; ++i) t.Update({At(0, 0.5), At(200, 0.49)}, 1.0);
   const auto b = t.Belief();
   ASSERT_EQ(b.size(), 2u);
   EXPECT_GT(b[1].probability, 0.3);
@@ -67,9 +68,9 @@ TEST(HypothesisTracker, TwoEqualPlacementsStayHalfEach) {
 
 TEST(HypothesisTracker, AWrongEarlyLeaderIsReplaced) {
   HypothesisTracker t(Independent());
-  t.Update({At(40, 0.6)}, 1000);  // wrong, and the only answer
-  t.Update({At(0, 0.7)}, 2000);   // the right one appears; the first is not listed again
-  t.Update({At(0, 0.7)}, 3000);
+  t.Update({At(40, 0.6)}, 1.0);  // wrong, and the only answer
+  t.Update({At(0, 0.7)}, 1.0);   // the right one appears; the first is not listed again
+  t.Update({At(0, 0.7)}, 1.0);
   const auto b = t.Belief();
   ASSERT_EQ(b.size(), 2u);
   EXPECT_NEAR(b[0].T_map_odom.translation().x(), 0.0, 1e-12);
@@ -80,11 +81,11 @@ TEST(HypothesisTracker, AWrongEarlyLeaderIsReplaced) {
 TEST(HypothesisTracker, AnAlignmentThatFindsNothingSaysNothing) {
   // Its "none of these" covers every placement it did not list, the tracked one too.
   HypothesisTracker t(Independent());
-  t.Update({At(0, 0.6)}, 1000);
-  t.Update({}, 2000);
+  t.Update({At(0, 0.6)}, 1.0);
+  t.Update({}, 1.0);
   EXPECT_NEAR(t.Belief()[0].probability, 0.6, 1e-9);
   // One that lists another placement takes belief from the unlisted one.
-  t.Update({At(30, 0.5)}, 3000);
+  t.Update({At(30, 0.5)}, 1.0);
   const auto b = t.Belief();
   ASSERT_EQ(b.size(), 2u);
   EXPECT_NEAR(b[0].probability, 0.6 * 0.5 / (0.6 * 0.5 + 0.4 * 0.5 + 0.4 * 0.5), 1e-9);
@@ -94,7 +95,7 @@ TEST(HypothesisTracker, KeepsAtMostMaxTracks) {
   HypothesisTrackerParams p = Independent();
   p.max_tracks = 2;
   HypothesisTracker t(p);
-  t.Update({At(0, 0.3), At(10, 0.2), At(20, 0.1)}, 1000);
+  t.Update({At(0, 0.3), At(10, 0.2), At(20, 0.1)}, 1.0);
   const auto b = t.Belief();
   ASSERT_EQ(b.size(), 2u);
   EXPECT_NEAR(t.none(), 0.5, 1e-9) << "the dropped track's belief goes to none";

@@ -86,7 +86,9 @@ absl::StatusOr<SessionReport> RunSessions(const EvalRun& run, const SessionParam
       }
       if (!in_odom.empty()) step.single = judge(in_odom[0].T_map_submap, in_odom[0].confidence);
       for (auto& tracker : trackers) {
-        tracker.Update(in_odom, step.submap_points);
+        // The sub-map only grows here: what is new is what the previous one lacked.
+        const double prev = i == 0 ? 0.0 : static_cast<double>(local[i - 1]->size());
+        tracker.Update(in_odom, 1.0 - prev / std::max<double>(1.0, step.submap_points));
         const auto belief = tracker.Belief();
         step.tracked.push_back(belief.empty() ? ShownAnswer{}
                                               : judge(belief[0].T_map_odom, belief[0].probability));

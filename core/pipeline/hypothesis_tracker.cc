@@ -26,17 +26,11 @@ absl::Status HypothesisTracker::Validate(const HypothesisTrackerParams& p) {
   return absl::OkStatus();
 }
 
-void HypothesisTracker::Update(const std::vector<Hypothesis>& hypotheses,
-                               std::size_t submap_points) {
-  // The alignment's weight: the share of the sub-map that is new, to the configured power.
-  double fresh = 1.0;
-  if (last_points_ > 0 && submap_points > 0) {
-    fresh = submap_points > last_points_
-                ? 1.0 - static_cast<double>(last_points_) / static_cast<double>(submap_points)
-                : kFloor;  // the same or a smaller sub-map (thinned): hardly anything new
-  }
-  const double weight = std::pow(std::max(fresh, kFloor), params_.new_data_exponent);
-  last_points_ = std::max(last_points_, submap_points);
+void HypothesisTracker::Update(const std::vector<Hypothesis>& hypotheses, double new_share) {
+  // The alignment's weight: the share of its sub-map that is new, to the configured power; the
+  // first alignment is all the session knows.
+  const double fresh = updates_ == 0 ? 1.0 : std::clamp(new_share, kFloor, 1.0);
+  const double weight = std::isfinite(fresh) ? std::pow(fresh, params_.new_data_exponent) : kFloor;
   ++updates_;
 
   double listed = 0.0;

@@ -46,12 +46,14 @@ class HypothesisTracker {
 
   /// Folds in one alignment: `hypotheses` with T_map_submap = T_map_odom (the sub-map in the
   /// odometry frame) and `confidence` = their probabilities (sum <= 1, the rest "none of these");
-  /// `submap_points` the sub-map's size (its growth since the previous update sets the weight).
+  /// `new_share` the share of its sub-map that the previous alignment did not see [0, 1] (points
+  /// added since, over the sub-map's size; a capped sub-map that replaces old points still gets
+  /// new data). It sets the weight; the first update counts fully.
   /// The belief is a Bayes update with the alignment's probabilities as likelihoods, tempered by
   /// the weight: a track gets the probability of the hypothesis that matches it, or the "none"
   /// probability when none does; a hypothesis that matches no track starts one from the belief
   /// in "none". Each track then follows its latest matched pose (odometry drift).
-  void Update(const std::vector<Hypothesis>& hypotheses, std::size_t submap_points);
+  void Update(const std::vector<Hypothesis>& hypotheses, double new_share);
 
   /// The tracks, most probable first; their probabilities add up to at most 1 (the rest: none).
   std::vector<TrackedHypothesis> Belief() const;
@@ -64,7 +66,6 @@ class HypothesisTracker {
   HypothesisTrackerParams params_;
   std::vector<TrackedHypothesis> tracks_;
   double none_ = 1.0;
-  std::size_t last_points_ = 0;
   int updates_ = 0;
 };
 
