@@ -1,5 +1,5 @@
 #!/bin/bash
-# The runs behind the confidence model (issue #17): per-hypothesis evidence with its truth, from
+# The runs behind the confidence model (RankHypotheses): per-hypothesis evidence with its truth, from
 # `mapalign eval` of the default preset. Two sets, kept apart:
 #   fit:  the simulated accident sites only (outdoor and indoor, seeds 1-3);
 #   test: other seeds of those sites (4-5), and scenes the fit never saw: ground runs over the

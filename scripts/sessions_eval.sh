@@ -1,5 +1,5 @@
 #!/bin/bash
-# Localize sessions replayed offline (issue #17, item 4; core/eval/sessions.h): runs with odometry
+# Localize sessions replayed offline (core/eval/sessions.h): runs with odometry
 # drift, one growing sub-map aligned every 4 scans under one unknown pose per session, each answer
 # judged alone and as the session's accumulated belief for three tracker settings. Two sets, kept
 # apart: `fit` (the simulated sites, seeds 1-3) chooses the setting, `test` (seeds 4-5, and ground

@@ -328,7 +328,7 @@ class LocalizeReactor final
   std::deque<v1::LocalizeResponse> outbox_;
   MapSnapshot map_;
   AlignOptions options_;
-  HypothesisTracker tracker_;  ///< the session's belief over placements
+  HypothesisTracker tracker_;         ///< the session's belief over placements
   std::size_t untracked_points_ = 0;  ///< points received since the tracker's last update
   double report_min_confidence_ = 0.3;
   int report_max_hypotheses_ = 5;

@@ -1,7 +1,7 @@
 // Localize sessions replayed offline: one growing sub-map of a run aligned every few scans, as the
 // server's Localize does, each answer shown to the robot both alone (the alignment's own
 // probabilities) and as the session's accumulated belief (HypothesisTracker). It measures what
-// issue #17 asks of the accumulation: a right answer at >= 0.5 after fewer scans, and no wrong one
+// the accumulation should give: a right answer at >= 0.5 after fewer scans, and no wrong one
 // at >= 0.5.
 #pragma once
 
