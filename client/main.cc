@@ -3,8 +3,8 @@
 
 #include <algorithm>
 #include <atomic>
-#include <cstdio>
 #include <cctype>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
@@ -17,11 +17,13 @@
 #include <utility>
 #include <vector>
 
+#include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "client/fusion_cmd.h"
 #include "client/robot_client.h"
 #include "core/cloud/io.h"
 #include "core/eval/metrics.h"
+#include "proto/errors.h"
 #include "tools/common/args.h"
 #include "tools/common/result_json.h"
 #include "tools/common/run_manifest.h"
@@ -65,6 +67,14 @@ connection (before or after the command):
   --tls                TLS with the system's CA roots
   --cert FILE --key FILE   client certificate and key for mutual TLS (imply TLS)
   --token TOKEN | --token-file FILE   bearer token (the file's first line; keeps it out of `ps`)
+  --lb-policy NAME     gRPC load balancing: round_robin spreads calls over every address of a
+                       dns:/// target (docs/deployment.md); default pick_first
+  --keepalive-time-s S ping the server after S s without traffic (default 30; 0: never; below
+                       the server's --keepalive-min-ping-interval-s, 15, it closes the connection)
+
+Errors print `[CODE reason=REASON key=value ...]`: the server's google.rpc.ErrorInfo (the proto
+lists the reasons); "busy, retry later" refusals are retried (up to 4 attempts, the server's
+RetryInfo delay) before they are reported.
 
 Exit codes: 0 success (also when no hypothesis is
 confident), 2 bad input (flags, unreadable file, rejected by the server as invalid or unknown),
@@ -78,8 +88,11 @@ internal). A missing, wrong or insufficient token (UNAUTHENTICATED, PERMISSION_D
 
 // Exit code of a status: input the user can fix (2) vs the server or the network (3).
 int Fail(const absl::Status& s, bool from_server) {
+  // The server's ErrorInfo reason (and metadata, RetryInfo delay) after the code, for scripts.
+  const std::string details = wire::DetailsText(s);
   std::cerr << "mapalign-client: " << (from_server ? "server: " : "") << s.message() << " ["
-            << absl::StatusCodeToString(s.code()) << "]\n";
+            << absl::StatusCodeToString(s.code()) << (details.empty() ? "" : " ") << details
+            << "]\n";
   if (!from_server) return kExitBadInput;
   switch (s.code()) {
     case absl::StatusCode::kInvalidArgument:
@@ -486,11 +499,17 @@ int Main(int argc, char** argv) {
   pcl::console::setVerbosityLevel(pcl::console::L_ALWAYS);
   std::string server = "127.0.0.1:50051";
   RobotClientOptions connection;
-  std::string token_file;
+  std::string token_file, keepalive;
   // Connection flags may come before the command (or after it, with the command's options).
   const std::vector<std::pair<std::string, std::string*>> valued = {
-      {"server", &server},      {"ca", &connection.ca},       {"cert", &connection.cert},
-      {"key", &connection.key}, {"token", &connection.token}, {"token-file", &token_file}};
+      {"server", &server},
+      {"ca", &connection.ca},
+      {"cert", &connection.cert},
+      {"key", &connection.key},
+      {"token", &connection.token},
+      {"token-file", &token_file},
+      {"lb-policy", &connection.channel.lb_policy},
+      {"keepalive-time-s", &keepalive}};
   std::vector<char*> args(argv, argv + argc);
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
@@ -529,6 +548,21 @@ int Main(int argc, char** argv) {
       if (taken) break;
     }
     if (!taken) ++i;
+  }
+  if (const std::string& lb = connection.channel.lb_policy;
+      !lb.empty() && lb != "round_robin" && lb != "pick_first") {
+    std::cerr << "mapalign-client: --lb-policy: expected round_robin or pick_first, got '" << lb
+              << "'\n";
+    return kExitBadInput;
+  }
+  if (!keepalive.empty()) {
+    double s = 0;
+    if (!absl::SimpleAtod(keepalive, &s) || !(s >= 0) || s > 86400) {
+      std::cerr << "mapalign-client: --keepalive-time-s: expected seconds in [0, 86400], got '"
+                << keepalive << "'\n";
+      return kExitBadInput;
+    }
+    connection.channel.keepalive_time = std::chrono::milliseconds(static_cast<long long>(s * 1000));
   }
   if (!token_file.empty()) {
     if (!connection.token.empty()) {

@@ -1,12 +1,17 @@
 #include "client/robot_client.h"
 
+#include <grpc/grpc.h>
 #include <grpcpp/create_channel.h>
 #include <grpcpp/security/credentials.h>
 
+#include <algorithm>
+#include <atomic>
 #include <cstdio>
 #include <fstream>
+#include <random>
 #include <thread>
 
+#include "absl/strings/str_cat.h"
 #include "core/util/file.h"
 #include "proto/convert.h"
 #include "proto/fusion_convert.h"
@@ -42,7 +47,57 @@ std::size_t ChunkPoints(const RobotClientOptions& o) {
   return o.chunk_points > 0 ? o.chunk_points : wire::kDefaultChunkPoints;
 }
 
+// Scans a Localize session keeps for sending again when it is refused busy before any update.
+constexpr std::size_t kMaxReplayScans = 64;
+
+int Ms(std::chrono::milliseconds d) {
+  return static_cast<int>(std::min<long long>(d.count(), INT32_MAX));
+}
+
 }  // namespace
+
+std::string ServiceConfigJson(const ChannelOptions& options) {
+  std::string json = "{";
+  if (!options.lb_policy.empty()) {
+    absl::StrAppend(&json, R"("loadBalancingConfig":[{")", options.lb_policy, R"(":{}}])");
+  }
+  if (options.retry_unavailable) {
+    // Only calls that change nothing on the server: a retried LoadMap, UploadMap, Align or
+    // Localize could run twice (or answer ALREADY_EXISTS for its own first attempt).
+    absl::StrAppend(&json, options.lb_policy.empty() ? "" : ",", R"("methodConfig":[{"name":[)",
+                    R"({"service":"mapalign.v1.MapService","method":"ListMaps"},)",
+                    R"({"service":"mapalign.v1.MapService","method":"GetMapInfo"},)",
+                    R"({"service":"mapalign.v1.FusionService","method":"GetOctoMap"},)",
+                    R"({"service":"mapalign.v1.FusionService","method":"GetTraversability"},)",
+                    R"({"service":"grpc.health.v1.Health","method":"Check"}],)",
+                    R"("retryPolicy":{"maxAttempts":4,"initialBackoff":"0.2s",)",
+                    R"("maxBackoff":"2s","backoffMultiplier":2,)",
+                    R"("retryableStatusCodes":["UNAVAILABLE"]}}])");
+  }
+  json += "}";
+  return json;
+}
+
+grpc::ChannelArguments MakeChannelArguments(const ChannelOptions& options) {
+  grpc::ChannelArguments args;
+  if (options.keepalive_time.count() > 0) {
+    args.SetInt(GRPC_ARG_KEEPALIVE_TIME_MS, Ms(options.keepalive_time));
+    args.SetInt(GRPC_ARG_KEEPALIVE_TIMEOUT_MS, Ms(options.keepalive_timeout));
+    args.SetInt(GRPC_ARG_KEEPALIVE_PERMIT_WITHOUT_CALLS, options.keepalive_without_calls ? 1 : 0);
+    // Keep pinging an idle connection (gRPC stops after 2 pings without data, and spaces pings
+    // without data 5 min apart, unless told otherwise).
+    args.SetInt(GRPC_ARG_HTTP2_MAX_PINGS_WITHOUT_DATA, 0);
+    args.SetInt(GRPC_ARG_HTTP2_MIN_SENT_PING_INTERVAL_WITHOUT_DATA_MS, Ms(options.keepalive_time));
+  }
+  if (options.max_receive_message_bytes > 0) {
+    args.SetMaxReceiveMessageSize(options.max_receive_message_bytes);
+  }
+  if (options.max_send_message_bytes > 0)
+    args.SetMaxSendMessageSize(options.max_send_message_bytes);
+  if (!options.lb_policy.empty()) args.SetLoadBalancingPolicyName(options.lb_policy);
+  args.SetServiceConfigJSON(ServiceConfigJson(options));
+  return args;
+}
 
 RobotClient::RobotClient(std::shared_ptr<grpc::Channel> channel, RobotClientOptions options)
     : options_(options),
@@ -55,7 +110,9 @@ RobotClient::RobotClient(std::shared_ptr<grpc::Channel> channel, RobotClientOpti
 std::unique_ptr<RobotClient> RobotClient::Connect(const std::string& target,
                                                   RobotClientOptions options) {
   return std::make_unique<RobotClient>(
-      grpc::CreateChannel(target, grpc::InsecureChannelCredentials()), options);
+      grpc::CreateCustomChannel(target, grpc::InsecureChannelCredentials(),
+                                MakeChannelArguments(options.channel)),
+      options);
 }
 
 absl::StatusOr<std::unique_ptr<RobotClient>> RobotClient::Create(const std::string& target,
@@ -66,70 +123,105 @@ absl::StatusOr<std::unique_ptr<RobotClient>> RobotClient::Create(const std::stri
   auto creds =
       tls::MakeChannelCredentials(tls::ClientTlsFiles{options.ca, options.cert, options.key});
   if (!creds.ok()) return creds.status();
-  return std::make_unique<RobotClient>(grpc::CreateChannel(target, *creds), std::move(options));
+  return std::make_unique<RobotClient>(
+      grpc::CreateCustomChannel(target, *creds, MakeChannelArguments(options.channel)),
+      std::move(options));
 }
 
 void RobotClient::AddCredentials(grpc::ClientContext* ctx) const {
   if (!options_.token.empty()) ctx->AddMetadata("authorization", "Bearer " + options_.token);
 }
 
-void RobotClient::SetDeadline(grpc::ClientContext* ctx, std::chrono::milliseconds timeout) const {
-  ctx->set_deadline(std::chrono::system_clock::now() +
-                    (timeout.count() > 0 ? timeout : options_.timeout));
+void RobotClient::SetDeadline(grpc::ClientContext* ctx, std::chrono::milliseconds timeout,
+                              std::chrono::milliseconds recommended) const {
+  const std::chrono::milliseconds t = timeout.count() > 0            ? timeout
+                                      : options_.timeout.count() > 0 ? options_.timeout
+                                                                     : recommended;
+  if (t.count() > 0) ctx->set_deadline(std::chrono::system_clock::now() + t);
   AddCredentials(ctx);
 }
 
+absl::Status RobotClient::RetryBusy(const std::function<absl::Status()>& attempt,
+                                    const std::function<bool()>& may_retry) const {
+  thread_local std::minstd_rand jitter_rng{std::random_device{}()};
+  const auto start = Clock::now();
+  for (int n = 1;; ++n) {
+    absl::Status s = attempt();
+    if (s.code() != absl::StatusCode::kResourceExhausted) return s;
+    const auto delay = wire::RetryDelay(s);
+    if (!delay || n >= options_.retry.max_attempts || (may_retry && !may_retry())) return s;
+    // At least the server's delay, plus up to 20% so that refused robots do not return together.
+    auto wait = std::min(*delay, options_.retry.max_delay);
+    wait += std::chrono::milliseconds(std::uniform_int_distribution<long long>(
+        0, std::max<long long>(0, wait.count() / 5))(jitter_rng));
+    if (Clock::now() + wait - start > options_.retry.max_total) return s;
+    std::this_thread::sleep_for(wait);
+  }
+}
+
 absl::StatusOr<std::vector<v1::MapInfo>> RobotClient::ListMaps() {
-  grpc::ClientContext ctx;
-  SetDeadline(&ctx, {});
   v1::ListMapsResponse resp;
-  const grpc::Status s = maps_->ListMaps(&ctx, v1::ListMapsRequest(), &resp);
-  if (!s.ok()) return wire::FromGrpcStatus(s);
+  const absl::Status s = RetryBusy([&] {
+    grpc::ClientContext ctx;
+    SetDeadline(&ctx, {}, recommended_deadline::kListMaps);
+    resp.Clear();
+    return wire::FromGrpcStatus(maps_->ListMaps(&ctx, v1::ListMapsRequest(), &resp));
+  });
+  if (!s.ok()) return s;
   return std::vector<v1::MapInfo>(resp.maps().begin(), resp.maps().end());
 }
 
 absl::StatusOr<v1::MapInfo> RobotClient::GetMapInfo(const std::string& map_id) {
-  grpc::ClientContext ctx;
-  SetDeadline(&ctx, {});
   v1::GetMapInfoRequest req;
   req.set_map_id(map_id);
   v1::MapInfo info;
-  const grpc::Status s = maps_->GetMapInfo(&ctx, req, &info);
-  if (!s.ok()) return wire::FromGrpcStatus(s);
+  const absl::Status s = RetryBusy([&] {
+    grpc::ClientContext ctx;
+    SetDeadline(&ctx, {}, recommended_deadline::kGetMapInfo);
+    info.Clear();
+    return wire::FromGrpcStatus(maps_->GetMapInfo(&ctx, req, &info));
+  });
+  if (!s.ok()) return s;
   return info;
 }
 
 absl::StatusOr<v1::MapInfo> RobotClient::LoadMap(const std::string& map_id,
                                                  const std::string& server_path) {
-  grpc::ClientContext ctx;
-  SetDeadline(&ctx, {});
   v1::LoadMapRequest req;
   req.set_map_id(map_id);
   req.set_path(server_path);
   v1::MapInfo info;
-  const grpc::Status s = maps_->LoadMap(&ctx, req, &info);
-  if (!s.ok()) return wire::FromGrpcStatus(s);
+  const absl::Status s = RetryBusy([&] {
+    grpc::ClientContext ctx;
+    SetDeadline(&ctx, {}, recommended_deadline::kLoadMap);
+    info.Clear();
+    return wire::FromGrpcStatus(maps_->LoadMap(&ctx, req, &info));
+  });
+  if (!s.ok()) return s;
   return info;
 }
 
 absl::StatusOr<v1::MapInfo> RobotClient::UploadMap(const std::string& map_id, const Cloud& map) {
-  grpc::ClientContext ctx;
-  SetDeadline(&ctx, {});
   v1::MapInfo info;
-  auto writer = maps_->UploadMap(&ctx, &info);
-  v1::UploadMapRequest req;
-  req.mutable_header()->set_map_id(map_id);
-  *req.mutable_header()->mutable_cloud() = wire::MakeCloudHeader(map);
-  if (writer->Write(req)) {
-    wire::ForEachChunk(map, ChunkPoints(options_), [&](std::string&& bytes) {
-      v1::UploadMapRequest chunk;
-      chunk.mutable_chunk()->set_points(std::move(bytes));
-      return writer->Write(chunk);
-    });
-  }
-  writer->WritesDone();
-  const grpc::Status s = writer->Finish();
-  if (!s.ok()) return wire::FromGrpcStatus(s);
+  const absl::Status s = RetryBusy([&] {
+    grpc::ClientContext ctx;
+    SetDeadline(&ctx, {}, recommended_deadline::kUploadMap);
+    info.Clear();
+    auto writer = maps_->UploadMap(&ctx, &info);
+    v1::UploadMapRequest req;
+    req.mutable_header()->set_map_id(map_id);
+    *req.mutable_header()->mutable_cloud() = wire::MakeCloudHeader(map);
+    if (writer->Write(req)) {
+      wire::ForEachChunk(map, ChunkPoints(options_), [&](std::string&& bytes) {
+        v1::UploadMapRequest chunk;
+        chunk.mutable_chunk()->set_points(std::move(bytes));
+        return writer->Write(chunk);
+      });
+    }
+    writer->WritesDone();
+    return wire::FromGrpcStatus(writer->Finish());
+  });
+  if (!s.ok()) return s;
   return info;
 }
 
@@ -148,9 +240,19 @@ absl::StatusOr<v1::MapInfo> RobotClient::WaitForMap(const std::string& map_id,
 
 absl::StatusOr<AlignReply> RobotClient::Align(const std::string& map_id, const Cloud& submap,
                                               const AlignCall& call) {
+  absl::StatusOr<AlignReply> reply = absl::UnknownError("not run");
+  (void)RetryBusy([&] {  // the last attempt's status is in `reply`
+    reply = AlignOnce(map_id, submap, call);
+    return reply.status();
+  });
+  return reply;
+}
+
+absl::StatusOr<AlignReply> RobotClient::AlignOnce(const std::string& map_id, const Cloud& submap,
+                                                  const AlignCall& call) {
   const auto t0 = Clock::now();
   grpc::ClientContext ctx;
-  SetDeadline(&ctx, call.timeout);
+  SetDeadline(&ctx, call.timeout, recommended_deadline::kAlign);
   v1::AlignResponse resp;
   auto writer = alignment_->Align(&ctx, &resp);
   v1::AlignRequest req;
@@ -201,9 +303,49 @@ absl::Status RobotClient::Localize(const std::string& map_id,
                                    const std::function<std::optional<LocalizeScan>()>& next_scan,
                                    const std::function<void(const LocalizeUpdate&)>& on_update,
                                    const LocalizeCall& call) {
+  // The scans of attempts that got no update yet, to send again when the session is retried.
+  // Touched by the writer thread of one attempt at a time, and between attempts.
+  std::vector<LocalizeScan> replay;
+  std::size_t replayed = 0;
+  bool replayable = true, ended = false;
+  std::atomic<bool> updated{false};
+  auto scans = [&]() -> std::optional<LocalizeScan> {
+    if (replayed < replay.size()) return replay[replayed++];
+    if (ended) return std::nullopt;
+    std::optional<LocalizeScan> scan = next_scan();
+    if (!scan) {
+      ended = true;
+    } else if (replayable) {
+      if (updated || replay.size() >= kMaxReplayScans) {
+        replayable = false;
+        replay.clear();
+      } else {
+        replay.push_back(*scan);
+      }
+      replayed = replay.size();
+    }
+    return scan;
+  };
+  auto updates = [&](const LocalizeUpdate& u) {
+    updated = true;
+    on_update(u);
+  };
+  return RetryBusy(
+      [&] {
+        replayed = 0;
+        return LocalizeOnce(map_id, scans, updates, call);
+      },
+      [&] { return replayable && !updated; });
+}
+
+absl::Status RobotClient::LocalizeOnce(
+    const std::string& map_id, const std::function<std::optional<LocalizeScan>()>& next_scan,
+    const std::function<void(const LocalizeUpdate&)>& on_update, const LocalizeCall& call) {
   grpc::ClientContext ctx;
+  // A session has no deadline unless the call gives one (options.timeout is for single calls;
+  // recommended_deadline::kLocalize is none).
   if (call.align.timeout.count() > 0) {
-    SetDeadline(&ctx, call.align.timeout);
+    SetDeadline(&ctx, call.align.timeout, recommended_deadline::kLocalize);
   } else {
     AddCredentials(&ctx);
   }
@@ -257,7 +399,7 @@ absl::Status RobotClient::Localize(const std::string& map_id,
 
 absl::StatusOr<bool> RobotClient::IsServing(const std::string& service) {
   grpc::ClientContext ctx;
-  SetDeadline(&ctx, std::chrono::milliseconds(5000));
+  SetDeadline(&ctx, recommended_deadline::kHealthCheck, recommended_deadline::kHealthCheck);
   grpc::health::v1::HealthCheckRequest req;
   req.set_service(service);
   grpc::health::v1::HealthCheckResponse resp;
@@ -281,9 +423,19 @@ absl::Status RobotClient::WaitForServing(std::chrono::milliseconds timeout) {
 
 absl::StatusOr<OctoMapReply> RobotClient::GetOctoMap(const std::string& map_id,
                                                      const OctoMapCall& call) {
+  absl::StatusOr<OctoMapReply> reply = absl::UnknownError("not run");
+  (void)RetryBusy([&] {  // the last attempt's status is in `reply`
+    reply = GetOctoMapOnce(map_id, call);
+    return reply.status();
+  });
+  return reply;
+}
+
+absl::StatusOr<OctoMapReply> RobotClient::GetOctoMapOnce(const std::string& map_id,
+                                                         const OctoMapCall& call) {
   const auto t0 = Clock::now();
   grpc::ClientContext ctx;
-  SetDeadline(&ctx, call.timeout);
+  SetDeadline(&ctx, call.timeout, recommended_deadline::kGetOctoMap);
   v1::GetOctoMapRequest req;
   req.set_map_id(map_id);
   if (call.bbox) wire::BoxToProto(*call.bbox, req.mutable_bbox());
@@ -333,33 +485,51 @@ absl::StatusOr<OctoMapReply> RobotClient::GetOctoMapToFile(const std::string& ma
 absl::Status RobotClient::WatchOctoMap(
     const std::string& map_id, const std::function<bool(const v1::OctoMapUpdate&)>& on_update,
     std::uint64_t max_updates, std::chrono::milliseconds timeout) {
-  grpc::ClientContext ctx;
-  if (timeout.count() > 0) {
-    SetDeadline(&ctx, timeout);
-  } else {
-    AddCredentials(&ctx);
-  }
-  v1::WatchOctoMapRequest req;
-  req.set_map_id(map_id);
-  req.set_max_updates(max_updates);
-  auto reader = fusion_->WatchOctoMap(&ctx, req);
-  v1::OctoMapUpdate u;
-  bool stopped = false;
-  while (reader->Read(&u)) {
-    if (!stopped && !on_update(u)) {
-      stopped = true;
-      ctx.TryCancel();  // drain what is in flight, then Finish reports CANCELLED
-    }
-  }
-  const grpc::Status s = reader->Finish();
-  if (stopped && s.error_code() == grpc::StatusCode::CANCELLED) return absl::OkStatus();
-  return wire::FromGrpcStatus(s);
+  bool updated = false;  // a watch that delivered updates is not retried
+  return RetryBusy(
+      [&] {
+        grpc::ClientContext ctx;
+        // No deadline unless given (options.timeout is for single calls;
+        // recommended_deadline::kWatchOctoMap is none).
+        if (timeout.count() > 0) {
+          SetDeadline(&ctx, timeout, recommended_deadline::kWatchOctoMap);
+        } else {
+          AddCredentials(&ctx);
+        }
+        v1::WatchOctoMapRequest req;
+        req.set_map_id(map_id);
+        req.set_max_updates(max_updates);
+        auto reader = fusion_->WatchOctoMap(&ctx, req);
+        v1::OctoMapUpdate u;
+        bool stopped = false;
+        while (reader->Read(&u)) {
+          updated = true;
+          if (!stopped && !on_update(u)) {
+            stopped = true;
+            ctx.TryCancel();  // drain what is in flight, then Finish reports CANCELLED
+          }
+        }
+        const grpc::Status s = reader->Finish();
+        if (stopped && s.error_code() == grpc::StatusCode::CANCELLED) return absl::OkStatus();
+        return wire::FromGrpcStatus(s);
+      },
+      [&] { return !updated; });
 }
 
 absl::StatusOr<TraversabilityReply> RobotClient::GetTraversability(
     const std::string& map_id, const TraversabilityCall& call) {
+  absl::StatusOr<TraversabilityReply> reply = absl::UnknownError("not run");
+  (void)RetryBusy([&] {  // the last attempt's status is in `reply`
+    reply = GetTraversabilityOnce(map_id, call);
+    return reply.status();
+  });
+  return reply;
+}
+
+absl::StatusOr<TraversabilityReply> RobotClient::GetTraversabilityOnce(
+    const std::string& map_id, const TraversabilityCall& call) {
   grpc::ClientContext ctx;
-  SetDeadline(&ctx, call.timeout);
+  SetDeadline(&ctx, call.timeout, recommended_deadline::kGetTraversability);
   v1::GetTraversabilityRequest req;
   req.set_map_id(map_id);
   if (call.bbox) wire::BoxToProto(*call.bbox, req.mutable_bbox());

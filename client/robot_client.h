@@ -2,6 +2,7 @@
 #pragma once
 
 #include <grpcpp/channel.h>
+#include <grpcpp/support/channel_arguments.h>
 
 #include <Eigen/Core>
 #include <chrono>
@@ -21,14 +22,70 @@
 
 namespace mapalign::client {
 
+/// Recommended deadline of each RPC (the proto's comments): what RobotClient uses when neither
+/// the call nor RobotClientOptions::timeout gives one. 0: none (long-lived streams; the server
+/// bounds them with --max-session-seconds or the client cancels).
+namespace recommended_deadline {
+inline constexpr std::chrono::milliseconds kListMaps{10000};
+inline constexpr std::chrono::milliseconds kGetMapInfo{10000};
+inline constexpr std::chrono::milliseconds kLoadMap{30000};     ///< returns while LOADING
+inline constexpr std::chrono::milliseconds kUploadMap{300000};  ///< = --max-stream-seconds
+inline constexpr std::chrono::milliseconds kAlign{120000};      ///< receive + queue + pipeline
+inline constexpr std::chrono::milliseconds kLocalize{0};        ///< a session: none
+inline constexpr std::chrono::milliseconds kGetOctoMap{60000};
+inline constexpr std::chrono::milliseconds kWatchOctoMap{0};  ///< until cancelled: none
+inline constexpr std::chrono::milliseconds kGetTraversability{30000};
+inline constexpr std::chrono::milliseconds kHealthCheck{5000};
+}  // namespace recommended_deadline
+
+/// Transport settings of the channels Connect and Create make (gRPC channel arguments).
+struct ChannelOptions {
+  /// Load-balancing policy: "round_robin" spreads calls over every address a `dns:///` target
+  /// resolves to (replicas behind a headless Service, docs/deployment.md); empty: gRPC's
+  /// default (pick_first: one connection).
+  std::string lb_policy;
+  /// Ping after this long without traffic, also on idle channels (NAT entries, radio links); at
+  /// least the server's --keepalive-min-ping-interval-s (15 s) or it closes the connection. 0: no
+  /// pings [ms].
+  std::chrono::milliseconds keepalive_time{30000};
+  std::chrono::milliseconds keepalive_timeout{10000};  ///< an unanswered ping closes it [ms]
+  bool keepalive_without_calls = true;                 ///< ping channels with no call in flight too
+  int max_receive_message_bytes = 0;  ///< largest message received [bytes]; 0: gRPC's 4 MiB
+  int max_send_message_bytes = 0;     ///< largest message sent [bytes]; 0: gRPC's (no limit)
+  /// The default service config retries the read-only calls (ListMaps, GetMapInfo, GetOctoMap
+  /// before its first message, GetTraversability, health Check) on UNAVAILABLE (gRPC's own
+  /// retries: 4 attempts, backoff 0.2 s x2 up to 2 s). false: no such retries.
+  bool retry_unavailable = true;
+};
+
+/// RobotClient's own retries of "busy, retry later" refusals: RESOURCE_EXHAUSTED with a
+/// google.rpc.RetryInfo (the server did nothing with the call), for every call. Each retry waits
+/// the server's delay (cut to max_delay) plus up to 20% jitter.
+struct RetryOptions {
+  int max_attempts = 4;  ///< attempts of one call, the first included; 1: none
+  std::chrono::milliseconds max_delay{10000};  ///< longest wait before a retry [ms]
+  std::chrono::milliseconds max_total{30000};  ///< no retry starts later after the first [ms]
+};
+
+/// The service config ChannelOptions asks for (JSON): load-balancing policy and the methodConfig
+/// with the UNAVAILABLE retryPolicy of the read-only calls.
+std::string ServiceConfigJson(const ChannelOptions& options);
+/// The gRPC channel arguments of `options` (keepalive, message sizes, load balancing, service
+/// config).
+grpc::ChannelArguments MakeChannelArguments(const ChannelOptions& options);
+
 struct RobotClientOptions {
-  std::chrono::milliseconds timeout{120000};  ///< deadline of each call
+  /// Deadline of every call (a call's own timeout wins); 0: each RPC's recommended deadline
+  /// (recommended_deadline) [ms].
+  std::chrono::milliseconds timeout{0};
   std::size_t chunk_points = 0;               ///< points per chunk; 0: ~64 KiB chunks
   std::string token;  ///< bearer token sent as `authorization: Bearer <token>`; empty: none
   bool tls = false;   ///< TLS channel (Create); implied by any of the files below
   std::string ca;     ///< PEM CA the server's certificate must chain to; empty: system roots
   std::string cert;   ///< PEM client certificate (mutual TLS), with `key`
   std::string key;    ///< PEM client private key
+  ChannelOptions channel;  ///< keepalive, message sizes, load balancing (Connect, Create)
+  RetryOptions retry;      ///< retries of "busy, retry later" refusals
 };
 
 /// Per-request alignment options (empty / unset: the server's and the map's).
@@ -42,7 +99,7 @@ struct AlignCall {
   std::optional<Eigen::Vector3d> gravity;  ///< sub-map (odometry) frame, from the IMU: 4-DoF
   std::optional<PositionPrior> prior;    ///< map file's frame [m]; restricts the map side
   std::string request_id;                ///< empty: the server makes one
-  std::chrono::milliseconds timeout{0};  ///< 0: the client's
+  std::chrono::milliseconds timeout{0};  ///< 0: the client's (recommended: 120 s)
 };
 
 struct AlignReply {
@@ -115,10 +172,12 @@ struct LocalizeCall {
 class RobotClient {
  public:
   explicit RobotClient(std::shared_ptr<grpc::Channel> channel, RobotClientOptions options = {});
-  /// An insecure (plaintext) channel to HOST:PORT; options.token is still sent.
+  /// An insecure (plaintext) channel to HOST:PORT (options.channel's arguments); options.token is
+  /// still sent.
   static std::unique_ptr<RobotClient> Connect(const std::string& target,
                                               RobotClientOptions options = {});
-  /// A channel to HOST:PORT: TLS when options.tls or any of ca/cert/key is set, else plaintext.
+  /// A channel to HOST:PORT (options.channel's arguments): TLS when options.tls or any of
+  /// ca/cert/key is set, else plaintext.
   /// Errors: NOT_FOUND / INVALID_ARGUMENT for unreadable or malformed PEM files, a key that does
   /// not match its certificate, or a cert without a key.
   static absl::StatusOr<std::unique_ptr<RobotClient>> Create(const std::string& target,
@@ -135,7 +194,9 @@ class RobotClient {
                                          std::chrono::milliseconds timeout);
 
   /// Registers `submap` (sub-map frame) into map `map_id`. Errors: the server's status (see the
-  /// proto), UNAVAILABLE when it cannot be reached.
+  /// proto; its ErrorInfo / RetryInfo as payloads: wire::ErrorReason, wire::RetryDelay),
+  /// UNAVAILABLE when it cannot be reached. Every call retries "busy, retry later" refusals as
+  /// options.retry says.
   absl::StatusOr<AlignReply> Align(const std::string& map_id, const Cloud& submap,
                                    const AlignCall& call = {});
   /// Reads `path` (LoadCloud: far coordinates recentred) and aligns it; poses are returned in the
@@ -145,6 +206,8 @@ class RobotClient {
 
   /// Runs a Localize session: sends the scans `next_scan` yields (nullopt: the end) from a writer
   /// thread and calls `on_update` for each answer as it arrives. Returns the session's status.
+  /// A session refused busy before its first update is retried with the scans sent so far (at
+  /// most 64; more: no retry).
   absl::Status Localize(const std::string& map_id,
                         const std::function<std::optional<LocalizeScan>()>& next_scan,
                         const std::function<void(const LocalizeUpdate&)>& on_update,
@@ -181,8 +244,24 @@ class RobotClient {
                                                         const TraversabilityCall& call = {});
 
  private:
-  // Sets the deadline (`timeout`, 0: the client's) and the credentials of one call.
-  void SetDeadline(grpc::ClientContext* ctx, std::chrono::milliseconds timeout) const;
+  // Sets the deadline (`timeout`; 0: the client's; also 0: `recommended`, 0: none) and the
+  // credentials of one call.
+  void SetDeadline(grpc::ClientContext* ctx, std::chrono::milliseconds timeout,
+                   std::chrono::milliseconds recommended) const;
+  // Runs `attempt` again while it fails "busy, retry later" (RESOURCE_EXHAUSTED with RetryInfo)
+  // and `may_retry` (if given) agrees, bounded by options_.retry; returns the last status.
+  absl::Status RetryBusy(const std::function<absl::Status()>& attempt,
+                         const std::function<bool()>& may_retry = nullptr) const;
+  // One attempt of the call of the same name.
+  absl::StatusOr<AlignReply> AlignOnce(const std::string& map_id, const Cloud& submap,
+                                       const AlignCall& call);
+  absl::StatusOr<OctoMapReply> GetOctoMapOnce(const std::string& map_id, const OctoMapCall& call);
+  absl::StatusOr<TraversabilityReply> GetTraversabilityOnce(const std::string& map_id,
+                                                            const TraversabilityCall& call);
+  absl::Status LocalizeOnce(const std::string& map_id,
+                            const std::function<std::optional<LocalizeScan>()>& next_scan,
+                            const std::function<void(const LocalizeUpdate&)>& on_update,
+                            const LocalizeCall& call);
   // Adds the bearer token (if any) to one call.
   void AddCredentials(grpc::ClientContext* ctx) const;
   RobotClientOptions options_;

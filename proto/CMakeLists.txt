@@ -1,6 +1,9 @@
 # The wire contract: generated protobuf + gRPC code in its own library (no -Werror: not our code),
 # and the one conversion module between wire and core types (ours, warnings as errors).
-set(MAPALIGN_PROTOS mapalign/v1/mapalign.proto grpc/health/v1/health.proto)
+# google/rpc: the googleapis messages of the rich error model (google.rpc.Status in the
+# grpc-status-details-bin trailer, ErrorInfo, RetryInfo), which Debian 12 does not ship.
+set(MAPALIGN_PROTOS mapalign/v1/mapalign.proto grpc/health/v1/health.proto
+    google/rpc/status.proto google/rpc/error_details.proto)
 set(MAPALIGN_PROTO_OUT ${CMAKE_CURRENT_BINARY_DIR}/gen)
 file(MAKE_DIRECTORY ${MAPALIGN_PROTO_OUT})
 set(MAPALIGN_PROTO_SRCS)
@@ -26,7 +29,7 @@ target_include_directories(mapalign_proto PUBLIC ${MAPALIGN_PROTO_OUT})
 target_link_libraries(mapalign_proto PUBLIC protobuf::libprotobuf gRPC::grpc++)
 
 mapalign_library(NAME convert
-  SOURCES convert.cc
+  SOURCES convert.cc errors.cc
   PUBLIC_DEPS mapalign::proto mapalign::pipeline absl::status absl::statusor gRPC::grpc++
   PRIVATE_DEPS absl::strings)
 
@@ -41,7 +44,8 @@ mapalign_library(NAME fusion_convert
 find_program(MAPALIGN_GRPC_PYTHON_PLUGIN grpc_python_plugin)
 if(MAPALIGN_GRPC_PYTHON_PLUGIN)
   set(_py ${CMAKE_BINARY_DIR}/python)
-  set(_py_outs ${_py}/mapalign/v1/mapalign_pb2.py ${_py}/mapalign/v1/mapalign_pb2_grpc.py)
+  set(_py_outs ${_py}/mapalign/v1/mapalign_pb2.py ${_py}/mapalign/v1/mapalign_pb2_grpc.py
+               ${_py}/google/rpc/status_pb2.py ${_py}/google/rpc/error_details_pb2.py)
   add_custom_command(
     OUTPUT ${_py_outs}
     COMMAND ${CMAKE_COMMAND} -E make_directory ${_py}
@@ -49,7 +53,13 @@ if(MAPALIGN_GRPC_PYTHON_PLUGIN)
     ARGS --proto_path=${CMAKE_CURRENT_SOURCE_DIR} --python_out=${_py} --grpc_out=${_py}
          --plugin=protoc-gen-grpc=${MAPALIGN_GRPC_PYTHON_PLUGIN}
          ${CMAKE_CURRENT_SOURCE_DIR}/mapalign/v1/mapalign.proto
-    DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/mapalign/v1/mapalign.proto protobuf::protoc
-    COMMENT "protoc (Python) mapalign/v1/mapalign.proto")
+    COMMAND protobuf::protoc
+    ARGS --proto_path=${CMAKE_CURRENT_SOURCE_DIR} --python_out=${_py}
+         ${CMAKE_CURRENT_SOURCE_DIR}/google/rpc/status.proto
+         ${CMAKE_CURRENT_SOURCE_DIR}/google/rpc/error_details.proto
+    DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/mapalign/v1/mapalign.proto
+            ${CMAKE_CURRENT_SOURCE_DIR}/google/rpc/status.proto
+            ${CMAKE_CURRENT_SOURCE_DIR}/google/rpc/error_details.proto protobuf::protoc
+    COMMENT "protoc (Python) mapalign/v1/mapalign.proto, google/rpc")
   add_custom_target(mapalign_python_stubs ALL DEPENDS ${_py_outs})
 endif()

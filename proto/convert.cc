@@ -83,9 +83,11 @@ absl::Status CheckCloudGeometry(const Cloud& cloud, double max_abs, bool require
     mean += p.getVector3fMap().cast<double>();
   }
   if (max_abs > 0 && !(far <= max_abs)) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "a coordinate of ", far, " m exceeds the server's limit of ", max_abs,
-        " m: recentre far-from-origin clouds (subtract an offset in double) before sending"));
+    return WithReason(absl::InvalidArgumentError(absl::StrCat(
+                          "a coordinate of ", far, " m exceeds the server's limit of ", max_abs,
+                          " m: recentre far-from-origin clouds (subtract an offset in double) "
+                          "before sending")),
+                      reason::kBadPoints);
   }
   if (!require_area) return absl::OkStatus();
   mean /= static_cast<double>(cloud.size());
@@ -98,9 +100,10 @@ absl::Status CheckCloudGeometry(const Cloud& cloud, double max_abs, bool require
   // Eigenvalues in increasing order: the middle one is the spread across the main axis.
   const Eigen::Vector3d ev = Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(cov).eigenvalues();
   if (!(ev(1) >= min_spread * min_spread)) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("the cloud has no area: its ", cloud.size(),
-                     " points are all identical or on one line (nothing to register)"));
+    return WithReason(absl::InvalidArgumentError(absl::StrCat(
+                          "the cloud has no area: its ", cloud.size(),
+                          " points are all identical or on one line (nothing to register)")),
+                      reason::kBadPoints);
   }
   return absl::OkStatus();
 }
@@ -118,13 +121,19 @@ absl::StatusOr<PointStreamReceiver> PointStreamReceiver::Start(const v1::CloudHe
   const std::size_t max_points = limits.max_points;
   if (header.layout() != v1::POINT_LAYOUT_UNSPECIFIED &&
       header.layout() != v1::POINT_LAYOUT_XYZ_F32_LE) {
-    return absl::InvalidArgumentError(absl::StrCat("unknown point layout ", header.layout()));
+    return WithReason(
+        absl::InvalidArgumentError(absl::StrCat("unknown point layout ", header.layout())),
+        reason::kMalformedStream);
   }
-  if (header.point_count() == 0) return absl::InvalidArgumentError("the cloud has no points");
+  if (header.point_count() == 0) {
+    return WithReason(absl::InvalidArgumentError("the cloud has no points"), reason::kBadPoints);
+  }
   if (header.point_count() > max_points) {
-    return absl::ResourceExhaustedError(absl::StrCat("the cloud has ", header.point_count(),
-                                                     " points; this server accepts at most ",
-                                                     max_points));
+    // Permanent (no RetryInfo): the same request is refused again.
+    return WithReason(absl::ResourceExhaustedError(
+                          absl::StrCat("the cloud has ", header.point_count(),
+                                       " points; this server accepts at most ", max_points)),
+                      reason::kTooManyPoints, {{"limit", absl::StrCat(max_points)}});
   }
   PointStreamReceiver r;
   r.limits_ = limits;
@@ -139,17 +148,22 @@ absl::StatusOr<PointStreamReceiver> PointStreamReceiver::Start(const v1::CloudHe
 
 absl::Status PointStreamReceiver::Add(std::string_view bytes) {
   if (++chunks_ > limits_.max_chunks) {
-    return absl::ResourceExhaustedError(absl::StrCat("more than ", limits_.max_chunks,
-                                                     " chunks in one stream: send larger chunks"));
+    return WithReason(
+        absl::ResourceExhaustedError(absl::StrCat("more than ", limits_.max_chunks,
+                                                  " chunks in one stream: send larger chunks")),
+        reason::kTooManyChunks, {{"limit", absl::StrCat(limits_.max_chunks)}});
   }
   if (bytes.size() % kBytesPerPoint != 0) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("a chunk of ", bytes.size(), " bytes holds a partial point (12 bytes each)"));
+    return WithReason(
+        absl::InvalidArgumentError(absl::StrCat("a chunk of ", bytes.size(),
+                                                " bytes holds a partial point (12 bytes each)")),
+        reason::kMalformedStream);
   }
   const std::size_t n = bytes.size() / kBytesPerPoint;
   if (n > expected_ - received_points()) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("more points than the header announced (", expected_, ")"));
+    return WithReason(absl::InvalidArgumentError(
+                          absl::StrCat("more points than the header announced (", expected_, ")")),
+                      reason::kMalformedStream);
   }
   checksum_ = Fnv1a64(bytes, checksum_);
   const char* p = bytes.data();
@@ -166,14 +180,19 @@ absl::Status PointStreamReceiver::Add(std::string_view bytes) {
 
 absl::StatusOr<CloudPtr> PointStreamReceiver::Finish(std::size_t* dropped) {
   if (received_points() != expected_) {
-    return absl::InvalidArgumentError(absl::StrCat("the header announced ", expected_,
-                                                   " points but ", received_points(), " arrived"));
+    return WithReason(
+        absl::InvalidArgumentError(absl::StrCat("the header announced ", expected_, " points but ",
+                                                received_points(), " arrived")),
+        reason::kMalformedStream);
   }
   if (checksum_ != expected_checksum_) {
-    return absl::DataLossError("checksum mismatch: the point bytes were altered in transit");
+    return WithReason(
+        absl::DataLossError("checksum mismatch: the point bytes were altered in transit"),
+        reason::kBadChecksum);
   }
   if (cloud_->empty()) {
-    return absl::InvalidArgumentError("the cloud has no finite point (all NaN or Inf)");
+    return WithReason(absl::InvalidArgumentError("the cloud has no finite point (all NaN or Inf)"),
+                      reason::kBadPoints);
   }
   if (absl::Status s = CheckCloudGeometry(*cloud_, limits_.max_abs_coordinate, limits_.require_area,
                                           limits_.min_spread);
@@ -307,14 +326,17 @@ absl::StatusOr<AlignResult> ResultFromProto(const v1::AlignResponse& response) {
 
 grpc::Status ToGrpcStatus(const absl::Status& status) {
   if (status.ok()) return grpc::Status::OK;
+  // The details (ErrorInfo, RetryInfo) go in the grpc-status-details-bin trailer.
   return grpc::Status(static_cast<grpc::StatusCode>(static_cast<int>(status.code())),
-                      std::string(status.message()));
+                      std::string(status.message()), StatusDetailsBin(status));
 }
 
 absl::Status FromGrpcStatus(const grpc::Status& status) {
   if (status.ok()) return absl::OkStatus();
-  return absl::Status(static_cast<absl::StatusCode>(static_cast<int>(status.error_code())),
-                      status.error_message());
+  absl::Status s(static_cast<absl::StatusCode>(static_cast<int>(status.error_code())),
+                 status.error_message());
+  AddStatusDetails(status.error_details(), &s);
+  return s;
 }
 
 }  // namespace mapalign::wire

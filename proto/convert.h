@@ -17,6 +17,7 @@
 #include "core/pipeline/aligner.h"
 #include "core/util/hash.h"
 #include "mapalign/v1/mapalign.pb.h"
+#include "proto/errors.h"
 
 namespace mapalign::wire {
 
@@ -104,8 +105,13 @@ void ResultToProto(const AlignResult& result, v1::AlignResponse* out);
 /// The core result carried by `response`. Errors: INVALID_ARGUMENT for a malformed pose.
 absl::StatusOr<AlignResult> ResultFromProto(const v1::AlignResponse& response);
 
-/// Canonical codes are the same numbers on both sides; the message is kept.
+/// The one conversion of a server status to the wire: canonical codes are the same numbers on
+/// both sides, the message is kept, and the ErrorInfo / RetryInfo payloads (proto/errors.h; an
+/// ErrorInfo with DefaultReason when there is none) become the serialized google.rpc.Status of the
+/// `grpc-status-details-bin` trailer.
 grpc::Status ToGrpcStatus(const absl::Status& status);
+/// The inverse on the client: code, message, and the details back as payloads (ErrorReason,
+/// RetryDelay of proto/errors.h read them).
 absl::Status FromGrpcStatus(const grpc::Status& status);
 
 }  // namespace mapalign::wire

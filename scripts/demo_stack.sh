@@ -133,12 +133,15 @@ say "fused map"
 ls -l "$OUT/fused.bt" "$OUT/traversability.png" "$OUT/sources.png" 2>/dev/null || true
 
 # 5. What the server counted (Prometheus text format).
-say "server metrics (mapalign_requests_total)"
+say "server metrics (server/README.md#metrics)"
 python3 - "$metrics_port" <<'EOF' || true
 import sys, urllib.request
 text = urllib.request.urlopen(f"http://127.0.0.1:{sys.argv[1]}/metrics", timeout=5).read().decode()
+shown = ("mapalign_build_info", "mapalign_requests_total", "mapalign_localize_sessions_in_flight",
+         "mapalign_index_cache_", "mapalign_answer_confidence_ratio_count",
+         "mapalign_answers_without_hypothesis_total")
 for line in text.splitlines():
-    if line.startswith("mapalign_requests_total"):
+    if line.startswith(shown):
         print(" ", line)
 EOF
 say "done: outputs in $OUT (server log: $OUT/server.log)"

@@ -13,6 +13,14 @@ figures=$(bash scripts/figures.sh check) || { echo "$figures"; exit 1; }
 echo "$figures" | tail -n 1
 bash scripts/build.sh
 phase build
+# buf (npm @bufbuild/buf, pinned) for buf_lint_test, into a cache dir outside the tree unless it is
+# on PATH already; without it that test fails under CI.
+export BUF_CACHE_DIR=${BUF_CACHE_DIR:-$HOME/.cache/mapalign/buf}
+if ! command -v buf > /dev/null 2>&1 && [ ! -x "$BUF_CACHE_DIR/node_modules/.bin/buf" ] &&
+  command -v npm > /dev/null 2>&1; then
+  npm install --prefix "$BUF_CACHE_DIR" --no-audit --no-fund --loglevel=error @bufbuild/buf@1.76.0 ||
+    echo "test.sh: npm could not install buf"
+fi
 # Two tests at a time, one OpenMP thread each (code that asks for a thread count still gets it):
 # otherwise every test opens a team on both cores and the two cores run four threads.
 OMP_NUM_THREADS=${OMP_NUM_THREADS:-1} ctest --test-dir build --output-on-failure -j 2 \

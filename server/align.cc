@@ -35,17 +35,23 @@ absl::StatusOr<MapSnapshot> ReadyMap(const MapStore& maps, const std::string& id
     case MapState::kReady:
       return m;
     case MapState::kLoading:
-      return absl::FailedPreconditionError(absl::StrFormat(
-          "map '%s' is not ready: still loading (%.0f%%)", id, 100.0 * m->progress));
+      return wire::WithReason(
+          absl::FailedPreconditionError(absl::StrFormat(
+              "map '%s' is not ready: still loading (%.0f%%)", id, 100.0 * m->progress)),
+          wire::reason::kMapNotReady, {{"map_id", id}, {"state", "LOADING"}});
     case MapState::kFailed:
       break;
   }
-  return absl::FailedPreconditionError(
-      absl::StrCat("map '", id, "' is not ready: it failed to load: ", m->error));
+  return wire::WithReason(absl::FailedPreconditionError(absl::StrCat(
+                              "map '", id, "' is not ready: it failed to load: ", m->error)),
+                          wire::reason::kMapNotReady, {{"map_id", id}, {"state", "FAILED"}});
 }
 
-absl::StatusOr<AlignOptions> RequestOptions(const v1::AlignParams& p, const MapSnapshot& map,
-                                            const ServerOptions& server) {
+namespace {
+
+// RequestOptions without the default reason.
+absl::StatusOr<AlignOptions> CheckedRequestOptions(const v1::AlignParams& p, const MapSnapshot& map,
+                                                   const ServerOptions& server) {
   PresetOverrides ov;
   if (p.voxel_size() < 0 || !std::isfinite(p.voxel_size())) {
     return absl::InvalidArgumentError("voxel_size must be > 0 (or 0: the map's)");
@@ -57,10 +63,12 @@ absl::StatusOr<AlignOptions> RequestOptions(const v1::AlignParams& p, const MapS
   auto o = MakePreset(p.preset().empty() ? map.info.preset : p.preset(), ov);
   if (!o.ok()) return o.status();
   if (FeatureParamsKey(o->features) != map.info.params_key) {
-    return absl::FailedPreconditionError(absl::StrFormat(
-        "map '%s' is indexed with preset '%s' at voxel %.3f m; this request asks for other "
-        "feature parameters (preset '%s', voxel %.3f m)",
-        map.id, map.info.preset, map.info.voxel_size, o->preset, ov.voxel_size));
+    return wire::WithReason(
+        absl::FailedPreconditionError(absl::StrFormat(
+            "map '%s' is indexed with preset '%s' at voxel %.3f m; this request asks for other "
+            "feature parameters (preset '%s', voxel %.3f m)",
+            map.id, map.info.preset, map.info.voxel_size, o->preset, ov.voxel_size)),
+        wire::reason::kParamsMismatch, {{"map_id", map.id}, {"preset", map.info.preset}});
   }
   if (p.max_hypotheses() < 0 || p.max_hypotheses() > 100) {
     return absl::InvalidArgumentError("max_hypotheses must be 0..100");
@@ -103,6 +111,18 @@ absl::StatusOr<AlignOptions> RequestOptions(const v1::AlignParams& p, const MapS
   return o;
 }
 
+}  // namespace
+
+absl::StatusOr<AlignOptions> RequestOptions(const v1::AlignParams& p, const MapSnapshot& map,
+                                            const ServerOptions& server) {
+  auto o = CheckedRequestOptions(p, map, server);
+  // Every refusal of the options is BAD_PARAMS unless it says otherwise (PARAMS_MISMATCH).
+  if (!o.ok() && wire::ErrorReason(o.status()).empty()) {
+    return wire::WithReason(o.status(), wire::reason::kBadParams);
+  }
+  return o;
+}
+
 namespace {
 
 class AlignReactor final : public GuardedReadReactor<v1::AlignRequest, AlignReactor> {
@@ -125,7 +145,7 @@ class AlignReactor final : public GuardedReadReactor<v1::AlignRequest, AlignReac
 
   absl::Status Handle() {
     if (request_.has_header()) {
-      if (receiver_) return absl::InvalidArgumentError("a second header in one stream");
+      if (receiver_) return Malformed("a second header in one stream");
       header_time_ = Clock::now();
       const auto& h = request_.header();
       if (!h.request_id().empty()) rec_.set_request_id(h.request_id().substr(0, 128));
@@ -150,9 +170,13 @@ class AlignReactor final : public GuardedReadReactor<v1::AlignRequest, AlignReac
       receiver_.emplace(std::move(*r));
       return absl::OkStatus();
     }
-    if (!request_.has_chunk()) return absl::InvalidArgumentError("a message with no payload");
-    if (!receiver_) return absl::InvalidArgumentError("the stream must start with a header");
+    if (!request_.has_chunk()) return Malformed("a message with no payload");
+    if (!receiver_) return Malformed("the stream must start with a header");
     return receiver_->Add(request_.chunk().points());
+  }
+
+  static absl::Status Malformed(absl::string_view why) {
+    return wire::WithReason(absl::InvalidArgumentError(why), wire::reason::kMalformedStream);
   }
 
   void End() {
@@ -160,7 +184,7 @@ class AlignReactor final : public GuardedReadReactor<v1::AlignRequest, AlignReac
     if (cancelled_ || ctx_->IsCancelled()) {
       return FinishWith(absl::CancelledError("the client cancelled the request"));
     }
-    if (!receiver_) return FinishWith(absl::InvalidArgumentError("an empty stream (no header)"));
+    if (!receiver_) return FinishWith(Malformed("an empty stream (no header)"));
     std::size_t dropped = 0;
     auto cloud = receiver_->Finish(&dropped);
     if (!cloud.ok()) return FinishWith(cloud.status());
@@ -174,16 +198,18 @@ class AlignReactor final : public GuardedReadReactor<v1::AlignRequest, AlignReac
     if (!accepted) FinishWith(Busy());
   }
 
-  // The refusal of a full pool (RESOURCE_EXHAUSTED, with the pool's size).
+  // The refusal of a full pool (RESOURCE_EXHAUSTED, with the pool's size, QUEUE_FULL, RetryInfo).
   absl::Status Busy() const {
-    return absl::ResourceExhaustedError(
+    return wire::BusyError(
         absl::StrFormat("the server is busy (%d workers, %d queued): retry later",
-                        svc_->options->workers, svc_->options->max_queue));
+                        svc_->options->workers, svc_->options->max_queue),
+        wire::reason::kQueueFull, BusyRetryDelay(*svc_->options));
   }
 
   // On a worker thread; the RPC is answered with the returned status once the worker is free.
   absl::Status Run(Clock::time_point queued_at) {
     const double queue_ms = MsBetween(queued_at, Clock::now());
+    svc_->metrics->QueueWait("Align", queue_ms);
     svc_->metrics->SetQueueDepth(static_cast<double>(svc_->pool->queued()));
     if (svc_->hooks.before_align) svc_->hooks.before_align(map_.id);
     const auto deadline = ctx_->deadline();
@@ -215,7 +241,10 @@ class AlignReactor final : public GuardedReadReactor<v1::AlignRequest, AlignReac
     response_->set_request_id(request_id_);
     response_->set_queue_ms(queue_ms);
     response_->set_receive_ms(receive_ms_);
-    svc_->metrics->AlignStages(result->timings_ms, queue_ms);
+    svc_->metrics->AlignStages("Align", result->timings_ms);
+    svc_->metrics->Answer("Align", result->hypotheses.empty()
+                                       ? std::nullopt
+                                       : std::optional<double>(result->hypotheses[0].confidence));
     spdlog::info(
         "rpc=Align request_id={} robot_id={} map_id={} points={} dropped_nonfinite={} "
         "hypotheses={} best_confidence={:.3f} queue_ms={:.1f} receive_ms={:.1f} align_ms={:.1f}",

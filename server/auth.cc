@@ -11,6 +11,7 @@
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_split.h"
+#include "proto/errors.h"
 
 namespace mapalign::server {
 namespace {
@@ -106,7 +107,9 @@ absl::StatusOr<Caller> TokenTable::Lookup(absl::string_view token) const {
     const std::size_t mask = static_cast<std::size_t>(differs) - 1;  // all ones when equal
     match = (i & mask) | (match & ~mask);
   }
-  if (match == entries_.size()) return absl::UnauthenticatedError("unknown token");
+  if (match == entries_.size()) {
+    return wire::WithReason(absl::UnauthenticatedError("unknown token"), wire::reason::kBadToken);
+  }
   return entries_[match].caller;
 }
 
@@ -114,18 +117,22 @@ absl::StatusOr<std::string> BearerToken(const grpc::ServerContextBase& ctx) {
   const auto& md = ctx.client_metadata();
   auto it = md.find("authorization");
   if (it == md.end()) {
-    return absl::UnauthenticatedError(
-        "no credentials: send 'authorization: Bearer <token>' metadata");
+    return wire::WithReason(
+        absl::UnauthenticatedError("no credentials: send 'authorization: Bearer <token>' metadata"),
+        wire::reason::kNoToken);
   }
   absl::string_view v(it->second.data(), it->second.size());
   constexpr absl::string_view kBearer = "Bearer ";
   if (v.size() <= kBearer.size() || !absl::StartsWithIgnoreCase(v, kBearer)) {
-    return absl::UnauthenticatedError("the authorization metadata is not 'Bearer <token>'");
+    return wire::WithReason(
+        absl::UnauthenticatedError("the authorization metadata is not 'Bearer <token>'"),
+        wire::reason::kBadToken);
   }
   v.remove_prefix(kBearer.size());
   v = absl::StripAsciiWhitespace(v);
   if (v.empty() || v.size() > kMaxTokenLength) {
-    return absl::UnauthenticatedError("malformed bearer token");
+    return wire::WithReason(absl::UnauthenticatedError("malformed bearer token"),
+                            wire::reason::kBadToken);
   }
   return std::string(v);
 }
@@ -138,9 +145,11 @@ absl::StatusOr<Caller> Authenticator::Authorize(const grpc::ServerContextBase& c
   auto caller = tokens_->Lookup(*token);
   if (!caller.ok()) return caller.status();
   if (static_cast<int>(caller->role) < static_cast<int>(needed)) {
-    return absl::PermissionDeniedError(absl::StrCat("'", caller->robot_id, "' has role ",
-                                                    RoleName(caller->role), "; this call needs ",
-                                                    RoleName(needed)));
+    return wire::WithReason(absl::PermissionDeniedError(absl::StrCat(
+                                "'", caller->robot_id, "' has role ", RoleName(caller->role),
+                                "; this call needs ", RoleName(needed))),
+                            wire::reason::kRoleRequired,
+                            {{"role", RoleName(caller->role)}, {"needed", RoleName(needed)}});
   }
   return caller;
 }

@@ -1,6 +1,7 @@
 #include "server/fusion_service.h"
 
 #include "absl/strings/str_cat.h"
+#include "proto/errors.h"
 #include "server/alignment_service.h"
 
 namespace mapalign::server {
@@ -9,15 +10,13 @@ absl::StatusOr<MapSnapshot> FusedMapOf(const MapStore& maps, const ServerOptions
                                        const std::string& id) {
   auto m = ReadyMap(maps, id);
   if (!m.ok()) return m.status();
-  if (!WritesFusedMap(options, id)) {
-    return absl::FailedPreconditionError(absl::StrCat(
-        "this replica does not own the fused map of '", id,
-        "' (--fusion-maps); ask the replica that owns it (docs/deployment.md)"));
-  }
+  if (!WritesFusedMap(options, id)) return NotFusionOwner(options, id, "ask its owner");
   if (m->fused == nullptr) {
-    return absl::FailedPreconditionError(absl::StrCat(
-        "map '", id, "' has no fused map",
-        m->fusion_error.empty() ? " (fusion is off)" : absl::StrCat(": ", m->fusion_error)));
+    return wire::WithReason(
+        absl::FailedPreconditionError(absl::StrCat(
+            "map '", id, "' has no fused map",
+            m->fusion_error.empty() ? " (fusion is off)" : absl::StrCat(": ", m->fusion_error))),
+        wire::reason::kNoFusedMap, {{"map_id", id}});
   }
   return m;
 }

@@ -49,7 +49,8 @@ class GetOctoMapReactor final : public grpc::ServerWriteReactor<v1::GetOctoMapRe
                                             }
                                           });
     if (!accepted) {
-      Done(absl::ResourceExhaustedError("the fusion service is busy: retry later"));
+      Done(wire::BusyError("the fusion service is busy: retry later", wire::reason::kFusionBusy,
+                           BusyRetryDelay(*svc->options)));
     }
   }
 

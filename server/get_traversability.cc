@@ -93,7 +93,8 @@ grpc::ServerUnaryReactor* FusionServiceImpl::GetTraversability(
       },
       [=] { reactor->Finish(wire::ToGrpcStatus(rec->Done(*status))); });
   if (!accepted)
-    return fail(absl::ResourceExhaustedError("the fusion service is busy: retry later"));
+    return fail(wire::BusyError("the fusion service is busy: retry later",
+                                wire::reason::kFusionBusy, BusyRetryDelay(*svc_->options)));
   return reactor;
 }
 

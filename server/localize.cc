@@ -37,6 +37,7 @@ class LocalizeReactor final
       Finish(wire::ToGrpcStatus(rec_.Done(s)));
       return;
     }
+    svc_->metrics->LocalizeSessions(+1);  // -1 where the slot is given back (Step)
     guard_ = svc_->watchdog->Watch(SecondsToMs(svc_->options->idle_timeout_s),
                                    SecondsToMs(svc_->options->max_session_s),
                                    [this](const absl::Status& why) { Expire(why); });
@@ -90,15 +91,13 @@ class LocalizeReactor final
 
   absl::Status Handle() {
     if (request_.has_start()) {
-      if (started_) return absl::InvalidArgumentError("a second start in one session");
+      if (started_) return Malformed("a second start in one session");
       const auto& st = request_.start();
       auto map = ReadyMap(*svc_->maps, st.map_id());
       if (!map.ok()) return map.status();
       if (!WritesFusedMap(*svc_->options, st.map_id())) {
         // A robot on the wrong replica must find out, not silently stop feeding the fused map.
-        return absl::FailedPreconditionError(absl::StrCat(
-            "this replica does not own the fused map of '", st.map_id(),
-            "' (--fusion-maps): run Localize at its owner (docs/deployment.md)"));
+        return NotFusionOwner(*svc_->options, st.map_id(), "run Localize at its owner");
       }
       auto options = RequestOptions(st.params(), *map, *svc_->options);
       if (!options.ok()) return options.status();
@@ -122,15 +121,15 @@ class LocalizeReactor final
       started_ = true;
       return absl::OkStatus();
     }
-    if (!request_.has_scan()) return absl::InvalidArgumentError("a message with no payload");
-    if (!started_) return absl::InvalidArgumentError("the session must begin with a start");
+    if (!request_.has_scan()) return Malformed("a message with no payload");
+    if (!started_) return Malformed("the session must begin with a start");
     const auto& scan = request_.scan();
     if (scans_ > 0 && scan.seq() <= last_seq_) {
-      return absl::InvalidArgumentError(absl::StrCat("scan seq ", scan.seq(), " after ", last_seq_,
-                                                     ": sequence numbers must increase"));
+      return Malformed(absl::StrCat("scan seq ", scan.seq(), " after ", last_seq_,
+                                    ": sequence numbers must increase"));
     }
     auto T = wire::PoseFromProto(scan.t_odom_scan());
-    if (!T.ok()) return T.status();
+    if (!T.ok()) return wire::WithReason(T.status(), wire::reason::kMalformedStream);
     wire::StreamLimits limits;
     limits.max_points = svc_->options->max_points;
     limits.max_abs_coordinate = svc_->options->max_abs_coordinate;
@@ -172,6 +171,10 @@ class LocalizeReactor final
     return absl::OkStatus();
   }
 
+  static absl::Status Malformed(absl::string_view why) {
+    return wire::WithReason(absl::InvalidArgumentError(why), wire::reason::kMalformedStream);
+  }
+
   // Steps under the lock, then finishes (if it is time) without it: OnDone deletes this.
   void Advance(std::unique_lock<std::recursive_mutex>& lock) {
     std::optional<grpc::Status> finish = Step();
@@ -188,14 +191,18 @@ class LocalizeReactor final
       const std::size_t fresh = untracked_points_;
       aligning_ = true;
       pending_ = false;
+      const auto queued_at = std::chrono::steady_clock::now();
       const bool accepted = svc_->pool->TrySubmit(
-          [this, snapshot, seq, fresh] { Run(snapshot, seq, fresh); }, [this] { AfterRun(); });
+          [this, snapshot, seq, fresh, queued_at] { Run(snapshot, seq, fresh, queued_at); },
+          [this] { AfterRun(); });
+      svc_->metrics->SetQueueDepth(static_cast<double>(svc_->pool->queued()));
       if (!accepted) {
         aligning_ = false;
         pending_ = true;
         // Busy: try again on the next scan; at the end of the session there is no next scan.
         if (reading_done_) {
-          error_ = absl::ResourceExhaustedError("the server is busy: retry the session later");
+          error_ = wire::BusyError("the server is busy: retry the session later",
+                                   wire::reason::kQueueFull, BusyRetryDelay(*svc_->options));
         }
       }
     }
@@ -211,8 +218,9 @@ class LocalizeReactor final
     if ((reading_done_ || expired_) && idle && nothing_left) {
       finished_ = true;
       slot_.Reset();  // before the client sees the status: its next session may start at once
+      svc_->metrics->LocalizeSessions(-1);
       absl::Status s = error_;
-      if (s.ok() && !started_) s = absl::InvalidArgumentError("an empty session (no start)");
+      if (s.ok() && !started_) s = Malformed("an empty session (no start)");
       if (s.ok() && (cancelled_ || ctx_->IsCancelled())) s = absl::CancelledError("cancelled");
       spdlog::info("rpc=Localize request_id={} robot_id={} map_id={} scans={} alignments={}",
                    rec_.request_id(), caller_.robot_id, map_.id, scans_, alignments_);
@@ -224,7 +232,13 @@ class LocalizeReactor final
   // On a worker.
   // `fresh`: points received since the last alignment that reached the tracker (the sub-map is
   // capped, so its size alone does not say what is new).
-  void Run(const std::shared_ptr<const Cloud>& submap, std::uint64_t seq, std::size_t fresh) {
+  // `queued_at`: when it was handed to the pool.
+  void Run(const std::shared_ptr<const Cloud>& submap, std::uint64_t seq, std::size_t fresh,
+           std::chrono::steady_clock::time_point queued_at) {
+    svc_->metrics->QueueWait("Localize", std::chrono::duration<double, std::milli>(
+                                             std::chrono::steady_clock::now() - queued_at)
+                                             .count());
+    svc_->metrics->SetQueueDepth(static_cast<double>(svc_->pool->queued()));
     auto result = mapalign::Align(*map_.index, *submap, options_);
     std::unique_lock<std::recursive_mutex> lock(mu_);
     ++alignments_;
@@ -235,6 +249,7 @@ class LocalizeReactor final
       }
       return;
     }
+    svc_->metrics->AlignStages("Localize", result->timings_ms);
     v1::LocalizeResponse r;
     r.set_seq(seq);
     r.set_submap_points(submap->size());
@@ -256,6 +271,10 @@ class LocalizeReactor final
       h.confidence = t.probability;
       result->hypotheses.push_back(h);
     }
+    svc_->metrics->Answer("Localize",
+                          result->hypotheses.empty()
+                              ? std::nullopt
+                              : std::optional<double>(result->hypotheses[0].confidence));
     std::optional<Eigen::Isometry3d> fuse_T;  // T_map_odom in the index's (recentred) frame
     if (map_.fused != nullptr && WritesFusedMap(*svc_->options, map_.id) &&
         !result->hypotheses.empty() &&

@@ -11,6 +11,10 @@
 #include "server/options.h"
 #include "server/server.h"
 
+#ifndef MAPALIGN_COMMIT
+#define MAPALIGN_COMMIT "unknown"  // server/CMakeLists.txt sets it
+#endif
+
 int main(int argc, char** argv) {
   // Before any library starts a thread: SIGINT/SIGTERM stay blocked everywhere and RunServer takes
   // them with sigwait (a thread started with them unblocked would let the default action kill us).
@@ -21,7 +25,9 @@ int main(int argc, char** argv) {
   pthread_sigmask(SIG_BLOCK, &signals, nullptr);
   for (int i = 1; i < argc; ++i) {
     if (std::string(argv[i]) == "--version") {
-      std::cout << "mapalign-server " << MAPALIGN_VERSION << "\n";
+      // The same version and commit as mapalign_build_info.
+      std::cout << "mapalign-server " << MAPALIGN_VERSION << " (commit " << MAPALIGN_COMMIT
+                << ")\n";
       return 0;
     }
   }

@@ -21,7 +21,9 @@ absl::Status CheckUnderRoot(const std::string& root, const std::string& path) {
   auto [ri, pi] = std::mismatch(r.begin(), r.end(), p.begin(), p.end());
   // weakly_canonical may keep a trailing empty element for a root given with a trailing '/'.
   if (ri != r.end() && !(std::next(ri) == r.end() && ri->empty())) {
-    return absl::PermissionDeniedError("the map path lies outside the server's map root");
+    return wire::WithReason(
+        absl::PermissionDeniedError("the map path lies outside the server's map root"),
+        wire::reason::kOutsideMapRoot);
   }
   return absl::OkStatus();
 }

@@ -27,6 +27,11 @@ double MsSince(Clock::time_point t0) {
 // Feature extraction calls its check between stages; about this many times for one map.
 constexpr double kBuildChecks = 4.0;
 
+absl::Status UnknownMap(const std::string& id) {
+  return wire::WithReason(absl::NotFoundError(absl::StrCat("unknown map '", id, "'")),
+                          wire::reason::kUnknownMap, {{"map_id", id}});
+}
+
 }  // namespace
 
 std::string CachePath(const std::string& cache_dir, std::uint64_t hash,
@@ -56,12 +61,15 @@ MapStore::~MapStore() {
 
 absl::Status MapStore::ValidateId(const std::string& id) {
   if (id.empty() || id.size() > 64) {
-    return absl::InvalidArgumentError("a map id has 1 to 64 characters");
+    return wire::WithReason(absl::InvalidArgumentError("a map id has 1 to 64 characters"),
+                            wire::reason::kBadMapId);
   }
   for (char c : id) {
     if (!std::isalnum(static_cast<unsigned char>(c)) && c != '.' && c != '_' && c != '-') {
-      return absl::InvalidArgumentError(
-          absl::StrCat("map id '", id, "': only letters, digits, '.', '_' and '-' are allowed"));
+      return wire::WithReason(
+          absl::InvalidArgumentError(absl::StrCat(
+              "map id '", id, "': only letters, digits, '.', '_' and '-' are allowed")),
+          wire::reason::kBadMapId);
     }
   }
   return absl::OkStatus();
@@ -71,13 +79,18 @@ absl::Status MapStore::LoadFile(const std::string& id, const std::string& path) 
   if (path.empty()) return absl::InvalidArgumentError("no map path given");
   std::error_code ec;
   if (!std::filesystem::is_regular_file(path, ec)) {
-    return absl::NotFoundError(absl::StrCat("map file not found on the server: ", path));
+    return wire::WithReason(
+        absl::NotFoundError(absl::StrCat("map file not found on the server: ", path)),
+        wire::reason::kMapFileNotFound, {{"path", path}});
   }
   const std::uintmax_t bytes = std::filesystem::file_size(path, ec);
   if (!ec && options_.max_file_bytes > 0 && bytes > options_.max_file_bytes) {
-    return absl::ResourceExhaustedError(absl::StrCat("the map file has ", bytes,
-                                                     " bytes; this server reads at most ",
-                                                     options_.max_file_bytes));
+    // Permanent (no RetryInfo): the same file is refused again.
+    return wire::WithReason(absl::ResourceExhaustedError(absl::StrCat(
+                                "the map file has ", bytes, " bytes; this server reads at most ",
+                                options_.max_file_bytes)),
+                            wire::reason::kFileTooLarge,
+                            {{"limit", absl::StrCat(options_.max_file_bytes)}});
   }
   return Enqueue(Job{id, path, nullptr}, path);
 }
@@ -92,9 +105,14 @@ absl::Status MapStore::Enqueue(Job job, const std::string& source) {
   if (absl::Status s = ValidateId(job.id); !s.ok()) return s;
   {
     std::lock_guard<std::mutex> lock(mu_);
-    if (stop_) return absl::UnavailableError("the server is shutting down");
+    if (stop_) {
+      return wire::WithReason(absl::UnavailableError("the server is shutting down"),
+                              wire::reason::kShuttingDown);
+    }
     if (maps_.count(job.id) != 0) {
-      return absl::AlreadyExistsError(absl::StrCat("map '", job.id, "' exists already"));
+      return wire::WithReason(
+          absl::AlreadyExistsError(absl::StrCat("map '", job.id, "' exists already")),
+          wire::reason::kMapExists, {{"map_id", job.id}});
     }
     MapSnapshot& m = maps_[job.id];
     m.id = job.id;
@@ -109,7 +127,7 @@ absl::Status MapStore::Enqueue(Job job, const std::string& source) {
 absl::StatusOr<MapSnapshot> MapStore::Get(const std::string& id) const {
   std::lock_guard<std::mutex> lock(mu_);
   auto it = maps_.find(id);
-  if (it == maps_.end()) return absl::NotFoundError(absl::StrCat("unknown map '", id, "'"));
+  if (it == maps_.end()) return UnknownMap(id);
   return it->second;
 }
 
@@ -124,7 +142,7 @@ std::vector<MapSnapshot> MapStore::List() const {
 absl::StatusOr<MapSnapshot> MapStore::WaitSettled(const std::string& id) const {
   std::unique_lock<std::mutex> lock(mu_);
   auto it = maps_.find(id);
-  if (it == maps_.end()) return absl::NotFoundError(absl::StrCat("unknown map '", id, "'"));
+  if (it == maps_.end()) return UnknownMap(id);
   settled_cv_.wait(lock, [&] { return it->second.state != MapState::kLoading || stop_; });
   return it->second;
 }
@@ -207,17 +225,27 @@ void MapStore::Process(const Job& job) {
   if (!options_.cache_dir.empty()) {
     out.cache_path = CachePath(options_.cache_dir, hash, key);
     std::error_code ec;
+    CacheMiss miss = CacheMiss::kAbsent;
     if (std::filesystem::exists(out.cache_path, ec)) {
       auto cached = MapIndex::Load(out.cache_path);
       if (!cached.ok()) {
+        miss = CacheMiss::kUnusable;
         spdlog::warn("map_id={} cache={} unusable, rebuilding: {}", job.id, out.cache_path,
                      std::string(cached.status().message()));
       } else if (cached->info().content_hash != hash || cached->info().params_key != key) {
+        miss = CacheMiss::kStale;
         spdlog::warn("map_id={} cache={} is stale (other content or parameters), rebuilding",
                      job.id, out.cache_path);
       } else {
         out.from_cache = true;
         out.index = std::make_shared<const MapIndex>(std::move(*cached));
+      }
+    }
+    if (metrics_ != nullptr) {
+      if (out.from_cache) {
+        metrics_->CacheHit();
+      } else {
+        metrics_->CacheMissed(miss);
       }
     }
   }

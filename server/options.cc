@@ -1,7 +1,11 @@
 #include "server/options.h"
 
+#include <grpc/grpc.h>
+
 #include <algorithm>
+#include <climits>
 #include <cmath>
+#include <cstdint>
 #include <set>
 
 #include "absl/strings/numbers.h"
@@ -68,7 +72,9 @@ bool ValidHostPort(const std::string& s) {
 const char* ServerUsage() {
   return R"(usage: mapalign-server [options]   (--help: this text; --version)
   --listen HOST:PORT        gRPC address (default 127.0.0.1:50051; port 0: any free port)
-  --map ID=PATH             map to load at start (repeatable); health NOT_SERVING until all READY
+  --map ID=PATH             map to load at start (repeatable); health NOT_SERVING until all READY;
+                            one that fails to load ends the server (exit 1) unless
+  --keep-serving-on-map-failure   ... is given: then it stays FAILED and health ignores it
   --cache-dir DIR           map index cache (content hash + feature parameters); default none
   --workers N               alignments running at once (default 2)
   --max-queue N             alignments waiting for a worker (default 8); more: RESOURCE_EXHAUSTED
@@ -93,6 +99,8 @@ fused OctoMap (FusionService):
                             (default 60; 0: at shutdown only)
   --fusion-maps ID,...|*|none  maps whose fused map this replica writes (default *: all);
                             several replicas: exactly one owner per map (docs/deployment.md)
+  --fusion-owner ID=HOST:PORT  address of the replica that owns map ID's fused map (repeatable;
+                            sent in NOT_FUSION_OWNER's ErrorInfo metadata "owner")
   --health-listen HOST:PORT plaintext listener with only grpc.health.v1, for Kubernetes' gRPC
                             probes when the main port uses TLS (default: none)
 security (TLS and --tokens are required unless --insecure is given):
@@ -112,6 +120,19 @@ limits (per request unless said otherwise):
   --max-uploads N           UploadMap streams at once (default 1)
   --max-coordinate M        largest |x|,|y|,|z| of a point after recentring [m] (default 1e6)
   --max-map-file-bytes N    largest map file LoadMap/--map reads (default 8589934592)
+  --busy-retry-delay S      RetryInfo delay sent with "busy, retry later" RESOURCE_EXHAUSTED
+                            (full queue, stream/session slots, fusion pool) (default 1)
+connections (docs/deployment.md, Connections):
+  --keepalive-time-s S      ping a connection idle for S seconds (default 30; 0: never)
+  --keepalive-timeout-s S   close a connection whose ping is unanswered for S s (default 10)
+  --keepalive-min-ping-interval-s S  client pings closer than S s apart are strikes
+                            (default 15; RobotClient pings every 30 s)
+  --keepalive-max-ping-strikes N  strikes before GOAWAY too_many_pings (default 2; 0: no limit)
+  --max-connection-age-s S  GOAWAY after S s (+-10% jitter): new calls reconnect and are
+                            re-balanced, so added replicas get traffic (default 600; 0: never)
+  --max-connection-age-grace-s S  calls open at that GOAWAY may run S s more, then end with
+                            UNAVAILABLE (default: --max-session-seconds, 3600, so the age cuts
+                            no Localize session short; WatchOctoMap streams end then)
 )";
 }
 
@@ -119,6 +140,7 @@ absl::StatusOr<ServerOptions> ParseServerFlags(int argc, const char* const* argv
   ServerOptions o;
   *help = false;
   std::set<std::string> ids;
+  bool grace_given = false;
   for (int i = 1; i < argc; ++i) {
     std::string arg = argv[i];
     if (arg == "--help" || arg == "-h") {
@@ -127,6 +149,10 @@ absl::StatusOr<ServerOptions> ParseServerFlags(int argc, const char* const* argv
     }
     if (arg == "--insecure") {
       o.insecure = true;
+      continue;
+    }
+    if (arg == "--keep-serving-on-map-failure") {
+      o.keep_serving_on_map_failure = true;
       continue;
     }
     if (arg.rfind("--", 0) != 0) {
@@ -209,6 +235,30 @@ absl::StatusOr<ServerOptions> ParseServerFlags(int argc, const char* const* argv
       s = ParseDouble(key, value, &o.fusion_snapshot_interval_s);
     } else if (key == "fusion-maps") {
       s = ParseFusionMaps(value, &o);
+    } else if (key == "fusion-owner") {
+      const auto eq = value.find('=');
+      if (eq == std::string::npos || eq == 0 || !ValidHostPort(value.substr(eq + 1))) {
+        return Bad(key, absl::StrCat("expected ID=HOST:PORT, got '", value, "'"));
+      }
+      o.fusion_owners[value.substr(0, eq)] = value.substr(eq + 1);
+    } else if (key == "busy-retry-delay") {
+      s = ParseDouble(key, value, &o.busy_retry_delay_s);
+      if (s.ok() && o.busy_retry_delay_s > 3600) s = Bad(key, "must be at most 3600 s");
+    } else if (key == "keepalive-time-s") {
+      s = ParseDouble(key, value, &o.keepalive_time_s);
+    } else if (key == "keepalive-timeout-s") {
+      s = ParseDouble(key, value, &o.keepalive_timeout_s);
+      if (s.ok() && o.keepalive_timeout_s <= 0) s = Bad(key, "must be > 0");
+    } else if (key == "keepalive-min-ping-interval-s") {
+      s = ParseDouble(key, value, &o.keepalive_min_ping_interval_s);
+    } else if (key == "keepalive-max-ping-strikes") {
+      s = ParseInt(key, value, 0, 1000, &n);
+      o.keepalive_max_ping_strikes = static_cast<int>(n);
+    } else if (key == "max-connection-age-s") {
+      s = ParseDouble(key, value, &o.max_connection_age_s);
+    } else if (key == "max-connection-age-grace-s") {
+      s = ParseDouble(key, value, &o.max_connection_age_grace_s);
+      grace_given = true;
     } else if (key == "health-listen") {
       if (!ValidHostPort(value)) {
         return Bad(key, absl::StrCat("expected HOST:PORT, got '", value, "'"));
@@ -261,6 +311,8 @@ absl::StatusOr<ServerOptions> ParseServerFlags(int argc, const char* const* argv
     }
     if (!s.ok()) return s;
   }
+  // By default the grace covers the longest call the server allows, so the age ends none early.
+  if (!grace_given) o.max_connection_age_grace_s = std::max(o.max_session_s, o.max_stream_s);
   if (o.tls_cert.empty() != o.tls_key.empty()) {
     return absl::InvalidArgumentError("--tls-cert and --tls-key go together");
   }
@@ -273,6 +325,32 @@ absl::StatusOr<ServerOptions> ParseServerFlags(int argc, const char* const* argv
         "--insecure to run without them (loopback tests and demos only)");
   }
   return o;
+}
+
+std::vector<std::pair<std::string, int>> ServerChannelArgs(const ServerOptions& options) {
+  // Seconds to the int milliseconds of a channel argument (at most ~24 days).
+  auto ms = [](double s) {
+    return static_cast<int>(std::min(s * 1000.0, static_cast<double>(INT32_MAX)));
+  };
+  std::vector<std::pair<std::string, int>> args = {
+      // Enforcement of client pings: RobotClient pings idle channels too (NAT, radio links), so
+      // they are allowed without calls, at least keepalive_min_ping_interval_s apart.
+      {GRPC_ARG_KEEPALIVE_PERMIT_WITHOUT_CALLS, 1},
+      {GRPC_ARG_HTTP2_MIN_RECV_PING_INTERVAL_WITHOUT_DATA_MS,
+       ms(options.keepalive_min_ping_interval_s)},
+      {GRPC_ARG_HTTP2_MAX_PING_STRIKES, options.keepalive_max_ping_strikes},
+  };
+  if (options.keepalive_time_s > 0) {
+    args.push_back({GRPC_ARG_KEEPALIVE_TIME_MS, ms(options.keepalive_time_s)});
+    args.push_back({GRPC_ARG_KEEPALIVE_TIMEOUT_MS, ms(options.keepalive_timeout_s)});
+    // Keep pinging a connection with no calls (gRPC stops after 2 pings without data otherwise).
+    args.push_back({GRPC_ARG_HTTP2_MAX_PINGS_WITHOUT_DATA, 0});
+  }
+  if (options.max_connection_age_s > 0) {
+    args.push_back({GRPC_ARG_MAX_CONNECTION_AGE_MS, ms(options.max_connection_age_s)});
+    args.push_back({GRPC_ARG_MAX_CONNECTION_AGE_GRACE_MS, ms(options.max_connection_age_grace_s)});
+  }
+  return args;
 }
 
 bool WritesFusedMap(const ServerOptions& options, const std::string& map_id) {

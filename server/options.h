@@ -1,10 +1,13 @@
 // Options of mapalign-server, filled from flags in main and passed down (no globals).
 #pragma once
 
+#include <chrono>
 #include <cstddef>
 #include <cstdint>
+#include <map>
 #include <set>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "absl/status/statusor.h"
@@ -70,7 +73,37 @@ struct ServerOptions {
   int max_uploads = 1;                            ///< UploadMap streams at once (maps are large)
   double max_abs_coordinate = 1e6;                ///< |x|,|y|,|z| of a received or loaded point [m]
   std::uint64_t max_map_file_bytes = 8ULL << 30;  ///< LoadMap / --map file size [bytes]
+  /// RetryInfo.retry_delay of "busy, retry later" refusals (RESOURCE_EXHAUSTED: full worker queue,
+  /// stream or session slots, busy fusion pool) [s].
+  double busy_retry_delay_s = 1.0;
+
+  // Connections (gRPC channel arguments of the listeners; docs/deployment.md).
+  /// The server pings a connection idle this long, to find robots gone off the radio link [s];
+  /// 0: no server pings.
+  double keepalive_time_s = 30.0;
+  double keepalive_timeout_s = 10.0;  ///< a ping unanswered this long closes the connection [s]
+  /// Client pings closer together than this count as strikes (with or without calls in flight);
+  /// RobotClient pings every 30 s by default, so it never strikes [s].
+  double keepalive_min_ping_interval_s = 15.0;
+  /// Strikes after which the server closes the connection (GOAWAY too_many_pings); 0: no limit.
+  int keepalive_max_ping_strikes = 2;
+  /// A connection older than this gets GOAWAY: new calls move to a new connection (re-resolved
+  /// and re-balanced, so replicas the HPA adds get traffic); gRPC adds +-10% jitter [s]. 0: never.
+  double max_connection_age_s = 600.0;
+  /// Calls still open on a connection that got its GOAWAY may run this long; then they end with
+  /// UNAVAILABLE. Default: --max-session-seconds, so no Localize session is cut short by it [s].
+  double max_connection_age_grace_s = 3600.0;
+  /// A --map that fails to load at start: false: the server exits non-zero (RunServer returns its
+  /// error); true: it is logged, stays FAILED and health ignores it.
+  bool keep_serving_on_map_failure = false;
+  /// Address (HOST:PORT) of the replica that owns each fused map this one does not write
+  /// (--fusion-owner ID=HOST:PORT): given to clients in NOT_FUSION_OWNER's ErrorInfo metadata.
+  std::map<std::string, std::string> fusion_owners;
 };
+
+/// The channel arguments (name, value) every listener of `options` is built with: keepalive
+/// pings and their enforcement, and the connection age with its grace.
+std::vector<std::pair<std::string, int>> ServerChannelArgs(const ServerOptions& options);
 
 /// Usage text of the flags.
 const char* ServerUsage();
@@ -79,6 +112,11 @@ const char* ServerUsage();
 /// Errors: INVALID_ARGUMENT for an unknown flag, a missing or malformed value, a duplicate map id,
 /// or neither TLS (--tls-cert, --tls-key) with --tokens nor --insecure. `help` is set for --help.
 absl::StatusOr<ServerOptions> ParseServerFlags(int argc, const char* const* argv, bool* help);
+
+/// RetryInfo delay of the server's "busy, retry later" refusals (busy_retry_delay_s).
+inline std::chrono::milliseconds BusyRetryDelay(const ServerOptions& options) {
+  return std::chrono::milliseconds(static_cast<long long>(options.busy_retry_delay_s * 1000));
+}
 
 /// True when this replica writes the fused map of `map_id` (--fusion-maps).
 bool WritesFusedMap(const ServerOptions& options, const std::string& map_id);

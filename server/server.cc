@@ -6,13 +6,18 @@
 #include <signal.h>
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
+#include <condition_variable>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <mutex>
+#include <thread>
 
 #include "absl/strings/str_cat.h"
 #include "core/pipeline/presets.h"
 #include "core/util/file.h"
+#include "proto/errors.h"
 #include "server/alignment_service.h"
 #include "server/fusion_service.h"
 #include "server/map_service.h"
@@ -73,12 +78,18 @@ absl::StatusOr<std::unique_ptr<Server>> Server::Start(const ServerOptions& optio
   s->tokens_ = std::move(tokens);
   s->auth_ = std::make_unique<Authenticator>(s->tokens_.get());
   s->watchdog_ = std::make_unique<StreamWatchdog>();
-  s->stream_slots_ = std::make_unique<Slots>(options.max_streams, "Align/UploadMap streams");
-  s->upload_slots_ = std::make_unique<Slots>(options.max_uploads, "UploadMap streams");
-  s->session_slots_ = std::make_unique<Slots>(options.max_sessions, "Localize sessions");
+  const auto busy_delay = BusyRetryDelay(options);
+  s->stream_slots_ = std::make_unique<Slots>(options.max_streams, "Align/UploadMap streams",
+                                             wire::reason::kStreamsFull, busy_delay);
+  s->upload_slots_ = std::make_unique<Slots>(options.max_uploads, "UploadMap streams",
+                                             wire::reason::kUploadsFull, busy_delay);
+  s->session_slots_ = std::make_unique<Slots>(options.max_sessions, "Localize sessions",
+                                              wire::reason::kSessionsFull, busy_delay);
   s->metrics_ = std::make_unique<Metrics>();
   if (!options.metrics.empty()) {
     if (absl::Status st = s->metrics_->Expose(options.metrics); !st.ok()) return st;
+    spdlog::info("metrics on port {} (address {}, path /metrics)", s->metrics_->port(),
+                 options.metrics);
   }
   MapStoreOptions store;
   store.cache_dir = options.cache_dir;
@@ -112,6 +123,18 @@ absl::StatusOr<std::unique_ptr<Server>> Server::Start(const ServerOptions& optio
   grpc::ServerBuilder builder;
   builder.AddListeningPort(options.listen, credentials, &s->port_);
   builder.SetMaxReceiveMessageSize(options.max_message_bytes);
+  for (const auto& [name, value] : ServerChannelArgs(options)) {
+    builder.AddChannelArgument(name, value);
+  }
+  if (options.max_connection_age_s > 0 &&
+      options.max_connection_age_grace_s < std::max(options.max_session_s, options.max_stream_s)) {
+    spdlog::warn(
+        "--max-connection-age-grace-s {:.0f} is shorter than the longest call allowed ({:.0f} s): "
+        "Localize sessions and uploads still open {:.0f} s after their connection's age ({:.0f} "
+        "s) end with UNAVAILABLE",
+        options.max_connection_age_grace_s, std::max(options.max_session_s, options.max_stream_s),
+        options.max_connection_age_grace_s, options.max_connection_age_s);
+  }
   builder.RegisterService(s->map_service_.get());
   builder.RegisterService(s->alignment_service_.get());
   builder.RegisterService(s->fusion_service_.get());
@@ -125,6 +148,9 @@ absl::StatusOr<std::unique_ptr<Server>> Server::Start(const ServerOptions& optio
     grpc::ServerBuilder health;
     health.AddListeningPort(options.health_listen, grpc::InsecureServerCredentials(),
                             &s->health_port_);
+    for (const auto& [name, value] : ServerChannelArgs(options)) {
+      health.AddChannelArgument(name, value);
+    }
     s->health_grpc_ = health.BuildAndStart();
     if (s->health_grpc_ == nullptr || s->health_port_ == 0) {
       return absl::UnavailableError(
@@ -156,11 +182,51 @@ Server::~Server() {
 
 bool Server::serving() const { return serving_; }
 
+void Server::SetStartupFailureListener(std::function<void(const absl::Status&)> on_failure) {
+  absl::Status failed;
+  std::function<void(const absl::Status&)> notify;
+  {
+    std::lock_guard<std::mutex> lock(startup_mu_);
+    on_startup_failure_ = std::move(on_failure);
+    failed = startup_failure_;
+    notify = on_startup_failure_;
+  }
+  if (!failed.ok() && notify) notify(failed);
+}
+
+void Server::StartupMapFailed(const std::string& id, const std::string& error) {
+  std::function<void(const absl::Status&)> notify;
+  absl::Status failure;
+  {
+    std::lock_guard<std::mutex> lock(startup_mu_);
+    if (!failed_startup_maps_.insert(id).second) return;  // reported already
+    if (options_.keep_serving_on_map_failure) {
+      spdlog::error(
+          "start-up map '{}' failed to load: {}; serving the other maps "
+          "(--keep-serving-on-map-failure)",
+          id, error);
+      return;
+    }
+    if (!startup_failure_.ok()) return;
+    startup_failure_ = absl::FailedPreconditionError(
+        absl::StrCat("start-up map '", id, "' failed to load: ", error,
+                     " (--keep-serving-on-map-failure serves the other maps instead)"));
+    failure = startup_failure_;
+    notify = on_startup_failure_;
+  }
+  if (notify) notify(failure);
+}
+
 void Server::UpdateHealth() {
   if (shut_down_ || grpc_ == nullptr) return;
   bool all_ready = true;
   for (const std::string& id : startup_maps_) {
     auto m = maps_->Get(id);
+    if (m.ok() && m->state == MapState::kFailed) {
+      StartupMapFailed(id, m->error);
+      // With --keep-serving-on-map-failure a failed start-up map does not hold health down.
+      if (options_.keep_serving_on_map_failure) continue;
+    }
     if (!m.ok() || m->state != MapState::kReady) all_ready = false;
   }
   if (all_ready != serving_.exchange(all_ready) || !all_ready) {
@@ -197,17 +263,54 @@ absl::Status RunServer(const ServerOptions& options) {
   sigaddset(&set, SIGINT);
   sigaddset(&set, SIGTERM);
   pthread_sigmask(SIG_BLOCK, &set, nullptr);
+  // Ends the wait below: a signal (from the thread in sigwait) or a failed start-up map (from the
+  // map loader). Shared: the loader may still call while the server shuts down.
+  struct Stop {
+    std::mutex mu;
+    std::condition_variable cv;
+    bool done = false;
+    int signal = 0;
+    absl::Status failure;
+  };
+  auto stop = std::make_shared<Stop>();
   auto server = Server::Start(options);
   if (!server.ok()) return server.status();
   if (!options.port_file.empty()) {
     if (absl::Status s = WritePortFile(options.port_file, (*server)->port()); !s.ok()) return s;
   }
-  int sig = 0;
-  sigwait(&set, &sig);
-  spdlog::info("signal {} received: shutting down (grace {:.1f} s)", sig, options.shutdown_grace_s);
+  std::thread signals([stop, set] {
+    int sig = 0;
+    sigwait(&set, &sig);
+    std::lock_guard<std::mutex> lock(stop->mu);
+    stop->signal = sig;
+    stop->done = true;
+    stop->cv.notify_all();
+  });
+  (*server)->SetStartupFailureListener([stop](const absl::Status& failure) {
+    std::lock_guard<std::mutex> lock(stop->mu);
+    if (stop->done) return;
+    stop->failure = failure;
+    stop->done = true;
+    stop->cv.notify_all();
+  });
+  absl::Status failure;
+  {
+    std::unique_lock<std::mutex> lock(stop->mu);
+    stop->cv.wait(lock, [&] { return stop->done; });
+    failure = stop->failure;
+  }
+  if (!failure.ok()) {
+    // SIGTERM blocked, directed at the thread in sigwait: it returns from the wait.
+    pthread_kill(signals.native_handle(), SIGTERM);
+    spdlog::error("{}: shutting down", std::string(failure.message()));
+  } else {
+    spdlog::info("signal {} received: shutting down (grace {:.1f} s)", stop->signal,
+                 options.shutdown_grace_s);
+  }
+  signals.join();
   (*server)->Shutdown(
       std::chrono::milliseconds(static_cast<long long>(options.shutdown_grace_s * 1000)));
-  return absl::OkStatus();
+  return failure;
 }
 
 }  // namespace mapalign::server

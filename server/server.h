@@ -3,7 +3,10 @@
 #pragma once
 
 #include <chrono>
+#include <functional>
 #include <memory>
+#include <mutex>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -26,10 +29,11 @@ class FusionServiceImpl;
 class Server {
  public:
   /// Builds and starts the server and queues options.maps for loading. Health is NOT_SERVING
-  /// until every one of them is READY. Errors: INVALID_ARGUMENT for a bad preset or map flag, a
-  /// malformed token file or TLS file; NOT_FOUND for a missing map, token or TLS file;
-  /// UNAVAILABLE when an address cannot be bound. Without TLS or tokens it logs a warning (the
-  /// flag parser demands --insecure for that; in-process callers set options.insecure).
+  /// until every one of them is READY (with options.keep_serving_on_map_failure: or FAILED).
+  /// Errors: INVALID_ARGUMENT for a bad preset or map flag, a malformed token file or TLS file;
+  /// NOT_FOUND for a missing map, token or TLS file; UNAVAILABLE when an address cannot be bound.
+  /// Without TLS or tokens it logs a warning (the flag parser demands --insecure for that;
+  /// in-process callers set options.insecure).
   static absl::StatusOr<std::unique_ptr<Server>> Start(const ServerOptions& options,
                                                        ServerHooks hooks = {});
   /// Shutdown(grace from the options), then releases everything.
@@ -37,6 +41,8 @@ class Server {
 
   /// The bound gRPC port.
   int port() const { return port_; }
+  /// The bound port of the Prometheus exposer (--metrics); 0 when there is none.
+  int metrics_port() const { return metrics_->port(); }
   /// The bound port of the health-only listener (--health-listen); 0 when there is none.
   int health_port() const { return health_port_; }
   MapStore& maps() { return *maps_; }
@@ -52,9 +58,17 @@ class Server {
   /// stage boundary). Idempotent.
   void Shutdown(std::chrono::milliseconds grace);
 
+  /// `on_failure` is called once (from the map loader, or at once when it happened already) with
+  /// FAILED_PRECONDITION when a start-up map (options.maps) fails to load, unless
+  /// options.keep_serving_on_map_failure.
+  void SetStartupFailureListener(std::function<void(const absl::Status&)> on_failure);
+
  private:
   Server() = default;
   void UpdateHealth();
+  // Logs (once) that start-up map `id` failed and, unless keep_serving_on_map_failure, records
+  // the start-up failure and tells the listener.
+  void StartupMapFailed(const std::string& id, const std::string& error);
 
   ServerOptions options_;
   std::vector<std::string> startup_maps_;
@@ -73,12 +87,17 @@ class Server {
   std::unique_ptr<grpc::Server> health_grpc_;  ///< --health-listen: grpc.health.v1 only
   std::atomic<bool> serving_{false};
   std::atomic<bool> shut_down_{false};
+  std::mutex startup_mu_;  ///< guards the three below
+  std::set<std::string> failed_startup_maps_;
+  absl::Status startup_failure_;
+  std::function<void(const absl::Status&)> on_startup_failure_;
   int port_ = 0;
   int health_port_ = 0;
 };
 
-/// Runs a server until SIGINT or SIGTERM, then shuts down gracefully. Writes the bound port to
-/// options.port_file when set.
+/// Runs a server until SIGINT or SIGTERM (then OK), or until a start-up map fails to load (then
+/// FAILED_PRECONDITION naming it, unless options.keep_serving_on_map_failure), then shuts down
+/// gracefully. Writes the bound port to options.port_file when set.
 absl::Status RunServer(const ServerOptions& options);
 
 }  // namespace mapalign::server

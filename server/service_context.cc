@@ -3,6 +3,7 @@
 #include <spdlog/spdlog.h>
 
 #include "absl/strings/str_cat.h"
+#include "proto/errors.h"
 
 namespace mapalign::server {
 
@@ -57,6 +58,19 @@ const absl::Status& RpcRecord::Done(const absl::Status& status) {
                  absl::StatusCodeToString(status.code()), ms, std::string(status.message()));
   }
   return status_;
+}
+
+absl::Status NotFusionOwner(const ServerOptions& options, const std::string& map_id,
+                            const std::string& what_to_do) {
+  std::map<std::string, std::string> metadata = {{"map_id", map_id}};
+  auto owner = options.fusion_owners.find(map_id);
+  if (owner != options.fusion_owners.end()) metadata["owner"] = owner->second;
+  return wire::WithReason(
+      absl::FailedPreconditionError(absl::StrCat(
+          "this replica does not own the fused map of '", map_id, "' (--fusion-maps): ", what_to_do,
+          owner != options.fusion_owners.end() ? absl::StrCat(", ", owner->second) : std::string(),
+          " (docs/deployment.md)")),
+      wire::reason::kNotFusionOwner, metadata);
 }
 
 v1::MapInfo MapInfoToProto(const MapSnapshot& m) {

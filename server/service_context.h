@@ -76,4 +76,10 @@ class RpcRecord {
 /// The wire form of a map's state.
 v1::MapInfo MapInfoToProto(const MapSnapshot& m);
 
+/// FAILED_PRECONDITION NOT_FUSION_OWNER: this replica does not write the fused map of `map_id`
+/// (--fusion-maps); ErrorInfo metadata "owner" is its owner's address when --fusion-owner names
+/// it. `what_to_do` ends the message.
+absl::Status NotFusionOwner(const ServerOptions& options, const std::string& map_id,
+                            const std::string& what_to_do);
+
 }  // namespace mapalign::server

@@ -5,6 +5,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "proto/errors.h"
 
 namespace mapalign::server {
 
@@ -26,8 +27,9 @@ absl::Status Slots::TryAcquire(Lease* lease) {
   int used = used_.load();
   do {
     if (used >= capacity_) {
-      return absl::ResourceExhaustedError(absl::StrCat("the server is busy: ", capacity_, " ",
-                                                       what_, " at once at most; retry later"));
+      return wire::BusyError(absl::StrCat("the server is busy: ", capacity_, " ", what_,
+                                          " at once at most; retry later"),
+                             reason_, retry_delay_);
     }
   } while (!used_.compare_exchange_weak(used, used + 1));
   *lease = Lease(this);
@@ -52,12 +54,16 @@ bool StreamGuard::CheckAt(std::int64_t now) {
   if (!on_expire_) return true;
   absl::Status why;
   if (now - start_ns_ > total_ns_) {
-    why = absl::DeadlineExceededError(absl::StrFormat(
-        "the stream was open longer than the server allows (%.0f s)", total_ns_ / 1e9));
+    why = wire::WithReason(
+        absl::DeadlineExceededError(absl::StrFormat(
+            "the stream was open longer than the server allows (%.0f s)", total_ns_ / 1e9)),
+        wire::reason::kStreamTooLong);
   } else if (now - last_ns_.load() > idle_ns_) {
-    why = absl::DeadlineExceededError(absl::StrFormat(
-        "the stream was idle longer than the server allows (%.1f s without a message)",
-        idle_ns_ / 1e9));
+    why = wire::WithReason(
+        absl::DeadlineExceededError(absl::StrFormat(
+            "the stream was idle longer than the server allows (%.1f s without a message)",
+            idle_ns_ / 1e9)),
+        wire::reason::kIdleTimeout);
   } else {
     return false;
   }

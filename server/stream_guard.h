@@ -39,9 +39,16 @@ class Slots {
     Slots* slots_ = nullptr;
   };
 
-  /// `capacity` >= 1 holders; `what` names them in the RESOURCE_EXHAUSTED message.
-  Slots(int capacity, std::string what) : capacity_(capacity), what_(std::move(what)) {}
-  /// A lease, or RESOURCE_EXHAUSTED when all slots are taken.
+  /// `capacity` >= 1 holders; `what` names them in the RESOURCE_EXHAUSTED message, `reason` is its
+  /// ErrorInfo reason and `retry_delay` its RetryInfo delay (proto/errors.h).
+  Slots(int capacity, std::string what, std::string reason = "SLOTS_FULL",
+        std::chrono::milliseconds retry_delay = std::chrono::milliseconds(1000))
+      : capacity_(capacity),
+        what_(std::move(what)),
+        reason_(std::move(reason)),
+        retry_delay_(retry_delay) {}
+  /// A lease, or RESOURCE_EXHAUSTED ("busy, retry later", with ErrorInfo and RetryInfo) when all
+  /// slots are taken.
   absl::Status TryAcquire(Lease* lease);
   int in_use() const { return used_.load(); }
   int capacity() const { return capacity_; }
@@ -49,6 +56,8 @@ class Slots {
  private:
   const int capacity_;
   const std::string what_;
+  const std::string reason_;
+  const std::chrono::milliseconds retry_delay_;
   std::atomic<int> used_{0};
 };
 

@@ -31,11 +31,13 @@ class UploadMapReactor final
 
   absl::Status Handle() {
     if (request_.has_header()) {
-      if (receiver_) return absl::InvalidArgumentError("a second header in one stream");
+      if (receiver_) return Malformed("a second header in one stream");
       map_id_ = request_.header().map_id();
       if (absl::Status s = MapStore::ValidateId(map_id_); !s.ok()) return s;
       if (svc_->maps->Get(map_id_).ok()) {
-        return absl::AlreadyExistsError(absl::StrCat("map '", map_id_, "' exists already"));
+        return wire::WithReason(
+            absl::AlreadyExistsError(absl::StrCat("map '", map_id_, "' exists already")),
+            wire::reason::kMapExists, {{"map_id", map_id_}});
       }
       wire::StreamLimits limits;
       limits.max_points = svc_->options->max_map_points;
@@ -47,15 +49,19 @@ class UploadMapReactor final
       receiver_.emplace(std::move(*r));
       return absl::OkStatus();
     }
-    if (!request_.has_chunk()) return absl::InvalidArgumentError("a message with no payload");
-    if (!receiver_) return absl::InvalidArgumentError("the stream must start with a header");
+    if (!request_.has_chunk()) return Malformed("a message with no payload");
+    if (!receiver_) return Malformed("the stream must start with a header");
     return receiver_->Add(request_.chunk().points());
+  }
+
+  static absl::Status Malformed(absl::string_view why) {
+    return wire::WithReason(absl::InvalidArgumentError(why), wire::reason::kMalformedStream);
   }
 
   void End() {
     guard_->Disarm();
     if (cancelled_) return FinishWith(absl::CancelledError("the client cancelled the upload"));
-    if (!receiver_) return FinishWith(absl::InvalidArgumentError("an empty stream (no header)"));
+    if (!receiver_) return FinishWith(Malformed("an empty stream (no header)"));
     auto cloud = receiver_->Finish();
     if (!cloud.ok()) return FinishWith(cloud.status());
     absl::Status s = svc_->maps->AddCloud(map_id_, *cloud, "upload");

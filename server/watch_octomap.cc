@@ -24,8 +24,9 @@ class WatchReactor final : public grpc::ServerWriteReactor<v1::OctoMapUpdate> {
     }
     if (s.ok() && watches_->fetch_add(1) >= max_watches) {
       watches_->fetch_sub(1);
-      s = absl::ResourceExhaustedError(
-          absl::StrCat("more than ", max_watches, " WatchOctoMap streams: retry later"));
+      s = wire::BusyError(
+          absl::StrCat("more than ", max_watches, " WatchOctoMap streams: retry later"),
+          wire::reason::kWatchesFull, BusyRetryDelay(*svc->options));
     } else if (s.ok()) {
       counted_ = true;
     }

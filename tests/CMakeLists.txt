@@ -11,6 +11,7 @@ file(GENERATE OUTPUT ${CMAKE_CURRENT_BINARY_DIR}/test_paths.cc CONTENT
 #include \"tests/test_paths.h\"
 namespace mapalign::test_paths {
 const char* const kDataDir = \"${MAPALIGN_DATA_DIR}\";
+const char* const kSourceDir = \"${PROJECT_SOURCE_DIR}\";
 const char* const kToolPath = \"$<TARGET_FILE:mapalign>\";
 const char* const kServerPath = \"${_server}\";
 const char* const kClientPath = \"${_client}\";
@@ -87,6 +88,12 @@ if(MAPALIGN_BUILD_SERVICE)
   endforeach()
 endif()
 
+# service_api_test checks mapalign_build_info's version (the commit is checked by e2e_server_test
+# against `mapalign-server --version`: a define here would recompile the test at every commit).
+if(TARGET service_api_test)
+  target_compile_definitions(service_api_test PRIVATE MAPALIGN_VERSION="${PROJECT_VERSION}")
+endif()
+
 # e2e_load_test drives the real server with the load generator (client/load_main.cc).
 if(TARGET e2e_load_test)
   add_dependencies(e2e_load_test mapalign-load)
@@ -112,6 +119,13 @@ add_test(NAME confidence_weights_test
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/confidence_weights_test.sh ${MAPALIGN_PYTHON3}
                  ${PROJECT_SOURCE_DIR})
 set_tests_properties(confidence_weights_test PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 120)
+
+# buf lint of proto/ (proto/buf.yaml); buf from npm (scripts/test.sh installs it). Exit 77 =
+# skipped (buf missing outside CI; fails when CI is set).
+add_test(NAME buf_lint_test
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/buf_lint_test.sh ${PROJECT_SOURCE_DIR}
+                 ${CMAKE_BINARY_DIR}/buf-lint)
+set_tests_properties(buf_lint_test PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 120 LABELS lint)
 
 # Deployment files: docker-compose.yml (Debian's docker-compose) and k8s/ (kubernetes-models from
 # npm, installed under the build tree). Exit 77 = skipped (tool missing outside CI; fails in CI).

@@ -51,6 +51,12 @@ prom="$root/deploy/prometheus/prometheus.yml"
 grep -q '"server:9464"' "$prom" || fail "prometheus does not scrape server:9464"
 grep -q 'deploy/prometheus/prometheus.yml:/etc/prometheus/prometheus.yml' "$compose" || \
   fail "prometheus config not mounted"
+grep -q 'deploy/prometheus/rules.yml:/etc/prometheus/rules.yml' "$compose" || \
+  fail "prometheus rules (deploy/prometheus/rules.yml, named in prometheus.yml) not mounted"
+# promtool (Debian's prometheus package) checks the rules' syntax and PromQL when it is there.
+if command -v promtool >/dev/null 2>&1; then
+  promtool check rules "$root/deploy/prometheus/rules.yml" || fail "promtool rejects rules.yml"
+fi
 # Published ports stay on the host's loopback (the demo runs --insecure).
 if grep -E '^\s+- "[0-9]+:[0-9]+"' "$compose"; then fail "a port is published on all interfaces"; fi
 # The image the services use is built from this repository's Dockerfile, which has a health check.

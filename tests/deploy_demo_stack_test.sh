@@ -21,6 +21,10 @@ for r in 1 2; do
 done
 grep -q 'mapalign_requests_total{code="OK",method="Localize"} 2' "$log" ||
   fail "the server did not count 2 OK Localize sessions"
+grep -q '^  mapalign_localize_sessions_in_flight 0$' "$log" ||
+  fail "Localize sessions still in flight after both robots finished"
+grep -q '^  mapalign_build_info{commit="[0-9a-z]*",version="[0-9.]*"} 1$' "$log" ||
+  fail "no mapalign_build_info"
 if grep -q '^  octomap ' <<<"$("$build/client/mapalign-client" --help 2>&1)"; then
   [ -s "$out/fused.bt" ] || fail "no fused map written"
   head -c 64 "$out/fused.bt" | grep -q '# Octomap OcTree binary file' || fail "fused.bt is not an OctoMap binary file"

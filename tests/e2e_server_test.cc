@@ -22,6 +22,7 @@
 #include "core/eval/metrics.h"
 #include "core/sim/scene.h"
 #include "tests/e2e_util.h"
+#include "tests/metrics_scrape.h"
 #include "tests/test_util.h"
 
 namespace mapalign {
@@ -141,17 +142,49 @@ TEST_F(E2eTest, ClientAlignMatchesOfflineRegister) {
   EXPECT_EQ(down.exit_code, 3) << down.err;
 }
 
+// Each start's metrics count the index cache: a miss (absent) cold, a hit warm, a miss (unusable)
+// for the corrupt entry.
 TEST_F(E2eTest, RestartLoadsTheCacheAndRebuildsACorruptOne) {
   WriteSite();
-  const std::vector<std::string> args = {"--workers", "1", "--map", "site=" + dir_ + "/map.pcd",
-                                         "--cache-dir", dir_ + "/cache"};
-  auto start = [&](bool expect_cache) -> std::string {
+  const std::vector<std::string> args = {
+      "--workers",     "1",         "--map",      "site=" + dir_ + "/map.pcd", "--cache-dir",
+      dir_ + "/cache", "--metrics", "127.0.0.1:0"};
+  // `miss`: the reason of the expected cache miss, or nullptr for a hit.
+  auto start = [&](bool expect_cache, const char* miss) -> std::string {
     ServerProcess server(dir_, args);
     const int port = server.WaitForPort();
     EXPECT_GT(port, 0) << server.Log();
     if (port <= 0) return "";
     auto rc = client::RobotClient::Connect("127.0.0.1:" + std::to_string(port));
     EXPECT_TRUE(rc->WaitForServing(std::chrono::minutes(4)).ok()) << server.Log();
+    // The exposer's port (127.0.0.1:0 lets the kernel pick): logged before the gRPC port is
+    // written; the log file collects every start, so the last line is this one's.
+    const std::string log = server.Log();
+    const std::regex logged(R"(metrics on port ([0-9]+))");
+    int metrics_port = 0;
+    for (std::sregex_iterator it(log.begin(), log.end(), logged), end; it != end; ++it) {
+      metrics_port = std::stoi((*it)[1]);
+    }
+    EXPECT_GT(metrics_port, 0) << log;
+    if (metrics_port <= 0) return "";
+    auto metrics = scrape::Scrape::Get(metrics_port);
+    EXPECT_TRUE(metrics.ok()) << metrics.status();
+    if (!metrics.ok()) return "";
+    EXPECT_EQ(metrics->Sum("mapalign_index_cache_hits_total"), miss == nullptr ? 1.0 : 0.0);
+    EXPECT_EQ(metrics->Sum("mapalign_index_cache_misses_total"), miss == nullptr ? 0.0 : 1.0);
+    if (miss != nullptr) {
+      EXPECT_EQ(metrics->Sum("mapalign_index_cache_misses_total", {{"reason", miss}}), 1.0) << miss;
+    }
+    // mapalign_build_info names what --version prints.
+    const auto build = metrics->Matching("mapalign_build_info");
+    EXPECT_EQ(build.size(), 1u);
+    if (build.size() == 1) {
+      const CommandRun version =
+          RunCommand(std::string(MAPALIGN_SERVER_PATH) + " --version", dir_ + "/version.err");
+      EXPECT_EQ(version.out, "mapalign-server " + build[0].labels.at("version") + " (commit " +
+                                 build[0].labels.at("commit") + ")\n");
+      EXPECT_EQ(build[0].value, 1.0);
+    }
     auto info = rc->GetMapInfo("site");
     EXPECT_TRUE(info.ok()) << info.status();
     if (!info.ok()) return "";
@@ -169,18 +202,18 @@ TEST_F(E2eTest, RestartLoadsTheCacheAndRebuildsACorruptOne) {
                 expect_cache ? "warm" : "cold", info->load_ms(), info->build_ms());
     return info->cache_path();
   };
-  const std::string cache = start(false);
+  const std::string cache = start(false, "absent");
   ASSERT_FALSE(cache.empty());
   ASSERT_TRUE(std::filesystem::exists(cache));
-  start(true);
+  start(true, nullptr);
   // A corrupt cache file is detected (checksum), logged, rebuilt and rewritten.
   {
     std::fstream f(cache, std::ios::in | std::ios::out | std::ios::binary);
     f.seekp(100);
     f.put('\x5a');
   }
-  start(false);
-  start(true);
+  start(false, "unusable");
+  start(true, nullptr);
 }
 
 // A robot drives 40 m through the simulated outdoor site (`mapalign simulate`: ray-cast UAV map,
@@ -212,6 +245,46 @@ TEST_F(E2eTest, LocalizeOnASimulatedRunConverges) {
       << loc.out;
   EXPECT_LT(std::stod(m[1]), 3.0) << loc.out;
   EXPECT_LT(std::stod(m[2]), 5.0) << loc.out;
+  EXPECT_EQ(server.Stop(), 0);
+}
+
+// A --map that cannot be loaded ends the server with a non-zero exit code and a message naming
+// it (instead of NOT_SERVING forever); --keep-serving-on-map-failure serves the other maps.
+TEST_F(E2eTest, StartupMapFailureExitsUnlessAskedToKeepServing) {
+  WriteSite();
+  {
+    std::ofstream bad(dir_ + "/corrupt.pcd");
+    bad << "# .PCD v0.7\nFIELDS x y z\nthis is not a point cloud\n";
+  }
+  {
+    ServerProcess server(dir_, {"--map", "bad=" + dir_ + "/corrupt.pcd"});
+    // Bounded: the map fails at once (reading it), the server must not wait for anything.
+    EXPECT_EQ(server.WaitForExit(std::chrono::seconds(120)), 1) << server.Log();
+    EXPECT_NE(server.Log().find("start-up map 'bad' failed to load"), std::string::npos)
+        << server.Log();
+  }
+  ServerProcess server(dir_, {"--map", "bad=" + dir_ + "/corrupt.pcd", "--map",
+                              "good=" + dir_ + "/map.pcd", "--keep-serving-on-map-failure"});
+  const int port = server.WaitForPort();
+  ASSERT_GT(port, 0) << server.Log();
+  auto client = client::RobotClient::Connect("127.0.0.1:" + std::to_string(port));
+  ASSERT_TRUE(client->WaitForServing(std::chrono::seconds(240)).ok()) << server.Log();
+  auto bad = client->GetMapInfo("bad");
+  ASSERT_TRUE(bad.ok()) << bad.status();
+  EXPECT_EQ(bad->state(), v1::MAP_STATE_FAILED);
+  auto good = client->GetMapInfo("good");
+  ASSERT_TRUE(good.ok()) << good.status();
+  EXPECT_EQ(good->state(), v1::MAP_STATE_READY);
+  EXPECT_TRUE(server.Alive());
+  // The CLI prints the server's ErrorInfo reason (and metadata) with the code.
+  const CommandRun unknown = Client(port, "info --map-id nope");
+  EXPECT_EQ(unknown.exit_code, 2);
+  EXPECT_NE(unknown.err.find("[NOT_FOUND reason=UNKNOWN_MAP map_id=nope]"), std::string::npos)
+      << unknown.err;
+  const CommandRun not_ready = Client(port, "align --map-id bad --submap " + dir_ + "/sub.pcd");
+  EXPECT_EQ(not_ready.exit_code, 3);
+  EXPECT_NE(not_ready.err.find("reason=MAP_NOT_READY map_id=bad state=FAILED"), std::string::npos)
+      << not_ready.err;
   EXPECT_EQ(server.Stop(), 0);
 }
 

@@ -104,6 +104,23 @@ class ServerProcess {
     return -1;
   }
 
+  // Waits up to `limit` for the process to exit by itself and reaps it: its exit code, -1 when a
+  // signal killed it, -2 when it still ran at the limit (then it is killed with SIGKILL).
+  int WaitForExit(std::chrono::milliseconds limit) {
+    if (pid_ <= 0) return -1;
+    const auto until = std::chrono::steady_clock::now() + limit;
+    int status = 0;
+    while (waitpid(pid_, &status, WNOHANG) != pid_) {
+      if (std::chrono::steady_clock::now() > until) {
+        Signal(SIGKILL);
+        return -2;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+    pid_ = -1;
+    return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  }
+
   // Sends SIGTERM and reaps: the exit code, or -1 when killed by a signal.
   int Stop() { return Signal(SIGTERM); }
 

@@ -9,8 +9,11 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <mutex>
 #include <optional>
+#include <regex>
+#include <set>
 #include <thread>
 
 #include "client/robot_client.h"
@@ -18,9 +21,11 @@
 #include "core/eval/metrics.h"
 #include "core/pipeline/presets.h"
 #include "core/sim/scene.h"
-#include "tests/test_util.h"
 #include "proto/convert.h"
 #include "server/server.h"
+#include "tests/metrics_scrape.h"
+#include "tests/test_paths.h"
+#include "tests/test_util.h"
 
 namespace mapalign {
 namespace {
@@ -100,14 +105,19 @@ class ServiceTest : public ::testing::Test {
     o.max_points = 200000;
     o.max_message_bytes = 1024 * 1024;
     o.cache_dir = *dir_ + "/cache";
+    o.metrics = "127.0.0.1:0";  // scraped over HTTP by the metrics tests
     server::ServerHooks hooks;
     hooks.before_align = [](const std::string&) { align_gate_.Pass(); };
     hooks.before_build = [](const std::string&) { build_gate_.Pass(); };
     auto s = server::Server::Start(o, hooks);
     ASSERT_TRUE(s.ok()) << s.status();
     server_ = s->release();
-    client_ =
-        client::RobotClient::Connect("127.0.0.1:" + std::to_string(server_->port())).release();
+    // No retries of busy refusals: the tests below see each refusal as it comes
+    // (tests/service_grpc_test.cc tests the retries).
+    client::RobotClientOptions no_retry;
+    no_retry.retry.max_attempts = 1;
+    client_ = client::RobotClient::Connect("127.0.0.1:" + std::to_string(server_->port()), no_retry)
+                  .release();
     auto up = client_->UploadMap("site", **map_);
     ASSERT_TRUE(up.ok()) << up.status();
     EXPECT_EQ(up->state(), v1::MAP_STATE_LOADING);
@@ -158,6 +168,15 @@ class ServiceTest : public ::testing::Test {
       m.push_back(Chunk(c, i, i + wire::kDefaultChunkPoints));
     }
     return m;
+  }
+  // A scrape of `port`'s /metrics (an empty one, with a failure recorded, when it fails).
+  static scrape::Scrape ScrapeMetrics(int port = 0) {
+    auto s = scrape::Scrape::Get(port > 0 ? port : server_->metrics_port());
+    if (!s.ok()) {
+      ADD_FAILURE() << s.status();
+      return {};
+    }
+    return *std::move(s);
   }
   static bool WaitForCount(const std::string& method, absl::StatusCode code, double n) {
     for (int i = 0; i < 1000; ++i) {
@@ -397,6 +416,17 @@ TEST_F(ServiceTest, FullQueueAnswersResourceExhaustedAtOnce) {
   align_gate_.WaitForWaiters(1);
   auto second = client_->Align("site", **submap_);
   EXPECT_EQ(second.status().code(), absl::StatusCode::kResourceExhausted) << second.status();
+  // "Busy, retry later": the reason and the server's retry delay (--busy-retry-delay, 1 s).
+  EXPECT_EQ(wire::ErrorReason(second.status()), "QUEUE_FULL");
+  EXPECT_EQ(wire::RetryDelay(second.status()), milliseconds(1000));
+  // A client that retries gives up after its attempts, with the same refusal.
+  client::RobotClientOptions retrying;
+  retrying.retry.max_attempts = 2;
+  retrying.retry.max_delay = milliseconds(10);
+  auto patient =
+      client::RobotClient::Connect("127.0.0.1:" + std::to_string(server_->port()), retrying);
+  auto third = patient->Align("site", **submap_);
+  EXPECT_EQ(wire::ErrorReason(third.status()), "QUEUE_FULL") << third.status();
   align_gate_.Open();
   t.join();
   EXPECT_TRUE(first.ok()) << first.status();
@@ -438,6 +468,7 @@ TEST_F(ServiceTest, DeadlineIsCheckedBetweenStages) {
 }
 
 TEST_F(ServiceTest, MapNotReadyUntilBuiltThenCachedForTheNextServer) {
+  const scrape::Scrape cache_before = ScrapeMetrics();
   build_gate_.Close();
   auto loading = client_->LoadMap("file-map", *dir_ + "/map.pcd");
   ASSERT_TRUE(loading.ok()) << loading.status();
@@ -456,10 +487,17 @@ TEST_F(ServiceTest, MapNotReadyUntilBuiltThenCachedForTheNextServer) {
   // The uploaded "site" has the same points and parameters: its cache entry is reused.
   EXPECT_TRUE(done->from_cache);
   EXPECT_EQ(done->source, *dir_ + "/map.pcd");
+  const scrape::Scrape cache_after = ScrapeMetrics();
+  EXPECT_EQ(cache_after.Sum("mapalign_index_cache_hits_total") -
+                cache_before.Sum("mapalign_index_cache_hits_total"),
+            1.0);
+  EXPECT_EQ(cache_after.Sum("mapalign_index_cache_misses_total"),
+            cache_before.Sum("mapalign_index_cache_misses_total"));
   // A new server with the same cache dir loads it from the cache too, and health stays
   // NOT_SERVING until the map is READY.
   server::ServerOptions o;
   o.listen = "127.0.0.1:0";
+  o.metrics = "127.0.0.1:0";
   o.cache_dir = *dir_ + "/cache";
   o.maps.push_back({"again", *dir_ + "/map.pcd"});
   Gate hold;
@@ -478,6 +516,11 @@ TEST_F(ServiceTest, MapNotReadyUntilBuiltThenCachedForTheNextServer) {
   ASSERT_TRUE(again.ok());
   EXPECT_EQ(again->state, server::MapState::kReady);
   EXPECT_TRUE(again->from_cache);
+  // Its own metrics: one hit, no miss.
+  const scrape::Scrape second_metrics = ScrapeMetrics((*second)->metrics_port());
+  EXPECT_EQ(second_metrics.Sum("mapalign_index_cache_hits_total"), 1.0);
+  EXPECT_EQ(second_metrics.Sum("mapalign_index_cache_misses_total"), 0.0);
+  EXPECT_EQ(second_metrics.Matching("mapalign_index_cache_misses_total").size(), 3u);  // by reason
   EXPECT_TRUE(c2->WaitForServing(milliseconds(30000)).ok());
   auto via_rpc = c2->GetMapInfo("again");
   ASSERT_TRUE(via_rpc.ok());
@@ -687,6 +730,215 @@ TEST_F(ServiceTest, LocalizeRejectsBadSessions) {
   while (stream->Read(&resp)) {
   }
   EXPECT_EQ(stream->Finish().error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+}
+
+// Prometheus by convention, on a real scrape of /metrics: the stages of an Align add up to its
+// pipeline time, the queue wait and the request's wall time are metrics of their own, each
+// answer's best confidence is counted once, map sizes are one quantity a metric, and the build
+// is named.
+TEST_F(ServiceTest, MetricsOfAnAlignFollowPrometheusConventions) {
+  const scrape::Scrape before = ScrapeMetrics();
+  auto reply = client_->Align("site", **submap_);
+  ASSERT_TRUE(reply.ok()) << reply.status();
+  const scrape::Scrape after = ScrapeMetrics();
+  auto delta = [&](const std::string& name, const std::map<std::string, std::string>& labels) {
+    return after.Sum(name, labels) - before.Sum(name, labels);
+  };
+  const StageTimings& t = reply->result.timings_ms;
+  const std::pair<const char*, double> stages[] = {
+      {"preprocessing", t.preprocessing}, {"keypoints", t.keypoints},
+      {"descriptors", t.descriptors},     {"matching", t.matching},
+      {"estimation", t.estimation},       {"refinement", t.refinement}};
+  for (const auto& [stage, ms] : stages) {
+    const std::map<std::string, std::string> l = {{"method", "Align"}, {"stage", stage}};
+    EXPECT_EQ(delta("mapalign_align_duration_seconds_count", l), 1.0) << stage;
+    EXPECT_NEAR(delta("mapalign_align_duration_seconds_sum", l), ms / 1000.0, 1e-6) << stage;
+  }
+  // Summed over the stages (with "other", the time between them): the pipeline's total.
+  EXPECT_GT(t.total, 0.0);
+  EXPECT_NEAR(delta("mapalign_align_duration_seconds_sum", {{"method", "Align"}}), t.total / 1000.0,
+              1e-6);
+  for (const scrape::Sample& sample : after.Matching("mapalign_align_duration_seconds_count")) {
+    EXPECT_NE(sample.labels.at("stage"), "queue");
+    EXPECT_NE(sample.labels.at("stage"), "total");
+  }
+  EXPECT_TRUE(after.Matching("mapalign_align_stage_duration_seconds_count").empty());
+  // Waiting for a worker: its own histogram, the answer's queue_ms.
+  EXPECT_EQ(delta("mapalign_queue_wait_seconds_count", {{"method", "Align"}}), 1.0);
+  EXPECT_NEAR(delta("mapalign_queue_wait_seconds_sum", {{"method", "Align"}}),
+              reply->queue_ms / 1000.0, 1e-6);
+  // The RPC: counted once, its wall time with the unary RPCs; the long streams apart, with
+  // buckets up to hours.
+  EXPECT_EQ(delta("mapalign_requests_total", {{"method", "Align"}, {"code", "OK"}}), 1.0);
+  EXPECT_EQ(delta("mapalign_request_duration_seconds_count", {{"method", "Align"}, {"code", "OK"}}),
+            1.0);
+  for (const char* stream : {"UploadMap", "GetOctoMap", "Localize", "WatchOctoMap"}) {
+    EXPECT_TRUE(
+        after.Matching("mapalign_request_duration_seconds_count", {{"method", stream}}).empty())
+        << stream;
+  }
+  EXPECT_GE(after.Sum("mapalign_stream_duration_seconds_count", {{"method", "UploadMap"}}), 1.0);
+  EXPECT_EQ(after
+                .Matching("mapalign_stream_duration_seconds_bucket",
+                          {{"method", "UploadMap"}, {"code", "OK"}, {"le", "14400"}})
+                .size(),
+            1u);
+  // The answer's best confidence, once.
+  ASSERT_FALSE(reply->result.hypotheses.empty());
+  const double best = reply->result.hypotheses[0].confidence;
+  EXPECT_EQ(delta("mapalign_answer_confidence_ratio_count", {{"method", "Align"}}), 1.0);
+  EXPECT_NEAR(delta("mapalign_answer_confidence_ratio_sum", {{"method", "Align"}}), best, 1e-9);
+  EXPECT_EQ(delta("mapalign_answer_confidence_ratio_bucket", {{"method", "Align"}, {"le", "1"}}),
+            1.0);
+  EXPECT_EQ(delta("mapalign_answers_without_hypothesis_total", {{"method", "Align"}}), 0.0);
+  // Map sizes: points by kind, descriptors apart.
+  auto info = client_->GetMapInfo("site");
+  ASSERT_TRUE(info.ok()) << info.status();
+  EXPECT_EQ(after.Sum("mapalign_map_points", {{"map_id", "site"}, {"kind", "input"}}),
+            static_cast<double>(info->input_points()));
+  EXPECT_EQ(after.Sum("mapalign_map_points", {{"map_id", "site"}, {"kind", "voxel"}}),
+            static_cast<double>(info->voxel_points()));
+  EXPECT_EQ(after.Matching("mapalign_map_points", {{"map_id", "site"}}).size(), 2u);
+  EXPECT_EQ(after.Sum("mapalign_map_descriptors", {{"map_id", "site"}}),
+            static_cast<double>(info->descriptors()));
+  // The build: 1, with this build's version and commit.
+  const auto build = after.Matching("mapalign_build_info");
+  ASSERT_EQ(build.size(), 1u);
+  EXPECT_EQ(build[0].value, 1.0);
+  EXPECT_EQ(build[0].labels.at("version"), MAPALIGN_VERSION);
+  EXPECT_EQ(build[0].labels.at("commit"), server::Metrics::Commit());
+  EXPECT_TRUE(std::regex_match(build[0].labels.at("commit"), std::regex("unknown|[0-9a-f]{7,40}")))
+      << build[0].labels.at("commit");
+  // Conventions: counters end in _total; every family has a TYPE.
+  for (const auto& [name, type] : after.types) {
+    if (type == "counter") {
+      EXPECT_TRUE(name.size() > 6 && name.substr(name.size() - 6) == "_total") << name;
+    }
+  }
+  EXPECT_EQ(after.types.at("mapalign_align_duration_seconds"), "histogram");
+  EXPECT_EQ(after.types.at("mapalign_localize_sessions_in_flight"), "gauge");
+}
+
+// An answer with no hypothesis is counted apart from the confidence histogram: a prior far from
+// the sub-map's true place leaves nothing the server reports.
+TEST_F(ServiceTest, MetricsCountAnAnswerWithoutHypothesis) {
+  const scrape::Scrape before = ScrapeMetrics();
+  client::AlignCall call;
+  PositionPrior prior;
+  const bool small = testing::SmallInputs();
+  prior.position = small ? Eigen::Vector3d(-7.5, 7.5, 0.0) : Eigen::Vector3d(-11.0, 11.0, 0.0);
+  prior.radius = small ? 4.0 : 5.0;
+  call.prior = prior;
+  call.min_confidence = 0.99;
+  auto reply = client_->Align("site", **submap_, call);
+  ASSERT_TRUE(reply.ok()) << reply.status();
+  const scrape::Scrape after = ScrapeMetrics();
+  auto delta = [&](const std::string& name) {
+    return after.Sum(name, {{"method", "Align"}}) - before.Sum(name, {{"method", "Align"}});
+  };
+  EXPECT_TRUE(reply->result.hypotheses.empty()) << reply->result.hypotheses[0].confidence;
+  EXPECT_EQ(delta("mapalign_answers_without_hypothesis_total"),
+            reply->result.hypotheses.empty() ? 1.0 : 0.0);
+  EXPECT_EQ(delta("mapalign_answer_confidence_ratio_count") +
+                delta("mapalign_answers_without_hypothesis_total"),
+            1.0);
+}
+
+// Sessions in flight: 1 while a Localize session is open (it has answered, and the client has not
+// half-closed), 0 once the client has its status; each update is one answer and one alignment.
+TEST_F(ServiceTest, MetricsCountLocalizeSessionsInFlightAndTheirAnswers) {
+  const scrape::Scrape before = ScrapeMetrics();
+  EXPECT_EQ(before.Sum("mapalign_localize_sessions_in_flight"), 0.0);
+  grpc::ClientContext ctx;
+  ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(120));
+  auto stream = client_->alignment_stub().Localize(&ctx);
+  v1::LocalizeRequest start;
+  start.mutable_start()->set_map_id("site");
+  ASSERT_TRUE(stream->Write(start));
+  v1::LocalizeRequest scan;
+  scan.mutable_scan()->set_seq(1);
+  wire::PoseToProto(Eigen::Isometry3d::Identity(), scan.mutable_scan()->mutable_t_odom_scan());
+  *scan.mutable_scan()->mutable_cloud() = wire::MakeCloudHeader(**submap_);
+  wire::AppendPointBytes(**submap_, 0, (*submap_)->size(), scan.mutable_scan()->mutable_points());
+  ASSERT_TRUE(stream->Write(scan));
+  std::vector<v1::LocalizeResponse> updates(1);
+  ASSERT_TRUE(stream->Read(&updates[0])) << stream->Finish().error_message();
+  const scrape::Scrape during = ScrapeMetrics();
+  EXPECT_EQ(during.Sum("mapalign_localize_sessions_in_flight"), 1.0);
+  stream->WritesDone();
+  for (v1::LocalizeResponse r; stream->Read(&r);) updates.push_back(r);
+  const grpc::Status status = stream->Finish();
+  ASSERT_TRUE(status.ok()) << status.error_message();
+  const scrape::Scrape after = ScrapeMetrics();
+  EXPECT_EQ(after.Sum("mapalign_localize_sessions_in_flight"), 0.0);
+  auto delta = [&](const std::string& name, const std::map<std::string, std::string>& labels) {
+    return after.Sum(name, labels) - before.Sum(name, labels);
+  };
+  const std::map<std::string, std::string> localize = {{"method", "Localize"}};
+  const double n = static_cast<double>(updates.size());
+  EXPECT_EQ(delta("mapalign_answer_confidence_ratio_count", localize) +
+                delta("mapalign_answers_without_hypothesis_total", localize),
+            n);
+  double with_hypothesis = 0.0, best_sum = 0.0;
+  for (const v1::LocalizeResponse& u : updates) {
+    if (u.hypotheses_size() == 0) continue;
+    ++with_hypothesis;
+    best_sum += u.hypotheses(0).confidence();
+  }
+  EXPECT_EQ(delta("mapalign_answer_confidence_ratio_count", localize), with_hypothesis);
+  EXPECT_NEAR(delta("mapalign_answer_confidence_ratio_sum", localize), best_sum, 1e-9);
+  EXPECT_EQ(delta("mapalign_align_duration_seconds_count",
+                  {{"method", "Localize"}, {"stage", "matching"}}),
+            n);
+  EXPECT_EQ(delta("mapalign_queue_wait_seconds_count", localize), n);
+  // A session's wall time is a stream's, not a request's.
+  EXPECT_EQ(
+      delta("mapalign_stream_duration_seconds_count", {{"method", "Localize"}, {"code", "OK"}}),
+      1.0);
+  EXPECT_TRUE(
+      after.Matching("mapalign_request_duration_seconds_count", {{"method", "Localize"}}).empty());
+}
+
+// The names the Prometheus rules use and the table of server/README.md are the exported ones: a
+// renamed metric must be renamed there too.
+TEST_F(ServiceTest, MetricsNamedInTheRulesAndTheReadmeAreExported) {
+  ASSERT_TRUE(client_->Align("site", **submap_).ok());
+  const scrape::Scrape metrics = ScrapeMetrics();
+  std::set<std::string> exported;
+  for (const auto& [name, type] : metrics.types) {
+    if (name.rfind("mapalign_", 0) == 0) exported.insert(name);
+  }
+  EXPECT_GE(exported.size(), 15u);
+  auto read = [](const std::string& relative) {
+    std::ifstream f(std::string(test_paths::kSourceDir) + "/" + relative);
+    EXPECT_TRUE(f.good()) << relative;
+    return std::string(std::istreambuf_iterator<char>(f), std::istreambuf_iterator<char>());
+  };
+  // Every metric a rule reads (a histogram by its _bucket, _sum or _count series).
+  const std::string rules = read("deploy/prometheus/rules.yml");
+  const std::regex name(R"(\bmapalign_[a-z_]+)");
+  int used = 0;
+  for (std::sregex_iterator it(rules.begin(), rules.end(), name), end; it != end; ++it) {
+    std::string n = it->str();
+    for (const char* suffix : {"_bucket", "_sum", "_count"}) {
+      const std::string sfx = suffix;
+      if (n.size() > sfx.size() && n.compare(n.size() - sfx.size(), sfx.size(), sfx) == 0 &&
+          exported.count(n.substr(0, n.size() - sfx.size())) > 0) {
+        n = n.substr(0, n.size() - sfx.size());
+      }
+    }
+    EXPECT_TRUE(exported.count(n) > 0) << "rules.yml uses " << it->str();
+    ++used;
+  }
+  EXPECT_GT(used, 5);
+  // The README's table: one row per exported metric, no row for another.
+  const std::string readme = read("server/README.md");
+  const std::regex row(R"(\n\| `(mapalign_[a-z_]+)` \|)");
+  std::set<std::string> documented;
+  for (std::sregex_iterator it(readme.begin(), readme.end(), row), end; it != end; ++it) {
+    documented.insert((*it)[1]);
+  }
+  EXPECT_EQ(documented, exported);
 }
 
 }  // namespace

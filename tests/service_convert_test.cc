@@ -189,9 +189,54 @@ TEST(ConvertTest, StatusCodesMapOneToOne) {
     const grpc::Status g = wire::ToGrpcStatus(s);
     EXPECT_EQ(static_cast<int>(g.error_code()), static_cast<int>(code));
     EXPECT_EQ(g.error_message(), "why");
-    EXPECT_EQ(wire::FromGrpcStatus(g), s);
+    const absl::Status back = wire::FromGrpcStatus(g);
+    EXPECT_EQ(back.code(), code);
+    EXPECT_EQ(back.message(), "why");
+    // Made without a reason: the code's name, in the details.
+    EXPECT_EQ(wire::ErrorReason(back), wire::DefaultReason(code));
+    EXPECT_FALSE(wire::RetryDelay(back).has_value());
   }
   EXPECT_TRUE(wire::ToGrpcStatus(absl::OkStatus()).ok());
+  EXPECT_TRUE(wire::ToGrpcStatus(absl::OkStatus()).error_details().empty());
+  EXPECT_EQ(wire::DefaultReason(absl::StatusCode::kInvalidArgument), "INVALID_ARGUMENT");
+  EXPECT_EQ(wire::DefaultReason(absl::StatusCode::kDataLoss), "DATA_LOSS");
+
+  // Reason, metadata and retry delay survive the trip through the trailer.
+  const absl::Status busy = wire::WithReason(
+      wire::BusyError("busy", wire::reason::kQueueFull, std::chrono::milliseconds(1500)),
+      wire::reason::kQueueFull, {{"workers", "2"}});
+  const absl::Status back = wire::FromGrpcStatus(wire::ToGrpcStatus(busy));
+  EXPECT_EQ(back.code(), absl::StatusCode::kResourceExhausted);
+  EXPECT_EQ(wire::ErrorReason(back), "QUEUE_FULL");
+  EXPECT_EQ(wire::ErrorMetadata(back).at("workers"), "2");
+  EXPECT_EQ(wire::RetryDelay(back), std::chrono::milliseconds(1500));
+  EXPECT_EQ(wire::DetailsText(back), "reason=QUEUE_FULL workers=2 retry_after_ms=1500");
+  // Garbage in the trailer is ignored, not fatal.
+  const absl::Status garbled = wire::FromGrpcStatus(
+      grpc::Status(grpc::StatusCode::INTERNAL, "x", std::string("\xff\xff\x01", 3)));
+  EXPECT_EQ(garbled.code(), absl::StatusCode::kInternal);
+  EXPECT_EQ(wire::ErrorReason(garbled), "");
+}
+
+TEST(ConvertTest, StreamErrorsHaveReasons) {
+  Cloud c;
+  for (int i = 0; i < 10; ++i) c.push_back(PointT(i, i % 3, 0));
+  v1::CloudHeader h = wire::MakeCloudHeader(c);
+  auto too_many = wire::PointStreamReceiver::Start(h, 5);
+  EXPECT_EQ(wire::ErrorReason(too_many.status()), "TOO_MANY_POINTS");
+  EXPECT_EQ(wire::ErrorMetadata(too_many.status()).at("limit"), "5");
+  h.set_checksum_fnv1a64(h.checksum_fnv1a64() ^ 1);
+  auto r = wire::PointStreamReceiver::Start(h, 100);
+  ASSERT_TRUE(r.ok());
+  std::string bytes;
+  wire::AppendPointBytes(c, 0, c.size(), &bytes);
+  ASSERT_TRUE(r->Add(bytes).ok());
+  auto bad = r->Finish();
+  EXPECT_EQ(bad.status().code(), absl::StatusCode::kDataLoss);
+  EXPECT_EQ(wire::ErrorReason(bad.status()), "BAD_CHECKSUM");
+  auto r2 = wire::PointStreamReceiver::Start(wire::MakeCloudHeader(c), 100);
+  ASSERT_TRUE(r2.ok());
+  EXPECT_EQ(wire::ErrorReason(r2->Add("12345")), "MALFORMED_STREAM");
 }
 
 TEST(WorkerPoolTest, FullPoolRefusesAtOnceAndRunsWhatItAccepted) {

@@ -5,6 +5,7 @@
 
 namespace mapalign::test_paths {
 extern const char* const kDataDir;     ///< ../shared/data of the checkout (MAPALIGN_DATA_DIR)
+extern const char* const kSourceDir;   ///< the checkout (files the tests compare with)
 extern const char* const kToolPath;    ///< the `mapalign` tool
 extern const char* const kServerPath;  ///< `mapalign-server` ("" without the service build)
 extern const char* const kClientPath;  ///< `mapalign-client` ("" without the service build)

@@ -2,6 +2,9 @@
 global:
   scrape_interval: 15s
   evaluation_interval: 15s
+# Recording and alerting rules (mounted next to this file by docker-compose.yml).
+rule_files:
+  - /etc/prometheus/rules.yml
 scrape_configs:
   - job_name: mapalign
     metrics_path: /metrics

@@ -160,6 +160,11 @@ def test_bad_input_raises_with_the_status(server):
         with pytest.raises(mapalign.MapAlignError) as e:
             c.align(np.random.default_rng(1).normal(size=(2000, 3)), "unknown-map")
         assert e.value.code == grpc.StatusCode.NOT_FOUND
+        # The server's google.rpc.ErrorInfo, from the grpc-status-details-bin trailer.
+        assert e.value.reason == "UNKNOWN_MAP"
+        assert e.value.metadata == {"map_id": "unknown-map"}
+        assert e.value.retry_delay is None
+        assert "UNKNOWN_MAP" in str(e.value)
         with pytest.raises(ValueError):
             c.align(np.zeros((5, 2)), "site")
     with mapalign.Client("127.0.0.1:1", timeout=5) as c:

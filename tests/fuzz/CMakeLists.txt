@@ -21,9 +21,11 @@ if(MAPALIGN_BUILD_SERVICE)
   # The conversion module and the parsers are compiled in directly: linking their libraries would
   # pull the whole pipeline into the sanitizer build for code these targets never reach.
   mapalign_fuzzer(fuzz_chunks SOURCES ${PROJECT_SOURCE_DIR}/proto/convert.cc
+                                      ${PROJECT_SOURCE_DIR}/proto/errors.cc
                   DEPS mapalign::proto mapalign::cloud absl::strings absl::status absl::statusor)
   mapalign_fuzzer(fuzz_config
                   SOURCES ${PROJECT_SOURCE_DIR}/server/options.cc ${PROJECT_SOURCE_DIR}/server/auth.cc
-                  DEPS gRPC::grpc++ absl::strings absl::status absl::statusor OpenSSL::Crypto
+                          ${PROJECT_SOURCE_DIR}/proto/errors.cc
+                  DEPS mapalign::proto gRPC::grpc++ absl::strings absl::status absl::statusor OpenSSL::Crypto
                        mapalign::cloud)
 endif()
