@@ -16,5 +16,3 @@ target_link_libraries(mapalign-load PRIVATE mapalign::client mapalign::tooling m
                       mapalign::sim absl::strings pcl_common)
 mapalign_set_warnings(mapalign-load)
 install(TARGETS mapalign-load RUNTIME DESTINATION bin)
-target_compile_definitions(mapalign-client PRIVATE MAPALIGN_VERSION="${PROJECT_VERSION}")  # --version
-target_compile_definitions(mapalign-load PRIVATE MAPALIGN_VERSION="${PROJECT_VERSION}")  # --version

@@ -39,6 +39,7 @@
 #include "core/util/file.h"
 #include "proto/convert.h"
 #include "tools/common/args.h"
+#include "tools/common/version.h"
 
 namespace mapalign::load {
 namespace {
@@ -948,7 +949,7 @@ int Main(int argc, char** argv) {
       return kExitOk;
     }
     if (a == "--version") {
-      std::cout << "mapalign-load " << MAPALIGN_VERSION << "\n";
+      std::cout << tools::VersionLine("mapalign-load");
       return kExitOk;
     }
   }

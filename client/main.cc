@@ -27,6 +27,7 @@
 #include "tools/common/args.h"
 #include "tools/common/result_json.h"
 #include "tools/common/run_manifest.h"
+#include "tools/common/version.h"
 
 namespace mapalign::client {
 namespace {
@@ -514,7 +515,7 @@ int Main(int argc, char** argv) {
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--version") {
-      std::cout << "mapalign-client " << MAPALIGN_VERSION << "\n";
+      std::cout << tools::VersionLine("mapalign-client");
       return kExitOk;
     }
     if (a == "--help" || a == "-h") {  // anywhere: `mapalign-client align --help`

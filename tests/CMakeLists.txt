@@ -16,6 +16,7 @@ const char* const kToolPath = \"$<TARGET_FILE:mapalign>\";
 const char* const kServerPath = \"${_server}\";
 const char* const kClientPath = \"${_client}\";
 const char* const kLoadPath = \"${_load}\";
+const char* const kCommit = \"${MAPALIGN_COMMIT}\";
 }  // namespace mapalign::test_paths
 ")
 add_library(mapalign_test_paths STATIC ${CMAKE_CURRENT_BINARY_DIR}/test_paths.cc)
@@ -63,8 +64,11 @@ foreach(src ${MAPALIGN_TEST_SOURCES})
   mapalign_set_warnings(${name})
   mapalign_add_gtest(${name})
 endforeach()
-# tool_test checks `mapalign --version`.
+# tool_test checks `--version` of the tools (the commit: test_paths' kCommit).
 target_compile_definitions(tool_test PRIVATE MAPALIGN_VERSION="${PROJECT_VERSION}")
+if(MAPALIGN_BUILD_SERVICE)
+  add_dependencies(tool_test mapalign-server mapalign-client mapalign-load)
+endif()
 # features_test compares core's FPFH with PCL's FPFHEstimationOMP directly.
 target_link_libraries(features_test PRIVATE pcl_features pcl_search pcl_kdtree OpenMP::OpenMP_CXX)
 # filters_test compares the outlier removal with PCL's StatisticalOutlierRemoval.

@@ -1,6 +1,7 @@
-// Where the tests find the recorded data and the binaries they run. The values live in one source
-// that CMake generates in the build dir (tests/CMakeLists.txt), not in each test's compile line:
-// the test objects are then the same in every checkout, so ccache reuses them in a new clone.
+// Where the tests find the recorded data and the binaries they run, and the commit those binaries
+// name. The values live in one source that CMake generates in the build dir (tests/CMakeLists.txt),
+// not in each test's compile line: the test objects are then the same in every checkout, so ccache
+// reuses them in a new clone.
 #pragma once
 
 namespace mapalign::test_paths {
@@ -10,6 +11,7 @@ extern const char* const kToolPath;    ///< the `mapalign` tool
 extern const char* const kServerPath;  ///< `mapalign-server` ("" without the service build)
 extern const char* const kClientPath;  ///< `mapalign-client` ("" without the service build)
 extern const char* const kLoadPath;    ///< `mapalign-load` ("" without the service build)
+extern const char* const kCommit;      ///< MAPALIGN_COMMIT: the commit --version names
 }  // namespace mapalign::test_paths
 
 #define MAPALIGN_DATA_DIR ::mapalign::test_paths::kDataDir

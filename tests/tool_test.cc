@@ -7,6 +7,7 @@
 #include <filesystem>
 #include <fstream>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -26,11 +27,12 @@ struct ToolRun {
   std::string err;
 };
 
-ToolRun RunTool(const std::string& args) {
+// Runs `binary args` and returns its exit code, stdout and stderr.
+ToolRun RunBinary(const std::string& binary, const std::string& args) {
   // Per process: ctest runs the cases of this file as parallel processes.
   const std::string err_path =
       ::testing::TempDir() + "/tool_test_stderr." + std::to_string(::getpid()) + ".txt";
-  const std::string cmd = std::string(MAPALIGN_TOOL_PATH) + " " + args + " 2>" + err_path;
+  const std::string cmd = binary + " " + args + " 2>" + err_path;
   ToolRun r;
   FILE* p = popen(cmd.c_str(), "r");
   if (p == nullptr) return r;
@@ -43,6 +45,9 @@ ToolRun RunTool(const std::string& args) {
   r.err.assign(std::istreambuf_iterator<char>(e), std::istreambuf_iterator<char>());
   return r;
 }
+
+// Runs the `mapalign` tool with `args`.
+ToolRun RunTool(const std::string& args) { return RunBinary(MAPALIGN_TOOL_PATH, args); }
 
 class ToolTest : public ::testing::Test {
  protected:
@@ -166,19 +171,37 @@ TEST_F(ToolTest, BadInputExitsTwoWithOneLine) {
 
 TEST_F(ToolTest, HelpAndPresets) {
   EXPECT_EQ(RunTool("--help").exit_code, 0);
-  // --help after a command prints the usage too; --version the project's version.
+  // --help after a command prints the usage too (--version: VersionsNameTheCommit).
   for (const char* args : {"register --help", "simulate --help", "eval -h"}) {
     const ToolRun h = RunTool(args);
     EXPECT_EQ(h.exit_code, 0) << args << "\n" << h.err;
     EXPECT_NE(h.out.find("usage: mapalign"), std::string::npos) << args;
   }
-  const ToolRun v = RunTool("--version");
-  EXPECT_EQ(v.exit_code, 0);
-  EXPECT_EQ(v.out, std::string("mapalign ") + MAPALIGN_VERSION + "\n");
   const ToolRun p = RunTool("presets");
   EXPECT_EQ(p.exit_code, 0);
   EXPECT_NE(p.out.find("shot-fgr-gr"), std::string::npos);
   EXPECT_NE(p.out.find("esf-seg"), std::string::npos);
+}
+
+// Every binary's --version names the project's version and the commit the build was configured
+// from (`git rev-parse --short=12 HEAD`, or "unknown" outside a git checkout), in the same form.
+TEST(ToolVersion, VersionsNameTheCommit) {
+  const std::string commit = test_paths::kCommit;
+  EXPECT_TRUE(
+      commit == "unknown" ||
+      (commit.size() >= 12 && commit.find_first_not_of("0123456789abcdef") == std::string::npos))
+      << commit;
+  const std::vector<std::pair<std::string, std::string>> binaries = {
+      {"mapalign", MAPALIGN_TOOL_PATH},
+      {"mapalign-server", MAPALIGN_SERVER_PATH},
+      {"mapalign-client", MAPALIGN_CLIENT_PATH},
+      {"mapalign-load", MAPALIGN_LOAD_PATH}};
+  for (const auto& [name, path] : binaries) {
+    if (path.empty()) continue;  // no service build
+    const ToolRun v = RunBinary(path, "--version");
+    EXPECT_EQ(v.exit_code, 0) << name << "\n" << v.err;
+    EXPECT_EQ(v.out, name + " " + MAPALIGN_VERSION + " (commit " + commit + ")\n");
+  }
 }
 
 }  // namespace

@@ -7,7 +7,9 @@ import pkgutil
 
 __path__ = pkgutil.extend_path(__path__, __name__)
 
-from .client import AlignResult, Client, Hypothesis, LocalizeUpdate, MapAlignError  # noqa: E402
+from .client import (AlignResult, Client, Hypothesis, LocalizeUpdate, MapAlignError,  # noqa: E402
+                     RetryOptions)
 from .io import read_cloud  # noqa: E402
 
-__all__ = ["AlignResult", "Client", "Hypothesis", "LocalizeUpdate", "MapAlignError", "read_cloud"]
+__all__ = ["AlignResult", "Client", "Hypothesis", "LocalizeUpdate", "MapAlignError", "RetryOptions",
+           "read_cloud"]

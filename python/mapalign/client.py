@@ -3,9 +3,11 @@ python3-grpcio and python3-protobuf. Chunking, checksums and the pose frames are
 go in as numpy (N, 3) arrays, poses come out as numpy 4x4 matrices."""
 
 import json
+import random
+import threading
 import time
 from dataclasses import dataclass, field
-from typing import Iterable, Iterator, List, Optional, Tuple
+from typing import Callable, Iterable, Iterator, List, Optional, Tuple
 
 import grpc
 import numpy as np
@@ -92,6 +94,79 @@ def _error(e):
     """The MapAlignError of a grpc.RpcError, with the server's error details."""
     reason, metadata, delay = _status_details(e)
     return MapAlignError(e.code(), e.details(), reason=reason, metadata=metadata, retry_delay=delay)
+
+
+# Localize scans kept to send again when a session is refused busy before its first update; a
+# session that sent more is not retried (client/robot_client.cc, kMaxReplayScans: the same).
+_MAX_REPLAY_SCANS = 64
+
+
+@dataclass(frozen=True)
+class RetryOptions:
+    """The client's own retries of "busy, retry later" refusals: RESOURCE_EXHAUSTED with a
+    google.rpc.RetryInfo (MapAlignError.retry_delay set: the server did nothing with the call,
+    e.g. QUEUE_FULL, STREAMS_FULL, SESSIONS_FULL). Each retry waits the server's delay, cut to
+    `max_delay`, plus up to `jitter` of it at random, so that refused robots do not return
+    together. The defaults are the C++ RobotClient's (client/robot_client.h, RetryOptions).
+
+    max_attempts: attempts of one call, the first included (1: no retries). max_delay: longest
+    wait before a retry [s]. max_total: no retry starts later than this after the first attempt
+    [s]. jitter: the random share added to each wait. on_retry: called as on_retry(error, wait)
+    before each retry's wait (logging, metrics), or None."""
+    max_attempts: int = 4
+    max_delay: float = 10.0
+    max_total: float = 30.0
+    jitter: float = 0.2
+    on_retry: Optional[Callable[[MapAlignError, float], None]] = None
+
+
+def _retry_options(retry):
+    """RetryOptions from Client's `retry` (RetryOptions, a dict of its fields, or None: none)."""
+    if retry is None:
+        return RetryOptions(max_attempts=1)
+    if isinstance(retry, dict):
+        return RetryOptions(**retry)
+    if not isinstance(retry, RetryOptions):
+        raise TypeError("retry: expected RetryOptions, a dict of its fields or None")
+    return retry
+
+
+class _BusyRetries:
+    """The retry budget of one call (RetryOptions), started when the call is."""
+
+    def __init__(self, options):
+        self._options = options
+        self._start = time.monotonic()
+        self._attempts = 1
+
+    def delay(self, error):
+        """The wait [s] before retrying after `error` (a MapAlignError): a busy refusal the budget
+        still allows retrying; None when it is not retried."""
+        o = self._options
+        if error.code != grpc.StatusCode.RESOURCE_EXHAUSTED or error.retry_delay is None or \
+                self._attempts >= o.max_attempts:
+            return None
+        # At least the server's delay, plus some so that refused robots do not return together.
+        delay = max(0.0, min(error.retry_delay, o.max_delay))
+        delay += random.uniform(0.0, delay * max(0.0, o.jitter))
+        if time.monotonic() + delay - self._start > o.max_total:
+            return None
+        return delay
+
+    def pause(self, error, delay):
+        """Reports the retry (RetryOptions.on_retry) and waits `delay` [s] before it."""
+        if self._options.on_retry is not None:
+            self._options.on_retry(error, delay)
+        time.sleep(delay)
+        self._attempts += 1
+
+    def wait(self, error):
+        """Waits and returns True when `error` is retried (delay); False at once otherwise."""
+        delay = self.delay(error)
+        if delay is None:
+            return False
+        self.pause(error, delay)
+        return True
 
 
 @dataclass
@@ -195,11 +270,15 @@ class Client:
     target (docs/deployment.md); None: gRPC's pick_first. keepalive_time: ping after this many
     seconds without traffic, idle channels too (0: never; the server closes connections that ping
     more often than every 15 s). The channel's service config retries the read-only calls on
-    UNAVAILABLE, as the C++ RobotClient's does."""
+    UNAVAILABLE, as the C++ RobotClient's does. retry: the client's own retries of "busy, retry
+    later" refusals (RetryOptions, or a dict of its fields; default RetryOptions(): 4 attempts,
+    waits up to 10 s, none started after 30 s, 20% jitter; None or max_attempts=1: none), for
+    every call; a Localize session only before its first update (with the scans sent so far, at
+    most 64; more: no retry), as RobotClient does. `timeout` is per attempt."""
 
     def __init__(self, server="127.0.0.1:50051", token=None, ca=None, cert=None, key=None,
                  tls=False, timeout=120.0, chunk_points=wire.DEFAULT_CHUNK_POINTS,
-                 lb_policy=None, keepalive_time=30.0):
+                 lb_policy=None, keepalive_time=30.0, retry=RetryOptions()):
         options = [("grpc.max_receive_message_length", 64 << 20),
                    ("grpc.service_config", _service_config(lb_policy))]
         if keepalive_time > 0:
@@ -227,6 +306,7 @@ class Client:
         self._metadata = [("authorization", f"Bearer {token}")] if token else []
         self._timeout = timeout
         self._chunk_points = chunk_points
+        self._retry = _retry_options(retry)
         self._maps = pbg.MapServiceStub(self._channel)
         self._align = pbg.AlignmentServiceStub(self._channel)
         self._fusion = pbg.FusionServiceStub(self._channel)
@@ -242,11 +322,19 @@ class Client:
         self.close()
 
     def _call(self, fn, request, timeout=None, metadata=None):
-        try:
-            return fn(request, timeout=timeout or self._timeout,
-                      metadata=self._metadata + (metadata or []))
-        except grpc.RpcError as e:
-            raise _error(e) from None
+        """fn(request) with the deadline and credentials, busy refusals retried (RetryOptions).
+        `request`: a message, or a function that makes a fresh request iterator for each attempt
+        (client-streaming calls). Raises MapAlignError."""
+        retries = _BusyRetries(self._retry)
+        while True:
+            try:
+                return fn(request() if callable(request) else request,
+                          timeout=timeout or self._timeout,
+                          metadata=self._metadata + (metadata or []))
+            except grpc.RpcError as e:
+                error = _error(e)
+            if not retries.wait(error):
+                raise error
 
     # --- maps ---------------------------------------------------------------------------------
 
@@ -292,7 +380,7 @@ class Client:
             for c in wire.chunks(data, self._chunk_points):
                 yield pb.UploadMapRequest(chunk=pb.PointChunk(points=c))
 
-        m = _map_info(self._call(self._maps.UploadMap, requests()))
+        m = _map_info(self._call(self._maps.UploadMap, requests))
         return self.wait_ready(map_id) if wait else m
 
     # --- alignment ----------------------------------------------------------------------------
@@ -338,7 +426,7 @@ class Client:
             for c in wire.chunks(data, self._chunk_points):
                 yield pb.AlignRequest(chunk=pb.PointChunk(points=c))
 
-        r = self._call(self._align.Align, requests(), timeout)
+        r = self._call(self._align.Align, requests, timeout)
         post = wire.translate(-offset) if offset.any() else None
         out = AlignResult(_hypothesis(h, post) for h in r.hypotheses)
         d = r.diagnostics
@@ -360,28 +448,81 @@ class Client:
                  **params) -> Iterator[LocalizeUpdate]:
         """A Localize session: `scans` yields (seq, T_odom_scan 4x4, (N, 3) points in the scan
         frame), seq increasing; the generator returned yields a LocalizeUpdate per re-alignment
-        (hypotheses T_map_odom) and ends after the last scan's. params as in align()."""
+        (hypotheses T_map_odom) and ends after the last scan's. params as in align(). A session
+        refused busy before its first update is retried (RetryOptions) with the scans sent so far
+        (at most 64; more: no retry); `scans` itself is read once."""
         start = pb.LocalizeRequest.Start(map_id=map_id, session_id=session_id,
                                          params=self._params(**params),
                                          max_submap_points=max_submap_points)
+        source = iter(scans)
+        # The scans of attempts that got no update yet, to send again on a retry. gRPC reads each
+        # attempt's requests on a thread of its own, and a failed attempt's thread may still be
+        # taking a scan: `reading` keeps `source`, `replay` and `state` to one thread at a time,
+        # and a retry takes it to end the failed attempt's reads (state["attempt"]).
+        reading = threading.Lock()
+        replay = []
+        state = {"attempt": 1, "replayable": True, "ended": False}
+        updated = threading.Event()
 
-        def requests():
+        def scan_message(seq, T, points):
+            pts, _ = wire.as_points(points)
+            data = wire.point_bytes(pts)
+            return pb.LocalizeRequest(scan=pb.LocalizeRequest.Scan(
+                seq=int(seq), T_odom_scan=wire.matrix_to_wire(T),
+                cloud=_cloud_header(data, len(pts)), points=data))
+
+        def requests(attempt):
             yield pb.LocalizeRequest(start=start)
-            for seq, T, points in scans:
-                pts, _ = wire.as_points(points)
-                data = wire.point_bytes(pts)
-                yield pb.LocalizeRequest(scan=pb.LocalizeRequest.Scan(
-                    seq=int(seq), T_odom_scan=wire.matrix_to_wire(T),
-                    cloud=_cloud_header(data, len(pts)), points=data))
+            sent = 0  # of `replay`
+            while True:
+                with reading:
+                    if state["attempt"] != attempt:
+                        return  # a retry reads the scans now
+                    if sent < len(replay):
+                        msg = replay[sent]
+                        sent += 1
+                    elif state["ended"]:
+                        return
+                    else:
+                        scan = next(source, None)
+                        if scan is None:
+                            state["ended"] = True
+                            return
+                        msg = scan_message(*scan)
+                        if state["replayable"]:
+                            if updated.is_set() or len(replay) >= _MAX_REPLAY_SCANS:
+                                state["replayable"] = False
+                                replay.clear()
+                            else:
+                                replay.append(msg)
+                            sent = len(replay)
+                yield msg
 
-        try:
-            for u in self._align.Localize(requests(), timeout=timeout or self._timeout,
-                                          metadata=self._metadata):
-                yield LocalizeUpdate(seq=u.seq, hypotheses=[_hypothesis(h) for h in u.hypotheses],
-                                     submap_points=u.submap_points, scans=u.scans,
-                                     timings_ms=_timings(u.timings_ms))
-        except grpc.RpcError as e:
-            raise _error(e) from None
+        retries = _BusyRetries(self._retry)
+        while True:
+            call = self._align.Localize(requests(state["attempt"]),
+                                        timeout=timeout or self._timeout, metadata=self._metadata)
+            try:
+                for u in call:
+                    updated.set()
+                    yield LocalizeUpdate(seq=u.seq,
+                                         hypotheses=[_hypothesis(h) for h in u.hypotheses],
+                                         submap_points=u.submap_points, scans=u.scans,
+                                         timings_ms=_timings(u.timings_ms))
+                return
+            except grpc.RpcError as e:
+                error = _error(e)
+            finally:
+                call.cancel()  # a no-op once it ended; ends the session if the caller stopped
+            delay = None if updated.is_set() else retries.delay(error)
+            if delay is not None:
+                with reading:  # waits for a scan the failed attempt's thread is taking
+                    state["attempt"] += 1
+                    if not state["replayable"] or updated.is_set():
+                        delay = None
+            if delay is None:
+                raise error
+            retries.pause(error, delay)
 
     # --- fusion -------------------------------------------------------------------------------
 
@@ -392,16 +533,21 @@ class Client:
         req = pb.GetOctoMapRequest(map_id=map_id)
         if bbox is not None:
             req.bbox.CopyFrom(_bbox(bbox))
-        header, parts = None, []
-        try:
-            for m in self._fusion.GetOctoMap(req, timeout=timeout or self._timeout,
-                                             metadata=self._metadata):
-                if m.HasField("header"):
-                    header = m.header
-                else:
-                    parts.append(m.chunk)
-        except grpc.RpcError as e:
-            raise _error(e) from None
+        retries = _BusyRetries(self._retry)
+        while True:
+            header, parts = None, []
+            try:
+                for m in self._fusion.GetOctoMap(req, timeout=timeout or self._timeout,
+                                                 metadata=self._metadata):
+                    if m.HasField("header"):
+                        header = m.header
+                    else:
+                        parts.append(m.chunk)
+                break
+            except grpc.RpcError as e:
+                error = _error(e)
+            if not retries.wait(error):
+                raise error
         data = b"".join(parts)
         if header is None or len(data) != header.total_bytes or \
                 wire.fnv1a64(data) != header.checksum_fnv1a64:

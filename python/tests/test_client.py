@@ -5,6 +5,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import grpc
@@ -215,3 +216,317 @@ def test_localize_streams_updates_then_the_fused_map(site, server):
         with pytest.raises(mapalign.MapAlignError) as e:
             c.traversability("site", bbox=(1, 1, 1, 0, 0, 0))
         assert e.value.code == grpc.StatusCode.INVALID_ARGUMENT
+
+
+# --- retries of "busy, retry later" refusals ---------------------------------------------------
+
+BUSY_DELAY = 0.2  # the busy server's --busy-retry-delay [s]
+
+
+@pytest.fixture(scope="module")
+def busy_server(site):
+    """mapalign-server on 127.0.0.1 with one Align/UploadMap stream slot and one Localize session
+    slot (--max-streams 1 --max-sessions 1), a short RetryInfo delay, and a READY map `small` (a
+    third of the site's map points, uploaded); its address."""
+    d = site["dir"]
+    port_file = d / "busy_port"
+    log = open(d / "busy_server.log", "w")
+    p = subprocess.Popen([SERVER, "--listen", "127.0.0.1:0", "--port-file", str(port_file),
+                          "--insecure", "--voxel-size", "0.5", "--max-streams", "1",
+                          "--max-sessions", "1", "--busy-retry-delay", str(BUSY_DELAY)],
+                         stdout=log, stderr=log)
+    try:
+        end = time.monotonic() + 120
+        while not (port_file.exists() and port_file.read_text().strip()):
+            assert p.poll() is None, (d / "busy_server.log").read_text()
+            assert time.monotonic() < end, "no port after 120 s"
+            time.sleep(0.05)
+        address = "127.0.0.1:" + port_file.read_text().strip()
+        with mapalign.Client(address) as c:
+            c.upload_map("small", mapalign.read_cloud(str(site["map"]))[::3])
+        yield address
+    finally:
+        p.send_signal(signal.SIGTERM)
+        p.wait(timeout=60)
+        log.close()
+
+
+def _stub_channel(address):
+    """A channel of its own and the generated stubs module, for calls the tests hold open."""
+    from mapalign.v1 import mapalign_pb2 as pb, mapalign_pb2_grpc as pbg
+    return grpc.insecure_channel(address), pb, pbg
+
+
+class _Hold:
+    """Holds the server's only Align stream slot (kind "align") or Localize session slot
+    ("localize") with a call that sends its first message and then waits until release()."""
+
+    def __init__(self, address, kind):
+        self._channel, self._pb, pbg = _stub_channel(address)
+        self._kind = kind
+        self._stub = pbg.AlignmentServiceStub(self._channel)
+        self._released = threading.Event()
+        self._call = None
+
+    def _requests(self):
+        pb = self._pb
+        if self._kind == "align":  # a header that announces points, then none until released
+            cloud = pb.CloudHeader(point_count=1000, layout=pb.POINT_LAYOUT_XYZ_F32_LE)
+            yield pb.AlignRequest(header=pb.AlignRequest.Header(map_id="small", cloud=cloud))
+        else:
+            yield pb.LocalizeRequest(start=pb.LocalizeRequest.Start(map_id="small"))
+        self._released.wait(120)
+
+    def _start(self):
+        if self._kind == "align":
+            self._call = self._stub.Align.future(self._requests(), timeout=120)
+        else:
+            self._call = self._stub.Localize(self._requests(), timeout=120)
+
+    def acquire(self, probe):
+        """Starts the holding call and returns the MapAlignError of `probe()` (a call refused
+        while the slot is held) once it says the slot is held. A probe that finds the slot free
+        must fail at once (an unknown map); a holding call that lost the race is started again."""
+        self._start()
+        end = time.monotonic() + 60
+        while True:
+            with pytest.raises(mapalign.MapAlignError) as e:
+                probe()
+            if e.value.code == grpc.StatusCode.RESOURCE_EXHAUSTED:
+                return e.value
+            assert e.value.code == grpc.StatusCode.NOT_FOUND, e.value
+            assert time.monotonic() < end, "the holding call never got the slot"
+            if self._call.done():  # refused while the probe had the slot
+                self._start()
+            time.sleep(0.02)
+
+    def release(self):
+        """Ends the holding call: the slot is free once the server sees it end."""
+        self._released.set()
+        self._call.cancel()
+        self._channel.close()
+
+
+def _no_scans():
+    return iter(())
+
+
+def test_busy_refusals_are_reported_at_once_without_retries(busy_server):
+    retried = []
+    no_retry = mapalign.RetryOptions(max_attempts=1, on_retry=lambda e, w: retried.append(w))
+    with mapalign.Client(busy_server, retry=None) as off, \
+            mapalign.Client(busy_server, retry=no_retry) as one, \
+            mapalign.Client(busy_server, retry={"max_attempts": 1}) as as_dict:
+        points = np.random.default_rng(2).normal(size=(2000, 3))
+        hold = _Hold(busy_server, "align")
+        try:
+            e = hold.acquire(lambda: off.align(points, "nope"))
+            assert e.reason == "STREAMS_FULL"
+            assert e.retry_delay == pytest.approx(BUSY_DELAY)
+            for c in (one, as_dict):
+                with pytest.raises(mapalign.MapAlignError) as e2:
+                    c.align(points, "small")
+                assert e2.value.code == grpc.StatusCode.RESOURCE_EXHAUSTED
+                assert e2.value.reason == "STREAMS_FULL" and e2.value.retry_delay is not None
+        finally:
+            hold.release()
+        hold = _Hold(busy_server, "localize")
+        try:
+            e = hold.acquire(lambda: list(off.localize(_no_scans(), "nope")))
+            assert e.reason == "SESSIONS_FULL"
+            assert e.retry_delay == pytest.approx(BUSY_DELAY)
+            with pytest.raises(mapalign.MapAlignError) as e2:
+                list(one.localize(_no_scans(), "small"))
+            assert e2.value.reason == "SESSIONS_FULL"
+        finally:
+            hold.release()
+    assert retried == []
+
+
+def _release_after_first_retry(hold):
+    """on_retry callback and the thread that frees `hold`'s slot once a call has been refused."""
+    refused = threading.Event()
+    waits = []
+
+    def on_retry(error, wait):
+        assert error.code == grpc.StatusCode.RESOURCE_EXHAUSTED and error.retry_delay is not None
+        waits.append(wait)
+        refused.set()
+
+    def release():
+        assert refused.wait(60), "the call was never refused"
+        hold.release()
+
+    return on_retry, threading.Thread(target=release, daemon=True), waits
+
+
+def test_busy_align_is_retried_until_the_slot_is_free(site, busy_server):
+    points = mapalign.read_cloud(str(site["sub"]))
+    junk = np.random.default_rng(4).normal(size=(2000, 3))
+    with mapalign.Client(busy_server, retry=None) as probe:
+        hold = _Hold(busy_server, "align")
+        hold.acquire(lambda: probe.align(junk, "nope"))
+    on_retry, releaser, waits = _release_after_first_retry(hold)
+    releaser.start()
+    try:
+        # Enough attempts that the release is seen, whatever the machine's load.
+        retry = mapalign.RetryOptions(max_attempts=50, max_total=60.0, on_retry=on_retry)
+        with mapalign.Client(busy_server, retry=retry) as c:
+            r = c.align(points, "small")
+    finally:
+        hold.release()
+        releaser.join(60)
+    assert r.map_id == "small"
+    assert waits and all(BUSY_DELAY <= w <= BUSY_DELAY * 1.2 + 1e-9 for w in waits), waits
+
+
+def test_busy_localize_is_retried_with_the_scans_sent_so_far(site, busy_server):
+    with open(site["dir"] / "run" / "manifest.json") as f:
+        manifest = json.load(f)
+    run_dir = site["dir"] / "run"
+    read = []  # seq of the scans the client took from the generator: each once
+
+    def scans():
+        for i, s in enumerate(manifest["scans"][:3]):
+            read.append(i)
+            yield i, wire.matrix_from_wire(s["T_odom_scan"]), mapalign.read_cloud(
+                str(run_dir / s["file"]))
+
+    with mapalign.Client(busy_server, retry=None) as probe:
+        hold = _Hold(busy_server, "localize")
+        hold.acquire(lambda: list(probe.localize(_no_scans(), "nope")))
+    on_retry, releaser, waits = _release_after_first_retry(hold)
+    releaser.start()
+    try:
+        retry = mapalign.RetryOptions(max_attempts=50, max_total=60.0, on_retry=on_retry)
+        with mapalign.Client(busy_server, retry=retry) as c:
+            updates = list(c.localize(scans(), "small"))
+    finally:
+        hold.release()
+        releaser.join(60)
+    assert waits
+    assert read == [0, 1, 2]
+    # Whatever the refused attempt sent was sent again: the session saw every scan.
+    assert updates and updates[-1].seq == 2 and updates[-1].scans == 3
+
+
+def test_busy_retries_give_up_after_the_total_time(busy_server):
+    waits = []
+    retry = mapalign.RetryOptions(max_attempts=100, max_total=1.0,
+                                  on_retry=lambda e, w: waits.append(w))
+    with mapalign.Client(busy_server, retry=None) as probe, \
+            mapalign.Client(busy_server, retry=retry) as c:
+        hold = _Hold(busy_server, "localize")
+        try:
+            hold.acquire(lambda: list(probe.localize(_no_scans(), "nope")))
+            t0 = time.monotonic()
+            with pytest.raises(mapalign.MapAlignError) as e:
+                list(c.localize(_no_scans(), "small"))
+            elapsed = time.monotonic() - t0
+        finally:
+            hold.release()
+    assert e.value.code == grpc.StatusCode.RESOURCE_EXHAUSTED
+    assert e.value.reason == "SESSIONS_FULL" and e.value.retry_delay is not None
+    # Retried (waits of 0.2-0.24 s), but no retry started after 1 s: far fewer than 100 attempts.
+    assert 1 <= len(waits) <= 5, waits
+    assert sum(waits) <= 1.0
+    assert elapsed < 30, elapsed
+
+
+def _busy_rpc_error(delay):
+    """A grpc.RpcError as the server's SESSIONS_FULL refusal: RESOURCE_EXHAUSTED with ErrorInfo
+    and RetryInfo (`delay` [s]) in the grpc-status-details-bin trailer."""
+    from google.rpc import error_details_pb2, status_pb2
+    status = status_pb2.Status(code=grpc.StatusCode.RESOURCE_EXHAUSTED.value[0], message="busy")
+    status.details.add().Pack(error_details_pb2.ErrorInfo(reason="SESSIONS_FULL"))
+    retry = error_details_pb2.RetryInfo()
+    retry.retry_delay.nanos = int(delay * 1e9)
+    status.details.add().Pack(retry)
+
+    class Busy(grpc.RpcError):
+        def code(self):
+            return grpc.StatusCode.RESOURCE_EXHAUSTED
+
+        def details(self):
+            return "busy"
+
+        def trailing_metadata(self):
+            return (("grpc-status-details-bin", status.SerializeToString()),)
+
+    return Busy()
+
+
+class _ScriptedLocalize:
+    """Stands in for a Client's AlignmentService stub: attempt i of Localize reads the start and
+    then `reads` scans (None: all), answers `updates` LocalizeResponses, then fails busy (`busy`)
+    or ends. `received` holds each attempt's scan seqs."""
+
+    def __init__(self, script):
+        self._script = script
+        self.received = []
+
+    def Localize(self, requests, timeout=None, metadata=None):
+        reads, updates, busy = self._script[len(self.received)]
+        got = []
+        self.received.append(got)
+        from mapalign.v1 import mapalign_pb2 as pb
+
+        class Call:
+            def __iter__(self):
+                it = iter(requests)
+                assert next(it).HasField("start")
+                for r in it:
+                    got.append(r.scan.seq)
+                    if reads is not None and len(got) == reads:
+                        break
+                for _ in range(updates):
+                    yield pb.LocalizeResponse(seq=got[-1], scans=len(got))
+                if busy:
+                    raise _busy_rpc_error(0.01)
+
+            def cancel(self):
+                pass
+
+        return Call()
+
+
+def _counted_scans(n, taken):
+    for i in range(n):
+        taken.append(i)
+        yield i, np.eye(4), np.full((10, 3), float(i))
+
+
+def test_localize_retries_only_before_its_first_update_with_the_scans_sent_so_far():
+    cases = [
+        # Refused after two scans: the retry sends them again, then the rest.
+        ([(2, 0, True), (None, 1, False)], 4, [[0, 1], [0, 1, 2, 3]], None),
+        # Refused after an update: not retried.
+        ([(None, 1, True)], 4, [[0, 1, 2, 3]], "SESSIONS_FULL"),
+        # Refused after more scans than are kept for a retry: not retried.
+        ([(65, 0, True)], 70, [list(range(65))], "SESSIONS_FULL"),
+    ]
+    for script, n, received, refused in cases:
+        waits, taken = [], []
+        retry = mapalign.RetryOptions(on_retry=lambda e, w: waits.append(w))
+        with mapalign.Client("127.0.0.1:1", retry=retry) as c:
+            stub = _ScriptedLocalize(script)
+            c._align = stub
+            updates = []
+            if refused:
+                with pytest.raises(mapalign.MapAlignError) as e:
+                    for u in c.localize(_counted_scans(n, taken), "m"):
+                        updates.append(u)
+                assert e.value.reason == refused and e.value.retry_delay == pytest.approx(0.01)
+            else:
+                updates = list(c.localize(_counted_scans(n, taken), "m"))
+        assert stub.received == received, script
+        assert len(waits) == len(script) - 1, script
+        assert len(updates) == sum(u for _, u, _ in script)
+        assert taken == sorted(set(taken)), "each scan is taken from the generator once"
+    # Without retries the first refusal is the answer.
+    with mapalign.Client("127.0.0.1:1", retry=None) as c:
+        c._align = _ScriptedLocalize([(2, 0, True)])
+        with pytest.raises(mapalign.MapAlignError) as e:
+            list(c.localize(_counted_scans(4, []), "m"))
+        assert e.value.code == grpc.StatusCode.RESOURCE_EXHAUSTED
+        assert c._align.received == [[0, 1]]

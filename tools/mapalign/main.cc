@@ -21,6 +21,7 @@
 #include "tools/common/args.h"
 #include "tools/common/result_json.h"
 #include "tools/common/run_manifest.h"
+#include "tools/common/version.h"
 #include "tools/mapalign/commands.h"
 
 namespace mapalign::tools {
@@ -362,7 +363,7 @@ int Main(int argc, char** argv) {
   }
   const std::string cmd = argv[1];
   if (cmd == "--version") {
-    std::cout << "mapalign " << MAPALIGN_VERSION << "\n";
+    std::cout << VersionLine("mapalign");
     return kExitOk;
   }
   // --help anywhere (`mapalign register --help`) prints the usage, which covers every command.
