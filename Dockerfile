@@ -8,18 +8,41 @@
 # ---- build ---------------------------------------------------------------------------------
 FROM debian:12 AS build
 ENV DEBIAN_FRONTEND=noninteractive
+# MAPALIGN_PREBUILT: a folder of the build context holding the four binaries, already built on
+# Debian 12 from the same packages (scripts/container_demo.sh with IMAGE_BUILD=prebuilt, as CI
+# does, to skip a second compile). Empty (the default): compile here.
+ARG MAPALIGN_PREBUILT=
 WORKDIR /src
 COPY scripts/install-deps.sh scripts/install-deps.sh
-RUN MAPALIGN_DEPS=build bash scripts/install-deps.sh && rm -rf /var/lib/apt/lists/*
-COPY . .
+RUN if [ -z "$MAPALIGN_PREBUILT" ]; then \
+      MAPALIGN_DEPS=build bash scripts/install-deps.sh && rm -rf /var/lib/apt/lists/*; \
+    fi
+# Only what the build reads, so that a change to docs, tests or compose files reuses the compiled
+# layer. deploy/ holds the entrypoint (and deploy/prebuilt when given).
+COPY CMakeLists.txt ./
+COPY cmake/ cmake/
+COPY core/ core/
+COPY proto/ proto/
+COPY server/ server/
+COPY client/ client/
+COPY tools/ tools/
+COPY deploy/ deploy/
+# The git commit the binaries report (--version, mapalign_build_info): the build context has no .git.
+ARG MAPALIGN_COMMIT=unknown
 # Tests and benchmarks are not part of the image; the build is the same Release build as CI's.
-RUN cmake -S . -B /build -G Ninja -DCMAKE_BUILD_TYPE=Release \
+RUN install -d /out/bin \
+ && if [ -n "$MAPALIGN_PREBUILT" ]; then \
+      install -m 0755 "$MAPALIGN_PREBUILT/mapalign-server" "$MAPALIGN_PREBUILT/mapalign-client" \
+        "$MAPALIGN_PREBUILT/mapalign-load" "$MAPALIGN_PREBUILT/mapalign" /out/bin/; \
+    else \
+      cmake -S . -B /build -G Ninja -DCMAKE_BUILD_TYPE=Release \
         -DMAPALIGN_BUILD_TESTS=OFF -DMAPALIGN_BUILD_BENCHMARKS=OFF \
- && cmake --build /build -j "$(nproc)" \
+        -DMAPALIGN_COMMIT="$MAPALIGN_COMMIT" \
+      && cmake --build /build -j "$(nproc)" \
         --target mapalign-server mapalign-client mapalign-load mapalign \
- && install -d /out/bin \
- && install -m 0755 /build/server/mapalign-server /build/client/mapalign-client \
-        /build/client/mapalign-load /build/tools/mapalign /out/bin/ \
+      && install -m 0755 /build/server/mapalign-server /build/client/mapalign-client \
+        /build/client/mapalign-load /build/tools/mapalign /out/bin/; \
+    fi \
  && install -m 0755 deploy/entrypoint.sh /out/bin/mapalign-entrypoint
 
 # ---- runtime -------------------------------------------------------------------------------

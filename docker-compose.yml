@@ -9,6 +9,9 @@
 # A mounted UAV map instead of the simulated one: put it in ./maps (read-only) and set
 # MAPALIGN_MAP=/maps/uav.ply, e.g. `MAPALIGN_MAP=/maps/uav.ply docker-compose up`.
 #
+# A robot whose session ends with an error (the server restarted, say) waits for the server's
+# health and starts a new session, up to 3 times.
+#
 # Plaintext without tokens (--insecure) is for this single-host demo: the gRPC port is published on
 # the host's loopback only. Anything reachable from a network uses --tls-cert/--tls-key/--tokens.
 version: "3.8"
@@ -21,7 +24,8 @@ x-mapalign-image: &image
 
 services:
   # Simulates the site once into the `site` volume: one seed, so one UAV map (map.pcd, the same in
-  # every run folder), and three UGV runs starting 0, 60 and 120 m along the site's path.
+  # every run folder), and three UGV runs starting 0, 45 and 90 m along the site's path (40 scans,
+  # 0.8 m apart, must fit in its 142 m).
   simulate:
     <<: *image
     entrypoint: ["/bin/sh", "-c"]
@@ -31,7 +35,7 @@ services:
         for r in 1 2 3; do
           if [ ! -f /site/run-$$r/manifest.json ]; then
             mapalign simulate --scene outdoor --seed 1 --scans 40 --drift 0.01,0.2 \
-              --start $$(( (r - 1) * 60 )) --out /site/run-$$r.tmp
+              --start $$(( (r - 1) * 45 )) --out /site/run-$$r.tmp
             mv /site/run-$$r.tmp /site/run-$$r
           fi
         done
@@ -49,7 +53,7 @@ services:
       - |
         while [ ! -f /site/run-3/manifest.json ]; do sleep 2; done
         exec mapalign-entrypoint --insecure --listen 0.0.0.0:50051 --metrics 0.0.0.0:9464 \
-          --cache-dir /var/cache/mapalign --workers 2 --max-queue 8 \
+          --cache-dir /var/cache/mapalign --fusion-snapshot-interval 10 --workers 2 --max-queue 8 \
           --map site=$${MAPALIGN_MAP:-/site/run-1/map.pcd}
     entrypoint: []
     environment:
@@ -77,9 +81,13 @@ services:
     entrypoint: ["/bin/sh", "-c"]
     command:
       - |
-        until mapalign-client --server server:50051 health >/dev/null 2>&1; do sleep 3; done
-        exec mapalign-client --server server:50051 localize --map-id site \
-          --run /site/run-1/manifest.json --max-scans 40
+        for attempt in 1 2 3; do
+          until mapalign-client --server server:50051 health >/dev/null 2>&1; do sleep 3; done
+          mapalign-client --server server:50051 localize --map-id site \
+            --run /site/run-1/manifest.json --max-scans 40 && exit 0
+          echo "robot-1: session $$attempt ended with an error: starting a new one" >&2
+        done
+        exit 1
     volumes:
       - site:/site:ro
     restart: "no"
@@ -91,9 +99,13 @@ services:
     entrypoint: ["/bin/sh", "-c"]
     command:
       - |
-        until mapalign-client --server server:50051 health >/dev/null 2>&1; do sleep 3; done
-        exec mapalign-client --server server:50051 localize --map-id site \
-          --run /site/run-2/manifest.json --max-scans 40
+        for attempt in 1 2 3; do
+          until mapalign-client --server server:50051 health >/dev/null 2>&1; do sleep 3; done
+          mapalign-client --server server:50051 localize --map-id site \
+            --run /site/run-2/manifest.json --max-scans 40 && exit 0
+          echo "robot-2: session $$attempt ended with an error: starting a new one" >&2
+        done
+        exit 1
     volumes:
       - site:/site:ro
     restart: "no"
@@ -105,15 +117,23 @@ services:
     entrypoint: ["/bin/sh", "-c"]
     command:
       - |
-        until mapalign-client --server server:50051 health >/dev/null 2>&1; do sleep 3; done
-        exec mapalign-client --server server:50051 localize --map-id site \
-          --run /site/run-3/manifest.json --max-scans 40
+        for attempt in 1 2 3; do
+          until mapalign-client --server server:50051 health >/dev/null 2>&1; do sleep 3; done
+          mapalign-client --server server:50051 localize --map-id site \
+            --run /site/run-3/manifest.json --max-scans 40 && exit 0
+          echo "robot-3: session $$attempt ended with an error: starting a new one" >&2
+        done
+        exit 1
     volumes:
       - site:/site:ro
     restart: "no"
 
+  # Debian's Prometheus package in a Debian image (deploy/prometheus/Dockerfile): no registry
+  # beyond Debian's is needed.
   prometheus:
-    image: prom/prometheus:v2.53.0
+    image: mapalign-prometheus:dev
+    build:
+      context: deploy/prometheus
     depends_on:
       - server
     command:

@@ -31,16 +31,20 @@ def row(path):
     rc = re.search(r"^rc=(\d+) elapsed=(\d+)$", text, re.M)
     total = int(rc.group(2)) if rc else done["fuzzers"]
     asan_suite = round(walls[1])
+    # The container demo's phase (runs before the sanitizers) is in newer runs only.
+    after_tests = done.get("containers", done["tests"])
+    containers = f"{after_tests - done['tests']} s" if "containers" in done else "-"
     return (f"| {label.group(1)} | {done['install']} s | {done['build'] - done['install']} s | "
             f"{done['tests'] - done['build']} s ({summed['Release']:,} s summed) | "
-            f"{done['sanitizers'] - done['tests'] - asan_suite} s | "
+            f"{containers} | "
+            f"{done['sanitizers'] - after_tests - asan_suite} s | "
             f"{asan_suite} s ({summed['ASan + UBSan']:,} s summed) | "
             f"{done['fuzzers'] - done['sanitizers']} s | {mmss(total)} |")
 
 
 def main(paths):
-    print("| run | install | Release build | normal suite | ASan build | ASan suite | fuzzers | total |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| run | install | Release build | normal suite | container demo | ASan build | ASan suite | fuzzers | total |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for p in paths:
         print(row(p))
 

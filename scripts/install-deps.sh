@@ -10,11 +10,20 @@ PACKAGES=(
   libgtest-dev libgmock-dev libbenchmark-dev prometheus-cpp-dev
   nlohmann-json3-dev libspdlog-dev
   libssl-dev  # server/tls.cc (PEM checks), server/auth.cc (SHA-256, CRYPTO_memcmp)
-  python3-matplotlib  # scripts/plot_eval.py (evaluation plots)
 )
 # docker-compose validates docker-compose.yml without an engine (tests/deploy_compose_test.sh).
 # MAPALIGN_DEPS=build (the Dockerfile's build stage) leaves out what only the tests use.
 if [ "${MAPALIGN_DEPS:-all}" != build ]; then PACKAGES+=(docker-compose); fi
+# scripts/plot_eval.py (evaluation plots); not needed to build.
+if [ "${MAPALIGN_DEPS:-all}" != build ]; then PACKAGES+=(python3-matplotlib); fi
+# scripts/container_demo.sh (tests/container_demo_test.sh): OCI images without a Docker engine.
+# dnsname (with dnsmasq) resolves compose service names on podman's CNI networks; runc because
+# crun refuses hybrid cgroups; debootstrap makes the debian:12 base image when no registry is
+# reachable.
+if [ "${MAPALIGN_DEPS:-all}" != build ]; then
+  PACKAGES+=(podman podman-compose runc debootstrap golang-github-containernetworking-plugin-dnsname
+             dnsmasq-base)
+fi
 # Tests only: openssl makes the TLS test certificates; clang + compiler-rt (libFuzzer, ASan, UBSan)
 # and llvm (llvm-symbolizer) build and run scripts/fuzz.sh.
 if [ "${MAPALIGN_DEPS:-all}" != build ]; then

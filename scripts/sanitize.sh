@@ -34,7 +34,7 @@ export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}
 R=AllPresets/PresetRecovery.RecoversSeededRandomTransform
 export GTEST_FILTER=${GTEST_FILTER:--$R/shot_seg:$R/fpfh_gr:$R/fpfh_fgr_gr:$R/shot_fgr:$R/shot_fgr_gr}
 # shellcheck disable=SC2086
-ctest --test-dir "$BUILD" --output-on-failure -j "$JOBS" -LE 'deploy|python' \
+ctest --test-dir "$BUILD" --output-on-failure -j "$JOBS" -LE 'deploy|python|container' \
   --output-junit "$(cd "$BUILD" && pwd)/ctest-junit.xml" ${SANITIZE_CTEST_ARGS:-}
 echo "sanitize.sh: the test suite passed under ASan + UBSan"
 python3 scripts/test_times.py "$BUILD/ctest-junit.xml" --suite "ASan + UBSan" \

@@ -23,12 +23,19 @@ if ! command -v buf > /dev/null 2>&1 && [ ! -x "$BUF_CACHE_DIR/node_modules/.bin
 fi
 # Two tests at a time, one OpenMP thread each (code that asks for a thread count still gets it):
 # otherwise every test opens a team on both cores and the two cores run four threads.
+# The label `container` (the compose demo in podman containers) runs after the suite, alone.
 OMP_NUM_THREADS=${OMP_NUM_THREADS:-1} ctest --test-dir build --output-on-failure -j 2 \
-  --output-junit "$PWD/build/ctest-junit.xml"
+  -LE container --output-junit "$PWD/build/ctest-junit.xml"
 phase tests
 # The 10 slowest tests, and the suite's summed test time against its budget (README, Tests).
 python3 scripts/test_times.py build/ctest-junit.xml --suite "Release" \
   --budget "${TEST_BUDGET:-700}"
+# The compose demo in containers (tests/container_demo_test.sh, podman; minutes, both cores): in
+# CI always, elsewhere with CONTAINER=1 (outside CI it skips when podman is missing).
+if [ "${CONTAINER:-${CI:+1}}" = 1 ]; then
+  ctest --test-dir build --output-on-failure -L container
+  phase containers
+fi
 # In CI also the whole suite again under ASan + UBSan (clang, build-asan/; scripts/sanitize.sh) and
 # the fuzzers in that build dir: 30 s a target, 5 targets; any sanitizer report or crash fails the
 # run. SANITIZE=0 / FUZZ=0 skip them, =1 forces them outside CI.

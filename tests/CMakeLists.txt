@@ -141,6 +141,13 @@ add_test(NAME deploy_k8s_test
 set_tests_properties(deploy_compose_test deploy_k8s_test PROPERTIES SKIP_RETURN_CODE 77
                      TIMEOUT 300 LABELS deploy)
 if(MAPALIGN_BUILD_SERVICE)
+  # The compose demo in containers (scripts/container_demo.sh, podman): label `container`, which
+  # scripts/test.sh runs after the suite (it takes minutes and both cores), not inside it.
+  add_test(NAME container_demo_test
+           COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/container_demo_test.sh ${PROJECT_SOURCE_DIR}
+                   ${CMAKE_BINARY_DIR})
+  set_tests_properties(container_demo_test PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 1800
+                       LABELS container RUN_SERIAL TRUE)
   # The native demo topology (scripts/demo_stack.sh) on loopback with a small site.
   add_test(NAME deploy_demo_stack_test
            COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/deploy_demo_stack_test.sh ${PROJECT_SOURCE_DIR}
