@@ -37,9 +37,9 @@
 #include "core/eval/metrics.h"
 #include "core/sim/scene.h"
 #include "core/util/file.h"
+#include "core/util/version.h"
 #include "proto/convert.h"
 #include "tools/common/args.h"
-#include "tools/common/version.h"
 
 namespace mapalign::load {
 namespace {
@@ -949,7 +949,7 @@ int Main(int argc, char** argv) {
       return kExitOk;
     }
     if (a == "--version") {
-      std::cout << tools::VersionLine("mapalign-load");
+      std::cout << mapalign::VersionLine("mapalign-load");
       return kExitOk;
     }
   }

@@ -23,11 +23,11 @@
 #include "client/robot_client.h"
 #include "core/cloud/io.h"
 #include "core/eval/metrics.h"
+#include "core/util/version.h"
 #include "proto/errors.h"
 #include "tools/common/args.h"
 #include "tools/common/result_json.h"
 #include "tools/common/run_manifest.h"
-#include "tools/common/version.h"
 
 namespace mapalign::client {
 namespace {
@@ -515,7 +515,7 @@ int Main(int argc, char** argv) {
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--version") {
-      std::cout << tools::VersionLine("mapalign-client");
+      std::cout << mapalign::VersionLine("mapalign-client");
       return kExitOk;
     }
     if (a == "--help" || a == "-h") {  // anywhere: `mapalign-client align --help`

@@ -1,6 +1,11 @@
 # One library per module (mapalign::<module>); dependencies point one way, down this list.
-# core/util: small helpers every layer uses (hash.h is header-only; file.cc: atomic writes).
-mapalign_library(NAME util SOURCES util/file.cc PUBLIC_DEPS absl::status PRIVATE_DEPS absl::strings)
+# core/util: small helpers every layer uses (hash.h is header-only; file.cc: atomic writes;
+# version.cc: the build's version and commit, defined on that file only so that a new commit
+# recompiles one file).
+mapalign_library(NAME util SOURCES util/file.cc util/version.cc PUBLIC_DEPS absl::status
+                 PRIVATE_DEPS absl::strings)
+set_source_files_properties(util/version.cc PROPERTIES COMPILE_DEFINITIONS
+  "MAPALIGN_VERSION=\"${PROJECT_VERSION}\";MAPALIGN_COMMIT=\"${MAPALIGN_COMMIT}\"")
 mapalign_library(NAME eval SOURCES eval/metrics.cc PUBLIC_DEPS Eigen3::Eigen)
 
 mapalign_library(NAME cloud

@@ -20,8 +20,3 @@ add_executable(mapalign-server main.cc)
 target_link_libraries(mapalign-server PRIVATE mapalign::server spdlog::spdlog pcl_common)
 mapalign_set_warnings(mapalign-server)
 install(TARGETS mapalign-server RUNTIME DESTINATION bin)
-target_compile_definitions(mapalign-server PRIVATE MAPALIGN_VERSION="${PROJECT_VERSION}"  # --version
-                           MAPALIGN_COMMIT="${MAPALIGN_COMMIT}")
-# mapalign_build_info: on metrics.cc only, so that a new commit recompiles one file.
-set_source_files_properties(metrics.cc PROPERTIES COMPILE_DEFINITIONS
-  "MAPALIGN_VERSION=\"${PROJECT_VERSION}\";MAPALIGN_COMMIT=\"${MAPALIGN_COMMIT}\"")

@@ -8,12 +8,9 @@
 #include <iostream>
 #include <string>
 
+#include "core/util/version.h"
 #include "server/options.h"
 #include "server/server.h"
-
-#ifndef MAPALIGN_COMMIT
-#define MAPALIGN_COMMIT "unknown"  // server/CMakeLists.txt sets it
-#endif
 
 int main(int argc, char** argv) {
   // Before any library starts a thread: SIGINT/SIGTERM stay blocked everywhere and RunServer takes
@@ -26,8 +23,7 @@ int main(int argc, char** argv) {
   for (int i = 1; i < argc; ++i) {
     if (std::string(argv[i]) == "--version") {
       // The same version and commit as mapalign_build_info.
-      std::cout << "mapalign-server " << MAPALIGN_VERSION << " (commit " << MAPALIGN_COMMIT
-                << ")\n";
+      std::cout << mapalign::VersionLine("mapalign-server");
       return 0;
     }
   }

@@ -7,14 +7,7 @@
 #include <utility>
 
 #include "absl/strings/str_cat.h"
-
-// Set by server/CMakeLists.txt for this file only (a new commit recompiles nothing else).
-#ifndef MAPALIGN_VERSION
-#define MAPALIGN_VERSION "unknown"
-#endif
-#ifndef MAPALIGN_COMMIT
-#define MAPALIGN_COMMIT "unknown"
-#endif
+#include "core/util/version.h"
 
 namespace mapalign::server {
 namespace {
@@ -54,8 +47,8 @@ const char* MissReason(CacheMiss why) {
 
 }  // namespace
 
-const char* Metrics::Version() { return MAPALIGN_VERSION; }
-const char* Metrics::Commit() { return MAPALIGN_COMMIT; }
+const char* Metrics::Version() { return BuildVersion(); }
+const char* Metrics::Commit() { return BuildCommit(); }
 
 Metrics::Metrics() : registry_(std::make_shared<prometheus::Registry>()) {
   prometheus::BuildGauge()

@@ -1,14 +1,9 @@
-add_library(mapalign_tooling common/args.cc common/result_json.cc common/run_manifest.cc
-            common/version.cc)
+add_library(mapalign_tooling common/args.cc common/result_json.cc common/run_manifest.cc)
 add_library(mapalign::tooling ALIAS mapalign_tooling)
 target_include_directories(mapalign_tooling PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(mapalign_tooling PUBLIC mapalign::pipeline mapalign::util
                       nlohmann_json::nlohmann_json absl::statusor absl::strings)
 mapalign_set_warnings(mapalign_tooling)
-# --version of mapalign, mapalign-client and mapalign-load (VersionLine): on version.cc only, so
-# that a new commit recompiles one file.
-set_source_files_properties(common/version.cc PROPERTIES COMPILE_DEFINITIONS
-  "MAPALIGN_VERSION=\"${PROJECT_VERSION}\";MAPALIGN_COMMIT=\"${MAPALIGN_COMMIT}\"")
 
 add_executable(mapalign mapalign/main.cc mapalign/simulate_cmd.cc mapalign/eval_cmd.cc)
 target_link_libraries(mapalign PRIVATE mapalign::core mapalign::tooling pcl_common)

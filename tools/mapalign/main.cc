@@ -18,10 +18,10 @@
 #include "core/pipeline/presets.h"
 #include "core/sim/scene.h"
 #include "core/util/file.h"
+#include "core/util/version.h"
 #include "tools/common/args.h"
 #include "tools/common/result_json.h"
 #include "tools/common/run_manifest.h"
-#include "tools/common/version.h"
 #include "tools/mapalign/commands.h"
 
 namespace mapalign::tools {
@@ -363,7 +363,7 @@ int Main(int argc, char** argv) {
   }
   const std::string cmd = argv[1];
   if (cmd == "--version") {
-    std::cout << VersionLine("mapalign");
+    std::cout << mapalign::VersionLine("mapalign");
     return kExitOk;
   }
   // --help anywhere (`mapalign register --help`) prints the usage, which covers every command.
