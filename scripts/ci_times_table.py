@@ -30,7 +30,7 @@ def row(path):
               re.finditer(r"^== (Release|ASan \+ UBSan): \d+ tests, (\d+) s summed", text, re.M)}
     rc = re.search(r"^rc=(\d+) elapsed=(\d+)$", text, re.M)
     total = int(rc.group(2)) if rc else done["fuzzers"]
-    asan_suite = round(walls[1])
+    asan_suite = round(walls[-1])  # the last ctest run (the container label runs before it)
     # The container demo's phase (runs before the sanitizers) is in newer runs only.
     after_tests = done.get("containers", done["tests"])
     containers = f"{after_tests - done['tests']} s" if "containers" in done else "-"
