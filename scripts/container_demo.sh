@@ -209,9 +209,9 @@ fi
 
 # 8. The fused map and traversability, fetched by a client container on the compose network.
 say "fused map"
-chmod 0777 "$OUT"
-fetch=(podman run --rm --net "${PROJECT}_default" -v "$OUT:/out" --entrypoint mapalign-client mapalign:dev
-       --server server:50051)
+# As root in the container: the image's user (uid 10001) cannot write the host's $OUT.
+fetch=(podman run --rm --user 0 --net "${PROJECT}_default" -v "$OUT:/out" --entrypoint mapalign-client
+       mapalign:dev --server server:50051)
 "${fetch[@]}" octomap --map-id site --out /out/fused.bt || failed=1
 "${fetch[@]}" traversability --map-id site --png /out/traversability.png --source-png /out/sources.png \
   || failed=1
