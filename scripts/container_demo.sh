@@ -38,17 +38,8 @@ die() { echo "container_demo: $*" >&2; exit 1; }
 now() { date +%s.%N; }
 since() { awk -v a="$1" -v b="$(now)" 'BEGIN { printf "%.0f", b - a }'; }
 
-# 0. Tools (Debian packages; scripts/install-deps.sh lists them too).
-missing=()
-for p in podman podman-compose runc debootstrap golang-github-containernetworking-plugin-dnsname \
-         dnsmasq-base; do
-  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
-done
-if [ ${#missing[@]} -gt 0 ]; then
-  echo "installing: ${missing[*]}"
-  DEBIAN_FRONTEND=noninteractive apt-get update -q
-  DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends "${missing[@]}"
-fi
+# 0. Tools (Debian packages, listed in scripts/install-deps.sh).
+MAPALIGN_DEPS=container bash scripts/install-deps.sh
 mkdir -p "$OUT"
 OUT="$(cd "$OUT" && pwd)"
 

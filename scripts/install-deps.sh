@@ -20,10 +20,9 @@ if [ "${MAPALIGN_DEPS:-all}" != build ]; then PACKAGES+=(python3-matplotlib); fi
 # dnsname (with dnsmasq) resolves compose service names on podman's CNI networks; runc because
 # crun refuses hybrid cgroups; debootstrap makes the debian:12 base image when no registry is
 # reachable.
-if [ "${MAPALIGN_DEPS:-all}" != build ]; then
-  PACKAGES+=(podman podman-compose runc debootstrap golang-github-containernetworking-plugin-dnsname
-             dnsmasq-base)
-fi
+CONTAINER_PACKAGES=(podman podman-compose runc debootstrap
+                    golang-github-containernetworking-plugin-dnsname dnsmasq-base)
+if [ "${MAPALIGN_DEPS:-all}" != build ]; then PACKAGES+=("${CONTAINER_PACKAGES[@]}"); fi
 # Tests only: openssl makes the TLS test certificates; clang + compiler-rt (libFuzzer, ASan, UBSan)
 # and llvm (llvm-symbolizer) build and run scripts/fuzz.sh.
 if [ "${MAPALIGN_DEPS:-all}" != build ]; then
@@ -31,6 +30,8 @@ if [ "${MAPALIGN_DEPS:-all}" != build ]; then
   # The Python client's tests (python/, tests/python_client_test.sh).
   PACKAGES+=(python3-grpcio python3-protobuf python3-numpy python3-pytest)
 fi
+# MAPALIGN_DEPS=container (scripts/container_demo.sh): the container tools alone.
+if [ "${MAPALIGN_DEPS:-all}" = container ]; then PACKAGES=("${CONTAINER_PACKAGES[@]}"); fi
 missing=()
 for p in "${PACKAGES[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

@@ -47,15 +47,12 @@ const char* MissReason(CacheMiss why) {
 
 }  // namespace
 
-const char* Metrics::Version() { return BuildVersion(); }
-const char* Metrics::Commit() { return BuildCommit(); }
-
 Metrics::Metrics() : registry_(std::make_shared<prometheus::Registry>()) {
   prometheus::BuildGauge()
       .Name("mapalign_build_info")
       .Help("Always 1; labels: the server's version and git commit")
       .Register(*registry_)
-      .Add({{"version", Version()}, {"commit", Commit()}})
+      .Add({{"version", BuildVersion()}, {"commit", BuildCommit()}})
       .Set(1.0);
   requests_ = &prometheus::BuildCounter()
                    .Name("mapalign_requests_total")

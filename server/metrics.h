@@ -38,10 +38,6 @@ class Metrics {
   Metrics();
   ~Metrics();
 
-  /// The version and git commit this binary was built from ("unknown" without git).
-  static const char* Version();
-  static const char* Commit();
-
   /// Serves the registry on http://bind/metrics. Errors: UNAVAILABLE when it cannot bind.
   absl::Status Expose(const std::string& bind);
   /// The bound port of the exposer (useful with port 0); 0 when not exposed.

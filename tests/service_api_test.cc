@@ -21,6 +21,7 @@
 #include "core/eval/metrics.h"
 #include "core/pipeline/presets.h"
 #include "core/sim/scene.h"
+#include "core/util/version.h"
 #include "proto/convert.h"
 #include "server/server.h"
 #include "tests/metrics_scrape.h"
@@ -806,7 +807,7 @@ TEST_F(ServiceTest, MetricsOfAnAlignFollowPrometheusConventions) {
   ASSERT_EQ(build.size(), 1u);
   EXPECT_EQ(build[0].value, 1.0);
   EXPECT_EQ(build[0].labels.at("version"), MAPALIGN_VERSION);
-  EXPECT_EQ(build[0].labels.at("commit"), server::Metrics::Commit());
+  EXPECT_EQ(build[0].labels.at("commit"), BuildCommit());
   EXPECT_TRUE(std::regex_match(build[0].labels.at("commit"), std::regex("unknown|[0-9a-f]{7,40}")))
       << build[0].labels.at("commit");
   // Conventions: counters end in _total; every family has a TYPE.
