@@ -20,6 +20,7 @@
 #include <mutex>
 #include <optional>
 #include <random>
+#include <regex>
 #include <string>
 #include <thread>
 #include <vector>
@@ -167,8 +168,23 @@ std::vector<fs::path> Snapshots(const std::string& dir) {
 }
 
 // One observation of the fused map's state by a robot polling it.
+// The whole file, empty when it does not exist.
+std::string ReadFile(const std::string& path) {
+  std::ifstream f(path);
+  return std::string(std::istreambuf_iterator<char>(f), std::istreambuf_iterator<char>());
+}
+
+// The versions of the server log's "fused snapshot saved: version=N" lines, in order.
+std::vector<std::uint64_t> SavedVersions(const std::string& log) {
+  static const std::regex kSaved("fused snapshot saved: version=([0-9]+)");
+  std::vector<std::uint64_t> out;
+  for (std::sregex_iterator it(log.begin(), log.end(), kSaved), end; it != end; ++it) {
+    out.push_back(std::stoull((*it)[1].str()));
+  }
+  return out;
+}
+
 struct SeenVersion {
-  Clock::time_point at;
   std::uint64_t uid = 0;
   std::uint64_t version = 0;
 };
@@ -184,9 +200,6 @@ TEST(CrashTest, KillDuringFusedMapSnapshotsThenRestart) {
       dir + "/sim.err");
   ASSERT_EQ(sim.exit_code, 0) << sim.err;
   constexpr double kIntervalS = 0.2;
-  // Saves are whole-map writes on a machine loaded by the session itself: allow this much beyond
-  // the interval for the pass that was due to finish.
-  constexpr double kSaveSlackS = 2.0;
   const std::vector<std::string> args = {"--map", "site=" + run + "/map.pcd", "--voxel-size", "0.5",
                                          "--cache-dir", cache, "--fusion-snapshot-interval",
                                          std::to_string(kIntervalS)};
@@ -208,6 +221,7 @@ TEST(CrashTest, KillDuringFusedMapSnapshotsThenRestart) {
         saved = std::make_pair((*loaded)->uid(), (*loaded)->version());
       }
     }
+    const std::size_t log_start = ReadFile(dir + "/server.log").size();  // the log is appended to
     e2e::ServerProcess server(dir, OneWorker(args));
     const int port = server.WaitForPort();
     ASSERT_GT(port, 0) << server.Log();
@@ -245,7 +259,7 @@ TEST(CrashTest, KillDuringFusedMapSnapshotsThenRestart) {
         auto r = rc->GetOctoMap("site", probe);
         if (r.ok()) {
           std::lock_guard<std::mutex> lock(seen_mu);
-          seen.push_back({Clock::now(), r->header.uid(), r->header.version()});
+          seen.push_back({r->header.uid(), r->header.version()});
         }
         std::this_thread::sleep_for(std::chrono::milliseconds(20));
       }
@@ -260,7 +274,6 @@ TEST(CrashTest, KillDuringFusedMapSnapshotsThenRestart) {
     const bool at_write = round % 2 == 0;
     const double kill_after_s = std::uniform_real_distribution<double>(1.0, 6.0)(rng);
     const auto t0 = Clock::now();
-    Clock::time_point t_kill;
     bool killed = false;
     while (!killed) {
       const double s = std::chrono::duration<double>(Clock::now() - t0).count();
@@ -268,7 +281,6 @@ TEST(CrashTest, KillDuringFusedMapSnapshotsThenRestart) {
                                 : s >= kill_after_s;
       if (due || s > 120.0) {
         if (at_write && due) ++kills_during_write;
-        t_kill = Clock::now();
         server.Signal(SIGKILL);
         killed = true;
       } else {
@@ -279,28 +291,30 @@ TEST(CrashTest, KillDuringFusedMapSnapshotsThenRestart) {
     poller.join();
     robot.join();  // its stream breaks with the server: UNAVAILABLE
 
-    // What a poll saw early enough must be in the snapshot: a save pass that started at least one
-    // interval (plus slack) before the kill has finished.
+    // Every save the server logged as done before it died must be in the snapshot: the log line
+    // is written after the rename, so it is the event that proves the save, with no time slack.
     const auto snaps = Snapshots(cache);
     ASSERT_LE(snaps.size(), 1u);
-    std::uint64_t must_have = v0, last_seen = v0, uid_seen = first->header.uid();
-    const auto deadline = t_kill - std::chrono::duration_cast<Clock::duration>(
-                                       std::chrono::duration<double>(kIntervalS + kSaveSlackS));
+    std::uint64_t must_have = v0, last_seen = v0;
+    const std::uint64_t uid_seen = first->header.uid();
+    for (const std::uint64_t v : SavedVersions(server.Log().substr(log_start))) {
+      must_have = std::max(must_have, v);
+    }
     for (const SeenVersion& v : seen) {
-      if (v.uid != uid_seen) continue;
-      last_seen = std::max(last_seen, v.version);
-      if (v.at <= deadline) must_have = std::max(must_have, v.version);
+      if (v.uid == uid_seen) last_seen = std::max(last_seen, v.version);
     }
     if (snaps.empty()) {
-      EXPECT_EQ(must_have, v0) << "round " << round << ": updates seen long before the kill were "
-                               << "never saved\n" << server.Log();
+      EXPECT_EQ(must_have, v0) << "round " << round << ": a save was logged but no snapshot is "
+                               << "there\n"
+                               << server.Log();
       continue;
     }
     auto loaded = FusedMap::LoadSnapshot(snaps[0].string());
     ASSERT_TRUE(loaded.ok()) << "round " << round << ": torn snapshot: " << loaded.status();
     EXPECT_EQ((*loaded)->uid(), uid_seen);
     EXPECT_GE((*loaded)->version(), must_have)
-        << "round " << round << ": lost more than the last snapshot interval\n" << server.Log();
+        << "round " << round << ": a logged save is not in the snapshot\n"
+        << server.Log();
     if (must_have > v0) ++checked_loss_bounds;
     if (last_seen > (*loaded)->version()) max_lost = std::max(max_lost, last_seen - (*loaded)->version());
   }
@@ -312,6 +326,7 @@ TEST(CrashTest, KillDuringFusedMapSnapshotsThenRestart) {
       restarts_from_snapshot, checked_loss_bounds, static_cast<unsigned long long>(max_lost));
   EXPECT_GT(kills_during_write, 0) << "no kill landed during a snapshot write";
   EXPECT_GT(restarts_from_snapshot, 0) << "no restart came back from a snapshot";
+  EXPECT_GT(checked_loss_bounds, 0) << "no round logged a save of an update before its kill";
   fs::remove_all(dir);
 }
 
