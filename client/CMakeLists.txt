@@ -5,7 +5,7 @@ mapalign_library(NAME client
   PRIVATE_DEPS mapalign::tls mapalign::util)
 
 add_executable(mapalign-client main.cc fusion_cmd.cc)
-target_link_libraries(mapalign-client PRIVATE mapalign::client mapalign::tooling mapalign::eval
+target_link_libraries(mapalign-client PRIVATE mapalign::client mapalign::tooling mapalign::eval mapalign::fusion
                       pcl_common)
 mapalign_set_warnings(mapalign-client)
 install(TARGETS mapalign-client RUNTIME DESTINATION bin)

@@ -1,4 +1,5 @@
 // mapalign-client: talks to mapalign-server (maps, info, load, upload, align, health).
+#include <pcl/common/common.h>
 #include <pcl/console/print.h>
 
 #include <algorithm>
@@ -23,6 +24,8 @@
 #include "client/robot_client.h"
 #include "core/cloud/io.h"
 #include "core/eval/metrics.h"
+#include "core/fusion/render.h"
+#include "core/util/file.h"
 #include "core/util/version.h"
 #include "proto/errors.h"
 #include "tools/common/args.h"
@@ -46,8 +49,10 @@ commands:
   upload    --map-id ID --map FILE         streams a local map file to the server
   align     --map-id ID --submap FILE [--preset NAME] [--voxel-size M] [--max-hypotheses K]
             [--min-confidence C] [--seed N] [--units metres|feet] [--timeout S] [--json]
-            [--estimator ransac|fgr|clique] [--gravity GX,GY,GZ] [--prior X,Y,Z,R]
-            registers FILE into map ID; --json prints what `mapalign register --json` prints
+            [--estimator ransac|fgr|clique] [--gravity GX,GY,GZ] [--prior X,Y,Z,R] [--png FILE]
+            registers FILE into map ID; --json prints what `mapalign register --json` prints;
+            --png draws the fused map around the hypotheses (fetched from the server) from above,
+            with the sub-map at each hypothesis
   health    exits 0 when the server is SERVING
   bench     --map-id ID --submap FILE [--repeat N] [--concurrency C] [--preset NAME]
             [--voxel-size M]   N alignments from C threads; prints one JSON object: round trip,
@@ -328,6 +333,60 @@ int Localize(RobotClient& client, const std::string& id, const tools::Args& a) {
   return kExitOk;
 }
 
+// Writes `path`: the fused map around the hypotheses of `r` seen from above, with `sub` (the
+// recentred sub-map that was sent) at each hypothesis; the map comes from the server (GetOctoMap
+// of that region), so the robot needs no copy of it. The exit code.
+int WritePlacementsPng(RobotClient& client, const std::string& id, const Cloud& sub,
+                       const AlignResult& r, const std::string& path, bool quiet) {
+  if (r.hypotheses.empty()) {
+    std::fprintf(stderr, "--png: no hypothesis to draw, %s not written\n", path.c_str());
+    return kExitOk;
+  }
+  auto info = client.GetMapInfo(id);
+  if (!info.ok()) return Fail(info.status(), true);
+  // Hypotheses are in the map file's frame, the fused map in the recentred one.
+  const Eigen::Translation3d to_fused(-info->offset_x(), -info->offset_y(), -info->offset_z());
+  pcl::PointXYZ lo, hi;
+  pcl::getMinMax3D(sub, lo, hi);
+  std::vector<Eigen::Isometry3d> poses;
+  Eigen::AlignedBox3d box;
+  for (const auto& h : r.hypotheses) {
+    poses.push_back(to_fused * h.T_map_submap);
+    for (int c = 0; c < 8; ++c) {
+      const Eigen::Vector3d corner((c & 1) ? hi.x : lo.x, (c & 2) ? hi.y : lo.y,
+                                   (c & 4) ? hi.z : lo.z);
+      box.extend(poses.back() * corner);
+    }
+  }
+  // Some of the map beside the placements, and every height (a roof above, a pit below).
+  const double margin = 10.0 + 0.25 * box.sizes().head<2>().maxCoeff();  // [m]
+  box.min() -= Eigen::Vector3d(margin, margin, 200.0);
+  box.max() += Eigen::Vector3d(margin, margin, 200.0);
+  OctoMapCall call;
+  call.bbox = box;
+  auto reply = client.GetOctoMap(id, call);
+  if (!reply.ok()) return Fail(reply.status(), true);
+  auto map = OccupiedVoxelCentres(reply->bt);
+  if (!map.ok()) return Fail(map.status(), true);
+  if (map->empty()) {
+    return Fail(absl::FailedPreconditionError(
+                    "--png: the fused map has no occupied voxel around the hypotheses"),
+                true);
+  }
+  auto image = RenderPlacements(*map, sub, poses);
+  if (!image.ok()) return Fail(image.status(), false);
+  auto bytes = EncodePng(*image);
+  if (!bytes.ok()) return Fail(bytes.status(), false);
+  if (absl::Status s = WriteFileAtomically(path, *bytes); !s.ok()) return Fail(s, false);
+  if (!quiet) {
+    std::printf(
+        "picture: %s (%d x %d pixels; the fused map in grey, %zu voxels at %.2f m, the sub-map at "
+        "#1 red, #2 cyan, #3 yellow, #4 green, #5 magenta)\n",
+        path.c_str(), image->width, image->height, map->size(), reply->header.resolution());
+  }
+  return kExitOk;
+}
+
 int Run(const std::string& server, const RobotClientOptions& connection, const std::string& cmd,
         int argc, char** argv) {
   std::set<std::string> valued = {"map-id"}, flags = {"json"};
@@ -342,7 +401,7 @@ int Run(const std::string& server, const RobotClientOptions& connection, const s
   for (const std::string& o : FusionCommandOptions(cmd)) valued.insert(o);
   if (cmd == "align") {
     valued.insert({"submap", "preset", "voxel-size", "max-hypotheses", "min-confidence", "seed",
-                   "units", "timeout", "estimator", "gravity", "prior"});
+                   "units", "timeout", "estimator", "gravity", "prior", "png"});
   }
   if (cmd != "maps" && cmd != "info" && cmd != "load" && cmd != "upload" && cmd != "align" &&
       cmd != "health" && cmd != "bench" && cmd != "localize" && !IsFusionCommand(cmd)) {
@@ -473,14 +532,14 @@ int Run(const std::string& server, const RobotClientOptions& connection, const s
   if (!sub.ok()) return Fail(sub.status(), false);
   auto reply = client->Align(id, *sub->cloud, call);
   if (!reply.ok()) return Fail(reply.status(), true);
+  const auto& r = reply->result;
   if (a->Has("json")) {
-    std::cout << tools::ResultToJson(reply->result, reply->preset, Eigen::Vector3d::Zero(),
-                                     sub->offset)
-                     .dump()
+    std::cout << tools::ResultToJson(r, reply->preset, Eigen::Vector3d::Zero(), sub->offset).dump()
               << "\n";
+    if (auto png = a->Get("png"))
+      return WritePlacementsPng(*client, id, *sub->cloud, r, *png, true);
     return kExitOk;
   }
-  const auto& r = reply->result;
   std::printf("map %s, preset %s, request %s: %zu hypotheses (%zu correspondences)\n",
               reply->map_id.c_str(), reply->preset.c_str(), reply->request_id.c_str(),
               r.hypotheses.size(), r.diagnostics.correspondences);
@@ -493,6 +552,7 @@ int Run(const std::string& server, const RobotClientOptions& connection, const s
   if (r.hypotheses.empty()) std::printf("no confident answer\n");
   std::printf("time [ms]: align %.1f on the server, queue %.1f, receive %.1f, round trip %.1f\n",
               r.timings_ms.total, reply->queue_ms, reply->receive_ms, reply->round_trip_ms);
+  if (auto png = a->Get("png")) return WritePlacementsPng(*client, id, *sub->cloud, r, *png, false);
   return kExitOk;
 }
 

@@ -123,6 +123,16 @@ TEST_F(E2eTest, ClientAlignMatchesOfflineRegister) {
   EXPECT_LT(e.translation, 0.5);
   EXPECT_LT(e.rotation, 2.0 * M_PI / 180.0);
 
+  // --png draws the fused map fetched from the server with the sub-map at each hypothesis.
+  const CommandRun png =
+      Client(port, "align --map-id site --submap " + dir_ + "/sub.pcd --png " + dir_ + "/p.png");
+  ASSERT_EQ(png.exit_code, 0) << png.err;
+  EXPECT_NE(png.out.find("picture: " + dir_ + "/p.png"), std::string::npos) << png.out;
+  std::ifstream png_file(dir_ + "/p.png", std::ios::binary);
+  std::string magic(8, '\0');
+  png_file.read(magic.data(), 8);
+  EXPECT_EQ(magic, std::string("\x89PNG\r\n\x1a\n", 8));
+
   // `maps` lists it; exit codes: bad input 2 (one line), server/connection errors 3.
   const CommandRun maps = Client(port, "maps --json");
   ASSERT_EQ(maps.exit_code, 0) << maps.err;

@@ -10,6 +10,7 @@
 #include <filesystem>
 #include <fstream>
 #include <functional>
+#include <set>
 #include <sstream>
 #include <thread>
 #include <vector>
@@ -432,6 +433,42 @@ TEST(FusedMapTest, RejectsBadInput) {
       (*m)->InsertScan(one, Eigen::Isometry3d(Eigen::Translation3d(1e6, 0, 0))).status().code(),
       absl::StatusCode::kInvalidArgument);
   EXPECT_EQ((*m)->version(), 1u);  // refused scans change nothing
+}
+
+// A flat 20 x 20 m square at z = 1 and a 2 m box on it: every occupied column comes back once per
+// finest cell at its top (pruned leaves filled), at the voxel centre; bad files are refused.
+TEST(OccupiedVoxelCentresTest, TopOfEveryOccupiedColumnAtTheVoxelCentres) {
+  auto ground = SampleSurface([](double, double) { return 1.0; }, 0, 19.9, 0, 19.9, 0.1);
+  Append(ground.get(), *BoxSurface(Eigen::Vector3d(5, 5, 1), Eigen::Vector3d(7, 7, 3), 0.1));
+  FusedMapParams p;
+  p.resolution = 0.5;
+  auto m = FusedMap::Create(*ground, p);
+  ASSERT_TRUE(m.ok()) << m.status();
+  auto bt = (*m)->SerializeBt();
+  ASSERT_TRUE(bt.ok()) << bt.status();
+  auto centres = OccupiedVoxelCentres(bt->bytes);
+  ASSERT_TRUE(centres.ok()) << centres.status();
+  std::set<std::pair<int, int>> columns;
+  double top_in_box = -1e9;
+  for (const PointT& q : *centres) {
+    // Centres of 0.5 m voxels: at odd multiples of 0.25 m.
+    for (const double c : {double(q.x), double(q.y), double(q.z)}) {
+      const double r = std::fmod(c - 0.25 + 100.0, 0.5);
+      EXPECT_LT(std::min(r, 0.5 - r), 1e-4) << c;
+    }
+    columns.insert({int(std::floor(q.x / 0.5)), int(std::floor(q.y / 0.5))});
+    if (q.x > 5.5 && q.x < 6.5 && q.y > 5.5 && q.y < 6.5)
+      top_in_box = std::max(top_in_box, double(q.z));
+  }
+  EXPECT_EQ(columns.size(), 40u * 40u);  // every column of the square
+  EXPECT_NEAR(top_in_box, 3.25, 1e-4);   // the box's roof voxel, not the ground under it
+
+  EXPECT_EQ(OccupiedVoxelCentres("").status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(OccupiedVoxelCentres("not an octree").status().code(), absl::StatusCode::kDataLoss);
+  OccupiedColumnsParams few;
+  few.max_points = 100;
+  EXPECT_EQ(OccupiedVoxelCentres(bt->bytes, few).status().code(),
+            absl::StatusCode::kResourceExhausted);
 }
 
 // --- Traversability on analytic terrain ------------------------------------------------------

@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <sstream>
 #include <unordered_map>
 
 #include "absl/strings/str_cat.h"
@@ -293,6 +294,34 @@ absl::StatusOr<RgbImage> RenderPlacements(const Cloud& map, const Cloud& submap,
     }
   }
   return img;
+}
+
+absl::StatusOr<Cloud> OccupiedVoxelCentres(const std::string& bt,
+                                           const OccupiedColumnsParams& params) {
+  if (bt.empty()) return absl::InvalidArgumentError("empty OctoMap file");
+  std::istringstream in(bt);
+  octomap::OcTree tree(0.1);  // readBinary takes the file's resolution
+  if (!tree.readBinary(in)) return absl::DataLossError("OctoMap cannot read the .bt file");
+  const double res = tree.getResolution();
+  Cloud out;
+  for (auto it = tree.begin_leafs(), end = tree.end_leafs(); it != end; ++it) {
+    if (!tree.isNodeOccupied(*it)) continue;
+    const double size = it.getSize();
+    const int n = std::max(1, static_cast<int>(std::lround(size / res)));
+    if (out.size() + static_cast<std::size_t>(n) * n > params.max_points) {
+      return absl::ResourceExhaustedError(
+          absl::StrCat("more than ", params.max_points, " occupied columns"));
+    }
+    const double x0 = it.getX() - size / 2 + res / 2, y0 = it.getY() - size / 2 + res / 2;
+    const double z = it.getZ() + size / 2 - res / 2;
+    for (int i = 0; i < n; ++i) {
+      for (int j = 0; j < n; ++j) {
+        out.push_back(PointT(static_cast<float>(x0 + i * res), static_cast<float>(y0 + j * res),
+                             static_cast<float>(z)));
+      }
+    }
+  }
+  return out;
 }
 
 }  // namespace mapalign

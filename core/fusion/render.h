@@ -67,4 +67,16 @@ absl::StatusOr<RgbImage> RenderPlacements(const Cloud& map, const Cloud& submap,
                                           const std::vector<Eigen::Isometry3d>& poses,
                                           const PlacementRenderParams& params = {});
 
+/// How OccupiedColumns reads a tree.
+struct OccupiedColumnsParams {
+  std::size_t max_points = 20'000'000;  ///< more columns are refused (RESOURCE_EXHAUSTED)
+};
+
+/// The occupied voxels of an OctoMap .bt file (`bt`, as GetOctoMap sends it) as points at their
+/// centres, in the tree's frame [m]; a coarse (pruned) leaf gives one point per finest cell of its
+/// top face, so a top-down picture has no holes. Errors: INVALID_ARGUMENT for an empty file,
+/// DATA_LOSS when OctoMap cannot read it, RESOURCE_EXHAUSTED above max_points.
+absl::StatusOr<Cloud> OccupiedVoxelCentres(const std::string& bt,
+                                           const OccupiedColumnsParams& params = {});
+
 }  // namespace mapalign
