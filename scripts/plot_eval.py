@@ -12,6 +12,7 @@ The plots need Debian's python3-matplotlib (scripts/install-deps.sh installs it)
 does not.
 usage: python3 scripts/plot_eval.py RESULTS.json [--out DIR]
        python3 scripts/plot_eval.py RESULTS.json --tables-only   (prints tables.md, writes nothing)
+       python3 scripts/plot_eval.py RESULTS.json --table II|III  (prints that table, writes nothing)
 """
 import argparse
 import json
@@ -118,12 +119,23 @@ def plot_success(r, out):
     plt.close(fig)
 
 
-def tables(r):
+def reliable_cell(s, last_k):
+    """A Table II cell: a summary's first reliable k, the k it is reliable from if later, or N/A."""
+    if s is None or s["min_scans"] is None:
+        return "N/A"
+    if s["reliable_from"] is None:
+        return f"{s['min_scans']} (not at {last_k})"
+    if s["reliable_from"] != s["min_scans"]:
+        return f"{s['min_scans']} ({s['reliable_from']})"
+    return str(s["min_scans"])
+
+
+def table_ii(r):
+    """Table II (first reliable k per configuration and set-up) with the line above it."""
     presets = presets_in_order(r)
     setups = [s for s in SETUPS if any(x["setup"] == s for x in r["summaries"])]
     p = r["params"]
-    lines = [f"### {r['scene']}: fewest scans for reliable registration (Table II)", "",
-             f"k = {', '.join(map(str, r['ks']))}; {p['trials']} trials per k; success "
+    lines = [f"k = {', '.join(map(str, r['ks']))}; {p['trials']} trials per k; success "
              f"e_t <= {p['max_translation_error']:g} m and e_r <= {p['max_rotation_error_deg']:g} deg; "
              f"reliable: >= {100 * p['reliable_fraction']:.0f} % of trials. "
              "Cell: first reliable k (reliable from k on, if different); N/A: never.", "",
@@ -131,23 +143,16 @@ def tables(r):
              "|---|" + "---|" * len(setups)]
     by = {(s["preset"], s["setup"]): s for s in r["summaries"]}
     for pr in presets:
-        cells = []
-        for su in setups:
-            s = by.get((pr, su))
-            if s is None or s["min_scans"] is None:
-                cells.append("N/A")
-            elif s["reliable_from"] is not None and s["reliable_from"] != s["min_scans"]:
-                cells.append(f"{s['min_scans']} ({s['reliable_from']})")
-            elif s["reliable_from"] is None:
-                cells.append(f"{s['min_scans']} (not at {r['ks'][-1]})")
-            else:
-                cells.append(str(s["min_scans"]))
+        cells = [reliable_cell(by.get((pr, su)), r["ks"][-1]) for su in setups]
         lines.append(f"| {pr} | " + " | ".join(cells) + " |")
-    lines += ["", f"### {r['scene']}: time per module [ms], mean ± std over every trial "
-              "(Table III)", "",
-              "| configuration | " + " | ".join(STAGES) + " | success |",
-              "|---|" + "---|" * (len(STAGES) + 1)]
-    for pr in presets:
+    return lines
+
+
+def table_iii(r):
+    """Table III (mean and std of each module's time per configuration) with the line below it."""
+    lines = ["| configuration | " + " | ".join(STAGES) + " | success |",
+             "|---|" + "---|" * (len(STAGES) + 1)]
+    for pr in presets_in_order(r):
         ts = [t for t in r["trials"] if t["preset"] == pr and t["timings_ms"]["total"] > 0]
         ok = sum(1 for t in r["trials"] if t["preset"] == pr and t["success"])
         n = sum(1 for t in r["trials"] if t["preset"] == pr)
@@ -161,7 +166,17 @@ def tables(r):
             cells.append(f"{statistics.mean(v):.0f} ± {sd:.0f}")
         lines.append(f"| {pr} | " + " | ".join(cells) + f" | {ok}/{n} |")
     lines += ["", f"{len(r['trials'])} registrations, {r['index_builds']} map indexes, "
-              f"{r['wall_seconds'] / 60:.1f} min wall on {r['machine']['cores']} cores.", ""]
+              f"{r['wall_seconds'] / 60:.1f} min wall on {r['machine']['cores']} cores."]
+    return lines
+
+
+def tables(r):
+    """tables.md: Table II and Table III under their headings."""
+    lines = [f"### {r['scene']}: fewest scans for reliable registration (Table II)", ""]
+    lines += table_ii(r)
+    lines += ["", f"### {r['scene']}: time per module [ms], mean ± std over every trial "
+              "(Table III)", ""]
+    lines += table_iii(r) + [""]
     return "\n".join(lines)
 
 
@@ -171,8 +186,13 @@ def main():
     ap.add_argument("--out", help="folder for the PNGs and tables.md (default: beside results)")
     ap.add_argument("--tables-only", action="store_true",
                     help="print tables.md and write nothing (scripts/figures.sh check)")
+    ap.add_argument("--table", choices=["II", "III"],
+                    help="print that table alone and write nothing (docs/evaluation.md)")
     a = ap.parse_args()
     r = load(a.results)
+    if a.table:
+        print("\n".join(table_ii(r) if a.table == "II" else table_iii(r)))
+        return
     if a.tables_only:
         print(tables(r), end="")
         return

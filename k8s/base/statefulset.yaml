@@ -25,11 +25,12 @@ spec:
         prometheus.io/scrape: "true"
         prometheus.io/port: "9464"
         prometheus.io/path: /metrics
-        # Measured (docs/deployment.md): peak RSS of a server holding one 617k-point map (the
-        # simulated outdoor site), cold index build or cache load, and under load (2 workers, 8
-        # calls in flight): 197 MiB. The memory request must cover this per map in `maps`
-        # (tests/deploy_k8s/validate.mjs checks it); the limit leaves room for larger maps.
-        mapalign.io/measured-peak-rss-mib-per-map: "197"
+        # Measured (docs/deployment.md, Resources; docs/results/resources/server-rss.json): peak
+        # RSS of a server holding one 617k-point map (the simulated outdoor site) through a cold
+        # start, which builds the index: 452 MiB (a warm start from the cache: 200 MiB). The
+        # memory request must cover this per map in `maps` (tests/deploy_k8s/validate.mjs checks
+        # it); the limit leaves room for larger maps.
+        mapalign.io/measured-peak-rss-mib-per-map: "452"
     spec:
       terminationGracePeriodSeconds: 30
       securityContext:
@@ -92,10 +93,10 @@ spec:
           resources:
             requests:
               cpu: "2"
-              memory: 768Mi
+              memory: 1Gi
             limits:
               cpu: "2"
-              memory: 1536Mi
+              memory: 2Gi
           securityContext:
             allowPrivilegeEscalation: false
             readOnlyRootFilesystem: true
