@@ -302,10 +302,11 @@ int Localize(RobotClient& client, const std::string& id, const tools::Args& a) {
                           {"rotation_deg", e->rotation * 180.0 / M_PI}};
           std::cout << j.dump() << std::endl;
         } else if (e) {
+          // seq is the last scan in the aligned sub-map; `scans` counts what had arrived by then.
           std::printf(
-              "scan %llu (%zu scans, %zu points): best probability %.3f, e_t %.2f m, e_r %.2f "
-              "deg\n",
-              static_cast<unsigned long long>(u.seq), u.scans, u.submap_points,
+              "sub-map of scans 0-%llu (%zu points; %zu received): best probability %.3f, e_t "
+              "%.2f m, e_r %.2f deg\n",
+              static_cast<unsigned long long>(u.seq), u.submap_points, u.scans,
               u.hypotheses[0].confidence, e->translation, e->rotation * 180.0 / M_PI);
           for (std::size_t i = 0; i < u.hypotheses.size(); ++i) {
             std::fputs(
@@ -314,8 +315,10 @@ int Localize(RobotClient& client, const std::string& id, const tools::Args& a) {
           }
           std::fflush(stdout);
         } else {
-          std::printf("scan %llu (%zu scans, %zu points): no confident answer yet\n",
-                      static_cast<unsigned long long>(u.seq), u.scans, u.submap_points);
+          std::printf(
+              "sub-map of scans 0-%llu (%zu points; %zu received): no confident answer "
+              "yet\n",
+              static_cast<unsigned long long>(u.seq), u.submap_points, u.scans);
           std::fflush(stdout);
         }
       },

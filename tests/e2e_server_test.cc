@@ -255,6 +255,15 @@ TEST_F(E2eTest, LocalizeOnASimulatedRunConverges) {
       << loc.out;
   EXPECT_LT(std::stod(m[1]), 3.0) << loc.out;
   EXPECT_LT(std::stod(m[2]), 5.0) << loc.out;
+  // Each update names the scans in the sub-map it aligned, never more than had arrived.
+  const std::regex update(R"(sub-map of scans 0-([0-9]+) \(([0-9]+) points; ([0-9]+) received\))");
+  int updates = 0;
+  for (std::sregex_iterator it(loc.out.begin(), loc.out.end(), update), end; it != end; ++it) {
+    ++updates;
+    EXPECT_LE(std::stoul((*it)[1]) + 1, std::stoul((*it)[3])) << (*it)[0];
+    EXPECT_GT(std::stoul((*it)[2]), 0u) << (*it)[0];
+  }
+  EXPECT_GT(updates, 0) << loc.out;
   EXPECT_EQ(server.Stop(), 0);
 }
 
