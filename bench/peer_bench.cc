@@ -7,12 +7,19 @@
 // --repeat N runs every method N times on each pair, the methods interleaved (mapalign, then the
 // peers, N rounds), and reports the run of median time: the host's speed drifts by up to 1.4x
 // between runs, and a ratio of medians of interleaved runs is what can be compared across runs.
+// The JSON output also holds every run ("runs": pair, method, round, times, errors, success), the
+// pairs, and "meta": the build's commit, the date (UTC), the machine (nproc, CPU model, RAM) and
+// the load average at the start and end; scripts/bench_table.py renders docs/benchmarks.md's
+// tables from it.
+#include <unistd.h>
+
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <ctime>
 #include <fstream>
 #include <functional>
 #include <map>
@@ -29,6 +36,7 @@
 #include "core/pipeline/map_index.h"
 #include "core/pipeline/presets.h"
 #include "core/sim/scene.h"
+#include "core/util/version.h"
 
 #ifndef MAPALIGN_DATA_DIR
 #define MAPALIGN_DATA_DIR "../shared/data"
@@ -70,6 +78,18 @@ struct Row {
   std::string note;
   StageTimings align_timings;
   StageTimings build_timings;
+  int round = 0;  ///< which interleaved round (0-based) this run was
+  // Peers: the parts of time_ms (see PeerResult), the voxel of their features and, for the tuned
+  // peer, the sub-map spacing it measured.
+  double peer_preprocessing_ms = 0.0;
+  double peer_source_preprocessing_ms = 0.0;
+  double peer_registration_ms = 0.0;
+  double peer_refinement_ms = 0.0;
+  double feature_voxel = 0.0;
+  double spacing = 0.0;
+  std::size_t source_points = 0;
+  std::size_t target_points = 0;
+  double fitness = NAN;
 };
 
 std::optional<Eigen::Isometry3d> ReadTransform(const std::string& path) {
@@ -224,10 +244,25 @@ Row FromPeer(const Pair& pair, const PeerResult& r) {
   row.time_ms = r.total_ms;
   row.included_ms = r.total_ms;
   row.without_map_ms = r.source_preprocessing_ms + r.registration_ms;
-  char buf[160];
-  std::snprintf(buf, sizeof(buf), "pre %.0f (sub-map %.0f) / reg %.0f (%zu/%zu pts)",
-                r.preprocessing_ms, r.source_preprocessing_ms, r.registration_ms, r.source_points,
-                r.target_points);
+  row.peer_preprocessing_ms = r.preprocessing_ms;
+  row.peer_source_preprocessing_ms = r.source_preprocessing_ms;
+  row.peer_registration_ms = r.registration_ms;
+  row.peer_refinement_ms = r.refinement_ms;
+  row.feature_voxel = r.feature_voxel;
+  row.spacing = r.spacing;
+  row.source_points = r.source_points;
+  row.target_points = r.target_points;
+  char buf[200];
+  if (r.refinement_ms > 0.0) {
+    std::snprintf(buf, sizeof(buf),
+                  "pre %.0f (sub-map %.0f) / reg %.0f (of it ICP %.0f) (%zu/%zu pts at %.3g m)",
+                  r.preprocessing_ms, r.source_preprocessing_ms, r.registration_ms, r.refinement_ms,
+                  r.source_points, r.target_points, r.feature_voxel);
+  } else {
+    std::snprintf(buf, sizeof(buf), "pre %.0f (sub-map %.0f) / reg %.0f (%zu/%zu pts)",
+                  r.preprocessing_ms, r.source_preprocessing_ms, r.registration_ms, r.source_points,
+                  r.target_points);
+  }
   row.stages = buf;
   if (!r.ok) {
     row.note = r.error;
@@ -238,8 +273,13 @@ Row FromPeer(const Pair& pair, const PeerResult& r) {
   Eigen::Isometry3d T;
   T.matrix() = r.T_target_source;
   Score(pair, T, row);
+  row.fitness = r.fitness;
   std::snprintf(buf, sizeof(buf), "fitness %.2f", r.fitness);
   row.note = buf;
+  if (r.spacing > 0.0) {
+    std::snprintf(buf, sizeof(buf), ", spacing %.3g m -> voxel %.3g m", r.spacing, r.feature_voxel);
+    row.note += buf;
+  }
   return row;
 }
 
@@ -331,6 +371,89 @@ nlohmann::json Timings(const StageTimings& t) {
           {"estimation", t.estimation},
           {"refinement", t.refinement},
           {"total", t.total}};
+}
+
+nlohmann::json Finite(double v) {
+  return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr);
+}
+
+// One run (one method, one pair, one round) with everything a table needs.
+nlohmann::json RunJson(const Row& r) {
+  nlohmann::json o = {{"pair", r.pair},
+                      {"method", r.method},
+                      {"round", r.round},
+                      {"returned", r.returned},
+                      {"success", r.success},
+                      {"time_ms", r.time_ms},
+                      {"included_ms", r.included_ms},
+                      {"without_map_ms", r.without_map_ms},
+                      {"e_t_m", Finite(r.e_t)},
+                      {"e_r_deg", Finite(r.e_r_deg)},
+                      {"note", r.note}};
+  if (!r.paper_success.empty()) o["success_3m_5deg"] = r.paper_success == "y";
+  if (r.method.rfind("mapalign/", 0) == 0) {
+    o["align_timings_ms"] = Timings(r.align_timings);
+    o["build_timings_ms"] = Timings(r.build_timings);
+    o["build_ms"] = r.included_ms - r.time_ms;
+  } else {
+    o["preprocessing_ms"] = r.peer_preprocessing_ms;
+    o["source_preprocessing_ms"] = r.peer_source_preprocessing_ms;
+    o["registration_ms"] = r.peer_registration_ms;
+    o["refinement_ms"] = r.peer_refinement_ms;
+    o["feature_voxel_m"] = r.feature_voxel;
+    if (r.spacing > 0.0) o["submap_spacing_m"] = r.spacing;
+    o["source_points"] = r.source_points;
+    o["target_points"] = r.target_points;
+    o["fitness"] = Finite(r.fitness);
+  }
+  return o;
+}
+
+std::string ReadFirstLine(const std::string& path) {
+  std::ifstream in(path);
+  std::string line;
+  std::getline(in, line);
+  return line;
+}
+
+// The machine: cores, CPU model, RAM (/proc), and the load average now.
+nlohmann::json MachineJson() {
+  nlohmann::json m;
+  m["nproc"] = static_cast<int>(sysconf(_SC_NPROCESSORS_ONLN));
+  std::ifstream cpu("/proc/cpuinfo");
+  std::string line;
+  while (std::getline(cpu, line)) {
+    if (line.rfind("model name", 0) == 0) {
+      const auto colon = line.find(':');
+      m["cpu_model"] = colon == std::string::npos ? line : line.substr(colon + 2);
+      break;
+    }
+  }
+  std::ifstream mem("/proc/meminfo");
+  while (std::getline(mem, line)) {
+    if (line.rfind("MemTotal:", 0) == 0) {
+      m["ram_kib"] = std::atoll(line.c_str() + 9);
+      break;
+    }
+  }
+  return m;
+}
+
+nlohmann::json LoadAverage() {
+  double l1 = 0, l5 = 0, l15 = 0;
+  if (std::sscanf(ReadFirstLine("/proc/loadavg").c_str(), "%lf %lf %lf", &l1, &l5, &l15) != 3) {
+    return nullptr;
+  }
+  return nlohmann::json::array({l1, l5, l15});
+}
+
+std::string UtcNow() {
+  const std::time_t now = std::time(nullptr);
+  std::tm tm{};
+  gmtime_r(&now, &tm);
+  char buf[32];
+  std::strftime(buf, sizeof(buf), "%Y-%m-%dT%H:%M:%SZ", &tm);
+  return buf;
 }
 
 nlohmann::json ToJson(const std::vector<Row>& rows, const std::vector<Ratio>& ratios) {
@@ -430,6 +553,20 @@ int Main(int argc, char** argv) {
   }
   const std::vector<std::string> presets = {"default", "shot", "fpfh", "fpfh-fgr"};
 
+  // What the JSON output records besides the results: the build, the date, the machine.
+  nlohmann::json meta = {{"commit", BuildCommit()},
+                         {"version", BuildVersion()},
+                         {"date_utc", UtcNow()},
+                         {"machine", MachineJson()},
+                         {"load_average_start", LoadAverage()},
+                         {"repeat", repeat},
+                         {"synthetic", synthetic},
+                         {"only", only},
+                         {"peers", peers},
+                         {"data_dir", data}};
+  nlohmann::json pairs_json = nlohmann::json::array();
+  std::vector<Row> all_runs;  // every run of every method, in the order they ran
+
   std::vector<Row> rows;
   for (const auto& make : makers) {
     std::optional<Pair> pair = make();
@@ -439,20 +576,31 @@ int Main(int argc, char** argv) {
                 pair->name.c_str(), pair->map->size(), pair->submap->size(), pair->voxel,
                 pair->max_t, pair->max_r);
     std::fflush(stdout);
-    std::vector<std::string> order;             // methods in the order of the first round
+    std::vector<std::string> order;                // methods in the order of the first round
     std::map<std::string, std::vector<Row>> runs;  // method -> one row per round
-    auto collect = [&](const Row& r) {
+    int round = 0;
+    auto collect = [&](Row r) {
+      r.round = round;
       if (runs[r.method].empty()) order.push_back(r.method);
       runs[r.method].push_back(r);
+      all_runs.push_back(r);
     };
+    pairs_json.push_back({{"pair", pair->name},
+                          {"map_points", pair->map->size()},
+                          {"submap_points", pair->submap->size()},
+                          {"voxel_m", pair->voxel},
+                          {"max_t_m", pair->max_t},
+                          {"max_r_deg", pair->max_r},
+                          {"synthetic", pair->synthetic}});
     const Points source = peers ? ToPoints(*pair->submap) : Points();
     const Points target = peers ? ToPoints(*pair->map) : Points();
-    for (int round = 0; round < repeat; ++round) {
+    for (round = 0; round < repeat; ++round) {
       for (const std::string& preset : presets) collect(RunMapalign(*pair, preset));
       if (peers) {
         for (const PeerResult& r : RunOpen3dPeers(source, target, pair->voxel, 42)) {
           collect(FromPeer(*pair, r));
         }
+        collect(FromPeer(*pair, RunOpen3dTuned(source, target, pair->voxel, 42)));
         collect(FromPeer(*pair, RunPclPrerejective(source, target, pair->voxel, 42)));
       }
     }
@@ -478,7 +626,14 @@ int Main(int argc, char** argv) {
   if (!out.empty()) {
     std::ofstream f(out);
     if (out.size() >= 5 && out.compare(out.size() - 5, 5, ".json") == 0) {
-      f << ToJson(rows, ratios).dump(2) << "\n";
+      nlohmann::json j = ToJson(rows, ratios);
+      meta["date_utc_end"] = UtcNow();
+      meta["load_average_end"] = LoadAverage();
+      j["meta"] = meta;
+      j["pairs"] = pairs_json;
+      j["runs"] = nlohmann::json::array();
+      for (const Row& r : all_runs) j["runs"].push_back(RunJson(r));
+      f << j.dump(2) << "\n";
     } else {
       f << table << "\n" << ratio_table;
     }

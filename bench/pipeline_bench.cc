@@ -1,10 +1,13 @@
 // Google Benchmark of the registration pipeline per stage on a synthetic cross-modal pair
 // (aerial-like dense noisy map, sparser ground sub-map cropped around a point, random SE(3)).
 // Stage timings of the last measured call are averaged per iteration into counters [ms].
+// The JSON output's context also names the build's commit, the CPU model and the RAM
+// (scripts/bench_table.py renders docs/benchmarks.md's pipeline tables from it).
 #include <benchmark/benchmark.h>
 
 #include <cstdio>
 #include <cstdlib>
+#include <fstream>
 #include <map>
 #include <random>
 #include <string>
@@ -15,6 +18,7 @@
 #include "core/pipeline/map_index.h"
 #include "core/pipeline/presets.h"
 #include "core/sim/scene.h"
+#include "core/util/version.h"
 
 namespace mapalign::bench {
 namespace {
@@ -222,7 +226,32 @@ BENCHMARK(BM_Estimator)
     ->UseRealTime()
     ->MinTime(1.0);
 
+// The first line of /proc/cpuinfo or /proc/meminfo starting with `key`, without the key.
+std::string ProcValue(const char* file, const std::string& key) {
+  std::ifstream in(file);
+  std::string line;
+  while (std::getline(in, line)) {
+    if (line.rfind(key, 0) == 0) {
+      const auto colon = line.find(':');
+      if (colon == std::string::npos) return line;
+      const auto start = line.find_first_not_of(" \t", colon + 1);
+      return start == std::string::npos ? std::string() : line.substr(start);
+    }
+  }
+  return "";
+}
+
 }  // namespace
 }  // namespace mapalign::bench
 
-BENCHMARK_MAIN();
+int main(int argc, char** argv) {
+  using mapalign::bench::ProcValue;
+  benchmark::AddCustomContext("mapalign_commit", mapalign::BuildCommit());
+  benchmark::AddCustomContext("cpu_model", ProcValue("/proc/cpuinfo", "model name"));
+  benchmark::AddCustomContext("mem_total", ProcValue("/proc/meminfo", "MemTotal"));
+  benchmark::Initialize(&argc, argv);
+  if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
+  benchmark::RunSpecifiedBenchmarks();
+  benchmark::Shutdown();
+  return 0;
+}

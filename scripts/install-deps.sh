@@ -30,6 +30,8 @@ if [ "${MAPALIGN_DEPS:-all}" != build ]; then
   # The Python client's tests (python/, tests/python_client_test.sh).
   PACKAGES+=(python3-grpcio python3-protobuf python3-numpy python3-pytest)
 fi
+# MAPALIGN_DEPS=bench: everything above plus Open3D for the peer benchmark (docs/benchmarks.md).
+if [ "${MAPALIGN_DEPS:-all}" = bench ]; then PACKAGES+=(libopen3d-dev); fi
 # MAPALIGN_DEPS=container (scripts/container_demo.sh): the container tools alone.
 if [ "${MAPALIGN_DEPS:-all}" = container ]; then PACKAGES=("${CONTAINER_PACKAGES[@]}"); fi
 missing=()
