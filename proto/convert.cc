@@ -274,6 +274,7 @@ void ResultToProto(const AlignResult& result, v1::AlignResponse* out) {
   pd->set_gravity_estimated(d.gravity_estimated);
   pd->set_gravity_tilt_deg(d.gravity_tilt * 180.0 / M_PI);
   pd->set_grid_candidates(d.grid_candidates);
+  pd->set_grid_refined(d.grid_refined);
   pd->set_overlap_distance(d.overlap_distance);
 }
 
@@ -320,6 +321,7 @@ absl::StatusOr<AlignResult> ResultFromProto(const v1::AlignResponse& response) {
   r.diagnostics.gravity_estimated = d.gravity_estimated();
   r.diagnostics.gravity_tilt = d.gravity_tilt_deg() * M_PI / 180.0;
   r.diagnostics.grid_candidates = d.grid_candidates();
+  r.diagnostics.grid_refined = d.grid_refined();
   r.diagnostics.overlap_distance = d.overlap_distance();
   return r;
 }

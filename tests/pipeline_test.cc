@@ -1,11 +1,11 @@
 // Pipeline tests: every preset recovers a seeded random SE(3) on a synthetic structured scene; the
 // map index round-trips; bad input and mismatched options get the right status.
+#include <gtest/gtest.h>
+
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
-
-#include <gtest/gtest.h>
 
 #include "core/eval/metrics.h"
 #include "core/pipeline/aligner.h"
@@ -209,9 +209,40 @@ TEST_F(PipelineTest, WideIcpPassOnFewerPointsEndsAtTheSamePose) {
   const PoseError eb = ComputePoseError(b->hypotheses[0].T_map_submap, T_sub_map.inverse());
   EXPECT_LT(ea.translation, 0.1);
   EXPECT_LT(eb.translation, 0.1);
-  const PoseError ab = ComputePoseError(a->hypotheses[0].T_map_submap, b->hypotheses[0].T_map_submap);
+  const PoseError ab =
+      ComputePoseError(a->hypotheses[0].T_map_submap, b->hypotheses[0].T_map_submap);
   EXPECT_LT(ab.translation, 0.05);
   EXPECT_LT(ab.rotation, 0.5 * kDeg);
+}
+
+// kAuto ranks the descriptors' candidates alone first: when their answer is confident, ICP goes
+// only to the cross-view candidates that rival it on the grid elsewhere (none on this site), not to
+// every one of them; the answer is the same.
+TEST_F(PipelineTest, ConfidentDescriptorsRefineOnlyRivallingGridCandidates) {
+  ASSERT_NE(index_->bev(), nullptr);
+  const Eigen::Isometry3d T_sub_map = RandomTransform(31, 5.0);
+  const CloudPtr sub = TransformCloud(*FixtureSubmap(3), T_sub_map);
+  AlignOptions o = *options_;
+  o.crossview.min_extent = 0.0;  // the sanitizer build's sub-map is narrower than the default
+  ASSERT_EQ(o.crossview.mode, CrossViewMode::kAuto);
+  AlignOptions every = o;
+  every.crossview.confident_probability = 2.0;  // every candidate refined
+  auto rivals = Align(*index_, *sub, o);
+  auto all = Align(*index_, *sub, every);
+  ASSERT_TRUE(rivals.ok()) << rivals.status();
+  ASSERT_TRUE(all.ok()) << all.status();
+  ASSERT_FALSE(rivals->hypotheses.empty());
+  ASSERT_FALSE(all->hypotheses.empty());
+  EXPECT_GT(rivals->diagnostics.grid_candidates, 0u);  // the search ran
+  EXPECT_LT(rivals->diagnostics.grid_refined, all->diagnostics.grid_refined);
+  EXPECT_EQ(all->diagnostics.grid_refined,
+            static_cast<std::size_t>(o.crossview.prescore_candidates));
+  EXPECT_GE(rivals->hypotheses[0].confidence, o.crossview.confident_probability);
+  EXPECT_FALSE(rivals->hypotheses[0].from_grid);
+  EXPECT_FALSE(all->hypotheses[0].from_grid);
+  EXPECT_TRUE(all->hypotheses[0].T_map_submap.isApprox(rivals->hypotheses[0].T_map_submap, 1e-12));
+  const PoseError e = ComputePoseError(rivals->hypotheses[0].T_map_submap, T_sub_map.inverse());
+  EXPECT_LT(e.translation, 0.1);
 }
 
 TEST_F(PipelineTest, MismatchedOptionsAreFailedPrecondition) {

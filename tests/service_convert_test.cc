@@ -136,6 +136,7 @@ TEST(ConvertTest, PosesAndResultsRoundTrip) {
   r.diagnostics.gravity_estimated = true;
   r.diagnostics.gravity_tilt = 0.1;
   r.diagnostics.grid_candidates = 48;
+  r.diagnostics.grid_refined = 3;
   v1::AlignResponse p;
   wire::ResultToProto(r, &p);
   ASSERT_EQ(p.hypotheses(0).t_map_submap_size(), 16);
@@ -157,6 +158,7 @@ TEST(ConvertTest, PosesAndResultsRoundTrip) {
   EXPECT_TRUE(back->diagnostics.gravity_estimated);
   EXPECT_NEAR(back->diagnostics.gravity_tilt, 0.1, 1e-12);
   EXPECT_EQ(back->diagnostics.grid_candidates, 48u);
+  EXPECT_EQ(back->diagnostics.grid_refined, 3u);
   // The covariance: 36 numbers row-major, none without one; 35 or a NaN is refused.
   ASSERT_EQ(p.hypotheses(0).covariance_size(), 36);
   EXPECT_DOUBLE_EQ(p.hypotheses(0).covariance(7), 0.008);  // row 1, column 1

@@ -20,6 +20,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <limits>
+#include <mutex>
 #include <numeric>
 #include <vector>
 
@@ -314,6 +315,9 @@ absl::StatusOr<std::vector<Candidate>> EstimateRansac(const PointPairs& pairs,
   std::int64_t required = max_iterations;
   std::int64_t batch = kFirstBatch;
   std::vector<Model> found;  // this batch's models with support, in iteration order
+  // Guards `found`: a lock of this call's own, where a named OpenMP critical section would be one
+  // lock for every RANSAC running in the process (the server's workers run them concurrently).
+  std::mutex found_mu;
 
   while (done < required) {
     const std::int64_t begin = done;
@@ -353,7 +357,7 @@ absl::StatusOr<std::vector<Candidate>> EstimateRansac(const PointPairs& pairs,
         // edge ratio tolerance), not a model.
         if (inliers >= 3) local.push_back({transform, inliers, it});
       }
-#pragma omp critical(mapalign_ransac_merge)
+      std::lock_guard<std::mutex> lock(found_mu);
       found.insert(found.end(), local.begin(), local.end());
     }
     std::sort(found.begin(), found.end(),

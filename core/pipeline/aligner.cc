@@ -1,12 +1,12 @@
 #include "core/pipeline/aligner.h"
 
+#include <omp.h>
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <limits>
 #include <optional>
-
-#include <omp.h>
 
 #include "absl/strings/str_cat.h"
 #include "core/pipeline/presets.h"
@@ -72,12 +72,9 @@ absl::Status ValidateModes(const AlignOptions& o) {
 // `candidates` nearest map descriptors that is inside, then the mutual check (that map
 // descriptor's nearest sub-map descriptor is this one) as in MatchDescriptors. Querying the full
 // map index with a few more neighbours avoids building an index over the region per request.
-absl::StatusOr<std::vector<DescriptorMatch>> MatchInRegion(const DescriptorSet& source,
-                                                           const DescriptorSet& target,
-                                                           const DescriptorIndex& target_index,
-                                                           const std::vector<char>& inside,
-                                                           int candidates,
-                                                           const MatchParams& params) {
+absl::StatusOr<std::vector<DescriptorMatch>> MatchInRegion(
+    const DescriptorSet& source, const DescriptorSet& target, const DescriptorIndex& target_index,
+    const std::vector<char>& inside, int candidates, const MatchParams& params) {
   std::vector<DescriptorMatch> matches;
   if (source.size() == 0 || target.size() == 0) return matches;
   if (source.kind != target.kind || source.dim != target.dim) {
@@ -124,6 +121,7 @@ struct GridSearch {
     Eigen::Isometry3d T_aligned_geometry = Eigen::Isometry3d::Identity();
   };
   std::vector<Eigen::Isometry3d> poses;
+  std::vector<double> scores;  // each pose's BevCandidate::score
   std::vector<Frame> frames;
 
   // The best grid score of a pose of `geometry`'s frame in the map over the searched frames (0
@@ -131,8 +129,8 @@ struct GridSearch {
   double Score(const MapIndex& map, const Eigen::Isometry3d& T_map_geometry) const {
     double best = 0.0;
     for (const Frame& f : frames) {
-      best = std::max(best, ScoreBevPose(*map.bev(), f.sub,
-                                         T_map_geometry * f.T_aligned_geometry.inverse()));
+      best = std::max(
+          best, ScoreBevPose(*map.bev(), f.sub, T_map_geometry * f.T_aligned_geometry.inverse()));
     }
     return best;
   }
@@ -217,6 +215,7 @@ absl::StatusOr<GridSearch> GridCandidates(const MapIndex& map, const Cloud& geom
         continue;
       }
       out.poses.push_back(found[f][rank].T_map_aligned * out.frames[f].T_aligned_geometry);
+      out.scores.push_back(found[f][rank].score);
       any = true;
     }
     if (!any) break;
@@ -367,17 +366,6 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
   result.timings_ms.estimation = MsSince(t0);
   if (absl::Status s = Check(options); !s.ok()) return s;
 
-  // The cross-view search: its candidates join the descriptors' after their pre-selection.
-  GridSearch grid;
-  if (grid_mode != CrossViewMode::kOff && map.bev() != nullptr) {
-    t0 = Clock::now();
-    auto g = GridCandidates(map, *geometry, options, R_aligned_submap, &result.diagnostics);
-    if (!g.ok()) return g.status();
-    grid = std::move(*g);
-    result.timings_ms.estimation += MsSince(t0);
-    if (absl::Status s = Check(options); !s.ok()) return s;
-  }
-
   t0 = Clock::now();
   // Two passes keep the cost bounded whatever the sub-map size: every candidate is pre-scored on a
   // small probe (cheap), and only the best few are refined by ICP and scored on a larger one.
@@ -409,172 +397,238 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
   // Candidates far behind the best cannot end up confident (the margin term is squared): do not
   // spend ICP on them.
   std::size_t n_refine = std::min<std::size_t>(prescore.size(), std::max(0, hp.refine_candidates));
-  while (n_refine > 1 && prescore[n_refine - 1].first < hp.refine_min_prescore * prescore[0].first) {
+  while (n_refine > 1 &&
+         prescore[n_refine - 1].first < hp.refine_min_prescore * prescore[0].first) {
     --n_refine;
   }
   const int threads = options.threads > 0 ? options.threads : omp_get_max_threads();
   const std::size_t n_descriptor = n_refine;
-  n_refine += grid.poses.size();
-  std::vector<Eigen::Isometry3d> poses(n_refine);
-  std::vector<absl::Status> errors(n_refine);
-  for (std::size_t i = 0; i < n_descriptor; ++i) {
-    poses[i] = candidates[prescore[i].second].T_target_source;
-  }
-  for (std::size_t i = 0; i < grid.poses.size(); ++i) poses[n_descriptor + i] = grid.poses[i];
-  // Where each grid candidate started (the trust region's centre), in the order of `poses`.
-  std::vector<Eigen::Isometry3d> grid_start = grid.poses;
-  // A grid candidate's ICP may not leave the grid's basin: on a ground-dominated sub-map (flat
-  // terrain, few walls) point-to-plane ICP is unconstrained along the ground and can slide off
-  // (measured: hundreds of metres on a synthetic town). Beyond the trust region the grid's own pose
-  // is kept (and scored as it is).
-  // The motion is measured at the sub-map's centroid, not at its frame's origin (which may lie far
-  // from the points, where a small turn moves it far).
-  const double trust_t = options.crossview.trust_cells * map.info().bev_cell;
-  const double trust_r = options.crossview.trust_rotation;
+  result.timings_ms.refinement += MsSince(t0);
+  // Where a pose puts the sub-map is judged at its centroid, not at its frame's origin (which may
+  // lie far from the points, where a small turn moves it far).
   Eigen::Vector3d centroid = Eigen::Vector3d::Zero();
   for (const PointT& p : geometry->points) centroid += p.getVector3fMap().cast<double>();
   if (!geometry->empty()) centroid /= static_cast<double>(geometry->size());
-  const auto trusted = [&](std::size_t i, const Eigen::Isometry3d& T) {
-    if (i < n_descriptor) return true;
-    const Eigen::Isometry3d& start = grid_start[i - n_descriptor];
-    const Eigen::Matrix3d d = start.linear().transpose() * T.linear();
-    const double angle = std::acos(std::clamp((d.trace() - 1.0) / 2.0, -1.0, 1.0));
-    return (T * centroid - start * centroid).norm() <= trust_t && angle <= trust_r;
-  };
-  IcpParams icp = options.icp;
-  if (icp.threads == 0) icp.threads = threads;
-  const bool two_pass = options.refine && icp.fine_correspondence_distance > 0 &&
-                        icp_coarse_probe.get() != icp_probe.get();
-  IcpParams wide = icp;
-  wide.fine_correspondence_distance = 0.0;
-  // One ICP pass of candidate i on the coarse probe from its current pose, kept when it stays in
-  // the trust region; false (and errors[i] set) when ICP fails.
-  const auto coarse_pass = [&](int i, const IcpParams& pass) {
-    auto r = map.surface().Refine(*icp_coarse_probe, poses[i], pass);
-    if (!r.ok()) {
-      errors[i] = r.status();
-      return false;
+  // The trust region of a grid candidate's ICP (below), and what counts as another placement.
+  const double trust_t = options.crossview.trust_cells * map.info().bev_cell;
+  const double trust_r = options.crossview.trust_rotation;
+  // Refines the descriptor candidates chosen above and `grid`'s, scores and ranks them.
+  const auto refine_and_rank =
+      [&](const GridSearch& grid) -> absl::StatusOr<std::vector<Hypothesis>> {
+    const auto t_refine = Clock::now();
+    result.diagnostics.duplicate_candidates = 0;
+    result.diagnostics.grid_refined = grid.poses.size();
+    std::size_t n_refine = n_descriptor + grid.poses.size();
+    std::vector<Eigen::Isometry3d> poses(n_refine);
+    std::vector<absl::Status> errors(n_refine);
+    for (std::size_t i = 0; i < n_descriptor; ++i) {
+      poses[i] = candidates[prescore[i].second].T_target_source;
     }
-    if (trusted(i, r->T_target_source)) poses[i] = r->T_target_source;
-    return true;
-  };
-  if (options.refine && !grid.poses.empty()) {
-    // A grid candidate is off by up to a cell and a yaw bin: a first pass at a few cells pulls it
-    // into the wide pass's reach.
-    const std::vector<double> distances = {std::max(
-        icp.max_correspondence_distance, options.crossview.icp_distance_cells * map.info().bev_cell)};
-    const auto pre_pass = [&](int i) {
-      for (double d : distances) {
-        IcpParams pre = icp;
-        pre.max_correspondence_distance = d;
-        pre.fine_correspondence_distance = 0.0;
-        // Point-to-point: slower to converge but well-posed where point-to-plane is not (the
-        // ground constrains neither x, y nor yaw).
-        pre.point_to_plane = false;
-        if (!coarse_pass(i, pre)) return;
-      }
-      // ICP's wide pass too, before the pre-score: after the first pass alone the pre-score
-      // left right poses out of the refined few (tile sub-maps of 11 scans or more: 26 of 48
-      // right with 8 refined, 27 with 16; with the wide pass first, 32 with 8;
-      // docs/eval/crossview-ablation/).
-      if (two_pass) coarse_pass(i, wide);
+    for (std::size_t i = 0; i < grid.poses.size(); ++i) poses[n_descriptor + i] = grid.poses[i];
+    // Where each grid candidate started (the trust region's centre), in the order of `poses`.
+    std::vector<Eigen::Isometry3d> grid_start = grid.poses;
+    // A grid candidate's ICP may not leave the grid's basin: on a ground-dominated sub-map (flat
+    // terrain, few walls) point-to-plane ICP is unconstrained along the ground and can slide off
+    // (measured: hundreds of metres on a synthetic town). Beyond the trust region the grid's own
+    // pose is kept (and scored as it is). The motion is measured at the sub-map's centroid.
+    const auto trusted = [&](std::size_t i, const Eigen::Isometry3d& T) {
+      if (i < n_descriptor) return true;
+      const Eigen::Isometry3d& start = grid_start[i - n_descriptor];
+      const Eigen::Matrix3d d = start.linear().transpose() * T.linear();
+      const double angle = std::acos(std::clamp((d.trace() - 1.0) / 2.0, -1.0, 1.0));
+      return (T * centroid - start * centroid).norm() <= trust_t && angle <= trust_r;
     };
-#pragma omp parallel for schedule(dynamic) num_threads(threads)
-    for (int i = static_cast<int>(n_descriptor); i < static_cast<int>(n_refine); ++i) pre_pass(i);
-  }
-  for (const auto& e : errors) {
-    if (!e.ok()) return e;
-  }
-  // The grid candidates' 3-D pre-score (after the first and the wide pass): the share of the small
-  // probe on the map's tangent planes. Only the best refine_candidates go on to the narrow pass.
-  const std::size_t grid_keep =
-      static_cast<std::size_t>(std::max(0, options.crossview.refine_candidates));
-  if (grid_start.size() > grid_keep) {
-    std::vector<std::pair<double, std::size_t>> order;
-    for (std::size_t g = 0; g < grid_start.size(); ++g) {
-      const OverlapScore o = map.surface().Score(*coarse_probe, poses[n_descriptor + g],
-                                                 hp.overlap_distance, hp.near_factor);
-      order.emplace_back(o.plane_overlap, g);
-    }
-    std::stable_sort(order.begin(), order.end(),
-                     [](const auto& a, const auto& b) { return a.first > b.first; });
-    order.resize(grid_keep);
-    std::vector<Eigen::Isometry3d> kept_poses(poses.begin(), poses.begin() + n_descriptor);
-    std::vector<Eigen::Isometry3d> kept_start;
-    for (const auto& [score, g] : order) {
-      kept_poses.push_back(poses[n_descriptor + g]);
-      kept_start.push_back(grid_start[g]);
-    }
-    poses = std::move(kept_poses);
-    grid_start = std::move(kept_start);
-    n_refine = poses.size();
-    errors.assign(n_refine, absl::OkStatus());
-  }
-  std::vector<char> keep(n_refine, 1);
-  if (two_pass) {
-    // ICP's wide pass for every descriptor candidate (the grid's had theirs before the
-    // pre-score); then a candidate that has converged onto a better pre-scored one (within the
-    // narrow pass's distance and the merge rotation) is dropped: its narrow pass would end at the
-    // same pose, and ranking would merge the two.
-    const auto wide_pass = [&](int i) { coarse_pass(i, wide); };
-    // One candidate: outside any parallel region, so that ICP's correspondence search uses the
-    // cores (a nested region would start its threads anew); several: one per thread.
-    if (n_descriptor == 1) {
-      wide_pass(0);
-    } else {
-#pragma omp parallel for schedule(dynamic) num_threads(threads)
-      for (int i = 0; i < static_cast<int>(n_descriptor); ++i) wide_pass(i);
-    }
-    const double same_t = std::min(icp.fine_correspondence_distance, hp.merge_translation);
-    for (std::size_t i = 1; i < n_refine; ++i) {
-      for (std::size_t j = 0; j < i && keep[i]; ++j) {
-        if (keep[j] && IsNearDuplicate(poses[i], poses[j], same_t, hp.merge_rotation)) keep[i] = 0;
-      }
-      if (!keep[i]) ++result.diagnostics.duplicate_candidates;
-    }
-  }
-  result.diagnostics.candidates = n_refine - result.diagnostics.duplicate_candidates;
-  std::vector<ScoredCandidate> scored(n_refine);
-  std::vector<int> todo;
-  for (std::size_t i = 0; i < n_refine; ++i) {
-    if (keep[i] && errors[i].ok()) todo.push_back(static_cast<int>(i));
-  }
-  const auto refine_and_score = [&](int i) {
-    Eigen::Isometry3d T = poses[i];
-    if (options.refine) {
-      IcpParams pass = icp;
-      if (two_pass) {  // the narrow pass
-        pass.max_correspondence_distance = icp.fine_correspondence_distance;
-        pass.fine_correspondence_distance = 0.0;
-      }
-      auto r = map.surface().Refine(*icp_probe, T, pass);
+    IcpParams icp = options.icp;
+    if (icp.threads == 0) icp.threads = threads;
+    const bool two_pass = options.refine && icp.fine_correspondence_distance > 0 &&
+                          icp_coarse_probe.get() != icp_probe.get();
+    IcpParams wide = icp;
+    wide.fine_correspondence_distance = 0.0;
+    // One ICP pass of candidate i on the coarse probe from its current pose, kept when it stays in
+    // the trust region; false (and errors[i] set) when ICP fails.
+    const auto coarse_pass = [&](int i, const IcpParams& pass) {
+      auto r = map.surface().Refine(*icp_coarse_probe, poses[i], pass);
       if (!r.ok()) {
         errors[i] = r.status();
-        return;
+        return false;
       }
-      if (trusted(i, r->T_target_source)) T = r->T_target_source;
-    }
-    scored[i].T_map_submap = T;
-    scored[i].inliers = CountInliers(pairs, T, inlier_threshold);
-    scored[i].correspondences = static_cast<int>(pairs.size());
-    scored[i].overlap = map.surface().Score(*probe, T, hp.overlap_distance, hp.near_factor);
-    scored[i].from_grid = static_cast<std::size_t>(i) >= n_descriptor;
-    scored[i].grid_score = grid.Score(map, T);
-  };
-  if (todo.size() == 1) {  // as the wide pass
-    refine_and_score(todo[0]);
-  } else {
+      if (trusted(i, r->T_target_source)) poses[i] = r->T_target_source;
+      return true;
+    };
+    if (options.refine && !grid.poses.empty()) {
+      // A grid candidate is off by up to a cell and a yaw bin: a first pass at a few cells pulls it
+      // into the wide pass's reach.
+      const std::vector<double> distances = {
+          std::max(icp.max_correspondence_distance,
+                   options.crossview.icp_distance_cells * map.info().bev_cell)};
+      const auto pre_pass = [&](int i) {
+        for (double d : distances) {
+          IcpParams pre = icp;
+          pre.max_correspondence_distance = d;
+          pre.fine_correspondence_distance = 0.0;
+          // Point-to-point: slower to converge but well-posed where point-to-plane is not (the
+          // ground constrains neither x, y nor yaw).
+          pre.point_to_plane = false;
+          if (!coarse_pass(i, pre)) return;
+        }
+        // ICP's wide pass too, before the pre-score: after the first pass alone the pre-score
+        // left right poses out of the refined few (tile sub-maps of 11 scans or more: 26 of 48
+        // right with 8 refined, 27 with 16; with the wide pass first, 32 with 8;
+        // docs/eval/crossview-ablation/).
+        if (two_pass) coarse_pass(i, wide);
+      };
 #pragma omp parallel for schedule(dynamic) num_threads(threads)
-    for (int k = 0; k < static_cast<int>(todo.size()); ++k) refine_and_score(todo[k]);
+      for (int i = static_cast<int>(n_descriptor); i < static_cast<int>(n_refine); ++i) pre_pass(i);
+    }
+    for (const auto& e : errors) {
+      if (!e.ok()) return e;
+    }
+    // The grid candidates' 3-D pre-score (after the first and the wide pass): the share of the
+    // small probe on the map's tangent planes. Only the best refine_candidates go on to the narrow
+    // pass.
+    const std::size_t grid_keep =
+        static_cast<std::size_t>(std::max(0, options.crossview.refine_candidates));
+    if (grid_start.size() > grid_keep) {
+      std::vector<std::pair<double, std::size_t>> order;
+      for (std::size_t g = 0; g < grid_start.size(); ++g) {
+        const OverlapScore o = map.surface().Score(*coarse_probe, poses[n_descriptor + g],
+                                                   hp.overlap_distance, hp.near_factor);
+        order.emplace_back(o.plane_overlap, g);
+      }
+      std::stable_sort(order.begin(), order.end(),
+                       [](const auto& a, const auto& b) { return a.first > b.first; });
+      order.resize(grid_keep);
+      std::vector<Eigen::Isometry3d> kept_poses(poses.begin(), poses.begin() + n_descriptor);
+      std::vector<Eigen::Isometry3d> kept_start;
+      for (const auto& [score, g] : order) {
+        kept_poses.push_back(poses[n_descriptor + g]);
+        kept_start.push_back(grid_start[g]);
+      }
+      poses = std::move(kept_poses);
+      grid_start = std::move(kept_start);
+      n_refine = poses.size();
+      errors.assign(n_refine, absl::OkStatus());
+    }
+    std::vector<char> keep(n_refine, 1);
+    if (two_pass) {
+      // ICP's wide pass for every descriptor candidate (the grid's had theirs before the
+      // pre-score); then a candidate that has converged onto a better pre-scored one (within the
+      // narrow pass's distance and the merge rotation) is dropped: its narrow pass would end at the
+      // same pose, and ranking would merge the two.
+      const auto wide_pass = [&](int i) { coarse_pass(i, wide); };
+      // One candidate: outside any parallel region, so that ICP's correspondence search uses the
+      // cores (a nested region would start its threads anew); several: one per thread.
+      if (n_descriptor == 1) {
+        wide_pass(0);
+      } else {
+#pragma omp parallel for schedule(dynamic) num_threads(threads)
+        for (int i = 0; i < static_cast<int>(n_descriptor); ++i) wide_pass(i);
+      }
+      const double same_t = std::min(icp.fine_correspondence_distance, hp.merge_translation);
+      for (std::size_t i = 1; i < n_refine; ++i) {
+        for (std::size_t j = 0; j < i && keep[i]; ++j) {
+          if (keep[j] && IsNearDuplicate(poses[i], poses[j], same_t, hp.merge_rotation))
+            keep[i] = 0;
+        }
+        if (!keep[i]) ++result.diagnostics.duplicate_candidates;
+      }
+    }
+    result.diagnostics.candidates = n_refine - result.diagnostics.duplicate_candidates;
+    std::vector<ScoredCandidate> scored(n_refine);
+    std::vector<int> todo;
+    for (std::size_t i = 0; i < n_refine; ++i) {
+      if (keep[i] && errors[i].ok()) todo.push_back(static_cast<int>(i));
+    }
+    const auto refine_and_score = [&](int i) {
+      Eigen::Isometry3d T = poses[i];
+      if (options.refine) {
+        IcpParams pass = icp;
+        if (two_pass) {  // the narrow pass
+          pass.max_correspondence_distance = icp.fine_correspondence_distance;
+          pass.fine_correspondence_distance = 0.0;
+        }
+        auto r = map.surface().Refine(*icp_probe, T, pass);
+        if (!r.ok()) {
+          errors[i] = r.status();
+          return;
+        }
+        if (trusted(i, r->T_target_source)) T = r->T_target_source;
+      }
+      scored[i].T_map_submap = T;
+      scored[i].inliers = CountInliers(pairs, T, inlier_threshold);
+      scored[i].correspondences = static_cast<int>(pairs.size());
+      scored[i].overlap = map.surface().Score(*probe, T, hp.overlap_distance, hp.near_factor);
+      scored[i].from_grid = static_cast<std::size_t>(i) >= n_descriptor;
+      scored[i].grid_score = grid.Score(map, T);
+    };
+    if (todo.size() == 1) {  // as the wide pass
+      refine_and_score(todo[0]);
+    } else {
+#pragma omp parallel for schedule(dynamic) num_threads(threads)
+      for (int k = 0; k < static_cast<int>(todo.size()); ++k) refine_and_score(todo[k]);
+    }
+    std::vector<ScoredCandidate> refined;
+    for (std::size_t i = 0; i < n_refine; ++i) {
+      if (keep[i]) refined.push_back(std::move(scored[i]));
+    }
+    for (const auto& e : errors) {
+      if (!e.ok()) return e;
+    }
+    result.timings_ms.refinement += MsSince(t_refine);
+    return RankHypotheses(std::move(refined), options.hypotheses);
+  };
+
+  // The cross-view search, whose candidates join the descriptors'. In kAuto the descriptors'
+  // candidates are ranked alone first; when their answer is confident, only the search's
+  // candidates that rival it are refined (CrossViewParams::confident_probability).
+  const CrossViewParams& cv = options.crossview;
+  const bool search = grid_mode != CrossViewMode::kOff && map.bev() != nullptr;
+  std::optional<std::vector<Hypothesis>> alone;
+  if (search && grid_mode == CrossViewMode::kAuto && n_descriptor > 0 &&
+      cv.confident_probability <= 1.0) {
+    auto a = refine_and_rank(GridSearch{});
+    if (!a.ok()) return a.status();
+    if (!a->empty() && a->front().confidence >= cv.confident_probability) alone = std::move(*a);
   }
-  std::vector<ScoredCandidate> refined;
-  for (std::size_t i = 0; i < n_refine; ++i) {
-    if (keep[i]) refined.push_back(std::move(scored[i]));
+  GridSearch grid;
+  if (search) {
+    t0 = Clock::now();
+    auto g = GridCandidates(map, *geometry, options, R_aligned_submap, &result.diagnostics);
+    if (!g.ok()) return g.status();
+    grid = std::move(*g);
+    result.timings_ms.estimation += MsSince(t0);
+    if (absl::Status s = Check(options); !s.ok()) return s;
   }
-  for (const auto& e : errors) {
-    if (!e.ok()) return e;
+  std::vector<Hypothesis> ranked;
+  if (alone) {
+    const Eigen::Isometry3d& best = alone->front().T_map_submap;
+    const double rival = cv.rival_score * grid.Score(map, best);
+    GridSearch rivals;
+    for (std::size_t i = 0; i < grid.poses.size(); ++i) {
+      const Eigen::Matrix3d d = best.linear().transpose() * grid.poses[i].linear();
+      const double angle = std::acos(std::clamp((d.trace() - 1.0) / 2.0, -1.0, 1.0));
+      const bool elsewhere =
+          (grid.poses[i] * centroid - best * centroid).norm() > trust_t || angle > 2.0 * trust_r;
+      if (grid.scores[i] >= rival && elsewhere) {
+        rivals.poses.push_back(grid.poses[i]);
+        rivals.scores.push_back(grid.scores[i]);
+      }
+    }
+    if (rivals.poses.empty()) {
+      ranked = std::move(*alone);
+    } else {
+      rivals.frames = std::move(grid.frames);
+      auto r = refine_and_rank(rivals);
+      if (!r.ok()) return r.status();
+      ranked = std::move(*r);
+    }
+  } else {
+    auto all = refine_and_rank(grid);
+    if (!all.ok()) return all.status();
+    ranked = std::move(*all);
   }
-  result.hypotheses = RankHypotheses(std::move(refined), options.hypotheses);
+  result.hypotheses = std::move(ranked);
+  t0 = Clock::now();
   // Each answer's covariance, on the scoring probe at its pose (in the frame ICP worked in: the
   // gravity rotation below turns the sub-map's frame, not the pose's position or the map's axes).
   PoseCovarianceParams cp;
@@ -591,7 +645,7 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
   if (options.submap_gravity) {
     for (Hypothesis& h : result.hypotheses) h.T_map_submap.linear() *= R_aligned_submap;
   }
-  result.timings_ms.refinement = MsSince(t0);
+  result.timings_ms.refinement += MsSince(t0);
   result.timings_ms.total = MsSince(t_start);
   return result;
 }

@@ -27,6 +27,9 @@ struct AlignDiagnostics {
   bool gravity_estimated = false;
   double gravity_tilt = 0.0;  ///< ... tilted this far from the sub-map frame's +z [rad]
   std::size_t grid_candidates = 0;  ///< cross-view search candidates (before ICP)
+  /// Cross-view candidates refined by ICP: all (up to CrossViewParams::prescore_candidates), or,
+  /// when the descriptors alone were confident, only those rivalling their answer.
+  std::size_t grid_refined = 0;
   /// HypothesisParams::overlap_distance the hypotheses were scored with [m] (the confidence
   /// model's rmse feature is relative to it).
   double overlap_distance = 0.0;

@@ -436,6 +436,7 @@ class Client:
                            "keypoints": d.keypoints, "descriptors": d.descriptors,
                            "correspondences": d.correspondences, "candidates": d.candidates,
                            "duplicate_candidates": 0, "grid_candidates": d.grid_candidates,
+                           "grid_refined": d.grid_refined,
                            "gravity_estimated": d.gravity_estimated,
                            "gravity_tilt_deg": d.gravity_tilt_deg,
                            "overlap_distance": d.overlap_distance}

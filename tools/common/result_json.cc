@@ -99,6 +99,7 @@ nlohmann::json ResultToJson(const AlignResult& result, const std::string& preset
             {"candidates", d.candidates},
             {"duplicate_candidates", d.duplicate_candidates},
             {"grid_candidates", d.grid_candidates},
+            {"grid_refined", d.grid_refined},
             {"gravity_estimated", d.gravity_estimated},
             {"gravity_tilt_deg", d.gravity_tilt * 180.0 / M_PI}}}};
 }
