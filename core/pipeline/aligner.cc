@@ -366,6 +366,17 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
   result.timings_ms.estimation = MsSince(t0);
   if (absl::Status s = Check(options); !s.ok()) return s;
 
+  // The cross-view search, whose candidates join the descriptors' after their pre-selection.
+  GridSearch grid;
+  if (grid_mode != CrossViewMode::kOff && map.bev() != nullptr) {
+    t0 = Clock::now();
+    auto g = GridCandidates(map, *geometry, options, R_aligned_submap, &result.diagnostics);
+    if (!g.ok()) return g.status();
+    grid = std::move(*g);
+    result.timings_ms.estimation += MsSince(t0);
+    if (absl::Status s = Check(options); !s.ok()) return s;
+  }
+
   t0 = Clock::now();
   // Two passes keep the cost bounded whatever the sub-map size: every candidate is pre-scored on a
   // small probe (cheap), and only the best few are refined by ICP and scored on a larger one.
@@ -413,20 +424,20 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
   const double trust_t = options.crossview.trust_cells * map.info().bev_cell;
   const double trust_r = options.crossview.trust_rotation;
   // Refines the descriptor candidates chosen above and `grid`'s, scores and ranks them.
-  const auto refine_and_rank =
-      [&](const GridSearch& grid) -> absl::StatusOr<std::vector<Hypothesis>> {
+  const auto refine_and_rank = [&](const std::vector<Eigen::Isometry3d>& grid_poses)
+      -> absl::StatusOr<std::vector<Hypothesis>> {
     const auto t_refine = Clock::now();
     result.diagnostics.duplicate_candidates = 0;
-    result.diagnostics.grid_refined = grid.poses.size();
-    std::size_t n_refine = n_descriptor + grid.poses.size();
+    result.diagnostics.grid_refined = grid_poses.size();
+    std::size_t n_refine = n_descriptor + grid_poses.size();
     std::vector<Eigen::Isometry3d> poses(n_refine);
     std::vector<absl::Status> errors(n_refine);
     for (std::size_t i = 0; i < n_descriptor; ++i) {
       poses[i] = candidates[prescore[i].second].T_target_source;
     }
-    for (std::size_t i = 0; i < grid.poses.size(); ++i) poses[n_descriptor + i] = grid.poses[i];
+    for (std::size_t i = 0; i < grid_poses.size(); ++i) poses[n_descriptor + i] = grid_poses[i];
     // Where each grid candidate started (the trust region's centre), in the order of `poses`.
-    std::vector<Eigen::Isometry3d> grid_start = grid.poses;
+    std::vector<Eigen::Isometry3d> grid_start = grid_poses;
     // A grid candidate's ICP may not leave the grid's basin: on a ground-dominated sub-map (flat
     // terrain, few walls) point-to-plane ICP is unconstrained along the ground and can slide off
     // (measured: hundreds of metres on a synthetic town). Beyond the trust region the grid's own
@@ -455,7 +466,7 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
       if (trusted(i, r->T_target_source)) poses[i] = r->T_target_source;
       return true;
     };
-    if (options.refine && !grid.poses.empty()) {
+    if (options.refine && !grid_poses.empty()) {
       // A grid candidate is off by up to a cell and a yaw bin: a first pass at a few cells pulls it
       // into the wide pass's reach.
       const std::vector<double> distances = {
@@ -578,52 +589,45 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
     return RankHypotheses(std::move(refined), options.hypotheses);
   };
 
-  // The cross-view search, whose candidates join the descriptors'. In kAuto the descriptors'
-  // candidates are ranked alone first; when their answer is confident, only the search's
-  // candidates that rival it are refined (CrossViewParams::confident_probability).
+  // In kAuto the descriptors' candidates are ranked alone first (scored on the grid all the same);
+  // when their answer is confident, only the search's candidates that rival it are refined
+  // (CrossViewParams::confident_probability).
   const CrossViewParams& cv = options.crossview;
-  const bool search = grid_mode != CrossViewMode::kOff && map.bev() != nullptr;
+  std::vector<Hypothesis> ranked;
   std::optional<std::vector<Hypothesis>> alone;
-  if (search && grid_mode == CrossViewMode::kAuto && n_descriptor > 0 &&
+  if (grid_mode == CrossViewMode::kAuto && !grid.poses.empty() && n_descriptor > 0 &&
       cv.confident_probability <= 1.0) {
-    auto a = refine_and_rank(GridSearch{});
+    auto a = refine_and_rank({});
     if (!a.ok()) return a.status();
     if (!a->empty() && a->front().confidence >= cv.confident_probability) alone = std::move(*a);
   }
-  GridSearch grid;
-  if (search) {
-    t0 = Clock::now();
-    auto g = GridCandidates(map, *geometry, options, R_aligned_submap, &result.diagnostics);
-    if (!g.ok()) return g.status();
-    grid = std::move(*g);
-    result.timings_ms.estimation += MsSince(t0);
-    if (absl::Status s = Check(options); !s.ok()) return s;
-  }
-  std::vector<Hypothesis> ranked;
   if (alone) {
     const Eigen::Isometry3d& best = alone->front().T_map_submap;
-    const double rival = cv.rival_score * grid.Score(map, best);
-    GridSearch rivals;
+    // The search's best candidates elsewhere, in its order (best grid score first).
+    std::vector<std::pair<double, std::size_t>> elsewhere;
     for (std::size_t i = 0; i < grid.poses.size(); ++i) {
       const Eigen::Matrix3d d = best.linear().transpose() * grid.poses[i].linear();
       const double angle = std::acos(std::clamp((d.trace() - 1.0) / 2.0, -1.0, 1.0));
-      const bool elsewhere =
-          (grid.poses[i] * centroid - best * centroid).norm() > trust_t || angle > 2.0 * trust_r;
-      if (grid.scores[i] >= rival && elsewhere) {
-        rivals.poses.push_back(grid.poses[i]);
-        rivals.scores.push_back(grid.scores[i]);
+      if ((grid.poses[i] * centroid - best * centroid).norm() > trust_t || angle > 2.0 * trust_r) {
+        elsewhere.emplace_back(grid.scores[i], i);
       }
     }
-    if (rivals.poses.empty()) {
+    std::stable_sort(elsewhere.begin(), elsewhere.end(),
+                     [](const auto& a, const auto& b) { return a.first > b.first; });
+    std::vector<Eigen::Isometry3d> rivals;
+    for (const auto& [score, i] : elsewhere) {
+      if (static_cast<int>(rivals.size()) >= cv.rival_candidates) break;
+      rivals.push_back(grid.poses[i]);
+    }
+    if (rivals.empty()) {
       ranked = std::move(*alone);
     } else {
-      rivals.frames = std::move(grid.frames);
       auto r = refine_and_rank(rivals);
       if (!r.ok()) return r.status();
       ranked = std::move(*r);
     }
   } else {
-    auto all = refine_and_rank(grid);
+    auto all = refine_and_rank(grid.poses);
     if (!all.ok()) return all.status();
     ranked = std::move(*all);
   }

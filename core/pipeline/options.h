@@ -137,13 +137,13 @@ struct CrossViewParams {
   double trust_cells = 3.0;
   double trust_rotation = 6.0 * M_PI / 180.0;
   /// kAuto: the descriptors' candidates are refined and ranked alone first. When their best has at
-  /// least this probability, ICP goes only to the search's candidates that rival it: a grid score
-  /// of at least rival_score times the answer's own, at another placement (the sub-map's centroid
-  /// more than trust_cells cells away, or its yaw more than twice trust_rotation off), such as a
-  /// second copy of the site. The others could not win, and their ICP costs seconds on pairs the
-  /// descriptors solve (same-sensor scans). Above 1: every candidate is refined.
+  /// least this probability, ICP goes only to the search's rival_candidates best candidates at
+  /// another placement (the sub-map's centroid more than trust_cells cells away, or its yaw more
+  /// than twice trust_rotation off): what could rival the answer is a second copy of the site,
+  /// among the search's best peaks; the other candidates would cost seconds of ICP, on pairs the
+  /// descriptors solve (same-sensor scans, dense sites), to lose. Above 1: every candidate.
   double confident_probability = 0.9;
-  double rival_score = 0.8;
+  int rival_candidates = 4;
 };
 
 /// Complete options of one registration.
