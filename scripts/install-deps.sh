@@ -27,6 +27,9 @@ if [ "${MAPALIGN_DEPS:-all}" != build ]; then PACKAGES+=("${CONTAINER_PACKAGES[@
 # and llvm (llvm-symbolizer) build and run scripts/fuzz.sh.
 if [ "${MAPALIGN_DEPS:-all}" != build ]; then
   PACKAGES+=(openssl clang libclang-rt-14-dev llvm)
+  # clang's OpenMP runtime (omp.h and libomp.so), which clang's -fopenmp needs in the clang builds
+  # (scripts/sanitize.sh, scripts/fuzz.sh, scripts/tsan.sh).
+  PACKAGES+=(libomp-dev)
   # The Python client's tests (python/, tests/python_client_test.sh).
   PACKAGES+=(python3-grpcio python3-protobuf python3-numpy python3-pytest)
 fi

@@ -218,6 +218,8 @@ void Server::StartupMapFailed(const std::string& id, const std::string& error) {
 }
 
 void Server::UpdateHealth() {
+  // Shutdown takes this lock once before it resets maps_ (read here): no call outlives that.
+  std::lock_guard<std::mutex> lock(health_mu_);
   if (shut_down_ || grpc_ == nullptr) return;
   bool all_ready = true;
   for (const std::string& id : startup_maps_) {
@@ -238,6 +240,9 @@ void Server::UpdateHealth() {
 
 void Server::Shutdown(std::chrono::milliseconds grace) {
   if (shut_down_.exchange(true)) return;
+  // Waits out an UpdateHealth in progress on the map loader (later ones see shut_down_): it reads
+  // maps_, reset below, and could set SERVING again after the NOT_SERVING here.
+  { std::lock_guard<std::mutex> lock(health_mu_); }
   if (health_grpc_ != nullptr) health_grpc_->GetHealthCheckService()->SetServingStatus(false);
   if (grpc_ != nullptr) {
     grpc_->GetHealthCheckService()->SetServingStatus(false);

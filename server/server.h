@@ -87,6 +87,8 @@ class Server {
   std::unique_ptr<grpc::Server> health_grpc_;  ///< --health-listen: grpc.health.v1 only
   std::atomic<bool> serving_{false};
   std::atomic<bool> shut_down_{false};
+  // Held by UpdateHealth (the map loader calls it): Shutdown takes it once before maps_.reset().
+  std::mutex health_mu_;
   std::mutex startup_mu_;  ///< guards the three below
   std::set<std::string> failed_startup_maps_;
   absl::Status startup_failure_;

@@ -20,15 +20,16 @@ inline bool InCi() {
   return ci != nullptr && std::string(ci) == "true";
 }
 
-/// True in a build with AddressSanitizer (scripts/sanitize.sh), or when MAPALIGN_TEST_SMALL=1 is
-/// set (to try the small inputs in a normal build). The end-to-end and pipeline tests then run on
-/// smaller sites: the sanitizer suite is there to check memory and UB on the same code paths, and
-/// at full size those tests run 10-20x slower than in the normal suite, which checks accuracy.
+/// True in a build with AddressSanitizer (scripts/sanitize.sh) or ThreadSanitizer (scripts/tsan.sh),
+/// or when MAPALIGN_TEST_SMALL=1 is set (to try the small inputs in a normal build). The end-to-end
+/// and pipeline tests then run on smaller sites: the sanitizer suites are there to check memory, UB
+/// and races on the same code paths, and at full size those tests run 10-20x slower than in the
+/// normal suite, which checks accuracy.
 inline bool SmallInputs() {
-#if defined(__SANITIZE_ADDRESS__)
+#if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
   return true;
 #elif defined(__has_feature)
-#if __has_feature(address_sanitizer)
+#if __has_feature(address_sanitizer) || __has_feature(thread_sanitizer)
   return true;
 #endif
 #endif
