@@ -5,6 +5,7 @@ results that `mapalign_peer_bench --out FILE.json` and `mapalign_pipeline_bench
 Nothing in these tables is typed in: each is printed from those files (python3 stdlib only).
 
 usage: python3 scripts/bench_table.py --table NAME [--peer PEER.json] [--pipeline PIPELINE.json]
+                                     [--before EARLIER_PEER.json]
 
   run        the runs behind the tables: commit, date (UTC), machine, load average, repeats
   peers      every method on every pair: successes over the repeats, errors of the median-time run,
@@ -19,6 +20,8 @@ usage: python3 scripts/bench_table.py --table NAME [--peer PEER.json] [--pipelin
              rounds, the peers' successful runs
   stages     mapalign_pipeline_bench: real time and stage counters per benchmark
   estimator  mapalign_pipeline_bench: BM_Estimator (RANSAC and clique on N correspondences)
+  compare    mapalign/default in two peer runs (--before OLD.json --peer NEW.json): times as
+             min-max over the rounds and errors of the median run, per pair, labelled by commit
 
 A ratio > 1 means mapalign is faster. Ranges are min-max over the repeats ("72-78"); a single value
 means the repeats agree to the printed precision.
@@ -302,7 +305,31 @@ def t_estimator(args):
     return table(["correspondences", "RANSAC [ms]", "clique [ms]", "clique graph"], rows)
 
 
-TABLES = {"run": t_run, "peers": t_peers, "success": t_success, "ratios": t_ratios,
+def t_compare(args):
+    """mapalign/default in two peer runs (--before, then --peer): per pair, the commit, the time
+    with the map side precomputed and included, and the errors of the median-time run."""
+    before, after = load(args.before), load(args.peer)
+    b_runs, a_runs = by_pair_method(before), by_pair_method(after)
+    rows = []
+    for pair, methods in a_runs.items():
+        a = methods.get(BASE)
+        b = b_runs.get(pair, {}).get(BASE)
+        if not a or not b:
+            continue
+        cells = [pair]
+        for runs in (b, a):
+            m = median_run(runs)
+            ok = sum(1 for r in runs if r["success"])
+            cells += [rng([r["time_ms"] for r in runs], 0, " ms"),
+                      rng([r["included_ms"] for r in runs], 0, " ms"),
+                      f"{m['e_t_m']:.3f} m / {m['e_r_deg']:.2f} deg, {ok}/{len(runs)} ok"]
+        rows.append(cells)
+    bc, ac = before["meta"]["commit"][:7], after["meta"]["commit"][:7]
+    return table(["pair", f"Align [{bc}]", f"incl. map side [{bc}]", f"e_t / e_r [{bc}]",
+                  f"Align [{ac}]", f"incl. map side [{ac}]", f"e_t / e_r [{ac}]"], rows)
+
+
+TABLES = {"run": t_run, "compare": t_compare, "peers": t_peers, "success": t_success, "ratios": t_ratios,
           "readme": t_readme, "stages": t_stages, "estimator": t_estimator}
 
 
@@ -311,7 +338,10 @@ def main():
     ap.add_argument("--table", required=True, choices=sorted(TABLES))
     ap.add_argument("--peer", help="mapalign_peer_bench --out JSON")
     ap.add_argument("--pipeline", help="mapalign_pipeline_bench --benchmark_out JSON")
+    ap.add_argument("--before", help="compare: the earlier mapalign_peer_bench JSON")
     args = ap.parse_args()
+    if args.table == "compare" and not args.before:
+        ap.error("--table compare needs --before")
     needs = "pipeline" if args.table in ("stages", "estimator") else "peer"
     if args.table != "run" and not getattr(args, needs):
         ap.error(f"--table {args.table} needs --{needs}")

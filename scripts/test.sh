@@ -8,8 +8,9 @@ phase() { echo "test.sh: $1 done at $((SECONDS - start)) s"; }
 bash scripts/install-deps.sh
 phase install
 # Every rendered table of README.md and docs/ against its committed raw results (no benchmark is
-# re-run; scripts/figures.sh list names them).
-figures=$(bash scripts/figures.sh check) || { echo "$figures"; exit 1; }
+# re-run; scripts/figures.sh list names them); --strict: a table that is neither rendered nor a
+# marked reference table (which may quote no measurement) fails too.
+figures=$(bash scripts/figures.sh check --strict) || { echo "$figures"; exit 1; }
 echo "$figures" | tail -n 1
 bash scripts/build.sh
 phase build
