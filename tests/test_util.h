@@ -20,11 +20,11 @@ inline bool InCi() {
   return ci != nullptr && std::string(ci) == "true";
 }
 
-/// True in a build with AddressSanitizer (scripts/sanitize.sh) or ThreadSanitizer (scripts/tsan.sh),
-/// or when MAPALIGN_TEST_SMALL=1 is set (to try the small inputs in a normal build). The end-to-end
-/// and pipeline tests then run on smaller sites: the sanitizer suites are there to check memory, UB
-/// and races on the same code paths, and at full size those tests run 10-20x slower than in the
-/// normal suite, which checks accuracy.
+/// True in a build with AddressSanitizer (scripts/sanitize.sh) or ThreadSanitizer
+/// (scripts/tsan.sh), or when MAPALIGN_TEST_SMALL=1 is set (to try the small inputs in a normal
+/// build). The end-to-end and pipeline tests then run on smaller sites: the sanitizer suites are
+/// there to check memory, UB and races on the same code paths, and at full size those tests run
+/// 10-20x slower than in the normal suite, which checks accuracy.
 inline bool SmallInputs() {
 #if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
   return true;
@@ -40,13 +40,13 @@ inline bool SmallInputs() {
 }  // namespace mapalign::testing
 
 /// Skips the test (or fails it under CI=true) when `path` does not exist.
-#define MAPALIGN_REQUIRE_DATA(path)                                                        \
-  do {                                                                                     \
-    if (!std::filesystem::exists(path)) {                                                  \
-      if (::mapalign::testing::InCi()) {                                                   \
-        FAIL() << "required data missing under CI: " << (path);                            \
-      } else {                                                                             \
-        GTEST_SKIP() << "data not found (tests need ../shared/data): " << (path);          \
-      }                                                                                    \
-    }                                                                                      \
+#define MAPALIGN_REQUIRE_DATA(path)                                               \
+  do {                                                                            \
+    if (!std::filesystem::exists(path)) {                                         \
+      if (::mapalign::testing::InCi()) {                                          \
+        FAIL() << "required data missing under CI: " << (path);                   \
+      } else {                                                                    \
+        GTEST_SKIP() << "data not found (tests need ../shared/data): " << (path); \
+      }                                                                           \
+    }                                                                             \
   } while (0)
