@@ -16,7 +16,7 @@ cat "$log"
 [ "$rc" -eq 0 ] || fail "demo_stack.sh exited $rc"
 grep -q ' SERVING$' "$log" || fail "the server never became SERVING"
 for r in 1 2; do
-  grep -q "^\[robot-$r\] scan " "$log" || fail "robot-$r printed no Localize update"
+  grep -q "^\[robot-$r\] sub-map of scans " "$log" || fail "robot-$r printed no Localize update"
   grep -q "^\[robot-$r\] final: " "$log" || fail "robot-$r did not finish its session"
 done
 grep -q 'mapalign_requests_total{code="OK",method="Localize"} 2' "$log" ||

@@ -2,6 +2,7 @@
 // map index round-trips; bad input and mismatched options get the right status.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -235,8 +236,12 @@ TEST_F(PipelineTest, ConfidentDescriptorsRefineOnlyRivallingGridCandidates) {
   ASSERT_FALSE(all->hypotheses.empty());
   EXPECT_GT(rivals->diagnostics.grid_candidates, 0u);  // the search ran
   EXPECT_LT(rivals->diagnostics.grid_refined, all->diagnostics.grid_refined);
+  // Every candidate the search kept (at most prescore_candidates) when not confident.
   EXPECT_EQ(all->diagnostics.grid_refined,
-            static_cast<std::size_t>(o.crossview.prescore_candidates));
+            std::min<std::size_t>(all->diagnostics.grid_candidates,
+                                  static_cast<std::size_t>(o.crossview.prescore_candidates)));
+  EXPECT_LE(rivals->diagnostics.grid_refined,
+            static_cast<std::size_t>(o.crossview.rival_candidates));
   EXPECT_GE(rivals->hypotheses[0].confidence, o.crossview.confident_probability);
   EXPECT_FALSE(rivals->hypotheses[0].from_grid);
   EXPECT_FALSE(all->hypotheses[0].from_grid);
