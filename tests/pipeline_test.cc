@@ -234,8 +234,12 @@ TEST_F(PipelineTest, ConfidentDescriptorsRefineOnlyRivallingGridCandidates) {
   ASSERT_TRUE(all.ok()) << all.status();
   ASSERT_FALSE(rivals->hypotheses.empty());
   ASSERT_FALSE(all->hypotheses.empty());
-  EXPECT_GT(rivals->diagnostics.grid_candidates, 0u);  // the search ran
-  EXPECT_LT(rivals->diagnostics.grid_refined, all->diagnostics.grid_refined);
+  // The sanitizer build's 24 m site (SmallInputs) gives the search nothing to find: there this
+  // checks the path's memory and that the answers agree.
+  if (!testing::SmallInputs()) {
+    EXPECT_GT(rivals->diagnostics.grid_candidates, 0u);  // the search ran
+    EXPECT_LT(rivals->diagnostics.grid_refined, all->diagnostics.grid_refined);
+  }
   // Every candidate the search kept (at most prescore_candidates) when not confident.
   EXPECT_EQ(all->diagnostics.grid_refined,
             std::min<std::size_t>(all->diagnostics.grid_candidates,
