@@ -74,6 +74,18 @@ Prepared PreprocessTuned(const open3d::geometry::PointCloud& cloud, double V) {
   return p;
 }
 
+// RANSAC on mutual FPFH matches with the tutorial's checkers (edge length 0.9, distance
+// `distance`), point-to-point without scale, 3 samples, `iterations` at most.
+reg::RegistrationResult RansacFpfh(const Prepared& src, const Prepared& tgt, double distance,
+                                   int iterations) {
+  reg::CorrespondenceCheckerBasedOnEdgeLength edge(0.9);
+  reg::CorrespondenceCheckerBasedOnDistance dist(distance);
+  return reg::RegistrationRANSACBasedOnFeatureMatching(
+      *src.down, *tgt.down, *src.fpfh, *tgt.fpfh, /*mutual_filter=*/true, distance,
+      reg::TransformationEstimationPointToPoint(false), 3, {std::cref(edge), std::cref(dist)},
+      reg::RANSACConvergenceCriteria(iterations, 0.999));
+}
+
 }  // namespace
 
 PeerResult RunOpen3dTuned(const Points& source, const Points& target, double voxel, int seed) {
@@ -102,12 +114,7 @@ PeerResult RunOpen3dTuned(const Points& source, const Points& target, double vox
 
     const double distance = 1.5 * V;
     const auto t1 = Clock::now();
-    reg::CorrespondenceCheckerBasedOnEdgeLength edge(0.9);
-    reg::CorrespondenceCheckerBasedOnDistance dist(distance);
-    const reg::RegistrationResult rr = reg::RegistrationRANSACBasedOnFeatureMatching(
-        *src.down, *tgt.down, *src.fpfh, *tgt.fpfh, /*mutual_filter=*/true, distance,
-        reg::TransformationEstimationPointToPoint(false), 3, {std::cref(edge), std::cref(dist)},
-        reg::RANSACConvergenceCriteria(200000, 0.999));
+    const reg::RegistrationResult rr = RansacFpfh(src, tgt, distance, 200000);
     const auto t2 = Clock::now();
     reg::RegistrationResult icp = reg::RegistrationICP(
         *src_fine, *tgt_fine, distance, rr.transformation_,
@@ -153,12 +160,7 @@ std::vector<PeerResult> RunOpen3dPeers(const Points& source, const Points& targe
 
     const double distance = 1.5 * voxel;
     const auto t1 = Clock::now();
-    reg::CorrespondenceCheckerBasedOnEdgeLength edge(0.9);
-    reg::CorrespondenceCheckerBasedOnDistance dist(distance);
-    const reg::RegistrationResult rr = reg::RegistrationRANSACBasedOnFeatureMatching(
-        *src.down, *tgt.down, *src.fpfh, *tgt.fpfh, /*mutual_filter=*/true, distance,
-        reg::TransformationEstimationPointToPoint(false), 3, {std::cref(edge), std::cref(dist)},
-        reg::RANSACConvergenceCriteria(100000, 0.999));
+    const reg::RegistrationResult rr = RansacFpfh(src, tgt, distance, 100000);
     ransac.registration_ms = MsSince(t1);
     ransac.total_ms = pre_ms + ransac.registration_ms;
     ransac.T_target_source = rr.transformation_;
