@@ -218,8 +218,16 @@ void MapStore::Process(const Job& job) {
   }
   SetProgress(job.id, 0.1);
 
+  AlignOptions align = options_.align;
+  if (options_.voxel_from_map) {
+    auto chosen = MakePresetForMap(options_.align.preset, *cloud, *options_.voxel_from_map);
+    if (!chosen.ok()) return fail(chosen.status());
+    align = std::move(*chosen);
+    spdlog::info("map_id={} working voxel {:.3f} m, chosen from the map's point spacing", job.id,
+                 align.features.voxel_size);
+  }
   const std::uint64_t hash = MapIndex::HashCloud(*cloud);
-  const std::string key = FeatureParamsKey(options_.align.features);
+  const std::string key = FeatureParamsKey(align.features);
   SetProgress(job.id, 0.2);
 
   if (!options_.cache_dir.empty()) {
@@ -251,7 +259,7 @@ void MapStore::Process(const Job& job) {
   }
 
   if (out.index == nullptr) {
-    AlignOptions build = options_.align;
+    AlignOptions build = align;
     auto checks = std::make_shared<std::atomic<int>>(0);
     build.check_continue = [this, checks, id = job.id]() -> absl::Status {
       {

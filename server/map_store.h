@@ -10,6 +10,7 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <string>
 #include <thread>
 #include <vector>
@@ -19,6 +20,7 @@
 #include "core/cloud/io.h"
 #include "core/pipeline/map_index.h"
 #include "core/pipeline/options.h"
+#include "core/pipeline/presets.h"
 #include "server/fused_maps.h"
 
 namespace mapalign::server {
@@ -50,6 +52,10 @@ struct MapSnapshot {
 struct MapStoreOptions {
   std::string cache_dir;  ///< empty: no cache
   AlignOptions align;     ///< the feature parameters every map is indexed with
+  /// Set: each map's working voxel is chosen from its points (MakePresetForMap with these
+  /// overrides, whose voxel_size is 0) and `align` gives only the preset's name. Unset: every
+  /// map uses `align` as it is.
+  std::optional<PresetOverrides> voxel_from_map;
   LoadOptions load;       ///< how map files are read
   FusionOptions fusion;   ///< fused maps (snapshots in cache_dir)
   std::uint64_t max_file_bytes = 0;  ///< larger map files are refused (RESOURCE_EXHAUSTED); 0: any

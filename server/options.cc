@@ -80,7 +80,8 @@ const char* ServerUsage() {
   --max-queue N             alignments waiting for a worker (default 8); more: RESOURCE_EXHAUSTED
   --metrics HOST:PORT       Prometheus /metrics exposer (default: none)
   --preset NAME             preset the maps are indexed with (default "default")
-  --voxel-size M            working voxel size [m] (default: the preset's)
+  --voxel-size M            working voxel size [m] (default: chosen from each map from its
+                            median point spacing; README, Presets)
   --descriptor-radius M     descriptor support radius [m] (default: 5 x voxel)
   --threads N               OpenMP threads per alignment (default 0: all cores)
   --max-points N            points per sub-map (default 2000000)

@@ -29,7 +29,7 @@ struct ServerOptions {
   int max_queue = 8;               ///< alignments waiting beyond those; more: RESOURCE_EXHAUSTED
   std::string metrics;             ///< HOST:PORT of the Prometheus exposer; empty: none
   std::string preset = "default";  ///< preset the maps are indexed with
-  double voxel_size = 0.0;         ///< [m]; 0: the preset's
+  double voxel_size = 0.0;         ///< [m]; 0: chosen from each map's point spacing
   double descriptor_radius = 0.0;  ///< [m]; 0: derived from the voxel size
   int threads = 0;                 ///< OpenMP threads per alignment; 0: all cores
   std::size_t max_points = 2'000'000;       ///< points per sub-map (Align)

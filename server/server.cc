@@ -94,6 +94,7 @@ absl::StatusOr<std::unique_ptr<Server>> Server::Start(const ServerOptions& optio
   MapStoreOptions store;
   store.cache_dir = options.cache_dir;
   store.align = *align;
+  if (options.voxel_size == 0.0) store.voxel_from_map = ov;
   store.load.las_units = options.units;
   store.max_file_bytes = options.max_map_file_bytes;
   store.max_points = options.max_map_points;

@@ -444,5 +444,35 @@ TEST(RemoveGroundTest, RejectsBadInput) {
   EXPECT_EQ(tiny->non_ground->size(), 2u);
 }
 
+TEST(MedianPointSpacingTest, GridPitchDuplicatesAndErrors) {
+  std::mt19937 rng(3);
+  auto grid = std::make_shared<Cloud>();
+  AddPlane(*grid, 60, 0.5f, 0.0f, 0.0f, rng);
+  auto s = MedianPointSpacing(grid);
+  ASSERT_TRUE(s.ok()) << s.status();
+  EXPECT_NEAR(*s, 0.5, 1e-6);
+  // Every point twice: a duplicate is not a neighbour, so the pitch stays.
+  auto doubled = std::make_shared<Cloud>(*grid);
+  for (const PointT& p : grid->points) doubled->push_back(p);
+  s = MedianPointSpacing(doubled, 100);
+  ASSERT_TRUE(s.ok()) << s.status();
+  EXPECT_NEAR(*s, 0.5, 1e-6);
+  // Non-finite points are skipped.
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  auto with_nan = std::make_shared<Cloud>(*grid);
+  with_nan->push_back(PointT(nan, 0.0f, 0.0f));
+  with_nan->is_dense = false;
+  s = MedianPointSpacing(with_nan);
+  ASSERT_TRUE(s.ok()) << s.status();
+  EXPECT_NEAR(*s, 0.5, 1e-6);
+
+  EXPECT_EQ(MedianPointSpacing(nullptr).status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(MedianPointSpacing(MakeCloud({{1, 2, 3}})).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(MedianPointSpacing(MakeCloud({{1, 2, 3}, {1, 2, 3}})).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(MedianPointSpacing(grid, 0).status().code(), absl::StatusCode::kInvalidArgument);
+}
+
 }  // namespace
 }  // namespace mapalign

@@ -142,6 +142,49 @@ TEST_F(PipelineTest, RadiiDeriveFromTheVoxelSize) {
   EXPECT_DOUBLE_EQ(MakePreset("shot", ov)->features.descriptor_params.radius, 2.5);
 }
 
+// A flat n x n grid of pitch `step` [m] at z = 0.
+Cloud FlatGrid(int n, double step) {
+  Cloud c;
+  for (int i = 0; i < n; ++i) {
+    for (int j = 0; j < n; ++j) c.push_back(PointT(i * step, j * step, 0.0f));
+  }
+  return c;
+}
+
+TEST(ChooseVoxelSizeTest, FollowsTheMapsSpacingWithinItsBounds) {
+  // A 100 m site sampled every 0.5 m: its spacing.
+  auto v = ChooseVoxelSize(FlatGrid(200, 0.5));
+  ASSERT_TRUE(v.ok()) << v.status();
+  EXPECT_NEAR(*v, 0.5, 1e-6);
+  // A 50 m site denser than the default voxel: the default.
+  EXPECT_DOUBLE_EQ(*ChooseVoxelSize(FlatGrid(500, 0.1)), 0.25);
+  // Sparser than the largest voxel: the largest.
+  EXPECT_DOUBLE_EQ(*ChooseVoxelSize(FlatGrid(40, 3.0)), 2.0);
+  // A 2 m room every 5 mm: 64 voxels across its 5-95 % range (0.9 x 2 m).
+  EXPECT_NEAR(*ChooseVoxelSize(FlatGrid(400, 0.005)), 0.9 * 2.0 / 64.0, 2e-3);
+
+  // MakePresetForMap chooses when the override is 0 (every radius follows) and keeps one given.
+  auto o = MakePresetForMap("default", FlatGrid(200, 0.5));
+  ASSERT_TRUE(o.ok()) << o.status();
+  EXPECT_NEAR(o->features.voxel_size, 0.5, 1e-6);
+  EXPECT_NEAR(o->features.descriptor_params.radius, 2.5, 1e-5);
+  PresetOverrides ov;
+  ov.voxel_size = 0.3;
+  EXPECT_DOUBLE_EQ(MakePresetForMap("default", FlatGrid(200, 0.5), ov)->features.voxel_size, 0.3);
+
+  EXPECT_EQ(ChooseVoxelSize(Cloud()).status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(MakePresetForMap("default", Cloud()).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  VoxelChoiceParams bad;
+  bad.min_voxel = 3.0;  // above max_voxel
+  EXPECT_EQ(ChooseVoxelSize(FlatGrid(10, 1.0), bad).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  bad = VoxelChoiceParams();
+  bad.extent_cells = 0.0;
+  EXPECT_EQ(ChooseVoxelSize(FlatGrid(10, 1.0), bad).status().code(),
+            absl::StatusCode::kInvalidArgument);
+}
+
 TEST_F(PipelineTest, EmptySubmapIsInvalidArgument) {
   Cloud empty;
   EXPECT_EQ(Align(*index_, empty, *options_).status().code(), absl::StatusCode::kInvalidArgument);

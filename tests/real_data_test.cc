@@ -34,7 +34,7 @@ struct PairCase {
   std::string map;     // relative to the data dir: the target
   std::string submap;  // the source
   std::string truth;   // T_target_source
-  double voxel;
+  double voxel;        // [m]; 0: chosen from the map
   double max_translation;
   double max_rotation_deg;
   bool extra_rotation;  // apply a random rotation to the sub-map (and to the ground truth)
@@ -59,9 +59,9 @@ TEST_P(RealData, DefaultPresetRegistersThePair) {
     truth = truth * R.inverse();
   }
   PresetOverrides ov;
-  ov.voxel_size = c.voxel;
-  auto options = MakePreset("default", ov);
-  ASSERT_TRUE(options.ok());
+  ov.voxel_size = c.voxel;  // 0: chosen from the map, as `mapalign register` does by default
+  auto options = MakePresetForMap("default", *map->cloud, ov);
+  ASSERT_TRUE(options.ok()) << options.status();
   auto index = MapIndex::Build(*map->cloud, *options);
   ASSERT_TRUE(index.ok()) << index.status();
   auto result = Align(*index, *submap, *options);
@@ -89,6 +89,21 @@ INSTANTIATE_TEST_SUITE_P(SharedPairs, RealData,
                              PairCase{"hdl400", "hdl400/target.ply", "hdl400/source.ply",
                                       "hdl400/T_target_source.txt", 0.3, 0.05, 0.6, false}),
                          [](const auto& info) { return info.param.name; });
+
+// The same pairs with no voxel given, as `mapalign register` runs by default: chosen from the map
+// (ChooseVoxelSize: 0.034 m on the kitchen, 0.25 m on KITTI, 0.244 m on HDL-400). Measured
+// (docs/results/voxel/defaults.json): 0.04 m and 1.18 deg, 0.18 m and 0.18 deg, 0.01 m and 0.18
+// deg; the same tolerances as above.
+INSTANTIATE_TEST_SUITE_P(
+    VoxelFromTheMap, RealData,
+    ::testing::Values(PairCase{"redkitchen", "3dmatch-redkitchen/cloud_bin_0.ply",
+                               "3dmatch-redkitchen/cloud_bin_4.ply", "3dmatch-redkitchen/T_0_4.txt",
+                               0.0, 0.15, 4.0, false},
+                      PairCase{"kitti00", "kitti00/000000.pcd", "kitti00/000001.pcd",
+                               "kitti00/T_0_1.txt", 0.0, 0.5, 0.6, true},
+                      PairCase{"hdl400", "hdl400/target.ply", "hdl400/source.ply",
+                               "hdl400/T_target_source.txt", 0.0, 0.05, 0.6, false}),
+    [](const auto& info) { return info.param.name; });
 
 TEST(RealDataAmbiguous, TwoCopiesOfTheMapGiveTwoHalfAnswers) {
   const std::string dir = testing::DataDir() + "/kitti00/";

@@ -225,6 +225,10 @@ TEST_F(ServiceTest, ListAndGetMapInfo) {
   EXPECT_EQ(m.content_hash(), MapIndex::HashCloud(**map_));
   EXPECT_GT(m.descriptors(), 0u);
   EXPECT_EQ(m.preset(), "default");
+  // No --voxel-size: the working voxel is chosen from the map's points.
+  auto chosen = ChooseVoxelSize(**map_);
+  ASSERT_TRUE(chosen.ok()) << chosen.status();
+  EXPECT_DOUBLE_EQ(m.voxel_size(), *chosen);
 
   auto info = client_->GetMapInfo("site");
   ASSERT_TRUE(info.ok());
@@ -299,7 +303,8 @@ TEST_F(ServiceTest, AlignRecoversTheTruthAndMatchesTheLibrary) {
 
   // The same answer as the library on the same input, to the last bit (seeded search and
   // RANSAC; the proto carries doubles).
-  auto options = MakePreset("default");
+  auto options = MakePresetForMap("default", **map_);
+  ASSERT_TRUE(options.ok()) << options.status();
   auto snap = server_->maps().Get("site");
   auto direct = Align(*snap->index, **submap_, *options);
   ASSERT_TRUE(direct.ok());

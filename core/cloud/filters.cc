@@ -302,6 +302,45 @@ absl::StatusOr<Neighbourhoods> SearchNeighbourhoods(const CloudConstPtr& cloud, 
   return out;
 }
 
+absl::StatusOr<double> MedianPointSpacing(const CloudConstPtr& cloud, std::size_t max_queries) {
+  if (cloud == nullptr) return absl::InvalidArgumentError("point spacing: no cloud");
+  if (max_queries < 1) return absl::InvalidArgumentError("point spacing: max_queries must be >= 1");
+  std::vector<std::size_t> finite;
+  finite.reserve(cloud->size());
+  for (std::size_t i = 0; i < cloud->size(); ++i) {
+    if (IsFinite((*cloud)[i])) finite.push_back(i);
+  }
+  if (finite.size() < 2) {
+    return absl::InvalidArgumentError("point spacing: fewer than two finite points");
+  }
+  std::vector<double> nearest;
+  try {
+    pcl::KdTreeFLANN<PointT> tree(/*sorted=*/true);
+    tree.setInputCloud(WithHonestDenseFlag(cloud));
+    const std::size_t step =
+        std::max<std::size_t>(1, (finite.size() + max_queries - 1) / max_queries);
+    // A few neighbours: the first may be the point itself or its exact duplicates.
+    constexpr int kK = 4;
+    std::vector<int> idx(kK);
+    std::vector<float> d2(kK);
+    for (std::size_t q = 0; q < finite.size(); q += step) {
+      const int found = tree.nearestKSearch((*cloud)[finite[q]], kK, idx, d2);
+      for (int j = 0; j < found; ++j) {
+        if (d2[j] > 0.0f) {
+          nearest.push_back(std::sqrt(static_cast<double>(d2[j])));
+          break;
+        }
+      }
+    }
+  } catch (const std::exception& e) {
+    return PclFailure("point spacing", e);
+  }
+  if (nearest.empty()) return absl::InvalidArgumentError("point spacing: all points coincide");
+  auto mid = nearest.begin() + static_cast<std::ptrdiff_t>(nearest.size() / 2);
+  std::nth_element(nearest.begin(), mid, nearest.end());
+  return *mid;
+}
+
 absl::StatusOr<NormalCloudPtr> EstimateNormalsFrom(const CloudConstPtr& cloud,
                                                    const Neighbourhoods& neighbourhoods,
                                                    const NormalParams& params) {

@@ -22,6 +22,12 @@ struct OutlierParams {
   int threads = 0;          ///< 0: all cores
 };
 
+/// The median distance from a point of `cloud` to its nearest other point [m], over an even
+/// subset of at most `max_queries` finite points (exact duplicates are not counted as neighbours).
+/// Errors: INVALID_ARGUMENT for fewer than two distinct finite points or max_queries < 1.
+absl::StatusOr<double> MedianPointSpacing(const CloudConstPtr& cloud,
+                                          std::size_t max_queries = 20000);
+
 /// Removes points whose mean neighbour distance is an outlier. Errors: INVALID_ARGUMENT on bad
 /// params.
 absl::StatusOr<CloudPtr> RemoveStatisticalOutliers(const CloudConstPtr& cloud,

@@ -301,11 +301,18 @@ absl::StatusOr<EvalReport> RunEvaluation(const EvalRun& run, const EvalParams& p
     return absl::InvalidArgumentError("eval: bad parameters");
   }
   const std::vector<std::string> presets = params.presets.empty() ? PresetNames() : params.presets;
+  // One working voxel for every configuration and crop: the override, or chosen from the full map.
+  PresetOverrides overrides = params.overrides;
+  if (overrides.voxel_size == 0.0) {
+    auto v = ChooseVoxelSize(*run.map);
+    if (!v.ok()) return v.status();
+    overrides.voxel_size = *v;
+  }
   std::vector<EvalConfig> configs;
   for (const auto& name : presets) {
     auto c = ParseEvalConfig(name);
     if (!c.ok()) return c.status();
-    if (auto o = MakePreset(c->preset, params.overrides); !o.ok()) return o.status();
+    if (auto o = MakePreset(c->preset, overrides); !o.ok()) return o.status();
     configs.push_back(*c);
   }
   if (!(params.gravity_tilt_error >= 0) || !(params.gravity_tilt_error < M_PI / 2) ||
@@ -317,6 +324,7 @@ absl::StatusOr<EvalReport> RunEvaluation(const EvalRun& run, const EvalParams& p
                     ? std::min<int>(params.max_scans, static_cast<int>(run.scans.size()))
                     : static_cast<int>(run.scans.size());
   EvalReport report;
+  report.voxel_size = overrides.voxel_size;
   for (int k = 1; k <= n; k += params.k_step) report.ks.push_back(k);
   if (report.ks.back() != n) report.ks.push_back(n);
   const auto say = [&](const std::string& line) {
@@ -351,7 +359,7 @@ absl::StatusOr<EvalReport> RunEvaluation(const EvalRun& run, const EvalParams& p
   for (std::size_t pi = 0; pi < presets.size(); ++pi) {
     const EvalConfig& config = configs[pi];
     const std::string& preset = config.name;
-    auto build_options = MakePreset(config.preset, params.overrides);
+    auto build_options = MakePreset(config.preset, overrides);
     if (!build_options.ok()) return build_options.status();
     build_options->threads = 0;
     build_options->hypotheses.min_confidence = params.min_confidence;

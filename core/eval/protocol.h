@@ -216,6 +216,7 @@ struct EvalReport {
   std::vector<int> ks;
   double wall_seconds = 0.0;
   int index_builds = 0;
+  double voxel_size = 0.0;  ///< the working voxel used: the override, or chosen from the map [m]
 };
 
 /// First k at which at least `reliable_fraction` of the trials succeeded, and the first k from

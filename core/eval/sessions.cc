@@ -26,7 +26,7 @@ absl::StatusOr<SessionReport> RunSessions(const EvalRun& run, const SessionParam
     t.new_data_exponent = e;
     if (absl::Status s = HypothesisTracker::Validate(t); !s.ok()) return s;
   }
-  auto options = MakePreset(params.preset, params.overrides);
+  auto options = MakePresetForMap(params.preset, *run.map, params.overrides);
   if (!options.ok()) return options.status();
   options->hypotheses.min_confidence = 0.0;  // the tracker sees every distinct hypothesis
   options->hypotheses.max_hypotheses = 64;

@@ -1,10 +1,14 @@
 #include "core/pipeline/presets.h"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
+#include <memory>
+#include <vector>
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "core/cloud/filters.h"
 
 namespace mapalign {
 namespace {
@@ -141,6 +145,53 @@ absl::StatusOr<AlignOptions> MakePreset(std::string_view name, const PresetOverr
   o.crossview.mode = name == "default" ? CrossViewMode::kAuto : CrossViewMode::kOff;
   PropagateCommon(o);
   return o;
+}
+
+absl::StatusOr<double> ChooseVoxelSize(const Cloud& map, const VoxelChoiceParams& params) {
+  if (!(params.min_voxel > 0) || !(params.max_voxel >= params.min_voxel) ||
+      !(params.spacing_factor > 0) || !(params.extent_cells > 0) ||
+      !std::isfinite(params.max_voxel) || !std::isfinite(params.spacing_factor) ||
+      !std::isfinite(params.extent_cells)) {
+    return absl::InvalidArgumentError(
+        "voxel choice: need 0 < min_voxel <= max_voxel, factor > 0, extent_cells > 0");
+  }
+  auto spacing = MedianPointSpacing(std::make_shared<const Cloud>(map));
+  if (!spacing.ok()) return spacing.status();
+  // The extent: each axis's 5-95 % range over an even subset of the finite points.
+  constexpr std::size_t kSample = 20000;
+  const std::size_t step = std::max<std::size_t>(1, map.size() / kSample);
+  std::array<std::vector<float>, 3> axes;
+  for (std::size_t i = 0; i < map.size(); i += step) {
+    const PointT& p = map[i];
+    if (!std::isfinite(p.x) || !std::isfinite(p.y) || !std::isfinite(p.z)) continue;
+    axes[0].push_back(p.x);
+    axes[1].push_back(p.y);
+    axes[2].push_back(p.z);
+  }
+  double extent = 0.0;
+  for (auto& a : axes) {
+    if (a.size() < 2) continue;
+    const auto at = [&a](double q) {
+      auto it = a.begin() + static_cast<std::ptrdiff_t>(q * static_cast<double>(a.size() - 1));
+      std::nth_element(a.begin(), it, a.end());
+      return static_cast<double>(*it);
+    };
+    const double lo = at(0.05);
+    extent = std::max(extent, at(0.95) - lo);
+  }
+  const double floor = std::min(params.min_voxel, std::max(1e-3, extent / params.extent_cells));
+  return std::clamp(params.spacing_factor * *spacing, floor, params.max_voxel);
+}
+
+absl::StatusOr<AlignOptions> MakePresetForMap(std::string_view name, const Cloud& map,
+                                              PresetOverrides overrides,
+                                              const VoxelChoiceParams& choice) {
+  if (overrides.voxel_size == 0.0) {
+    auto v = ChooseVoxelSize(map, choice);
+    if (!v.ok()) return v.status();
+    overrides.voxel_size = *v;
+  }
+  return MakePreset(name, overrides);
 }
 
 std::string FeatureParamsKey(const FeatureParams& f) {

@@ -6,6 +6,7 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
+#include "core/cloud/cloud_types.h"
 #include "core/pipeline/options.h"
 
 namespace mapalign {
@@ -24,6 +25,29 @@ const std::vector<std::string>& PresetNames();
 /// Options of preset `name` with every radius derived from the working voxel size.
 /// Errors: INVALID_ARGUMENT for an unknown name or a non-positive voxel size.
 absl::StatusOr<AlignOptions> MakePreset(std::string_view name, const PresetOverrides& overrides = {});
+
+/// How the working voxel is chosen from a map when none is given: the map's median point spacing
+/// times spacing_factor, within [min(min_voxel, extent / extent_cells), max_voxel], where extent
+/// is the map's largest 5-95 % percentile range over x, y, z. A working voxel finer than the
+/// map's own sampling leaves the sub-map denser than the map, so their descriptors and ICP
+/// residuals disagree; one much coarser than a small scene (a room) leaves too few points. Every
+/// radius of a preset derives from the voxel, so the descriptors' support scales with it.
+struct VoxelChoiceParams {
+  double min_voxel = 0.25;      ///< the presets' default voxel; the finest chosen on large maps [m]
+  double spacing_factor = 1.0;  ///< voxel = factor x the map's median point spacing
+  double extent_cells = 64.0;   ///< small maps: at least this many voxels across
+  double max_voxel = 2.0;       ///< [m]
+};
+
+/// The working voxel for `map` (VoxelChoiceParams). Errors: INVALID_ARGUMENT for a map with
+/// fewer than two distinct finite points or bad params.
+absl::StatusOr<double> ChooseVoxelSize(const Cloud& map, const VoxelChoiceParams& params = {});
+
+/// MakePreset for `map`: when overrides.voxel_size is 0 the voxel is chosen from the map
+/// (ChooseVoxelSize), else it is the one given. Errors: as MakePreset and ChooseVoxelSize.
+absl::StatusOr<AlignOptions> MakePresetForMap(std::string_view name, const Cloud& map,
+                                              PresetOverrides overrides = {},
+                                              const VoxelChoiceParams& choice = {});
 
 /// Copies threads and seed into every stage's parameters (call after editing them by hand).
 void PropagateCommon(AlignOptions& options);

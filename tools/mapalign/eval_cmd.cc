@@ -400,6 +400,7 @@ int EvalCommand(int argc, char** argv) {
   j["ks"] = report->ks;
   j["wall_seconds"] = report->wall_seconds;
   j["index_builds"] = report->index_builds;
+  j["voxel_size_used"] = report->voxel_size;  // the override, or chosen from the map [m]
   nlohmann::json summaries = nlohmann::json::array();
   for (const auto& s : report->summaries) {
     summaries.push_back({{"preset", s.preset},

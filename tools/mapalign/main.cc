@@ -42,6 +42,8 @@ commands:
             Registers SUBMAP into MAP; prints ranked hypotheses T_map_submap (p_map = T * p_sub),
             each with its probability (the rest is "none of these") and standard deviations.
             --png: a top-down picture of the map with the sub-map at each hypothesis.
+            --voxel-size: the working voxel [m]; default: chosen from the map's point spacing
+            (an index keeps the one it was built with).
             --grid: the cross-view search on height-above-terrain grids (gravity estimated from
             the sub-map when --gravity is not given): auto (the default preset's: with the
             descriptors, for sub-maps >= 20 m across), only (descriptor stages skipped), off.
@@ -187,6 +189,13 @@ absl::StatusOr<AlignOptions> OptionsFrom(const Args& a, const std::string& fallb
   return o;
 }
 
+// The working voxel when --voxel-size is not given: chosen from the map (ChooseVoxelSize); else 0
+// (OptionsFrom then reads the flag).
+absl::StatusOr<double> VoxelFor(const Args& a, const Cloud& map) {
+  if (a.Has("voxel-size")) return 0.0;
+  return ChooseVoxelSize(map);
+}
+
 void PrintText(const AlignResult& r, const std::string& preset, const Eigen::Vector3d& map_off,
                const Eigen::Vector3d& sub_off) {
   std::printf("preset %s: %zu hypotheses (%zu correspondences, %zu sub-map key-points)\n",
@@ -231,10 +240,12 @@ int Register(int argc, char** argv) {
     // Offsets of recentred map files are not stored in the index: such maps are indexed in the
     // recentred frame, stated in `mapalign index` output.
   } else {
-    options = OptionsFrom(*a, "default", 0.0, 0.0);
-    if (!options.ok()) return Fail(options.status());
     auto map = LoadCloud(*a->Get("map"), *load);
     if (!map.ok()) return Fail(map.status());
+    auto voxel = VoxelFor(*a, *map->cloud);
+    if (!voxel.ok()) return Fail(voxel.status());
+    options = OptionsFrom(*a, "default", *voxel, 0.0);
+    if (!options.ok()) return Fail(options.status());
     map_offset = map->offset;
     // The prior is given in the file's coordinates; the map is processed recentred.
     if (options->prior) options->prior->position -= map_offset;
@@ -247,9 +258,14 @@ int Register(int argc, char** argv) {
   auto result = Align(*index, *sub->cloud, *options);
   if (!result.ok()) return Fail(result.status());
   if (a->Has("json")) {
-    std::cout << ResultToJson(*result, options->preset, map_offset, sub->offset).dump() << "\n";
+    nlohmann::json j = ResultToJson(*result, options->preset, map_offset, sub->offset);
+    j["voxel_size"] = options->features.voxel_size;  // the working voxel [m]
+    std::cout << j.dump() << "\n";
   } else {
     PrintText(*result, options->preset, map_offset, sub->offset);
+    std::printf(
+        "working voxel %.3f m%s\n", options->features.voxel_size,
+        a->Has("voxel-size") || a->Has("map-index") ? "" : " (chosen from the map's spacing)");
   }
   if (auto png = a->Get("png")) {
     // The map as indexed (cleaned, voxelised) and the sub-map at every hypothesis, in the
@@ -286,18 +302,22 @@ int Index(int argc, char** argv) {
   }
   auto load = LoadOptionsFrom(*a);
   if (!load.ok()) return Fail(load.status());
-  auto options = OptionsFrom(*a, "default", 0.0, 0.0);
-  if (!options.ok()) return Fail(options.status());
   auto map = LoadCloud(*a->Get("map"), *load);
   if (!map.ok()) return Fail(map.status());
+  auto voxel = VoxelFor(*a, *map->cloud);
+  if (!voxel.ok()) return Fail(voxel.status());
+  auto options = OptionsFrom(*a, "default", *voxel, 0.0);
+  if (!options.ok()) return Fail(options.status());
   auto index = MapIndex::Build(*map->cloud, *options);
   if (!index.ok()) return Fail(index.status());
   if (absl::Status s = index->Save(*a->Get("out")); !s.ok()) return Fail(s);
   const auto& i = index->info();
-  std::printf("indexed %zu points (%zu after voxel %.3f m): %zu key-points, %zu %s descriptors in %.0f ms\n",
-              i.input_points, i.voxel_points, i.voxel_size, i.keypoints, i.descriptors,
-              std::string(DescriptorKindName(options->features.descriptor)).c_str(),
-              i.build_timings.total);
+  std::printf(
+      "indexed %zu points (%zu after voxel %.3f m%s): %zu key-points, %zu %s descriptors in %.0f "
+      "ms\n",
+      i.input_points, i.voxel_points, i.voxel_size,
+      a->Has("voxel-size") ? "" : ", chosen from the map's spacing", i.keypoints, i.descriptors,
+      std::string(DescriptorKindName(options->features.descriptor)).c_str(), i.build_timings.total);
   if (map->offset.norm() > 0) {
     std::printf("note: the map was recentred by (%.3f, %.3f, %.3f) m; poses from this index are in the recentred frame\n",
                 map->offset.x(), map->offset.y(), map->offset.z());
