@@ -90,7 +90,10 @@ sim_pair tile-photo-1 --scene tile --tile "$TILE" --tile-units feet --tile-scene
 import json, os, platform, subprocess, sys, datetime
 rows = [json.loads(l) for l in open(sys.argv[1])]
 commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
-dirty = bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True).stdout.strip())
+# Changes to what the build compiles (docs may be edited while this runs).
+dirty = bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", "core",
+                             "server", "client", "tools", "proto", "CMakeLists.txt"],
+                            capture_output=True, text=True).stdout.strip())
 meta = {"commit": commit, "tree_dirty": dirty,
         "date": datetime.datetime.utcnow().strftime("%Y-%m-%dT%H:%M:%SZ"),
         "nproc": os.cpu_count(), "loadavg_1min": os.getloadavg()[0],

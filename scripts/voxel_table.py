@@ -23,7 +23,7 @@ def main(path):
     with open(path) as f:
         d = json.load(f)
     m = d["meta"]
-    dirty = " (uncommitted changes)" if m["tree_dirty"] else ""
+    dirty = " (uncommitted source changes)" if m["tree_dirty"] else ""
     print(f"Run of {m['commit']}{dirty} on {m['date'][:10]}: {m['nproc']} cores, load average "
           f"{m['loadavg_1min']:.2f}; `{m['command']}`.")
     by = {}
