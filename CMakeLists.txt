@@ -2,20 +2,11 @@ cmake_minimum_required(VERSION 3.22)
 # C is enabled as well: PCL's VTK config needs MPI::MPI_C (see ../shared/TOOLCHAIN.md).
 project(mapalign VERSION 0.1.0 LANGUAGES C CXX)
 
-# The git commit the build is configured from (mapalign_build_info, --version); "unknown" without
-# git or outside a checkout (an image built from a copy of the sources). -DMAPALIGN_COMMIT=... sets it.
-if(NOT DEFINED MAPALIGN_COMMIT)
-  set(MAPALIGN_COMMIT "unknown")
-  find_package(Git QUIET)
-  if(GIT_FOUND)
-    execute_process(COMMAND ${GIT_EXECUTABLE} rev-parse --short=12 HEAD
-                    WORKING_DIRECTORY ${PROJECT_SOURCE_DIR} RESULT_VARIABLE _git_rc
-                    OUTPUT_VARIABLE _git_commit OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
-    if(_git_rc EQUAL 0 AND _git_commit MATCHES "^[0-9a-f]+$")
-      set(MAPALIGN_COMMIT "${_git_commit}")
-    endif()
-  endif()
-endif()
+# The commit --version and mapalign_build_info name: git's short HEAD, read at every build
+# (cmake/build_commit.cmake); "unknown" without git or outside a checkout (an image built from a
+# copy of the sources). -DMAPALIGN_COMMIT=... fixes it instead.
+set(MAPALIGN_COMMIT "" CACHE STRING "commit --version names; empty: git's HEAD at build time")
+find_package(Git QUIET)
 
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)

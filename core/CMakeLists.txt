@@ -1,11 +1,20 @@
 # One library per module (mapalign::<module>); dependencies point one way, down this list.
 # core/util: small helpers every layer uses (hash.h is header-only; file.cc: atomic writes;
-# version.cc: the build's version and commit, defined on that file only so that a new commit
-# recompiles one file).
+# version.cc: the build's version, and its commit from generated/build_commit.h, which is
+# rewritten only when the commit changes, so that a new commit recompiles one file).
 mapalign_library(NAME util SOURCES util/file.cc util/version.cc PUBLIC_DEPS absl::status
                  PRIVATE_DEPS absl::strings)
-set_source_files_properties(util/version.cc PROPERTIES COMPILE_DEFINITIONS
-  "MAPALIGN_VERSION=\"${PROJECT_VERSION}\";MAPALIGN_COMMIT=\"${MAPALIGN_COMMIT}\"")
+set(MAPALIGN_COMMIT_HEADER ${PROJECT_BINARY_DIR}/generated/build_commit.h)
+add_custom_target(mapalign_build_commit
+  COMMAND ${CMAKE_COMMAND} -DSOURCE_DIR=${PROJECT_SOURCE_DIR} -DOUT=${MAPALIGN_COMMIT_HEADER}
+          -DGIT=${GIT_EXECUTABLE} -DCOMMIT=${MAPALIGN_COMMIT}
+          -P ${PROJECT_SOURCE_DIR}/cmake/build_commit.cmake
+  BYPRODUCTS ${MAPALIGN_COMMIT_HEADER} VERBATIM)
+add_dependencies(mapalign_util mapalign_build_commit)
+target_include_directories(mapalign_util PRIVATE ${PROJECT_BINARY_DIR}/generated)
+set_source_files_properties(util/version.cc PROPERTIES
+  COMPILE_DEFINITIONS "MAPALIGN_VERSION=\"${PROJECT_VERSION}\""
+  OBJECT_DEPENDS ${MAPALIGN_COMMIT_HEADER})
 mapalign_library(NAME eval SOURCES eval/metrics.cc PUBLIC_DEPS Eigen3::Eigen)
 
 mapalign_library(NAME cloud

@@ -16,7 +16,6 @@ const char* const kToolPath = \"$<TARGET_FILE:mapalign>\";
 const char* const kServerPath = \"${_server}\";
 const char* const kClientPath = \"${_client}\";
 const char* const kLoadPath = \"${_load}\";
-const char* const kCommit = \"${MAPALIGN_COMMIT}\";
 }  // namespace mapalign::test_paths
 ")
 add_library(mapalign_test_paths STATIC ${CMAKE_CURRENT_BINARY_DIR}/test_paths.cc)
@@ -64,7 +63,7 @@ foreach(src ${MAPALIGN_TEST_SOURCES})
   mapalign_set_warnings(${name})
   mapalign_add_gtest(${name})
 endforeach()
-# tool_test checks `--version` of the tools (the commit: test_paths' kCommit).
+# tool_test checks `--version` of the tools (the commit: the library's BuildCommit()).
 target_compile_definitions(tool_test PRIVATE MAPALIGN_VERSION="${PROJECT_VERSION}")
 if(MAPALIGN_BUILD_SERVICE)
   add_dependencies(tool_test mapalign-server mapalign-client mapalign-load)

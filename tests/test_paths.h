@@ -11,7 +11,6 @@ extern const char* const kToolPath;    ///< the `mapalign` tool
 extern const char* const kServerPath;  ///< `mapalign-server` ("" without the service build)
 extern const char* const kClientPath;  ///< `mapalign-client` ("" without the service build)
 extern const char* const kLoadPath;    ///< `mapalign-load` ("" without the service build)
-extern const char* const kCommit;      ///< MAPALIGN_COMMIT: the commit --version names
 }  // namespace mapalign::test_paths
 
 #define MAPALIGN_DATA_DIR ::mapalign::test_paths::kDataDir

@@ -1,4 +1,5 @@
 // End-to-end tests of the `mapalign` binary: exit codes, one-line errors, the JSON contract.
+#include <gtest/gtest.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -6,16 +7,15 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <nlohmann/json.hpp>
 #include <string>
 #include <utility>
 #include <vector>
 
-#include <gtest/gtest.h>
-#include <nlohmann/json.hpp>
-
 #include "core/cloud/io.h"
 #include "core/eval/metrics.h"
 #include "core/sim/scene.h"
+#include "core/util/version.h"
 #include "tests/test_util.h"
 
 namespace mapalign {
@@ -183,10 +183,10 @@ TEST_F(ToolTest, HelpAndPresets) {
   EXPECT_NE(p.out.find("esf-seg"), std::string::npos);
 }
 
-// Every binary's --version names the project's version and the commit the build was configured
-// from (`git rev-parse --short=12 HEAD`, or "unknown" outside a git checkout), in the same form.
+// Every binary's --version names the project's version and the commit of the build (git's short
+// HEAD when it was built, or "unknown" outside a git checkout), the same as the library's.
 TEST(ToolVersion, VersionsNameTheCommit) {
-  const std::string commit = test_paths::kCommit;
+  const std::string commit = BuildCommit();
   EXPECT_TRUE(
       commit == "unknown" ||
       (commit.size() >= 12 && commit.find_first_not_of("0123456789abcdef") == std::string::npos))

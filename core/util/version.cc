@@ -1,11 +1,11 @@
 #include "core/util/version.h"
 
-// core/CMakeLists.txt defines both on this file only, so that a new commit recompiles one file.
+// core/CMakeLists.txt defines the version on this file only and generates the commit's header at
+// every build (cmake/build_commit.cmake), so that a new commit recompiles this file alone.
+#include "build_commit.h"
+
 #ifndef MAPALIGN_VERSION
 #define MAPALIGN_VERSION "unknown"
-#endif
-#ifndef MAPALIGN_COMMIT
-#define MAPALIGN_COMMIT "unknown"
 #endif
 
 namespace mapalign {
