@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <atomic>
 #include <cctype>
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -87,9 +88,10 @@ confident), 2 bad input (flags, unreadable file, rejected by the server as inval
 3 server or connection error (unreachable, TLS handshake refused, busy, not ready, deadline,
 internal). A missing, wrong or insufficient token (UNAUTHENTICATED, PERMISSION_DENIED) is 2.
   localize  --map-id ID --run MANIFEST [--max-scans N] [--preset NAME] [--voxel-size M]
-            [--max-submap-points N] [--json]   replays a simulated UGV run (`mapalign simulate`)
-            scan by scan in a Localize session; prints each T_map_odom update as it arrives and,
-            per update, its error against the manifest's ground truth
+            [--max-submap-points N] [--png FILE] [--json]   replays a simulated UGV run
+            (`mapalign simulate`) scan by scan in a Localize session; prints each T_map_odom
+            update as it arrives and, per update, its error against the manifest's ground truth;
+            --png draws the last update's hypotheses as `align --png` does
 )";
 
 // Exit code of a status: input the user can fix (2) vs the server or the network (3).
@@ -235,6 +237,34 @@ int Bench(RobotClient& client, const std::string& id, const tools::Args& a,
   return kExitOk;
 }
 
+int WritePlacementsPng(RobotClient& client, const std::string& id, const Cloud& sub,
+                       const AlignResult& r, const std::string& path, bool quiet);
+
+// The scans of `scans` up to seq `last` in their odometry frame (what a Localize update aligned,
+// before the server's cap on sub-map points), every n-th point so that at most max_points remain.
+CloudPtr OdometryCloud(const std::vector<LocalizeScan>& scans, std::uint64_t last,
+                       std::size_t max_points) {
+  std::size_t total = 0;
+  for (const auto& s : scans) {
+    if (s.seq <= last) total += s.cloud->size();
+  }
+  const std::size_t step = std::max<std::size_t>(1, (total + max_points - 1) / max_points);
+  auto out = std::make_shared<Cloud>();
+  std::size_t i = 0;
+  for (const auto& s : scans) {
+    if (s.seq > last) continue;
+    const Eigen::Isometry3f T = s.T_odom_scan.cast<float>();
+    for (const PointT& p : s.cloud->points) {
+      if (i++ % step != 0 || !std::isfinite(p.x) || !std::isfinite(p.y) || !std::isfinite(p.z)) {
+        continue;
+      }
+      const Eigen::Vector3f q = T * p.getVector3fMap();
+      out->push_back(PointT(q.x(), q.y(), q.z()));
+    }
+  }
+  return out;
+}
+
 // Replays a run manifest's scans in one Localize session.
 int Localize(RobotClient& client, const std::string& id, const tools::Args& a) {
   if (!a.Has("run")) return Fail(absl::InvalidArgumentError("--run is required"), false);
@@ -277,6 +307,7 @@ int Localize(RobotClient& client, const std::string& id, const tools::Args& a) {
   const bool json = a.Has("json");
   std::size_t next = 0;
   std::optional<PoseError> last_error;
+  std::optional<LocalizeUpdate> last_update;
   const absl::Status s = client.Localize(
       id,
       [&]() -> std::optional<LocalizeScan> {
@@ -291,6 +322,7 @@ int Localize(RobotClient& client, const std::string& id, const tools::Args& a) {
         std::optional<PoseError> e;
         if (!u.hypotheses.empty()) e = ComputePoseError(u.hypotheses[0].T_map_submap, truth);
         last_error = e;
+        last_update = u;
         if (json) {
           nlohmann::json j = {{"seq", u.seq},
                               {"scans", u.scans},
@@ -332,6 +364,13 @@ int Localize(RobotClient& client, const std::string& id, const tools::Args& a) {
     } else {
       std::printf("final: no confident answer\n");
     }
+  }
+  if (auto png = a.Get("png")) {
+    // The last update's hypotheses (T_map_odom) with the sub-map it aligned, in the odometry frame.
+    AlignResult r;
+    if (last_update) r.hypotheses = last_update->hypotheses;
+    const CloudPtr sub = OdometryCloud(scans, last_update ? last_update->seq : 0, 500000);
+    return WritePlacementsPng(client, id, *sub, r, *png, json);
   }
   return kExitOk;
 }
@@ -396,7 +435,7 @@ int Run(const std::string& server, const RobotClientOptions& connection, const s
   if (cmd == "load") valued.insert("path");
   if (cmd == "upload") valued.insert({"map", "units"});
   if (cmd == "localize") {
-    valued.insert({"run", "max-scans", "preset", "voxel-size", "max-submap-points"});
+    valued.insert({"run", "max-scans", "preset", "voxel-size", "max-submap-points", "png"});
   }
   if (cmd == "bench") {
     valued.insert({"submap", "repeat", "concurrency", "preset", "voxel-size", "units"});

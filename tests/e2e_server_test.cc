@@ -246,8 +246,8 @@ TEST_F(E2eTest, LocalizeOnASimulatedRunConverges) {
     if (!serving) std::this_thread::sleep_for(std::chrono::milliseconds(500));
   }
   ASSERT_TRUE(serving) << server.Log();
-  const CommandRun loc =
-      Client(port, "localize --map-id site --run " + run + "/manifest.json --max-scans 50");
+  const CommandRun loc = Client(port, "localize --map-id site --run " + run +
+                                          "/manifest.json --max-scans 50 --png " + dir_ + "/l.png");
   ASSERT_EQ(loc.exit_code, 0) << loc.out << loc.err;
   std::smatch m;
   ASSERT_TRUE(std::regex_search(loc.out, m,
@@ -264,6 +264,12 @@ TEST_F(E2eTest, LocalizeOnASimulatedRunConverges) {
     EXPECT_GT(std::stoul((*it)[2]), 0u) << (*it)[0];
   }
   EXPECT_GT(updates, 0) << loc.out;
+  // --png: the last update's hypotheses over the fused map, with the scans it aligned.
+  EXPECT_NE(loc.out.find("picture: " + dir_ + "/l.png"), std::string::npos) << loc.out;
+  std::ifstream png_file(dir_ + "/l.png", std::ios::binary);
+  std::string magic(8, '\0');
+  png_file.read(magic.data(), 8);
+  EXPECT_EQ(magic, std::string("\x89PNG\r\n\x1a\n", 8));
   EXPECT_EQ(server.Stop(), 0);
 }
 
