@@ -40,6 +40,12 @@ if(MAPALIGN_BUILD_PEER_BENCH)
                         Open3D::Open3D pcl_common pcl_features pcl_filters pcl_registration
                         pcl_search pcl_kdtree OpenMP::OpenMP_CXX)
   mapalign_set_warnings(mapalign_peer_bench)
+
+  # The tuned Open3D peer on `mapalign eval`'s sub-maps of a run (scripts/crossview_eval.sh).
+  add_executable(mapalign_peer_eval peer_eval.cc)
+  target_link_libraries(mapalign_peer_eval PRIVATE mapalign_peers_open3d mapalign::core
+                        mapalign::tooling_eval Open3D::Open3D)
+  mapalign_set_warnings(mapalign_peer_eval)
 endif()
 
 # Fused-map figures (insertion rate, GetOctoMap latency) on the simulated outdoor site.

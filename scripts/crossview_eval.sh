@@ -5,8 +5,12 @@
 # previous default); then negatives (sub-maps registered into another site's map).
 # Raw results go to OUT (default docs/eval/crossview); scripts/crossview_table.py renders them.
 #
+# The same sub-maps then go to the paper's 11 presets (OUT-presets/, PRESETS=0 skips) and to the
+# tuned Open3D peer (OUT-peer/, bench/peer_eval.cc from BENCH_DIR, a build with
+# MAPALIGN_BUILD_PEER_BENCH=ON; PEER=0 skips).
+#
 # usage: bash scripts/crossview_eval.sh [OUT]   (env: SEEDS_LIDAR, SEEDS_PHOTO, TRIALS, CONFIGS,
-#        BUILD_DIR, RUNS_DIR)
+#        BUILD_DIR, BENCH_DIR, RUNS_DIR, PRESETS, PEER)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${1:-docs/eval/crossview}
@@ -17,8 +21,18 @@ SEEDS_PHOTO=${SEEDS_PHOTO:-"1 2 3"}
 TRIALS=${TRIALS:-2}
 CONFIGS=${CONFIGS:-default,default+nogrid}
 TILE=${TILE:-../shared/data/aerial/autzen_trim.las}
+PRESETS=${PRESETS:-1}
+PEER=${PEER:-1}
+BENCH_DIR=${BENCH_DIR:-build-bench}
 TOOL="$BUILD_DIR/tools/mapalign"
+PEER_EVAL="$BENCH_DIR/bench/mapalign_peer_eval"
+PAPER_PRESETS=fpfh,fpfh-gr,fpfh-fgr,fpfh-fgr-gr,shot,shot-gr,shot-fgr,shot-fgr-gr,fpfh-seg,shot-seg,esf-seg
 [ -x "$TOOL" ] || { echo "build first: $TOOL missing" >&2; exit 2; }
+if [ "$PEER" = 1 ] && [ ! -x "$PEER_EVAL" ]; then
+  echo "the Open3D peer needs $PEER_EVAL (MAPALIGN_DEPS=bench bash scripts/install-deps.sh, then" \
+    "a build with -DMAPALIGN_BUILD_PEER_BENCH=ON in $BENCH_DIR), or PEER=0" >&2
+  exit 2
+fi
 [ -f "$TILE" ] || { echo "tile missing: $TILE" >&2; exit 2; }
 mkdir -p "$OUT" "$RUNS_DIR"
 
@@ -27,6 +41,14 @@ mkdir -p "$OUT" "$RUNS_DIR"
 eval_run() {  # name manifest
   "$TOOL" eval --run "$2" --presets "$CONFIGS" --max-scans 40 --k-step 10 --trials "$TRIALS" \
     --setups complex --max-tilt 10 --out "$OUT/$1" --quiet
+  if [ "$PRESETS" = 1 ]; then
+    "$TOOL" eval --run "$2" --presets "$PAPER_PRESETS" --max-scans 40 --k-step 10 \
+      --trials "$TRIALS" --setups complex --max-tilt 10 --out "$OUT-presets/$1" --quiet
+  fi
+  if [ "$PEER" = 1 ]; then
+    "$PEER_EVAL" --run "$2" --max-scans 40 --k-step 10 --trials "$TRIALS" --max-tilt 10 \
+      --out "$OUT-peer/$1" 2> /dev/null
+  fi
 }
 
 for s in $SEEDS_LIDAR; do
@@ -60,4 +82,7 @@ for s in $SEEDS_LIDAR; do negative "$RUNS_DIR/lidar-$s" "$RUNS_DIR/synthetic-1/m
 for s in $SEEDS_PHOTO; do negative "$RUNS_DIR/photo-$s" "$RUNS_DIR/synthetic-1/map.pcd" "photo-$s"; done
 negative "$RUNS_DIR/synthetic-1" "$RUNS_DIR/lidar-1/map.pcd" "synthetic-1"
 negative "$RUNS_DIR/synthetic-1" "$RUNS_DIR/photo-1/map.pcd" "synthetic-1-photo"
-python3 scripts/crossview_table.py "$OUT"
+with=()
+[ -d "$OUT-presets" ] && with+=(--with "$OUT-presets")
+[ -d "$OUT-peer" ] && with+=(--with "$OUT-peer")
+python3 scripts/crossview_table.py "$OUT" "${with[@]}"

@@ -5,8 +5,15 @@ target_link_libraries(mapalign_tooling PUBLIC mapalign::pipeline mapalign::util
                       nlohmann_json::nlohmann_json absl::statusor absl::strings)
 mapalign_set_warnings(mapalign_tooling)
 
+# The evaluation's run loader: for the tool and the peer evaluation (bench/), not the client.
+add_library(mapalign_tooling_eval common/eval_run.cc)
+add_library(mapalign::tooling_eval ALIAS mapalign_tooling_eval)
+target_link_libraries(mapalign_tooling_eval PUBLIC mapalign::tooling mapalign::core)
+mapalign_set_warnings(mapalign_tooling_eval)
+
 add_executable(mapalign mapalign/main.cc mapalign/simulate_cmd.cc mapalign/eval_cmd.cc)
-target_link_libraries(mapalign PRIVATE mapalign::core mapalign::tooling pcl_common)
+target_link_libraries(mapalign PRIVATE mapalign::core mapalign::tooling mapalign::tooling_eval
+                      pcl_common)
 target_compile_definitions(mapalign PRIVATE
                            MAPALIGN_DEFAULT_TILE="${MAPALIGN_DATA_DIR}/aerial/autzen_trim.las")
 mapalign_set_warnings(mapalign)

@@ -31,6 +31,11 @@ double Unit(std::uint64_t key) { return static_cast<double>(Mix(key) >> 11) * 0x
 
 // RandomTransform's (uniform rotation) at max_tilt >= pi; else a uniform yaw, then a tilt of up
 // to max_tilt about a random horizontal axis, and the same translation.
+std::uint64_t TrialKey(std::uint64_t seed, int k, int trial) {
+  return Mix(seed * 1000003ULL + static_cast<std::uint64_t>(k) * 1009ULL +
+             static_cast<std::uint64_t>(trial));
+}
+
 Eigen::Isometry3d TrialPerturbation(std::uint64_t key, double max_translation, double max_tilt) {
   Eigen::Isometry3d T = RandomTransform(key, max_translation);
   if (max_tilt >= M_PI) return T;
@@ -438,9 +443,7 @@ absl::StatusOr<EvalReport> RunEvaluation(const EvalRun& run, const EvalParams& p
           o.local_points = lm->size();
           o.error.translation = o.error.rotation = std::numeric_limits<double>::infinity();
           if (!index->ok()) return;
-          const std::uint64_t key =
-              Mix(params.seed * 1000003ULL + static_cast<std::uint64_t>(k) * 1009ULL +
-                  static_cast<std::uint64_t>(trial));
+          const std::uint64_t key = TrialKey(params.seed, k, trial);
           const Eigen::Isometry3d T_sub_odom =
               TrialPerturbation(key, params.perturbation_translation, params.perturbation_max_tilt);
           const Eigen::Isometry3d T_map_sub_true = run.T_map_odom * T_sub_odom.inverse();

@@ -230,6 +230,10 @@ MinScans ComputeMinScans(const std::vector<TrialOutcome>& outcomes, double relia
 /// Mean and standard deviation of each stage's time over `outcomes`.
 TimingStats ComputeTimingStats(const std::vector<TrialOutcome>& outcomes);
 
+/// The key of trial `trial` at k scans under `seed` (EvalParams::seed): what TrialPerturbation
+/// takes, so that every configuration, and a peer evaluated apart, sees the same sub-maps.
+std::uint64_t TrialKey(std::uint64_t seed, int k, int trial);
+
 /// The unknown T_sub_odom of one trial (key: seed, k and trial mixed): a translation of up to
 /// max_translation per axis [m] and a uniform rotation (max_tilt >= pi) or a uniform yaw and a
 /// tilt of up to max_tilt about a random horizontal axis [rad].

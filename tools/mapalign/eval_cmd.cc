@@ -23,6 +23,7 @@
 #include "core/pipeline/presets.h"
 #include "core/util/file.h"
 #include "tools/common/args.h"
+#include "tools/common/eval_run.h"
 #include "tools/common/run_manifest.h"
 #include "tools/mapalign/commands.h"
 
@@ -86,34 +87,6 @@ std::string ToCsv(const EvalReport& r, const std::string& scene) {
   return s;
 }
 
-// The run a manifest describes: its map and its first `max_scans` scans (0: all). Errors: those
-// of LoadCloud; INVALID_ARGUMENT for a map or scan far from its origin (simulate never writes one).
-absl::StatusOr<EvalRun> LoadRun(const RunManifest& manifest, const std::filesystem::path& base,
-                                int max_scans) {
-  EvalRun run;
-  run.scene = manifest.scene;
-  run.T_map_odom = manifest.T_map_odom;
-  auto map = LoadCloud((base / manifest.map).string());
-  if (!map.ok()) return map.status();
-  if (map->offset.norm() > 0) {
-    return absl::InvalidArgumentError("the run's map file is far from the origin; simulate writes it recentred");
-  }
-  run.map = map->cloud;
-  const std::size_t n_load = max_scans > 0
-                                 ? std::min<std::size_t>(max_scans, manifest.scans.size())
-                                 : manifest.scans.size();
-  for (std::size_t i = 0; i < n_load; ++i) {
-    auto scan = LoadCloud((base / manifest.scans[i].file).string());
-    if (!scan.ok()) return scan.status();
-    if (scan->offset.norm() > 0) {
-      return absl::InvalidArgumentError("a scan of the run is far from its sensor origin");
-    }
-    run.scans.push_back(scan->cloud);
-    run.T_odom_scan.push_back(manifest.scans[i].T_odom_scan);
-  }
-  return run;
-}
-
 }  // namespace
 
 int SubmapCommand(int argc, char** argv) {
@@ -134,7 +107,7 @@ int SubmapCommand(int argc, char** argv) {
     return ReportFailure(absl::InvalidArgumentError(absl::StrCat(
         "submap: --scans must be 1..", manifest->scans.size(), ", --voxel-size >= 0")));
   }
-  auto run = LoadRun(*manifest, manifest_path.parent_path(), static_cast<int>(*scans));
+  auto run = LoadEvalRun(*manifest, manifest_path.parent_path(), static_cast<int>(*scans));
   if (!run.ok()) return ReportFailure(run.status());
   auto local = AccumulateLocalMap(*run, static_cast<int>(*scans), *voxel);
   if (!local.ok()) return ReportFailure(local.status());
@@ -357,7 +330,7 @@ int EvalCommand(int argc, char** argv) {
     p.progress = [](const std::string& line) { std::cerr << line << std::endl; };
   }
 
-  auto run = LoadRun(*manifest, base, p.max_scans);
+  auto run = LoadEvalRun(*manifest, base, p.max_scans);
   if (!run.ok()) return ReportFailure(run.status());
   if (a->Has("sessions")) {
     auto sessions = a->GetInt("sessions", 3);
