@@ -65,7 +65,8 @@ NOT_MEASURED = [re.compile(r"`?--[a-z][\w-]*`?\s*(?:\(|=|\s)\s*" + _NUM + _UNIT)
 # Files written whole by a script: path -> the command that prints the same text.
 GENERATED = {
     "docs/eval/crossview/tables.md":
-        "python3 scripts/crossview_table.py docs/eval/crossview --stdout",
+        "python3 scripts/crossview_table.py docs/eval/crossview --with docs/eval/crossview-presets "
+        "--with docs/eval/crossview-peer --stdout",
 }
 for _d in ["outdoor", "indoor", "autzen", "issue8-outdoor", "issue8-indoor", "issue8-autzen"]:
     GENERATED[f"docs/eval/{_d}/tables.md"] = \
