@@ -29,6 +29,7 @@
 #include <string>
 #include <vector>
 
+#include "bench/cloud_points.h"
 #include "bench/peers.h"
 #include "core/cloud/io.h"
 #include "core/eval/metrics.h"
@@ -164,13 +165,6 @@ std::optional<Pair> MakeSynthetic(int seed) {
   p.submap = pair->submap;
   p.T_map_submap = pair->T_map_submap;
   return p;
-}
-
-Points ToPoints(const Cloud& cloud) {
-  Points out;
-  out.reserve(cloud.size());
-  for (const auto& q : cloud) out.emplace_back(q.x, q.y, q.z);
-  return out;
 }
 
 void Score(const Pair& pair, const Eigen::Isometry3d& T, Row& row) {

@@ -19,6 +19,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "bench/cloud_points.h"
 #include "bench/peers.h"
 #include "core/eval/metrics.h"
 #include "core/eval/protocol.h"
@@ -33,13 +34,6 @@ namespace mapalign {
 namespace {
 
 constexpr double kDeg = M_PI / 180.0;
-
-bench::Points ToPoints(const Cloud& cloud) {
-  bench::Points out;
-  out.reserve(cloud.size());
-  for (const PointT& p : cloud.points) out.emplace_back(p.x, p.y, p.z);
-  return out;
-}
 
 int Run(int argc, char** argv) {
   using tools::ReportFailure;
@@ -85,7 +79,7 @@ int Run(int argc, char** argv) {
   for (int k = 1; k <= n; k += static_cast<int>(*k_step)) ks.push_back(k);
   if (ks.back() != n) ks.push_back(n);
 
-  const bench::Points target = ToPoints(*run->map);
+  const bench::Points target = bench::ToPoints(*run->map);
   std::string csv =
       "scene,preset,setup,k,trial,answered,success,e_t,e_r_deg,confidence,map_points,"
       "local_points,t_preprocessing,t_keypoints,t_descriptors,t_matching,t_estimation,"
@@ -100,7 +94,7 @@ int Run(int argc, char** argv) {
           TrialKey(p.seed, k, trial), p.perturbation_translation, p.perturbation_max_tilt);
       const Eigen::Isometry3d T_map_sub_true = run->T_map_odom * T_sub_odom.inverse();
       const CloudPtr sub = TransformCloud(**local, T_sub_odom);
-      const bench::PeerResult r = bench::RunOpen3dTuned(ToPoints(*sub), target, v, 42);
+      const bench::PeerResult r = bench::RunOpen3dTuned(bench::ToPoints(*sub), target, v, 42);
       PoseError e;
       e.translation = e.rotation = std::numeric_limits<double>::infinity();
       if (r.ok) {

@@ -30,6 +30,15 @@ CloudPtr Thin(const Cloud& cloud, std::size_t max_points) {
   return out;
 }
 
+// Whether poses a and b put the sub-map in one place: `point` (its centroid) moved at most
+// max_translation [m] and the rotation between them at most max_rotation [rad].
+bool SamePlacement(const Eigen::Isometry3d& a, const Eigen::Isometry3d& b,
+                   const Eigen::Vector3d& point, double max_translation, double max_rotation) {
+  const Eigen::Matrix3d d = a.linear().transpose() * b.linear();
+  const double angle = std::acos(std::clamp((d.trace() - 1.0) / 2.0, -1.0, 1.0));
+  return (b * point - a * point).norm() <= max_translation && angle <= max_rotation;
+}
+
 // The sub-map rotated by R (gravity alignment), points only.
 CloudPtr Rotate(const Cloud& cloud, const Eigen::Matrix3d& rotation) {
   auto out = std::make_shared<Cloud>(cloud);
@@ -443,11 +452,8 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
     // (measured: hundreds of metres on a synthetic town). Beyond the trust region the grid's own
     // pose is kept (and scored as it is). The motion is measured at the sub-map's centroid.
     const auto trusted = [&](std::size_t i, const Eigen::Isometry3d& T) {
-      if (i < n_descriptor) return true;
-      const Eigen::Isometry3d& start = grid_start[i - n_descriptor];
-      const Eigen::Matrix3d d = start.linear().transpose() * T.linear();
-      const double angle = std::acos(std::clamp((d.trace() - 1.0) / 2.0, -1.0, 1.0));
-      return (T * centroid - start * centroid).norm() <= trust_t && angle <= trust_r;
+      return i < n_descriptor ||
+             SamePlacement(grid_start[i - n_descriptor], T, centroid, trust_t, trust_r);
     };
     IcpParams icp = options.icp;
     if (icp.threads == 0) icp.threads = threads;
@@ -606,9 +612,7 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
     // The search's best candidates elsewhere, in its order (best grid score first).
     std::vector<std::pair<double, std::size_t>> elsewhere;
     for (std::size_t i = 0; i < grid.poses.size(); ++i) {
-      const Eigen::Matrix3d d = best.linear().transpose() * grid.poses[i].linear();
-      const double angle = std::acos(std::clamp((d.trace() - 1.0) / 2.0, -1.0, 1.0));
-      if ((grid.poses[i] * centroid - best * centroid).norm() > trust_t || angle > 2.0 * trust_r) {
+      if (!SamePlacement(best, grid.poses[i], centroid, trust_t, 2.0 * trust_r)) {
         elsewhere.emplace_back(grid.scores[i], i);
       }
     }

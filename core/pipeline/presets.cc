@@ -3,7 +3,6 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
-#include <memory>
 #include <vector>
 
 #include "absl/strings/str_cat.h"
@@ -155,7 +154,8 @@ absl::StatusOr<double> ChooseVoxelSize(const Cloud& map, const VoxelChoiceParams
     return absl::InvalidArgumentError(
         "voxel choice: need 0 < min_voxel <= max_voxel, factor > 0, extent_cells > 0");
   }
-  auto spacing = MedianPointSpacing(std::make_shared<const Cloud>(map));
+  // A non-owning pointer (the aliasing constructor): the search only reads `map` in this call.
+  auto spacing = MedianPointSpacing(CloudConstPtr(CloudConstPtr(), &map));
   if (!spacing.ok()) return spacing.status();
   // The extent: each axis's 5-95 % range over an even subset of the finite points.
   constexpr std::size_t kSample = 20000;
