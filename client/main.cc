@@ -563,7 +563,8 @@ int Run(const std::string& server, const RobotClientOptions& connection, const s
   if (a->Has("prior")) {
     auto p = a->GetNumbers("prior", 4);
     if (!p.ok()) return Fail(p.status(), false);
-    if (!((*p)[3] > 0)) return Fail(absl::InvalidArgumentError("--prior: radius must be > 0"), false);
+    if (!((*p)[3] > 0))
+      return Fail(absl::InvalidArgumentError("--prior: radius must be > 0"), false);
     PositionPrior prior;
     prior.position = Eigen::Vector3d((*p)[0], (*p)[1], (*p)[2]);
     prior.radius = (*p)[3];

@@ -205,9 +205,9 @@ void MapStore::Process(const Job& job) {
     cloud = loaded->cloud;
     out.offset = loaded->offset;
     if (options_.max_points > 0 && cloud->size() > options_.max_points) {
-      return fail(absl::ResourceExhaustedError(absl::StrCat(
-          "the map has ", cloud->size(), " points; this server indexes at most ",
-          options_.max_points)));
+      return fail(absl::ResourceExhaustedError(absl::StrCat("the map has ", cloud->size(),
+                                                            " points; this server indexes at most ",
+                                                            options_.max_points)));
     }
     if (absl::Status s = wire::CheckCloudGeometry(*cloud, options_.max_abs_coordinate, true);
         !s.ok()) {

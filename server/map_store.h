@@ -56,8 +56,8 @@ struct MapStoreOptions {
   /// overrides, whose voxel_size is 0) and `align` gives only the preset's name. Unset: every
   /// map uses `align` as it is.
   std::optional<PresetOverrides> voxel_from_map;
-  LoadOptions load;       ///< how map files are read
-  FusionOptions fusion;   ///< fused maps (snapshots in cache_dir)
+  LoadOptions load;                  ///< how map files are read
+  FusionOptions fusion;              ///< fused maps (snapshots in cache_dir)
   std::uint64_t max_file_bytes = 0;  ///< larger map files are refused (RESOURCE_EXHAUSTED); 0: any
   std::size_t max_points = 0;        ///< maps with more points FAIL; 0: any
   double max_abs_coordinate = 0.0;   ///< [m] a farther point (after recentring) FAILs it; 0: any

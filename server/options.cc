@@ -48,11 +48,13 @@ absl::Status ParseFusionMaps(const std::string& v, ServerOptions* o) {
     const std::size_t end = std::min(v.find(',', begin), v.size());
     const std::string id = v.substr(begin, end - begin);
     const bool valid = !id.empty() && id.size() <= 64 &&
-                       id.find_first_not_of("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz"
-                                            "0123456789._-") == std::string::npos;
+                       id.find_first_not_of(
+                           "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz"
+                           "0123456789._-") == std::string::npos;
     if (!valid) {
       return Bad("fusion-maps", absl::StrCat("expected *, none or map ids ([A-Za-z0-9._-]{1,64}) "
-                                             "separated by commas, got '", v, "'"));
+                                             "separated by commas, got '",
+                                             v, "'"));
     }
     o->fusion_maps.insert(id);
     begin = end + 1;

@@ -231,13 +231,13 @@ TEST_F(E2eTest, RestartLoadsTheCacheAndRebuildsACorruptOne) {
 // `mapalign-client localize`: the session converges to the ground truth within 3 m / 5 deg.
 TEST_F(E2eTest, LocalizeOnASimulatedRunConverges) {
   const std::string run = dir_ + "/run";
-  const CommandRun sim = RunCommand(std::string(MAPALIGN_TOOL_PATH) +
-                                        " simulate --scene outdoor --seed 1 --scans 50 --out " + run,
-                                    dir_ + "/sim.err");
+  const CommandRun sim =
+      RunCommand(std::string(MAPALIGN_TOOL_PATH) +
+                     " simulate --scene outdoor --seed 1 --scans 50 --out " + run,
+                 dir_ + "/sim.err");
   ASSERT_EQ(sim.exit_code, 0) << sim.err;
-  ServerProcess server(dir_, {"--workers", "1", "--map", "site=" + run + "/map.pcd",
-                              "--voxel-size", "0.5",
-                              "--cache-dir", dir_ + "/cache"});
+  ServerProcess server(dir_, {"--workers", "1", "--map", "site=" + run + "/map.pcd", "--voxel-size",
+                              "0.5", "--cache-dir", dir_ + "/cache"});
   const int port = server.WaitForPort();
   ASSERT_GT(port, 0) << server.Log();
   bool serving = false;
@@ -250,8 +250,8 @@ TEST_F(E2eTest, LocalizeOnASimulatedRunConverges) {
                                           "/manifest.json --max-scans 50 --png " + dir_ + "/l.png");
   ASSERT_EQ(loc.exit_code, 0) << loc.out << loc.err;
   std::smatch m;
-  ASSERT_TRUE(std::regex_search(loc.out, m,
-                                std::regex(R"(final: e_t ([0-9.]+) m, e_r ([0-9.]+) deg)")))
+  ASSERT_TRUE(
+      std::regex_search(loc.out, m, std::regex(R"(final: e_t ([0-9.]+) m, e_r ([0-9.]+) deg)")))
       << loc.out;
   EXPECT_LT(std::stod(m[1]), 3.0) << loc.out;
   EXPECT_LT(std::stod(m[2]), 5.0) << loc.out;

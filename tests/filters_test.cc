@@ -67,8 +67,12 @@ TEST(VoxelDownsampleTest, NegativeCoordinatesUseFloor) {
 
 TEST(VoxelDownsampleTest, IntegerBoundariesFloorExactly) {
   // -1 and just above it share voxel -1; 0 and 1 start voxels of their own; -0.5 lies in -1 too.
-  CloudPtr cloud = MakeCloud({{-1.0f, 0, 0}, {-0.9999f, 0, 0}, {0.0f, 0, 0}, {1.0f, 0, 0},
-                              {-0.5f, 0, 0}, {0.9999f, 0, 0}});
+  CloudPtr cloud = MakeCloud({{-1.0f, 0, 0},
+                              {-0.9999f, 0, 0},
+                              {0.0f, 0, 0},
+                              {1.0f, 0, 0},
+                              {-0.5f, 0, 0},
+                              {0.9999f, 0, 0}});
   absl::StatusOr<CloudPtr> out = VoxelDownsample(*cloud, 1.0);
   ASSERT_TRUE(out.ok()) << out.status();
   ASSERT_EQ((*out)->size(), 3u);
@@ -121,8 +125,7 @@ TEST(EstimateNormalsTest, TiltedPlaneHasItsNormal) {
   for (int i = 0; i < 30; ++i)
     for (int j = 0; j < 30; ++j) cloud->push_back(PointT(0.1f * i, 0.1f * j, 0.05f * i));
   const Eigen::Vector3f truth = Eigen::Vector3f(-0.5f, 0.0f, 1.0f).normalized();
-  for (const NormalParams& params :
-       {Np(0.25, 0, 0), Np(0.3, 12, 1), Np(0.25, 0, 2)}) {
+  for (const NormalParams& params : {Np(0.25, 0, 0), Np(0.3, 12, 1), Np(0.25, 0, 2)}) {
     absl::StatusOr<NormalCloudPtr> normals = EstimateNormals(cloud, params);
     ASSERT_TRUE(normals.ok()) << normals.status();
     ASSERT_EQ((*normals)->size(), cloud->size());
@@ -176,7 +179,8 @@ TEST(EstimateNormalsTest, OrientsTowardTheNearestViewpointOrUp) {
 
   // Sensors outside both walls and one above the roof: each normal faces its nearest sensor.
   NormalParams sensors = toward_origin;
-  sensors.viewpoints = {Eigen::Vector3f(-6, 1, 1), Eigen::Vector3f(6, 1, 1), Eigen::Vector3f(1, 1, 9)};
+  sensors.viewpoints = {Eigen::Vector3f(-6, 1, 1), Eigen::Vector3f(6, 1, 1),
+                        Eigen::Vector3f(1, 1, 9)};
   auto n2 = EstimateNormals(cloud, sensors);
   ASSERT_TRUE(n2.ok());
   for (std::size_t i = 0; i < cloud->size(); i += 3) {
@@ -248,8 +252,7 @@ TEST(NeighbourhoodsTest, NormalsFromASharedSearchAreEstimateNormalsBitForBit) {
 }
 
 TEST(NeighbourhoodsTest, RejectsBadInput) {
-  EXPECT_EQ(SearchNeighbourhoods(nullptr, 1.0).status().code(),
-            absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(SearchNeighbourhoods(nullptr, 1.0).status().code(), absl::StatusCode::kInvalidArgument);
   EXPECT_EQ(SearchNeighbourhoods(std::make_shared<Cloud>(), 1.0).status().code(),
             absl::StatusCode::kInvalidArgument);
   CloudPtr cloud = MakeCloud({{0, 0, 0}, {0.1f, 0, 0}, {0, 0.1f, 0}, {0.1f, 0.1f, 0.01f}});

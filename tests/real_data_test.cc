@@ -1,9 +1,9 @@
 // The default preset on recorded data from ../shared/data (see SOURCES.md there).
+#include <gtest/gtest.h>
+
 #include <cmath>
 #include <fstream>
 #include <string>
-
-#include <gtest/gtest.h>
 
 #include "core/cloud/io.h"
 #include "core/eval/metrics.h"

@@ -52,7 +52,8 @@ ToolRun RunTool(const std::string& args) { return RunBinary(MAPALIGN_TOOL_PATH, 
 class ToolTest : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
-    dir_ = new std::string(::testing::TempDir() + "/mapalign_tool_test." + std::to_string(::getpid()));
+    dir_ =
+        new std::string(::testing::TempDir() + "/mapalign_tool_test." + std::to_string(::getpid()));
     std::filesystem::create_directories(*dir_);
     // Under the sanitizers a 24 m site with 24 objects (tests/test_util.h, SmallInputs).
     const bool small = testing::SmallInputs();
@@ -98,12 +99,13 @@ Eigen::Isometry3d FromJson(const nlohmann::json& m) {
 
 TEST_F(ToolTest, RegisterPrintsTheJsonContract) {
   const ToolRun r = RunTool("register --map " + *dir_ + "/map.pcd --submap " + *dir_ +
-                        "/sub.pcd --voxel-size 0.25 --json");
+                            "/sub.pcd --voxel-size 0.25 --json");
   ASSERT_EQ(r.exit_code, 0) << r.err;
   const auto j = nlohmann::json::parse(r.out);
   ASSERT_TRUE(j.contains("hypotheses") && j.contains("timings_ms") && j.contains("preset"));
   EXPECT_EQ(j["preset"], "default");
-  for (const char* k : {"keypoints", "descriptors", "matching", "estimation", "refinement", "total"}) {
+  for (const char* k :
+       {"keypoints", "descriptors", "matching", "estimation", "refinement", "total"}) {
     EXPECT_TRUE(j["timings_ms"].contains(k)) << k;
   }
   ASSERT_FALSE(j["hypotheses"].empty());
@@ -128,11 +130,13 @@ TEST_F(ToolTest, RegisterPrintsTheJsonContract) {
 
 TEST_F(ToolTest, SavedIndexGivesTheSameAnswer) {
   const std::string idx = *dir_ + "/map.idx";
-  const ToolRun build = RunTool("index --map " + *dir_ + "/map.pcd --out " + idx + " --voxel-size 0.25");
+  const ToolRun build =
+      RunTool("index --map " + *dir_ + "/map.pcd --out " + idx + " --voxel-size 0.25");
   ASSERT_EQ(build.exit_code, 0) << build.err;
   const ToolRun direct = RunTool("register --map " + *dir_ + "/map.pcd --submap " + *dir_ +
-                             "/sub.pcd --voxel-size 0.25 --json");
-  const ToolRun cached = RunTool("register --map-index " + idx + " --submap " + *dir_ + "/sub.pcd --json");
+                                 "/sub.pcd --voxel-size 0.25 --json");
+  const ToolRun cached =
+      RunTool("register --map-index " + idx + " --submap " + *dir_ + "/sub.pcd --json");
   ASSERT_EQ(direct.exit_code, 0) << direct.err;
   ASSERT_EQ(cached.exit_code, 0) << cached.err;
   const auto a = nlohmann::json::parse(direct.out)["hypotheses"];
@@ -151,13 +155,18 @@ TEST_F(ToolTest, SavedIndexGivesTheSameAnswer) {
 TEST_F(ToolTest, BadInputExitsTwoWithOneLine) {
   const std::string sub = " --submap " + *dir_ + "/sub.pcd";
   const std::vector<std::string> cases = {
-       std::string(""), "register", "register --map " + *dir_ + "/missing.pcd" + sub,
-        "register --map " + *dir_ + "/garbage.ply" + sub, "register --map " + *dir_ + "/empty.pcd" + sub,
-        "register --map " + *dir_ + "/nan.pcd" + sub, "register --map " + *dir_ + "/map.pcd" + sub + " --preset nope",
-        "register --map " + *dir_ + "/map.pcd" + sub + " --voxel-size -1",
-        "register --map " + *dir_ + "/map.pcd" + sub + " --voxel-size abc",
-        "register --map " + *dir_ + "/map.pcd" + sub + " --bogus",
-        "register --map-index " + *dir_ + "/garbage.ply" + sub, "frobnicate"};
+      std::string(""),
+      "register",
+      "register --map " + *dir_ + "/missing.pcd" + sub,
+      "register --map " + *dir_ + "/garbage.ply" + sub,
+      "register --map " + *dir_ + "/empty.pcd" + sub,
+      "register --map " + *dir_ + "/nan.pcd" + sub,
+      "register --map " + *dir_ + "/map.pcd" + sub + " --preset nope",
+      "register --map " + *dir_ + "/map.pcd" + sub + " --voxel-size -1",
+      "register --map " + *dir_ + "/map.pcd" + sub + " --voxel-size abc",
+      "register --map " + *dir_ + "/map.pcd" + sub + " --bogus",
+      "register --map-index " + *dir_ + "/garbage.ply" + sub,
+      "frobnicate"};
   for (const std::string& args : cases) {
     const ToolRun r = RunTool(args);
     EXPECT_EQ(r.exit_code, 2) << "args: " << args << "\nstderr: " << r.err;

@@ -1,8 +1,6 @@
 #include "core/cloud/filters.h"
 
 #include <omp.h>
-
-#include <limits>
 #include <pcl/ModelCoefficients.h>
 #include <pcl/PointIndices.h>
 #include <pcl/features/normal_3d.h>
@@ -18,6 +16,7 @@
 #include <cstdint>
 #include <exception>
 #include <functional>
+#include <limits>
 #include <memory>
 #include <new>
 #include <utility>

@@ -60,8 +60,8 @@ absl::StatusOr<NormalCloudPtr> EstimateNormals(const CloudConstPtr& cloud,
 /// Every point's neighbours within `radius`, in the order the kd-tree finds them, with their
 /// squared distances; a non-finite point has none. One search shared by normals and FPFH.
 struct Neighbourhoods {
-  double radius = 0.0;                          ///< [m]
-  std::vector<std::vector<int>> indices;        ///< per point of the cloud
+  double radius = 0.0;                           ///< [m]
+  std::vector<std::vector<int>> indices;         ///< per point of the cloud
   std::vector<std::vector<float>> sq_distances;  ///< [m^2], aligned with indices
 };
 

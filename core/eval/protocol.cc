@@ -1,6 +1,7 @@
 // The paper's evaluation protocol (Gawel et al., Sec. V-B, Tables II and III, Fig. 5).
 #include "core/eval/protocol.h"
 
+#include <Eigen/Cholesky>
 #include <algorithm>
 #include <atomic>
 #include <chrono>
@@ -8,8 +9,6 @@
 #include <limits>
 #include <map>
 #include <thread>
-
-#include <Eigen/Cholesky>
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
@@ -156,7 +155,8 @@ const char* EstimatorKindName(EstimatorKind kind) {
 }
 
 absl::StatusOr<EstimatorKind> ParseEstimatorKind(const std::string& name) {
-  for (const EstimatorKind k : {EstimatorKind::kRansac, EstimatorKind::kFgr, EstimatorKind::kClique}) {
+  for (const EstimatorKind k :
+       {EstimatorKind::kRansac, EstimatorKind::kFgr, EstimatorKind::kClique}) {
     if (name == EstimatorKindName(k)) return k;
   }
   return absl::InvalidArgumentError(
@@ -185,9 +185,9 @@ absl::StatusOr<EvalConfig> ParseEvalConfig(const std::string& name) {
     } else if (auto e = ParseEstimatorKind(parts[i]); e.ok()) {
       c.estimator = *e;
     } else {
-      return absl::InvalidArgumentError(absl::StrCat(
-          "configuration '", name, "': unknown modifier '", parts[i],
-          "' (ransac, fgr, clique, gravity, prior, grid, nogrid)"));
+      return absl::InvalidArgumentError(
+          absl::StrCat("configuration '", name, "': unknown modifier '", parts[i],
+                       "' (ransac, fgr, clique, gravity, prior, grid, nogrid)"));
     }
   }
   return c;
@@ -345,17 +345,19 @@ absl::StatusOr<EvalReport> RunEvaluation(const EvalRun& run, const EvalParams& p
     local[k] = *l;
     footprint[k] = FootprintBox(**l, run.T_map_odom, params.crop_margin, params.crop_snap);
   }
-  say(absl::StrFormat("eval: %zu presets x %zu set-ups x %zu k x %d trials; local map %zu -> %zu points",
-                      presets.size(), params.setups.size(), report.ks.size(), params.trials,
-                      local[report.ks.front()]->size(), local[n]->size()));
+  say(absl::StrFormat(
+      "eval: %zu presets x %zu set-ups x %zu k x %d trials; local map %zu -> %zu points",
+      presets.size(), params.setups.size(), report.ks.size(), params.trials,
+      local[report.ks.front()]->size(), local[n]->size()));
   std::string final_key;
   {
     CropBox final_box = footprint[n];
     Crop(*run.map, &final_box);
     final_key = final_box.Key();
   }
-  const int jobs = params.jobs > 0 ? params.jobs
-                                   : std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
+  const int jobs = params.jobs > 0
+                       ? params.jobs
+                       : std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
 
   // Map side per crop, shared by consecutive configurations with the same feature parameters; the
   // basic set-up keeps only its latest crop besides the full and the final one.
@@ -451,19 +453,22 @@ absl::StatusOr<EvalReport> RunEvaluation(const EvalRun& run, const EvalParams& p
           AlignOptions trial_options = align_options;
           if (config.gravity) {
             // The true gravity in the sub-map frame, tilted about a random horizontal axis.
-            const Eigen::Vector3d g = T_map_sub_true.linear().transpose() * -Eigen::Vector3d::UnitZ();
-            const double phi = 2.0 * M_PI * static_cast<double>(Mix(key ^ 0x67726176ULL) >> 11) * 0x1.0p-53;
+            const Eigen::Vector3d g =
+                T_map_sub_true.linear().transpose() * -Eigen::Vector3d::UnitZ();
+            const double phi =
+                2.0 * M_PI * static_cast<double>(Mix(key ^ 0x67726176ULL) >> 11) * 0x1.0p-53;
             const Eigen::Vector3d axis_map(std::cos(phi), std::sin(phi), 0.0);
             const Eigen::Vector3d axis = T_map_sub_true.linear().transpose() * axis_map;
-            trial_options.submap_gravity =
-                Eigen::AngleAxisd(params.gravity_tilt_error, axis) * g;
+            trial_options.submap_gravity = Eigen::AngleAxisd(params.gravity_tilt_error, axis) * g;
           }
           if (config.prior) {
             const Eigen::Vector3d robot =
                 run.T_map_odom * run.T_odom_scan[static_cast<std::size_t>(k) - 1].translation();
-            const double phi = 2.0 * M_PI * static_cast<double>(Mix(key ^ 0x7072696fULL) >> 11) * 0x1.0p-53;
+            const double phi =
+                2.0 * M_PI * static_cast<double>(Mix(key ^ 0x7072696fULL) >> 11) * 0x1.0p-53;
             PositionPrior prior;
-            prior.position = robot + params.prior_error * Eigen::Vector3d(std::cos(phi), std::sin(phi), 0.0);
+            prior.position =
+                robot + params.prior_error * Eigen::Vector3d(std::cos(phi), std::sin(phi), 0.0);
             prior.radius = params.prior_radius;
             trial_options.prior = prior;
           }
@@ -500,7 +505,8 @@ absl::StatusOr<EvalReport> RunEvaluation(const EvalRun& run, const EvalParams& p
               e.tail<3>() = d.angle() * d.axis();
               ho.nees = e.dot(h.covariance.ldlt().solve(e));
             }
-            ho.success = IsSuccess(ho.error, params.max_translation_error, params.max_rotation_error);
+            ho.success =
+                IsSuccess(ho.error, params.max_translation_error, params.max_rotation_error);
             o.hypotheses.push_back(ho);
           }
         });

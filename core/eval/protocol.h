@@ -3,6 +3,7 @@
 // configuration; success is e_t <= 3 m and e_r <= 5 deg, reliable is >= 90 % of trials.
 #pragma once
 
+#include <Eigen/Geometry>
 #include <cmath>
 #include <cstdint>
 #include <functional>
@@ -10,8 +11,6 @@
 #include <optional>
 #include <string>
 #include <vector>
-
-#include <Eigen/Geometry>
 
 #include "absl/status/statusor.h"
 #include "core/cloud/cloud_types.h"
@@ -36,9 +35,9 @@ absl::StatusOr<EvalSetup> ParseEvalSetup(const std::string& name);
 /// A run to evaluate: the UAV map and the UGV's scans with their odometry poses.
 struct EvalRun {
   std::string scene;
-  CloudPtr map;                                ///< UAV map, map frame
-  std::vector<CloudPtr> scans;                 ///< sensor frame each
-  std::vector<Eigen::Isometry3d> T_odom_scan;  ///< one per scan
+  CloudPtr map;                                                  ///< UAV map, map frame
+  std::vector<CloudPtr> scans;                                   ///< sensor frame each
+  std::vector<Eigen::Isometry3d> T_odom_scan;                    ///< one per scan
   Eigen::Isometry3d T_map_odom = Eigen::Isometry3d::Identity();  ///< ground truth
 };
 
@@ -55,9 +54,9 @@ struct EvalConfig {
   std::optional<CrossViewMode> crossview;
 };
 
-/// Parses "PRESET[+ransac|+fgr|+clique][+gravity][+prior][+grid|+nogrid]"; the aliases "clique" and "gravity"
-/// stand for "default+clique" and "default+gravity". Errors: INVALID_ARGUMENT for an unknown preset
-/// or modifier.
+/// Parses "PRESET[+ransac|+fgr|+clique][+gravity][+prior][+grid|+nogrid]"; the aliases "clique" and
+/// "gravity" stand for "default+clique" and "default+gravity". Errors: INVALID_ARGUMENT for an
+/// unknown preset or modifier.
 absl::StatusOr<EvalConfig> ParseEvalConfig(const std::string& name);
 
 /// Parses "ransac", "fgr" or "clique". Errors: INVALID_ARGUMENT.
@@ -81,9 +80,9 @@ struct EvalParams {
   double prior_radius = 60.0;  ///< ... with this radius [m] (sensor range + path + error)
   std::vector<EvalSetup> setups = {EvalSetup::kBasic, EvalSetup::kIntermediate,
                                    EvalSetup::kComplex};
-  int max_scans = 0;  ///< N; 0: every scan of the run
-  int k_step = 1;     ///< evaluate k = 1, 1 + k_step, ... and always N
-  int trials = 10;    ///< R random perturbations per k
+  int max_scans = 0;       ///< N; 0: every scan of the run
+  int k_step = 1;          ///< evaluate k = 1, 1 + k_step, ... and always N
+  int trials = 10;         ///< R random perturbations per k
   std::uint64_t seed = 1;  ///< perturbations (the same for every configuration and set-up)
   double perturbation_translation = 20.0;  ///< per axis [m]
   /// The perturbation's rotation: uniform on SO(3) at pi (the paper's protocol); below pi, any yaw
@@ -95,10 +94,10 @@ struct EvalParams {
   /// Crop boxes are rounded outward to this grid [m] so that a slowly growing footprint reuses the
   /// map side already computed (basic set-up).
   double crop_snap = 2.0;
-  double max_translation_error = 3.0;  ///< success threshold [m]
+  double max_translation_error = 3.0;              ///< success threshold [m]
   double max_rotation_error = 5.0 * M_PI / 180.0;  ///< success threshold [rad]
-  double reliable_fraction = 0.9;      ///< share of successful trials that makes k reliable
-  PresetOverrides overrides;           ///< voxel size, descriptor radius for every preset
+  double reliable_fraction = 0.9;  ///< share of successful trials that makes k reliable
+  PresetOverrides overrides;       ///< voxel size, descriptor radius for every preset
   /// The best hypothesis is judged whatever its confidence (as the paper judged the estimate);
   /// the confidence is recorded. Raise it to evaluate only confident answers.
   double min_confidence = 0.0;
@@ -124,8 +123,8 @@ struct EvalParams {
 struct HypothesisOutcome {
   double confidence = 0.0;
   double fitness = 0.0;
-  double structure = 0.0;  ///< Hypothesis::structure
-  double agreement = 0.0;  ///< Hypothesis::agreement
+  double structure = 0.0;      ///< Hypothesis::structure
+  double agreement = 0.0;      ///< Hypothesis::agreement
   double grid_score = 0.0;     ///< Hypothesis::grid_score
   double plane_fitness = 0.0;  ///< Hypothesis::plane_fitness
   double rmse = 0.0;           ///< Hypothesis::rmse [m]
@@ -142,20 +141,20 @@ struct HypothesisOutcome {
 struct TrialOutcome {
   std::string preset;
   EvalSetup setup = EvalSetup::kComplex;
-  int k = 0;      ///< scans in the local map
+  int k = 0;  ///< scans in the local map
   int trial = 0;
   bool answered = false;  ///< at least one hypothesis
   bool success = false;
   PoseError error;  ///< of the best hypothesis (infinite when none)
   double confidence = 0.0;
-  int inliers = 0;        ///< of the best hypothesis
-  double fitness = 0.0;   ///< of the best hypothesis (overlap share)
+  int inliers = 0;                  ///< of the best hypothesis
+  double fitness = 0.0;             ///< of the best hypothesis (overlap share)
   std::size_t correspondences = 0;  ///< putative correspondences of the registration
   double overlap_distance = 0.0;    ///< AlignDiagnostics::overlap_distance [m]
-  int clique_size = 0;    ///< largest clique (clique estimator only)
+  int clique_size = 0;              ///< largest clique (clique estimator only)
   StageTimings timings_ms;
-  std::size_t map_points = 0;    ///< in the (cropped) map
-  std::size_t local_points = 0;  ///< in the local map
+  std::size_t map_points = 0;                 ///< in the (cropped) map
+  std::size_t local_points = 0;               ///< in the local map
   std::vector<HypothesisOutcome> hypotheses;  ///< every returned hypothesis, best first
 };
 
@@ -170,12 +169,12 @@ struct TimingStats {
 struct ConfigSummary {
   std::string preset;
   EvalSetup setup = EvalSetup::kComplex;
-  std::vector<int> ks;                ///< evaluated k, ascending
-  std::vector<double> success_rate;   ///< per k
-  std::optional<int> min_scans;       ///< first reliable k (Table II); none: never reliable
-  std::optional<int> reliable_from;   ///< reliable at this k and every later evaluated one
-  TimingStats timings;                ///< over every trial (Table III)
-  double index_build_ms = 0.0;        ///< map side, summed over the crops this needed
+  std::vector<int> ks;               ///< evaluated k, ascending
+  std::vector<double> success_rate;  ///< per k
+  std::optional<int> min_scans;      ///< first reliable k (Table II); none: never reliable
+  std::optional<int> reliable_from;  ///< reliable at this k and every later evaluated one
+  TimingStats timings;               ///< over every trial (Table III)
+  double index_build_ms = 0.0;       ///< map side, summed over the crops this needed
 };
 
 /// Reliability of the reported confidence: of the trials whose best hypothesis had a confidence
@@ -190,8 +189,8 @@ struct ReliabilityBin {
 /// What accepting answers at confidence >= threshold would have given.
 struct AcceptanceRow {
   double threshold = 0.0;
-  int accepted = 0;  ///< answered trials at or above the threshold
-  int wrong = 0;     ///< ... that were not successes (confident wrong answers)
+  int accepted = 0;       ///< answered trials at or above the threshold
+  int wrong = 0;          ///< ... that were not successes (confident wrong answers)
   int correct_total = 0;  ///< successful trials at any confidence (recall denominator)
 };
 

@@ -75,13 +75,13 @@ inline constexpr int kConfidenceFeatures = 6;
 /// How candidates become ranked hypotheses and how confident they are (RankHypotheses in
 /// core/pipeline/hypotheses.h; the README's "Confidence").
 struct HypothesisParams {
-  int max_hypotheses = 5;        ///< at most this many returned
-  int refine_candidates = 3;     ///< best pre-scored estimator candidates refined by ICP
+  int max_hypotheses = 5;            ///< at most this many returned
+  int refine_candidates = 3;         ///< best pre-scored estimator candidates refined by ICP
   double refine_min_prescore = 0.3;  ///< ... if their pre-score is at least this share of the best
   /// Hypotheses whose probability is below this are dropped ([0,1]; docs/evaluation.md,
   /// "Calibration").
   double min_confidence = 0.3;
-  int min_inliers = 6;           ///< fewer supporting correspondences: not a hypothesis
+  int min_inliers = 6;  ///< fewer supporting correspondences: not a hypothesis
   /// Hypotheses closer than this and ... [m]
   double merge_translation = 3.0;
   /// ... this [rad] are one answer: the success radius (3 m / 5 deg), so that two hypotheses
@@ -198,7 +198,7 @@ struct AlignOptions {
   int icp_coarse_points = 500;
   HypothesisParams hypotheses;
   CrossViewParams crossview;
-  int threads = 0;         ///< 0: all cores; copied into every stage
+  int threads = 0;          ///< 0: all cores; copied into every stage
   std::uint64_t seed = 42;  ///< copied into every randomised stage
   /// Called between stages; a non-OK status stops the registration and is returned (deadlines,
   /// cancellation). Empty: never stops.

@@ -12,7 +12,8 @@
 namespace mapalign {
 namespace {
 
-// The default working voxel: the sub-metre scale of the paper's outdoor maps, fine enough for rubble.
+// The default working voxel: the sub-metre scale of the paper's outdoor maps, fine enough for
+// rubble.
 constexpr double kDefaultVoxel = 0.25;
 
 struct PresetShape {

@@ -24,7 +24,8 @@ const std::vector<std::string>& PresetNames();
 
 /// Options of preset `name` with every radius derived from the working voxel size.
 /// Errors: INVALID_ARGUMENT for an unknown name or a non-positive voxel size.
-absl::StatusOr<AlignOptions> MakePreset(std::string_view name, const PresetOverrides& overrides = {});
+absl::StatusOr<AlignOptions> MakePreset(std::string_view name,
+                                        const PresetOverrides& overrides = {});
 
 /// How the working voxel is chosen from a map when none is given: the map's median point spacing
 /// times spacing_factor, within [min(min_voxel, extent / extent_cells), max_voxel], where extent

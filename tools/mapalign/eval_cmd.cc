@@ -33,9 +33,12 @@ namespace {
 constexpr double kDeg = M_PI / 180.0;
 
 nlohmann::json TimingsToJson(const StageTimings& t) {
-  return {{"preprocessing", t.preprocessing}, {"keypoints", t.keypoints},
-          {"descriptors", t.descriptors},     {"matching", t.matching},
-          {"estimation", t.estimation},       {"refinement", t.refinement},
+  return {{"preprocessing", t.preprocessing},
+          {"keypoints", t.keypoints},
+          {"descriptors", t.descriptors},
+          {"matching", t.matching},
+          {"estimation", t.estimation},
+          {"refinement", t.refinement},
           {"total", t.total}};
 }
 
@@ -74,15 +77,17 @@ std::string ToCsv(const EvalReport& r, const std::string& scene) {
       "scene,preset,setup,k,trial,answered,success,e_t,e_r_deg,confidence,map_points,local_points,"
       "t_preprocessing,t_keypoints,t_descriptors,t_matching,t_estimation,t_refinement,t_total\n";
   for (const auto& o : r.outcomes) {
-    const auto num = [](double v) { return std::isfinite(v) ? absl::StrFormat("%.4f", v) : std::string(); };
+    const auto num = [](double v) {
+      return std::isfinite(v) ? absl::StrFormat("%.4f", v) : std::string();
+    };
     const auto& t = o.timings_ms;
-    absl::StrAppend(&s, scene, ",", o.preset, ",", EvalSetupName(o.setup), ",", o.k, ",", o.trial,
-                    ",", o.answered ? 1 : 0, ",", o.success ? 1 : 0, ",", num(o.error.translation),
-                    ",", num(o.error.rotation / kDeg), ",", absl::StrFormat("%.4f", o.confidence),
-                    ",", o.map_points, ",", o.local_points, ",",
-                    absl::StrFormat("%.2f,%.2f,%.2f,%.2f,%.2f,%.2f,%.2f\n", t.preprocessing,
-                                    t.keypoints, t.descriptors, t.matching, t.estimation,
-                                    t.refinement, t.total));
+    absl::StrAppend(
+        &s, scene, ",", o.preset, ",", EvalSetupName(o.setup), ",", o.k, ",", o.trial, ",",
+        o.answered ? 1 : 0, ",", o.success ? 1 : 0, ",", num(o.error.translation), ",",
+        num(o.error.rotation / kDeg), ",", absl::StrFormat("%.4f", o.confidence), ",", o.map_points,
+        ",", o.local_points, ",",
+        absl::StrFormat("%.2f,%.2f,%.2f,%.2f,%.2f,%.2f,%.2f\n", t.preprocessing, t.keypoints,
+                        t.descriptors, t.matching, t.estimation, t.refinement, t.total));
   }
   return s;
 }
@@ -93,7 +98,8 @@ int SubmapCommand(int argc, char** argv) {
   auto a = Args::Parse(argc, argv, 2, {"run", "scans", "voxel-size", "out", "truth-out"}, {});
   if (!a.ok()) return ReportFailure(a.status());
   if (!a->Has("run") || !a->Has("out")) {
-    return ReportFailure(absl::InvalidArgumentError("submap: --run MANIFEST and --out FILE are required"));
+    return ReportFailure(
+        absl::InvalidArgumentError("submap: --run MANIFEST and --out FILE are required"));
   }
   namespace fs = std::filesystem;
   const fs::path manifest_path = *a->Get("run");
@@ -231,7 +237,8 @@ int EvalCommand(int argc, char** argv) {
                                         "sessions"};
   auto a = Args::Parse(argc, argv, 2, valued, {"quiet", "all-candidates"});
   if (!a.ok()) return ReportFailure(a.status());
-  if (!a->Has("run")) return ReportFailure(absl::InvalidArgumentError("--run MANIFEST is required"));
+  if (!a->Has("run"))
+    return ReportFailure(absl::InvalidArgumentError("--run MANIFEST is required"));
   namespace fs = std::filesystem;
   const fs::path manifest_path = *a->Get("run");
   auto manifest = ReadManifest(manifest_path.string());
@@ -253,11 +260,10 @@ int EvalCommand(int argc, char** argv) {
   auto prior_radius = a->GetDouble("prior-radius", p.prior_radius);
   auto prior_error = a->GetDouble("prior-error", p.prior_error);
   auto max_tilt = a->GetDouble("max-tilt", p.perturbation_max_tilt / kDeg);
-  for (const absl::Status& s :
-       {max_scans.status(), trials.status(), seed.status(), k_step.status(), voxel.status(),
-        radius.status(), jobs.status(), margin.status(), perturbation.status(),
-        local_voxel.status(), tilt.status(), prior_radius.status(), prior_error.status(),
-        max_tilt.status()}) {
+  for (const absl::Status& s : {max_scans.status(), trials.status(), seed.status(), k_step.status(),
+                                voxel.status(), radius.status(), jobs.status(), margin.status(),
+                                perturbation.status(), local_voxel.status(), tilt.status(),
+                                prior_radius.status(), prior_error.status(), max_tilt.status()}) {
     if (!s.ok()) return ReportFailure(s);
   }
   if (*tilt < 0 || *tilt >= 90 || !(*prior_radius > 0) || *prior_error < 0) {
@@ -415,18 +421,26 @@ int EvalCommand(int argc, char** argv) {
   // right; and what an acceptance threshold would let through.
   nlohmann::json reliability = nlohmann::json::array();
   for (const auto& b : report->reliability) {
-    reliability.push_back({{"lo", b.lo}, {"hi", b.hi}, {"count", b.count}, {"correct", b.correct},
-                           {"share_correct", b.count > 0 ? nlohmann::json(static_cast<double>(b.correct) / b.count)
-                                                         : nlohmann::json()}});
+    reliability.push_back(
+        {{"lo", b.lo},
+         {"hi", b.hi},
+         {"count", b.count},
+         {"correct", b.correct},
+         {"share_correct", b.count > 0 ? nlohmann::json(static_cast<double>(b.correct) / b.count)
+                                       : nlohmann::json()}});
   }
   j["reliability"] = reliability;
   nlohmann::json acceptance = nlohmann::json::array();
   for (const auto& r : report->acceptance) {
-    acceptance.push_back({{"threshold", r.threshold}, {"accepted", r.accepted}, {"wrong", r.wrong},
-                          {"wrong_share", r.accepted > 0 ? nlohmann::json(static_cast<double>(r.wrong) / r.accepted)
-                                                         : nlohmann::json()},
-                          {"recall", r.correct_total > 0 ? nlohmann::json(static_cast<double>(r.accepted - r.wrong) / r.correct_total)
-                                                         : nlohmann::json()}});
+    acceptance.push_back(
+        {{"threshold", r.threshold},
+         {"accepted", r.accepted},
+         {"wrong", r.wrong},
+         {"wrong_share", r.accepted > 0 ? nlohmann::json(static_cast<double>(r.wrong) / r.accepted)
+                                        : nlohmann::json()},
+         {"recall", r.correct_total > 0 ? nlohmann::json(static_cast<double>(r.accepted - r.wrong) /
+                                                         r.correct_total)
+                                        : nlohmann::json()}});
   }
   j["acceptance"] = acceptance;
   const auto pick = PickAcceptanceThreshold(report->acceptance, 0.01);
@@ -444,8 +458,8 @@ int EvalCommand(int argc, char** argv) {
   }
   std::string rel = "scene,lo,hi,count,correct,share_correct\n";
   for (const auto& b : report->reliability) {
-    absl::StrAppend(&rel, manifest->scene, ",", absl::StrFormat("%.2f,%.2f", b.lo, b.hi), ",", b.count,
-                    ",", b.correct, ",",
+    absl::StrAppend(&rel, manifest->scene, ",", absl::StrFormat("%.2f,%.2f", b.lo, b.hi), ",",
+                    b.count, ",", b.correct, ",",
                     b.count > 0 ? absl::StrFormat("%.4f", static_cast<double>(b.correct) / b.count)
                                 : std::string(),
                     "\n");
@@ -459,9 +473,11 @@ int EvalCommand(int argc, char** argv) {
                 s.reliable_from ? std::to_string(*s.reliable_from).c_str() : "N/A",
                 s.timings.mean.total);
   }
-  std::printf("reliability (best hypothesis, all configurations): confidence bin: right/answered\n");
+  std::printf(
+      "reliability (best hypothesis, all configurations): confidence bin: right/answered\n");
   for (const auto& b : report->reliability) {
-    std::printf("  [%.1f, %.1f%s %4d/%-4d\n", b.lo, b.hi, b.hi >= 1.0 ? "]" : ")", b.correct, b.count);
+    std::printf("  [%.1f, %.1f%s %4d/%-4d\n", b.lo, b.hi, b.hi >= 1.0 ? "]" : ")", b.correct,
+                b.count);
   }
   std::printf("acceptance threshold with <= 1%% wrong among accepted: %s\n",
               pick ? absl::StrFormat("%.2f", *pick).c_str() : "none");

@@ -111,7 +111,8 @@ absl::StatusOr<LoadOptions> LoadOptionsFrom(const Args& a) {
   if (units == "feet" || units == "ft") {
     o.las_units = LengthUnit::kFeet;
   } else if (units != "metres" && units != "meters" && units != "m") {
-    return absl::InvalidArgumentError(absl::StrCat("--units: expected metres or feet, got '", units, "'"));
+    return absl::InvalidArgumentError(
+        absl::StrCat("--units: expected metres or feet, got '", units, "'"));
   }
   return o;
 }
@@ -127,8 +128,10 @@ absl::StatusOr<AlignOptions> OptionsFrom(const Args& a, const std::string& fallb
   for (const absl::Status& s : {voxel.status(), radius.status(), threads.status(), seed.status()}) {
     if (!s.ok()) return s;
   }
-  if (a.Has("voxel-size") && !(*voxel > 0)) return absl::InvalidArgumentError("--voxel-size must be > 0");
-  if (*threads < 0 || *threads > 1024) return absl::InvalidArgumentError("--threads must be 0..1024");
+  if (a.Has("voxel-size") && !(*voxel > 0))
+    return absl::InvalidArgumentError("--voxel-size must be > 0");
+  if (*threads < 0 || *threads > 1024)
+    return absl::InvalidArgumentError("--threads must be 0..1024");
   if (*seed < 0) return absl::InvalidArgumentError("--seed must be >= 0");
   ov.voxel_size = *voxel;
   ov.descriptor_radius = *radius;
@@ -292,10 +295,9 @@ int Register(int argc, char** argv) {
 }
 
 int Index(int argc, char** argv) {
-  auto a = Args::Parse(argc, argv, 2,
-                       {"map", "out", "preset", "voxel-size", "descriptor-radius", "threads", "units",
-                        "grid"},
-                       {});
+  auto a = Args::Parse(
+      argc, argv, 2,
+      {"map", "out", "preset", "voxel-size", "descriptor-radius", "threads", "units", "grid"}, {});
   if (!a.ok()) return Fail(a.status());
   if (!a->Has("map") || !a->Has("out")) {
     return Fail(absl::InvalidArgumentError("--map and --out are required"));
@@ -319,15 +321,18 @@ int Index(int argc, char** argv) {
       a->Has("voxel-size") ? "" : ", chosen from the map's spacing", i.keypoints, i.descriptors,
       std::string(DescriptorKindName(options->features.descriptor)).c_str(), i.build_timings.total);
   if (map->offset.norm() > 0) {
-    std::printf("note: the map was recentred by (%.3f, %.3f, %.3f) m; poses from this index are in the recentred frame\n",
-                map->offset.x(), map->offset.y(), map->offset.z());
+    std::printf(
+        "note: the map was recentred by (%.3f, %.3f, %.3f) m; poses from this index are in the "
+        "recentred frame\n",
+        map->offset.x(), map->offset.y(), map->offset.z());
   }
   return kExitOk;
 }
 
 int Demo(int argc, char** argv) {
-  auto a = Args::Parse(argc, argv, 2, {"seed", "preset", "voxel-size", "descriptor-radius", "estimator"},
-                       {"json", "with-gravity"});
+  auto a =
+      Args::Parse(argc, argv, 2, {"seed", "preset", "voxel-size", "descriptor-radius", "estimator"},
+                  {"json", "with-gravity"});
   if (!a.ok()) return Fail(a.status());
   auto seed = a->GetInt("seed", 7);
   if (!seed.ok()) return Fail(seed.status());
@@ -360,8 +365,9 @@ int Demo(int argc, char** argv) {
     std::cout << j.dump() << "\n";
     return kExitOk;
   }
-  std::printf("demo site: %zu-point aerial-like map, %zu-point ground sub-map under a random SE(3)\n",
-              map->size(), sub->size());
+  std::printf(
+      "demo site: %zu-point aerial-like map, %zu-point ground sub-map under a random SE(3)\n",
+      map->size(), sub->size());
   std::printf("map side computed once in %.0f ms (%zu descriptors)\n",
               index->info().build_timings.total, index->info().descriptors);
   PrintText(*result, options->preset, Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero());
