@@ -36,7 +36,7 @@ if(MAPALIGN_BUILD_PEER_BENCH)
                              MAPALIGN_DATA_DIR="${MAPALIGN_DATA_DIR}")
   target_link_libraries(mapalign_peer_bench PRIVATE
                         mapalign_peers_open3d mapalign_peers_pcl
-                        mapalign::core nlohmann_json::nlohmann_json
+                        mapalign::core mapalign::tooling nlohmann_json::nlohmann_json
                         Open3D::Open3D pcl_common pcl_features pcl_filters pcl_registration
                         pcl_search pcl_kdtree OpenMP::OpenMP_CXX)
   mapalign_set_warnings(mapalign_peer_bench)

@@ -38,6 +38,7 @@
 #include "core/pipeline/presets.h"
 #include "core/sim/scene.h"
 #include "core/util/version.h"
+#include "tools/common/result_json.h"
 
 #ifndef MAPALIGN_DATA_DIR
 #define MAPALIGN_DATA_DIR "../shared/data"
@@ -357,16 +358,6 @@ std::string RatiosMarkdown(const std::vector<Ratio>& ratios) {
   return s.str();
 }
 
-nlohmann::json Timings(const StageTimings& t) {
-  return {{"preprocessing", t.preprocessing},
-          {"keypoints", t.keypoints},
-          {"descriptors", t.descriptors},
-          {"matching", t.matching},
-          {"estimation", t.estimation},
-          {"refinement", t.refinement},
-          {"total", t.total}};
-}
-
 nlohmann::json Finite(double v) {
   return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr);
 }
@@ -386,8 +377,8 @@ nlohmann::json RunJson(const Row& r) {
                       {"note", r.note}};
   if (!r.paper_success.empty()) o["success_3m_5deg"] = r.paper_success == "y";
   if (r.method.rfind("mapalign/", 0) == 0) {
-    o["align_timings_ms"] = Timings(r.align_timings);
-    o["build_timings_ms"] = Timings(r.build_timings);
+    o["align_timings_ms"] = tools::TimingsToJson(r.align_timings);
+    o["build_timings_ms"] = tools::TimingsToJson(r.build_timings);
     o["build_ms"] = r.included_ms - r.time_ms;
   } else {
     o["preprocessing_ms"] = r.peer_preprocessing_ms;
@@ -467,8 +458,8 @@ nlohmann::json ToJson(const std::vector<Row>& rows, const std::vector<Ratio>& ra
     o["e_t_m"] = std::isfinite(r.e_t) ? nlohmann::json(r.e_t) : nlohmann::json(nullptr);
     o["e_r_deg"] = std::isfinite(r.e_r_deg) ? nlohmann::json(r.e_r_deg) : nlohmann::json(nullptr);
     if (r.method.rfind("mapalign/", 0) == 0) {
-      o["align_timings_ms"] = Timings(r.align_timings);
-      o["build_timings_ms"] = Timings(r.build_timings);
+      o["align_timings_ms"] = tools::TimingsToJson(r.align_timings);
+      o["build_timings_ms"] = tools::TimingsToJson(r.build_timings);
     }
     j["rows"].push_back(o);
   }

@@ -69,6 +69,16 @@ nlohmann::json HypothesisToJson(const Hypothesis& h, const std::string& pose_key
           {"covariance", CovarianceToJson(h)}};
 }
 
+nlohmann::json TimingsToJson(const StageTimings& t) {
+  return {{"preprocessing", t.preprocessing},
+          {"keypoints", t.keypoints},
+          {"descriptors", t.descriptors},
+          {"matching", t.matching},
+          {"estimation", t.estimation},
+          {"refinement", t.refinement},
+          {"total", t.total}};
+}
+
 nlohmann::json ResultToJson(const AlignResult& result, const std::string& preset,
                             const Eigen::Vector3d& map_offset,
                             const Eigen::Vector3d& submap_offset) {
@@ -77,17 +87,9 @@ nlohmann::json ResultToJson(const AlignResult& result, const std::string& preset
     hyps.push_back(HypothesisToJson(h, "T_map_submap",
                                     ToFileFrame(h.T_map_submap, map_offset, submap_offset)));
   }
-  const StageTimings& t = result.timings_ms;
   const AlignDiagnostics& d = result.diagnostics;
   return {{"hypotheses", hyps},
-          {"timings_ms",
-           {{"preprocessing", t.preprocessing},
-            {"keypoints", t.keypoints},
-            {"descriptors", t.descriptors},
-            {"matching", t.matching},
-            {"estimation", t.estimation},
-            {"refinement", t.refinement},
-            {"total", t.total}}},
+          {"timings_ms", TimingsToJson(result.timings_ms)},
           {"preset", preset},
           {"diagnostics",
            {{"submap_points", d.submap_points},

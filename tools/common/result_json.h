@@ -14,6 +14,9 @@ namespace mapalign::tools {
 /// Row-major 16 numbers of a transform.
 nlohmann::json MatrixToJson(const Eigen::Isometry3d& T);
 
+/// A stage's times [ms] by name: preprocessing, keypoints, ..., refinement, total.
+nlohmann::json TimingsToJson(const StageTimings& t);
+
 /// Row-major 36 numbers of a hypothesis's covariance (Hypothesis::covariance), or null without one.
 nlohmann::json CovarianceToJson(const Hypothesis& h);
 

@@ -24,6 +24,7 @@
 #include "core/util/file.h"
 #include "tools/common/args.h"
 #include "tools/common/eval_run.h"
+#include "tools/common/result_json.h"
 #include "tools/common/run_manifest.h"
 #include "tools/mapalign/commands.h"
 
@@ -31,16 +32,6 @@ namespace mapalign::tools {
 namespace {
 
 constexpr double kDeg = M_PI / 180.0;
-
-nlohmann::json TimingsToJson(const StageTimings& t) {
-  return {{"preprocessing", t.preprocessing},
-          {"keypoints", t.keypoints},
-          {"descriptors", t.descriptors},
-          {"matching", t.matching},
-          {"estimation", t.estimation},
-          {"refinement", t.refinement},
-          {"total", t.total}};
-}
 
 nlohmann::json Finite(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(); }
 
