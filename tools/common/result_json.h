@@ -2,10 +2,9 @@
 // print it, other tools read it; see ../shared/ARCHITECTURE.md).
 #pragma once
 
-#include <string>
-
 #include <Eigen/Geometry>
 #include <nlohmann/json.hpp>
+#include <string>
 
 #include "core/pipeline/aligner.h"
 
