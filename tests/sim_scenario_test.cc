@@ -75,7 +75,8 @@ TEST(RayCastTest, BoxesAndCylinders) {
   geo.boxes.push_back(box);
   SceneBox turned;  // a unit cube turned 45 deg about z: its edge faces the ray
   turned.T_world_box.translation() = Eigen::Vector3d(0, -10, 0);
-  turned.T_world_box.linear() = Eigen::AngleAxisd(M_PI / 4, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+  turned.T_world_box.linear() =
+      Eigen::AngleAxisd(M_PI / 4, Eigen::Vector3d::UnitZ()).toRotationMatrix();
   turned.half_extents = Eigen::Vector3d(1, 1, 1);
   geo.boxes.push_back(turned);
   geo.cylinders.push_back({Eigen::Vector3d(0, 5, 0), 1.0, 2.0, Eigen::Vector3f(0.7f, 0.6f, 0.5f)});
@@ -95,7 +96,7 @@ TEST(RayCastTest, BoxesAndCylinders) {
   auto top = caster.Cast({0, 5, 10}, {0, 0, -1}, 50);  // onto the cylinder's top disc
   ASSERT_TRUE(top.has_value());
   EXPECT_NEAR(top->range, 8.0, 1e-9);
-  EXPECT_FALSE(caster.Cast({0, 0, 5}, {1, 0, 0}, 50).has_value());  // above the box
+  EXPECT_FALSE(caster.Cast({0, 0, 5}, {1, 0, 0}, 50).has_value());   // above the box
   EXPECT_FALSE(caster.Cast({10, 0, 0}, {1, 0, 0}, 50).has_value());  // from inside the box
 }
 
@@ -152,7 +153,8 @@ TEST(ScenarioTest, DeterministicBySeed) {
   for (int i = 0; i < 3; ++i) {
     ASSERT_EQ(ra->scans[i].points->size(), rb->scans[i].points->size());
     for (std::size_t j = 0; j < ra->scans[i].points->size(); ++j) {
-      ASSERT_EQ((*ra->scans[i].points)[j].getVector3fMap(), (*rb->scans[i].points)[j].getVector3fMap());
+      ASSERT_EQ((*ra->scans[i].points)[j].getVector3fMap(),
+                (*rb->scans[i].points)[j].getVector3fMap());
     }
   }
   // The coloured map: the same points, bit for bit, and the same colours for the same seed.
@@ -282,6 +284,26 @@ TEST(SimulateToolTest, ColouredMapXyzScansAndManifest) {
   std::filesystem::remove_all(dir);
 }
 
+TEST(SimulateToolTest, OutdoorAirborneLidarMapAndIndoorRefused) {
+  const std::string dir = ::testing::TempDir() + "/mapalign_sim_als." + std::to_string(::getpid());
+  std::filesystem::remove_all(dir);
+  const std::string tool = MAPALIGN_TOOL_PATH;
+  std::string cmd = tool + " simulate --scene outdoor --uav-map lidar --out " + dir +
+                    " --scans 1 --uav-ray-spacing 1.5 > /dev/null";
+  int status = std::system(cmd.c_str());
+  ASSERT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << cmd;
+  std::ifstream mf(dir + "/manifest.json");
+  const nlohmann::json m = nlohmann::json::parse(mf);
+  EXPECT_EQ(m["uav"]["kind"], "airborne_lidar");
+  EXPECT_EQ(m["uav"]["point_spacing"], 1.5);
+  EXPECT_EQ(m["map_fields"], nlohmann::json::array({"x", "y", "z"}));
+  EXPECT_EQ(PcdFields(dir + "/map.pcd"), "FIELDS x y z");
+  cmd = tool + " simulate --scene indoor --uav-map lidar --out " + dir + "-indoor 2> /dev/null";
+  status = std::system(cmd.c_str());
+  EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 2) << cmd;
+  std::filesystem::remove_all(dir);
+}
+
 TEST(ScenarioTest, NothingInsideTheTunnelFromTheAir) {
   auto site = MakeOutdoorSite();
   ASSERT_TRUE(site.ok());
@@ -316,6 +338,41 @@ TEST(ScenarioTest, NothingInsideTheTunnelFromTheAir) {
   EXPECT_GT(ugv_inside, 1000u);
 }
 
+TEST(ScenarioTest, AirborneLidarSurveyIsSparseAndSeesTheTunnelOnlyFromAbove) {
+  auto site = MakeOutdoorSite();
+  ASSERT_TRUE(site.ok());
+  AirborneLidarParams p;
+  auto map = SimulateAirborneLidarMap(*site, p);
+  ASSERT_TRUE(map.ok()) << map.status();
+  // One first return per ground sample (a few rays leave the site's edge unhit).
+  const Eigen::Vector2d extent = site->max_xy - site->min_xy;
+  const double samples = extent.x() * extent.y() / (p.point_spacing * p.point_spacing);
+  EXPECT_GT((*map)->size(), 0.9 * samples);
+  EXPECT_LE((*map)->size(), samples + extent.y() / p.point_spacing + 1);
+  std::size_t inside = 0;
+  for (const auto& q : **map) {
+    inside += InsideBox(site->hidden_from_uav.front(), q.getVector3fMap().cast<double>()) ? 1 : 0;
+  }
+  EXPECT_EQ(inside, 0u);
+  // Deterministic by seed; another seed samples elsewhere.
+  auto again = SimulateAirborneLidarMap(*site, p);
+  ASSERT_TRUE(again.ok());
+  ASSERT_EQ((*again)->size(), (*map)->size());
+  EXPECT_EQ((*again)->points[100].getVector3fMap(), (*map)->points[100].getVector3fMap());
+  p.seed = 2;
+  auto other = SimulateAirborneLidarMap(*site, p);
+  ASSERT_TRUE(other.ok());
+  EXPECT_NE((*other)->points[100].getVector3fMap(), (*map)->points[100].getVector3fMap());
+  AirborneLidarParams bad;
+  bad.point_spacing = 0.0;
+  EXPECT_EQ(SimulateAirborneLidarMap(*site, bad).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  bad = AirborneLidarParams();
+  bad.max_range = 10.0;  // below the flight height
+  EXPECT_EQ(SimulateAirborneLidarMap(*site, bad).status().code(),
+            absl::StatusCode::kInvalidArgument);
+}
+
 TEST(ScenarioTest, RunPosesAndDrift) {
   auto site = MakeIndoorSite();
   ASSERT_TRUE(site.ok());
@@ -329,8 +386,9 @@ TEST(ScenarioTest, RunPosesAndDrift) {
     EXPECT_GT(s.points->size(), 5000u);
     for (const auto& q : *s.points) ASSERT_LE(q.getVector3fMap().norm(), p.lidar.max_range + 0.2);
   }
-  EXPECT_NEAR((run->scans[1].T_map_scan.translation() - run->scans[0].T_map_scan.translation()).norm(),
-              0.8, 0.01);
+  EXPECT_NEAR(
+      (run->scans[1].T_map_scan.translation() - run->scans[0].T_map_scan.translation()).norm(), 0.8,
+      0.01);
   p.drift.translation = 0.05;
   p.drift.yaw = 0.01;
   auto drifted = SimulateUgvRun(*site, p);

@@ -124,7 +124,8 @@ class Placer {
   void Reserve(const Eigen::Vector2d& c, double r) { taken_.push_back({c, r}); }
   // A free centre for a footprint of radius r, or false after many tries.
   bool Find(double r, double path_clearance, Eigen::Vector2d* out, bool allow_overlap = false) {
-    std::uniform_real_distribution<double> ux(lo_.x() + r, hi_.x() - r), uy(lo_.y() + r, hi_.y() - r);
+    std::uniform_real_distribution<double> ux(lo_.x() + r, hi_.x() - r),
+        uy(lo_.y() + r, hi_.y() - r);
     for (int attempt = 0; attempt < 500; ++attempt) {
       const Eigen::Vector2d c(ux(*rng_), uy(*rng_));
       if (DistanceToPath(path_, c) < r + path_clearance) continue;
@@ -234,8 +235,8 @@ absl::StatusOr<SiteModel> MakeOutdoorSite(const OutdoorSiteParams& p) {
     const double len = x1 - x0, xm = (x0 + x1) / 2;
     const std::size_t first = boxes.size();
     for (const double s : {-1.0, 1.0}) {
-      boxes.push_back(Box({xm, yc + s * (half_in + wall / 2), (base + top) / 2},
-                          {len, wall, top - base}));
+      boxes.push_back(
+          Box({xm, yc + s * (half_in + wall / 2), (base + top) / 2}, {len, wall, top - base}));
     }
     boxes.push_back(Box({xm, yc, top + 0.3}, {len, 2 * (half_in + wall) + 0.4, 0.6}));
     PaintBoxes(&boxes, first, paint.Pick({{0.44f, 0.43f, 0.40f}}, 0.03));  // weathered concrete
@@ -252,8 +253,10 @@ absl::StatusOr<SiteModel> MakeOutdoorSite(const OutdoorSiteParams& p) {
     Eigen::Vector3d size;
     double yaw;
   };
-  const Building buildings[] = {{{-29, -31}, {14, 8, 9}, 0.1},  {{30, -30}, {10, 12, 7}, -0.05},
-                                {{31, 31}, {12, 10, 12}, 0.0},  {{-30, 33}, {16, 7, 6}, 0.02},
+  const Building buildings[] = {{{-29, -31}, {14, 8, 9}, 0.1},
+                                {{30, -30}, {10, 12, 7}, -0.05},
+                                {{31, 31}, {12, 10, 12}, 0.0},
+                                {{-30, 33}, {16, 7, 6}, 0.02},
                                 {{3, 7}, {12, 8, 5}, 0.3}};
   for (const auto& b : buildings) {
     const double g = ground(b.c.x(), b.c.y()) - 0.5;
@@ -387,11 +390,9 @@ absl::StatusOr<SiteModel> MakeIndoorSite(const IndoorSiteParams& p) {
   site.min_xy = Eigen::Vector2d(-hx, -hy);
   site.max_xy = Eigen::Vector2d(hx, hy);
   // A nearly flat floor (1 cm waves: concrete is not a perfect plane).
-  site.geometry.ground = SampleGround(site.min_xy - Eigen::Vector2d(1, 1),
-                                      site.max_xy + Eigen::Vector2d(1, 1), 0.5,
-                                      [](double x, double y) {
-                                        return 0.01 * std::sin(0.3 * x) * std::cos(0.4 * y);
-                                      });
+  site.geometry.ground =
+      SampleGround(site.min_xy - Eigen::Vector2d(1, 1), site.max_xy + Eigen::Vector2d(1, 1), 0.5,
+                   [](double x, double y) { return 0.01 * std::sin(0.3 * x) * std::cos(0.4 * y); });
   Painter paint(p.seed);
   {
     // Concrete floor with darker stains of a few metres.
@@ -451,8 +452,8 @@ absl::StatusOr<SiteModel> MakeIndoorSite(const IndoorSiteParams& p) {
                                       {0.80f, 0.40f, 0.08f},
                                       {0.75f, 0.72f, 0.62f}});
     if (unit(rng) < 0.5) {
-      const Eigen::Vector3d top(size.x() * (0.3 + 0.4 * unit(rng)), size.y() * (0.3 + 0.4 * unit(rng)),
-                                0.4 + 1.2 * unit(rng));
+      const Eigen::Vector3d top(size.x() * (0.3 + 0.4 * unit(rng)),
+                                size.y() * (0.3 + 0.4 * unit(rng)), 0.4 + 1.2 * unit(rng));
       const Eigen::Vector3f body = boxes.back().albedo;
       boxes.push_back(Box({c.x(), c.y(), size.z() + top.z() / 2}, top, yaw));
       boxes.back().albedo = 0.7f * body;
@@ -475,7 +476,8 @@ absl::StatusOr<SiteModel> MakeIndoorSite(const IndoorSiteParams& p) {
 }
 
 absl::StatusOr<SiteModel> MakeAerialTileSite(const CloudPtr& cloud, const AerialTileSiteParams& p) {
-  if (cloud == nullptr || cloud->empty()) return absl::InvalidArgumentError("aerial tile: empty cloud");
+  if (cloud == nullptr || cloud->empty())
+    return absl::InvalidArgumentError("aerial tile: empty cloud");
   if (!(p.cell > 0) || !(p.path_length > 0) || p.border < 0 || !(p.max_step > 0)) {
     return absl::InvalidArgumentError("aerial tile: bad parameters");
   }
@@ -743,6 +745,52 @@ absl::StatusOr<CloudPtr> SimulateUavMap(const SiteModel& site, const UavMapParam
   return cloud;
 }
 
+absl::StatusOr<CloudPtr> SimulateAirborneLidarMap(const SiteModel& site,
+                                                  const AirborneLidarParams& p) {
+  if (!(p.altitude > 1) || !(p.line_spacing > 0) || !(p.point_spacing > 0.05) || !(p.noise >= 0) ||
+      !(p.max_range > p.altitude) ||
+      !(site.max_xy.x() > site.min_xy.x() && site.max_xy.y() > site.min_xy.y())) {
+    return absl::InvalidArgumentError("airborne lidar map: bad parameters or site extent");
+  }
+  const Eigen::Vector2d lo = site.min_xy, hi = site.max_xy;
+  const double cells = (hi.x() - lo.x()) * (hi.y() - lo.y()) / (p.point_spacing * p.point_spacing);
+  if (cells > 1e8) return absl::InvalidArgumentError("airborne lidar map: over 1e8 returns");
+  const RayCaster caster(site.geometry);
+  const Eigen::Vector2d mid = (lo + hi) / 2;
+  const double ground_z =
+      site.geometry.ground.nx > 0 ? site.geometry.ground.HeightAt(mid.x(), mid.y()) : 0.0;
+  const double sensor_z = ground_z + p.altitude;
+  const int ny = static_cast<int>(std::ceil((hi.y() - lo.y()) / p.point_spacing));
+  const int nx = static_cast<int>(std::ceil((hi.x() - lo.x()) / p.point_spacing));
+  std::vector<std::vector<Eigen::Vector3f>> rows(ny);
+#pragma omp parallel for schedule(dynamic)
+  for (int iy = 0; iy < ny; ++iy) {
+    for (int ix = 0; ix < nx; ++ix) {
+      // A jittered sample of the ground plane, scanned from the nearest flight line above it.
+      const std::uint64_t k =
+          Mix(p.seed * 2654435761ULL + static_cast<std::uint64_t>(iy) * 1000003ULL + ix);
+      const double x = lo.x() + (ix + HashUniform(k)) * p.point_spacing;
+      const double y = lo.y() + (iy + HashUniform(k + 1)) * p.point_spacing;
+      const double line_x =
+          lo.x() + (std::floor((x - lo.x()) / p.line_spacing) + 0.5) * p.line_spacing;
+      const Eigen::Vector3d from(line_x, y, sensor_z);
+      const Eigen::Vector3d dir = Eigen::Vector3d(x, y, ground_z) - from;
+      const auto hit = caster.Cast(from, dir, p.max_range);
+      if (!hit) continue;
+      const Eigen::Vector3d q = hit->point + dir.normalized() * (p.noise * HashGaussian(k + 2));
+      rows[iy].push_back(q.cast<float>());
+    }
+  }
+  auto cloud = std::make_shared<Cloud>();
+  for (const auto& r : rows) {
+    for (const Eigen::Vector3f& q : r) cloud->push_back(PointT(q.x(), q.y(), q.z()));
+  }
+  if (cloud->empty()) return absl::InvalidArgumentError("airborne lidar map: no ray hit the scene");
+  cloud->width = static_cast<std::uint32_t>(cloud->size());
+  cloud->height = 1;
+  return cloud;
+}
+
 absl::StatusOr<ColourCloudPtr> SimulateColouredUavMap(const SiteModel& site,
                                                       const UavMapParams& p) {
   auto points = CastUavPoints(site, p);
@@ -790,8 +838,8 @@ CloudPtr SimulateLidarScan(const RayCaster& caster, const Eigen::Isometry3d& T_m
 #pragma omp parallel for schedule(static)
   for (int row = 0; row < rows; ++row) {
     const double e = rows == 1 ? lidar.min_elevation
-                               : lidar.min_elevation + row * (lidar.max_elevation - lidar.min_elevation) /
-                                                           (rows - 1);
+                               : lidar.min_elevation +
+                                     row * (lidar.max_elevation - lidar.min_elevation) / (rows - 1);
     for (int col = 0; col < cols; ++col) {
       const double a = col * 2 * M_PI / cols;
       const Eigen::Vector3d ds(std::cos(e) * std::cos(a), std::cos(e) * std::sin(a), std::sin(e));
@@ -851,8 +899,8 @@ absl::StatusOr<UgvRun> SimulateUgvRun(const SiteModel& site, const UgvRunParams&
     T.linear().col(0) = x;
     T.linear().col(1) = z.cross(x);
     T.linear().col(2) = z;
-    T.translation() = Eigen::Vector3d(xy.x(), xy.y(), g.HeightAt(xy.x(), xy.y())) +
-                      p.lidar.sensor_height * z;
+    T.translation() =
+        Eigen::Vector3d(xy.x(), xy.y(), g.HeightAt(xy.x(), xy.y())) + p.lidar.sensor_height * z;
     truth.push_back(T);
   }
   UgvRun run;

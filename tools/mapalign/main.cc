@@ -69,6 +69,9 @@ commands:
             [--uav-altitude M] [--uav-outliers F] [--no-obliques]: 3d builds terrain, building
             prisms and trees (trunk + crown) from the tile; the map is the tile itself (lidar)
             or a multi-view-stereo-like map from nadir and oblique images (photogrammetry).
+            --scene outdoor --uav-map lidar: the site's map is an airborne LiDAR survey
+            (flight lines at --uav-altitude M, default 80; returns every --uav-ray-spacing M,
+            default 0.75) in place of the ray-cast camera map.
   submap    --run DIR/manifest.json --out FILE.pcd [--scans K] [--voxel-size M]
             [--truth-out FILE.json]
             The run's first K scans (default all) accumulated in the odometry frame (the sub-map

@@ -10,7 +10,9 @@
 //                                       photogrammetry-like map of the scene (--uav-altitude M,
 //                                       --uav-ray-spacing M, --map-voxel M, --uav-outliers F,
 //                                       --no-obliques); outdoor/indoor: photogrammetry replaces
-//                                       their ray-cast map
+//                                       their ray-cast map; outdoor: lidar is an airborne LiDAR
+//                                       survey (--uav-altitude M, --uav-ray-spacing M: the
+//                                       returns' spacing on the ground)
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -127,10 +129,11 @@ int SimulateCommand(int argc, char** argv) {
   const std::string uav_map =
       a->Get("uav-map").value_or(scene == "outdoor" || scene == "indoor" ? "simulated" : "lidar");
   const bool photo = uav_map == "photogrammetry";
-  if (uav_map == "lidar" && (scene == "outdoor" || scene == "indoor")) {
+  if (uav_map == "lidar" && scene == "indoor") {
     return ReportFailure(absl::InvalidArgumentError(
-        "--uav-map lidar needs a tile scene (autzen, tile); outdoor and indoor have none"));
+        "--uav-map lidar: an airborne survey sees only the hall's roof; use outdoor or a tile"));
   }
+  const bool airborne = uav_map == "lidar" && scene == "outdoor";
   if (uav_map != "lidar" && uav_map != "photogrammetry" && uav_map != "simulated") {
     return ReportFailure(absl::InvalidArgumentError(
         absl::StrCat("--uav-map: expected lidar or photogrammetry, got '", uav_map, "'")));
@@ -173,6 +176,10 @@ int SimulateCommand(int argc, char** argv) {
   photo_params.altitude = *photo_altitude;
   photo_params.outlier_fraction = *photo_outliers;
   photo_params.obliques = !a->Has("no-obliques");
+  AirborneLidarParams als;
+  als.seed = run_params.seed;
+  if (a->Has("uav-altitude")) als.altitude = *photo_altitude;
+  if (a->Has("uav-ray-spacing")) als.point_spacing = *ray_spacing;
 
   const auto t0 = std::chrono::steady_clock::now();
   absl::StatusOr<SiteModel> site = absl::UnknownError("unset");
@@ -239,7 +246,11 @@ int SimulateCommand(int argc, char** argv) {
   PhotogrammetryStats photo_stats;
   double map_seconds = 0;
   const auto tm = std::chrono::steady_clock::now();
-  if (photo) {
+  if (airborne) {
+    auto m = SimulateAirborneLidarMap(*site, als);
+    if (!m.ok()) return ReportFailure(m.status());
+    map = *m;
+  } else if (photo) {
     auto m = SimulateColouredPhotogrammetryMap(*site, photo_params, &photo_stats);
     if (!m.ok()) return ReportFailure(m.status());
     colour_map = *m;
@@ -288,7 +299,8 @@ int SimulateCommand(int argc, char** argv) {
     if (s.points->empty()) {
       return ReportFailure(absl::InternalError(absl::StrCat("scan ", i, " saw nothing")));
     }
-    if (absl::Status st = SavePcd((out / file).string(), *s.points); !st.ok()) return ReportFailure(st);
+    if (absl::Status st = SavePcd((out / file).string(), *s.points); !st.ok())
+      return ReportFailure(st);
     scan_points += s.points->size();
     manifest.scans.push_back({file, s.T_odom_scan, s.T_map_scan});
   }
@@ -332,6 +344,13 @@ int SimulateCommand(int argc, char** argv) {
         {"inliers", photo_stats.inliers},
         {"outliers", photo_stats.outliers},
         {"seconds", map_seconds}};
+  } else if (airborne) {
+    manifest.extra["uav"] = {{"kind", "airborne_lidar"},
+                             {"altitude", als.altitude},
+                             {"line_spacing", als.line_spacing},
+                             {"point_spacing", als.point_spacing},
+                             {"noise", als.noise},
+                             {"seconds", map_seconds}};
   } else if (site->aerial_cloud == nullptr) {
     manifest.extra["uav"] = {
         {"cameras", site->camera_positions.size()},
@@ -365,8 +384,7 @@ int SimulateCommand(int argc, char** argv) {
   if (absl::Status s = WriteManifest((out / "manifest.json").string(), manifest); !s.ok()) {
     return ReportFailure(s);
   }
-  const double secs =
-      std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   std::printf(
       "simulated %s (seed %llu): map %zu points (%.1f s), %zu scans (%zu points) in %.1f s -> %s\n",
       scene.c_str(), static_cast<unsigned long long>(run_params.seed), map_points, map_seconds,
