@@ -248,6 +248,8 @@ void ResultToProto(const AlignResult& result, v1::AlignResponse* out) {
     p->set_source(h.from_grid ? v1::HYPOTHESIS_SOURCE_GRID : v1::HYPOTHESIS_SOURCE_DESCRIPTORS);
     p->set_grid_score(h.grid_score);
     p->set_plane_fitness(h.plane_fitness);
+    p->set_above_top(h.above_top);
+    p->set_above_top_support(h.above_top_support);
     if (h.has_covariance) {
       for (int r = 0; r < 6; ++r) {
         for (int c = 0; c < 6; ++c) p->add_covariance(h.covariance(r, c));
@@ -276,6 +278,7 @@ void ResultToProto(const AlignResult& result, v1::AlignResponse* out) {
   pd->set_grid_candidates(d.grid_candidates);
   pd->set_grid_refined(d.grid_refined);
   pd->set_overlap_distance(d.overlap_distance);
+  pd->set_least_above_top(d.least_above_top);
 }
 
 absl::StatusOr<AlignResult> ResultFromProto(const v1::AlignResponse& response) {
@@ -294,6 +297,8 @@ absl::StatusOr<AlignResult> ResultFromProto(const v1::AlignResponse& response) {
     h.from_grid = p.source() == v1::HYPOTHESIS_SOURCE_GRID;
     h.grid_score = p.grid_score();
     h.plane_fitness = p.plane_fitness();
+    h.above_top = p.above_top();
+    h.above_top_support = p.above_top_support();
     if (p.covariance_size() == 36) {
       for (int k = 0; k < 36; ++k) h.covariance(k / 6, k % 6) = p.covariance(k);
       h.has_covariance = h.covariance.allFinite();
@@ -323,6 +328,7 @@ absl::StatusOr<AlignResult> ResultFromProto(const v1::AlignResponse& response) {
   r.diagnostics.grid_candidates = d.grid_candidates();
   r.diagnostics.grid_refined = d.grid_refined();
   r.diagnostics.overlap_distance = d.overlap_distance();
+  r.diagnostics.least_above_top = d.least_above_top();
   return r;
 }
 

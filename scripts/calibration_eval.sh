@@ -1,7 +1,8 @@
 #!/bin/bash
 # The runs behind the confidence model (RankHypotheses): per-hypothesis evidence with its truth, from
 # `mapalign eval` of the default preset. Two sets, kept apart:
-#   fit:  the simulated accident sites only (outdoor and indoor, seeds 1-3);
+#   fit:  the simulated accident sites only (outdoor and indoor, seeds 1-3; the outdoor site also
+#         with an airborne LiDAR survey as its map, "als": sparse, roofs and ground, few walls);
 #   test: other seeds of those sites (4-5), and scenes the fit never saw: ground runs over the
 #         real airborne tile, registered into the tile itself and into a photogrammetry-like map
 #         of it, and negatives (sub-maps of one site registered into another's map).
@@ -56,6 +57,7 @@ if [ "$ONLY" != test ]; then
   for s in 1 2 3; do
     sim "outdoor-$s" --scene outdoor --seed "$s" && eval_run fit "outdoor-$s"
     sim "indoor-$s" --scene indoor --seed "$s" && eval_run fit "indoor-$s"
+    sim "als-$s" --scene outdoor --uav-map lidar --seed "$s" && eval_run fit "als-$s"
   done
   : > "$OUT/fit/negatives.jsonl"
   negative fit outdoor-1 indoor-1 outdoor-1-in-indoor-1
@@ -64,11 +66,14 @@ if [ "$ONLY" != test ]; then
   negative fit indoor-2 indoor-3 indoor-2-in-indoor-3
   negative fit outdoor-3 indoor-2 outdoor-3-in-indoor-2
   negative fit indoor-3 outdoor-1 indoor-3-in-outdoor-1
+  negative fit als-1 als-2 als-1-in-als-2
+  negative fit outdoor-2 als-3 outdoor-2-in-als-3
 fi
 if [ "$ONLY" != fit ]; then
   for s in 4 5; do
     sim "outdoor-$s" --scene outdoor --seed "$s" && eval_run test "outdoor-$s"
     sim "indoor-$s" --scene indoor --seed "$s" && eval_run test "indoor-$s"
+    sim "als-$s" --scene outdoor --uav-map lidar --seed "$s" && eval_run test "als-$s"
   done
   [ -f "$TILE" ] || { echo "tile missing: $TILE" >&2; exit 2; }
   tile=(--scene tile --tile "$TILE" --tile-units feet --tile-scene 3d)
@@ -86,4 +91,6 @@ if [ "$ONLY" != fit ]; then
   negative test outdoor-5 indoor-4 outdoor-5-in-indoor-4
   negative test photo-1 indoor-5 photo-1-in-indoor-5
   negative test indoor-5 photo-2 indoor-5-in-photo-2
+  negative test als-4 als-5 als-4-in-als-5
+  negative test lidar-1 als-4 lidar-1-in-als-4
 fi

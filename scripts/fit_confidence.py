@@ -5,7 +5,15 @@ Each request's distinct hypotheses compete with "none of these": hypothesis i ge
 s_i = w . x_i (features below) and the probability p_i = exp(s_i) / (1 + sum_j exp(s_j)), so the
 probabilities of one answer add up to at most 1 and the rest is "none". w is the maximum
 likelihood fit (Newton, a small L2 penalty) over the requests of the fit set, where a request's
-label is the set of its hypotheses within 3 m / 5 deg of the truth (none when empty).
+label is the set of its hypotheses within 3 m / 5 deg of the truth (none when empty), in two
+stages:
+  1. every weight but the free-space one on the sites whose map is camera-made (simulated
+     photogrammetry: walls seen, evidence strong) and their negatives;
+  2. with those fixed, the free-space weight and the bias on the whole fit set, the airborne LiDAR
+     sites ("als": roofs and ground, few walls) included, where a right placement's evidence is
+     weak and what tells it from a wrong one is the free space it leaves empty.
+Fitting all weights on everything at once lets the weak airborne evidence drag down the camera
+sites' calibration (measured: far fewer right answers at 0.5 or more indoors).
 The deployed model is that fit with "none" made more likely by a margin delta (every logit lowered
 by delta): the smallest multiple of 0.1 that keeps every wrong hypothesis of the fit set under
 SAFE_BELOW. It trades a little calibration for no confident wrong answer on the fit set; both are
@@ -15,10 +23,11 @@ Input: the raw results of scripts/calibration_eval.sh: DIR/fit and DIR/test, eac
 `<run>/results.json` (`mapalign eval`, the hypotheses of every trial with their truth) and
 `negatives.jsonl` (`mapalign register --json` of sub-maps into another site's map: all wrong).
 
-usage: python3 scripts/fit_confidence.py DIR [--model-out FILE] [--png FILE] [--cpp]
+usage: python3 scripts/fit_confidence.py DIR [--model-out FILE] [--png FILE] [--cpp] [--single-stage]
   prints the fit and test figures as Markdown tables (docs/evaluation.md, Calibration);
   --model-out writes the weights and figures as JSON; --png the reliability diagram;
-  --cpp prints the weights as the C++ initialiser of HypothesisParams::confidence_weights.
+  --cpp prints the weights as the C++ initialiser of HypothesisParams::confidence_weights;
+  --single-stage fits every weight on the whole fit set at once (the comparison; not deployed).
 """
 import glob
 import json
@@ -30,17 +39,39 @@ import numpy as np
 
 # The features of one hypothesis; the C++ twin is ConfidenceFeatures in core/pipeline/hypotheses.cc
 # (same order). rmse_share is rmse over the overlap distance the request was scored with
-# (AlignDiagnostics::overlap_distance, twice the working voxel).
-FEATURES = ["bias", "fitness", "agreement", "structure", "plane_fitness", "rmse_share"]
+# (AlignDiagnostics::overlap_distance, twice the working voxel); above_top_excess is above_top
+# less the request's least (AlignDiagnostics::least_above_top; the recorded hypotheses' least
+# when a record has none).
+FEATURES = ["bias", "fitness", "agreement", "structure", "plane_fitness", "rmse_share",
+            "above_top_excess"]
+STAGE2 = (0, 6)  # the weights fitted in stage 2 (indices into FEATURES)
+STAGE2_GROUPS = ("als",)  # run groups (and negatives naming them) left out of stage 1
 L2 = 0.01  # on every weight but the bias
 SAFE_BELOW = 0.45  # the deployed model's bound on the fit set's wrong hypotheses
+# The model before the free-space feature (fitted on the camera-map sites alone), for comparison
+# on the same records: its free-space weight is 0.
+PREVIOUS_WEIGHTS = [-21.5066, 9.1111, 17.3708, 11.6643, 6.8486, -19.0912, 0.0]
 BINS = 10
 THRESHOLDS = (0.3, 0.5)
 
 
-def features(h, overlap_distance):
+def features(h, overlap_distance, least_above_top):
     return [1.0, h["fitness"], h["agreement"], h["structure"], h["plane_fitness"],
-            min(1.0, h["rmse"] / max(overlap_distance, 1e-9))]
+            min(1.0, h["rmse"] / max(overlap_distance, 1e-9)),
+            max(0.0, h["above_top"] - least_above_top)]
+
+
+LEAST_SUPPORT = 0.5  # kLeastAboveTopSupport (core/pipeline/hypotheses.h)
+
+
+def least_above_top(record, hs):
+    """The request's AlignDiagnostics::least_above_top; for a record without it, the least over
+    its hypotheses (those on the map enough, when the record says)."""
+    v = record.get("least_above_top")
+    if v is not None:
+        return v
+    on = [h["above_top"] for h in hs if h.get("above_top_support", 1.0) >= LEAST_SUPPORT]
+    return min(on, default=0.0)
 
 
 def _ramp(v, lo, hi):
@@ -71,7 +102,8 @@ def load(set_dir):
         group = run.split("-")[0]
         for t in d["trials"]:
             hs = t.get("hypotheses", [])
-            X = np.array([features(h, t["overlap_distance"]) for h in hs],
+            least = least_above_top(t, hs)
+            X = np.array([features(h, t["overlap_distance"], least) for h in hs],
                          dtype=float).reshape(len(hs), len(FEATURES))
             y = np.array([1.0 if h["success"] else 0.0 for h in hs])
             requests.append((group, run, X, y, previous_rule(hs)))
@@ -84,7 +116,8 @@ def load(set_dir):
                 d = json.loads(line)
                 hs = d["hypotheses"]
                 od = d["diagnostics"]["overlap_distance"]
-                X = np.array([features(h, od) for h in hs],
+                least = least_above_top(d["diagnostics"], hs)
+                X = np.array([features(h, od, least) for h in hs],
                              dtype=float).reshape(len(hs), len(FEATURES))
                 requests.append(("negative", d["label"], X, np.zeros(len(hs)),
                                  previous_rule(hs)))
@@ -100,9 +133,11 @@ def probabilities(w, X):
     return e / (math.exp(-m) + e.sum())
 
 
-def fit(requests):
+def fit(requests, free=None, w0=None):
+    """The maximum likelihood weights; only those in `free` (all by default) move from w0."""
     d = len(FEATURES)
-    w = np.zeros(d)
+    w = np.zeros(d) if w0 is None else np.array(w0, dtype=float)
+    free = list(range(d)) if free is None else list(free)
     reg = np.full(d, L2)
     reg[0] = 0.0
     for _ in range(100):
@@ -125,11 +160,46 @@ def fit(requests):
             if y.sum() > 0:
                 mq = q @ X
                 H += (X * q[:, None]).T @ X - np.outer(mq, mq)
-        step = np.linalg.solve(H - 1e-9 * np.eye(d), g)
-        w = w - step
-        if np.abs(step).max() < 1e-8:
+        Hf = H[np.ix_(free, free)]
+        step = np.linalg.solve(Hf - 1e-9 * np.eye(len(free)), g[free])
+        # Newton with step halving: never a step that lowers the penalised likelihood.
+        base = log_likelihood(w, requests, reg)
+        t = 1.0
+        while t > 1e-6:
+            trial = w.copy()
+            trial[free] = w[free] - t * step
+            if log_likelihood(trial, requests, reg) >= base - 1e-12:
+                break
+            t /= 2
+        w = trial
+        if np.abs(t * step).max() < 1e-8:
             break
     return w
+
+
+def log_likelihood(w, requests, reg):
+    """The penalised log-likelihood of the label sets (the none term where a request has none)."""
+    total = -0.5 * float(reg @ (w * w))
+    for _, _, X, y, *_ in requests:
+        if len(X) == 0:
+            continue
+        p = probabilities(w, X)
+        total += math.log(max(float((p * y).sum()) if y.sum() > 0 else 1.0 - float(p.sum()),
+                              1e-300))
+    return total
+
+
+def in_stage1(request):
+    group, run = request[0], request[1]
+    names = run.split("-in-") if group == "negative" else [run]
+    return not any(n.split("-")[0] in STAGE2_GROUPS for n in names)
+
+
+def fit_staged(requests):
+    """Stage 1 on the camera-map sites (the free-space weight held at 0), then stage 2."""
+    first = [i for i in range(len(FEATURES)) if i not in STAGE2[1:]]
+    w1 = fit([r for r in requests if in_stage1(r)], free=first)
+    return fit(requests, free=STAGE2, w0=w1)
 
 
 def safety_margin(w, requests):
@@ -212,7 +282,7 @@ def main(argv):
     if not argv or argv[0].startswith("-"):
         print(__doc__, file=sys.stderr)
         return 2
-    root, model_out, png, cpp = argv[0], None, None, False
+    root, model_out, png, cpp, single = argv[0], None, None, False, False
     i = 1
     while i < len(argv):
         if argv[i] == "--model-out":
@@ -221,30 +291,40 @@ def main(argv):
             png, i = argv[i + 1], i + 2
         elif argv[i] == "--cpp":
             cpp, i = True, i + 1
+        elif argv[i] == "--single-stage":
+            single, i = True, i + 1
         else:
             print(f"unknown option {argv[i]}", file=sys.stderr)
             return 2
     fit_set = load(os.path.join(root, "fit"))
-    test_set = load(os.path.join(root, "test"))
     if not fit_set:
         print(f"no fit runs under {root}/fit", file=sys.stderr)
         return 2
-    fitted = fit(fit_set)
+    fitted = fit(fit_set) if single else fit_staged(fit_set)
     delta = safety_margin(fitted, fit_set)
     w = fitted.copy()
     w[0] -= delta
     if cpp:
         print("{" + ", ".join(f"{v:.4f}" for v in w) + "}")
         return 0
+    test_set = load(os.path.join(root, "test"))
     groups = sorted({g for g, *_ in test_set})
     rows = [("fit, maximum likelihood", summary(fitted, fit_set)),
             ("fit", summary(w, fit_set)), ("test (all)", summary(w, test_set))]
     rows += [(f"test: {g}", summary(w, [r for r in test_set if r[0] == g])) for g in groups]
+    rows += [(f"fit: {g}", summary(w, [r for r in fit_set if r[0] == g]))
+             for g in sorted({g for g, *_ in fit_set})]
     print("Deployed weights (" + ", ".join(FEATURES) + "): " +
           ", ".join(f"{v:+.3f}" for v in w) + f"; margin delta {delta:.1f} on the maximum "
           "likelihood fit's bias " + f"{fitted[0]:+.3f}.")
     print()
     table(rows)
+    print()
+    print("The same test records under the previous weights (" +
+          ", ".join(f"{v:+.3f}" for v in PREVIOUS_WEIGHTS) + "):")
+    print()
+    prev = np.array(PREVIOUS_WEIGHTS)
+    table([(f"test: {g}", summary(prev, [r for r in test_set if r[0] == g])) for g in groups])
     if model_out:
         with open(model_out, "w") as f:
             json.dump({"features": FEATURES, "weights": list(w), "fitted_weights": list(fitted),

@@ -177,11 +177,40 @@ TEST(BevGrid, HeightAboveTerrainIsClampedAndTerrainFollowsTheGround) {
   EXPECT_FLOAT_EQ(at(g->terrain, 12, 12), 1.0f);  // the roof is not terrain
   EXPECT_FLOAT_EQ(at(g->height, 30, 30), 0.0f);
   EXPECT_FLOAT_EQ(at(g->terrain, 30, 30), 1.0f);
+  EXPECT_FLOAT_EQ(at(g->top, 12, 12), 7.0f);  // the top surface keeps the roof
+  EXPECT_FLOAT_EQ(at(g->top, 30, 30), 1.0f);
   EXPECT_EQ(BuildBevGrid(Cloud(), 1.0).status().code(), absl::StatusCode::kInvalidArgument);
   EXPECT_EQ(BuildBevGrid(c, 0.0).status().code(), absl::StatusCode::kInvalidArgument);
   auto cell = ChooseBevCell(c);
   ASSERT_TRUE(cell.ok());
   EXPECT_NEAR(*cell, 1.25, 1e-6);  // 4 points per m^2: 0.5 m spacing, x 2.5
+}
+
+TEST(BevMap, AboveTopShareIsNearZeroAtTheTruePoseOnly) {
+  const auto town = Town(3);
+  const CloudPtr map_cloud = AerialMap(town);
+  auto grid = BuildBevGrid(*map_cloud, 1.0);
+  ASSERT_TRUE(grid.ok()) << grid.status();
+  auto map = BevMap::Build(std::move(*grid), BevGridParams{}, 60.0);
+  ASSERT_TRUE(map.ok()) << map.status();
+  // The view in the map frame: at the identity, walls stand under the roofs' edges.
+  const CloudPtr view = GroundView(town, 0.0, 0.0, 35.0);
+  std::size_t on = 0;
+  EXPECT_LT(AboveTopShare(*map, *view, Eigen::Isometry3d::Identity(), 1.0, &on), 0.01);
+  EXPECT_GT(on, view->size() / 2);
+  // Moved sideways, walls stand on open ground: in space the drone saw empty.
+  Eigen::Isometry3d moved = Eigen::Isometry3d::Identity();
+  moved.translation() = Eigen::Vector3d(17.0, -9.0, 0.0);
+  EXPECT_GT(AboveTopShare(*map, *view, moved, 1.0), 0.05);
+  // Lifted 3 m, everything floats above the terrain and most of it above the roofs.
+  Eigen::Isometry3d lifted = Eigen::Isometry3d::Identity();
+  lifted.translation().z() = 3.0;
+  EXPECT_GT(AboveTopShare(*map, *view, lifted, 1.0), 0.5);
+  // Off the grid: no point on an observed cell, share 0.
+  Eigen::Isometry3d away = Eigen::Isometry3d::Identity();
+  away.translation().x() = 1000.0;
+  EXPECT_EQ(AboveTopShare(*map, *view, away, 1.0, &on), 0.0);
+  EXPECT_EQ(on, 0u);
 }
 
 TEST(BevSearch, FindsTheYawAndPositionOfAGroundView) {

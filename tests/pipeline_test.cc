@@ -424,6 +424,37 @@ TEST(Hypotheses, ProbabilitiesOverDistinctHypotheses) {
   EXPECT_EQ(RankHypotheses({a, b}, p).size(), 1u);
 }
 
+TEST(Hypotheses, FreeSpaceCountsAgainstTheCleanestPlacement) {
+  HypothesisParams p;
+  p.min_confidence = 0.0;
+  ScoredCandidate a = GoodCandidate();
+  a.above_top = 0.3;  // a ceiling over every placement: the same at both
+  a.above_top_support = 1.0;
+  ScoredCandidate b = a;
+  b.T_map_submap.translation() = Eigen::Vector3d(10, 0, 0);
+  RankStats stats;
+  auto tied = RankHypotheses({a, b}, p, &stats);
+  ASSERT_EQ(tied.size(), 2u);
+  EXPECT_DOUBLE_EQ(stats.least_above_top, 0.3);
+  EXPECT_DOUBLE_EQ(tied[0].confidence, tied[1].confidence) << "no excess, no evidence";
+  // b puts a tenth of the sub-map more into space the drone saw empty: a wins.
+  b.above_top = 0.4;
+  auto ranked = RankHypotheses({b, a}, p, &stats);
+  ASSERT_GE(ranked.size(), 1u);
+  EXPECT_EQ(ranked[0].T_map_submap.translation().x(), 0.0);
+  EXPECT_DOUBLE_EQ(ranked[0].above_top, 0.3);
+  // A placement mostly off the map is clean for want of evidence: it does not set the least.
+  ScoredCandidate off = a;
+  off.T_map_submap.translation() = Eigen::Vector3d(500, 0, 0);
+  off.above_top = 0.0;
+  off.above_top_support = kLeastAboveTopSupport / 2;
+  RankHypotheses({a, off}, p, &stats);
+  EXPECT_DOUBLE_EQ(stats.least_above_top, 0.3);
+  off.above_top_support = 1.0;
+  RankHypotheses({a, off}, p, &stats);
+  EXPECT_DOUBLE_EQ(stats.least_above_top, 0.0);
+}
+
 TEST(Hypotheses, FeaturesInTheFittersOrder) {
   // scripts/fit_confidence.py computes the same features in this order (FEATURES).
   HypothesisParams p;
@@ -436,6 +467,11 @@ TEST(Hypotheses, FeaturesInTheFittersOrder) {
   EXPECT_DOUBLE_EQ(x[3], 0.4);
   EXPECT_DOUBLE_EQ(x[4], 0.95);
   EXPECT_DOUBLE_EQ(x[5], 0.25);
+  EXPECT_DOUBLE_EQ(x[6], 0.0);
+  c.above_top = 0.3;
+  EXPECT_DOUBLE_EQ(ConfidenceFeatures(c, p, 0.1)[6], 0.3 - 0.1);  // the excess over the least
+  EXPECT_DOUBLE_EQ(ConfidenceFeatures(c, p, 0.5)[6], 0.0);
+  c.above_top = 0.0;
   // Which search found the pose, its grid score and its descriptor inliers do not count.
   ScoredCandidate g = c;
   g.from_grid = true;

@@ -123,6 +123,8 @@ TEST(ConvertTest, PosesAndResultsRoundTrip) {
   h.from_grid = true;
   h.grid_score = 0.45;
   h.plane_fitness = 0.7;
+  h.above_top = 0.05;
+  h.above_top_support = 0.9;
   for (int k = 0; k < 36; ++k) h.covariance(k / 6, k % 6) = 0.001 * (k + 1);
   h.has_covariance = true;
   r.hypotheses.push_back(h);
@@ -153,6 +155,8 @@ TEST(ConvertTest, PosesAndResultsRoundTrip) {
   EXPECT_FALSE(back->hypotheses[1].from_grid);
   EXPECT_DOUBLE_EQ(back->hypotheses[0].grid_score, 0.45);
   EXPECT_DOUBLE_EQ(back->hypotheses[0].plane_fitness, 0.7);
+  EXPECT_DOUBLE_EQ(back->hypotheses[0].above_top, 0.05);
+  EXPECT_DOUBLE_EQ(back->hypotheses[0].above_top_support, 0.9);
   EXPECT_DOUBLE_EQ(back->timings_ms.matching, 12.5);
   EXPECT_EQ(back->diagnostics.correspondences, 321u);
   EXPECT_TRUE(back->diagnostics.gravity_estimated);
@@ -294,20 +298,20 @@ TEST(ServerFlagsTest, ParsesEveryFlagAndRejectsBadOnes) {
   EXPECT_TRUE(o->insecure);
 
   // Neither TLS with tokens nor --insecure; TLS halves; mTLS without TLS.
-  for (std::vector<const char*> bad :
-       {std::vector<const char*>{"s"},
-        {"s", "--tls-cert", "c.pem", "--tls-key", "k.pem"},
-        {"s", "--tokens", "t.txt"},
-        {"s", "--tls-cert", "c.pem", "--tokens", "t.txt"},
-        {"s", "--insecure", "--tls-client-ca", "ca.pem"}}) {
+  for (std::vector<const char*> bad : {std::vector<const char*>{"s"},
+                                       {"s", "--tls-cert", "c.pem", "--tls-key", "k.pem"},
+                                       {"s", "--tokens", "t.txt"},
+                                       {"s", "--tls-cert", "c.pem", "--tokens", "t.txt"},
+                                       {"s", "--insecure", "--tls-client-ca", "ca.pem"}}) {
     EXPECT_EQ(
         server::ParseServerFlags(static_cast<int>(bad.size()), bad.data(), &help).status().code(),
         absl::StatusCode::kInvalidArgument)
         << bad.size();
   }
-  const char* secure[] = {"s",         "--tls-cert",      "c.pem",  "--tls-key", "k.pem",
-                          "--tokens",  "t.txt",           "--tls-client-ca", "ca.pem",
-                          "--idle-timeout", "2.5",        "--max-chunks", "10"};
+  const char* secure[] = {"s",      "--tls-cert",     "c.pem", "--tls-key",
+                          "k.pem",  "--tokens",       "t.txt", "--tls-client-ca",
+                          "ca.pem", "--idle-timeout", "2.5",   "--max-chunks",
+                          "10"};
   auto so = server::ParseServerFlags(static_cast<int>(std::size(secure)), secure, &help);
   ASSERT_TRUE(so.ok()) << so.status();
   EXPECT_FALSE(so->insecure);

@@ -226,6 +226,7 @@ BevGrid Coarsen(const BevGrid& g) {
   c.ny = (g.ny + 1) / 2;
   c.height.assign(static_cast<std::size_t>(c.nx) * c.ny, kNaN);
   c.terrain.assign(c.height.size(), kNaN);
+  c.top.assign(c.height.size(), kNaN);
   for (int y = 0; y < g.ny; ++y) {
     for (int x = 0; x < g.nx; ++x) {
       const std::size_t i = x + static_cast<std::size_t>(g.nx) * y;
@@ -236,6 +237,9 @@ BevGrid Coarsen(const BevGrid& g) {
       if (std::isfinite(g.terrain[i])) {
         c.terrain[k] =
             std::isnan(c.terrain[k]) ? g.terrain[i] : std::min(c.terrain[k], g.terrain[i]);
+      }
+      if (std::isfinite(g.top[i])) {
+        c.top[k] = std::isnan(c.top[k]) ? g.top[i] : std::max(c.top[k], g.top[i]);
       }
     }
   }
@@ -449,6 +453,7 @@ absl::StatusOr<BevGrid> BuildBevGrid(const Cloud& cloud, double cell, const BevG
   for (std::size_t i = 0; i < n; ++i) {
     if (std::isnan(zmax[i])) g.terrain[i] = kNaN;
   }
+  g.top = std::move(zmax);
   return g;
 }
 
@@ -475,7 +480,8 @@ absl::StatusOr<BevMap> BevMap::Build(BevGrid grid, const BevGridParams& params,
                                      double max_submap_radius) {
   if (grid.nx <= 0 || grid.ny <= 0 ||
       grid.height.size() != static_cast<std::size_t>(grid.nx) * grid.ny ||
-      grid.terrain.size() != grid.height.size() || !(grid.cell > 0) || !std::isfinite(grid.cell)) {
+      grid.terrain.size() != grid.height.size() || grid.top.size() != grid.height.size() ||
+      !(grid.cell > 0) || !std::isfinite(grid.cell)) {
     return absl::InvalidArgumentError("BEV map: malformed grid");
   }
   if (!(max_submap_radius > 0) || !std::isfinite(max_submap_radius)) {
@@ -717,6 +723,36 @@ double ScoreBevPose(const BevMap& map, const BevSubmap& sub, const Eigen::Isomet
   const double s = Ncc(fine, r, ux, uy, &ov);
   if (overlap != nullptr) *overlap = ov;
   return s;
+}
+
+double AboveTopShare(const BevMap& map, const Cloud& cloud, const Eigen::Isometry3d& T_map_cloud,
+                     double margin, std::size_t* on_map) {
+  const BevGrid& g = BevSearch::StateOf(map).fine.grid;
+  const Eigen::Matrix3f R = T_map_cloud.linear().cast<float>();
+  const Eigen::Vector3f t = T_map_cloud.translation().cast<float>();
+  std::size_t on = 0, above = 0;
+  for (const PointT& p : cloud.points) {
+    const Eigen::Vector3f q = R * p.getVector3fMap() + t;
+    if (!q.allFinite()) continue;
+    const double fx = (q.x() - g.origin.x()) / g.cell;
+    const double fy = (q.y() - g.origin.y()) / g.cell;
+    if (!(fx >= 0 && fy >= 0 && fx < g.nx && fy < g.ny)) continue;
+    const int x = static_cast<int>(fx), y = static_cast<int>(fy);
+    if (!std::isfinite(g.top[x + static_cast<std::size_t>(g.nx) * y])) continue;
+    float highest = -std::numeric_limits<float>::infinity();
+    for (int dy = -1; dy <= 1; ++dy) {
+      for (int dx = -1; dx <= 1; ++dx) {
+        const int nx = x + dx, ny = y + dy;
+        if (nx < 0 || ny < 0 || nx >= g.nx || ny >= g.ny) continue;
+        const float v = g.top[nx + static_cast<std::size_t>(g.nx) * ny];
+        if (std::isfinite(v)) highest = std::max(highest, v);
+      }
+    }
+    ++on;
+    if (q.z() > highest + margin) ++above;
+  }
+  if (on_map != nullptr) *on_map = on;
+  return on > 0 ? static_cast<double>(above) / static_cast<double>(on) : 0.0;
 }
 
 absl::StatusOr<std::vector<BevCandidate>> SearchBev(const BevMap& map, const BevSubmap& sub,

@@ -40,8 +40,11 @@ struct BevGrid {
   Eigen::Vector2d origin = Eigen::Vector2d::Zero();  ///< corner of cell (0, 0) [m]
   int nx = 0;
   int ny = 0;
-  std::vector<float> height;     ///< clamped height above the terrain [m]
-  std::vector<float> terrain;    ///< terrain elevation [m]
+  std::vector<float> height;   ///< clamped height above the terrain [m]
+  std::vector<float> terrain;  ///< terrain elevation [m]
+  /// Elevation of the cell's highest supported point [m]: the top surface an aerial sensor saw,
+  /// with the space above it seen empty.
+  std::vector<float> top;
   std::size_t observed() const;  ///< cells with a finite height
 };
 
@@ -133,5 +136,13 @@ absl::StatusOr<std::vector<BevCandidate>> SearchBev(const BevMap& map, const Bev
 /// map's grid; `overlap` (optional) receives the share of the sub-map's cells the map observes.
 double ScoreBevPose(const BevMap& map, const BevSubmap& sub, const Eigen::Isometry3d& T_map_aligned,
                     double* overlap = nullptr);
+
+/// Of `cloud`'s points put into the map by T_map_cloud that fall on observed cells, the share
+/// higher than `margin` [m] above the map's top surface around them (the highest `top` of the
+/// cell and its 8 neighbours): points in space the aerial sensor saw empty, which a right pose
+/// does not put there (a ground robot sees nothing above the roofs and crowns a drone sees).
+/// 0 when no point falls on an observed cell; `on_map` (optional) receives how many did.
+double AboveTopShare(const BevMap& map, const Cloud& cloud, const Eigen::Isometry3d& T_map_cloud,
+                     double margin, std::size_t* on_map = nullptr);
 
 }  // namespace mapalign

@@ -477,6 +477,7 @@ absl::StatusOr<EvalReport> RunEvaluation(const EvalRun& run, const EvalParams& p
           o.timings_ms = result->timings_ms;
           o.correspondences = result->diagnostics.correspondences;
           o.overlap_distance = result->diagnostics.overlap_distance;
+          o.least_above_top = result->diagnostics.least_above_top;
           o.clique_size = result->diagnostics.clique.max_clique;
           if (result->hypotheses.empty()) return;
           o.answered = true;
@@ -493,6 +494,8 @@ absl::StatusOr<EvalReport> RunEvaluation(const EvalRun& run, const EvalParams& p
             ho.agreement = h.agreement;
             ho.grid_score = h.grid_score;
             ho.plane_fitness = h.plane_fitness;
+            ho.above_top = h.above_top;
+            ho.above_top_support = h.above_top_support;
             ho.rmse = h.rmse;
             ho.from_grid = h.from_grid;
             ho.inliers = h.inliers;

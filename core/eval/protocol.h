@@ -123,12 +123,14 @@ struct EvalParams {
 struct HypothesisOutcome {
   double confidence = 0.0;
   double fitness = 0.0;
-  double structure = 0.0;      ///< Hypothesis::structure
-  double agreement = 0.0;      ///< Hypothesis::agreement
-  double grid_score = 0.0;     ///< Hypothesis::grid_score
-  double plane_fitness = 0.0;  ///< Hypothesis::plane_fitness
-  double rmse = 0.0;           ///< Hypothesis::rmse [m]
-  bool from_grid = false;      ///< Hypothesis::from_grid
+  double structure = 0.0;          ///< Hypothesis::structure
+  double agreement = 0.0;          ///< Hypothesis::agreement
+  double grid_score = 0.0;         ///< Hypothesis::grid_score
+  double plane_fitness = 0.0;      ///< Hypothesis::plane_fitness
+  double above_top = 0.0;          ///< Hypothesis::above_top
+  double above_top_support = 0.0;  ///< Hypothesis::above_top_support
+  double rmse = 0.0;               ///< Hypothesis::rmse [m]
+  bool from_grid = false;          ///< Hypothesis::from_grid
   int inliers = 0;
   PoseError error;
   /// e^T cov^-1 e of the error e (position [m], then the rotation vector [rad], both in the map's
@@ -151,6 +153,7 @@ struct TrialOutcome {
   double fitness = 0.0;             ///< of the best hypothesis (overlap share)
   std::size_t correspondences = 0;  ///< putative correspondences of the registration
   double overlap_distance = 0.0;    ///< AlignDiagnostics::overlap_distance [m]
+  double least_above_top = 0.0;     ///< AlignDiagnostics::least_above_top
   int clique_size = 0;              ///< largest clique (clique estimator only)
   StageTimings timings_ms;
   std::size_t map_points = 0;                 ///< in the (cropped) map

@@ -577,6 +577,12 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
       scored[i].overlap = map.surface().Score(*probe, T, hp.overlap_distance, hp.near_factor);
       scored[i].from_grid = static_cast<std::size_t>(i) >= n_descriptor;
       scored[i].grid_score = grid.Score(map, T);
+      if (map.bev() != nullptr && !probe->empty()) {
+        std::size_t on_map = 0;
+        scored[i].above_top = AboveTopShare(*map.bev(), *probe, T, hp.above_top_margin, &on_map);
+        scored[i].above_top_support =
+            static_cast<double>(on_map) / static_cast<double>(probe->size());
+      }
     };
     if (todo.size() == 1) {  // as the wide pass
       refine_and_score(todo[0]);
@@ -592,7 +598,10 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
       if (!e.ok()) return e;
     }
     result.timings_ms.refinement += MsSince(t_refine);
-    return RankHypotheses(std::move(refined), options.hypotheses);
+    RankStats rank;
+    auto ranked = RankHypotheses(std::move(refined), options.hypotheses, &rank);
+    result.diagnostics.least_above_top = rank.least_above_top;
+    return ranked;
   };
 
   // In kAuto the descriptors' candidates are ranked alone first (scored on the grid all the same);

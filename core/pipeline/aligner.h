@@ -12,9 +12,9 @@ namespace mapalign {
 
 /// Counts that explain a result.
 struct AlignDiagnostics {
-  std::size_t submap_points = 0;   ///< finite input points
-  std::size_t voxel_points = 0;    ///< after cleaning and the voxel filter
-  std::size_t keypoints = 0;       ///< key-points or segments
+  std::size_t submap_points = 0;  ///< finite input points
+  std::size_t voxel_points = 0;   ///< after cleaning and the voxel filter
+  std::size_t keypoints = 0;      ///< key-points or segments
   std::size_t descriptors = 0;
   std::size_t correspondences = 0;  ///< after the mutual / ratio filters
   std::size_t candidates = 0;       ///< estimator candidates refined and scored
@@ -25,7 +25,7 @@ struct AlignDiagnostics {
   bool gravity_aligned = false;  ///< the sub-map was rotated to the given gravity (4-DoF search)
   /// The cross-view search ran on gravity estimated from the sub-map (none was given) ...
   bool gravity_estimated = false;
-  double gravity_tilt = 0.0;  ///< ... tilted this far from the sub-map frame's +z [rad]
+  double gravity_tilt = 0.0;        ///< ... tilted this far from the sub-map frame's +z [rad]
   std::size_t grid_candidates = 0;  ///< cross-view search candidates (before ICP)
   /// Cross-view candidates refined by ICP: all (up to CrossViewParams::prescore_candidates), or,
   /// when the descriptors alone were confident, only those rivalling their answer.
@@ -33,8 +33,11 @@ struct AlignDiagnostics {
   /// HypothesisParams::overlap_distance the hypotheses were scored with [m] (the confidence
   /// model's rmse feature is relative to it).
   double overlap_distance = 0.0;
-  BevSearchStats grid;              ///< the cross-view search (when it ran)
-  CliqueStats clique;            ///< the clique estimator's graph and search (when it ran)
+  /// RankStats::least_above_top of the ranking (the confidence model's free-space feature is
+  /// each hypothesis's excess over it).
+  double least_above_top = 0.0;
+  BevSearchStats grid;  ///< the cross-view search (when it ran)
+  CliqueStats clique;   ///< the clique estimator's graph and search (when it ran)
 };
 
 /// Ranked distinct hypotheses (possibly none: "no confident answer") and time per stage.

@@ -30,6 +30,11 @@ struct Hypothesis {
   /// grid search did not run).
   double grid_score = 0.0;
   double plane_fitness = 0.0;  ///< OverlapScore::plane_overlap of the pose
+  /// Share of the sub-map's points above the map's top surface (AboveTopShare in
+  /// core/crossview/bev.h: in space the aerial sensor saw empty) [0,1]; 0 without a grid.
+  double above_top = 0.0;
+  /// Share of the sub-map's points on cells the map observed (what above_top is over) [0,1].
+  double above_top_support = 0.0;
   /// The pose's 6x6 covariance (MapSurface::Covariance: ROS PoseWithCovariance order x, y, z,
   /// roll, pitch, yaw about the map's axes; m^2, rad^2), valid when has_covariance (false when
   /// fewer than 12 sub-map points lie on the map, or after ResultFromProto of a reply without one).
@@ -43,8 +48,10 @@ struct ScoredCandidate {
   int inliers = 0;
   int correspondences = 0;  ///< putative correspondences the inliers were counted among
   OverlapScore overlap;
-  bool from_grid = false;  ///< a cross-view grid candidate: min_inliers does not apply
-  double grid_score = 0.0;  ///< Hypothesis::grid_score
+  bool from_grid = false;          ///< a cross-view grid candidate: min_inliers does not apply
+  double grid_score = 0.0;         ///< Hypothesis::grid_score
+  double above_top = 0.0;          ///< Hypothesis::above_top
+  double above_top_support = 0.0;  ///< Hypothesis::above_top_support
 };
 
 /// True when a and b differ by less than max_translation [m] and max_rotation [rad].
@@ -53,11 +60,27 @@ bool IsNearDuplicate(const Eigen::Isometry3d& a, const Eigen::Isometry3d& b, dou
 
 /// The features of `c` for the confidence model (kConfidenceFeatures, in the order of
 /// HypothesisParams::confidence_weights; scripts/fit_confidence.py computes the same).
+/// `least_above_top`: the smallest above_top among the request's candidates (the last feature is
+/// c's excess over it).
 std::array<double, kConfidenceFeatures> ConfidenceFeatures(const ScoredCandidate& c,
-                                                           const HypothesisParams& params);
+                                                           const HypothesisParams& params,
+                                                           double least_above_top = 0.0);
 
 /// The logit of `c` against "none of these": confidence_weights . ConfidenceFeatures(c).
-double ConfidenceLogit(const ScoredCandidate& c, const HypothesisParams& params);
+double ConfidenceLogit(const ScoredCandidate& c, const HypothesisParams& params,
+                       double least_above_top = 0.0);
+
+/// What RankHypotheses saw besides the hypotheses it returns.
+struct RankStats {
+  /// The smallest above_top among the candidates ranked whose above_top_support is at least
+  /// kLeastAboveTopSupport (0 without any): the placement that puts the least of the sub-map in
+  /// space the aerial sensor saw empty.
+  double least_above_top = 0.0;
+};
+
+/// A placement counts for RankStats::least_above_top only when at least this share of the sub-map
+/// lies on observed cells (one mostly off the map is clean for want of evidence).
+inline constexpr double kLeastAboveTopSupport = 0.5;
 
 /// Merges near-duplicates (the best of each group stays), ranks by the logit and assigns each
 /// distinct hypothesis i its probability of being the right one, against the others and "none":
@@ -69,6 +92,6 @@ double ConfidenceLogit(const ScoredCandidate& c, const HypothesisParams& params)
 /// inliers weigh little (right answers of cross-modal sub-maps often have no more inliers than a
 /// wrong pose gets by chance).
 std::vector<Hypothesis> RankHypotheses(std::vector<ScoredCandidate> candidates,
-                                       const HypothesisParams& params);
+                                       const HypothesisParams& params, RankStats* stats = nullptr);
 
 }  // namespace mapalign

@@ -27,8 +27,8 @@ namespace {
 
 constexpr char kMagic[8] = {'M', 'A', 'P', 'I', 'D', 'X', '0', '1'};
 // 2: the cross-view grid (after the descriptors). 3: checksum and content hash are FNV-1a 64
-// (version 2 used a truncated offset basis).
-constexpr std::uint32_t kFormatVersion = 3;
+// (version 2 used a truncated offset basis). 4: the grid's top surface (BevGrid::top).
+constexpr std::uint32_t kFormatVersion = 4;
 
 // Little binary writer/reader; the reader never reads past the end (corrupt files fail cleanly).
 class Writer {
@@ -210,6 +210,7 @@ absl::Status MapIndex::Save(const std::string& path) const {
     w.Pod(s.bev->max_submap_radius());
     w.Bytes(g.height.data(), g.height.size() * sizeof(float));
     w.Bytes(g.terrain.data(), g.terrain.size() * sizeof(float));
+    w.Bytes(g.top.data(), g.top.size() * sizeof(float));
   }
   const std::uint64_t checksum = Fnv1a64(w.buffer().data(), w.buffer().size());
   w.Pod(checksum);
@@ -257,9 +258,9 @@ absl::StatusOr<MapIndex> MapIndex::Load(const std::string& path) {
   SideFeatures f;
   std::uint64_t input_points = 0, keypoints = 0, f_input = 0, f_ground = 0, n = 0;
   if (!r.Str(&info.preset) || !r.Str(&info.params_key) || !r.Pod(&info.content_hash) ||
-      !r.Pod(&info.voxel_size) || !r.Pod(&info.descriptor_radius) ||
-      !r.Pod(&input_points) || !r.Pod(&keypoints) || !r.Pod(&info.build_timings) ||
-      !r.Pod(&f_input) || !r.Pod(&f_ground) || !r.Count(&n, 7 * sizeof(float))) {
+      !r.Pod(&info.voxel_size) || !r.Pod(&info.descriptor_radius) || !r.Pod(&input_points) ||
+      !r.Pod(&keypoints) || !r.Pod(&info.build_timings) || !r.Pod(&f_input) || !r.Pod(&f_ground) ||
+      !r.Count(&n, 7 * sizeof(float))) {
     return corrupt("truncated header");
   }
   info.input_points = input_points;
@@ -309,11 +310,12 @@ absl::StatusOr<MapIndex> MapIndex::Load(const std::string& path) {
     double ox = 0, oy = 0, radius = 0;
     std::int32_t nx = 0, ny = 0;
     if (!r.Pod(&g.cell) || !r.Pod(&ox) || !r.Pod(&oy) || !r.Pod(&nx) || !r.Pod(&ny) ||
-        !r.Pod(&gp.terrain_window) || !r.Pod(&gp.height_clamp) ||
-        !r.Pod(&gp.support_distance) || !r.Pod(&radius)) {
+        !r.Pod(&gp.terrain_window) || !r.Pod(&gp.height_clamp) || !r.Pod(&gp.support_distance) ||
+        !r.Pod(&radius)) {
       return corrupt("truncated grid");
     }
-    if (nx <= 0 || ny <= 0 || static_cast<std::uint64_t>(nx) * static_cast<std::uint64_t>(ny) > (1u << 26)) {
+    if (nx <= 0 || ny <= 0 ||
+        static_cast<std::uint64_t>(nx) * static_cast<std::uint64_t>(ny) > (1u << 26)) {
       return corrupt("bad grid size");
     }
     g.origin = Eigen::Vector2d(ox, oy);
@@ -321,8 +323,10 @@ absl::StatusOr<MapIndex> MapIndex::Load(const std::string& path) {
     g.ny = ny;
     g.height.resize(static_cast<std::size_t>(nx) * ny);
     g.terrain.resize(g.height.size());
+    g.top.resize(g.height.size());
     if (!r.Bytes(g.height.data(), g.height.size() * sizeof(float)) ||
-        !r.Bytes(g.terrain.data(), g.terrain.size() * sizeof(float))) {
+        !r.Bytes(g.terrain.data(), g.terrain.size() * sizeof(float)) ||
+        !r.Bytes(g.top.data(), g.top.size() * sizeof(float))) {
       return corrupt("truncated grid");
     }
     auto b = BevMap::Build(std::move(g), gp, radius);

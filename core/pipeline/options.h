@@ -67,10 +67,11 @@ struct FeatureParams {
 
 /// Features of the confidence model, in the order of HypothesisParams::confidence_weights: 1,
 /// fitness, agreement, structure, plane_fitness (Hypothesis), rmse / overlap_distance (capped at
-/// 1). How the sub-map lies on the map, not which search found the pose, its grid score (there
-/// is no grid for a small sub-map) or its descriptor inliers (on repeated structure the mutual
-/// check gives one of two identical places all of them).
-inline constexpr int kConfidenceFeatures = 6;
+/// 1), and above_top's excess over the request's cleanest placement (RankStats). How the sub-map
+/// lies on the map, not which search found the pose, its grid score (there is no grid for a small
+/// sub-map) or its descriptor inliers (on repeated structure the mutual check gives one of two
+/// identical places all of them).
+inline constexpr int kConfidenceFeatures = 7;
 
 /// How candidates become ranked hypotheses and how confident they are (RankHypotheses in
 /// core/pipeline/hypotheses.h; the README's "Confidence").
@@ -90,12 +91,16 @@ struct HypothesisParams {
   double overlap_distance = 0.2;  ///< a sub-map point within this of the map overlaps [m]
   /// "Near the map" is within near_factor x overlap_distance (Hypothesis::agreement).
   double near_factor = 2.5;
+  /// A sub-map point this far above the map's top surface is in space the aerial sensor saw empty
+  /// (Hypothesis::above_top) [m]: the aerial map's vertical noise and a refined pose's error.
+  double above_top_margin = 1.0;
   /// Weights of the logit of a hypothesis (features: kConfidenceFeatures), against 0 for "none
   /// of these". Fitted by `python3 scripts/fit_confidence.py docs/results/calibration --cpp` on
-  /// the simulated sites' runs only; tested on other seeds, the airborne tile and its
-  /// photogrammetry-like map (docs/evaluation.md, "Calibration").
-  std::array<double, kConfidenceFeatures> confidence_weights = {-21.5066, 9.1111, 17.3708,
-                                                                11.6643,  6.8486, -19.0912};
+  /// the simulated sites' runs only (camera-made and airborne LiDAR maps, in two stages: the
+  /// script says why); tested on other seeds, the airborne tile and its photogrammetry-like map
+  /// (docs/evaluation.md, "Calibration").
+  std::array<double, kConfidenceFeatures> confidence_weights = {
+      -21.4417, 9.1088, 17.3617, 11.6660, 6.8493, -19.0910, -42.7193};
 };
 
 /// When the bird's-eye-view search (core/crossview/bev.h) adds candidates.

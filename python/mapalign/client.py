@@ -185,6 +185,8 @@ class Hypothesis:
     grid_score: float
     plane_fitness: float
     covariance: Optional[np.ndarray]
+    above_top: float = 0.0
+    above_top_support: float = 0.0
 
     def to_json(self, pose_key="T_map_submap"):
         """The dict `mapalign-client align --json` prints for a hypothesis."""
@@ -192,7 +194,8 @@ class Hypothesis:
                 "confidence": self.confidence, "inliers": self.inliers, "fitness": self.fitness,
                 "structure": self.structure, "agreement": self.agreement, "rmse": self.rmse,
                 "source": self.source, "grid_score": self.grid_score,
-                "plane_fitness": self.plane_fitness,
+                "plane_fitness": self.plane_fitness, "above_top": self.above_top,
+                "above_top_support": self.above_top_support,
                 "covariance": None if self.covariance is None else
                 [float(x) for x in self.covariance.reshape(36)]}
 
@@ -227,7 +230,8 @@ def _hypothesis(h, post=None):
     return Hypothesis(T=T, confidence=h.confidence, inliers=h.inliers, fitness=h.fitness,
                       rmse=h.rmse, structure=h.structure, agreement=h.agreement,
                       source=_SOURCES.get(h.source, "descriptors"), grid_score=h.grid_score,
-                      plane_fitness=h.plane_fitness, covariance=cov)
+                      plane_fitness=h.plane_fitness, covariance=cov, above_top=h.above_top,
+                      above_top_support=h.above_top_support)
 
 
 def _timings(t):
@@ -439,7 +443,8 @@ class Client:
                            "grid_refined": d.grid_refined,
                            "gravity_estimated": d.gravity_estimated,
                            "gravity_tilt_deg": d.gravity_tilt_deg,
-                           "overlap_distance": d.overlap_distance}
+                           "overlap_distance": d.overlap_distance,
+                           "least_above_top": d.least_above_top}
         out.preset, out.map_id, out.request_id = r.preset, r.map_id, r.request_id
         out.queue_ms, out.receive_ms = r.queue_ms, r.receive_ms
         return out

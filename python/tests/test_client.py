@@ -140,9 +140,11 @@ def test_align_is_right_and_equals_the_cpp_client(site, server):
 def test_align_far_from_the_origin_returns_poses_for_the_points_as_given(site, server):
     points = mapalign.read_cloud(str(site["sub"]))
     offset = np.array([250000.0, -40000.0, 100.0])
+    # Every hypothesis (min_confidence 0): what is tested is where the poses put the points, and
+    # float32 rounding far out can move an indoor answer's probability across the default cut.
     with mapalign.Client(server) as c:
-        near = c.align(points, "site")
-        far = c.align(points + offset, "site")
+        near = c.align(points, "site", min_confidence=0)
+        far = c.align(points + offset, "site", min_confidence=0)
     assert near and far
     # far[0].T applies to p + offset as near[0].T to p: the two put the sub-map's points in the
     # same places (the matrices themselves differ by the offset, so they are not compared).

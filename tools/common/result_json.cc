@@ -66,6 +66,8 @@ nlohmann::json HypothesisToJson(const Hypothesis& h, const std::string& pose_key
           {"source", h.from_grid ? "grid" : "descriptors"},
           {"grid_score", h.grid_score},
           {"plane_fitness", h.plane_fitness},
+          {"above_top", h.above_top},
+          {"above_top_support", h.above_top_support},
           {"covariance", CovarianceToJson(h)}};
 }
 
@@ -98,6 +100,7 @@ nlohmann::json ResultToJson(const AlignResult& result, const std::string& preset
             {"descriptors", d.descriptors},
             {"correspondences", d.correspondences},
             {"overlap_distance", d.overlap_distance},
+            {"least_above_top", d.least_above_top},
             {"candidates", d.candidates},
             {"duplicate_candidates", d.duplicate_candidates},
             {"grid_candidates", d.grid_candidates},
