@@ -1,7 +1,8 @@
 #!/bin/bash
 # The cross-view evaluation (issue #16): ground LiDAR runs over a real airborne tile, registered
-# into the tile itself (airborne LiDAR), into a photogrammetry-like map of it, and into a
-# synthetic aerial site; the new default against the same preset without the grid search (the
+# into the tile itself (airborne LiDAR), into a photogrammetry-like map of it, and into synthetic
+# aerial sites (the outdoor site's camera-made map, and the same site surveyed by airborne LiDAR:
+# "als", a seed the confidence model's fit never saw); the new default against the same preset without the grid search (the
 # previous default); then negatives (sub-maps registered into another site's map).
 # Raw results go to OUT (default docs/eval/crossview); scripts/crossview_table.py renders them.
 #
@@ -66,6 +67,10 @@ done
 run="$RUNS_DIR/synthetic-1"
 [ -f "$run/manifest.json" ] || "$TOOL" simulate --scene outdoor --seed 1 --scans 40 --out "$run"
 eval_run synthetic-1 "$run/manifest.json"
+run="$RUNS_DIR/als-4"
+[ -f "$run/manifest.json" ] ||
+  "$TOOL" simulate --scene outdoor --uav-map lidar --seed 4 --scans 40 --out "$run"
+eval_run als-4 "$run/manifest.json"
 
 # Negatives: 20-scan sub-maps of the tile runs into the synthetic site's map, and the synthetic
 # run's into the tile: any answer is wrong, so none may be confident.
@@ -82,6 +87,7 @@ for s in $SEEDS_LIDAR; do negative "$RUNS_DIR/lidar-$s" "$RUNS_DIR/synthetic-1/m
 for s in $SEEDS_PHOTO; do negative "$RUNS_DIR/photo-$s" "$RUNS_DIR/synthetic-1/map.pcd" "photo-$s"; done
 negative "$RUNS_DIR/synthetic-1" "$RUNS_DIR/lidar-1/map.pcd" "synthetic-1"
 negative "$RUNS_DIR/synthetic-1" "$RUNS_DIR/photo-1/map.pcd" "synthetic-1-photo"
+negative "$RUNS_DIR/als-4" "$RUNS_DIR/lidar-1/map.pcd" "als-4"
 with=()
 [ -d "$OUT-presets" ] && with+=(--with "$OUT-presets")
 [ -d "$OUT-peer" ] && with+=(--with "$OUT-peer")

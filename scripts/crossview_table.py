@@ -17,13 +17,14 @@ import sys
 
 KINDS = [("lidar", "airborne LiDAR (the Autzen tile itself)"),
          ("photo", "photogrammetry-like map of the tile"),
-         ("synthetic", "synthetic aerial site (outdoor)")]
+         ("synthetic", "synthetic aerial site (outdoor)"),
+         ("als", "synthetic aerial site surveyed by airborne LiDAR (outdoor)")]
 CONFIDENT = 0.5  # "no confident wrong answers": none at or above this
 STAGES = ["preprocessing", "descriptors", "matching", "estimation", "refinement"]
 
 
 SHORT = {"lidar": "airborne LiDAR (the tile)", "photo": "photogrammetry-like",
-         "synthetic": "synthetic site"}
+         "synthetic": "synthetic site", "als": "synthetic, airborne LiDAR"}
 PAPER = ["fpfh", "fpfh-gr", "fpfh-fgr", "fpfh-fgr-gr", "shot", "shot-gr", "shot-fgr",
          "shot-fgr-gr", "fpfh-seg", "shot-seg", "esf-seg"]
 PAPER_ROW = "the paper's 11 presets (summed)"
