@@ -2,7 +2,7 @@
 mapalign_library(NAME client
   SOURCES robot_client.cc
   PUBLIC_DEPS mapalign::convert mapalign::fusion_convert mapalign::cloud gRPC::grpc++ absl::statusor
-  PRIVATE_DEPS mapalign::tls mapalign::util)
+  PRIVATE_DEPS mapalign::tls mapalign::util absl::strings)
 
 add_executable(mapalign-client main.cc fusion_cmd.cc)
 target_link_libraries(mapalign-client PRIVATE mapalign::client mapalign::tooling mapalign::eval mapalign::fusion

@@ -11,6 +11,7 @@
 #include <random>
 #include <thread>
 
+#include "absl/strings/ascii.h"
 #include "absl/strings/str_cat.h"
 #include "core/util/file.h"
 #include "proto/convert.h"
@@ -27,7 +28,17 @@ void FillParams(const AlignCall& call, v1::AlignParams* p) {
   p->set_max_hypotheses(call.max_hypotheses);
   if (call.min_confidence) p->set_min_confidence(*call.min_confidence);
   if (call.seed) p->set_seed(*call.seed);
-  p->set_estimator(call.estimator);
+  if (!call.estimator.empty()) {
+    // The wire enum for a known name; any other name goes as it is, for the server to refuse
+    // with the accepted ones.
+    v1::Estimator e = v1::ESTIMATOR_UNSPECIFIED;
+    if (v1::Estimator_Parse("ESTIMATOR_" + absl::AsciiStrToUpper(call.estimator), &e) &&
+        e != v1::ESTIMATOR_UNSPECIFIED) {
+      p->set_estimator_kind(e);
+    } else {
+      p->set_estimator(call.estimator);
+    }
+  }
   if (call.gravity) {
     p->mutable_gravity()->set_x(call.gravity->x());
     p->mutable_gravity()->set_y(call.gravity->y());
@@ -516,8 +527,8 @@ absl::Status RobotClient::WatchOctoMap(
       [&] { return !updated; });
 }
 
-absl::StatusOr<TraversabilityReply> RobotClient::GetTraversability(
-    const std::string& map_id, const TraversabilityCall& call) {
+absl::StatusOr<TraversabilityReply> RobotClient::GetTraversability(const std::string& map_id,
+                                                                   const TraversabilityCall& call) {
   absl::StatusOr<TraversabilityReply> reply = absl::UnknownError("not run");
   (void)RetryBusy([&] {  // the last attempt's status is in `reply`
     reply = GetTraversabilityOnce(map_id, call);

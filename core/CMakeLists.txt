@@ -58,8 +58,9 @@ set_source_files_properties(matching/descriptor_index.cc PROPERTIES COMPILE_OPTI
 
 mapalign_library(NAME estimation
   SOURCES estimation/correspondence.cc estimation/ransac.cc estimation/fgr.cc estimation/clique.cc
+          estimation/estimator.cc
   PUBLIC_DEPS absl::status absl::statusor Eigen3::Eigen
-  PRIVATE_DEPS OpenMP::OpenMP_CXX)
+  PRIVATE_DEPS absl::strings OpenMP::OpenMP_CXX)
 
 mapalign_library(NAME refine
   SOURCES refine/icp.cc refine/pose_covariance.cc
@@ -79,7 +80,8 @@ mapalign_library(NAME crossview
 
 mapalign_library(NAME pipeline
   SOURCES pipeline/presets.cc pipeline/extract.cc pipeline/map_index.cc pipeline/aligner.cc pipeline/hypotheses.cc
-          pipeline/hypothesis_tracker.cc
+          pipeline/hypothesis_tracker.cc pipeline/prepare_stage.cc pipeline/match_stage.cc
+          pipeline/grid_stage.cc pipeline/refine_stage.cc
   PUBLIC_DEPS mapalign::cloud mapalign::features mapalign::descriptors mapalign::matching
               mapalign::estimation mapalign::refine mapalign::eval mapalign::crossview absl::strings
   PRIVATE_DEPS pcl_search pcl_kdtree OpenMP::OpenMP_CXX mapalign::util)

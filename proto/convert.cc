@@ -332,6 +332,50 @@ absl::StatusOr<AlignResult> ResultFromProto(const v1::AlignResponse& response) {
   return r;
 }
 
+v1::Estimator EstimatorToProto(EstimatorKind kind) {
+  switch (kind) {
+    case EstimatorKind::kRansac:
+      return v1::ESTIMATOR_RANSAC;
+    case EstimatorKind::kFgr:
+      return v1::ESTIMATOR_FGR;
+    case EstimatorKind::kClique:
+      return v1::ESTIMATOR_CLIQUE;
+  }
+  return v1::ESTIMATOR_UNSPECIFIED;
+}
+
+absl::StatusOr<std::optional<EstimatorKind>> EstimatorFromProto(const v1::AlignParams& params) {
+  std::optional<EstimatorKind> by_name;
+  if (!params.estimator().empty()) {
+    auto kind = ParseEstimatorKind(params.estimator());
+    if (!kind.ok()) return kind.status();
+    by_name = *kind;
+  }
+  std::optional<EstimatorKind> by_enum;
+  switch (params.estimator_kind()) {
+    case v1::ESTIMATOR_UNSPECIFIED:
+      break;
+    case v1::ESTIMATOR_RANSAC:
+      by_enum = EstimatorKind::kRansac;
+      break;
+    case v1::ESTIMATOR_FGR:
+      by_enum = EstimatorKind::kFgr;
+      break;
+    case v1::ESTIMATOR_CLIQUE:
+      by_enum = EstimatorKind::kClique;
+      break;
+    default:
+      return absl::InvalidArgumentError(
+          absl::StrCat("unknown estimator_kind ", static_cast<int>(params.estimator_kind())));
+  }
+  if (by_name && by_enum && *by_name != *by_enum) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("estimator '", params.estimator(), "' and estimator_kind ",
+                     v1::Estimator_Name(params.estimator_kind()), " name different estimators"));
+  }
+  return by_enum ? by_enum : by_name;
+}
+
 grpc::Status ToGrpcStatus(const absl::Status& status) {
   if (status.ok()) return grpc::Status::OK;
   // The details (ErrorInfo, RetryInfo) go in the grpc-status-details-bin trailer.

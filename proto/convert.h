@@ -8,6 +8,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <functional>
+#include <optional>
 #include <string>
 #include <string_view>
 
@@ -104,6 +105,14 @@ void ResultToProto(const AlignResult& result, v1::AlignResponse* out);
 
 /// The core result carried by `response`. Errors: INVALID_ARGUMENT for a malformed pose.
 absl::StatusOr<AlignResult> ResultFromProto(const v1::AlignResponse& response);
+
+/// The wire enum of `kind`.
+v1::Estimator EstimatorToProto(EstimatorKind kind);
+
+/// The estimator `params` asks for: estimator_kind, else the `estimator` name, else none (the
+/// preset's). Errors: INVALID_ARGUMENT for an unknown name or enum value, or for a name and an enum
+/// that differ.
+absl::StatusOr<std::optional<EstimatorKind>> EstimatorFromProto(const v1::AlignParams& params);
 
 /// The one conversion of a server status to the wire: canonical codes are the same numbers on
 /// both sides, the message is kept, and the ErrorInfo / RetryInfo payloads (proto/errors.h; an

@@ -80,15 +80,10 @@ absl::StatusOr<AlignOptions> CheckedRequestOptions(const v1::AlignParams& p, con
     }
     o->hypotheses.min_confidence = p.min_confidence();
   }
-  if (p.estimator() == "ransac") {
-    o->estimator = EstimatorKind::kRansac;
-  } else if (p.estimator() == "fgr") {
-    o->estimator = EstimatorKind::kFgr;
-  } else if (p.estimator() == "clique") {
-    o->estimator = EstimatorKind::kClique;
-  } else if (!p.estimator().empty()) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("unknown estimator '", p.estimator(), "' (expected ransac, fgr or clique)"));
+  if (auto kind = wire::EstimatorFromProto(p); !kind.ok()) {
+    return kind.status();
+  } else if (kind->has_value()) {
+    o->estimator = **kind;
   }
   if (p.has_gravity()) {
     const Eigen::Vector3d g(p.gravity().x(), p.gravity().y(), p.gravity().z());

@@ -13,6 +13,7 @@
 
 #include "absl/status/status.h"
 #include "core/estimation/correspondence.h"
+#include "core/estimation/estimator.h"
 #include "core/estimation/ransac.h"
 #include "core/eval/metrics.h"
 
@@ -495,6 +496,66 @@ TEST(RansacTest, RejectsInvalidInput) {
   PointPairs tiny;
   tiny.source = {Eigen::Vector3d::Zero()};
   EXPECT_EQ(EstimateRansac(tiny, TestParams()).status().code(), absl::StatusCode::kInvalidArgument);
+}
+
+}  // namespace
+}  // namespace mapalign
+
+// --- Estimate: one interface over the three estimators ------------------------------------------
+
+namespace mapalign {
+namespace {
+
+TEST(EstimateTest, EveryEstimatorAnswersInOneShape) {
+  std::mt19937_64 rng(7);
+  const Eigen::Isometry3d truth = RandomPose(rng);
+  const PointPairs pairs = MakePairs({{truth, 150}}, 150, 0.01, 70);
+  RansacParams ransac;
+  ransac.max_iterations = 20000;
+  FgrParams fgr;
+  CliqueParams clique;
+  clique.noise_bound = 0.1;
+  for (const EstimatorParams& params :
+       {EstimatorParams(ransac), EstimatorParams(fgr), EstimatorParams(clique)}) {
+    SCOPED_TRACE(EstimatorKindName(KindOf(params)));
+    const absl::StatusOr<EstimateResult> r = Estimate(pairs, params);
+    ASSERT_TRUE(r.ok()) << r.status();
+    ASSERT_FALSE(r->candidates.empty());
+    EXPECT_DOUBLE_EQ(r->inlier_threshold, InlierThreshold(params));
+    ExpectPoseNear(r->candidates.front().T_target_source, truth, 0.1, 1.0 * kDeg);
+    EXPECT_GE(r->candidates.front().inliers, 140);
+  }
+  EXPECT_DOUBLE_EQ(InlierThreshold(EstimatorParams(ransac)), ransac.inlier_threshold);
+  clique.inlier_threshold = 0.0;
+  EXPECT_DOUBLE_EQ(InlierThreshold(EstimatorParams(clique)), clique.noise_bound);
+}
+
+TEST(EstimateTest, FewerThanThreePairsGiveNoCandidatesAndBadParamsAnError) {
+  std::mt19937_64 rng(8);
+  const PointPairs two = MakePairs({{RandomPose(rng), 2}}, 0, 0.0, 80);
+  for (const EstimatorParams& params :
+       {EstimatorParams(RansacParams{}), EstimatorParams(FgrParams{}),
+        EstimatorParams(CliqueParams{})}) {
+    const absl::StatusOr<EstimateResult> r = Estimate(two, params);
+    ASSERT_TRUE(r.ok()) << r.status();
+    EXPECT_TRUE(r->candidates.empty());
+  }
+  RansacParams bad;
+  bad.inlier_threshold = -1.0;
+  const PointPairs many = MakePairs({{RandomPose(rng), 50}}, 0, 0.0, 81);
+  EXPECT_EQ(Estimate(many, bad).status().code(), absl::StatusCode::kInvalidArgument);
+}
+
+TEST(EstimateTest, KindsParseFromTheirNames) {
+  for (const EstimatorKind k :
+       {EstimatorKind::kRansac, EstimatorKind::kFgr, EstimatorKind::kClique}) {
+    const absl::StatusOr<EstimatorKind> parsed = ParseEstimatorKind(EstimatorKindName(k));
+    ASSERT_TRUE(parsed.ok());
+    EXPECT_EQ(*parsed, k);
+  }
+  EXPECT_EQ(KindOf(EstimatorParams(CliqueParams{})), EstimatorKind::kClique);
+  EXPECT_EQ(ParseEstimatorKind("teaser").status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(ParseEstimatorKind("").status().code(), absl::StatusCode::kInvalidArgument);
 }
 
 }  // namespace

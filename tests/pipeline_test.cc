@@ -297,6 +297,88 @@ TEST_F(PipelineTest, ConfidentDescriptorsRefineOnlyRivallingGridCandidates) {
   EXPECT_LT(e.translation, 0.1);
 }
 
+// The stages run alone, in Align's order, with the descriptor candidates only (no grid): each
+// returns what the next needs, and together they find the true pose as Align does.
+TEST_F(PipelineTest, StagesRunAloneFindThePose) {
+  const Eigen::Isometry3d T_sub_map = RandomTransform(31, 5.0);
+  const CloudPtr sub = TransformCloud(*FixtureSubmap(3), T_sub_map);
+  const AlignOptions& o = *options_;
+  PrepareParams pp;
+  pp.features = o.features;
+  auto prepared = PrepareSubmap(*sub, pp);
+  ASSERT_TRUE(prepared.ok()) << prepared.status();
+  EXPECT_FALSE(prepared->gravity_aligned);
+  EXPECT_GT(prepared->features.descriptors.size(), 0u);
+  ASSERT_NE(prepared->geometry, nullptr);
+  EXPECT_GT(prepared->geometry->size(), 0u);
+
+  MatchStageParams mp;
+  mp.matching = o.matching;
+  auto matched = MatchSubmap(*index_, prepared->features.descriptors, mp);
+  ASSERT_TRUE(matched.ok()) << matched.status();
+  EXPECT_GE(matched->pairs.size(), 3u);
+  EXPECT_TRUE(matched->pairs.weight.empty());
+
+  auto estimated = Estimate(matched->pairs, EstimatorParamsFor(o));
+  ASSERT_TRUE(estimated.ok()) << estimated.status();
+  ASSERT_FALSE(estimated->candidates.empty());
+  EXPECT_DOUBLE_EQ(estimated->inlier_threshold, o.ransac.inlier_threshold);
+
+  const Probes probes = MakeProbes(*prepared->geometry, o.icp_points, o.icp_coarse_points);
+  EXPECT_LE(probes.prescore->size(), 500u);
+  EXPECT_LE(probes.score->size(), 2000u);
+  const auto chosen = SelectForRefinement(*index_, probes, estimated->candidates, o.hypotheses);
+  ASSERT_FALSE(chosen.empty());
+  EXPECT_LE(chosen.size(), static_cast<std::size_t>(o.hypotheses.refine_candidates));
+
+  RefineParams rp;
+  rp.icp = o.icp;
+  rp.hypotheses = o.hypotheses;
+  rp.crossview = o.crossview;
+  const GridSearch no_grid;
+  const RefineInputs in{*prepared, probes, matched->pairs, estimated->inlier_threshold, no_grid};
+  auto refined = RefineAndScore(*index_, in, chosen, {}, rp);
+  ASSERT_TRUE(refined.ok()) << refined.status();
+  EXPECT_EQ(refined->stats.grid_refined, 0u);
+  EXPECT_EQ(refined->stats.candidates + refined->stats.duplicate_candidates, chosen.size());
+  auto ranked = RankHypotheses(refined->scored, o.hypotheses);
+  ASSERT_FALSE(ranked.empty());
+  const PoseError e = ComputePoseError(ranked[0].T_map_submap, T_sub_map.inverse());
+  EXPECT_LT(e.translation, 0.1);
+  EXPECT_LT(e.rotation, 1.0 * kDeg);
+  ASSERT_TRUE(AddCovariances(*index_, *probes.score, o.hypotheses.overlap_distance, &ranked).ok());
+  EXPECT_TRUE(ranked[0].has_covariance);
+
+  // Align, with the cross-view search off, is these stages.
+  AlignOptions off = o;
+  off.crossview.mode = CrossViewMode::kOff;
+  auto aligned = Align(*index_, *sub, off);
+  ASSERT_TRUE(aligned.ok()) << aligned.status();
+  ASSERT_FALSE(aligned->hypotheses.empty());
+  EXPECT_TRUE(aligned->hypotheses[0].T_map_submap.isApprox(ranked[0].T_map_submap, 1e-12));
+  EXPECT_DOUBLE_EQ(aligned->hypotheses[0].confidence, ranked[0].confidence);
+}
+
+TEST_F(PipelineTest, PrepareSubmapRotatesToGravityAndRejectsBadInput) {
+  PrepareParams pp;
+  pp.features = options_->features;
+  pp.descriptors = false;
+  pp.gravity = Eigen::Vector3d(0.0, -1.0, 0.0);  // the sub-map's -y is down
+  pp.viewpoints = {Eigen::Vector3f(0.0f, 2.0f, 0.0f)};
+  auto prepared = PrepareSubmap(*FixtureSubmap(3), pp);
+  ASSERT_TRUE(prepared.ok()) << prepared.status();
+  EXPECT_TRUE(prepared->gravity_aligned);
+  EXPECT_EQ(prepared->features.descriptors.size(), 0u);
+  EXPECT_TRUE((prepared->R_aligned_submap * Eigen::Vector3d(0, -1, 0))
+                  .isApprox(-Eigen::Vector3d::UnitZ(), 1e-12));
+  ASSERT_EQ(prepared->viewpoints.size(), 1u);
+  EXPECT_TRUE(prepared->viewpoints[0].isApprox(Eigen::Vector3d(0, 0, 2), 1e-6));
+  EXPECT_EQ(PrepareSubmap(Cloud(), pp).status().code(), absl::StatusCode::kInvalidArgument);
+  pp.gravity = Eigen::Vector3d::Zero();
+  EXPECT_EQ(PrepareSubmap(*FixtureSubmap(3), pp).status().code(),
+            absl::StatusCode::kInvalidArgument);
+}
+
 TEST_F(PipelineTest, MismatchedOptionsAreFailedPrecondition) {
   auto shot = MakePreset("shot");
   ASSERT_TRUE(shot.ok());

@@ -112,6 +112,40 @@ TEST(ConvertTest, NonFinitePointsAreDroppedAndCounted) {
   EXPECT_EQ(dropped, 1u);
 }
 
+TEST(ConvertTest, EstimatorByEnumOrByNameAndTheyMustAgree) {
+  v1::AlignParams p;
+  auto none = wire::EstimatorFromProto(p);
+  ASSERT_TRUE(none.ok());
+  EXPECT_FALSE(none->has_value());  // the preset's
+  for (const EstimatorKind k :
+       {EstimatorKind::kRansac, EstimatorKind::kFgr, EstimatorKind::kClique}) {
+    v1::AlignParams by_enum;
+    by_enum.set_estimator_kind(wire::EstimatorToProto(k));
+    v1::AlignParams by_name;
+    by_name.set_estimator(EstimatorKindName(k));
+    v1::AlignParams both = by_enum;
+    both.set_estimator(EstimatorKindName(k));
+    for (const v1::AlignParams* q : {&by_enum, &by_name, &both}) {
+      auto kind = wire::EstimatorFromProto(*q);
+      ASSERT_TRUE(kind.ok()) << kind.status();
+      ASSERT_TRUE(kind->has_value());
+      EXPECT_EQ(**kind, k);
+    }
+  }
+  v1::AlignParams conflict;
+  conflict.set_estimator_kind(v1::ESTIMATOR_FGR);
+  conflict.set_estimator("clique");
+  EXPECT_EQ(wire::EstimatorFromProto(conflict).status().code(), absl::StatusCode::kInvalidArgument);
+  v1::AlignParams unknown_name;
+  unknown_name.set_estimator("teaser");
+  EXPECT_EQ(wire::EstimatorFromProto(unknown_name).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  v1::AlignParams unknown_enum;
+  unknown_enum.set_estimator_kind(static_cast<v1::Estimator>(42));  // a newer client's value
+  EXPECT_EQ(wire::EstimatorFromProto(unknown_enum).status().code(),
+            absl::StatusCode::kInvalidArgument);
+}
+
 TEST(ConvertTest, PosesAndResultsRoundTrip) {
   AlignResult r;
   Hypothesis h;

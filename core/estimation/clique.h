@@ -44,7 +44,6 @@
 
 #include "absl/status/statusor.h"
 #include "core/estimation/correspondence.h"
-#include "core/estimation/ransac.h"
 
 namespace mapalign {
 
@@ -56,7 +55,7 @@ struct CliqueParams {
   /// Residual that counts an inlier in the returned candidates and their re-fit [m] (as RANSAC's);
   /// 0: noise_bound.
   double inlier_threshold = 0.3;
-  int max_correspondences = 6000;  ///< vertex cap (see the header comment)
+  int max_correspondences = 6000;          ///< vertex cap (see the header comment)
   std::int64_t max_search_nodes = 200000;  ///< branch-and-bound budget (see the header comment)
   /// ... and its work budget in 64-bit word operations (see the header comment).
   std::int64_t max_search_words = 200000000;
@@ -69,18 +68,18 @@ struct CliqueParams {
   bool yaw_only = false;              ///< 4-DoF: rotation about z only (gravity-aligned inputs)
   double max_tilt = 0.035;            ///< yaw_only: tolerated tilt between the frames [rad] (2 deg)
   int gnc_max_iterations = 100;       ///< GNC-TLS outer iterations
-  double gnc_factor = 1.4;            ///< GNC-TLS: mu grows by this each iteration (the paper's 1.4)
-  int threads = 0;                    ///< graph construction; 0: all cores
+  double gnc_factor = 1.4;  ///< GNC-TLS: mu grows by this each iteration (the paper's 1.4)
+  int threads = 0;          ///< graph construction; 0: all cores
 };
 
 /// What the estimator did (for diagnostics and the bounded-cost test).
 struct CliqueStats {
-  int vertices = 0;             ///< correspondences in the graph (after the cap)
-  std::int64_t edges = 0;       ///< consistent pairs
-  int degeneracy = 0;           ///< max core number (max clique size <= degeneracy + 1)
-  int max_clique = 0;           ///< size of the largest clique found
+  int vertices = 0;               ///< correspondences in the graph (after the cap)
+  std::int64_t edges = 0;         ///< consistent pairs
+  int degeneracy = 0;             ///< max core number (max clique size <= degeneracy + 1)
+  int max_clique = 0;             ///< size of the largest clique found
   std::int64_t search_nodes = 0;  ///< branch-and-bound nodes visited
-  bool exact = false;           ///< the search finished within the budget (clique is maximum)
+  bool exact = false;             ///< the search finished within the budget (clique is maximum)
 };
 
 /// Candidates and statistics of one EstimateClique call.
@@ -91,13 +90,14 @@ struct CliqueResult {
 
 /// Estimates up to max_candidates distinct transforms mapping source onto target from the largest
 /// cliques of the compatibility graph (the maximum one first, then greedy cliques that share less
-/// than half their members with a better one), each solved by GNC-TLS on its clique and re-fitted on
-/// all pairs within inlier_threshold. Deterministic: the same input gives the same output for any
-/// thread count. Fewer than min_clique pairs gives no candidate.
-/// Errors: INVALID_ARGUMENT for mismatched sizes (source/target, or a non-empty weight), non-finite
-/// points or weights, or bad params (noise_bound <= 0, negative inlier_threshold or max_tilt,
-/// max_correspondences < 3, max_search_nodes or max_search_words < 0, min_clique < 2, max_candidates < 1,
-/// gnc_factor <= 1, gnc_max_iterations < 1, negative distinct_* or threads).
-absl::StatusOr<CliqueResult> EstimateClique(const PointPairs& pairs, const CliqueParams& params = {});
+/// than half their members with a better one), each solved by GNC-TLS on its clique and re-fitted
+/// on all pairs within inlier_threshold. Deterministic: the same input gives the same output for
+/// any thread count. Fewer than min_clique pairs gives no candidate. Errors: INVALID_ARGUMENT for
+/// mismatched sizes (source/target, or a non-empty weight), non-finite points or weights, or bad
+/// params (noise_bound <= 0, negative inlier_threshold or max_tilt, max_correspondences < 3,
+/// max_search_nodes or max_search_words < 0, min_clique < 2, max_candidates < 1, gnc_factor <= 1,
+/// gnc_max_iterations < 1, negative distinct_* or threads).
+absl::StatusOr<CliqueResult> EstimateClique(const PointPairs& pairs,
+                                            const CliqueParams& params = {});
 
 }  // namespace mapalign

@@ -15,6 +15,14 @@ struct PointPairs {
   std::size_t size() const { return source.size(); }
 };
 
+/// A transform proposed by an estimator, with its support among the correspondences.
+struct Candidate {
+  Eigen::Isometry3d T_target_source = Eigen::Isometry3d::Identity();
+  int inliers = 0;                  ///< correspondences within the inlier threshold
+  double inlier_rmse = 0.0;         ///< RMS residual of the inliers [m]
+  std::vector<int> inlier_indices;  ///< indices into the PointPairs
+};
+
 /// Least-squares rigid transform (Kabsch/Umeyama without scale) mapping source[idx] onto
 /// target[idx]; uses every pair when `idx` is empty. Returns identity when fewer than 3 pairs.
 /// Always a proper rotation (det +1), also when the best orthogonal fit would be a reflection.

@@ -5,7 +5,6 @@
 
 #include "absl/status/statusor.h"
 #include "core/estimation/correspondence.h"
-#include "core/estimation/ransac.h"
 
 namespace mapalign {
 

@@ -10,14 +10,6 @@
 
 namespace mapalign {
 
-/// A transform proposed by an estimator, with its support among the correspondences.
-struct Candidate {
-  Eigen::Isometry3d T_target_source = Eigen::Isometry3d::Identity();
-  int inliers = 0;                  ///< correspondences within the inlier threshold
-  double inlier_rmse = 0.0;         ///< RMS residual of the inliers [m]
-  std::vector<int> inlier_indices;  ///< indices into the PointPairs
-};
-
 /// RANSAC parameters. Sampling is seeded per iteration (seed, iteration), so the result depends on
 /// the seed only, not on the thread count or scheduling.
 struct RansacParams {

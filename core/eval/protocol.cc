@@ -142,27 +142,6 @@ absl::StatusOr<EvalSetup> ParseEvalSetup(const std::string& name) {
       absl::StrCat("unknown set-up '", name, "' (basic, intermediate, complex)"));
 }
 
-const char* EstimatorKindName(EstimatorKind kind) {
-  switch (kind) {
-    case EstimatorKind::kRansac:
-      return "ransac";
-    case EstimatorKind::kFgr:
-      return "fgr";
-    case EstimatorKind::kClique:
-      return "clique";
-  }
-  return "unknown";
-}
-
-absl::StatusOr<EstimatorKind> ParseEstimatorKind(const std::string& name) {
-  for (const EstimatorKind k :
-       {EstimatorKind::kRansac, EstimatorKind::kFgr, EstimatorKind::kClique}) {
-    if (name == EstimatorKindName(k)) return k;
-  }
-  return absl::InvalidArgumentError(
-      absl::StrCat("unknown estimator '", name, "' (ransac, fgr, clique)"));
-}
-
 absl::StatusOr<EvalConfig> ParseEvalConfig(const std::string& name) {
   EvalConfig c;
   c.name = name;

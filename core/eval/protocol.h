@@ -59,12 +59,6 @@ struct EvalConfig {
 /// unknown preset or modifier.
 absl::StatusOr<EvalConfig> ParseEvalConfig(const std::string& name);
 
-/// Parses "ransac", "fgr" or "clique". Errors: INVALID_ARGUMENT.
-absl::StatusOr<EstimatorKind> ParseEstimatorKind(const std::string& name);
-
-/// "ransac", "fgr", "clique".
-const char* EstimatorKindName(EstimatorKind kind);
-
 struct EvalParams {
   /// Configuration names (ParseEvalConfig); empty: every preset (PresetNames()). Consecutive
   /// configurations with the same feature parameters share their map indexes.

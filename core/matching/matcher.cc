@@ -1,33 +1,51 @@
 #include "core/matching/matcher.h"
 
+#include <omp.h>
+
 #include <algorithm>
 #include <cmath>
-#include <limits>
-
 #include <flann/flann.hpp>
-#include <omp.h>
+#include <limits>
 
 namespace mapalign {
 
-absl::StatusOr<std::vector<DescriptorMatch>> MatchDescriptors(const DescriptorSet& source,
-                                                              const DescriptorSet& target,
-                                                              const DescriptorIndex& target_index,
-                                                              const MatchParams& params) {
+namespace {
+
+// What both matchers require of their inputs.
+absl::Status CheckSets(const DescriptorSet& source, const DescriptorSet& target,
+                       const DescriptorIndex& target_index) {
   if (source.kind != target.kind || source.dim != target.dim) {
     return absl::InvalidArgumentError("matching: descriptor kinds differ");
   }
   if (target_index.size() != target.size()) {
     return absl::InvalidArgumentError("matching: index was not built over the target set");
   }
+  return absl::OkStatus();
+}
+
+// The k nearest target rows of every source row (k per row, row-major; -1 where fewer) and their
+// squared distances.
+absl::Status NearestTargets(const DescriptorSet& source, const DescriptorIndex& target_index, int k,
+                            const MatchParams& params, std::vector<int>* idx,
+                            std::vector<float>* dist) {
+  return target_index.Knn(source.data.data(), source.size(), source.dim, k, params.checks,
+                          params.threads, idx, dist);
+}
+
+}  // namespace
+
+absl::StatusOr<std::vector<DescriptorMatch>> MatchDescriptors(const DescriptorSet& source,
+                                                              const DescriptorSet& target,
+                                                              const DescriptorIndex& target_index,
+                                                              const MatchParams& params) {
+  if (absl::Status s = CheckSets(source, target, target_index); !s.ok()) return s;
   std::vector<DescriptorMatch> matches;
   if (source.size() == 0 || target.size() == 0) return matches;
   const bool use_ratio = params.ratio > 0.0 && params.ratio < 1.0;
   const int k = std::max(params.k, use_ratio ? 2 : 1);
   std::vector<int> idx;
   std::vector<float> dist;
-  if (absl::Status s = target_index.Knn(source.data.data(), source.size(), source.dim, k,
-                                        params.checks, params.threads, &idx, &dist);
-      !s.ok()) {
+  if (absl::Status s = NearestTargets(source, target_index, k, params, &idx, &dist); !s.ok()) {
     return s;
   }
   for (std::size_t i = 0; i < source.size(); ++i) {
@@ -155,7 +173,8 @@ absl::StatusOr<std::vector<DescriptorMatch>> KeepMutual(const DescriptorSet& sou
   });
   std::vector<std::size_t> group_start;
   for (std::size_t i = 0; i < order.size(); ++i) {
-    if (i == 0 || matches[order[i]].target != matches[order[i - 1]].target) group_start.push_back(i);
+    if (i == 0 || matches[order[i]].target != matches[order[i - 1]].target)
+      group_start.push_back(i);
   }
   group_start.push_back(order.size());
 
@@ -182,6 +201,34 @@ absl::StatusOr<std::vector<DescriptorMatch>> KeepMutual(const DescriptorSet& sou
     if (keep[i]) kept.push_back(matches[i]);
   }
   return kept;
+}
+
+absl::StatusOr<std::vector<DescriptorMatch>> MatchInRegion(
+    const DescriptorSet& source, const DescriptorSet& target, const DescriptorIndex& target_index,
+    const std::vector<char>& inside, int candidates, const MatchParams& params) {
+  std::vector<DescriptorMatch> matches;
+  if (source.size() == 0 || target.size() == 0) return matches;
+  if (absl::Status s = CheckSets(source, target, target_index); !s.ok()) return s;
+  if (inside.size() != target.size()) {
+    return absl::InvalidArgumentError("matching: one region flag per target row expected");
+  }
+  const int k = std::max(candidates, params.k);
+  std::vector<int> idx;
+  std::vector<float> dist;
+  if (absl::Status s = NearestTargets(source, target_index, k, params, &idx, &dist); !s.ok()) {
+    return s;
+  }
+  for (std::size_t i = 0; i < source.size(); ++i) {
+    int kept = 0;
+    for (int j = 0; j < k && kept < params.k; ++j) {
+      const int t = idx[i * k + j];
+      if (t < 0 || !inside[static_cast<std::size_t>(t)]) continue;
+      matches.push_back({static_cast<int>(i), t, std::sqrt(dist[i * k + j])});
+      ++kept;
+    }
+  }
+  if (!params.mutual || matches.empty()) return matches;
+  return KeepMutual(source, target, matches, params);
 }
 
 }  // namespace mapalign

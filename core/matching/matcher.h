@@ -23,9 +23,10 @@ struct DescriptorIndexParams {
     kExact,
   };
   Algorithm algorithm = Algorithm::kKMeansTree;
-  int branching = 32;      ///< k-means tree: children per node
-  int iterations = 5;      ///< k-means tree: Lloyd iterations per node (11 costs 1.8x the build, no better matches)
-  int trees = 4;           ///< kd-forest: trees
+  int branching = 32;  ///< k-means tree: children per node
+  int iterations =
+      5;  ///< k-means tree: Lloyd iterations per node (11 costs 1.8x the build, no better matches)
+  int trees = 4;  ///< kd-forest: trees
   std::uint32_t seed = 42;
 };
 
@@ -88,5 +89,16 @@ absl::StatusOr<std::vector<DescriptorMatch>> MatchDescriptors(const DescriptorSe
                                                               const DescriptorSet& target,
                                                               const DescriptorIndex& target_index,
                                                               const MatchParams& params = {});
+
+/// MatchDescriptors restricted to the target rows flagged in `inside` (one flag per target row):
+/// each source row takes its `candidates` nearest target rows (at least params.k) and keeps the
+/// nearest params.k of them that are inside, then the mutual check. Querying the full index with a
+/// few more neighbours avoids building an index over the region per request; a source row whose
+/// candidates all lie outside gets no match. Lowe's ratio test is not applied. Errors:
+/// INVALID_ARGUMENT for kinds or dims that differ, an index not over `target`, or `inside` of
+/// another size than `target`.
+absl::StatusOr<std::vector<DescriptorMatch>> MatchInRegion(
+    const DescriptorSet& source, const DescriptorSet& target, const DescriptorIndex& target_index,
+    const std::vector<char>& inside, int candidates, const MatchParams& params);
 
 }  // namespace mapalign

@@ -7,6 +7,7 @@
 #include "absl/status/statusor.h"
 #include "core/pipeline/hypotheses.h"
 #include "core/pipeline/map_index.h"
+#include "core/pipeline/stages.h"
 
 namespace mapalign {
 
@@ -57,12 +58,5 @@ struct AlignResult {
 /// keep their 6-DoF search.
 absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
                                   const AlignOptions& options);
-
-/// True when map point `p` lies in the prior's region: xy distance to prior.position <= radius.
-bool InPriorRegion(const PositionPrior& prior, const Eigen::Vector3d& p);
-
-/// The rotation that turns `gravity` (sub-map frame, non-zero) into -z, leaving yaw arbitrary but
-/// fixed (the shortest rotation). Errors: INVALID_ARGUMENT for zero length or non-finite values.
-absl::StatusOr<Eigen::Matrix3d> GravityAlignment(const Eigen::Vector3d& gravity);
 
 }  // namespace mapalign

@@ -13,9 +13,7 @@
 #include "core/crossview/bev.h"
 #include "core/crossview/gravity.h"
 #include "core/descriptors/descriptor_set.h"
-#include "core/estimation/clique.h"
-#include "core/estimation/fgr.h"
-#include "core/estimation/ransac.h"
+#include "core/estimation/estimator.h"
 #include "core/features/iss.h"
 #include "core/features/segmentation.h"
 #include "core/matching/matcher.h"
@@ -28,13 +26,6 @@ enum class KeypointMethod {
   kIss,       ///< ISS key-points (the paper's local features)
   kVoxel,     ///< every point of the voxelised cloud (dense, as Open3D's tutorial does)
   kSegments,  ///< Euclidean segments (the paper's "seg" configurations)
-};
-
-/// Transformation estimator.
-enum class EstimatorKind {
-  kRansac,  ///< 3-point RANSAC with pre-rejection (2-point, 4-DoF, when gravity is given)
-  kFgr,     ///< Fast Global Registration (6-DoF always; gravity only pre-rotates the sub-map)
-  kClique,  ///< compatibility graph + maximum clique + GNC-TLS (4-DoF when gravity is given)
 };
 
 /// An approximate position of the sub-map in the map (GNSS, last known pose).

@@ -393,7 +393,13 @@ class Client:
     def _params(preset=None, voxel_size=None, max_hypotheses=None, min_confidence=None, seed=None,
                 estimator=None, gravity=None, prior=None):
         p = pb.AlignParams(preset=preset or "", voxel_size=voxel_size or 0.0,
-                           max_hypotheses=max_hypotheses or 0, estimator=estimator or "")
+                           max_hypotheses=max_hypotheses or 0)
+        if estimator:
+            name = "ESTIMATOR_" + str(estimator).upper()
+            if name in pb.Estimator.keys() and name != "ESTIMATOR_UNSPECIFIED":
+                p.estimator_kind = pb.Estimator.Value(name)
+            else:  # the server refuses it, naming the accepted ones
+                p.estimator = str(estimator)
         if min_confidence is not None:
             p.min_confidence = float(min_confidence)
         if seed is not None:

@@ -112,6 +112,10 @@ def test_align_is_right_and_equals_the_cpp_client(site, server):
     points = mapalign.read_cloud(str(site["sub"]))
     with mapalign.Client(server) as c:
         r = c.align(points, "site", seed=42)
+        # The wire enum (estimator_kind) for a named estimator: the same answer as the default's.
+        by_enum = c.align(points, "site", seed=42, estimator="ransac")
+    assert len(by_enum) == len(r)
+    assert np.allclose(by_enum[0].T, r[0].T, atol=1e-9)
     assert len(r) >= 1
     assert r.map_id == "site" and r.timings_ms["total"] > 0
     h = r[0]
@@ -168,6 +172,12 @@ def test_bad_input_raises_with_the_status(server):
         assert e.value.metadata == {"map_id": "unknown-map"}
         assert e.value.retry_delay is None
         assert "UNKNOWN_MAP" in str(e.value)
+        # An estimator the wire enum does not name goes by name, and the server names the
+        # accepted ones.
+        with pytest.raises(mapalign.MapAlignError) as e:
+            c.align(np.random.default_rng(1).normal(size=(2000, 3)), "site", estimator="teaser")
+        assert e.value.code == grpc.StatusCode.INVALID_ARGUMENT
+        assert "ransac, fgr, clique" in str(e.value)
         with pytest.raises(ValueError):
             c.align(np.zeros((5, 2)), "site")
     with mapalign.Client("127.0.0.1:1", timeout=5) as c:
