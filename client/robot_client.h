@@ -78,28 +78,28 @@ struct RobotClientOptions {
   /// Deadline of every call (a call's own timeout wins); 0: each RPC's recommended deadline
   /// (recommended_deadline) [ms].
   std::chrono::milliseconds timeout{0};
-  std::size_t chunk_points = 0;               ///< points per chunk; 0: ~64 KiB chunks
-  std::string token;  ///< bearer token sent as `authorization: Bearer <token>`; empty: none
-  bool tls = false;   ///< TLS channel (Create); implied by any of the files below
-  std::string ca;     ///< PEM CA the server's certificate must chain to; empty: system roots
-  std::string cert;   ///< PEM client certificate (mutual TLS), with `key`
-  std::string key;    ///< PEM client private key
+  std::size_t chunk_points = 0;  ///< points per chunk; 0: ~64 KiB chunks
+  std::string token;       ///< bearer token sent as `authorization: Bearer <token>`; empty: none
+  bool tls = false;        ///< TLS channel (Create); implied by any of the files below
+  std::string ca;          ///< PEM CA the server's certificate must chain to; empty: system roots
+  std::string cert;        ///< PEM client certificate (mutual TLS), with `key`
+  std::string key;         ///< PEM client private key
   ChannelOptions channel;  ///< keepalive, message sizes, load balancing (Connect, Create)
   RetryOptions retry;      ///< retries of "busy, retry later" refusals
 };
 
 /// Per-request alignment options (empty / unset: the server's and the map's).
 struct AlignCall {
-  std::string preset;                    ///< must match the map's feature parameters if given
-  double voxel_size = 0.0;               ///< [m]; 0: the map's
-  int max_hypotheses = 0;                ///< 0: the preset's
-  std::optional<double> min_confidence;  ///< [0,1]
-  std::optional<std::uint64_t> seed;     ///< unset: 42 (as the offline tool)
-  std::string estimator;                 ///< "", "ransac", "fgr" or "clique" ("": the preset's)
+  std::string preset;                      ///< must match the map's feature parameters if given
+  double voxel_size = 0.0;                 ///< [m]; 0: the map's
+  int max_hypotheses = 0;                  ///< 0: the preset's
+  std::optional<double> min_confidence;    ///< [0,1]
+  std::optional<std::uint64_t> seed;       ///< unset: 42 (as the offline tool)
+  std::string estimator;                   ///< "", "ransac", "fgr" or "clique" ("": the preset's)
   std::optional<Eigen::Vector3d> gravity;  ///< sub-map (odometry) frame, from the IMU: 4-DoF
-  std::optional<PositionPrior> prior;    ///< map file's frame [m]; restricts the map side
-  std::string request_id;                ///< empty: the server makes one
-  std::chrono::milliseconds timeout{0};  ///< 0: the client's (recommended: 120 s)
+  std::optional<PositionPrior> prior;      ///< map file's frame [m]; restricts the map side
+  std::string request_id;                  ///< empty: the server makes one
+  std::chrono::milliseconds timeout{0};    ///< 0: the client's (recommended: 120 s)
 };
 
 struct AlignReply {

@@ -24,9 +24,10 @@ CONTAINER_PACKAGES=(podman podman-compose runc debootstrap
                     golang-github-containernetworking-plugin-dnsname dnsmasq-base)
 if [ "${MAPALIGN_DEPS:-all}" != build ]; then PACKAGES+=("${CONTAINER_PACKAGES[@]}"); fi
 # Tests only: openssl makes the TLS test certificates; clang + compiler-rt (libFuzzer, ASan, UBSan)
-# and llvm (llvm-symbolizer) build and run scripts/fuzz.sh.
+# and llvm (llvm-symbolizer) build and run scripts/fuzz.sh; clang-format checks the sources
+# (scripts/format.sh).
 if [ "${MAPALIGN_DEPS:-all}" != build ]; then
-  PACKAGES+=(openssl clang libclang-rt-14-dev llvm)
+  PACKAGES+=(openssl clang libclang-rt-14-dev llvm clang-format)
   # clang's OpenMP runtime (omp.h and libomp.so), which clang's -fopenmp needs in the clang builds
   # (scripts/sanitize.sh, scripts/fuzz.sh, scripts/tsan.sh).
   PACKAGES+=(libomp-dev)

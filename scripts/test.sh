@@ -7,6 +7,8 @@ start=$SECONDS
 phase() { echo "test.sh: $1 done at $((SECONDS - start)) s"; }
 bash scripts/install-deps.sh
 phase install
+# Every tracked C++ file against the committed .clang-format (scripts/format.sh fix rewrites them).
+bash scripts/format.sh check
 # Every rendered table of README.md and docs/ against its committed raw results (no benchmark is
 # re-run; scripts/figures.sh list names them); --strict: a table that is neither rendered nor a
 # marked reference table (which may quote no measurement) fails too.

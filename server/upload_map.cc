@@ -9,8 +9,7 @@
 namespace mapalign::server {
 namespace {
 
-class UploadMapReactor final
-    : public GuardedReadReactor<v1::UploadMapRequest, UploadMapReactor> {
+class UploadMapReactor final : public GuardedReadReactor<v1::UploadMapRequest, UploadMapReactor> {
  public:
   UploadMapReactor(ServiceContext* svc, grpc::CallbackServerContext* ctx, v1::MapInfo* response)
       : svc_(svc), response_(response), rec_(svc, "UploadMap", svc->RequestId(ctx)) {

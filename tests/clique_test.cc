@@ -273,8 +273,7 @@ TEST(CliqueTest, RejectsBadInput) {
            [](CliqueParams& q) { q.max_correspondences = 2; },
            [](CliqueParams& q) { q.max_search_nodes = -1; },
            [](CliqueParams& q) { q.max_candidates = 0; },
-           [](CliqueParams& q) { q.gnc_factor = 1.0; },
-           [](CliqueParams& q) { q.max_tilt = -0.1; },
+           [](CliqueParams& q) { q.gnc_factor = 1.0; }, [](CliqueParams& q) { q.max_tilt = -0.1; },
            [](CliqueParams& q) { q.threads = -1; }}) {
     CliqueParams q = p;
     edit(q);
@@ -302,7 +301,8 @@ TEST(SolveYawTest, RecoversYawAndTranslationExactly) {
   w[0] = 0.0;
   EXPECT_LT(SiteError(SolveYaw(corrupted, {}, w), truth), 1e-9);
   EXPECT_GT(SiteError(SolveYaw(corrupted), truth), 0.1);
-  EXPECT_TRUE(SolveYaw(pairs, {}, std::vector<double>(3, 1.0)).isApprox(Eigen::Isometry3d::Identity()));
+  EXPECT_TRUE(
+      SolveYaw(pairs, {}, std::vector<double>(3, 1.0)).isApprox(Eigen::Isometry3d::Identity()));
 }
 
 TEST(RansacYawTest, TwoPointSamplesRecoverYawWith95PercentOutliers) {

@@ -190,18 +190,25 @@ struct SeenVersion {
 };
 
 TEST(CrashTest, KillDuringFusedMapSnapshotsThenRestart) {
-  const std::string dir = ::testing::TempDir() + "/mapalign_snapcrash_" + std::to_string(::getpid());
+  const std::string dir =
+      ::testing::TempDir() + "/mapalign_snapcrash_" + std::to_string(::getpid());
   const std::string cache = dir + "/cache";
   fs::remove_all(dir);
   fs::create_directories(cache);
   const std::string run = dir + "/run";
-  const e2e::CommandRun sim = e2e::RunCommand(
-      std::string(MAPALIGN_TOOL_PATH) + " simulate --scene outdoor --seed 1 --scans 40 --out " + run,
-      dir + "/sim.err");
+  const e2e::CommandRun sim =
+      e2e::RunCommand(std::string(MAPALIGN_TOOL_PATH) +
+                          " simulate --scene outdoor --seed 1 --scans 40 --out " + run,
+                      dir + "/sim.err");
   ASSERT_EQ(sim.exit_code, 0) << sim.err;
   constexpr double kIntervalS = 0.2;
-  const std::vector<std::string> args = {"--map", "site=" + run + "/map.pcd", "--voxel-size", "0.5",
-                                         "--cache-dir", cache, "--fusion-snapshot-interval",
+  const std::vector<std::string> args = {"--map",
+                                         "site=" + run + "/map.pcd",
+                                         "--voxel-size",
+                                         "0.5",
+                                         "--cache-dir",
+                                         cache,
+                                         "--fusion-snapshot-interval",
                                          std::to_string(kIntervalS)};
 
   std::mt19937 rng(20261214);
@@ -231,11 +238,13 @@ TEST(CrashTest, KillDuringFusedMapSnapshotsThenRestart) {
     ASSERT_TRUE(info.ok()) << info.status();
     ASSERT_EQ(info->state(), v1::MAP_STATE_READY) << info->error();
     client::OctoMapCall probe;  // a 1 m box: the header tells the version, little data moves
-    probe.bbox = Eigen::AlignedBox3d(Eigen::Vector3d(-0.5, -0.5, -0.5), Eigen::Vector3d(0.5, 0.5, 0.5));
+    probe.bbox =
+        Eigen::AlignedBox3d(Eigen::Vector3d(-0.5, -0.5, -0.5), Eigen::Vector3d(0.5, 0.5, 0.5));
     auto first = rc->GetOctoMap("site", probe);
     ASSERT_TRUE(first.ok()) << first.status();
     if (saved) {
-      EXPECT_EQ(first->header.uid(), saved->first) << "round " << round << ": not the snapshot's map";
+      EXPECT_EQ(first->header.uid(), saved->first)
+          << "round " << round << ": not the snapshot's map";
       EXPECT_EQ(first->header.version(), saved->second) << "round " << round;
       restarts_from_snapshot += first->header.uid() == saved->first ? 1 : 0;
     }
@@ -246,9 +255,9 @@ TEST(CrashTest, KillDuringFusedMapSnapshotsThenRestart) {
 
     // A robot localizes (its confident answers are fused) while another polls the version.
     std::thread robot([&] {
-      e2e::RunCommand(std::string(MAPALIGN_CLIENT_PATH) + " --server 127.0.0.1:" +
-                          std::to_string(port) + " localize --map-id site --run " + run +
-                          "/manifest.json",
+      e2e::RunCommand(std::string(MAPALIGN_CLIENT_PATH) +
+                          " --server 127.0.0.1:" + std::to_string(port) +
+                          " localize --map-id site --run " + run + "/manifest.json",
                       dir + "/robot.err");
     });
     std::mutex seen_mu;
@@ -316,7 +325,8 @@ TEST(CrashTest, KillDuringFusedMapSnapshotsThenRestart) {
         << "round " << round << ": a logged save is not in the snapshot\n"
         << server.Log();
     if (must_have > v0) ++checked_loss_bounds;
-    if (last_seen > (*loaded)->version()) max_lost = std::max(max_lost, last_seen - (*loaded)->version());
+    if (last_seen > (*loaded)->version())
+      max_lost = std::max(max_lost, last_seen - (*loaded)->version());
   }
   std::printf(
       "%d rounds in %.0f s: %d kills while a snapshot was being written, %d restarts serving the "

@@ -51,7 +51,7 @@ class ServerProcess {
     std::filesystem::remove(port_file_);
     log_ = dir + "/server.log";
     std::vector<std::string> argv = {MAPALIGN_SERVER_PATH, "--listen", "127.0.0.1:0",
-                                     "--port-file", port_file_, "--insecure"};
+                                     "--port-file",        port_file_, "--insecure"};
     argv.insert(argv.end(), args.begin(), args.end());
     pid_ = fork();
     if (pid_ == 0) {

@@ -234,8 +234,9 @@ TEST(EvaluationToolTest, SimulateThenEval) {
   const std::string dir =
       ::testing::TempDir() + "/mapalign_eval_test." + std::to_string(::getpid());
   std::filesystem::remove_all(dir);
-  ASSERT_EQ(RunTool("simulate --scene indoor --out " + dir + " --scans 2 --seed 5 --uav-ray-spacing 0.6"
-                " --map-voxel 0.2 --drift 0.01,0.1 > /dev/null"),
+  ASSERT_EQ(RunTool("simulate --scene indoor --out " + dir +
+                    " --scans 2 --seed 5 --uav-ray-spacing 0.6"
+                    " --map-voxel 0.2 --drift 0.01,0.1 > /dev/null"),
             0);
   std::ifstream mf(dir + "/manifest.json");
   const nlohmann::json m = nlohmann::json::parse(mf);
@@ -249,8 +250,10 @@ TEST(EvaluationToolTest, SimulateThenEval) {
   EXPECT_TRUE(std::filesystem::exists(dir + "/map.pcd"));
   EXPECT_TRUE(std::filesystem::exists(dir + "/scans/scan_0001.pcd"));
 
-  ASSERT_EQ(RunTool("eval --run " + dir + "/manifest.json --presets default --trials 1 --setups "
-                "intermediate,complex --voxel-size 0.4 --out " + dir + "/eval --quiet > /dev/null"),
+  ASSERT_EQ(RunTool("eval --run " + dir +
+                    "/manifest.json --presets default --trials 1 --setups "
+                    "intermediate,complex --voxel-size 0.4 --out " +
+                    dir + "/eval --quiet > /dev/null"),
             0);
   std::ifstream rf(dir + "/eval/results.json");
   const nlohmann::json r = nlohmann::json::parse(rf);
@@ -269,7 +272,8 @@ TEST(EvaluationToolTest, SimulateThenEval) {
     EXPECT_EQ(t["hypotheses"].empty(), !t["answered"].get<bool>());
     if (!t["hypotheses"].empty()) {
       EXPECT_EQ(t["hypotheses"][0]["success"], t["success"]);
-      EXPECT_GE(t["hypotheses"][0]["fitness"].get<double>(), t["hypotheses"][0]["structure"].get<double>());
+      EXPECT_GE(t["hypotheses"][0]["fitness"].get<double>(),
+                t["hypotheses"][0]["structure"].get<double>());
     }
   }
 

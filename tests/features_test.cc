@@ -1,4 +1,8 @@
 // ISS key-points, Euclidean segments, descriptors and descriptor matching.
+#include <gtest/gtest.h>
+#include <pcl/features/fpfh_omp.h>
+#include <pcl/search/kdtree.h>
+
 #include <atomic>
 #include <chrono>
 #include <cmath>
@@ -7,10 +11,6 @@
 #include <random>
 #include <thread>
 #include <vector>
-
-#include <gtest/gtest.h>
-#include <pcl/features/fpfh_omp.h>
-#include <pcl/search/kdtree.h>
 
 #include "core/cloud/filters.h"
 #include "core/descriptors/descriptor_set.h"
@@ -108,9 +108,10 @@ TEST_P(DescriptorInvariance, RotatedCopyMatchesItself) {
 INSTANTIATE_TEST_SUITE_P(FpfhAndShot, DescriptorInvariance,
                          ::testing::Values(DescriptorKind::kFpfh, DescriptorKind::kShot));
 
-// core's FPFH restructures PCL's loops (one search per point, one evaluation per pair); it must give
-// PCL's descriptors, on every point and on a sparse key-point subset. (No non-finite normal here: PCL
-// bins NaN features by a float-to-int conversion that is undefined behaviour, which UBSan reports.)
+// core's FPFH restructures PCL's loops (one search per point, one evaluation per pair); it must
+// give PCL's descriptors, on every point and on a sparse key-point subset. (No non-finite normal
+// here: PCL bins NaN features by a float-to-int conversion that is undefined behaviour, which UBSan
+// reports.)
 TEST(Fpfh, EqualsPclFpfhEstimation) {
   const CloudPtr cloud = Scene();
   NormalParams np;

@@ -1,9 +1,8 @@
 // Gravity-aware (4-DoF) registration, the position prior, and their command-line flags, on a
 // synthetic cross-modal pair whose ground truth is known by construction.
+#include <gtest/gtest.h>
 #include <sys/wait.h>
 #include <unistd.h>
-
-#include <gtest/gtest.h>
 
 #include <Eigen/Geometry>
 #include <algorithm>
@@ -11,9 +10,8 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
-#include <string>
-
 #include <nlohmann/json.hpp>
+#include <string>
 
 #include "absl/status/status.h"
 #include "core/cloud/io.h"
@@ -127,7 +125,7 @@ TEST_F(GravityPriorTest, AWrongGravityConstrainsTheSearch) {
   // shows that gravity is used, not merely accepted.)
   for (const EstimatorKind e : {EstimatorKind::kRansac, EstimatorKind::kClique}) {
     AlignOptions o = Options(e);
-    o.refine = false;  // ICP could walk part of the way back
+    o.refine = false;                   // ICP could walk part of the way back
     o.hypotheses.min_confidence = 0.0;  // every hypothesis, so that the check has some to check
     o.submap_gravity = Eigen::AngleAxisd(40.0 * kDeg, Eigen::Vector3d::UnitY()) * TrueGravity();
     auto r = Align(*index_, *pair_->submap, o);
@@ -153,8 +151,8 @@ TEST_F(GravityPriorTest, PriorRegionIsACylinderInXy) {
   PositionPrior prior;
   prior.position = Eigen::Vector3d(10, 20, 5);
   prior.radius = 3.0;
-  EXPECT_TRUE(InPriorRegion(prior, Eigen::Vector3d(12, 22, 5)));     // 2.83 m in xy
-  EXPECT_TRUE(InPriorRegion(prior, Eigen::Vector3d(12, 22, 500)));   // z is ignored
+  EXPECT_TRUE(InPriorRegion(prior, Eigen::Vector3d(12, 22, 5)));       // 2.83 m in xy
+  EXPECT_TRUE(InPriorRegion(prior, Eigen::Vector3d(12, 22, 500)));     // z is ignored
   EXPECT_FALSE(InPriorRegion(prior, Eigen::Vector3d(12.2, 22.2, 5)));  // 3.11 m
 }
 
@@ -203,8 +201,7 @@ TEST_F(GravityPriorTest, RefusesABadPrior) {
   for (const double radius : {0.0, -5.0, double{NAN}, double{INFINITY}}) {
     AlignOptions o = Options(EstimatorKind::kRansac);
     o.prior = PositionPrior{Eigen::Vector3d(6, -4, 0), radius};
-    EXPECT_EQ(Align(*index_, *pair_->submap, o).status().code(),
-              absl::StatusCode::kInvalidArgument)
+    EXPECT_EQ(Align(*index_, *pair_->submap, o).status().code(), absl::StatusCode::kInvalidArgument)
         << radius;
   }
   AlignOptions o = Options(EstimatorKind::kRansac);
@@ -237,7 +234,8 @@ TEST(CliquePresetTest, EveryPresetGivesValidCliqueParams) {
     auto r = EstimateClique(pairs, o->clique);
     ASSERT_TRUE(r.ok()) << name << ": " << r.status();
     ASSERT_FALSE(r->candidates.empty()) << name;
-    EXPECT_LT(ComputePoseError(r->candidates[0].T_target_source, truth).rotation, 0.5 * kDeg) << name;
+    EXPECT_LT(ComputePoseError(r->candidates[0].T_target_source, truth).rotation, 0.5 * kDeg)
+        << name;
   }
 }
 
@@ -278,7 +276,8 @@ TEST_P(CliquePipelineTest, RecoversASeededTransformWithCliqueAndWithGravity) {
     ASSERT_FALSE(result->hypotheses.empty())
         << GetParam() << " gravity " << gravity << ": correspondences "
         << result->diagnostics.correspondences << ", largest clique "
-        << result->diagnostics.clique.max_clique << ", candidates " << result->diagnostics.candidates;
+        << result->diagnostics.clique.max_clique << ", candidates "
+        << result->diagnostics.candidates;
     EXPECT_GT(result->diagnostics.clique.vertices, 0);
     const PoseError e = ComputePoseError(result->hypotheses[0].T_map_submap, T_sub_map.inverse());
     EXPECT_LT(e.translation, 0.5) << GetParam() << " gravity " << gravity;
@@ -410,7 +409,8 @@ TEST_F(GravityPriorTest, ToolRegistersWithCliqueGravityAndPrior) {
 }
 
 TEST(EvalToolTest, RunsTheNewConfigurationsAndWritesTheReliabilityTable) {
-  const std::string dir = ::testing::TempDir() + "/gravity_prior_eval." + std::to_string(::getpid());
+  const std::string dir =
+      ::testing::TempDir() + "/gravity_prior_eval." + std::to_string(::getpid());
   const ToolRun sim = RunTool("simulate --scene indoor --scans 3 --seed 2 --out " + dir);
   ASSERT_EQ(sim.exit_code, 0) << sim.err;
   const std::string run = " --run " + dir + "/manifest.json --out " + dir + "/eval --quiet";
@@ -418,9 +418,10 @@ TEST(EvalToolTest, RunsTheNewConfigurationsAndWritesTheReliabilityTable) {
   EXPECT_EQ(RunTool("eval" + run + " --presets default+bogus").exit_code, 2);
   EXPECT_EQ(RunTool("eval" + run + " --prior-radius 0").exit_code, 2);
   EXPECT_EQ(RunTool("eval" + run + " --gravity-tilt 95").exit_code, 2);
-  const ToolRun ok = RunTool("eval" + run +
-                             " --presets clique,default+clique+gravity+prior --trials 2 --max-scans 3"
-                             " --k-step 2 --setups complex --voxel-size 0.5");
+  const ToolRun ok =
+      RunTool("eval" + run +
+              " --presets clique,default+clique+gravity+prior --trials 2 --max-scans 3"
+              " --k-step 2 --setups complex --voxel-size 0.5");
   ASSERT_EQ(ok.exit_code, 0) << ok.err;
   std::ifstream in(dir + "/eval/results.json");
   const auto j = nlohmann::json::parse(in);

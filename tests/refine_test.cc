@@ -1,9 +1,9 @@
 // ICP refinement and overlap scoring against a map surface; the synthetic scene generator.
-#include <cmath>
-#include <vector>
-
 #include <gtest/gtest.h>
 #include <pcl/registration/icp.h>
+
+#include <cmath>
+#include <vector>
 
 #include "core/cloud/filters.h"
 #include "core/eval/metrics.h"

@@ -11,12 +11,11 @@
 #include <string>
 #include <thread>
 
+#include "client/robot_client.h"
 #include "core/cloud/io.h"
 #include "core/sim/scene.h"
 #include "grpc/health/v1/health.grpc.pb.h"
 #include "mapalign/v1/mapalign.grpc.pb.h"
-#include "client/robot_client.h"
-#include "core/sim/scene.h"
 #include "server/server.h"
 
 namespace mapalign {
@@ -24,8 +23,8 @@ namespace {
 
 // The health status of the server at `port` (empty service name), or the RPC's error code.
 grpc::StatusCode Check(int port, grpc::health::v1::HealthCheckResponse::ServingStatus* status) {
-  auto channel = grpc::CreateChannel("127.0.0.1:" + std::to_string(port),
-                                     grpc::InsecureChannelCredentials());
+  auto channel =
+      grpc::CreateChannel("127.0.0.1:" + std::to_string(port), grpc::InsecureChannelCredentials());
   auto stub = grpc::health::v1::Health::NewStub(channel);
   grpc::ClientContext ctx;
   ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(5));
@@ -38,8 +37,8 @@ grpc::StatusCode Check(int port, grpc::health::v1::HealthCheckResponse::ServingS
 
 TEST(HealthListenTest, ServesOnlyHealthAndFollowsTheMainServer) {
   spdlog::set_level(spdlog::level::warn);
-  const std::string dir = ::testing::TempDir() + "/mapalign_health_listen_" +
-                          std::to_string(::getpid());
+  const std::string dir =
+      ::testing::TempDir() + "/mapalign_health_listen_" + std::to_string(::getpid());
   std::filesystem::create_directories(dir);
   SceneParams sp;
   sp.extent = 20.0;

@@ -1,8 +1,6 @@
 // Tests of core/util/hash.h: FNV-1a 64 against its published test vectors, the map content hash
 // as the FNV-1a of the point bytes that map_index.h and the proto promise, and the splitmix64
 // stream against its reference output.
-#include "core/util/hash.h"
-
 #include <gtest/gtest.h>
 
 #include <cstdint>
@@ -11,6 +9,7 @@
 
 #include "core/cloud/cloud_types.h"
 #include "core/pipeline/map_index.h"
+#include "core/util/hash.h"
 
 namespace mapalign {
 namespace {

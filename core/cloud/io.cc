@@ -225,8 +225,8 @@ absl::Status CheckPcdHeader(const std::string& path) {
   // ones, until one does not start with a header keyword, so binary data that begins with, say,
   // "COLUMNS" redefines the fields and PCL then reads out of bounds (found by tests/fuzz/fuzz_pcd).
   static constexpr std::array<const char*, 11> kKeywords = {
-      "FIELDS", "COLUMNS", "SIZE", "TYPE", "COUNT", "WIDTH", "HEIGHT", "VIEWPOINT", "POINTS",
-      "DATA", "VERSION"};
+      "FIELDS", "COLUMNS",   "SIZE",   "TYPE", "COUNT",  "WIDTH",
+      "HEIGHT", "VIEWPOINT", "POINTS", "DATA", "VERSION"};
   while (std::getline(lines, line)) {
     const std::size_t start = line.find_first_not_of("\t\r ");
     if (start == std::string::npos || line[start] == '#') continue;

@@ -1,7 +1,7 @@
 // A per-thread replacement for the C library's rand() while a scope is alive. FLANN's k-means++
 // tree build draws from rand(), whose state is global: any other thread that calls rand() or
-// random() meanwhile (seen in the server, whose gRPC threads run while a map is indexed) changes the
-// tree, and with it the correspondences. Every executable that links core is linked with
+// random() meanwhile (seen in the server, whose gRPC threads run while a map is indexed) changes
+// the tree, and with it the correspondences. Every executable that links core is linked with
 // -Wl,--wrap=rand (core/CMakeLists.txt), so the rand() calls compiled into our code come here.
 #pragma once
 

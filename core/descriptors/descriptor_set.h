@@ -1,12 +1,11 @@
 // Local and segment descriptors: FPFH (Rusu 2009), SHOT (Tombari 2010), ESF (Wohlkinger 2011).
 #pragma once
 
+#include <Eigen/Core>
 #include <cstddef>
 #include <string>
 #include <string_view>
 #include <vector>
-
-#include <Eigen/Core>
 
 #include "absl/status/statusor.h"
 #include "core/cloud/cloud_types.h"
@@ -28,9 +27,9 @@ int DescriptorDim(DescriptorKind kind);
 struct DescriptorSet {
   DescriptorKind kind = DescriptorKind::kFpfh;
   int dim = 33;
-  std::vector<float> data;                  ///< row-major, size() * dim values
-  std::vector<Eigen::Vector3f> positions;   ///< key-point or segment centroid [m]
-  std::vector<int> anchors;                 ///< key-point index or segment index of each row
+  std::vector<float> data;                 ///< row-major, size() * dim values
+  std::vector<Eigen::Vector3f> positions;  ///< key-point or segment centroid [m]
+  std::vector<int> anchors;                ///< key-point index or segment index of each row
   std::size_t size() const { return positions.size(); }
   const float* row(std::size_t i) const { return data.data() + i * static_cast<std::size_t>(dim); }
 };

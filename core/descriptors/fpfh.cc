@@ -104,8 +104,9 @@ inline bool PairFeatures(const Eigen::Vector4f& p1, const Eigen::Vector4f& n1,
 }
 
 // The three bins of the pair (p1, n1) -> (p2, n2), or false where PCL skips the pair.
-inline bool PairBins(const Eigen::Vector4f& p1, const Eigen::Vector4f& n1, const Eigen::Vector4f& p2,
-                     const Eigen::Vector4f& n2, std::uint8_t* bins, bool* tie = nullptr) {
+inline bool PairBins(const Eigen::Vector4f& p1, const Eigen::Vector4f& n1,
+                     const Eigen::Vector4f& p2, const Eigen::Vector4f& n2, std::uint8_t* bins,
+                     bool* tie = nullptr) {
   float f1 = 0, f2 = 0, f3 = 0;
   if (!PairFeatures(p1, n1, p2, n2, f1, f2, f3, tie)) return false;
   bins[0] = Bin(kBins * ((f1 + M_PI) * (1.0 / (2.0 * M_PI))));
@@ -144,8 +145,8 @@ absl::StatusOr<DescriptorSet> ComputeFpfh(const CloudConstPtr& surface,
   pcl::KdTreeFLANN<PointT> tree(/*sorted=*/false);
   if (neighbourhoods == nullptr) tree.setInputCloud(surface);
 
-  // Rows: every point whose SPFH is needed (the key-points' neighbours), each with its neighbourhood
-  // (searched here, or taken from `neighbourhoods`).
+  // Rows: every point whose SPFH is needed (the key-points' neighbours), each with its
+  // neighbourhood (searched here, or taken from `neighbourhoods`).
   std::vector<int> row_of(n, -1);
   std::vector<int> rows;
   std::vector<pcl::Indices> searched;
@@ -247,8 +248,9 @@ absl::StatusOr<DescriptorSet> ComputeFpfh(const CloudConstPtr& surface,
     }
   }
 
-  // FPFH of each key-point: its neighbours' SPFH weighted by 1 / squared distance, each of the three
-  // sub-histograms scaled to sum to 100 (PCL's weightPointSPFHSignature; the point itself is skipped).
+  // FPFH of each key-point: its neighbours' SPFH weighted by 1 / squared distance, each of the
+  // three sub-histograms scaled to sum to 100 (PCL's weightPointSPFHSignature; the point itself is
+  // skipped).
   std::vector<float> out(keypoints.size() * 3 * kBins, std::numeric_limits<float>::quiet_NaN());
 #pragma omp parallel for num_threads(threads) schedule(dynamic, 64)
   for (std::ptrdiff_t i = 0; i < static_cast<std::ptrdiff_t>(keypoints.size()); ++i) {

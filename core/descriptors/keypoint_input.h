@@ -19,12 +19,15 @@ inline absl::Status CheckKeypointInput(std::string_view what, const CloudConstPt
     return absl::InvalidArgumentError(absl::StrCat(std::string(what), ": empty surface"));
   }
   if (normals == nullptr || normals->size() != surface->size()) {
-    return absl::InvalidArgumentError(absl::StrCat(std::string(what), ": normals do not match the surface"));
+    return absl::InvalidArgumentError(
+        absl::StrCat(std::string(what), ": normals do not match the surface"));
   }
-  if (!(radius > 0)) return absl::InvalidArgumentError(absl::StrCat(std::string(what), ": radius must be > 0"));
+  if (!(radius > 0))
+    return absl::InvalidArgumentError(absl::StrCat(std::string(what), ": radius must be > 0"));
   for (int k : keypoints) {
     if (k < 0 || static_cast<std::size_t>(k) >= surface->size()) {
-      return absl::InvalidArgumentError(absl::StrCat(std::string(what), ": key-point index out of range"));
+      return absl::InvalidArgumentError(
+          absl::StrCat(std::string(what), ": key-point index out of range"));
     }
   }
   return absl::OkStatus();

@@ -35,8 +35,7 @@ absl::StatusOr<DescriptorSet> ComputeShot(const CloudConstPtr& surface,
   set.kind = DescriptorKind::kShot;
   set.dim = 352;
   for (std::size_t i = 0; i < out.size() && i < keypoints.size(); ++i) {
-    AppendIfFinite(set, out[i].descriptor, (*surface)[keypoints[i]].getVector3fMap(),
-                   keypoints[i]);
+    AppendIfFinite(set, out[i].descriptor, (*surface)[keypoints[i]].getVector3fMap(), keypoints[i]);
   }
   return set;
 }

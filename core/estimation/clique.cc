@@ -39,7 +39,8 @@ using Word = std::uint64_t;
 // Dense symmetric adjacency bit matrix: row v has `words` 64-bit words.
 class BitGraph {
  public:
-  explicit BitGraph(int n) : n_(n), words_((n + 63) / 64), bits_(static_cast<std::size_t>(n) * words_, 0) {}
+  explicit BitGraph(int n)
+      : n_(n), words_((n + 63) / 64), bits_(static_cast<std::size_t>(n) * words_, 0) {}
   int size() const { return n_; }
   int words() const { return words_; }
   Word* row(int v) { return bits_.data() + static_cast<std::size_t>(v) * words_; }
@@ -94,13 +95,13 @@ absl::Status Validate(const PointPairs& pairs, const CliqueParams& p) {
     return absl::InvalidArgumentError("EstimateClique: max_tilt must be in [0, pi/2)");
   }
   if (p.max_correspondences < 3 || p.max_search_nodes < 0 || p.max_search_words < 0 ||
-      p.min_clique < 2 ||
-      p.max_candidates < 1 || p.gnc_max_iterations < 1 || !(p.gnc_factor > 1.0) ||
-      !std::isfinite(p.gnc_factor) || !(p.distinct_translation >= 0.0) ||
+      p.min_clique < 2 || p.max_candidates < 1 || p.gnc_max_iterations < 1 ||
+      !(p.gnc_factor > 1.0) || !std::isfinite(p.gnc_factor) || !(p.distinct_translation >= 0.0) ||
       !(p.distinct_rotation >= 0.0) || p.threads < 0) {
     return absl::InvalidArgumentError(
         "EstimateClique: max_correspondences >= 3, max_search_nodes/words >= 0, min_clique >= 2, "
-        "max_candidates >= 1, gnc_max_iterations >= 1, gnc_factor > 1, distinct_* and threads >= 0");
+        "max_candidates >= 1, gnc_max_iterations >= 1, gnc_factor > 1, distinct_* and threads >= "
+        "0");
   }
   for (std::size_t i = 0; i < pairs.size(); ++i) {
     if (!pairs.source[i].allFinite() || !pairs.target[i].allFinite()) {
@@ -140,7 +141,8 @@ std::vector<int> SelectVertices(const PointPairs& pairs, int cap) {
 
 // Length consistency of two correspondences (clique.h).
 // yaw_only: a tilt e between the frames moves the height difference of an edge of length D by up
-// to D sin e and its horizontal length by up to |dz| sin e + D (1 - cos e); both are added to 2 beta.
+// to D sin e and its horizontal length by up to |dz| sin e + D (1 - cos e); both are added to 2
+// beta.
 struct Consistency {
   double tol;       // 2 beta
   double sin_tilt;  // yaw_only
@@ -361,7 +363,8 @@ Eigen::Isometry3d GncTls(const PointPairs& sub, double beta, const CliqueParams&
 std::vector<int> InlierIndices(const PointPairs& pairs, const Eigen::Isometry3d& T, double thr2) {
   std::vector<int> idx;
   for (std::size_t i = 0; i < pairs.size(); ++i) {
-    if ((T * pairs.source[i] - pairs.target[i]).squaredNorm() < thr2) idx.push_back(static_cast<int>(i));
+    if ((T * pairs.source[i] - pairs.target[i]).squaredNorm() < thr2)
+      idx.push_back(static_cast<int>(i));
   }
   return idx;
 }
@@ -550,7 +553,8 @@ absl::StatusOr<CliqueResult> EstimateClique(const PointPairs& pairs, const Cliqu
   result.stats.exact = !search.exhausted();
   result.stats.max_clique = static_cast<int>(search.best().size());
 
-  // 5. Cliques to solve: the maximum one, then greedy ones by size that are not mostly a better one.
+  // 5. Cliques to solve: the maximum one, then greedy ones by size that are not mostly a better
+  // one.
   std::vector<int> seeds(n);
   std::iota(seeds.begin(), seeds.end(), 0);
   std::stable_sort(seeds.begin(), seeds.end(),
@@ -601,8 +605,8 @@ absl::StatusOr<CliqueResult> EstimateClique(const PointPairs& pairs, const Cliqu
     if (solved[k].inliers < 3) continue;
     const bool duplicate =
         std::any_of(result.candidates.begin(), result.candidates.end(), [&](const Candidate& c) {
-          return (c.T_target_source.translation() - solved[k].T_target_source.translation()).norm() <
-                     params.distinct_translation &&
+          return (c.T_target_source.translation() - solved[k].T_target_source.translation())
+                         .norm() < params.distinct_translation &&
                  RotationAngle(c.T_target_source.linear(), solved[k].T_target_source.linear()) <
                      params.distinct_rotation;
         });

@@ -136,7 +136,8 @@ Eigen::Isometry3d SolveYaw(const PointPairs& pairs, const std::vector<int>& idx,
     cos_sum += w * a.dot(b);
   }
   const double yaw = std::atan2(sin_sum, cos_sum);
-  const Eigen::Matrix3d rotation = Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+  const Eigen::Matrix3d rotation =
+      Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitZ()).toRotationMatrix();
   return Compose(rotation, cs, ct);
 }
 

@@ -185,8 +185,8 @@ std::int64_t RequiredIterations(double inlier_ratio, double confidence, std::int
                                 int sample_size) {
   if (confidence >= 1.0) return cap;
   if (inlier_ratio >= 1.0) return 1;
-  const double good_sample = sample_size == 2 ? inlier_ratio * inlier_ratio
-                                             : inlier_ratio * inlier_ratio * inlier_ratio;
+  const double good_sample =
+      sample_size == 2 ? inlier_ratio * inlier_ratio : inlier_ratio * inlier_ratio * inlier_ratio;
   if (good_sample <= 0.0) return cap;
   const double denom = std::log1p(-good_sample);
   if (!(denom < 0.0)) return cap;
@@ -249,7 +249,8 @@ bool AcceptYawSample(const Eigen::Vector3d& ds, const Eigen::Vector3d& dt, doubl
   const double lo = std::min(ls, lt);
   const double hi = std::max(ls, lt);
   if (lo <= 0.0 || lo < min_edge2 || lo < similarity2 * hi) return false;
-  return std::abs(ds.z() - dt.z()) <= dz_tol + sin_tilt * std::sqrt(std::max(ds.squaredNorm(), dt.squaredNorm()));
+  return std::abs(ds.z() - dt.z()) <=
+         dz_tol + sin_tilt * std::sqrt(std::max(ds.squaredNorm(), dt.squaredNorm()));
 }
 
 // Yaw and translation of two pairs: the yaw turns the horizontal source edge onto the target's,
@@ -370,9 +371,9 @@ absl::StatusOr<std::vector<Candidate>> EstimateRansac(const PointPairs& pairs,
     done = end;
     batch = std::min(2 * batch, kMaxBatch);
     const double ratio = static_cast<double>(best_inliers) / static_cast<double>(n);
-    required =
-        std::min(max_iterations,
-                 std::max(done, RequiredIterations(ratio, params.confidence, max_iterations, sample_size)));
+    required = std::min(
+        max_iterations,
+        std::max(done, RequiredIterations(ratio, params.confidence, max_iterations, sample_size)));
   }
 
   // Re-fit every pooled model (independent tasks, so parallel and still deterministic).

@@ -1,10 +1,10 @@
 #include "core/features/iss.h"
 
-#include <algorithm>
-
 #include <omp.h>
 #include <pcl/keypoints/iss_3d.h>
 #include <pcl/search/kdtree.h>
+
+#include <algorithm>
 
 #include "absl/strings/str_cat.h"
 

@@ -1,9 +1,9 @@
 #include "core/features/segmentation.h"
 
-#include <algorithm>
-
 #include <pcl/search/kdtree.h>
 #include <pcl/segmentation/extract_clusters.h>
+
+#include <algorithm>
 
 namespace mapalign {
 

@@ -1,9 +1,8 @@
 // Euclidean segmentation into segments (Rusu 2009; PCL EuclideanClusterExtraction).
 #pragma once
 
-#include <vector>
-
 #include <Eigen/Core>
+#include <vector>
 
 #include "absl/status/statusor.h"
 #include "core/cloud/cloud_types.h"
@@ -23,8 +22,8 @@ struct Segment {
   std::vector<int> indices;
 };
 
-/// Splits `cloud` into Euclidean clusters, largest first. Errors: INVALID_ARGUMENT on an empty cloud
-/// or bad params.
+/// Splits `cloud` into Euclidean clusters, largest first. Errors: INVALID_ARGUMENT on an empty
+/// cloud or bad params.
 absl::StatusOr<std::vector<Segment>> SegmentEuclidean(const CloudConstPtr& cloud,
                                                       const SegmentationParams& params = {});
 

@@ -81,7 +81,8 @@ absl::StatusOr<SideFeatures> ExtractFeatures(const Cloud& raw, const FeaturePara
       const float norm = plane.head<3>().norm();
       candidates.clear();
       for (std::size_t i = 0; i < cloud->size(); ++i) {
-        const float d = std::abs(plane.head<3>().dot((*cloud)[i].getVector3fMap()) + plane[3]) / norm;
+        const float d =
+            std::abs(plane.head<3>().dot((*cloud)[i].getVector3fMap()) + plane[3]) / norm;
         if (d > params.ground.distance_threshold) candidates.push_back(static_cast<int>(i));
       }
       out.ground_removed = cloud->size() - candidates.size();
@@ -120,7 +121,8 @@ absl::StatusOr<SideFeatures> ExtractFeatures(const Cloud& raw, const FeaturePara
       break;
     }
   }
-  out.keypoints = params.keypoints == KeypointMethod::kSegments ? segments.size() : keypoints.size();
+  out.keypoints =
+      params.keypoints == KeypointMethod::kSegments ? segments.size() : keypoints.size();
   t.keypoints += MsSince(t0);
   if (absl::Status s = Check(check); !s.ok()) return s;
 

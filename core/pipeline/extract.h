@@ -1,4 +1,5 @@
-// Feature extraction for one side (map or sub-map): clean, voxelise, normals, key-points, descriptors.
+// Feature extraction for one side (map or sub-map): clean, voxelise, normals, key-points,
+// descriptors.
 #pragma once
 
 #include <cstddef>
@@ -24,12 +25,12 @@ struct StageTimings {
 
 /// The features of one side.
 struct SideFeatures {
-  CloudPtr cloud;           ///< cleaned, voxelised points (the descriptors' search surface)
-  NormalCloudPtr normals;   ///< aligned with cloud
+  CloudPtr cloud;          ///< cleaned, voxelised points (the descriptors' search surface)
+  NormalCloudPtr normals;  ///< aligned with cloud
   DescriptorSet descriptors;
   std::size_t input_points = 0;
-  std::size_t keypoints = 0;        ///< key-points or segments before descriptor filtering
-  std::size_t ground_removed = 0;   ///< voxel points removed as ground (0 when off)
+  std::size_t keypoints = 0;       ///< key-points or segments before descriptor filtering
+  std::size_t ground_removed = 0;  ///< voxel points removed as ground (0 when off)
 };
 
 /// Runs the feature stages on `raw` (finite points only). `check` (optional) is called between

@@ -1,13 +1,13 @@
 #include "core/refine/icp.h"
 
-#include <algorithm>
-#include <cmath>
-
 #include <omp.h>
-#include <flann/flann.hpp>
 #include <pcl/registration/correspondence_estimation.h>
 #include <pcl/registration/icp.h>
 #include <pcl/search/kdtree.h>
+
+#include <algorithm>
+#include <cmath>
+#include <flann/flann.hpp>
 
 #include "absl/strings/str_cat.h"
 #include "core/refine/pose_covariance.h"
@@ -269,7 +269,8 @@ OverlapScore MapSurface::Score(const Cloud& source, const Eigen::Isometry3d& T_t
       const auto& m = (*impl_->cloud)[idx[i]];
       const Eigen::Vector3f nrm(m.normal_x, m.normal_y, m.normal_z);
       const Eigen::Vector3f q(&queries[3 * i]);
-      if (nrm.allFinite() && std::abs(nrm.dot(q - m.getVector3fMap())) <= inlier_distance) ++on_plane;
+      if (nrm.allFinite() && std::abs(nrm.dot(q - m.getVector3fMap())) <= inlier_distance)
+        ++on_plane;
     }
     if (d[i] <= max_sq) {
       sum_sq += d[i];

@@ -1,9 +1,8 @@
 // ICP refinement (point-to-plane, PCL) and overlap scoring against a fixed map surface.
 #pragma once
 
-#include <memory>
-
 #include <Eigen/Geometry>
+#include <memory>
 
 #include "absl/status/statusor.h"
 #include "core/cloud/cloud_types.h"
@@ -62,8 +61,8 @@ struct PoseCovarianceParams {
 class MapSurface {
  public:
   /// Builds the surface. Errors: INVALID_ARGUMENT when empty or normals do not match the points.
-  static absl::StatusOr<std::shared_ptr<const MapSurface>> Build(const CloudConstPtr& points,
-                                                                 const NormalCloudConstPtr& normals);
+  static absl::StatusOr<std::shared_ptr<const MapSurface>> Build(
+      const CloudConstPtr& points, const NormalCloudConstPtr& normals);
   ~MapSurface();
   MapSurface(const MapSurface&) = delete;
   MapSurface& operator=(const MapSurface&) = delete;

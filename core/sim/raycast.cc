@@ -170,9 +170,8 @@ RayCaster::RayCaster(SceneGeometry geometry, double bin_size)
   bins_y_ = std::max(1, static_cast<int>(std::ceil((hi.y() - lo.y()) / bin_)) + 1);
   bins_.assign(static_cast<std::size_t>(bins_x_) * bins_y_, {});
   for (std::size_t k = 0; k < extents.size(); ++k) {
-    const int id = k < geometry_.boxes.size()
-                       ? static_cast<int>(k)
-                       : -static_cast<int>(k - geometry_.boxes.size()) - 1;
+    const int id = k < geometry_.boxes.size() ? static_cast<int>(k)
+                                              : -static_cast<int>(k - geometry_.boxes.size()) - 1;
     const int x0 = static_cast<int>((extents[k].first.x() - lo.x()) / bin_);
     const int y0 = static_cast<int>((extents[k].first.y() - lo.y()) / bin_);
     const int x1 = std::min(bins_x_ - 1, static_cast<int>((extents[k].second.x() - lo.x()) / bin_));
@@ -220,9 +219,11 @@ std::optional<RayHit> RayCaster::CastGround(const Eigen::Vector3d& o, const Eige
       hit.point = o + hi_t * d;
       const double e = 0.25 * g.cell;
       const double gx = (g.HeightAt(hit.point.x() + e, hit.point.y()) -
-                         g.HeightAt(hit.point.x() - e, hit.point.y())) / (2 * e);
+                         g.HeightAt(hit.point.x() - e, hit.point.y())) /
+                        (2 * e);
       const double gy = (g.HeightAt(hit.point.x(), hit.point.y() + e) -
-                         g.HeightAt(hit.point.x(), hit.point.y() - e)) / (2 * e);
+                         g.HeightAt(hit.point.x(), hit.point.y() - e)) /
+                        (2 * e);
       hit.normal = Eigen::Vector3d(-gx, -gy, 1.0).normalized();
       hit.albedo = g.AlbedoAt(hit.point.x(), hit.point.y());
       return hit;
@@ -252,7 +253,8 @@ std::optional<RayHit> RayCaster::Cast(const Eigen::Vector3d& origin,
     }
   };
   if (!bins_.empty()) {
-    // 2D DDA over the bins (Amanatides & Woo 1987), stopping once a hit is nearer than the bin exit.
+    // 2D DDA over the bins (Amanatides & Woo 1987), stopping once a hit is nearer than the bin
+    // exit.
     double t0 = min_range, t1 = max_range;
     const Eigen::Vector2d hi = bin_origin_ + bin_ * Eigen::Vector2d(bins_x_, bins_y_);
     if (ClipXy(origin, d, bin_origin_, hi, &t0, &t1)) {

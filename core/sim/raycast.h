@@ -3,11 +3,10 @@
 // makes casting millions of rays cheap.
 #pragma once
 
+#include <Eigen/Geometry>
 #include <cstdint>
 #include <optional>
 #include <vector>
-
-#include <Eigen/Geometry>
 
 namespace mapalign {
 
@@ -59,8 +58,8 @@ struct SceneGeometry {
 
 /// The first surface a ray meets.
 struct RayHit {
-  double range = 0.0;                                ///< distance along the unit ray [m]
-  Eigen::Vector3d point = Eigen::Vector3d::Zero();   ///< [m]
+  double range = 0.0;                                 ///< distance along the unit ray [m]
+  Eigen::Vector3d point = Eigen::Vector3d::Zero();    ///< [m]
   Eigen::Vector3d normal = Eigen::Vector3d::UnitZ();  ///< surface normal, facing the ray origin
   Eigen::Vector3f albedo = kDefaultAlbedo;  ///< diffuse colour of the surface hit, linear RGB
 };
@@ -79,8 +78,8 @@ class RayCaster {
   const SceneGeometry& geometry() const { return geometry_; }
 
  private:
-  std::optional<RayHit> CastGround(const Eigen::Vector3d& o, const Eigen::Vector3d& d,
-                                   double t_min, double t_max) const;
+  std::optional<RayHit> CastGround(const Eigen::Vector3d& o, const Eigen::Vector3d& d, double t_min,
+                                   double t_max) const;
 
   SceneGeometry geometry_;
   std::vector<Eigen::Isometry3d> box_inverse_;  // T_box_world per box

@@ -32,19 +32,18 @@ Layout MakeLayout(const SceneParams& p) {
   for (int i = 0; i < p.objects; ++i) {
     const Eigen::Vector2d c(pos(rng), pos(rng));
     if (unit(rng) < 0.7) {
-      l.boxes.push_back({c,
-                         Eigen::Vector3d(0.8 + 3.5 * unit(rng), 0.8 + 3.5 * unit(rng),
-                                         0.6 + 4.0 * unit(rng)),
-                         M_PI * unit(rng)});
+      l.boxes.push_back(
+          {c, Eigen::Vector3d(0.8 + 3.5 * unit(rng), 0.8 + 3.5 * unit(rng), 0.6 + 4.0 * unit(rng)),
+           M_PI * unit(rng)});
     } else {
       l.cylinders.push_back({c, 0.2 + 0.8 * unit(rng), 1.0 + 5.0 * unit(rng)});
     }
   }
   // Two long walls, as of buildings at the site's edge: large structure that fixes the layout.
-  l.boxes.push_back({Eigen::Vector2d(0, p.extent / 2 - 1), Eigen::Vector3d(p.extent * 0.6, 0.4, 6),
-                     0.05});
-  l.boxes.push_back({Eigen::Vector2d(-p.extent / 2 + 1, 0), Eigen::Vector3d(0.4, p.extent * 0.5, 4),
-                     0.0});
+  l.boxes.push_back(
+      {Eigen::Vector2d(0, p.extent / 2 - 1), Eigen::Vector3d(p.extent * 0.6, 0.4, 6), 0.05});
+  l.boxes.push_back(
+      {Eigen::Vector2d(-p.extent / 2 + 1, 0), Eigen::Vector3d(0.4, p.extent * 0.5, 4), 0.0});
   return l;
 }
 
@@ -135,8 +134,7 @@ absl::StatusOr<CloudPtr> MakeStructuredScene(const SceneParams& p) {
     if (p.aerial) {
       for (double rr = 0; rr < c.radius; rr += h) {
         for (double t = 0; t < 2 * M_PI; t += h / std::max(rr, h)) {
-          emit({c.centre.x() + rr * std::cos(t), c.centre.y() + rr * std::sin(t),
-                base + c.height});
+          emit({c.centre.x() + rr * std::cos(t), c.centre.y() + rr * std::sin(t), base + c.height});
         }
       }
     }

@@ -2,10 +2,9 @@
 // as an aerial-like map (dense, noisier, seen from above) or a ground-like scan (sparser, local).
 #pragma once
 
+#include <Eigen/Geometry>
 #include <cmath>
 #include <cstdint>
-
-#include <Eigen/Geometry>
 
 #include "absl/status/statusor.h"
 #include "core/cloud/cloud_types.h"
@@ -15,13 +14,13 @@ namespace mapalign {
 
 /// Scene and sampling parameters.
 struct SceneParams {
-  double extent = 40.0;        ///< square site side [m]
-  int objects = 40;            ///< boxes and cylinders placed at random
-  double spacing = 0.1;        ///< surface sampling step [m]
-  double noise = 0.01;         ///< Gaussian noise sigma per axis [m]
-  bool aerial = false;         ///< true: drop surfaces facing down and cut walls' lowest part
+  double extent = 40.0;  ///< square site side [m]
+  int objects = 40;      ///< boxes and cylinders placed at random
+  double spacing = 0.1;  ///< surface sampling step [m]
+  double noise = 0.01;   ///< Gaussian noise sigma per axis [m]
+  bool aerial = false;   ///< true: drop surfaces facing down and cut walls' lowest part
   Eigen::Vector2d crop_centre = Eigen::Vector2d::Zero();  ///< sub-map centre [m]
-  double crop_radius = 0.0;    ///< > 0: keep points within this horizontal radius [m]
+  double crop_radius = 0.0;       ///< > 0: keep points within this horizontal radius [m]
   std::uint64_t layout_seed = 1;  ///< the scene's layout (same seed: same site)
   std::uint64_t noise_seed = 2;   ///< sampling noise (differs between map and sub-map)
 };
@@ -32,15 +31,15 @@ absl::StatusOr<CloudPtr> MakeStructuredScene(const SceneParams& params);
 /// A cross-modal pair: a dense, noisier aerial-like map of a site and a sparser ground-like sub-map
 /// of part of it, seen under a random SE(3).
 struct CrossModalPairParams {
-  double extent = 40.0;        ///< site side [m]
+  double extent = 40.0;  ///< site side [m]
   int objects = 40;
-  double map_spacing = 0.1;    ///< [m]
-  double map_noise = 0.04;     ///< [m]
-  double submap_spacing = 0.2;  ///< [m]
-  double submap_noise = 0.02;   ///< [m]
+  double map_spacing = 0.1;                                  ///< [m]
+  double map_noise = 0.04;                                   ///< [m]
+  double submap_spacing = 0.2;                               ///< [m]
+  double submap_noise = 0.02;                                ///< [m]
   Eigen::Vector2d crop_centre = Eigen::Vector2d(4.0, -3.0);  ///< sub-map centre in the site [m]
-  double crop_radius = 12.0;     ///< [m]
-  double max_translation = 20.0;  ///< of the random motion, per axis [m]
+  double crop_radius = 12.0;                                 ///< [m]
+  double max_translation = 20.0;                             ///< of the random motion, per axis [m]
   std::uint64_t seed = 7;  ///< layout = seed, noise = seed + 100 / + 200, motion from seed
 };
 

@@ -30,7 +30,8 @@ absl::StatusOr<Args> Args::Parse(int argc, char** argv, int first,
       a.flags_.insert(key);
     } else if (valued.count(key) != 0) {
       if (!value) {
-        if (i + 1 >= argc) return absl::InvalidArgumentError(absl::StrCat("--", key, " needs a value"));
+        if (i + 1 >= argc)
+          return absl::InvalidArgumentError(absl::StrCat("--", key, " needs a value"));
         value = argv[++i];
       }
       a.values_[key] = *value;
@@ -63,22 +64,21 @@ absl::StatusOr<double> Args::GetDouble(const std::string& name, double fallback)
   return d;
 }
 
-absl::StatusOr<std::vector<double>> Args::GetNumbers(const std::string& name,
-                                                    std::size_t n) const {
+absl::StatusOr<std::vector<double>> Args::GetNumbers(const std::string& name, std::size_t n) const {
   const auto text = Get(name);
   if (!text) return absl::InvalidArgumentError(absl::StrCat("--", name, " is required"));
   std::vector<double> out;
   for (const absl::string_view part : absl::StrSplit(*text, ',')) {
     double v = 0.0;
     if (!absl::SimpleAtod(part, &v) || !std::isfinite(v)) {
-      return absl::InvalidArgumentError(absl::StrCat("--", name, ": '", *text, "' is not ", n,
-                                                     " comma-separated numbers"));
+      return absl::InvalidArgumentError(
+          absl::StrCat("--", name, ": '", *text, "' is not ", n, " comma-separated numbers"));
     }
     out.push_back(v);
   }
   if (out.size() != n) {
-    return absl::InvalidArgumentError(absl::StrCat("--", name, ": expected ", n,
-                                                   " comma-separated numbers, got '", *text, "'"));
+    return absl::InvalidArgumentError(
+        absl::StrCat("--", name, ": expected ", n, " comma-separated numbers, got '", *text, "'"));
   }
   return out;
 }

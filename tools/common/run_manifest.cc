@@ -36,7 +36,8 @@ absl::Status WriteManifest(const std::string& path, const RunManifest& m) {
   return WriteFileAtomically(path, ManifestToJson(m).dump(1) + "\n");
 }
 
-absl::StatusOr<Eigen::Isometry3d> IsometryFromJson(const nlohmann::json& j, const std::string& what) {
+absl::StatusOr<Eigen::Isometry3d> IsometryFromJson(const nlohmann::json& j,
+                                                   const std::string& what) {
   if (!j.is_array() || j.size() != 16) {
     return absl::InvalidArgumentError(absl::StrCat(what, ": expected 16 numbers"));
   }

@@ -3,11 +3,10 @@
 // docs/evaluation.md; keep it stable.
 #pragma once
 
-#include <string>
-#include <vector>
-
 #include <Eigen/Geometry>
 #include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
@@ -47,7 +46,8 @@ absl::Status WriteManifest(const std::string& path, const RunManifest& m);
 absl::StatusOr<RunManifest> ReadManifest(const std::string& path);
 
 /// Parses 16 row-major numbers as a rigid transform. Errors: INVALID_ARGUMENT.
-absl::StatusOr<Eigen::Isometry3d> IsometryFromJson(const nlohmann::json& j, const std::string& what);
+absl::StatusOr<Eigen::Isometry3d> IsometryFromJson(const nlohmann::json& j,
+                                                   const std::string& what);
 
 /// Exit code of the tool for a failed status (2: bad input, 1: internal), after one line on stderr.
 int ReportFailure(const absl::Status& status);
