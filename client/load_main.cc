@@ -64,7 +64,8 @@ constexpr char kUsage[] =
     R"(usage: mapalign-load --server HOST:PORT --map-id ID [options]   (--help; --version)
 
 Keeps C calls in flight (gRPC callback API, one channel) and reports their latency and status codes.
-  --server HOST:PORT      target (default 127.0.0.1:50051); loopback only unless --allow-remote
+  --server HOST:PORT      target (default $MAPALIGN_SERVER, else 127.0.0.1:50051); loopback
+                          only unless --allow-remote
   --allow-remote          permit a non-loopback target (only a server you run)
   --map-id ID             map to align against (required)
   --concurrency C         calls in flight (1..256, default 4)
@@ -88,7 +89,8 @@ Keeps C calls in flight (gRPC callback API, one channel) and reports their laten
   --seed N                seed of the generated scenes (default 1)
   --json FILE             also write the report as JSON
   --ca FILE | --tls       TLS with this CA (or the system roots); --cert FILE --key FILE: mutual TLS
-  --token-file FILE       bearer token (the file's first line) sent with every call
+  --token-file FILE       bearer token (the file's first line) sent with every call; default
+                          $MAPALIGN_TOKEN_FILE
   --quiet                 no report on stdout (with --json)
 
 Exit codes: 0 the run completed (whatever the status codes; see the report), 2 bad flags or input
@@ -206,7 +208,7 @@ absl::StatusOr<RunOptions> ParseFlags(int argc, char** argv) {
   auto a = tools::Args::Parse(argc, argv, 1, valued, flags);
   if (!a.ok()) return a.status();
   RunOptions o;
-  o.server = a->Get("server").value_or(o.server);
+  o.server = a->Get("server").value_or(tools::EnvValue("MAPALIGN_SERVER").value_or(o.server));
   o.allow_remote = a->Has("allow-remote");
   if (!a->Has("map-id")) return absl::InvalidArgumentError("--map-id is required");
   o.map_id = *a->Get("map-id");
@@ -302,16 +304,13 @@ absl::StatusOr<RunOptions> ParseFlags(int argc, char** argv) {
   o.connection.ca = a->Get("ca").value_or("");
   o.connection.cert = a->Get("cert").value_or("");
   o.connection.key = a->Get("key").value_or("");
-  if (auto t = a->Get("token-file")) {
-    std::ifstream f(*t);
-    if (!f || !std::getline(f, o.connection.token)) {
-      return absl::InvalidArgumentError(
-          absl::StrCat("--token-file: cannot read a token from ", *t));
-    }
-    while (!o.connection.token.empty() &&
-           std::isspace(static_cast<unsigned char>(o.connection.token.back()))) {
-      o.connection.token.pop_back();
-    }
+  std::optional<std::string> token_file = a->Get("token-file");
+  if (!token_file) token_file = tools::EnvValue("MAPALIGN_TOKEN_FILE");
+  if (token_file) {
+    auto token = tools::ReadTokenFile(*token_file);
+    if (!token.ok())
+      return absl::InvalidArgumentError(absl::StrCat("--token-file: ", token.status().message()));
+    o.connection.token = std::move(*token);
   }
   if (!o.allow_remote && !IsLoopbackTarget(o.server)) {
     return absl::InvalidArgumentError(

@@ -69,11 +69,12 @@ commands:
             changed by each update as they happen (N > 0: stop after N updates)
 
 connection (before or after the command):
-  --server HOST:PORT   default 127.0.0.1:50051
+  --server HOST:PORT   default $MAPALIGN_SERVER, else 127.0.0.1:50051
   --ca FILE            TLS: PEM CA the server's certificate must chain to (implies TLS)
   --tls                TLS with the system's CA roots
   --cert FILE --key FILE   client certificate and key for mutual TLS (imply TLS)
-  --token TOKEN | --token-file FILE   bearer token (the file's first line; keeps it out of `ps`)
+  --token TOKEN | --token-file FILE   bearer token (the file's first line; keeps it out of `ps`);
+                       neither given: the file $MAPALIGN_TOKEN_FILE names, if set
   --lb-policy NAME     gRPC load balancing: round_robin spreads calls over every address of a
                        dns:/// target (docs/deployment.md); default pick_first
   --keepalive-time-s S ping the server after S s without traffic (default 30; 0: never; below
@@ -601,7 +602,8 @@ int Run(const std::string& server, const RobotClientOptions& connection, const s
 
 int Main(int argc, char** argv) {
   pcl::console::setVerbosityLevel(pcl::console::L_ALWAYS);
-  std::string server = "127.0.0.1:50051";
+  // The environment's server and token file, unless the command line gives them.
+  std::string server = tools::EnvValue("MAPALIGN_SERVER").value_or("127.0.0.1:50051");
   RobotClientOptions connection;
   std::string token_file, keepalive;
   // Connection flags may come before the command (or after it, with the command's options).
@@ -668,20 +670,20 @@ int Main(int argc, char** argv) {
     }
     connection.channel.keepalive_time = std::chrono::milliseconds(static_cast<long long>(s * 1000));
   }
+  if (token_file.empty() && connection.token.empty()) {
+    token_file = tools::EnvValue("MAPALIGN_TOKEN_FILE").value_or("");
+  }
   if (!token_file.empty()) {
     if (!connection.token.empty()) {
       std::cerr << "mapalign-client: give --token or --token-file, not both\n";
       return kExitBadInput;
     }
-    std::ifstream f(token_file);
-    if (!f || !std::getline(f, connection.token)) {
-      std::cerr << "mapalign-client: cannot read a token from " << token_file << "\n";
+    auto token = tools::ReadTokenFile(token_file);
+    if (!token.ok()) {
+      std::cerr << "mapalign-client: " << token.status().message() << "\n";
       return kExitBadInput;
     }
-    while (!connection.token.empty() &&
-           std::isspace(static_cast<unsigned char>(connection.token.back()))) {
-      connection.token.pop_back();
-    }
+    connection.token = std::move(*token);
   }
   if (args.size() < 2) {
     std::cerr << kUsage;

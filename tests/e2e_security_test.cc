@@ -317,6 +317,23 @@ TEST_F(SecurityE2eTest, TlsWithTokens) {
   const CommandRun no_token = Cli(port, "--ca " + F("ca.pem") + " maps");
   EXPECT_EQ(no_token.exit_code, 2) << no_token.out;
   EXPECT_NE(no_token.out.find("UNAUTHENTICATED"), std::string::npos) << no_token.out;
+  // The environment's server and token file stand in for the flags; the flags override them.
+  const std::string client = std::string(" ") + MAPALIGN_CLIENT_PATH + " --ca " + F("ca.pem");
+  const std::string address = "127.0.0.1:" + std::to_string(port);
+  const CommandRun by_env =
+      RunCommand("MAPALIGN_SERVER=" + address + " MAPALIGN_TOKEN_FILE=" + F("robot.token") +
+                 client + " maps --json");
+  EXPECT_EQ(by_env.exit_code, 0) << by_env.out;
+  EXPECT_NE(by_env.out.find("\"READY\""), std::string::npos) << by_env.out;
+  const CommandRun flags_win =
+      RunCommand("MAPALIGN_SERVER=127.0.0.1:1 MAPALIGN_TOKEN_FILE=" + F("missing.token") + client +
+                 " --server " + address + " --token-file " + F("robot.token") + " maps");
+  EXPECT_EQ(flags_win.exit_code, 0) << flags_win.out;
+  const CommandRun bad_env_file =
+      RunCommand("MAPALIGN_SERVER=" + address + " MAPALIGN_TOKEN_FILE=" + F("missing.token") +
+                 client + " maps");
+  EXPECT_EQ(bad_env_file.exit_code, 2) << bad_env_file.out;
+  EXPECT_NE(bad_env_file.out.find("missing.token"), std::string::npos) << bad_env_file.out;
   const CommandRun forbidden = Cli(port, "load --map-id x --path " + F("sub.pcd") + " --ca " +
                                              F("ca.pem") + " --token " + kRobotToken);
   EXPECT_EQ(forbidden.exit_code, 2) << forbidden.out;
