@@ -84,7 +84,7 @@ struct MatchStageParams {
 struct MatchStageResult {
   PointPairs pairs;                       ///< source: the sub-map (aligned frame), target: the map
   std::size_t prior_map_descriptors = 0;  ///< map descriptors inside the prior's region
-  double ms = 0.0;
+  double ms = 0.0;                        ///< time taken [ms]
 };
 
 /// True when map point `p` lies in the prior's region: xy distance to prior.position <= radius.
@@ -103,7 +103,8 @@ struct GridSearchParams {
   CrossViewParams crossview;
   /// The prepared sub-map is already gravity-aligned (PrepareParams::gravity): no estimate.
   bool gravity_given = false;
-  int threads = 0;  ///< 0: all cores (when the stage params say 0 too)
+  /// Threads of the gravity estimate and the search where their own params say 0 (0: all cores).
+  int threads = 0;
 };
 
 /// The cross-view search's candidates as poses of the prepared sub-map's frame in the map, and
