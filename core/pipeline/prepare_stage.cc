@@ -25,7 +25,6 @@ absl::StatusOr<Eigen::Matrix3d> GravityAlignment(const Eigen::Vector3d& gravity)
 absl::StatusOr<PreparedSubmap> PrepareSubmap(const Cloud& submap, const PrepareParams& params) {
   if (submap.empty()) return absl::InvalidArgumentError("sub-map is empty");
   PreparedSubmap out;
-  out.input_points = submap.size();
   // Gravity-aware: work in a sub-map frame whose gravity is -z (as the map's), so that the
   // estimators need only yaw and translation; T_map_submap = T_map_aligned * R_aligned_submap.
   CloudPtr aligned;

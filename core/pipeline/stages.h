@@ -52,7 +52,6 @@ struct PreparedSubmap {
   CloudPtr geometry;
   Eigen::Vector3d centroid = Eigen::Vector3d::Zero();  ///< of geometry [m]
   std::vector<Eigen::Vector3d> viewpoints;             ///< PrepareParams::viewpoints, rotated [m]
-  std::size_t input_points = 0;
   StageTimings timings;  ///< preprocessing, keypoints, descriptors [ms]
 };
 
