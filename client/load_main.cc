@@ -38,6 +38,7 @@
 #include "core/sim/scene.h"
 #include "core/util/file.h"
 #include "core/util/version.h"
+#include "net/token.h"
 #include "proto/convert.h"
 #include "tools/common/args.h"
 
@@ -307,7 +308,7 @@ absl::StatusOr<RunOptions> ParseFlags(int argc, char** argv) {
   std::optional<std::string> token_file = a->Get("token-file");
   if (!token_file) token_file = tools::EnvValue("MAPALIGN_TOKEN_FILE");
   if (token_file) {
-    auto token = tools::ReadTokenFile(*token_file);
+    auto token = net::ReadTokenFile(*token_file);
     if (!token.ok())
       return absl::InvalidArgumentError(absl::StrCat("--token-file: ", token.status().message()));
     o.connection.token = std::move(*token);

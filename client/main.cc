@@ -28,6 +28,8 @@
 #include "core/fusion/render.h"
 #include "core/util/file.h"
 #include "core/util/version.h"
+#include "net/token.h"
+#include "proto/convert.h"
 #include "proto/errors.h"
 #include "tools/common/args.h"
 #include "tools/common/result_json.h"
@@ -209,7 +211,7 @@ int Bench(RobotClient& client, const std::string& id, const tools::Args& a,
           continue;
         }
         round_trip.push_back(r->round_trip_ms);
-        pipeline.push_back(r->result.timings_ms.total);
+        pipeline.push_back(r->timings_ms.total);
         receive.push_back(r->receive_ms);
         queue.push_back(r->queue_ms);
       }
@@ -247,7 +249,7 @@ CloudPtr OdometryCloud(const std::vector<LocalizeScan>& scans, std::uint64_t las
                        std::size_t max_points) {
   std::size_t total = 0;
   for (const auto& s : scans) {
-    if (s.seq <= last) total += s.cloud->size();
+    if (s.seq <= last) total += s.points.size();
   }
   const std::size_t step = std::max<std::size_t>(1, (total + max_points - 1) / max_points);
   auto out = std::make_shared<Cloud>();
@@ -255,11 +257,9 @@ CloudPtr OdometryCloud(const std::vector<LocalizeScan>& scans, std::uint64_t las
   for (const auto& s : scans) {
     if (s.seq > last) continue;
     const Eigen::Isometry3f T = s.T_odom_scan.cast<float>();
-    for (const PointT& p : s.cloud->points) {
-      if (i++ % step != 0 || !std::isfinite(p.x) || !std::isfinite(p.y) || !std::isfinite(p.z)) {
-        continue;
-      }
-      const Eigen::Vector3f q = T * p.getVector3fMap();
+    for (const Eigen::Vector3f& p : s.points) {
+      if (i++ % step != 0 || !p.allFinite()) continue;
+      const Eigen::Vector3f q = T * p;
       out->push_back(PointT(q.x(), q.y(), q.z()));
     }
   }
@@ -296,7 +296,7 @@ int Localize(RobotClient& client, const std::string& id, const tools::Args& a) {
     s.seq = i;
     s.stamp = static_cast<double>(i);
     s.T_odom_scan = run->scans[i].T_odom_scan;
-    s.cloud = cloud->cloud;
+    s.points = ToPoints(*cloud->cloud);
     scans.push_back(std::move(s));
   }
   // Ground truth in the map file's frame (the frame the server answers in).
@@ -576,7 +576,11 @@ int Run(const std::string& server, const RobotClientOptions& connection, const s
   if (!sub.ok()) return Fail(sub.status(), false);
   auto reply = client->Align(id, *sub->cloud, call);
   if (!reply.ok()) return Fail(reply.status(), true);
-  const auto& r = reply->result;
+  // The core result, for the printers the offline tool shares.
+  AlignResult r;
+  r.hypotheses = reply->hypotheses;
+  r.timings_ms = reply->timings_ms;
+  r.diagnostics = wire::DiagnosticsFromProto(reply->diagnostics);
   if (a->Has("json")) {
     std::cout << tools::ResultToJson(r, reply->preset, Eigen::Vector3d::Zero(), sub->offset).dump()
               << "\n";
@@ -678,7 +682,7 @@ int Main(int argc, char** argv) {
       std::cerr << "mapalign-client: give --token or --token-file, not both\n";
       return kExitBadInput;
     }
-    auto token = tools::ReadTokenFile(token_file);
+    auto token = net::ReadTokenFile(token_file);
     if (!token.ok()) {
       std::cerr << "mapalign-client: " << token.status().message() << "\n";
       return kExitBadInput;

@@ -14,9 +14,9 @@
 #include "absl/strings/ascii.h"
 #include "absl/strings/str_cat.h"
 #include "core/util/file.h"
-#include "proto/convert.h"
+#include "net/tls.h"
 #include "proto/fusion_convert.h"
-#include "server/tls.h"
+#include "proto/wire.h"
 
 namespace mapalign::client {
 namespace {
@@ -212,7 +212,7 @@ absl::StatusOr<v1::MapInfo> RobotClient::LoadMap(const std::string& map_id,
   return info;
 }
 
-absl::StatusOr<v1::MapInfo> RobotClient::UploadMap(const std::string& map_id, const Cloud& map) {
+absl::StatusOr<v1::MapInfo> RobotClient::UploadMap(const std::string& map_id, PointsView map) {
   v1::MapInfo info;
   const absl::Status s = RetryBusy([&] {
     grpc::ClientContext ctx;
@@ -249,7 +249,7 @@ absl::StatusOr<v1::MapInfo> RobotClient::WaitForMap(const std::string& map_id,
   }
 }
 
-absl::StatusOr<AlignReply> RobotClient::Align(const std::string& map_id, const Cloud& submap,
+absl::StatusOr<AlignReply> RobotClient::Align(const std::string& map_id, PointsView submap,
                                               const AlignCall& call) {
   absl::StatusOr<AlignReply> reply = absl::UnknownError("not run");
   (void)RetryBusy([&] {  // the last attempt's status is in `reply`
@@ -259,7 +259,7 @@ absl::StatusOr<AlignReply> RobotClient::Align(const std::string& map_id, const C
   return reply;
 }
 
-absl::StatusOr<AlignReply> RobotClient::AlignOnce(const std::string& map_id, const Cloud& submap,
+absl::StatusOr<AlignReply> RobotClient::AlignOnce(const std::string& map_id, PointsView submap,
                                                   const AlignCall& call) {
   const auto t0 = Clock::now();
   grpc::ClientContext ctx;
@@ -284,29 +284,18 @@ absl::StatusOr<AlignReply> RobotClient::AlignOnce(const std::string& map_id, con
   writer->WritesDone();
   const grpc::Status s = writer->Finish();
   if (!s.ok()) return wire::FromGrpcStatus(s);
-  auto result = wire::ResultFromProto(resp);
-  if (!result.ok()) return result.status();
+  auto hypotheses = wire::HypothesesFromProto(resp.hypotheses());
+  if (!hypotheses.ok()) return hypotheses.status();
   AlignReply reply;
-  reply.result = std::move(*result);
+  reply.hypotheses = std::move(*hypotheses);
+  reply.timings_ms = wire::TimingsFromProto(resp.timings_ms());
+  reply.diagnostics = resp.diagnostics();
   reply.preset = resp.preset();
   reply.map_id = resp.map_id();
   reply.request_id = resp.request_id();
   reply.queue_ms = resp.queue_ms();
   reply.receive_ms = resp.receive_ms();
   reply.round_trip_ms = std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
-  return reply;
-}
-
-absl::StatusOr<AlignReply> RobotClient::AlignFile(const std::string& map_id,
-                                                  const std::string& path, const AlignCall& call,
-                                                  const LoadOptions& load) {
-  auto sub = LoadCloud(path, load);
-  if (!sub.ok()) return sub.status();
-  auto reply = Align(map_id, *sub->cloud, call);
-  if (!reply.ok()) return reply;
-  for (Hypothesis& hyp : reply->result.hypotheses) {
-    hyp.T_map_submap = hyp.T_map_submap * Eigen::Translation3d(-sub->offset);
-  }
   return reply;
 }
 
@@ -376,8 +365,8 @@ absl::Status RobotClient::LocalizeOnce(
         s->set_seq(scan->seq);
         s->set_stamp(scan->stamp);
         wire::PoseToProto(scan->T_odom_scan, s->mutable_t_odom_scan());
-        *s->mutable_cloud() = wire::MakeCloudHeader(*scan->cloud);
-        wire::AppendPointBytes(*scan->cloud, 0, scan->cloud->size(), s->mutable_points());
+        *s->mutable_cloud() = wire::MakeCloudHeader(scan->points);
+        wire::AppendPointBytes(scan->points, 0, scan->points.size(), s->mutable_points());
         if (!stream->Write(req)) break;
       }
     }
@@ -390,16 +379,13 @@ absl::Status RobotClient::LocalizeOnce(
     u.seq = resp.seq();
     u.submap_points = resp.submap_points();
     u.scans = resp.scans();
-    v1::AlignResponse as_align;
-    *as_align.mutable_hypotheses() = resp.hypotheses();
-    *as_align.mutable_timings_ms() = resp.timings_ms();
-    auto r = wire::ResultFromProto(as_align);
-    if (!r.ok()) {
-      bad_answer = r.status();
+    auto hypotheses = wire::HypothesesFromProto(resp.hypotheses());
+    if (!hypotheses.ok()) {
+      bad_answer = hypotheses.status();
       continue;
     }
-    u.hypotheses = std::move(r->hypotheses);
-    u.timings_ms = r->timings_ms;
+    u.hypotheses = std::move(*hypotheses);
+    u.timings_ms = wire::TimingsFromProto(resp.timings_ms());
     on_update(u);
   }
   writer.join();

@@ -1,10 +1,14 @@
-// RobotClient: the C++ API a robot (or any tool) uses to talk to mapalign-server.
+// RobotClient: the C++ API a robot (or any tool) uses to talk to mapalign-server. Library
+// mapalign::client: the generated proto, proto/wire.h, net/ (TLS, tokens) and core/types (Eigen
+// only); no server code and no point-cloud library (tests/link checks that). Reading point-cloud
+// files is the caller's: points come in as a PointsView of any xyz layout.
 #pragma once
 
 #include <grpcpp/channel.h>
 #include <grpcpp/support/channel_arguments.h>
 
 #include <Eigen/Core>
+#include <Eigen/Geometry>
 #include <chrono>
 #include <cstdint>
 #include <functional>
@@ -14,9 +18,9 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
-#include "core/cloud/io.h"
-#include "core/fusion/traversability.h"
-#include "core/pipeline/aligner.h"
+#include "core/types/alignment.h"
+#include "core/types/points.h"
+#include "core/types/traversability.h"
 #include "grpc/health/v1/health.grpc.pb.h"
 #include "mapalign/v1/mapalign.grpc.pb.h"
 
@@ -103,7 +107,10 @@ struct AlignCall {
 };
 
 struct AlignReply {
-  AlignResult result;  ///< hypotheses T_map_submap in the map file's frame
+  /// Ranked distinct hypotheses T_map_submap (map file's frame; empty: no confident answer).
+  std::vector<Hypothesis> hypotheses;
+  StageTimings timings_ms;           ///< the server's pipeline time per stage
+  v1::AlignDiagnostics diagnostics;  ///< what the pipeline saw (points, correspondences, ...)
   std::string preset;
   std::string map_id;
   std::string request_id;
@@ -117,7 +124,7 @@ struct LocalizeScan {
   std::uint64_t seq = 0;  ///< increasing
   double stamp = 0.0;     ///< [s]
   Eigen::Isometry3d T_odom_scan = Eigen::Isometry3d::Identity();
-  CloudConstPtr cloud;
+  std::vector<Eigen::Vector3f> points;  ///< scan frame [m]
 };
 
 /// What the server answered after aligning the sub-map accumulated up to scan `seq`.
@@ -188,7 +195,7 @@ class RobotClient {
   /// Asks the server to load one of its files as `map_id` (returns while LOADING).
   absl::StatusOr<v1::MapInfo> LoadMap(const std::string& map_id, const std::string& server_path);
   /// Streams `map` to the server as `map_id` (returns while LOADING).
-  absl::StatusOr<v1::MapInfo> UploadMap(const std::string& map_id, const Cloud& map);
+  absl::StatusOr<v1::MapInfo> UploadMap(const std::string& map_id, PointsView map);
   /// Polls GetMapInfo until the map leaves LOADING or `timeout` passes (DEADLINE_EXCEEDED).
   absl::StatusOr<v1::MapInfo> WaitForMap(const std::string& map_id,
                                          std::chrono::milliseconds timeout);
@@ -197,12 +204,8 @@ class RobotClient {
   /// proto; its ErrorInfo / RetryInfo as payloads: wire::ErrorReason, wire::RetryDelay),
   /// UNAVAILABLE when it cannot be reached. Every call retries "busy, retry later" refusals as
   /// options.retry says.
-  absl::StatusOr<AlignReply> Align(const std::string& map_id, const Cloud& submap,
+  absl::StatusOr<AlignReply> Align(const std::string& map_id, PointsView submap,
                                    const AlignCall& call = {});
-  /// Reads `path` (LoadCloud: far coordinates recentred) and aligns it; poses are returned in the
-  /// file's own frame. Errors of LoadCloud come back unchanged.
-  absl::StatusOr<AlignReply> AlignFile(const std::string& map_id, const std::string& path,
-                                       const AlignCall& call = {}, const LoadOptions& load = {});
 
   /// Runs a Localize session: sends the scans `next_scan` yields (nullopt: the end) from a writer
   /// thread and calls `on_update` for each answer as it arrives. Returns the session's status.
@@ -253,7 +256,7 @@ class RobotClient {
   absl::Status RetryBusy(const std::function<absl::Status()>& attempt,
                          const std::function<bool()>& may_retry = nullptr) const;
   // One attempt of the call of the same name.
-  absl::StatusOr<AlignReply> AlignOnce(const std::string& map_id, const Cloud& submap,
+  absl::StatusOr<AlignReply> AlignOnce(const std::string& map_id, PointsView submap,
                                        const AlignCall& call);
   absl::StatusOr<OctoMapReply> GetOctoMapOnce(const std::string& map_id, const OctoMapCall& call);
   absl::StatusOr<TraversabilityReply> GetTraversabilityOnce(const std::string& map_id,

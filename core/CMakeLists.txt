@@ -15,11 +15,15 @@ target_include_directories(mapalign_util PRIVATE ${PROJECT_BINARY_DIR}/generated
 set_source_files_properties(util/version.cc PROPERTIES
   COMPILE_DEFINITIONS "MAPALIGN_VERSION=\"${PROJECT_VERSION}\""
   OBJECT_DEPENDS ${MAPALIGN_COMMIT_HEADER})
+# core/types: the plain data that crosses the wire (hypotheses, timings, priors, point views,
+# traversability grids): Eigen and absl only, for the robot-side client library.
+mapalign_library(NAME types SOURCES types/traversability.cc
+                 PUBLIC_DEPS Eigen3::Eigen absl::status)
 mapalign_library(NAME eval SOURCES eval/metrics.cc PUBLIC_DEPS Eigen3::Eigen)
 
 mapalign_library(NAME cloud
   SOURCES cloud/io.cc cloud/las_reader.cc cloud/filters.cc cloud/seeded_rand.cc
-  PUBLIC_DEPS absl::status absl::statusor Eigen3::Eigen pcl_common
+  PUBLIC_DEPS mapalign::types absl::status absl::statusor Eigen3::Eigen pcl_common
   PRIVATE_DEPS pcl_io pcl_filters pcl_features pcl_search pcl_kdtree pcl_segmentation
                pcl_sample_consensus absl::strings absl::flat_hash_map OpenMP::OpenMP_CXX)
 

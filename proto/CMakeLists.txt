@@ -1,5 +1,5 @@
 # The wire contract: generated protobuf + gRPC code in its own library (no -Werror: not our code),
-# and the one conversion module between wire and core types (ours, warnings as errors).
+# and the conversions between wire and core types (ours, warnings as errors).
 # google/rpc: the googleapis messages of the rich error model (google.rpc.Status in the
 # grpc-status-details-bin trailer, ErrorInfo, RetryInfo), which Debian 12 does not ship.
 set(MAPALIGN_PROTOS mapalign/v1/mapalign.proto grpc/health/v1/health.proto
@@ -28,15 +28,18 @@ add_library(mapalign::proto ALIAS mapalign_proto)
 target_include_directories(mapalign_proto PUBLIC ${MAPALIGN_PROTO_OUT})
 target_link_libraries(mapalign_proto PUBLIC protobuf::libprotobuf gRPC::grpc++)
 
-mapalign_library(NAME convert
-  SOURCES convert.cc errors.cc
-  PUBLIC_DEPS mapalign::proto mapalign::pipeline absl::status absl::statusor gRPC::grpc++
+# wire: the plain-data conversions (points, poses, hypotheses, timings, statuses, boxes,
+# traversability grids); no point-cloud library, for the robot-side client.
+mapalign_library(NAME wire
+  SOURCES wire.cc errors.cc fusion_convert.cc
+  PUBLIC_DEPS mapalign::proto mapalign::types absl::status absl::statusor gRPC::grpc++
   PRIVATE_DEPS absl::strings)
 
-# Wire <-> core conversion of the fusion types (server and client).
-mapalign_library(NAME fusion_convert
-  SOURCES fusion_convert.cc
-  PUBLIC_DEPS mapalign::proto mapalign::fusion absl::status absl::statusor
+# convert: the core pipeline's types on the wire (the server's point receiver, AlignResult,
+# estimator kinds), for the server and the tools.
+mapalign_library(NAME convert
+  SOURCES convert.cc
+  PUBLIC_DEPS mapalign::wire mapalign::pipeline absl::status absl::statusor gRPC::grpc++
   PRIVATE_DEPS absl::strings)
 
 # Python stubs of the wire contract (python/mapalign, Debian's python3-grpcio and python3-protobuf)

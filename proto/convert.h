@@ -1,8 +1,7 @@
-// The one place where wire types (mapalign.v1 protobuf, grpc::Status) meet core types; shared by
-// server and client so both sides encode points, checksums, poses and statuses the same way.
+// Where the wire types (mapalign.v1 protobuf) meet the core pipeline's types (PCL clouds,
+// AlignResult, estimator kinds): the server's point receiver and the result conversions. The plain
+// data (point bytes, poses, hypotheses, statuses) is in proto/wire.h, which this includes.
 #pragma once
-
-#include <grpcpp/support/status.h>
 
 #include <Eigen/Geometry>
 #include <cstddef>
@@ -16,32 +15,10 @@
 #include "absl/status/statusor.h"
 #include "core/cloud/cloud_types.h"
 #include "core/pipeline/aligner.h"
-#include "core/util/hash.h"
 #include "mapalign/v1/mapalign.pb.h"
-#include "proto/errors.h"
+#include "proto/wire.h"
 
 namespace mapalign::wire {
-
-inline constexpr std::size_t kBytesPerPoint = 12;  ///< x, y, z little-endian float32
-/// Points per chunk that keep a chunk just under 64 KiB.
-inline constexpr std::size_t kDefaultChunkPoints = 65536 / kBytesPerPoint;
-using mapalign::kFnv1a64Offset;
-
-/// FNV-1a 64 of `bytes` (core/util/hash.h), continuing from `h` (start with kFnv1a64Offset).
-inline std::uint64_t Fnv1a64(std::string_view bytes, std::uint64_t h = kFnv1a64Offset) {
-  return mapalign::Fnv1a64(bytes.data(), bytes.size(), h);
-}
-
-/// Appends points [begin, end) of `cloud` to `out` as little-endian float32 xyz.
-void AppendPointBytes(const Cloud& cloud, std::size_t begin, std::size_t end, std::string* out);
-
-/// A header announcing all of `cloud` (count and checksum of its bytes).
-v1::CloudHeader MakeCloudHeader(const Cloud& cloud);
-
-/// Calls `emit` with consecutive chunks of at most `chunk_points` points covering `cloud`; stops
-/// early when `emit` returns false (returns false then).
-bool ForEachChunk(const Cloud& cloud, std::size_t chunk_points,
-                  const std::function<bool(std::string&& bytes)>& emit);
 
 /// What a receiver accepts from one stream (hostile input: every count is bounded).
 struct StreamLimits {
@@ -93,18 +70,14 @@ class PointStreamReceiver {
   CloudPtr cloud_;
 };
 
-/// Row-major 16 numbers of a transform.
-void PoseToProto(const Eigen::Isometry3d& T, google::protobuf::RepeatedField<double>* out);
-
-/// A transform from 16 row-major numbers. Errors: INVALID_ARGUMENT when not 16 finite numbers of a
-/// rigid transform (orthonormal rotation, last row 0 0 0 1).
-absl::StatusOr<Eigen::Isometry3d> PoseFromProto(const google::protobuf::RepeatedField<double>& m);
-
 /// Hypotheses, timings and diagnostics of `result` into `out` (other fields untouched).
 void ResultToProto(const AlignResult& result, v1::AlignResponse* out);
 
 /// The core result carried by `response`. Errors: INVALID_ARGUMENT for a malformed pose.
 absl::StatusOr<AlignResult> ResultFromProto(const v1::AlignResponse& response);
+
+/// The diagnostics carried by `d`.
+AlignDiagnostics DiagnosticsFromProto(const v1::AlignDiagnostics& d);
 
 /// The wire enum of `kind`.
 v1::Estimator EstimatorToProto(EstimatorKind kind);
@@ -113,14 +86,5 @@ v1::Estimator EstimatorToProto(EstimatorKind kind);
 /// preset's). Errors: INVALID_ARGUMENT for an unknown name or enum value, or for a name and an enum
 /// that differ.
 absl::StatusOr<std::optional<EstimatorKind>> EstimatorFromProto(const v1::AlignParams& params);
-
-/// The one conversion of a server status to the wire: canonical codes are the same numbers on
-/// both sides, the message is kept, and the ErrorInfo / RetryInfo payloads (proto/errors.h; an
-/// ErrorInfo with DefaultReason when there is none) become the serialized google.rpc.Status of the
-/// `grpc-status-details-bin` trailer.
-grpc::Status ToGrpcStatus(const absl::Status& status);
-/// The inverse on the client: code, message, and the details back as payloads (ErrorReason,
-/// RetryDelay of proto/errors.h read them).
-absl::Status FromGrpcStatus(const grpc::Status& status);
 
 }  // namespace mapalign::wire

@@ -1,12 +1,12 @@
-// Wire <-> core conversion of the fusion types (boxes, traversability grids), shared by server and
-// client like proto/convert.h.
+// Wire <-> core/types conversion of the fusion types (boxes, traversability grids), shared by
+// server and client like proto/wire.h (library mapalign::wire).
 #pragma once
 
 #include <Eigen/Geometry>
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
-#include "core/fusion/traversability.h"
+#include "core/types/traversability.h"
 #include "mapalign/v1/mapalign.pb.h"
 
 namespace mapalign::wire {

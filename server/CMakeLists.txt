@@ -1,16 +1,10 @@
 # The ground-station server: a library (for the in-process service tests) and the binary.
-# TLS credentials from PEM files: shared by the server and the client.
-mapalign_library(NAME tls
-  SOURCES tls.cc
-  PUBLIC_DEPS gRPC::grpc++ absl::statusor
-  PRIVATE_DEPS OpenSSL::SSL OpenSSL::Crypto absl::strings)
-
 mapalign_library(NAME server
   SOURCES options.cc worker_pool.cc metrics.cc map_store.cc service_context.cc map_service.cc
           upload_map.cc align.cc localize.cc server.cc auth.cc stream_guard.cc
           fused_maps.cc fusion_service.cc get_octomap.cc watch_octomap.cc get_traversability.cc
-  PUBLIC_DEPS mapalign::convert mapalign::fusion_convert mapalign::fusion mapalign::pipeline
-              mapalign::tls gRPC::grpc++ prometheus-cpp::core
+  PUBLIC_DEPS mapalign::convert mapalign::fusion mapalign::pipeline
+              mapalign::net gRPC::grpc++ prometheus-cpp::core
               absl::statusor
   PRIVATE_DEPS gRPC::grpc++_reflection prometheus-cpp::pull spdlog::spdlog absl::strings
                OpenSSL::Crypto

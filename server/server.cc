@@ -17,11 +17,11 @@
 #include "absl/strings/str_cat.h"
 #include "core/pipeline/presets.h"
 #include "core/util/file.h"
+#include "net/tls.h"
 #include "proto/errors.h"
 #include "server/alignment_service.h"
 #include "server/fusion_service.h"
 #include "server/map_service.h"
-#include "server/tls.h"
 
 namespace mapalign::server {
 namespace {

@@ -16,6 +16,7 @@
 #include <vector>
 
 #include "client/robot_client.h"
+#include "core/cloud/io.h"
 #include "core/sim/scene.h"
 #include "tests/test_paths.h"
 
@@ -298,7 +299,7 @@ TEST_F(SecurityE2eTest, TlsWithTokens) {
   EXPECT_EQ(maps->size(), 1u);
   auto aligned = robot->Align("m", **sub_);
   ASSERT_TRUE(aligned.ok()) << aligned.status();
-  EXPECT_FALSE(aligned->result.hypotheses.empty());
+  EXPECT_FALSE(aligned->hypotheses.empty());
 
   // A plaintext client cannot talk to a TLS server, nor a client trusting another CA.
   auto plain = client::RobotClient::Connect("127.0.0.1:" + std::to_string(port), Opts(kRobotToken));

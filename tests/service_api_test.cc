@@ -248,8 +248,8 @@ TEST_F(ServiceTest, AlignTakesEstimatorGravityAndPrior) {
   call.prior = prior;
   auto reply = client_->Align("site", **submap_, call);
   ASSERT_TRUE(reply.ok()) << reply.status();
-  ASSERT_FALSE(reply->result.hypotheses.empty());
-  const PoseError e = ComputePoseError(reply->result.hypotheses[0].T_map_submap, *truth_);
+  ASSERT_FALSE(reply->hypotheses.empty());
+  const PoseError e = ComputePoseError(reply->hypotheses[0].T_map_submap, *truth_);
   EXPECT_LT(e.translation, 0.3);
   EXPECT_LT(e.rotation, 2.0 * M_PI / 180.0);
 
@@ -264,8 +264,8 @@ TEST_F(ServiceTest, AlignTakesEstimatorGravityAndPrior) {
   elsewhere.min_confidence = 0.0;  // every hypothesis the estimator found
   auto away = client_->Align("site", **submap_, elsewhere);
   ASSERT_TRUE(away.ok()) << away.status();
-  EXPECT_GT(away->result.diagnostics.correspondences, 0u);  // there was something to match
-  for (const Hypothesis& h : away->result.hypotheses) {
+  EXPECT_GT(away->diagnostics.correspondences(), 0u);  // there was something to match
+  for (const Hypothesis& h : away->hypotheses) {
     EXPECT_GT(ComputePoseError(h.T_map_submap, *truth_).translation, 3.0);
   }
 
@@ -292,14 +292,14 @@ TEST_F(ServiceTest, AlignRecoversTheTruthAndMatchesTheLibrary) {
   EXPECT_EQ(reply->request_id, "test-42");
   EXPECT_EQ(reply->map_id, "site");
   EXPECT_EQ(reply->preset, "default");
-  ASSERT_FALSE(reply->result.hypotheses.empty());
-  const Hypothesis& best = reply->result.hypotheses[0];
+  ASSERT_FALSE(reply->hypotheses.empty());
+  const Hypothesis& best = reply->hypotheses[0];
   const PoseError e = ComputePoseError(best.T_map_submap, *truth_);
   EXPECT_LT(e.translation, 0.3);
   EXPECT_LT(e.rotation, 2.0 * M_PI / 180.0);
   EXPECT_GE(best.confidence, 0.9);  // measured: 1.0 (the server reports from 0.3)
-  EXPECT_EQ(reply->result.diagnostics.submap_points, (*submap_)->size());
-  EXPECT_GT(reply->result.timings_ms.total, 0.0);
+  EXPECT_EQ(reply->diagnostics.submap_points(), (*submap_)->size());
+  EXPECT_GT(reply->timings_ms.total, 0.0);
 
   // The same answer as the library on the same input, to the last bit (seeded search and
   // RANSAC; the proto carries doubles).
@@ -326,7 +326,7 @@ TEST_F(ServiceTest, AlignWithSmallChunksAndRequestOptions) {
   call.min_confidence = 0.0;
   auto reply = small->Align("site", **submap_, call);
   ASSERT_TRUE(reply.ok()) << reply.status();
-  EXPECT_LE(reply->result.hypotheses.size(), 1u);
+  EXPECT_LE(reply->hypotheses.size(), 1u);
 }
 
 TEST_F(ServiceTest, AlignRejectsMalformedStreams) {
@@ -632,28 +632,32 @@ TEST_F(ServiceTest, FarFromOriginFilesAnswerInTheFilesFrame) {
   ASSERT_TRUE(snap.ok());
   ASSERT_EQ(snap->state, server::MapState::kReady) << snap->error;
   EXPECT_GT(snap->offset.norm(), 1000.0);
-  auto reply = client_->AlignFile("far", *dir_ + "/far_sub.las");
-  ASSERT_TRUE(reply.ok()) << reply.status();
+  // The sub-map file is read as the CLI reads it (recentred: float32 keeps millimetres), and its
+  // answers are moved back into the file's frame.
   auto sub = LoadCloud(*dir_ + "/far_sub.las");
   ASSERT_TRUE(sub.ok());
   EXPECT_GT(sub->offset.norm(), 1000.0);
+  auto reply = client_->Align("far", *sub->cloud);
+  ASSERT_TRUE(reply.ok()) << reply.status();
+  for (Hypothesis& h : reply->hypotheses) {
+    h.T_map_submap = h.T_map_submap * Eigen::Translation3d(-sub->offset);
+  }
   auto direct = Align(*snap->index, *sub->cloud, *MakePreset("default"));
   ASSERT_TRUE(direct.ok());
-  ASSERT_EQ(reply->result.hypotheses.size(), direct->hypotheses.size());
+  ASSERT_EQ(reply->hypotheses.size(), direct->hypotheses.size());
   for (std::size_t i = 0; i < direct->hypotheses.size(); ++i) {
     const Eigen::Isometry3d expected = Eigen::Translation3d(snap->offset) *
                                        direct->hypotheses[i].T_map_submap *
                                        Eigen::Translation3d(-sub->offset);
-    EXPECT_TRUE(reply->result.hypotheses[i].T_map_submap.isApprox(expected, 1e-9)) << i;
+    EXPECT_TRUE(reply->hypotheses[i].T_map_submap.isApprox(expected, 1e-9)) << i;
   }
   // And the pose is the truth moved into the files' frames. The error is measured at the data: the
   // sub-map file's origin lies 40 km from its points, where a 0.01 deg rotation error alone moves
   // the origin by 7 m while every point is placed within millimetres.
-  ASSERT_FALSE(reply->result.hypotheses.empty());
+  ASSERT_FALSE(reply->hypotheses.empty());
   const Eigen::Isometry3d truth =
       Eigen::Translation3d(map_shift) * *truth_ * Eigen::Translation3d(-sub_shift);
-  const PoseError e =
-      ComputePoseErrorAt(reply->result.hypotheses[0].T_map_submap, truth, sub->offset);
+  const PoseError e = ComputePoseErrorAt(reply->hypotheses[0].T_map_submap, truth, sub->offset);
   EXPECT_LT(e.translation, 0.1);
   EXPECT_LT(e.rotation, 1.0 * M_PI / 180.0);
 }
@@ -678,7 +682,7 @@ TEST_F(ServiceTest, LocalizeConvergesOnASimulatedRun) {
     scan.seq = static_cast<std::uint64_t>(i);
     scan.stamp = i;
     scan.T_odom_scan = T_map_odom.inverse() * T_map_scan;
-    scan.cloud = TransformCloud(**crop, T_map_scan.inverse());
+    scan.points = ToPoints(*TransformCloud(**crop, T_map_scan.inverse()));
     scans.push_back(scan);
   }
   std::size_t next = 0;
@@ -706,7 +710,7 @@ TEST_F(ServiceTest, LocalizeRejectsBadSessions) {
   auto one_scan = [&](std::uint64_t seq) {
     client::LocalizeScan scan;
     scan.seq = seq;
-    scan.cloud = *submap_;
+    scan.points = ToPoints(**submap_);
     return scan;
   };
   auto ignore = [](const client::LocalizeUpdate&) {};
@@ -750,7 +754,7 @@ TEST_F(ServiceTest, MetricsOfAnAlignFollowPrometheusConventions) {
   auto delta = [&](const std::string& name, const std::map<std::string, std::string>& labels) {
     return after.Sum(name, labels) - before.Sum(name, labels);
   };
-  const StageTimings& t = reply->result.timings_ms;
+  const StageTimings& t = reply->timings_ms;
   const std::pair<const char*, double> stages[] = {
       {"preprocessing", t.preprocessing}, {"keypoints", t.keypoints},
       {"descriptors", t.descriptors},     {"matching", t.matching},
@@ -790,8 +794,8 @@ TEST_F(ServiceTest, MetricsOfAnAlignFollowPrometheusConventions) {
                 .size(),
             1u);
   // The answer's best confidence, once.
-  ASSERT_FALSE(reply->result.hypotheses.empty());
-  const double best = reply->result.hypotheses[0].confidence;
+  ASSERT_FALSE(reply->hypotheses.empty());
+  const double best = reply->hypotheses[0].confidence;
   EXPECT_EQ(delta("mapalign_answer_confidence_ratio_count", {{"method", "Align"}}), 1.0);
   EXPECT_NEAR(delta("mapalign_answer_confidence_ratio_sum", {{"method", "Align"}}), best, 1e-9);
   EXPECT_EQ(delta("mapalign_answer_confidence_ratio_bucket", {{"method", "Align"}, {"le", "1"}}),
@@ -842,9 +846,9 @@ TEST_F(ServiceTest, MetricsCountAnAnswerWithoutHypothesis) {
   auto delta = [&](const std::string& name) {
     return after.Sum(name, {{"method", "Align"}}) - before.Sum(name, {{"method", "Align"}});
   };
-  EXPECT_TRUE(reply->result.hypotheses.empty()) << reply->result.hypotheses[0].confidence;
+  EXPECT_TRUE(reply->hypotheses.empty()) << reply->hypotheses[0].confidence;
   EXPECT_EQ(delta("mapalign_answers_without_hypothesis_total"),
-            reply->result.hypotheses.empty() ? 1.0 : 0.0);
+            reply->hypotheses.empty() ? 1.0 : 0.0);
   EXPECT_EQ(delta("mapalign_answer_confidence_ratio_count") +
                 delta("mapalign_answers_without_hypothesis_total"),
             1.0);

@@ -45,6 +45,36 @@ TEST(ConvertTest, PointsSurviveChunkingAndChecksum) {
   }
 }
 
+// The same points in three layouts (PCL's padded PointXYZ, packed Eigen vectors, a raw buffer of
+// 5 floats a point) give the same wire bytes and checksum: the robot side needs no PCL.
+TEST(ConvertTest, AnyPointLayoutEncodesTheSameBytes) {
+  const Cloud c = SmallCloud(3000);
+  const std::vector<Eigen::Vector3f> packed = ToPoints(c);
+  std::vector<float> strided;
+  for (const PointT& p : c) strided.insert(strided.end(), {p.x, p.y, p.z, 7.0f, -7.0f});
+  const PointsView views[] = {PointsView(c), PointsView(packed),
+                              PointsView(strided.data(), c.size(), 5)};
+  std::string expected;
+  wire::AppendPointBytes(c, 0, c.size(), &expected);
+  for (const PointsView& v : views) {
+    ASSERT_EQ(v.size(), c.size());
+    EXPECT_EQ(v[2999], c[2999].getVector3fMap());
+    std::string bytes;
+    wire::AppendPointBytes(v, 0, v.size(), &bytes);
+    EXPECT_EQ(bytes, expected);
+    EXPECT_EQ(wire::MakeCloudHeader(v).checksum_fnv1a64(),
+              wire::MakeCloudHeader(c).checksum_fnv1a64());
+  }
+  // An empty view is a header of no points, and no chunk.
+  EXPECT_EQ(wire::MakeCloudHeader(PointsView()).point_count(), 0u);
+  int chunks = 0;
+  EXPECT_TRUE(wire::ForEachChunk(std::vector<Eigen::Vector3f>(), 10, [&](std::string&&) {
+    ++chunks;
+    return true;
+  }));
+  EXPECT_EQ(chunks, 0);
+}
+
 TEST(ConvertTest, WireIsLittleEndianFloat32) {
   Cloud c;
   c.push_back(PointT(1.0f, -2.0f, 0.5f));

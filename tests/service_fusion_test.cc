@@ -18,6 +18,7 @@
 
 #include "client/robot_client.h"
 #include "core/fusion/fused_map.h"
+#include "core/fusion/traversability.h"
 #include "core/sim/scene.h"
 #include "proto/fusion_convert.h"
 #include "server/server.h"
@@ -489,7 +490,7 @@ TEST_F(FusionServiceTest, ALocalizeSessionExtendsTheFusedMapWhereTheTruthPutsIt)
     scan.seq = static_cast<std::uint64_t>(i);
     scan.stamp = i;
     scan.T_odom_scan = T_map_odom.inverse() * T_map_scan;
-    scan.cloud = TransformCloud(**crop, T_map_scan.inverse());
+    scan.points = ToPoints(*TransformCloud(**crop, T_map_scan.inverse()));
     scans.push_back(scan);
   }
   std::size_t next = 0;
@@ -530,8 +531,8 @@ TEST_F(FusionServiceTest, ALocalizeSessionExtendsTheFusedMapWhereTheTruthPutsIt)
   std::vector<Eigen::Vector3d> seen;
   for (const client::LocalizeScan& scan : scans) {
     const Eigen::Isometry3d T_map_scan = T_map_odom * scan.T_odom_scan;
-    for (std::size_t i = 0; i < scan.cloud->size(); i += 50) {
-      seen.push_back(T_map_scan * (*scan.cloud)[i].getVector3fMap().cast<double>());
+    for (std::size_t i = 0; i < scan.points.size(); i += 50) {
+      seen.push_back(T_map_scan * scan.points[i].cast<double>());
     }
   }
   EXPECT_GT(OccupiedShare(*tree, seen), 0.9);
@@ -622,7 +623,7 @@ TEST(FusionRestartTest, TheFusedMapSurvivesARestart) {
           if (sent) return std::nullopt;
           sent = true;
           client::LocalizeScan s;
-          s.cloud = *map;
+          s.points = ToPoints(**map);
           return s;
         },
         [](const client::LocalizeUpdate&) {});

@@ -165,8 +165,8 @@ class HostileTest : public ::testing::Test {
   static void ExpectStillServing() {
     auto r = client_->Align("site", **good_);
     ASSERT_TRUE(r.ok()) << r.status();
-    ASSERT_FALSE(r->result.hypotheses.empty());
-    const PoseError e = ComputePoseError(r->result.hypotheses[0].T_map_submap, *truth_);
+    ASSERT_FALSE(r->hypotheses.empty());
+    const PoseError e = ComputePoseError(r->hypotheses[0].T_map_submap, *truth_);
     EXPECT_LT(e.translation, 0.05);
     EXPECT_LT(e.rotation, 0.5 * M_PI / 180.0);
   }

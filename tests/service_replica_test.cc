@@ -141,7 +141,7 @@ TEST(FusionOwnerTest, ANonOwnerAlignsButRefusesLocalizeAndFusedMapReads) {
         if (sent) return std::nullopt;
         sent = true;
         client::LocalizeScan scan;
-        scan.cloud = *sub;
+        scan.points = ToPoints(**sub);
         return scan;
       },
       [](const client::LocalizeUpdate&) {});

@@ -9,19 +9,9 @@
 #include "core/cloud/cloud_types.h"
 #include "core/descriptors/descriptor_set.h"
 #include "core/pipeline/options.h"
+#include "core/types/alignment.h"
 
 namespace mapalign {
-
-/// Wall-clock time per stage [ms].
-struct StageTimings {
-  double preprocessing = 0.0;  ///< cleaning, voxel filter, normals, ground removal
-  double keypoints = 0.0;
-  double descriptors = 0.0;
-  double matching = 0.0;
-  double estimation = 0.0;
-  double refinement = 0.0;
-  double total = 0.0;
-};
 
 /// The features of one side.
 struct SideFeatures {

@@ -7,40 +7,9 @@
 
 #include "core/pipeline/options.h"
 #include "core/refine/icp.h"
+#include "core/types/alignment.h"
 
 namespace mapalign {
-
-/// One answer: where the sub-map lies in the map, and how much to believe it.
-struct Hypothesis {
-  Eigen::Isometry3d T_map_submap = Eigen::Isometry3d::Identity();
-  double confidence = 0.0;  ///< [0,1], see RankHypotheses
-  int inliers = 0;          ///< descriptor correspondences consistent with the pose
-  double fitness = 0.0;     ///< share of sub-map points within overlap_distance of the map [0,1]
-  double rmse = 0.0;        ///< RMS distance of those points [m]
-  /// Share of sub-map points within overlap_distance of a non-horizontal map surface [0,1]
-  /// (OverlapScore::structure).
-  double structure = 0.0;
-  /// fitness / OverlapScore::near: of the sub-map points near the map at all (within
-  /// near_factor x overlap_distance), the share that lies on it [0,1].
-  double agreement = 0.0;
-  /// Found by the cross-view grid search (CrossViewParams), not by descriptor correspondences:
-  /// `inliers` then only counts the correspondences that happen to agree.
-  bool from_grid = false;
-  /// The cross-view grid's normalised correlation at this pose (BevCandidate::score; 0 when the
-  /// grid search did not run).
-  double grid_score = 0.0;
-  double plane_fitness = 0.0;  ///< OverlapScore::plane_overlap of the pose
-  /// Share of the sub-map's points above the map's top surface (AboveTopShare in
-  /// core/crossview/bev.h: in space the aerial sensor saw empty) [0,1]; 0 without a grid.
-  double above_top = 0.0;
-  /// Share of the sub-map's points on cells the map observed (what above_top is over) [0,1].
-  double above_top_support = 0.0;
-  /// The pose's 6x6 covariance (MapSurface::Covariance: ROS PoseWithCovariance order x, y, z,
-  /// roll, pitch, yaw about the map's axes; m^2, rad^2), valid when has_covariance (false when
-  /// fewer than 12 sub-map points lie on the map, or after ResultFromProto of a reply without one).
-  Eigen::Matrix<double, 6, 6> covariance = Eigen::Matrix<double, 6, 6>::Zero();
-  bool has_covariance = false;
-};
 
 /// A refined estimator candidate before ranking.
 struct ScoredCandidate {

@@ -18,6 +18,7 @@
 #include "core/features/segmentation.h"
 #include "core/matching/matcher.h"
 #include "core/refine/icp.h"
+#include "core/types/alignment.h"
 
 namespace mapalign {
 
@@ -26,15 +27,6 @@ enum class KeypointMethod {
   kIss,       ///< ISS key-points (the paper's local features)
   kVoxel,     ///< every point of the voxelised cloud (dense, as Open3D's tutorial does)
   kSegments,  ///< Euclidean segments (the paper's "seg" configurations)
-};
-
-/// An approximate position of the sub-map in the map (GNSS, last known pose).
-struct PositionPrior {
-  Eigen::Vector3d position = Eigen::Vector3d::Zero();  ///< map frame [m]; z is not used
-  /// Map key-points farther than this from `position`, measured in xy (the map is gravity-aligned
-  /// and a GNSS height is poor), are not matched [m]; must be > 0. It must cover the sub-map's
-  /// extent around the position plus the prior's error.
-  double radius = 0.0;
 };
 
 /// Everything that determines the features of one side; map and sub-map use the same values, and a

@@ -20,11 +20,11 @@ mapalign_fuzzer(fuzz_ply DEPS mapalign::cloud)
 if(MAPALIGN_BUILD_SERVICE)
   # The conversion module and the parsers are compiled in directly: linking their libraries would
   # pull the whole pipeline into the sanitizer build for code these targets never reach. The
-  # estimation library gives the conversion its estimator names (ParseEstimatorKind).
+  # estimation library gives the conversion its estimator names (ParseEstimatorKind); the wire
+  # library (no pipeline in it) the point decoding and statuses.
   mapalign_fuzzer(fuzz_chunks SOURCES ${PROJECT_SOURCE_DIR}/proto/convert.cc
-                                      ${PROJECT_SOURCE_DIR}/proto/errors.cc
-                  DEPS mapalign::proto mapalign::cloud mapalign::estimation absl::strings
-                       absl::status absl::statusor)
+                  DEPS mapalign::proto mapalign::wire mapalign::cloud mapalign::estimation
+                       absl::strings absl::status absl::statusor)
   mapalign_fuzzer(fuzz_config
                   SOURCES ${PROJECT_SOURCE_DIR}/server/options.cc ${PROJECT_SOURCE_DIR}/server/auth.cc
                           ${PROJECT_SOURCE_DIR}/proto/errors.cc

@@ -1,10 +1,8 @@
 #include "tools/common/args.h"
 
-#include <cctype>
 #include <cerrno>
 #include <cmath>
 #include <cstdlib>
-#include <fstream>
 
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
@@ -101,18 +99,6 @@ std::optional<std::string> EnvValue(const char* name) {
   const char* v = std::getenv(name);
   if (v == nullptr || *v == '\0') return std::nullopt;
   return std::string(v);
-}
-
-absl::StatusOr<std::string> ReadTokenFile(const std::string& path) {
-  std::ifstream f(path);
-  std::string token;
-  if (!f || !std::getline(f, token)) {
-    return absl::InvalidArgumentError(absl::StrCat("cannot read a token from ", path));
-  }
-  while (!token.empty() && std::isspace(static_cast<unsigned char>(token.back()))) {
-    token.pop_back();
-  }
-  return token;
 }
 
 }  // namespace mapalign::tools

@@ -42,9 +42,4 @@ class Args {
 /// connection flag (MAPALIGN_SERVER, MAPALIGN_TOKEN_FILE) that the command line overrides.
 std::optional<std::string> EnvValue(const char* name);
 
-/// The bearer token in the file at `path`: its first line, trailing whitespace removed (a file
-/// keeps the token out of `ps`). Errors: INVALID_ARGUMENT naming the file when it cannot be read
-/// or has no line.
-absl::StatusOr<std::string> ReadTokenFile(const std::string& path);
-
 }  // namespace mapalign::tools

@@ -1,4 +1,4 @@
-// TLS credentials of mapalign-server and its clients (library mapalign::tls, shared by both), read
+// TLS credentials of mapalign-server and its clients (library mapalign::net, shared by both), read
 // from PEM files and checked with OpenSSL first, so a wrong path, a key that does not match its
 // certificate or a malformed file is a clear error at start instead of a server that fails to bind.
 #pragma once
