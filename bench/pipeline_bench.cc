@@ -46,7 +46,7 @@ const Scene& TheScene() {
   return scene;
 }
 
-AlignOptions Options(const std::string& preset) {
+AlignParams Options(const std::string& preset) {
   auto options = MakePreset(preset);
   if (!options.ok()) {
     std::fprintf(stderr, "preset %s: %s\n", preset.c_str(),
@@ -96,7 +96,7 @@ void Accumulate(StageTimings& sum, const StageTimings& t) {
 // The map side alone (what a deployment computes once per UAV map).
 void BM_MapIndexBuild(benchmark::State& state) {
   const Scene& scene = TheScene();
-  const AlignOptions options = Options("default");
+  const AlignParams options = Options("default");
   StageTimings sum;
   std::size_t descriptors = 0;
   for (auto _ : state) {
@@ -119,7 +119,7 @@ const char* const kPresets[] = {"default", "fpfh", "fpfh-fgr", "shot"};
 
 void AlignWith(benchmark::State& state, const std::string& preset) {
   const Scene& scene = TheScene();
-  const AlignOptions options = Options(preset);
+  const AlignParams options = Options(preset);
   const MapIndex& index = IndexFor(preset);
   StageTimings sum;
   std::size_t correspondences = 0;
@@ -149,7 +149,7 @@ void BM_Align(benchmark::State& state) {
 // Map side included: Build + Align per iteration (no index reuse).
 void BM_BuildAndAlign(benchmark::State& state) {
   const Scene& scene = TheScene();
-  const AlignOptions options = Options("default");
+  const AlignParams options = Options("default");
   for (auto _ : state) {
     auto index = MapIndex::Build(*scene.map, options);
     if (!index.ok()) {
@@ -192,7 +192,7 @@ PointPairs OutlierPairs(int n) {
 // graph's size after its cap.
 void BM_Estimator(benchmark::State& state) {
   const PointPairs pairs = OutlierPairs(static_cast<int>(state.range(1)));
-  const AlignOptions o = Options("default");
+  const AlignParams o = Options("default");
   int vertices = 0;
   for (auto _ : state) {
     if (state.range(0) == 0) {

@@ -557,19 +557,19 @@ int Run(const std::string& server, const RobotClientOptions& connection, const s
     auto g = a->GetNumbers("gravity", 3);
     if (!g.ok()) return Fail(g.status(), false);
     call.gravity = Eigen::Vector3d((*g)[0], (*g)[1], (*g)[2]);
-    if (!(call.gravity->norm() > 1e-9)) {
-      return Fail(absl::InvalidArgumentError("--gravity must be a non-zero vector"), false);
-    }
   }
   if (a->Has("prior")) {
     auto p = a->GetNumbers("prior", 4);
     if (!p.ok()) return Fail(p.status(), false);
-    if (!((*p)[3] > 0))
-      return Fail(absl::InvalidArgumentError("--prior: radius must be > 0"), false);
     PositionPrior prior;
     prior.position = Eigen::Vector3d((*p)[0], (*p)[1], (*p)[2]);
     prior.radius = (*p)[3];
     call.prior = prior;
+  }
+  // The one check of gravity and prior (core/types), here so that bad flags are bad input (2).
+  if (absl::Status s = ValidateAlignRequest(AlignRequestOf(call)); !s.ok()) {
+    return Fail(absl::InvalidArgumentError(absl::StrCat("--gravity / --prior: ", s.message())),
+                false);
   }
   // Read locally first so that a bad file is bad input (2), never a server error.
   auto sub = LoadCloud(*a->Get("submap"), load);

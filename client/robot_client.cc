@@ -67,6 +67,13 @@ int Ms(std::chrono::milliseconds d) {
 
 }  // namespace
 
+AlignRequest AlignRequestOf(const AlignCall& call) {
+  AlignRequest r;
+  r.submap_gravity = call.gravity;
+  r.prior = call.prior;
+  return r;
+}
+
 std::string ServiceConfigJson(const ChannelOptions& options) {
   std::string json = "{";
   if (!options.lb_policy.empty()) {
@@ -251,6 +258,9 @@ absl::StatusOr<v1::MapInfo> RobotClient::WaitForMap(const std::string& map_id,
 
 absl::StatusOr<AlignReply> RobotClient::Align(const std::string& map_id, PointsView submap,
                                               const AlignCall& call) {
+  if (absl::Status s = ValidateAlignRequest(AlignRequestOf(call)); !s.ok()) {
+    return wire::WithReason(s, wire::reason::kBadParams);
+  }
   absl::StatusOr<AlignReply> reply = absl::UnknownError("not run");
   (void)RetryBusy([&] {  // the last attempt's status is in `reply`
     reply = AlignOnce(map_id, submap, call);
@@ -303,6 +313,9 @@ absl::Status RobotClient::Localize(const std::string& map_id,
                                    const std::function<std::optional<LocalizeScan>()>& next_scan,
                                    const std::function<void(const LocalizeUpdate&)>& on_update,
                                    const LocalizeCall& call) {
+  if (absl::Status s = ValidateAlignRequest(AlignRequestOf(call.align)); !s.ok()) {
+    return wire::WithReason(s, wire::reason::kBadParams);
+  }
   // The scans of attempts that got no update yet, to send again when the session is retried.
   // Touched by the writer thread of one attempt at a time, and between attempts.
   std::vector<LocalizeScan> replay;

@@ -106,6 +106,9 @@ struct AlignCall {
   std::chrono::milliseconds timeout{0};    ///< 0: the client's (recommended: 120 s)
 };
 
+/// The gravity and prior of `call` as a core request (what ValidateAlignRequest checks).
+AlignRequest AlignRequestOf(const AlignCall& call);
+
 struct AlignReply {
   /// Ranked distinct hypotheses T_map_submap (map file's frame; empty: no confident answer).
   std::vector<Hypothesis> hypotheses;
@@ -200,7 +203,8 @@ class RobotClient {
   absl::StatusOr<v1::MapInfo> WaitForMap(const std::string& map_id,
                                          std::chrono::milliseconds timeout);
 
-  /// Registers `submap` (sub-map frame) into map `map_id`. Errors: the server's status (see the
+  /// Registers `submap` (sub-map frame) into map `map_id`. Errors: INVALID_ARGUMENT (BAD_PARAMS)
+  /// at once for a gravity or prior ValidateAlignRequest refuses; the server's status (see the
   /// proto; its ErrorInfo / RetryInfo as payloads: wire::ErrorReason, wire::RetryDelay),
   /// UNAVAILABLE when it cannot be reached. Every call retries "busy, retry later" refusals as
   /// options.retry says.

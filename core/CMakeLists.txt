@@ -15,9 +15,9 @@ target_include_directories(mapalign_util PRIVATE ${PROJECT_BINARY_DIR}/generated
 set_source_files_properties(util/version.cc PROPERTIES
   COMPILE_DEFINITIONS "MAPALIGN_VERSION=\"${PROJECT_VERSION}\""
   OBJECT_DEPENDS ${MAPALIGN_COMMIT_HEADER})
-# core/types: the plain data that crosses the wire (hypotheses, timings, priors, point views,
+# core/types: the plain data that crosses the wire (requests, hypotheses, timings, point views,
 # traversability grids): Eigen and absl only, for the robot-side client library.
-mapalign_library(NAME types SOURCES types/traversability.cc
+mapalign_library(NAME types SOURCES types/alignment.cc types/traversability.cc
                  PUBLIC_DEPS Eigen3::Eigen absl::status)
 mapalign_library(NAME eval SOURCES eval/metrics.cc PUBLIC_DEPS Eigen3::Eigen)
 

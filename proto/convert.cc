@@ -190,6 +190,24 @@ AlignDiagnostics DiagnosticsFromProto(const v1::AlignDiagnostics& d) {
   return r;
 }
 
+absl::StatusOr<AlignRequest> AlignRequestFromProto(const v1::AlignParams& p,
+                                                   const Eigen::Vector3d& map_offset) {
+  AlignRequest r;
+  if (p.has_gravity()) {
+    r.submap_gravity = Eigen::Vector3d(p.gravity().x(), p.gravity().y(), p.gravity().z());
+  }
+  if (p.has_prior()) {
+    const auto& q = p.prior();
+    PositionPrior prior;
+    prior.position =
+        Eigen::Vector3d(q.position().x(), q.position().y(), q.position().z()) - map_offset;
+    prior.radius = q.radius();
+    r.prior = prior;
+  }
+  if (absl::Status s = ValidateAlignRequest(r); !s.ok()) return s;
+  return r;
+}
+
 v1::Estimator EstimatorToProto(EstimatorKind kind) {
   switch (kind) {
     case EstimatorKind::kRansac:

@@ -79,6 +79,11 @@ absl::StatusOr<AlignResult> ResultFromProto(const v1::AlignResponse& response);
 /// The diagnostics carried by `d`.
 AlignDiagnostics DiagnosticsFromProto(const v1::AlignDiagnostics& d);
 
+/// The request part of `params` (gravity; the prior moved into the index's frame, whose origin
+/// lies at `map_offset` in the map file's frame). Errors: INVALID_ARGUMENT as ValidateAlignRequest.
+absl::StatusOr<AlignRequest> AlignRequestFromProto(const v1::AlignParams& params,
+                                                   const Eigen::Vector3d& map_offset);
+
 /// The wire enum of `kind`.
 v1::Estimator EstimatorToProto(EstimatorKind kind);
 

@@ -49,9 +49,9 @@ absl::StatusOr<MapSnapshot> ReadyMap(const MapStore& maps, const std::string& id
 
 namespace {
 
-// RequestOptions without the default reason.
-absl::StatusOr<AlignOptions> CheckedRequestOptions(const v1::AlignParams& p, const MapSnapshot& map,
-                                                   const ServerOptions& server) {
+// RequestAlignment without the default reason.
+absl::StatusOr<RequestedAlignment> CheckedRequest(const v1::AlignParams& p, const MapSnapshot& map,
+                                                  const ServerOptions& server) {
   PresetOverrides ov;
   if (p.voxel_size() < 0 || !std::isfinite(p.voxel_size())) {
     return absl::InvalidArgumentError("voxel_size must be > 0 (or 0: the map's)");
@@ -85,32 +85,17 @@ absl::StatusOr<AlignOptions> CheckedRequestOptions(const v1::AlignParams& p, con
   } else if (kind->has_value()) {
     o->estimator = **kind;
   }
-  if (p.has_gravity()) {
-    const Eigen::Vector3d g(p.gravity().x(), p.gravity().y(), p.gravity().z());
-    if (!g.allFinite() || !(g.norm() > 1e-9)) {
-      return absl::InvalidArgumentError("gravity must be a finite, non-zero vector");
-    }
-    o->submap_gravity = g;
-  }
-  if (p.has_prior()) {
-    const auto& q = p.prior();
-    const Eigen::Vector3d at(q.position().x(), q.position().y(), q.position().z());
-    if (!at.allFinite() || !(q.radius() > 0) || !std::isfinite(q.radius())) {
-      return absl::InvalidArgumentError("prior needs a finite position and a radius > 0");
-    }
-    PositionPrior prior;
-    prior.position = at - map.offset;  // the index works in the recentred frame
-    prior.radius = q.radius();
-    o->prior = prior;
-  }
-  return o;
+  auto request = wire::AlignRequestFromProto(p, map.offset);
+  if (!request.ok()) return request.status();
+  return RequestedAlignment{std::move(*o), std::move(*request)};
 }
 
 }  // namespace
 
-absl::StatusOr<AlignOptions> RequestOptions(const v1::AlignParams& p, const MapSnapshot& map,
-                                            const ServerOptions& server) {
-  auto o = CheckedRequestOptions(p, map, server);
+absl::StatusOr<RequestedAlignment> RequestAlignment(const v1::AlignParams& p,
+                                                    const MapSnapshot& map,
+                                                    const ServerOptions& server) {
+  auto o = CheckedRequest(p, map, server);
   // Every refusal of the options is BAD_PARAMS unless it says otherwise (PARAMS_MISMATCH).
   if (!o.ok() && wire::ErrorReason(o.status()).empty()) {
     return wire::WithReason(o.status(), wire::reason::kBadParams);
@@ -148,7 +133,7 @@ class AlignReactor final : public GuardedReadReactor<v1::AlignRequest, AlignReac
       // Fail fast, before the points travel: the map must exist and be ready.
       auto map = ReadyMap(*svc_->maps, h.map_id());
       if (!map.ok()) return map.status();
-      auto options = RequestOptions(h.params(), *map, *svc_->options);
+      auto options = RequestAlignment(h.params(), *map, *svc_->options);
       if (!options.ok()) return options.status();
       // Admission before the points travel: with every worker busy and the queue full now, the
       // upload would only be refused at its end (TrySubmit there stays the authority).
@@ -161,7 +146,7 @@ class AlignReactor final : public GuardedReadReactor<v1::AlignRequest, AlignReac
       auto r = wire::PointStreamReceiver::Start(h.cloud(), limits);
       if (!r.ok()) return r.status();
       map_ = std::move(*map);
-      options_ = std::move(*options);
+      align_ = std::move(*options);
       receiver_.emplace(std::move(*r));
       return absl::OkStatus();
     }
@@ -208,7 +193,7 @@ class AlignReactor final : public GuardedReadReactor<v1::AlignRequest, AlignReac
     svc_->metrics->SetQueueDepth(static_cast<double>(svc_->pool->queued()));
     if (svc_->hooks.before_align) svc_->hooks.before_align(map_.id);
     const auto deadline = ctx_->deadline();
-    options_.check_continue = [this, deadline]() -> absl::Status {
+    align_.request.check_continue = [this, deadline]() -> absl::Status {
       const auto now = std::chrono::system_clock::now();
       if (now > deadline) {
         return absl::DeadlineExceededError("the request's deadline passed during the alignment");
@@ -223,7 +208,7 @@ class AlignReactor final : public GuardedReadReactor<v1::AlignRequest, AlignReac
       }
       return absl::OkStatus();
     };
-    auto result = mapalign::Align(*map_.index, *submap_, options_);
+    auto result = mapalign::Align(*map_.index, *submap_, align_.params, align_.request);
     submap_.reset();
     if (!result.ok()) return result.status();
     // Poses in the map file's frame (it may have been recentred when read).
@@ -231,7 +216,7 @@ class AlignReactor final : public GuardedReadReactor<v1::AlignRequest, AlignReac
       h.T_map_submap = Eigen::Translation3d(map_.offset) * h.T_map_submap;
     }
     wire::ResultToProto(*result, response_);
-    response_->set_preset(options_.preset);
+    response_->set_preset(align_.params.preset);
     response_->set_map_id(map_.id);
     response_->set_request_id(request_id_);
     response_->set_queue_ms(queue_ms);
@@ -263,7 +248,7 @@ class AlignReactor final : public GuardedReadReactor<v1::AlignRequest, AlignReac
   RpcRecord rec_;
   std::string request_id_ = rec_.request_id();
   MapSnapshot map_;
-  AlignOptions options_;
+  RequestedAlignment align_;  // the request's tuning and what it gives
   std::optional<wire::PointStreamReceiver> receiver_;
   CloudPtr submap_;
   std::size_t dropped_ = 0;

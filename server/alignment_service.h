@@ -9,10 +9,19 @@ namespace mapalign::server {
 /// A READY map, or why it cannot be aligned against (NOT_FOUND, FAILED_PRECONDITION).
 absl::StatusOr<MapSnapshot> ReadyMap(const MapStore& maps, const std::string& id);
 
-/// A request's options: the map's feature parameters unless restated (FAILED_PRECONDITION when
-/// they differ), the request's selection of hypotheses; INVALID_ARGUMENT for bad values.
-absl::StatusOr<AlignOptions> RequestOptions(const v1::AlignParams& p, const MapSnapshot& map,
-                                            const ServerOptions& server);
+/// What one Align or Localize request runs with: the tuning (the map's preset and feature
+/// parameters unless restated, the request's selection of hypotheses and estimator) and the
+/// request proper (gravity, the prior in the index's recentred frame; wire::AlignRequestFromProto).
+struct RequestedAlignment {
+  AlignParams params;
+  AlignRequest request;
+};
+
+/// The request's alignment. Errors: FAILED_PRECONDITION (PARAMS_MISMATCH) when the feature
+/// parameters differ from the map's; INVALID_ARGUMENT (BAD_PARAMS) for bad values.
+absl::StatusOr<RequestedAlignment> RequestAlignment(const v1::AlignParams& p,
+                                                    const MapSnapshot& map,
+                                                    const ServerOptions& server);
 
 class AlignmentServiceImpl final : public v1::AlignmentService::CallbackService {
  public:

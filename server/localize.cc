@@ -99,17 +99,17 @@ class LocalizeReactor final
         // A robot on the wrong replica must find out, not silently stop feeding the fused map.
         return NotFusionOwner(*svc_->options, st.map_id(), "run Localize at its owner");
       }
-      auto options = RequestOptions(st.params(), *map, *svc_->options);
+      auto options = RequestAlignment(st.params(), *map, *svc_->options);
       if (!options.ok()) return options.status();
       map_ = std::move(*map);
-      options_ = std::move(*options);
+      align_ = std::move(*options);
       // The tracker weighs every distinct hypothesis; the request's cut and count apply to what
       // is streamed back.
-      report_min_confidence_ = options_.hypotheses.min_confidence;
-      report_max_hypotheses_ = options_.hypotheses.max_hypotheses;
-      options_.hypotheses.min_confidence = 0.0;
-      options_.hypotheses.max_hypotheses = 64;
-      options_.check_continue = [this]() -> absl::Status {
+      report_min_confidence_ = align_.params.hypotheses.min_confidence;
+      report_max_hypotheses_ = align_.params.hypotheses.max_hypotheses;
+      align_.params.hypotheses.min_confidence = 0.0;
+      align_.params.hypotheses.max_hypotheses = 64;
+      align_.request.check_continue = [this]() -> absl::Status {
         if (cancelled_ || ctx_->IsCancelled()) return absl::CancelledError("the session ended");
         return absl::OkStatus();
       };
@@ -239,7 +239,7 @@ class LocalizeReactor final
                                              std::chrono::steady_clock::now() - queued_at)
                                              .count());
     svc_->metrics->SetQueueDepth(static_cast<double>(svc_->pool->queued()));
-    auto result = mapalign::Align(*map_.index, *submap, options_);
+    auto result = mapalign::Align(*map_.index, *submap, align_.params, align_.request);
     std::unique_lock<std::recursive_mutex> lock(mu_);
     ++alignments_;
     if (!result.ok()) {
@@ -346,7 +346,7 @@ class LocalizeReactor final
   v1::LocalizeResponse current_;
   std::deque<v1::LocalizeResponse> outbox_;
   MapSnapshot map_;
-  AlignOptions options_;
+  RequestedAlignment align_;          // the request's tuning and what it gives
   HypothesisTracker tracker_;         ///< the session's belief over placements
   std::size_t untracked_points_ = 0;  ///< points received since the tracker's last update
   double report_min_confidence_ = 0.3;

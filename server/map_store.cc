@@ -218,7 +218,7 @@ void MapStore::Process(const Job& job) {
   }
   SetProgress(job.id, 0.1);
 
-  AlignOptions align = options_.align;
+  AlignParams align = options_.align;
   if (options_.voxel_from_map) {
     auto chosen = MakePresetForMap(options_.align.preset, *cloud, *options_.voxel_from_map);
     if (!chosen.ok()) return fail(chosen.status());
@@ -259,9 +259,8 @@ void MapStore::Process(const Job& job) {
   }
 
   if (out.index == nullptr) {
-    AlignOptions build = align;
     auto checks = std::make_shared<std::atomic<int>>(0);
-    build.check_continue = [this, checks, id = job.id]() -> absl::Status {
+    const auto check_continue = [this, checks, id = job.id]() -> absl::Status {
       {
         std::lock_guard<std::mutex> lock(mu_);
         if (stop_) return absl::CancelledError("the server is shutting down");
@@ -269,7 +268,7 @@ void MapStore::Process(const Job& job) {
       SetProgress(id, 0.2 + 0.75 * (++*checks) / kBuildChecks);
       return absl::OkStatus();
     };
-    auto built = MapIndex::Build(*cloud, build);
+    auto built = MapIndex::Build(*cloud, align, check_continue);
     if (!built.ok()) return fail(built.status());
     out.index = std::make_shared<const MapIndex>(std::move(*built));
     if (!out.cache_path.empty()) {

@@ -51,7 +51,7 @@ struct MapSnapshot {
 
 struct MapStoreOptions {
   std::string cache_dir;  ///< empty: no cache
-  AlignOptions align;     ///< the feature parameters every map is indexed with
+  AlignParams align;      ///< the feature parameters every map is indexed with
   /// Set: each map's working voxel is chosen from its points (MakePresetForMap with these
   /// overrides, whose voxel_size is 0) and `align` gives only the preset's name. Unset: every
   /// map uses `align` as it is.

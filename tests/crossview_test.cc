@@ -273,7 +273,7 @@ class CrossViewAlign : public ::testing::Test {
     ov.descriptor_radius = 1.0;  // the tests use the grid; small supports keep the map side cheap
     auto o = MakePreset("default", ov);
     ASSERT_TRUE(o.ok());
-    options_ = new AlignOptions(*o);
+    options_ = new AlignParams(*o);
     town_ = new std::vector<Building>(Town(1));
     auto index = MapIndex::Build(*AerialMap(*town_), *options_);
     ASSERT_TRUE(index.ok()) << index.status();
@@ -284,11 +284,11 @@ class CrossViewAlign : public ::testing::Test {
     delete options_;
     delete town_;
   }
-  static AlignOptions* options_;
+  static AlignParams* options_;
   static MapIndex* index_;
   static std::vector<Building>* town_;
 };
-AlignOptions* CrossViewAlign::options_ = nullptr;
+AlignParams* CrossViewAlign::options_ = nullptr;
 MapIndex* CrossViewAlign::index_ = nullptr;
 std::vector<Building>* CrossViewAlign::town_ = nullptr;
 
@@ -297,7 +297,7 @@ TEST_F(CrossViewAlign, RegistersATiltedSubmapWithoutGravityGiven) {
   EXPECT_GT(index_->info().bev_cell, 0.0);
   const Eigen::Isometry3d T_sub_map = SubFromMap(-2.0, 6.0 * kDeg);
   const CloudPtr sub = Transformed(*GroundView(*town_, 12.0, -6.0, 35.0), T_sub_map);
-  AlignOptions o = *options_;
+  AlignParams o = *options_;
   o.crossview.mode = CrossViewMode::kOnly;
   o.hypotheses.min_confidence = 0.0;
   auto r = Align(*index_, *sub, o);
@@ -321,7 +321,7 @@ TEST_F(CrossViewAlign, RegistersATiltedSubmapWithoutGravityGiven) {
 TEST_F(CrossViewAlign, NegativeCandidateCountsAreInvalid) {
   const CloudPtr sub = GroundView(*town_, 12.0, -6.0, 35.0);
   for (int which = 0; which < 2; ++which) {
-    AlignOptions o = *options_;
+    AlignParams o = *options_;
     (which == 0 ? o.crossview.refine_candidates : o.crossview.prescore_candidates) = -1;
     EXPECT_EQ(Align(*index_, *sub, o).status().code(), absl::StatusCode::kInvalidArgument) << which;
   }

@@ -57,8 +57,8 @@ class GravityPriorTest : public ::testing::Test {
     delete index_;
   }
 
-  static AlignOptions Options(EstimatorKind estimator) {
-    AlignOptions o = *MakePreset("default");
+  static AlignParams Options(EstimatorKind estimator) {
+    AlignParams o = *MakePreset("default");
     o.estimator = estimator;
     return o;
   }
@@ -95,9 +95,9 @@ TEST_F(GravityPriorTest, GravityAlignmentTurnsGravityToMinusZ) {
 
 TEST_F(GravityPriorTest, GravityModeRecoversYawWithEitherEstimator) {
   for (const EstimatorKind e : {EstimatorKind::kRansac, EstimatorKind::kClique}) {
-    AlignOptions o = Options(e);
-    o.submap_gravity = 9.81 * TrueGravity();  // any length
-    auto r = Align(*index_, *pair_->submap, o);
+    AlignRequest req;
+    req.submap_gravity = 9.81 * TrueGravity();  // any length
+    auto r = Align(*index_, *pair_->submap, Options(e), req);
     ASSERT_TRUE(r.ok()) << r.status();
     EXPECT_TRUE(r->diagnostics.gravity_aligned);
     ASSERT_FALSE(r->hypotheses.empty()) << static_cast<int>(e);
@@ -110,9 +110,9 @@ TEST_F(GravityPriorTest, GravityModeRecoversYawWithEitherEstimator) {
 TEST_F(GravityPriorTest, GravityModeToleratesAnImuTiltError) {
   // 1.5 deg of tilt error (within the documented 2 deg): the 4-DoF estimate is slightly off, the
   // 6-DoF ICP removes the tilt.
-  AlignOptions o = Options(EstimatorKind::kClique);
-  o.submap_gravity = Eigen::AngleAxisd(1.5 * kDeg, Eigen::Vector3d::UnitX()) * TrueGravity();
-  auto r = Align(*index_, *pair_->submap, o);
+  AlignRequest req;
+  req.submap_gravity = Eigen::AngleAxisd(1.5 * kDeg, Eigen::Vector3d::UnitX()) * TrueGravity();
+  auto r = Align(*index_, *pair_->submap, Options(EstimatorKind::kClique), req);
   ASSERT_TRUE(r.ok());
   ASSERT_FALSE(r->hypotheses.empty());
   const PoseError err = ComputePoseError(r->hypotheses[0].T_map_submap, pair_->T_map_submap);
@@ -124,11 +124,12 @@ TEST_F(GravityPriorTest, AWrongGravityConstrainsTheSearch) {
   // 40 deg off: the estimators only search yaw, so no candidate is near the truth. (This is what
   // shows that gravity is used, not merely accepted.)
   for (const EstimatorKind e : {EstimatorKind::kRansac, EstimatorKind::kClique}) {
-    AlignOptions o = Options(e);
+    AlignParams o = Options(e);
     o.refine = false;                   // ICP could walk part of the way back
     o.hypotheses.min_confidence = 0.0;  // every hypothesis, so that the check has some to check
-    o.submap_gravity = Eigen::AngleAxisd(40.0 * kDeg, Eigen::Vector3d::UnitY()) * TrueGravity();
-    auto r = Align(*index_, *pair_->submap, o);
+    AlignRequest req;
+    req.submap_gravity = Eigen::AngleAxisd(40.0 * kDeg, Eigen::Vector3d::UnitY()) * TrueGravity();
+    auto r = Align(*index_, *pair_->submap, o, req);
     ASSERT_TRUE(r.ok());
     ASSERT_FALSE(r->hypotheses.empty());
     for (const auto& h : r->hypotheses) {
@@ -140,10 +141,11 @@ TEST_F(GravityPriorTest, AWrongGravityConstrainsTheSearch) {
 TEST_F(GravityPriorTest, RefusesAZeroOrNonFiniteGravity) {
   for (const Eigen::Vector3d& g :
        {Eigen::Vector3d(0, 0, 0), Eigen::Vector3d(NAN, 0, -1), Eigen::Vector3d(0, INFINITY, -1)}) {
-    AlignOptions o = Options(EstimatorKind::kRansac);
-    o.submap_gravity = g;
-    EXPECT_EQ(Align(*index_, *pair_->submap, o).status().code(),
+    AlignRequest req;
+    req.submap_gravity = g;
+    EXPECT_EQ(Align(*index_, *pair_->submap, Options(EstimatorKind::kRansac), req).status().code(),
               absl::StatusCode::kInvalidArgument);
+    EXPECT_EQ(ValidateAlignRequest(req).code(), absl::StatusCode::kInvalidArgument);
   }
 }
 
@@ -157,14 +159,15 @@ TEST_F(GravityPriorTest, PriorRegionIsACylinderInXy) {
 }
 
 TEST_F(GravityPriorTest, PriorCropsTheMapDescriptorsUsed) {
-  AlignOptions o = Options(EstimatorKind::kRansac);
+  AlignParams o = Options(EstimatorKind::kRansac);
   PositionPrior prior;
   prior.position = Eigen::Vector3d(6.0, -4.0, 40.0);  // the sub-map's centre; z far off on purpose
   // Less than half of the site's area in either size.
   const double radius = testing::SmallInputs() ? 11.0 : 22.0;
   prior.radius = radius;
-  o.prior = prior;
-  auto r = Align(*index_, *pair_->submap, o);
+  AlignRequest req;
+  req.prior = prior;
+  auto r = Align(*index_, *pair_->submap, o, req);
   ASSERT_TRUE(r.ok()) << r.status();
   const DescriptorSet& d = index_->features().descriptors;
   std::size_t inside = 0;
@@ -185,9 +188,9 @@ TEST_F(GravityPriorTest, PriorCropsTheMapDescriptorsUsed) {
   const bool small = testing::SmallInputs();
   prior.position = small ? Eigen::Vector3d(-9.0, 9.0, 0.0) : Eigen::Vector3d(-20.0, 20.0, 0.0);
   prior.radius = small ? 5.0 : 8.0;
-  o.prior = prior;
+  req.prior = prior;
   o.hypotheses.min_confidence = 0.0;  // every hypothesis the estimator found
-  auto away = Align(*index_, *pair_->submap, o);
+  auto away = Align(*index_, *pair_->submap, o, req);
   ASSERT_TRUE(away.ok());
   // There was something to match (the check below is not over nothing).
   EXPECT_GT(away->diagnostics.prior_map_descriptors, 0u);
@@ -199,17 +202,26 @@ TEST_F(GravityPriorTest, PriorCropsTheMapDescriptorsUsed) {
 
 TEST_F(GravityPriorTest, RefusesABadPrior) {
   for (const double radius : {0.0, -5.0, double{NAN}, double{INFINITY}}) {
-    AlignOptions o = Options(EstimatorKind::kRansac);
-    o.prior = PositionPrior{Eigen::Vector3d(6, -4, 0), radius};
-    EXPECT_EQ(Align(*index_, *pair_->submap, o).status().code(), absl::StatusCode::kInvalidArgument)
+    AlignRequest req;
+    req.prior = PositionPrior{Eigen::Vector3d(6, -4, 0), radius};
+    EXPECT_EQ(Align(*index_, *pair_->submap, Options(EstimatorKind::kRansac), req).status().code(),
+              absl::StatusCode::kInvalidArgument)
         << radius;
   }
-  AlignOptions o = Options(EstimatorKind::kRansac);
-  o.prior = PositionPrior{Eigen::Vector3d(NAN, -4, 0), 10.0};
-  EXPECT_EQ(Align(*index_, *pair_->submap, o).status().code(), absl::StatusCode::kInvalidArgument);
-  o.prior = PositionPrior{Eigen::Vector3d(6, -4, 0), 10.0};
+  AlignParams o = Options(EstimatorKind::kRansac);
+  AlignRequest req;
+  req.prior = PositionPrior{Eigen::Vector3d(NAN, -4, 0), 10.0};
+  EXPECT_EQ(Align(*index_, *pair_->submap, o, req).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  req.prior = PositionPrior{Eigen::Vector3d(6, -4, 0), 10.0};
   o.prior_candidates = 0;
-  EXPECT_EQ(Align(*index_, *pair_->submap, o).status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(Align(*index_, *pair_->submap, o, req).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  // A viewpoint that is not finite is refused too.
+  req = AlignRequest();
+  req.submap_viewpoints = {Eigen::Vector3f(0, 0, NAN)};
+  EXPECT_EQ(Align(*index_, *pair_->submap, Options(EstimatorKind::kRansac), req).status().code(),
+            absl::StatusCode::kInvalidArgument);
 }
 
 TEST(CliquePresetTest, EveryPresetGivesValidCliqueParams) {
@@ -269,9 +281,9 @@ TEST_P(CliquePipelineTest, RecoversASeededTransformWithCliqueAndWithGravity) {
   const Eigen::Isometry3d T_sub_map = RandomTransform(1234, 20.0);
   const CloudPtr sub = TransformCloud(**crop, T_sub_map);
   for (const bool gravity : {false, true}) {
-    AlignOptions o = *options;
-    if (gravity) o.submap_gravity = T_sub_map.linear() * -Eigen::Vector3d::UnitZ();
-    auto result = Align(*index, *sub, o);
+    AlignRequest req;
+    if (gravity) req.submap_gravity = T_sub_map.linear() * -Eigen::Vector3d::UnitZ();
+    auto result = Align(*index, *sub, *options, req);
     ASSERT_TRUE(result.ok()) << result.status();
     ASSERT_FALSE(result->hypotheses.empty())
         << GetParam() << " gravity " << gravity << ": correspondences "

@@ -105,17 +105,17 @@ class PipelineTest : public ::testing::Test {
   static void SetUpTestSuite() {
     PresetOverrides ov;
     ov.voxel_size = 0.25;
-    options_ = new AlignOptions(*MakePreset("default", ov));
+    options_ = new AlignParams(*MakePreset("default", ov));
     index_ = new MapIndex(*MapIndex::Build(*Site(testing::SmallInputs()), *options_));
   }
   static void TearDownTestSuite() {
     delete index_;
     delete options_;
   }
-  static AlignOptions* options_;
+  static AlignParams* options_;
   static MapIndex* index_;
 };
-AlignOptions* PipelineTest::options_ = nullptr;
+AlignParams* PipelineTest::options_ = nullptr;
 MapIndex* PipelineTest::index_ = nullptr;
 
 TEST_F(PipelineTest, PresetNamesHaveTheElevenOfThePaperAndADefault) {
@@ -203,7 +203,7 @@ TEST_F(PipelineTest, SubmapOfAnotherSiteGetsNoConfidentAnswer) {
   other.crop_radius = 11.0;
   other.crop_centre = Eigen::Vector2d(3.0, -2.0);
   const CloudPtr sub = TransformCloud(**MakeStructuredScene(other), RandomTransform(5, 10.0));
-  AlignOptions all = *options_;
+  AlignParams all = *options_;
   all.hypotheses.min_confidence = 0.0;  // every distinct hypothesis, to check each one
   auto result = Align(*index_, *sub, all);
   ASSERT_TRUE(result.ok()) << result.status();
@@ -240,7 +240,7 @@ TEST_F(PipelineTest, WideIcpPassOnFewerPointsEndsAtTheSamePose) {
   // settings must end on the true pose, within a few centimetres of each other.
   const Eigen::Isometry3d T_sub_map = RandomTransform(31, 5.0);
   const CloudPtr sub = TransformCloud(*FixtureSubmap(3), T_sub_map);
-  AlignOptions one_probe = *options_;
+  AlignParams one_probe = *options_;
   one_probe.icp_coarse_points = 0;
   auto a = Align(*index_, *sub, one_probe);
   auto b = Align(*index_, *sub, *options_);
@@ -266,10 +266,10 @@ TEST_F(PipelineTest, ConfidentDescriptorsRefineOnlyRivallingGridCandidates) {
   ASSERT_NE(index_->bev(), nullptr);
   const Eigen::Isometry3d T_sub_map = RandomTransform(31, 5.0);
   const CloudPtr sub = TransformCloud(*FixtureSubmap(3), T_sub_map);
-  AlignOptions o = *options_;
+  AlignParams o = *options_;
   o.crossview.min_extent = 0.0;  // the sanitizer build's sub-map is narrower than the default
   ASSERT_EQ(o.crossview.mode, CrossViewMode::kAuto);
-  AlignOptions every = o;
+  AlignParams every = o;
   every.crossview.confident_probability = 2.0;  // every candidate refined
   auto rivals = Align(*index_, *sub, o);
   auto all = Align(*index_, *sub, every);
@@ -302,7 +302,7 @@ TEST_F(PipelineTest, ConfidentDescriptorsRefineOnlyRivallingGridCandidates) {
 TEST_F(PipelineTest, StagesRunAloneFindThePose) {
   const Eigen::Isometry3d T_sub_map = RandomTransform(31, 5.0);
   const CloudPtr sub = TransformCloud(*FixtureSubmap(3), T_sub_map);
-  const AlignOptions& o = *options_;
+  const AlignParams& o = *options_;
   PrepareParams pp;
   pp.features = o.features;
   auto prepared = PrepareSubmap(*sub, pp);
@@ -319,7 +319,7 @@ TEST_F(PipelineTest, StagesRunAloneFindThePose) {
   EXPECT_GE(matched->pairs.size(), 3u);
   EXPECT_TRUE(matched->pairs.weight.empty());
 
-  auto estimated = Estimate(matched->pairs, EstimatorParamsFor(o));
+  auto estimated = Estimate(matched->pairs, EstimatorParamsFor(o, false));
   ASSERT_TRUE(estimated.ok()) << estimated.status();
   ASSERT_FALSE(estimated->candidates.empty());
   EXPECT_DOUBLE_EQ(estimated->inlier_threshold, o.ransac.inlier_threshold);
@@ -350,7 +350,7 @@ TEST_F(PipelineTest, StagesRunAloneFindThePose) {
   EXPECT_TRUE(ranked[0].has_covariance);
 
   // Align, with the cross-view search off, is these stages.
-  AlignOptions off = o;
+  AlignParams off = o;
   off.crossview.mode = CrossViewMode::kOff;
   auto aligned = Align(*index_, *sub, off);
   ASSERT_TRUE(aligned.ok()) << aligned.status();
@@ -387,13 +387,37 @@ TEST_F(PipelineTest, MismatchedOptionsAreFailedPrecondition) {
 }
 
 TEST_F(PipelineTest, CheckContinueStopsBetweenStages) {
-  AlignOptions o = *options_;
+  AlignRequest req;
   int calls = 0;
-  o.check_continue = [&calls]() {
+  req.check_continue = [&calls]() {
     return ++calls > 1 ? absl::CancelledError("cancelled by caller") : absl::OkStatus();
   };
-  EXPECT_EQ(Align(*index_, *FixtureSubmap(3), o).status().code(), absl::StatusCode::kCancelled);
+  EXPECT_EQ(Align(*index_, *FixtureSubmap(3), *options_, req).status().code(),
+            absl::StatusCode::kCancelled);
   EXPECT_EQ(calls, 2);
+  // A deadline already past stops it before any stage, as DEADLINE_EXCEEDED.
+  req = AlignRequest();
+  req.deadline = std::chrono::steady_clock::now() - std::chrono::milliseconds(1);
+  EXPECT_EQ(Align(*index_, *FixtureSubmap(3), *options_, req).status().code(),
+            absl::StatusCode::kDeadlineExceeded);
+}
+
+// Threads and seed are set once, at the top: Align hands them to every stage, so a change after
+// MakePreset needs no extra call, and the answer does not depend on the thread count.
+TEST_F(PipelineTest, ThreadsAndSeedAreSetOnce) {
+  AlignParams one = *options_;
+  one.threads = 1;
+  const AlignParams resolved = WithCommonSettings(one);
+  EXPECT_EQ(resolved.matching.threads, 1);
+  EXPECT_EQ(resolved.features.normals.threads, 1);
+  EXPECT_EQ(resolved.crossview.search.threads, 1);
+  one.seed = 7;
+  EXPECT_EQ(WithCommonSettings(one).ransac.seed, 7u);
+  EXPECT_EQ(WithCommonSettings(one).fgr.seed, 7u);
+  const CloudPtr sub = TransformCloud(*FixtureSubmap(3), RandomTransform(21, 5.0));
+  AlignParams two = *options_;
+  two.threads = 2;
+  ExpectSameAnswer(Align(*index_, *sub, WithCommonSettings(*options_)), Align(*index_, *sub, two));
 }
 
 TEST_F(PipelineTest, IndexRoundTripsThroughAFile) {

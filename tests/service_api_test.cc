@@ -282,6 +282,19 @@ TEST_F(ServiceTest, AlignTakesEstimatorGravityAndPrior) {
   bad.prior->radius = 0.0;
   EXPECT_EQ(client_->Align("site", **submap_, bad).status().code(),
             absl::StatusCode::kInvalidArgument);
+  // The client refuses those before sending; the server refuses them too, with BAD_PARAMS.
+  for (int which = 0; which < 2; ++which) {
+    std::vector<v1::AlignRequest> raw = Stream("site", **submap_);
+    v1::AlignParams* p = raw.front().mutable_header()->mutable_params();
+    if (which == 0) {
+      p->mutable_gravity()->set_z(0.0);
+    } else {
+      p->mutable_prior()->set_radius(-1.0);
+    }
+    const absl::Status st = wire::FromGrpcStatus(RawAlign(raw));
+    EXPECT_EQ(st.code(), absl::StatusCode::kInvalidArgument) << which << " " << st;
+    EXPECT_EQ(wire::ErrorReason(st), wire::reason::kBadParams) << which;
+  }
 }
 
 TEST_F(ServiceTest, AlignRecoversTheTruthAndMatchesTheLibrary) {

@@ -17,7 +17,7 @@
 //   the pipeline puts the descriptor similarity there), or an even stride when there are no
 //   weights. The graph is a dense bit matrix, N^2 / 8 bytes (4.5 MB at 6000) built from N^2 / 2
 //   length tests (18 M). 6000 holds the two candidates per descriptor that the pipeline feeds it
-//   (AlignOptions::clique_match_k) for sub-maps of up to ~15k voxels; at 3000 the cap cut true
+//   (AlignParams::clique_match_k) for sub-maps of up to ~15k voxels; at 3000 the cap cut true
 //   pairs and outdoor successes fell. Measured (mapalign_pipeline_bench BM_Estimator, 95 %
 //   outliers, 2 cores): 1.6 ms at 1000 pairs, 12 ms at 3000, 57 ms at 6000, 303 ms at 40000 (capped
 //   to 6000, but 300 inliers make every greedy clique long); ~90 ms on a real 6000-pair sub-map.

@@ -363,10 +363,8 @@ absl::StatusOr<EvalReport> RunEvaluation(const EvalRun& run, const EvalParams& p
       build_options->estimator = *params.estimator;
     }
     if (config.crossview) build_options->crossview.mode = *config.crossview;
-    PropagateCommon(*build_options);
-    AlignOptions align_options = *build_options;
+    AlignParams align_options = *build_options;
     align_options.threads = 1;  // trials run in parallel instead
-    PropagateCommon(align_options);
     // An index holds the cross-view grid only when built with the search on.
     if (const std::string key =
             FeatureParamsKey(build_options->features) +
@@ -429,7 +427,7 @@ absl::StatusOr<EvalReport> RunEvaluation(const EvalRun& run, const EvalParams& p
               TrialPerturbation(key, params.perturbation_translation, params.perturbation_max_tilt);
           const Eigen::Isometry3d T_map_sub_true = run.T_map_odom * T_sub_odom.inverse();
           const CloudPtr sub = TransformCloud(*lm, T_sub_odom);
-          AlignOptions trial_options = align_options;
+          AlignRequest request;
           if (config.gravity) {
             // The true gravity in the sub-map frame, tilted about a random horizontal axis.
             const Eigen::Vector3d g =
@@ -438,7 +436,7 @@ absl::StatusOr<EvalReport> RunEvaluation(const EvalRun& run, const EvalParams& p
                 2.0 * M_PI * static_cast<double>(Mix(key ^ 0x67726176ULL) >> 11) * 0x1.0p-53;
             const Eigen::Vector3d axis_map(std::cos(phi), std::sin(phi), 0.0);
             const Eigen::Vector3d axis = T_map_sub_true.linear().transpose() * axis_map;
-            trial_options.submap_gravity = Eigen::AngleAxisd(params.gravity_tilt_error, axis) * g;
+            request.submap_gravity = Eigen::AngleAxisd(params.gravity_tilt_error, axis) * g;
           }
           if (config.prior) {
             const Eigen::Vector3d robot =
@@ -449,9 +447,9 @@ absl::StatusOr<EvalReport> RunEvaluation(const EvalRun& run, const EvalParams& p
             prior.position =
                 robot + params.prior_error * Eigen::Vector3d(std::cos(phi), std::sin(phi), 0.0);
             prior.radius = params.prior_radius;
-            trial_options.prior = prior;
+            request.prior = prior;
           }
-          auto result = Align(**index, *sub, trial_options);
+          auto result = Align(**index, *sub, align_options, request);
           if (!result.ok()) return;  // a degenerate sub-map is a failed trial, not a failed run
           o.timings_ms = result->timings_ms;
           o.correspondences = result->diagnostics.correspondences;

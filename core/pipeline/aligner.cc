@@ -16,10 +16,9 @@ namespace {
 using Clock = std::chrono::steady_clock;
 using internal::MsSince;
 
-absl::Status Check(const AlignOptions& o) { return internal::CheckContinue(o.check_continue); }
-
 // Align's errors about its inputs (aligner.h), before any work.
-absl::Status Validate(const MapIndex& map, const Cloud& submap, const AlignOptions& o) {
+absl::Status Validate(const MapIndex& map, const Cloud& submap, const AlignParams& o,
+                      const AlignRequest& request) {
   if (FeatureParamsKey(o.features) != map.info().params_key) {
     return absl::FailedPreconditionError(absl::StrCat(
         "the map index was built with other feature parameters (preset '", map.info().preset,
@@ -30,19 +29,7 @@ absl::Status Validate(const MapIndex& map, const Cloud& submap, const AlignOptio
     return absl::FailedPreconditionError(
         "cross-view only: the map index has no grid (built with the cross-view search off)");
   }
-  if (o.submap_gravity) {
-    if (absl::StatusOr<Eigen::Matrix3d> r = GravityAlignment(*o.submap_gravity); !r.ok()) {
-      return r.status();
-    }
-  }
-  if (o.prior) {
-    if (!o.prior->position.allFinite()) {
-      return absl::InvalidArgumentError("position prior: non-finite position");
-    }
-    if (!(o.prior->radius > 0.0) || !std::isfinite(o.prior->radius)) {
-      return absl::InvalidArgumentError("position prior: radius must be finite and > 0");
-    }
-  }
+  if (absl::Status s = ValidateAlignRequest(request); !s.ok()) return s;
   if (o.clique_match_k < 1 || o.clique_match_k > 16) {
     return absl::InvalidArgumentError("clique_match_k must be 1..16");
   }
@@ -58,30 +45,31 @@ absl::Status Validate(const MapIndex& map, const Cloud& submap, const AlignOptio
   return absl::OkStatus();
 }
 
-PrepareParams PrepareParamsFor(const AlignOptions& o, bool descriptors) {
+PrepareParams PrepareParamsFor(const AlignParams& o, const AlignRequest& request,
+                               bool descriptors) {
   PrepareParams p;
   p.features = o.features;
   p.descriptor_voxel = o.submap_descriptor_voxel;
   p.descriptors = descriptors;
-  p.gravity = o.submap_gravity;
-  p.viewpoints = o.submap_viewpoints;
-  p.check_continue = o.check_continue;
+  p.gravity = request.submap_gravity;
+  p.viewpoints = request.submap_viewpoints;
+  p.check_continue = [&request] { return CheckAlignRequest(request); };
   return p;
 }
 
-MatchStageParams MatchParamsFor(const AlignOptions& o) {
+MatchStageParams MatchParamsFor(const AlignParams& o, const AlignRequest& request) {
   MatchStageParams p;
   p.matching = o.matching;
   if (o.estimator == EstimatorKind::kClique) {
     p.matching.k = std::max(p.matching.k, o.clique_match_k);
     p.weights = true;
   }
-  p.prior = o.prior;
+  p.prior = request.prior;
   p.prior_candidates = o.prior_candidates;
   return p;
 }
 
-RefineParams RefineParamsFor(const AlignOptions& o) {
+RefineParams RefineParamsFor(const AlignParams& o) {
   RefineParams p;
   p.refine = o.refine;
   p.icp = o.icp;
@@ -96,7 +84,7 @@ RefineParams RefineParamsFor(const AlignOptions& o) {
 // confident, only the search's candidates that rival it are refined
 // (CrossViewParams::confident_probability). Fills the refinement's diagnostics and time.
 absl::StatusOr<std::vector<Hypothesis>> RefineAndRank(
-    const MapIndex& map, const AlignOptions& options, const RefineInputs& inputs,
+    const MapIndex& map, const AlignParams& options, const RefineInputs& inputs,
     const std::vector<Eigen::Isometry3d>& descriptor_poses, AlignResult* result) {
   const RefineParams refine = RefineParamsFor(options);
   AlignDiagnostics& diag = result->diagnostics;
@@ -147,8 +135,7 @@ absl::StatusOr<std::vector<Hypothesis>> RefineAndRank(
 
 }  // namespace
 
-EstimatorParams EstimatorParamsFor(const AlignOptions& options) {
-  const bool yaw_only = options.submap_gravity.has_value();
+EstimatorParams EstimatorParamsFor(const AlignParams& options, bool yaw_only) {
   switch (options.estimator) {
     case EstimatorKind::kRansac: {
       RansacParams p = options.ransac;
@@ -167,17 +154,19 @@ EstimatorParams EstimatorParamsFor(const AlignOptions& options) {
 }
 
 absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
-                                  const AlignOptions& options) {
+                                  const AlignParams& tuning, const AlignRequest& request) {
   const auto t_start = Clock::now();
+  const AlignParams options = WithCommonSettings(tuning);
+  const auto Check = [&request] { return CheckAlignRequest(request); };
   AlignResult result;
   AlignDiagnostics& diag = result.diagnostics;
   diag.overlap_distance = options.hypotheses.overlap_distance;
-  if (absl::Status s = Validate(map, submap, options); !s.ok()) return s;
-  if (absl::Status s = Check(options); !s.ok()) return s;
+  if (absl::Status s = Validate(map, submap, options, request); !s.ok()) return s;
+  if (absl::Status s = Check(); !s.ok()) return s;
   const CrossViewMode grid_mode = options.crossview.mode;
 
   auto prepared =
-      PrepareSubmap(submap, PrepareParamsFor(options, grid_mode != CrossViewMode::kOnly));
+      PrepareSubmap(submap, PrepareParamsFor(options, request, grid_mode != CrossViewMode::kOnly));
   if (!prepared.ok()) return prepared.status();
   const PreparedSubmap& sub = *prepared;
   result.timings_ms.preprocessing = sub.timings.preprocessing;
@@ -188,22 +177,23 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
   diag.voxel_points = sub.geometry->size();
   diag.keypoints = sub.features.keypoints;
   diag.descriptors = sub.features.descriptors.size();
-  if (absl::Status s = Check(options); !s.ok()) return s;
+  if (absl::Status s = Check(); !s.ok()) return s;
 
-  auto matched = MatchSubmap(map, sub.features.descriptors, MatchParamsFor(options));
+  auto matched = MatchSubmap(map, sub.features.descriptors, MatchParamsFor(options, request));
   if (!matched.ok()) return matched.status();
   const PointPairs& pairs = matched->pairs;
   diag.prior_map_descriptors = matched->prior_map_descriptors;
   diag.correspondences = pairs.size();
   result.timings_ms.matching = matched->ms;
-  if (absl::Status s = Check(options); !s.ok()) return s;
+  if (absl::Status s = Check(); !s.ok()) return s;
 
   auto t0 = Clock::now();
-  auto estimated = Estimate(pairs, EstimatorParamsFor(options));
+  const bool gravity_given = request.submap_gravity.has_value();
+  auto estimated = Estimate(pairs, EstimatorParamsFor(options, gravity_given));
   if (!estimated.ok()) return estimated.status();
   if (options.estimator == EstimatorKind::kClique) diag.clique = estimated->stats.clique;
   result.timings_ms.estimation = MsSince(t0);
-  if (absl::Status s = Check(options); !s.ok()) return s;
+  if (absl::Status s = Check(); !s.ok()) return s;
 
   // The cross-view search, whose candidates join the descriptors' after their pre-selection.
   GridSearch grid;
@@ -211,7 +201,7 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
     t0 = Clock::now();
     GridSearchParams gp;
     gp.crossview = options.crossview;
-    gp.gravity_given = options.submap_gravity.has_value();
+    gp.gravity_given = gravity_given;
     gp.threads = options.threads;
     auto g = SearchGrid(map, sub, gp);
     if (!g.ok()) return g.status();
@@ -221,7 +211,7 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
     diag.grid_candidates = grid.found;
     diag.grid = grid.stats;
     result.timings_ms.estimation += MsSince(t0);
-    if (absl::Status s = Check(options); !s.ok()) return s;
+    if (absl::Status s = Check(); !s.ok()) return s;
   }
 
   t0 = Clock::now();
@@ -241,7 +231,7 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
       !s.ok()) {
     return s;
   }
-  if (options.submap_gravity) {
+  if (gravity_given) {
     for (Hypothesis& h : result.hypotheses) h.T_map_submap.linear() *= sub.R_aligned_submap;
   }
   result.timings_ms.refinement += MsSince(t0);

@@ -48,15 +48,16 @@ struct AlignResult {
   AlignDiagnostics diagnostics;
 };
 
-/// Registers `submap` (finite points, sub-map frame) into `map`. The options' feature parameters
-/// must be those the index was built with. Errors: INVALID_ARGUMENT for an empty or degenerate
-/// sub-map, a zero-length or non-finite submap_gravity, a prior with radius <= 0 or non-finite
-/// values, or prior_candidates < 1; FAILED_PRECONDITION when options and index disagree, or for
-/// CrossViewMode::kOnly with an index built without the grid; whatever check_continue returns.
-/// With the cross-view search on (CrossViewParams) and no submap_gravity, gravity is estimated
-/// from the sub-map for the search alone (diagnostics.gravity_estimated); the descriptor stages
-/// keep their 6-DoF search.
+/// Registers `submap` (finite points, sub-map frame) into `map` with the tuning `params` (a
+/// preset; its feature parameters must be those the index was built with; its threads and seed
+/// go to every stage, WithCommonSettings) and what `request` adds. Errors: INVALID_ARGUMENT for an
+/// empty or degenerate sub-map, a request ValidateAlignRequest refuses, or prior_candidates out of
+/// 1..64; FAILED_PRECONDITION when params and index disagree, or for CrossViewMode::kOnly with an
+/// index built without the grid; whatever request.check_continue returns; DEADLINE_EXCEEDED past
+/// request.deadline (both checked between stages). With the cross-view search on
+/// (CrossViewParams) and no submap_gravity, gravity is estimated from the sub-map for the search
+/// alone (diagnostics.gravity_estimated); the descriptor stages keep their 6-DoF search.
 absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
-                                  const AlignOptions& options);
+                                  const AlignParams& params, const AlignRequest& request = {});
 
 }  // namespace mapalign

@@ -116,7 +116,9 @@ absl::StatusOr<MapIndex> MapIndex::FromFeatures(SideFeatures features, MapIndexI
   return out;
 }
 
-absl::StatusOr<MapIndex> MapIndex::Build(const Cloud& map, const AlignOptions& options) {
+absl::StatusOr<MapIndex> MapIndex::Build(const Cloud& map, const AlignParams& params,
+                                         const std::function<absl::Status()>& check_continue) {
+  const AlignParams options = WithCommonSettings(params);
   MapIndexInfo info;
   info.preset = options.preset;
   info.params_key = FeatureParamsKey(options.features);
@@ -128,7 +130,7 @@ absl::StatusOr<MapIndex> MapIndex::Build(const Cloud& map, const AlignOptions& o
   FeatureParams map_params = options.features;
   map_params.normals.orientation = options.features.map_normals;
   map_params.normals.viewpoints.clear();
-  auto features = ExtractFeatures(map, map_params, &info.build_timings, options.check_continue);
+  auto features = ExtractFeatures(map, map_params, &info.build_timings, check_continue);
   if (!features.ok()) return features.status();
   info.keypoints = features->keypoints;
   std::optional<BevMap> bev;

@@ -2,6 +2,7 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <optional>
 #include <string>
@@ -34,9 +35,12 @@ struct MapIndexInfo {
 /// copies share state and are safe to use from several threads.
 class MapIndex {
  public:
-  /// Computes the map side of `options` for `map` (finite points). Errors as ExtractFeatures, and
-  /// INVALID_ARGUMENT when the map yields no descriptor.
-  static absl::StatusOr<MapIndex> Build(const Cloud& map, const AlignOptions& options);
+  /// Computes the map side of `params` for `map` (finite points; threads and seed as
+  /// WithCommonSettings). `check_continue` (optional) is called between stages and stops the
+  /// build with its status. Errors as ExtractFeatures, and INVALID_ARGUMENT when the map yields no
+  /// descriptor.
+  static absl::StatusOr<MapIndex> Build(const Cloud& map, const AlignParams& params,
+                                        const std::function<absl::Status()>& check_continue = {});
 
   /// Writes the index to `path` atomically (temporary file, flush, rename) with a checksum.
   /// Errors: INTERNAL when it cannot be written.

@@ -37,7 +37,7 @@ struct FeatureParams {
   OutlierParams outliers;
   NormalParams normals;
   /// Normal signs on the map side (MapIndex::Build); the sub-map side always points toward its
-  /// viewpoints (AlignOptions::submap_viewpoints, else its origin). kUp suits a UAV survey.
+  /// viewpoints (AlignRequest::submap_viewpoints, else its origin). kUp suits a UAV survey.
   NormalOrientation map_normals = NormalOrientation::kViewpoint;
   bool remove_ground = false;  ///< remove the dominant RANSAC plane before key-points
   GroundParams ground;
@@ -96,7 +96,7 @@ enum class CrossViewMode {
 /// The cross-view search: both clouds as gravity-aligned grids of height above terrain, searched
 /// exhaustively over (x, y, yaw) by FFT correlation; its candidates are verified and refined in 3-D
 /// with the descriptors' candidates and ranked with them. The map is gravity-aligned (+z up, as a
-/// UAV map is); the sub-map's gravity is AlignOptions::submap_gravity or estimated (gravity).
+/// UAV map is); the sub-map's gravity is AlignRequest::submap_gravity or estimated (gravity).
 struct CrossViewParams {
   CrossViewMode mode = CrossViewMode::kAuto;
   /// Map side (MapIndex::Build): grid cell [m]; 0: ChooseBevCell from the map's point density.
@@ -134,8 +134,9 @@ struct CrossViewParams {
   int rival_candidates = 4;
 };
 
-/// Complete options of one registration.
-struct AlignOptions {
+/// The tuning of a registration: every stage's parameters, filled by a preset (MakePreset). What a
+/// request adds (gravity, prior, cancellation, deadline) is an AlignRequest (core/types).
+struct AlignParams {
   std::string preset = "default";
   FeatureParams features;
   /// The sub-map's descriptors are computed on a cloud voxelised this coarse [m] (normal radius
@@ -155,19 +156,6 @@ struct AlignOptions {
   /// second-nearest map descriptor (docs/evaluation.md measures it; clique.max_correspondences
   /// leaves room for the doubled pairs). 1..16.
   int clique_match_k = 2;
-  /// Gravity direction in the sub-map frame (any length > 0; the map's gravity is -z). When set,
-  /// the sub-map is first rotated so that its gravity is -z and RANSAC and the clique estimator
-  /// search yaw + translation only (4-DoF); ICP stays 6-DoF and absorbs the IMU's tilt error.
-  /// Tolerated tilt error: ransac.max_tilt / clique.max_tilt (2 deg by default) in the estimate;
-  /// beyond that the inlier support of far correspondences shrinks (a point r metres from the
-  /// sub-map centre moves r x tilt vertically). Zero length or non-finite: INVALID_ARGUMENT.
-  std::optional<Eigen::Vector3d> submap_gravity;
-  /// The sensor positions the sub-map was seen from, in the sub-map frame [m] (a robot's scan
-  /// origins); its normals point toward the nearest. Empty: the sub-map frame's origin.
-  std::vector<Eigen::Vector3f> submap_viewpoints;
-  /// Restricts the map side used in matching (see PositionPrior). Radius <= 0 or non-finite:
-  /// INVALID_ARGUMENT.
-  std::optional<PositionPrior> prior;
   /// With a prior, each sub-map descriptor's prior_candidates nearest map descriptors are fetched
   /// and the nearest inside the region is kept (then the mutual check); a descriptor whose
   /// candidates all lie outside gets no match. 1: plain matching, then dropping outside targets.
@@ -186,11 +174,12 @@ struct AlignOptions {
   int icp_coarse_points = 500;
   HypothesisParams hypotheses;
   CrossViewParams crossview;
-  int threads = 0;          ///< 0: all cores; copied into every stage
-  std::uint64_t seed = 42;  ///< copied into every randomised stage
-  /// Called between stages; a non-OK status stops the registration and is returned (deadlines,
-  /// cancellation). Empty: never stops.
-  std::function<absl::Status()> check_continue;
+  /// Threads of every stage; 0: all cores. Align and MapIndex::Build hand it to each stage (the
+  /// stages' own `threads` fields above are overwritten with it).
+  int threads = 0;
+  /// Seed of every randomised stage; Align hands it to each (their own `seed` fields above are
+  /// overwritten with it).
+  std::uint64_t seed = 42;
 };
 
 }  // namespace mapalign

@@ -52,7 +52,7 @@ const std::vector<std::string>& PresetNames() {
   return names;
 }
 
-void PropagateCommon(AlignOptions& o) {
+AlignParams WithCommonSettings(AlignParams o) {
   o.features.normals.threads = o.threads;
   o.features.outliers.threads = o.threads;
   o.features.iss.threads = o.threads;
@@ -64,9 +64,10 @@ void PropagateCommon(AlignOptions& o) {
   o.crossview.gravity.threads = o.threads;
   o.ransac.seed = o.seed;
   o.fgr.seed = o.seed;
+  return o;
 }
 
-absl::StatusOr<AlignOptions> MakePreset(std::string_view name, const PresetOverrides& ov) {
+absl::StatusOr<AlignParams> MakePreset(std::string_view name, const PresetOverrides& ov) {
   const PresetShape* shape = nullptr;
   for (const auto& s : kShapes) {
     if (name == s.name) shape = &s;
@@ -80,7 +81,7 @@ absl::StatusOr<AlignOptions> MakePreset(std::string_view name, const PresetOverr
   const double v = ov.voxel_size > 0 ? ov.voxel_size : kDefaultVoxel;
   if (ov.descriptor_radius < 0) return absl::InvalidArgumentError("descriptor radius must be >= 0");
 
-  AlignOptions o;
+  AlignParams o;
   o.preset = std::string(name);
   o.threads = ov.threads;
   o.seed = ov.seed;
@@ -143,8 +144,7 @@ absl::StatusOr<AlignOptions> MakePreset(std::string_view name, const PresetOverr
   // The cross-view grid search is the product default's; the paper's configurations keep their
   // definitions.
   o.crossview.mode = name == "default" ? CrossViewMode::kAuto : CrossViewMode::kOff;
-  PropagateCommon(o);
-  return o;
+  return WithCommonSettings(std::move(o));
 }
 
 absl::StatusOr<double> ChooseVoxelSize(const Cloud& map, const VoxelChoiceParams& params) {
@@ -184,9 +184,9 @@ absl::StatusOr<double> ChooseVoxelSize(const Cloud& map, const VoxelChoiceParams
   return std::clamp(params.spacing_factor * *spacing, floor, params.max_voxel);
 }
 
-absl::StatusOr<AlignOptions> MakePresetForMap(std::string_view name, const Cloud& map,
-                                              PresetOverrides overrides,
-                                              const VoxelChoiceParams& choice) {
+absl::StatusOr<AlignParams> MakePresetForMap(std::string_view name, const Cloud& map,
+                                             PresetOverrides overrides,
+                                             const VoxelChoiceParams& choice) {
   if (overrides.voxel_size == 0.0) {
     auto v = ChooseVoxelSize(map, choice);
     if (!v.ok()) return v.status();

@@ -24,8 +24,8 @@ const std::vector<std::string>& PresetNames();
 
 /// Options of preset `name` with every radius derived from the working voxel size.
 /// Errors: INVALID_ARGUMENT for an unknown name or a non-positive voxel size.
-absl::StatusOr<AlignOptions> MakePreset(std::string_view name,
-                                        const PresetOverrides& overrides = {});
+absl::StatusOr<AlignParams> MakePreset(std::string_view name,
+                                       const PresetOverrides& overrides = {});
 
 /// How the working voxel is chosen from a map when none is given: the map's median point spacing
 /// times spacing_factor, within [min(min_voxel, extent / extent_cells), max_voxel], where extent
@@ -46,12 +46,14 @@ absl::StatusOr<double> ChooseVoxelSize(const Cloud& map, const VoxelChoiceParams
 
 /// MakePreset for `map`: when overrides.voxel_size is 0 the voxel is chosen from the map
 /// (ChooseVoxelSize), else it is the one given. Errors: as MakePreset and ChooseVoxelSize.
-absl::StatusOr<AlignOptions> MakePresetForMap(std::string_view name, const Cloud& map,
-                                              PresetOverrides overrides = {},
-                                              const VoxelChoiceParams& choice = {});
+absl::StatusOr<AlignParams> MakePresetForMap(std::string_view name, const Cloud& map,
+                                             PresetOverrides overrides = {},
+                                             const VoxelChoiceParams& choice = {});
 
-/// Copies threads and seed into every stage's parameters (call after editing them by hand).
-void PropagateCommon(AlignOptions& options);
+/// `params` with its threads and seed in every stage's parameters: what Align and MapIndex::Build
+/// run with (so a caller sets them once, at the top), and what a caller who runs the stages of
+/// core/pipeline/stages.h by hand should pass them.
+AlignParams WithCommonSettings(AlignParams params);
 
 /// A short canonical text of the feature parameters (what a MapIndex depends on).
 std::string FeatureParamsKey(const FeatureParams& params);

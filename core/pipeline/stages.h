@@ -31,7 +31,7 @@ struct PrepareParams {
   /// The map index's feature parameters (the sub-map's normals always point to its viewpoints).
   FeatureParams features;
   /// The descriptors are computed on a cloud voxelised this coarse [m]; 0: features.voxel_size
-  /// (AlignOptions::submap_descriptor_voxel).
+  /// (AlignParams::submap_descriptor_voxel).
   double descriptor_voxel = 0.0;
   bool descriptors = true;  ///< key-points and descriptors; false: the geometry alone
   /// Gravity in the sub-map frame (any length > 0): the sub-map is rotated so that it is -z.
@@ -71,9 +71,9 @@ absl::StatusOr<PreparedSubmap> PrepareSubmap(const Cloud& submap, const PrepareP
 /// How sub-map descriptors are matched to the map's.
 struct MatchStageParams {
   MatchParams matching;
-  /// Only map descriptors in the prior's region are matched (AlignOptions::prior).
+  /// Only map descriptors in the prior's region are matched (AlignRequest::prior).
   std::optional<PositionPrior> prior;
-  int prior_candidates = 4;  ///< AlignOptions::prior_candidates
+  int prior_candidates = 4;  ///< AlignParams::prior_candidates
   /// Weight each pair 1 / (1 + descriptor distance): the clique estimator's vertex cap keeps the
   /// most similar first.
   bool weights = false;
@@ -139,8 +139,8 @@ absl::StatusOr<GridSearch> SearchGrid(const MapIndex& map, const PreparedSubmap&
 struct Probes {
   CloudPtr prescore;    ///< 500 points: the pre-scores
   CloudPtr score;       ///< 2000 points: the confidence features and the covariance
-  CloudPtr icp;         ///< ICP's narrow pass (AlignOptions::icp_points)
-  CloudPtr icp_coarse;  ///< ICP's wide pass (AlignOptions::icp_coarse_points)
+  CloudPtr icp;         ///< ICP's narrow pass (AlignParams::icp_points)
+  CloudPtr icp_coarse;  ///< ICP's wide pass (AlignParams::icp_coarse_points)
 };
 
 /// Even thinnings of `geometry`; icp_points / icp_coarse_points <= 0: all points. Probes of one
@@ -209,9 +209,10 @@ absl::Status AddCovariances(const MapIndex& map, const Cloud& probe, double max_
 bool SamePlacement(const Eigen::Isometry3d& a, const Eigen::Isometry3d& b,
                    const Eigen::Vector3d& point, double max_translation, double max_rotation);
 
-// --- From AlignOptions ----------------------------------------------------------------------
+// --- From AlignParams ----------------------------------------------------------------------
 
-/// The estimator's params of `options` (its kind, the 4-DoF search when gravity is given).
-EstimatorParams EstimatorParamsFor(const AlignOptions& options);
+/// The estimator's params of `options` (its kind; yaw_only: the 4-DoF search, when the request
+/// gives gravity).
+EstimatorParams EstimatorParamsFor(const AlignParams& options, bool yaw_only);
 
 }  // namespace mapalign

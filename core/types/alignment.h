@@ -1,10 +1,17 @@
-// What an alignment answers, as plain data: ranked hypotheses with their evidence and covariance,
-// the time per stage, and the position prior a request may give. Eigen only, so that the robot-side
-// client library (client/robot_client.h) returns the same types as the core pipeline.
+// What an alignment is asked and answers, as plain data: the request (gravity, position prior,
+// cancellation, deadline), ranked hypotheses with their evidence and covariance, and the time per
+// stage. Eigen and absl only, so that the robot-side client library (client/robot_client.h) uses
+// the same types and the same validation as the core pipeline.
 #pragma once
 
 #include <Eigen/Core>
 #include <Eigen/Geometry>
+#include <chrono>
+#include <functional>
+#include <optional>
+#include <vector>
+
+#include "absl/status/status.h"
 
 namespace mapalign {
 
@@ -16,6 +23,37 @@ struct PositionPrior {
   /// extent around the position plus the prior's error.
   double radius = 0.0;
 };
+
+/// What one registration is given beyond its parameters (AlignParams): what the robot knows about
+/// the sub-map, and when to stop.
+struct AlignRequest {
+  /// Gravity direction in the sub-map frame (any length > 0; the map's gravity is -z). When set,
+  /// the sub-map is first rotated so that its gravity is -z and RANSAC and the clique estimator
+  /// search yaw + translation only (4-DoF); ICP stays 6-DoF and absorbs the IMU's tilt error.
+  /// Tolerated tilt error: ransac.max_tilt / clique.max_tilt (2 deg by default) in the estimate;
+  /// beyond that the inlier support of far correspondences shrinks (a point r metres from the
+  /// sub-map centre moves r x tilt vertically). Zero length or non-finite: INVALID_ARGUMENT.
+  std::optional<Eigen::Vector3d> submap_gravity;
+  /// The sensor positions the sub-map was seen from, in the sub-map frame [m] (a robot's scan
+  /// origins); its normals point toward the nearest. Empty: the sub-map frame's origin.
+  std::vector<Eigen::Vector3f> submap_viewpoints;
+  /// Restricts the map side used in matching (see PositionPrior). Radius <= 0 or non-finite:
+  /// INVALID_ARGUMENT.
+  std::optional<PositionPrior> prior;
+  /// Called between stages; a non-OK status stops the registration and is returned
+  /// (cancellation). Empty: never stops.
+  std::function<absl::Status()> check_continue;
+  /// Past this instant the registration stops between stages with DEADLINE_EXCEEDED. Unset: none.
+  std::optional<std::chrono::steady_clock::time_point> deadline;
+};
+
+/// The one check of a request, wherever it is made (core, server, client tools). Errors:
+/// INVALID_ARGUMENT for a gravity that is non-finite or shorter than 1e-9, a prior with a
+/// non-finite position or a radius that is not finite and > 0, or a non-finite viewpoint.
+absl::Status ValidateAlignRequest(const AlignRequest& request);
+
+/// check_continue's status, then DEADLINE_EXCEEDED when the deadline has passed; OK otherwise.
+absl::Status CheckAlignRequest(const AlignRequest& request);
 
 /// Wall-clock time per stage [ms].
 struct StageTimings {

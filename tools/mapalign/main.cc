@@ -121,8 +121,8 @@ absl::StatusOr<LoadOptions> LoadOptionsFrom(const Args& a) {
 }
 
 // Options from --preset and the overrides; `fallback_*` come from a loaded index.
-absl::StatusOr<AlignOptions> OptionsFrom(const Args& a, const std::string& fallback_preset,
-                                         double fallback_voxel, double fallback_radius) {
+absl::StatusOr<AlignParams> OptionsFrom(const Args& a, const std::string& fallback_preset,
+                                        double fallback_voxel, double fallback_radius) {
   PresetOverrides ov;
   auto voxel = a.GetDouble("voxel-size", fallback_voxel);
   auto radius = a.GetDouble("descriptor-radius", fallback_radius);
@@ -162,24 +162,6 @@ absl::StatusOr<AlignOptions> OptionsFrom(const Args& a, const std::string& fallb
     }
     o->estimator = *kind;
   }
-  if (auto g = a.Get("gravity")) {
-    auto v = a.GetNumbers("gravity", 3);
-    if (!v.ok()) return v.status();
-    const Eigen::Vector3d gravity((*v)[0], (*v)[1], (*v)[2]);
-    if (auto r = GravityAlignment(gravity); !r.ok()) {
-      return absl::InvalidArgumentError(absl::StrCat("--gravity: ", r.status().message()));
-    }
-    o->submap_gravity = gravity;
-  }
-  if (auto p = a.Get("prior")) {
-    auto v = a.GetNumbers("prior", 4);
-    if (!v.ok()) return v.status();
-    if (!((*v)[3] > 0)) return absl::InvalidArgumentError("--prior: the radius must be > 0");
-    PositionPrior prior;
-    prior.position = Eigen::Vector3d((*v)[0], (*v)[1], (*v)[2]);
-    prior.radius = (*v)[3];
-    o->prior = prior;
-  }
   auto dv = a.GetDouble("submap-descriptor-voxel", 0.0);
   if (!dv.ok()) return dv.status();
   if (*dv < 0) return absl::InvalidArgumentError("--submap-descriptor-voxel must be >= 0");
@@ -193,6 +175,29 @@ absl::StatusOr<AlignOptions> OptionsFrom(const Args& a, const std::string& fallb
   if (*c < 0 || *c > 1) return absl::InvalidArgumentError("--min-confidence must be in [0,1]");
   o->hypotheses.min_confidence = *c;
   return o;
+}
+
+// What --gravity and --prior give the registration (ValidateAlignRequest's errors, naming the
+// flag). The prior is in the map file's frame: subtract a recentred map's offset.
+absl::StatusOr<AlignRequest> RequestFrom(const Args& a) {
+  AlignRequest r;
+  if (a.Has("gravity")) {
+    auto v = a.GetNumbers("gravity", 3);
+    if (!v.ok()) return v.status();
+    r.submap_gravity = Eigen::Vector3d((*v)[0], (*v)[1], (*v)[2]);
+  }
+  if (a.Has("prior")) {
+    auto v = a.GetNumbers("prior", 4);
+    if (!v.ok()) return v.status();
+    PositionPrior prior;
+    prior.position = Eigen::Vector3d((*v)[0], (*v)[1], (*v)[2]);
+    prior.radius = (*v)[3];
+    r.prior = prior;
+  }
+  if (absl::Status s = ValidateAlignRequest(r); !s.ok()) {
+    return absl::InvalidArgumentError(absl::StrCat("--gravity / --prior: ", s.message()));
+  }
+  return r;
 }
 
 // The working voxel when --voxel-size is not given: chosen from the map (ChooseVoxelSize); else 0
@@ -233,10 +238,12 @@ int Register(int argc, char** argv) {
   if (!a->Has("submap")) return Fail(absl::InvalidArgumentError("--submap is required"));
   auto load = LoadOptionsFrom(*a);
   if (!load.ok()) return Fail(load.status());
+  auto request = RequestFrom(*a);
+  if (!request.ok()) return Fail(request.status());
 
   absl::StatusOr<MapIndex> index = absl::UnknownError("unset");
   Eigen::Vector3d map_offset = Eigen::Vector3d::Zero();
-  absl::StatusOr<AlignOptions> options = absl::UnknownError("unset");
+  absl::StatusOr<AlignParams> options = absl::UnknownError("unset");
   if (auto path = a->Get("map-index")) {
     index = MapIndex::Load(*path);
     if (!index.ok()) return Fail(index.status());
@@ -253,15 +260,15 @@ int Register(int argc, char** argv) {
     options = OptionsFrom(*a, "default", *voxel, 0.0);
     if (!options.ok()) return Fail(options.status());
     map_offset = map->offset;
-    // The prior is given in the file's coordinates; the map is processed recentred.
-    if (options->prior) options->prior->position -= map_offset;
     index = MapIndex::Build(*map->cloud, *options);
     if (!index.ok()) return Fail(index.status());
   }
   if (!options.ok()) return Fail(options.status());
   auto sub = LoadCloud(*a->Get("submap"), *load);
   if (!sub.ok()) return Fail(sub.status());
-  auto result = Align(*index, *sub->cloud, *options);
+  // The prior is given in the file's coordinates; the map is processed recentred.
+  if (request->prior) request->prior->position -= map_offset;
+  auto result = Align(*index, *sub->cloud, *options, *request);
   if (!result.ok()) return Fail(result.status());
   if (a->Has("json")) {
     nlohmann::json j = ResultToJson(*result, options->preset, map_offset, sub->offset);
@@ -354,12 +361,13 @@ int Demo(int argc, char** argv) {
   const Eigen::Isometry3d T_map_sub_true = pair->T_map_submap;
   auto options = OptionsFrom(*a, "default", 0.0, 0.0);
   if (!options.ok()) return Fail(options.status());
+  AlignRequest request;
   if (a->Has("with-gravity")) {
-    options->submap_gravity = T_map_sub_true.linear().transpose() * -Eigen::Vector3d::UnitZ();
+    request.submap_gravity = T_map_sub_true.linear().transpose() * -Eigen::Vector3d::UnitZ();
   }
   auto index = MapIndex::Build(*map, *options);
   if (!index.ok()) return Fail(index.status());
-  auto result = Align(*index, *sub, *options);
+  auto result = Align(*index, *sub, *options, request);
   if (!result.ok()) return Fail(result.status());
   if (a->Has("json")) {
     nlohmann::json j = ResultToJson(*result, options->preset);
