@@ -392,20 +392,12 @@ Candidate Refit(const PointPairs& pairs, const Eigen::Isometry3d& start, double 
   return best;
 }
 
-}  // namespace
-
-absl::StatusOr<CliqueResult> EstimateClique(const PointPairs& pairs, const CliqueParams& params) {
-  if (absl::Status s = Validate(pairs, params); !s.ok()) return s;
-  CliqueResult result;
-  if (static_cast<int>(pairs.size()) < params.min_clique || pairs.size() < 2) return result;
-  const int threads = params.threads > 0 ? params.threads : omp_get_max_threads();
-
-  // 1. Vertices (capped) and the compatibility graph in their order.
-  const std::vector<int> sel = SelectVertices(pairs, params.max_correspondences);
+// The compatibility graph of the pairs `sel` selects, as adjacency lists in `sel`'s order: i and j
+// are adjacent when `consistent` holds for their difference vectors. Rows in parallel.
+std::vector<std::vector<int>> CompatibilityGraph(const PointPairs& pairs,
+                                                 const std::vector<int>& sel,
+                                                 const Consistency& consistent, int threads) {
   const int n = static_cast<int>(sel.size());
-  result.stats.vertices = n;
-  const Consistency consistent{2.0 * params.noise_bound, std::sin(params.max_tilt),
-                               1.0 - std::cos(params.max_tilt), params.yaw_only};
   BitGraph raw(n);
   // Coordinates in contiguous arrays (structure of arrays), so the 6-DoF test below vectorises.
   std::vector<double> xyz(6 * static_cast<std::size_t>(n));
@@ -474,96 +466,113 @@ absl::StatusOr<CliqueResult> EstimateClique(const PointPairs& pairs, const Cliqu
         adj[i].push_back((w << 6) + __builtin_ctzll(bits));
       }
     }
-    result.stats.edges += static_cast<std::int64_t>(adj[i].size());
   }
-  result.stats.edges /= 2;
+  return adj;
+}
 
-  // 2. Cores, degeneracy order, relabelling (most promising first).
-  std::vector<int> core, removal;
-  CoreDecomposition(adj, &core, &removal);
-  for (const int c : core) result.stats.degeneracy = std::max(result.stats.degeneracy, c);
-  std::vector<int> label_to_vertex(n);
-  std::iota(label_to_vertex.begin(), label_to_vertex.end(), 0);
-  std::stable_sort(label_to_vertex.begin(), label_to_vertex.end(), [&](int a, int b) {
+// The graph relabelled most promising first (higher core number, then higher degree), with what
+// the searches need by label.
+struct LabelledGraph {
+  explicit LabelledGraph(int n) : g(n) {}
+  BitGraph g;
+  std::vector<int> label_to_vertex;  ///< vertex (index into the selection) of each label
+  std::vector<int> vertex_to_label;
+  std::vector<int> removal;      ///< vertices in the order the core decomposition removed them
+  std::vector<int> removal_pos;  ///< by label: position in `removal`
+  std::vector<int> core_of;      ///< by label: core number
+  int degeneracy = 0;
+};
+
+LabelledGraph Relabel(const std::vector<std::vector<int>>& adj) {
+  const int n = static_cast<int>(adj.size());
+  LabelledGraph out(n);
+  std::vector<int> core;
+  CoreDecomposition(adj, &core, &out.removal);
+  for (const int c : core) out.degeneracy = std::max(out.degeneracy, c);
+  out.label_to_vertex.resize(n);
+  std::iota(out.label_to_vertex.begin(), out.label_to_vertex.end(), 0);
+  std::stable_sort(out.label_to_vertex.begin(), out.label_to_vertex.end(), [&](int a, int b) {
     if (core[a] != core[b]) return core[a] > core[b];
     return adj[a].size() > adj[b].size();
   });
-  std::vector<int> vertex_to_label(n);
-  for (int l = 0; l < n; ++l) vertex_to_label[label_to_vertex[l]] = l;
-  BitGraph g(n);
+  out.vertex_to_label.resize(n);
+  for (int l = 0; l < n; ++l) out.vertex_to_label[out.label_to_vertex[l]] = l;
   for (int v = 0; v < n; ++v) {
-    for (const int u : adj[v]) g.Set(vertex_to_label[v], vertex_to_label[u]);
+    for (const int u : adj[v]) out.g.Set(out.vertex_to_label[v], out.vertex_to_label[u]);
   }
-  std::vector<int> removal_pos(n);  // by label
-  for (int i = 0; i < n; ++i) removal_pos[vertex_to_label[removal[i]]] = i;
-  std::vector<int> core_of(n);  // by label
-  for (int v = 0; v < n; ++v) core_of[vertex_to_label[v]] = core[v];
-  const int words = g.words();
+  out.removal_pos.resize(n);
+  for (int i = 0; i < n; ++i) out.removal_pos[out.vertex_to_label[out.removal[i]]] = i;
+  out.core_of.resize(n);
+  for (int v = 0; v < n; ++v) out.core_of[out.vertex_to_label[v]] = core[v];
+  return out;
+}
 
-  // 3. A greedy clique per seed (first = most promising candidate, repeatedly). Only the sizes are
-  // kept (O(N) memory); the members of the few cliques solved later are recomputed.
-  std::vector<Word> scratch(words);
-  const auto greedy_clique = [&](int v) {
+// Greedy cliques of a graph: from a seed, repeatedly the first (most promising) vertex adjacent to
+// every member so far. Reuses one scratch set (not thread-safe).
+class GreedyCliques {
+ public:
+  explicit GreedyCliques(const BitGraph& g) : g_(g), scratch_(g.words()) {}
+
+  std::vector<int> From(int v) {
+    const int words = g_.words();
     std::vector<int> c{v};
-    std::copy(g.row(v), g.row(v) + words, scratch.begin());
+    std::copy(g_.row(v), g_.row(v) + words, scratch_.begin());
     // The bits below the chosen u are zero and stay zero (u is not its own neighbour): every scan
     // and intersection starts at u's word.
     int from = 0;
-    for (int u = FirstBit(scratch.data(), words); u >= 0;) {
+    for (int u = FirstBit(scratch_.data(), words); u >= 0;) {
       c.push_back(u);
       from = u >> 6;
-      const Word* nu = g.row(u);
-      for (int w = from; w < words; ++w) scratch[w] &= nu[w];
-      const int rel = FirstBit(scratch.data() + from, words - from);
+      const Word* nu = g_.row(u);
+      for (int w = from; w < words; ++w) scratch_[w] &= nu[w];
+      const int rel = FirstBit(scratch_.data() + from, words - from);
       u = rel < 0 ? -1 : rel + (from << 6);
     }
     return c;
-  };
-  std::vector<int> greedy_size(n, 0);
-  int best_seed = -1;
-  for (int v = 0; v < n; ++v) {
-    if (core_of[v] + 1 < params.min_clique) continue;
-    greedy_size[v] = static_cast<int>(greedy_clique(v).size());
-    if (best_seed < 0 || greedy_size[v] > greedy_size[best_seed]) best_seed = v;
   }
-  const std::vector<int> best_greedy =
-      best_seed >= 0 ? greedy_clique(best_seed) : std::vector<int>{};
 
-  // 4. Exact maximum clique under the node budget, seeded with the greedy lower bound.
-  MaxCliqueSearch search(g, params.max_search_nodes, params.max_search_words);
-  search.SetBest(best_greedy);
-  {
-    std::vector<Word> p(words);
-    for (int i = n - 1; i >= 0 && !search.exhausted(); --i) {
-      // Latest-removed first: the dense cores, where the maximum clique lives.
-      const int v = vertex_to_label[removal[i]];
-      if (static_cast<std::size_t>(core_of[v]) + 1 <= search.best().size()) continue;
-      std::fill(p.begin(), p.end(), 0);
-      const Word* nv = g.row(v);
-      for (int w = 0; w < words; ++w) {
-        for (Word bits = nv[w]; bits != 0; bits &= bits - 1) {
-          const int u = (w << 6) + __builtin_ctzll(bits);
-          if (removal_pos[u] > i) p[u >> 6] |= 1ULL << (u & 63);
-        }
+ private:
+  const BitGraph& g_;
+  std::vector<Word> scratch_;
+};
+
+// Runs the exact search from every vertex that could still beat search->best(), latest-removed
+// first (the dense cores, where the maximum clique lives), until its budget is spent.
+void SearchMaximumClique(const LabelledGraph& lg, MaxCliqueSearch* search) {
+  const int n = lg.g.size();
+  const int words = lg.g.words();
+  std::vector<Word> p(words);
+  for (int i = n - 1; i >= 0 && !search->exhausted(); --i) {
+    const int v = lg.vertex_to_label[lg.removal[i]];
+    if (static_cast<std::size_t>(lg.core_of[v]) + 1 <= search->best().size()) continue;
+    std::fill(p.begin(), p.end(), 0);
+    const Word* nv = lg.g.row(v);
+    for (int w = 0; w < words; ++w) {
+      for (Word bits = nv[w]; bits != 0; bits &= bits - 1) {
+        const int u = (w << 6) + __builtin_ctzll(bits);
+        if (lg.removal_pos[u] > i) p[u >> 6] |= 1ULL << (u & 63);
       }
-      search.Run(v, p);
     }
+    search->Run(v, p);
   }
-  result.stats.search_nodes = search.nodes();
-  result.stats.exact = !search.exhausted();
-  result.stats.max_clique = static_cast<int>(search.best().size());
+}
 
-  // 5. Cliques to solve: the maximum one, then greedy ones by size that are not mostly a better
-  // one.
+// The cliques to solve: `best`, then the greedy cliques of the seeds in order of their size
+// (`greedy_size`, by label), each unless kMaxSharedMembers of it lie in one chosen before; at most
+// `pool`, none smaller than `min_clique`.
+std::vector<std::vector<int>> ChooseCliques(const std::vector<int>& best,
+                                            const std::vector<int>& greedy_size,
+                                            GreedyCliques* greedy, int words, int min_clique,
+                                            std::size_t pool) {
+  const int n = static_cast<int>(greedy_size.size());
   std::vector<int> seeds(n);
   std::iota(seeds.begin(), seeds.end(), 0);
   std::stable_sort(seeds.begin(), seeds.end(),
                    [&](int a, int b) { return greedy_size[a] > greedy_size[b]; });
-  const std::size_t pool = static_cast<std::size_t>(kPoolFactor) * params.max_candidates;
   std::vector<std::vector<int>> chosen;
   std::vector<std::vector<Word>> chosen_sets;
   const auto offer = [&](const std::vector<int>& c) {
-    if (static_cast<int>(c.size()) < params.min_clique) return;
+    if (static_cast<int>(c.size()) < min_clique) return;
     for (const auto& set : chosen_sets) {
       int shared = 0;
       for (const int v : c) shared += (set[v >> 6] >> (v & 63)) & 1ULL ? 1 : 0;
@@ -574,21 +583,30 @@ absl::StatusOr<CliqueResult> EstimateClique(const PointPairs& pairs, const Cliqu
     chosen_sets.push_back(std::move(set));
     chosen.push_back(c);
   };
-  offer(search.best());
+  offer(best);
   for (const int seed : seeds) {
     // Sorted by size: once one is below min_clique, so are the rest.
-    if (chosen.size() >= pool || greedy_size[seed] < params.min_clique) break;
-    offer(greedy_clique(seed));
+    if (chosen.size() >= pool || greedy_size[seed] < min_clique) break;
+    offer(greedy->From(seed));
   }
+  return chosen;
+}
 
-  // 6. Robust solve per clique, re-fit on every pair (independent tasks: parallel, deterministic).
+// Each clique (labels of `lg`) solved robustly and re-fit on every pair (independent tasks:
+// parallel, deterministic); the distinct solutions with at least 3 inliers, most inliers first, at
+// most params.max_candidates.
+std::vector<Candidate> SolveCliques(const PointPairs& pairs, const std::vector<int>& sel,
+                                    const LabelledGraph& lg,
+                                    const std::vector<std::vector<int>>& chosen,
+                                    const CliqueParams& params, int threads) {
   const double thr = params.inlier_threshold > 0 ? params.inlier_threshold : params.noise_bound;
+  std::vector<Candidate> out;
   std::vector<Candidate> solved(chosen.size());
 #pragma omp parallel for schedule(dynamic, 1) num_threads(threads)
   for (std::size_t k = 0; k < chosen.size(); ++k) {
     PointPairs sub;
     for (const int label : chosen[k]) {
-      const int pair = sel[label_to_vertex[label]];
+      const int pair = sel[lg.label_to_vertex[label]];
       sub.source.push_back(pairs.source[pair]);
       sub.target.push_back(pairs.target[pair]);
     }
@@ -601,17 +619,66 @@ absl::StatusOr<CliqueResult> EstimateClique(const PointPairs& pairs, const Cliqu
     return solved[a].inliers > solved[b].inliers;
   });
   for (const std::size_t k : order) {
-    if (static_cast<int>(result.candidates.size()) >= params.max_candidates) break;
+    if (static_cast<int>(out.size()) >= params.max_candidates) break;
     if (solved[k].inliers < 3) continue;
-    const bool duplicate =
-        std::any_of(result.candidates.begin(), result.candidates.end(), [&](const Candidate& c) {
-          return (c.T_target_source.translation() - solved[k].T_target_source.translation())
-                         .norm() < params.distinct_translation &&
-                 RotationAngle(c.T_target_source.linear(), solved[k].T_target_source.linear()) <
-                     params.distinct_rotation;
-        });
-    if (!duplicate) result.candidates.push_back(std::move(solved[k]));
+    const bool duplicate = std::any_of(out.begin(), out.end(), [&](const Candidate& c) {
+      return (c.T_target_source.translation() - solved[k].T_target_source.translation()).norm() <
+                 params.distinct_translation &&
+             RotationAngle(c.T_target_source.linear(), solved[k].T_target_source.linear()) <
+                 params.distinct_rotation;
+    });
+    if (!duplicate) out.push_back(std::move(solved[k]));
   }
+  return out;
+}
+
+}  // namespace
+
+absl::StatusOr<CliqueResult> EstimateClique(const PointPairs& pairs, const CliqueParams& params) {
+  if (absl::Status s = Validate(pairs, params); !s.ok()) return s;
+  CliqueResult result;
+  if (static_cast<int>(pairs.size()) < params.min_clique || pairs.size() < 2) return result;
+  const int threads = params.threads > 0 ? params.threads : omp_get_max_threads();
+
+  // 1. Vertices (capped) and the compatibility graph in their order.
+  const std::vector<int> sel = SelectVertices(pairs, params.max_correspondences);
+  const int n = static_cast<int>(sel.size());
+  result.stats.vertices = n;
+  const Consistency consistent{2.0 * params.noise_bound, std::sin(params.max_tilt),
+                               1.0 - std::cos(params.max_tilt), params.yaw_only};
+  const std::vector<std::vector<int>> adj = CompatibilityGraph(pairs, sel, consistent, threads);
+  for (const auto& a : adj) result.stats.edges += static_cast<std::int64_t>(a.size());
+  result.stats.edges /= 2;
+
+  // 2. Cores, degeneracy order, relabelling (most promising first).
+  const LabelledGraph lg = Relabel(adj);
+  result.stats.degeneracy = lg.degeneracy;
+
+  // 3. A greedy clique per seed (first = most promising candidate, repeatedly). Only the sizes are
+  // kept (O(N) memory); the members of the few cliques solved later are recomputed.
+  GreedyCliques greedy(lg.g);
+  std::vector<int> greedy_size(n, 0);
+  int best_seed = -1;
+  for (int v = 0; v < n; ++v) {
+    if (lg.core_of[v] + 1 < params.min_clique) continue;
+    greedy_size[v] = static_cast<int>(greedy.From(v).size());
+    if (best_seed < 0 || greedy_size[v] > greedy_size[best_seed]) best_seed = v;
+  }
+
+  // 4. Exact maximum clique under the node budget, seeded with the greedy lower bound.
+  MaxCliqueSearch search(lg.g, params.max_search_nodes, params.max_search_words);
+  search.SetBest(best_seed >= 0 ? greedy.From(best_seed) : std::vector<int>{});
+  SearchMaximumClique(lg, &search);
+  result.stats.search_nodes = search.nodes();
+  result.stats.exact = !search.exhausted();
+  result.stats.max_clique = static_cast<int>(search.best().size());
+
+  // 5. Cliques to solve: the maximum one, then greedy ones by size that are not mostly a better
+  // one. 6. Each solved robustly.
+  const std::size_t pool = static_cast<std::size_t>(kPoolFactor) * params.max_candidates;
+  const std::vector<std::vector<int>> chosen =
+      ChooseCliques(search.best(), greedy_size, &greedy, lg.g.words(), params.min_clique, pool);
+  result.candidates = SolveCliques(pairs, sel, lg, chosen, params, threads);
   return result;
 }
 

@@ -120,6 +120,221 @@ void AddScaled(StageTimings& acc, const StageTimings& t, double s) {
   acc.total += s * t.total;
 }
 
+// RunEvaluation's refusals of its inputs (protocol.h), before any work.
+absl::Status ValidateEvaluation(const EvalRun& run, const EvalParams& params) {
+  if (run.map == nullptr || run.map->empty()) return absl::InvalidArgumentError("eval: empty map");
+  if (run.scans.empty() || run.scans.size() != run.T_odom_scan.size()) {
+    return absl::InvalidArgumentError("eval: scans and poses differ in number (or none)");
+  }
+  if (params.trials < 1 || params.k_step < 1 || params.max_scans < 0 || params.setups.empty() ||
+      !(params.reliable_fraction > 0 && params.reliable_fraction <= 1) || params.crop_margin < 0 ||
+      params.local_map_voxel < 0 || params.crop_snap < 0) {
+    return absl::InvalidArgumentError("eval: bad parameters");
+  }
+  return absl::OkStatus();
+}
+
+// The tuning of one configuration: its preset at the run's voxel, with the evaluation's
+// hypothesis selection and the configuration's estimator and grid mode.
+absl::StatusOr<AlignParams> ConfigParams(const EvalConfig& config, const PresetOverrides& overrides,
+                                         const EvalParams& params) {
+  auto o = MakePreset(config.preset, overrides);
+  if (!o.ok()) return o.status();
+  o->threads = 0;
+  o->hypotheses.min_confidence = params.min_confidence;
+  if (params.refine_candidates > 0) o->crossview.refine_candidates = params.refine_candidates;
+  if (params.max_hypotheses > 0) o->hypotheses.max_hypotheses = params.max_hypotheses;
+  if (params.all_candidates) {
+    o->crossview.refine_candidates = o->crossview.prescore_candidates;
+    o->hypotheses.max_hypotheses = 64;
+  }
+  if (config.estimator) {
+    o->estimator = *config.estimator;
+  } else if (params.estimator) {
+    o->estimator = *params.estimator;
+  }
+  if (config.crossview) o->crossview.mode = *config.crossview;
+  return o;
+}
+
+// What trial `key` of `config` at k scans knows: the true gravity in the sub-map frame tilted by
+// gravity_tilt_error about a random horizontal axis, and a prior prior_error off the robot's last
+// position in a random direction (each when the configuration asks for it).
+AlignRequest TrialRequest(const EvalConfig& config, const EvalRun& run, const EvalParams& params,
+                          int k, std::uint64_t key, const Eigen::Isometry3d& T_map_sub_true) {
+  AlignRequest request;
+  if (config.gravity) {
+    const Eigen::Vector3d g = T_map_sub_true.linear().transpose() * -Eigen::Vector3d::UnitZ();
+    const double phi = 2.0 * M_PI * static_cast<double>(Mix(key ^ 0x67726176ULL) >> 11) * 0x1.0p-53;
+    const Eigen::Vector3d axis_map(std::cos(phi), std::sin(phi), 0.0);
+    const Eigen::Vector3d axis = T_map_sub_true.linear().transpose() * axis_map;
+    request.submap_gravity = Eigen::AngleAxisd(params.gravity_tilt_error, axis) * g;
+  }
+  if (config.prior) {
+    const Eigen::Vector3d robot =
+        run.T_map_odom * run.T_odom_scan[static_cast<std::size_t>(k) - 1].translation();
+    const double phi = 2.0 * M_PI * static_cast<double>(Mix(key ^ 0x7072696fULL) >> 11) * 0x1.0p-53;
+    PositionPrior prior;
+    prior.position =
+        robot + params.prior_error * Eigen::Vector3d(std::cos(phi), std::sin(phi), 0.0);
+    prior.radius = params.prior_radius;
+    request.prior = prior;
+  }
+  return request;
+}
+
+// One hypothesis against the truth: its evidence, error, success and (with a covariance) NEES.
+HypothesisOutcome OutcomeOf(const Hypothesis& h, const Eigen::Isometry3d& T_map_sub_true,
+                            const EvalParams& params) {
+  HypothesisOutcome ho;
+  ho.confidence = h.confidence;
+  ho.fitness = h.fitness;
+  ho.structure = h.structure;
+  ho.agreement = h.agreement;
+  ho.grid_score = h.grid_score;
+  ho.plane_fitness = h.plane_fitness;
+  ho.above_top = h.above_top;
+  ho.above_top_support = h.above_top_support;
+  ho.rmse = h.rmse;
+  ho.from_grid = h.from_grid;
+  ho.inliers = h.inliers;
+  ho.error = ComputePoseError(h.T_map_submap, T_map_sub_true);
+  if (h.has_covariance) {
+    Eigen::Matrix<double, 6, 1> e;
+    e.head<3>() = h.T_map_submap.translation() - T_map_sub_true.translation();
+    const Eigen::AngleAxisd d(h.T_map_submap.linear() * T_map_sub_true.linear().transpose());
+    e.tail<3>() = d.angle() * d.axis();
+    ho.nees = e.dot(h.covariance.ldlt().solve(e));
+  }
+  ho.success = IsSuccess(ho.error, params.max_translation_error, params.max_rotation_error);
+  return ho;
+}
+
+// The result of one trial into `o`: timings, diagnostics, the best hypothesis and every one.
+void RecordResult(const AlignResult& result, const Eigen::Isometry3d& T_map_sub_true,
+                  const EvalParams& params, TrialOutcome* o) {
+  o->timings_ms = result.timings_ms;
+  o->correspondences = result.diagnostics.correspondences;
+  o->overlap_distance = result.diagnostics.overlap_distance;
+  o->least_above_top = result.diagnostics.least_above_top;
+  o->clique_size = result.diagnostics.clique.max_clique;
+  if (result.hypotheses.empty()) return;
+  o->answered = true;
+  o->confidence = result.hypotheses.front().confidence;
+  o->inliers = result.hypotheses.front().inliers;
+  o->fitness = result.hypotheses.front().fitness;
+  o->error = ComputePoseError(result.hypotheses.front().T_map_submap, T_map_sub_true);
+  o->success = IsSuccess(o->error, params.max_translation_error, params.max_rotation_error);
+  for (const Hypothesis& h : result.hypotheses) {
+    o->hypotheses.push_back(OutcomeOf(h, T_map_sub_true, params));
+  }
+}
+
+// The summary of one configuration and set-up over its trials.
+ConfigSummary Summarise(const std::string& preset, EvalSetup setup, const std::vector<int>& ks,
+                        const std::vector<TrialOutcome>& outcomes, double reliable_fraction,
+                        double index_build_ms) {
+  ConfigSummary s;
+  s.preset = preset;
+  s.setup = setup;
+  s.ks = ks;
+  for (const int k : ks) {
+    int ok = 0, all = 0;
+    for (const auto& o : outcomes) {
+      if (o.k != k) continue;
+      ++all;
+      ok += o.success ? 1 : 0;
+    }
+    s.success_rate.push_back(all > 0 ? static_cast<double>(ok) / all : 0.0);
+  }
+  const MinScans m = ComputeMinScans(outcomes, reliable_fraction);
+  s.min_scans = m.first;
+  s.reliable_from = m.stable;
+  std::vector<TrialOutcome> timed;
+  for (const auto& o : outcomes) {
+    if (o.timings_ms.total > 0) timed.push_back(o);
+  }
+  s.timings = ComputeTimingStats(timed);
+  s.index_build_ms = index_build_ms;
+  return s;
+}
+
+// Map indices per crop, shared by consecutive configurations with the same feature parameters
+// (and grid); for the basic set-up only its latest crop is kept besides the full map and the
+// final crop.
+class IndexCache {
+ public:
+  using Entry = std::shared_ptr<const absl::StatusOr<MapIndex>>;
+
+  IndexCache(CloudPtr map, std::string final_key)
+      : map_(std::move(map)), final_key_(std::move(final_key)) {}
+
+  // Starts a configuration: forgets every index when its feature parameters (or grid) differ from
+  // the previous configuration's.
+  void Use(const AlignParams& params) {
+    // An index holds the cross-view grid only when built with the search on.
+    const std::string key = FeatureParamsKey(params.features) +
+                            (params.crossview.mode == CrossViewMode::kOff ? "" : "+grid");
+    if (key != features_) {
+      entries_.clear();
+      features_ = key;
+    }
+  }
+
+  // The index of `setup` over `box` (complex: the full map) and its map's point count; built with
+  // `params` when missing, its time added to *build_ms [ms] and counted in *builds.
+  std::pair<Entry, std::size_t> Get(EvalSetup setup, CropBox box, const AlignParams& params,
+                                    double* build_ms, int* builds) {
+    CloudPtr cropped = map_;
+    if (setup == EvalSetup::kComplex) {
+      box.full = true;
+    } else {
+      cropped = Crop(*map_, &box);
+    }
+    const std::string key = box.Key();
+    auto it = entries_.find(key);
+    if (it == entries_.end()) {
+      if (setup == EvalSetup::kBasic) {
+        for (auto c = entries_.begin(); c != entries_.end();) {
+          c = c->first != "full" && c->first != final_key_ ? entries_.erase(c) : std::next(c);
+        }
+      }
+      const auto t0 = std::chrono::steady_clock::now();
+      auto built = std::make_shared<const absl::StatusOr<MapIndex>>(
+          cropped->empty() ? absl::StatusOr<MapIndex>(absl::InvalidArgumentError("empty crop"))
+                           : MapIndex::Build(*cropped, params));
+      *build_ms += 1000.0 * Seconds(t0);
+      ++*builds;
+      it = entries_.emplace(key, built).first;
+    }
+    return {it->second, cropped->size()};
+  }
+
+ private:
+  CloudPtr map_;
+  std::string final_key_;
+  std::string features_;
+  std::map<std::string, Entry> entries_;
+};
+
+// Trial o->trial of `config` at o->k scans: the local map `local` under the trial's perturbation,
+// registered into `index` (nullptr: there is none, a failed trial) and compared with the truth.
+void RunTrial(const EvalRun& run, const EvalParams& params, const EvalConfig& config,
+              const AlignParams& align, const MapIndex* index, const Cloud& local,
+              TrialOutcome* o) {
+  o->error.translation = o->error.rotation = std::numeric_limits<double>::infinity();
+  if (index == nullptr) return;
+  const std::uint64_t key = TrialKey(params.seed, o->k, o->trial);
+  const Eigen::Isometry3d T_sub_odom =
+      TrialPerturbation(key, params.perturbation_translation, params.perturbation_max_tilt);
+  const Eigen::Isometry3d T_map_sub_true = run.T_map_odom * T_sub_odom.inverse();
+  const CloudPtr sub = TransformCloud(local, T_sub_odom);
+  const AlignRequest request = TrialRequest(config, run, params, o->k, key, T_map_sub_true);
+  auto result = Align(*index, *sub, align, request);
+  if (!result.ok()) return;  // a degenerate sub-map is a failed trial, not a failed run
+  RecordResult(*result, T_map_sub_true, params, o);
+}
+
 }  // namespace
 
 const char* EvalSetupName(EvalSetup setup) {
@@ -275,15 +490,7 @@ absl::StatusOr<CloudPtr> AccumulateLocalMap(const EvalRun& run, int k, double vo
 
 absl::StatusOr<EvalReport> RunEvaluation(const EvalRun& run, const EvalParams& params) {
   const auto t_start = std::chrono::steady_clock::now();
-  if (run.map == nullptr || run.map->empty()) return absl::InvalidArgumentError("eval: empty map");
-  if (run.scans.empty() || run.scans.size() != run.T_odom_scan.size()) {
-    return absl::InvalidArgumentError("eval: scans and poses differ in number (or none)");
-  }
-  if (params.trials < 1 || params.k_step < 1 || params.max_scans < 0 || params.setups.empty() ||
-      !(params.reliable_fraction > 0 && params.reliable_fraction <= 1) || params.crop_margin < 0 ||
-      params.local_map_voxel < 0 || params.crop_snap < 0) {
-    return absl::InvalidArgumentError("eval: bad parameters");
-  }
+  if (absl::Status s = ValidateEvaluation(run, params); !s.ok()) return s;
   const std::vector<std::string> presets = params.presets.empty() ? PresetNames() : params.presets;
   // One working voxel for every configuration and crop: the override, or chosen from the full map.
   PresetOverrides overrides = params.overrides;
@@ -338,75 +545,23 @@ absl::StatusOr<EvalReport> RunEvaluation(const EvalRun& run, const EvalParams& p
                        ? params.jobs
                        : std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
 
-  // Map side per crop, shared by consecutive configurations with the same feature parameters; the
-  // basic set-up keeps only its latest crop besides the full and the final one.
-  std::map<std::string, std::shared_ptr<const absl::StatusOr<MapIndex>>> cache;
-  std::string cache_features;
+  IndexCache cache(run.map, final_key);
   for (std::size_t pi = 0; pi < presets.size(); ++pi) {
     const EvalConfig& config = configs[pi];
     const std::string& preset = config.name;
-    auto build_options = MakePreset(config.preset, overrides);
+    auto build_options = ConfigParams(config, overrides, params);
     if (!build_options.ok()) return build_options.status();
-    build_options->threads = 0;
-    build_options->hypotheses.min_confidence = params.min_confidence;
-    if (params.refine_candidates > 0) {
-      build_options->crossview.refine_candidates = params.refine_candidates;
-    }
-    if (params.max_hypotheses > 0) build_options->hypotheses.max_hypotheses = params.max_hypotheses;
-    if (params.all_candidates) {
-      build_options->crossview.refine_candidates = build_options->crossview.prescore_candidates;
-      build_options->hypotheses.max_hypotheses = 64;
-    }
-    if (config.estimator) {
-      build_options->estimator = *config.estimator;
-    } else if (params.estimator) {
-      build_options->estimator = *params.estimator;
-    }
-    if (config.crossview) build_options->crossview.mode = *config.crossview;
     AlignParams align_options = *build_options;
     align_options.threads = 1;  // trials run in parallel instead
-    // An index holds the cross-view grid only when built with the search on.
-    if (const std::string key =
-            FeatureParamsKey(build_options->features) +
-            (build_options->crossview.mode == CrossViewMode::kOff ? "" : "+grid");
-        key != cache_features) {
-      cache.clear();
-      cache_features = key;
-    }
+    cache.Use(*build_options);
     std::map<EvalSetup, double> build_ms;
-    const auto index_for = [&](EvalSetup setup, CropBox box)
-        -> std::pair<std::shared_ptr<const absl::StatusOr<MapIndex>>, std::size_t> {
-      CloudPtr cropped = run.map;
-      if (setup == EvalSetup::kComplex) {
-        box.full = true;
-      } else {
-        cropped = Crop(*run.map, &box);
-      }
-      const std::string key = box.Key();
-      auto it = cache.find(key);
-      if (it == cache.end()) {
-        if (setup == EvalSetup::kBasic) {
-          for (auto c = cache.begin(); c != cache.end();) {
-            c = c->first != "full" && c->first != final_key ? cache.erase(c) : std::next(c);
-          }
-        }
-        const auto t0 = std::chrono::steady_clock::now();
-        auto built = std::make_shared<const absl::StatusOr<MapIndex>>(
-            cropped->empty() ? absl::StatusOr<MapIndex>(absl::InvalidArgumentError("empty crop"))
-                             : MapIndex::Build(*cropped, *build_options));
-        build_ms[setup] += 1000.0 * Seconds(t0);
-        ++report.index_builds;
-        it = cache.emplace(key, built).first;
-      }
-      return {it->second, cropped->size()};
-    };
-
     for (const EvalSetup setup : params.setups) {
       std::vector<TrialOutcome> config_outcomes;
       for (const int k : report.ks) {
         const CropBox box = setup == EvalSetup::kBasic ? footprint[k] : footprint[n];
         // Not a structured binding: C++17 lambdas (clang) cannot capture one.
-        const auto index_and_points = index_for(setup, box);
+        const auto index_and_points =
+            cache.Get(setup, box, *build_options, &build_ms[setup], &report.index_builds);
         const auto& index = index_and_points.first;
         const std::size_t map_points = index_and_points.second;
         const CloudPtr& lm = local[k];
@@ -420,75 +575,7 @@ absl::StatusOr<EvalReport> RunEvaluation(const EvalRun& run, const EvalParams& p
           o.trial = trial;
           o.map_points = map_points;
           o.local_points = lm->size();
-          o.error.translation = o.error.rotation = std::numeric_limits<double>::infinity();
-          if (!index->ok()) return;
-          const std::uint64_t key = TrialKey(params.seed, k, trial);
-          const Eigen::Isometry3d T_sub_odom =
-              TrialPerturbation(key, params.perturbation_translation, params.perturbation_max_tilt);
-          const Eigen::Isometry3d T_map_sub_true = run.T_map_odom * T_sub_odom.inverse();
-          const CloudPtr sub = TransformCloud(*lm, T_sub_odom);
-          AlignRequest request;
-          if (config.gravity) {
-            // The true gravity in the sub-map frame, tilted about a random horizontal axis.
-            const Eigen::Vector3d g =
-                T_map_sub_true.linear().transpose() * -Eigen::Vector3d::UnitZ();
-            const double phi =
-                2.0 * M_PI * static_cast<double>(Mix(key ^ 0x67726176ULL) >> 11) * 0x1.0p-53;
-            const Eigen::Vector3d axis_map(std::cos(phi), std::sin(phi), 0.0);
-            const Eigen::Vector3d axis = T_map_sub_true.linear().transpose() * axis_map;
-            request.submap_gravity = Eigen::AngleAxisd(params.gravity_tilt_error, axis) * g;
-          }
-          if (config.prior) {
-            const Eigen::Vector3d robot =
-                run.T_map_odom * run.T_odom_scan[static_cast<std::size_t>(k) - 1].translation();
-            const double phi =
-                2.0 * M_PI * static_cast<double>(Mix(key ^ 0x7072696fULL) >> 11) * 0x1.0p-53;
-            PositionPrior prior;
-            prior.position =
-                robot + params.prior_error * Eigen::Vector3d(std::cos(phi), std::sin(phi), 0.0);
-            prior.radius = params.prior_radius;
-            request.prior = prior;
-          }
-          auto result = Align(**index, *sub, align_options, request);
-          if (!result.ok()) return;  // a degenerate sub-map is a failed trial, not a failed run
-          o.timings_ms = result->timings_ms;
-          o.correspondences = result->diagnostics.correspondences;
-          o.overlap_distance = result->diagnostics.overlap_distance;
-          o.least_above_top = result->diagnostics.least_above_top;
-          o.clique_size = result->diagnostics.clique.max_clique;
-          if (result->hypotheses.empty()) return;
-          o.answered = true;
-          o.confidence = result->hypotheses.front().confidence;
-          o.inliers = result->hypotheses.front().inliers;
-          o.fitness = result->hypotheses.front().fitness;
-          o.error = ComputePoseError(result->hypotheses.front().T_map_submap, T_map_sub_true);
-          o.success = IsSuccess(o.error, params.max_translation_error, params.max_rotation_error);
-          for (const Hypothesis& h : result->hypotheses) {
-            HypothesisOutcome ho;
-            ho.confidence = h.confidence;
-            ho.fitness = h.fitness;
-            ho.structure = h.structure;
-            ho.agreement = h.agreement;
-            ho.grid_score = h.grid_score;
-            ho.plane_fitness = h.plane_fitness;
-            ho.above_top = h.above_top;
-            ho.above_top_support = h.above_top_support;
-            ho.rmse = h.rmse;
-            ho.from_grid = h.from_grid;
-            ho.inliers = h.inliers;
-            ho.error = ComputePoseError(h.T_map_submap, T_map_sub_true);
-            if (h.has_covariance) {
-              Eigen::Matrix<double, 6, 1> e;
-              e.head<3>() = h.T_map_submap.translation() - T_map_sub_true.translation();
-              const Eigen::AngleAxisd d(h.T_map_submap.linear() *
-                                        T_map_sub_true.linear().transpose());
-              e.tail<3>() = d.angle() * d.axis();
-              ho.nees = e.dot(h.covariance.ldlt().solve(e));
-            }
-            ho.success =
-                IsSuccess(ho.error, params.max_translation_error, params.max_rotation_error);
-            o.hypotheses.push_back(ho);
-          }
+          RunTrial(run, params, config, align_options, index->ok() ? &**index : nullptr, *lm, &o);
         });
         int ok = 0;
         for (const auto& o : outcomes) ok += o.success ? 1 : 0;
@@ -497,28 +584,8 @@ absl::StatusOr<EvalReport> RunEvaluation(const EvalRun& run, const EvalParams& p
                             map_points, index->ok() ? "" : " (no index)", Seconds(t0)));
         config_outcomes.insert(config_outcomes.end(), outcomes.begin(), outcomes.end());
       }
-      ConfigSummary s;
-      s.preset = preset;
-      s.setup = setup;
-      s.ks = report.ks;
-      for (const int k : report.ks) {
-        int ok = 0, all = 0;
-        for (const auto& o : config_outcomes) {
-          if (o.k != k) continue;
-          ++all;
-          ok += o.success ? 1 : 0;
-        }
-        s.success_rate.push_back(all > 0 ? static_cast<double>(ok) / all : 0.0);
-      }
-      const MinScans m = ComputeMinScans(config_outcomes, params.reliable_fraction);
-      s.min_scans = m.first;
-      s.reliable_from = m.stable;
-      std::vector<TrialOutcome> timed;
-      for (const auto& o : config_outcomes) {
-        if (o.timings_ms.total > 0) timed.push_back(o);
-      }
-      s.timings = ComputeTimingStats(timed);
-      s.index_build_ms = build_ms[setup];
+      const ConfigSummary s = Summarise(preset, setup, report.ks, config_outcomes,
+                                        params.reliable_fraction, build_ms[setup]);
       report.summaries.push_back(s);
       report.outcomes.insert(report.outcomes.end(), config_outcomes.begin(), config_outcomes.end());
     }
