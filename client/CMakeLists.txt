@@ -14,7 +14,7 @@ install(TARGETS mapalign-client RUNTIME DESTINATION bin)
 
 # mapalign-load: asynchronous load generator (callback API), loopback only unless --allow-remote.
 add_executable(mapalign-load load_main.cc load/flags.cc load/payload.cc load/run.cc load/report.cc)
-target_link_libraries(mapalign-load PRIVATE mapalign::client mapalign::net mapalign::convert mapalign::tooling mapalign::eval
+target_link_libraries(mapalign-load PRIVATE CLI11::CLI11 mapalign::client mapalign::net mapalign::convert mapalign::tooling mapalign::eval
                       mapalign::sim absl::strings pcl_common)
 mapalign_set_warnings(mapalign-load)
 install(TARGETS mapalign-load RUNTIME DESTINATION bin)

@@ -54,7 +54,7 @@ int Main(int argc, char** argv) {
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--help" || a == "-h") {
-      std::cout << kUsage;
+      std::cout << HelpText();
       return kExitOk;
     }
     if (a == "--version") {

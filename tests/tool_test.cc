@@ -213,5 +213,16 @@ TEST(ToolVersion, VersionsNameTheCommit) {
   }
 }
 
+// mapalign-load's help (CLI11): exit 0, every flag with its range or default, an example.
+TEST(ToolHelp, LoadHelpListsEveryFlagAndAnExample) {
+  if (std::string(MAPALIGN_LOAD_PATH).empty()) GTEST_SKIP() << "no service build";
+  const ToolRun h = RunBinary(MAPALIGN_LOAD_PATH, "--help");
+  EXPECT_EQ(h.exit_code, 0) << h.err;
+  for (const char* want : {"--map-id", "REQUIRED", "--concurrency", "[1 - 256]", "--token-file",
+                           "Example:", "Exit codes:"}) {
+    EXPECT_NE(h.out.find(want), std::string::npos) << want << "\n" << h.out;
+  }
+}
+
 }  // namespace
 }  // namespace mapalign

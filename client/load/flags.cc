@@ -2,9 +2,11 @@
 
 #include <arpa/inet.h>
 
+#include <CLI/CLI.hpp>
 #include <cctype>
 #include <cmath>
 #include <fstream>
+#include <limits>
 #include <nlohmann/json.hpp>
 
 #include "absl/strings/numbers.h"
@@ -15,44 +17,6 @@
 #include "tools/common/args.h"
 
 namespace mapalign::load {
-
-const char kUsage[] =
-    R"(usage: mapalign-load --server HOST:PORT --map-id ID [options]   (--help; --version)
-
-Keeps C calls in flight (gRPC callback API, one channel) and reports their latency and status codes.
-  --server HOST:PORT      target (default $MAPALIGN_SERVER, else 127.0.0.1:50051); loopback
-                          only unless --allow-remote
-  --allow-remote          permit a non-loopback target (only a server you run)
-  --map-id ID             map to align against (required)
-  --concurrency C         calls in flight (1..256, default 4)
-  --requests N            stop after N calls (1..100000; default 100 without --duration)
-  --duration S            stop issuing after S seconds (0 < S <= 600)
-  --max-time S            cancel what is still running after S seconds (default duration + timeout,
-                          at most 900)
-  --timeout S             deadline of each call (default 60)
-  --submap FILE           sub-map to send (.pcd/.ply/.las); in its own frame
-  --points N[,N...]       crop sizes: each call sends the N points of the sub-map nearest (in x, y) to
-                          its centroid, cycling through the sizes; without --submap a structured
-                          scene (not the server's map) is generated per size
-  --mix align=A,localize=L  share of each call kind (default align=1); deterministic interleave
-  --localize-scans K      scans a Localize session splits its sub-map into (default 2, 1..64)
-  --preset NAME           per-call preset (must match the map's; default: the map's)
-  --voxel-size M          per-call voxel size (default: the map's)
-  --truth FILE            JSON [16 numbers] or {"T_map_submap": [16]}: count answers within
-                          --tolerance T,R (default 1 m, 5 deg) of it
-  --tolerance T,R         translation [m], rotation [deg] for --truth
-  --wait-ready S          wait up to S seconds for health SERVING and the map READY (default 0)
-  --seed N                seed of the generated scenes (default 1)
-  --json FILE             also write the report as JSON
-  --ca FILE | --tls       TLS with this CA (or the system roots); --cert FILE --key FILE: mutual TLS
-  --token-file FILE       bearer token (the file's first line) sent with every call; default
-                          $MAPALIGN_TOKEN_FILE
-  --quiet                 no report on stdout (with --json)
-
-Exit codes: 0 the run completed (whatever the status codes; see the report), 2 bad flags or input
-(also an unknown map or a refused token before the run), 3 the server could not be reached or the
-map is not READY before the run, 1 internal error.
-)";
 
 bool IsLoopbackTarget(std::string target) {
   if (target.rfind("unix:", 0) == 0 || target.rfind("unix-abstract:", 0) == 0) return true;
@@ -123,87 +87,140 @@ absl::Status ParseMix(const std::string& s, double* localize_share) {
   return absl::OkStatus();
 }
 
+// The raw values of the flags that need more than CLI11's checks (or whose presence matters).
+struct RawFlags {
+  long long requests = 0;
+  double duration_s = 0.0;
+  double max_time_s = 0.0;
+  double voxel_size = 0.0;
+  long long seed = 1;
+  std::string points, mix, truth, tolerance, token_file;
+};
+
+// Every flag of mapalign-load, bound to `o` and `raw`, with its help text and range.
+void Declare(CLI::App* app, RunOptions* o, RawFlags* raw) {
+  app->description(
+      "Keeps C Align / Localize calls in flight on one channel (gRPC callback API) and reports\n"
+      "their count, requests/s, latency (fastest, slowest, average, p50, p90, p99) and status\n"
+      "codes.");
+  app->footer(
+      "Example:\n"
+      "  mapalign-load --server 127.0.0.1:50051 --map-id site --points 20000 --concurrency 8 \\\n"
+      "    --requests 200 --json load.json\n\n"
+      "Exit codes: 0 the run completed (whatever the status codes; see the report), 2 bad flags\n"
+      "or input (also an unknown map or a refused token before the run), 3 the server could not\n"
+      "be reached or the map is not READY before the run, 1 internal error.");
+  app->set_help_flag("-h,--help", "this text");
+  // A flag given twice: the last one counts (as in a shell script that appends an override).
+  app->option_defaults()->multi_option_policy(CLI::MultiOptionPolicy::TakeLast);
+  app->add_flag("--version", "version and commit");  // handled before parsing (Main)
+  app->add_option("--server", o->server,
+                  "HOST:PORT (default $MAPALIGN_SERVER, else 127.0.0.1:50051); loopback only "
+                  "unless --allow-remote");
+  app->add_flag("--allow-remote", o->allow_remote,
+                "permit a non-loopback target (only a server you run)");
+  app->add_option("--map-id", o->map_id, "map to align against")->required();
+  app->add_option("--concurrency", o->concurrency, "calls in flight")
+      ->check(CLI::Range(1LL, kMaxConcurrency))
+      ->default_str("4");
+  app->add_option("--requests", raw->requests,
+                  "stop after N calls (default 100 without --duration)")
+      ->check(CLI::Range(1LL, kMaxRequests));
+  app->add_option("--duration", raw->duration_s, "stop issuing after S seconds (at most 600)");
+  app->add_option("--max-time", raw->max_time_s,
+                  "cancel what is still running after S seconds (default duration + timeout, at "
+                  "most 900)");
+  app->add_option("--timeout", o->timeout_s, "deadline of each call [s]")->default_str("60");
+  app->add_option("--submap", o->submap, "sub-map to send (.pcd/.ply/.las), in its own frame");
+  app->add_option("--points", raw->points,
+                  "N[,N...]: each call sends the N points of the sub-map nearest (in x, y) to its "
+                  "centroid, cycling through the sizes; without --submap a structured scene (not "
+                  "the server's map) is generated per size");
+  app->add_option("--mix", raw->mix,
+                  "align=A,localize=L: share of each call kind (default align=1); a deterministic "
+                  "interleave");
+  app->add_option("--localize-scans", o->localize_scans,
+                  "scans a Localize session splits its sub-map into")
+      ->check(CLI::Range(1, 64))
+      ->default_str("2");
+  app->add_option("--preset", o->preset, "per-call preset (must match the map's; default: it)");
+  app->add_option("--voxel-size", raw->voxel_size, "per-call voxel size [m] (default: the map's)");
+  app->add_option("--truth", raw->truth,
+                  "FILE: JSON [16 numbers] or {\"T_map_submap\": [16]}; counts the answers within "
+                  "--tolerance of it");
+  app->add_option("--tolerance", raw->tolerance,
+                  "T,R: translation [m], rotation [deg] for --truth (default 1,5)");
+  app->add_option("--wait-ready", o->wait_ready_s,
+                  "wait up to S seconds for health SERVING and the map READY")
+      ->check(CLI::Range(0.0, kMaxRunTimeS))
+      ->default_str("0");
+  app->add_option("--seed", raw->seed, "seed of the generated scenes")
+      ->check(CLI::Range(0LL, std::numeric_limits<long long>::max()))
+      ->default_str("1");
+  app->add_option("--json", o->json_path, "FILE: also write the report as JSON");
+  app->add_option("--ca", o->connection.ca, "PEM CA of the server's certificate (TLS)");
+  app->add_flag("--tls", o->connection.tls, "TLS with the system's roots");
+  app->add_option("--cert", o->connection.cert, "PEM client certificate (mutual TLS, with --key)");
+  app->add_option("--key", o->connection.key, "PEM client key");
+  app->add_option("--token-file", raw->token_file,
+                  "bearer token (the file's first line) sent with every call; default "
+                  "$MAPALIGN_TOKEN_FILE");
+  app->add_flag("--quiet", o->quiet, "no report on stdout (with --json)");
+}
+
 }  // namespace
 
-absl::StatusOr<RunOptions> ParseFlags(int argc, char** argv) {
-  const std::set<std::string> valued = {
-      "server",  "map-id",    "concurrency", "requests",  "duration", "max-time",
-      "timeout", "submap",    "points",      "mix",       "preset",   "voxel-size",
-      "truth",   "tolerance", "wait-ready",  "seed",      "json",     "localize-scans",
-      "ca",      "cert",      "key",         "token-file"};
-  const std::set<std::string> flags = {"allow-remote", "quiet", "tls"};
-  auto a = tools::Args::Parse(argc, argv, 1, valued, flags);
-  if (!a.ok()) return a.status();
+std::string HelpText() {
+  CLI::App app("", "mapalign-load");
   RunOptions o;
-  o.server = a->Get("server").value_or(tools::EnvValue("MAPALIGN_SERVER").value_or(o.server));
-  o.allow_remote = a->Has("allow-remote");
-  if (!a->Has("map-id")) return absl::InvalidArgumentError("--map-id is required");
-  o.map_id = *a->Get("map-id");
-  auto conc = a->GetInt("concurrency", 4);
-  auto req = a->GetInt("requests", 0);
-  auto dur = a->GetDouble("duration", 0.0);
-  auto max_time = a->GetDouble("max-time", 0.0);
-  auto timeout = a->GetDouble("timeout", 60.0);
-  auto voxel = a->GetDouble("voxel-size", 0.0);
-  auto wait = a->GetDouble("wait-ready", 0.0);
-  auto seed = a->GetInt("seed", 1);
-  auto scans = a->GetInt("localize-scans", 2);
-  for (const absl::Status& s :
-       {conc.status(), req.status(), dur.status(), max_time.status(), timeout.status(),
-        voxel.status(), wait.status(), seed.status(), scans.status()}) {
-    if (!s.ok()) return s;
+  RawFlags raw;
+  Declare(&app, &o, &raw);
+  return app.help();
+}
+
+absl::StatusOr<RunOptions> ParseFlags(int argc, char** argv) {
+  RunOptions o;
+  o.server = tools::EnvValue("MAPALIGN_SERVER").value_or(o.server);
+  RawFlags raw;
+  CLI::App app("", "mapalign-load");
+  Declare(&app, &o, &raw);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return absl::InvalidArgumentError(e.what());
   }
-  if (*conc < 1 || *conc > kMaxConcurrency) {
-    return absl::InvalidArgumentError(absl::StrCat("--concurrency must be 1..", kMaxConcurrency));
-  }
-  if (a->Has("requests") && (*req < 1 || *req > kMaxRequests)) {
-    return absl::InvalidArgumentError(absl::StrCat("--requests must be 1..", kMaxRequests));
-  }
-  if (a->Has("duration") && !(*dur > 0 && *dur <= kMaxDurationS)) {
+  const auto given = [&app](const char* flag) { return app.count(flag) > 0; };
+  if (given("--duration") && !(raw.duration_s > 0 && raw.duration_s <= kMaxDurationS)) {
     return absl::InvalidArgumentError(
         absl::StrCat("--duration must be in (0, ", kMaxDurationS, "]"));
   }
-  if (a->Has("max-time") && !(*max_time > 0 && *max_time <= kMaxRunTimeS)) {
+  if (given("--max-time") && !(raw.max_time_s > 0 && raw.max_time_s <= kMaxRunTimeS)) {
     return absl::InvalidArgumentError(
         absl::StrCat("--max-time must be in (0, ", kMaxRunTimeS, "]"));
   }
-  if (!(*timeout > 0 && *timeout <= kMaxRunTimeS)) {
+  if (!(o.timeout_s > 0 && o.timeout_s <= kMaxRunTimeS)) {
     return absl::InvalidArgumentError(absl::StrCat("--timeout must be in (0, ", kMaxRunTimeS, "]"));
   }
-  if (a->Has("voxel-size") && !(*voxel > 0)) {
+  if (given("--voxel-size") && !(raw.voxel_size > 0)) {
     return absl::InvalidArgumentError("--voxel-size must be > 0");
   }
-  if (*wait < 0 || *wait > kMaxRunTimeS) {
-    return absl::InvalidArgumentError("--wait-ready must be in [0, 900]");
-  }
-  if (*seed < 0) return absl::InvalidArgumentError("--seed must be >= 0");
-  if (*scans < 1 || *scans > 64)
-    return absl::InvalidArgumentError("--localize-scans must be 1..64");
-  o.concurrency = static_cast<int>(*conc);
-  o.requests = a->Has("requests") ? *req : (a->Has("duration") ? 0 : 100);
-  o.duration_s = *dur;
-  o.timeout_s = *timeout;
+  o.requests = given("--requests") ? raw.requests : (given("--duration") ? 0 : 100);
+  o.duration_s = raw.duration_s;
   o.max_time_s =
-      a->Has("max-time")
-          ? *max_time
+      given("--max-time")
+          ? raw.max_time_s
           : std::min(kMaxRunTimeS, (o.duration_s > 0 ? o.duration_s : kMaxDurationS) + o.timeout_s);
-  o.voxel_size = *voxel;
-  o.wait_ready_s = *wait;
-  o.seed = static_cast<std::uint64_t>(*seed);
-  o.localize_scans = static_cast<int>(*scans);
-  o.preset = a->Get("preset").value_or("");
-  o.submap = a->Get("submap").value_or("");
-  o.json_path = a->Get("json").value_or("");
-  o.quiet = a->Has("quiet");
+  o.voxel_size = raw.voxel_size;
+  o.seed = static_cast<std::uint64_t>(raw.seed);
   if (o.quiet && o.json_path.empty()) {
     return absl::InvalidArgumentError("--quiet needs --json (or there is no report)");
   }
-  if (auto p = a->Get("points")) {
-    for (absl::string_view part : absl::StrSplit(*p, ',')) {
+  if (!raw.points.empty()) {
+    for (absl::string_view part : absl::StrSplit(raw.points, ',')) {
       long long n = 0;
       if (!absl::SimpleAtoi(part, &n) || n < 100 || n > static_cast<long long>(kMaxPoints)) {
-        return absl::InvalidArgumentError(
-            absl::StrCat("--points: expected sizes in [100, ", kMaxPoints, "], got '", *p, "'"));
+        return absl::InvalidArgumentError(absl::StrCat("--points: expected sizes in [100, ",
+                                                       kMaxPoints, "], got '", raw.points, "'"));
       }
       o.points.push_back(static_cast<std::size_t>(n));
     }
@@ -211,27 +228,24 @@ absl::StatusOr<RunOptions> ParseFlags(int argc, char** argv) {
   if (o.submap.empty() && o.points.empty()) {
     return absl::InvalidArgumentError("give --submap FILE and/or --points N");
   }
-  if (auto m = a->Get("mix")) {
-    if (absl::Status s = ParseMix(*m, &o.localize_share); !s.ok()) return s;
+  if (given("--mix")) {
+    if (absl::Status s = ParseMix(raw.mix, &o.localize_share); !s.ok()) return s;
   }
-  if (auto t = a->Get("truth")) {
-    auto T = ReadTruth(*t);
+  if (given("--truth")) {
+    auto T = ReadTruth(raw.truth);
     if (!T.ok()) return T.status();
     o.truth = *T;
   }
-  if (auto t = a->Get("tolerance")) {
-    const std::vector<std::string> parts = absl::StrSplit(*t, ',');
+  if (given("--tolerance")) {
+    const std::vector<std::string> parts = absl::StrSplit(raw.tolerance, ',');
     if (parts.size() != 2 || !absl::SimpleAtod(parts[0], &o.tol_translation) ||
         !absl::SimpleAtod(parts[1], &o.tol_rotation_deg) || !(o.tol_translation > 0) ||
         !(o.tol_rotation_deg > 0)) {
       return absl::InvalidArgumentError("--tolerance: expected T,R (metres, degrees), both > 0");
     }
   }
-  o.connection.tls = a->Has("tls");
-  o.connection.ca = a->Get("ca").value_or("");
-  o.connection.cert = a->Get("cert").value_or("");
-  o.connection.key = a->Get("key").value_or("");
-  std::optional<std::string> token_file = a->Get("token-file");
+  std::optional<std::string> token_file;
+  if (given("--token-file")) token_file = raw.token_file;
   if (!token_file) token_file = tools::EnvValue("MAPALIGN_TOKEN_FILE");
   if (token_file) {
     auto token = net::ReadTokenFile(*token_file);

@@ -22,8 +22,8 @@ inline constexpr std::size_t kMaxPoints = 2000000;
 /// A Localize scan travels in one message; stay well under the server's default 4 MiB limit.
 inline constexpr std::size_t kMaxScanBytes = 3 << 20;
 
-/// The --help text.
-extern const char kUsage[];
+/// The --help text (every flag, an example, the exit codes).
+std::string HelpText();
 
 enum class Method { kAlign = 0, kLocalize = 1 };
 /// "align" or "localize".
