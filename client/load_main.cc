@@ -20,6 +20,7 @@
 #include "client/robot_client.h"
 #include "core/util/file.h"
 #include "core/util/version.h"
+#include "tools/common/progress.h"
 
 namespace mapalign::load {
 namespace {
@@ -92,7 +93,11 @@ int Main(int argc, char** argv) {
 
   // The calls share the RobotClient's channel (plaintext or TLS) through its stub.
   Controller c(*o, &rc.alignment_stub(), *payloads);
+  // On a terminal: calls done of those asked for (a --duration run has no total), and the rate.
+  tools::Progress progress("mapalign-load", static_cast<double>(o->requests), "calls", !o->quiet);
+  c.set_on_record([&progress](std::size_t done) { progress.Update(static_cast<double>(done)); });
   c.Run();
+  progress.Finish();
   nlohmann::json j = Report(*o, *payloads, c);
   j["map_points"] = info->input_points();
   if (!o->quiet) Print(j);

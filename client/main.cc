@@ -32,6 +32,7 @@
 #include "proto/convert.h"
 #include "proto/errors.h"
 #include "tools/common/args.h"
+#include "tools/common/progress.h"
 #include "tools/common/result_json.h"
 #include "tools/common/run_manifest.h"
 
@@ -50,6 +51,9 @@ commands:
   info      --map-id ID [--json]           one map (state, progress, from_cache, sizes)
   load      --map-id ID --path SERVER_PATH the server loads one of its files as map ID
   upload    --map-id ID --map FILE         streams a local map file to the server
+            load, upload: [--wait [--wait-timeout S]] waits until the map is READY (exit 3 when
+            it FAILED or S, default 600, passed); on a terminal the upload and the server's
+            indexing show their progress on stderr (--quiet: not)
   align     --map-id ID --submap FILE [--preset NAME] [--voxel-size M] [--max-hypotheses K]
             [--min-confidence C] [--seed N] [--units metres|feet] [--timeout S] [--json]
             [--estimator ransac|fgr|clique] [--gravity GX,GY,GZ] [--prior X,Y,Z,R] [--png FILE]
@@ -435,6 +439,10 @@ int Run(const std::string& server, const RobotClientOptions& connection, const s
   std::set<std::string> valued = {"map-id"}, flags = {"json"};
   if (cmd == "load") valued.insert("path");
   if (cmd == "upload") valued.insert({"map", "units"});
+  if (cmd == "load" || cmd == "upload") {
+    valued.insert("wait-timeout");
+    flags.insert({"wait", "quiet"});
+  }
   if (cmd == "localize") {
     valued.insert({"run", "max-scans", "preset", "voxel-size", "max-submap-points", "png"});
   }
@@ -505,14 +513,32 @@ int Run(const std::string& server, const RobotClientOptions& connection, const s
       if (!a->Has("map")) return Fail(absl::InvalidArgumentError("--map is required"), false);
       auto map = LoadCloud(*a->Get("map"), load);
       if (!map.ok()) return Fail(map.status(), false);
-      info = client->UploadMap(id, *map->cloud);
+      tools::Progress sending("uploading " + id, static_cast<double>(map->cloud->size()), "points",
+                              !a->Has("quiet"));
+      info = client->UploadMap(id, *map->cloud, [&sending](std::size_t sent) {
+        sending.Update(static_cast<double>(sent));
+      });
     }
     if (!info.ok()) return Fail(info.status(), true);
+    if (a->Has("wait")) {
+      auto wait_s = a->GetDouble("wait-timeout", 600.0);
+      if (!wait_s.ok()) return Fail(wait_s.status(), false);
+      if (!(*wait_s > 0))
+        return Fail(absl::InvalidArgumentError("--wait-timeout must be > 0"), false);
+      tools::Progress indexing("map " + id + ":", 1.0, "", !a->Has("quiet"));
+      info = client->WaitForMap(
+          id, std::chrono::milliseconds(static_cast<long long>(*wait_s * 1000.0)),
+          [&indexing](const v1::MapInfo& m) { indexing.Update(m.progress(), "loading"); });
+      indexing.Update(1.0, info.ok() ? "done" : "stopped");
+      indexing.Finish();
+      if (!info.ok()) return Fail(info.status(), true);
+    }
     if (a->Has("json")) {
       std::cout << MapJson(*info).dump() << "\n";
     } else {
       PrintMap(*info);
     }
+    if (a->Has("wait") && info->state() == v1::MAP_STATE_FAILED) return kExitServer;
     return kExitOk;
   }
 

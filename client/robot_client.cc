@@ -219,7 +219,9 @@ absl::StatusOr<v1::MapInfo> RobotClient::LoadMap(const std::string& map_id,
   return info;
 }
 
-absl::StatusOr<v1::MapInfo> RobotClient::UploadMap(const std::string& map_id, PointsView map) {
+absl::StatusOr<v1::MapInfo> RobotClient::UploadMap(
+    const std::string& map_id, PointsView map,
+    const std::function<void(std::size_t sent_points)>& on_progress) {
   v1::MapInfo info;
   const absl::Status s = RetryBusy([&] {
     grpc::ClientContext ctx;
@@ -230,10 +232,14 @@ absl::StatusOr<v1::MapInfo> RobotClient::UploadMap(const std::string& map_id, Po
     req.mutable_header()->set_map_id(map_id);
     *req.mutable_header()->mutable_cloud() = wire::MakeCloudHeader(map);
     if (writer->Write(req)) {
+      std::size_t sent = 0;
       wire::ForEachChunk(map, ChunkPoints(options_), [&](std::string&& bytes) {
+        sent += bytes.size() / wire::kBytesPerPoint;
         v1::UploadMapRequest chunk;
         chunk.mutable_chunk()->set_points(std::move(bytes));
-        return writer->Write(chunk);
+        const bool ok = writer->Write(chunk);
+        if (on_progress) on_progress(sent);
+        return ok;
       });
     }
     writer->WritesDone();
@@ -243,12 +249,14 @@ absl::StatusOr<v1::MapInfo> RobotClient::UploadMap(const std::string& map_id, Po
   return info;
 }
 
-absl::StatusOr<v1::MapInfo> RobotClient::WaitForMap(const std::string& map_id,
-                                                    std::chrono::milliseconds timeout) {
+absl::StatusOr<v1::MapInfo> RobotClient::WaitForMap(
+    const std::string& map_id, std::chrono::milliseconds timeout,
+    const std::function<void(const v1::MapInfo&)>& on_poll) {
   const auto until = Clock::now() + timeout;
   for (;;) {
     auto info = GetMapInfo(map_id);
     if (!info.ok() || info->state() != v1::MAP_STATE_LOADING) return info;
+    if (on_poll) on_poll(*info);
     if (Clock::now() > until) {
       return absl::DeadlineExceededError("map '" + map_id + "' is still loading");
     }

@@ -197,11 +197,16 @@ class RobotClient {
   absl::StatusOr<v1::MapInfo> GetMapInfo(const std::string& map_id);
   /// Asks the server to load one of its files as `map_id` (returns while LOADING).
   absl::StatusOr<v1::MapInfo> LoadMap(const std::string& map_id, const std::string& server_path);
-  /// Streams `map` to the server as `map_id` (returns while LOADING).
-  absl::StatusOr<v1::MapInfo> UploadMap(const std::string& map_id, PointsView map);
+  /// Streams `map` to the server as `map_id` (returns while LOADING). `on_progress` (optional)
+  /// gets the points sent so far after each chunk.
+  absl::StatusOr<v1::MapInfo> UploadMap(
+      const std::string& map_id, PointsView map,
+      const std::function<void(std::size_t sent_points)>& on_progress = {});
   /// Polls GetMapInfo until the map leaves LOADING or `timeout` passes (DEADLINE_EXCEEDED).
-  absl::StatusOr<v1::MapInfo> WaitForMap(const std::string& map_id,
-                                         std::chrono::milliseconds timeout);
+  /// `on_poll` (optional) gets each answer while LOADING (its progress in [0,1]).
+  absl::StatusOr<v1::MapInfo> WaitForMap(
+      const std::string& map_id, std::chrono::milliseconds timeout,
+      const std::function<void(const v1::MapInfo&)>& on_poll = {});
 
   /// Registers `submap` (sub-map frame) into map `map_id`. Errors: INVALID_ARGUMENT (BAD_PARAMS)
   /// at once for a gravity or prior ValidateAlignRequest refuses; the server's status (see the

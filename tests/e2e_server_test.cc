@@ -133,6 +133,14 @@ TEST_F(E2eTest, ClientAlignMatchesOfflineRegister) {
   png_file.read(magic.data(), 8);
   EXPECT_EQ(magic, std::string("\x89PNG\r\n\x1a\n", 8));
 
+  // `upload --wait` returns once the map is READY (not while LOADING), and prints no progress
+  // when stderr is not a terminal.
+  const CommandRun up =
+      Client(port, "upload --map-id again --map " + dir_ + "/map.pcd --wait --json");
+  ASSERT_EQ(up.exit_code, 0) << up.err;
+  EXPECT_EQ(nlohmann::json::parse(up.out)["state"], "READY") << up.out;
+  EXPECT_EQ(up.err.find('%'), std::string::npos) << up.err;
+
   // `maps` lists it; exit codes: bad input 2 (one line), server/connection errors 3.
   const CommandRun maps = Client(port, "maps --json");
   ASSERT_EQ(maps.exit_code, 0) << maps.err;

@@ -1,4 +1,5 @@
-add_library(mapalign_tooling common/args.cc common/result_json.cc common/run_manifest.cc)
+add_library(mapalign_tooling common/args.cc common/progress.cc common/result_json.cc
+            common/run_manifest.cc)
 add_library(mapalign::tooling ALIAS mapalign_tooling)
 target_include_directories(mapalign_tooling PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(mapalign_tooling PUBLIC mapalign::pipeline mapalign::util

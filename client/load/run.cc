@@ -184,13 +184,16 @@ void Controller::Launch(long long index) {
 
 void Controller::Finished(Record r) {
   std::optional<long long> next;
+  std::size_t done = 0;
   {
     std::lock_guard<std::mutex> lock(mu_);
     records_.push_back(std::move(r));
+    done = records_.size();
     --in_flight_;
     next = TakeNextLocked();
     if (in_flight_ == 0) cv_.notify_all();
   }
+  if (on_record_) on_record_(done);
   // Outside the lock: starting a call may run callbacks inline.
   if (next) Launch(*next);
 }

@@ -7,10 +7,12 @@
 #include <chrono>
 #include <condition_variable>
 #include <cstddef>
+#include <functional>
 #include <mutex>
 #include <optional>
 #include <set>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "absl/strings/str_cat.h"
@@ -43,6 +45,8 @@ class Controller {
 
   // Runs to completion (bounded by max_time); returns the records and wall time.
   void Run();
+  // Called (from gRPC threads, outside the lock) with the number of calls completed so far.
+  void set_on_record(std::function<void(std::size_t done)> f) { on_record_ = std::move(f); }
 
   const std::vector<Record>& records() const { return records_; }
   double wall_s() const { return wall_s_; }
@@ -97,6 +101,7 @@ class Controller {
   std::string stopped_by_ = "requests";
   std::chrono::steady_clock::time_point start_;
   double wall_s_ = 0.0;
+  std::function<void(std::size_t)> on_record_;
 };
 
 }  // namespace mapalign::load

@@ -20,6 +20,7 @@
 #include "core/util/file.h"
 #include "core/util/version.h"
 #include "tools/common/args.h"
+#include "tools/common/progress.h"
 #include "tools/common/result_json.h"
 #include "tools/common/run_manifest.h"
 #include "tools/mapalign/commands.h"
@@ -52,8 +53,9 @@ commands:
             --prior: approximate position in the map file's frame [m] and radius R > 0 [m]:
             only map key-points within R in xy of it are matched.
   index     --map MAP --out FILE [--preset NAME] [--voxel-size M] [--descriptor-radius M]
-            [--threads N] [--units metres|feet] [--grid auto|only|off]
+            [--threads N] [--units metres|feet] [--grid auto|only|off] [--quiet]
             Computes the map side once and saves it; `register --map-index FILE` reuses it.
+            On a terminal its progress goes to stderr (--quiet: not).
   demo      [--seed N] [--preset NAME] [--voxel-size M] [--descriptor-radius M] [--json]
             [--estimator ransac|fgr|clique] [--with-gravity]
             Synthesises a site (aerial-like map, ground-like sub-map under a random SE(3)),
@@ -307,7 +309,8 @@ int Register(int argc, char** argv) {
 int Index(int argc, char** argv) {
   auto a = Args::Parse(
       argc, argv, 2,
-      {"map", "out", "preset", "voxel-size", "descriptor-radius", "threads", "units", "grid"}, {});
+      {"map", "out", "preset", "voxel-size", "descriptor-radius", "threads", "units", "grid"},
+      {"quiet"});
   if (!a.ok()) return Fail(a.status());
   if (!a->Has("map") || !a->Has("out")) {
     return Fail(absl::InvalidArgumentError("--map and --out are required"));
@@ -320,7 +323,16 @@ int Index(int argc, char** argv) {
   if (!voxel.ok()) return Fail(voxel.status());
   auto options = OptionsFrom(*a, "default", *voxel, 0.0);
   if (!options.ok()) return Fail(options.status());
-  auto index = MapIndex::Build(*map->cloud, *options);
+  // On a terminal: which stage the build has passed, and the time so far.
+  tools::Progress progress("indexing " + *a->Get("map"), 0.0, "", !a->Has("quiet"));
+  int stages = 0;
+  progress.Update(0, "reading done");
+  auto index = MapIndex::Build(*map->cloud, *options, [&]() -> absl::Status {
+    ++stages;
+    progress.Update(stages, absl::StrCat("stage ", stages, " done"));
+    return absl::OkStatus();
+  });
+  progress.Finish();
   if (!index.ok()) return Fail(index.status());
   if (absl::Status s = index->Save(*a->Get("out")); !s.ok()) return Fail(s);
   const auto& i = index->info();
