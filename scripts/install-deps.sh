@@ -10,7 +10,7 @@ PACKAGES=(
   libgtest-dev libgmock-dev libbenchmark-dev prometheus-cpp-dev
   nlohmann-json3-dev libspdlog-dev
   libcli11-dev  # command-line parsing (client/load)
-  libssl-dev  # server/tls.cc (PEM checks), server/auth.cc (SHA-256, CRYPTO_memcmp)
+  libssl-dev  # net/tls.cc (PEM checks), server/auth.cc (SHA-256, CRYPTO_memcmp)
 )
 # docker-compose validates docker-compose.yml without an engine (tests/deploy_compose_test.sh).
 # MAPALIGN_DEPS=build (the Dockerfile's build stage) leaves out what only the tests use.
