@@ -10,6 +10,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <map>
 #include <mutex>
 #include <nlohmann/json.hpp>
 #include <optional>
@@ -44,16 +45,17 @@ constexpr int kExitBadInput = 2;
 constexpr int kExitServer = 3;
 
 constexpr char kUsage[] = R"(usage: mapalign-client [--server HOST:PORT] <command> [options]
-       (--help anywhere: this text; --version)
+       (--help: this text; COMMAND --help: its own; --version)
 
 commands:
   maps      [--json]                       maps on the server and their state
   info      --map-id ID [--json]           one map (state, progress, from_cache, sizes)
-  load      --map-id ID --path SERVER_PATH the server loads one of its files as map ID
-  upload    --map-id ID --map FILE         streams a local map file to the server
-            load, upload: [--wait [--wait-timeout S]] waits until the map is READY (exit 3 when
-            it FAILED or S, default 600, passed); on a terminal the upload and the server's
-            indexing show their progress on stderr (--quiet: not)
+  load      --map-id ID --path SERVER_PATH [--wait [--wait-timeout S]] [--quiet] [--json]
+            the server loads one of its files as map ID; --wait: see upload
+  upload    --map-id ID --map FILE [--units metres|feet] [--wait [--wait-timeout S]] [--quiet]
+            [--json]   streams a local map file to the server; --wait returns once the map is
+            READY (exit 3 when it FAILED or S, default 600, passed); on a terminal the upload and
+            the server's indexing show their progress on stderr (--quiet: not)
   align     --map-id ID --submap FILE [--preset NAME] [--voxel-size M] [--max-hypotheses K]
             [--min-confidence C] [--seed N] [--units metres|feet] [--timeout S] [--json]
             [--estimator ransac|fgr|clique] [--gravity GX,GY,GZ] [--prior X,Y,Z,R] [--png FILE]
@@ -73,6 +75,11 @@ commands:
             source PNG: UAV blue, robot orange); --json adds the classes as rows (T/N/?)
   watch     --map-id ID [--max-updates N] [--json]   prints the fused map's version and the box
             changed by each update as they happen (N > 0: stop after N updates)
+  localize  --map-id ID --run MANIFEST [--max-scans N] [--preset NAME] [--voxel-size M]
+            [--max-submap-points N] [--png FILE] [--json]   replays a simulated UGV run
+            (`mapalign simulate`) scan by scan in a Localize session; prints each T_map_odom
+            update as it arrives and, per update, its error against the manifest's ground truth;
+            --png draws the last update's hypotheses as `align --png` does
 
 connection (before or after the command):
   --server HOST:PORT   default $MAPALIGN_SERVER, else 127.0.0.1:50051
@@ -94,11 +101,6 @@ Exit codes: 0 success (also when no hypothesis is
 confident), 2 bad input (flags, unreadable file, rejected by the server as invalid or unknown),
 3 server or connection error (unreachable, TLS handshake refused, busy, not ready, deadline,
 internal). A missing, wrong or insufficient token (UNAUTHENTICATED, PERMISSION_DENIED) is 2.
-  localize  --map-id ID --run MANIFEST [--max-scans N] [--preset NAME] [--voxel-size M]
-            [--max-submap-points N] [--png FILE] [--json]   replays a simulated UGV run
-            (`mapalign simulate`) scan by scan in a Localize session; prints each T_map_odom
-            update as it arrives and, per update, its error against the manifest's ground truth;
-            --png draws the last update's hypotheses as `align --png` does
 )";
 
 // Exit code of a status: input the user can fix (2) vs the server or the network (3).
@@ -630,6 +632,35 @@ int Run(const std::string& server, const RobotClientOptions& connection, const s
   return kExitOk;
 }
 
+// An example of each command, for `mapalign-client COMMAND --help`.
+const std::map<std::string, std::string> kExamples = {
+    {"maps", "mapalign-client --server station:50051 --ca ca.pem --token-file robot.token maps"},
+    {"info", "mapalign-client info --map-id site --json"},
+    {"load", "mapalign-client load --map-id site --path /maps/site.las --wait"},
+    {"upload", "mapalign-client upload --map-id site --map uav.las --units feet --wait"},
+    {"align", "mapalign-client align --map-id site --submap scan.pcd --gravity 0,0,-9.81 --json"},
+    {"health", "mapalign-client health"},
+    {"bench", "mapalign-client bench --map-id site --submap scan.pcd --repeat 20 --concurrency 2"},
+    {"localize", "mapalign-client localize --map-id site --run runs/site-1/manifest.json --json"},
+    {"octomap", "mapalign-client octomap --map-id site --out fused.bt"},
+    {"traversability", "mapalign-client traversability --map-id site --png trav.png"},
+    {"watch", "mapalign-client watch --map-id site --max-updates 3"},
+};
+
+// The command of the command line: its first word that is neither a flag nor a connection
+// flag's value ("" when there is none).
+std::string CommandOf(int argc, char** argv,
+                      const std::vector<std::pair<std::string, std::string*>>& valued) {
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a.rfind("--", 0) != 0) return a;
+    for (const auto& [name, out] : valued) {
+      if (a == "--" + name) ++i;  // skip its value
+    }
+  }
+  return "";
+}
+
 int Main(int argc, char** argv) {
   pcl::console::setVerbosityLevel(pcl::console::L_ALWAYS);
   // The environment's server and token file, unless the command line gives them.
@@ -653,8 +684,11 @@ int Main(int argc, char** argv) {
       std::cout << mapalign::VersionLine("mapalign-client");
       return kExitOk;
     }
-    if (a == "--help" || a == "-h") {  // anywhere: `mapalign-client align --help`
-      std::cout << kUsage;
+    if (a == "--help" || a == "-h") {  // anywhere; `mapalign-client align --help`: align's own
+      const auto example = kExamples.find(CommandOf(argc, argv, valued));
+      std::cout << (example != kExamples.end() ? tools::CommandHelp(kUsage, "mapalign-client",
+                                                                    example->first, example->second)
+                                               : std::string(kUsage));
       return kExitOk;
     }
   }

@@ -213,6 +213,30 @@ TEST(ToolVersion, VersionsNameTheCommit) {
   }
 }
 
+// `COMMAND --help` of mapalign and mapalign-client: exit 0, that command's entry (and no other
+// command's), an example of it and the general part (exit codes).
+TEST(ToolHelp, EveryCommandHasItsOwnHelpWithAnExample) {
+  const std::vector<std::pair<std::string, std::vector<std::string>>> tools = {
+      {MAPALIGN_TOOL_PATH, {"register", "index", "demo", "simulate", "submap", "eval", "presets"}},
+      {MAPALIGN_CLIENT_PATH,
+       {"maps", "info", "load", "upload", "align", "health", "bench", "localize", "octomap",
+        "traversability", "watch"}}};
+  for (const auto& [path, commands] : tools) {
+    if (path.empty()) continue;  // no service build
+    for (const std::string& c : commands) {
+      const ToolRun h = RunBinary(path, c + " --help");
+      EXPECT_EQ(h.exit_code, 0) << c << "\n" << h.err;
+      EXPECT_NE(h.out.find("usage: "), std::string::npos) << c;
+      EXPECT_NE(h.out.find("\n  " + c + " "), std::string::npos) << c << "\n" << h.out;
+      EXPECT_NE(h.out.find("example:\n  "), std::string::npos) << c;
+      EXPECT_NE(h.out.find(" " + c + " "), std::string::npos) << c;
+      EXPECT_NE(h.out.find("xit codes"), std::string::npos) << c;
+      const std::string other = c == "eval" ? "\n  register " : "\n  eval ";
+      EXPECT_EQ(h.out.find(other), std::string::npos) << c << ": another command's entry";
+    }
+  }
+}
+
 // mapalign-load's help (CLI11): exit 0, every flag with its range or default, an example.
 TEST(ToolHelp, LoadHelpListsEveryFlagAndAnExample) {
   if (std::string(MAPALIGN_LOAD_PATH).empty()) GTEST_SKIP() << "no service build";

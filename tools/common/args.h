@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
+#include "absl/strings/string_view.h"
 
 namespace mapalign::tools {
 
@@ -41,5 +42,12 @@ class Args {
 /// The environment variable `name` when it is set and not empty, else nullopt: the fallback of a
 /// connection flag (MAPALIGN_SERVER, MAPALIGN_TOKEN_FILE) that the command line overrides.
 std::optional<std::string> EnvValue(const char* name);
+
+/// The help of one command of `usage` (a text with a "commands:" list whose entries start with
+/// "  NAME " and continue on deeper-indented lines, then a blank line and the general part):
+/// "usage: PROGRAM COMMAND [options]", the command's entry, "example:" with `example`, and the
+/// general part. Empty when `usage` lists no such command.
+std::string CommandHelp(absl::string_view usage, absl::string_view program,
+                        absl::string_view command, absl::string_view example);
 
 }  // namespace mapalign::tools

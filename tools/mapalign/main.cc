@@ -4,6 +4,7 @@
 #include <cmath>
 #include <cstdio>
 #include <iostream>
+#include <map>
 #include <string>
 
 #include "absl/status/statusor.h"
@@ -32,7 +33,7 @@ constexpr int kExitOk = 0;
 constexpr int kExitBadInput = 2;
 
 constexpr char kUsage[] =
-    R"(usage: mapalign <command> [options]   (--help anywhere: this text; --version)
+    R"(usage: mapalign <command> [options]   (--help: this text; COMMAND --help: its own; --version)
 
 commands:
   register  --map MAP | --map-index FILE  --submap SUBMAP  [--preset NAME] [--voxel-size M]
@@ -106,6 +107,21 @@ commands:
 Files: .pcd, .ply, .las (uncompressed LAS 1.2-1.4; --units sets their unit, default metres).
 Exit codes: 0 success (also when no hypothesis is confident), 2 bad input, 1 internal error.
 )";
+
+// An example of each command, for `mapalign COMMAND --help`.
+const std::map<std::string, std::string> kExamples = {
+    {"register", "mapalign register --map uav.las --submap scan.pcd --json"},
+    {"index", "mapalign index --map uav.las --out uav.idx"},
+    {"demo", "mapalign demo --seed 3"},
+    {"simulate", "mapalign simulate --scene outdoor --seed 1 --scans 40 --out runs/site-1"},
+    {"submap",
+     "mapalign submap --run runs/site-1/manifest.json --scans 20 --out sub.pcd --truth-out "
+     "truth.json"},
+    {"eval",
+     "mapalign eval --run runs/site-1/manifest.json --presets default,shot --max-scans 40 "
+     "--trials 5 --out out/site-1"},
+    {"presets", "mapalign presets"},
+};
 
 // One line on stderr and the tool's exit code for `s` (shared with simulate/eval).
 int Fail(const absl::Status& s) { return ReportFailure(s); }
@@ -415,11 +431,14 @@ int Main(int argc, char** argv) {
     std::cout << mapalign::VersionLine("mapalign");
     return kExitOk;
   }
-  // --help anywhere (`mapalign register --help`) prints the usage, which covers every command.
+  // `mapalign COMMAND --help`: that command's flags and an example; --help alone: everything.
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--help" || a == "-h" || (i == 1 && a == "help")) {
-      std::cout << kUsage;
+      const auto example = kExamples.find(cmd);
+      std::cout << (i > 1 && example != kExamples.end()
+                        ? tools::CommandHelp(kUsage, "mapalign", cmd, example->second)
+                        : std::string(kUsage));
       return kExitOk;
     }
   }
