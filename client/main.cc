@@ -505,6 +505,11 @@ int Run(const std::string& server, const RobotClientOptions& connection, const s
   const std::string id = RequireId(*a, &s);
   if (!s.ok()) return Fail(s, false);
   if (cmd == "info" || cmd == "load" || cmd == "upload") {
+    // --wait's bound, checked before anything is sent.
+    auto wait_s = a->GetDouble("wait-timeout", 600.0);
+    if (!wait_s.ok()) return Fail(wait_s.status(), false);
+    if (!(*wait_s > 0))
+      return Fail(absl::InvalidArgumentError("--wait-timeout must be > 0"), false);
     absl::StatusOr<v1::MapInfo> info = absl::UnknownError("unset");
     if (cmd == "info") {
       info = client->GetMapInfo(id);
@@ -523,15 +528,17 @@ int Run(const std::string& server, const RobotClientOptions& connection, const s
     }
     if (!info.ok()) return Fail(info.status(), true);
     if (a->Has("wait")) {
-      auto wait_s = a->GetDouble("wait-timeout", 600.0);
-      if (!wait_s.ok()) return Fail(wait_s.status(), false);
-      if (!(*wait_s > 0))
-        return Fail(absl::InvalidArgumentError("--wait-timeout must be > 0"), false);
       tools::Progress indexing("map " + id + ":", 1.0, "", !a->Has("quiet"));
       info = client->WaitForMap(
           id, std::chrono::milliseconds(static_cast<long long>(*wait_s * 1000.0)),
           [&indexing](const v1::MapInfo& m) { indexing.Update(m.progress(), "loading"); });
-      indexing.Update(1.0, info.ok() ? "done" : "stopped");
+      if (!info.ok()) {
+        indexing.Update(0.0, "stopped");
+      } else if (info->state() == v1::MAP_STATE_READY) {
+        indexing.Update(1.0, "ready");
+      } else {
+        indexing.Update(info->progress(), "failed");
+      }
       indexing.Finish();
       if (!info.ok()) return Fail(info.status(), true);
     }

@@ -25,6 +25,7 @@ void Progress::Update(double done, const std::string& note) {
   if (finished_) return;
   done_ = done;
   note_ = note;
+  dirty_ = true;
   const auto now = std::chrono::steady_clock::now();
   if (drawn_ && now - last_draw_ < std::chrono::milliseconds(200)) return;
   last_draw_ = now;
@@ -36,7 +37,15 @@ void Progress::Finish() {
   std::lock_guard<std::mutex> lock(mu_);
   if (finished_) return;
   finished_ = true;
-  if (drawn_) DrawLocked(true);
+  if (!drawn_) return;
+  // The last state once more when an update since the last draw was not shown; else only the end
+  // of the line.
+  if (dirty_) {
+    DrawLocked(true);
+  } else {
+    std::fputc('\n', stderr);
+    std::fflush(stderr);
+  }
 }
 
 void Progress::DrawLocked(bool final) {
@@ -62,6 +71,7 @@ void Progress::DrawLocked(bool final) {
   std::fprintf(stderr, "\r%s\033[K%s", line.c_str(), final ? "\n" : "");
   std::fflush(stderr);
   drawn_ = true;
+  dirty_ = false;
 }
 
 }  // namespace mapalign::tools

@@ -34,6 +34,7 @@ class Progress {
   std::string label_, unit_, note_;
   double total_ = 0.0, done_ = 0.0;
   bool enabled_ = false, drawn_ = false, finished_ = false;
+  bool dirty_ = false;  ///< updated since the last draw
   std::chrono::steady_clock::time_point start_, last_draw_;
   std::mutex mu_;
 };
