@@ -68,12 +68,12 @@ find_package(nlohmann_json 3 REQUIRED)
 find_package(Threads REQUIRED)
 find_package(octomap REQUIRED)  # OCTOMAP_LIBRARIES, OCTOMAP_INCLUDE_DIRS (core/fusion)
 find_package(PNG REQUIRED)      # PNG::PNG (core/fusion renders)
+find_package(CLI11 2 CONFIG REQUIRED)  # command lines of the tools (tools/common/cli.h)
 if(MAPALIGN_BUILD_SERVICE)
   find_package(Protobuf REQUIRED)
   find_package(gRPC CONFIG REQUIRED)
   find_package(prometheus-cpp CONFIG REQUIRED)
   find_package(spdlog REQUIRED)
-  find_package(CLI11 2 CONFIG REQUIRED)  # command-line parsing of the client tools
   find_package(OpenSSL REQUIRED)  # TLS file checks, SHA-256 and CRYPTO_memcmp for tokens
 endif()
 

@@ -232,14 +232,44 @@ bool IsFusionCommand(const std::string& cmd) {
   return cmd == "octomap" || cmd == "traversability" || cmd == "watch";
 }
 
-std::vector<std::string> FusionCommandOptions(const std::string& cmd) {
-  if (cmd == "octomap") return {"out", "bbox", "known-version"};
-  if (cmd == "traversability") {
-    return {"png",      "source-png",    "bbox",         "cell-size",      "max-slope",
-            "max-step", "max-roughness", "robot-height", "pixels-per-cell"};
-  }
-  if (cmd == "watch") return {"max-updates"};
-  return {};
+std::vector<tools::CommandSpec> FusionCommandSpecs() {
+  const tools::OptionSpec id{"map-id", "ID", "the map (required)"};
+  const tools::OptionSpec json{"json", "", "one JSON object on stdout"};
+  const tools::OptionSpec bbox{"bbox", "BOX",
+                               "minx,miny,minz,maxx,maxy,maxz: only this box (fused-map frame)"};
+  return {
+      {"octomap",
+       "the fused OctoMap (UAV map + registered scans) as a .bt file",
+       "Writes the fused OctoMap, or a box of it, checked with OctoMap's reader; with the\n"
+       "current --known-version nothing is sent or written.",
+       "mapalign-client octomap --map-id site --out fused.bt",
+       {id,
+        {"out", "FILE", "the .bt file to write (required)"},
+        bbox,
+        {"known-version", "V", "the version the caller has: unchanged, nothing is sent"},
+        json}},
+      {"traversability",
+       "the 2.5D traversability grid of the fused map",
+       "The grid as a PNG (green traversable, red not, grey unknown) and, with --source-png,\n"
+       "which source saw each cell (UAV blue, robot orange); --json adds the classes as rows\n"
+       "(T/N/?).",
+       "mapalign-client traversability --map-id site --png trav.png",
+       {id,
+        {"png", "FILE", "write the grid as a PNG"},
+        {"source-png", "FILE", "write the cells' sources as a PNG"},
+        bbox,
+        {"cell-size", "M", "grid cell edge [m] (default 0.4)"},
+        {"max-slope", "DEG", "steepest slope the robot climbs [deg] (default 25)"},
+        {"max-step", "M", "highest step between neighbouring cells [m] (default 0.3)"},
+        {"max-roughness", "M", "RMS deviation from the local plane tolerated [m] (default 0.15)"},
+        {"robot-height", "M", "clearance needed under an overhang [m] (default 1)"},
+        {"pixels-per-cell", "N", "PNG pixels per cell, 1..64 (default 4)"},
+        json}},
+      {"watch",
+       "prints the fused map's version and changed box at each update",
+       "Prints the fused map's version and the box changed by each update as they happen.",
+       "mapalign-client watch --map-id site --max-updates 3",
+       {id, {"max-updates", "N", "stop after N updates (default 0: never)"}, json}}};
 }
 
 int RunFusionCommand(RobotClient& client, const std::string& cmd, const std::string& id,

@@ -8,14 +8,15 @@
 #include "absl/status/status.h"
 #include "client/robot_client.h"
 #include "tools/common/args.h"
+#include "tools/common/cli.h"
 
 namespace mapalign::client {
 
 /// True for the commands RunFusionCommand handles.
 bool IsFusionCommand(const std::string& cmd);
 
-/// Options (besides --map-id and --json) that `cmd` takes a value for.
-std::vector<std::string> FusionCommandOptions(const std::string& cmd);
+/// The command-line declarations of the commands RunFusionCommand handles.
+std::vector<tools::CommandSpec> FusionCommandSpecs();
 
 /// Runs `cmd` against map `id`; returns the process exit code. `fail(status, from_server)`
 /// reports an error and gives its exit code (2 bad input, 3 server).

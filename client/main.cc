@@ -33,6 +33,7 @@
 #include "proto/convert.h"
 #include "proto/errors.h"
 #include "tools/common/args.h"
+#include "tools/common/cli.h"
 #include "tools/common/progress.h"
 #include "tools/common/result_json.h"
 #include "tools/common/run_manifest.h"
@@ -44,64 +45,121 @@ constexpr int kExitOk = 0;
 constexpr int kExitBadInput = 2;
 constexpr int kExitServer = 3;
 
-constexpr char kUsage[] = R"(usage: mapalign-client [--server HOST:PORT] <command> [options]
-       (--help: this text; COMMAND --help: its own; --version)
+const tools::OptionSpec kIdOpt{"map-id", "ID", "the map (required)"};
+const tools::OptionSpec kJsonOpt{"json", "", "one JSON object on stdout"};
+const tools::OptionSpec kUnitsOpt{"units", "UNIT", "unit of .las files: metres (default) or feet"};
+const tools::OptionSpec kPresetOpt{"preset", "NAME", "per-call preset (must match the map's)"};
+const tools::OptionSpec kVoxelOpt{"voxel-size", "M",
+                                  "per-call voxel size [m] (default: the map's)"};
 
-commands:
-  maps      [--json]                       maps on the server and their state
-  info      --map-id ID [--json]           one map (state, progress, from_cache, sizes)
-  load      --map-id ID --path SERVER_PATH [--wait [--wait-timeout S]] [--quiet] [--json]
-            the server loads one of its files as map ID; --wait: see upload
-  upload    --map-id ID --map FILE [--units metres|feet] [--wait [--wait-timeout S]] [--quiet]
-            [--json]   streams a local map file to the server; --wait returns once the map is
-            READY (exit 3 when it FAILED or S, default 600, passed); on a terminal the upload and
-            the server's indexing show their progress on stderr (--quiet: not)
-  align     --map-id ID --submap FILE [--preset NAME] [--voxel-size M] [--max-hypotheses K]
-            [--min-confidence C] [--seed N] [--units metres|feet] [--timeout S] [--json]
-            [--estimator ransac|fgr|clique] [--gravity GX,GY,GZ] [--prior X,Y,Z,R] [--png FILE]
-            registers FILE into map ID; --json prints what `mapalign register --json` prints;
-            --png draws the fused map around the hypotheses (fetched from the server) from above,
-            with the sub-map at each hypothesis
-  health    exits 0 when the server is SERVING
-  bench     --map-id ID --submap FILE [--repeat N] [--concurrency C] [--preset NAME]
-            [--voxel-size M]   N alignments from C threads; prints one JSON object: round trip,
-            server-side pipeline time, receive and queue time (percentiles, ms) and throughput
-  octomap   --map-id ID --out FILE.bt [--bbox minx,miny,minz,maxx,maxy,maxz] [--known-version V]
-            [--json]   the fused OctoMap (or a box of it, fused-map frame) as a .bt file, checked
-            with OctoMap's reader; with the current --known-version nothing is sent or written
-  traversability --map-id ID [--png FILE] [--source-png FILE] [--bbox ...] [--cell-size M]
-            [--max-slope DEG] [--max-step M] [--max-roughness M] [--robot-height M]
-            [--pixels-per-cell N] [--json]   the 2.5D traversability grid (green/red/grey PNG;
-            source PNG: UAV blue, robot orange); --json adds the classes as rows (T/N/?)
-  watch     --map-id ID [--max-updates N] [--json]   prints the fused map's version and the box
-            changed by each update as they happen (N > 0: stop after N updates)
-  localize  --map-id ID --run MANIFEST [--max-scans N] [--preset NAME] [--voxel-size M]
-            [--max-submap-points N] [--png FILE] [--json]   replays a simulated UGV run
-            (`mapalign simulate`) scan by scan in a Localize session; prints each T_map_odom
-            update as it arrives and, per update, its error against the manifest's ground truth;
-            --png draws the last update's hypotheses as `align --png` does
+// `load` and `upload` options after the map's source: waiting for READY.
+std::vector<tools::OptionSpec> WithWait(std::vector<tools::OptionSpec> options) {
+  options.push_back({"wait", "", "return once the map is READY (exit 3 when it FAILED)"});
+  options.push_back({"wait-timeout", "S", "give up waiting after S seconds (default 600; exit 3)"});
+  options.push_back({"quiet", "", "no progress on stderr"});
+  options.push_back(kJsonOpt);
+  return options;
+}
 
-connection (before or after the command):
-  --server HOST:PORT   default $MAPALIGN_SERVER, else 127.0.0.1:50051
-  --ca FILE            TLS: PEM CA the server's certificate must chain to (implies TLS)
-  --tls                TLS with the system's CA roots
-  --cert FILE --key FILE   client certificate and key for mutual TLS (imply TLS)
-  --token TOKEN | --token-file FILE   bearer token (the file's first line; keeps it out of `ps`);
-                       neither given: the file $MAPALIGN_TOKEN_FILE names, if set
-  --lb-policy NAME     gRPC load balancing: round_robin spreads calls over every address of a
-                       dns:/// target (docs/deployment.md); default pick_first
-  --keepalive-time-s S ping the server after S s without traffic (default 30; 0: never; below
-                       the server's --keepalive-min-ping-interval-s, 15, it closes the connection)
-
-Errors print `[CODE reason=REASON key=value ...]`: the server's google.rpc.ErrorInfo (the proto
-lists the reasons); "busy, retry later" refusals are retried (up to 4 attempts, the server's
-RetryInfo delay) before they are reported.
-
-Exit codes: 0 success (also when no hypothesis is
-confident), 2 bad input (flags, unreadable file, rejected by the server as invalid or unknown),
-3 server or connection error (unreachable, TLS handshake refused, busy, not ready, deadline,
-internal). A missing, wrong or insufficient token (UNAUTHENTICATED, PERMISSION_DENIED) is 2.
-)";
+tools::ToolSpec ClientSpec() {
+  tools::ToolSpec t;
+  t.program = "mapalign-client";
+  t.description = "mapalign-client: talks to mapalign-server (maps, alignment, fused map, health).";
+  t.common = {
+      {"server", "HOST:PORT", "the server; default $MAPALIGN_SERVER, else 127.0.0.1:50051"},
+      {"ca", "FILE", "TLS: PEM CA the server's certificate must chain to (implies TLS)"},
+      {"tls", "", "TLS with the system's CA roots"},
+      {"cert", "FILE", "client certificate for mutual TLS, with --key (implies TLS)"},
+      {"key", "FILE", "client key for mutual TLS"},
+      {"token", "TOKEN", "bearer token (shows in `ps`: prefer --token-file)"},
+      {"token-file", "FILE",
+       "bearer token: the file's first line; neither given: the file\n$MAPALIGN_TOKEN_FILE "
+       "names, if set"},
+      {"lb-policy", "NAME",
+       "gRPC load balancing: pick_first (default) or round_robin (spreads\ncalls over every "
+       "address of a dns:/// target; docs/deployment.md)"},
+      {"keepalive-time-s", "S",
+       "ping the server after S s without traffic (default 30; 0: never;\nbelow the server's "
+       "--keepalive-min-ping-interval-s, 15, it closes\nthe connection)"}};
+  t.footer =
+      "Errors print `[CODE reason=REASON key=value ...]`: the server's google.rpc.ErrorInfo (the\n"
+      "proto lists the reasons); \"busy, retry later\" refusals are retried (up to 4 attempts, "
+      "the\n"
+      "server's RetryInfo delay) before they are reported.\n"
+      "Exit codes: 0 success (also when no hypothesis is confident), 2 bad input (flags,\n"
+      "unreadable file, rejected by the server as invalid or unknown), 3 server or connection\n"
+      "error (unreachable, TLS handshake refused, busy, not ready, deadline, internal). A\n"
+      "missing, wrong or insufficient token (UNAUTHENTICATED, PERMISSION_DENIED) is 2.";
+  const std::string wait_details =
+      "--wait returns once the map is READY (exit 3 when it FAILED or S seconds passed); on a\n"
+      "terminal the progress goes to stderr (--quiet: not).";
+  t.commands = {
+      {"maps",
+       "maps on the server and their state",
+       "",
+       "mapalign-client --server station:50051 --ca ca.pem --token-file robot.token maps",
+       {kJsonOpt}},
+      {"info",
+       "one map: state, progress, from_cache, sizes",
+       "",
+       "mapalign-client info --map-id site --json",
+       {kIdOpt, kJsonOpt}},
+      {"load", "the server loads one of its files as a map", wait_details,
+       "mapalign-client load --map-id site --path /maps/site.las --wait",
+       WithWait({kIdOpt, {"path", "SERVER_PATH", "the file, on the server (required)"}})},
+      {"upload", "streams a local map file to the server", wait_details,
+       "mapalign-client upload --map-id site --map uav.las --units feet --wait",
+       WithWait({kIdOpt, {"map", "FILE", "the map (.pcd, .ply, .las) (required)"}, kUnitsOpt})},
+      {"align",
+       "registers a sub-map into a map on the server: ranked hypotheses",
+       "--json prints what `mapalign register --json` prints; --png draws the fused map around\n"
+       "the hypotheses (fetched from the server) from above, with the sub-map at each hypothesis.",
+       "mapalign-client align --map-id site --submap scan.pcd --gravity 0,0,-9.81 --json",
+       {kIdOpt,
+        {"submap", "FILE", "the sub-map, in its own frame (required)"},
+        kPresetOpt,
+        kVoxelOpt,
+        {"max-hypotheses", "K", "hypotheses returned at most, 1..100 (default: the preset's)"},
+        {"min-confidence", "C", "hypotheses less probable than C in [0,1] are not returned"},
+        {"seed", "N", "seed of the random stages (default 42)"},
+        kUnitsOpt,
+        {"timeout", "S", "deadline of the call [s] (default 120)"},
+        {"estimator", "NAME", "ransac, fgr or clique (default: the preset's)"},
+        {"gravity", "GX,GY,GZ", "the sub-map's gravity in its own frame (4-DoF search)"},
+        {"prior", "X,Y,Z,R", "approximate position in the map file's frame and radius R [m]"},
+        {"png", "FILE", "a top-down picture of the hypotheses on the fused map"},
+        kJsonOpt}},
+      {"health", "exits 0 when the server is SERVING", "", "mapalign-client health", {}},
+      {"bench",
+       "N alignments from C threads: latency and throughput",
+       "Prints one JSON object: round trip, server-side pipeline time, receive and queue time\n"
+       "(percentiles, ms) and throughput.",
+       "mapalign-client bench --map-id site --submap scan.pcd --repeat 20 --concurrency 2",
+       {kIdOpt,
+        {"submap", "FILE", "the sub-map (required)"},
+        {"repeat", "N", "alignments (default 10)"},
+        {"concurrency", "C", "threads calling at once, 1..256 (default 1)"},
+        kPresetOpt,
+        kVoxelOpt,
+        kUnitsOpt}},
+      {"localize",
+       "replays a simulated run scan by scan in a Localize session",
+       "Replays a `mapalign simulate` run; prints each T_map_odom update as it arrives and, per\n"
+       "update, its error against the manifest's ground truth; --png draws the last update's\n"
+       "hypotheses as `align --png` does.",
+       "mapalign-client localize --map-id site --run runs/site-1/manifest.json --json",
+       {kIdOpt,
+        {"run", "MANIFEST", "the run's manifest.json (required)"},
+        {"max-scans", "N", "scans sent (default: all)"},
+        kPresetOpt,
+        kVoxelOpt,
+        {"max-submap-points", "N",
+         "the server thins each sub-map to N points (default 0: its cap)"},
+        {"png", "FILE", "a top-down picture of the last update's hypotheses"},
+        kJsonOpt}}};
+  for (tools::CommandSpec& c : FusionCommandSpecs()) t.commands.push_back(std::move(c));
+  return t;
+}
 
 // Exit code of a status: input the user can fix (2) vs the server or the network (3).
 int Fail(const absl::Status& s, bool from_server) {
@@ -272,6 +330,68 @@ CloudPtr OdometryCloud(const std::vector<LocalizeScan>& scans, std::uint64_t las
   return out;
 }
 
+// The first `n` scans of `run` (its manifest in `folder`), as a Localize session sends them.
+// A bad file is bad input, found before the session starts.
+absl::StatusOr<std::vector<LocalizeScan>> ReadRunScans(const tools::RunManifest& run,
+                                                       const std::filesystem::path& folder,
+                                                       std::size_t n) {
+  std::vector<LocalizeScan> scans;
+  for (std::size_t i = 0; i < n; ++i) {
+    auto cloud = LoadCloud((folder / run.scans[i].file).string());
+    if (!cloud.ok()) return cloud.status();
+    if (cloud->offset.norm() > 0) {
+      return absl::InvalidArgumentError("a scan far from its sensor origin (recentred)");
+    }
+    LocalizeScan s;
+    s.seq = i;
+    s.stamp = static_cast<double>(i);
+    s.T_odom_scan = run.scans[i].T_odom_scan;
+    s.points = ToPoints(*cloud->cloud);
+    scans.push_back(std::move(s));
+  }
+  return scans;
+}
+
+// Prints one Localize update (JSON line or text) with the error `e` of its best hypothesis
+// against the ground truth (none: no confident answer yet).
+void PrintUpdate(const LocalizeUpdate& u, const std::optional<PoseError>& e, bool json) {
+  if (json) {
+    nlohmann::json hyps = nlohmann::json::array();
+    for (const auto& h : u.hypotheses) {
+      hyps.push_back(tools::HypothesisToJson(h, "T_map_odom", h.T_map_submap));
+    }
+    nlohmann::json j = {{"seq", u.seq},
+                        {"scans", u.scans},
+                        {"submap_points", u.submap_points},
+                        {"align_ms", u.timings_ms.total},
+                        {"hypotheses", hyps}};
+    if (e)
+      j["error"] = {{"translation_m", e->translation},
+                    {"rotation_deg", e->rotation * 180.0 / M_PI}};
+    std::cout << j.dump() << std::endl;
+    return;
+  }
+  // seq is the last scan in the aligned sub-map; `scans` counts what had arrived by then.
+  if (e) {
+    std::printf(
+        "sub-map of scans 0-%llu (%zu points; %zu received): best probability %.3f, e_t "
+        "%.2f m, e_r %.2f deg\n",
+        static_cast<unsigned long long>(u.seq), u.submap_points, u.scans,
+        u.hypotheses[0].confidence, e->translation, e->rotation * 180.0 / M_PI);
+    for (std::size_t i = 0; i < u.hypotheses.size(); ++i) {
+      std::fputs(
+          tools::HypothesisText(i + 1, u.hypotheses[i], u.hypotheses[i].T_map_submap).c_str(),
+          stdout);
+    }
+  } else {
+    std::printf(
+        "sub-map of scans 0-%llu (%zu points; %zu received): no confident answer "
+        "yet\n",
+        static_cast<unsigned long long>(u.seq), u.submap_points, u.scans);
+  }
+  std::fflush(stdout);
+}
+
 // Replays a run manifest's scans in one Localize session.
 int Localize(RobotClient& client, const std::string& id, const tools::Args& a) {
   if (!a.Has("run")) return Fail(absl::InvalidArgumentError("--run is required"), false);
@@ -287,24 +407,9 @@ int Localize(RobotClient& client, const std::string& id, const tools::Args& a) {
     return Fail(absl::InvalidArgumentError("--max-scans must be >= 1, --max-submap-points >= 0"),
                 false);
   }
-  const std::filesystem::path folder = std::filesystem::path(*a.Get("run")).parent_path();
-  const std::size_t n = std::min<std::size_t>(run->scans.size(), *max_scans);
-  // Load every scan first: a bad file is bad input, reported before the session starts.
-  std::vector<LocalizeScan> scans;
-  for (std::size_t i = 0; i < n; ++i) {
-    auto cloud = LoadCloud((folder / run->scans[i].file).string());
-    if (!cloud.ok()) return Fail(cloud.status(), false);
-    if (cloud->offset.norm() > 0) {
-      return Fail(absl::InvalidArgumentError("a scan far from its sensor origin (recentred)"),
-                  false);
-    }
-    LocalizeScan s;
-    s.seq = i;
-    s.stamp = static_cast<double>(i);
-    s.T_odom_scan = run->scans[i].T_odom_scan;
-    s.points = ToPoints(*cloud->cloud);
-    scans.push_back(std::move(s));
-  }
+  auto scans = ReadRunScans(*run, std::filesystem::path(*a.Get("run")).parent_path(),
+                            std::min<std::size_t>(run->scans.size(), *max_scans));
+  if (!scans.ok()) return Fail(scans.status(), false);
   // Ground truth in the map file's frame (the frame the server answers in).
   const Eigen::Isometry3d truth = Eigen::Translation3d(run->map_offset) * run->T_map_odom;
   LocalizeCall call;
@@ -318,48 +423,16 @@ int Localize(RobotClient& client, const std::string& id, const tools::Args& a) {
   const absl::Status s = client.Localize(
       id,
       [&]() -> std::optional<LocalizeScan> {
-        if (next >= scans.size()) return std::nullopt;
-        return scans[next++];
+        if (next >= scans->size()) return std::nullopt;
+        return (*scans)[next++];
       },
       [&](const LocalizeUpdate& u) {
-        nlohmann::json hyps = nlohmann::json::array();
-        for (const auto& h : u.hypotheses) {
-          hyps.push_back(tools::HypothesisToJson(h, "T_map_odom", h.T_map_submap));
+        last_error.reset();
+        if (!u.hypotheses.empty()) {
+          last_error = ComputePoseError(u.hypotheses[0].T_map_submap, truth);
         }
-        std::optional<PoseError> e;
-        if (!u.hypotheses.empty()) e = ComputePoseError(u.hypotheses[0].T_map_submap, truth);
-        last_error = e;
         last_update = u;
-        if (json) {
-          nlohmann::json j = {{"seq", u.seq},
-                              {"scans", u.scans},
-                              {"submap_points", u.submap_points},
-                              {"align_ms", u.timings_ms.total},
-                              {"hypotheses", hyps}};
-          if (e)
-            j["error"] = {{"translation_m", e->translation},
-                          {"rotation_deg", e->rotation * 180.0 / M_PI}};
-          std::cout << j.dump() << std::endl;
-        } else if (e) {
-          // seq is the last scan in the aligned sub-map; `scans` counts what had arrived by then.
-          std::printf(
-              "sub-map of scans 0-%llu (%zu points; %zu received): best probability %.3f, e_t "
-              "%.2f m, e_r %.2f deg\n",
-              static_cast<unsigned long long>(u.seq), u.submap_points, u.scans,
-              u.hypotheses[0].confidence, e->translation, e->rotation * 180.0 / M_PI);
-          for (std::size_t i = 0; i < u.hypotheses.size(); ++i) {
-            std::fputs(
-                tools::HypothesisText(i + 1, u.hypotheses[i], u.hypotheses[i].T_map_submap).c_str(),
-                stdout);
-          }
-          std::fflush(stdout);
-        } else {
-          std::printf(
-              "sub-map of scans 0-%llu (%zu points; %zu received): no confident answer "
-              "yet\n",
-              static_cast<unsigned long long>(u.seq), u.submap_points, u.scans);
-          std::fflush(stdout);
-        }
+        PrintUpdate(u, last_error, json);
       },
       call);
   if (!s.ok()) return Fail(s, true);
@@ -376,7 +449,7 @@ int Localize(RobotClient& client, const std::string& id, const tools::Args& a) {
     // The last update's hypotheses (T_map_odom) with the sub-map it aligned, in the odometry frame.
     AlignResult r;
     if (last_update) r.hypotheses = last_update->hypotheses;
-    const CloudPtr sub = OdometryCloud(scans, last_update ? last_update->seq : 0, 500000);
+    const CloudPtr sub = OdometryCloud(*scans, last_update ? last_update->seq : 0, 500000);
     return WritePlacementsPng(client, id, *sub, r, *png, json);
   }
   return kExitOk;
@@ -436,165 +509,124 @@ int WritePlacementsPng(RobotClient& client, const std::string& id, const Cloud& 
   return kExitOk;
 }
 
-int Run(const std::string& server, const RobotClientOptions& connection, const std::string& cmd,
-        int argc, char** argv) {
-  std::set<std::string> valued = {"map-id"}, flags = {"json"};
-  if (cmd == "load") valued.insert("path");
-  if (cmd == "upload") valued.insert({"map", "units"});
-  if (cmd == "load" || cmd == "upload") {
-    valued.insert("wait-timeout");
-    flags.insert({"wait", "quiet"});
-  }
-  if (cmd == "localize") {
-    valued.insert({"run", "max-scans", "preset", "voxel-size", "max-submap-points", "png"});
-  }
-  if (cmd == "bench") {
-    valued.insert({"submap", "repeat", "concurrency", "preset", "voxel-size", "units"});
-  }
-  for (const std::string& o : FusionCommandOptions(cmd)) valued.insert(o);
-  if (cmd == "align") {
-    valued.insert({"submap", "preset", "voxel-size", "max-hypotheses", "min-confidence", "seed",
-                   "units", "timeout", "estimator", "gravity", "prior", "png"});
-  }
-  if (cmd != "maps" && cmd != "info" && cmd != "load" && cmd != "upload" && cmd != "align" &&
-      cmd != "health" && cmd != "bench" && cmd != "localize" && !IsFusionCommand(cmd)) {
-    std::cerr << "mapalign-client: unknown command '" << cmd << "'\n" << kUsage;
-    return kExitBadInput;
-  }
-  auto a = tools::Args::Parse(argc, argv, 2, valued, flags);
-  if (!a.ok()) return Fail(a.status(), false);
+// The .las unit of --units (metres when absent); INVALID_ARGUMENT for another word.
+absl::StatusOr<LoadOptions> LoadOptionsFrom(const tools::Args& a) {
   LoadOptions load;
-  if (auto u = a->Get("units")) {
+  if (auto u = a.Get("units")) {
     if (*u == "feet" || *u == "ft") {
       load.las_units = LengthUnit::kFeet;
     } else if (*u != "metres" && *u != "meters" && *u != "m") {
-      return Fail(absl::InvalidArgumentError("--units: expected metres or feet"), false);
+      return absl::InvalidArgumentError("--units: expected metres or feet");
     }
   }
-  RobotClientOptions copts = connection;
-  if (cmd == "align") {
-    auto t = a->GetDouble("timeout", 120.0);
-    if (!t.ok()) return Fail(t.status(), false);
-    if (!(*t > 0)) return Fail(absl::InvalidArgumentError("--timeout must be > 0"), false);
-    copts.timeout = std::chrono::milliseconds(static_cast<long long>(*t * 1000));
-  }
-  auto created = RobotClient::Create(server, copts);
-  if (!created.ok()) return Fail(created.status(), false);
-  auto client = std::move(*created);
+  return load;
+}
 
-  if (cmd == "health") {
-    auto serving = client->IsServing();
-    if (!serving.ok()) return Fail(serving.status(), true);
-    std::printf("%s\n", *serving ? "SERVING" : "NOT_SERVING");
-    return *serving ? kExitOk : kExitServer;
+// `maps`: every map on the server, as a table or JSON.
+int Maps(RobotClient& client, const tools::Args& a) {
+  auto maps = client.ListMaps();
+  if (!maps.ok()) return Fail(maps.status(), true);
+  if (a.Has("json")) {
+    nlohmann::json j = nlohmann::json::array();
+    for (const auto& m : *maps) j.push_back(MapJson(m));
+    std::cout << j.dump() << "\n";
+  } else {
+    if (maps->empty()) std::printf("no maps\n");
+    for (const auto& m : *maps) PrintMap(m);
   }
-  if (cmd == "maps") {
-    auto maps = client->ListMaps();
-    if (!maps.ok()) return Fail(maps.status(), true);
-    if (a->Has("json")) {
-      nlohmann::json j = nlohmann::json::array();
-      for (const auto& m : *maps) j.push_back(MapJson(m));
-      std::cout << j.dump() << "\n";
-    } else {
-      if (maps->empty()) std::printf("no maps\n");
-      for (const auto& m : *maps) PrintMap(m);
-    }
-    return kExitOk;
+  return kExitOk;
+}
+
+// `info`, `load` and `upload` of map `id`, with `--wait` for READY; prints the map's state.
+int MapCommand(RobotClient& client, const std::string& cmd, const std::string& id,
+               const tools::Args& a, const LoadOptions& load) {
+  // --wait's bound, checked before anything is sent.
+  auto wait_s = a.GetDouble("wait-timeout", 600.0);
+  if (!wait_s.ok()) return Fail(wait_s.status(), false);
+  if (!(*wait_s > 0)) return Fail(absl::InvalidArgumentError("--wait-timeout must be > 0"), false);
+  absl::StatusOr<v1::MapInfo> info = absl::UnknownError("unset");
+  if (cmd == "info") {
+    info = client.GetMapInfo(id);
+  } else if (cmd == "load") {
+    if (!a.Has("path")) return Fail(absl::InvalidArgumentError("--path is required"), false);
+    info = client.LoadMap(id, *a.Get("path"));
+  } else {
+    if (!a.Has("map")) return Fail(absl::InvalidArgumentError("--map is required"), false);
+    auto map = LoadCloud(*a.Get("map"), load);
+    if (!map.ok()) return Fail(map.status(), false);
+    tools::Progress sending("uploading " + id, static_cast<double>(map->cloud->size()), "points",
+                            !a.Has("quiet"));
+    info = client.UploadMap(id, *map->cloud, [&sending](std::size_t sent) {
+      sending.Update(static_cast<double>(sent));
+    });
   }
-  absl::Status s;
-  const std::string id = RequireId(*a, &s);
-  if (!s.ok()) return Fail(s, false);
-  if (cmd == "info" || cmd == "load" || cmd == "upload") {
-    // --wait's bound, checked before anything is sent.
-    auto wait_s = a->GetDouble("wait-timeout", 600.0);
-    if (!wait_s.ok()) return Fail(wait_s.status(), false);
-    if (!(*wait_s > 0))
-      return Fail(absl::InvalidArgumentError("--wait-timeout must be > 0"), false);
-    absl::StatusOr<v1::MapInfo> info = absl::UnknownError("unset");
-    if (cmd == "info") {
-      info = client->GetMapInfo(id);
-    } else if (cmd == "load") {
-      if (!a->Has("path")) return Fail(absl::InvalidArgumentError("--path is required"), false);
-      info = client->LoadMap(id, *a->Get("path"));
+  if (!info.ok()) return Fail(info.status(), true);
+  if (a.Has("wait")) {
+    tools::Progress indexing("map " + id + ":", 1.0, "", !a.Has("quiet"));
+    info = client.WaitForMap(
+        id, std::chrono::milliseconds(static_cast<long long>(*wait_s * 1000.0)),
+        [&indexing](const v1::MapInfo& m) { indexing.Update(m.progress(), "loading"); });
+    if (!info.ok()) {
+      indexing.Update(0.0, "stopped");
+    } else if (info->state() == v1::MAP_STATE_READY) {
+      indexing.Update(1.0, "ready");
     } else {
-      if (!a->Has("map")) return Fail(absl::InvalidArgumentError("--map is required"), false);
-      auto map = LoadCloud(*a->Get("map"), load);
-      if (!map.ok()) return Fail(map.status(), false);
-      tools::Progress sending("uploading " + id, static_cast<double>(map->cloud->size()), "points",
-                              !a->Has("quiet"));
-      info = client->UploadMap(id, *map->cloud, [&sending](std::size_t sent) {
-        sending.Update(static_cast<double>(sent));
-      });
+      indexing.Update(info->progress(), "failed");
     }
+    indexing.Finish();
     if (!info.ok()) return Fail(info.status(), true);
-    if (a->Has("wait")) {
-      tools::Progress indexing("map " + id + ":", 1.0, "", !a->Has("quiet"));
-      info = client->WaitForMap(
-          id, std::chrono::milliseconds(static_cast<long long>(*wait_s * 1000.0)),
-          [&indexing](const v1::MapInfo& m) { indexing.Update(m.progress(), "loading"); });
-      if (!info.ok()) {
-        indexing.Update(0.0, "stopped");
-      } else if (info->state() == v1::MAP_STATE_READY) {
-        indexing.Update(1.0, "ready");
-      } else {
-        indexing.Update(info->progress(), "failed");
-      }
-      indexing.Finish();
-      if (!info.ok()) return Fail(info.status(), true);
-    }
-    if (a->Has("json")) {
-      std::cout << MapJson(*info).dump() << "\n";
-    } else {
-      PrintMap(*info);
-    }
-    if (a->Has("wait") && info->state() == v1::MAP_STATE_FAILED) return kExitServer;
-    return kExitOk;
   }
+  if (a.Has("json")) {
+    std::cout << MapJson(*info).dump() << "\n";
+  } else {
+    PrintMap(*info);
+  }
+  if (a.Has("wait") && info->state() == v1::MAP_STATE_FAILED) return kExitServer;
+  return kExitOk;
+}
 
-  if (cmd == "bench") return Bench(*client, id, *a, load);
-  if (cmd == "localize") return Localize(*client, id, *a);
-  if (IsFusionCommand(cmd)) return RunFusionCommand(*client, cmd, id, *a, Fail);
-
-  // align
-  if (!a->Has("submap")) return Fail(absl::InvalidArgumentError("--submap is required"), false);
+// `align`: registers --submap into map `id` on the server and prints the hypotheses.
+int AlignCommand(RobotClient& client, const std::string& id, const tools::Args& a,
+                 const LoadOptions& load) {
+  if (!a.Has("submap")) return Fail(absl::InvalidArgumentError("--submap is required"), false);
   AlignCall call;
-  call.preset = a->Get("preset").value_or("");
-  auto voxel = a->GetDouble("voxel-size", 0.0);
-  auto k = a->GetInt("max-hypotheses", 0);
-  auto seed = a->GetInt("seed", 42);
+  call.preset = a.Get("preset").value_or("");
+  auto voxel = a.GetDouble("voxel-size", 0.0);
+  auto k = a.GetInt("max-hypotheses", 0);
+  auto seed = a.GetInt("seed", 42);
   for (const absl::Status& st : {voxel.status(), k.status(), seed.status()}) {
     if (!st.ok()) return Fail(st, false);
   }
-  if (a->Has("voxel-size") && !(*voxel > 0)) {
+  if (a.Has("voxel-size") && !(*voxel > 0)) {
     return Fail(absl::InvalidArgumentError("--voxel-size must be > 0"), false);
   }
-  if (a->Has("max-hypotheses") && (*k < 1 || *k > 100)) {
+  if (a.Has("max-hypotheses") && (*k < 1 || *k > 100)) {
     return Fail(absl::InvalidArgumentError("--max-hypotheses must be 1..100"), false);
   }
   if (*seed < 0) return Fail(absl::InvalidArgumentError("--seed must be >= 0"), false);
   call.voxel_size = *voxel;
   call.max_hypotheses = static_cast<int>(*k);
   call.seed = static_cast<std::uint64_t>(*seed);
-  if (a->Has("min-confidence")) {
-    auto c = a->GetDouble("min-confidence", 0.3);
+  if (a.Has("min-confidence")) {
+    auto c = a.GetDouble("min-confidence", 0.3);
     if (!c.ok()) return Fail(c.status(), false);
     if (*c < 0 || *c > 1) {
       return Fail(absl::InvalidArgumentError("--min-confidence must be in [0,1]"), false);
     }
     call.min_confidence = *c;
   }
-  call.estimator = a->Get("estimator").value_or("");
+  call.estimator = a.Get("estimator").value_or("");
   if (!call.estimator.empty() && call.estimator != "ransac" && call.estimator != "fgr" &&
       call.estimator != "clique") {
     return Fail(absl::InvalidArgumentError("--estimator: expected ransac, fgr or clique"), false);
   }
-  if (a->Has("gravity")) {
-    auto g = a->GetNumbers("gravity", 3);
+  if (a.Has("gravity")) {
+    auto g = a.GetNumbers("gravity", 3);
     if (!g.ok()) return Fail(g.status(), false);
     call.gravity = Eigen::Vector3d((*g)[0], (*g)[1], (*g)[2]);
   }
-  if (a->Has("prior")) {
-    auto p = a->GetNumbers("prior", 4);
+  if (a.Has("prior")) {
+    auto p = a.GetNumbers("prior", 4);
     if (!p.ok()) return Fail(p.status(), false);
     PositionPrior prior;
     prior.position = Eigen::Vector3d((*p)[0], (*p)[1], (*p)[2]);
@@ -607,20 +639,19 @@ int Run(const std::string& server, const RobotClientOptions& connection, const s
                 false);
   }
   // Read locally first so that a bad file is bad input (2), never a server error.
-  auto sub = LoadCloud(*a->Get("submap"), load);
+  auto sub = LoadCloud(*a.Get("submap"), load);
   if (!sub.ok()) return Fail(sub.status(), false);
-  auto reply = client->Align(id, *sub->cloud, call);
+  auto reply = client.Align(id, *sub->cloud, call);
   if (!reply.ok()) return Fail(reply.status(), true);
   // The core result, for the printers the offline tool shares.
   AlignResult r;
   r.hypotheses = reply->hypotheses;
   r.timings_ms = reply->timings_ms;
   r.diagnostics = wire::DiagnosticsFromProto(reply->diagnostics);
-  if (a->Has("json")) {
+  if (a.Has("json")) {
     std::cout << tools::ResultToJson(r, reply->preset, Eigen::Vector3d::Zero(), sub->offset).dump()
               << "\n";
-    if (auto png = a->Get("png"))
-      return WritePlacementsPng(*client, id, *sub->cloud, r, *png, true);
+    if (auto png = a.Get("png")) return WritePlacementsPng(client, id, *sub->cloud, r, *png, true);
     return kExitOk;
   }
   std::printf("map %s, preset %s, request %s: %zu hypotheses (%zu correspondences)\n",
@@ -635,137 +666,99 @@ int Run(const std::string& server, const RobotClientOptions& connection, const s
   if (r.hypotheses.empty()) std::printf("no confident answer\n");
   std::printf("time [ms]: align %.1f on the server, queue %.1f, receive %.1f, round trip %.1f\n",
               r.timings_ms.total, reply->queue_ms, reply->receive_ms, reply->round_trip_ms);
-  if (auto png = a->Get("png")) return WritePlacementsPng(*client, id, *sub->cloud, r, *png, false);
+  if (auto png = a.Get("png")) return WritePlacementsPng(client, id, *sub->cloud, r, *png, false);
   return kExitOk;
 }
 
-// An example of each command, for `mapalign-client COMMAND --help`.
-const std::map<std::string, std::string> kExamples = {
-    {"maps", "mapalign-client --server station:50051 --ca ca.pem --token-file robot.token maps"},
-    {"info", "mapalign-client info --map-id site --json"},
-    {"load", "mapalign-client load --map-id site --path /maps/site.las --wait"},
-    {"upload", "mapalign-client upload --map-id site --map uav.las --units feet --wait"},
-    {"align", "mapalign-client align --map-id site --submap scan.pcd --gravity 0,0,-9.81 --json"},
-    {"health", "mapalign-client health"},
-    {"bench", "mapalign-client bench --map-id site --submap scan.pcd --repeat 20 --concurrency 2"},
-    {"localize", "mapalign-client localize --map-id site --run runs/site-1/manifest.json --json"},
-    {"octomap", "mapalign-client octomap --map-id site --out fused.bt"},
-    {"traversability", "mapalign-client traversability --map-id site --png trav.png"},
-    {"watch", "mapalign-client watch --map-id site --max-updates 3"},
-};
-
-// The command of the command line: its first word that is neither a flag nor a connection
-// flag's value ("" when there is none).
-std::string CommandOf(int argc, char** argv,
-                      const std::vector<std::pair<std::string, std::string*>>& valued) {
-  for (int i = 1; i < argc; ++i) {
-    const std::string a = argv[i];
-    if (a.rfind("--", 0) != 0) return a;
-    for (const auto& [name, out] : valued) {
-      if (a == "--" + name) ++i;  // skip its value
-    }
+// Runs command `cmd` with its options `a` against `server`; the exit code.
+int Run(const std::string& server, const RobotClientOptions& connection, const std::string& cmd,
+        const tools::Args& a) {
+  auto load = LoadOptionsFrom(a);
+  if (!load.ok()) return Fail(load.status(), false);
+  RobotClientOptions copts = connection;
+  if (cmd == "align") {
+    auto t = a.GetDouble("timeout", 120.0);
+    if (!t.ok()) return Fail(t.status(), false);
+    if (!(*t > 0)) return Fail(absl::InvalidArgumentError("--timeout must be > 0"), false);
+    copts.timeout = std::chrono::milliseconds(static_cast<long long>(*t * 1000));
   }
-  return "";
+  auto created = RobotClient::Create(server, copts);
+  if (!created.ok()) return Fail(created.status(), false);
+  RobotClient& client = **created;
+  if (cmd == "health") {
+    auto serving = client.IsServing();
+    if (!serving.ok()) return Fail(serving.status(), true);
+    std::printf("%s\n", *serving ? "SERVING" : "NOT_SERVING");
+    return *serving ? kExitOk : kExitServer;
+  }
+  if (cmd == "maps") return Maps(client, a);
+  absl::Status s;
+  const std::string id = RequireId(a, &s);
+  if (!s.ok()) return Fail(s, false);
+  if (cmd == "info" || cmd == "load" || cmd == "upload")
+    return MapCommand(client, cmd, id, a, *load);
+  if (cmd == "bench") return Bench(client, id, a, *load);
+  if (cmd == "localize") return Localize(client, id, a);
+  if (IsFusionCommand(cmd)) return RunFusionCommand(client, cmd, id, a, Fail);
+  return AlignCommand(client, id, a, *load);
+}
+
+// The server and the connection options from the common flags and the environment; the
+// command line overrides MAPALIGN_SERVER and MAPALIGN_TOKEN_FILE. INVALID_ARGUMENT for a bad value.
+absl::Status ConnectionFrom(const tools::Args& c, std::string* server,
+                            RobotClientOptions* connection) {
+  *server =
+      c.Get("server").value_or(tools::EnvValue("MAPALIGN_SERVER").value_or("127.0.0.1:50051"));
+  connection->ca = c.Get("ca").value_or("");
+  connection->cert = c.Get("cert").value_or("");
+  connection->key = c.Get("key").value_or("");
+  connection->token = c.Get("token").value_or("");
+  connection->tls = c.Has("tls");
+  connection->channel.lb_policy = c.Get("lb-policy").value_or(connection->channel.lb_policy);
+  if (const std::string& lb = connection->channel.lb_policy;
+      !lb.empty() && lb != "round_robin" && lb != "pick_first") {
+    return absl::InvalidArgumentError(
+        absl::StrCat("--lb-policy: expected round_robin or pick_first, got '", lb, "'"));
+  }
+  if (auto keepalive = c.Get("keepalive-time-s")) {
+    double s = 0;
+    if (!absl::SimpleAtod(*keepalive, &s) || !(s >= 0) || s > 86400) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          "--keepalive-time-s: expected seconds in [0, 86400], got '", *keepalive, "'"));
+    }
+    connection->channel.keepalive_time =
+        std::chrono::milliseconds(static_cast<long long>(s * 1000));
+  }
+  std::string token_file = c.Get("token-file").value_or("");
+  if (token_file.empty() && connection->token.empty()) {
+    token_file = tools::EnvValue("MAPALIGN_TOKEN_FILE").value_or("");
+  }
+  if (!token_file.empty()) {
+    if (!connection->token.empty()) {
+      return absl::InvalidArgumentError("give --token or --token-file, not both");
+    }
+    auto token = net::ReadTokenFile(token_file);
+    if (!token.ok()) return token.status();
+    connection->token = std::move(*token);
+  }
+  return absl::OkStatus();
 }
 
 int Main(int argc, char** argv) {
   pcl::console::setVerbosityLevel(pcl::console::L_ALWAYS);
-  // The environment's server and token file, unless the command line gives them.
-  std::string server = tools::EnvValue("MAPALIGN_SERVER").value_or("127.0.0.1:50051");
-  RobotClientOptions connection;
-  std::string token_file, keepalive;
-  // Connection flags may come before the command (or after it, with the command's options).
-  const std::vector<std::pair<std::string, std::string*>> valued = {
-      {"server", &server},
-      {"ca", &connection.ca},
-      {"cert", &connection.cert},
-      {"key", &connection.key},
-      {"token", &connection.token},
-      {"token-file", &token_file},
-      {"lb-policy", &connection.channel.lb_policy},
-      {"keepalive-time-s", &keepalive}};
-  std::vector<char*> args(argv, argv + argc);
-  for (int i = 1; i < argc; ++i) {
-    const std::string a = argv[i];
-    if (a == "--version") {
-      std::cout << mapalign::VersionLine("mapalign-client");
-      return kExitOk;
-    }
-    if (a == "--help" || a == "-h") {  // anywhere; `mapalign-client align --help`: align's own
-      const auto example = kExamples.find(CommandOf(argc, argv, valued));
-      std::cout << (example != kExamples.end() ? tools::CommandHelp(kUsage, "mapalign-client",
-                                                                    example->first, example->second)
-                                               : std::string(kUsage));
-      return kExitOk;
-    }
-  }
-  for (std::size_t i = 1; i < args.size();) {
-    const std::string arg = args[i];
-    if (arg == "--tls") {
-      connection.tls = true;
-      args.erase(args.begin() + i);
-      continue;
-    }
-    bool taken = false;
-    for (const auto& [name, out] : valued) {
-      const std::string flag = "--" + name;
-      if (arg == flag) {
-        if (i + 1 >= args.size()) {
-          std::cerr << "mapalign-client: " << flag << ": missing value\n";
-          return kExitBadInput;
-        }
-        *out = args[i + 1];
-        args.erase(args.begin() + i, args.begin() + i + 2);
-        taken = true;
-      } else if (arg.rfind(flag + "=", 0) == 0) {
-        *out = arg.substr(flag.size() + 1);
-        args.erase(args.begin() + i);
-        taken = true;
-      }
-      if (taken) break;
-    }
-    if (!taken) ++i;
-  }
-  if (const std::string& lb = connection.channel.lb_policy;
-      !lb.empty() && lb != "round_robin" && lb != "pick_first") {
-    std::cerr << "mapalign-client: --lb-policy: expected round_robin or pick_first, got '" << lb
-              << "'\n";
-    return kExitBadInput;
-  }
-  if (!keepalive.empty()) {
-    double s = 0;
-    if (!absl::SimpleAtod(keepalive, &s) || !(s >= 0) || s > 86400) {
-      std::cerr << "mapalign-client: --keepalive-time-s: expected seconds in [0, 86400], got '"
-                << keepalive << "'\n";
-      return kExitBadInput;
-    }
-    connection.channel.keepalive_time = std::chrono::milliseconds(static_cast<long long>(s * 1000));
-  }
-  if (token_file.empty() && connection.token.empty()) {
-    token_file = tools::EnvValue("MAPALIGN_TOKEN_FILE").value_or("");
-  }
-  if (!token_file.empty()) {
-    if (!connection.token.empty()) {
-      std::cerr << "mapalign-client: give --token or --token-file, not both\n";
-      return kExitBadInput;
-    }
-    auto token = net::ReadTokenFile(token_file);
-    if (!token.ok()) {
-      std::cerr << "mapalign-client: " << token.status().message() << "\n";
-      return kExitBadInput;
-    }
-    connection.token = std::move(*token);
-  }
-  if (args.size() < 2) {
-    std::cerr << kUsage;
-    return kExitBadInput;
-  }
-  const std::string cmd = args[1];
-  if (cmd == "--help" || cmd == "-h" || cmd == "help") {
-    std::cout << kUsage;
+  auto line =
+      tools::ParseCommandLine(ClientSpec(), mapalign::VersionLine("mapalign-client"), argc, argv);
+  if (!line.ok()) return Fail(line.status(), false);
+  if (!line->output.empty()) {
+    std::cout << line->output;
     return kExitOk;
   }
-  return Run(server, connection, cmd, static_cast<int>(args.size()), args.data());
+  std::string server;
+  RobotClientOptions connection;
+  if (absl::Status s = ConnectionFrom(line->common, &server, &connection); !s.ok()) {
+    return Fail(s, false);
+  }
+  return Run(server, connection, line->command, line->args);
 }
 
 }  // namespace

@@ -9,7 +9,7 @@ PACKAGES=(
   libpng-dev  # core/fusion PNG renders
   libgtest-dev libgmock-dev libbenchmark-dev prometheus-cpp-dev
   nlohmann-json3-dev libspdlog-dev
-  libcli11-dev  # command-line parsing (client/load)
+  libcli11-dev  # command-line parsing of every binary (tools/common/cli.cc, client/load, server)
   libssl-dev  # net/tls.cc (PEM checks), server/auth.cc (SHA-256, CRYPTO_memcmp)
 )
 # docker-compose validates docker-compose.yml without an engine (tests/deploy_compose_test.sh).

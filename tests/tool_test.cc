@@ -184,7 +184,7 @@ TEST_F(ToolTest, HelpAndPresets) {
   for (const char* args : {"register --help", "simulate --help", "eval -h"}) {
     const ToolRun h = RunTool(args);
     EXPECT_EQ(h.exit_code, 0) << args << "\n" << h.err;
-    EXPECT_NE(h.out.find("usage: mapalign"), std::string::npos) << args;
+    EXPECT_NE(h.out.find("Usage: mapalign "), std::string::npos) << args;
   }
   const ToolRun p = RunTool("presets");
   EXPECT_EQ(p.exit_code, 0);
@@ -213,26 +213,48 @@ TEST(ToolVersion, VersionsNameTheCommit) {
   }
 }
 
-// `COMMAND --help` of mapalign and mapalign-client: exit 0, that command's entry (and no other
-// command's), an example of it and the general part (exit codes).
+// `COMMAND --help` of mapalign and mapalign-client (CLI11, tools/common/cli.h): exit 0, that
+// command's usage and options (and no other command's), an example of it and the footer (exit
+// codes).
 TEST(ToolHelp, EveryCommandHasItsOwnHelpWithAnExample) {
-  const std::vector<std::pair<std::string, std::vector<std::string>>> tools = {
-      {MAPALIGN_TOOL_PATH, {"register", "index", "demo", "simulate", "submap", "eval", "presets"}},
-      {MAPALIGN_CLIENT_PATH,
-       {"maps", "info", "load", "upload", "align", "health", "bench", "localize", "octomap",
-        "traversability", "watch"}}};
-  for (const auto& [path, commands] : tools) {
-    if (path.empty()) continue;  // no service build
-    for (const std::string& c : commands) {
-      const ToolRun h = RunBinary(path, c + " --help");
+  struct Tool {
+    std::string name, path;
+    std::vector<std::pair<std::string, std::string>> commands;  // command, one of its options
+  };
+  const std::vector<Tool> tools = {{"mapalign",
+                                    MAPALIGN_TOOL_PATH,
+                                    {{"register", "--submap FILE"},
+                                     {"index", "--out FILE"},
+                                     {"demo", "--with-gravity"},
+                                     {"simulate", "--scene NAME"},
+                                     {"submap", "--truth-out FILE"},
+                                     {"eval", "--max-scans N"},
+                                     {"presets", "-h,--help"}}},
+                                   {"mapalign-client",
+                                    MAPALIGN_CLIENT_PATH,
+                                    {{"maps", "--json"},
+                                     {"info", "--map-id ID"},
+                                     {"load", "--wait-timeout S"},
+                                     {"upload", "--units UNIT"},
+                                     {"align", "--gravity GX,GY,GZ"},
+                                     {"health", "-h,--help"},
+                                     {"bench", "--concurrency C"},
+                                     {"localize", "--max-submap-points N"},
+                                     {"octomap", "--known-version V"},
+                                     {"traversability", "--max-slope DEG"},
+                                     {"watch", "--max-updates N"}}}};
+  for (const Tool& tool : tools) {
+    if (tool.path.empty()) continue;  // no service build
+    for (const auto& [c, option] : tool.commands) {
+      const ToolRun h = RunBinary(tool.path, c + " --help");
       EXPECT_EQ(h.exit_code, 0) << c << "\n" << h.err;
-      EXPECT_NE(h.out.find("usage: "), std::string::npos) << c;
-      EXPECT_NE(h.out.find("\n  " + c + " "), std::string::npos) << c << "\n" << h.out;
-      EXPECT_NE(h.out.find("example:\n  "), std::string::npos) << c;
+      EXPECT_NE(h.out.find("Usage: " + tool.name + " " + c + " "), std::string::npos) << h.out;
+      EXPECT_NE(h.out.find("\n  " + option), std::string::npos) << c << "\n" << h.out;
+      EXPECT_NE(h.out.find("Example:\n  " + tool.name + " "), std::string::npos) << c;
       EXPECT_NE(h.out.find(" " + c + " "), std::string::npos) << c;
       EXPECT_NE(h.out.find("xit codes"), std::string::npos) << c;
-      const std::string other = c == "eval" ? "\n  register " : "\n  eval ";
-      EXPECT_EQ(h.out.find(other), std::string::npos) << c << ": another command's entry";
+      const std::string other = c == "eval" ? " register " : " eval ";
+      EXPECT_EQ(h.out.find(other), std::string::npos) << c << ": another command's help";
     }
   }
 }

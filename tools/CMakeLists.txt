@@ -1,9 +1,10 @@
-add_library(mapalign_tooling common/args.cc common/progress.cc common/result_json.cc
+add_library(mapalign_tooling common/args.cc common/cli.cc common/progress.cc common/result_json.cc
             common/run_manifest.cc)
 add_library(mapalign::tooling ALIAS mapalign_tooling)
 target_include_directories(mapalign_tooling PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(mapalign_tooling PUBLIC mapalign::pipeline mapalign::util
-                      nlohmann_json::nlohmann_json absl::statusor absl::strings)
+                      nlohmann_json::nlohmann_json absl::statusor absl::strings
+                      PRIVATE CLI11::CLI11)
 mapalign_set_warnings(mapalign_tooling)
 
 # The evaluation's run loader: for the tool and the peer evaluation (bench/), not the client.

@@ -1,25 +1,24 @@
-// A small command-line parser for sub-command tools: --key value, --key=value and --flag.
+// The options one command was given (tools/common/cli.h fills it) and their typed reading.
 #pragma once
 
 #include <map>
 #include <optional>
 #include <set>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "absl/status/statusor.h"
-#include "absl/strings/string_view.h"
 
 namespace mapalign::tools {
 
-/// Parsed options of one sub-command.
+/// The options of one command as given: values by name (without "--") and flags.
 class Args {
  public:
-  /// Parses argv[first..]; `flags` are the options that take no value, `valued` those that take
-  /// one. Errors: INVALID_ARGUMENT for an unknown option, a missing value or a positional argument.
-  static absl::StatusOr<Args> Parse(int argc, char** argv, int first,
-                                    const std::set<std::string>& valued,
-                                    const std::set<std::string>& flags);
+  /// Records --name VALUE (a later Set of the same name replaces it).
+  void Set(const std::string& name, std::string value) { values_[name] = std::move(value); }
+  /// Records the flag --name.
+  void SetFlag(const std::string& name) { flags_.insert(name); }
 
   /// True when --name was given.
   bool Has(const std::string& name) const;
@@ -42,12 +41,5 @@ class Args {
 /// The environment variable `name` when it is set and not empty, else nullopt: the fallback of a
 /// connection flag (MAPALIGN_SERVER, MAPALIGN_TOKEN_FILE) that the command line overrides.
 std::optional<std::string> EnvValue(const char* name);
-
-/// The help of one command of `usage` (a text with a "commands:" list whose entries start with
-/// "  NAME " and continue on deeper-indented lines, then a blank line and the general part):
-/// "usage: PROGRAM COMMAND [options]", the command's entry, "example:" with `example`, and the
-/// general part. Empty when `usage` lists no such command.
-std::string CommandHelp(absl::string_view usage, absl::string_view program,
-                        absl::string_view command, absl::string_view example);
 
 }  // namespace mapalign::tools

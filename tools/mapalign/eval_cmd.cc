@@ -24,6 +24,7 @@
 #include "core/util/file.h"
 #include "tools/common/args.h"
 #include "tools/common/eval_run.h"
+#include "tools/common/progress.h"
 #include "tools/common/result_json.h"
 #include "tools/common/run_manifest.h"
 #include "tools/mapalign/commands.h"
@@ -87,19 +88,33 @@ std::string ToCsv(const EvalReport& r, const std::string& scene) {
 
 }  // namespace
 
-int SubmapCommand(int argc, char** argv) {
-  auto a = Args::Parse(argc, argv, 2, {"run", "scans", "voxel-size", "out", "truth-out"}, {});
-  if (!a.ok()) return ReportFailure(a.status());
-  if (!a->Has("run") || !a->Has("out")) {
+CommandSpec SubmapSpec() {
+  return {
+      "submap",
+      "a run's first scans accumulated in the odometry frame (a robot's sub-map)",
+      "Writes the sub-map a robot would send: the run's first K scans in the odometry frame,\n"
+      "voxelised if M > 0; --truth-out writes its ground truth {\"T_map_submap\": [16 numbers,\n"
+      "row-major]} (what mapalign-load --truth reads).",
+      "mapalign submap --run runs/site-1/manifest.json --scans 20 --out sub.pcd --truth-out "
+      "truth.json",
+      {{"run", "MANIFEST", "the run's manifest.json (`mapalign simulate`) (required)"},
+       {"out", "FILE", "the sub-map to write (.pcd) (required)"},
+       {"scans", "K", "scans accumulated (default: all)"},
+       {"voxel-size", "M", "voxel the sub-map is thinned to [m] (default 0: none)"},
+       {"truth-out", "FILE", "also write the sub-map's ground truth (JSON)"}}};
+}
+
+int SubmapCommand(const Args& a) {
+  if (!a.Has("run") || !a.Has("out")) {
     return ReportFailure(
         absl::InvalidArgumentError("submap: --run MANIFEST and --out FILE are required"));
   }
   namespace fs = std::filesystem;
-  const fs::path manifest_path = *a->Get("run");
+  const fs::path manifest_path = *a.Get("run");
   auto manifest = ReadManifest(manifest_path.string());
   if (!manifest.ok()) return ReportFailure(manifest.status());
-  auto scans = a->GetInt("scans", static_cast<long long>(manifest->scans.size()));
-  auto voxel = a->GetDouble("voxel-size", 0.0);
+  auto scans = a.GetInt("scans", static_cast<long long>(manifest->scans.size()));
+  auto voxel = a.GetDouble("voxel-size", 0.0);
   if (!scans.ok()) return ReportFailure(scans.status());
   if (!voxel.ok()) return ReportFailure(voxel.status());
   if (*scans < 1 || *scans > static_cast<long long>(manifest->scans.size()) || *voxel < 0) {
@@ -110,8 +125,8 @@ int SubmapCommand(int argc, char** argv) {
   if (!run.ok()) return ReportFailure(run.status());
   auto local = AccumulateLocalMap(*run, static_cast<int>(*scans), *voxel);
   if (!local.ok()) return ReportFailure(local.status());
-  if (absl::Status s = SavePcd(*a->Get("out"), **local); !s.ok()) return ReportFailure(s);
-  if (auto truth = a->Get("truth-out")) {
+  if (absl::Status s = SavePcd(*a.Get("out"), **local); !s.ok()) return ReportFailure(s);
+  if (auto truth = a.Get("truth-out")) {
     nlohmann::json t = nlohmann::json::array();
     const Eigen::Matrix4d T = run->T_map_odom.matrix();
     for (int r = 0; r < 4; ++r) {
@@ -123,15 +138,16 @@ int SubmapCommand(int argc, char** argv) {
     }
   }
   std::printf("sub-map of %lld scans: %zu points -> %s\n", static_cast<long long>(*scans),
-              (*local)->size(), a->Get("out")->c_str());
+              (*local)->size(), a.Get("out")->c_str());
   return 0;
 }
 
 // `eval --sessions N`: Localize sessions replayed (core/eval/sessions.h) with the protocol's
 // parameters (the first configuration's preset, k-step, seed, perturbation, local voxel);
-// writes OUT/sessions.json.
+// writes OUT/sessions.json. `progress` is finished before anything is printed.
 int SessionsCommand(const EvalRun& run, const EvalParams& e, int sessions,
-                    const std::string& manifest, const std::optional<std::string>& out) {
+                    const std::string& manifest, const std::optional<std::string>& out,
+                    Progress* progress) {
   SessionParams p;
   if (!e.presets.empty()) {
     auto c = ParseEvalConfig(e.presets.front());
@@ -151,6 +167,7 @@ int SessionsCommand(const EvalRun& run, const EvalParams& e, int sessions,
   p.progress = e.progress;
   const auto t0 = std::chrono::steady_clock::now();
   auto report = RunSessions(run, p);
+  progress->Finish();
   if (!report.ok()) return ReportFailure(report.status());
   const auto shown = [](const ShownAnswer& s) {
     return nlohmann::json{{"probability", s.probability}, {"right", s.right}};
@@ -204,55 +221,75 @@ int SessionsCommand(const EvalRun& run, const EvalParams& e, int sessions,
   return 0;
 }
 
-int EvalCommand(int argc, char** argv) {
+CommandSpec EvalSpec() {
+  return {
+      "eval",
+      "the paper's protocol on a run: success, errors and time per configuration",
+      "Local maps of k = 1..N scans under R random SE(3) perturbations; writes results.json,\n"
+      "results.csv and reliability.csv (plots: scripts/plot_eval.py). Configurations:\n"
+      "PRESET[+ransac|+fgr|+clique][+gravity][+prior][+grid|+nogrid] (+grid: the cross-view\n"
+      "search alone, +nogrid: without it), \"clique\" and \"gravity\" (= default+clique,\n"
+      "default+gravity), \"all\" (the 12 presets). Gravity rows get the true gravity tilted by\n"
+      "--gravity-tilt, prior rows the robot's position moved --prior-error m with radius\n"
+      "--prior-radius. --sessions N: instead, N Localize sessions replayed on the full map (an\n"
+      "alignment every --k-step scans of one growing sub-map under one unknown pose), each answer\n"
+      "judged alone and as the session's accumulated belief; writes OUT/sessions.json. On a\n"
+      "terminal the progress goes to stderr (--quiet: not).",
+      "mapalign eval --run runs/site-1/manifest.json --presets default,shot --max-scans 40 "
+      "--trials 5 --out out/site-1",
+      {{"run", "MANIFEST", "the run's manifest.json (`mapalign simulate`) (required)"},
+       {"presets", "LIST", "configurations, comma-separated (default: all presets)"},
+       {"max-scans", "N", "largest local map, in scans (default: all)"},
+       {"trials", "R", "random perturbations per local map, 1..10000 (default 10)"},
+       {"setups", "LIST", "basic, intermediate, complex (default: all three)"},
+       {"out", "DIR", "where the results are written (default: eval/ beside the manifest)"},
+       {"seed", "N", "seed of the perturbations (default 1)"},
+       {"k-step", "S", "local maps of 1, 1+S, 1+2S, ... scans (default 1)"},
+       {"voxel-size", "M", "working voxel [m] (default: chosen from the map)"},
+       {"descriptor-radius", "M", "descriptor support radius [m] (default: the preset's)"},
+       {"jobs", "J", "trials registered in parallel, 0..256 (default 0: all cores)"},
+       {"margin", "M", "added around a local map's footprint to crop the map [m] (default 5)"},
+       {"perturbation", "M", "translation of the perturbations, per axis [m] (default 20)"},
+       {"local-voxel", "M", "voxel of the accumulated local maps [m] (default 0.1)"},
+       {"estimator", "NAME", "ransac, fgr or clique, for configurations that name none"},
+       {"gravity-tilt", "DEG", "error of the given gravity, in [0, 90) (default 1)"},
+       {"prior-radius", "M", "radius of the position prior [m] (default 60)"},
+       {"prior-error", "M", "error of the position prior [m] (default 5)"},
+       {"max-tilt", "DEG", "perturbations of any yaw and at most this tilt (default 180)"},
+       {"all-candidates", "",
+        "every grid candidate refined and every hypothesis returned (a study\nof the ranking; "
+        "slower than the product)"},
+       {"refine-candidates", "N",
+        "grid candidates refined in full, 0..256 (default: the preset's)"},
+       {"max-hypotheses", "N", "distinct hypotheses recorded per trial (default: the preset's)"},
+       {"sessions", "N", "replay N Localize sessions instead (1..1000)"},
+       {"quiet", "", "no progress on stderr"}}};
+}
+
+int EvalCommand(const Args& a) {
   pcl::console::setVerbosityLevel(pcl::console::L_ALWAYS);
-  const std::set<std::string> valued = {"run",
-                                        "presets",
-                                        "max-scans",
-                                        "trials",
-                                        "setups",
-                                        "out",
-                                        "seed",
-                                        "k-step",
-                                        "voxel-size",
-                                        "descriptor-radius",
-                                        "jobs",
-                                        "margin",
-                                        "perturbation",
-                                        "local-voxel",
-                                        "estimator",
-                                        "gravity-tilt",
-                                        "prior-radius",
-                                        "prior-error",
-                                        "max-tilt",
-                                        "refine-candidates",
-                                        "max-hypotheses",
-                                        "sessions"};
-  auto a = Args::Parse(argc, argv, 2, valued, {"quiet", "all-candidates"});
-  if (!a.ok()) return ReportFailure(a.status());
-  if (!a->Has("run"))
-    return ReportFailure(absl::InvalidArgumentError("--run MANIFEST is required"));
+  if (!a.Has("run")) return ReportFailure(absl::InvalidArgumentError("--run MANIFEST is required"));
   namespace fs = std::filesystem;
-  const fs::path manifest_path = *a->Get("run");
+  const fs::path manifest_path = *a.Get("run");
   auto manifest = ReadManifest(manifest_path.string());
   if (!manifest.ok()) return ReportFailure(manifest.status());
   const fs::path base = manifest_path.parent_path();
 
   EvalParams p;
-  auto max_scans = a->GetInt("max-scans", 0);
-  auto trials = a->GetInt("trials", 10);
-  auto seed = a->GetInt("seed", 1);
-  auto k_step = a->GetInt("k-step", 1);
-  auto voxel = a->GetDouble("voxel-size", 0.0);
-  auto radius = a->GetDouble("descriptor-radius", 0.0);
-  auto jobs = a->GetInt("jobs", 0);
-  auto margin = a->GetDouble("margin", p.crop_margin);
-  auto perturbation = a->GetDouble("perturbation", p.perturbation_translation);
-  auto local_voxel = a->GetDouble("local-voxel", p.local_map_voxel);
-  auto tilt = a->GetDouble("gravity-tilt", p.gravity_tilt_error / kDeg);
-  auto prior_radius = a->GetDouble("prior-radius", p.prior_radius);
-  auto prior_error = a->GetDouble("prior-error", p.prior_error);
-  auto max_tilt = a->GetDouble("max-tilt", p.perturbation_max_tilt / kDeg);
+  auto max_scans = a.GetInt("max-scans", 0);
+  auto trials = a.GetInt("trials", 10);
+  auto seed = a.GetInt("seed", 1);
+  auto k_step = a.GetInt("k-step", 1);
+  auto voxel = a.GetDouble("voxel-size", 0.0);
+  auto radius = a.GetDouble("descriptor-radius", 0.0);
+  auto jobs = a.GetInt("jobs", 0);
+  auto margin = a.GetDouble("margin", p.crop_margin);
+  auto perturbation = a.GetDouble("perturbation", p.perturbation_translation);
+  auto local_voxel = a.GetDouble("local-voxel", p.local_map_voxel);
+  auto tilt = a.GetDouble("gravity-tilt", p.gravity_tilt_error / kDeg);
+  auto prior_radius = a.GetDouble("prior-radius", p.prior_radius);
+  auto prior_error = a.GetDouble("prior-error", p.prior_error);
+  auto max_tilt = a.GetDouble("max-tilt", p.perturbation_max_tilt / kDeg);
   for (const absl::Status& s : {max_scans.status(), trials.status(), seed.status(), k_step.status(),
                                 voxel.status(), radius.status(), jobs.status(), margin.status(),
                                 perturbation.status(), local_voxel.status(), tilt.status(),
@@ -270,7 +307,7 @@ int EvalCommand(int argc, char** argv) {
   p.gravity_tilt_error = *tilt * kDeg;
   p.prior_radius = *prior_radius;
   p.prior_error = *prior_error;
-  if (auto e = a->Get("estimator")) {
+  if (auto e = a.Get("estimator")) {
     auto kind = ParseEstimatorKind(*e);
     if (!kind.ok()) return ReportFailure(kind.status());
     p.estimator = *kind;
@@ -291,7 +328,7 @@ int EvalCommand(int argc, char** argv) {
   p.crop_margin = *margin;
   p.perturbation_translation = *perturbation;
   p.local_map_voxel = *local_voxel;
-  if (auto list = a->Get("presets")) {
+  if (auto list = a.Get("presets")) {
     // "all" stands for the 12 presets, and may be followed by more configurations ("all,clique").
     for (const absl::string_view name : absl::StrSplit(*list, ',', absl::SkipEmpty())) {
       if (name == "all") {
@@ -303,7 +340,7 @@ int EvalCommand(int argc, char** argv) {
       }
     }
   }
-  if (auto list = a->Get("setups")) {
+  if (auto list = a.Get("setups")) {
     p.setups.clear();
     for (const absl::string_view name : absl::StrSplit(*list, ',', absl::SkipEmpty())) {
       auto s = ParseEvalSetup(std::string(name));
@@ -312,36 +349,39 @@ int EvalCommand(int argc, char** argv) {
     }
     if (p.setups.empty()) return ReportFailure(absl::InvalidArgumentError("--setups: empty"));
   }
-  p.all_candidates = a->Has("all-candidates");
-  auto refine = a->GetInt("refine-candidates", 0);
+  p.all_candidates = a.Has("all-candidates");
+  auto refine = a.GetInt("refine-candidates", 0);
   if (!refine.ok()) return ReportFailure(refine.status());
   if (*refine < 0 || *refine > 256) {
     return ReportFailure(absl::InvalidArgumentError("eval: --refine-candidates in [0, 256]"));
   }
   p.refine_candidates = static_cast<int>(*refine);
-  auto max_h = a->GetInt("max-hypotheses", 0);
+  auto max_h = a.GetInt("max-hypotheses", 0);
   if (!max_h.ok()) return ReportFailure(max_h.status());
   if (*max_h < 0 || *max_h > 100) {
     return ReportFailure(absl::InvalidArgumentError("eval: --max-hypotheses in [0, 100]"));
   }
   p.max_hypotheses = static_cast<int>(*max_h);
-  if (!a->Has("quiet")) {
-    p.progress = [](const std::string& line) { std::cerr << line << std::endl; };
+  // On a terminal: the last finished step, on one line redrawn in place.
+  Progress progress("eval", 0.0, "", !a.Has("quiet"));
+  if (progress.enabled()) {
+    p.progress = [&progress](const std::string& line) { progress.Update(0.0, line); };
   }
 
   auto run = LoadEvalRun(*manifest, base, p.max_scans);
   if (!run.ok()) return ReportFailure(run.status());
-  if (a->Has("sessions")) {
-    auto sessions = a->GetInt("sessions", 3);
+  if (a.Has("sessions")) {
+    auto sessions = a.GetInt("sessions", 3);
     if (!sessions.ok()) return ReportFailure(sessions.status());
     if (*sessions < 1 || *sessions > 1000) {
       return ReportFailure(absl::InvalidArgumentError("eval: --sessions in [1, 1000]"));
     }
     return SessionsCommand(*run, p, static_cast<int>(*sessions), manifest_path.string(),
-                           a->Get("out"));
+                           a.Get("out"), &progress);
   }
 
   auto report = RunEvaluation(*run, p);
+  progress.Finish();
   if (!report.ok()) return ReportFailure(report.status());
 
   nlohmann::json j;
@@ -440,7 +480,7 @@ int EvalCommand(int argc, char** argv) {
   const auto pick = PickAcceptanceThreshold(report->acceptance, 0.01);
   j["acceptance_threshold_1pct"] = pick ? nlohmann::json(*pick) : nlohmann::json();
 
-  const fs::path out = a->Get("out").value_or((base / "eval").string());
+  const fs::path out = a.Get("out").value_or((base / "eval").string());
   std::error_code ec;
   fs::create_directories(out, ec);
   if (ec) return ReportFailure(absl::InternalError(absl::StrCat("cannot create ", out.string())));

@@ -4,7 +4,6 @@
 #include <cmath>
 #include <cstdio>
 #include <iostream>
-#include <map>
 #include <string>
 
 #include "absl/status/statusor.h"
@@ -21,6 +20,7 @@
 #include "core/util/file.h"
 #include "core/util/version.h"
 #include "tools/common/args.h"
+#include "tools/common/cli.h"
 #include "tools/common/progress.h"
 #include "tools/common/result_json.h"
 #include "tools/common/run_manifest.h"
@@ -32,96 +32,102 @@ namespace {
 constexpr int kExitOk = 0;
 constexpr int kExitBadInput = 2;
 
-constexpr char kUsage[] =
-    R"(usage: mapalign <command> [options]   (--help: this text; COMMAND --help: its own; --version)
+// Options several commands share.
+const OptionSpec kPresetOpt{"preset", "NAME", "a preset (`mapalign presets`); default: default"};
+const OptionSpec kVoxelOpt{"voxel-size", "M",
+                           "working voxel [m]; default: chosen from the map's point spacing"};
+const OptionSpec kRadiusOpt{"descriptor-radius", "M",
+                            "descriptor support radius [m]; default: the preset's, from the voxel"};
+const OptionSpec kEstimatorOpt{"estimator", "NAME", "ransac, fgr or clique; default: the preset's"};
+const OptionSpec kThreadsOpt{"threads", "N", "OpenMP threads (default 0: all cores)"};
+const OptionSpec kUnitsOpt{"units", "UNIT", "unit of .las files: metres (default) or feet"};
+const OptionSpec kGridOpt{"grid", "MODE",
+                          "the cross-view search on height-above-terrain grids: auto (the\n"
+                          "default preset's: with the descriptors, for sub-maps >= 20 m across),\n"
+                          "only (descriptor stages skipped) or off"};
 
-commands:
-  register  --map MAP | --map-index FILE  --submap SUBMAP  [--preset NAME] [--voxel-size M]
-            [--descriptor-radius M] [--estimator ransac|fgr|clique] [--seed N] [--threads N]
-            [--max-hypotheses K] [--min-confidence C] [--units metres|feet]
-            [--submap-descriptor-voxel M] [--gravity X,Y,Z] [--prior X,Y,Z,R] [--json]
-            [--grid auto|only|off] [--png FILE]
-            Registers SUBMAP into MAP; prints ranked hypotheses T_map_submap (p_map = T * p_sub),
-            each with its probability (the rest is "none of these") and standard deviations.
-            --png: a top-down picture of the map with the sub-map at each hypothesis.
-            --voxel-size: the working voxel [m]; default: chosen from the map's point spacing
-            (an index keeps the one it was built with).
-            --grid: the cross-view search on height-above-terrain grids (gravity estimated from
-            the sub-map when --gravity is not given): auto (the default preset's: with the
-            descriptors, for sub-maps >= 20 m across), only (descriptor stages skipped), off.
-            --gravity: the sub-map's gravity direction in its own frame (IMU; any length > 0):
-            yaw + translation are searched (4-DoF), ICP stays 6-DoF.
-            --prior: approximate position in the map file's frame [m] and radius R > 0 [m]:
-            only map key-points within R in xy of it are matched.
-  index     --map MAP --out FILE [--preset NAME] [--voxel-size M] [--descriptor-radius M]
-            [--threads N] [--units metres|feet] [--grid auto|only|off] [--quiet]
-            Computes the map side once and saves it; `register --map-index FILE` reuses it.
-            On a terminal its progress goes to stderr (--quiet: not).
-  demo      [--seed N] [--preset NAME] [--voxel-size M] [--descriptor-radius M] [--json]
-            [--estimator ransac|fgr|clique] [--with-gravity]
-            Synthesises a site (aerial-like map, ground-like sub-map under a random SE(3)),
-            registers it and reports the error against the ground truth; --with-gravity gives
-            the registration the sub-map's true gravity (4-DoF search).
-  simulate  --scene outdoor|indoor|autzen|tile --out DIR [--seed N] [--scans N] [--drift T[,YAW]]
-            [--spacing M] [--scale-error S] [--uav-ray-spacing M] [--map-voxel M] [--tile LAS]
-            Simulates a search-and-rescue run: DIR/map.pcd (UAV map), DIR/scans/scan_XXXX.pcd
-            (sensor frame) and DIR/manifest.json (odometry poses, ground truth T_map_odom).
-            --drift: odometry error per metre driven (fraction, yaw deg).
-            --scene tile: ground runs over a real airborne tile [--tile-scene 3d|height-grid]
-            [--tile-units feet|metres] [--lidar vlp16|hdl32|os64] [--uav-map lidar|photogrammetry]
-            [--uav-altitude M] [--uav-outliers F] [--no-obliques]: 3d builds terrain, building
-            prisms and trees (trunk + crown) from the tile; the map is the tile itself (lidar)
-            or a multi-view-stereo-like map from nadir and oblique images (photogrammetry).
-            --scene outdoor --uav-map lidar: the site's map is an airborne LiDAR survey
-            (flight lines at --uav-altitude M, default 80; returns every --uav-ray-spacing M,
-            default 0.75) in place of the ray-cast camera map.
-  submap    --run DIR/manifest.json --out FILE.pcd [--scans K] [--voxel-size M]
-            [--truth-out FILE.json]
-            The run's first K scans (default all) accumulated in the odometry frame (the sub-map
-            a robot would send), voxelised if M > 0; --truth-out writes its ground truth
-            {"T_map_submap": [16 numbers, row-major]} (what mapalign-load --truth reads).
-  eval      --run DIR/manifest.json [--presets a,b,...|all] [--max-scans N] [--trials R]
-            [--setups basic,intermediate,complex] [--out DIR] [--seed N] [--k-step S]
-            [--voxel-size M] [--descriptor-radius M] [--jobs J] [--margin M] [--quiet]
-            [--estimator ransac|fgr|clique] [--gravity-tilt DEG] [--prior-radius M]
-            [--prior-error M] [--max-tilt DEG] [--all-candidates]
-            [--refine-candidates N] [--max-hypotheses N] [--sessions N]
-            The paper's protocol: local maps of k = 1..N scans under R random SE(3) perturbations;
-            writes results.json, results.csv and reliability.csv (plots: scripts/plot_eval.py).
-            Configurations: PRESET[+ransac|+fgr|+clique][+gravity][+prior][+grid|+nogrid]
-            (+grid: the cross-view search alone, +nogrid: without it), "clique" and
-            "gravity" (= default+clique, default+gravity), "all" (the 12 presets).
-            --estimator applies to configurations that do not name one; gravity rows get the
-            true gravity tilted by --gravity-tilt (default 1 deg), prior rows the robot's
-            position moved --prior-error m (default 5) with radius --prior-radius (default 60).
-            --max-tilt: perturbations of any yaw and at most this tilt (default 180: uniform).
-            --all-candidates: every grid candidate refined and every hypothesis returned (a
-            study of the ranking; slower than the product). --refine-candidates: grid
-            candidates refined in full (default: the preset's, 8). --max-hypotheses: distinct
-            hypotheses recorded per trial (default: the preset's, 5).
-            --sessions N: instead, N Localize sessions replayed on the full map (an alignment
-            every --k-step scans of one growing sub-map under one unknown pose), each answer
-            judged alone and as the session's accumulated belief; writes OUT/sessions.json.
-  presets   Lists preset names.
+CommandSpec RegisterSpec() {
+  return {
+      "register",
+      "registers a sub-map into a map: ranked hypotheses T_map_submap",
+      "Prints ranked hypotheses T_map_submap (p_map = T * p_sub), each with its probability\n"
+      "(the rest is \"none of these\") and standard deviations. Give --map or --map-index.\n"
+      "Without --gravity the grid search estimates gravity from the sub-map.",
+      "mapalign register --map uav.las --submap scan.pcd --json",
+      {{"map", "FILE", "the UAV map (.pcd, .ply, .las)"},
+       {"map-index", "FILE", "a map index saved by `mapalign index` (keeps its preset, voxel)"},
+       {"submap", "FILE", "the robot's sub-map, in its own frame (required)"},
+       kPresetOpt,
+       kVoxelOpt,
+       kRadiusOpt,
+       kEstimatorOpt,
+       {"seed", "N", "seed of the random stages (default 42)"},
+       kThreadsOpt,
+       {"max-hypotheses", "K", "hypotheses reported at most, 1..100 (default: the preset's)"},
+       {"min-confidence", "C",
+        "hypotheses less probable than C in [0,1] are not reported\n(default: the preset's)"},
+       kUnitsOpt,
+       {"submap-descriptor-voxel", "M",
+        "the sub-map's descriptors on a cloud this coarse [m]; 0 (default):\nthe working voxel"},
+       {"gravity", "X,Y,Z",
+        "the sub-map's gravity direction in its own frame (IMU; any length\n"
+        "> 0): yaw + translation are searched (4-DoF), ICP stays 6-DoF"},
+       {"prior", "X,Y,Z,R",
+        "approximate position in the map file's frame [m] and radius R > 0\n"
+        "[m]: only map key-points within R in xy of it are matched"},
+       kGridOpt,
+       {"png", "FILE", "a top-down picture of the map with the sub-map at each hypothesis"},
+       {"json", "", "one JSON object on stdout"}}};
+}
 
-Files: .pcd, .ply, .las (uncompressed LAS 1.2-1.4; --units sets their unit, default metres).
-Exit codes: 0 success (also when no hypothesis is confident), 2 bad input, 1 internal error.
-)";
+CommandSpec IndexSpec() {
+  return {"index",
+          "computes the map side once and saves it (`register --map-index`)",
+          "On a terminal its progress goes to stderr (--quiet: not).",
+          "mapalign index --map uav.las --out uav.idx",
+          {{"map", "FILE", "the UAV map (.pcd, .ply, .las) (required)"},
+           {"out", "FILE", "the index to write (required)"},
+           kPresetOpt,
+           kVoxelOpt,
+           kRadiusOpt,
+           kThreadsOpt,
+           kUnitsOpt,
+           kGridOpt,
+           {"quiet", "", "no progress on stderr"}}};
+}
 
-// An example of each command, for `mapalign COMMAND --help`.
-const std::map<std::string, std::string> kExamples = {
-    {"register", "mapalign register --map uav.las --submap scan.pcd --json"},
-    {"index", "mapalign index --map uav.las --out uav.idx"},
-    {"demo", "mapalign demo --seed 3"},
-    {"simulate", "mapalign simulate --scene outdoor --seed 1 --scans 40 --out runs/site-1"},
-    {"submap",
-     "mapalign submap --run runs/site-1/manifest.json --scans 20 --out sub.pcd --truth-out "
-     "truth.json"},
-    {"eval",
-     "mapalign eval --run runs/site-1/manifest.json --presets default,shot --max-scans 40 "
-     "--trials 5 --out out/site-1"},
-    {"presets", "mapalign presets"},
-};
+CommandSpec DemoSpec() {
+  return {
+      "demo",
+      "synthesises a site, registers its ground sub-map and checks the answer",
+      "Synthesises a site (an aerial-like map and a ground-like sub-map under a random SE(3)),\n"
+      "registers it and reports the error against the ground truth.",
+      "mapalign demo --seed 3",
+      {{"seed", "N", "seed of the site (default 7)"},
+       kPresetOpt,
+       kVoxelOpt,
+       kRadiusOpt,
+       kEstimatorOpt,
+       {"with-gravity", "", "give the registration the sub-map's true gravity (4-DoF search)"},
+       {"json", "", "one JSON object on stdout"}}};
+}
+
+CommandSpec PresetsSpec() {
+  return {"presets", "lists the preset names", "", "mapalign presets", {}};
+}
+
+ToolSpec MapalignSpec() {
+  return {"mapalign",
+          "mapalign: registers a ground robot's sub-map into a UAV map, with no initial guess;\n"
+          "builds map indexes, simulates runs and evaluates the registration.",
+          {},
+          "Files: .pcd, .ply, .las (uncompressed LAS 1.2-1.4; --units sets their unit, default\n"
+          "metres).\n"
+          "Exit codes: 0 success (also when no hypothesis is confident), 2 bad input, 1 internal\n"
+          "error.",
+          {RegisterSpec(), IndexSpec(), DemoSpec(), SimulateSpec(), SubmapSpec(), EvalSpec(),
+           PresetsSpec()}};
+}
 
 // One line on stderr and the tool's exit code for `s` (shared with simulate/eval).
 int Fail(const absl::Status& s) { return ReportFailure(s); }
@@ -243,52 +249,46 @@ void PrintText(const AlignResult& r, const std::string& preset, const Eigen::Vec
       t.preprocessing, t.keypoints, t.descriptors, t.matching, t.estimation, t.refinement, t.total);
 }
 
-int Register(int argc, char** argv) {
-  auto a = Args::Parse(argc, argv, 2,
-                       {"map", "map-index", "submap", "preset", "voxel-size", "descriptor-radius",
-                        "estimator", "seed", "threads", "max-hypotheses", "min-confidence", "units",
-                        "submap-descriptor-voxel", "gravity", "prior", "grid", "png"},
-                       {"json"});
-  if (!a.ok()) return Fail(a.status());
-  if (a->Has("map") == a->Has("map-index")) {
+int Register(const Args& a) {
+  if (a.Has("map") == a.Has("map-index")) {
     return Fail(absl::InvalidArgumentError("give exactly one of --map or --map-index"));
   }
-  if (!a->Has("submap")) return Fail(absl::InvalidArgumentError("--submap is required"));
-  auto load = LoadOptionsFrom(*a);
+  if (!a.Has("submap")) return Fail(absl::InvalidArgumentError("--submap is required"));
+  auto load = LoadOptionsFrom(a);
   if (!load.ok()) return Fail(load.status());
-  auto request = RequestFrom(*a);
+  auto request = RequestFrom(a);
   if (!request.ok()) return Fail(request.status());
 
   absl::StatusOr<MapIndex> index = absl::UnknownError("unset");
   Eigen::Vector3d map_offset = Eigen::Vector3d::Zero();
   absl::StatusOr<AlignParams> options = absl::UnknownError("unset");
-  if (auto path = a->Get("map-index")) {
+  if (auto path = a.Get("map-index")) {
     index = MapIndex::Load(*path);
     if (!index.ok()) return Fail(index.status());
     // The index knows its preset and radii; flags may only restate them.
-    options = OptionsFrom(*a, index->info().preset, index->info().voxel_size,
+    options = OptionsFrom(a, index->info().preset, index->info().voxel_size,
                           index->info().descriptor_radius);
     // Offsets of recentred map files are not stored in the index: such maps are indexed in the
     // recentred frame, stated in `mapalign index` output.
   } else {
-    auto map = LoadCloud(*a->Get("map"), *load);
+    auto map = LoadCloud(*a.Get("map"), *load);
     if (!map.ok()) return Fail(map.status());
-    auto voxel = VoxelFor(*a, *map->cloud);
+    auto voxel = VoxelFor(a, *map->cloud);
     if (!voxel.ok()) return Fail(voxel.status());
-    options = OptionsFrom(*a, "default", *voxel, 0.0);
+    options = OptionsFrom(a, "default", *voxel, 0.0);
     if (!options.ok()) return Fail(options.status());
     map_offset = map->offset;
     index = MapIndex::Build(*map->cloud, *options);
     if (!index.ok()) return Fail(index.status());
   }
   if (!options.ok()) return Fail(options.status());
-  auto sub = LoadCloud(*a->Get("submap"), *load);
+  auto sub = LoadCloud(*a.Get("submap"), *load);
   if (!sub.ok()) return Fail(sub.status());
   // The prior is given in the file's coordinates; the map is processed recentred.
   if (request->prior) request->prior->position -= map_offset;
   auto result = Align(*index, *sub->cloud, *options, *request);
   if (!result.ok()) return Fail(result.status());
-  if (a->Has("json")) {
+  if (a.Has("json")) {
     nlohmann::json j = ResultToJson(*result, options->preset, map_offset, sub->offset);
     j["voxel_size"] = options->features.voxel_size;  // the working voxel [m]
     std::cout << j.dump() << "\n";
@@ -296,9 +296,9 @@ int Register(int argc, char** argv) {
     PrintText(*result, options->preset, map_offset, sub->offset);
     std::printf(
         "working voxel %.3f m%s\n", options->features.voxel_size,
-        a->Has("voxel-size") || a->Has("map-index") ? "" : " (chosen from the map's spacing)");
+        a.Has("voxel-size") || a.Has("map-index") ? "" : " (chosen from the map's spacing)");
   }
-  if (auto png = a->Get("png")) {
+  if (auto png = a.Get("png")) {
     // The map as indexed (cleaned, voxelised) and the sub-map at every hypothesis, in the
     // index's frame.
     if (result->hypotheses.empty()) {
@@ -311,7 +311,7 @@ int Register(int argc, char** argv) {
       auto bytes = EncodePng(*image);
       if (!bytes.ok()) return Fail(bytes.status());
       if (absl::Status s = WriteFileAtomically(*png, *bytes); !s.ok()) return Fail(s);
-      if (!a->Has("json")) {
+      if (!a.Has("json")) {
         std::printf(
             "picture: %s (%d x %d pixels; the map in grey, the sub-map at #1 red, #2 cyan, "
             "#3 yellow, #4 green, #5 magenta)\n",
@@ -322,25 +322,20 @@ int Register(int argc, char** argv) {
   return kExitOk;
 }
 
-int Index(int argc, char** argv) {
-  auto a = Args::Parse(
-      argc, argv, 2,
-      {"map", "out", "preset", "voxel-size", "descriptor-radius", "threads", "units", "grid"},
-      {"quiet"});
-  if (!a.ok()) return Fail(a.status());
-  if (!a->Has("map") || !a->Has("out")) {
+int Index(const Args& a) {
+  if (!a.Has("map") || !a.Has("out")) {
     return Fail(absl::InvalidArgumentError("--map and --out are required"));
   }
-  auto load = LoadOptionsFrom(*a);
+  auto load = LoadOptionsFrom(a);
   if (!load.ok()) return Fail(load.status());
-  auto map = LoadCloud(*a->Get("map"), *load);
+  auto map = LoadCloud(*a.Get("map"), *load);
   if (!map.ok()) return Fail(map.status());
-  auto voxel = VoxelFor(*a, *map->cloud);
+  auto voxel = VoxelFor(a, *map->cloud);
   if (!voxel.ok()) return Fail(voxel.status());
-  auto options = OptionsFrom(*a, "default", *voxel, 0.0);
+  auto options = OptionsFrom(a, "default", *voxel, 0.0);
   if (!options.ok()) return Fail(options.status());
   // On a terminal: which stage the build has passed, and the time so far.
-  tools::Progress progress("indexing " + *a->Get("map"), 0.0, "", !a->Has("quiet"));
+  tools::Progress progress("indexing " + *a.Get("map"), 0.0, "", !a.Has("quiet"));
   int stages = 0;
   progress.Update(0, "reading done");
   auto index = MapIndex::Build(*map->cloud, *options, [&]() -> absl::Status {
@@ -350,13 +345,13 @@ int Index(int argc, char** argv) {
   });
   progress.Finish();
   if (!index.ok()) return Fail(index.status());
-  if (absl::Status s = index->Save(*a->Get("out")); !s.ok()) return Fail(s);
+  if (absl::Status s = index->Save(*a.Get("out")); !s.ok()) return Fail(s);
   const auto& i = index->info();
   std::printf(
       "indexed %zu points (%zu after voxel %.3f m%s): %zu key-points, %zu %s descriptors in %.0f "
       "ms\n",
       i.input_points, i.voxel_points, i.voxel_size,
-      a->Has("voxel-size") ? "" : ", chosen from the map's spacing", i.keypoints, i.descriptors,
+      a.Has("voxel-size") ? "" : ", chosen from the map's spacing", i.keypoints, i.descriptors,
       std::string(DescriptorKindName(options->features.descriptor)).c_str(), i.build_timings.total);
   if (map->offset.norm() > 0) {
     std::printf(
@@ -367,12 +362,8 @@ int Index(int argc, char** argv) {
   return kExitOk;
 }
 
-int Demo(int argc, char** argv) {
-  auto a =
-      Args::Parse(argc, argv, 2, {"seed", "preset", "voxel-size", "descriptor-radius", "estimator"},
-                  {"json", "with-gravity"});
-  if (!a.ok()) return Fail(a.status());
-  auto seed = a->GetInt("seed", 7);
+int Demo(const Args& a) {
+  auto seed = a.GetInt("seed", 7);
   if (!seed.ok()) return Fail(seed.status());
   CrossModalPairParams pair_params;
   pair_params.extent = 60.0;
@@ -387,17 +378,17 @@ int Demo(int argc, char** argv) {
   const CloudPtr map = pair->map;
   const CloudPtr sub = pair->submap;
   const Eigen::Isometry3d T_map_sub_true = pair->T_map_submap;
-  auto options = OptionsFrom(*a, "default", 0.0, 0.0);
+  auto options = OptionsFrom(a, "default", 0.0, 0.0);
   if (!options.ok()) return Fail(options.status());
   AlignRequest request;
-  if (a->Has("with-gravity")) {
+  if (a.Has("with-gravity")) {
     request.submap_gravity = T_map_sub_true.linear().transpose() * -Eigen::Vector3d::UnitZ();
   }
   auto index = MapIndex::Build(*map, *options);
   if (!index.ok()) return Fail(index.status());
   auto result = Align(*index, *sub, *options, request);
   if (!result.ok()) return Fail(result.status());
-  if (a->Has("json")) {
+  if (a.Has("json")) {
     nlohmann::json j = ResultToJson(*result, options->preset);
     j["ground_truth"] = MatrixToJson(T_map_sub_true);
     j["map_index_ms"] = index->info().build_timings.total;
@@ -422,38 +413,22 @@ int Demo(int argc, char** argv) {
 int Main(int argc, char** argv) {
   // PCL prints warnings of its own; the tool reports errors itself, once.
   pcl::console::setVerbosityLevel(pcl::console::L_ALWAYS);
-  if (argc < 2) {
-    std::cerr << kUsage;
-    return kExitBadInput;
-  }
-  const std::string cmd = argv[1];
-  if (cmd == "--version") {
-    std::cout << mapalign::VersionLine("mapalign");
+  auto line = ParseCommandLine(MapalignSpec(), mapalign::VersionLine("mapalign"), argc, argv);
+  if (!line.ok()) return Fail(line.status());
+  if (!line->output.empty()) {
+    std::cout << line->output;
     return kExitOk;
   }
-  // `mapalign COMMAND --help`: that command's flags and an example; --help alone: everything.
-  for (int i = 1; i < argc; ++i) {
-    const std::string a = argv[i];
-    if (a == "--help" || a == "-h" || (i == 1 && a == "help")) {
-      const auto example = kExamples.find(cmd);
-      std::cout << (i > 1 && example != kExamples.end()
-                        ? tools::CommandHelp(kUsage, "mapalign", cmd, example->second)
-                        : std::string(kUsage));
-      return kExitOk;
-    }
-  }
-  if (cmd == "register") return Register(argc, argv);
-  if (cmd == "index") return Index(argc, argv);
-  if (cmd == "demo") return Demo(argc, argv);
-  if (cmd == "simulate") return SimulateCommand(argc, argv);
-  if (cmd == "eval") return EvalCommand(argc, argv);
-  if (cmd == "submap") return SubmapCommand(argc, argv);
-  if (cmd == "presets") {
-    for (const auto& n : PresetNames()) std::cout << n << "\n";
-    return kExitOk;
-  }
-  std::cerr << "mapalign: unknown command '" << cmd << "'\n" << kUsage;
-  return kExitBadInput;
+  const std::string& cmd = line->command;
+  const Args& a = line->args;
+  if (cmd == "register") return Register(a);
+  if (cmd == "index") return Index(a);
+  if (cmd == "demo") return Demo(a);
+  if (cmd == "simulate") return SimulateCommand(a);
+  if (cmd == "eval") return EvalCommand(a);
+  if (cmd == "submap") return SubmapCommand(a);
+  for (const auto& n : PresetNames()) std::cout << n << "\n";  // presets
+  return kExitOk;
 }
 
 }  // namespace

@@ -33,6 +33,7 @@
 #include "core/sim/scenario.h"
 #include "core/sim/tile_scene.h"
 #include "tools/common/args.h"
+#include "tools/common/progress.h"
 #include "tools/common/run_manifest.h"
 #include "tools/mapalign/commands.h"
 
@@ -108,26 +109,57 @@ absl::Status WritePng(const std::string& path, const RgbImage& image) {
 
 }  // namespace
 
-int SimulateCommand(int argc, char** argv) {
-  auto a = Args::Parse(argc, argv, 2,
-                       {"scene", "out", "seed", "scans", "drift", "spacing", "scale-error",
-                        "uav-ray-spacing", "map-voxel", "tile", "start", "tile-scene", "tile-units",
-                        "lidar", "uav-map", "uav-altitude", "uav-outliers"},
-                       {"no-obliques"});
-  if (!a.ok()) return ReportFailure(a.status());
-  if (!a->Has("scene") || !a->Has("out")) {
+CommandSpec SimulateSpec() {
+  return {
+      "simulate",
+      "simulates a search-and-rescue run: a UAV map and a UGV's LiDAR scans",
+      "Writes DIR/map.pcd (the UAV map), DIR/scans/scan_XXXX.pcd (sensor frame) and\n"
+      "DIR/manifest.json (odometry poses, ground truth T_map_odom). Scenes: outdoor (a\n"
+      "synthetic site; its map ray-cast from UAV cameras, or --uav-map lidar: an airborne LiDAR\n"
+      "survey), indoor (a hall), tile (ground runs over a real airborne tile: --tile-scene 3d\n"
+      "builds terrain, building prisms and trees from it; the map is the tile itself (lidar) or\n"
+      "a multi-view-stereo-like map from nadir and oblique images (photogrammetry)), autzen (the\n"
+      "tile as a height grid). On a terminal its progress goes to stderr (--quiet: not).",
+      "mapalign simulate --scene outdoor --seed 1 --scans 40 --out runs/site-1",
+      {{"scene", "NAME", "outdoor, indoor, tile or autzen (required)"},
+       {"out", "DIR", "where the run is written (required)"},
+       {"seed", "N", "seed of the site and the run (default 1)"},
+       {"scans", "N", "scans taken, 1..10000 (default 60)"},
+       {"spacing", "M", "distance driven between scans [m] (default 0.8)"},
+       {"start", "M", "where along the path the first scan is taken [m] (default 0)"},
+       {"drift", "T[,YAW]", "odometry error per metre driven (fraction, yaw deg)"},
+       {"lidar", "NAME", "the robot's LiDAR: vlp16 (default), hdl32 or os64"},
+       {"uav-map", "KIND",
+        "lidar or photogrammetry; default: simulated cameras (outdoor, indoor),\n"
+        "the tile itself (tile, autzen)"},
+       {"uav-ray-spacing", "M",
+        "spacing of the UAV map's rays or returns [m] (default: 0.35, indoor\n0.2; airborne "
+        "LiDAR 0.75)"},
+       {"uav-altitude", "M", "flight altitude of the UAV [m] (airborne LiDAR: 80)"},
+       {"uav-outliers", "F", "fraction of outliers in a photogrammetry map"},
+       {"no-obliques", "", "photogrammetry from nadir images only"},
+       {"map-voxel", "M", "voxel of the simulated UAV map [m] (default 0.1)"},
+       {"scale-error", "S", "scale error of the camera map (fraction, default 0)"},
+       {"tile", "LAS", "the airborne tile (tile, autzen; default: the shared Autzen tile)"},
+       {"tile-scene", "KIND", "3d (default) or height-grid"},
+       {"tile-units", "UNIT", "unit of the tile: feet (default) or metres"},
+       {"quiet", "", "no progress on stderr"}}};
+}
+
+int SimulateCommand(const Args& a) {
+  if (!a.Has("scene") || !a.Has("out")) {
     return ReportFailure(absl::InvalidArgumentError("--scene and --out are required"));
   }
-  const std::string scene = *a->Get("scene");
-  auto seed = a->GetInt("seed", 1);
-  auto scans = a->GetInt("scans", 60);
-  auto spacing = a->GetDouble("spacing", 0.8);
-  auto scale = a->GetDouble("scale-error", 0.0);
-  auto ray_spacing = a->GetDouble("uav-ray-spacing", scene == "indoor" ? 0.2 : 0.35);
-  auto map_voxel = a->GetDouble("map-voxel", 0.1);
-  auto start = a->GetDouble("start", 0.0);
+  const std::string scene = *a.Get("scene");
+  auto seed = a.GetInt("seed", 1);
+  auto scans = a.GetInt("scans", 60);
+  auto spacing = a.GetDouble("spacing", 0.8);
+  auto scale = a.GetDouble("scale-error", 0.0);
+  auto ray_spacing = a.GetDouble("uav-ray-spacing", scene == "indoor" ? 0.2 : 0.35);
+  auto map_voxel = a.GetDouble("map-voxel", 0.1);
+  auto start = a.GetDouble("start", 0.0);
   const std::string uav_map =
-      a->Get("uav-map").value_or(scene == "outdoor" || scene == "indoor" ? "simulated" : "lidar");
+      a.Get("uav-map").value_or(scene == "outdoor" || scene == "indoor" ? "simulated" : "lidar");
   const bool photo = uav_map == "photogrammetry";
   if (uav_map == "lidar" && scene == "indoor") {
     return ReportFailure(absl::InvalidArgumentError(
@@ -139,17 +171,17 @@ int SimulateCommand(int argc, char** argv) {
         absl::StrCat("--uav-map: expected lidar or photogrammetry, got '", uav_map, "'")));
   }
   PhotogrammetryParams photo_params;
-  auto photo_spacing = a->GetDouble("uav-ray-spacing", photo_params.ray_spacing);
-  auto photo_voxel = a->GetDouble("map-voxel", photo_params.voxel);
-  auto photo_altitude = a->GetDouble("uav-altitude", photo_params.altitude);
-  auto photo_outliers = a->GetDouble("uav-outliers", photo_params.outlier_fraction);
+  auto photo_spacing = a.GetDouble("uav-ray-spacing", photo_params.ray_spacing);
+  auto photo_voxel = a.GetDouble("map-voxel", photo_params.voxel);
+  auto photo_altitude = a.GetDouble("uav-altitude", photo_params.altitude);
+  auto photo_outliers = a.GetDouble("uav-outliers", photo_params.outlier_fraction);
   for (const absl::Status& s :
        {seed.status(), scans.status(), spacing.status(), scale.status(), ray_spacing.status(),
         map_voxel.status(), start.status(), photo_spacing.status(), photo_voxel.status(),
         photo_altitude.status(), photo_outliers.status()}) {
     if (!s.ok()) return ReportFailure(s);
   }
-  const std::string lidar_name = a->Get("lidar").value_or("vlp16");
+  const std::string lidar_name = a.Get("lidar").value_or("vlp16");
   auto lidar = LidarPreset(lidar_name);
   if (!lidar.ok()) return ReportFailure(lidar.status());
   if (*seed < 0) return ReportFailure(absl::InvalidArgumentError("--seed must be >= 0"));
@@ -162,7 +194,7 @@ int SimulateCommand(int argc, char** argv) {
   run_params.spacing = *spacing;
   run_params.start_offset = *start;
   run_params.lidar = *lidar;
-  if (auto d = a->Get("drift")) {
+  if (auto d = a.Get("drift")) {
     if (absl::Status s = ParseDrift(*d, &run_params.drift); !s.ok()) return ReportFailure(s);
   }
   UavMapParams uav;
@@ -175,13 +207,16 @@ int SimulateCommand(int argc, char** argv) {
   photo_params.voxel = *photo_voxel;
   photo_params.altitude = *photo_altitude;
   photo_params.outlier_fraction = *photo_outliers;
-  photo_params.obliques = !a->Has("no-obliques");
+  photo_params.obliques = !a.Has("no-obliques");
   AirborneLidarParams als;
   als.seed = run_params.seed;
-  if (a->Has("uav-altitude")) als.altitude = *photo_altitude;
-  if (a->Has("uav-ray-spacing")) als.point_spacing = *ray_spacing;
+  if (a.Has("uav-altitude")) als.altitude = *photo_altitude;
+  if (a.Has("uav-ray-spacing")) als.point_spacing = *ray_spacing;
 
   const auto t0 = std::chrono::steady_clock::now();
+  // On a terminal: the stage (site, UAV map, robot run, then each scan written).
+  tools::Progress progress("simulating " + scene, 3.0 + run_params.scans, "", !a.Has("quiet"));
+  progress.Update(0, "building the site");
   absl::StatusOr<SiteModel> site = absl::UnknownError("unset");
   Eigen::Vector3d map_offset = Eigen::Vector3d::Zero();
   std::string tile_path, tile_scene, tile_units;
@@ -195,7 +230,7 @@ int SimulateCommand(int argc, char** argv) {
     p.seed = run_params.seed;
     site = MakeIndoorSite(p);
   } else if (scene == "autzen") {
-    tile_path = a->Get("tile").value_or(MAPALIGN_DEFAULT_TILE);
+    tile_path = a.Get("tile").value_or(MAPALIGN_DEFAULT_TILE);
     LoadOptions lo;
     lo.las_units = LengthUnit::kFeet;
     auto tile = LoadCloud(tile_path, lo);
@@ -208,9 +243,9 @@ int SimulateCommand(int argc, char** argv) {
     tile_scene = "height-grid";
     tile_units = "feet";
   } else if (scene == "tile") {
-    tile_path = a->Get("tile").value_or(MAPALIGN_DEFAULT_TILE);
-    tile_scene = a->Get("tile-scene").value_or("3d");
-    tile_units = a->Get("tile-units").value_or("feet");
+    tile_path = a.Get("tile").value_or(MAPALIGN_DEFAULT_TILE);
+    tile_scene = a.Get("tile-scene").value_or("3d");
+    tile_units = a.Get("tile-units").value_or("feet");
     if (tile_units != "feet" && tile_units != "metres") {
       return ReportFailure(absl::InvalidArgumentError("--tile-units: expected feet or metres"));
     }
@@ -239,6 +274,7 @@ int SimulateCommand(int argc, char** argv) {
         absl::StrCat("--scene: expected outdoor, indoor, autzen or tile, got '", scene, "'")));
   }
   if (!site.ok()) return ReportFailure(site.status());
+  progress.Update(1, "the UAV map");
   site->name = scene;
 
   CloudPtr map;               // a real aerial tile is the UAV map as it is (xyz)
@@ -263,11 +299,12 @@ int SimulateCommand(int argc, char** argv) {
   }
   map_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - tm).count();
   const std::size_t map_points = map != nullptr ? map->size() : colour_map->size();
+  progress.Update(2, "the robot's run");
   auto run = SimulateUgvRun(*site, run_params);
   if (!run.ok()) return ReportFailure(run.status());
 
   namespace fs = std::filesystem;
-  const fs::path out = *a->Get("out");
+  const fs::path out = *a.Get("out");
   std::error_code ec;
   fs::create_directories(out / "scans", ec);
   if (ec) return ReportFailure(absl::InternalError(absl::StrCat("cannot create ", out.string())));
@@ -294,6 +331,7 @@ int SimulateCommand(int argc, char** argv) {
   manifest.T_map_odom = run->T_map_odom;
   std::size_t scan_points = 0;
   for (std::size_t i = 0; i < run->scans.size(); ++i) {
+    progress.Update(3.0 + i, "writing the scans");
     const std::string file = absl::StrFormat("scans/scan_%04d.pcd", static_cast<int>(i));
     const auto& s = run->scans[i];
     if (s.points->empty()) {
@@ -384,6 +422,8 @@ int SimulateCommand(int argc, char** argv) {
   if (absl::Status s = WriteManifest((out / "manifest.json").string(), manifest); !s.ok()) {
     return ReportFailure(s);
   }
+  progress.Update(3.0 + run->scans.size(), "done");
+  progress.Finish();
   const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   std::printf(
       "simulated %s (seed %llu): map %zu points (%.1f s), %zu scans (%zu points) in %.1f s -> %s\n",
