@@ -73,7 +73,7 @@ if(MAPALIGN_BUILD_SERVICE)
   find_package(gRPC CONFIG REQUIRED)
   find_package(prometheus-cpp CONFIG REQUIRED)
   find_package(spdlog REQUIRED)
-  find_package(CLI11 2 CONFIG REQUIRED)  # command-line parsing of the client tools
+  find_package(CLI11 2 CONFIG REQUIRED)  # command-line parsing of the server and the client tools
   find_package(OpenSSL REQUIRED)  # TLS file checks, SHA-256 and CRYPTO_memcmp for tokens
 endif()
 

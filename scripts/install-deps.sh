@@ -9,7 +9,7 @@ PACKAGES=(
   libpng-dev  # core/fusion PNG renders
   libgtest-dev libgmock-dev libbenchmark-dev prometheus-cpp-dev
   nlohmann-json3-dev libspdlog-dev
-  libcli11-dev  # command-line parsing (client/load)
+  libcli11-dev  # command-line parsing (server/options.cc, client/load)
   libssl-dev  # net/tls.cc (PEM checks), server/auth.cc (SHA-256, CRYPTO_memcmp)
 )
 # docker-compose validates docker-compose.yml without an engine (tests/deploy_compose_test.sh).

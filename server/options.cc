@@ -2,66 +2,29 @@
 
 #include <grpc/grpc.h>
 
+#include <CLI/CLI.hpp>
 #include <algorithm>
 #include <climits>
 #include <cmath>
 #include <cstdint>
+#include <cstdio>
+#include <exception>
 #include <set>
 
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_split.h"
 #include "absl/strings/string_view.h"
 
 namespace mapalign::server {
 namespace {
 
+// INVALID_ARGUMENT "--flag: why".
 absl::Status Bad(absl::string_view flag, absl::string_view why) {
   return absl::InvalidArgumentError(absl::StrCat("--", flag, ": ", why));
 }
 
-absl::Status ParseInt(absl::string_view flag, const std::string& v, long long lo, long long hi,
-                      long long* out) {
-  long long x = 0;
-  if (!absl::SimpleAtoi(v, &x) || x < lo || x > hi) {
-    return Bad(flag, absl::StrCat("expected an integer in [", lo, ", ", hi, "], got '", v, "'"));
-  }
-  *out = x;
-  return absl::OkStatus();
-}
-
-absl::Status ParseDouble(absl::string_view flag, const std::string& v, double* out) {
-  double x = 0;
-  if (!absl::SimpleAtod(v, &x) || !std::isfinite(x) || x < 0) {
-    return Bad(flag, absl::StrCat("expected a non-negative number, got '", v, "'"));
-  }
-  *out = x;
-  return absl::OkStatus();
-}
-
-// --fusion-maps: '*' (all), 'none', or comma-separated map ids ([A-Za-z0-9._-]{1,64}).
-absl::Status ParseFusionMaps(const std::string& v, ServerOptions* o) {
-  o->fusion_maps.clear();
-  o->fusion_all_maps = v == "*";
-  if (v == "*" || v == "none") return absl::OkStatus();
-  std::size_t begin = 0;
-  while (begin <= v.size()) {
-    const std::size_t end = std::min(v.find(',', begin), v.size());
-    const std::string id = v.substr(begin, end - begin);
-    const bool valid = !id.empty() && id.size() <= 64 &&
-                       id.find_first_not_of(
-                           "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz"
-                           "0123456789._-") == std::string::npos;
-    if (!valid) {
-      return Bad("fusion-maps", absl::StrCat("expected *, none or map ids ([A-Za-z0-9._-]{1,64}) "
-                                             "separated by commas, got '",
-                                             v, "'"));
-    }
-    o->fusion_maps.insert(id);
-    begin = end + 1;
-  }
-  return absl::OkStatus();
-}
-
+// HOST:PORT with a non-empty host and a port in [0, 65535].
 bool ValidHostPort(const std::string& s) {
   const auto colon = s.rfind(':');
   if (colon == std::string::npos || colon == 0 || colon + 1 == s.size()) return false;
@@ -69,253 +32,451 @@ bool ValidHostPort(const std::string& s) {
   return absl::SimpleAtoi(s.substr(colon + 1), &port) && port >= 0 && port <= 65535;
 }
 
-}  // namespace
-
-const char* ServerUsage() {
-  return R"(usage: mapalign-server [options]   (--help: this text; --version)
-  --listen HOST:PORT        gRPC address (default 127.0.0.1:50051; port 0: any free port)
-  --map ID=PATH             map to load at start (repeatable); health NOT_SERVING until all READY;
-                            one that fails to load ends the server (exit 1) unless
-  --keep-serving-on-map-failure   ... is given: then it stays FAILED and health ignores it
-  --cache-dir DIR           map index cache (content hash + feature parameters); default none
-  --workers N               alignments running at once (default 2)
-  --max-queue N             alignments waiting for a worker (default 8); more: RESOURCE_EXHAUSTED
-  --metrics HOST:PORT       Prometheus /metrics exposer (default: none)
-  --preset NAME             preset the maps are indexed with (default "default")
-  --voxel-size M            working voxel size [m] (default: chosen from each map from its
-                            median point spacing; README, Presets)
-  --descriptor-radius M     descriptor support radius [m] (default: 5 x voxel)
-  --threads N               OpenMP threads per alignment (default 0: all cores)
-  --max-points N            points per sub-map (default 2000000)
-  --max-map-points N        points per uploaded map (default 50000000)
-  --max-bytes N             gRPC receive limit per message [bytes] (default 4194304)
-  --units metres|feet       unit of LAS map files (default metres)
-  --port-file PATH          write the bound port there once listening
-  --shutdown-grace S        seconds in-flight RPCs get on SIGINT/SIGTERM (default 5)
-  --log-level LEVEL         trace, debug, info, warn, error (default info)
-fused OctoMap (FusionService):
-  --fusion-resolution M     voxel edge of the fused maps [m] (default 0.2)
-  --fusion-min-confidence C Localize scans are fused while the session's best placement has
-                            at least this probability (default 0.5; docs/evaluation.md,
-                            Calibration; above 1: never)
-  --fusion-snapshot-interval S  changed fused maps are saved to --cache-dir every S seconds
-                            (default 60; 0: at shutdown only)
-  --fusion-maps ID,...|*|none  maps whose fused map this replica writes (default *: all);
-                            several replicas: exactly one owner per map (docs/deployment.md)
-  --fusion-owner ID=HOST:PORT  address of the replica that owns map ID's fused map (repeatable;
-                            sent in NOT_FUSION_OWNER's ErrorInfo metadata "owner")
-  --health-listen HOST:PORT plaintext listener with only grpc.health.v1, for Kubernetes' gRPC
-                            probes when the main port uses TLS (default: none)
-security (TLS and --tokens are required unless --insecure is given):
-  --tls-cert FILE           PEM server certificate chain
-  --tls-key FILE            PEM private key of the certificate
-  --tls-client-ca FILE      PEM CA bundle: clients must present a certificate it signed (mTLS)
-  --tokens FILE             bearer tokens, one 'TOKEN ROBOT_ID robot|operator' a line ('#' comments)
-  --insecure                allow plaintext and/or no tokens (loopback tests, demos); warns at start
-  --map-root DIR            LoadMap paths must lie under DIR (symlinks resolved); default: any
-limits (per request unless said otherwise):
-  --max-chunks N            messages per Align/UploadMap stream (default 100000)
-  --max-stream-seconds S    receive phase of an Align/UploadMap stream (default 300)
-  --max-session-seconds S   length of a Localize session (default 3600)
-  --idle-timeout S          a stream with no message for S seconds ends (default 30)
-  --max-streams N           Align/UploadMap streams receiving at once (default 32)
-  --max-sessions N          Localize sessions at once (default 8)
-  --max-uploads N           UploadMap streams at once (default 1)
-  --max-coordinate M        largest |x|,|y|,|z| of a point after recentring [m] (default 1e6)
-  --max-map-file-bytes N    largest map file LoadMap/--map reads (default 8589934592)
-  --busy-retry-delay S      RetryInfo delay sent with "busy, retry later" RESOURCE_EXHAUSTED
-                            (full queue, stream/session slots, fusion pool) (default 1)
-connections (docs/deployment.md, Connections):
-  --keepalive-time-s S      ping a connection idle for S seconds (default 30; 0: never)
-  --keepalive-timeout-s S   close a connection whose ping is unanswered for S s (default 10)
-  --keepalive-min-ping-interval-s S  client pings closer than S s apart are strikes
-                            (default 15; RobotClient pings every 30 s)
-  --keepalive-max-ping-strikes N  strikes before GOAWAY too_many_pings (default 2; 0: no limit)
-  --max-connection-age-s S  GOAWAY after S s (+-10% jitter): new calls reconnect and are
-                            re-balanced, so added replicas get traffic (default 600; 0: never)
-  --max-connection-age-grace-s S  calls open at that GOAWAY may run S s more, then end with
-                            UNAVAILABLE (default: --max-session-seconds, 3600, so the age cuts
-                            no Localize session short; WatchOctoMap streams end then)
-)";
+// --fusion-maps: '*' (all), 'none', or comma-separated map ids ([A-Za-z0-9._-]{1,64}) into
+// `all` and `ids`; false for anything else.
+bool ParseFusionMaps(const std::string& v, bool* all, std::set<std::string>* ids) {
+  ids->clear();
+  *all = v == "*";
+  if (v == "*" || v == "none") return true;
+  for (absl::string_view id : absl::StrSplit(v, ',')) {
+    const bool valid = !id.empty() && id.size() <= 64 &&
+                       id.find_first_not_of(
+                           "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz"
+                           "0123456789._-") == absl::string_view::npos;
+    if (!valid) return false;
+    ids->emplace(id);
+  }
+  return true;
 }
 
-absl::StatusOr<ServerOptions> ParseServerFlags(int argc, const char* const* argv, bool* help) {
-  ServerOptions o;
-  *help = false;
+// The validators below return why a value is refused (empty: accepted); CLI11 prefixes the flag
+// ("--workers: ..."). The number validators rewrite the value they read in plain decimal: CLI11
+// converts the text a validator leaves, and its strtoll (base 0) would read "010" as octal, and
+// strtold rejects the spaces absl accepts.
+
+// Integers in [lo, hi], base 10 (absl::SimpleAtoi).
+CLI::Validator IntIn(long long lo, long long hi) {
+  return CLI::Validator(
+      [lo, hi](std::string& v) -> std::string {
+        long long x = 0;
+        if (!absl::SimpleAtoi(v, &x) || x < lo || x > hi) {
+          return absl::StrCat("expected an integer in [", lo, ", ", hi, "], got '", v, "'");
+        }
+        v = absl::StrCat(x);
+        return "";
+      },
+      absl::StrCat("[", lo, " - ", hi, "]"));
+}
+
+// Finite numbers >= 0 (absl::SimpleAtod) for which `ok` holds, else `why`. 17 significant digits
+// make strtold (CLI11's conversion) read back the same double.
+CLI::Validator Number(std::string desc = "NONNEGATIVE", bool (*ok)(double) = nullptr,
+                      const char* why = "") {
+  return CLI::Validator(
+      [ok, why](std::string& v) -> std::string {
+        double x = 0;
+        if (!absl::SimpleAtod(v, &x) || !std::isfinite(x) || x < 0) {
+          return absl::StrCat("expected a non-negative number, got '", v, "'");
+        }
+        if (ok != nullptr && !ok(x)) return why;
+        char text[32];
+        std::snprintf(text, sizeof(text), "%.17g", x);
+        v = text;
+        return "";
+      },
+      std::move(desc));
+}
+
+// Numbers > 0.
+CLI::Validator Positive() {
+  return Number(
+      "POSITIVE", [](double x) { return x > 0; }, "must be > 0");
+}
+
+// A value `valid` accepts, else `why` followed by the value in quotes.
+CLI::Validator Rule(bool (*valid)(const std::string&), const char* why) {
+  return CLI::Validator(
+      [valid, why](std::string& v) -> std::string {
+        return valid(v) ? "" : absl::StrCat(why, " '", v, "'");
+      },
+      "");
+}
+
+// HOST:PORT, or empty (none).
+bool IsHostPortOrEmpty(const std::string& v) { return v.empty() || ValidHostPort(v); }
+
+// ID=PATH, both non-empty.
+bool IsMapSpec(const std::string& v) {
+  const auto eq = v.find('=');
+  return eq != std::string::npos && eq != 0 && eq + 1 != v.size();
+}
+
+// ID=HOST:PORT with a non-empty ID.
+bool IsFusionOwner(const std::string& v) {
+  const auto eq = v.find('=');
+  return eq != std::string::npos && eq != 0 && ValidHostPort(v.substr(eq + 1));
+}
+
+// A --fusion-maps value (ParseFusionMaps).
+bool IsFusionMaps(const std::string& v) {
+  bool all = false;
   std::set<std::string> ids;
-  bool grace_given = false;
-  for (int i = 1; i < argc; ++i) {
-    std::string arg = argv[i];
-    if (arg == "--help" || arg == "-h") {
-      *help = true;
-      return o;
+  return ParseFusionMaps(v, &all, &ids);
+}
+
+// A --units value: metres (metres, meters, m) or feet (feet, ft).
+bool IsUnit(const std::string& v) {
+  return v == "feet" || v == "ft" || v == "metres" || v == "meters" || v == "m";
+}
+
+// An spdlog level name.
+bool IsLogLevel(const std::string& v) {
+  static const std::set<std::string> kLevels = {"trace", "debug", "info", "warn", "error", "off"};
+  return kLevels.count(v) > 0;
+}
+
+// The flags kept as text while parsing: converted, or checked together, afterwards.
+struct RawFlags {
+  std::vector<std::string> maps;           ///< --map ID=PATH, in the order given
+  std::vector<std::string> fusion_owners;  ///< --fusion-owner ID=HOST:PORT, in the order given
+  std::string units = "metres";
+  std::string fusion_maps = "*";
+  bool grace_given = false;  ///< --max-connection-age-grace-s was given
+};
+
+// A repeatable flag: every occurrence adds one value (the others keep the last one).
+CLI::Option* Repeatable(CLI::Option* opt) {
+  return opt->multi_option_policy(CLI::MultiOptionPolicy::TakeAll)
+      ->expected(1)
+      ->allow_extra_args(false)
+      ->default_str("");
+}
+
+// The address, process and worker flags (the help's first group).
+void DeclareService(CLI::App* app, ServerOptions* o) {
+  app->set_help_flag("-h,--help", "print this text and exit");
+  app->add_flag("--version", "print the version and commit and exit");  // handled in main
+  app->add_option("--listen", o->listen, "gRPC address; port 0: any free port (see --port-file)")
+      ->type_name("HOST:PORT")
+      ->check(Rule(ValidHostPort, "expected HOST:PORT, got"));
+  app->add_option("--health-listen", o->health_listen,
+                  "plaintext listener with only grpc.health.v1, for Kubernetes' gRPC probes when "
+                  "the main port uses TLS; default: none")
+      ->type_name("HOST:PORT")
+      ->check(Rule(ValidHostPort, "expected HOST:PORT, got"));
+  app->add_option("--metrics", o->metrics, "Prometheus /metrics exposer; default: none")
+      ->type_name("HOST:PORT")
+      ->check(Rule(IsHostPortOrEmpty, "expected HOST:PORT, got"));
+  app->add_option("--port-file", o->port_file, "write the bound port there once listening")
+      ->type_name("FILE");
+  app->add_option("--workers", o->workers, "alignments running at once")
+      ->type_name("N")
+      ->transform(IntIn(1, 256));
+  app->add_option("--max-queue", o->max_queue,
+                  "alignments waiting for a worker; more: RESOURCE_EXHAUSTED")
+      ->type_name("N")
+      ->transform(IntIn(0, 100000));
+  app->add_option("--threads", o->threads, "OpenMP threads per alignment; 0: all cores")
+      ->type_name("N")
+      ->transform(IntIn(0, 1024));
+  app->add_option("--shutdown-grace", o->shutdown_grace_s,
+                  "seconds in-flight RPCs get on SIGINT/SIGTERM before they are cancelled")
+      ->type_name("S")
+      ->transform(Number());
+  app->add_option("--log-level", o->log_level, "trace, debug, info, warn, error or off")
+      ->type_name("LEVEL")
+      ->check(Rule(IsLogLevel, "unknown level"));
+}
+
+// The maps loaded at start and how maps are indexed.
+void DeclareMaps(CLI::App* app, ServerOptions* o, RawFlags* raw) {
+  const std::string group = "Maps and their index";
+  Repeatable(app->add_option("--map", raw->maps,
+                             "map to load at start (repeatable); health is NOT_SERVING until "
+                             "every one is READY; one that fails to load ends the server (exit "
+                             "1) unless --keep-serving-on-map-failure is given"))
+      ->type_name("ID=PATH")
+      ->check(Rule(IsMapSpec, "expected ID=PATH, got"))
+      ->group(group);
+  app->add_flag("--keep-serving-on-map-failure", o->keep_serving_on_map_failure,
+                "a --map that fails to load stays FAILED (GetMapInfo says why) and health "
+                "ignores it")
+      ->disable_flag_override()
+      ->group(group);
+  app->add_option("--cache-dir", o->cache_dir,
+                  "map index cache (content hash + feature parameters) and fused map snapshots; "
+                  "default: none")
+      ->type_name("DIR")
+      ->group(group);
+  app->add_option("--preset", o->preset, "preset the maps are indexed with")
+      ->type_name("NAME")
+      ->group(group);
+  app->add_option("--voxel-size", o->voxel_size,
+                  "working voxel size [m]; default: chosen for each map from its median point "
+                  "spacing (README, Presets)")
+      ->type_name("M")
+      ->transform(Positive())
+      ->default_str("")
+      ->group(group);
+  app->add_option("--descriptor-radius", o->descriptor_radius,
+                  "descriptor support radius [m]; 0: 5 x the voxel size")
+      ->type_name("M")
+      ->transform(Number())
+      ->group(group);
+  app->add_option("--units", raw->units, "unit of LAS map files (also meters, m, ft)")
+      ->type_name("metres|feet")
+      ->check(Rule(IsUnit, "expected metres or feet, got"))
+      ->group(group);
+}
+
+// The fused OctoMaps (FusionService) and which replica writes each.
+void DeclareFusion(CLI::App* app, ServerOptions* o, RawFlags* raw) {
+  const std::string group = "Fused OctoMap (FusionService)";
+  app->add_option("--fusion-resolution", o->fusion_resolution, "voxel edge of the fused maps [m]")
+      ->type_name("M")
+      ->transform(Number(
+          "[0.01 - 10]", [](double x) { return x >= 0.01 && x <= 10.0; },
+          "must be in [0.01, 10] m"))
+      ->group(group);
+  app->add_option("--fusion-min-confidence", o->fusion_min_confidence,
+                  "Localize scans are fused while the session's best placement has at least this "
+                  "probability (docs/evaluation.md, Calibration; above 1: never)")
+      ->type_name("C")
+      ->transform(Number())
+      ->group(group);
+  app->add_option("--fusion-snapshot-interval", o->fusion_snapshot_interval_s,
+                  "changed fused maps are saved to --cache-dir every S seconds; 0: at shutdown "
+                  "only")
+      ->type_name("S")
+      ->transform(Number())
+      ->group(group);
+  app->add_option("--fusion-maps", raw->fusion_maps,
+                  "maps whose fused map this replica writes: ids separated by commas, * (all) or "
+                  "none; several replicas: exactly one owner per map (docs/deployment.md)")
+      ->type_name("ID,...|*|none")
+      ->check(Rule(IsFusionMaps,
+                   "expected *, none or map ids ([A-Za-z0-9._-]{1,64}) separated by commas, got"))
+      ->group(group);
+  Repeatable(app->add_option("--fusion-owner", raw->fusion_owners,
+                             "address of the replica that owns map ID's fused map (repeatable; "
+                             "sent in NOT_FUSION_OWNER's ErrorInfo metadata \"owner\")"))
+      ->type_name("ID=HOST:PORT")
+      ->check(Rule(IsFusionOwner, "expected ID=HOST:PORT, got"))
+      ->group(group);
+}
+
+// TLS, tokens and where LoadMap may read.
+void DeclareSecurity(CLI::App* app, ServerOptions* o) {
+  const std::string group = "Security (TLS and --tokens are required unless --insecure is given)";
+  app->add_option("--tls-cert", o->tls_cert, "PEM server certificate chain")
+      ->type_name("FILE")
+      ->group(group);
+  app->add_option("--tls-key", o->tls_key, "PEM private key of the certificate")
+      ->type_name("FILE")
+      ->group(group);
+  app->add_option("--tls-client-ca", o->tls_client_ca,
+                  "PEM CA bundle: clients must present a certificate it signed (mTLS)")
+      ->type_name("FILE")
+      ->group(group);
+  app->add_option("--tokens", o->tokens_file,
+                  "bearer tokens, one 'TOKEN ROBOT_ID robot|operator' a line ('#' comments)")
+      ->type_name("FILE")
+      ->group(group);
+  app->add_flag("--insecure", o->insecure,
+                "allow plaintext and/or no tokens (loopback tests, demos); warns at start")
+      ->disable_flag_override()
+      ->group(group);
+  app->add_option("--map-root", o->map_root,
+                  "LoadMap paths must lie under DIR (symlinks resolved); default: any")
+      ->type_name("DIR")
+      ->group(group);
+}
+
+// Hostile-input limits: sizes, counts and times per request, and slots at once.
+void DeclareLimits(CLI::App* app, ServerOptions* o) {
+  const std::string group = "Limits (per request unless said otherwise)";
+  const auto add = [&](const char* name, auto* value, const char* type, CLI::Validator rule,
+                       const char* help) {
+    app->add_option(name, *value, help)->type_name(type)->transform(std::move(rule))->group(group);
+  };
+  add("--max-points", &o->max_points, "N", IntIn(1, 1LL << 40),
+      "points per sub-map (Align, Localize)");
+  add("--max-map-points", &o->max_map_points, "N", IntIn(1, 1LL << 40),
+      "points per map (UploadMap, LoadMap, --map)");
+  add("--max-bytes", &o->max_message_bytes, "N", IntIn(4096, 1LL << 30),
+      "gRPC receive limit per message [bytes]");
+  add("--max-chunks", &o->max_chunks, "N", IntIn(1, 1LL << 32),
+      "messages per Align/UploadMap stream");
+  add("--max-stream-seconds", &o->max_stream_s, "S", Positive(),
+      "receive phase of an Align/UploadMap stream");
+  add("--max-session-seconds", &o->max_session_s, "S", Positive(), "length of a Localize session");
+  add("--idle-timeout", &o->idle_timeout_s, "S", Positive(),
+      "a stream with no message from the client for S seconds ends");
+  add("--max-streams", &o->max_streams, "N", IntIn(1, 100000),
+      "Align/UploadMap streams receiving at once");
+  add("--max-sessions", &o->max_sessions, "N", IntIn(1, 100000), "Localize sessions at once");
+  add("--max-uploads", &o->max_uploads, "N", IntIn(1, 1000), "UploadMap streams at once");
+  add("--max-coordinate", &o->max_abs_coordinate, "M", Positive(),
+      "largest |x|, |y|, |z| of a received or loaded point after recentring [m]");
+  add("--max-map-file-bytes", &o->max_map_file_bytes, "N", IntIn(1, 1LL << 50),
+      "largest map file LoadMap and --map read");
+  add("--busy-retry-delay", &o->busy_retry_delay_s, "S",
+      Number(
+          "[0 - 3600]", [](double x) { return x <= 3600; }, "must be at most 3600 s"),
+      "RetryInfo delay sent with \"busy, retry later\" RESOURCE_EXHAUSTED (full queue, stream or "
+      "session slots, fusion pool)");
+}
+
+// gRPC keepalive and connection age (docs/deployment.md, Connections).
+void DeclareConnections(CLI::App* app, ServerOptions* o) {
+  const std::string group = "Connections (docs/deployment.md, Connections)";
+  const auto add = [&](const char* name, auto* value, const char* type, CLI::Validator rule,
+                       const char* help) {
+    return app->add_option(name, *value, help)
+        ->type_name(type)
+        ->transform(std::move(rule))
+        ->group(group);
+  };
+  add("--keepalive-time-s", &o->keepalive_time_s, "S", Number(),
+      "ping a connection idle for S seconds; 0: never");
+  add("--keepalive-timeout-s", &o->keepalive_timeout_s, "S", Positive(),
+      "close a connection whose ping is unanswered for S seconds");
+  add("--keepalive-min-ping-interval-s", &o->keepalive_min_ping_interval_s, "S", Number(),
+      "client pings closer than S seconds apart are strikes (RobotClient pings every 30 s)");
+  add("--keepalive-max-ping-strikes", &o->keepalive_max_ping_strikes, "N", IntIn(0, 1000),
+      "strikes before GOAWAY too_many_pings; 0: no limit");
+  add("--max-connection-age-s", &o->max_connection_age_s, "S", Number(),
+      "GOAWAY after S seconds (+-10% jitter): new calls reconnect and are re-balanced, so added "
+      "replicas get traffic; 0: never");
+  add("--max-connection-age-grace-s", &o->max_connection_age_grace_s, "S", Number(),
+      "calls open at that GOAWAY may run S seconds more, then end with UNAVAILABLE (WatchOctoMap "
+      "streams too); default: the larger of --max-session-seconds and --max-stream-seconds, so "
+      "the age cuts no call short")
+      ->default_str("");
+}
+
+// `text` with line breaks between words so that no line is longer than `width`: CLI11 prints a
+// description as it is, indenting each new line to the description column.
+std::string Wrap(const std::string& text, std::size_t width) {
+  std::string out;
+  std::size_t line = 0;
+  for (absl::string_view word : absl::StrSplit(text, ' ', absl::SkipEmpty())) {
+    if (line > 0 && line + 1 + word.size() > width) {
+      out += '\n';
+      line = 0;
+    } else if (line > 0) {
+      out += ' ';
+      ++line;
     }
-    if (arg == "--insecure") {
-      o.insecure = true;
-      continue;
-    }
-    if (arg == "--keep-serving-on-map-failure") {
-      o.keep_serving_on_map_failure = true;
-      continue;
-    }
-    if (arg.rfind("--", 0) != 0) {
-      return absl::InvalidArgumentError(absl::StrCat("unexpected argument '", arg, "'"));
-    }
-    std::string key = arg.substr(2), value;
-    if (const auto eq = key.find('='); eq != std::string::npos) {
-      value = key.substr(eq + 1);
-      key = key.substr(0, eq);
-    } else {
-      if (i + 1 >= argc) return Bad(key, "missing value");
-      value = argv[++i];
-    }
-    long long n = 0;
-    absl::Status s;
-    if (key == "listen") {
-      if (!ValidHostPort(value))
-        return Bad(key, absl::StrCat("expected HOST:PORT, got '", value, "'"));
-      o.listen = value;
-    } else if (key == "map") {
-      const auto eq = value.find('=');
-      if (eq == std::string::npos || eq == 0 || eq + 1 == value.size()) {
-        return Bad(key, absl::StrCat("expected ID=PATH, got '", value, "'"));
-      }
-      MapSpec m{value.substr(0, eq), value.substr(eq + 1)};
-      if (!ids.insert(m.id).second) return Bad(key, absl::StrCat("duplicate map id '", m.id, "'"));
-      o.maps.push_back(std::move(m));
-    } else if (key == "cache-dir") {
-      o.cache_dir = value;
-    } else if (key == "workers") {
-      s = ParseInt(key, value, 1, 256, &n);
-      o.workers = static_cast<int>(n);
-    } else if (key == "max-queue") {
-      s = ParseInt(key, value, 0, 100000, &n);
-      o.max_queue = static_cast<int>(n);
-    } else if (key == "metrics") {
-      if (!value.empty() && !ValidHostPort(value)) {
-        return Bad(key, absl::StrCat("expected HOST:PORT, got '", value, "'"));
-      }
-      o.metrics = value;
-    } else if (key == "preset") {
-      o.preset = value;
-    } else if (key == "voxel-size") {
-      s = ParseDouble(key, value, &o.voxel_size);
-      if (s.ok() && o.voxel_size <= 0) s = Bad(key, "must be > 0");
-    } else if (key == "descriptor-radius") {
-      s = ParseDouble(key, value, &o.descriptor_radius);
-    } else if (key == "threads") {
-      s = ParseInt(key, value, 0, 1024, &n);
-      o.threads = static_cast<int>(n);
-    } else if (key == "max-points") {
-      s = ParseInt(key, value, 1, 1LL << 40, &n);
-      o.max_points = static_cast<std::size_t>(n);
-    } else if (key == "max-map-points") {
-      s = ParseInt(key, value, 1, 1LL << 40, &n);
-      o.max_map_points = static_cast<std::size_t>(n);
-    } else if (key == "max-bytes") {
-      s = ParseInt(key, value, 4096, 1LL << 30, &n);
-      o.max_message_bytes = static_cast<int>(n);
-    } else if (key == "units") {
-      if (value == "feet" || value == "ft") {
-        o.units = LengthUnit::kFeet;
-      } else if (value == "metres" || value == "meters" || value == "m") {
-        o.units = LengthUnit::kMetres;
-      } else {
-        return Bad(key, absl::StrCat("expected metres or feet, got '", value, "'"));
-      }
-    } else if (key == "port-file") {
-      o.port_file = value;
-    } else if (key == "shutdown-grace") {
-      s = ParseDouble(key, value, &o.shutdown_grace_s);
-    } else if (key == "fusion-resolution") {
-      s = ParseDouble(key, value, &o.fusion_resolution);
-      if (s.ok() && !(o.fusion_resolution >= 0.01 && o.fusion_resolution <= 10.0)) {
-        s = Bad(key, "must be in [0.01, 10] m");
-      }
-    } else if (key == "fusion-min-confidence") {
-      s = ParseDouble(key, value, &o.fusion_min_confidence);
-    } else if (key == "fusion-snapshot-interval") {
-      s = ParseDouble(key, value, &o.fusion_snapshot_interval_s);
-    } else if (key == "fusion-maps") {
-      s = ParseFusionMaps(value, &o);
-    } else if (key == "fusion-owner") {
-      const auto eq = value.find('=');
-      if (eq == std::string::npos || eq == 0 || !ValidHostPort(value.substr(eq + 1))) {
-        return Bad(key, absl::StrCat("expected ID=HOST:PORT, got '", value, "'"));
-      }
-      o.fusion_owners[value.substr(0, eq)] = value.substr(eq + 1);
-    } else if (key == "busy-retry-delay") {
-      s = ParseDouble(key, value, &o.busy_retry_delay_s);
-      if (s.ok() && o.busy_retry_delay_s > 3600) s = Bad(key, "must be at most 3600 s");
-    } else if (key == "keepalive-time-s") {
-      s = ParseDouble(key, value, &o.keepalive_time_s);
-    } else if (key == "keepalive-timeout-s") {
-      s = ParseDouble(key, value, &o.keepalive_timeout_s);
-      if (s.ok() && o.keepalive_timeout_s <= 0) s = Bad(key, "must be > 0");
-    } else if (key == "keepalive-min-ping-interval-s") {
-      s = ParseDouble(key, value, &o.keepalive_min_ping_interval_s);
-    } else if (key == "keepalive-max-ping-strikes") {
-      s = ParseInt(key, value, 0, 1000, &n);
-      o.keepalive_max_ping_strikes = static_cast<int>(n);
-    } else if (key == "max-connection-age-s") {
-      s = ParseDouble(key, value, &o.max_connection_age_s);
-    } else if (key == "max-connection-age-grace-s") {
-      s = ParseDouble(key, value, &o.max_connection_age_grace_s);
-      grace_given = true;
-    } else if (key == "health-listen") {
-      if (!ValidHostPort(value)) {
-        return Bad(key, absl::StrCat("expected HOST:PORT, got '", value, "'"));
-      }
-      o.health_listen = value;
-    } else if (key == "log-level") {
-      static const std::set<std::string> kLevels = {"trace", "debug", "info",
-                                                    "warn",  "error", "off"};
-      if (kLevels.count(value) == 0) return Bad(key, absl::StrCat("unknown level '", value, "'"));
-      o.log_level = value;
-    } else if (key == "tls-cert") {
-      o.tls_cert = value;
-    } else if (key == "tls-key") {
-      o.tls_key = value;
-    } else if (key == "tls-client-ca") {
-      o.tls_client_ca = value;
-    } else if (key == "tokens") {
-      o.tokens_file = value;
-    } else if (key == "map-root") {
-      o.map_root = value;
-    } else if (key == "max-chunks") {
-      s = ParseInt(key, value, 1, 1LL << 32, &n);
-      o.max_chunks = static_cast<std::size_t>(n);
-    } else if (key == "max-stream-seconds") {
-      s = ParseDouble(key, value, &o.max_stream_s);
-      if (s.ok() && o.max_stream_s <= 0) s = Bad(key, "must be > 0");
-    } else if (key == "max-session-seconds") {
-      s = ParseDouble(key, value, &o.max_session_s);
-      if (s.ok() && o.max_session_s <= 0) s = Bad(key, "must be > 0");
-    } else if (key == "idle-timeout") {
-      s = ParseDouble(key, value, &o.idle_timeout_s);
-      if (s.ok() && o.idle_timeout_s <= 0) s = Bad(key, "must be > 0");
-    } else if (key == "max-streams") {
-      s = ParseInt(key, value, 1, 100000, &n);
-      o.max_streams = static_cast<int>(n);
-    } else if (key == "max-sessions") {
-      s = ParseInt(key, value, 1, 100000, &n);
-      o.max_sessions = static_cast<int>(n);
-    } else if (key == "max-uploads") {
-      s = ParseInt(key, value, 1, 1000, &n);
-      o.max_uploads = static_cast<int>(n);
-    } else if (key == "max-coordinate") {
-      s = ParseDouble(key, value, &o.max_abs_coordinate);
-      if (s.ok() && o.max_abs_coordinate <= 0) s = Bad(key, "must be > 0");
-    } else if (key == "max-map-file-bytes") {
-      s = ParseInt(key, value, 1, 1LL << 50, &n);
-      o.max_map_file_bytes = static_cast<std::uint64_t>(n);
-    } else {
-      return absl::InvalidArgumentError(absl::StrCat("unknown flag --", key));
-    }
-    if (!s.ok()) return s;
+    absl::StrAppend(&out, word);
+    line += word.size();
   }
+  return out;
+}
+
+// Every flag of mapalign-server, bound to `o` (defaults: ServerOptions's) and `raw`, with its
+// help text, the rule its values must follow, an example and the exit codes.
+void Declare(CLI::App* app, ServerOptions* o, RawFlags* raw) {
+  app->name("mapalign-server");
+  app->description(
+      Wrap("The ground station's registration service: keeps maps indexed and answers Align, "
+           "Localize and the fused-map RPCs over gRPC (proto/mapalign/v1/mapalign.proto).",
+           98));
+  app->footer(
+      "Example:\n"
+      "  mapalign-server --listen 0.0.0.0:50051 --map site=/data/uav.ply \\\n"
+      "    --cache-dir /var/cache/mapalign --tls-cert server.pem --tls-key server.key \\\n"
+      "    --tokens /etc/mapalign/tokens\n"
+      "  mapalign-server --insecure --listen 127.0.0.1:0 --port-file port --map site=map.pcd\n"
+      "    (plaintext without tokens: loopback tests and demos only)\n\n"
+      "Exit codes: 0 stopped by SIGINT/SIGTERM (also --help and --version); 2 bad flags or input\n"
+      "(a bad value, a missing --map file, an unreadable or malformed TLS or token file); 1 any\n"
+      "other failure (cannot listen; a --map that fails to load, unless\n"
+      "--keep-serving-on-map-failure is given).");
+  // A flag given twice: the last one counts (as in a script that appends an override); the
+  // repeatable ones (Repeatable) keep every value.
+  app->option_defaults()->multi_option_policy(CLI::MultiOptionPolicy::TakeLast);
+  app->option_defaults()->always_capture_default();
+  // Unknown flags and stray arguments are reported by RunCli, naming the first one.
+  app->allow_extras();
+  DeclareService(app, o);
+  DeclareMaps(app, o, raw);
+  DeclareFusion(app, o, raw);
+  DeclareSecurity(app, o);
+  DeclareLimits(app, o);
+  DeclareConnections(app, o);
+  for (CLI::Option* opt : app->get_options()) opt->description(Wrap(opt->get_description(), 68));
+}
+
+// argv[1..] in the order CLI11 takes them (last first), with "--flag=" split into "--flag" and
+// "": CLI11 would take the next argument as the value of an empty "--flag=".
+std::vector<std::string> CliArgs(int argc, const char* const* argv) {
+  std::vector<std::string> args;
+  for (int i = argc - 1; i >= 1; --i) {
+    const std::string a = argv[i];
+    if (a.size() > 3 && a.rfind("--", 0) == 0 && a.find('=') == a.size() - 1) {
+      args.push_back("");
+      args.push_back(a.substr(0, a.size() - 1));
+    } else {
+      args.push_back(a);
+    }
+  }
+  return args;
+}
+
+// Parses argv[1..] into `o` and `raw`. OK with `*help` set when -h/--help was given (it wins over
+// any error of the other flags). Errors: INVALID_ARGUMENT with CLI11's message (it names the
+// flag) or naming the first unknown flag or stray argument; INTERNAL for anything else CLI11
+// throws (none is expected: the fuzzer checks).
+absl::Status RunCli(int argc, const char* const* argv, ServerOptions* o, RawFlags* raw,
+                    bool* help) {
+  CLI::App app;
+  try {
+    Declare(&app, o, raw);
+    app.parse(CliArgs(argc, argv));
+  } catch (const CLI::ParseError& e) {
+    *help = app.get_help_ptr() != nullptr && app.get_help_ptr()->count() > 0;
+    return *help ? absl::OkStatus() : absl::InvalidArgumentError(e.what());
+  } catch (const std::exception& e) {
+    return absl::InternalError(absl::StrCat("flag parser: ", e.what()));
+  } catch (...) {
+    return absl::InternalError("flag parser: unknown exception");
+  }
+  if (const std::vector<std::string> extra = app.remaining(); !extra.empty()) {
+    const std::string& first = extra.front();
+    if (first.size() > 1 && first[0] == '-') {
+      return absl::InvalidArgumentError(
+          absl::StrCat("unknown flag ", first.substr(0, first.find('='))));
+    }
+    return absl::InvalidArgumentError(absl::StrCat("unexpected argument '", first, "'"));
+  }
+  raw->grace_given = app.count("--max-connection-age-grace-s") > 0;
+  return absl::OkStatus();
+}
+
+// The flags kept as text into `o`, and the connection age's grace when not given. Errors:
+// INVALID_ARGUMENT for a map id given twice.
+absl::Status ApplyRawFlags(const RawFlags& raw, ServerOptions* o) {
+  std::set<std::string> ids;
+  for (const std::string& spec : raw.maps) {
+    const auto eq = spec.find('=');  // IsMapSpec: there is one
+    MapSpec m{spec.substr(0, eq), spec.substr(eq + 1)};
+    if (!ids.insert(m.id).second) return Bad("map", absl::StrCat("duplicate map id '", m.id, "'"));
+    o->maps.push_back(std::move(m));
+  }
+  for (const std::string& owner : raw.fusion_owners) {
+    const auto eq = owner.find('=');  // IsFusionOwner: there is one
+    o->fusion_owners[owner.substr(0, eq)] = owner.substr(eq + 1);
+  }
+  o->units = raw.units == "feet" || raw.units == "ft" ? LengthUnit::kFeet : LengthUnit::kMetres;
+  ParseFusionMaps(raw.fusion_maps, &o->fusion_all_maps, &o->fusion_maps);
   // By default the grace covers the longest call the server allows, so the age ends none early.
-  if (!grace_given) o.max_connection_age_grace_s = std::max(o.max_session_s, o.max_stream_s);
+  if (!raw.grace_given) o->max_connection_age_grace_s = std::max(o->max_session_s, o->max_stream_s);
+  return absl::OkStatus();
+}
+
+// TLS comes as certificate and key together; the server runs with TLS and tokens, or --insecure.
+absl::Status CheckSecurity(const ServerOptions& o) {
   if (o.tls_cert.empty() != o.tls_key.empty()) {
     return absl::InvalidArgumentError("--tls-cert and --tls-key go together");
   }
@@ -327,6 +488,27 @@ absl::StatusOr<ServerOptions> ParseServerFlags(int argc, const char* const* argv
         "refusing to start without TLS and tokens: give --tls-cert, --tls-key and --tokens, or "
         "--insecure to run without them (loopback tests and demos only)");
   }
+  return absl::OkStatus();
+}
+
+}  // namespace
+
+std::string ServerUsage() {
+  CLI::App app;
+  ServerOptions o;
+  RawFlags raw;
+  Declare(&app, &o, &raw);
+  return app.help();
+}
+
+absl::StatusOr<ServerOptions> ParseServerFlags(int argc, const char* const* argv, bool* help) {
+  *help = false;
+  ServerOptions o;
+  RawFlags raw;
+  if (absl::Status s = RunCli(argc, argv, &o, &raw, help); !s.ok()) return s;
+  if (*help) return ServerOptions();
+  if (absl::Status s = ApplyRawFlags(raw, &o); !s.ok()) return s;
+  if (absl::Status s = CheckSecurity(o); !s.ok()) return s;
   return o;
 }
 

@@ -105,12 +105,16 @@ struct ServerOptions {
 /// pings and their enforcement, and the connection age with its grace.
 std::vector<std::pair<std::string, int>> ServerChannelArgs(const ServerOptions& options);
 
-/// Usage text of the flags.
-const char* ServerUsage();
+/// The --help text (CLI11): every flag with its rule and default, an example, the exit codes.
+std::string ServerUsage();
 
-/// Parses argv[1..] (--key value or --key=value; --map repeatable; --insecure takes no value).
-/// Errors: INVALID_ARGUMENT for an unknown flag, a missing or malformed value, a duplicate map id,
-/// or neither TLS (--tls-cert, --tls-key) with --tokens nor --insecure. `help` is set for --help.
+/// Parses argv[1..] (CLI11: --key value or --key=value; a flag given twice: the last counts, but
+/// --map and --fusion-owner are repeatable; --insecure and --keep-serving-on-map-failure take no
+/// value; --version is accepted and ignored, main answers it before parsing). With -h or --help
+/// anywhere as a flag, `*help` is set and the defaults are returned (OK), whatever the other
+/// flags say. Errors: INVALID_ARGUMENT (naming the flag) for an unknown flag, a stray argument, a
+/// missing or malformed value, a duplicate map id, TLS halves, or neither TLS (--tls-cert,
+/// --tls-key) with --tokens nor --insecure. Never throws.
 absl::StatusOr<ServerOptions> ParseServerFlags(int argc, const char* const* argv, bool* help);
 
 /// RetryInfo delay of the server's "busy, retry later" refusals (busy_retry_delay_s).

@@ -2,11 +2,20 @@
 // bound, and the server's flag parser: the pieces under the service, without a network.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <atomic>
 #include <cmath>
 #include <condition_variable>
+#include <map>
 #include <mutex>
+#include <set>
+#include <string>
+#include <utility>
+#include <vector>
 
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_split.h"
+#include "absl/strings/strip.h"
 #include "core/sim/scene.h"
 #include "proto/convert.h"
 #include "server/options.h"
@@ -394,6 +403,278 @@ TEST(ServerFlagsTest, ParsesEveryFlagAndRejectsBadOnes) {
         server::ParseServerFlags(static_cast<int>(bad.size()), bad.data(), &help).status().code(),
         absl::StatusCode::kInvalidArgument)
         << bad[1];
+  }
+}
+
+// The flags of a parse, as argv.
+std::vector<const char*> Argv(const std::vector<std::string>& args) {
+  std::vector<const char*> argv;
+  for (const std::string& a : args) argv.push_back(a.c_str());
+  return argv;
+}
+
+absl::StatusOr<server::ServerOptions> ParseArgs(const std::vector<std::string>& args, bool* help) {
+  const std::vector<const char*> argv = Argv(args);
+  return server::ParseServerFlags(static_cast<int>(argv.size()), argv.data(), help);
+}
+
+// Every flag that takes a value, each with one other than its default (--map and --fusion-owner
+// twice: they are repeatable), and the switches.
+const std::vector<std::pair<std::string, std::string>>& ValueFlags() {
+  static const auto* flags = new std::vector<std::pair<std::string, std::string>>{
+      {"--listen", "0.0.0.0:7000"},
+      {"--health-listen", "0.0.0.0:7001"},
+      {"--metrics", "127.0.0.1:9464"},
+      {"--port-file", "/tmp/port"},
+      {"--workers", "3"},
+      {"--max-queue", "0"},
+      {"--threads", "4"},
+      {"--shutdown-grace", "7.5"},
+      {"--log-level", "debug"},
+      {"--map", "a=/x/a.pcd"},
+      {"--map", "b=/y/b=c.ply"},
+      {"--cache-dir", "/cache"},
+      {"--preset", "shot"},
+      {"--voxel-size", "0.3"},
+      {"--descriptor-radius", "1.5"},
+      {"--units", "ft"},
+      {"--fusion-resolution", "0.5"},
+      {"--fusion-min-confidence", "0.7"},
+      {"--fusion-snapshot-interval", "0"},
+      {"--fusion-maps", "a,b"},
+      {"--fusion-owner", "c=10.0.0.7:50051"},
+      {"--fusion-owner", "d=10.0.0.8:50051"},
+      {"--tls-cert", "c.pem"},
+      {"--tls-key", "k.pem"},
+      {"--tls-client-ca", "ca.pem"},
+      {"--tokens", "t.txt"},
+      {"--map-root", "/maps"},
+      {"--max-points", "1000"},
+      {"--max-map-points", "2000"},
+      {"--max-bytes", "8192"},
+      {"--max-chunks", "10"},
+      {"--max-stream-seconds", "20"},
+      {"--max-session-seconds", "900"},
+      {"--idle-timeout", "2.5"},
+      {"--max-streams", "5"},
+      {"--max-sessions", "6"},
+      {"--max-uploads", "2"},
+      {"--max-coordinate", "5000"},
+      {"--max-map-file-bytes", "4096"},
+      {"--busy-retry-delay", "0.25"},
+      {"--keepalive-time-s", "20"},
+      {"--keepalive-timeout-s", "5"},
+      {"--keepalive-min-ping-interval-s", "10"},
+      {"--keepalive-max-ping-strikes", "0"},
+      {"--max-connection-age-s", "120"},
+      {"--max-connection-age-grace-s", "60"}};
+  return *flags;
+}
+const std::vector<std::string> kSwitches = {"--insecure", "--keep-serving-on-map-failure"};
+
+TEST(ServerFlagsTest, EveryFlagRoundTripsInBothSpellings) {
+  for (bool joined : {false, true}) {
+    std::vector<std::string> args = {"mapalign-server"};
+    for (const auto& [flag, value] : ValueFlags()) {
+      if (joined) {
+        args.push_back(flag + "=" + value);
+      } else {
+        args.push_back(flag);
+        args.push_back(value);
+      }
+    }
+    args.insert(args.end(), kSwitches.begin(), kSwitches.end());
+    bool help = true;
+    auto o = ParseArgs(args, &help);
+    ASSERT_TRUE(o.ok()) << o.status();
+    EXPECT_FALSE(help);
+    EXPECT_EQ(o->listen, "0.0.0.0:7000");
+    EXPECT_EQ(o->health_listen, "0.0.0.0:7001");
+    EXPECT_EQ(o->metrics, "127.0.0.1:9464");
+    EXPECT_EQ(o->port_file, "/tmp/port");
+    EXPECT_EQ(o->workers, 3);
+    EXPECT_EQ(o->max_queue, 0);
+    EXPECT_EQ(o->threads, 4);
+    EXPECT_EQ(o->shutdown_grace_s, 7.5);
+    EXPECT_EQ(o->log_level, "debug");
+    ASSERT_EQ(o->maps.size(), 2u);
+    EXPECT_EQ(o->maps[0].id, "a");
+    EXPECT_EQ(o->maps[0].path, "/x/a.pcd");
+    EXPECT_EQ(o->maps[1].id, "b");
+    EXPECT_EQ(o->maps[1].path, "/y/b=c.ply");
+    EXPECT_TRUE(o->keep_serving_on_map_failure);
+    EXPECT_EQ(o->cache_dir, "/cache");
+    EXPECT_EQ(o->preset, "shot");
+    EXPECT_EQ(o->voxel_size, 0.3);
+    EXPECT_EQ(o->descriptor_radius, 1.5);
+    EXPECT_EQ(o->units, LengthUnit::kFeet);
+    EXPECT_EQ(o->fusion_resolution, 0.5);
+    EXPECT_EQ(o->fusion_min_confidence, 0.7);
+    EXPECT_EQ(o->fusion_snapshot_interval_s, 0.0);
+    EXPECT_FALSE(o->fusion_all_maps);
+    EXPECT_EQ(o->fusion_maps, (std::set<std::string>{"a", "b"}));
+    EXPECT_EQ(o->fusion_owners, (std::map<std::string, std::string>{{"c", "10.0.0.7:50051"},
+                                                                    {"d", "10.0.0.8:50051"}}));
+    EXPECT_EQ(o->tls_cert, "c.pem");
+    EXPECT_EQ(o->tls_key, "k.pem");
+    EXPECT_EQ(o->tls_client_ca, "ca.pem");
+    EXPECT_EQ(o->tokens_file, "t.txt");
+    EXPECT_TRUE(o->insecure);
+    EXPECT_EQ(o->map_root, "/maps");
+    EXPECT_EQ(o->max_points, 1000u);
+    EXPECT_EQ(o->max_map_points, 2000u);
+    EXPECT_EQ(o->max_message_bytes, 8192);
+    EXPECT_EQ(o->max_chunks, 10u);
+    EXPECT_EQ(o->max_stream_s, 20.0);
+    EXPECT_EQ(o->max_session_s, 900.0);
+    EXPECT_EQ(o->idle_timeout_s, 2.5);
+    EXPECT_EQ(o->max_streams, 5);
+    EXPECT_EQ(o->max_sessions, 6);
+    EXPECT_EQ(o->max_uploads, 2);
+    EXPECT_EQ(o->max_abs_coordinate, 5000.0);
+    EXPECT_EQ(o->max_map_file_bytes, 4096u);
+    EXPECT_EQ(o->busy_retry_delay_s, 0.25);
+    EXPECT_EQ(o->keepalive_time_s, 20.0);
+    EXPECT_EQ(o->keepalive_timeout_s, 5.0);
+    EXPECT_EQ(o->keepalive_min_ping_interval_s, 10.0);
+    EXPECT_EQ(o->keepalive_max_ping_strikes, 0);
+    EXPECT_EQ(o->max_connection_age_s, 120.0);
+    EXPECT_EQ(o->max_connection_age_grace_s, 60.0);
+  }
+}
+
+TEST(ServerFlagsTest, DefaultsAreTheOptionsStructs) {
+  bool help = true;
+  auto o = ParseArgs({"s", "--insecure"}, &help);
+  ASSERT_TRUE(o.ok()) << o.status();
+  EXPECT_FALSE(help);
+  const server::ServerOptions d;
+  EXPECT_EQ(o->listen, d.listen);
+  EXPECT_TRUE(o->maps.empty());
+  EXPECT_EQ(o->workers, d.workers);
+  EXPECT_EQ(o->max_queue, d.max_queue);
+  EXPECT_EQ(o->preset, d.preset);
+  EXPECT_EQ(o->voxel_size, d.voxel_size);
+  EXPECT_EQ(o->units, LengthUnit::kMetres);
+  EXPECT_EQ(o->log_level, d.log_level);
+  EXPECT_TRUE(o->fusion_all_maps);
+  EXPECT_TRUE(o->fusion_maps.empty());
+  EXPECT_TRUE(o->fusion_owners.empty());
+  EXPECT_EQ(o->max_points, d.max_points);
+  EXPECT_EQ(o->max_map_file_bytes, d.max_map_file_bytes);
+  EXPECT_EQ(o->busy_retry_delay_s, d.busy_retry_delay_s);
+  EXPECT_EQ(o->keepalive_max_ping_strikes, d.keepalive_max_ping_strikes);
+  EXPECT_FALSE(o->keep_serving_on_map_failure);
+  // The grace follows the longest call allowed unless given.
+  EXPECT_EQ(o->max_connection_age_grace_s, std::max(d.max_session_s, d.max_stream_s));
+  o = ParseArgs({"s", "--insecure", "--max-stream-seconds", "7200"}, &help);
+  ASSERT_TRUE(o.ok()) << o.status();
+  EXPECT_EQ(o->max_connection_age_grace_s, 7200.0);
+}
+
+TEST(ServerFlagsTest, RepeatsAndNumberSpellings) {
+  bool help = false;
+  // A flag given twice: the last counts; every occurrence is checked.
+  auto o =
+      ParseArgs({"s", "--insecure", "--workers", "3", "--workers=4", "--fusion-maps", "a",
+                 "--fusion-maps", "none", "--fusion-owner", "a=h:1", "--fusion-owner", "a=h:2"},
+                &help);
+  ASSERT_TRUE(o.ok()) << o.status();
+  EXPECT_EQ(o->workers, 4);
+  EXPECT_FALSE(o->fusion_all_maps);
+  EXPECT_TRUE(o->fusion_maps.empty());
+  EXPECT_EQ(o->fusion_owners.at("a"), "h:2");
+  EXPECT_FALSE(ParseArgs({"s", "--insecure", "--workers", "0", "--workers", "3"}, &help).ok());
+  // Base 10 as before ("010" is ten, not octal eight); an empty --key= is an empty value.
+  o = ParseArgs({"s", "--insecure", "--workers", "010", "--max-chunks", "+7", "--voxel-size", "0.1",
+                 "--metrics", "127.0.0.1:1", "--metrics=", "--max-coordinate", "1e3"},
+                &help);
+  ASSERT_TRUE(o.ok()) << o.status();
+  EXPECT_EQ(o->workers, 10);
+  EXPECT_EQ(o->max_chunks, 7u);
+  EXPECT_EQ(o->voxel_size, 0.1);
+  EXPECT_EQ(o->metrics, "");
+  EXPECT_EQ(o->max_abs_coordinate, 1000.0);
+  o = ParseArgs({"s", "--insecure", "--insecure=true"}, &help);
+  ASSERT_TRUE(o.ok()) << o.status();
+  EXPECT_TRUE(o->insecure);
+}
+
+TEST(ServerFlagsTest, ErrorsAreInvalidArgumentAndNameTheFlag) {
+  const std::vector<std::pair<std::vector<std::string>, std::string>> cases = {
+      {{"s", "--insecure", "--bogus", "1"}, "unknown flag --bogus"},
+      {{"s", "--insecure", "--bogus=1"}, "unknown flag --bogus"},
+      {{"s", "--insecure", "-x"}, "unknown flag -x"},
+      {{"s", "--insecure", "positional"}, "unexpected argument 'positional'"},
+      {{"s", "--insecure", "--map", "a=1", "b=2"}, "unexpected argument 'b=2'"},
+      {{"s", "--insecure", "--workers", "0"},
+       "--workers: expected an integer in [1, 256], got '0'"},
+      {{"s", "--insecure", "--workers", "2.5"}, "--workers: expected an integer"},
+      {{"s", "--insecure", "--max-chunks", "0x10"}, "--max-chunks: expected an integer"},
+      {{"s", "--insecure", "--max-bytes", "100"}, "--max-bytes: expected an integer in [4096"},
+      {{"s", "--insecure", "--voxel-size"}, "--voxel-size"},
+      {{"s", "--insecure", "--voxel-size", "nan"}, "--voxel-size: expected a non-negative number"},
+      {{"s", "--insecure", "--voxel-size", "0"}, "--voxel-size: must be > 0"},
+      {{"s", "--insecure", "--idle-timeout", "-1"},
+       "--idle-timeout: expected a non-negative number, got '-1'"},
+      {{"s", "--insecure", "--keepalive-timeout-s", "0"}, "--keepalive-timeout-s: must be > 0"},
+      {{"s", "--insecure", "--shutdown-grace", "inf"}, "--shutdown-grace: expected a non-neg"},
+      {{"s", "--insecure", "--map", "noequals"}, "--map: expected ID=PATH, got 'noequals'"},
+      {{"s", "--insecure", "--map", "=x"}, "--map: expected ID=PATH"},
+      {{"s", "--insecure", "--map", "a=1", "--map", "a=2"}, "--map: duplicate map id 'a'"},
+      {{"s", "--insecure", "--fusion-owner", "a=nohostport"}, "--fusion-owner: expected ID="},
+      {{"s", "--insecure", "--fusion-maps", "a,,b"}, "--fusion-maps: expected *, none or map ids"},
+      {{"s", "--insecure", "--units", "yards"}, "--units: expected metres or feet, got 'yards'"},
+      {{"s", "--insecure", "--log-level", "loud"}, "--log-level: unknown level 'loud'"},
+      {{"s", "--insecure", "--fusion-resolution", "20"}, "--fusion-resolution: must be in [0.01"},
+      {{"s", "--insecure", "--busy-retry-delay", "4000"}, "--busy-retry-delay: must be at most"},
+      {{"s", "--insecure", "--listen", "nohost"}, "--listen: expected HOST:PORT, got 'nohost'"},
+      {{"s", "--insecure", "--health-listen", "h:70000"}, "--health-listen: expected HOST:PORT"},
+      {{"s", "--insecure", "--metrics", "nohost"}, "--metrics: expected HOST:PORT"},
+      {{"s", "--insecure=false"}, "insecure"},
+      {{"s", "--insecure", "--tls-cert", "c.pem"}, "--tls-cert and --tls-key go together"},
+      {{"s"}, "refusing to start without TLS and tokens"},
+  };
+  for (const auto& [args, want] : cases) {
+    bool help = true;
+    const absl::Status s = ParseArgs(args, &help).status();
+    EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument) << args.back() << ": " << s;
+    EXPECT_NE(s.message().find(want), absl::string_view::npos) << want << "\n" << s;
+    EXPECT_FALSE(help);
+  }
+}
+
+TEST(ServerFlagsTest, HelpWinsAndListsEveryFlag) {
+  for (const std::vector<std::string>& args :
+       std::vector<std::vector<std::string>>{{"s", "--help"},
+                                             {"s", "-h"},
+                                             {"s", "--workers", "0", "--help"},
+                                             {"s", "--bogus", "--help"},
+                                             {"s", "--help", "--voxel-size"}}) {
+    bool help = false;
+    auto o = ParseArgs(args, &help);
+    EXPECT_TRUE(o.ok()) << args[1] << ": " << o.status();
+    EXPECT_TRUE(help) << args[1];
+  }
+  // The help names exactly the flags the round trip covers (and --help, --version).
+  const std::string usage = server::ServerUsage();
+  std::set<std::string> listed;
+  for (absl::string_view line : absl::StrSplit(usage, '\n')) {
+    if (!absl::ConsumePrefix(&line, "  -")) continue;
+    if (absl::ConsumePrefix(&line, "h,")) line.remove_prefix(1);
+    listed.insert(absl::StrCat("-", line.substr(0, line.find(' '))));
+  }
+  std::set<std::string> want = {"--help", "--version"};
+  for (const auto& [flag, value] : ValueFlags()) want.insert(flag);
+  want.insert(kSwitches.begin(), kSwitches.end());
+  EXPECT_EQ(listed, want) << usage;
+  for (const char* part : {"Usage: mapalign-server", "Example:\n  mapalign-server ",
+                           "Exit codes:", "=127.0.0.1:50051", "[1 - 256]=2", "=metres"}) {
+    EXPECT_NE(usage.find(part), std::string::npos) << part << "\n" << usage;
+  }
+  // Descriptions are wrapped to the terminal's usual width.
+  for (absl::string_view line : absl::StrSplit(usage, '\n')) {
+    EXPECT_LE(line.size(), 100u) << line;
   }
 }
 

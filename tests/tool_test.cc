@@ -248,5 +248,23 @@ TEST(ToolHelp, LoadHelpListsEveryFlagAndAnExample) {
   }
 }
 
+// mapalign-server's help (CLI11): exit 0, flags with their rule and default, an example, the exit
+// codes (the parser's test checks that every flag is listed).
+TEST(ToolHelp, ServerHelpListsItsFlagsAndAnExample) {
+  if (std::string(MAPALIGN_SERVER_PATH).empty()) GTEST_SKIP() << "no service build";
+  for (const char* args : {"--help", "-h", "--workers 0 --help"}) {
+    const ToolRun h = RunBinary(MAPALIGN_SERVER_PATH, args);
+    EXPECT_EQ(h.exit_code, 0) << args << "\n" << h.err;
+    for (const char* want : {"Usage: mapalign-server", "--listen HOST:PORT=127.0.0.1:50051",
+                             "--map ID=PATH", "--workers N:[1 - 256]=2", "--insecure",
+                             "--max-connection-age-grace-s", "Example:", "Exit codes:"}) {
+      EXPECT_NE(h.out.find(want), std::string::npos) << want << "\n" << h.out;
+    }
+  }
+  const ToolRun bad = RunBinary(MAPALIGN_SERVER_PATH, "--insecure --bogus");
+  EXPECT_EQ(bad.exit_code, 2);
+  EXPECT_EQ(bad.err, "mapalign-server: unknown flag --bogus\n");
+}
+
 }  // namespace
 }  // namespace mapalign

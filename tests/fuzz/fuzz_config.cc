@@ -1,5 +1,5 @@
-// libFuzzer target: the server's flag parser (input split into argv at NUL and newline bytes) and
-// the token file parser (the whole input as a file).
+// libFuzzer target: the server's flag parser (CLI11; input split into argv at NUL and newline
+// bytes) and the token file parser (the whole input as a file).
 #include <cstddef>
 #include <cstdint>
 #include <string>
@@ -29,7 +29,12 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   std::vector<const char*> argv;
   for (const auto& a : args) argv.push_back(a.c_str());
   bool help = false;
+  // CLI11 reports errors by throwing: any exception ParseServerFlags let through would abort here.
+  // Bad flags are INVALID_ARGUMENT, anything else (INTERNAL: an unexpected exception) is a bug,
+  // and --help is always OK.
   auto o = mapalign::server::ParseServerFlags(static_cast<int>(argv.size()), argv.data(), &help);
-  (void)o;
+  if (!o.ok() && (help || o.status().code() != absl::StatusCode::kInvalidArgument)) {
+    __builtin_trap();
+  }
   return 0;
 }
