@@ -32,6 +32,18 @@ absl::Status UnknownMap(const std::string& id) {
                           wire::reason::kUnknownMap, {{"map_id", id}});
 }
 
+// The feature parameters map `id` is indexed with: options.align, or the preset with the working
+// voxel chosen from the map's points (logged) when options.voxel_from_map is set.
+absl::StatusOr<AlignParams> IndexParams(const MapStoreOptions& options, const std::string& id,
+                                        const Cloud& cloud) {
+  if (!options.voxel_from_map) return options.align;
+  auto chosen = MakePresetForMap(options.align.preset, cloud, *options.voxel_from_map);
+  if (!chosen.ok()) return chosen.status();
+  spdlog::info("map_id={} working voxel {:.3f} m, chosen from the map's point spacing", id,
+               chosen->features.voxel_size);
+  return chosen;
+}
+
 }  // namespace
 
 std::string CachePath(const std::string& cache_dir, std::uint64_t hash,
@@ -198,111 +210,122 @@ void MapStore::Process(const Job& job) {
   };
   if (options_.before_build) options_.before_build(job.id);
 
-  CloudPtr cloud = job.cloud;
-  if (!job.path.empty()) {
-    auto loaded = LoadCloud(job.path, options_.load);
-    if (!loaded.ok()) return fail(loaded.status());
-    cloud = loaded->cloud;
-    out.offset = loaded->offset;
-    if (options_.max_points > 0 && cloud->size() > options_.max_points) {
-      return fail(absl::ResourceExhaustedError(absl::StrCat("the map has ", cloud->size(),
-                                                            " points; this server indexes at most ",
-                                                            options_.max_points)));
-    }
-    if (absl::Status s = wire::CheckCloudGeometry(*cloud, options_.max_abs_coordinate, true);
-        !s.ok()) {
-      return fail(s);
-    }
-    spdlog::info("map_id={} read path={} points={} dropped_nonfinite={} ms={:.0f}", job.id,
-                 job.path, loaded->points_read, loaded->dropped_nonfinite, MsSince(t0));
-  }
+  auto cloud = ReadCloud(job, t0, &out);
+  if (!cloud.ok()) return fail(cloud.status());
   SetProgress(job.id, 0.1);
 
-  AlignParams align = options_.align;
-  if (options_.voxel_from_map) {
-    auto chosen = MakePresetForMap(options_.align.preset, *cloud, *options_.voxel_from_map);
-    if (!chosen.ok()) return fail(chosen.status());
-    align = std::move(*chosen);
-    spdlog::info("map_id={} working voxel {:.3f} m, chosen from the map's point spacing", job.id,
-                 align.features.voxel_size);
-  }
-  const std::uint64_t hash = MapIndex::HashCloud(*cloud);
-  const std::string key = FeatureParamsKey(align.features);
+  auto align = IndexParams(options_, job.id, **cloud);
+  if (!align.ok()) return fail(align.status());
+  const std::uint64_t hash = MapIndex::HashCloud(**cloud);
+  const std::string key = FeatureParamsKey(align->features);
   SetProgress(job.id, 0.2);
 
-  if (!options_.cache_dir.empty()) {
-    out.cache_path = CachePath(options_.cache_dir, hash, key);
-    std::error_code ec;
-    CacheMiss miss = CacheMiss::kAbsent;
-    if (std::filesystem::exists(out.cache_path, ec)) {
-      auto cached = MapIndex::Load(out.cache_path);
-      if (!cached.ok()) {
-        miss = CacheMiss::kUnusable;
-        spdlog::warn("map_id={} cache={} unusable, rebuilding: {}", job.id, out.cache_path,
-                     std::string(cached.status().message()));
-      } else if (cached->info().content_hash != hash || cached->info().params_key != key) {
-        miss = CacheMiss::kStale;
-        spdlog::warn("map_id={} cache={} is stale (other content or parameters), rebuilding",
-                     job.id, out.cache_path);
-      } else {
-        out.from_cache = true;
-        out.index = std::make_shared<const MapIndex>(std::move(*cached));
-      }
-    }
-    if (metrics_ != nullptr) {
-      if (out.from_cache) {
-        metrics_->CacheHit();
-      } else {
-        metrics_->CacheMissed(miss);
-      }
-    }
-  }
-
+  if (!options_.cache_dir.empty()) LookUpCache(job.id, hash, key, &out);
   if (out.index == nullptr) {
-    auto checks = std::make_shared<std::atomic<int>>(0);
-    const auto check_continue = [this, checks, id = job.id]() -> absl::Status {
-      {
-        std::lock_guard<std::mutex> lock(mu_);
-        if (stop_) return absl::CancelledError("the server is shutting down");
-      }
-      SetProgress(id, 0.2 + 0.75 * (++*checks) / kBuildChecks);
-      return absl::OkStatus();
-    };
-    auto built = MapIndex::Build(*cloud, align, check_continue);
-    if (!built.ok()) return fail(built.status());
-    out.index = std::make_shared<const MapIndex>(std::move(*built));
-    if (!out.cache_path.empty()) {
-      std::error_code ec;
-      std::filesystem::create_directories(options_.cache_dir, ec);
-      if (absl::Status s = out.index->Save(out.cache_path); !s.ok()) {
-        spdlog::warn("map_id={} cannot write cache: {}", job.id, std::string(s.message()));
-      }
+    if (absl::Status s = BuildIndex(job.id, **cloud, *align, &out); !s.ok()) return fail(s);
+  }
+  SettleReady(job.id, hash, **cloud, t0, std::move(out));
+}
+
+absl::StatusOr<CloudPtr> MapStore::ReadCloud(const Job& job, Clock::time_point t0,
+                                             MapSnapshot* out) const {
+  if (job.path.empty()) return job.cloud;
+  auto loaded = LoadCloud(job.path, options_.load);
+  if (!loaded.ok()) return loaded.status();
+  const Cloud& cloud = *loaded->cloud;
+  out->offset = loaded->offset;
+  if (options_.max_points > 0 && cloud.size() > options_.max_points) {
+    return absl::ResourceExhaustedError(absl::StrCat("the map has ", cloud.size(),
+                                                     " points; this server indexes at most ",
+                                                     options_.max_points));
+  }
+  if (absl::Status s = wire::CheckCloudGeometry(cloud, options_.max_abs_coordinate, true);
+      !s.ok()) {
+    return s;
+  }
+  spdlog::info("map_id={} read path={} points={} dropped_nonfinite={} ms={:.0f}", job.id, job.path,
+               loaded->points_read, loaded->dropped_nonfinite, MsSince(t0));
+  return loaded->cloud;
+}
+
+void MapStore::LookUpCache(const std::string& id, std::uint64_t hash, const std::string& key,
+                           MapSnapshot* out) {
+  out->cache_path = CachePath(options_.cache_dir, hash, key);
+  std::error_code ec;
+  CacheMiss miss = CacheMiss::kAbsent;
+  if (std::filesystem::exists(out->cache_path, ec)) {
+    auto cached = MapIndex::Load(out->cache_path);
+    if (!cached.ok()) {
+      miss = CacheMiss::kUnusable;
+      spdlog::warn("map_id={} cache={} unusable, rebuilding: {}", id, out->cache_path,
+                   std::string(cached.status().message()));
+    } else if (cached->info().content_hash != hash || cached->info().params_key != key) {
+      miss = CacheMiss::kStale;
+      spdlog::warn("map_id={} cache={} is stale (other content or parameters), rebuilding", id,
+                   out->cache_path);
+    } else {
+      out->from_cache = true;
+      out->index = std::make_shared<const MapIndex>(std::move(*cached));
     }
   }
+  if (metrics_ != nullptr) {
+    if (out->from_cache) {
+      metrics_->CacheHit();
+    } else {
+      metrics_->CacheMissed(miss);
+    }
+  }
+}
 
+absl::Status MapStore::BuildIndex(const std::string& id, const Cloud& cloud,
+                                  const AlignParams& align, MapSnapshot* out) {
+  auto checks = std::make_shared<std::atomic<int>>(0);
+  const auto check_continue = [this, checks, id]() -> absl::Status {
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      if (stop_) return absl::CancelledError("the server is shutting down");
+    }
+    SetProgress(id, 0.2 + 0.75 * (++*checks) / kBuildChecks);
+    return absl::OkStatus();
+  };
+  auto built = MapIndex::Build(cloud, align, check_continue);
+  if (!built.ok()) return built.status();
+  out->index = std::make_shared<const MapIndex>(std::move(*built));
+  if (!out->cache_path.empty()) {
+    std::error_code ec;
+    std::filesystem::create_directories(options_.cache_dir, ec);
+    if (absl::Status s = out->index->Save(out->cache_path); !s.ok()) {
+      spdlog::warn("map_id={} cannot write cache: {}", id, std::string(s.message()));
+    }
+  }
+  return absl::OkStatus();
+}
+
+void MapStore::SettleReady(const std::string& id, std::uint64_t hash, const Cloud& cloud,
+                           Clock::time_point t0, MapSnapshot out) {
   out.info = out.index->info();
   if (options_.fusion.enabled) {
-    auto fused = fused_->Open(job.id, hash, *cloud, &out.fused_from_snapshot);
+    auto fused = fused_->Open(id, hash, cloud, &out.fused_from_snapshot);
     if (fused.ok()) {
       out.fused = *fused;
     } else {
       out.fusion_error = std::string(fused.status().message());
-      spdlog::warn("map_id={} no fused map: {}", job.id, out.fusion_error);
+      spdlog::warn("map_id={} no fused map: {}", id, out.fusion_error);
     }
   }
   out.state = MapState::kReady;
   out.load_ms = MsSince(t0);
   if (metrics_ != nullptr) {
-    metrics_->SetMapSize(job.id, static_cast<double>(out.info.input_points),
+    metrics_->SetMapSize(id, static_cast<double>(out.info.input_points),
                          static_cast<double>(out.info.voxel_points),
                          static_cast<double>(out.info.descriptors));
   }
   spdlog::info(
       "map_id={} state=READY from_cache={} points={} voxel_points={} descriptors={} "
       "build_ms={:.0f} load_ms={:.0f}",
-      job.id, out.from_cache, out.info.input_points, out.info.voxel_points, out.info.descriptors,
+      id, out.from_cache, out.info.input_points, out.info.voxel_points, out.info.descriptors,
       out.info.build_timings.total, out.load_ms);
-  Settle(job.id, std::move(out));
+  Settle(id, std::move(out));
 }
 
 }  // namespace mapalign::server

@@ -3,6 +3,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <chrono>
 #include <condition_variable>
 #include <cstdint>
 #include <deque>
@@ -102,7 +103,25 @@ class MapStore {
   };
   absl::Status Enqueue(Job job, const std::string& source);
   void Loop();
+  /// Reads or takes the job's points, indexes them (from the cache or built) and settles the map
+  /// READY, or FAILED with the first error; runs on the loader thread.
   void Process(const Job& job);
+  /// The map's points: job.cloud, or job.path read and checked against max_points and
+  /// max_abs_coordinate (its offset into `out`).
+  absl::StatusOr<CloudPtr> ReadCloud(const Job& job, std::chrono::steady_clock::time_point t0,
+                                     MapSnapshot* out) const;
+  /// Sets out->cache_path, and out->index and from_cache when that entry is valid for `hash` and
+  /// `key`; counts the hit or the miss.
+  void LookUpCache(const std::string& id, std::uint64_t hash, const std::string& key,
+                   MapSnapshot* out);
+  /// Builds out->index (progress 0.2 to 0.95; CANCELLED at shutdown) and writes it to
+  /// out->cache_path when there is one (a failed write is only logged).
+  absl::Status BuildIndex(const std::string& id, const Cloud& cloud, const AlignParams& align,
+                          MapSnapshot* out);
+  /// Opens the map's fused map (a failure is logged and kept in fusion_error), then records and
+  /// settles the map READY with its sizes and load time.
+  void SettleReady(const std::string& id, std::uint64_t hash, const Cloud& cloud,
+                   std::chrono::steady_clock::time_point t0, MapSnapshot out);
   void SetProgress(const std::string& id, double progress);
   void Settle(const std::string& id, MapSnapshot done);
 
