@@ -47,6 +47,7 @@ const char* MissReason(CacheMiss why) {
 
 }  // namespace
 
+// Stays whole: a flat list of one registration per metric family, the catalogue of /metrics.
 Metrics::Metrics() : registry_(std::make_shared<prometheus::Registry>()) {
   prometheus::BuildGauge()
       .Name("mapalign_build_info")
