@@ -52,22 +52,20 @@ int FailPreflight(const absl::Status& s) {
 
 int Main(int argc, char** argv) {
   pcl::console::setVerbosityLevel(pcl::console::L_ALWAYS);
-  for (int i = 1; i < argc; ++i) {
-    const std::string a = argv[i];
-    if (a == "--help" || a == "-h") {
-      std::cout << HelpText();
-      return kExitOk;
-    }
-    if (a == "--version") {
-      std::cout << mapalign::VersionLine("mapalign-load");
-      return kExitOk;
-    }
-  }
-  auto o = ParseFlags(argc, argv);
+  tools::CliRequest request = tools::CliRequest::kRun;
+  auto o = ParseFlags(argc, argv, &request);
   if (!o.ok()) {
     const int code = Fail(o.status(), kExitBadInput);
     std::cerr << "(mapalign-load --help lists the options)\n";
     return code;
+  }
+  if (request == tools::CliRequest::kHelp) {
+    std::cout << HelpText();
+    return kExitOk;
+  }
+  if (request == tools::CliRequest::kVersion) {
+    std::cout << mapalign::VersionLine("mapalign-load");
+    return kExitOk;
   }
   auto payloads = MakePayloads(*o);
   if (!payloads.ok()) return Fail(payloads.status(), kExitBadInput);

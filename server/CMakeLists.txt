@@ -7,7 +7,7 @@ mapalign_library(NAME server
               mapalign::net gRPC::grpc++ prometheus-cpp::core
               absl::statusor
   PRIVATE_DEPS gRPC::grpc++_reflection prometheus-cpp::pull spdlog::spdlog absl::strings
-               OpenSSL::Crypto CLI11::CLI11
+               OpenSSL::Crypto CLI11::CLI11 mapalign::cli
                absl::str_format mapalign::util)
 
 add_executable(mapalign-server main.cc)

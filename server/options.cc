@@ -15,6 +15,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_split.h"
 #include "absl/strings/string_view.h"
+#include "tools/common/cli.h"
 
 namespace mapalign::server {
 namespace {
@@ -393,12 +394,10 @@ void Declare(CLI::App* app, ServerOptions* o, RawFlags* raw) {
       "(a bad value, a missing --map file, an unreadable or malformed TLS or token file); 1 any\n"
       "other failure (cannot listen; a --map that fails to load, unless\n"
       "--keep-serving-on-map-failure is given).");
-  // A flag given twice: the last one counts (as in a script that appends an override); the
-  // repeatable ones (Repeatable) keep every value.
-  app->option_defaults()->multi_option_policy(CLI::MultiOptionPolicy::TakeLast);
+  // The project's conventions (the last of a repeated flag counts; Repeatable ones keep every
+  // value; unknown flags named by ParseWithCli), and the defaults shown in the help.
+  tools::ApplyCliConventions(app);
   app->option_defaults()->always_capture_default();
-  // Unknown flags and stray arguments are reported by RunCli, naming the first one.
-  app->allow_extras();
   DeclareService(app, o);
   DeclareMaps(app, o, raw);
   DeclareFusion(app, o, raw);
@@ -408,48 +407,14 @@ void Declare(CLI::App* app, ServerOptions* o, RawFlags* raw) {
   for (CLI::Option* opt : app->get_options()) opt->description(Wrap(opt->get_description(), 68));
 }
 
-// argv[1..] in the order CLI11 takes them (last first), with "--flag=" split into "--flag" and
-// "": CLI11 would take the next argument as the value of an empty "--flag=".
-std::vector<std::string> CliArgs(int argc, const char* const* argv) {
-  std::vector<std::string> args;
-  for (int i = argc - 1; i >= 1; --i) {
-    const std::string a = argv[i];
-    if (a.size() > 3 && a.rfind("--", 0) == 0 && a.find('=') == a.size() - 1) {
-      args.push_back("");
-      args.push_back(a.substr(0, a.size() - 1));
-    } else {
-      args.push_back(a);
-    }
-  }
-  return args;
-}
-
-// Parses argv[1..] into `o` and `raw`. OK with `*help` set when -h/--help was given (it wins over
-// any error of the other flags). Errors: INVALID_ARGUMENT with CLI11's message (it names the
-// flag) or naming the first unknown flag or stray argument; INTERNAL for anything else CLI11
-// throws (none is expected: the fuzzer checks).
+// Parses argv into `o` and `raw`; `help` is set for -h/--help (whatever else is wrong).
 absl::Status RunCli(int argc, const char* const* argv, ServerOptions* o, RawFlags* raw,
                     bool* help) {
   CLI::App app;
-  try {
-    Declare(&app, o, raw);
-    app.parse(CliArgs(argc, argv));
-  } catch (const CLI::ParseError& e) {
-    *help = app.get_help_ptr() != nullptr && app.get_help_ptr()->count() > 0;
-    return *help ? absl::OkStatus() : absl::InvalidArgumentError(e.what());
-  } catch (const std::exception& e) {
-    return absl::InternalError(absl::StrCat("flag parser: ", e.what()));
-  } catch (...) {
-    return absl::InternalError("flag parser: unknown exception");
-  }
-  if (const std::vector<std::string> extra = app.remaining(); !extra.empty()) {
-    const std::string& first = extra.front();
-    if (first.size() > 1 && first[0] == '-') {
-      return absl::InvalidArgumentError(
-          absl::StrCat("unknown flag ", first.substr(0, first.find('='))));
-    }
-    return absl::InvalidArgumentError(absl::StrCat("unexpected argument '", first, "'"));
-  }
+  Declare(&app, o, raw);
+  auto request = tools::ParseWithCli(&app, argc, argv);
+  if (!request.ok()) return request.status();
+  *help = *request == tools::CliRequest::kHelp;
   raw->grace_given = app.count("--max-connection-age-grace-s") > 0;
   return absl::OkStatus();
 }

@@ -69,7 +69,7 @@ if(MAPALIGN_BUILD_SERVICE)
   add_dependencies(tool_test mapalign-server mapalign-client mapalign-load)
 endif()
 # cli_test parses command lines with the tools' CLI11 module.
-target_link_libraries(cli_test PRIVATE mapalign::tooling)
+target_link_libraries(cli_test PRIVATE mapalign::cli CLI11::CLI11)
 # features_test compares core's FPFH with PCL's FPFHEstimationOMP directly.
 target_link_libraries(features_test PRIVATE pcl_features pcl_search pcl_kdtree OpenMP::OpenMP_CXX)
 # filters_test compares the outlier removal with PCL's StatisticalOutlierRemoval.

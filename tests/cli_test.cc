@@ -3,6 +3,7 @@
 
 #include <gtest/gtest.h>
 
+#include <CLI/CLI.hpp>
 #include <string>
 #include <vector>
 
@@ -35,8 +36,8 @@ absl::StatusOr<CommandLine> Parse(std::vector<std::string> words) {
 }
 
 TEST(CliTest, ValuesFlagsAndCommonOptionsOnEitherSide) {
-  auto line = Parse({"--server", "a:1", "align", "--submap=s.pcd", "--voxel-size", "0.5",
-                     "--json", "--tls", "--voxel-size", "0.25"});
+  auto line = Parse({"--server", "a:1", "align", "--submap=s.pcd", "--voxel-size", "0.5", "--json",
+                     "--tls", "--voxel-size", "0.25"});
   ASSERT_TRUE(line.ok()) << line.status();
   EXPECT_TRUE(line->output.empty());
   EXPECT_EQ(line->command, "align");
@@ -83,9 +84,9 @@ TEST(CliTest, HelpAndVersion) {
     auto line = Parse(words);
     ASSERT_TRUE(line.ok()) << line.status();
     const std::string& h = line->output;
-    for (const char* want : {"aligns a sub-map", "Usage: tool align", "--submap FILE",
-                             "--voxel-size M", "--json", "More on aligning.",
-                             "Example:\n  tool align --submap s.pcd", "--server", "Exit codes"}) {
+    for (const char* want :
+         {"aligns a sub-map", "Usage: tool align", "--submap FILE", "--voxel-size M", "--json",
+          "More on aligning.", "Example:\n  tool align --submap s.pcd", "--server", "Exit codes"}) {
       EXPECT_NE(h.find(want), std::string::npos) << want << "\n" << h;
     }
     EXPECT_EQ(h.find("lists the maps"), std::string::npos) << h;
@@ -103,6 +104,48 @@ TEST(CliTest, HelpAndVersion) {
   ASSERT_TRUE(version.ok()) << version.status();
   EXPECT_EQ(version->output, "tool 1.0 (commit abc)\n");
   EXPECT_EQ(HelpText(Tool(), "align"), Parse({"align", "--help"})->output);
+}
+
+// The conventions every binary's parser shares (the server's and mapalign-load's too).
+TEST(CliTest, ParseWithCliConventions) {
+  const auto parse = [](std::vector<std::string> words, std::string* name, int* n) {
+    CLI::App app("", "prog");
+    ApplyCliConventions(&app);
+    app.add_option("--name", *name)->required();
+    app.add_option("--n", *n)->check(CLI::Range(1, 9));
+    words.insert(words.begin(), "prog");
+    std::vector<const char*> argv;
+    for (const std::string& w : words) argv.push_back(w.c_str());
+    return ParseWithCli(&app, static_cast<int>(argv.size()), argv.data());
+  };
+  std::string name;
+  int n = 0;
+  auto r = parse({"--name", "a", "--n", "2", "--name", "b"}, &name, &n);
+  ASSERT_TRUE(r.ok()) << r.status();
+  EXPECT_EQ(*r, CliRequest::kRun);
+  EXPECT_EQ(name, "b");  // the last one counts
+  EXPECT_EQ(n, 2);
+  // An empty --key= is an empty value, not the next argument.
+  r = parse({"--name=", "--n", "3"}, &name, &n);
+  ASSERT_TRUE(r.ok()) << r.status();
+  EXPECT_EQ(name, "");
+  EXPECT_EQ(n, 3);
+  // An unknown flag is named, also when a required one is missing (a misspelling).
+  r = parse({"--nmae", "a"}, &name, &n);
+  ASSERT_FALSE(r.ok());
+  EXPECT_EQ(r.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(r.status().message(), "unknown flag --nmae");
+  r = parse({"--name", "a", "stray"}, &name, &n);
+  ASSERT_FALSE(r.ok());
+  EXPECT_EQ(r.status().message(), "unexpected argument 'stray'");
+  r = parse({"--name", "a", "--n", "12"}, &name, &n);
+  ASSERT_FALSE(r.ok());
+  EXPECT_EQ(r.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(r.status().message().find("--n"), std::string::npos) << r.status();
+  // --help wins over anything else wrong on the line.
+  r = parse({"--n", "12", "--bogus", "--help"}, &name, &n);
+  ASSERT_TRUE(r.ok()) << r.status();
+  EXPECT_EQ(*r, CliRequest::kHelp);
 }
 
 }  // namespace

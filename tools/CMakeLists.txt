@@ -1,10 +1,16 @@
-add_library(mapalign_tooling common/args.cc common/cli.cc common/progress.cc common/result_json.cc
-            common/run_manifest.cc)
+# Command lines (CLI11 conventions, commands as data, typed option values): every binary's parser,
+# the server's included, so CLI11 and absl only.
+add_library(mapalign_cli common/cli.cc common/args.cc)
+add_library(mapalign::cli ALIAS mapalign_cli)
+target_include_directories(mapalign_cli PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(mapalign_cli PUBLIC absl::statusor absl::strings PRIVATE CLI11::CLI11)
+mapalign_set_warnings(mapalign_cli)
+
+add_library(mapalign_tooling common/progress.cc common/result_json.cc common/run_manifest.cc)
 add_library(mapalign::tooling ALIAS mapalign_tooling)
 target_include_directories(mapalign_tooling PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(mapalign_tooling PUBLIC mapalign::pipeline mapalign::util
-                      nlohmann_json::nlohmann_json absl::statusor absl::strings
-                      PRIVATE CLI11::CLI11)
+target_link_libraries(mapalign_tooling PUBLIC mapalign::cli mapalign::pipeline mapalign::util
+                      nlohmann_json::nlohmann_json absl::statusor absl::strings)
 mapalign_set_warnings(mapalign_tooling)
 
 # The evaluation's run loader: for the tool and the peer evaluation (bench/), not the client.

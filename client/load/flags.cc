@@ -12,9 +12,11 @@
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_split.h"
+#include "core/util/version.h"
 #include "net/token.h"
 #include "proto/wire.h"
 #include "tools/common/args.h"
+#include "tools/common/cli.h"
 
 namespace mapalign::load {
 
@@ -99,6 +101,7 @@ struct RawFlags {
 
 // Every flag of mapalign-load, bound to `o` and `raw`, with its help text and range.
 void Declare(CLI::App* app, RunOptions* o, RawFlags* raw) {
+  tools::ApplyCliConventions(app);
   app->description(
       "Keeps C Align / Localize calls in flight on one channel (gRPC callback API) and reports\n"
       "their count, requests/s, latency (fastest, slowest, average, p50, p90, p99) and status\n"
@@ -110,10 +113,7 @@ void Declare(CLI::App* app, RunOptions* o, RawFlags* raw) {
       "Exit codes: 0 the run completed (whatever the status codes; see the report), 2 bad flags\n"
       "or input (also an unknown map or a refused token before the run), 3 the server could not\n"
       "be reached or the map is not READY before the run, 1 internal error.");
-  app->set_help_flag("-h,--help", "this text");
-  // A flag given twice: the last one counts (as in a shell script that appends an override).
-  app->option_defaults()->multi_option_policy(CLI::MultiOptionPolicy::TakeLast);
-  app->add_flag("--version", "version and commit");  // handled before parsing (Main)
+  app->set_version_flag("--version", VersionLine("mapalign-load"), "version and commit");
   app->add_option("--server", o->server,
                   "HOST:PORT (default $MAPALIGN_SERVER, else 127.0.0.1:50051); loopback only "
                   "unless --allow-remote");
@@ -168,6 +168,92 @@ void Declare(CLI::App* app, RunOptions* o, RawFlags* raw) {
   app->add_flag("--quiet", o->quiet, "no report on stdout (with --json)");
 }
 
+// The bounds of the run from the flags CLI11 left raw: requests, duration, time caps, voxel.
+absl::Status ApplyBounds(const CLI::App& app, const RawFlags& raw, RunOptions* o) {
+  const auto given = [&app](const char* flag) { return app.count(flag) > 0; };
+  if (given("--duration") && !(raw.duration_s > 0 && raw.duration_s <= kMaxDurationS)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("--duration must be in (0, ", kMaxDurationS, "]"));
+  }
+  if (given("--max-time") && !(raw.max_time_s > 0 && raw.max_time_s <= kMaxRunTimeS)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("--max-time must be in (0, ", kMaxRunTimeS, "]"));
+  }
+  if (!(o->timeout_s > 0 && o->timeout_s <= kMaxRunTimeS)) {
+    return absl::InvalidArgumentError(absl::StrCat("--timeout must be in (0, ", kMaxRunTimeS, "]"));
+  }
+  if (given("--voxel-size") && !(raw.voxel_size > 0)) {
+    return absl::InvalidArgumentError("--voxel-size must be > 0");
+  }
+  o->requests = given("--requests") ? raw.requests : (given("--duration") ? 0 : 100);
+  o->duration_s = raw.duration_s;
+  o->max_time_s = given("--max-time")
+                      ? raw.max_time_s
+                      : std::min(kMaxRunTimeS, (o->duration_s > 0 ? o->duration_s : kMaxDurationS) +
+                                                   o->timeout_s);
+  o->voxel_size = raw.voxel_size;
+  o->seed = static_cast<std::uint64_t>(raw.seed);
+  if (o->quiet && o->json_path.empty()) {
+    return absl::InvalidArgumentError("--quiet needs --json (or there is no report)");
+  }
+  return absl::OkStatus();
+}
+
+// What is sent and how answers are judged: --points, --mix, --truth, --tolerance.
+absl::Status ApplyPayload(const CLI::App& app, const RawFlags& raw, RunOptions* o) {
+  const auto given = [&app](const char* flag) { return app.count(flag) > 0; };
+  if (!raw.points.empty()) {
+    for (absl::string_view part : absl::StrSplit(raw.points, ',')) {
+      long long n = 0;
+      if (!absl::SimpleAtoi(part, &n) || n < 100 || n > static_cast<long long>(kMaxPoints)) {
+        return absl::InvalidArgumentError(absl::StrCat("--points: expected sizes in [100, ",
+                                                       kMaxPoints, "], got '", raw.points, "'"));
+      }
+      o->points.push_back(static_cast<std::size_t>(n));
+    }
+  }
+  if (o->submap.empty() && o->points.empty()) {
+    return absl::InvalidArgumentError("give --submap FILE and/or --points N");
+  }
+  if (given("--mix")) {
+    if (absl::Status s = ParseMix(raw.mix, &o->localize_share); !s.ok()) return s;
+  }
+  if (given("--truth")) {
+    auto T = ReadTruth(raw.truth);
+    if (!T.ok()) return T.status();
+    o->truth = *T;
+  }
+  if (given("--tolerance")) {
+    const std::vector<std::string> parts = absl::StrSplit(raw.tolerance, ',');
+    if (parts.size() != 2 || !absl::SimpleAtod(parts[0], &o->tol_translation) ||
+        !absl::SimpleAtod(parts[1], &o->tol_rotation_deg) || !(o->tol_translation > 0) ||
+        !(o->tol_rotation_deg > 0)) {
+      return absl::InvalidArgumentError("--tolerance: expected T,R (metres, degrees), both > 0");
+    }
+  }
+  return absl::OkStatus();
+}
+
+// The token (--token-file, else $MAPALIGN_TOKEN_FILE) and the loopback-only rule.
+absl::Status ApplyConnection(const CLI::App& app, const RawFlags& raw, RunOptions* o) {
+  std::optional<std::string> token_file;
+  if (app.count("--token-file") > 0) token_file = raw.token_file;
+  if (!token_file) token_file = tools::EnvValue("MAPALIGN_TOKEN_FILE");
+  if (token_file) {
+    auto token = net::ReadTokenFile(*token_file);
+    if (!token.ok())
+      return absl::InvalidArgumentError(absl::StrCat("--token-file: ", token.status().message()));
+    o->connection.token = std::move(*token);
+  }
+  if (!o->allow_remote && !IsLoopbackTarget(o->server)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("--server ", o->server,
+                     " is not a loopback address (127.0.0.0/8, localhost, [::1]); load runs only "
+                     "go to a server on this machine unless --allow-remote is given"));
+  }
+  return absl::OkStatus();
+}
+
 }  // namespace
 
 std::string HelpText() {
@@ -178,86 +264,18 @@ std::string HelpText() {
   return app.help();
 }
 
-absl::StatusOr<RunOptions> ParseFlags(int argc, char** argv) {
+absl::StatusOr<RunOptions> ParseFlags(int argc, char** argv, tools::CliRequest* request) {
   RunOptions o;
   o.server = tools::EnvValue("MAPALIGN_SERVER").value_or(o.server);
   RawFlags raw;
   CLI::App app("", "mapalign-load");
   Declare(&app, &o, &raw);
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    return absl::InvalidArgumentError(e.what());
-  }
-  const auto given = [&app](const char* flag) { return app.count(flag) > 0; };
-  if (given("--duration") && !(raw.duration_s > 0 && raw.duration_s <= kMaxDurationS)) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("--duration must be in (0, ", kMaxDurationS, "]"));
-  }
-  if (given("--max-time") && !(raw.max_time_s > 0 && raw.max_time_s <= kMaxRunTimeS)) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("--max-time must be in (0, ", kMaxRunTimeS, "]"));
-  }
-  if (!(o.timeout_s > 0 && o.timeout_s <= kMaxRunTimeS)) {
-    return absl::InvalidArgumentError(absl::StrCat("--timeout must be in (0, ", kMaxRunTimeS, "]"));
-  }
-  if (given("--voxel-size") && !(raw.voxel_size > 0)) {
-    return absl::InvalidArgumentError("--voxel-size must be > 0");
-  }
-  o.requests = given("--requests") ? raw.requests : (given("--duration") ? 0 : 100);
-  o.duration_s = raw.duration_s;
-  o.max_time_s =
-      given("--max-time")
-          ? raw.max_time_s
-          : std::min(kMaxRunTimeS, (o.duration_s > 0 ? o.duration_s : kMaxDurationS) + o.timeout_s);
-  o.voxel_size = raw.voxel_size;
-  o.seed = static_cast<std::uint64_t>(raw.seed);
-  if (o.quiet && o.json_path.empty()) {
-    return absl::InvalidArgumentError("--quiet needs --json (or there is no report)");
-  }
-  if (!raw.points.empty()) {
-    for (absl::string_view part : absl::StrSplit(raw.points, ',')) {
-      long long n = 0;
-      if (!absl::SimpleAtoi(part, &n) || n < 100 || n > static_cast<long long>(kMaxPoints)) {
-        return absl::InvalidArgumentError(absl::StrCat("--points: expected sizes in [100, ",
-                                                       kMaxPoints, "], got '", raw.points, "'"));
-      }
-      o.points.push_back(static_cast<std::size_t>(n));
-    }
-  }
-  if (o.submap.empty() && o.points.empty()) {
-    return absl::InvalidArgumentError("give --submap FILE and/or --points N");
-  }
-  if (given("--mix")) {
-    if (absl::Status s = ParseMix(raw.mix, &o.localize_share); !s.ok()) return s;
-  }
-  if (given("--truth")) {
-    auto T = ReadTruth(raw.truth);
-    if (!T.ok()) return T.status();
-    o.truth = *T;
-  }
-  if (given("--tolerance")) {
-    const std::vector<std::string> parts = absl::StrSplit(raw.tolerance, ',');
-    if (parts.size() != 2 || !absl::SimpleAtod(parts[0], &o.tol_translation) ||
-        !absl::SimpleAtod(parts[1], &o.tol_rotation_deg) || !(o.tol_translation > 0) ||
-        !(o.tol_rotation_deg > 0)) {
-      return absl::InvalidArgumentError("--tolerance: expected T,R (metres, degrees), both > 0");
-    }
-  }
-  std::optional<std::string> token_file;
-  if (given("--token-file")) token_file = raw.token_file;
-  if (!token_file) token_file = tools::EnvValue("MAPALIGN_TOKEN_FILE");
-  if (token_file) {
-    auto token = net::ReadTokenFile(*token_file);
-    if (!token.ok())
-      return absl::InvalidArgumentError(absl::StrCat("--token-file: ", token.status().message()));
-    o.connection.token = std::move(*token);
-  }
-  if (!o.allow_remote && !IsLoopbackTarget(o.server)) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("--server ", o.server,
-                     " is not a loopback address (127.0.0.0/8, localhost, [::1]); load runs only "
-                     "go to a server on this machine unless --allow-remote is given"));
+  auto parsed = tools::ParseWithCli(&app, argc, argv);
+  if (!parsed.ok()) return parsed.status();
+  *request = *parsed;
+  if (*request != tools::CliRequest::kRun) return o;
+  for (const auto apply : {ApplyBounds, ApplyPayload, ApplyConnection}) {
+    if (absl::Status s = apply(app, raw, &o); !s.ok()) return s;
   }
   return o;
 }

@@ -10,6 +10,7 @@
 
 #include "absl/status/statusor.h"
 #include "client/robot_client.h"
+#include "tools/common/cli.h"
 
 namespace mapalign::load {
 
@@ -59,8 +60,9 @@ struct RunOptions {
 /// names this machine's loopback.
 bool IsLoopbackTarget(std::string target);
 
-/// The run the command line asks for. Errors: INVALID_ARGUMENT for an unknown flag, a bad value, a
-/// value over a cap, or a remote --server without --allow-remote.
-absl::StatusOr<RunOptions> ParseFlags(int argc, char** argv);
+/// The run the command line asks for; `request` says whether it asks for the help or the version
+/// instead (the options are then not checked). Errors: INVALID_ARGUMENT for an unknown flag, a bad
+/// value, a value over a cap, or a remote --server without --allow-remote.
+absl::StatusOr<RunOptions> ParseFlags(int argc, char** argv, tools::CliRequest* request);
 
 }  // namespace mapalign::load

@@ -48,15 +48,10 @@ std::string CommandFooter(const ToolSpec& tool, const CommandSpec& c) {
 std::unique_ptr<CLI::App> MakeApp(const ToolSpec& tool, const std::string& version_line,
                                   Values* values) {
   auto app = std::make_unique<CLI::App>(tool.description, tool.program);
+  ApplyCliConventions(app.get());
   app->footer(tool.footer);
   app->set_help_flag("-h,--help", "this text; COMMAND --help: that command's own");
-  std::string version = version_line;
-  if (!version.empty() && version.back() == '\n') version.pop_back();
-  app->set_version_flag("--version", version, "version and commit");
-  // An option given twice: the last one counts (as in a script that appends an override).
-  app->option_defaults()->multi_option_policy(CLI::MultiOptionPolicy::TakeLast);
-  app->get_formatter()->column_width(30);
-  app->get_formatter()->label("SUBCOMMAND", "COMMAND");
+  app->set_version_flag("--version", version_line, "version and commit");
   AddOptions(app.get(), tool.common, &(*values)[""]);
   for (const CommandSpec& c : tool.commands) {
     CLI::App* sub = app->add_subcommand(c.name, c.summary);
@@ -90,7 +85,76 @@ const CommandSpec* FindCommand(const ToolSpec& tool, absl::string_view name) {
   return nullptr;
 }
 
+// argv[1..] in the order CLI11 takes them (last first), with "--key=" split into "--key" and "".
+std::vector<std::string> CliArguments(int argc, const char* const* argv) {
+  std::vector<std::string> args;
+  for (int i = argc - 1; i >= 1; --i) {
+    const std::string a = argv[i];
+    if (a.size() > 3 && a.rfind("--", 0) == 0 && a.find('=') == a.size() - 1) {
+      args.push_back("");
+      args.push_back(a.substr(0, a.size() - 1));
+    } else {
+      args.push_back(a);
+    }
+  }
+  return args;
+}
+
+// True when -h/--help was given to `app` or to a command it parsed.
+bool HelpGiven(const CLI::App& app) {
+  if (app.get_help_ptr() != nullptr && app.get_help_ptr()->count() > 0) return true;
+  for (const CLI::App* sub : app.get_subcommands()) {
+    if (HelpGiven(*sub)) return true;
+  }
+  return false;
+}
+
+// INVALID_ARGUMENT naming the first argument `app` (or a command it parsed) did not take; OK when
+// it took them all.
+absl::Status Unexpected(const CLI::App& app) {
+  const std::vector<std::string> extra = app.remaining(true);
+  if (extra.empty()) return absl::OkStatus();
+  const std::string& first = extra.front();
+  if (first.size() > 1 && first[0] == '-') {
+    return absl::InvalidArgumentError(
+        absl::StrCat("unknown flag ", first.substr(0, first.find('='))));
+  }
+  return absl::InvalidArgumentError(absl::StrCat("unexpected argument '", first, "'"));
+}
+
 }  // namespace
+
+void ApplyCliConventions(CLI::App* app) {
+  app->set_help_flag("-h,--help", "this text");
+  // A flag given twice: the last one counts (as in a script that appends an override).
+  app->option_defaults()->multi_option_policy(CLI::MultiOptionPolicy::TakeLast);
+  app->get_formatter()->column_width(30);
+  app->get_formatter()->label("SUBCOMMAND", "COMMAND");
+  app->allow_extras();  // named by ParseWithCli
+}
+
+absl::StatusOr<CliRequest> ParseWithCli(CLI::App* app, int argc, const char* const* argv) {
+  try {
+    std::vector<std::string> args = CliArguments(argc, argv);
+    app->parse(args);
+  } catch (const CLI::CallForHelp&) {
+    return CliRequest::kHelp;
+  } catch (const CLI::CallForVersion&) {
+    return CliRequest::kVersion;
+  } catch (const CLI::ParseError& e) {
+    // --help wins over a bad value of another flag (checked before help is), and an unknown
+    // flag (often a misspelt required one) over a missing one.
+    if (HelpGiven(*app)) return CliRequest::kHelp;
+    if (absl::Status s = Unexpected(*app); !s.ok()) return s;
+    return absl::InvalidArgumentError(e.what());
+  } catch (const std::exception& e) {
+    return absl::InternalError(absl::StrCat("flag parser: ", e.what()));
+  } catch (...) {
+    return absl::InternalError("flag parser: unknown exception");
+  }
+  if (absl::Status s = Unexpected(*app); !s.ok()) return s;
+  return CliRequest::kRun;
+}
 
 std::string HelpText(const ToolSpec& tool, absl::string_view command) {
   Values values;
@@ -108,22 +172,23 @@ absl::StatusOr<CommandLine> ParseCommandLine(const ToolSpec& tool, const std::st
   }
   Values values;
   const auto app = MakeApp(tool, version_line, &values);
-  try {
-    app->parse(argc, argv);
-  } catch (const CLI::CallForHelp&) {
-    line.output = app->help();  // the selected command's, else the tool's
-    return line;
-  } catch (const CLI::CallForVersion& e) {
-    line.output = absl::StrCat(e.what(), "\n");
-    return line;
-  } catch (const CLI::ExtrasError& e) {
-    if (app->get_subcommands().empty() && argc >= 2 && argv[1][0] != '-') {
-      return absl::InvalidArgumentError(absl::StrCat("unknown command '", argv[1], "' (`",
+  auto request = ParseWithCli(app.get(), argc, argv);
+  if (!request.ok()) {
+    // A first word that is no command: say so, rather than "unexpected argument".
+    const std::vector<std::string> extra = app->remaining(true);
+    if (app->get_subcommands().empty() && !extra.empty() && extra.front()[0] != '-') {
+      return absl::InvalidArgumentError(absl::StrCat("unknown command '", extra.front(), "' (`",
                                                      tool.program, " --help` lists them)"));
     }
-    return absl::InvalidArgumentError(e.what());
-  } catch (const CLI::ParseError& e) {
-    return absl::InvalidArgumentError(e.what());
+    return request.status();
+  }
+  if (*request == CliRequest::kHelp) {
+    line.output = app->help();  // the selected command's, else the tool's
+    return line;
+  }
+  if (*request == CliRequest::kVersion) {
+    line.output = version_line;
+    return line;
   }
   const std::vector<CLI::App*> chosen = app->get_subcommands();
   if (chosen.empty()) {
@@ -131,8 +196,8 @@ absl::StatusOr<CommandLine> ParseCommandLine(const ToolSpec& tool, const std::st
         absl::StrCat("no command given (`", tool.program, " --help` lists them)"));
   }
   line.command = chosen.front()->get_name();
-  line.args = Given(*chosen.front(), FindCommand(tool, line.command)->options,
-                    values.at(line.command));
+  line.args =
+      Given(*chosen.front(), FindCommand(tool, line.command)->options, values.at(line.command));
   line.common = Given(*app, tool.common, values.at(""));
   return line;
 }

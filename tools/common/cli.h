@@ -1,5 +1,6 @@
-// The command lines of the sub-command tools (mapalign, mapalign-client), declared as data and
-// parsed by CLI11: every command's options with their help, its example, --help and --version.
+// Command lines on CLI11. The conventions every binary's parser follows (ApplyCliConventions,
+// ParseWithCli), and the sub-command tools (mapalign, mapalign-client) declared as data: every
+// command's options with their help, its example, --help and --version.
 #pragma once
 
 #include <string>
@@ -9,7 +10,27 @@
 #include "absl/strings/string_view.h"
 #include "tools/common/args.h"
 
+namespace CLI {
+class App;
+}  // namespace CLI
+
 namespace mapalign::tools {
+
+/// What a command line asks for when it parses.
+enum class CliRequest { kRun, kHelp, kVersion };
+
+/// The conventions of every binary's parser, applied before its declarations: -h/--help; an option
+/// given twice counts once, the last (a repeatable one sets its own policy); help columns 30 wide;
+/// unknown arguments left for ParseWithCli to name.
+void ApplyCliConventions(CLI::App* app);
+
+/// Parses argv[1..] with `app` (ApplyCliConventions, then its options). An empty `--key=` is the
+/// empty value of --key (CLI11 alone would take the next argument as it). kHelp when -h/--help was
+/// given, whatever else is wrong with the line. kVersion when a flag
+/// whose callback throws CLI::CallForVersion was given (set_version_flag). Errors:
+/// INVALID_ARGUMENT for a bad value (CLI11's message) or the first unknown flag ("unknown flag
+/// --x") or stray argument ("unexpected argument 'x'"); INTERNAL for anything else thrown.
+absl::StatusOr<CliRequest> ParseWithCli(CLI::App* app, int argc, const char* const* argv);
 
 /// One option: `--name VALUE`, or `--name` alone when `value` is empty.
 struct OptionSpec {
