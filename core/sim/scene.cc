@@ -47,6 +47,116 @@ Layout MakeLayout(const SceneParams& p) {
   return l;
 }
 
+// Ground height: a gentle slope and undulation, so that the ground is not a perfect plane.
+double GroundZ(double x, double y) { return 0.02 * x + 0.15 * std::sin(0.2 * y); }
+
+// True when `xy` lies in the footprint of one of the layout's boxes or cylinders.
+bool InsideObject(const Layout& layout, const Eigen::Vector2d& xy) {
+  for (const auto& b : layout.boxes) {
+    const Eigen::Rotation2Dd r(-b.yaw);
+    const Eigen::Vector2d l = r * (xy - b.centre);
+    if (std::abs(l.x()) < b.size.x() / 2 && std::abs(l.y()) < b.size.y() / 2) return true;
+  }
+  for (const auto& c : layout.cylinders) {
+    if ((xy - c.centre).norm() < c.radius) return true;
+  }
+  return false;
+}
+
+// The cloud being sampled: each sample inside the crop gets Gaussian noise on every axis, drawn
+// from the generator the caller passes (one for the whole scene, so the draws keep their order).
+class SurfaceSampler {
+ public:
+  SurfaceSampler(const SceneParams& p, Cloud* cloud) : p_(p), noise_(0.0, p.noise), cloud_(cloud) {}
+
+  // Appends `q` plus noise, unless it lies outside the crop.
+  void Emit(const Eigen::Vector3d& q, std::mt19937_64& rng) {
+    if (p_.crop_radius > 0 && (q.head<2>() - p_.crop_centre).norm() > p_.crop_radius) return;
+    cloud_->push_back(PointT(static_cast<float>(q.x() + noise_(rng)),
+                             static_cast<float>(q.y() + noise_(rng)),
+                             static_cast<float>(q.z() + noise_(rng))));
+  }
+
+ private:
+  const SceneParams& p_;
+  std::normal_distribution<double> noise_;
+  Cloud* cloud_;
+};
+
+// Samples the ground on a jittered grid, leaving out the objects' footprints.
+void SampleGround(const SceneParams& p, const Layout& layout, std::mt19937_64& rng,
+                  SurfaceSampler& out) {
+  std::uniform_real_distribution<double> jitter(-0.5, 0.5);
+  const double h = p.spacing;
+  for (double x = -p.extent / 2; x < p.extent / 2; x += h) {
+    for (double y = -p.extent / 2; y < p.extent / 2; y += h) {
+      const double gx = x + h * jitter(rng), gy = y + h * jitter(rng);
+      if (p.crop_radius > 0 && (Eigen::Vector2d(gx, gy) - p.crop_centre).norm() > p.crop_radius) {
+        continue;
+      }
+      if (InsideObject(layout, {gx, gy})) continue;
+      out.Emit({gx, gy, GroundZ(gx, gy)}, rng);
+    }
+  }
+}
+
+// Samples a box standing on the ground: its four side faces and, where it is seen, its top.
+void SampleBox(const Box& b, const SceneParams& p, std::mt19937_64& rng, SurfaceSampler& out) {
+  const double h = p.spacing;
+  const Eigen::Rotation2Dd r(b.yaw);
+  const double base = GroundZ(b.centre.x(), b.centre.y());
+  const Eigen::Vector3d s = b.size;
+  // Side faces.
+  for (int face = 0; face < 4; ++face) {
+    const bool along_x = face < 2;
+    const double half_w = (along_x ? s.x() : s.y()) / 2;
+    const double off = (along_x ? s.y() : s.x()) / 2 * (face % 2 == 0 ? 1 : -1);
+    for (double u = -half_w; u < half_w; u += h) {
+      for (double z = 0; z < s.z(); z += h) {
+        // Photogrammetry sees little of the lowest part of walls (occluded, shadowed).
+        if (p.aerial && z < 0.3) continue;
+        const Eigen::Vector2d l = along_x ? Eigen::Vector2d(u, off) : Eigen::Vector2d(off, u);
+        const Eigen::Vector2d xy = b.centre + r * l;
+        out.Emit({xy.x(), xy.y(), base + z}, rng);
+      }
+    }
+  }
+  // Top face: LiDAR on a ground robot does not see the roofs of tall objects.
+  if (p.aerial || s.z() < 1.2) {
+    for (double u = -s.x() / 2; u < s.x() / 2; u += h) {
+      for (double v = -s.y() / 2; v < s.y() / 2; v += h) {
+        const Eigen::Vector2d xy = b.centre + r * Eigen::Vector2d(u, v);
+        out.Emit({xy.x(), xy.y(), base + s.z()}, rng);
+      }
+    }
+  }
+}
+
+// Samples a cylinder standing on the ground: its side and, from the air, its top disc.
+void SampleCylinder(const Cylinder& c, const SceneParams& p, std::mt19937_64& rng,
+                    SurfaceSampler& out) {
+  const double h = p.spacing;
+  const double base = GroundZ(c.centre.x(), c.centre.y());
+  const double dtheta = h / c.radius;
+  for (double t = 0; t < 2 * M_PI; t += dtheta) {
+    for (double z = 0; z < c.height; z += h) {
+      if (p.aerial && z < 0.3) continue;
+      out.Emit(
+          {c.centre.x() + c.radius * std::cos(t), c.centre.y() + c.radius * std::sin(t), base + z},
+          rng);
+    }
+  }
+  if (p.aerial) {
+    for (double rr = 0; rr < c.radius; rr += h) {
+      for (double t = 0; t < 2 * M_PI; t += h / std::max(rr, h)) {
+        out.Emit(
+            {c.centre.x() + rr * std::cos(t), c.centre.y() + rr * std::sin(t), base + c.height},
+            rng);
+      }
+    }
+  }
+}
+
 }  // namespace
 
 absl::StatusOr<CloudPtr> MakeStructuredScene(const SceneParams& p) {
@@ -55,90 +165,11 @@ absl::StatusOr<CloudPtr> MakeStructuredScene(const SceneParams& p) {
   }
   const Layout layout = MakeLayout(p);
   std::mt19937_64 rng(p.noise_seed);
-  std::normal_distribution<double> noise(0.0, p.noise);
-  std::uniform_real_distribution<double> jitter(-0.5, 0.5);
   auto cloud = std::make_shared<Cloud>();
-  const double h = p.spacing;
-  auto keep = [&](const Eigen::Vector3d& q) {
-    if (p.crop_radius > 0 && (q.head<2>() - p.crop_centre).norm() > p.crop_radius) return false;
-    return true;
-  };
-  auto emit = [&](const Eigen::Vector3d& q) {
-    if (!keep(q)) return;
-    cloud->push_back(PointT(static_cast<float>(q.x() + noise(rng)),
-                            static_cast<float>(q.y() + noise(rng)),
-                            static_cast<float>(q.z() + noise(rng))));
-  };
-  auto inside_object = [&](const Eigen::Vector2d& xy) {
-    for (const auto& b : layout.boxes) {
-      const Eigen::Rotation2Dd r(-b.yaw);
-      const Eigen::Vector2d l = r * (xy - b.centre);
-      if (std::abs(l.x()) < b.size.x() / 2 && std::abs(l.y()) < b.size.y() / 2) return true;
-    }
-    for (const auto& c : layout.cylinders) {
-      if ((xy - c.centre).norm() < c.radius) return true;
-    }
-    return false;
-  };
-  // Ground with a gentle slope and undulation, so that it is not a perfect plane.
-  auto ground_z = [](double x, double y) { return 0.02 * x + 0.15 * std::sin(0.2 * y); };
-  for (double x = -p.extent / 2; x < p.extent / 2; x += h) {
-    for (double y = -p.extent / 2; y < p.extent / 2; y += h) {
-      const double gx = x + h * jitter(rng), gy = y + h * jitter(rng);
-      if (p.crop_radius > 0 && (Eigen::Vector2d(gx, gy) - p.crop_centre).norm() > p.crop_radius) {
-        continue;
-      }
-      if (inside_object({gx, gy})) continue;
-      emit({gx, gy, ground_z(gx, gy)});
-    }
-  }
-  for (const auto& b : layout.boxes) {
-    const Eigen::Rotation2Dd r(b.yaw);
-    const double base = ground_z(b.centre.x(), b.centre.y());
-    const Eigen::Vector3d s = b.size;
-    // Side faces.
-    for (int face = 0; face < 4; ++face) {
-      const bool along_x = face < 2;
-      const double half_w = (along_x ? s.x() : s.y()) / 2;
-      const double off = (along_x ? s.y() : s.x()) / 2 * (face % 2 == 0 ? 1 : -1);
-      for (double u = -half_w; u < half_w; u += h) {
-        for (double z = 0; z < s.z(); z += h) {
-          // Photogrammetry sees little of the lowest part of walls (occluded, shadowed).
-          if (p.aerial && z < 0.3) continue;
-          const Eigen::Vector2d l = along_x ? Eigen::Vector2d(u, off) : Eigen::Vector2d(off, u);
-          const Eigen::Vector2d xy = b.centre + r * l;
-          emit({xy.x(), xy.y(), base + z});
-        }
-      }
-    }
-    // Top face: LiDAR on a ground robot does not see the roofs of tall objects.
-    if (p.aerial || s.z() < 1.2) {
-      for (double u = -s.x() / 2; u < s.x() / 2; u += h) {
-        for (double v = -s.y() / 2; v < s.y() / 2; v += h) {
-          const Eigen::Vector2d xy = b.centre + r * Eigen::Vector2d(u, v);
-          emit({xy.x(), xy.y(), base + s.z()});
-        }
-      }
-    }
-  }
-  for (const auto& c : layout.cylinders) {
-    const double base = ground_z(c.centre.x(), c.centre.y());
-    const double dtheta = h / c.radius;
-    for (double t = 0; t < 2 * M_PI; t += dtheta) {
-      for (double z = 0; z < c.height; z += h) {
-        if (p.aerial && z < 0.3) continue;
-        emit({c.centre.x() + c.radius * std::cos(t), c.centre.y() + c.radius * std::sin(t),
-              base + z});
-      }
-    }
-    if (p.aerial) {
-      for (double rr = 0; rr < c.radius; rr += h) {
-        for (double t = 0; t < 2 * M_PI; t += h / std::max(rr, h)) {
-          emit({c.centre.x() + rr * std::cos(t), c.centre.y() + rr * std::sin(t), base + c.height});
-        }
-      }
-    }
-  }
+  SurfaceSampler sampler(p, cloud.get());
+  SampleGround(p, layout, rng, sampler);
+  for (const auto& b : layout.boxes) SampleBox(b, p, rng, sampler);
+  for (const auto& c : layout.cylinders) SampleCylinder(c, p, rng, sampler);
   cloud->width = cloud->size();
   cloud->height = 1;
   return cloud;
