@@ -170,84 +170,93 @@ bool InsideBox(const SceneBox& box, const Eigen::Vector3d& p) {
   return (l.cwiseAbs().array() <= box.half_extents.array()).all();
 }
 
-absl::StatusOr<SiteModel> MakeOutdoorSite(const OutdoorSiteParams& p) {
-  if (p.cars < 0 || p.rubble_piles < 0 || p.rubble_per_pile < 0 || p.barrels < 0 || p.trees < 0 ||
-      !(p.camera_altitude > 5) || !(p.camera_spacing > 1) || !(p.camera_half_angle > 0) ||
-      !(p.camera_half_angle < 1.4)) {
-    return absl::InvalidArgumentError("outdoor site: bad parameters");
-  }
-  std::mt19937_64 rng(p.seed);
-  std::uniform_real_distribution<double> unit(0.0, 1.0);
-  SiteModel site;
-  site.name = "outdoor";
-  site.min_xy = Eigen::Vector2d(-40, -40);
-  site.max_xy = Eigen::Vector2d(40, 40);
-  // Rolling ground: two long waves, a slope and a few seeded hills.
-  struct Hill {
-    Eigen::Vector2d c;
-    double a, s;
-  };
+namespace {
+
+// A seeded hill of the outdoor ground: a Gaussian bump of height `a` and width `s` at `c` [m].
+struct Hill {
+  Eigen::Vector2d c;
+  double a, s;
+};
+
+// The outdoor site's ground height [m]: two long waves, a slope and the seeded hills.
+struct OutdoorGround {
   std::vector<Hill> hills;
-  for (int i = 0; i < 6; ++i) {
-    hills.push_back({Eigen::Vector2d(-35 + 70 * unit(rng), -35 + 70 * unit(rng)),
-                     -0.5 + 1.0 * unit(rng), 6 + 6 * unit(rng)});
-  }
-  const auto ground = [hills](double x, double y) {
+
+  double operator()(double x, double y) const {
     double z = 0.4 * std::sin(0.07 * x + 0.5) + 0.3 * std::cos(0.09 * y) + 0.008 * x;
     for (const auto& h : hills) {
       z += h.a * std::exp(-(Eigen::Vector2d(x, y) - h.c).squaredNorm() / (2 * h.s * h.s));
     }
     return z;
-  };
-  site.geometry.ground = SampleGround(site.min_xy, site.max_xy, 0.5, ground);
-  Painter paint(p.seed);
-  {
-    // Earth: dark and dry soil in patches of ~10 m with 3 m detail, olive where grass grows.
-    const std::uint64_t k = paint.key();
-    PaintGround(&site.geometry.ground, [k](double x, double y) {
-      const double t = 0.65 * ValueNoise(k, x, y, 11.0) + 0.35 * ValueNoise(k + 1, x, y, 3.5);
-      const double grass = std::clamp((ValueNoise(k + 2, x, y, 17.0) - 0.55) / 0.25, 0.0, 1.0);
-      const Eigen::Vector3f dry(0.45f, 0.36f, 0.25f), dark(0.26f, 0.19f, 0.13f);
-      const Eigen::Vector3f olive(0.27f, 0.32f, 0.14f);
-      const Eigen::Vector3f soil = dark + static_cast<float>(t) * (dry - dark);
-      return Eigen::Vector3f(soil + static_cast<float>(0.8 * grass) * (olive - soil));
-    });
   }
-  // The UGV enters the tunnel from the west after ~8 m, leaves it east and loops round the site.
-  site.path = {{-18, -15}, {14, -15}, {24, -6}, {25, 12}, {6, 24}, {-20, 23}, {-30, 6}, {-26, -4}};
-  auto& boxes = site.geometry.boxes;
-  auto& cylinders = site.geometry.cylinders;
-  Placer placer(&rng, site.path, site.min_xy + Eigen::Vector2d(2, 2),
-                site.max_xy - Eigen::Vector2d(2, 2));
+};
 
-  // Tunnel along x (x in [-10, 10], y = -15): two walls and a roof; inside 6 m wide, 4.5 m high.
-  {
-    const double x0 = -10, x1 = 10, yc = -15, half_in = 3.0, wall = 0.5, height = 4.5;
-    double base = std::numeric_limits<double>::infinity(), top = -base;
-    for (double x = x0; x <= x1; x += 0.5) {
-      for (double y = yc - half_in - wall; y <= yc + half_in + wall; y += 0.5) {
-        base = std::min(base, ground(x, y));
-        top = std::max(top, ground(x, y));
-      }
-    }
-    base -= 0.5;
-    top += height;
-    const double len = x1 - x0, xm = (x0 + x1) / 2;
-    const std::size_t first = boxes.size();
-    for (const double s : {-1.0, 1.0}) {
-      boxes.push_back(
-          Box({xm, yc + s * (half_in + wall / 2), (base + top) / 2}, {len, wall, top - base}));
-    }
-    boxes.push_back(Box({xm, yc, top + 0.3}, {len, 2 * (half_in + wall) + 0.4, 0.6}));
-    PaintBoxes(&boxes, first, paint.Pick({{0.44f, 0.43f, 0.40f}}, 0.03));  // weathered concrete
-    // A camera ray within the cone reaches at most height * tan(half angle) past a portal.
-    const double reach = (top - base) * std::tan(p.camera_half_angle) + 0.5;
-    site.hidden_from_uav.push_back(
-        Box({xm, yc, (base + top) / 2}, {len - 2 * reach, 2 * half_in, top - base}));
-    placer.Reserve({xm, yc}, 0.0);
-    for (double x = x0; x <= x1; x += 2.0) placer.Reserve({x, yc}, half_in + wall + 0.5);
+// What a site's placement steps share: the geometry they add to, the colours (picked in the order
+// of placement) and the free space left.
+struct SiteBuild {
+  std::vector<SceneBox>& boxes;
+  std::vector<SceneCylinder>& cylinders;
+  Painter& paint;
+  Placer& placer;
+};
+
+// Draws the six hills of the outdoor ground (the site generator's first draws).
+OutdoorGround DrawOutdoorGround(std::mt19937_64& rng) {
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  OutdoorGround ground;
+  for (int i = 0; i < 6; ++i) {
+    ground.hills.push_back({Eigen::Vector2d(-35 + 70 * unit(rng), -35 + 70 * unit(rng)),
+                            -0.5 + 1.0 * unit(rng), 6 + 6 * unit(rng)});
   }
-  // Buildings at the edges, one with a canopy (an overhang).
+  return ground;
+}
+
+// Earth: dark and dry soil in patches of ~10 m with 3 m detail, olive where grass grows.
+void PaintEarth(std::uint64_t k, HeightGrid* ground) {
+  PaintGround(ground, [k](double x, double y) {
+    const double t = 0.65 * ValueNoise(k, x, y, 11.0) + 0.35 * ValueNoise(k + 1, x, y, 3.5);
+    const double grass = std::clamp((ValueNoise(k + 2, x, y, 17.0) - 0.55) / 0.25, 0.0, 1.0);
+    const Eigen::Vector3f dry(0.45f, 0.36f, 0.25f), dark(0.26f, 0.19f, 0.13f);
+    const Eigen::Vector3f olive(0.27f, 0.32f, 0.14f);
+    const Eigen::Vector3f soil = dark + static_cast<float>(t) * (dry - dark);
+    return Eigen::Vector3f(soil + static_cast<float>(0.8 * grass) * (olive - soil));
+  });
+}
+
+// Tunnel along x (x in [-10, 10], y = -15): two walls and a roof; inside 6 m wide, 4.5 m high. Its
+// interior, beyond the camera cone's reach from the portals, is hidden from the UAV.
+void AddTunnel(const OutdoorGround& ground, double camera_half_angle, SiteBuild& build,
+               std::vector<SceneBox>& hidden_from_uav) {
+  auto& boxes = build.boxes;
+  const double x0 = -10, x1 = 10, yc = -15, half_in = 3.0, wall = 0.5, height = 4.5;
+  double base = std::numeric_limits<double>::infinity(), top = -base;
+  for (double x = x0; x <= x1; x += 0.5) {
+    for (double y = yc - half_in - wall; y <= yc + half_in + wall; y += 0.5) {
+      base = std::min(base, ground(x, y));
+      top = std::max(top, ground(x, y));
+    }
+  }
+  base -= 0.5;
+  top += height;
+  const double len = x1 - x0, xm = (x0 + x1) / 2;
+  const std::size_t first = boxes.size();
+  for (const double s : {-1.0, 1.0}) {
+    boxes.push_back(
+        Box({xm, yc + s * (half_in + wall / 2), (base + top) / 2}, {len, wall, top - base}));
+  }
+  boxes.push_back(Box({xm, yc, top + 0.3}, {len, 2 * (half_in + wall) + 0.4, 0.6}));
+  PaintBoxes(&boxes, first, build.paint.Pick({{0.44f, 0.43f, 0.40f}}, 0.03));  // weathered concrete
+  // A camera ray within the cone reaches at most height * tan(half angle) past a portal.
+  const double reach = (top - base) * std::tan(camera_half_angle) + 0.5;
+  hidden_from_uav.push_back(
+      Box({xm, yc, (base + top) / 2}, {len - 2 * reach, 2 * half_in, top - base}));
+  build.placer.Reserve({xm, yc}, 0.0);
+  for (double x = x0; x <= x1; x += 2.0) build.placer.Reserve({x, yc}, half_in + wall + 0.5);
+}
+
+// Buildings: four at the edges (the north-east one gets a canopy) and one inside the loop, each
+// sunk 0.5 m into the ground.
+void AddBuildings(const OutdoorGround& ground, SiteBuild& build) {
   struct Building {
     Eigen::Vector2d c;
     Eigen::Vector3d size;
@@ -258,42 +267,50 @@ absl::StatusOr<SiteModel> MakeOutdoorSite(const OutdoorSiteParams& p) {
                                 {{31, 31}, {12, 10, 12}, 0.0},
                                 {{-30, 33}, {16, 7, 6}, 0.02},
                                 {{3, 7}, {12, 8, 5}, 0.3}};
+  auto& boxes = build.boxes;
   for (const auto& b : buildings) {
     const double g = ground(b.c.x(), b.c.y()) - 0.5;
     boxes.push_back(Box({b.c.x(), b.c.y(), g + (b.size.z() + 0.5) / 2},
                         {b.size.x(), b.size.y(), b.size.z() + 0.5}, b.yaw));
     // Brick, concrete, plaster, grey render, white paint.
-    boxes.back().albedo = paint.Pick({{0.50f, 0.24f, 0.16f},
-                                      {0.62f, 0.60f, 0.56f},
-                                      {0.72f, 0.64f, 0.50f},
-                                      {0.45f, 0.46f, 0.48f},
-                                      {0.80f, 0.79f, 0.76f}});
-    placer.Reserve(b.c, 0.5 * std::hypot(b.size.x(), b.size.y()));
+    boxes.back().albedo = build.paint.Pick({{0.50f, 0.24f, 0.16f},
+                                            {0.62f, 0.60f, 0.56f},
+                                            {0.72f, 0.64f, 0.50f},
+                                            {0.45f, 0.46f, 0.48f},
+                                            {0.80f, 0.79f, 0.76f}});
+    build.placer.Reserve(b.c, 0.5 * std::hypot(b.size.x(), b.size.y()));
   }
-  {
-    // Canopy on the north-east building: 3 m deep, at 4 m.
-    const double g = ground(31, 24.5);
-    boxes.push_back(Box({31, 24.0, g + 4.0}, {8, 3.0, 0.25}));
-    boxes.back().albedo = paint.Pick({{0.55f, 0.58f, 0.60f}}, 0.03);  // sheet metal
-    // A shelter roof on four posts (an overhang in the open).
-    const Eigen::Vector2d c(-6, 32);
-    const double gs = ground(c.x(), c.y());
-    boxes.push_back(Box({c.x(), c.y(), gs + 3.6}, {9, 5, 0.25}, 0.05));
-    boxes.back().albedo = paint.Pick({{0.48f, 0.30f, 0.18f}}, 0.05);  // rusty corrugated roof
-    for (const double sx : {-4.0, 4.0}) {
-      for (const double sy : {-2.0, 2.0}) {
-        const Eigen::Vector2d q = c + Eigen::Rotation2Dd(0.05) * Eigen::Vector2d(sx, sy);
-        cylinders.push_back({{q.x(), q.y(), ground(q.x(), q.y()) - 0.2}, 0.12, 3.7});
-        cylinders.back().albedo = Eigen::Vector3f(0.35f, 0.35f, 0.36f);
-      }
+}
+
+// The overhangs: a canopy on the north-east building and a shelter roof on four posts.
+void AddOverhangs(const OutdoorGround& ground, SiteBuild& build) {
+  auto& boxes = build.boxes;
+  // Canopy on the north-east building: 3 m deep, at 4 m.
+  const double g = ground(31, 24.5);
+  boxes.push_back(Box({31, 24.0, g + 4.0}, {8, 3.0, 0.25}));
+  boxes.back().albedo = build.paint.Pick({{0.55f, 0.58f, 0.60f}}, 0.03);  // sheet metal
+  // A shelter roof on four posts (an overhang in the open).
+  const Eigen::Vector2d c(-6, 32);
+  const double gs = ground(c.x(), c.y());
+  boxes.push_back(Box({c.x(), c.y(), gs + 3.6}, {9, 5, 0.25}, 0.05));
+  boxes.back().albedo = build.paint.Pick({{0.48f, 0.30f, 0.18f}}, 0.05);  // rusty corrugated roof
+  for (const double sx : {-4.0, 4.0}) {
+    for (const double sy : {-2.0, 2.0}) {
+      const Eigen::Vector2d q = c + Eigen::Rotation2Dd(0.05) * Eigen::Vector2d(sx, sy);
+      build.cylinders.push_back({{q.x(), q.y(), ground(q.x(), q.y()) - 0.2}, 0.12, 3.7});
+      build.cylinders.back().albedo = Eigen::Vector3f(0.35f, 0.35f, 0.36f);
     }
-    placer.Reserve(c, 5.3);
   }
-  // Crashed cars: body and cabin, at random yaw, tilted, some on their side or roof.
-  for (int i = 0; i < p.cars; ++i) {
+  build.placer.Reserve(c, 5.3);
+}
+
+// Crashed cars: body and cabin, at random yaw, tilted, some on their side or roof.
+void AddCars(int cars, const OutdoorGround& ground, std::mt19937_64& rng, SiteBuild& build) {
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  for (int i = 0; i < cars; ++i) {
     Eigen::Vector2d c;
-    if (!placer.Find(2.4, 1.5, &c)) break;
-    placer.Reserve(c, 2.4);
+    if (!build.placer.Find(2.4, 1.5, &c)) break;
+    build.placer.Reserve(c, 2.4);
     const double yaw = 2 * M_PI * unit(rng);
     const double kind = unit(rng);
     double roll = (unit(rng) - 0.5) * 0.5, pitch = (unit(rng) - 0.5) * 0.4, lift = 0.0;
@@ -307,24 +324,31 @@ absl::StatusOr<SiteModel> MakeOutdoorSite(const OutdoorSiteParams& p) {
     const Eigen::Isometry3d T_world_car =
         Pose({c.x(), c.y(), ground(c.x(), c.y()) + lift}, yaw, pitch, roll);
     // Paint: red, blue, white, silver, black, yellow, green; the cabin (glass, roof) darker.
-    const Eigen::Vector3f car = paint.Pick({{0.60f, 0.06f, 0.05f},
-                                            {0.08f, 0.16f, 0.45f},
-                                            {0.82f, 0.82f, 0.80f},
-                                            {0.55f, 0.56f, 0.58f},
-                                            {0.06f, 0.06f, 0.07f},
-                                            {0.75f, 0.60f, 0.08f},
-                                            {0.10f, 0.30f, 0.15f}});
-    boxes.push_back({T_world_car * Pose({0, 0, 0.75}, 0), Eigen::Vector3d(2.15, 0.9, 0.45), car});
-    boxes.push_back(
+    const Eigen::Vector3f car = build.paint.Pick({{0.60f, 0.06f, 0.05f},
+                                                  {0.08f, 0.16f, 0.45f},
+                                                  {0.82f, 0.82f, 0.80f},
+                                                  {0.55f, 0.56f, 0.58f},
+                                                  {0.06f, 0.06f, 0.07f},
+                                                  {0.75f, 0.60f, 0.08f},
+                                                  {0.10f, 0.30f, 0.15f}});
+    build.boxes.push_back(
+        {T_world_car * Pose({0, 0, 0.75}, 0), Eigen::Vector3d(2.15, 0.9, 0.45), car});
+    build.boxes.push_back(
         {T_world_car * Pose({-0.2, 0, 1.5}, 0), Eigen::Vector3d(1.1, 0.8, 0.3), 0.7f * car});
   }
-  // Rubble piles: many small boxes at random orientations, heaped around a centre.
-  for (int pile = 0; pile < p.rubble_piles; ++pile) {
+}
+
+// Rubble piles: many small boxes at random orientations, heaped around a centre, and a slab.
+void AddRubblePiles(int piles, int per_pile, const OutdoorGround& ground, std::mt19937_64& rng,
+                    SiteBuild& build) {
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  auto& boxes = build.boxes;
+  for (int pile = 0; pile < piles; ++pile) {
     Eigen::Vector2d c;
-    if (!placer.Find(3.5, 1.0, &c)) break;
-    placer.Reserve(c, 3.5);
+    if (!build.placer.Find(3.5, 1.0, &c)) break;
+    build.placer.Reserve(c, 3.5);
     std::normal_distribution<double> spread(0.0, 1.3);
-    for (int i = 0; i < p.rubble_per_pile; ++i) {
+    for (int i = 0; i < per_pile; ++i) {
       const Eigen::Vector2d q = c + Eigen::Vector2d(spread(rng), spread(rng));
       const double heap = 1.5 * std::exp(-(q - c).squaredNorm() / 4.0);
       const Eigen::Vector3d size(0.2 + 0.9 * unit(rng), 0.2 + 0.9 * unit(rng),
@@ -332,44 +356,86 @@ absl::StatusOr<SiteModel> MakeOutdoorSite(const OutdoorSiteParams& p) {
       boxes.push_back(Box({q.x(), q.y(), ground(q.x(), q.y()) + heap * unit(rng)}, size,
                           2 * M_PI * unit(rng), (unit(rng) - 0.5) * 1.2, (unit(rng) - 0.5) * 1.2));
       // Broken concrete, dark debris, brick, dust.
-      boxes.back().albedo = paint.Pick({{0.55f, 0.54f, 0.51f},
-                                        {0.35f, 0.34f, 0.32f},
-                                        {0.50f, 0.27f, 0.18f},
-                                        {0.60f, 0.55f, 0.45f}},
-                                       0.15);
+      boxes.back().albedo = build.paint.Pick({{0.55f, 0.54f, 0.51f},
+                                              {0.35f, 0.34f, 0.32f},
+                                              {0.50f, 0.27f, 0.18f},
+                                              {0.60f, 0.55f, 0.45f}},
+                                             0.15);
     }
     // A slab leaning on the pile.
     boxes.push_back(Box({c.x(), c.y(), ground(c.x(), c.y()) + 1.0}, {3.0, 2.0, 0.2},
                         2 * M_PI * unit(rng), 0.5 * unit(rng), 0.3));
-    boxes.back().albedo = paint.Pick({{0.58f, 0.57f, 0.54f}}, 0.05);  // concrete slab
+    boxes.back().albedo = build.paint.Pick({{0.58f, 0.57f, 0.54f}}, 0.05);  // concrete slab
   }
-  // Barrels and posts.
-  for (int i = 0; i < p.barrels; ++i) {
+}
+
+// Barrels and posts.
+void AddBarrelsAndPosts(int barrels, const OutdoorGround& ground, std::mt19937_64& rng,
+                        SiteBuild& build) {
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  for (int i = 0; i < barrels; ++i) {
     Eigen::Vector2d c;
-    if (!placer.Find(0.4, 0.8, &c)) break;
+    if (!build.placer.Find(0.4, 0.8, &c)) break;
     const bool post = unit(rng) < 0.3;
     const double r = post ? 0.12 + 0.05 * unit(rng) : 0.28 + 0.1 * unit(rng);
     const double h = post ? 3 + 4 * unit(rng) : 0.8 + 0.4 * unit(rng);
-    placer.Reserve(c, r);
-    cylinders.push_back({{c.x(), c.y(), ground(c.x(), c.y()) - 0.1}, r, h + 0.1});
+    build.placer.Reserve(c, r);
+    build.cylinders.push_back({{c.x(), c.y(), ground(c.x(), c.y()) - 0.1}, r, h + 0.1});
     // Barrels orange, blue or rusty; posts grey.
-    cylinders.back().albedo =
-        post ? paint.Pick({{0.40f, 0.40f, 0.40f}})
-             : paint.Pick({{0.75f, 0.30f, 0.05f}, {0.10f, 0.22f, 0.55f}, {0.40f, 0.22f, 0.12f}});
+    build.cylinders.back().albedo =
+        post ? build.paint.Pick({{0.40f, 0.40f, 0.40f}})
+             : build.paint.Pick(
+                   {{0.75f, 0.30f, 0.05f}, {0.10f, 0.22f, 0.55f}, {0.40f, 0.22f, 0.12f}});
   }
-  // Trees: trunk and a crown (a box) the UAV sees from above but not under.
-  for (int i = 0; i < p.trees; ++i) {
+}
+
+// Trees: trunk and a crown (a box) the UAV sees from above but not under.
+void AddTrees(int trees, const OutdoorGround& ground, std::mt19937_64& rng, SiteBuild& build) {
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  for (int i = 0; i < trees; ++i) {
     Eigen::Vector2d c;
-    if (!placer.Find(1.8, 0.6, &c)) break;
-    placer.Reserve(c, 1.8);
+    if (!build.placer.Find(1.8, 0.6, &c)) break;
+    build.placer.Reserve(c, 1.8);
     const double h = 4 + 3 * unit(rng);
     const double g = ground(c.x(), c.y());
-    cylinders.push_back({{c.x(), c.y(), g - 0.1}, 0.2 + 0.1 * unit(rng), h + 0.1});
-    cylinders.back().albedo = paint.Pick({{0.28f, 0.19f, 0.11f}});  // bark
-    boxes.push_back(Box({c.x(), c.y(), g + h + 0.6}, {3.2, 3.2, 2.4}, unit(rng) * M_PI));
-    boxes.back().albedo =
-        paint.Pick({{0.13f, 0.30f, 0.09f}, {0.18f, 0.36f, 0.12f}, {0.22f, 0.30f, 0.10f}}, 0.15);
+    build.cylinders.push_back({{c.x(), c.y(), g - 0.1}, 0.2 + 0.1 * unit(rng), h + 0.1});
+    build.cylinders.back().albedo = build.paint.Pick({{0.28f, 0.19f, 0.11f}});  // bark
+    build.boxes.push_back(Box({c.x(), c.y(), g + h + 0.6}, {3.2, 3.2, 2.4}, unit(rng) * M_PI));
+    build.boxes.back().albedo = build.paint.Pick(
+        {{0.13f, 0.30f, 0.09f}, {0.18f, 0.36f, 0.12f}, {0.22f, 0.30f, 0.10f}}, 0.15);
   }
+}
+
+}  // namespace
+
+absl::StatusOr<SiteModel> MakeOutdoorSite(const OutdoorSiteParams& p) {
+  if (p.cars < 0 || p.rubble_piles < 0 || p.rubble_per_pile < 0 || p.barrels < 0 || p.trees < 0 ||
+      !(p.camera_altitude > 5) || !(p.camera_spacing > 1) || !(p.camera_half_angle > 0) ||
+      !(p.camera_half_angle < 1.4)) {
+    return absl::InvalidArgumentError("outdoor site: bad parameters");
+  }
+  // One generator for the whole layout: each step draws from it in turn.
+  std::mt19937_64 rng(p.seed);
+  SiteModel site;
+  site.name = "outdoor";
+  site.min_xy = Eigen::Vector2d(-40, -40);
+  site.max_xy = Eigen::Vector2d(40, 40);
+  const OutdoorGround ground = DrawOutdoorGround(rng);
+  site.geometry.ground = SampleGround(site.min_xy, site.max_xy, 0.5, ground);
+  Painter paint(p.seed);
+  PaintEarth(paint.key(), &site.geometry.ground);
+  // The UGV enters the tunnel from the west after ~8 m, leaves it east and loops round the site.
+  site.path = {{-18, -15}, {14, -15}, {24, -6}, {25, 12}, {6, 24}, {-20, 23}, {-30, 6}, {-26, -4}};
+  Placer placer(&rng, site.path, site.min_xy + Eigen::Vector2d(2, 2),
+                site.max_xy - Eigen::Vector2d(2, 2));
+  SiteBuild build{site.geometry.boxes, site.geometry.cylinders, paint, placer};
+  AddTunnel(ground, p.camera_half_angle, build, site.hidden_from_uav);
+  AddBuildings(ground, build);
+  AddOverhangs(ground, build);
+  AddCars(p.cars, ground, rng, build);
+  AddRubblePiles(p.rubble_piles, p.rubble_per_pile, ground, rng, build);
+  AddBarrelsAndPosts(p.barrels, ground, rng, build);
+  AddTrees(p.trees, ground, rng, build);
   site.camera_positions =
       CameraGrid(site.min_xy + Eigen::Vector2d(4, 4), site.max_xy - Eigen::Vector2d(4, 4),
                  p.camera_spacing, p.camera_altitude);
