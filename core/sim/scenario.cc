@@ -443,80 +443,80 @@ absl::StatusOr<SiteModel> MakeOutdoorSite(const OutdoorSiteParams& p) {
   return site;
 }
 
-absl::StatusOr<SiteModel> MakeIndoorSite(const IndoorSiteParams& p) {
-  if (p.machines < 0 || p.tanks < 0 || !(p.camera_height > 1) || !(p.camera_height < 10) ||
-      !(p.camera_spacing > 0.5) || !(p.camera_half_angle > 0) || !(p.camera_half_angle < 1.4)) {
-    return absl::InvalidArgumentError("indoor site: bad parameters");
-  }
-  std::mt19937_64 rng(p.seed);
-  std::uniform_real_distribution<double> unit(0.0, 1.0);
-  SiteModel site;
-  site.name = "indoor";
-  const double hx = 50, hy = 10, roof = 10;
-  site.min_xy = Eigen::Vector2d(-hx, -hy);
-  site.max_xy = Eigen::Vector2d(hx, hy);
-  // A nearly flat floor (1 cm waves: concrete is not a perfect plane).
-  site.geometry.ground =
-      SampleGround(site.min_xy - Eigen::Vector2d(1, 1), site.max_xy + Eigen::Vector2d(1, 1), 0.5,
-                   [](double x, double y) { return 0.01 * std::sin(0.3 * x) * std::cos(0.4 * y); });
-  Painter paint(p.seed);
-  {
-    // Concrete floor with darker stains of a few metres.
-    const std::uint64_t k = paint.key();
-    PaintGround(&site.geometry.ground, [k](double x, double y) {
-      const double t = 0.7 * ValueNoise(k, x, y, 6.0) + 0.3 * ValueNoise(k + 1, x, y, 1.5);
-      return Eigen::Vector3f(Eigen::Vector3f(0.52f, 0.52f, 0.49f) *
-                             static_cast<float>(0.8 + 0.3 * t));
-    });
-  }
-  site.path = {{-44, 0}, {-25, 1.0}, {-5, -1.0}, {15, 1.0}, {30, -0.5}, {44, 0.5}};
-  auto& boxes = site.geometry.boxes;
-  auto& cylinders = site.geometry.cylinders;
-  // Walls and roof.
+namespace {
+
+// The machine hall's size [m]: half extents along x and y, and the roof's height.
+struct Hall {
+  double hx, hy, roof;
+};
+
+// Concrete floor with darker stains of a few metres.
+void PaintConcreteFloor(std::uint64_t k, HeightGrid* ground) {
+  PaintGround(ground, [k](double x, double y) {
+    const double t = 0.7 * ValueNoise(k, x, y, 6.0) + 0.3 * ValueNoise(k + 1, x, y, 1.5);
+    return Eigen::Vector3f(Eigen::Vector3f(0.52f, 0.52f, 0.49f) *
+                           static_cast<float>(0.8 + 0.3 * t));
+  });
+}
+
+// The hall's four walls (painted block) and its roof.
+void AddWallsAndRoof(const Hall& hall, std::vector<SceneBox>& boxes) {
+  const double hx = hall.hx, hy = hall.hy, roof = hall.roof;
+  const std::size_t first = boxes.size();
   boxes.push_back(Box({0, hy + 0.2, roof / 2}, {2 * hx + 0.8, 0.4, roof + 1}));
   boxes.push_back(Box({0, -hy - 0.2, roof / 2}, {2 * hx + 0.8, 0.4, roof + 1}));
   boxes.push_back(Box({hx + 0.2, 0, roof / 2}, {0.4, 2 * hy, roof + 1}));
   boxes.push_back(Box({-hx - 0.2, 0, roof / 2}, {0.4, 2 * hy, roof + 1}));
-  PaintBoxes(&boxes, 0, Eigen::Vector3f(0.70f, 0.70f, 0.66f));  // painted block walls
+  PaintBoxes(&boxes, first, Eigen::Vector3f(0.70f, 0.70f, 0.66f));  // painted block walls
   boxes.push_back(Box({0, 0, roof + 0.25}, {2 * hx + 0.8, 2 * hy + 0.8, 0.5}));
   boxes.back().albedo = Eigen::Vector3f(0.60f, 0.60f, 0.60f);
-  Placer placer(&rng, site.path, site.min_xy + Eigen::Vector2d(1, 1),
-                site.max_xy - Eigen::Vector2d(1, 1));
-  // Two rows of square pillars, every 8 m.
+}
+
+// Two rows of square concrete pillars, every 8 m.
+void AddPillars(const Hall& hall, SiteBuild& build) {
   for (double x = -44; x <= 44; x += 8) {
     for (const double y : {-7.0, 7.0}) {
-      boxes.push_back(Box({x, y, roof / 2}, {0.6, 0.6, roof}));
-      boxes.back().albedo = paint.Pick({{0.62f, 0.61f, 0.58f}}, 0.04);  // concrete pillar
-      placer.Reserve({x, y}, 0.5);
+      build.boxes.push_back(Box({x, y, hall.roof / 2}, {0.6, 0.6, hall.roof}));
+      build.boxes.back().albedo = build.paint.Pick({{0.62f, 0.61f, 0.58f}}, 0.04);
+      build.placer.Reserve({x, y}, 0.5);
     }
   }
-  // A mezzanine along the south wall (an overhang) on posts, and a crane beam across the hall.
+}
+
+// A mezzanine along the south wall (an overhang) on posts, and a crane beam across the hall.
+void AddMezzanineAndCraneBeam(const Hall& hall, SiteBuild& build) {
+  auto& boxes = build.boxes;
   const Eigen::Vector3f safety_yellow(0.85f, 0.65f, 0.05f);
   boxes.push_back(Box({27, -7.5, 4.15}, {14, 5, 0.3}));
   boxes.back().albedo = Eigen::Vector3f(0.35f, 0.36f, 0.38f);  // steel grating
   for (const double x : {21.0, 27.0, 33.0}) {
-    cylinders.push_back({{x, -5.2, 0}, 0.15, 4.0, safety_yellow});
-    placer.Reserve({x, -5.2}, 0.3);
+    build.cylinders.push_back({{x, -5.2, 0}, 0.15, 4.0, safety_yellow});
+    build.placer.Reserve({x, -5.2}, 0.3);
   }
-  placer.Reserve({27, -7.5}, 0.0);
-  boxes.push_back(Box({-12, 0, 8.2}, {0.8, 2 * hy - 0.2, 1.0}));
+  build.placer.Reserve({27, -7.5}, 0.0);
+  boxes.push_back(Box({-12, 0, 8.2}, {0.8, 2 * hall.hy - 0.2, 1.0}));
   boxes.back().albedo = safety_yellow;  // crane beam
-  // Machinery: boxes of many sizes beside the aisle, some with a smaller part on top.
-  for (int i = 0; i < p.machines; ++i) {
+}
+
+// Machinery: boxes of many sizes beside the aisle, some with a smaller part on top.
+void AddMachines(int machines, std::mt19937_64& rng, SiteBuild& build) {
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  auto& boxes = build.boxes;
+  for (int i = 0; i < machines; ++i) {
     const Eigen::Vector3d size(1 + 4 * unit(rng), 1 + 2.5 * unit(rng), 0.8 + 3 * unit(rng));
     const double r = 0.5 * std::hypot(size.x(), size.y());
     Eigen::Vector2d c;
-    if (!placer.Find(r, 1.4, &c)) continue;
+    if (!build.placer.Find(r, 1.4, &c)) continue;
     if (c.x() > 20 && c.x() < 34 && c.y() < -4.5 && size.z() > 3.5) continue;  // under mezzanine
-    placer.Reserve(c, r);
+    build.placer.Reserve(c, r);
     const double yaw = unit(rng) < 0.7 ? 0.0 : (unit(rng) - 0.5) * 0.6;
     boxes.push_back(Box({c.x(), c.y(), size.z() / 2}, size, yaw));
     // Machine green, blue, grey, orange, cream; a part on top in a darker shade.
-    boxes.back().albedo = paint.Pick({{0.25f, 0.42f, 0.33f},
-                                      {0.15f, 0.28f, 0.50f},
-                                      {0.50f, 0.50f, 0.52f},
-                                      {0.80f, 0.40f, 0.08f},
-                                      {0.75f, 0.72f, 0.62f}});
+    boxes.back().albedo = build.paint.Pick({{0.25f, 0.42f, 0.33f},
+                                            {0.15f, 0.28f, 0.50f},
+                                            {0.50f, 0.50f, 0.52f},
+                                            {0.80f, 0.40f, 0.08f},
+                                            {0.75f, 0.72f, 0.62f}});
     if (unit(rng) < 0.5) {
       const Eigen::Vector3d top(size.x() * (0.3 + 0.4 * unit(rng)),
                                 size.y() * (0.3 + 0.4 * unit(rng)), 0.4 + 1.2 * unit(rng));
@@ -525,15 +525,51 @@ absl::StatusOr<SiteModel> MakeIndoorSite(const IndoorSiteParams& p) {
       boxes.back().albedo = 0.7f * body;
     }
   }
-  for (int i = 0; i < p.tanks; ++i) {
+}
+
+// Tanks: upright cylinders beside the aisle.
+void AddTanks(int tanks, std::mt19937_64& rng, SiteBuild& build) {
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  for (int i = 0; i < tanks; ++i) {
     const double r = 0.6 + 0.9 * unit(rng);
     Eigen::Vector2d c;
-    if (!placer.Find(r, 1.4, &c)) continue;
-    placer.Reserve(c, r);
-    cylinders.push_back({{c.x(), c.y(), 0}, r, 2 + 3 * unit(rng)});
-    cylinders.back().albedo =
-        paint.Pick({{0.80f, 0.80f, 0.78f}, {0.60f, 0.62f, 0.64f}, {0.15f, 0.25f, 0.55f}});
+    if (!build.placer.Find(r, 1.4, &c)) continue;
+    build.placer.Reserve(c, r);
+    build.cylinders.push_back({{c.x(), c.y(), 0}, r, 2 + 3 * unit(rng)});
+    build.cylinders.back().albedo =
+        build.paint.Pick({{0.80f, 0.80f, 0.78f}, {0.60f, 0.62f, 0.64f}, {0.15f, 0.25f, 0.55f}});
   }
+}
+
+}  // namespace
+
+absl::StatusOr<SiteModel> MakeIndoorSite(const IndoorSiteParams& p) {
+  if (p.machines < 0 || p.tanks < 0 || !(p.camera_height > 1) || !(p.camera_height < 10) ||
+      !(p.camera_spacing > 0.5) || !(p.camera_half_angle > 0) || !(p.camera_half_angle < 1.4)) {
+    return absl::InvalidArgumentError("indoor site: bad parameters");
+  }
+  // One generator for the whole layout: each step draws from it in turn.
+  std::mt19937_64 rng(p.seed);
+  SiteModel site;
+  site.name = "indoor";
+  const Hall hall{50, 10, 10};
+  site.min_xy = Eigen::Vector2d(-hall.hx, -hall.hy);
+  site.max_xy = Eigen::Vector2d(hall.hx, hall.hy);
+  // A nearly flat floor (1 cm waves: concrete is not a perfect plane).
+  site.geometry.ground =
+      SampleGround(site.min_xy - Eigen::Vector2d(1, 1), site.max_xy + Eigen::Vector2d(1, 1), 0.5,
+                   [](double x, double y) { return 0.01 * std::sin(0.3 * x) * std::cos(0.4 * y); });
+  Painter paint(p.seed);
+  PaintConcreteFloor(paint.key(), &site.geometry.ground);
+  site.path = {{-44, 0}, {-25, 1.0}, {-5, -1.0}, {15, 1.0}, {30, -0.5}, {44, 0.5}};
+  AddWallsAndRoof(hall, site.geometry.boxes);
+  Placer placer(&rng, site.path, site.min_xy + Eigen::Vector2d(1, 1),
+                site.max_xy - Eigen::Vector2d(1, 1));
+  SiteBuild build{site.geometry.boxes, site.geometry.cylinders, paint, placer};
+  AddPillars(hall, build);
+  AddMezzanineAndCraneBeam(hall, build);
+  AddMachines(p.machines, rng, build);
+  AddTanks(p.tanks, rng, build);
   site.camera_positions =
       CameraGrid(site.min_xy + Eigen::Vector2d(5, 4), site.max_xy - Eigen::Vector2d(5, 4),
                  p.camera_spacing, p.camera_height);
