@@ -577,46 +577,56 @@ absl::StatusOr<SiteModel> MakeIndoorSite(const IndoorSiteParams& p) {
   return site;
 }
 
-absl::StatusOr<SiteModel> MakeAerialTileSite(const CloudPtr& cloud, const AerialTileSiteParams& p) {
-  if (cloud == nullptr || cloud->empty())
-    return absl::InvalidArgumentError("aerial tile: empty cloud");
-  if (!(p.cell > 0) || !(p.path_length > 0) || p.border < 0 || !(p.max_step > 0)) {
-    return absl::InvalidArgumentError("aerial tile: bad parameters");
-  }
+namespace {
+
+// A height-grid cell no return fell in.
+constexpr float kEmptyCell = -std::numeric_limits<float>::infinity();
+
+// The xy extent of a cloud [m].
+struct XyBounds {
+  Eigen::Vector2d lo, hi;
+};
+
+// The smallest box holding every point's xy.
+XyBounds CloudXyBounds(const Cloud& cloud) {
   Eigen::Vector2d lo = Eigen::Vector2d::Constant(std::numeric_limits<double>::infinity());
   Eigen::Vector2d hi = -lo;
-  for (const auto& q : *cloud) {
+  for (const auto& q : cloud) {
     lo = lo.cwiseMin(Eigen::Vector2d(q.x, q.y));
     hi = hi.cwiseMax(Eigen::Vector2d(q.x, q.y));
   }
-  if ((hi - lo).minCoeff() < 2 * p.border + 10) {
-    return absl::InvalidArgumentError("aerial tile: too small for the border");
-  }
-  SiteModel site;
-  site.name = "aerial-tile";
-  site.min_xy = lo;
-  site.max_xy = hi;
-  site.aerial_cloud = cloud;
-  HeightGrid& g = site.geometry.ground;
+  return {lo, hi};
+}
+
+// A grid of `cell` over `b` holding the highest return per cell (a surface model: roofs,
+// crowns); cells without a return hold kEmptyCell.
+HeightGrid HighestReturnGrid(const Cloud& cloud, const XyBounds& b, double cell) {
+  const Eigen::Vector2d& lo = b.lo;
+  const Eigen::Vector2d& hi = b.hi;
+  HeightGrid g;
   g.origin = lo;
-  g.cell = p.cell;
-  g.nx = static_cast<int>(std::ceil((hi.x() - lo.x()) / p.cell)) + 1;
-  g.ny = static_cast<int>(std::ceil((hi.y() - lo.y()) / p.cell)) + 1;
-  const float kEmpty = -std::numeric_limits<float>::infinity();
-  g.z.assign(static_cast<std::size_t>(g.nx) * g.ny, kEmpty);
-  for (const auto& q : *cloud) {
-    const int ix = std::clamp(static_cast<int>(std::lround((q.x - lo.x()) / p.cell)), 0, g.nx - 1);
-    const int iy = std::clamp(static_cast<int>(std::lround((q.y - lo.y()) / p.cell)), 0, g.ny - 1);
+  g.cell = cell;
+  g.nx = static_cast<int>(std::ceil((hi.x() - lo.x()) / cell)) + 1;
+  g.ny = static_cast<int>(std::ceil((hi.y() - lo.y()) / cell)) + 1;
+  g.z.assign(static_cast<std::size_t>(g.nx) * g.ny, kEmptyCell);
+  for (const auto& q : cloud) {
+    const int ix = std::clamp(static_cast<int>(std::lround((q.x - lo.x()) / cell)), 0, g.nx - 1);
+    const int iy = std::clamp(static_cast<int>(std::lround((q.y - lo.y()) / cell)), 0, g.ny - 1);
     float& z = g.z[ix + g.nx * iy];
-    z = std::max(z, q.z);  // the highest return: a surface model (roofs, crowns)
+    z = std::max(z, q.z);
   }
-  // Fill empty cells from filled neighbours, ring by ring.
+  return g;
+}
+
+// Fills empty cells from filled neighbours (their mean), ring by ring, until none changes.
+void FillEmptyCells(HeightGrid* grid) {
+  HeightGrid& g = *grid;
   for (bool changed = true; changed;) {
     changed = false;
     std::vector<float> next = g.z;
     for (int iy = 0; iy < g.ny; ++iy) {
       for (int ix = 0; ix < g.nx; ++ix) {
-        if (g.z[ix + g.nx * iy] != kEmpty) continue;
+        if (g.z[ix + g.nx * iy] != kEmptyCell) continue;
         double sum = 0;
         int n = 0;
         for (int dy = -1; dy <= 1; ++dy) {
@@ -624,7 +634,7 @@ absl::StatusOr<SiteModel> MakeAerialTileSite(const CloudPtr& cloud, const Aerial
             const int jx = ix + dx, jy = iy + dy;
             if (jx < 0 || jy < 0 || jx >= g.nx || jy >= g.ny) continue;
             const float v = g.z[jx + g.nx * jy];
-            if (v != kEmpty) {
+            if (v != kEmptyCell) {
               sum += v;
               ++n;
             }
@@ -638,8 +648,11 @@ absl::StatusOr<SiteModel> MakeAerialTileSite(const CloudPtr& cloud, const Aerial
     }
     g.z.swap(next);
   }
-  // Terrain: the lowest sample within ~6 m; a cell is drivable when close to it.
-  const int w = std::max(1, static_cast<int>(std::lround(6.0 / p.cell)));
+}
+
+// Terrain under a surface grid: per cell, the lowest sample within ~6 m.
+std::vector<float> LocalTerrain(const HeightGrid& g, double cell) {
+  const int w = std::max(1, static_cast<int>(std::lround(6.0 / cell)));
   std::vector<float> terrain(g.z.size());
   for (int iy = 0; iy < g.ny; ++iy) {
     for (int ix = 0; ix < g.nx; ++ix) {
@@ -652,7 +665,20 @@ absl::StatusOr<SiteModel> MakeAerialTileSite(const CloudPtr& cloud, const Aerial
       terrain[ix + g.nx * iy] = m;
     }
   }
-  const auto free_at = [&](const Eigen::Vector2d& q) {
+  return terrain;
+}
+
+// Where the UGV may drive on a tile: inside the border, and the cell and its neighbours within
+// max_step of the terrain.
+struct TileDrivable {
+  const HeightGrid& g;
+  const std::vector<float>& terrain;
+  XyBounds bounds;
+  const AerialTileSiteParams& p;
+
+  bool operator()(const Eigen::Vector2d& q) const {
+    const Eigen::Vector2d& lo = bounds.lo;
+    const Eigen::Vector2d& hi = bounds.hi;
     if (q.x() < lo.x() + p.border || q.y() < lo.y() + p.border || q.x() > hi.x() - p.border ||
         q.y() > hi.y() - p.border) {
       return false;
@@ -666,10 +692,15 @@ absl::StatusOr<SiteModel> MakeAerialTileSite(const CloudPtr& cloud, const Aerial
       }
     }
     return true;
-  };
-  // Start at the free cell nearest the centre; then a seeded walk that keeps 4 m ahead free.
-  std::mt19937_64 rng(p.seed);
-  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  }
+};
+
+// Sets `*start` to the drivable cell nearest the tile's centre (searched on a grid of p.cell inside
+// the border); false when there is none.
+bool NearestDrivableCell(const TileDrivable& free_at, Eigen::Vector2d* start) {
+  const Eigen::Vector2d& lo = free_at.bounds.lo;
+  const Eigen::Vector2d& hi = free_at.bounds.hi;
+  const AerialTileSiteParams& p = free_at.p;
   const Eigen::Vector2d centre = (lo + hi) / 2;
   Eigen::Vector2d pos = centre;
   double best = std::numeric_limits<double>::infinity();
@@ -683,19 +714,57 @@ absl::StatusOr<SiteModel> MakeAerialTileSite(const CloudPtr& cloud, const Aerial
       }
     }
   }
-  if (!std::isfinite(best)) return absl::FailedPreconditionError("aerial tile: no drivable cell");
+  *start = pos;
+  return std::isfinite(best);
+}
+
+// A seeded walk of `length` from `pos` over drivable cells, keeping 4 m ahead free and turning
+// round at dead ends; appends the start and every step taken to `path`.
+void WalkTile(Eigen::Vector2d pos, double length, const TileDrivable& free_at, std::mt19937_64& rng,
+              std::vector<Eigen::Vector2d>* path) {
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
   double heading = 2 * M_PI * unit(rng);
   const double step = 0.8;
-  site.path.push_back(pos);
-  for (double s = 0; s < p.path_length; s += step) {
+  path->push_back(pos);
+  for (double s = 0; s < length; s += step) {
     heading += (unit(rng) - 0.5) * 0.15;
     const double sign = unit(rng) < 0.5 ? 1.0 : -1.0;
     if (!FanStep(&pos, &heading, sign, step, 4.0, free_at)) {
       heading += M_PI;  // dead end: turn round
       continue;
     }
-    site.path.push_back(pos);
+    path->push_back(pos);
   }
+}
+
+}  // namespace
+
+absl::StatusOr<SiteModel> MakeAerialTileSite(const CloudPtr& cloud, const AerialTileSiteParams& p) {
+  if (cloud == nullptr || cloud->empty())
+    return absl::InvalidArgumentError("aerial tile: empty cloud");
+  if (!(p.cell > 0) || !(p.path_length > 0) || p.border < 0 || !(p.max_step > 0)) {
+    return absl::InvalidArgumentError("aerial tile: bad parameters");
+  }
+  const XyBounds bounds = CloudXyBounds(*cloud);
+  if ((bounds.hi - bounds.lo).minCoeff() < 2 * p.border + 10) {
+    return absl::InvalidArgumentError("aerial tile: too small for the border");
+  }
+  SiteModel site;
+  site.name = "aerial-tile";
+  site.min_xy = bounds.lo;
+  site.max_xy = bounds.hi;
+  site.aerial_cloud = cloud;
+  site.geometry.ground = HighestReturnGrid(*cloud, bounds, p.cell);
+  FillEmptyCells(&site.geometry.ground);
+  const std::vector<float> terrain = LocalTerrain(site.geometry.ground, p.cell);
+  const TileDrivable free_at{site.geometry.ground, terrain, bounds, p};
+  // Start at the drivable cell nearest the centre; then a seeded walk.
+  std::mt19937_64 rng(p.seed);
+  Eigen::Vector2d start;
+  if (!NearestDrivableCell(free_at, &start)) {
+    return absl::FailedPreconditionError("aerial tile: no drivable cell");
+  }
+  WalkTile(start, p.path_length, free_at, rng, &site.path);
   return site;
 }
 
