@@ -170,84 +170,93 @@ bool InsideBox(const SceneBox& box, const Eigen::Vector3d& p) {
   return (l.cwiseAbs().array() <= box.half_extents.array()).all();
 }
 
-absl::StatusOr<SiteModel> MakeOutdoorSite(const OutdoorSiteParams& p) {
-  if (p.cars < 0 || p.rubble_piles < 0 || p.rubble_per_pile < 0 || p.barrels < 0 || p.trees < 0 ||
-      !(p.camera_altitude > 5) || !(p.camera_spacing > 1) || !(p.camera_half_angle > 0) ||
-      !(p.camera_half_angle < 1.4)) {
-    return absl::InvalidArgumentError("outdoor site: bad parameters");
-  }
-  std::mt19937_64 rng(p.seed);
-  std::uniform_real_distribution<double> unit(0.0, 1.0);
-  SiteModel site;
-  site.name = "outdoor";
-  site.min_xy = Eigen::Vector2d(-40, -40);
-  site.max_xy = Eigen::Vector2d(40, 40);
-  // Rolling ground: two long waves, a slope and a few seeded hills.
-  struct Hill {
-    Eigen::Vector2d c;
-    double a, s;
-  };
+namespace {
+
+// A seeded hill of the outdoor ground: a Gaussian bump of height `a` and width `s` at `c` [m].
+struct Hill {
+  Eigen::Vector2d c;
+  double a, s;
+};
+
+// The outdoor site's ground height [m]: two long waves, a slope and the seeded hills.
+struct OutdoorGround {
   std::vector<Hill> hills;
-  for (int i = 0; i < 6; ++i) {
-    hills.push_back({Eigen::Vector2d(-35 + 70 * unit(rng), -35 + 70 * unit(rng)),
-                     -0.5 + 1.0 * unit(rng), 6 + 6 * unit(rng)});
-  }
-  const auto ground = [hills](double x, double y) {
+
+  double operator()(double x, double y) const {
     double z = 0.4 * std::sin(0.07 * x + 0.5) + 0.3 * std::cos(0.09 * y) + 0.008 * x;
     for (const auto& h : hills) {
       z += h.a * std::exp(-(Eigen::Vector2d(x, y) - h.c).squaredNorm() / (2 * h.s * h.s));
     }
     return z;
-  };
-  site.geometry.ground = SampleGround(site.min_xy, site.max_xy, 0.5, ground);
-  Painter paint(p.seed);
-  {
-    // Earth: dark and dry soil in patches of ~10 m with 3 m detail, olive where grass grows.
-    const std::uint64_t k = paint.key();
-    PaintGround(&site.geometry.ground, [k](double x, double y) {
-      const double t = 0.65 * ValueNoise(k, x, y, 11.0) + 0.35 * ValueNoise(k + 1, x, y, 3.5);
-      const double grass = std::clamp((ValueNoise(k + 2, x, y, 17.0) - 0.55) / 0.25, 0.0, 1.0);
-      const Eigen::Vector3f dry(0.45f, 0.36f, 0.25f), dark(0.26f, 0.19f, 0.13f);
-      const Eigen::Vector3f olive(0.27f, 0.32f, 0.14f);
-      const Eigen::Vector3f soil = dark + static_cast<float>(t) * (dry - dark);
-      return Eigen::Vector3f(soil + static_cast<float>(0.8 * grass) * (olive - soil));
-    });
   }
-  // The UGV enters the tunnel from the west after ~8 m, leaves it east and loops round the site.
-  site.path = {{-18, -15}, {14, -15}, {24, -6}, {25, 12}, {6, 24}, {-20, 23}, {-30, 6}, {-26, -4}};
-  auto& boxes = site.geometry.boxes;
-  auto& cylinders = site.geometry.cylinders;
-  Placer placer(&rng, site.path, site.min_xy + Eigen::Vector2d(2, 2),
-                site.max_xy - Eigen::Vector2d(2, 2));
+};
 
-  // Tunnel along x (x in [-10, 10], y = -15): two walls and a roof; inside 6 m wide, 4.5 m high.
-  {
-    const double x0 = -10, x1 = 10, yc = -15, half_in = 3.0, wall = 0.5, height = 4.5;
-    double base = std::numeric_limits<double>::infinity(), top = -base;
-    for (double x = x0; x <= x1; x += 0.5) {
-      for (double y = yc - half_in - wall; y <= yc + half_in + wall; y += 0.5) {
-        base = std::min(base, ground(x, y));
-        top = std::max(top, ground(x, y));
-      }
-    }
-    base -= 0.5;
-    top += height;
-    const double len = x1 - x0, xm = (x0 + x1) / 2;
-    const std::size_t first = boxes.size();
-    for (const double s : {-1.0, 1.0}) {
-      boxes.push_back(
-          Box({xm, yc + s * (half_in + wall / 2), (base + top) / 2}, {len, wall, top - base}));
-    }
-    boxes.push_back(Box({xm, yc, top + 0.3}, {len, 2 * (half_in + wall) + 0.4, 0.6}));
-    PaintBoxes(&boxes, first, paint.Pick({{0.44f, 0.43f, 0.40f}}, 0.03));  // weathered concrete
-    // A camera ray within the cone reaches at most height * tan(half angle) past a portal.
-    const double reach = (top - base) * std::tan(p.camera_half_angle) + 0.5;
-    site.hidden_from_uav.push_back(
-        Box({xm, yc, (base + top) / 2}, {len - 2 * reach, 2 * half_in, top - base}));
-    placer.Reserve({xm, yc}, 0.0);
-    for (double x = x0; x <= x1; x += 2.0) placer.Reserve({x, yc}, half_in + wall + 0.5);
+// What a site's placement steps share: the geometry they add to, the colours (picked in the order
+// of placement) and the free space left.
+struct SiteBuild {
+  std::vector<SceneBox>& boxes;
+  std::vector<SceneCylinder>& cylinders;
+  Painter& paint;
+  Placer& placer;
+};
+
+// Draws the six hills of the outdoor ground (the site generator's first draws).
+OutdoorGround DrawOutdoorGround(std::mt19937_64& rng) {
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  OutdoorGround ground;
+  for (int i = 0; i < 6; ++i) {
+    ground.hills.push_back({Eigen::Vector2d(-35 + 70 * unit(rng), -35 + 70 * unit(rng)),
+                            -0.5 + 1.0 * unit(rng), 6 + 6 * unit(rng)});
   }
-  // Buildings at the edges, one with a canopy (an overhang).
+  return ground;
+}
+
+// Earth: dark and dry soil in patches of ~10 m with 3 m detail, olive where grass grows.
+void PaintEarth(std::uint64_t k, HeightGrid* ground) {
+  PaintGround(ground, [k](double x, double y) {
+    const double t = 0.65 * ValueNoise(k, x, y, 11.0) + 0.35 * ValueNoise(k + 1, x, y, 3.5);
+    const double grass = std::clamp((ValueNoise(k + 2, x, y, 17.0) - 0.55) / 0.25, 0.0, 1.0);
+    const Eigen::Vector3f dry(0.45f, 0.36f, 0.25f), dark(0.26f, 0.19f, 0.13f);
+    const Eigen::Vector3f olive(0.27f, 0.32f, 0.14f);
+    const Eigen::Vector3f soil = dark + static_cast<float>(t) * (dry - dark);
+    return Eigen::Vector3f(soil + static_cast<float>(0.8 * grass) * (olive - soil));
+  });
+}
+
+// Tunnel along x (x in [-10, 10], y = -15): two walls and a roof; inside 6 m wide, 4.5 m high. Its
+// interior, beyond the camera cone's reach from the portals, is hidden from the UAV.
+void AddTunnel(const OutdoorGround& ground, double camera_half_angle, SiteBuild& build,
+               std::vector<SceneBox>& hidden_from_uav) {
+  auto& boxes = build.boxes;
+  const double x0 = -10, x1 = 10, yc = -15, half_in = 3.0, wall = 0.5, height = 4.5;
+  double base = std::numeric_limits<double>::infinity(), top = -base;
+  for (double x = x0; x <= x1; x += 0.5) {
+    for (double y = yc - half_in - wall; y <= yc + half_in + wall; y += 0.5) {
+      base = std::min(base, ground(x, y));
+      top = std::max(top, ground(x, y));
+    }
+  }
+  base -= 0.5;
+  top += height;
+  const double len = x1 - x0, xm = (x0 + x1) / 2;
+  const std::size_t first = boxes.size();
+  for (const double s : {-1.0, 1.0}) {
+    boxes.push_back(
+        Box({xm, yc + s * (half_in + wall / 2), (base + top) / 2}, {len, wall, top - base}));
+  }
+  boxes.push_back(Box({xm, yc, top + 0.3}, {len, 2 * (half_in + wall) + 0.4, 0.6}));
+  PaintBoxes(&boxes, first, build.paint.Pick({{0.44f, 0.43f, 0.40f}}, 0.03));  // weathered concrete
+  // A camera ray within the cone reaches at most height * tan(half angle) past a portal.
+  const double reach = (top - base) * std::tan(camera_half_angle) + 0.5;
+  hidden_from_uav.push_back(
+      Box({xm, yc, (base + top) / 2}, {len - 2 * reach, 2 * half_in, top - base}));
+  build.placer.Reserve({xm, yc}, 0.0);
+  for (double x = x0; x <= x1; x += 2.0) build.placer.Reserve({x, yc}, half_in + wall + 0.5);
+}
+
+// Buildings: four at the edges (the north-east one gets a canopy) and one inside the loop, each
+// sunk 0.5 m into the ground.
+void AddBuildings(const OutdoorGround& ground, SiteBuild& build) {
   struct Building {
     Eigen::Vector2d c;
     Eigen::Vector3d size;
@@ -258,42 +267,50 @@ absl::StatusOr<SiteModel> MakeOutdoorSite(const OutdoorSiteParams& p) {
                                 {{31, 31}, {12, 10, 12}, 0.0},
                                 {{-30, 33}, {16, 7, 6}, 0.02},
                                 {{3, 7}, {12, 8, 5}, 0.3}};
+  auto& boxes = build.boxes;
   for (const auto& b : buildings) {
     const double g = ground(b.c.x(), b.c.y()) - 0.5;
     boxes.push_back(Box({b.c.x(), b.c.y(), g + (b.size.z() + 0.5) / 2},
                         {b.size.x(), b.size.y(), b.size.z() + 0.5}, b.yaw));
     // Brick, concrete, plaster, grey render, white paint.
-    boxes.back().albedo = paint.Pick({{0.50f, 0.24f, 0.16f},
-                                      {0.62f, 0.60f, 0.56f},
-                                      {0.72f, 0.64f, 0.50f},
-                                      {0.45f, 0.46f, 0.48f},
-                                      {0.80f, 0.79f, 0.76f}});
-    placer.Reserve(b.c, 0.5 * std::hypot(b.size.x(), b.size.y()));
+    boxes.back().albedo = build.paint.Pick({{0.50f, 0.24f, 0.16f},
+                                            {0.62f, 0.60f, 0.56f},
+                                            {0.72f, 0.64f, 0.50f},
+                                            {0.45f, 0.46f, 0.48f},
+                                            {0.80f, 0.79f, 0.76f}});
+    build.placer.Reserve(b.c, 0.5 * std::hypot(b.size.x(), b.size.y()));
   }
-  {
-    // Canopy on the north-east building: 3 m deep, at 4 m.
-    const double g = ground(31, 24.5);
-    boxes.push_back(Box({31, 24.0, g + 4.0}, {8, 3.0, 0.25}));
-    boxes.back().albedo = paint.Pick({{0.55f, 0.58f, 0.60f}}, 0.03);  // sheet metal
-    // A shelter roof on four posts (an overhang in the open).
-    const Eigen::Vector2d c(-6, 32);
-    const double gs = ground(c.x(), c.y());
-    boxes.push_back(Box({c.x(), c.y(), gs + 3.6}, {9, 5, 0.25}, 0.05));
-    boxes.back().albedo = paint.Pick({{0.48f, 0.30f, 0.18f}}, 0.05);  // rusty corrugated roof
-    for (const double sx : {-4.0, 4.0}) {
-      for (const double sy : {-2.0, 2.0}) {
-        const Eigen::Vector2d q = c + Eigen::Rotation2Dd(0.05) * Eigen::Vector2d(sx, sy);
-        cylinders.push_back({{q.x(), q.y(), ground(q.x(), q.y()) - 0.2}, 0.12, 3.7});
-        cylinders.back().albedo = Eigen::Vector3f(0.35f, 0.35f, 0.36f);
-      }
+}
+
+// The overhangs: a canopy on the north-east building and a shelter roof on four posts.
+void AddOverhangs(const OutdoorGround& ground, SiteBuild& build) {
+  auto& boxes = build.boxes;
+  // Canopy on the north-east building: 3 m deep, at 4 m.
+  const double g = ground(31, 24.5);
+  boxes.push_back(Box({31, 24.0, g + 4.0}, {8, 3.0, 0.25}));
+  boxes.back().albedo = build.paint.Pick({{0.55f, 0.58f, 0.60f}}, 0.03);  // sheet metal
+  // A shelter roof on four posts (an overhang in the open).
+  const Eigen::Vector2d c(-6, 32);
+  const double gs = ground(c.x(), c.y());
+  boxes.push_back(Box({c.x(), c.y(), gs + 3.6}, {9, 5, 0.25}, 0.05));
+  boxes.back().albedo = build.paint.Pick({{0.48f, 0.30f, 0.18f}}, 0.05);  // rusty corrugated roof
+  for (const double sx : {-4.0, 4.0}) {
+    for (const double sy : {-2.0, 2.0}) {
+      const Eigen::Vector2d q = c + Eigen::Rotation2Dd(0.05) * Eigen::Vector2d(sx, sy);
+      build.cylinders.push_back({{q.x(), q.y(), ground(q.x(), q.y()) - 0.2}, 0.12, 3.7});
+      build.cylinders.back().albedo = Eigen::Vector3f(0.35f, 0.35f, 0.36f);
     }
-    placer.Reserve(c, 5.3);
   }
-  // Crashed cars: body and cabin, at random yaw, tilted, some on their side or roof.
-  for (int i = 0; i < p.cars; ++i) {
+  build.placer.Reserve(c, 5.3);
+}
+
+// Crashed cars: body and cabin, at random yaw, tilted, some on their side or roof.
+void AddCars(int cars, const OutdoorGround& ground, std::mt19937_64& rng, SiteBuild& build) {
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  for (int i = 0; i < cars; ++i) {
     Eigen::Vector2d c;
-    if (!placer.Find(2.4, 1.5, &c)) break;
-    placer.Reserve(c, 2.4);
+    if (!build.placer.Find(2.4, 1.5, &c)) break;
+    build.placer.Reserve(c, 2.4);
     const double yaw = 2 * M_PI * unit(rng);
     const double kind = unit(rng);
     double roll = (unit(rng) - 0.5) * 0.5, pitch = (unit(rng) - 0.5) * 0.4, lift = 0.0;
@@ -307,24 +324,31 @@ absl::StatusOr<SiteModel> MakeOutdoorSite(const OutdoorSiteParams& p) {
     const Eigen::Isometry3d T_world_car =
         Pose({c.x(), c.y(), ground(c.x(), c.y()) + lift}, yaw, pitch, roll);
     // Paint: red, blue, white, silver, black, yellow, green; the cabin (glass, roof) darker.
-    const Eigen::Vector3f car = paint.Pick({{0.60f, 0.06f, 0.05f},
-                                            {0.08f, 0.16f, 0.45f},
-                                            {0.82f, 0.82f, 0.80f},
-                                            {0.55f, 0.56f, 0.58f},
-                                            {0.06f, 0.06f, 0.07f},
-                                            {0.75f, 0.60f, 0.08f},
-                                            {0.10f, 0.30f, 0.15f}});
-    boxes.push_back({T_world_car * Pose({0, 0, 0.75}, 0), Eigen::Vector3d(2.15, 0.9, 0.45), car});
-    boxes.push_back(
+    const Eigen::Vector3f car = build.paint.Pick({{0.60f, 0.06f, 0.05f},
+                                                  {0.08f, 0.16f, 0.45f},
+                                                  {0.82f, 0.82f, 0.80f},
+                                                  {0.55f, 0.56f, 0.58f},
+                                                  {0.06f, 0.06f, 0.07f},
+                                                  {0.75f, 0.60f, 0.08f},
+                                                  {0.10f, 0.30f, 0.15f}});
+    build.boxes.push_back(
+        {T_world_car * Pose({0, 0, 0.75}, 0), Eigen::Vector3d(2.15, 0.9, 0.45), car});
+    build.boxes.push_back(
         {T_world_car * Pose({-0.2, 0, 1.5}, 0), Eigen::Vector3d(1.1, 0.8, 0.3), 0.7f * car});
   }
-  // Rubble piles: many small boxes at random orientations, heaped around a centre.
-  for (int pile = 0; pile < p.rubble_piles; ++pile) {
+}
+
+// Rubble piles: many small boxes at random orientations, heaped around a centre, and a slab.
+void AddRubblePiles(int piles, int per_pile, const OutdoorGround& ground, std::mt19937_64& rng,
+                    SiteBuild& build) {
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  auto& boxes = build.boxes;
+  for (int pile = 0; pile < piles; ++pile) {
     Eigen::Vector2d c;
-    if (!placer.Find(3.5, 1.0, &c)) break;
-    placer.Reserve(c, 3.5);
+    if (!build.placer.Find(3.5, 1.0, &c)) break;
+    build.placer.Reserve(c, 3.5);
     std::normal_distribution<double> spread(0.0, 1.3);
-    for (int i = 0; i < p.rubble_per_pile; ++i) {
+    for (int i = 0; i < per_pile; ++i) {
       const Eigen::Vector2d q = c + Eigen::Vector2d(spread(rng), spread(rng));
       const double heap = 1.5 * std::exp(-(q - c).squaredNorm() / 4.0);
       const Eigen::Vector3d size(0.2 + 0.9 * unit(rng), 0.2 + 0.9 * unit(rng),
@@ -332,44 +356,86 @@ absl::StatusOr<SiteModel> MakeOutdoorSite(const OutdoorSiteParams& p) {
       boxes.push_back(Box({q.x(), q.y(), ground(q.x(), q.y()) + heap * unit(rng)}, size,
                           2 * M_PI * unit(rng), (unit(rng) - 0.5) * 1.2, (unit(rng) - 0.5) * 1.2));
       // Broken concrete, dark debris, brick, dust.
-      boxes.back().albedo = paint.Pick({{0.55f, 0.54f, 0.51f},
-                                        {0.35f, 0.34f, 0.32f},
-                                        {0.50f, 0.27f, 0.18f},
-                                        {0.60f, 0.55f, 0.45f}},
-                                       0.15);
+      boxes.back().albedo = build.paint.Pick({{0.55f, 0.54f, 0.51f},
+                                              {0.35f, 0.34f, 0.32f},
+                                              {0.50f, 0.27f, 0.18f},
+                                              {0.60f, 0.55f, 0.45f}},
+                                             0.15);
     }
     // A slab leaning on the pile.
     boxes.push_back(Box({c.x(), c.y(), ground(c.x(), c.y()) + 1.0}, {3.0, 2.0, 0.2},
                         2 * M_PI * unit(rng), 0.5 * unit(rng), 0.3));
-    boxes.back().albedo = paint.Pick({{0.58f, 0.57f, 0.54f}}, 0.05);  // concrete slab
+    boxes.back().albedo = build.paint.Pick({{0.58f, 0.57f, 0.54f}}, 0.05);  // concrete slab
   }
-  // Barrels and posts.
-  for (int i = 0; i < p.barrels; ++i) {
+}
+
+// Barrels and posts.
+void AddBarrelsAndPosts(int barrels, const OutdoorGround& ground, std::mt19937_64& rng,
+                        SiteBuild& build) {
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  for (int i = 0; i < barrels; ++i) {
     Eigen::Vector2d c;
-    if (!placer.Find(0.4, 0.8, &c)) break;
+    if (!build.placer.Find(0.4, 0.8, &c)) break;
     const bool post = unit(rng) < 0.3;
     const double r = post ? 0.12 + 0.05 * unit(rng) : 0.28 + 0.1 * unit(rng);
     const double h = post ? 3 + 4 * unit(rng) : 0.8 + 0.4 * unit(rng);
-    placer.Reserve(c, r);
-    cylinders.push_back({{c.x(), c.y(), ground(c.x(), c.y()) - 0.1}, r, h + 0.1});
+    build.placer.Reserve(c, r);
+    build.cylinders.push_back({{c.x(), c.y(), ground(c.x(), c.y()) - 0.1}, r, h + 0.1});
     // Barrels orange, blue or rusty; posts grey.
-    cylinders.back().albedo =
-        post ? paint.Pick({{0.40f, 0.40f, 0.40f}})
-             : paint.Pick({{0.75f, 0.30f, 0.05f}, {0.10f, 0.22f, 0.55f}, {0.40f, 0.22f, 0.12f}});
+    build.cylinders.back().albedo =
+        post ? build.paint.Pick({{0.40f, 0.40f, 0.40f}})
+             : build.paint.Pick(
+                   {{0.75f, 0.30f, 0.05f}, {0.10f, 0.22f, 0.55f}, {0.40f, 0.22f, 0.12f}});
   }
-  // Trees: trunk and a crown (a box) the UAV sees from above but not under.
-  for (int i = 0; i < p.trees; ++i) {
+}
+
+// Trees: trunk and a crown (a box) the UAV sees from above but not under.
+void AddTrees(int trees, const OutdoorGround& ground, std::mt19937_64& rng, SiteBuild& build) {
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  for (int i = 0; i < trees; ++i) {
     Eigen::Vector2d c;
-    if (!placer.Find(1.8, 0.6, &c)) break;
-    placer.Reserve(c, 1.8);
+    if (!build.placer.Find(1.8, 0.6, &c)) break;
+    build.placer.Reserve(c, 1.8);
     const double h = 4 + 3 * unit(rng);
     const double g = ground(c.x(), c.y());
-    cylinders.push_back({{c.x(), c.y(), g - 0.1}, 0.2 + 0.1 * unit(rng), h + 0.1});
-    cylinders.back().albedo = paint.Pick({{0.28f, 0.19f, 0.11f}});  // bark
-    boxes.push_back(Box({c.x(), c.y(), g + h + 0.6}, {3.2, 3.2, 2.4}, unit(rng) * M_PI));
-    boxes.back().albedo =
-        paint.Pick({{0.13f, 0.30f, 0.09f}, {0.18f, 0.36f, 0.12f}, {0.22f, 0.30f, 0.10f}}, 0.15);
+    build.cylinders.push_back({{c.x(), c.y(), g - 0.1}, 0.2 + 0.1 * unit(rng), h + 0.1});
+    build.cylinders.back().albedo = build.paint.Pick({{0.28f, 0.19f, 0.11f}});  // bark
+    build.boxes.push_back(Box({c.x(), c.y(), g + h + 0.6}, {3.2, 3.2, 2.4}, unit(rng) * M_PI));
+    build.boxes.back().albedo = build.paint.Pick(
+        {{0.13f, 0.30f, 0.09f}, {0.18f, 0.36f, 0.12f}, {0.22f, 0.30f, 0.10f}}, 0.15);
   }
+}
+
+}  // namespace
+
+absl::StatusOr<SiteModel> MakeOutdoorSite(const OutdoorSiteParams& p) {
+  if (p.cars < 0 || p.rubble_piles < 0 || p.rubble_per_pile < 0 || p.barrels < 0 || p.trees < 0 ||
+      !(p.camera_altitude > 5) || !(p.camera_spacing > 1) || !(p.camera_half_angle > 0) ||
+      !(p.camera_half_angle < 1.4)) {
+    return absl::InvalidArgumentError("outdoor site: bad parameters");
+  }
+  // One generator for the whole layout: each step draws from it in turn.
+  std::mt19937_64 rng(p.seed);
+  SiteModel site;
+  site.name = "outdoor";
+  site.min_xy = Eigen::Vector2d(-40, -40);
+  site.max_xy = Eigen::Vector2d(40, 40);
+  const OutdoorGround ground = DrawOutdoorGround(rng);
+  site.geometry.ground = SampleGround(site.min_xy, site.max_xy, 0.5, ground);
+  Painter paint(p.seed);
+  PaintEarth(paint.key(), &site.geometry.ground);
+  // The UGV enters the tunnel from the west after ~8 m, leaves it east and loops round the site.
+  site.path = {{-18, -15}, {14, -15}, {24, -6}, {25, 12}, {6, 24}, {-20, 23}, {-30, 6}, {-26, -4}};
+  Placer placer(&rng, site.path, site.min_xy + Eigen::Vector2d(2, 2),
+                site.max_xy - Eigen::Vector2d(2, 2));
+  SiteBuild build{site.geometry.boxes, site.geometry.cylinders, paint, placer};
+  AddTunnel(ground, p.camera_half_angle, build, site.hidden_from_uav);
+  AddBuildings(ground, build);
+  AddOverhangs(ground, build);
+  AddCars(p.cars, ground, rng, build);
+  AddRubblePiles(p.rubble_piles, p.rubble_per_pile, ground, rng, build);
+  AddBarrelsAndPosts(p.barrels, ground, rng, build);
+  AddTrees(p.trees, ground, rng, build);
   site.camera_positions =
       CameraGrid(site.min_xy + Eigen::Vector2d(4, 4), site.max_xy - Eigen::Vector2d(4, 4),
                  p.camera_spacing, p.camera_altitude);
@@ -377,80 +443,80 @@ absl::StatusOr<SiteModel> MakeOutdoorSite(const OutdoorSiteParams& p) {
   return site;
 }
 
-absl::StatusOr<SiteModel> MakeIndoorSite(const IndoorSiteParams& p) {
-  if (p.machines < 0 || p.tanks < 0 || !(p.camera_height > 1) || !(p.camera_height < 10) ||
-      !(p.camera_spacing > 0.5) || !(p.camera_half_angle > 0) || !(p.camera_half_angle < 1.4)) {
-    return absl::InvalidArgumentError("indoor site: bad parameters");
-  }
-  std::mt19937_64 rng(p.seed);
-  std::uniform_real_distribution<double> unit(0.0, 1.0);
-  SiteModel site;
-  site.name = "indoor";
-  const double hx = 50, hy = 10, roof = 10;
-  site.min_xy = Eigen::Vector2d(-hx, -hy);
-  site.max_xy = Eigen::Vector2d(hx, hy);
-  // A nearly flat floor (1 cm waves: concrete is not a perfect plane).
-  site.geometry.ground =
-      SampleGround(site.min_xy - Eigen::Vector2d(1, 1), site.max_xy + Eigen::Vector2d(1, 1), 0.5,
-                   [](double x, double y) { return 0.01 * std::sin(0.3 * x) * std::cos(0.4 * y); });
-  Painter paint(p.seed);
-  {
-    // Concrete floor with darker stains of a few metres.
-    const std::uint64_t k = paint.key();
-    PaintGround(&site.geometry.ground, [k](double x, double y) {
-      const double t = 0.7 * ValueNoise(k, x, y, 6.0) + 0.3 * ValueNoise(k + 1, x, y, 1.5);
-      return Eigen::Vector3f(Eigen::Vector3f(0.52f, 0.52f, 0.49f) *
-                             static_cast<float>(0.8 + 0.3 * t));
-    });
-  }
-  site.path = {{-44, 0}, {-25, 1.0}, {-5, -1.0}, {15, 1.0}, {30, -0.5}, {44, 0.5}};
-  auto& boxes = site.geometry.boxes;
-  auto& cylinders = site.geometry.cylinders;
-  // Walls and roof.
+namespace {
+
+// The machine hall's size [m]: half extents along x and y, and the roof's height.
+struct Hall {
+  double hx, hy, roof;
+};
+
+// Concrete floor with darker stains of a few metres.
+void PaintConcreteFloor(std::uint64_t k, HeightGrid* ground) {
+  PaintGround(ground, [k](double x, double y) {
+    const double t = 0.7 * ValueNoise(k, x, y, 6.0) + 0.3 * ValueNoise(k + 1, x, y, 1.5);
+    return Eigen::Vector3f(Eigen::Vector3f(0.52f, 0.52f, 0.49f) *
+                           static_cast<float>(0.8 + 0.3 * t));
+  });
+}
+
+// The hall's four walls (painted block) and its roof.
+void AddWallsAndRoof(const Hall& hall, std::vector<SceneBox>& boxes) {
+  const double hx = hall.hx, hy = hall.hy, roof = hall.roof;
+  const std::size_t first = boxes.size();
   boxes.push_back(Box({0, hy + 0.2, roof / 2}, {2 * hx + 0.8, 0.4, roof + 1}));
   boxes.push_back(Box({0, -hy - 0.2, roof / 2}, {2 * hx + 0.8, 0.4, roof + 1}));
   boxes.push_back(Box({hx + 0.2, 0, roof / 2}, {0.4, 2 * hy, roof + 1}));
   boxes.push_back(Box({-hx - 0.2, 0, roof / 2}, {0.4, 2 * hy, roof + 1}));
-  PaintBoxes(&boxes, 0, Eigen::Vector3f(0.70f, 0.70f, 0.66f));  // painted block walls
+  PaintBoxes(&boxes, first, Eigen::Vector3f(0.70f, 0.70f, 0.66f));  // painted block walls
   boxes.push_back(Box({0, 0, roof + 0.25}, {2 * hx + 0.8, 2 * hy + 0.8, 0.5}));
   boxes.back().albedo = Eigen::Vector3f(0.60f, 0.60f, 0.60f);
-  Placer placer(&rng, site.path, site.min_xy + Eigen::Vector2d(1, 1),
-                site.max_xy - Eigen::Vector2d(1, 1));
-  // Two rows of square pillars, every 8 m.
+}
+
+// Two rows of square concrete pillars, every 8 m.
+void AddPillars(const Hall& hall, SiteBuild& build) {
   for (double x = -44; x <= 44; x += 8) {
     for (const double y : {-7.0, 7.0}) {
-      boxes.push_back(Box({x, y, roof / 2}, {0.6, 0.6, roof}));
-      boxes.back().albedo = paint.Pick({{0.62f, 0.61f, 0.58f}}, 0.04);  // concrete pillar
-      placer.Reserve({x, y}, 0.5);
+      build.boxes.push_back(Box({x, y, hall.roof / 2}, {0.6, 0.6, hall.roof}));
+      build.boxes.back().albedo = build.paint.Pick({{0.62f, 0.61f, 0.58f}}, 0.04);
+      build.placer.Reserve({x, y}, 0.5);
     }
   }
-  // A mezzanine along the south wall (an overhang) on posts, and a crane beam across the hall.
+}
+
+// A mezzanine along the south wall (an overhang) on posts, and a crane beam across the hall.
+void AddMezzanineAndCraneBeam(const Hall& hall, SiteBuild& build) {
+  auto& boxes = build.boxes;
   const Eigen::Vector3f safety_yellow(0.85f, 0.65f, 0.05f);
   boxes.push_back(Box({27, -7.5, 4.15}, {14, 5, 0.3}));
   boxes.back().albedo = Eigen::Vector3f(0.35f, 0.36f, 0.38f);  // steel grating
   for (const double x : {21.0, 27.0, 33.0}) {
-    cylinders.push_back({{x, -5.2, 0}, 0.15, 4.0, safety_yellow});
-    placer.Reserve({x, -5.2}, 0.3);
+    build.cylinders.push_back({{x, -5.2, 0}, 0.15, 4.0, safety_yellow});
+    build.placer.Reserve({x, -5.2}, 0.3);
   }
-  placer.Reserve({27, -7.5}, 0.0);
-  boxes.push_back(Box({-12, 0, 8.2}, {0.8, 2 * hy - 0.2, 1.0}));
+  build.placer.Reserve({27, -7.5}, 0.0);
+  boxes.push_back(Box({-12, 0, 8.2}, {0.8, 2 * hall.hy - 0.2, 1.0}));
   boxes.back().albedo = safety_yellow;  // crane beam
-  // Machinery: boxes of many sizes beside the aisle, some with a smaller part on top.
-  for (int i = 0; i < p.machines; ++i) {
+}
+
+// Machinery: boxes of many sizes beside the aisle, some with a smaller part on top.
+void AddMachines(int machines, std::mt19937_64& rng, SiteBuild& build) {
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  auto& boxes = build.boxes;
+  for (int i = 0; i < machines; ++i) {
     const Eigen::Vector3d size(1 + 4 * unit(rng), 1 + 2.5 * unit(rng), 0.8 + 3 * unit(rng));
     const double r = 0.5 * std::hypot(size.x(), size.y());
     Eigen::Vector2d c;
-    if (!placer.Find(r, 1.4, &c)) continue;
+    if (!build.placer.Find(r, 1.4, &c)) continue;
     if (c.x() > 20 && c.x() < 34 && c.y() < -4.5 && size.z() > 3.5) continue;  // under mezzanine
-    placer.Reserve(c, r);
+    build.placer.Reserve(c, r);
     const double yaw = unit(rng) < 0.7 ? 0.0 : (unit(rng) - 0.5) * 0.6;
     boxes.push_back(Box({c.x(), c.y(), size.z() / 2}, size, yaw));
     // Machine green, blue, grey, orange, cream; a part on top in a darker shade.
-    boxes.back().albedo = paint.Pick({{0.25f, 0.42f, 0.33f},
-                                      {0.15f, 0.28f, 0.50f},
-                                      {0.50f, 0.50f, 0.52f},
-                                      {0.80f, 0.40f, 0.08f},
-                                      {0.75f, 0.72f, 0.62f}});
+    boxes.back().albedo = build.paint.Pick({{0.25f, 0.42f, 0.33f},
+                                            {0.15f, 0.28f, 0.50f},
+                                            {0.50f, 0.50f, 0.52f},
+                                            {0.80f, 0.40f, 0.08f},
+                                            {0.75f, 0.72f, 0.62f}});
     if (unit(rng) < 0.5) {
       const Eigen::Vector3d top(size.x() * (0.3 + 0.4 * unit(rng)),
                                 size.y() * (0.3 + 0.4 * unit(rng)), 0.4 + 1.2 * unit(rng));
@@ -459,15 +525,51 @@ absl::StatusOr<SiteModel> MakeIndoorSite(const IndoorSiteParams& p) {
       boxes.back().albedo = 0.7f * body;
     }
   }
-  for (int i = 0; i < p.tanks; ++i) {
+}
+
+// Tanks: upright cylinders beside the aisle.
+void AddTanks(int tanks, std::mt19937_64& rng, SiteBuild& build) {
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  for (int i = 0; i < tanks; ++i) {
     const double r = 0.6 + 0.9 * unit(rng);
     Eigen::Vector2d c;
-    if (!placer.Find(r, 1.4, &c)) continue;
-    placer.Reserve(c, r);
-    cylinders.push_back({{c.x(), c.y(), 0}, r, 2 + 3 * unit(rng)});
-    cylinders.back().albedo =
-        paint.Pick({{0.80f, 0.80f, 0.78f}, {0.60f, 0.62f, 0.64f}, {0.15f, 0.25f, 0.55f}});
+    if (!build.placer.Find(r, 1.4, &c)) continue;
+    build.placer.Reserve(c, r);
+    build.cylinders.push_back({{c.x(), c.y(), 0}, r, 2 + 3 * unit(rng)});
+    build.cylinders.back().albedo =
+        build.paint.Pick({{0.80f, 0.80f, 0.78f}, {0.60f, 0.62f, 0.64f}, {0.15f, 0.25f, 0.55f}});
   }
+}
+
+}  // namespace
+
+absl::StatusOr<SiteModel> MakeIndoorSite(const IndoorSiteParams& p) {
+  if (p.machines < 0 || p.tanks < 0 || !(p.camera_height > 1) || !(p.camera_height < 10) ||
+      !(p.camera_spacing > 0.5) || !(p.camera_half_angle > 0) || !(p.camera_half_angle < 1.4)) {
+    return absl::InvalidArgumentError("indoor site: bad parameters");
+  }
+  // One generator for the whole layout: each step draws from it in turn.
+  std::mt19937_64 rng(p.seed);
+  SiteModel site;
+  site.name = "indoor";
+  const Hall hall{50, 10, 10};
+  site.min_xy = Eigen::Vector2d(-hall.hx, -hall.hy);
+  site.max_xy = Eigen::Vector2d(hall.hx, hall.hy);
+  // A nearly flat floor (1 cm waves: concrete is not a perfect plane).
+  site.geometry.ground =
+      SampleGround(site.min_xy - Eigen::Vector2d(1, 1), site.max_xy + Eigen::Vector2d(1, 1), 0.5,
+                   [](double x, double y) { return 0.01 * std::sin(0.3 * x) * std::cos(0.4 * y); });
+  Painter paint(p.seed);
+  PaintConcreteFloor(paint.key(), &site.geometry.ground);
+  site.path = {{-44, 0}, {-25, 1.0}, {-5, -1.0}, {15, 1.0}, {30, -0.5}, {44, 0.5}};
+  AddWallsAndRoof(hall, site.geometry.boxes);
+  Placer placer(&rng, site.path, site.min_xy + Eigen::Vector2d(1, 1),
+                site.max_xy - Eigen::Vector2d(1, 1));
+  SiteBuild build{site.geometry.boxes, site.geometry.cylinders, paint, placer};
+  AddPillars(hall, build);
+  AddMezzanineAndCraneBeam(hall, build);
+  AddMachines(p.machines, rng, build);
+  AddTanks(p.tanks, rng, build);
   site.camera_positions =
       CameraGrid(site.min_xy + Eigen::Vector2d(5, 4), site.max_xy - Eigen::Vector2d(5, 4),
                  p.camera_spacing, p.camera_height);
@@ -475,46 +577,56 @@ absl::StatusOr<SiteModel> MakeIndoorSite(const IndoorSiteParams& p) {
   return site;
 }
 
-absl::StatusOr<SiteModel> MakeAerialTileSite(const CloudPtr& cloud, const AerialTileSiteParams& p) {
-  if (cloud == nullptr || cloud->empty())
-    return absl::InvalidArgumentError("aerial tile: empty cloud");
-  if (!(p.cell > 0) || !(p.path_length > 0) || p.border < 0 || !(p.max_step > 0)) {
-    return absl::InvalidArgumentError("aerial tile: bad parameters");
-  }
+namespace {
+
+// A height-grid cell no return fell in.
+constexpr float kEmptyCell = -std::numeric_limits<float>::infinity();
+
+// The xy extent of a cloud [m].
+struct XyBounds {
+  Eigen::Vector2d lo, hi;
+};
+
+// The smallest box holding every point's xy.
+XyBounds CloudXyBounds(const Cloud& cloud) {
   Eigen::Vector2d lo = Eigen::Vector2d::Constant(std::numeric_limits<double>::infinity());
   Eigen::Vector2d hi = -lo;
-  for (const auto& q : *cloud) {
+  for (const auto& q : cloud) {
     lo = lo.cwiseMin(Eigen::Vector2d(q.x, q.y));
     hi = hi.cwiseMax(Eigen::Vector2d(q.x, q.y));
   }
-  if ((hi - lo).minCoeff() < 2 * p.border + 10) {
-    return absl::InvalidArgumentError("aerial tile: too small for the border");
-  }
-  SiteModel site;
-  site.name = "aerial-tile";
-  site.min_xy = lo;
-  site.max_xy = hi;
-  site.aerial_cloud = cloud;
-  HeightGrid& g = site.geometry.ground;
+  return {lo, hi};
+}
+
+// A grid of `cell` over `b` holding the highest return per cell (a surface model: roofs,
+// crowns); cells without a return hold kEmptyCell.
+HeightGrid HighestReturnGrid(const Cloud& cloud, const XyBounds& b, double cell) {
+  const Eigen::Vector2d& lo = b.lo;
+  const Eigen::Vector2d& hi = b.hi;
+  HeightGrid g;
   g.origin = lo;
-  g.cell = p.cell;
-  g.nx = static_cast<int>(std::ceil((hi.x() - lo.x()) / p.cell)) + 1;
-  g.ny = static_cast<int>(std::ceil((hi.y() - lo.y()) / p.cell)) + 1;
-  const float kEmpty = -std::numeric_limits<float>::infinity();
-  g.z.assign(static_cast<std::size_t>(g.nx) * g.ny, kEmpty);
-  for (const auto& q : *cloud) {
-    const int ix = std::clamp(static_cast<int>(std::lround((q.x - lo.x()) / p.cell)), 0, g.nx - 1);
-    const int iy = std::clamp(static_cast<int>(std::lround((q.y - lo.y()) / p.cell)), 0, g.ny - 1);
+  g.cell = cell;
+  g.nx = static_cast<int>(std::ceil((hi.x() - lo.x()) / cell)) + 1;
+  g.ny = static_cast<int>(std::ceil((hi.y() - lo.y()) / cell)) + 1;
+  g.z.assign(static_cast<std::size_t>(g.nx) * g.ny, kEmptyCell);
+  for (const auto& q : cloud) {
+    const int ix = std::clamp(static_cast<int>(std::lround((q.x - lo.x()) / cell)), 0, g.nx - 1);
+    const int iy = std::clamp(static_cast<int>(std::lround((q.y - lo.y()) / cell)), 0, g.ny - 1);
     float& z = g.z[ix + g.nx * iy];
-    z = std::max(z, q.z);  // the highest return: a surface model (roofs, crowns)
+    z = std::max(z, q.z);
   }
-  // Fill empty cells from filled neighbours, ring by ring.
+  return g;
+}
+
+// Fills empty cells from filled neighbours (their mean), ring by ring, until none changes.
+void FillEmptyCells(HeightGrid* grid) {
+  HeightGrid& g = *grid;
   for (bool changed = true; changed;) {
     changed = false;
     std::vector<float> next = g.z;
     for (int iy = 0; iy < g.ny; ++iy) {
       for (int ix = 0; ix < g.nx; ++ix) {
-        if (g.z[ix + g.nx * iy] != kEmpty) continue;
+        if (g.z[ix + g.nx * iy] != kEmptyCell) continue;
         double sum = 0;
         int n = 0;
         for (int dy = -1; dy <= 1; ++dy) {
@@ -522,7 +634,7 @@ absl::StatusOr<SiteModel> MakeAerialTileSite(const CloudPtr& cloud, const Aerial
             const int jx = ix + dx, jy = iy + dy;
             if (jx < 0 || jy < 0 || jx >= g.nx || jy >= g.ny) continue;
             const float v = g.z[jx + g.nx * jy];
-            if (v != kEmpty) {
+            if (v != kEmptyCell) {
               sum += v;
               ++n;
             }
@@ -536,8 +648,11 @@ absl::StatusOr<SiteModel> MakeAerialTileSite(const CloudPtr& cloud, const Aerial
     }
     g.z.swap(next);
   }
-  // Terrain: the lowest sample within ~6 m; a cell is drivable when close to it.
-  const int w = std::max(1, static_cast<int>(std::lround(6.0 / p.cell)));
+}
+
+// Terrain under a surface grid: per cell, the lowest sample within ~6 m.
+std::vector<float> LocalTerrain(const HeightGrid& g, double cell) {
+  const int w = std::max(1, static_cast<int>(std::lround(6.0 / cell)));
   std::vector<float> terrain(g.z.size());
   for (int iy = 0; iy < g.ny; ++iy) {
     for (int ix = 0; ix < g.nx; ++ix) {
@@ -550,7 +665,20 @@ absl::StatusOr<SiteModel> MakeAerialTileSite(const CloudPtr& cloud, const Aerial
       terrain[ix + g.nx * iy] = m;
     }
   }
-  const auto free_at = [&](const Eigen::Vector2d& q) {
+  return terrain;
+}
+
+// Where the UGV may drive on a tile: inside the border, and the cell and its neighbours within
+// max_step of the terrain.
+struct TileDrivable {
+  const HeightGrid& g;
+  const std::vector<float>& terrain;
+  XyBounds bounds;
+  const AerialTileSiteParams& p;
+
+  bool operator()(const Eigen::Vector2d& q) const {
+    const Eigen::Vector2d& lo = bounds.lo;
+    const Eigen::Vector2d& hi = bounds.hi;
     if (q.x() < lo.x() + p.border || q.y() < lo.y() + p.border || q.x() > hi.x() - p.border ||
         q.y() > hi.y() - p.border) {
       return false;
@@ -564,10 +692,15 @@ absl::StatusOr<SiteModel> MakeAerialTileSite(const CloudPtr& cloud, const Aerial
       }
     }
     return true;
-  };
-  // Start at the free cell nearest the centre; then a seeded walk that keeps 4 m ahead free.
-  std::mt19937_64 rng(p.seed);
-  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  }
+};
+
+// Sets `*start` to the drivable cell nearest the tile's centre (searched on a grid of p.cell inside
+// the border); false when there is none.
+bool NearestDrivableCell(const TileDrivable& free_at, Eigen::Vector2d* start) {
+  const Eigen::Vector2d& lo = free_at.bounds.lo;
+  const Eigen::Vector2d& hi = free_at.bounds.hi;
+  const AerialTileSiteParams& p = free_at.p;
   const Eigen::Vector2d centre = (lo + hi) / 2;
   Eigen::Vector2d pos = centre;
   double best = std::numeric_limits<double>::infinity();
@@ -581,19 +714,57 @@ absl::StatusOr<SiteModel> MakeAerialTileSite(const CloudPtr& cloud, const Aerial
       }
     }
   }
-  if (!std::isfinite(best)) return absl::FailedPreconditionError("aerial tile: no drivable cell");
+  *start = pos;
+  return std::isfinite(best);
+}
+
+// A seeded walk of `length` from `pos` over drivable cells, keeping 4 m ahead free and turning
+// round at dead ends; appends the start and every step taken to `path`.
+void WalkTile(Eigen::Vector2d pos, double length, const TileDrivable& free_at, std::mt19937_64& rng,
+              std::vector<Eigen::Vector2d>* path) {
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
   double heading = 2 * M_PI * unit(rng);
   const double step = 0.8;
-  site.path.push_back(pos);
-  for (double s = 0; s < p.path_length; s += step) {
+  path->push_back(pos);
+  for (double s = 0; s < length; s += step) {
     heading += (unit(rng) - 0.5) * 0.15;
     const double sign = unit(rng) < 0.5 ? 1.0 : -1.0;
     if (!FanStep(&pos, &heading, sign, step, 4.0, free_at)) {
       heading += M_PI;  // dead end: turn round
       continue;
     }
-    site.path.push_back(pos);
+    path->push_back(pos);
   }
+}
+
+}  // namespace
+
+absl::StatusOr<SiteModel> MakeAerialTileSite(const CloudPtr& cloud, const AerialTileSiteParams& p) {
+  if (cloud == nullptr || cloud->empty())
+    return absl::InvalidArgumentError("aerial tile: empty cloud");
+  if (!(p.cell > 0) || !(p.path_length > 0) || p.border < 0 || !(p.max_step > 0)) {
+    return absl::InvalidArgumentError("aerial tile: bad parameters");
+  }
+  const XyBounds bounds = CloudXyBounds(*cloud);
+  if ((bounds.hi - bounds.lo).minCoeff() < 2 * p.border + 10) {
+    return absl::InvalidArgumentError("aerial tile: too small for the border");
+  }
+  SiteModel site;
+  site.name = "aerial-tile";
+  site.min_xy = bounds.lo;
+  site.max_xy = bounds.hi;
+  site.aerial_cloud = cloud;
+  site.geometry.ground = HighestReturnGrid(*cloud, bounds, p.cell);
+  FillEmptyCells(&site.geometry.ground);
+  const std::vector<float> terrain = LocalTerrain(site.geometry.ground, p.cell);
+  const TileDrivable free_at{site.geometry.ground, terrain, bounds, p};
+  // Start at the drivable cell nearest the centre; then a seeded walk.
+  std::mt19937_64 rng(p.seed);
+  Eigen::Vector2d start;
+  if (!NearestDrivableCell(free_at, &start)) {
+    return absl::FailedPreconditionError("aerial tile: no drivable cell");
+  }
+  WalkTile(start, p.path_length, free_at, rng, &site.path);
   return site;
 }
 
