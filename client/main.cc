@@ -61,35 +61,41 @@ std::vector<tools::OptionSpec> WithWait(std::vector<tools::OptionSpec> options) 
   return options;
 }
 
+// The connection flags every command takes (before or after it).
+std::vector<tools::OptionSpec> ConnectionOptions() {
+  return {{"server", "HOST:PORT", "the server; default $MAPALIGN_SERVER, else 127.0.0.1:50051"},
+          {"ca", "FILE", "TLS: PEM CA the server's certificate must chain to (implies TLS)"},
+          {"tls", "", "TLS with the system's CA roots"},
+          {"cert", "FILE", "client certificate for mutual TLS, with --key (implies TLS)"},
+          {"key", "FILE", "client key for mutual TLS"},
+          {"token", "TOKEN", "bearer token (shows in `ps`: prefer --token-file)"},
+          {"token-file", "FILE",
+           "bearer token: the file's first line; neither given: the file\n$MAPALIGN_TOKEN_FILE "
+           "names, if set"},
+          {"lb-policy", "NAME",
+           "gRPC load balancing: pick_first (default) or round_robin (spreads\ncalls over every "
+           "address of a dns:/// target; docs/deployment.md)"},
+          {"keepalive-time-s", "S",
+           "ping the server after S s without traffic (default 30; 0: never;\nbelow the server's "
+           "--keepalive-min-ping-interval-s, 15, it closes\nthe connection)"}};
+}
+
+// The end of every help text: how errors print, the exit codes.
+constexpr char kClientFooter[] =
+    "Errors print `[CODE reason=REASON key=value ...]`: the server's google.rpc.ErrorInfo (the\n"
+    "proto lists the reasons); \"busy, retry later\" refusals are retried (up to 4 attempts,\n"
+    "the server's RetryInfo delay) before they are reported.\n"
+    "Exit codes: 0 success (also when no hypothesis is confident), 2 bad input (flags,\n"
+    "unreadable file, rejected by the server as invalid or unknown), 3 server or connection\n"
+    "error (unreachable, TLS handshake refused, busy, not ready, deadline, internal). A\n"
+    "missing, wrong or insufficient token (UNAUTHENTICATED, PERMISSION_DENIED) is 2.";
+
 tools::ToolSpec ClientSpec() {
   tools::ToolSpec t;
   t.program = "mapalign-client";
   t.description = "mapalign-client: talks to mapalign-server (maps, alignment, fused map, health).";
-  t.common = {
-      {"server", "HOST:PORT", "the server; default $MAPALIGN_SERVER, else 127.0.0.1:50051"},
-      {"ca", "FILE", "TLS: PEM CA the server's certificate must chain to (implies TLS)"},
-      {"tls", "", "TLS with the system's CA roots"},
-      {"cert", "FILE", "client certificate for mutual TLS, with --key (implies TLS)"},
-      {"key", "FILE", "client key for mutual TLS"},
-      {"token", "TOKEN", "bearer token (shows in `ps`: prefer --token-file)"},
-      {"token-file", "FILE",
-       "bearer token: the file's first line; neither given: the file\n$MAPALIGN_TOKEN_FILE "
-       "names, if set"},
-      {"lb-policy", "NAME",
-       "gRPC load balancing: pick_first (default) or round_robin (spreads\ncalls over every "
-       "address of a dns:/// target; docs/deployment.md)"},
-      {"keepalive-time-s", "S",
-       "ping the server after S s without traffic (default 30; 0: never;\nbelow the server's "
-       "--keepalive-min-ping-interval-s, 15, it closes\nthe connection)"}};
-  t.footer =
-      "Errors print `[CODE reason=REASON key=value ...]`: the server's google.rpc.ErrorInfo (the\n"
-      "proto lists the reasons); \"busy, retry later\" refusals are retried (up to 4 attempts, "
-      "the\n"
-      "server's RetryInfo delay) before they are reported.\n"
-      "Exit codes: 0 success (also when no hypothesis is confident), 2 bad input (flags,\n"
-      "unreadable file, rejected by the server as invalid or unknown), 3 server or connection\n"
-      "error (unreachable, TLS handshake refused, busy, not ready, deadline, internal). A\n"
-      "missing, wrong or insufficient token (UNAUTHENTICATED, PERMISSION_DENIED) is 2.";
+  t.common = ConnectionOptions();
+  t.footer = kClientFooter;
   const std::string wait_details =
       "--wait returns once the map is READY (exit 3 when it FAILED or S seconds passed); on a\n"
       "terminal the progress goes to stderr (--quiet: not).";
