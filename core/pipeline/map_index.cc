@@ -82,6 +82,143 @@ class Reader {
   std::size_t pos_ = 0;
 };
 
+// The DATA_LOSS error of the index file at `path`, saying `what` is wrong with it.
+absl::Status Corrupt(const std::string& path, const char* what) {
+  return absl::DataLossError(absl::StrCat("map index ", path, " is corrupt: ", what));
+}
+
+// The whole index file at `path`. Errors: NOT_FOUND, PERMISSION_DENIED when it cannot be read.
+absl::StatusOr<std::string> ReadIndexFile(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) {
+    if (!std::filesystem::exists(path)) {
+      return absl::NotFoundError(absl::StrCat("map index not found: ", path));
+    }
+    return absl::PermissionDeniedError(absl::StrCat("cannot read map index: ", path));
+  }
+  return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+}
+
+// Checks the file's magic, format version and trailing checksum. Errors: DATA_LOSS.
+absl::Status CheckEnvelope(const std::string& buf, const std::string& path) {
+  if (buf.size() < sizeof(kMagic) + sizeof(std::uint64_t) ||
+      std::memcmp(buf.data(), kMagic, sizeof(kMagic)) != 0) {
+    return Corrupt(path, "not a mapalign index");
+  }
+  // The version first: a file of another version is refused as such, not as a bad checksum.
+  std::uint32_t file_version = 0;
+  if (buf.size() >= sizeof(kMagic) + sizeof(file_version) + sizeof(std::uint64_t)) {
+    std::memcpy(&file_version, buf.data() + sizeof(kMagic), sizeof(file_version));
+    if (file_version != kFormatVersion) {
+      return Corrupt(
+          path, absl::StrCat("format version ", file_version, ", this build reads ", kFormatVersion)
+                    .c_str());
+    }
+  }
+  const std::size_t body = buf.size() - sizeof(std::uint64_t);
+  std::uint64_t stored = 0;
+  std::memcpy(&stored, buf.data() + body, sizeof(stored));
+  if (Fnv1a64(buf.data(), body) != stored) return Corrupt(path, "checksum mismatch");
+  return absl::OkStatus();
+}
+
+// Reads the version and header into *info and *f's counts; *n: the number of points that follow.
+absl::Status ReadHeader(Reader* r, const std::string& path, MapIndexInfo* info, SideFeatures* f,
+                        std::uint64_t* n) {
+  std::uint32_t version = 0;
+  if (!r->Pod(&version)) return Corrupt(path, "truncated header");
+  if (version != kFormatVersion) return Corrupt(path, "unsupported format version");
+  std::uint64_t input_points = 0, keypoints = 0, f_input = 0, f_ground = 0;
+  if (!r->Str(&info->preset) || !r->Str(&info->params_key) || !r->Pod(&info->content_hash) ||
+      !r->Pod(&info->voxel_size) || !r->Pod(&info->descriptor_radius) || !r->Pod(&input_points) ||
+      !r->Pod(&keypoints) || !r->Pod(&info->build_timings) || !r->Pod(&f_input) ||
+      !r->Pod(&f_ground) || !r->Count(n, 7 * sizeof(float))) {
+    return Corrupt(path, "truncated header");
+  }
+  info->input_points = input_points;
+  info->keypoints = keypoints;
+  f->input_points = f_input;
+  f->ground_removed = f_ground;
+  f->keypoints = keypoints;
+  return absl::OkStatus();
+}
+
+// Reads `n` points and their normals into f->cloud and f->normals.
+absl::Status ReadPoints(Reader* r, const std::string& path, std::uint64_t n, SideFeatures* f) {
+  f->cloud = std::make_shared<Cloud>();
+  f->normals = std::make_shared<NormalCloud>();
+  f->cloud->resize(n);
+  f->normals->resize(n);
+  for (std::uint64_t i = 0; i < n; ++i) {
+    float v[7];
+    if (!r->Bytes(v, sizeof(v))) return Corrupt(path, "truncated points");
+    (*f->cloud)[i] = PointT(v[0], v[1], v[2]);
+    auto& nn = (*f->normals)[i];
+    nn.normal_x = v[3];
+    nn.normal_y = v[4];
+    nn.normal_z = v[5];
+    nn.curvature = v[6];
+  }
+  return absl::OkStatus();
+}
+
+// Reads the descriptor set (kind, rows, positions, anchors) into *d.
+absl::Status ReadDescriptors(Reader* r, const std::string& path, DescriptorSet* d) {
+  std::int32_t kind = 0, dim = 0;
+  std::uint64_t rows = 0;
+  if (!r->Pod(&kind) || !r->Pod(&dim)) return Corrupt(path, "truncated descriptors");
+  if (kind < 0 || kind > 2 || dim != DescriptorDim(static_cast<DescriptorKind>(kind))) {
+    return Corrupt(path, "bad descriptor kind");
+  }
+  const std::size_t row_bytes = dim * sizeof(float) + sizeof(Eigen::Vector3f) + sizeof(int);
+  if (!r->Count(&rows, row_bytes)) return Corrupt(path, "truncated descriptors");
+  d->kind = static_cast<DescriptorKind>(kind);
+  d->dim = dim;
+  d->data.resize(rows * dim);
+  d->positions.resize(rows);
+  d->anchors.resize(rows);
+  if (!r->Bytes(d->data.data(), d->data.size() * sizeof(float)) ||
+      !r->Bytes(d->positions.data(), rows * sizeof(Eigen::Vector3f)) ||
+      !r->Bytes(d->anchors.data(), rows * sizeof(int))) {
+    return Corrupt(path, "truncated descriptors");
+  }
+  return absl::OkStatus();
+}
+
+// Reads the optional cross-view grid: nullopt when the index was built without one.
+absl::StatusOr<std::optional<BevMap>> ReadBev(Reader* r, const std::string& path) {
+  std::uint8_t has_bev = 0;
+  if (!r->Pod(&has_bev) || has_bev > 1) return Corrupt(path, "truncated grid");
+  if (!has_bev) return std::optional<BevMap>();
+  BevGrid g;
+  BevGridParams gp;
+  double ox = 0, oy = 0, radius = 0;
+  std::int32_t nx = 0, ny = 0;
+  if (!r->Pod(&g.cell) || !r->Pod(&ox) || !r->Pod(&oy) || !r->Pod(&nx) || !r->Pod(&ny) ||
+      !r->Pod(&gp.terrain_window) || !r->Pod(&gp.height_clamp) || !r->Pod(&gp.support_distance) ||
+      !r->Pod(&radius)) {
+    return Corrupt(path, "truncated grid");
+  }
+  if (nx <= 0 || ny <= 0 ||
+      static_cast<std::uint64_t>(nx) * static_cast<std::uint64_t>(ny) > (1u << 26)) {
+    return Corrupt(path, "bad grid size");
+  }
+  g.origin = Eigen::Vector2d(ox, oy);
+  g.nx = nx;
+  g.ny = ny;
+  g.height.resize(static_cast<std::size_t>(nx) * ny);
+  g.terrain.resize(g.height.size());
+  g.top.resize(g.height.size());
+  if (!r->Bytes(g.height.data(), g.height.size() * sizeof(float)) ||
+      !r->Bytes(g.terrain.data(), g.terrain.size() * sizeof(float)) ||
+      !r->Bytes(g.top.data(), g.top.size() * sizeof(float))) {
+    return Corrupt(path, "truncated grid");
+  }
+  auto b = BevMap::Build(std::move(g), gp, radius);
+  if (!b.ok()) return Corrupt(path, std::string(b.status().message()).c_str());
+  return std::optional<BevMap>(std::move(*b));
+}
+
 }  // namespace
 
 std::uint64_t MapIndex::HashCloud(const Cloud& cloud) {
@@ -222,121 +359,22 @@ absl::Status MapIndex::Save(const std::string& path) const {
 }
 
 absl::StatusOr<MapIndex> MapIndex::Load(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) {
-    if (!std::filesystem::exists(path)) {
-      return absl::NotFoundError(absl::StrCat("map index not found: ", path));
-    }
-    return absl::PermissionDeniedError(absl::StrCat("cannot read map index: ", path));
-  }
-  const std::string buf((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-  auto corrupt = [&](const char* what) {
-    return absl::DataLossError(absl::StrCat("map index ", path, " is corrupt: ", what));
-  };
-  if (buf.size() < sizeof(kMagic) + sizeof(std::uint64_t) ||
-      std::memcmp(buf.data(), kMagic, sizeof(kMagic)) != 0) {
-    return corrupt("not a mapalign index");
-  }
-  // The version first: a file of another version is refused as such, not as a bad checksum.
-  std::uint32_t file_version = 0;
-  if (buf.size() >= sizeof(kMagic) + sizeof(file_version) + sizeof(std::uint64_t)) {
-    std::memcpy(&file_version, buf.data() + sizeof(kMagic), sizeof(file_version));
-    if (file_version != kFormatVersion) {
-      return corrupt(
-          absl::StrCat("format version ", file_version, ", this build reads ", kFormatVersion)
-              .c_str());
-    }
-  }
-  const std::size_t body = buf.size() - sizeof(std::uint64_t);
-  std::uint64_t stored = 0;
-  std::memcpy(&stored, buf.data() + body, sizeof(stored));
-  if (Fnv1a64(buf.data(), body) != stored) return corrupt("checksum mismatch");
-
-  Reader r(buf.data() + sizeof(kMagic), body - sizeof(kMagic));
-  std::uint32_t version = 0;
-  if (!r.Pod(&version)) return corrupt("truncated header");
-  if (version != kFormatVersion) return corrupt("unsupported format version");
+  auto buf = ReadIndexFile(path);
+  if (!buf.ok()) return buf.status();
+  if (absl::Status s = CheckEnvelope(*buf, path); !s.ok()) return s;
+  // The records: after the magic, before the checksum.
+  const std::size_t body = buf->size() - sizeof(std::uint64_t);
+  Reader r(buf->data() + sizeof(kMagic), body - sizeof(kMagic));
   MapIndexInfo info;
   SideFeatures f;
-  std::uint64_t input_points = 0, keypoints = 0, f_input = 0, f_ground = 0, n = 0;
-  if (!r.Str(&info.preset) || !r.Str(&info.params_key) || !r.Pod(&info.content_hash) ||
-      !r.Pod(&info.voxel_size) || !r.Pod(&info.descriptor_radius) || !r.Pod(&input_points) ||
-      !r.Pod(&keypoints) || !r.Pod(&info.build_timings) || !r.Pod(&f_input) || !r.Pod(&f_ground) ||
-      !r.Count(&n, 7 * sizeof(float))) {
-    return corrupt("truncated header");
-  }
-  info.input_points = input_points;
-  info.keypoints = keypoints;
-  f.input_points = f_input;
-  f.ground_removed = f_ground;
-  f.keypoints = keypoints;
-  f.cloud = std::make_shared<Cloud>();
-  f.normals = std::make_shared<NormalCloud>();
-  f.cloud->resize(n);
-  f.normals->resize(n);
-  for (std::uint64_t i = 0; i < n; ++i) {
-    float v[7];
-    if (!r.Bytes(v, sizeof(v))) return corrupt("truncated points");
-    (*f.cloud)[i] = PointT(v[0], v[1], v[2]);
-    auto& nn = (*f.normals)[i];
-    nn.normal_x = v[3];
-    nn.normal_y = v[4];
-    nn.normal_z = v[5];
-    nn.curvature = v[6];
-  }
-  std::int32_t kind = 0, dim = 0;
-  std::uint64_t rows = 0;
-  if (!r.Pod(&kind) || !r.Pod(&dim)) return corrupt("truncated descriptors");
-  if (kind < 0 || kind > 2 || dim != DescriptorDim(static_cast<DescriptorKind>(kind))) {
-    return corrupt("bad descriptor kind");
-  }
-  const std::size_t row_bytes = dim * sizeof(float) + sizeof(Eigen::Vector3f) + sizeof(int);
-  if (!r.Count(&rows, row_bytes)) return corrupt("truncated descriptors");
-  DescriptorSet& d = f.descriptors;
-  d.kind = static_cast<DescriptorKind>(kind);
-  d.dim = dim;
-  d.data.resize(rows * dim);
-  d.positions.resize(rows);
-  d.anchors.resize(rows);
-  if (!r.Bytes(d.data.data(), d.data.size() * sizeof(float)) ||
-      !r.Bytes(d.positions.data(), rows * sizeof(Eigen::Vector3f)) ||
-      !r.Bytes(d.anchors.data(), rows * sizeof(int))) {
-    return corrupt("truncated descriptors");
-  }
-  std::uint8_t has_bev = 0;
-  if (!r.Pod(&has_bev) || has_bev > 1) return corrupt("truncated grid");
-  std::optional<BevMap> bev;
-  if (has_bev) {
-    BevGrid g;
-    BevGridParams gp;
-    double ox = 0, oy = 0, radius = 0;
-    std::int32_t nx = 0, ny = 0;
-    if (!r.Pod(&g.cell) || !r.Pod(&ox) || !r.Pod(&oy) || !r.Pod(&nx) || !r.Pod(&ny) ||
-        !r.Pod(&gp.terrain_window) || !r.Pod(&gp.height_clamp) || !r.Pod(&gp.support_distance) ||
-        !r.Pod(&radius)) {
-      return corrupt("truncated grid");
-    }
-    if (nx <= 0 || ny <= 0 ||
-        static_cast<std::uint64_t>(nx) * static_cast<std::uint64_t>(ny) > (1u << 26)) {
-      return corrupt("bad grid size");
-    }
-    g.origin = Eigen::Vector2d(ox, oy);
-    g.nx = nx;
-    g.ny = ny;
-    g.height.resize(static_cast<std::size_t>(nx) * ny);
-    g.terrain.resize(g.height.size());
-    g.top.resize(g.height.size());
-    if (!r.Bytes(g.height.data(), g.height.size() * sizeof(float)) ||
-        !r.Bytes(g.terrain.data(), g.terrain.size() * sizeof(float)) ||
-        !r.Bytes(g.top.data(), g.top.size() * sizeof(float))) {
-      return corrupt("truncated grid");
-    }
-    auto b = BevMap::Build(std::move(g), gp, radius);
-    if (!b.ok()) return corrupt(std::string(b.status().message()).c_str());
-    bev = std::move(*b);
-  }
-  auto out = FromFeatures(std::move(f), std::move(info), std::move(bev));
-  if (!out.ok()) return corrupt(std::string(out.status().message()).c_str());
+  std::uint64_t n = 0;
+  if (absl::Status s = ReadHeader(&r, path, &info, &f, &n); !s.ok()) return s;
+  if (absl::Status s = ReadPoints(&r, path, n, &f); !s.ok()) return s;
+  if (absl::Status s = ReadDescriptors(&r, path, &f.descriptors); !s.ok()) return s;
+  auto bev = ReadBev(&r, path);
+  if (!bev.ok()) return bev.status();
+  auto out = FromFeatures(std::move(f), std::move(info), std::move(*bev));
+  if (!out.ok()) return Corrupt(path, std::string(out.status().message()).c_str());
   return out;
 }
 
