@@ -335,6 +335,147 @@ void RunTrial(const EvalRun& run, const EvalParams& params, const EvalConfig& co
   RecordResult(*result, T_map_sub_true, params, o);
 }
 
+// The evaluation's overrides with the working voxel set: the given one, or chosen from the map.
+absl::StatusOr<PresetOverrides> WorkingOverrides(const EvalRun& run, const EvalParams& params) {
+  PresetOverrides overrides = params.overrides;
+  if (overrides.voxel_size == 0.0) {
+    auto v = ChooseVoxelSize(*run.map);
+    if (!v.ok()) return v.status();
+    overrides.voxel_size = *v;
+  }
+  return overrides;
+}
+
+// The configurations named by `presets`, each checked to make a preset under `overrides`.
+absl::StatusOr<std::vector<EvalConfig>> ParseConfigs(const std::vector<std::string>& presets,
+                                                     const PresetOverrides& overrides) {
+  std::vector<EvalConfig> configs;
+  for (const auto& name : presets) {
+    auto c = ParseEvalConfig(name);
+    if (!c.ok()) return c.status();
+    if (auto o = MakePreset(c->preset, overrides); !o.ok()) return o.status();
+    configs.push_back(*c);
+  }
+  return configs;
+}
+
+// The scan counts evaluated: 1, 1 + k_step, ... and always n itself last.
+std::vector<int> EvaluatedKs(int n, int k_step) {
+  std::vector<int> ks;
+  for (int k = 1; k <= n; k += k_step) ks.push_back(k);
+  if (ks.back() != n) ks.push_back(n);
+  return ks;
+}
+
+// The local map at each evaluated k and its crop box in the map, shared by every configuration.
+struct LocalMaps {
+  std::map<int, CloudPtr> cloud;
+  std::map<int, CropBox> footprint;
+};
+
+// Accumulates the local map of every k in `ks` and its footprint box.
+absl::StatusOr<LocalMaps> BuildLocalMaps(const EvalRun& run, const EvalParams& params,
+                                         const std::vector<int>& ks) {
+  LocalMaps maps;
+  for (const int k : ks) {
+    auto l = AccumulateLocalMap(run, k, params.local_map_voxel);
+    if (!l.ok()) return l.status();
+    maps.cloud[k] = *l;
+    maps.footprint[k] = FootprintBox(**l, run.T_map_odom, params.crop_margin, params.crop_snap);
+  }
+  return maps;
+}
+
+// The key of the final local map's crop of `map` (the intermediate set-up's), which the index
+// cache keeps.
+std::string FinalCropKey(const Cloud& map, CropBox final_box) {
+  Crop(map, &final_box);
+  return final_box.Key();
+}
+
+// The threads the trials run on: params.jobs, or one per hardware thread.
+int TrialJobs(const EvalParams& params) {
+  return params.jobs > 0 ? params.jobs
+                         : std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
+}
+
+// Hands one progress line to params.progress, if set.
+void Say(const EvalParams& params, const std::string& line) {
+  if (params.progress) params.progress(line);
+}
+
+// What every configuration's trials share: the inputs, the local maps, the last k and the thread
+// count, and how many configurations there are (for the progress lines).
+struct EvalContext {
+  const EvalRun& run;
+  const EvalParams& params;
+  const LocalMaps& local;
+  int n;
+  int jobs;
+  std::size_t configs;
+};
+
+// The trials of configuration `pi` in `setup` at k scans on context.jobs threads, against
+// `index` (its map of `map_points` points); says one progress line.
+std::vector<TrialOutcome> RunTrialsAtK(const EvalContext& context, std::size_t pi,
+                                       const EvalConfig& config, const AlignParams& align_options,
+                                       EvalSetup setup, int k, const IndexCache::Entry& index,
+                                       std::size_t map_points) {
+  const EvalParams& params = context.params;
+  const std::string& preset = config.name;
+  const CloudPtr& lm = context.local.cloud.at(k);
+  std::vector<TrialOutcome> outcomes(params.trials);
+  const auto t0 = std::chrono::steady_clock::now();
+  ParallelFor(params.trials, context.jobs, [&](int trial) {
+    TrialOutcome& o = outcomes[trial];
+    o.preset = preset;
+    o.setup = setup;
+    o.k = k;
+    o.trial = trial;
+    o.map_points = map_points;
+    o.local_points = lm->size();
+    RunTrial(context.run, params, config, align_options, index->ok() ? &**index : nullptr, *lm, &o);
+  });
+  int ok = 0;
+  for (const auto& o : outcomes) ok += o.success ? 1 : 0;
+  Say(params,
+      absl::StrFormat("[%zu/%zu] %-12s %-12s k=%3d  %2d/%d ok  map %zu pts%s  %.1f s", pi + 1,
+                      context.configs, preset, EvalSetupName(setup), k, ok, params.trials,
+                      map_points, index->ok() ? "" : " (no index)", Seconds(t0)));
+  return outcomes;
+}
+
+// Configuration `pi` in every set-up at every k: its outcomes and one summary per set-up appended
+// to *report, its index builds counted there.
+absl::Status EvaluateConfig(const EvalContext& context, std::size_t pi, const EvalConfig& config,
+                            const PresetOverrides& overrides, IndexCache* cache,
+                            EvalReport* report) {
+  const EvalParams& params = context.params;
+  auto build_options = ConfigParams(config, overrides, params);
+  if (!build_options.ok()) return build_options.status();
+  AlignParams align_options = *build_options;
+  align_options.threads = 1;  // trials run in parallel instead
+  cache->Use(*build_options);
+  std::map<EvalSetup, double> build_ms;
+  for (const EvalSetup setup : params.setups) {
+    std::vector<TrialOutcome> config_outcomes;
+    for (const int k : report->ks) {
+      const CropBox box = setup == EvalSetup::kBasic ? context.local.footprint.at(k)
+                                                     : context.local.footprint.at(context.n);
+      const auto [index, map_points] =
+          cache->Get(setup, box, *build_options, &build_ms[setup], &report->index_builds);
+      const std::vector<TrialOutcome> outcomes =
+          RunTrialsAtK(context, pi, config, align_options, setup, k, index, map_points);
+      config_outcomes.insert(config_outcomes.end(), outcomes.begin(), outcomes.end());
+    }
+    const ConfigSummary s = Summarise(config.name, setup, report->ks, config_outcomes,
+                                      params.reliable_fraction, build_ms[setup]);
+    report->summaries.push_back(s);
+    report->outcomes.insert(report->outcomes.end(), config_outcomes.begin(), config_outcomes.end());
+  }
+  return absl::OkStatus();
+}
+
 }  // namespace
 
 const char* EvalSetupName(EvalSetup setup) {
@@ -493,19 +634,10 @@ absl::StatusOr<EvalReport> RunEvaluation(const EvalRun& run, const EvalParams& p
   if (absl::Status s = ValidateEvaluation(run, params); !s.ok()) return s;
   const std::vector<std::string> presets = params.presets.empty() ? PresetNames() : params.presets;
   // One working voxel for every configuration and crop: the override, or chosen from the full map.
-  PresetOverrides overrides = params.overrides;
-  if (overrides.voxel_size == 0.0) {
-    auto v = ChooseVoxelSize(*run.map);
-    if (!v.ok()) return v.status();
-    overrides.voxel_size = *v;
-  }
-  std::vector<EvalConfig> configs;
-  for (const auto& name : presets) {
-    auto c = ParseEvalConfig(name);
-    if (!c.ok()) return c.status();
-    if (auto o = MakePreset(c->preset, overrides); !o.ok()) return o.status();
-    configs.push_back(*c);
-  }
+  auto overrides = WorkingOverrides(run, params);
+  if (!overrides.ok()) return overrides.status();
+  auto configs = ParseConfigs(presets, *overrides);
+  if (!configs.ok()) return configs.status();
   if (!(params.gravity_tilt_error >= 0) || !(params.gravity_tilt_error < M_PI / 2) ||
       !(params.prior_error >= 0) || !std::isfinite(params.prior_error) ||
       !(params.prior_radius > 0) || !std::isfinite(params.prior_radius)) {
@@ -515,79 +647,21 @@ absl::StatusOr<EvalReport> RunEvaluation(const EvalRun& run, const EvalParams& p
                     ? std::min<int>(params.max_scans, static_cast<int>(run.scans.size()))
                     : static_cast<int>(run.scans.size());
   EvalReport report;
-  report.voxel_size = overrides.voxel_size;
-  for (int k = 1; k <= n; k += params.k_step) report.ks.push_back(k);
-  if (report.ks.back() != n) report.ks.push_back(n);
-  const auto say = [&](const std::string& line) {
-    if (params.progress) params.progress(line);
-  };
-
-  // Local maps and their crop boxes, shared by every configuration.
-  std::map<int, CloudPtr> local;
-  std::map<int, CropBox> footprint;
-  for (const int k : report.ks) {
-    auto l = AccumulateLocalMap(run, k, params.local_map_voxel);
-    if (!l.ok()) return l.status();
-    local[k] = *l;
-    footprint[k] = FootprintBox(**l, run.T_map_odom, params.crop_margin, params.crop_snap);
-  }
-  say(absl::StrFormat(
-      "eval: %zu presets x %zu set-ups x %zu k x %d trials; local map %zu -> %zu points",
-      presets.size(), params.setups.size(), report.ks.size(), params.trials,
-      local[report.ks.front()]->size(), local[n]->size()));
-  std::string final_key;
-  {
-    CropBox final_box = footprint[n];
-    Crop(*run.map, &final_box);
-    final_key = final_box.Key();
-  }
-  const int jobs = params.jobs > 0
-                       ? params.jobs
-                       : std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
-
-  IndexCache cache(run.map, final_key);
+  report.voxel_size = overrides->voxel_size;
+  report.ks = EvaluatedKs(n, params.k_step);
+  auto local = BuildLocalMaps(run, params, report.ks);
+  if (!local.ok()) return local.status();
+  Say(params,
+      absl::StrFormat(
+          "eval: %zu presets x %zu set-ups x %zu k x %d trials; local map %zu -> %zu points",
+          presets.size(), params.setups.size(), report.ks.size(), params.trials,
+          local->cloud.at(report.ks.front())->size(), local->cloud.at(n)->size()));
+  const EvalContext context{run, params, *local, n, TrialJobs(params), presets.size()};
+  IndexCache cache(run.map, FinalCropKey(*run.map, local->footprint.at(n)));
   for (std::size_t pi = 0; pi < presets.size(); ++pi) {
-    const EvalConfig& config = configs[pi];
-    const std::string& preset = config.name;
-    auto build_options = ConfigParams(config, overrides, params);
-    if (!build_options.ok()) return build_options.status();
-    AlignParams align_options = *build_options;
-    align_options.threads = 1;  // trials run in parallel instead
-    cache.Use(*build_options);
-    std::map<EvalSetup, double> build_ms;
-    for (const EvalSetup setup : params.setups) {
-      std::vector<TrialOutcome> config_outcomes;
-      for (const int k : report.ks) {
-        const CropBox box = setup == EvalSetup::kBasic ? footprint[k] : footprint[n];
-        // Not a structured binding: C++17 lambdas (clang) cannot capture one.
-        const auto index_and_points =
-            cache.Get(setup, box, *build_options, &build_ms[setup], &report.index_builds);
-        const auto& index = index_and_points.first;
-        const std::size_t map_points = index_and_points.second;
-        const CloudPtr& lm = local[k];
-        std::vector<TrialOutcome> outcomes(params.trials);
-        const auto t0 = std::chrono::steady_clock::now();
-        ParallelFor(params.trials, jobs, [&](int trial) {
-          TrialOutcome& o = outcomes[trial];
-          o.preset = preset;
-          o.setup = setup;
-          o.k = k;
-          o.trial = trial;
-          o.map_points = map_points;
-          o.local_points = lm->size();
-          RunTrial(run, params, config, align_options, index->ok() ? &**index : nullptr, *lm, &o);
-        });
-        int ok = 0;
-        for (const auto& o : outcomes) ok += o.success ? 1 : 0;
-        say(absl::StrFormat("[%zu/%zu] %-12s %-12s k=%3d  %2d/%d ok  map %zu pts%s  %.1f s", pi + 1,
-                            presets.size(), preset, EvalSetupName(setup), k, ok, params.trials,
-                            map_points, index->ok() ? "" : " (no index)", Seconds(t0)));
-        config_outcomes.insert(config_outcomes.end(), outcomes.begin(), outcomes.end());
-      }
-      const ConfigSummary s = Summarise(preset, setup, report.ks, config_outcomes,
-                                        params.reliable_fraction, build_ms[setup]);
-      report.summaries.push_back(s);
-      report.outcomes.insert(report.outcomes.end(), config_outcomes.begin(), config_outcomes.end());
+    if (absl::Status s = EvaluateConfig(context, pi, (*configs)[pi], *overrides, &cache, &report);
+        !s.ok()) {
+      return s;
     }
   }
   report.reliability = ComputeReliability(report.outcomes);
