@@ -340,14 +340,13 @@ Eigen::Vector2d CentreInMap(const Level& l, double ux, double uy) {
                          l.grid.origin.y() + (uy + l.half) * l.grid.cell);
 }
 
-}  // namespace
-
-std::size_t BevGrid::observed() const {
-  return static_cast<std::size_t>(
-      std::count_if(height.begin(), height.end(), [](float v) { return std::isfinite(v); }));
+// Whether all three coordinates of `p` are finite.
+bool IsFinitePoint(const PointT& p) {
+  return std::isfinite(p.x) && std::isfinite(p.y) && std::isfinite(p.z);
 }
 
-absl::StatusOr<BevGrid> BuildBevGrid(const Cloud& cloud, double cell, const BevGridParams& params) {
+// BuildBevGrid's refusals of its inputs (bev.h).
+absl::Status ValidateBevGrid(const Cloud& cloud, double cell, const BevGridParams& params) {
   if (cloud.empty()) return absl::InvalidArgumentError("BEV grid: empty cloud");
   if (!(cell > 0) || !std::isfinite(cell))
     return absl::InvalidArgumentError("BEV grid: cell must be > 0");
@@ -356,11 +355,17 @@ absl::StatusOr<BevGrid> BuildBevGrid(const Cloud& cloud, double cell, const BevG
     return absl::InvalidArgumentError(
         "BEV grid: terrain_window and height_clamp must be > 0, support_distance >= 0");
   }
+  return absl::OkStatus();
+}
+
+// A grid of `cell` over the xy extent of the cloud's finite points (origin at their lowest x and
+// y), its cells not filled yet. Errors: INVALID_ARGUMENT for no finite point or over 2^26 cells.
+absl::StatusOr<BevGrid> EmptyGridOver(const Cloud& cloud, double cell) {
   Eigen::Vector2d lo(std::numeric_limits<double>::max(), std::numeric_limits<double>::max());
   Eigen::Vector2d hi = -lo;
   std::size_t finite = 0;
   for (const PointT& p : cloud.points) {
-    if (!std::isfinite(p.x) || !std::isfinite(p.y) || !std::isfinite(p.z)) continue;
+    if (!IsFinitePoint(p)) continue;
     lo = lo.cwiseMin(Eigen::Vector2d(p.x, p.y));
     hi = hi.cwiseMax(Eigen::Vector2d(p.x, p.y));
     ++finite;
@@ -374,86 +379,136 @@ absl::StatusOr<BevGrid> BuildBevGrid(const Cloud& cloud, double cell, const BevG
   if (wx * wy > double(1 << 26)) return absl::InvalidArgumentError("BEV grid: over 2^26 cells");
   g.nx = static_cast<int>(wx);
   g.ny = static_cast<int>(wy);
+  return g;
+}
+
+// Every cell's point heights, sorted (CSR: cell i's are z[start[i] .. start[i + 1])).
+struct CellHeights {
+  std::vector<std::uint32_t> start;
+  std::vector<float> z;
+};
+
+// The heights of the cloud's finite points in the cells of `g` (points on the far edges go to the
+// last row or column).
+CellHeights SortedCellHeights(const Cloud& cloud, const BevGrid& g) {
+  const Eigen::Vector2d& lo = g.origin;
+  const double cell = g.cell;
   const std::size_t n = static_cast<std::size_t>(g.nx) * g.ny;
-  // Every cell's heights, sorted (CSR: cell i's are z[start[i] .. start[i + 1])).
-  std::vector<std::uint32_t> start(n + 1, 0);
+  CellHeights h;
+  std::vector<std::uint32_t>& start = h.start;
+  start.assign(n + 1, 0);
   std::vector<std::uint32_t> cell_of;
   cell_of.reserve(cloud.size());
   for (const PointT& p : cloud.points) {
-    if (!std::isfinite(p.x) || !std::isfinite(p.y) || !std::isfinite(p.z)) continue;
+    if (!IsFinitePoint(p)) continue;
     const int ix = std::min(g.nx - 1, static_cast<int>((p.x - lo.x()) / cell));
     const int iy = std::min(g.ny - 1, static_cast<int>((p.y - lo.y()) / cell));
     cell_of.push_back(static_cast<std::uint32_t>(ix + static_cast<std::size_t>(g.nx) * iy));
     ++start[cell_of.back() + 1];
   }
   for (std::size_t i = 0; i < n; ++i) start[i + 1] += start[i];
-  std::vector<float> z(cell_of.size());
+  std::vector<float>& z = h.z;
+  z.resize(cell_of.size());
   {
     std::vector<std::uint32_t> fill(start.begin(), start.end() - 1);
     std::size_t k = 0;
     for (const PointT& p : cloud.points) {
-      if (!std::isfinite(p.x) || !std::isfinite(p.y) || !std::isfinite(p.z)) continue;
+      if (!IsFinitePoint(p)) continue;
       z[fill[cell_of[k++]]++] = p.z;
     }
   }
   for (std::size_t i = 0; i < n; ++i) std::sort(z.begin() + start[i], z.begin() + start[i + 1]);
-  // A height counts when another point of the cell or its 8 neighbours lies within
-  // support_distance of it: an isolated outlier above or below the surface would otherwise set a
-  // cell's top, or the terrain of a whole window.
-  const float support = static_cast<float>(params.support_distance);
-  const auto supported = [&](int x, int y, std::uint32_t self) {
-    const float v = z[self];
-    for (int dy = -1; dy <= 1; ++dy) {
-      for (int dx = -1; dx <= 1; ++dx) {
-        const int nx = x + dx, ny = y + dy;
-        if (nx < 0 || ny < 0 || nx >= g.nx || ny >= g.ny) continue;
-        const std::size_t c = nx + static_cast<std::size_t>(g.nx) * ny;
-        const auto b = z.begin() + start[c], e = z.begin() + start[c + 1];
-        for (auto it = std::lower_bound(b, e, v - support); it != e && *it <= v + support; ++it) {
-          if (static_cast<std::uint32_t>(it - z.begin()) != self) return true;
-        }
+  return h;
+}
+
+// Whether another point of cell (x, y) or its 8 neighbours lies within `support` of height
+// h.z[self] (one of cell (x, y)'s).
+bool Supported(const CellHeights& h, const BevGrid& g, float support, int x, int y,
+               std::uint32_t self) {
+  const std::vector<float>& z = h.z;
+  const float v = z[self];
+  for (int dy = -1; dy <= 1; ++dy) {
+    for (int dx = -1; dx <= 1; ++dx) {
+      const int nx = x + dx, ny = y + dy;
+      if (nx < 0 || ny < 0 || nx >= g.nx || ny >= g.ny) continue;
+      const std::size_t c = nx + static_cast<std::size_t>(g.nx) * ny;
+      const auto b = z.begin() + h.start[c], e = z.begin() + h.start[c + 1];
+      for (auto it = std::lower_bound(b, e, v - support); it != e && *it <= v + support; ++it) {
+        if (static_cast<std::uint32_t>(it - z.begin()) != self) return true;
       }
     }
-    return false;
-  };
-  std::vector<float> zmin(n, kNaN), zmax(n, kNaN);
+  }
+  return false;
+}
+
+// Each cell's lowest and highest height into (*zmin)[i] and (*zmax)[i] (left NaN in an empty
+// cell). A height counts when it is Supported (any height when support <= 0): an isolated outlier
+// above or below the surface would otherwise set a cell's top, or the terrain of a whole window.
+void SupportedExtremes(const CellHeights& h, const BevGrid& g, float support,
+                       std::vector<float>* zmin, std::vector<float>* zmax) {
+  const std::vector<std::uint32_t>& start = h.start;
   for (int y = 0; y < g.ny; ++y) {
     for (int x = 0; x < g.nx; ++x) {
       const std::size_t i = x + static_cast<std::size_t>(g.nx) * y;
       if (start[i] == start[i + 1]) continue;
       if (support <= 0) {
-        zmin[i] = z[start[i]];
-        zmax[i] = z[start[i + 1] - 1];
+        (*zmin)[i] = h.z[start[i]];
+        (*zmax)[i] = h.z[start[i + 1] - 1];
         continue;
       }
       for (std::uint32_t k = start[i]; k < start[i + 1]; ++k) {
-        if (supported(x, y, k)) {
-          zmin[i] = z[k];
+        if (Supported(h, g, support, x, y, k)) {
+          (*zmin)[i] = h.z[k];
           break;
         }
       }
       for (std::uint32_t k = start[i + 1]; k-- > start[i];) {
-        if (supported(x, y, k)) {
-          zmax[i] = z[k];
+        if (Supported(h, g, support, x, y, k)) {
+          (*zmax)[i] = h.z[k];
           break;
         }
       }
     }
   }
-  g.terrain =
-      RobustTerrain(zmin, g.nx, g.ny,
-                    std::max(1, static_cast<int>(std::lround(params.terrain_window / (2 * cell)))),
-                    static_cast<float>(params.height_clamp));
-  g.height.assign(n, kNaN);
+}
+
+// Fills g's terrain (robust, from the cells' lowest heights), height above it (clamped) and top
+// surface (the highest heights) from each cell's extremes; unobserved cells stay NaN.
+void FillSurfaces(const std::vector<float>& zmin, std::vector<float> zmax,
+                  const BevGridParams& params, BevGrid* g) {
+  const std::size_t n = zmax.size();
+  g->terrain = RobustTerrain(
+      zmin, g->nx, g->ny,
+      std::max(1, static_cast<int>(std::lround(params.terrain_window / (2 * g->cell)))),
+      static_cast<float>(params.height_clamp));
+  g->height.assign(n, kNaN);
   const float clamp = static_cast<float>(params.height_clamp);
   for (std::size_t i = 0; i < n; ++i) {
-    if (std::isfinite(zmax[i])) g.height[i] = std::clamp(zmax[i] - g.terrain[i], 0.0f, clamp);
+    if (std::isfinite(zmax[i])) g->height[i] = std::clamp(zmax[i] - g->terrain[i], 0.0f, clamp);
   }
   // Only observed cells keep a terrain value.
   for (std::size_t i = 0; i < n; ++i) {
-    if (std::isnan(zmax[i])) g.terrain[i] = kNaN;
+    if (std::isnan(zmax[i])) g->terrain[i] = kNaN;
   }
-  g.top = std::move(zmax);
+  g->top = std::move(zmax);
+}
+
+}  // namespace
+
+std::size_t BevGrid::observed() const {
+  return static_cast<std::size_t>(
+      std::count_if(height.begin(), height.end(), [](float v) { return std::isfinite(v); }));
+}
+
+absl::StatusOr<BevGrid> BuildBevGrid(const Cloud& cloud, double cell, const BevGridParams& params) {
+  if (absl::Status s = ValidateBevGrid(cloud, cell, params); !s.ok()) return s;
+  auto g = EmptyGridOver(cloud, cell);
+  if (!g.ok()) return g.status();
+  const CellHeights heights = SortedCellHeights(cloud, *g);
+  const std::size_t n = static_cast<std::size_t>(g->nx) * g->ny;
+  std::vector<float> zmin(n, kNaN), zmax(n, kNaN);
+  SupportedExtremes(heights, *g, static_cast<float>(params.support_distance), &zmin, &zmax);
+  FillSurfaces(zmin, std::move(zmax), params, &*g);
   return g;
 }
 
