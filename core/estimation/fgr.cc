@@ -117,12 +117,10 @@ Eigen::Matrix3d Skew(const Eigen::Vector3d& v) {
   return m;
 }
 
-}  // namespace
-
-absl::StatusOr<Candidate> EstimateFgr(const PointPairs& pairs, const FgrParams& params) {
-  if (absl::Status status = Validate(pairs, params); !status.ok()) return status;
+// The correspondences the optimisation uses: the tuple test's survivors, or all of them when the
+// test is off or there are fewer than 3.
+std::vector<int> KeptPairs(const PointPairs& pairs, const FgrParams& params) {
   const std::size_t n = pairs.size();
-
   std::vector<int> kept;
   if (params.tuple_test && n >= 3) {
     kept = TupleTest(pairs, params);
@@ -130,97 +128,141 @@ absl::StatusOr<Candidate> EstimateFgr(const PointPairs& pairs, const FgrParams& 
     kept.resize(n);
     for (std::size_t i = 0; i < n; ++i) kept[i] = static_cast<int>(i);
   }
-  if (kept.size() < 3) return Candidate{};
+  return kept;
+}
 
-  // Conditioning (the paper normalises scale): centre each set on its own centroid and divide by
-  // one common extent, so that the twist's rotation and translation parts have similar magnitude
-  // and the Gauss-Newton normal equations are well scaled whatever the map coordinates are.
-  const std::size_t m = kept.size();
+// The kept correspondences in normalised units, p[k] (source) and q[k] (target), and how to undo
+// that: each set's centroid (cs, ct) and their common extent; lo and hi bound the q.
+struct NormalisedPairs {
   Eigen::Vector3d cs = Eigen::Vector3d::Zero();
   Eigen::Vector3d ct = Eigen::Vector3d::Zero();
+  double extent = 0.0;
+  std::vector<Eigen::Vector3d> p;
+  std::vector<Eigen::Vector3d> q;
+  Eigen::Vector3d lo = Eigen::Vector3d::Constant(std::numeric_limits<double>::infinity());
+  Eigen::Vector3d hi = -Eigen::Vector3d::Constant(std::numeric_limits<double>::infinity());
+};
+
+// Conditioning (the paper normalises scale): centre each set on its own centroid and divide by
+// one common extent, so that the twist's rotation and translation parts have similar magnitude
+// and the Gauss-Newton normal equations are well scaled whatever the map coordinates are.
+NormalisedPairs Normalise(const PointPairs& pairs, const std::vector<int>& kept) {
+  const std::size_t m = kept.size();
+  NormalisedPairs out;
+  Eigen::Vector3d& cs = out.cs;
+  Eigen::Vector3d& ct = out.ct;
   for (int i : kept) {
     cs += pairs.source[static_cast<std::size_t>(i)];
     ct += pairs.target[static_cast<std::size_t>(i)];
   }
   cs /= static_cast<double>(m);
   ct /= static_cast<double>(m);
-  double extent = 0.0;
+  double& extent = out.extent;
   for (int i : kept) {
     extent = std::max(extent, (pairs.source[static_cast<std::size_t>(i)] - cs).norm());
     extent = std::max(extent, (pairs.target[static_cast<std::size_t>(i)] - ct).norm());
   }
   if (!(extent > 0.0)) extent = 1.0;  // all points coincide: nothing to normalise
-  std::vector<Eigen::Vector3d> p(m);
-  std::vector<Eigen::Vector3d> q(m);
-  Eigen::Vector3d lo = Eigen::Vector3d::Constant(std::numeric_limits<double>::infinity());
-  Eigen::Vector3d hi = -lo;
+  out.p.resize(m);
+  out.q.resize(m);
   for (std::size_t k = 0; k < m; ++k) {
     const auto i = static_cast<std::size_t>(kept[k]);
-    p[k] = (pairs.source[i] - cs) / extent;
-    q[k] = (pairs.target[i] - ct) / extent;
-    lo = lo.cwiseMin(q[k]);
-    hi = hi.cwiseMax(q[k]);
+    out.p[k] = (pairs.source[i] - cs) / extent;
+    out.q[k] = (pairs.target[i] - ct) / extent;
+    out.lo = out.lo.cwiseMin(out.q[k]);
+    out.hi = out.hi.cwiseMax(out.q[k]);
   }
+  return out;
+}
 
-  // GNC schedule (Sec. 3.3): mu from D^2 (D: diameter of the target set, bounded here by its
-  // bounding-box diagonal) down to the final kernel width, all in normalised units.
-  const double mu_final = std::pow(params.max_correspondence_distance / extent, 2);
-  double mu = std::max((hi - lo).squaredNorm(), mu_final);
+// One Gauss-Newton step on sum_i l_i |r_i|^2 with the line processes l_i held at their optimum
+// for the current T = (rotation, translation) and kernel width mu (Eq. 9), with a left-multiplied
+// twist xi = (omega, v): r_i(xi) ~ r_i + [-[x_i]_x  I] xi, x_i = R p_i + t. False (and *xi
+// unset) when the normal equations cannot be solved.
+bool GaussNewtonStep(const NormalisedPairs& pairs, const Eigen::Matrix3d& rotation,
+                     const Eigen::Vector3d& translation, double mu,
+                     Eigen::Matrix<double, 6, 1>* xi) {
+  Eigen::Matrix<double, 6, 6> jtj = Eigen::Matrix<double, 6, 6>::Zero();
+  Eigen::Matrix<double, 6, 1> jtr = Eigen::Matrix<double, 6, 1>::Zero();
+  for (std::size_t k = 0; k < pairs.p.size(); ++k) {
+    const Eigen::Vector3d x = rotation * pairs.p[k] + translation;
+    const Eigen::Vector3d r = x - pairs.q[k];
+    const double s = mu / (mu + r.squaredNorm());
+    const double l = s * s;
+    Eigen::Matrix<double, 3, 6> j;
+    j.leftCols<3>() = -Skew(x);
+    j.rightCols<3>().setIdentity();
+    jtj.noalias() += l * j.transpose() * j;
+    jtr.noalias() += l * j.transpose() * r;
+  }
+  const Eigen::LDLT<Eigen::Matrix<double, 6, 6>> ldlt(jtj);
+  if (ldlt.info() != Eigen::Success) return false;
+  *xi = -ldlt.solve(jtr);
+  return true;
+}
 
-  // Normalised-frame transform q ~ R p + t; starting from identity means "centroids aligned".
-  Eigen::Matrix3d rotation = Eigen::Matrix3d::Identity();
-  Eigen::Vector3d translation = Eigen::Vector3d::Zero();
+// Graduated non-convexity (Sec. 3.3) from identity ("centroids aligned"): the normalised-frame
+// transform q ~ R p + t into *rotation and *translation.
+void Optimise(const NormalisedPairs& pairs, const FgrParams& params, Eigen::Matrix3d* rotation,
+              Eigen::Vector3d* translation) {
+  // mu from D^2 (D: diameter of the target set, bounded here by its bounding-box diagonal) down
+  // to the final kernel width, all in normalised units.
+  const double mu_final = std::pow(params.max_correspondence_distance / pairs.extent, 2);
+  double mu = std::max((pairs.hi - pairs.lo).squaredNorm(), mu_final);
+  *rotation = Eigen::Matrix3d::Identity();
+  *translation = Eigen::Vector3d::Zero();
   for (int it = 0; it < params.iterations; ++it) {
     if (it > 0 && it % params.annealing_period == 0) {
       mu = std::max(mu / params.division_factor, mu_final);
     }
-    // One Gauss-Newton step on sum_i l_i |r_i|^2 with the line processes l_i held at their optimum
-    // for the current T (Eq. 9), with a left-multiplied twist xi = (omega, v):
-    // r_i(xi) ~ r_i + [-[x_i]_x  I] xi, x_i = R p_i + t.
-    Eigen::Matrix<double, 6, 6> jtj = Eigen::Matrix<double, 6, 6>::Zero();
-    Eigen::Matrix<double, 6, 1> jtr = Eigen::Matrix<double, 6, 1>::Zero();
-    for (std::size_t k = 0; k < m; ++k) {
-      const Eigen::Vector3d x = rotation * p[k] + translation;
-      const Eigen::Vector3d r = x - q[k];
-      const double s = mu / (mu + r.squaredNorm());
-      const double l = s * s;
-      Eigen::Matrix<double, 3, 6> j;
-      j.leftCols<3>() = -Skew(x);
-      j.rightCols<3>().setIdentity();
-      jtj.noalias() += l * j.transpose() * j;
-      jtr.noalias() += l * j.transpose() * r;
-    }
-    const Eigen::LDLT<Eigen::Matrix<double, 6, 6>> ldlt(jtj);
-    if (ldlt.info() != Eigen::Success) break;
-    const Eigen::Matrix<double, 6, 1> xi = -ldlt.solve(jtr);
+    Eigen::Matrix<double, 6, 1> xi;
+    if (!GaussNewtonStep(pairs, *rotation, *translation, mu, &xi)) break;
     if (!xi.allFinite()) break;  // rank-deficient (e.g. collinear survivors): keep the last T
     const Eigen::Vector3d omega = xi.head<3>();
     const double angle = omega.norm();
     const Eigen::Matrix3d step = angle > 0.0
                                      ? Eigen::AngleAxisd(angle, omega / angle).toRotationMatrix()
                                      : Eigen::Matrix3d::Identity();
-    rotation = step * rotation;
-    translation = step * translation + xi.tail<3>();
+    *rotation = step * *rotation;
+    *translation = step * *translation + xi.tail<3>();
     if (mu <= mu_final && xi.squaredNorm() < kConvergedStep * kConvergedStep) break;
   }
+}
+
+// The pairs within `inlier_threshold` under result->T_target_source: their indices, count and
+// RMSE into *result.
+void CountInliers(const PointPairs& pairs, double inlier_threshold, Candidate* result) {
+  const double threshold2 = inlier_threshold * inlier_threshold;
+  double sum2 = 0.0;
+  for (std::size_t i = 0; i < pairs.size(); ++i) {
+    const double e2 = (result->T_target_source * pairs.source[i] - pairs.target[i]).squaredNorm();
+    if (e2 < threshold2) {
+      result->inlier_indices.push_back(static_cast<int>(i));
+      sum2 += e2;
+    }
+  }
+  result->inliers = static_cast<int>(result->inlier_indices.size());
+  result->inlier_rmse = result->inliers > 0 ? std::sqrt(sum2 / result->inliers) : 0.0;
+}
+
+}  // namespace
+
+absl::StatusOr<Candidate> EstimateFgr(const PointPairs& pairs, const FgrParams& params) {
+  if (absl::Status status = Validate(pairs, params); !status.ok()) return status;
+  const std::vector<int> kept = KeptPairs(pairs, params);
+  if (kept.size() < 3) return Candidate{};
+  const NormalisedPairs normalised = Normalise(pairs, kept);
+  Eigen::Matrix3d rotation;
+  Eigen::Vector3d translation;
+  Optimise(normalised, params, &rotation, &translation);
 
   // Back to input coordinates: q = (t_in - ct) / e and p = (s_in - cs) / e give
   // t_in = R s_in + (e t + ct - R cs).
   Candidate result;
   result.T_target_source.linear() = rotation;
-  result.T_target_source.translation() = extent * translation + ct - rotation * cs;
-
-  const double threshold2 = params.inlier_threshold * params.inlier_threshold;
-  double sum2 = 0.0;
-  for (std::size_t i = 0; i < n; ++i) {
-    const double e2 = (result.T_target_source * pairs.source[i] - pairs.target[i]).squaredNorm();
-    if (e2 < threshold2) {
-      result.inlier_indices.push_back(static_cast<int>(i));
-      sum2 += e2;
-    }
-  }
-  result.inliers = static_cast<int>(result.inlier_indices.size());
-  result.inlier_rmse = result.inliers > 0 ? std::sqrt(sum2 / result.inliers) : 0.0;
+  result.T_target_source.translation() =
+      normalised.extent * translation + normalised.ct - rotation * normalised.cs;
+  CountInliers(pairs, params.inlier_threshold, &result);
   return result;
 }
 
