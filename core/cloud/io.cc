@@ -144,6 +144,127 @@ bool ParseCount(const std::string& token, std::uint64_t* value) {
   return true;
 }
 
+// The InvalidArgument error of the malformed PCD header of `path`, saying `why`.
+absl::Status MalformedPcd(const std::string& path, absl::string_view why) {
+  return absl::InvalidArgumentError(absl::StrCat("malformed PCD header (", why, "): ", path));
+}
+
+// What a PCD header declares, as far as CheckPcdHeader needs it.
+struct PcdHeader {
+  std::vector<std::string> fields, sizes, types, counts;
+  std::uint64_t width = 0, height = 1, points = 0;
+  bool has_width = false, has_points = false, has_data = false;
+};
+
+// Takes the header line `key values...` into *header. Errors: a malformed value or an unknown key.
+absl::Status ParsePcdLine(const std::string& key, const std::vector<std::string>& values,
+                          const std::string& path, PcdHeader* header) {
+  if (key == "FIELDS" || key == "COLUMNS") {
+    header->fields = values;
+  } else if (key == "SIZE") {
+    header->sizes = values;
+  } else if (key == "TYPE") {
+    header->types = values;
+  } else if (key == "COUNT") {
+    header->counts = values;
+  } else if (key == "WIDTH" || key == "HEIGHT" || key == "POINTS") {
+    std::uint64_t v = 0;
+    if (values.size() != 1 || !ParseCount(values[0], &v)) return MalformedPcd(path, key);
+    if (key == "WIDTH") {
+      header->width = v;
+      header->has_width = true;
+    } else if (key == "HEIGHT") {
+      header->height = v;
+    } else {
+      header->points = v;
+      header->has_points = true;
+    }
+  } else if (key == "DATA") {
+    if (values.size() != 1 ||
+        (values[0] != "ascii" && values[0] != "binary" && values[0] != "binary_compressed")) {
+      return MalformedPcd(path, "DATA");
+    }
+    header->has_data = true;
+  } else if (key != "VERSION" && key != "VIEWPOINT") {
+    // Cut: the "key" of a garbage file can be megabytes long, and it ends up in logs.
+    return MalformedPcd(
+        path, absl::StrCat("unknown line '", key.substr(0, 32), key.size() > 32 ? "...'" : "'"));
+  }
+  return absl::OkStatus();
+}
+
+// Reads header lines from *lines into *header up to and including DATA (or the end of *lines).
+absl::Status ParsePcdHeader(std::istringstream* lines, const std::string& path, PcdHeader* header) {
+  std::string line;
+  while (!header->has_data && std::getline(*lines, line)) {
+    std::istringstream words(line);
+    std::string key;
+    if (!(words >> key)) {
+      // PCL skips an empty line but ends its header at a blank one (spaces or tabs only), and then
+      // dereferences the first of no fields (found by tests/fuzz/fuzz_pcd).
+      if (line.empty()) continue;
+      return MalformedPcd(path, "blank line in the header");
+    }
+    if (key[0] == '#') continue;
+    std::vector<std::string> values;
+    for (std::string w; words >> w;) values.push_back(w);
+    if (absl::Status s = ParsePcdLine(key, values, path, header); !s.ok()) return s;
+  }
+  return absl::OkStatus();
+}
+
+// Checks that the header's fields agree in number with their sizes, types and counts, that each
+// field's type is one PCL reads, and that WIDTH, DATA and POINTS are consistent.
+absl::Status CheckPcdFields(const PcdHeader& header, const std::string& path) {
+  const std::vector<std::string>& fields = header.fields;
+  if (fields.empty()) return MalformedPcd(path, "no FIELDS");
+  if (header.sizes.size() != fields.size() || header.types.size() != fields.size()) {
+    return MalformedPcd(path, "SIZE/TYPE");
+  }
+  if (!header.counts.empty() && header.counts.size() != fields.size()) {
+    return MalformedPcd(path, "COUNT");
+  }
+  for (std::size_t i = 0; i < fields.size(); ++i) {
+    const std::string& t = header.types[i];
+    const std::string& z = header.sizes[i];
+    const bool size_ok = z == "1" || z == "2" || z == "4" || z == "8";
+    if (!size_ok || (t != "I" && t != "U" && t != "F") || (t == "F" && z != "4" && z != "8")) {
+      return MalformedPcd(path, absl::StrCat("type of field '", fields[i], "'"));
+    }
+    std::uint64_t count = 1;
+    if (!header.counts.empty() && (!ParseCount(header.counts[i], &count) || count == 0)) {
+      return MalformedPcd(path, "COUNT");
+    }
+  }
+  if (!header.has_width || !header.has_data) return MalformedPcd(path, "no WIDTH or DATA");
+  if (header.has_points && header.points != header.width * header.height) {
+    return MalformedPcd(path, "POINTS != WIDTH * HEIGHT");
+  }
+  return absl::OkStatus();
+}
+
+// PCL's header loop does not stop at DATA: it goes on reading lines, skipping empty and '#'
+// ones, until one does not start with a header keyword, so binary data that begins with, say,
+// "COLUMNS" redefines the fields and PCL then reads out of bounds (found by tests/fuzz/fuzz_pcd).
+// Checks that the first such line after DATA in *lines starts with no keyword.
+absl::Status CheckPcdDataStart(std::istringstream* lines, const std::string& path) {
+  static constexpr std::array<const char*, 11> kKeywords = {
+      "FIELDS", "COLUMNS",   "SIZE",   "TYPE", "COUNT",  "WIDTH",
+      "HEIGHT", "VIEWPOINT", "POINTS", "DATA", "VERSION"};
+  std::string line;
+  while (std::getline(*lines, line)) {
+    const std::size_t start = line.find_first_not_of("\t\r ");
+    if (start == std::string::npos || line[start] == '#') continue;
+    const std::string first = line.substr(start, line.find_first_of("\t\r ", start) - start);
+    for (const char* k : kKeywords) {
+      if (first.rfind(k, 0) == 0)
+        return MalformedPcd(path, "data that PCL would read as a header line");
+    }
+    break;
+  }
+  return absl::OkStatus();
+}
+
 // PCL 1.13's PCD reader crashes on some malformed headers (e.g. one declaring no field: it then
 // dereferences fields[0], fixed upstream in PCL PR #5855), so the header is checked here against
 // the PCD v0.7 format before PCL sees the file.
@@ -154,89 +275,11 @@ absl::Status CheckPcdHeader(const std::string& path) {
   std::string head(64 * 1024, '\0');
   in.read(head.data(), static_cast<std::streamsize>(head.size()));
   head.resize(static_cast<std::size_t>(in.gcount()));
-  auto bad = [&path](absl::string_view why) {
-    return absl::InvalidArgumentError(absl::StrCat("malformed PCD header (", why, "): ", path));
-  };
-
-  std::vector<std::string> fields, sizes, types, counts;
-  std::uint64_t width = 0, height = 1, points = 0;
-  bool has_width = false, has_points = false, has_data = false;
   std::istringstream lines(head);
-  std::string line;
-  while (!has_data && std::getline(lines, line)) {
-    std::istringstream words(line);
-    std::string key;
-    if (!(words >> key)) {
-      // PCL skips an empty line but ends its header at a blank one (spaces or tabs only), and then
-      // dereferences the first of no fields (found by tests/fuzz/fuzz_pcd).
-      if (line.empty()) continue;
-      return bad("blank line in the header");
-    }
-    if (key[0] == '#') continue;
-    std::vector<std::string> values;
-    for (std::string w; words >> w;) values.push_back(w);
-    if (key == "FIELDS" || key == "COLUMNS") {
-      fields = values;
-    } else if (key == "SIZE") {
-      sizes = values;
-    } else if (key == "TYPE") {
-      types = values;
-    } else if (key == "COUNT") {
-      counts = values;
-    } else if (key == "WIDTH" || key == "HEIGHT" || key == "POINTS") {
-      std::uint64_t v = 0;
-      if (values.size() != 1 || !ParseCount(values[0], &v)) return bad(key);
-      if (key == "WIDTH") {
-        width = v;
-        has_width = true;
-      } else if (key == "HEIGHT") {
-        height = v;
-      } else {
-        points = v;
-        has_points = true;
-      }
-    } else if (key == "DATA") {
-      if (values.size() != 1 ||
-          (values[0] != "ascii" && values[0] != "binary" && values[0] != "binary_compressed")) {
-        return bad("DATA");
-      }
-      has_data = true;
-    } else if (key != "VERSION" && key != "VIEWPOINT") {
-      // Cut: the "key" of a garbage file can be megabytes long, and it ends up in logs.
-      return bad(absl::StrCat("unknown line '", key.substr(0, 32), key.size() > 32 ? "...'" : "'"));
-    }
-  }
-  if (fields.empty()) return bad("no FIELDS");
-  if (sizes.size() != fields.size() || types.size() != fields.size()) return bad("SIZE/TYPE");
-  if (!counts.empty() && counts.size() != fields.size()) return bad("COUNT");
-  for (std::size_t i = 0; i < fields.size(); ++i) {
-    const std::string& t = types[i];
-    const std::string& z = sizes[i];
-    const bool size_ok = z == "1" || z == "2" || z == "4" || z == "8";
-    if (!size_ok || (t != "I" && t != "U" && t != "F") || (t == "F" && z != "4" && z != "8")) {
-      return bad(absl::StrCat("type of field '", fields[i], "'"));
-    }
-    std::uint64_t count = 1;
-    if (!counts.empty() && (!ParseCount(counts[i], &count) || count == 0)) return bad("COUNT");
-  }
-  if (!has_width || !has_data) return bad("no WIDTH or DATA");
-  if (has_points && points != width * height) return bad("POINTS != WIDTH * HEIGHT");
-  // PCL's header loop does not stop at DATA: it goes on reading lines, skipping empty and '#'
-  // ones, until one does not start with a header keyword, so binary data that begins with, say,
-  // "COLUMNS" redefines the fields and PCL then reads out of bounds (found by tests/fuzz/fuzz_pcd).
-  static constexpr std::array<const char*, 11> kKeywords = {
-      "FIELDS", "COLUMNS",   "SIZE",   "TYPE", "COUNT",  "WIDTH",
-      "HEIGHT", "VIEWPOINT", "POINTS", "DATA", "VERSION"};
-  while (std::getline(lines, line)) {
-    const std::size_t start = line.find_first_not_of("\t\r ");
-    if (start == std::string::npos || line[start] == '#') continue;
-    const std::string first = line.substr(start, line.find_first_of("\t\r ", start) - start);
-    for (const char* k : kKeywords) {
-      if (first.rfind(k, 0) == 0) return bad("data that PCL would read as a header line");
-    }
-    break;
-  }
-  return absl::OkStatus();
+  PcdHeader header;
+  if (absl::Status s = ParsePcdHeader(&lines, path, &header); !s.ok()) return s;
+  if (absl::Status s = CheckPcdFields(header, path); !s.ok()) return s;
+  return CheckPcdDataStart(&lines, path);
 }
 
 bool IsPlyScalarType(const std::string& t) {
