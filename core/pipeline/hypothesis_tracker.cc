@@ -10,6 +10,62 @@ namespace {
 // for good (log 0).
 constexpr double kFloor = 1e-6;
 
+// For each hypothesis, the index in `tracks` of the track it continues (-1: none). Each
+// hypothesis (most probable first) continues the nearest unmatched track in its gate.
+std::vector<int> MatchTracks(const std::vector<Hypothesis>& hypotheses,
+                             const std::vector<TrackedHypothesis>& tracks,
+                             const HypothesisTrackerParams& params) {
+  std::vector<int> match(hypotheses.size(), -1);
+  std::vector<char> taken(tracks.size(), 0);
+  std::vector<std::size_t> order(hypotheses.size());
+  for (std::size_t i = 0; i < order.size(); ++i) order[i] = i;
+  std::stable_sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) {
+    return hypotheses[a].confidence > hypotheses[b].confidence;
+  });
+  for (const std::size_t i : order) {
+    double best = std::numeric_limits<double>::infinity();
+    for (std::size_t j = 0; j < tracks.size(); ++j) {
+      if (taken[j] || !IsNearDuplicate(hypotheses[i].T_map_submap, tracks[j].T_map_odom,
+                                       params.match_translation, params.match_rotation)) {
+        continue;
+      }
+      const double d =
+          (hypotheses[i].T_map_submap.translation() - tracks[j].T_map_odom.translation()).norm();
+      if (d < best) {
+        best = d;
+        match[i] = static_cast<int>(j);
+      }
+    }
+    if (match[i] >= 0) taken[match[i]] = 1;
+  }
+  return match;
+}
+
+// Sorts *tracks most probable first, moves the belief of those beyond max_tracks to *none and
+// drops them, then scales the tracks and *none to sum to 1 (all cleared, *none = 1, when they
+// cannot be).
+void NormaliseBelief(int max_tracks, std::vector<TrackedHypothesis>* tracks, double* none) {
+  std::stable_sort(tracks->begin(), tracks->end(),
+                   [](const TrackedHypothesis& a, const TrackedHypothesis& b) {
+                     return a.probability > b.probability;
+                   });
+  if (tracks->size() > static_cast<std::size_t>(max_tracks)) {
+    for (std::size_t j = max_tracks; j < tracks->size(); ++j) {
+      *none += (*tracks)[j].probability;
+    }
+    tracks->resize(max_tracks);
+  }
+  double total = *none;
+  for (const auto& t : *tracks) total += t.probability;
+  if (!(total > 0) || !std::isfinite(total)) {  // cannot happen with floored likelihoods
+    tracks->clear();
+    *none = 1.0;
+    return;
+  }
+  for (auto& t : *tracks) t.probability /= total;
+  *none /= total;
+}
+
 }  // namespace
 
 HypothesisTracker::HypothesisTracker(const HypothesisTrackerParams& params) : params_(params) {}
@@ -38,30 +94,7 @@ void HypothesisTracker::Update(const std::vector<Hypothesis>& hypotheses, double
   const double p_none = std::max(kFloor, 1.0 - listed);
   const double l_none = std::pow(p_none, weight);
 
-  // Each hypothesis (most probable first) continues the nearest unmatched track in its gate.
-  std::vector<int> match(hypotheses.size(), -1);
-  std::vector<char> taken(tracks_.size(), 0);
-  std::vector<std::size_t> order(hypotheses.size());
-  for (std::size_t i = 0; i < order.size(); ++i) order[i] = i;
-  std::stable_sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) {
-    return hypotheses[a].confidence > hypotheses[b].confidence;
-  });
-  for (const std::size_t i : order) {
-    double best = std::numeric_limits<double>::infinity();
-    for (std::size_t j = 0; j < tracks_.size(); ++j) {
-      if (taken[j] || !IsNearDuplicate(hypotheses[i].T_map_submap, tracks_[j].T_map_odom,
-                                       params_.match_translation, params_.match_rotation)) {
-        continue;
-      }
-      const double d =
-          (hypotheses[i].T_map_submap.translation() - tracks_[j].T_map_odom.translation()).norm();
-      if (d < best) {
-        best = d;
-        match[i] = static_cast<int>(j);
-      }
-    }
-    if (match[i] >= 0) taken[match[i]] = 1;
-  }
+  const std::vector<int> match = MatchTracks(hypotheses, tracks_, params_);
 
   // Bayes, tempered: every belief times its likelihood to the weight, then normalised.
   std::vector<double> l_track(tracks_.size(), l_none);
@@ -87,25 +120,7 @@ void HypothesisTracker::Update(const std::vector<Hypothesis>& hypotheses, double
   }
   none_ = none_before * l_none;
 
-  std::stable_sort(tracks_.begin(), tracks_.end(),
-                   [](const TrackedHypothesis& a, const TrackedHypothesis& b) {
-                     return a.probability > b.probability;
-                   });
-  if (tracks_.size() > static_cast<std::size_t>(params_.max_tracks)) {
-    for (std::size_t j = params_.max_tracks; j < tracks_.size(); ++j) {
-      none_ += tracks_[j].probability;
-    }
-    tracks_.resize(params_.max_tracks);
-  }
-  double total = none_;
-  for (const auto& t : tracks_) total += t.probability;
-  if (!(total > 0) || !std::isfinite(total)) {  // cannot happen with floored likelihoods
-    tracks_.clear();
-    none_ = 1.0;
-    return;
-  }
-  for (auto& t : tracks_) t.probability /= total;
-  none_ /= total;
+  NormaliseBelief(params_.max_tracks, &tracks_, &none_);
 }
 
 std::vector<TrackedHypothesis> HypothesisTracker::Belief() const { return tracks_; }
