@@ -117,7 +117,11 @@ TEST(EvaluationTest, SmallRunEndToEnd) {
   p.k_step = 2;  // k = 1, 3
   p.overrides.voxel_size = 0.4;
   int lines = 0;
-  p.progress = [&](const std::string&) { ++lines; };
+  EvalProgress last;
+  p.progress = [&](const EvalProgress& e) {
+    ++lines;
+    last = e;
+  };
   auto report = RunEvaluation(run, p);
   ASSERT_TRUE(report.ok()) << report.status();
   EXPECT_EQ(report->ks, (std::vector<int>{1, 3}));
@@ -125,7 +129,11 @@ TEST(EvaluationTest, SmallRunEndToEnd) {
   ASSERT_EQ(report->summaries.size(), 2u);
   EXPECT_EQ(report->summaries[0].setup, EvalSetup::kBasic);
   EXPECT_EQ(report->summaries[0].success_rate.size(), 2u);
-  EXPECT_GT(lines, 4);
+  // The first report (done 0), then one per (configuration, set-up, k): 1 x 2 x 2.
+  EXPECT_EQ(lines, 5);
+  EXPECT_EQ(last.done, 4u);
+  EXPECT_EQ(last.total, 4u);
+  EXPECT_FALSE(last.line.empty());
   int right = 0;
   for (const auto& o : report->outcomes) {
     EXPECT_GT(o.local_points, 0u);

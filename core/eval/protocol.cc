@@ -399,13 +399,13 @@ int TrialJobs(const EvalParams& params) {
                          : std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
 }
 
-// Hands one progress line to params.progress, if set.
-void Say(const EvalParams& params, const std::string& line) {
-  if (params.progress) params.progress(line);
+// Tells params.progress, if set, that `done` of `total` steps are finished, the last as `line`.
+void Say(const EvalParams& params, std::size_t done, std::size_t total, const std::string& line) {
+  if (params.progress) params.progress({done, total, line});
 }
 
 // What every configuration's trials share: the inputs, the local maps, the last k and the thread
-// count, and how many configurations there are (for the progress lines).
+// count, and how many configurations and steps there are (for the progress reports).
 struct EvalContext {
   const EvalRun& run;
   const EvalParams& params;
@@ -413,6 +413,8 @@ struct EvalContext {
   int n;
   int jobs;
   std::size_t configs;
+  std::size_t steps;        ///< (configuration, set-up, k) triples in all
+  std::size_t* steps_done;  ///< finished so far
 };
 
 // The trials of configuration `pi` in `setup` at k scans on context.jobs threads, against
@@ -438,7 +440,7 @@ std::vector<TrialOutcome> RunTrialsAtK(const EvalContext& context, std::size_t p
   });
   int ok = 0;
   for (const auto& o : outcomes) ok += o.success ? 1 : 0;
-  Say(params,
+  Say(params, ++*context.steps_done, context.steps,
       absl::StrFormat("[%zu/%zu] %-12s %-12s k=%3d  %2d/%d ok  map %zu pts%s  %.1f s", pi + 1,
                       context.configs, preset, EvalSetupName(setup), k, ok, params.trials,
                       map_points, index->ok() ? "" : " (no index)", Seconds(t0)));
@@ -651,12 +653,15 @@ absl::StatusOr<EvalReport> RunEvaluation(const EvalRun& run, const EvalParams& p
   report.ks = EvaluatedKs(n, params.k_step);
   auto local = BuildLocalMaps(run, params, report.ks);
   if (!local.ok()) return local.status();
-  Say(params,
+  const std::size_t steps = presets.size() * params.setups.size() * report.ks.size();
+  std::size_t steps_done = 0;
+  Say(params, 0, steps,
       absl::StrFormat(
           "eval: %zu presets x %zu set-ups x %zu k x %d trials; local map %zu -> %zu points",
           presets.size(), params.setups.size(), report.ks.size(), params.trials,
           local->cloud.at(report.ks.front())->size(), local->cloud.at(n)->size()));
-  const EvalContext context{run, params, *local, n, TrialJobs(params), presets.size()};
+  const EvalContext context{run,   params,     *local, n, TrialJobs(params), presets.size(),
+                            steps, &steps_done};
   IndexCache cache(run.map, FinalCropKey(*run.map, local->footprint.at(n)));
   for (std::size_t pi = 0; pi < presets.size(); ++pi) {
     if (absl::Status s = EvaluateConfig(context, pi, (*configs)[pi], *overrides, &cache, &report);

@@ -59,6 +59,13 @@ struct EvalConfig {
 /// unknown preset or modifier.
 absl::StatusOr<EvalConfig> ParseEvalConfig(const std::string& name);
 
+/// How far a long evaluation has got, for a progress display.
+struct EvalProgress {
+  std::size_t done = 0;   ///< steps finished: (configuration, set-up, k) triples, or sessions
+  std::size_t total = 0;  ///< steps in all
+  std::string line;       ///< what the last step did, one line
+};
+
 struct EvalParams {
   /// Configuration names (ParseEvalConfig); empty: every preset (PresetNames()). Consecutive
   /// configurations with the same feature parameters share their map indexes.
@@ -108,8 +115,8 @@ struct EvalParams {
   /// the probabilities are computed over all of them.
   int max_hypotheses = 0;
   int jobs = 0;  ///< trials registered in parallel (each single-threaded); 0: all cores
-  /// Called with one line of progress (the caller decides where it goes); may be empty.
-  std::function<void(const std::string&)> progress;
+  /// Called after each step (the caller decides where it goes); may be empty.
+  std::function<void(const EvalProgress&)> progress;
 };
 
 /// One registration of one trial.

@@ -168,8 +168,9 @@ absl::StatusOr<SessionReport> RunSessions(const EvalRun& run, const SessionParam
   for (int s = 0; s < params.sessions; ++s) {
     SessionOutcome outcome = RunSession(context, s);
     if (params.progress) {
-      params.progress(absl::StrFormat("sessions: %s session %d of %d, %zu alignments", run.scene,
-                                      s + 1, params.sessions, ks.size()));
+      params.progress({static_cast<std::size_t>(s) + 1, static_cast<std::size_t>(params.sessions),
+                       absl::StrFormat("sessions: %s session %d of %d, %zu alignments", run.scene,
+                                       s + 1, params.sessions, ks.size())});
     }
     report.sessions.push_back(std::move(outcome));
   }

@@ -33,8 +33,8 @@ struct SessionParams {
   /// Tracker settings replayed on the same alignments (HypothesisTrackerParams otherwise).
   std::vector<double> new_data_exponents = {1.0, 0.5, 0.0};
   HypothesisTrackerParams tracker;
-  /// Called with one line of progress; may be empty.
-  std::function<void(const std::string&)> progress;
+  /// Called after each session (the caller decides where it goes); may be empty.
+  std::function<void(const EvalProgress&)> progress;
 };
 
 /// The best answer shown to the robot at one step.

@@ -19,10 +19,17 @@ Progress::Progress(std::string label, double total, std::string unit, bool enabl
 
 Progress::~Progress() { Finish(); }
 
-void Progress::Update(double done, const std::string& note) {
+void Progress::Update(double done, const std::string& note) { Set(done, nullptr, note); }
+
+void Progress::Update(double done, double total, const std::string& note) {
+  Set(done, &total, note);
+}
+
+void Progress::Set(double done, const double* total, const std::string& note) {
   if (!enabled_) return;
   std::lock_guard<std::mutex> lock(mu_);
   if (finished_) return;
+  if (total != nullptr) total_ = *total;
   done_ = done;
   note_ = note;
   dirty_ = true;

@@ -24,11 +24,15 @@ class Progress {
 
   /// `done` units so far (thread-safe); `note` (optional) replaces the rate, e.g. a state.
   void Update(double done, const std::string& note = "");
+  /// As Update, with the total work now `total` (known only as the work goes).
+  void Update(double done, double total, const std::string& note);
   /// Draws the last state and ends the line (also done by the destructor).
   void Finish();
   bool enabled() const { return enabled_; }
 
  private:
+  /// Both Updates: `total` null keeps the total.
+  void Set(double done, const double* total, const std::string& note);
   void DrawLocked(bool final);
 
   std::string label_, unit_, note_;

@@ -362,10 +362,12 @@ int EvalCommand(const Args& a) {
     return ReportFailure(absl::InvalidArgumentError("eval: --max-hypotheses in [0, 100]"));
   }
   p.max_hypotheses = static_cast<int>(*max_h);
-  // On a terminal: the last finished step, on one line redrawn in place.
+  // On a terminal: the share of steps done and the last one, on one line redrawn in place.
   Progress progress("eval", 0.0, "", !a.Has("quiet"));
   if (progress.enabled()) {
-    p.progress = [&progress](const std::string& line) { progress.Update(0.0, line); };
+    p.progress = [&progress](const EvalProgress& e) {
+      progress.Update(static_cast<double>(e.done), e.total, e.line);
+    };
   }
 
   auto run = LoadEvalRun(*manifest, base, p.max_scans);
