@@ -591,49 +591,47 @@ int MapCommand(RobotClient& client, const std::string& cmd, const std::string& i
   return kExitOk;
 }
 
-// `align`: registers --submap into map `id` on the server and prints the hypotheses.
-int AlignCommand(RobotClient& client, const std::string& id, const tools::Args& a,
-                 const LoadOptions& load) {
-  if (!a.Has("submap")) return Fail(absl::InvalidArgumentError("--submap is required"), false);
+// The call `align`'s flags ask for. INVALID_ARGUMENT naming the flag for a bad value.
+absl::StatusOr<AlignCall> AlignCallFrom(const tools::Args& a) {
   AlignCall call;
   call.preset = a.Get("preset").value_or("");
   auto voxel = a.GetDouble("voxel-size", 0.0);
   auto k = a.GetInt("max-hypotheses", 0);
   auto seed = a.GetInt("seed", 42);
   for (const absl::Status& st : {voxel.status(), k.status(), seed.status()}) {
-    if (!st.ok()) return Fail(st, false);
+    if (!st.ok()) return st;
   }
   if (a.Has("voxel-size") && !(*voxel > 0)) {
-    return Fail(absl::InvalidArgumentError("--voxel-size must be > 0"), false);
+    return absl::InvalidArgumentError("--voxel-size must be > 0");
   }
   if (a.Has("max-hypotheses") && (*k < 1 || *k > 100)) {
-    return Fail(absl::InvalidArgumentError("--max-hypotheses must be 1..100"), false);
+    return absl::InvalidArgumentError("--max-hypotheses must be 1..100");
   }
-  if (*seed < 0) return Fail(absl::InvalidArgumentError("--seed must be >= 0"), false);
+  if (*seed < 0) return absl::InvalidArgumentError("--seed must be >= 0");
   call.voxel_size = *voxel;
   call.max_hypotheses = static_cast<int>(*k);
   call.seed = static_cast<std::uint64_t>(*seed);
   if (a.Has("min-confidence")) {
     auto c = a.GetDouble("min-confidence", 0.3);
-    if (!c.ok()) return Fail(c.status(), false);
+    if (!c.ok()) return c.status();
     if (*c < 0 || *c > 1) {
-      return Fail(absl::InvalidArgumentError("--min-confidence must be in [0,1]"), false);
+      return absl::InvalidArgumentError("--min-confidence must be in [0,1]");
     }
     call.min_confidence = *c;
   }
   call.estimator = a.Get("estimator").value_or("");
   if (!call.estimator.empty() && call.estimator != "ransac" && call.estimator != "fgr" &&
       call.estimator != "clique") {
-    return Fail(absl::InvalidArgumentError("--estimator: expected ransac, fgr or clique"), false);
+    return absl::InvalidArgumentError("--estimator: expected ransac, fgr or clique");
   }
   if (a.Has("gravity")) {
     auto g = a.GetNumbers("gravity", 3);
-    if (!g.ok()) return Fail(g.status(), false);
+    if (!g.ok()) return g.status();
     call.gravity = Eigen::Vector3d((*g)[0], (*g)[1], (*g)[2]);
   }
   if (a.Has("prior")) {
     auto p = a.GetNumbers("prior", 4);
-    if (!p.ok()) return Fail(p.status(), false);
+    if (!p.ok()) return p.status();
     PositionPrior prior;
     prior.position = Eigen::Vector3d((*p)[0], (*p)[1], (*p)[2]);
     prior.radius = (*p)[3];
@@ -641,13 +639,21 @@ int AlignCommand(RobotClient& client, const std::string& id, const tools::Args& 
   }
   // The one check of gravity and prior (core/types), here so that bad flags are bad input (2).
   if (absl::Status s = ValidateAlignRequest(AlignRequestOf(call)); !s.ok()) {
-    return Fail(absl::InvalidArgumentError(absl::StrCat("--gravity / --prior: ", s.message())),
-                false);
+    return absl::InvalidArgumentError(absl::StrCat("--gravity / --prior: ", s.message()));
   }
+  return call;
+}
+
+// `align`: registers --submap into map `id` on the server and prints the hypotheses.
+int AlignCommand(RobotClient& client, const std::string& id, const tools::Args& a,
+                 const LoadOptions& load) {
+  if (!a.Has("submap")) return Fail(absl::InvalidArgumentError("--submap is required"), false);
+  auto call = AlignCallFrom(a);
+  if (!call.ok()) return Fail(call.status(), false);
   // Read locally first so that a bad file is bad input (2), never a server error.
   auto sub = LoadCloud(*a.Get("submap"), load);
   if (!sub.ok()) return Fail(sub.status(), false);
-  auto reply = client.Align(id, *sub->cloud, call);
+  auto reply = client.Align(id, *sub->cloud, *call);
   if (!reply.ok()) return Fail(reply.status(), true);
   // The core result, for the printers the offline tool shares.
   AlignResult r;
