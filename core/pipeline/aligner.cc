@@ -153,6 +153,43 @@ EstimatorParams EstimatorParamsFor(const AlignParams& options, bool yaw_only) {
   return options.fgr;
 }
 
+namespace {
+
+// The prepared sub-map's timings and sizes in result's timings and diagnostics.
+void RecordPrepared(const PreparedSubmap& sub, std::size_t submap_points, AlignResult* result) {
+  result->timings_ms.preprocessing = sub.timings.preprocessing;
+  result->timings_ms.keypoints = sub.timings.keypoints;
+  result->timings_ms.descriptors = sub.timings.descriptors;
+  AlignDiagnostics& diag = result->diagnostics;
+  diag.gravity_aligned = sub.gravity_aligned;
+  diag.submap_points = submap_points;
+  diag.voxel_points = sub.geometry->size();
+  diag.keypoints = sub.features.keypoints;
+  diag.descriptors = sub.features.descriptors.size();
+}
+
+// The cross-view search of `sub` in `map`'s grid, its diagnostics and time recorded in *result.
+absl::StatusOr<GridSearch> RunGridSearch(const MapIndex& map, const PreparedSubmap& sub,
+                                         const AlignParams& options, bool gravity_given,
+                                         AlignResult* result) {
+  const auto t0 = Clock::now();
+  GridSearchParams gp;
+  gp.crossview = options.crossview;
+  gp.gravity_given = gravity_given;
+  gp.threads = options.threads;
+  auto grid = SearchGrid(map, sub, gp);
+  if (!grid.ok()) return grid.status();
+  AlignDiagnostics& diag = result->diagnostics;
+  diag.gravity_estimated = grid->gravity_estimated;
+  diag.gravity_tilt = grid->gravity_tilt;
+  diag.grid_candidates = grid->found;
+  diag.grid = grid->stats;
+  result->timings_ms.estimation += MsSince(t0);
+  return grid;
+}
+
+}  // namespace
+
 absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
                                   const AlignParams& tuning, const AlignRequest& request) {
   const auto t_start = Clock::now();
@@ -169,14 +206,7 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
       PrepareSubmap(submap, PrepareParamsFor(options, request, grid_mode != CrossViewMode::kOnly));
   if (!prepared.ok()) return prepared.status();
   const PreparedSubmap& sub = *prepared;
-  result.timings_ms.preprocessing = sub.timings.preprocessing;
-  result.timings_ms.keypoints = sub.timings.keypoints;
-  result.timings_ms.descriptors = sub.timings.descriptors;
-  diag.gravity_aligned = sub.gravity_aligned;
-  diag.submap_points = submap.size();
-  diag.voxel_points = sub.geometry->size();
-  diag.keypoints = sub.features.keypoints;
-  diag.descriptors = sub.features.descriptors.size();
+  RecordPrepared(sub, submap.size(), &result);
   if (absl::Status s = Check(); !s.ok()) return s;
 
   auto matched = MatchSubmap(map, sub.features.descriptors, MatchParamsFor(options, request));
@@ -198,19 +228,9 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
   // The cross-view search, whose candidates join the descriptors' after their pre-selection.
   GridSearch grid;
   if (grid_mode != CrossViewMode::kOff && map.bev() != nullptr) {
-    t0 = Clock::now();
-    GridSearchParams gp;
-    gp.crossview = options.crossview;
-    gp.gravity_given = gravity_given;
-    gp.threads = options.threads;
-    auto g = SearchGrid(map, sub, gp);
+    auto g = RunGridSearch(map, sub, options, gravity_given, &result);
     if (!g.ok()) return g.status();
     grid = std::move(*g);
-    diag.gravity_estimated = grid.gravity_estimated;
-    diag.gravity_tilt = grid.gravity_tilt;
-    diag.grid_candidates = grid.found;
-    diag.grid = grid.stats;
-    result.timings_ms.estimation += MsSince(t0);
     if (absl::Status s = Check(); !s.ok()) return s;
   }
 
