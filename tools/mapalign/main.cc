@@ -30,7 +30,6 @@ namespace mapalign::tools {
 namespace {
 
 constexpr int kExitOk = 0;
-constexpr int kExitBadInput = 2;
 
 // Options several commands share.
 const OptionSpec kPresetOpt{"preset", "NAME", "a preset (`mapalign presets`); default: default"};
