@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <optional>
 #include <sstream>
 #include <unordered_map>
 
@@ -37,6 +38,137 @@ void OnPngError(png_structp png, png_const_charp msg) {
 }
 
 void OnPngWarning(png_structp, png_const_charp) {}
+
+// Voxel-key range of a source render per axis (clamped to the octree's keys; empty on an axis
+// when lo > hi) and the image size in pixels (at least 1 x 1).
+struct RenderKeys {
+  std::int64_t lo[3], hi[3];
+  std::int64_t w, h;
+};
+
+// Highest occupied voxel per column of a render, index x + w * y: z key + 1 (0: none) and
+// whether a robot hit it.
+struct ColumnTops {
+  std::vector<std::uint32_t> top;
+  std::vector<std::uint8_t> by_robot;
+};
+
+// The region a source render covers: `box` (checked), else the tree's bounds.
+absl::StatusOr<Eigen::AlignedBox3d> RenderRegion(const octomap::OcTree& tree,
+                                                 const std::optional<Eigen::AlignedBox3d>& box) {
+  if (box) {
+    if (!box->min().allFinite() || !box->max().allFinite() ||
+        (box->min().array() > box->max().array()).any()) {
+      return absl::InvalidArgumentError("the bounding box is empty or not finite");
+    }
+    return *box;
+  }
+  if (tree.getRoot() == nullptr) return absl::FailedPreconditionError("the fused map is empty");
+  double x0, y0, z0, x1, y1, z1;
+  tree.getMetricMin(x0, y0, z0);
+  tree.getMetricMax(x1, y1, z1);
+  return Eigen::AlignedBox3d(Eigen::Vector3d(x0, y0, z0), Eigen::Vector3d(x1, y1, z1));
+}
+
+// The voxel keys whose centre lies in `region` and the image size they give.
+RenderKeys RenderKeyRange(const Eigen::AlignedBox3d& region, double res) {
+  RenderKeys k;
+  for (int a = 0; a < 3; ++a) {
+    k.lo[a] = std::max<std::int64_t>(
+        0, static_cast<std::int64_t>(std::ceil(region.min()[a] / res - 0.5)) + kKeyCentre);
+    k.hi[a] = std::min<std::int64_t>(
+        65535, static_cast<std::int64_t>(std::floor(region.max()[a] / res - 0.5)) + kKeyCentre);
+  }
+  k.w = std::max<std::int64_t>(1, k.hi[0] - k.lo[0] + 1);
+  k.h = std::max<std::int64_t>(1, k.hi[1] - k.lo[1] + 1);
+  return k;
+}
+
+// The highest occupied voxel of each column within `k`, and whether it is in `robot`.
+ColumnTops TopVoxels(const octomap::OcTree& tree, const VoxelKeySet& robot, const RenderKeys& k) {
+  const auto& lo = k.lo;
+  const auto& hi = k.hi;
+  const std::int64_t w = k.w;
+  ColumnTops tops;
+  tops.top.assign(static_cast<std::size_t>(k.w * k.h), 0);
+  tops.by_robot.assign(tops.top.size(), 0);
+  if (tree.getRoot() == nullptr || lo[0] > hi[0] || lo[1] > hi[1] || lo[2] > hi[2]) return tops;
+  const octomap::OcTreeKey klo(lo[0], lo[1], lo[2]), khi(hi[0], hi[1], hi[2]);
+  for (auto it = tree.begin_leafs_bbx(klo, khi), end = tree.end_leafs_bbx(); it != end; ++it) {
+    if (!tree.isNodeOccupied(*it)) continue;
+    const std::int64_t n = std::int64_t{1} << (kTreeDepth - it.getDepth());
+    const octomap::OcTreeKey key = it.getKey();
+    std::int64_t f[3], l[3];
+    for (int a = 0; a < 3; ++a) {
+      const std::int64_t first = n > 1 ? key[a] - n / 2 : key[a];
+      f[a] = std::max(first, lo[a]);
+      l[a] = std::min(first + n - 1, hi[a]);
+    }
+    if (f[0] > l[0] || f[1] > l[1] || f[2] > l[2]) continue;
+    const std::uint32_t z = static_cast<std::uint32_t>(l[2]) + 1;
+    for (std::int64_t x = f[0]; x <= l[0]; ++x) {
+      for (std::int64_t y = f[1]; y <= l[1]; ++y) {
+        const std::size_t i = static_cast<std::size_t>((x - lo[0]) + w * (y - lo[1]));
+        if (z <= tops.top[i]) continue;
+        tops.top[i] = z;
+        tops.by_robot[i] =
+            robot.count(PackVoxelKey(static_cast<std::uint16_t>(x), static_cast<std::uint16_t>(y),
+                                     static_cast<std::uint16_t>(z - 1))) != 0;
+      }
+    }
+  }
+  return tops;
+}
+
+// The w x h image of the column tops, +y up: blue (UAV) or orange (robot), brighter when higher;
+// columns with no occupied voxel dark grey.
+RgbImage ShadeColumns(const ColumnTops& tops, std::int64_t w, std::int64_t h) {
+  const std::vector<std::uint32_t>& top = tops.top;
+  std::uint32_t zmin = UINT32_MAX, zmax = 0;
+  for (std::uint32_t z : top) {
+    if (z == 0) continue;
+    zmin = std::min(zmin, z);
+    zmax = std::max(zmax, z);
+  }
+  RgbImage img;
+  img.width = static_cast<int>(w);
+  img.height = static_cast<int>(h);
+  img.rgb.resize(3 * top.size());
+  for (std::int64_t row = 0; row < h; ++row) {
+    const std::int64_t y = h - 1 - row;  // +y up
+    for (std::int64_t x = 0; x < w; ++x) {
+      const std::size_t i = static_cast<std::size_t>(x + w * y);
+      std::uint8_t* px = &img.rgb[3 * static_cast<std::size_t>(x + w * row)];
+      if (top[i] == 0) {
+        px[0] = px[1] = px[2] = 40;
+        continue;
+      }
+      const double t = zmax > zmin ? double(top[i] - zmin) / double(zmax - zmin) : 1.0;
+      const double shade = 0.45 + 0.55 * t;
+      const double base[2][3] = {{60, 130, 255}, {255, 150, 30}};  // UAV blue, robot orange
+      for (int c = 0; c < 3; ++c) {
+        px[c] = static_cast<std::uint8_t>(std::lround(base[tops.by_robot[i]][c] * shade));
+      }
+    }
+  }
+  return img;
+}
+
+// RenderSources on one view of the map (under its readers' lock).
+absl::StatusOr<RgbImage> RenderView(const FusedMapView& view,
+                                    const std::optional<Eigen::AlignedBox3d>& box,
+                                    const SourceRenderParams& params) {
+  const octomap::OcTree& tree = view.tree;
+  absl::StatusOr<Eigen::AlignedBox3d> region = RenderRegion(tree, box);
+  if (!region.ok()) return region.status();
+  const RenderKeys k = RenderKeyRange(*region, tree.getResolution());
+  if (static_cast<double>(k.w) * static_cast<double>(k.h) >
+      static_cast<double>(params.max_pixels)) {
+    return absl::InvalidArgumentError(absl::StrCat("the render would have ", k.w * k.h,
+                                                   " pixels, more than ", params.max_pixels));
+  }
+  return ShadeColumns(TopVoxels(tree, view.robot, k), k.w, k.h);
+}
 
 }  // namespace
 
@@ -78,100 +210,7 @@ absl::StatusOr<RgbImage> RenderSources(const FusedMap& map,
                                        const std::optional<Eigen::AlignedBox3d>& box,
                                        const SourceRenderParams& params) {
   absl::StatusOr<RgbImage> result = absl::InternalError("not rendered");
-  map.Read([&](const FusedMapView& view) {
-    const octomap::OcTree& tree = view.tree;
-    const VoxelKeySet& robot = view.robot;
-    const double res = tree.getResolution();
-    Eigen::AlignedBox3d region;
-    if (box) {
-      if (!box->min().allFinite() || !box->max().allFinite() ||
-          (box->min().array() > box->max().array()).any()) {
-        result = absl::InvalidArgumentError("the bounding box is empty or not finite");
-        return;
-      }
-      region = *box;
-    } else {
-      if (tree.getRoot() == nullptr) {
-        result = absl::FailedPreconditionError("the fused map is empty");
-        return;
-      }
-      double x0, y0, z0, x1, y1, z1;
-      tree.getMetricMin(x0, y0, z0);
-      tree.getMetricMax(x1, y1, z1);
-      region = Eigen::AlignedBox3d(Eigen::Vector3d(x0, y0, z0), Eigen::Vector3d(x1, y1, z1));
-    }
-    std::int64_t lo[3], hi[3];
-    for (int a = 0; a < 3; ++a) {
-      lo[a] = std::max<std::int64_t>(
-          0, static_cast<std::int64_t>(std::ceil(region.min()[a] / res - 0.5)) + kKeyCentre);
-      hi[a] = std::min<std::int64_t>(
-          65535, static_cast<std::int64_t>(std::floor(region.max()[a] / res - 0.5)) + kKeyCentre);
-    }
-    const std::int64_t w = std::max<std::int64_t>(1, hi[0] - lo[0] + 1);
-    const std::int64_t h = std::max<std::int64_t>(1, hi[1] - lo[1] + 1);
-    if (static_cast<double>(w) * static_cast<double>(h) > static_cast<double>(params.max_pixels)) {
-      result = absl::InvalidArgumentError(
-          absl::StrCat("the render would have ", w * h, " pixels, more than ", params.max_pixels));
-      return;
-    }
-    // Highest occupied voxel per column: z key + 1 (0: none) and whether a robot hit it.
-    std::vector<std::uint32_t> top(static_cast<std::size_t>(w * h), 0);
-    std::vector<std::uint8_t> by_robot(top.size(), 0);
-    if (tree.getRoot() != nullptr && lo[0] <= hi[0] && lo[1] <= hi[1] && lo[2] <= hi[2]) {
-      const octomap::OcTreeKey klo(lo[0], lo[1], lo[2]), khi(hi[0], hi[1], hi[2]);
-      for (auto it = tree.begin_leafs_bbx(klo, khi), end = tree.end_leafs_bbx(); it != end; ++it) {
-        if (!tree.isNodeOccupied(*it)) continue;
-        const std::int64_t n = std::int64_t{1} << (kTreeDepth - it.getDepth());
-        const octomap::OcTreeKey k = it.getKey();
-        std::int64_t f[3], l[3];
-        for (int a = 0; a < 3; ++a) {
-          const std::int64_t first = n > 1 ? k[a] - n / 2 : k[a];
-          f[a] = std::max(first, lo[a]);
-          l[a] = std::min(first + n - 1, hi[a]);
-        }
-        if (f[0] > l[0] || f[1] > l[1] || f[2] > l[2]) continue;
-        const std::uint32_t z = static_cast<std::uint32_t>(l[2]) + 1;
-        for (std::int64_t x = f[0]; x <= l[0]; ++x) {
-          for (std::int64_t y = f[1]; y <= l[1]; ++y) {
-            const std::size_t i = static_cast<std::size_t>((x - lo[0]) + w * (y - lo[1]));
-            if (z <= top[i]) continue;
-            top[i] = z;
-            by_robot[i] = robot.count(PackVoxelKey(static_cast<std::uint16_t>(x),
-                                                   static_cast<std::uint16_t>(y),
-                                                   static_cast<std::uint16_t>(z - 1))) != 0;
-          }
-        }
-      }
-    }
-    std::uint32_t zmin = UINT32_MAX, zmax = 0;
-    for (std::uint32_t z : top) {
-      if (z == 0) continue;
-      zmin = std::min(zmin, z);
-      zmax = std::max(zmax, z);
-    }
-    RgbImage img;
-    img.width = static_cast<int>(w);
-    img.height = static_cast<int>(h);
-    img.rgb.resize(3 * top.size());
-    for (std::int64_t row = 0; row < h; ++row) {
-      const std::int64_t y = h - 1 - row;  // +y up
-      for (std::int64_t x = 0; x < w; ++x) {
-        const std::size_t i = static_cast<std::size_t>(x + w * y);
-        std::uint8_t* px = &img.rgb[3 * static_cast<std::size_t>(x + w * row)];
-        if (top[i] == 0) {
-          px[0] = px[1] = px[2] = 40;
-          continue;
-        }
-        const double t = zmax > zmin ? double(top[i] - zmin) / double(zmax - zmin) : 1.0;
-        const double shade = 0.45 + 0.55 * t;
-        const double base[2][3] = {{60, 130, 255}, {255, 150, 30}};  // UAV blue, robot orange
-        for (int c = 0; c < 3; ++c) {
-          px[c] = static_cast<std::uint8_t>(std::lround(base[by_robot[i]][c] * shade));
-        }
-      }
-    }
-    result = std::move(img);
-  });
+  map.Read([&](const FusedMapView& view) { result = RenderView(view, box, params); });
   return result;
 }
 
