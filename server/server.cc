@@ -30,16 +30,17 @@ absl::Status WritePortFile(const std::string& path, int port) {
   return WriteFileAtomically(path, absl::StrCat(port, "\n"));
 }
 
-}  // namespace
-
-absl::StatusOr<std::unique_ptr<Server>> Server::Start(const ServerOptions& options,
-                                                      ServerHooks hooks) {
+// The preset overrides the flags give (voxel size, descriptor radius, threads).
+PresetOverrides PresetOverridesFrom(const ServerOptions& options) {
   PresetOverrides ov;
   ov.voxel_size = options.voxel_size;
   ov.descriptor_radius = options.descriptor_radius;
   ov.threads = options.threads;
-  auto align = MakePreset(options.preset, ov);
-  if (!align.ok()) return align.status();
+  return ov;
+}
+
+// Checks every start-up map's id and that its file exists.
+absl::Status CheckStartupMapFlags(const ServerOptions& options) {
   for (const MapSpec& m : options.maps) {
     if (absl::Status s = MapStore::ValidateId(m.id); !s.ok()) return s;
     std::error_code ec;
@@ -47,53 +48,54 @@ absl::StatusOr<std::unique_ptr<Server>> Server::Start(const ServerOptions& optio
       return absl::NotFoundError(absl::StrCat("--map ", m.id, ": file not found: ", m.path));
     }
   }
+  return absl::OkStatus();
+}
 
-  std::shared_ptr<grpc::ServerCredentials> credentials = grpc::InsecureServerCredentials();
+// The listener's credentials and the bearer tokens (null: none) the flags ask for.
+struct Security {
+  std::shared_ptr<grpc::ServerCredentials> credentials;
+  std::unique_ptr<TokenTable> tokens;
+};
+
+// Loads the TLS files (plaintext without them) and the token file.
+absl::StatusOr<Security> LoadSecurity(const ServerOptions& options) {
+  Security sec;
+  sec.credentials = grpc::InsecureServerCredentials();
   if (!options.tls_cert.empty() || !options.tls_key.empty() || !options.tls_client_ca.empty()) {
     auto c = tls::MakeServerCredentials(
         tls::TlsFiles{options.tls_cert, options.tls_key, options.tls_client_ca});
     if (!c.ok()) return c.status();
-    credentials = *c;
+    sec.credentials = *c;
   }
-  std::unique_ptr<TokenTable> tokens;
   if (!options.tokens_file.empty()) {
     auto t = TokenTable::Load(options.tokens_file);
     if (!t.ok()) return t.status();
-    tokens = std::make_unique<TokenTable>(std::move(*t));
+    sec.tokens = std::make_unique<TokenTable>(std::move(*t));
   }
+  return sec;
+}
+
+// Warns about plaintext gRPC and about running without tokens.
+void WarnIfInsecure(const ServerOptions& options, bool has_tokens) {
   if (options.tls_cert.empty()) {
     spdlog::warn(
         "INSECURE: plaintext gRPC (no --tls-cert): traffic{} can be read and altered on the "
         "network",
-        tokens ? " and bearer tokens" : "");
+        has_tokens ? " and bearer tokens" : "");
   }
-  if (!tokens) {
+  if (!has_tokens) {
     spdlog::warn(
         "INSECURE: no --tokens: every caller may do everything, including LoadMap and "
         "UploadMap");
   }
+}
 
-  std::unique_ptr<Server> s(new Server());
-  s->options_ = options;
-  s->tokens_ = std::move(tokens);
-  s->auth_ = std::make_unique<Authenticator>(s->tokens_.get());
-  s->watchdog_ = std::make_unique<StreamWatchdog>();
-  const auto busy_delay = BusyRetryDelay(options);
-  s->stream_slots_ = std::make_unique<Slots>(options.max_streams, "Align/UploadMap streams",
-                                             wire::reason::kStreamsFull, busy_delay);
-  s->upload_slots_ = std::make_unique<Slots>(options.max_uploads, "UploadMap streams",
-                                             wire::reason::kUploadsFull, busy_delay);
-  s->session_slots_ = std::make_unique<Slots>(options.max_sessions, "Localize sessions",
-                                              wire::reason::kSessionsFull, busy_delay);
-  s->metrics_ = std::make_unique<Metrics>();
-  if (!options.metrics.empty()) {
-    if (absl::Status st = s->metrics_->Expose(options.metrics); !st.ok()) return st;
-    spdlog::info("metrics on port {} (address {}, path /metrics)", s->metrics_->port(),
-                 options.metrics);
-  }
+// The map store's options from the flags, the preset and its overrides.
+MapStoreOptions MapStoreOptionsFrom(const ServerOptions& options, const AlignParams& align,
+                                    const PresetOverrides& ov, const ServerHooks& hooks) {
   MapStoreOptions store;
   store.cache_dir = options.cache_dir;
-  store.align = *align;
+  store.align = align;
   if (options.voxel_size == 0.0) store.voxel_from_map = ov;
   store.load.las_units = options.units;
   store.max_file_bytes = options.max_map_file_bytes;
@@ -102,31 +104,11 @@ absl::StatusOr<std::unique_ptr<Server>> Server::Start(const ServerOptions& optio
   store.before_build = hooks.before_build;
   store.fusion.map.resolution = options.fusion_resolution;
   store.fusion.snapshot_interval_s = options.fusion_snapshot_interval_s;
-  s->maps_ = std::make_unique<MapStore>(std::move(store), s->metrics_.get());
-  s->pool_ = std::make_unique<WorkerPool>(options.workers, options.max_queue);
-  s->context_ = std::make_unique<ServiceContext>();
-  s->context_->options = &s->options_;
-  s->context_->maps = s->maps_.get();
-  s->context_->pool = s->pool_.get();
-  s->context_->metrics = s->metrics_.get();
-  s->context_->hooks = std::move(hooks);
-  s->context_->auth = s->auth_.get();
-  s->context_->watchdog = s->watchdog_.get();
-  s->context_->streams = s->stream_slots_.get();
-  s->context_->uploads = s->upload_slots_.get();
-  s->context_->sessions = s->session_slots_.get();
-  s->map_service_ = std::make_unique<MapServiceImpl>(s->context_.get());
-  s->alignment_service_ = std::make_unique<AlignmentServiceImpl>(s->context_.get());
-  s->fusion_service_ = std::make_unique<FusionServiceImpl>(s->context_.get());
+  return store;
+}
 
-  grpc::EnableDefaultHealthCheckService(true);
-  grpc::reflection::InitProtoReflectionServerBuilderPlugin();
-  grpc::ServerBuilder builder;
-  builder.AddListeningPort(options.listen, credentials, &s->port_);
-  builder.SetMaxReceiveMessageSize(options.max_message_bytes);
-  for (const auto& [name, value] : ServerChannelArgs(options)) {
-    builder.AddChannelArgument(name, value);
-  }
+// Warns when connections that reach their maximum age may cut calls still allowed to run.
+void WarnIfGraceShort(const ServerOptions& options) {
   if (options.max_connection_age_s > 0 &&
       options.max_connection_age_grace_s < std::max(options.max_session_s, options.max_stream_s)) {
     spdlog::warn(
@@ -136,45 +118,129 @@ absl::StatusOr<std::unique_ptr<Server>> Server::Start(const ServerOptions& optio
         options.max_connection_age_grace_s, std::max(options.max_session_s, options.max_stream_s),
         options.max_connection_age_grace_s, options.max_connection_age_s);
   }
-  builder.RegisterService(s->map_service_.get());
-  builder.RegisterService(s->alignment_service_.get());
-  builder.RegisterService(s->fusion_service_.get());
-  s->grpc_ = builder.BuildAndStart();
-  if (s->grpc_ == nullptr || s->port_ == 0) {
-    return absl::UnavailableError(absl::StrCat("cannot listen on ", options.listen));
-  }
-  if (!options.health_listen.empty()) {
-    // Only grpc.health.v1 (the default service every server gets), plaintext: for probes that
-    // cannot speak TLS (Kubernetes' native gRPC probes). Its status follows the main server's.
-    grpc::ServerBuilder health;
-    health.AddListeningPort(options.health_listen, grpc::InsecureServerCredentials(),
-                            &s->health_port_);
-    for (const auto& [name, value] : ServerChannelArgs(options)) {
-      health.AddChannelArgument(name, value);
-    }
-    s->health_grpc_ = health.BuildAndStart();
-    if (s->health_grpc_ == nullptr || s->health_port_ == 0) {
-      return absl::UnavailableError(
-          absl::StrCat("cannot listen on ", options.health_listen, " (--health-listen)"));
-    }
-    spdlog::info("health-only listener on port {} (address {})", s->health_port_,
-                 options.health_listen);
-  }
-  for (const MapSpec& m : options.maps) s->startup_maps_.push_back(m.id);
-  s->UpdateHealth();
-  Server* raw = s.get();
-  s->maps_->SetListener([raw] { raw->UpdateHealth(); });
-  for (const MapSpec& m : options.maps) {
-    if (absl::Status st = s->maps_->LoadFile(m.id, m.path); !st.ok()) return st;
-  }
-  s->UpdateHealth();
-  spdlog::info("listening on port {} (address {}), {} workers, queue {}, preset {}, cache {}",
-               s->port_, options.listen, options.workers, options.max_queue, align->preset,
-               options.cache_dir.empty() ? "off" : options.cache_dir);
-  spdlog::info("security: tls={} mtls={} tokens={}", options.tls_cert.empty() ? "off" : "on",
-               options.tls_client_ca.empty() ? "off" : "on",
-               s->tokens_ ? std::to_string(s->tokens_->size()) : std::string("off"));
+}
+
+}  // namespace
+
+absl::StatusOr<std::unique_ptr<Server>> Server::Start(const ServerOptions& options,
+                                                      ServerHooks hooks) {
+  const PresetOverrides ov = PresetOverridesFrom(options);
+  auto align = MakePreset(options.preset, ov);
+  if (!align.ok()) return align.status();
+  if (absl::Status st = CheckStartupMapFlags(options); !st.ok()) return st;
+  absl::StatusOr<Security> security = LoadSecurity(options);
+  if (!security.ok()) return security.status();
+  WarnIfInsecure(options, security->tokens != nullptr);
+
+  // From here on an error return destroys `s`, whose destructor shuts down what was started.
+  std::unique_ptr<Server> s(new Server());
+  if (absl::Status st = s->InitCore(options, std::move(security->tokens)); !st.ok()) return st;
+  MapStoreOptions store = MapStoreOptionsFrom(options, *align, ov, hooks);
+  s->InitServices(std::move(store), std::move(hooks));
+  if (absl::Status st = s->Listen(security->credentials); !st.ok()) return st;
+  if (absl::Status st = s->ListenHealth(); !st.ok()) return st;
+  if (absl::Status st = s->LoadStartupMaps(); !st.ok()) return st;
+  s->LogStarted(align->preset);
   return s;
+}
+
+absl::Status Server::InitCore(const ServerOptions& options, std::unique_ptr<TokenTable> tokens) {
+  options_ = options;
+  tokens_ = std::move(tokens);
+  auth_ = std::make_unique<Authenticator>(tokens_.get());
+  watchdog_ = std::make_unique<StreamWatchdog>();
+  const auto busy_delay = BusyRetryDelay(options);
+  stream_slots_ = std::make_unique<Slots>(options.max_streams, "Align/UploadMap streams",
+                                          wire::reason::kStreamsFull, busy_delay);
+  upload_slots_ = std::make_unique<Slots>(options.max_uploads, "UploadMap streams",
+                                          wire::reason::kUploadsFull, busy_delay);
+  session_slots_ = std::make_unique<Slots>(options.max_sessions, "Localize sessions",
+                                           wire::reason::kSessionsFull, busy_delay);
+  metrics_ = std::make_unique<Metrics>();
+  if (!options.metrics.empty()) {
+    if (absl::Status st = metrics_->Expose(options.metrics); !st.ok()) return st;
+    spdlog::info("metrics on port {} (address {}, path /metrics)", metrics_->port(),
+                 options.metrics);
+  }
+  return absl::OkStatus();
+}
+
+void Server::InitServices(MapStoreOptions store, ServerHooks hooks) {
+  maps_ = std::make_unique<MapStore>(std::move(store), metrics_.get());
+  pool_ = std::make_unique<WorkerPool>(options_.workers, options_.max_queue);
+  context_ = std::make_unique<ServiceContext>();
+  context_->options = &options_;
+  context_->maps = maps_.get();
+  context_->pool = pool_.get();
+  context_->metrics = metrics_.get();
+  context_->hooks = std::move(hooks);
+  context_->auth = auth_.get();
+  context_->watchdog = watchdog_.get();
+  context_->streams = stream_slots_.get();
+  context_->uploads = upload_slots_.get();
+  context_->sessions = session_slots_.get();
+  map_service_ = std::make_unique<MapServiceImpl>(context_.get());
+  alignment_service_ = std::make_unique<AlignmentServiceImpl>(context_.get());
+  fusion_service_ = std::make_unique<FusionServiceImpl>(context_.get());
+}
+
+absl::Status Server::Listen(const std::shared_ptr<grpc::ServerCredentials>& credentials) {
+  grpc::EnableDefaultHealthCheckService(true);
+  grpc::reflection::InitProtoReflectionServerBuilderPlugin();
+  grpc::ServerBuilder builder;
+  builder.AddListeningPort(options_.listen, credentials, &port_);
+  builder.SetMaxReceiveMessageSize(options_.max_message_bytes);
+  for (const auto& [name, value] : ServerChannelArgs(options_)) {
+    builder.AddChannelArgument(name, value);
+  }
+  WarnIfGraceShort(options_);
+  builder.RegisterService(map_service_.get());
+  builder.RegisterService(alignment_service_.get());
+  builder.RegisterService(fusion_service_.get());
+  grpc_ = builder.BuildAndStart();
+  if (grpc_ == nullptr || port_ == 0) {
+    return absl::UnavailableError(absl::StrCat("cannot listen on ", options_.listen));
+  }
+  return absl::OkStatus();
+}
+
+absl::Status Server::ListenHealth() {
+  if (options_.health_listen.empty()) return absl::OkStatus();
+  // Only grpc.health.v1 (the default service every server gets), plaintext: for probes that
+  // cannot speak TLS (Kubernetes' native gRPC probes). Its status follows the main server's.
+  grpc::ServerBuilder health;
+  health.AddListeningPort(options_.health_listen, grpc::InsecureServerCredentials(), &health_port_);
+  for (const auto& [name, value] : ServerChannelArgs(options_)) {
+    health.AddChannelArgument(name, value);
+  }
+  health_grpc_ = health.BuildAndStart();
+  if (health_grpc_ == nullptr || health_port_ == 0) {
+    return absl::UnavailableError(
+        absl::StrCat("cannot listen on ", options_.health_listen, " (--health-listen)"));
+  }
+  spdlog::info("health-only listener on port {} (address {})", health_port_,
+               options_.health_listen);
+  return absl::OkStatus();
+}
+
+absl::Status Server::LoadStartupMaps() {
+  for (const MapSpec& m : options_.maps) startup_maps_.push_back(m.id);
+  UpdateHealth();
+  maps_->SetListener([this] { UpdateHealth(); });
+  for (const MapSpec& m : options_.maps) {
+    if (absl::Status st = maps_->LoadFile(m.id, m.path); !st.ok()) return st;
+  }
+  UpdateHealth();
+  return absl::OkStatus();
+}
+
+void Server::LogStarted(const std::string& preset) const {
+  spdlog::info("listening on port {} (address {}), {} workers, queue {}, preset {}, cache {}",
+               port_, options_.listen, options_.workers, options_.max_queue, preset,
+               options_.cache_dir.empty() ? "off" : options_.cache_dir);
+  spdlog::info("security: tls={} mtls={} tokens={}", options_.tls_cert.empty() ? "off" : "on",
+               options_.tls_client_ca.empty() ? "off" : "on",
+               tokens_ ? std::to_string(tokens_->size()) : std::string("off"));
 }
 
 Server::~Server() {

@@ -18,7 +18,8 @@
 
 namespace grpc {
 class Server;
-}
+class ServerCredentials;
+}  // namespace grpc
 
 namespace mapalign::server {
 
@@ -65,6 +66,19 @@ class Server {
 
  private:
   Server() = default;
+  // The steps of Start, in the order it runs them.
+  // Keeps the options and tokens; makes the auth, watchdog, slots and metrics (exposed if asked).
+  absl::Status InitCore(const ServerOptions& options, std::unique_ptr<TokenTable> tokens);
+  // Makes the map store, worker pool, service context and the three services.
+  void InitServices(MapStoreOptions store, ServerHooks hooks);
+  // Builds and starts the main gRPC server (the services, health and reflection) on --listen.
+  absl::Status Listen(const std::shared_ptr<grpc::ServerCredentials>& credentials);
+  // Starts the health-only listener when --health-listen is set.
+  absl::Status ListenHealth();
+  // Queues the start-up maps for loading, with health following their states.
+  absl::Status LoadStartupMaps();
+  // Logs the port, workers, preset, cache and security settings.
+  void LogStarted(const std::string& preset) const;
   void UpdateHealth();
   // Logs (once) that start-up map `id` failed and, unless keep_serving_on_map_failure, records
   // the start-up failure and tells the listener.
