@@ -9,6 +9,8 @@ bash scripts/install-deps.sh
 phase install
 # Every tracked C++ file against the committed .clang-format (scripts/format.sh fix rewrites them).
 bash scripts/format.sh check
+# No function of the product over 80 lines without a "// Stays whole: REASON" comment.
+python3 scripts/long_functions.py check > /dev/null
 # Every rendered table of README.md and docs/ against its committed raw results (no benchmark is
 # re-run; scripts/figures.sh list names them); --strict: a table that is neither rendered nor a
 # marked reference table (which may quote no measurement) fails too.
