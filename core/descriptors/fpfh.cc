@@ -29,6 +29,7 @@
 #include <cstdint>
 #include <limits>
 #include <type_traits>
+#include <utility>
 #include <vector>
 
 #include "absl/strings/str_cat.h"
@@ -115,13 +116,10 @@ inline bool PairBins(const Eigen::Vector4f& p1, const Eigen::Vector4f& n1,
   return true;
 }
 
-}  // namespace
-
-absl::StatusOr<DescriptorSet> ComputeFpfh(const CloudConstPtr& surface,
-                                          const NormalCloudConstPtr& normals,
-                                          const std::vector<int>& keypoints,
-                                          const DescriptorParams& params,
-                                          const Neighbourhoods* neighbourhoods) {
+// ComputeFpfh's input checks: the key-point input, and `neighbourhoods` (if given) fit `surface`.
+absl::Status CheckFpfhInput(const CloudConstPtr& surface, const NormalCloudConstPtr& normals,
+                            const std::vector<int>& keypoints, const DescriptorParams& params,
+                            const Neighbourhoods* neighbourhoods) {
   if (absl::Status s =
           internal::CheckKeypointInput("FPFH", surface, normals, keypoints, params.radius);
       !s.ok()) {
@@ -132,46 +130,57 @@ absl::StatusOr<DescriptorSet> ComputeFpfh(const CloudConstPtr& surface,
     return absl::InvalidArgumentError(
         "FPFH: the neighbourhoods given were not searched on this cloud at the descriptor radius");
   }
-  DescriptorSet set;
-  set.kind = DescriptorKind::kFpfh;
-  set.dim = 3 * kBins;
-  if (keypoints.empty()) return set;
-  const Cloud& cloud = *surface;
-  const NormalCloud& nrm = *normals;
-  const int threads = params.threads > 0 ? params.threads : omp_get_max_threads();
-  const int n = static_cast<int>(cloud.size());
-  static_assert(std::is_same_v<pcl::Indices, std::vector<int>>, "Neighbourhoods hold pcl::Indices");
+  return absl::OkStatus();
+}
 
-  pcl::KdTreeFLANN<PointT> tree(/*sorted=*/false);
-  if (neighbourhoods == nullptr) tree.setInputCloud(surface);
+// Rows: every point whose SPFH is needed (the key-points, then their neighbours), each with its
+// neighbourhood (nbrs[r]: into `searched`, or into the caller's Neighbourhoods).
+struct SpfhRows {
+  explicit SpfhRows(int n) : row_of(n, -1) {}
 
-  // Rows: every point whose SPFH is needed (the key-points' neighbours), each with its
-  // neighbourhood (searched here, or taken from `neighbourhoods`).
-  std::vector<int> row_of(n, -1);
-  std::vector<int> rows;
+  std::vector<int> row_of;  // point -> row, -1 where the point needs no SPFH
+  std::vector<int> rows;    // row -> point
   std::vector<pcl::Indices> searched;
   std::vector<const pcl::Indices*> nbrs;
-  auto search_rows = [&](std::size_t from) {
-    nbrs.resize(rows.size());
-    if (neighbourhoods != nullptr) {
-      for (std::size_t r = from; r < rows.size(); ++r) nbrs[r] = &neighbourhoods->indices[rows[r]];
-      return;
-    }
-    searched.resize(rows.size());
-    for (std::size_t r = 0; r < rows.size(); ++r) nbrs[r] = &searched[r];
+};
+
+// Sets the neighbourhoods of rows `from`.. of `sr`: taken from `neighbourhoods` if given, else
+// searched in `tree` (then every row's pointer is renewed, as `searched` may have moved).
+void SearchRows(const Cloud& cloud, const pcl::KdTreeFLANN<PointT>& tree,
+                const Neighbourhoods* neighbourhoods, const DescriptorParams& params, int threads,
+                std::size_t from, SpfhRows* sr) {
+  const std::vector<int>& rows = sr->rows;
+  std::vector<pcl::Indices>& searched = sr->searched;
+  std::vector<const pcl::Indices*>& nbrs = sr->nbrs;
+  nbrs.resize(rows.size());
+  if (neighbourhoods != nullptr) {
+    for (std::size_t r = from; r < rows.size(); ++r) nbrs[r] = &neighbourhoods->indices[rows[r]];
+    return;
+  }
+  searched.resize(rows.size());
+  for (std::size_t r = 0; r < rows.size(); ++r) nbrs[r] = &searched[r];
 #pragma omp parallel num_threads(threads)
-    {
-      std::vector<float> d2;
+  {
+    std::vector<float> d2;
 #pragma omp for schedule(dynamic, 64)
-      for (std::ptrdiff_t r = static_cast<std::ptrdiff_t>(from);
-           r < static_cast<std::ptrdiff_t>(rows.size()); ++r) {
-        const PointT& p = cloud[rows[r]];
-        if (pcl::isFinite(p)) {
-          tree.radiusSearch(p, params.radius, searched[r], d2);
-        }
+    for (std::ptrdiff_t r = static_cast<std::ptrdiff_t>(from);
+         r < static_cast<std::ptrdiff_t>(rows.size()); ++r) {
+      const PointT& p = cloud[rows[r]];
+      if (pcl::isFinite(p)) {
+        tree.radiusSearch(p, params.radius, searched[r], d2);
       }
     }
-  };
+  }
+}
+
+// Fills `sr`: a row per key-point, then one per neighbour of a key-point, each with its
+// neighbourhood.
+void GatherRows(const Cloud& cloud, const pcl::KdTreeFLANN<PointT>& tree,
+                const std::vector<int>& keypoints, const Neighbourhoods* neighbourhoods,
+                const DescriptorParams& params, int threads, SpfhRows* sr) {
+  std::vector<int>& row_of = sr->row_of;
+  std::vector<int>& rows = sr->rows;
+  const std::vector<const pcl::Indices*>& nbrs = sr->nbrs;
   for (int k : keypoints) {
     if (row_of[k] < 0) {
       row_of[k] = static_cast<int>(rows.size());
@@ -179,7 +188,7 @@ absl::StatusOr<DescriptorSet> ComputeFpfh(const CloudConstPtr& surface,
     }
   }
   const std::size_t keypoint_rows = rows.size();
-  search_rows(0);
+  SearchRows(cloud, tree, neighbourhoods, params, threads, 0, sr);
   for (std::size_t r = 0; r < keypoint_rows; ++r) {
     for (int q : *nbrs[r]) {
       if (row_of[q] < 0) {
@@ -188,10 +197,22 @@ absl::StatusOr<DescriptorSet> ComputeFpfh(const CloudConstPtr& surface,
       }
     }
   }
-  search_rows(keypoint_rows);
+  SearchRows(cloud, tree, neighbourhoods, params, threads, keypoint_rows, sr);
+}
 
-  // Each unordered pair among rows once (from the lower point index), plus pairs to points that
-  // need no SPFH of their own. Forward bins in slot 0..2, the reverse direction's in 3..5.
+// Six bins per (row r, neighbour j) from bins[(offset[r] + j) * 6]; kNoPair where not evaluated.
+struct PairTable {
+  std::vector<std::size_t> offset;
+  std::vector<std::uint8_t> bins;
+};
+
+// Each unordered pair among rows once (from the lower point index), plus pairs to points that
+// need no SPFH of their own. Forward bins in slot 0..2, the reverse direction's in 3..5.
+PairTable EvaluatePairs(const Cloud& cloud, const NormalCloud& nrm, const SpfhRows& sr,
+                        int threads) {
+  const std::vector<int>& row_of = sr.row_of;
+  const std::vector<int>& rows = sr.rows;
+  const std::vector<const pcl::Indices*>& nbrs = sr.nbrs;
   std::vector<std::size_t> offset(rows.size() + 1, 0);
   for (std::size_t r = 0; r < rows.size(); ++r) offset[r + 1] = offset[r] + nbrs[r]->size();
   std::vector<std::uint8_t> bins(offset.back() * 6, kNoPair);
@@ -219,8 +240,16 @@ absl::StatusOr<DescriptorSet> ComputeFpfh(const CloudConstPtr& surface,
       }
     }
   }
+  return {std::move(offset), std::move(bins)};
+}
 
-  // SPFH of every row: the bin counts, each pair weighted 100 / (neighbours - 1) as in PCL.
+// The SPFH bin counts of every row (3 * kBins each), each evaluated direction in its source's row.
+std::vector<std::uint32_t> CountSpfhBins(const SpfhRows& sr, const PairTable& table) {
+  const std::vector<int>& row_of = sr.row_of;
+  const std::vector<int>& rows = sr.rows;
+  const std::vector<const pcl::Indices*>& nbrs = sr.nbrs;
+  const std::vector<std::size_t>& offset = table.offset;
+  const std::vector<std::uint8_t>& bins = table.bins;
   std::vector<std::uint32_t> counts(rows.size() * 3 * kBins, 0);
   auto add = [&](int row, const std::uint8_t* b) {
     std::uint32_t* h = &counts[static_cast<std::size_t>(row) * 3 * kBins];
@@ -235,7 +264,13 @@ absl::StatusOr<DescriptorSet> ComputeFpfh(const CloudConstPtr& surface,
       if (b[3] != kNoPair) add(row_of[(*nbrs[r])[j]], b + 3);
     }
   }
-  bins = {};
+  return counts;
+}
+
+// SPFH of every row from its counts: each pair weighted 100 / (neighbours - 1) as in PCL.
+std::vector<float> SpfhFromCounts(const SpfhRows& sr, const std::vector<std::uint32_t>& counts) {
+  const std::vector<int>& rows = sr.rows;
+  const std::vector<const pcl::Indices*>& nbrs = sr.nbrs;
   std::vector<float> spfh(counts.size(), 0.0f);
   for (std::size_t r = 0; r < rows.size(); ++r) {
     if (nbrs[r]->size() < 2) continue;
@@ -247,10 +282,16 @@ absl::StatusOr<DescriptorSet> ComputeFpfh(const CloudConstPtr& surface,
       spfh[r * 3 * kBins + k] = v;
     }
   }
+  return spfh;
+}
 
-  // FPFH of each key-point: its neighbours' SPFH weighted by 1 / squared distance, each of the
-  // three sub-histograms scaled to sum to 100 (PCL's weightPointSPFHSignature; the point itself is
-  // skipped).
+// FPFH of each key-point (3 * kBins per key-point, NaN where it has no neighbours): its
+// neighbours' SPFH weighted by 1 / squared distance, each of the three sub-histograms scaled to
+// sum to 100 (PCL's weightPointSPFHSignature; the point itself is skipped).
+std::vector<float> WeightSpfh(const Cloud& cloud, const std::vector<int>& keypoints,
+                              const SpfhRows& sr, const std::vector<float>& spfh, int threads) {
+  const std::vector<int>& row_of = sr.row_of;
+  const std::vector<const pcl::Indices*>& nbrs = sr.nbrs;
   std::vector<float> out(keypoints.size() * 3 * kBins, std::numeric_limits<float>::quiet_NaN());
 #pragma omp parallel for num_threads(threads) schedule(dynamic, 64)
   for (std::ptrdiff_t i = 0; i < static_cast<std::ptrdiff_t>(keypoints.size()); ++i) {
@@ -284,6 +325,40 @@ absl::StatusOr<DescriptorSet> ComputeFpfh(const CloudConstPtr& surface,
       for (int k = f * kBins; k < (f + 1) * kBins; ++k) o[k] = static_cast<float>(h[k] * scale);
     }
   }
+  return out;
+}
+
+}  // namespace
+
+absl::StatusOr<DescriptorSet> ComputeFpfh(const CloudConstPtr& surface,
+                                          const NormalCloudConstPtr& normals,
+                                          const std::vector<int>& keypoints,
+                                          const DescriptorParams& params,
+                                          const Neighbourhoods* neighbourhoods) {
+  if (absl::Status s = CheckFpfhInput(surface, normals, keypoints, params, neighbourhoods);
+      !s.ok()) {
+    return s;
+  }
+  DescriptorSet set;
+  set.kind = DescriptorKind::kFpfh;
+  set.dim = 3 * kBins;
+  if (keypoints.empty()) return set;
+  const Cloud& cloud = *surface;
+  const NormalCloud& nrm = *normals;
+  const int threads = params.threads > 0 ? params.threads : omp_get_max_threads();
+  const int n = static_cast<int>(cloud.size());
+  static_assert(std::is_same_v<pcl::Indices, std::vector<int>>, "Neighbourhoods hold pcl::Indices");
+
+  pcl::KdTreeFLANN<PointT> tree(/*sorted=*/false);
+  if (neighbourhoods == nullptr) tree.setInputCloud(surface);
+
+  SpfhRows sr(n);
+  GatherRows(cloud, tree, keypoints, neighbourhoods, params, threads, &sr);
+  PairTable table = EvaluatePairs(cloud, nrm, sr, threads);
+  const std::vector<std::uint32_t> counts = CountSpfhBins(sr, table);
+  table.bins = {};
+  const std::vector<float> spfh = SpfhFromCounts(sr, counts);
+  const std::vector<float> out = WeightSpfh(cloud, keypoints, sr, spfh, threads);
   for (std::size_t i = 0; i < keypoints.size(); ++i) {
     AppendIfFinite(set, &out[i * 3 * kBins], cloud[keypoints[i]].getVector3fMap(), keypoints[i]);
   }
