@@ -22,6 +22,7 @@
 #include <limits>
 #include <mutex>
 #include <numeric>
+#include <utility>
 #include <vector>
 
 #include "absl/status/status.h"
@@ -290,27 +291,96 @@ Candidate Refit(const PointPairs& pairs, const Model& model, double threshold2, 
   return best;
 }
 
-}  // namespace
+// What every iteration of one EstimateRansac call shares, derived from its params.
+struct RansacSetup {
+  int threads = 0;
+  double threshold2 = 0.0;
+  double similarity2 = 0.0;
+  double min_edge2 = 0.0;
+  std::uint32_t n32 = 0;
+  std::int64_t max_iterations = 0;
+  bool yaw_only = false;
+  int sample_size = 3;
+  double dz_tol = 0.0;
+  double sin_tilt = 0.0;
+};
 
-absl::StatusOr<std::vector<Candidate>> EstimateRansac(const PointPairs& pairs,
-                                                      const RansacParams& params) {
-  if (absl::Status status = Validate(pairs, params); !status.ok()) return status;
+// The shared settings of a run over `n` pairs.
+RansacSetup MakeSetup(std::size_t n, const RansacParams& params) {
+  RansacSetup setup;
+  setup.threads = params.threads > 0 ? params.threads : omp_get_max_threads();
+  setup.threshold2 = params.inlier_threshold * params.inlier_threshold;
+  setup.similarity2 = params.edge_similarity * params.edge_similarity;
+  setup.min_edge2 = params.min_sample_edge * params.min_sample_edge;
+  setup.n32 = static_cast<std::uint32_t>(n);
+  setup.max_iterations = static_cast<std::int64_t>(params.max_iterations);
+  setup.yaw_only = params.yaw_only;
+  setup.sample_size = setup.yaw_only ? 2 : 3;
+  setup.dz_tol = 2.0 * params.inlier_threshold;
+  setup.sin_tilt = std::sin(params.max_tilt);
+  return setup;
+}
+
+// Iterations [begin, end) in parallel: appends to *found_out the model of every sample that passes
+// pre-rejection and fits at least 3 inliers, in no particular order (*mu guards *found_out).
+void RunBatch(const PointPairs& pairs, const RansacParams& params, const RansacSetup& setup,
+              std::int64_t begin, std::int64_t end, std::vector<Model>* found_out, std::mutex* mu) {
+  // Local copies, so that the parallel region sees the settings as plain constants.
+  const int threads = setup.threads;
+  const double threshold2 = setup.threshold2;
+  const double similarity2 = setup.similarity2;
+  const double min_edge2 = setup.min_edge2;
+  const std::uint32_t n32 = setup.n32;
+  const bool yaw_only = setup.yaw_only;
+  const double dz_tol = setup.dz_tol;
+  const double sin_tilt = setup.sin_tilt;
+  std::vector<Model>& found = *found_out;
+  std::mutex& found_mu = *mu;
+#pragma omp parallel num_threads(threads)
+  {
+    // Only the few samples that pass pre-rejection and fit produce a model: collect them per
+    // thread and merge after the loop (sorted by iteration, so the order is scheduling-free).
+    std::vector<Model> local;
+#pragma omp for schedule(dynamic, 64) nowait
+    for (std::int64_t it = begin; it < end; ++it) {
+      IterationRng rng(params.seed, static_cast<std::uint64_t>(it));
+      const std::uint32_t a = rng.Below(n32);
+      std::uint32_t b = rng.Below(n32);
+      while (b == a) b = rng.Below(n32);
+      if (yaw_only) {
+        const Eigen::Vector3d s2[2] = {pairs.source[a], pairs.source[b]};
+        const Eigen::Vector3d t2[2] = {pairs.target[a], pairs.target[b]};
+        if (!AcceptYawSample(s2[1] - s2[0], t2[1] - t2[0], similarity2, min_edge2, dz_tol,
+                             sin_tilt)) {
+          continue;
+        }
+        const Eigen::Isometry3d transform = SolveTwoYaw(s2, t2);
+        const int inliers = CountInliers(pairs, transform, threshold2);
+        if (inliers >= 3) local.push_back({transform, inliers, it});
+        continue;
+      }
+      std::uint32_t c = rng.Below(n32);
+      while (c == a || c == b) c = rng.Below(n32);
+      const Eigen::Vector3d s[3] = {pairs.source[a], pairs.source[b], pairs.source[c]};
+      const Eigen::Vector3d t[3] = {pairs.target[a], pairs.target[b], pairs.target[c]};
+      if (!AcceptSample(s, t, similarity2, min_edge2)) continue;
+      const Eigen::Isometry3d transform = SolveThree(s, t);
+      const int inliers = CountInliers(pairs, transform, threshold2);
+      // Fewer than 3: the sample does not even fit itself (dissimilar triangles within the
+      // edge ratio tolerance), not a model.
+      if (inliers >= 3) local.push_back({transform, inliers, it});
+    }
+    std::lock_guard<std::mutex> lock(found_mu);
+    found.insert(found.end(), local.begin(), local.end());
+  }
+}
+
+// The batches: each one's models offered to *pool in iteration order, until the iterations for
+// `confidence` at the best inlier ratio so far (at most max_iterations) are done.
+void SampleModels(const PointPairs& pairs, const RansacParams& params, const RansacSetup& setup,
+                  ModelPool* pool) {
   const std::size_t n = pairs.size();
-  if (n < 3) return std::vector<Candidate>{};
-
-  const int threads = params.threads > 0 ? params.threads : omp_get_max_threads();
-  const double threshold2 = params.inlier_threshold * params.inlier_threshold;
-  const double similarity2 = params.edge_similarity * params.edge_similarity;
-  const double min_edge2 = params.min_sample_edge * params.min_sample_edge;
-  const auto n32 = static_cast<std::uint32_t>(n);
-  const auto max_iterations = static_cast<std::int64_t>(params.max_iterations);
-  const bool yaw_only = params.yaw_only;
-  const int sample_size = yaw_only ? 2 : 3;
-  const double dz_tol = 2.0 * params.inlier_threshold;
-  const double sin_tilt = std::sin(params.max_tilt);
-
-  ModelPool pool(params,
-                 static_cast<std::size_t>(kPoolFactor * params.max_candidates + kPoolExtra));
+  const std::int64_t max_iterations = setup.max_iterations;
   int best_inliers = 0;
   std::int64_t done = 0;
   std::int64_t required = max_iterations;
@@ -324,60 +394,35 @@ absl::StatusOr<std::vector<Candidate>> EstimateRansac(const PointPairs& pairs,
     const std::int64_t begin = done;
     const std::int64_t end = begin + std::min(batch, required - done);
     found.clear();
-#pragma omp parallel num_threads(threads)
-    {
-      // Only the few samples that pass pre-rejection and fit produce a model: collect them per
-      // thread and merge after the loop (sorted by iteration, so the order is scheduling-free).
-      std::vector<Model> local;
-#pragma omp for schedule(dynamic, 64) nowait
-      for (std::int64_t it = begin; it < end; ++it) {
-        IterationRng rng(params.seed, static_cast<std::uint64_t>(it));
-        const std::uint32_t a = rng.Below(n32);
-        std::uint32_t b = rng.Below(n32);
-        while (b == a) b = rng.Below(n32);
-        if (yaw_only) {
-          const Eigen::Vector3d s2[2] = {pairs.source[a], pairs.source[b]};
-          const Eigen::Vector3d t2[2] = {pairs.target[a], pairs.target[b]};
-          if (!AcceptYawSample(s2[1] - s2[0], t2[1] - t2[0], similarity2, min_edge2, dz_tol,
-                               sin_tilt)) {
-            continue;
-          }
-          const Eigen::Isometry3d transform = SolveTwoYaw(s2, t2);
-          const int inliers = CountInliers(pairs, transform, threshold2);
-          if (inliers >= 3) local.push_back({transform, inliers, it});
-          continue;
-        }
-        std::uint32_t c = rng.Below(n32);
-        while (c == a || c == b) c = rng.Below(n32);
-        const Eigen::Vector3d s[3] = {pairs.source[a], pairs.source[b], pairs.source[c]};
-        const Eigen::Vector3d t[3] = {pairs.target[a], pairs.target[b], pairs.target[c]};
-        if (!AcceptSample(s, t, similarity2, min_edge2)) continue;
-        const Eigen::Isometry3d transform = SolveThree(s, t);
-        const int inliers = CountInliers(pairs, transform, threshold2);
-        // Fewer than 3: the sample does not even fit itself (dissimilar triangles within the
-        // edge ratio tolerance), not a model.
-        if (inliers >= 3) local.push_back({transform, inliers, it});
-      }
-      std::lock_guard<std::mutex> lock(found_mu);
-      found.insert(found.end(), local.begin(), local.end());
-    }
+    RunBatch(pairs, params, setup, begin, end, &found, &found_mu);
     std::sort(found.begin(), found.end(),
               [](const Model& x, const Model& y) { return x.iteration < y.iteration; });
     // Serial, in iteration order: deterministic pool content and tie-breaks.
     for (const Model& model : found) {
       best_inliers = std::max(best_inliers, model.inliers);
-      pool.Offer(model);
+      pool->Offer(model);
     }
     done = end;
     batch = std::min(2 * batch, kMaxBatch);
     const double ratio = static_cast<double>(best_inliers) / static_cast<double>(n);
-    required = std::min(
-        max_iterations,
-        std::max(done, RequiredIterations(ratio, params.confidence, max_iterations, sample_size)));
+    required = std::min(max_iterations,
+                        std::max(done, RequiredIterations(ratio, params.confidence, max_iterations,
+                                                          setup.sample_size)));
   }
+}
 
-  // Re-fit every pooled model (independent tasks, so parallel and still deterministic).
-  const std::vector<Model>& models = pool.models();
+// The pooled models re-fitted, with the iteration each came from.
+struct Refits {
+  std::vector<Candidate> refit;
+  std::vector<std::int64_t> origin;
+};
+
+// Re-fits every pooled model (independent tasks, so parallel and still deterministic).
+Refits RefitModels(const PointPairs& pairs, const std::vector<Model>& models,
+                   const RansacSetup& setup) {
+  const int threads = setup.threads;
+  const double threshold2 = setup.threshold2;
+  const bool yaw_only = setup.yaw_only;
   std::vector<Candidate> refit(models.size());
   std::vector<std::int64_t> origin(models.size());
 #pragma omp parallel for schedule(dynamic, 1) num_threads(threads)
@@ -385,6 +430,14 @@ absl::StatusOr<std::vector<Candidate>> EstimateRansac(const PointPairs& pairs,
     refit[k] = Refit(pairs, models[k], threshold2, yaw_only);
     origin[k] = models[k].iteration;
   }
+  return {std::move(refit), std::move(origin)};
+}
+
+// Up to max_candidates distinct re-fitted candidates of >= 3 inliers, best first (ties to the
+// earlier iteration); moves them out of *refits.
+std::vector<Candidate> DistinctRefits(const RansacParams& params, Refits* refits) {
+  std::vector<Candidate>& refit = refits->refit;
+  const std::vector<std::int64_t>& origin = refits->origin;
   std::vector<std::size_t> order(refit.size());
   std::iota(order.begin(), order.end(), std::size_t{0});
   std::sort(order.begin(), order.end(), [&](std::size_t x, std::size_t y) {
@@ -403,6 +456,22 @@ absl::StatusOr<std::vector<Candidate>> EstimateRansac(const PointPairs& pairs,
     if (!duplicate) out.push_back(std::move(refit[k]));
   }
   return out;
+}
+
+}  // namespace
+
+absl::StatusOr<std::vector<Candidate>> EstimateRansac(const PointPairs& pairs,
+                                                      const RansacParams& params) {
+  if (absl::Status status = Validate(pairs, params); !status.ok()) return status;
+  const std::size_t n = pairs.size();
+  if (n < 3) return std::vector<Candidate>{};
+
+  const RansacSetup setup = MakeSetup(n, params);
+  ModelPool pool(params,
+                 static_cast<std::size_t>(kPoolFactor * params.max_candidates + kPoolExtra));
+  SampleModels(pairs, params, setup, &pool);
+  Refits refits = RefitModels(pairs, pool.models(), setup);
+  return DistinctRefits(params, &refits);
 }
 
 }  // namespace mapalign
