@@ -727,6 +727,99 @@ Peak RefinePeak(const Level& fine, const Level& coarse, const Peak& c,
   return best;
 }
 
+// SearchBev's input checks: the search parameters and the sub-map's shape.
+absl::Status ValidateBevSearch(const BevSubmap& sub, const BevSearchParams& params) {
+  if (!(params.yaw_step > 0) || params.yaw_step > M_PI || !(params.fine_yaw_step > 0) ||
+      params.fine_yaw_step > params.yaw_step || params.peaks_per_yaw < 1 || params.candidates < 1 ||
+      params.coarse_candidates < 1 || !(params.min_overlap >= 0 && params.min_overlap <= 1)) {
+    return absl::InvalidArgumentError("BEV search: bad parameters");
+  }
+  if (sub.points.empty() || sub.height.size() != sub.points.size() ||
+      sub.terrain.size() != sub.points.size()) {
+    return absl::InvalidArgumentError("BEV search: empty or malformed sub-map");
+  }
+  return absl::OkStatus();
+}
+
+// The coarse level's peaks of each of `bins` yaws (b * step), in parallel, one FFT per thread;
+// *cells0_out gets the observed cells of the yaw-0 raster.
+std::vector<std::vector<Peak>> CoarseSearch(const Level& coarse, const BevSubmap& sub, int bins,
+                                            double step, const BevSearchParams& p, int threads,
+                                            std::size_t* cells0_out) {
+  const std::vector<Eigen::Vector3f>& pts = sub.points;
+  const std::vector<float>& hag = sub.height;
+  const std::vector<float>& terrain = sub.terrain;
+  std::size_t& cells0 = *cells0_out;
+  std::vector<std::vector<Peak>> per_bin(bins);
+#pragma omp parallel num_threads(threads)
+  {
+    RealFft2d fft(coarse.fft_nx, coarse.fft_ny);
+    std::vector<float> buf(static_cast<std::size_t>(coarse.fft_nx) * coarse.fft_ny);
+    std::vector<Complex> spec(static_cast<std::size_t>(fft.half_width()) * coarse.fft_ny);
+    std::vector<float> corr(buf.size());
+#pragma omp for schedule(dynamic)
+    for (int b = 0; b < bins; ++b) {
+      const Raster r = Rasterise(coarse, pts, hag, terrain, b * step);
+      if (b == 0) cells0 = r.observed();
+      per_bin[b] = CoarsePeaks(coarse, r, b * step, fft, buf, spec, corr, p);
+    }
+  }
+  return per_bin;
+}
+
+// The best distinct fine-level poses: each coarse peak of `top` refined (in parallel), those with
+// a positive score and enough overlap kept.
+std::vector<Peak> RefineTop(const Level& fine, const Level& coarse, const std::vector<Peak>& top,
+                            const BevSubmap& sub, const BevSearchParams& p, int threads) {
+  const std::vector<Eigen::Vector3f>& pts = sub.points;
+  const std::vector<float>& hag = sub.height;
+  const std::vector<float>& terrain = sub.terrain;
+  std::vector<Peak> refined(top.size());
+#pragma omp parallel for schedule(dynamic) num_threads(threads)
+  for (int i = 0; i < static_cast<int>(top.size()); ++i) {
+    refined[i] = RefinePeak(fine, coarse, top[i], pts, hag, terrain, p);
+  }
+  std::vector<Peak> good;
+  for (const Peak& q : refined) {
+    if (q.score > 0 && q.overlap >= p.min_overlap) good.push_back(q);
+  }
+  return Distinct(std::move(good), fine, p, p.candidates);
+}
+
+// The candidate pose of a fine-level peak (yaw and shift from the peak, z from the terrains).
+BevCandidate CandidateOf(const Level& fine, const BevSubmap& sub, const Peak& q) {
+  const std::vector<Eigen::Vector3f>& pts = sub.points;
+  const std::vector<float>& hag = sub.height;
+  const std::vector<float>& terrain = sub.terrain;
+  const Eigen::Vector3d& centre = sub.centre;
+  const Raster r = Rasterise(fine, pts, hag, terrain, q.yaw);
+  // z: the median difference of the terrains over the overlap.
+  std::vector<float> dz;
+  for (int k : r.cells) {
+    const int mx = k % r.size + q.ux;
+    const int my = k / r.size + q.uy;
+    if (mx < 0 || my < 0 || mx >= fine.grid.nx || my >= fine.grid.ny) continue;
+    const float b = fine.grid.terrain[mx + static_cast<std::size_t>(fine.grid.nx) * my];
+    if (std::isfinite(b)) dz.push_back(b - r.terrain[k]);
+  }
+  double tz = 0;
+  if (!dz.empty()) {
+    std::nth_element(dz.begin(), dz.begin() + dz.size() / 2, dz.end());
+    tz = dz[dz.size() / 2];
+  }
+  BevCandidate c;
+  c.yaw = std::remainder(q.yaw, 2 * M_PI);
+  c.score = q.score;
+  c.overlap = q.overlap;
+  const Eigen::Matrix3d R = Eigen::AngleAxisd(q.yaw, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+  const Eigen::Vector2d xy = CentreInMap(fine, q.ux + q.dx, q.uy + q.dy);
+  c.T_map_aligned.linear() = R;
+  // p_map = R (p - (centre.x, centre.y, 0)) + (xy, tz)
+  c.T_map_aligned.translation() =
+      Eigen::Vector3d(xy.x(), xy.y(), tz) - R * Eigen::Vector3d(centre.x(), centre.y(), 0.0);
+  return c;
+}
+
 }  // namespace
 
 absl::StatusOr<BevSubmap> PrepareBevSubmap(const BevMap& map, const Cloud& aligned,
@@ -813,86 +906,26 @@ double AboveTopShare(const BevMap& map, const Cloud& cloud, const Eigen::Isometr
 absl::StatusOr<std::vector<BevCandidate>> SearchBev(const BevMap& map, const BevSubmap& sub,
                                                     const BevSearchParams& params,
                                                     BevSearchStats* stats) {
-  if (!(params.yaw_step > 0) || params.yaw_step > M_PI || !(params.fine_yaw_step > 0) ||
-      params.fine_yaw_step > params.yaw_step || params.peaks_per_yaw < 1 || params.candidates < 1 ||
-      params.coarse_candidates < 1 || !(params.min_overlap >= 0 && params.min_overlap <= 1)) {
-    return absl::InvalidArgumentError("BEV search: bad parameters");
-  }
-  if (sub.points.empty() || sub.height.size() != sub.points.size() ||
-      sub.terrain.size() != sub.points.size()) {
-    return absl::InvalidArgumentError("BEV search: empty or malformed sub-map");
-  }
+  if (absl::Status s = ValidateBevSearch(sub, params); !s.ok()) return s;
   const auto& m = BevSearch::StateOf(map);
   const Level& fine = m.fine;
   const Level& coarse = m.coarse;
-  const std::vector<Eigen::Vector3f>& pts = sub.points;
-  const std::vector<float>& hag = sub.height;
-  const std::vector<float>& terrain = sub.terrain;
-  const Eigen::Vector3d& centre = sub.centre;
   const int bins = std::max(1, static_cast<int>(std::lround(2 * M_PI / params.yaw_step)));
   const double step = 2 * M_PI / bins;
   BevSearchParams p = params;
   p.yaw_step = step;
   const int threads = params.threads > 0 ? params.threads : omp_get_max_threads();
-  std::vector<std::vector<Peak>> per_bin(bins);
   std::size_t cells0 = 0;
-#pragma omp parallel num_threads(threads)
-  {
-    RealFft2d fft(coarse.fft_nx, coarse.fft_ny);
-    std::vector<float> buf(static_cast<std::size_t>(coarse.fft_nx) * coarse.fft_ny);
-    std::vector<Complex> spec(static_cast<std::size_t>(fft.half_width()) * coarse.fft_ny);
-    std::vector<float> corr(buf.size());
-#pragma omp for schedule(dynamic)
-    for (int b = 0; b < bins; ++b) {
-      const Raster r = Rasterise(coarse, pts, hag, terrain, b * step);
-      if (b == 0) cells0 = r.observed();
-      per_bin[b] = CoarsePeaks(coarse, r, b * step, fft, buf, spec, corr, p);
-    }
-  }
+  std::vector<std::vector<Peak>> per_bin =
+      CoarseSearch(coarse, sub, bins, step, p, threads, &cells0);
   std::vector<Peak> all;
   for (auto& v : per_bin) all.insert(all.end(), v.begin(), v.end());
   const std::vector<Peak> top = Distinct(std::move(all), coarse, p, p.coarse_candidates);
 
-  std::vector<Peak> refined(top.size());
-#pragma omp parallel for schedule(dynamic) num_threads(threads)
-  for (int i = 0; i < static_cast<int>(top.size()); ++i) {
-    refined[i] = RefinePeak(fine, coarse, top[i], pts, hag, terrain, p);
-  }
-  std::vector<Peak> good;
-  for (const Peak& q : refined) {
-    if (q.score > 0 && q.overlap >= p.min_overlap) good.push_back(q);
-  }
-  const std::vector<Peak> best = Distinct(std::move(good), fine, p, p.candidates);
+  const std::vector<Peak> best = RefineTop(fine, coarse, top, sub, p, threads);
 
   std::vector<BevCandidate> out;
-  for (const Peak& q : best) {
-    const Raster r = Rasterise(fine, pts, hag, terrain, q.yaw);
-    // z: the median difference of the terrains over the overlap.
-    std::vector<float> dz;
-    for (int k : r.cells) {
-      const int mx = k % r.size + q.ux;
-      const int my = k / r.size + q.uy;
-      if (mx < 0 || my < 0 || mx >= fine.grid.nx || my >= fine.grid.ny) continue;
-      const float b = fine.grid.terrain[mx + static_cast<std::size_t>(fine.grid.nx) * my];
-      if (std::isfinite(b)) dz.push_back(b - r.terrain[k]);
-    }
-    double tz = 0;
-    if (!dz.empty()) {
-      std::nth_element(dz.begin(), dz.begin() + dz.size() / 2, dz.end());
-      tz = dz[dz.size() / 2];
-    }
-    BevCandidate c;
-    c.yaw = std::remainder(q.yaw, 2 * M_PI);
-    c.score = q.score;
-    c.overlap = q.overlap;
-    const Eigen::Matrix3d R = Eigen::AngleAxisd(q.yaw, Eigen::Vector3d::UnitZ()).toRotationMatrix();
-    const Eigen::Vector2d xy = CentreInMap(fine, q.ux + q.dx, q.uy + q.dy);
-    c.T_map_aligned.linear() = R;
-    // p_map = R (p - (centre.x, centre.y, 0)) + (xy, tz)
-    c.T_map_aligned.translation() =
-        Eigen::Vector3d(xy.x(), xy.y(), tz) - R * Eigen::Vector3d(centre.x(), centre.y(), 0.0);
-    out.push_back(c);
-  }
+  for (const Peak& q : best) out.push_back(CandidateOf(fine, sub, q));
   if (stats != nullptr) {
     stats->yaw_bins = bins;
     stats->fft_width = coarse.fft_nx;
