@@ -582,22 +582,6 @@ namespace {
 // A height-grid cell no return fell in.
 constexpr float kEmptyCell = -std::numeric_limits<float>::infinity();
 
-// The xy extent of a cloud [m].
-struct XyBounds {
-  Eigen::Vector2d lo, hi;
-};
-
-// The smallest box holding every point's xy.
-XyBounds CloudXyBounds(const Cloud& cloud) {
-  Eigen::Vector2d lo = Eigen::Vector2d::Constant(std::numeric_limits<double>::infinity());
-  Eigen::Vector2d hi = -lo;
-  for (const auto& q : cloud) {
-    lo = lo.cwiseMin(Eigen::Vector2d(q.x, q.y));
-    hi = hi.cwiseMax(Eigen::Vector2d(q.x, q.y));
-  }
-  return {lo, hi};
-}
-
 // A grid of `cell` over `b` holding the highest return per cell (a surface model: roofs,
 // crowns); cells without a return hold kEmptyCell.
 HeightGrid HighestReturnGrid(const Cloud& cloud, const XyBounds& b, double cell) {

@@ -1,6 +1,7 @@
 #include "core/sim/scene.h"
 
 #include <cmath>
+#include <limits>
 #include <random>
 #include <vector>
 
@@ -228,6 +229,16 @@ CloudPtr TransformCloud(const Cloud& cloud, const Eigen::Isometry3d& T) {
   out->width = out->size();
   out->height = 1;
   return out;
+}
+
+XyBounds CloudXyBounds(const Cloud& cloud) {
+  Eigen::Vector2d lo = Eigen::Vector2d::Constant(std::numeric_limits<double>::infinity());
+  Eigen::Vector2d hi = -lo;
+  for (const auto& q : cloud) {
+    lo = lo.cwiseMin(Eigen::Vector2d(q.x, q.y));
+    hi = hi.cwiseMax(Eigen::Vector2d(q.x, q.y));
+  }
+  return {lo, hi};
 }
 
 }  // namespace mapalign

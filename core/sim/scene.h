@@ -92,4 +92,12 @@ bool FanStep(Eigen::Vector2d* pos, double* heading, double sign, double step, do
   return false;
 }
 
+/// The xy extent of a cloud [m].
+struct XyBounds {
+  Eigen::Vector2d lo, hi;
+};
+
+/// The smallest box holding every point's xy (lo +inf, hi -inf for an empty cloud).
+XyBounds CloudXyBounds(const Cloud& cloud);
+
 }  // namespace mapalign

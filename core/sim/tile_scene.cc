@@ -286,22 +286,6 @@ std::vector<int> Components(const CellGrid& g, const std::vector<char>& in,
   return sizes;
 }
 
-// The xy extent of a cloud [m].
-struct XyBounds {
-  Eigen::Vector2d lo, hi;
-};
-
-// The smallest box holding every point's xy.
-XyBounds CloudXyBounds(const Cloud& cloud) {
-  Eigen::Vector2d lo = Eigen::Vector2d::Constant(std::numeric_limits<double>::infinity());
-  Eigen::Vector2d hi = -lo;
-  for (const auto& q : cloud) {
-    lo = lo.cwiseMin(Eigen::Vector2d(q.x, q.y));
-    hi = hi.cwiseMax(Eigen::Vector2d(q.x, q.y));
-  }
-  return {lo, hi};
-}
-
 // MakeTileScene3d's input checks: a cloud, one class per point (or none), sane parameters.
 absl::Status CheckTileSceneInputs(const CloudPtr& cloud,
                                   const std::vector<std::uint8_t>& classification,
