@@ -37,6 +37,7 @@
 #include "tools/common/progress.h"
 #include "tools/common/result_json.h"
 #include "tools/common/run_manifest.h"
+#include "tools/common/units.h"
 
 namespace mapalign::client {
 namespace {
@@ -515,19 +516,6 @@ int WritePlacementsPng(RobotClient& client, const std::string& id, const Cloud& 
   return kExitOk;
 }
 
-// The .las unit of --units (metres when absent); INVALID_ARGUMENT for another word.
-absl::StatusOr<LoadOptions> LoadOptionsFrom(const tools::Args& a) {
-  LoadOptions load;
-  if (auto u = a.Get("units")) {
-    if (*u == "feet" || *u == "ft") {
-      load.las_units = LengthUnit::kFeet;
-    } else if (*u != "metres" && *u != "meters" && *u != "m") {
-      return absl::InvalidArgumentError("--units: expected metres or feet");
-    }
-  }
-  return load;
-}
-
 // `maps`: every map on the server, as a table or JSON.
 int Maps(RobotClient& client, const tools::Args& a) {
   auto maps = client.ListMaps();
@@ -685,7 +673,7 @@ int AlignCommand(RobotClient& client, const std::string& id, const tools::Args& 
 // Runs command `cmd` with its options `a` against `server`; the exit code.
 int Run(const std::string& server, const RobotClientOptions& connection, const std::string& cmd,
         const tools::Args& a) {
-  auto load = LoadOptionsFrom(a);
+  auto load = tools::LoadOptionsFrom(a);
   if (!load.ok()) return Fail(load.status(), false);
   RobotClientOptions copts = connection;
   if (cmd == "align") {

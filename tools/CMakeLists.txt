@@ -6,7 +6,8 @@ target_include_directories(mapalign_cli PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(mapalign_cli PUBLIC absl::statusor absl::strings PRIVATE CLI11::CLI11)
 mapalign_set_warnings(mapalign_cli)
 
-add_library(mapalign_tooling common/progress.cc common/result_json.cc common/run_manifest.cc)
+add_library(mapalign_tooling common/progress.cc common/result_json.cc common/run_manifest.cc
+            common/units.cc)
 add_library(mapalign::tooling ALIAS mapalign_tooling)
 target_include_directories(mapalign_tooling PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(mapalign_tooling PUBLIC mapalign::cli mapalign::pipeline mapalign::util

@@ -24,6 +24,7 @@
 #include "tools/common/progress.h"
 #include "tools/common/result_json.h"
 #include "tools/common/run_manifest.h"
+#include "tools/common/units.h"
 #include "tools/mapalign/commands.h"
 
 namespace mapalign::tools {
@@ -130,18 +131,6 @@ ToolSpec MapalignSpec() {
 
 // One line on stderr and the tool's exit code for `s` (shared with simulate/eval).
 int Fail(const absl::Status& s) { return ReportFailure(s); }
-
-absl::StatusOr<LoadOptions> LoadOptionsFrom(const Args& a) {
-  LoadOptions o;
-  const std::string units = a.Get("units").value_or("metres");
-  if (units == "feet" || units == "ft") {
-    o.las_units = LengthUnit::kFeet;
-  } else if (units != "metres" && units != "meters" && units != "m") {
-    return absl::InvalidArgumentError(
-        absl::StrCat("--units: expected metres or feet, got '", units, "'"));
-  }
-  return o;
-}
 
 // Options from --preset and the overrides; `fallback_*` come from a loaded index.
 absl::StatusOr<AlignParams> OptionsFrom(const Args& a, const std::string& fallback_preset,
