@@ -120,6 +120,19 @@ void WarnIfGraceShort(const ServerOptions& options) {
   }
 }
 
+// Removes the partial files of a server killed while it wrote a cache entry or a snapshot
+// (before this one writes any). They would never be read, only fill the disk.
+void RemoveStaleCacheTemporaries(const std::string& cache_dir) {
+  if (cache_dir.empty()) return;
+  absl::StatusOr<int> removed = RemoveStaleTemporaries(cache_dir);
+  if (!removed.ok()) {
+    spdlog::warn("cache: {}", removed.status().ToString());
+  } else if (*removed > 0) {
+    spdlog::info("cache: removed {} partial file(s) left by a server that was killed while writing",
+                 *removed);
+  }
+}
+
 }  // namespace
 
 absl::StatusOr<std::unique_ptr<Server>> Server::Start(const ServerOptions& options,
@@ -135,6 +148,7 @@ absl::StatusOr<std::unique_ptr<Server>> Server::Start(const ServerOptions& optio
   // From here on an error return destroys `s`, whose destructor shuts down what was started.
   std::unique_ptr<Server> s(new Server());
   if (absl::Status st = s->InitCore(options, std::move(security->tokens)); !st.ok()) return st;
+  RemoveStaleCacheTemporaries(options.cache_dir);
   MapStoreOptions store = MapStoreOptionsFrom(options, *align, ov, hooks);
   s->InitServices(std::move(store), std::move(hooks));
   if (absl::Status st = s->Listen(security->credentials); !st.ok()) return st;

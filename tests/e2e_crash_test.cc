@@ -1,13 +1,16 @@
 // Crash safety of what the server writes. The real mapalign-server is killed with SIGKILL
-//  - while it builds and writes a map's cache entry (at the moment the temporary file appears, or
-//    at a random moment of the cold start): a cache file that exists must be whole (its checksum
-//    holds), and the restarted server comes up READY, from that file when it was there;
+//  - while it builds and writes a map's cache entry (in the middle of the write: frozen the moment
+//    the temporary file appears, killed if it is still there; or at a random moment of the cold
+//    start): a cache file that exists must be whole (its checksum holds), and the restarted
+//    server comes up READY, from that file when it was there;
 //  - while a robot's Localize session is fused into the map and snapshots are written every
-//    0.2 s (at the moment a snapshot's temporary file appears, or at a random moment): the
+//    0.2 s (in the middle of a snapshot's write, found the same way, or at a random moment): the
 //    snapshot that exists must be whole, the restarted server must serve exactly that state
 //    (same uid and version), and only the updates of the last snapshot interval may be lost.
 #include <gtest/gtest.h>
+#include <poll.h>
 #include <signal.h>
+#include <sys/inotify.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -15,6 +18,7 @@
 #include <atomic>
 #include <chrono>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <mutex>
@@ -64,6 +68,58 @@ std::vector<fs::path> CacheEntries(const std::string& dir) {
   return out;
 }
 
+// Files created in one directory, seen the moment they appear (inotify), not at the next poll.
+class DirWatch {
+ public:
+  explicit DirWatch(const std::string& dir) : fd_(::inotify_init1(IN_NONBLOCK | IN_CLOEXEC)) {
+    if (fd_ >= 0) ::inotify_add_watch(fd_, dir.c_str(), IN_CREATE);
+  }
+  ~DirWatch() {
+    if (fd_ >= 0) ::close(fd_);
+  }
+  DirWatch(const DirWatch&) = delete;
+  DirWatch& operator=(const DirWatch&) = delete;
+
+  bool ok() const { return fd_ >= 0; }
+
+  // Waits up to `timeout_ms` for events and reads every pending one: true when a file whose name
+  // contains `needle` was created since the last call.
+  bool Created(const std::string& needle, int timeout_ms) {
+    pollfd p{fd_, POLLIN, 0};
+    bool seen = false;
+    while (::poll(&p, 1, seen ? 0 : timeout_ms) > 0) {
+      alignas(inotify_event) char buf[4096];
+      const ssize_t n = ::read(fd_, buf, sizeof buf);
+      if (n <= 0) break;
+      for (ssize_t i = 0; i < n;) {
+        const auto* e = reinterpret_cast<const inotify_event*>(buf + i);
+        if (e->len > 0 && std::strstr(e->name, needle.c_str()) != nullptr) seen = true;
+        i += static_cast<ssize_t>(sizeof(inotify_event) + e->len);
+      }
+      timeout_ms = 0;
+    }
+    return seen;
+  }
+
+ private:
+  int fd_;
+};
+
+// Freezes `server` the moment a temporary file named with `needle` appears in `dir` and tells
+// whether it is still there: then the server is stopped between creating it and the rename, so a
+// kill now lands in the middle of the write. False (and the server runs on) when the write was
+// already over, when `give_up` passes first, or when the server exited.
+bool FreezeMidWrite(e2e::ServerProcess& server, DirWatch& watch, const std::string& dir,
+                    const std::string& needle, Clock::time_point give_up) {
+  while (Clock::now() < give_up && server.Alive()) {
+    if (!watch.Created(needle, 5)) continue;
+    if (!server.Freeze()) return false;
+    if (!Files(dir, needle).empty()) return true;
+    server.Resume();
+  }
+  return false;
+}
+
 TEST(CrashTest, KillDuringCacheWritesThenRestart) {
   const std::string dir = ::testing::TempDir() + "/mapalign_crash_" + std::to_string(::getpid());
   const std::string cache = dir + "/cache";
@@ -92,31 +148,36 @@ TEST(CrashTest, KillDuringCacheWritesThenRestart) {
       for (const auto& e : CacheEntries(cache)) fs::remove(e);
     }
     const bool had_entry_before = !CacheEntries(cache).empty();
-    {
+    // Even rounds: frozen the moment the entry's temporary file appears and killed if the write
+    // is still under way. The entry is written once per start, so a write that was already over
+    // is retried with a new server (its entry removed), a few times at most.
+    const bool at_write = round % 2 == 0;
+    for (int attempt = 0; attempt < (at_write ? 6 : 1); ++attempt) {
+      DirWatch watch(cache);
+      ASSERT_TRUE(watch.ok()) << std::strerror(errno);
       e2e::ServerProcess victim(dir, OneWorker(args));
       const auto t0 = Clock::now();
-      const bool at_write = round % 2 == 0;
-      std::uniform_real_distribution<double> when(0.0, 1.3 * cold_ms);
-      const double kill_at_ms = when(rng);
-      bool killed = false;
-      while (!killed && victim.Alive()) {
-        const double ms = std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
-        if (ms > 60000) break;
-        if (at_write) {
-          // The moment the temporary file exists, the server is writing (or about to rename).
-          if (!Files(cache, ".tmp.").empty()) {
-            std::this_thread::sleep_for(std::chrono::microseconds(rng() % 3000));
-            killed_while_writing += CacheEntries(cache).empty() ? 1 : 0;
-            victim.Signal(SIGKILL);
-            killed = true;
-          }
-        } else if (ms >= kill_at_ms) {
-          victim.Signal(SIGKILL);
-          killed = true;
+      if (at_write) {
+        const bool mid_write =
+            FreezeMidWrite(victim, watch, cache, ".mapidx.tmp.", t0 + std::chrono::seconds(60));
+        ASSERT_TRUE(victim.Alive()) << "round " << round << ": the server exited by itself\n"
+                                    << victim.Log();
+        victim.Signal(SIGKILL);
+        if (mid_write) {
+          ++killed_while_writing;
+          break;
         }
-        if (!killed) std::this_thread::sleep_for(std::chrono::microseconds(200));
+        for (const auto& e : CacheEntries(cache)) fs::remove(e);
+        continue;
       }
-      ASSERT_TRUE(killed) << "round " << round << ": the server exited by itself\n" << victim.Log();
+      std::uniform_real_distribution<double> when(0.0, 1.3 * cold_ms);
+      const auto kill_at = t0 + std::chrono::microseconds(static_cast<long>(1000 * when(rng)));
+      while (victim.Alive() && Clock::now() < kill_at) {
+        std::this_thread::sleep_for(std::chrono::microseconds(200));
+      }
+      ASSERT_TRUE(victim.Alive()) << "round " << round << ": the server exited by itself\n"
+                                  << victim.Log();
+      victim.Signal(SIGKILL);
     }
     // Whatever is there under the final name is whole: the write is tmp + fsync + rename.
     const std::vector<fs::path> entries = CacheEntries(cache);
@@ -144,6 +205,9 @@ TEST(CrashTest, KillDuringCacheWritesThenRestart) {
       cold_ms = std::chrono::duration<double, std::milli>(Clock::now() - t_ready).count() + 500.0;
     }
     EXPECT_EQ(server.Signal(SIGTERM), 0) << server.Log();
+    EXPECT_TRUE(Files(cache, ".tmp.").empty())
+        << "round " << round << ": the restart left the killed write's temporary\n"
+        << server.Log();
     ASSERT_EQ(CacheEntries(cache).size(), 1u) << "a clean run leaves a cache entry";
     ASSERT_TRUE(MapIndex::Load(CacheEntries(cache)[0].string()).ok());
   }
@@ -280,22 +344,27 @@ TEST(CrashTest, KillDuringFusedMapSnapshotsThenRestart) {
     };
     // Even rounds: the moment a snapshot's temporary file appears once the map has moved on by a
     // few scans. Odd rounds: a random moment 1-6 s into the session.
+    DirWatch watch(cache);
+    ASSERT_TRUE(watch.ok()) << std::strerror(errno);
+    // A write counts only when the server, frozen, still has the temporary file: then the kill
+    // lands between its creation and the rename. Otherwise the server goes on to its next save.
     const bool at_write = round % 2 == 0;
     const double kill_after_s = std::uniform_real_distribution<double>(1.0, 6.0)(rng);
     const auto t0 = Clock::now();
-    bool killed = false;
-    while (!killed) {
-      const double s = std::chrono::duration<double>(Clock::now() - t0).count();
-      const bool due = at_write ? latest_version() >= v0 + 3 && !Files(cache, ".fmap.tmp.").empty()
-                                : s >= kill_after_s;
-      if (due || s > 120.0) {
-        if (at_write && due) ++kills_during_write;
-        server.Signal(SIGKILL);
-        killed = true;
-      } else {
-        std::this_thread::sleep_for(std::chrono::microseconds(100));
+    if (at_write) {
+      while (latest_version() < v0 + 3 && Clock::now() < t0 + std::chrono::seconds(60)) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(5));
+      }
+      watch.Created(".fmap.tmp.", 0);  // the saves before the map moved on do not count
+      kills_during_write +=
+          FreezeMidWrite(server, watch, cache, ".fmap.tmp.", t0 + std::chrono::seconds(120)) ? 1
+                                                                                             : 0;
+    } else {
+      while (Clock::now() < t0 + std::chrono::duration<double>(kill_after_s)) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(1));
       }
     }
+    server.Signal(SIGKILL);
     stop_polling = true;
     poller.join();
     robot.join();  // its stream breaks with the server: UNAVAILABLE

@@ -124,6 +124,23 @@ class ServerProcess {
   // Sends SIGTERM and reaps: the exit code, or -1 when killed by a signal.
   int Stop() { return Signal(SIGTERM); }
 
+  // Stops every thread of the process (SIGSTOP) and waits until it is stopped: true then, false
+  // when it had exited. What it was doing can then be read from outside, frozen at that point.
+  bool Freeze() {
+    if (pid_ <= 0) return false;
+    kill(pid_, SIGSTOP);
+    int status = 0;
+    if (waitpid(pid_, &status, WUNTRACED) != pid_) return false;
+    if (WIFSTOPPED(status)) return true;
+    pid_ = -1;
+    return false;
+  }
+
+  // Lets a frozen process go on (SIGCONT).
+  void Resume() {
+    if (pid_ > 0) kill(pid_, SIGCONT);
+  }
+
   // Sends `sig` and reaps: the exit code, or -1 when killed by a signal (or already gone).
   int Signal(int sig) {
     if (pid_ <= 0) return -1;

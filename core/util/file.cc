@@ -1,12 +1,14 @@
 #include "core/util/file.h"
 
 #include <fcntl.h>
+#include <signal.h>
 #include <unistd.h>
 
 #include <cerrno>
 #include <cstring>
 #include <filesystem>
 
+#include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 
 namespace mapalign {
@@ -52,6 +54,36 @@ absl::Status WriteFileAtomically(const std::string& path, std::string_view bytes
     ::close(dfd);
   }
   return absl::OkStatus();
+}
+
+namespace {
+
+// The writer's PID of a temporary named `NAME.tmp.PID`, or 0 when the name is not one.
+pid_t TemporaryWriter(const std::string& name) {
+  const std::size_t at = name.rfind(".tmp.");
+  if (at == std::string::npos || at == 0) return 0;
+  int pid = 0;
+  if (!absl::SimpleAtoi(absl::string_view(name).substr(at + 5), &pid) || pid <= 0) return 0;
+  return static_cast<pid_t>(pid);
+}
+
+// True when no process with `pid` runs (one that runs but is not ours to signal still counts).
+bool WriterGone(pid_t pid) { return pid == ::getpid() || (::kill(pid, 0) != 0 && errno == ESRCH); }
+
+}  // namespace
+
+absl::StatusOr<int> RemoveStaleTemporaries(const std::string& dir) {
+  std::error_code ec;
+  if (!std::filesystem::exists(dir, ec)) return 0;
+  std::filesystem::directory_iterator it(dir, ec);
+  if (ec) return absl::InternalError(absl::StrCat("cannot list ", dir, ": ", ec.message()));
+  int removed = 0;
+  for (const auto& entry : it) {
+    const pid_t writer = TemporaryWriter(entry.path().filename().string());
+    if (writer == 0 || !entry.is_regular_file(ec) || !WriterGone(writer)) continue;
+    if (std::filesystem::remove(entry.path(), ec)) ++removed;
+  }
+  return removed;
 }
 
 }  // namespace mapalign

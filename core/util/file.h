@@ -5,6 +5,7 @@
 #include <string_view>
 
 #include "absl/status/status.h"
+#include "absl/status/statusor.h"
 
 namespace mapalign {
 
@@ -13,5 +14,11 @@ namespace mapalign {
 /// the old file or the new one, never part of one. Errors: INTERNAL (with errno's text) when any
 /// step fails; the temporary file is removed.
 absl::Status WriteFileAtomically(const std::string& path, std::string_view bytes);
+
+/// Removes the temporary files that a killed WriteFileAtomically left in `dir` (not in its
+/// subfolders): `NAME.tmp.PID` whose PID is this process's (not writing yet: call it before any
+/// write) or that of no running process. A temporary of a live writer is kept. Returns how many
+/// were removed; a missing `dir` has none. Errors: INTERNAL when `dir` cannot be listed.
+absl::StatusOr<int> RemoveStaleTemporaries(const std::string& dir);
 
 }  // namespace mapalign
