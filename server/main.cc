@@ -20,17 +20,14 @@ int main(int argc, char** argv) {
   sigaddset(&signals, SIGINT);
   sigaddset(&signals, SIGTERM);
   pthread_sigmask(SIG_BLOCK, &signals, nullptr);
-  for (int i = 1; i < argc; ++i) {
-    if (std::string(argv[i]) == "--version") {
-      // The same version and commit as mapalign_build_info.
-      std::cout << mapalign::VersionLine("mapalign-server");
-      return 0;
-    }
-  }
-  bool help = false;
-  auto options = mapalign::server::ParseServerFlags(argc, argv, &help);
+  bool help = false, version = false;
+  auto options = mapalign::server::ParseServerFlags(argc, argv, &help, &version);
   if (help) {
     std::cout << mapalign::server::ServerUsage();
+    return 0;
+  }
+  if (version) {  // the same version and commit as mapalign_build_info
+    std::cout << mapalign::VersionLine("mapalign-server");
     return 0;
   }
   if (!options.ok()) {

@@ -15,6 +15,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_split.h"
 #include "absl/strings/string_view.h"
+#include "core/util/version.h"
 #include "tools/common/cli.h"
 
 namespace mapalign::server {
@@ -156,7 +157,8 @@ CLI::Option* Repeatable(CLI::Option* opt) {
 // The address, process and worker flags (the help's first group).
 void DeclareService(CLI::App* app, ServerOptions* o) {
   app->set_help_flag("-h,--help", "print this text and exit");
-  app->add_flag("--version", "print the version and commit and exit");  // handled in main
+  app->set_version_flag("--version", VersionLine("mapalign-server"),
+                        "print the version and commit and exit");
   app->add_option("--listen", o->listen, "gRPC address; port 0: any free port (see --port-file)")
       ->type_name("HOST:PORT")
       ->check(Rule(ValidHostPort, "expected HOST:PORT, got"));
@@ -408,13 +410,14 @@ void Declare(CLI::App* app, ServerOptions* o, RawFlags* raw) {
 }
 
 // Parses argv into `o` and `raw`; `help` is set for -h/--help (whatever else is wrong).
-absl::Status RunCli(int argc, const char* const* argv, ServerOptions* o, RawFlags* raw,
-                    bool* help) {
+absl::Status RunCli(int argc, const char* const* argv, ServerOptions* o, RawFlags* raw, bool* help,
+                    bool* version) {
   CLI::App app;
   Declare(&app, o, raw);
   auto request = tools::ParseWithCli(&app, argc, argv);
   if (!request.ok()) return request.status();
   *help = *request == tools::CliRequest::kHelp;
+  *version = *request == tools::CliRequest::kVersion;
   raw->grace_given = app.count("--max-connection-age-grace-s") > 0;
   return absl::OkStatus();
 }
@@ -466,12 +469,15 @@ std::string ServerUsage() {
   return app.help();
 }
 
-absl::StatusOr<ServerOptions> ParseServerFlags(int argc, const char* const* argv, bool* help) {
+absl::StatusOr<ServerOptions> ParseServerFlags(int argc, const char* const* argv, bool* help,
+                                               bool* version) {
   *help = false;
+  bool version_given = false;
   ServerOptions o;
   RawFlags raw;
-  if (absl::Status s = RunCli(argc, argv, &o, &raw, help); !s.ok()) return s;
-  if (*help) return ServerOptions();
+  if (absl::Status s = RunCli(argc, argv, &o, &raw, help, &version_given); !s.ok()) return s;
+  if (version != nullptr) *version = version_given;
+  if (*help || version_given) return ServerOptions();
   if (absl::Status s = ApplyRawFlags(raw, &o); !s.ok()) return s;
   if (absl::Status s = CheckSecurity(o); !s.ok()) return s;
   return o;

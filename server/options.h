@@ -110,12 +110,13 @@ std::string ServerUsage();
 
 /// Parses argv[1..] (CLI11: --key value or --key=value; a flag given twice: the last counts, but
 /// --map and --fusion-owner are repeatable; --insecure and --keep-serving-on-map-failure take no
-/// value; --version is accepted and ignored, main answers it before parsing). With -h or --help
-/// anywhere as a flag, `*help` is set and the defaults are returned (OK), whatever the other
-/// flags say. Errors: INVALID_ARGUMENT (naming the flag) for an unknown flag, a stray argument, a
-/// missing or malformed value, a duplicate map id, TLS halves, or neither TLS (--tls-cert,
+/// value). With -h or --help anywhere as a flag, `*help` is set, and with --version `*version`
+/// (when not null): then the defaults are returned (OK), whatever the other flags say. Errors:
+/// INVALID_ARGUMENT (naming the flag) for an unknown flag, a stray argument, a missing or malformed
+/// value, a duplicate map id, TLS halves, or neither TLS (--tls-cert,
 /// --tls-key) with --tokens nor --insecure. Never throws.
-absl::StatusOr<ServerOptions> ParseServerFlags(int argc, const char* const* argv, bool* help);
+absl::StatusOr<ServerOptions> ParseServerFlags(int argc, const char* const* argv, bool* help,
+                                               bool* version = nullptr);
 
 /// RetryInfo delay of the server's "busy, retry later" refusals (busy_retry_delay_s).
 inline std::chrono::milliseconds BusyRetryDelay(const ServerOptions& options) {

@@ -656,6 +656,26 @@ TEST(ServerFlagsTest, HelpWinsAndListsEveryFlag) {
     EXPECT_TRUE(o.ok()) << args[1] << ": " << o.status();
     EXPECT_TRUE(help) << args[1];
   }
+  // --version is the parser's, as --help: only where it stands as a flag.
+  for (const std::vector<std::string>& args : std::vector<std::vector<std::string>>{
+           {"s", "--version"}, {"s", "--workers", "3", "--version"}}) {
+    bool help = false, version = false;
+    const std::vector<const char*> argv = Argv(args);
+    auto o = server::ParseServerFlags(static_cast<int>(argv.size()), argv.data(), &help, &version);
+    EXPECT_TRUE(o.ok()) << o.status();
+    EXPECT_TRUE(version);
+    EXPECT_FALSE(help);
+  }
+  {
+    bool help = false, version = true;
+    const std::vector<std::string> args = {"s", "--map", "a=/maps/--version", "--insecure"};
+    const std::vector<const char*> argv = Argv(args);
+    auto o = server::ParseServerFlags(static_cast<int>(argv.size()), argv.data(), &help, &version);
+    ASSERT_TRUE(o.ok()) << o.status();
+    EXPECT_FALSE(version) << "a value that reads --version is a value";
+    ASSERT_EQ(o->maps.size(), 1u);
+    EXPECT_EQ(o->maps[0].path, "/maps/--version");
+  }
   // The help names exactly the flags the round trip covers (and --help, --version).
   const std::string usage = server::ServerUsage();
   std::set<std::string> listed;

@@ -29,5 +29,5 @@ if(MAPALIGN_BUILD_SERVICE)
                   SOURCES ${PROJECT_SOURCE_DIR}/server/options.cc ${PROJECT_SOURCE_DIR}/server/auth.cc
                           ${PROJECT_SOURCE_DIR}/proto/errors.cc
                   DEPS mapalign::proto gRPC::grpc++ absl::strings absl::status absl::statusor OpenSSL::Crypto
-                       CLI11::CLI11 mapalign::cli mapalign::cloud)
+                       CLI11::CLI11 mapalign::cli mapalign::cloud mapalign::util)
 endif()
