@@ -134,7 +134,7 @@ TEST(EvaluationTest, SmallRunEndToEnd) {
   EXPECT_EQ(last.done, 4u);
   EXPECT_EQ(last.total, 4u);
   EXPECT_FALSE(last.line.empty());
-  int right = 0;
+  int right = 0, with_covariance = 0;
   for (const auto& o : report->outcomes) {
     EXPECT_GT(o.local_points, 0u);
     EXPECT_GT(o.map_points, 0u);
@@ -146,6 +146,13 @@ TEST(EvaluationTest, SmallRunEndToEnd) {
                              o.error.rotation <= p.max_rotation_error);
     if (o.answered) {
       EXPECT_TRUE(std::isfinite(o.error.translation));
+    }
+    // With a covariance, its position spread: the least constrained direction first.
+    for (const HypothesisOutcome& h : o.hypotheses) {
+      if (!std::isfinite(h.nees)) continue;
+      ++with_covariance;
+      EXPECT_GT(h.position_sd_min, 0.0);
+      EXPECT_GE(h.position_sd_max, h.position_sd_min);
     }
     right += o.success ? 1 : 0;
   }
@@ -166,6 +173,7 @@ TEST(EvaluationTest, SmallRunEndToEnd) {
   // Some trials register even on this tiny run at a coarse voxel (measured: the single scan of
   // trial 0 in both set-ups, 0.03 m off; the rest 34-89 m off).
   EXPECT_GE(right, 2);
+  EXPECT_GT(with_covariance, 0);
   // Bad parameters are refused.
   p.trials = 0;
   EXPECT_EQ(RunEvaluation(run, p).status().code(), absl::StatusCode::kInvalidArgument);
@@ -282,6 +290,8 @@ TEST(EvaluationToolTest, SimulateThenEval) {
       EXPECT_EQ(t["hypotheses"][0]["success"], t["success"]);
       EXPECT_GE(t["hypotheses"][0]["fitness"].get<double>(),
                 t["hypotheses"][0]["structure"].get<double>());
+      EXPECT_TRUE(t["hypotheses"][0].contains("position_sd_max"));
+      EXPECT_TRUE(t["hypotheses"][0].contains("position_sd_min"));
     }
   }
 

@@ -2,6 +2,7 @@
 #include "core/eval/protocol.h"
 
 #include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <atomic>
 #include <chrono>
@@ -205,6 +206,10 @@ HypothesisOutcome OutcomeOf(const Hypothesis& h, const Eigen::Isometry3d& T_map_
     const Eigen::AngleAxisd d(h.T_map_submap.linear() * T_map_sub_true.linear().transpose());
     e.tail<3>() = d.angle() * d.axis();
     ho.nees = e.dot(h.covariance.ldlt().solve(e));
+    const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> position(
+        h.covariance.topLeftCorner<3, 3>());
+    ho.position_sd_max = std::sqrt(std::max(0.0, position.eigenvalues().maxCoeff()));
+    ho.position_sd_min = std::sqrt(std::max(0.0, position.eigenvalues().minCoeff()));
   }
   ho.success = IsSuccess(ho.error, params.max_translation_error, params.max_rotation_error);
   return ho;

@@ -138,6 +138,12 @@ struct HypothesisOutcome {
   /// axes: Hypothesis::covariance's order) under the hypothesis's covariance; NaN without one.
   /// For a consistent covariance it follows chi-square with 6 degrees of freedom.
   double nees = std::numeric_limits<double>::quiet_NaN();
+  /// Standard deviations of the position along the covariance's least and best constrained
+  /// directions (square roots of the extreme eigenvalues of its x, y, z block) [m]; NaN without a
+  /// covariance. Their ratio tells a placement fixed in every direction from one that slides
+  /// (flat open ground).
+  double position_sd_max = std::numeric_limits<double>::quiet_NaN();
+  double position_sd_min = std::numeric_limits<double>::quiet_NaN();
   bool success = false;
 };
 

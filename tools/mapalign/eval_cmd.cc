@@ -51,6 +51,8 @@ nlohmann::json HypothesesToJson(const std::vector<HypothesisOutcome>& hs) {
                    {"from_grid", h.from_grid},
                    {"inliers", h.inliers},
                    {"nees", Finite(h.nees)},
+                   {"position_sd_max", Finite(h.position_sd_max)},
+                   {"position_sd_min", Finite(h.position_sd_min)},
                    {"e_t", Finite(h.error.translation)},
                    {"e_r_deg", Finite(h.error.rotation / kDeg)},
                    {"success", h.success}});
