@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Functions longer than a limit in the product's C++ (core/, server/, client/, proto/, net/).
+"""Functions longer than a limit in the product's C++ (core/, server/, client/, proto/, net/, tools/).
 
     python3 scripts/long_functions.py            lists them, longest first
     python3 scripts/long_functions.py check      the same, and fails (exit 1) when any of them
@@ -17,7 +17,7 @@ import re
 import sys
 
 LIMIT = 80
-ROOTS = ["core", "server", "client", "proto", "net"]
+ROOTS = ["core", "server", "client", "proto", "net", "tools"]
 MARK = "Stays whole:"
 
 

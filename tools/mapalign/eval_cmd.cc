@@ -268,15 +268,51 @@ CommandSpec EvalSpec() {
        {"quiet", "", "no progress on stderr"}}};
 }
 
-int EvalCommand(const Args& a) {
-  pcl::console::setVerbosityLevel(pcl::console::L_ALWAYS);
-  if (!a.Has("run")) return ReportFailure(absl::InvalidArgumentError("--run MANIFEST is required"));
-  namespace fs = std::filesystem;
-  const fs::path manifest_path = *a.Get("run");
-  auto manifest = ReadManifest(manifest_path.string());
-  if (!manifest.ok()) return ReportFailure(manifest.status());
-  const fs::path base = manifest_path.parent_path();
+namespace {
 
+// The list and candidate flags (--presets, --setups, --all-candidates, --refine-candidates,
+// --max-hypotheses) into `p`. Errors: INVALID_ARGUMENT naming the flag.
+absl::Status ApplyEvalLists(const Args& a, EvalParams* p) {
+  if (auto list = a.Get("presets")) {
+    // "all" stands for the 12 presets, and may be followed by more configurations ("all,clique").
+    for (const absl::string_view name : absl::StrSplit(*list, ',', absl::SkipEmpty())) {
+      if (name == "all") {
+        p->presets.insert(p->presets.end(), PresetNames().begin(), PresetNames().end());
+      } else {
+        auto c = ParseEvalConfig(std::string(name));
+        if (!c.ok()) return c.status();
+        p->presets.emplace_back(name);
+      }
+    }
+  }
+  if (auto list = a.Get("setups")) {
+    p->setups.clear();
+    for (const absl::string_view name : absl::StrSplit(*list, ',', absl::SkipEmpty())) {
+      auto s = ParseEvalSetup(std::string(name));
+      if (!s.ok()) return s.status();
+      p->setups.push_back(*s);
+    }
+    if (p->setups.empty()) return absl::InvalidArgumentError("--setups: empty");
+  }
+  p->all_candidates = a.Has("all-candidates");
+  auto refine = a.GetInt("refine-candidates", 0);
+  if (!refine.ok()) return refine.status();
+  if (*refine < 0 || *refine > 256) {
+    return absl::InvalidArgumentError("eval: --refine-candidates in [0, 256]");
+  }
+  p->refine_candidates = static_cast<int>(*refine);
+  auto max_h = a.GetInt("max-hypotheses", 0);
+  if (!max_h.ok()) return max_h.status();
+  if (*max_h < 0 || *max_h > 100) {
+    return absl::InvalidArgumentError("eval: --max-hypotheses in [0, 100]");
+  }
+  p->max_hypotheses = static_cast<int>(*max_h);
+  return absl::OkStatus();
+}
+
+// The flags of a run's evaluation (all but --run, --out, --sessions and --quiet) into EvalParams.
+// Errors: INVALID_ARGUMENT naming the flag or its range.
+absl::StatusOr<EvalParams> EvalParamsFrom(const Args& a) {
   EvalParams p;
   auto max_scans = a.GetInt("max-scans", 0);
   auto trials = a.GetInt("trials", 10);
@@ -296,14 +332,14 @@ int EvalCommand(const Args& a) {
                                 voxel.status(), radius.status(), jobs.status(), margin.status(),
                                 perturbation.status(), local_voxel.status(), tilt.status(),
                                 prior_radius.status(), prior_error.status(), max_tilt.status()}) {
-    if (!s.ok()) return ReportFailure(s);
+    if (!s.ok()) return s;
   }
   if (*tilt < 0 || *tilt >= 90 || !(*prior_radius > 0) || *prior_error < 0) {
-    return ReportFailure(absl::InvalidArgumentError(
-        "eval: --gravity-tilt in [0, 90) deg, --prior-radius > 0, --prior-error >= 0"));
+    return absl::InvalidArgumentError(
+        "eval: --gravity-tilt in [0, 90) deg, --prior-radius > 0, --prior-error >= 0");
   }
   if (!(*max_tilt >= 0 && *max_tilt <= 180)) {
-    return ReportFailure(absl::InvalidArgumentError("eval: --max-tilt in [0, 180] deg"));
+    return absl::InvalidArgumentError("eval: --max-tilt in [0, 180] deg");
   }
   p.perturbation_max_tilt = *max_tilt * kDeg;
   p.gravity_tilt_error = *tilt * kDeg;
@@ -311,14 +347,14 @@ int EvalCommand(const Args& a) {
   p.prior_error = *prior_error;
   if (auto e = a.Get("estimator")) {
     auto kind = ParseEstimatorKind(*e);
-    if (!kind.ok()) return ReportFailure(kind.status());
+    if (!kind.ok()) return kind.status();
     p.estimator = *kind;
   }
   if (*max_scans < 0 || *trials < 1 || *trials > 10000 || *seed < 0 || *k_step < 1 || *voxel < 0 ||
       *radius < 0 || *jobs < 0 || *jobs > 256 || *margin < 0 || *perturbation < 0 ||
       *local_voxel < 0) {
-    return ReportFailure(absl::InvalidArgumentError(
-        "eval: --trials >= 1, --k-step >= 1, and the other numbers >= 0"));
+    return absl::InvalidArgumentError(
+        "eval: --trials >= 1, --k-step >= 1, and the other numbers >= 0");
   }
   p.max_scans = static_cast<int>(*max_scans);
   p.trials = static_cast<int>(*trials);
@@ -330,40 +366,180 @@ int EvalCommand(const Args& a) {
   p.crop_margin = *margin;
   p.perturbation_translation = *perturbation;
   p.local_map_voxel = *local_voxel;
-  if (auto list = a.Get("presets")) {
-    // "all" stands for the 12 presets, and may be followed by more configurations ("all,clique").
-    for (const absl::string_view name : absl::StrSplit(*list, ',', absl::SkipEmpty())) {
-      if (name == "all") {
-        p.presets.insert(p.presets.end(), PresetNames().begin(), PresetNames().end());
-      } else {
-        auto c = ParseEvalConfig(std::string(name));
-        if (!c.ok()) return ReportFailure(c.status());
-        p.presets.emplace_back(name);
-      }
-    }
+  if (absl::Status s = ApplyEvalLists(a, &p); !s.ok()) return s;
+  return p;
+}
+
+// The summaries (one per configuration and set-up) of results.json.
+nlohmann::json SummariesToJson(const EvalReport& report) {
+  nlohmann::json summaries = nlohmann::json::array();
+  for (const auto& s : report.summaries) {
+    summaries.push_back({{"preset", s.preset},
+                         {"setup", EvalSetupName(s.setup)},
+                         {"min_scans", OptionalInt(s.min_scans)},
+                         {"reliable_from", OptionalInt(s.reliable_from)},
+                         {"ks", s.ks},
+                         {"success_rate", s.success_rate},
+                         {"timings_ms",
+                          {{"mean", TimingsToJson(s.timings.mean)},
+                           {"std", TimingsToJson(s.timings.stddev)},
+                           {"samples", s.timings.samples}}},
+                         {"index_build_ms", s.index_build_ms}});
   }
-  if (auto list = a.Get("setups")) {
-    p.setups.clear();
-    for (const absl::string_view name : absl::StrSplit(*list, ',', absl::SkipEmpty())) {
-      auto s = ParseEvalSetup(std::string(name));
-      if (!s.ok()) return ReportFailure(s.status());
-      p.setups.push_back(*s);
-    }
-    if (p.setups.empty()) return ReportFailure(absl::InvalidArgumentError("--setups: empty"));
+  return summaries;
+}
+
+// Every trial of results.json, with its hypotheses judged.
+nlohmann::json TrialsToJson(const EvalReport& report) {
+  nlohmann::json trials = nlohmann::json::array();
+  for (const auto& o : report.outcomes) {
+    trials.push_back({{"preset", o.preset},
+                      {"setup", EvalSetupName(o.setup)},
+                      {"k", o.k},
+                      {"trial", o.trial},
+                      {"answered", o.answered},
+                      {"success", o.success},
+                      {"e_t", Finite(o.error.translation)},
+                      {"e_r_deg", Finite(o.error.rotation / kDeg)},
+                      {"confidence", o.confidence},
+                      {"inliers", o.inliers},
+                      {"fitness", o.fitness},
+                      {"correspondences", o.correspondences},
+                      {"overlap_distance", o.overlap_distance},
+                      {"least_above_top", o.least_above_top},
+                      {"clique_size", o.clique_size},
+                      {"map_points", o.map_points},
+                      {"local_points", o.local_points},
+                      {"hypotheses", HypothesesToJson(o.hypotheses)},
+                      {"timings_ms", TimingsToJson(o.timings_ms)}});
   }
-  p.all_candidates = a.Has("all-candidates");
-  auto refine = a.GetInt("refine-candidates", 0);
-  if (!refine.ok()) return ReportFailure(refine.status());
-  if (*refine < 0 || *refine > 256) {
-    return ReportFailure(absl::InvalidArgumentError("eval: --refine-candidates in [0, 256]"));
+  return trials;
+}
+
+// Calibration into `j`: of the best hypotheses reported at confidence c, the share that was
+// right; and what an acceptance threshold would let through.
+void AddReliability(const EvalReport& report, nlohmann::json* j) {
+  nlohmann::json reliability = nlohmann::json::array();
+  for (const auto& b : report.reliability) {
+    reliability.push_back(
+        {{"lo", b.lo},
+         {"hi", b.hi},
+         {"count", b.count},
+         {"correct", b.correct},
+         {"share_correct", b.count > 0 ? nlohmann::json(static_cast<double>(b.correct) / b.count)
+                                       : nlohmann::json()}});
   }
-  p.refine_candidates = static_cast<int>(*refine);
-  auto max_h = a.GetInt("max-hypotheses", 0);
-  if (!max_h.ok()) return ReportFailure(max_h.status());
-  if (*max_h < 0 || *max_h > 100) {
-    return ReportFailure(absl::InvalidArgumentError("eval: --max-hypotheses in [0, 100]"));
+  (*j)["reliability"] = reliability;
+  nlohmann::json acceptance = nlohmann::json::array();
+  for (const auto& r : report.acceptance) {
+    acceptance.push_back(
+        {{"threshold", r.threshold},
+         {"accepted", r.accepted},
+         {"wrong", r.wrong},
+         {"wrong_share", r.accepted > 0 ? nlohmann::json(static_cast<double>(r.wrong) / r.accepted)
+                                        : nlohmann::json()},
+         {"recall", r.correct_total > 0 ? nlohmann::json(static_cast<double>(r.accepted - r.wrong) /
+                                                         r.correct_total)
+                                        : nlohmann::json()}});
   }
-  p.max_hypotheses = static_cast<int>(*max_h);
+  (*j)["acceptance"] = acceptance;
+  const auto pick = PickAcceptanceThreshold(report.acceptance, 0.01);
+  (*j)["acceptance_threshold_1pct"] = pick ? nlohmann::json(*pick) : nlohmann::json();
+}
+
+// results.json: the run, the parameters, the summaries, every trial and the calibration.
+nlohmann::json ReportToJson(const EvalReport& report, const EvalParams& p,
+                            const std::string& manifest_path, const std::string& scene) {
+  nlohmann::json j;
+  j["format"] = "mapalign-eval";
+  j["version"] = 1;
+  j["run"] = manifest_path;
+  j["scene"] = scene;
+  j["machine"] = {{"cores", std::thread::hardware_concurrency()}};
+  j["params"] = {{"trials", p.trials},
+                 {"seed", p.seed},
+                 {"k_step", p.k_step},
+                 {"max_scans", report.ks.back()},
+                 {"perturbation_translation", p.perturbation_translation},
+                 {"perturbation_max_tilt_deg", p.perturbation_max_tilt / kDeg},
+                 {"perturbation_rotation", "uniform on SO(3)"},
+                 {"local_map_voxel", p.local_map_voxel},
+                 {"crop_margin", p.crop_margin},
+                 {"crop_snap", p.crop_snap},
+                 {"max_translation_error", p.max_translation_error},
+                 {"max_rotation_error_deg", p.max_rotation_error / kDeg},
+                 {"reliable_fraction", p.reliable_fraction},
+                 {"voxel_size", p.overrides.voxel_size},
+                 {"descriptor_radius", p.overrides.descriptor_radius},
+                 {"estimator", p.estimator ? EstimatorKindName(*p.estimator) : "preset"},
+                 {"gravity_tilt_error_deg", p.gravity_tilt_error / kDeg},
+                 {"prior_radius", p.prior_radius},
+                 {"prior_error", p.prior_error}};
+  j["ks"] = report.ks;
+  j["wall_seconds"] = report.wall_seconds;
+  j["index_builds"] = report.index_builds;
+  j["voxel_size_used"] = report.voxel_size;  // the override, or chosen from the map [m]
+  j["summaries"] = SummariesToJson(report);
+  j["trials"] = TrialsToJson(report);
+  AddReliability(report, &j);
+  return j;
+}
+
+// OUT/results.json, results.csv and reliability.csv.
+absl::Status WriteReport(const std::filesystem::path& out, const nlohmann::json& j,
+                         const EvalReport& report, const std::string& scene) {
+  std::error_code ec;
+  std::filesystem::create_directories(out, ec);
+  if (ec) return absl::InternalError(absl::StrCat("cannot create ", out.string()));
+  if (absl::Status s = WriteText(out / "results.json", j.dump(1) + "\n"); !s.ok()) return s;
+  if (absl::Status s = WriteText(out / "results.csv", ToCsv(report, scene)); !s.ok()) return s;
+  std::string rel = "scene,lo,hi,count,correct,share_correct\n";
+  for (const auto& b : report.reliability) {
+    absl::StrAppend(&rel, scene, ",", absl::StrFormat("%.2f,%.2f", b.lo, b.hi), ",", b.count, ",",
+                    b.correct, ",",
+                    b.count > 0 ? absl::StrFormat("%.4f", static_cast<double>(b.correct) / b.count)
+                                : std::string(),
+                    "\n");
+  }
+  return WriteText(out / "reliability.csv", rel);
+}
+
+// The summary on stdout: per configuration the fewest scans, the reliability bins, the threshold.
+void PrintReport(const EvalReport& report, const std::filesystem::path& out) {
+  const auto pick = PickAcceptanceThreshold(report.acceptance, 0.01);
+  std::printf("%-24s %-13s %9s %13s %12s\n", "preset", "setup", "min scans", "reliable from",
+              "mean total");
+  for (const auto& s : report.summaries) {
+    std::printf("%-24s %-13s %9s %13s %9.0f ms\n", s.preset.c_str(), EvalSetupName(s.setup),
+                s.min_scans ? std::to_string(*s.min_scans).c_str() : "N/A",
+                s.reliable_from ? std::to_string(*s.reliable_from).c_str() : "N/A",
+                s.timings.mean.total);
+  }
+  std::printf(
+      "reliability (best hypothesis, all configurations): confidence bin: right/answered\n");
+  for (const auto& b : report.reliability) {
+    std::printf("  [%.1f, %.1f%s %4d/%-4d\n", b.lo, b.hi, b.hi >= 1.0 ? "]" : ")", b.correct,
+                b.count);
+  }
+  std::printf("acceptance threshold with <= 1%% wrong among accepted: %s\n",
+              pick ? absl::StrFormat("%.2f", *pick).c_str() : "none");
+  std::printf("%zu registrations, %d map indexes, %.1f s -> %s\n", report.outcomes.size(),
+              report.index_builds, report.wall_seconds, (out / "results.json").string().c_str());
+}
+
+}  // namespace
+
+int EvalCommand(const Args& a) {
+  pcl::console::setVerbosityLevel(pcl::console::L_ALWAYS);
+  if (!a.Has("run")) return ReportFailure(absl::InvalidArgumentError("--run MANIFEST is required"));
+  namespace fs = std::filesystem;
+  const fs::path manifest_path = *a.Get("run");
+  auto manifest = ReadManifest(manifest_path.string());
+  if (!manifest.ok()) return ReportFailure(manifest.status());
+  const fs::path base = manifest_path.parent_path();
+  auto params = EvalParamsFrom(a);
+  if (!params.ok()) return ReportFailure(params.status());
+  EvalParams& p = *params;
   // On a terminal: the share of steps done and the last one, on one line redrawn in place.
   Progress progress("eval", 0.0, "", !a.Has("quiet"));
   if (progress.enabled()) {
@@ -387,140 +563,12 @@ int EvalCommand(const Args& a) {
   auto report = RunEvaluation(*run, p);
   progress.Finish();
   if (!report.ok()) return ReportFailure(report.status());
-
-  nlohmann::json j;
-  j["format"] = "mapalign-eval";
-  j["version"] = 1;
-  j["run"] = manifest_path.string();
-  j["scene"] = manifest->scene;
-  j["machine"] = {{"cores", std::thread::hardware_concurrency()}};
-  j["params"] = {{"trials", p.trials},
-                 {"seed", p.seed},
-                 {"k_step", p.k_step},
-                 {"max_scans", report->ks.back()},
-                 {"perturbation_translation", p.perturbation_translation},
-                 {"perturbation_max_tilt_deg", p.perturbation_max_tilt / kDeg},
-                 {"perturbation_rotation", "uniform on SO(3)"},
-                 {"local_map_voxel", p.local_map_voxel},
-                 {"crop_margin", p.crop_margin},
-                 {"crop_snap", p.crop_snap},
-                 {"max_translation_error", p.max_translation_error},
-                 {"max_rotation_error_deg", p.max_rotation_error / kDeg},
-                 {"reliable_fraction", p.reliable_fraction},
-                 {"voxel_size", p.overrides.voxel_size},
-                 {"descriptor_radius", p.overrides.descriptor_radius},
-                 {"estimator", p.estimator ? EstimatorKindName(*p.estimator) : "preset"},
-                 {"gravity_tilt_error_deg", p.gravity_tilt_error / kDeg},
-                 {"prior_radius", p.prior_radius},
-                 {"prior_error", p.prior_error}};
-  j["ks"] = report->ks;
-  j["wall_seconds"] = report->wall_seconds;
-  j["index_builds"] = report->index_builds;
-  j["voxel_size_used"] = report->voxel_size;  // the override, or chosen from the map [m]
-  nlohmann::json summaries = nlohmann::json::array();
-  for (const auto& s : report->summaries) {
-    summaries.push_back({{"preset", s.preset},
-                         {"setup", EvalSetupName(s.setup)},
-                         {"min_scans", OptionalInt(s.min_scans)},
-                         {"reliable_from", OptionalInt(s.reliable_from)},
-                         {"ks", s.ks},
-                         {"success_rate", s.success_rate},
-                         {"timings_ms",
-                          {{"mean", TimingsToJson(s.timings.mean)},
-                           {"std", TimingsToJson(s.timings.stddev)},
-                           {"samples", s.timings.samples}}},
-                         {"index_build_ms", s.index_build_ms}});
-  }
-  j["summaries"] = summaries;
-  nlohmann::json trials_json = nlohmann::json::array();
-  for (const auto& o : report->outcomes) {
-    trials_json.push_back({{"preset", o.preset},
-                           {"setup", EvalSetupName(o.setup)},
-                           {"k", o.k},
-                           {"trial", o.trial},
-                           {"answered", o.answered},
-                           {"success", o.success},
-                           {"e_t", Finite(o.error.translation)},
-                           {"e_r_deg", Finite(o.error.rotation / kDeg)},
-                           {"confidence", o.confidence},
-                           {"inliers", o.inliers},
-                           {"fitness", o.fitness},
-                           {"correspondences", o.correspondences},
-                           {"overlap_distance", o.overlap_distance},
-                           {"least_above_top", o.least_above_top},
-                           {"clique_size", o.clique_size},
-                           {"map_points", o.map_points},
-                           {"local_points", o.local_points},
-                           {"hypotheses", HypothesesToJson(o.hypotheses)},
-                           {"timings_ms", TimingsToJson(o.timings_ms)}});
-  }
-  j["trials"] = trials_json;
-  // Calibration: of the best hypotheses reported at confidence c, the share that was
-  // right; and what an acceptance threshold would let through.
-  nlohmann::json reliability = nlohmann::json::array();
-  for (const auto& b : report->reliability) {
-    reliability.push_back(
-        {{"lo", b.lo},
-         {"hi", b.hi},
-         {"count", b.count},
-         {"correct", b.correct},
-         {"share_correct", b.count > 0 ? nlohmann::json(static_cast<double>(b.correct) / b.count)
-                                       : nlohmann::json()}});
-  }
-  j["reliability"] = reliability;
-  nlohmann::json acceptance = nlohmann::json::array();
-  for (const auto& r : report->acceptance) {
-    acceptance.push_back(
-        {{"threshold", r.threshold},
-         {"accepted", r.accepted},
-         {"wrong", r.wrong},
-         {"wrong_share", r.accepted > 0 ? nlohmann::json(static_cast<double>(r.wrong) / r.accepted)
-                                        : nlohmann::json()},
-         {"recall", r.correct_total > 0 ? nlohmann::json(static_cast<double>(r.accepted - r.wrong) /
-                                                         r.correct_total)
-                                        : nlohmann::json()}});
-  }
-  j["acceptance"] = acceptance;
-  const auto pick = PickAcceptanceThreshold(report->acceptance, 0.01);
-  j["acceptance_threshold_1pct"] = pick ? nlohmann::json(*pick) : nlohmann::json();
-
+  const nlohmann::json j = ReportToJson(*report, p, manifest_path.string(), manifest->scene);
   const fs::path out = a.Get("out").value_or((base / "eval").string());
-  std::error_code ec;
-  fs::create_directories(out, ec);
-  if (ec) return ReportFailure(absl::InternalError(absl::StrCat("cannot create ", out.string())));
-  if (absl::Status s = WriteText(out / "results.json", j.dump(1) + "\n"); !s.ok()) {
+  if (absl::Status s = WriteReport(out, j, *report, manifest->scene); !s.ok()) {
     return ReportFailure(s);
   }
-  if (absl::Status s = WriteText(out / "results.csv", ToCsv(*report, manifest->scene)); !s.ok()) {
-    return ReportFailure(s);
-  }
-  std::string rel = "scene,lo,hi,count,correct,share_correct\n";
-  for (const auto& b : report->reliability) {
-    absl::StrAppend(&rel, manifest->scene, ",", absl::StrFormat("%.2f,%.2f", b.lo, b.hi), ",",
-                    b.count, ",", b.correct, ",",
-                    b.count > 0 ? absl::StrFormat("%.4f", static_cast<double>(b.correct) / b.count)
-                                : std::string(),
-                    "\n");
-  }
-  if (absl::Status s = WriteText(out / "reliability.csv", rel); !s.ok()) return ReportFailure(s);
-  std::printf("%-24s %-13s %9s %13s %12s\n", "preset", "setup", "min scans", "reliable from",
-              "mean total");
-  for (const auto& s : report->summaries) {
-    std::printf("%-24s %-13s %9s %13s %9.0f ms\n", s.preset.c_str(), EvalSetupName(s.setup),
-                s.min_scans ? std::to_string(*s.min_scans).c_str() : "N/A",
-                s.reliable_from ? std::to_string(*s.reliable_from).c_str() : "N/A",
-                s.timings.mean.total);
-  }
-  std::printf(
-      "reliability (best hypothesis, all configurations): confidence bin: right/answered\n");
-  for (const auto& b : report->reliability) {
-    std::printf("  [%.1f, %.1f%s %4d/%-4d\n", b.lo, b.hi, b.hi >= 1.0 ? "]" : ")", b.correct,
-                b.count);
-  }
-  std::printf("acceptance threshold with <= 1%% wrong among accepted: %s\n",
-              pick ? absl::StrFormat("%.2f", *pick).c_str() : "none");
-  std::printf("%zu registrations, %d map indexes, %.1f s -> %s\n", report->outcomes.size(),
-              report->index_builds, report->wall_seconds, (out / "results.json").string().c_str());
+  PrintReport(*report, out);
   return 0;
 }
 

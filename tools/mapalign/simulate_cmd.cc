@@ -146,289 +146,376 @@ CommandSpec SimulateSpec() {
        {"quiet", "", "no progress on stderr"}}};
 }
 
-int SimulateCommand(const Args& a) {
+namespace {
+
+// What the flags ask for, checked.
+struct SimulateConfig {
+  std::string scene, uav_map, lidar_name;
+  bool photo = false;     // a photogrammetry-like map (of a tile or a synthetic site)
+  bool airborne = false;  // the outdoor site surveyed by airborne LiDAR
+  UgvRunParams run;
+  UavMapParams uav;
+  PhotogrammetryParams photo_params;
+  AirborneLidarParams als;
+};
+
+// The site and where it came from (a real tile: its file, units and how the scene was made).
+struct BuiltSite {
+  SiteModel site;
+  Eigen::Vector3d map_offset = Eigen::Vector3d::Zero();
+  std::string tile_path, tile_scene, tile_units;
+  TileSceneStats tile_stats;
+};
+
+// The UAV map: a real aerial tile or an airborne survey as xyz, a simulated camera map with colour.
+struct SimulatedMap {
+  CloudPtr xyz;
+  ColourCloudPtr colour;
+  PhotogrammetryStats photo_stats;
+  double seconds = 0.0;
+  std::size_t size() const { return xyz != nullptr ? xyz->size() : colour->size(); }
+};
+
+// The flags into a SimulateConfig. Errors: INVALID_ARGUMENT naming the flag.
+absl::StatusOr<SimulateConfig> SimulateConfigFrom(const Args& a) {
   if (!a.Has("scene") || !a.Has("out")) {
-    return ReportFailure(absl::InvalidArgumentError("--scene and --out are required"));
+    return absl::InvalidArgumentError("--scene and --out are required");
   }
-  const std::string scene = *a.Get("scene");
+  SimulateConfig c;
+  c.scene = *a.Get("scene");
   auto seed = a.GetInt("seed", 1);
   auto scans = a.GetInt("scans", 60);
   auto spacing = a.GetDouble("spacing", 0.8);
   auto scale = a.GetDouble("scale-error", 0.0);
-  auto ray_spacing = a.GetDouble("uav-ray-spacing", scene == "indoor" ? 0.2 : 0.35);
+  auto ray_spacing = a.GetDouble("uav-ray-spacing", c.scene == "indoor" ? 0.2 : 0.35);
   auto map_voxel = a.GetDouble("map-voxel", 0.1);
   auto start = a.GetDouble("start", 0.0);
-  const std::string uav_map =
-      a.Get("uav-map").value_or(scene == "outdoor" || scene == "indoor" ? "simulated" : "lidar");
-  const bool photo = uav_map == "photogrammetry";
-  if (uav_map == "lidar" && scene == "indoor") {
-    return ReportFailure(absl::InvalidArgumentError(
-        "--uav-map lidar: an airborne survey sees only the hall's roof; use outdoor or a tile"));
+  c.uav_map = a.Get("uav-map").value_or(c.scene == "outdoor" || c.scene == "indoor" ? "simulated"
+                                                                                    : "lidar");
+  c.photo = c.uav_map == "photogrammetry";
+  if (c.uav_map == "lidar" && c.scene == "indoor") {
+    return absl::InvalidArgumentError(
+        "--uav-map lidar: an airborne survey sees only the hall's roof; use outdoor or a tile");
   }
-  const bool airborne = uav_map == "lidar" && scene == "outdoor";
-  if (uav_map != "lidar" && uav_map != "photogrammetry" && uav_map != "simulated") {
-    return ReportFailure(absl::InvalidArgumentError(
-        absl::StrCat("--uav-map: expected lidar or photogrammetry, got '", uav_map, "'")));
+  c.airborne = c.uav_map == "lidar" && c.scene == "outdoor";
+  if (c.uav_map != "lidar" && c.uav_map != "photogrammetry" && c.uav_map != "simulated") {
+    return absl::InvalidArgumentError(
+        absl::StrCat("--uav-map: expected lidar or photogrammetry, got '", c.uav_map, "'"));
   }
-  PhotogrammetryParams photo_params;
-  auto photo_spacing = a.GetDouble("uav-ray-spacing", photo_params.ray_spacing);
-  auto photo_voxel = a.GetDouble("map-voxel", photo_params.voxel);
-  auto photo_altitude = a.GetDouble("uav-altitude", photo_params.altitude);
-  auto photo_outliers = a.GetDouble("uav-outliers", photo_params.outlier_fraction);
+  auto photo_spacing = a.GetDouble("uav-ray-spacing", c.photo_params.ray_spacing);
+  auto photo_voxel = a.GetDouble("map-voxel", c.photo_params.voxel);
+  auto photo_altitude = a.GetDouble("uav-altitude", c.photo_params.altitude);
+  auto photo_outliers = a.GetDouble("uav-outliers", c.photo_params.outlier_fraction);
   for (const absl::Status& s :
        {seed.status(), scans.status(), spacing.status(), scale.status(), ray_spacing.status(),
         map_voxel.status(), start.status(), photo_spacing.status(), photo_voxel.status(),
         photo_altitude.status(), photo_outliers.status()}) {
-    if (!s.ok()) return ReportFailure(s);
+    if (!s.ok()) return s;
   }
-  const std::string lidar_name = a.Get("lidar").value_or("vlp16");
-  auto lidar = LidarPreset(lidar_name);
-  if (!lidar.ok()) return ReportFailure(lidar.status());
-  if (*seed < 0) return ReportFailure(absl::InvalidArgumentError("--seed must be >= 0"));
-  if (*scans < 1 || *scans > 10000) {
-    return ReportFailure(absl::InvalidArgumentError("--scans must be 1..10000"));
-  }
-  UgvRunParams run_params;
-  run_params.seed = static_cast<std::uint64_t>(*seed);
-  run_params.scans = static_cast<int>(*scans);
-  run_params.spacing = *spacing;
-  run_params.start_offset = *start;
-  run_params.lidar = *lidar;
+  c.lidar_name = a.Get("lidar").value_or("vlp16");
+  auto lidar = LidarPreset(c.lidar_name);
+  if (!lidar.ok()) return lidar.status();
+  if (*seed < 0) return absl::InvalidArgumentError("--seed must be >= 0");
+  if (*scans < 1 || *scans > 10000) return absl::InvalidArgumentError("--scans must be 1..10000");
+  c.run.seed = static_cast<std::uint64_t>(*seed);
+  c.run.scans = static_cast<int>(*scans);
+  c.run.spacing = *spacing;
+  c.run.start_offset = *start;
+  c.run.lidar = *lidar;
   if (auto d = a.Get("drift")) {
-    if (absl::Status s = ParseDrift(*d, &run_params.drift); !s.ok()) return ReportFailure(s);
+    if (absl::Status s = ParseDrift(*d, &c.run.drift); !s.ok()) return s;
   }
-  UavMapParams uav;
-  uav.seed = run_params.seed;
-  uav.scale_error = *scale;
-  uav.ray_spacing = *ray_spacing;
-  uav.voxel = *map_voxel;
-  photo_params.seed = run_params.seed;
-  photo_params.ray_spacing = *photo_spacing;
-  photo_params.voxel = *photo_voxel;
-  photo_params.altitude = *photo_altitude;
-  photo_params.outlier_fraction = *photo_outliers;
-  photo_params.obliques = !a.Has("no-obliques");
-  AirborneLidarParams als;
-  als.seed = run_params.seed;
-  if (a.Has("uav-altitude")) als.altitude = *photo_altitude;
-  if (a.Has("uav-ray-spacing")) als.point_spacing = *ray_spacing;
+  c.uav.seed = c.run.seed;
+  c.uav.scale_error = *scale;
+  c.uav.ray_spacing = *ray_spacing;
+  c.uav.voxel = *map_voxel;
+  c.photo_params.seed = c.run.seed;
+  c.photo_params.ray_spacing = *photo_spacing;
+  c.photo_params.voxel = *photo_voxel;
+  c.photo_params.altitude = *photo_altitude;
+  c.photo_params.outlier_fraction = *photo_outliers;
+  c.photo_params.obliques = !a.Has("no-obliques");
+  c.als.seed = c.run.seed;
+  if (a.Has("uav-altitude")) c.als.altitude = *photo_altitude;
+  if (a.Has("uav-ray-spacing")) c.als.point_spacing = *ray_spacing;
+  return c;
+}
 
-  const auto t0 = std::chrono::steady_clock::now();
-  // On a terminal: the stage (site, UAV map, robot run, then each scan written).
-  tools::Progress progress("simulating " + scene, 3.0 + run_params.scans, "", !a.Has("quiet"));
-  progress.Update(0, "building the site");
-  absl::StatusOr<SiteModel> site = absl::UnknownError("unset");
-  Eigen::Vector3d map_offset = Eigen::Vector3d::Zero();
-  std::string tile_path, tile_scene, tile_units;
-  TileSceneStats tile_stats;
-  if (scene == "outdoor") {
-    OutdoorSiteParams p;
-    p.seed = run_params.seed;
-    site = MakeOutdoorSite(p);
-  } else if (scene == "indoor") {
-    IndoorSiteParams p;
-    p.seed = run_params.seed;
-    site = MakeIndoorSite(p);
-  } else if (scene == "autzen") {
-    tile_path = a.Get("tile").value_or(MAPALIGN_DEFAULT_TILE);
+// A site from a real tile (--tile, --tile-units, --tile-scene) into `b`.
+absl::Status BuildTileSite(const Args& a, const SimulateConfig& c, BuiltSite* b) {
+  const double path_length = c.run.start_offset + c.run.scans * c.run.spacing + 10.0;
+  b->tile_path = a.Get("tile").value_or(MAPALIGN_DEFAULT_TILE);
+  absl::StatusOr<SiteModel> site;
+  if (c.scene == "autzen") {  // the tile as a height grid, read in feet
     LoadOptions lo;
     lo.las_units = LengthUnit::kFeet;
-    auto tile = LoadCloud(tile_path, lo);
-    if (!tile.ok()) return ReportFailure(tile.status());
-    map_offset = tile->offset;
+    auto tile = LoadCloud(b->tile_path, lo);
+    if (!tile.ok()) return tile.status();
+    b->map_offset = tile->offset;
     AerialTileSiteParams p;
-    p.seed = run_params.seed;
-    p.path_length = run_params.start_offset + run_params.scans * run_params.spacing + 10.0;
+    p.seed = c.run.seed;
+    p.path_length = path_length;
     site = MakeAerialTileSite(tile->cloud, p);
-    tile_scene = "height-grid";
-    tile_units = "feet";
-  } else if (scene == "tile") {
-    tile_path = a.Get("tile").value_or(MAPALIGN_DEFAULT_TILE);
-    tile_scene = a.Get("tile-scene").value_or("3d");
-    tile_units = a.Get("tile-units").value_or("feet");
-    if (tile_units != "feet" && tile_units != "metres") {
-      return ReportFailure(absl::InvalidArgumentError("--tile-units: expected feet or metres"));
+    b->tile_scene = "height-grid";
+    b->tile_units = "feet";
+  } else {
+    b->tile_scene = a.Get("tile-scene").value_or("3d");
+    b->tile_units = a.Get("tile-units").value_or("feet");
+    if (b->tile_units != "feet" && b->tile_units != "metres") {
+      return absl::InvalidArgumentError("--tile-units: expected feet or metres");
     }
-    const double path_length =
-        run_params.start_offset + run_params.scans * run_params.spacing + 10.0;
-    auto tile =
-        LoadAerialTile(tile_path, tile_units == "feet" ? LengthUnit::kFeet : LengthUnit::kMetres);
-    if (!tile.ok()) return ReportFailure(tile.status());
-    map_offset = tile->offset;
-    if (tile_scene == "3d") {
+    auto tile = LoadAerialTile(b->tile_path,
+                               b->tile_units == "feet" ? LengthUnit::kFeet : LengthUnit::kMetres);
+    if (!tile.ok()) return tile.status();
+    b->map_offset = tile->offset;
+    if (b->tile_scene == "3d") {
       TileSceneParams p;
-      p.seed = run_params.seed;
+      p.seed = c.run.seed;
       p.path_length = path_length;
-      site = MakeTileScene3d(tile->cloud, tile->classification, p, &tile_stats);
-    } else if (tile_scene == "height-grid") {
+      site = MakeTileScene3d(tile->cloud, tile->classification, p, &b->tile_stats);
+    } else if (b->tile_scene == "height-grid") {
       AerialTileSiteParams p;
-      p.seed = run_params.seed;
+      p.seed = c.run.seed;
       p.path_length = path_length;
       site = MakeAerialTileSite(tile->cloud, p);
     } else {
-      return ReportFailure(absl::InvalidArgumentError(
-          absl::StrCat("--tile-scene: expected 3d or height-grid, got '", tile_scene, "'")));
+      return absl::InvalidArgumentError(
+          absl::StrCat("--tile-scene: expected 3d or height-grid, got '", b->tile_scene, "'"));
     }
-  } else {
-    return ReportFailure(absl::InvalidArgumentError(
-        absl::StrCat("--scene: expected outdoor, indoor, autzen or tile, got '", scene, "'")));
   }
-  if (!site.ok()) return ReportFailure(site.status());
-  progress.Update(1, "the UAV map");
-  site->name = scene;
+  if (!site.ok()) return site.status();
+  b->site = *std::move(site);
+  return absl::OkStatus();
+}
 
-  CloudPtr map;               // a real aerial tile is the UAV map as it is (xyz)
-  ColourCloudPtr colour_map;  // a simulated one has colour, as photogrammetry
-  PhotogrammetryStats photo_stats;
-  double map_seconds = 0;
-  const auto tm = std::chrono::steady_clock::now();
-  if (airborne) {
-    auto m = SimulateAirborneLidarMap(*site, als);
-    if (!m.ok()) return ReportFailure(m.status());
-    map = *m;
-  } else if (photo) {
-    auto m = SimulateColouredPhotogrammetryMap(*site, photo_params, &photo_stats);
-    if (!m.ok()) return ReportFailure(m.status());
-    colour_map = *m;
-  } else if (site->aerial_cloud != nullptr) {
-    map = site->aerial_cloud;
+// The site of --scene. Errors: INVALID_ARGUMENT for an unknown scene or tile flag; a tile's
+// loading errors.
+absl::StatusOr<BuiltSite> BuildSite(const Args& a, const SimulateConfig& c) {
+  BuiltSite b;
+  if (c.scene == "outdoor") {
+    OutdoorSiteParams p;
+    p.seed = c.run.seed;
+    auto site = MakeOutdoorSite(p);
+    if (!site.ok()) return site.status();
+    b.site = *std::move(site);
+  } else if (c.scene == "indoor") {
+    IndoorSiteParams p;
+    p.seed = c.run.seed;
+    auto site = MakeIndoorSite(p);
+    if (!site.ok()) return site.status();
+    b.site = *std::move(site);
+  } else if (c.scene == "autzen" || c.scene == "tile") {
+    if (absl::Status s = BuildTileSite(a, c, &b); !s.ok()) return s;
   } else {
-    auto m = SimulateColouredUavMap(*site, uav);
-    if (!m.ok()) return ReportFailure(m.status());
-    colour_map = *m;
+    return absl::InvalidArgumentError(
+        absl::StrCat("--scene: expected outdoor, indoor, autzen or tile, got '", c.scene, "'"));
   }
-  map_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - tm).count();
-  const std::size_t map_points = map != nullptr ? map->size() : colour_map->size();
-  progress.Update(2, "the robot's run");
-  auto run = SimulateUgvRun(*site, run_params);
-  if (!run.ok()) return ReportFailure(run.status());
+  b.site.name = c.scene;
+  return b;
+}
+
+// The UAV map of `site` as the config asks, timed.
+absl::StatusOr<SimulatedMap> SimulateMap(const SimulateConfig& c, const SiteModel& site) {
+  SimulatedMap m;
+  const auto t0 = std::chrono::steady_clock::now();
+  if (c.airborne) {
+    auto cloud = SimulateAirborneLidarMap(site, c.als);
+    if (!cloud.ok()) return cloud.status();
+    m.xyz = *cloud;
+  } else if (c.photo) {
+    auto cloud = SimulateColouredPhotogrammetryMap(site, c.photo_params, &m.photo_stats);
+    if (!cloud.ok()) return cloud.status();
+    m.colour = *cloud;
+  } else if (site.aerial_cloud != nullptr) {
+    m.xyz = site.aerial_cloud;  // a real aerial tile is the UAV map as it is
+  } else {
+    auto cloud = SimulateColouredUavMap(site, c.uav);
+    if (!cloud.ok()) return cloud.status();
+    m.colour = *cloud;
+  }
+  m.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return m;
+}
+
+// DIR/map.pcd, and for a coloured map DIR/map_topdown.png (0.2 m per pixel; informative, no
+// reader needs it).
+absl::Status WriteMap(const std::filesystem::path& out, const SimulatedMap& m) {
+  const std::string file = (out / "map.pcd").string();
+  if (absl::Status s = m.xyz != nullptr ? SavePcd(file, *m.xyz) : SaveColourPcd(file, *m.colour);
+      !s.ok()) {
+    return s;
+  }
+  if (m.colour == nullptr) return absl::OkStatus();
+  auto image = RenderTopDown(*m.colour, 0.2);
+  if (!image.ok()) return image.status();
+  return WritePng((out / "map_topdown.png").string(), *image);
+}
+
+// DIR/scans/scan_XXXX.pcd, each listed in `manifest`: the points written. Errors: INTERNAL for a
+// scan that saw nothing or a file that cannot be written.
+absl::StatusOr<std::size_t> WriteScans(const std::filesystem::path& out, const UgvRun& run,
+                                       Progress* progress, RunManifest* manifest) {
+  std::size_t points = 0;
+  for (std::size_t i = 0; i < run.scans.size(); ++i) {
+    progress->Update(3.0 + i, "writing the scans");
+    const std::string file = absl::StrFormat("scans/scan_%04d.pcd", static_cast<int>(i));
+    const auto& s = run.scans[i];
+    if (s.points->empty()) return absl::InternalError(absl::StrCat("scan ", i, " saw nothing"));
+    if (absl::Status st = SavePcd((out / file).string(), *s.points); !st.ok()) return st;
+    points += s.points->size();
+    manifest->scans.push_back({file, s.T_odom_scan, s.T_map_scan});
+  }
+  return points;
+}
+
+// The manifest's record of the UAV map: how it was made, with its simulator's parameters.
+nlohmann::json UavExtra(const SimulateConfig& c, const BuiltSite& b, const SimulatedMap& m) {
+  if (c.photo) {
+    const PhotogrammetryParams& q = c.photo_params;
+    const PhotogrammetryStats& st = m.photo_stats;
+    return {{"kind", "photogrammetry"},
+            {"altitude", q.altitude},
+            {"hfov_deg", q.hfov / kDeg},
+            {"vfov_deg", q.vfov / kDeg},
+            {"front_overlap", q.front_overlap},
+            {"side_overlap", q.side_overlap},
+            {"obliques", q.obliques},
+            {"oblique_tilt_deg", q.oblique_tilt / kDeg},
+            {"ray_spacing", q.ray_spacing},
+            {"noise_base", q.noise_base},
+            {"noise_per_m2", q.noise_per_m2},
+            {"outlier_fraction", q.outlier_fraction},
+            {"voxel", q.voxel},
+            {"sun_direction", {q.sun_direction.x(), q.sun_direction.y(), q.sun_direction.z()}},
+            {"ambient", q.ambient},
+            {"colour_noise", q.colour_noise},
+            {"stations", st.stations},
+            {"images", st.images},
+            {"rays", st.rays},
+            {"accepted", st.accepted},
+            {"inliers", st.inliers},
+            {"outliers", st.outliers},
+            {"seconds", m.seconds}};
+  }
+  if (c.airborne) {
+    return {{"kind", "airborne_lidar"},
+            {"altitude", c.als.altitude},
+            {"line_spacing", c.als.line_spacing},
+            {"point_spacing", c.als.point_spacing},
+            {"noise", c.als.noise},
+            {"seconds", m.seconds}};
+  }
+  if (b.site.aerial_cloud != nullptr) return {{"tile", b.tile_path}, {"units", b.tile_units}};
+  const UavMapParams& u = c.uav;
+  return {{"cameras", b.site.camera_positions.size()},
+          {"camera_half_angle_deg", b.site.camera_half_angle / kDeg},
+          {"ray_spacing", u.ray_spacing},
+          {"noise_base", u.noise_base},
+          {"noise_per_m2", u.noise_per_m2},
+          {"scale_error", u.scale_error},
+          {"voxel", u.voxel},
+          {"sun_direction", {u.sun_direction.x(), u.sun_direction.y(), u.sun_direction.z()}},
+          {"ambient", u.ambient},
+          {"colour_noise", u.colour_noise}};
+}
+
+// The manifest's extra records: the sensor, the map's fields, the drift, the UAV map, the tile.
+void FillManifestExtra(const SimulateConfig& c, const BuiltSite& b, const SimulatedMap& m,
+                       RunManifest* manifest) {
+  const LidarParams& l = c.run.lidar;
+  manifest->extra["lidar"] = {{"preset", c.lidar_name},
+                              {"channels", l.channels},
+                              {"min_elevation_deg", l.min_elevation / kDeg},
+                              {"max_elevation_deg", l.max_elevation / kDeg},
+                              {"azimuth_step_deg", l.azimuth_step / kDeg},
+                              {"max_range", l.max_range},
+                              {"min_range", l.min_range},
+                              {"range_noise", l.range_noise},
+                              {"sensor_height", l.sensor_height}};
+  manifest->extra["map_fields"] = m.xyz != nullptr ? nlohmann::json::array({"x", "y", "z"})
+                                                   : nlohmann::json::array({"x", "y", "z", "rgb"});
+  manifest->extra["drift"] = {{"translation_per_m", c.run.drift.translation},
+                              {"yaw_deg_per_m", c.run.drift.yaw / kDeg}};
+  manifest->extra["uav"] = UavExtra(c, b, m);
+  if (b.tile_scene.empty()) return;
+  nlohmann::json ts = {{"tile", b.tile_path}, {"units", b.tile_units}, {"kind", b.tile_scene}};
+  if (b.tile_scene == "3d") {
+    const TileSceneStats& t = b.tile_stats;
+    ts["classified_terrain"] = t.classified_terrain;
+    ts["terrain_cells_filled"] = t.terrain_cells_filled;
+    ts["building_cells"] = t.building_cells;
+    ts["vegetation_cells"] = t.vegetation_cells;
+    ts["buildings"] = t.buildings;
+    ts["crowns"] = t.crowns;
+    ts["trunks"] = t.trunks;
+    ts["free_cells"] = t.free_cells;
+    ts["void_cells"] = t.void_cells;
+  }
+  manifest->extra["tile_scene"] = ts;
+}
+
+// What the closing line reports.
+struct SimulateSummary {
+  std::size_t map_points = 0, scans = 0, scan_points = 0;
+  double map_seconds = 0.0;
+  std::string manifest;
+};
+
+// The whole run into --out, its progress on `progress`.
+absl::StatusOr<SimulateSummary> Simulate(const Args& a, const SimulateConfig& c,
+                                         Progress* progress) {
+  progress->Update(0, "building the site");
+  auto built = BuildSite(a, c);
+  if (!built.ok()) return built.status();
+  progress->Update(1, "the UAV map");
+  auto map = SimulateMap(c, built->site);
+  if (!map.ok()) return map.status();
+  progress->Update(2, "the robot's run");
+  auto run = SimulateUgvRun(built->site, c.run);
+  if (!run.ok()) return run.status();
 
   namespace fs = std::filesystem;
   const fs::path out = *a.Get("out");
   std::error_code ec;
   fs::create_directories(out / "scans", ec);
-  if (ec) return ReportFailure(absl::InternalError(absl::StrCat("cannot create ", out.string())));
-  const std::string map_file = (out / "map.pcd").string();
-  if (absl::Status s =
-          map != nullptr ? SavePcd(map_file, *map) : SaveColourPcd(map_file, *colour_map);
-      !s.ok()) {
-    return ReportFailure(s);
-  }
-  if (colour_map != nullptr) {
-    // A look at the coloured map (0.2 m per pixel); informative, no reader needs it.
-    auto image = RenderTopDown(*colour_map, 0.2);
-    if (!image.ok()) return ReportFailure(image.status());
-    if (absl::Status s = WritePng((out / "map_topdown.png").string(), *image); !s.ok()) {
-      return ReportFailure(s);
-    }
-  }
+  if (ec) return absl::InternalError(absl::StrCat("cannot create ", out.string()));
+  if (absl::Status s = WriteMap(out, *map); !s.ok()) return s;
   RunManifest manifest;
-  manifest.scene = scene;
-  manifest.seed = run_params.seed;
+  manifest.scene = c.scene;
+  manifest.seed = c.run.seed;
   manifest.map = "map.pcd";
-  manifest.map_offset = map_offset;
-  manifest.scan_spacing = run_params.spacing;
+  manifest.map_offset = built->map_offset;
+  manifest.scan_spacing = c.run.spacing;
   manifest.T_map_odom = run->T_map_odom;
-  std::size_t scan_points = 0;
-  for (std::size_t i = 0; i < run->scans.size(); ++i) {
-    progress.Update(3.0 + i, "writing the scans");
-    const std::string file = absl::StrFormat("scans/scan_%04d.pcd", static_cast<int>(i));
-    const auto& s = run->scans[i];
-    if (s.points->empty()) {
-      return ReportFailure(absl::InternalError(absl::StrCat("scan ", i, " saw nothing")));
-    }
-    if (absl::Status st = SavePcd((out / file).string(), *s.points); !st.ok())
-      return ReportFailure(st);
-    scan_points += s.points->size();
-    manifest.scans.push_back({file, s.T_odom_scan, s.T_map_scan});
+  auto scan_points = WriteScans(out, *run, progress, &manifest);
+  if (!scan_points.ok()) return scan_points.status();
+  FillManifestExtra(c, *built, *map, &manifest);
+  if (absl::Status s = WriteManifest((out / "manifest.json").string(), manifest); !s.ok()) return s;
+  progress->Update(3.0 + run->scans.size(), "done");
+  return SimulateSummary{map->size(), run->scans.size(), *scan_points, map->seconds,
+                         (out / "manifest.json").string()};
+}
+
+}  // namespace
+
+int SimulateCommand(const Args& a) {
+  auto config = SimulateConfigFrom(a);
+  if (!config.ok()) return ReportFailure(config.status());
+  const auto t0 = std::chrono::steady_clock::now();
+  absl::StatusOr<SimulateSummary> summary;
+  {
+    // On a terminal: the stage (site, UAV map, robot run, then each scan written). The line ends
+    // before any message.
+    Progress progress("simulating " + config->scene, 3.0 + config->run.scans, "", !a.Has("quiet"));
+    summary = Simulate(a, *config, &progress);
+    progress.Finish();
   }
-  const LidarParams& l = run_params.lidar;
-  manifest.extra["lidar"] = {{"preset", lidar_name},
-                             {"channels", l.channels},
-                             {"min_elevation_deg", l.min_elevation / kDeg},
-                             {"max_elevation_deg", l.max_elevation / kDeg},
-                             {"azimuth_step_deg", l.azimuth_step / kDeg},
-                             {"max_range", l.max_range},
-                             {"min_range", l.min_range},
-                             {"range_noise", l.range_noise},
-                             {"sensor_height", l.sensor_height}};
-  manifest.extra["map_fields"] = map != nullptr ? nlohmann::json::array({"x", "y", "z"})
-                                                : nlohmann::json::array({"x", "y", "z", "rgb"});
-  manifest.extra["drift"] = {{"translation_per_m", run_params.drift.translation},
-                             {"yaw_deg_per_m", run_params.drift.yaw / kDeg}};
-  if (photo) {
-    const PhotogrammetryParams& q = photo_params;
-    manifest.extra["uav"] = {
-        {"kind", "photogrammetry"},
-        {"altitude", q.altitude},
-        {"hfov_deg", q.hfov / kDeg},
-        {"vfov_deg", q.vfov / kDeg},
-        {"front_overlap", q.front_overlap},
-        {"side_overlap", q.side_overlap},
-        {"obliques", q.obliques},
-        {"oblique_tilt_deg", q.oblique_tilt / kDeg},
-        {"ray_spacing", q.ray_spacing},
-        {"noise_base", q.noise_base},
-        {"noise_per_m2", q.noise_per_m2},
-        {"outlier_fraction", q.outlier_fraction},
-        {"voxel", q.voxel},
-        {"sun_direction", {q.sun_direction.x(), q.sun_direction.y(), q.sun_direction.z()}},
-        {"ambient", q.ambient},
-        {"colour_noise", q.colour_noise},
-        {"stations", photo_stats.stations},
-        {"images", photo_stats.images},
-        {"rays", photo_stats.rays},
-        {"accepted", photo_stats.accepted},
-        {"inliers", photo_stats.inliers},
-        {"outliers", photo_stats.outliers},
-        {"seconds", map_seconds}};
-  } else if (airborne) {
-    manifest.extra["uav"] = {{"kind", "airborne_lidar"},
-                             {"altitude", als.altitude},
-                             {"line_spacing", als.line_spacing},
-                             {"point_spacing", als.point_spacing},
-                             {"noise", als.noise},
-                             {"seconds", map_seconds}};
-  } else if (site->aerial_cloud == nullptr) {
-    manifest.extra["uav"] = {
-        {"cameras", site->camera_positions.size()},
-        {"camera_half_angle_deg", site->camera_half_angle / kDeg},
-        {"ray_spacing", uav.ray_spacing},
-        {"noise_base", uav.noise_base},
-        {"noise_per_m2", uav.noise_per_m2},
-        {"scale_error", uav.scale_error},
-        {"voxel", uav.voxel},
-        {"sun_direction", {uav.sun_direction.x(), uav.sun_direction.y(), uav.sun_direction.z()}},
-        {"ambient", uav.ambient},
-        {"colour_noise", uav.colour_noise}};
-  } else {
-    manifest.extra["uav"] = {{"tile", tile_path}, {"units", tile_units}};
-  }
-  if (!tile_scene.empty()) {
-    nlohmann::json ts = {{"tile", tile_path}, {"units", tile_units}, {"kind", tile_scene}};
-    if (tile_scene == "3d") {
-      ts["classified_terrain"] = tile_stats.classified_terrain;
-      ts["terrain_cells_filled"] = tile_stats.terrain_cells_filled;
-      ts["building_cells"] = tile_stats.building_cells;
-      ts["vegetation_cells"] = tile_stats.vegetation_cells;
-      ts["buildings"] = tile_stats.buildings;
-      ts["crowns"] = tile_stats.crowns;
-      ts["trunks"] = tile_stats.trunks;
-      ts["free_cells"] = tile_stats.free_cells;
-      ts["void_cells"] = tile_stats.void_cells;
-    }
-    manifest.extra["tile_scene"] = ts;
-  }
-  if (absl::Status s = WriteManifest((out / "manifest.json").string(), manifest); !s.ok()) {
-    return ReportFailure(s);
-  }
-  progress.Update(3.0 + run->scans.size(), "done");
-  progress.Finish();
+  if (!summary.ok()) return ReportFailure(summary.status());
   const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   std::printf(
       "simulated %s (seed %llu): map %zu points (%.1f s), %zu scans (%zu points) in %.1f s -> %s\n",
-      scene.c_str(), static_cast<unsigned long long>(run_params.seed), map_points, map_seconds,
-      run->scans.size(), scan_points, secs, (out / "manifest.json").string().c_str());
+      config->scene.c_str(), static_cast<unsigned long long>(config->run.seed), summary->map_points,
+      summary->map_seconds, summary->scans, summary->scan_points, secs, summary->manifest.c_str());
   return 0;
 }
 
