@@ -16,9 +16,9 @@ these feature sets:
 A hypothesis without a covariance gets anisotropy 1 and spread 3 (as unconstrained as recorded
 ones get). The negatives' covariances come from their `register --json` records.
 
-Input: AIR, the records of scripts/airborne_features.sh (AIR/fit/als-*, AIR/test/{als,lidar}-*:
-`mapalign eval` results.json with position_sd_max/min), and CAL, the calibration records
-(CAL/{fit,test}/negatives.jsonl).
+Input: AIR, the records of `ONLY=airborne bash scripts/calibration_eval.sh AIR` (AIR/fit/als-*,
+AIR/test/{als,lidar}-*: `mapalign eval` results.json with position_sd_max/min), and CAL, the
+calibration records (CAL/{fit,test}/negatives.jsonl).
 
 usage: python3 scripts/airborne_features.py AIR CAL
   prints the table of docs/evaluation.md and the errors of the tile's wrong hypotheses.

@@ -8,9 +8,11 @@
 #         of it, and negatives (sub-maps of one site registered into another's map).
 # scripts/fit_confidence.py fits the model on `fit` and reports it on `test`.
 # Raw results go to OUT/fit/<run> and OUT/test/<run> (default docs/results/calibration).
+# ONLY=airborne: the runs whose map is airborne LiDAR alone (the survey's five seeds, the six tile
+# runs), no negatives: docs/results/calibration-airborne, for scripts/airborne_features.py.
 #
-# usage: bash scripts/calibration_eval.sh [OUT]   (env: BUILD_DIR, RUNS_DIR, TRIALS, ONLY=fit|test,
-#        FORCE=1 to re-evaluate runs whose results exist)
+# usage: bash scripts/calibration_eval.sh [OUT]   (env: BUILD_DIR, RUNS_DIR, TRIALS,
+#        ONLY=fit|test|airborne, FORCE=1 to re-evaluate runs whose results exist)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${1:-docs/results/calibration}
@@ -53,6 +55,18 @@ negative() {  # set run map label
   done
 }
 
+if [ "$ONLY" = airborne ]; then
+  for s in 1 2 3 4 5; do
+    set=fit && [ "$s" -ge 4 ] && set=test
+    sim "als-$s" --scene outdoor --uav-map lidar --seed "$s" && eval_run "$set" "als-$s"
+  done
+  [ -f "$TILE" ] || { echo "tile missing: $TILE" >&2; exit 2; }
+  for s in 1 2 3 4 5 6; do
+    sim "lidar-$s" --scene tile --tile "$TILE" --tile-units feet --tile-scene 3d --lidar hdl32 \
+      --seed "$s" && eval_run test "lidar-$s"
+  done
+  exit 0
+fi
 if [ "$ONLY" != test ]; then
   for s in 1 2 3; do
     sim "outdoor-$s" --scene outdoor --seed "$s" && eval_run fit "outdoor-$s"
