@@ -18,7 +18,6 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
-#include <fstream>
 #include <iostream>
 #include <limits>
 #include <string>
@@ -32,6 +31,7 @@
 #include "core/sim/photogrammetry.h"
 #include "core/sim/scenario.h"
 #include "core/sim/tile_scene.h"
+#include "core/util/file.h"
 #include "tools/common/args.h"
 #include "tools/common/progress.h"
 #include "tools/common/run_manifest.h"
@@ -100,11 +100,7 @@ absl::StatusOr<RgbImage> RenderTopDown(const ColourCloud& map, double cell) {
 absl::Status WritePng(const std::string& path, const RgbImage& image) {
   auto png = EncodePng(image);
   if (!png.ok()) return png.status();
-  std::ofstream out(path, std::ios::binary | std::ios::trunc);
-  out.write(png->data(), static_cast<std::streamsize>(png->size()));
-  out.close();
-  if (!out) return absl::InternalError(absl::StrCat("cannot write ", path));
-  return absl::OkStatus();
+  return WriteFileAtomically(path, *png);
 }
 
 }  // namespace
