@@ -4,7 +4,6 @@
 
 #include <cmath>
 #include <cstdio>
-#include <fstream>
 #include <iostream>
 #include <nlohmann/json.hpp>
 #include <sstream>
@@ -12,6 +11,7 @@
 
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_split.h"
+#include "core/util/file.h"
 
 namespace mapalign::client {
 namespace {
@@ -40,10 +40,11 @@ nlohmann::json BoxJson(const v1::BoundingBox& b) {
   return {b.min_x(), b.min_y(), b.min_z(), b.max_x(), b.max_y(), b.max_z()};
 }
 
+// `bytes` into `path`, whole or not at all (a planner reading the picture never sees half of it).
+// Errors: INVALID_ARGUMENT (the user's path to fix) when it cannot be written.
 absl::Status WriteFile(const std::string& path, const std::string& bytes) {
-  std::ofstream f(path, std::ios::binary | std::ios::trunc);
-  f.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
-  if (!f) return absl::InvalidArgumentError("cannot write " + path);
+  absl::Status s = WriteFileAtomically(path, bytes);
+  if (!s.ok()) return absl::InvalidArgumentError(s.message());
   return absl::OkStatus();
 }
 

@@ -578,6 +578,9 @@ TEST_F(FusionServiceTest, TheClientCommands) {
             static_cast<std::size_t>(w * h));
   EXPECT_EQ(ReadFile(png).substr(0, 4), "\x89PNG");
   EXPECT_EQ(ReadFile(src).substr(0, 4), "\x89PNG");
+  // A picture that cannot be written is the user's path to fix: 2.
+  EXPECT_EQ(RunClient(srv + "traversability --map-id site --png " + *dir_ + "/no/such/t.png").code,
+            2);
   // An unreachable server: 3.
   EXPECT_EQ(RunClient("--server 127.0.0.1:1 traversability --map-id site").code, 3);
 }
