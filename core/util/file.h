@@ -17,8 +17,9 @@ absl::Status WriteFileAtomically(const std::string& path, std::string_view bytes
 
 /// Removes the temporary files that a killed WriteFileAtomically left in `dir` (not in its
 /// subfolders): `NAME.tmp.PID` whose PID is this process's (not writing yet: call it before any
-/// write) or that of no running process. A temporary of a live writer is kept. Returns how many
-/// were removed; a missing `dir` has none. Errors: INTERNAL when `dir` cannot be listed.
+/// write) or that of no running process on this host (a folder that writers on several hosts
+/// share is not supported). A temporary of a live writer is kept. Returns how many were removed;
+/// a missing `dir` has none. Errors: INTERNAL when `dir` cannot be listed.
 absl::StatusOr<int> RemoveStaleTemporaries(const std::string& dir);
 
 }  // namespace mapalign
