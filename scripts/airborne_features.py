@@ -23,8 +23,6 @@ calibration records (CAL/{fit,test}/negatives.jsonl).
 usage: python3 scripts/airborne_features.py AIR CAL
   prints the table of docs/evaluation.md and the errors of the tile's wrong hypotheses.
 """
-import glob
-import json
 import math
 import os
 import sys
@@ -46,14 +44,11 @@ def spread_features(sd_max, sd_min, overlap_distance):
     return math.log10(sd_max / sd_min), math.log10(sd_max / overlap_distance)
 
 
-def row(h, overlap_distance, least, variant, sd):
-    x = fc.features(h, overlap_distance, least)
-    a, s = spread_features(sd[0], sd[1], overlap_distance)
-    return x + {"base": [], "anisotropy": [a], "spread": [s], "both": [a, s]}[variant]
-
-
 def covariance_spread(h):
-    """(sd_max, sd_min) of a `register --json` hypothesis's position block, or Nones."""
+    """(sd_max, sd_min) of a hypothesis's position: recorded by `mapalign eval`, or from the
+    covariance of a `register --json` record; Nones without either."""
+    if "position_sd_max" in h:
+        return h["position_sd_max"], h.get("position_sd_min")
     c = h.get("covariance")
     if not c:
         return None, None
@@ -61,41 +56,28 @@ def covariance_spread(h):
     return math.sqrt(max(ev.max(), 0.0)), math.sqrt(max(ev.min(), 0.0))
 
 
+EXTRA = {"base": 0, "anisotropy": 1, "spread": 1, "both": 2}  # features added by each variant
+
+
+def row_of(variant):
+    """The feature row of a hypothesis under `variant`: the model's, then the variant's own."""
+    def row(h, overlap_distance, least):
+        a, s = spread_features(*covariance_spread(h), overlap_distance)
+        return fc.features(h, overlap_distance, least) + {
+            "base": [], "anisotropy": [a], "spread": [s], "both": [a, s]}[variant]
+    return row
+
+
 def airborne(label):
     return any(n.split("-")[0] in AIRBORNE_GROUPS for n in label.split("-in-"))
 
 
 def load(air_set, negatives, variant):
-    """Requests as fit_confidence.load makes them, with the variant's features, and each
-    request's hypotheses as recorded (in the same order)."""
-    requests, recorded = [], []
-    for path in sorted(glob.glob(os.path.join(air_set, "*", "results.json"))):
-        run = os.path.basename(os.path.dirname(path))
-        with open(path) as f:
-            d = json.load(f)
-        for t in d["trials"]:
-            hs = t.get("hypotheses", [])
-            least = fc.least_above_top(t, hs)
-            X = [row(h, t["overlap_distance"], least, variant,
-                     (h.get("position_sd_max"), h.get("position_sd_min"))) for h in hs]
-            y = np.array([1.0 if h["success"] else 0.0 for h in hs])
-            requests.append((run.split("-")[0], run, np.array(X, dtype=float).reshape(len(hs), -1),
-                             y, 0))
-            recorded.append(hs)
-    with open(negatives) as f:
-        for line in f:
-            if not line.strip():
-                continue
-            d = json.loads(line)
-            if not airborne(d["label"]):
-                continue
-            hs = d["hypotheses"]
-            od = d["diagnostics"]["overlap_distance"]
-            least = fc.least_above_top(d["diagnostics"], hs)
-            X = [row(h, od, least, variant, covariance_spread(h)) for h in hs]
-            requests.append(("negative", d["label"],
-                             np.array(X, dtype=float).reshape(len(hs), -1), np.zeros(len(hs)), 0))
-            recorded.append(hs)
+    """The requests of `air_set` and the airborne negatives of `negatives` with the variant's
+    features, and each request's hypotheses as recorded (in the same order)."""
+    recorded = []
+    requests = fc.load(air_set, row=row_of(variant), width=len(fc.FEATURES) + EXTRA[variant],
+                       negatives=negatives, keep=airborne, recorded=recorded)
     return requests, recorded
 
 
@@ -113,7 +95,6 @@ def main(argv):
                           variant)
         test_set, recorded = load(os.path.join(air, "test"),
                                   os.path.join(cal, "test", "negatives.jsonl"), variant)
-        fc.FEATURES = fc.FEATURES[:7] + ["extra"] * (fit_set[0][2].shape[1] - 7)
         w = fc.fit(fit_set)
         w[0] -= fc.safety_margin(w, fit_set)
         confident_wrong[variant] = [
@@ -128,17 +109,11 @@ def main(argv):
                   f"{s['at_0.5']['right_best']} | {s['at_0.5']['wrong']} of "
                   f"{s['at_0.5']['accepted']} | {s['ece_best']:.3f} | {s['worst_wrong']:.3f} |")
     # Where the tile's wrong hypotheses lie: the features see a near miss as a right placement.
-    right, near, far = [], 0, 0
-    for path in sorted(glob.glob(os.path.join(air, "test", "lidar-*", "results.json"))):
-        with open(path) as f:
-            for t in json.load(f)["trials"]:
-                for h in t.get("hypotheses", []):
-                    if h["success"]:
-                        right.append(h["e_t"])
-                    elif h["e_t"] < NEAR_MISS and h["e_r_deg"] < NEAR_MISS:
-                        near += 1
-                    else:
-                        far += 1
+    tile = [h for r, hs in zip(test_set, recorded) if r[0] == "lidar" for h in hs]
+    right = [h["e_t"] for h in tile if h["success"]]
+    near = sum(1 for h in tile if not h["success"] and h["e_t"] < NEAR_MISS
+               and h["e_r_deg"] < NEAR_MISS)
+    far = len(tile) - len(right) - near
     print()
     for variant in VARIANTS:
         wrong = confident_wrong[variant]

@@ -92,35 +92,40 @@ def previous_rule(hs):
     return max(range(len(hs)), key=lambda i: score(hs[i])) if hs else None
 
 
-def load(set_dir):
-    """Requests: (group, run, X [n x d], y [n] 0/1, previous rule's pick) for every request."""
+def load(set_dir, row=features, width=len(FEATURES), negatives=None, keep=None, recorded=None):
+    """Requests: (group, run, X [n x width], y [n] 0/1, previous rule's pick) for every request.
+    row(h, overlap_distance, least_above_top) gives a hypothesis's `width` features (default: the
+    model's); negatives: the negatives file (default set_dir/negatives.jsonl); keep(label): which
+    negatives to take (default all); recorded: a list that gets each request's hypotheses as
+    recorded, in the same order."""
     requests = []
+
+    def add(group, run, hs, od, least, y):
+        X = np.array([row(h, od, least) for h in hs], dtype=float).reshape(len(hs), width)
+        requests.append((group, run, X, y, previous_rule(hs)))
+        if recorded is not None:
+            recorded.append(hs)
+
     for path in sorted(glob.glob(os.path.join(set_dir, "*", "results.json"))):
         run = os.path.basename(os.path.dirname(path))
         with open(path) as f:
             d = json.load(f)
-        group = run.split("-")[0]
         for t in d["trials"]:
             hs = t.get("hypotheses", [])
-            least = least_above_top(t, hs)
-            X = np.array([features(h, t["overlap_distance"], least) for h in hs],
-                         dtype=float).reshape(len(hs), len(FEATURES))
-            y = np.array([1.0 if h["success"] else 0.0 for h in hs])
-            requests.append((group, run, X, y, previous_rule(hs)))
-    neg = os.path.join(set_dir, "negatives.jsonl")
+            add(run.split("-")[0], run, hs, t["overlap_distance"], least_above_top(t, hs),
+                np.array([1.0 if h["success"] else 0.0 for h in hs]))
+    neg = negatives or os.path.join(set_dir, "negatives.jsonl")
     if os.path.exists(neg):
         with open(neg) as f:
             for line in f:
                 if not line.strip():
                     continue
                 d = json.loads(line)
+                if keep is not None and not keep(d["label"]):
+                    continue
                 hs = d["hypotheses"]
-                od = d["diagnostics"]["overlap_distance"]
-                least = least_above_top(d["diagnostics"], hs)
-                X = np.array([features(h, od, least) for h in hs],
-                             dtype=float).reshape(len(hs), len(FEATURES))
-                requests.append(("negative", d["label"], X, np.zeros(len(hs)),
-                                 previous_rule(hs)))
+                add("negative", d["label"], hs, d["diagnostics"]["overlap_distance"],
+                    least_above_top(d["diagnostics"], hs), np.zeros(len(hs)))
     return requests
 
 
@@ -135,7 +140,7 @@ def probabilities(w, X):
 
 def fit(requests, free=None, w0=None):
     """The maximum likelihood weights; only those in `free` (all by default) move from w0."""
-    d = len(FEATURES)
+    d = requests[0][2].shape[1]  # the features per hypothesis
     w = np.zeros(d) if w0 is None else np.array(w0, dtype=float)
     free = list(range(d)) if free is None else list(free)
     reg = np.full(d, L2)
