@@ -55,15 +55,15 @@ negative() {  # set run map label
   done
 }
 
+tile=(--scene tile --tile "$TILE" --tile-units feet --tile-scene 3d)  # ground runs over the tile
 if [ "$ONLY" = airborne ]; then
   for s in 1 2 3 4 5; do
-    set=fit && [ "$s" -ge 4 ] && set=test
-    sim "als-$s" --scene outdoor --uav-map lidar --seed "$s" && eval_run "$set" "als-$s"
+    part=fit && [ "$s" -ge 4 ] && part=test
+    sim "als-$s" --scene outdoor --uav-map lidar --seed "$s" && eval_run "$part" "als-$s"
   done
   [ -f "$TILE" ] || { echo "tile missing: $TILE" >&2; exit 2; }
   for s in 1 2 3 4 5 6; do
-    sim "lidar-$s" --scene tile --tile "$TILE" --tile-units feet --tile-scene 3d --lidar hdl32 \
-      --seed "$s" && eval_run test "lidar-$s"
+    sim "lidar-$s" "${tile[@]}" --lidar hdl32 --seed "$s" && eval_run test "lidar-$s"
   done
   exit 0
 fi
@@ -90,7 +90,6 @@ if [ "$ONLY" != fit ]; then
     sim "als-$s" --scene outdoor --uav-map lidar --seed "$s" && eval_run test "als-$s"
   done
   [ -f "$TILE" ] || { echo "tile missing: $TILE" >&2; exit 2; }
-  tile=(--scene tile --tile "$TILE" --tile-units feet --tile-scene 3d)
   for s in 1 2 3 4 5 6; do
     sim "lidar-$s" "${tile[@]}" --lidar hdl32 --seed "$s" && eval_run test "lidar-$s"
   done
