@@ -12,9 +12,31 @@
 #include "absl/strings/str_cat.h"
 
 namespace mapalign {
+namespace {
+
+// A temporary is named `path` + kTemporaryInfix + the writer's PID.
+constexpr char kTemporaryInfix[] = ".tmp.";
+constexpr std::size_t kTemporaryInfixSize = sizeof(kTemporaryInfix) - 1;
+
+// The writer's PID of a temporary named `NAME.tmp.PID`, or 0 when the name is not one.
+pid_t TemporaryWriter(const std::string& name) {
+  const std::size_t at = name.rfind(kTemporaryInfix);
+  if (at == std::string::npos || at == 0) return 0;
+  int pid = 0;
+  if (!absl::SimpleAtoi(absl::string_view(name).substr(at + kTemporaryInfixSize), &pid) ||
+      pid <= 0) {
+    return 0;
+  }
+  return static_cast<pid_t>(pid);
+}
+
+// True when no process with `pid` runs (one that runs but is not ours to signal still counts).
+bool WriterGone(pid_t pid) { return pid == ::getpid() || (::kill(pid, 0) != 0 && errno == ESRCH); }
+
+}  // namespace
 
 absl::Status WriteFileAtomically(const std::string& path, std::string_view bytes) {
-  const std::string tmp = absl::StrCat(path, ".tmp.", ::getpid());
+  const std::string tmp = absl::StrCat(path, kTemporaryInfix, ::getpid());
   const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
   if (fd < 0) {
     return absl::InternalError(absl::StrCat("cannot create ", tmp, ": ", std::strerror(errno)));
@@ -55,22 +77,6 @@ absl::Status WriteFileAtomically(const std::string& path, std::string_view bytes
   }
   return absl::OkStatus();
 }
-
-namespace {
-
-// The writer's PID of a temporary named `NAME.tmp.PID`, or 0 when the name is not one.
-pid_t TemporaryWriter(const std::string& name) {
-  const std::size_t at = name.rfind(".tmp.");
-  if (at == std::string::npos || at == 0) return 0;
-  int pid = 0;
-  if (!absl::SimpleAtoi(absl::string_view(name).substr(at + 5), &pid) || pid <= 0) return 0;
-  return static_cast<pid_t>(pid);
-}
-
-// True when no process with `pid` runs (one that runs but is not ours to signal still counts).
-bool WriterGone(pid_t pid) { return pid == ::getpid() || (::kill(pid, 0) != 0 && errno == ESRCH); }
-
-}  // namespace
 
 absl::StatusOr<int> RemoveStaleTemporaries(const std::string& dir) {
   std::error_code ec;
