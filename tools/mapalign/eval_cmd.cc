@@ -416,6 +416,10 @@ nlohmann::json TrialsToJson(const EvalReport& report) {
   return trials;
 }
 
+// The acceptance threshold reported (results.json and stdout): the lowest that lets at most this
+// share of wrong answers through.
+constexpr double kThresholdWrongShare = 0.01;
+
 // Calibration into `j`: of the best hypotheses reported at confidence c, the share that was
 // right; and what an acceptance threshold would let through.
 void AddReliability(const EvalReport& report, nlohmann::json* j) {
@@ -443,7 +447,7 @@ void AddReliability(const EvalReport& report, nlohmann::json* j) {
                                         : nlohmann::json()}});
   }
   (*j)["acceptance"] = acceptance;
-  const auto pick = PickAcceptanceThreshold(report.acceptance, 0.01);
+  const auto pick = PickAcceptanceThreshold(report.acceptance, kThresholdWrongShare);
   (*j)["acceptance_threshold_1pct"] = pick ? nlohmann::json(*pick) : nlohmann::json();
 }
 
@@ -506,7 +510,7 @@ absl::Status WriteReport(const std::filesystem::path& out, const nlohmann::json&
 
 // The summary on stdout: per configuration the fewest scans, the reliability bins, the threshold.
 void PrintReport(const EvalReport& report, const std::filesystem::path& out) {
-  const auto pick = PickAcceptanceThreshold(report.acceptance, 0.01);
+  const auto pick = PickAcceptanceThreshold(report.acceptance, kThresholdWrongShare);
   std::printf("%-24s %-13s %9s %13s %12s\n", "preset", "setup", "min scans", "reliable from",
               "mean total");
   for (const auto& s : report.summaries) {
