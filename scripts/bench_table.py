@@ -5,7 +5,7 @@ results that `mapalign_peer_bench --out FILE.json` and `mapalign_pipeline_bench
 Nothing in these tables is typed in: each is printed from those files (python3 stdlib only).
 
 usage: python3 scripts/bench_table.py --table NAME [--peer PEER.json] [--pipeline PIPELINE.json]
-                                     [--before EARLIER_PEER.json]
+                                     [--before EARLIER_PEER.json] [--runs LABEL=PEER.json ...]
 
   run        the runs behind the tables: commit, date (UTC), machine, load average, repeats
   peers      every method on every pair: successes over the repeats, errors of the median-time run,
@@ -22,12 +22,16 @@ usage: python3 scripts/bench_table.py --table NAME [--peer PEER.json] [--pipelin
   estimator  mapalign_pipeline_bench: BM_Estimator (RANSAC and clique on N correspondences)
   compare    mapalign/default in two peer runs (--before OLD.json --peer NEW.json): times as
              min-max over the rounds and errors of the median run, per pair, labelled by commit
+  ab         every mapalign preset in several peer runs (--runs LABEL=FILE ..., e.g. interleaved
+             before / after a change): the median Align time of each run, and whether every run
+             of every round gave the same e_t / e_r (printed once) or "DIFFER"
 
 A ratio > 1 means mapalign is faster. Ranges are min-max over the repeats ("72-78"); a single value
 means the repeats agree to the printed precision.
 """
 import argparse
 import json
+import math
 import statistics
 import sys
 
@@ -329,7 +333,47 @@ def t_compare(args):
                   f"Align [{ac}]", f"incl. map side [{ac}]", f"e_t / e_r [{ac}]"], rows)
 
 
-TABLES = {"run": t_run, "compare": t_compare, "peers": t_peers, "success": t_success, "ratios": t_ratios,
+def t_ab(args):
+    """Each mapalign preset's median Align time per labelled run, and whether all runs agree."""
+    runs = [(label, by_pair_method(load(path))) for label, path in
+            (r.split("=", 1) for r in args.runs)]
+    labels = list(dict.fromkeys(label for label, _ in runs))
+    rows, ratios = [], []
+    for pair, methods in runs[0][1].items():
+        for method in methods:
+            if not method.startswith("mapalign/"):
+                continue
+            per_run = [r.get(pair, {}).get(method, []) for _, r in runs]
+            if not all(per_run):
+                continue
+            if len(labels) == 2:
+                total = {lb: sum(statistics.median(x["time_ms"] for x in rs)
+                                 for (l, _), rs in zip(runs, per_run) if l == lb)
+                         for lb in labels}
+                ratios.append(total[labels[1]] / total[labels[0]])
+            answers = {(fmt(x["e_t_m"], 4), fmt(x["e_r_deg"], 3), x["success"])
+                       for rs in per_run for x in rs}
+            m = median_run(per_run[0])
+            if len(answers) != 1:
+                same = "DIFFER"
+            elif m["e_t_m"] is None:
+                same = "no answer"
+            else:
+                same = f"{m['e_t_m']:.3f} m / {m['e_r_deg']:.2f} deg"
+            rows.append([pair, method.split("/", 1)[1]] +
+                        [f"{statistics.median(x['time_ms'] for x in rs):.0f}" for rs in per_run] +
+                        [same])
+    out = table(["pair", "preset"] + [f"{label} [ms]" for label, _ in runs] +
+                ["e_t / e_r (every run)"], rows)
+    if ratios:
+        gmean = math.exp(sum(math.log(r) for r in ratios) / len(ratios))
+        out += (f"\n\n{labels[1]} / {labels[0]} time (a row's medians summed per label), over the "
+                f"{len(ratios)} rows: geometric mean {gmean:.2f}, range {min(ratios):.2f}-"
+                f"{max(ratios):.2f}.")
+    return out
+
+
+TABLES = {"ab": t_ab, "run": t_run, "compare": t_compare, "peers": t_peers, "success": t_success, "ratios": t_ratios,
           "readme": t_readme, "stages": t_stages, "estimator": t_estimator}
 
 
@@ -339,9 +383,16 @@ def main():
     ap.add_argument("--peer", help="mapalign_peer_bench --out JSON")
     ap.add_argument("--pipeline", help="mapalign_pipeline_bench --benchmark_out JSON")
     ap.add_argument("--before", help="compare: the earlier mapalign_peer_bench JSON")
+    ap.add_argument("--runs", nargs="+", metavar="LABEL=FILE",
+                    help="ab: labelled mapalign_peer_bench JSONs, in the order they ran")
     args = ap.parse_args()
     if args.table == "compare" and not args.before:
         ap.error("--table compare needs --before")
+    if args.table == "ab":
+        if not args.runs or any("=" not in r for r in args.runs):
+            ap.error("--table ab needs --runs LABEL=FILE ...")
+        print(t_ab(args))
+        return 0
     needs = "pipeline" if args.table in ("stages", "estimator") else "peer"
     if args.table != "run" and not getattr(args, needs):
         ap.error(f"--table {args.table} needs --{needs}")
