@@ -39,17 +39,7 @@ void FillParams(const AlignCall& call, v1::AlignParams* p) {
       p->set_estimator(call.estimator);
     }
   }
-  if (call.gravity) {
-    p->mutable_gravity()->set_x(call.gravity->x());
-    p->mutable_gravity()->set_y(call.gravity->y());
-    p->mutable_gravity()->set_z(call.gravity->z());
-  }
-  if (call.prior) {
-    p->mutable_prior()->mutable_position()->set_x(call.prior->position.x());
-    p->mutable_prior()->mutable_position()->set_y(call.prior->position.y());
-    p->mutable_prior()->mutable_position()->set_z(call.prior->position.z());
-    p->mutable_prior()->set_radius(call.prior->radius);
-  }
+  wire::AlignRequestToProto(AlignRequestOf(call), p);
 }
 
 using Clock = std::chrono::steady_clock;

@@ -164,6 +164,20 @@ absl::StatusOr<std::vector<Hypothesis>> HypothesesFromProto(
   return out;
 }
 
+void AlignRequestToProto(const AlignRequest& r, v1::AlignParams* out) {
+  if (r.submap_gravity) {
+    out->mutable_gravity()->set_x(r.submap_gravity->x());
+    out->mutable_gravity()->set_y(r.submap_gravity->y());
+    out->mutable_gravity()->set_z(r.submap_gravity->z());
+  }
+  if (r.prior) {
+    out->mutable_prior()->mutable_position()->set_x(r.prior->position.x());
+    out->mutable_prior()->mutable_position()->set_y(r.prior->position.y());
+    out->mutable_prior()->mutable_position()->set_z(r.prior->position.z());
+    out->mutable_prior()->set_radius(r.prior->radius);
+  }
+}
+
 void TimingsToProto(const StageTimings& t, v1::StageTimings* pt) {
   pt->set_preprocessing(t.preprocessing);
   pt->set_keypoints(t.keypoints);

@@ -65,6 +65,11 @@ absl::StatusOr<Hypothesis> HypothesisFromProto(const v1::Hypothesis& p);
 absl::StatusOr<std::vector<Hypothesis>> HypothesesFromProto(
     const google::protobuf::RepeatedPtrField<v1::Hypothesis>& ps);
 
+/// The request's gravity and prior on the wire, into `out` (the rest of AlignParams is left as
+/// it is; the prior's position stays in the map file's frame). The inverse, which also validates
+/// and moves the prior into the map's frame, is AlignRequestFromProto (proto/convert.h).
+void AlignRequestToProto(const AlignRequest& r, v1::AlignParams* out);
+
 /// `t` on the wire.
 void TimingsToProto(const StageTimings& t, v1::StageTimings* out);
 

@@ -185,6 +185,38 @@ TEST(ConvertTest, EstimatorByEnumOrByNameAndTheyMustAgree) {
             absl::StatusCode::kInvalidArgument);
 }
 
+// The client's AlignRequestToProto and the server's AlignRequestFromProto are inverses, the prior
+// moved by the map's offset on the way in; a request the server would refuse is refused there.
+TEST(ConvertTest, AlignRequestRoundTripsWithTheMapOffset) {
+  AlignRequest r;
+  r.submap_gravity = Eigen::Vector3d(0.1, -0.2, -9.8);
+  r.prior = PositionPrior{Eigen::Vector3d(500.0, 200.0, 30.0), 40.0};
+  v1::AlignParams p;
+  p.set_preset("default");
+  wire::AlignRequestToProto(r, &p);
+  EXPECT_EQ(p.preset(), "default");  // the rest of the params is left alone
+  const Eigen::Vector3d offset(480.0, 190.0, 0.0);
+  auto back = wire::AlignRequestFromProto(p, offset);
+  ASSERT_TRUE(back.ok()) << back.status();
+  ASSERT_TRUE(back->submap_gravity.has_value());
+  EXPECT_EQ(*back->submap_gravity, *r.submap_gravity);
+  ASSERT_TRUE(back->prior.has_value());
+  EXPECT_EQ(back->prior->position, r.prior->position - offset);
+  EXPECT_EQ(back->prior->radius, 40.0);
+
+  v1::AlignParams empty;
+  wire::AlignRequestToProto(AlignRequest{}, &empty);
+  EXPECT_FALSE(empty.has_gravity());
+  EXPECT_FALSE(empty.has_prior());
+
+  AlignRequest bad;
+  bad.prior = PositionPrior{Eigen::Vector3d::Zero(), -1.0};
+  v1::AlignParams q;
+  wire::AlignRequestToProto(bad, &q);
+  EXPECT_EQ(wire::AlignRequestFromProto(q, Eigen::Vector3d::Zero()).status().code(),
+            absl::StatusCode::kInvalidArgument);
+}
+
 TEST(ConvertTest, PosesAndResultsRoundTrip) {
   AlignResult r;
   Hypothesis h;
