@@ -50,6 +50,10 @@ const tools::OptionSpec kIdOpt{"map-id", "ID", "the map (required)"};
 const tools::OptionSpec kJsonOpt{"json", "", "one JSON object on stdout"};
 const tools::OptionSpec kUnitsOpt{"units", "UNIT", "unit of .las files: metres (default) or feet"};
 const tools::OptionSpec kPresetOpt{"preset", "NAME", "per-call preset (must match the map's)"};
+const tools::OptionSpec kGridOpt{"grid", "MODE",
+                                 "the cross-view search: auto, only (the grid alone, descriptor\n"
+                                 "stages skipped: faster on aerial maps) or off (default: the\n"
+                                 "preset's)"};
 const tools::OptionSpec kVoxelOpt{"voxel-size", "M",
                                   "per-call voxel size [m] (default: the map's)"};
 
@@ -132,6 +136,7 @@ tools::ToolSpec ClientSpec() {
         kUnitsOpt,
         {"timeout", "S", "deadline of the call [s] (default 120)"},
         {"estimator", "NAME", "ransac, fgr or clique (default: the preset's)"},
+        kGridOpt,
         {"gravity", "GX,GY,GZ", "the sub-map's gravity in its own frame (4-DoF search)"},
         {"prior", "X,Y,Z,R", "approximate position in the map file's frame and radius R [m]"},
         {"png", "FILE", "a top-down picture of the hypotheses on the fused map"},
@@ -162,6 +167,7 @@ tools::ToolSpec ClientSpec() {
         kVoxelOpt,
         {"max-submap-points", "N",
          "the server thins each sub-map to N points (default 0: its cap)"},
+        kGridOpt,
         {"png", "FILE", "a top-down picture of the last update's hypotheses"},
         kJsonOpt}}};
   for (tools::CommandSpec& c : FusionCommandSpecs()) t.commands.push_back(std::move(c));
@@ -422,6 +428,10 @@ int Localize(RobotClient& client, const std::string& id, const tools::Args& a) {
   LocalizeCall call;
   call.align.preset = a.Get("preset").value_or("");
   call.align.voxel_size = *voxel;
+  call.align.grid_mode = a.Get("grid").value_or("");
+  if (absl::Status s = ValidateCall(call.align); !s.ok()) {
+    return Fail(absl::InvalidArgumentError(absl::StrCat("--", s.message())), false);
+  }
   call.max_submap_points = static_cast<std::size_t>(*max_points);
   const bool json = a.Has("json");
   std::size_t next = 0;
@@ -628,6 +638,10 @@ absl::StatusOr<AlignCall> AlignCallFrom(const tools::Args& a) {
   // The one check of gravity and prior (core/types), here so that bad flags are bad input (2).
   if (absl::Status s = ValidateAlignRequest(AlignRequestOf(call)); !s.ok()) {
     return absl::InvalidArgumentError(absl::StrCat("--gravity / --prior: ", s.message()));
+  }
+  call.grid_mode = a.Get("grid").value_or("");
+  if (absl::Status s = ValidateCall(call); !s.ok()) {
+    return absl::InvalidArgumentError(absl::StrCat("--", s.message()));
   }
   return call;
 }

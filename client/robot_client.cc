@@ -39,6 +39,11 @@ void FillParams(const AlignCall& call, v1::AlignParams* p) {
       p->set_estimator(call.estimator);
     }
   }
+  v1::GridMode grid = v1::GRID_MODE_UNSPECIFIED;
+  if (!call.grid_mode.empty() &&
+      v1::GridMode_Parse("GRID_MODE_" + absl::AsciiStrToUpper(call.grid_mode), &grid)) {
+    p->set_grid_mode(grid);
+  }
   wire::AlignRequestToProto(AlignRequestOf(call), p);
 }
 
@@ -62,6 +67,16 @@ AlignRequest AlignRequestOf(const AlignCall& call) {
   r.submap_gravity = call.gravity;
   r.prior = call.prior;
   return r;
+}
+
+absl::Status ValidateCall(const AlignCall& call) {
+  absl::Status s = ValidateAlignRequest(AlignRequestOf(call));
+  if (s.ok() && !call.grid_mode.empty() && call.grid_mode != "auto" && call.grid_mode != "only" &&
+      call.grid_mode != "off") {
+    s = absl::InvalidArgumentError(
+        absl::StrCat("grid: expected auto, only or off, got '", call.grid_mode, "'"));
+  }
+  return s.ok() ? s : wire::WithReason(s, wire::reason::kBadParams);
 }
 
 std::string ServiceConfigJson(const ChannelOptions& options) {
@@ -256,9 +271,7 @@ absl::StatusOr<v1::MapInfo> RobotClient::WaitForMap(
 
 absl::StatusOr<AlignReply> RobotClient::Align(const std::string& map_id, PointsView submap,
                                               const AlignCall& call) {
-  if (absl::Status s = ValidateAlignRequest(AlignRequestOf(call)); !s.ok()) {
-    return wire::WithReason(s, wire::reason::kBadParams);
-  }
+  if (absl::Status s = ValidateCall(call); !s.ok()) return s;
   absl::StatusOr<AlignReply> reply = absl::UnknownError("not run");
   (void)RetryBusy([&] {  // the last attempt's status is in `reply`
     reply = AlignOnce(map_id, submap, call);
@@ -311,9 +324,7 @@ absl::Status RobotClient::Localize(const std::string& map_id,
                                    const std::function<std::optional<LocalizeScan>()>& next_scan,
                                    const std::function<void(const LocalizeUpdate&)>& on_update,
                                    const LocalizeCall& call) {
-  if (absl::Status s = ValidateAlignRequest(AlignRequestOf(call.align)); !s.ok()) {
-    return wire::WithReason(s, wire::reason::kBadParams);
-  }
+  if (absl::Status s = ValidateCall(call.align); !s.ok()) return s;
   // The scans of attempts that got no update yet, to send again when the session is retried.
   // Touched by the writer thread of one attempt at a time, and between attempts.
   std::vector<LocalizeScan> replay;

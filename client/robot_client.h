@@ -94,12 +94,15 @@ struct RobotClientOptions {
 
 /// Per-request alignment options (empty / unset: the server's and the map's).
 struct AlignCall {
-  std::string preset;                      ///< must match the map's feature parameters if given
-  double voxel_size = 0.0;                 ///< [m]; 0: the map's
-  int max_hypotheses = 0;                  ///< 0: the preset's
-  std::optional<double> min_confidence;    ///< [0,1]
-  std::optional<std::uint64_t> seed;       ///< unset: 42 (as the offline tool)
-  std::string estimator;                   ///< "", "ransac", "fgr" or "clique" ("": the preset's)
+  std::string preset;                    ///< must match the map's feature parameters if given
+  double voxel_size = 0.0;               ///< [m]; 0: the map's
+  int max_hypotheses = 0;                ///< 0: the preset's
+  std::optional<double> min_confidence;  ///< [0,1]
+  std::optional<std::uint64_t> seed;     ///< unset: 42 (as the offline tool)
+  std::string estimator;                 ///< "", "ransac", "fgr" or "clique" ("": the preset's)
+  /// The cross-view grid search: "", "auto", "only" (the grid alone, descriptor stages skipped)
+  /// or "off" ("": the preset's). Another name is refused before sending (BAD_PARAMS).
+  std::string grid_mode;
   std::optional<Eigen::Vector3d> gravity;  ///< sub-map (odometry) frame, from the IMU: 4-DoF
   std::optional<PositionPrior> prior;      ///< map file's frame [m]; restricts the map side
   std::string request_id;                  ///< empty: the server makes one
@@ -108,6 +111,10 @@ struct AlignCall {
 
 /// The gravity and prior of `call` as a core request (what ValidateAlignRequest checks).
 AlignRequest AlignRequestOf(const AlignCall& call);
+
+/// What the client checks of `call` before sending it: ValidateAlignRequest's checks and a known
+/// grid_mode. Errors: INVALID_ARGUMENT with reason BAD_PARAMS.
+absl::Status ValidateCall(const AlignCall& call);
 
 struct AlignReply {
   /// Ranked distinct hypotheses T_map_submap (map file's frame; empty: no confident answer).

@@ -220,6 +220,34 @@ v1::Estimator EstimatorToProto(EstimatorKind kind) {
   return v1::ESTIMATOR_UNSPECIFIED;
 }
 
+v1::GridMode GridModeToProto(CrossViewMode mode) {
+  switch (mode) {
+    case CrossViewMode::kAuto:
+      return v1::GRID_MODE_AUTO;
+    case CrossViewMode::kOnly:
+      return v1::GRID_MODE_ONLY;
+    case CrossViewMode::kOff:
+      return v1::GRID_MODE_OFF;
+  }
+  return v1::GRID_MODE_UNSPECIFIED;
+}
+
+absl::StatusOr<std::optional<CrossViewMode>> GridModeFromProto(const v1::AlignParams& params) {
+  switch (params.grid_mode()) {
+    case v1::GRID_MODE_UNSPECIFIED:
+      return std::nullopt;
+    case v1::GRID_MODE_AUTO:
+      return CrossViewMode::kAuto;
+    case v1::GRID_MODE_ONLY:
+      return CrossViewMode::kOnly;
+    case v1::GRID_MODE_OFF:
+      return CrossViewMode::kOff;
+    default:
+      return absl::InvalidArgumentError(
+          absl::StrCat("unknown grid_mode ", static_cast<int>(params.grid_mode())));
+  }
+}
+
 absl::StatusOr<std::optional<EstimatorKind>> EstimatorFromProto(const v1::AlignParams& params) {
   std::optional<EstimatorKind> by_name;
   if (!params.estimator().empty()) {

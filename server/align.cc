@@ -85,6 +85,18 @@ absl::StatusOr<RequestedAlignment> CheckedRequest(const v1::AlignParams& p, cons
   } else if (kind->has_value()) {
     o->estimator = **kind;
   }
+  if (auto mode = wire::GridModeFromProto(p); !mode.ok()) {
+    return mode.status();
+  } else if (mode->has_value()) {
+    o->crossview.mode = **mode;
+  }
+  if (o->crossview.mode == CrossViewMode::kOnly && map.index != nullptr &&
+      map.index->bev() == nullptr) {
+    return wire::WithReason(
+        absl::FailedPreconditionError(absl::StrFormat(
+            "grid_mode ONLY: map '%s' is indexed without the cross-view grid", map.id)),
+        wire::reason::kParamsMismatch, {{"map_id", map.id}});
+  }
   auto request = wire::AlignRequestFromProto(p, map.offset);
   if (!request.ok()) return request.status();
   return RequestedAlignment{std::move(*o), std::move(*request)};

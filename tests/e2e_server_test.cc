@@ -152,6 +152,16 @@ TEST_F(E2eTest, ClientAlignMatchesOfflineRegister) {
   EXPECT_EQ(std::count(missing.err.begin(), missing.err.end(), '\n'), 1) << missing.err;
   const CommandRun no_flag = Client(port, "align --map-id site");
   EXPECT_EQ(no_flag.exit_code, 2);
+  const CommandRun bad_grid =
+      Client(port, "align --map-id site --grid sometimes --submap " + dir_ + "/sub.pcd");
+  EXPECT_EQ(bad_grid.exit_code, 2) << bad_grid.err;
+  EXPECT_NE(bad_grid.err.find("--grid: expected auto, only or off"), std::string::npos)
+      << bad_grid.err;
+  const CommandRun grid_only =
+      Client(port, "align --map-id site --grid only --json --submap " + dir_ + "/sub.pcd");
+  ASSERT_EQ(grid_only.exit_code, 0) << grid_only.err;
+  EXPECT_EQ(nlohmann::json::parse(grid_only.out)["diagnostics"]["correspondences"], 0)
+      << grid_only.out;
   const CommandRun other =
       Client(port, "align --map-id site --preset shot --submap " + dir_ + "/sub.pcd");
   EXPECT_EQ(other.exit_code, 3) << other.err;  // FAILED_PRECONDITION: the map's parameters differ

@@ -297,6 +297,43 @@ TEST_F(ServiceTest, AlignTakesEstimatorGravityAndPrior) {
   }
 }
 
+// The grid mode on the wire: "only" skips the descriptor stages (no correspondences, no descriptor
+// time) and still finds the pose from the grid; "off" runs no grid search; an unknown mode is
+// refused by the client and, sent raw, by the server (BAD_PARAMS).
+TEST_F(ServiceTest, AlignTakesTheGridMode) {
+  client::AlignCall only;
+  only.grid_mode = "only";
+  only.gravity = truth_->linear().transpose() * Eigen::Vector3d(0, 0, -9.81);  // the robot's IMU
+  only.min_confidence = 0.0;
+  auto grid = client_->Align("site", **submap_, only);
+  ASSERT_TRUE(grid.ok()) << grid.status();
+  EXPECT_EQ(grid->diagnostics.correspondences(), 0u);
+  EXPECT_EQ(grid->timings_ms.descriptors, 0.0);
+  EXPECT_GT(grid->diagnostics.grid_candidates(), 0u);
+  ASSERT_FALSE(grid->hypotheses.empty());
+  const PoseError e = ComputePoseError(grid->hypotheses[0].T_map_submap, *truth_);
+  EXPECT_LT(e.translation, 0.3);
+  EXPECT_LT(e.rotation, 2.0 * M_PI / 180.0);
+
+  client::AlignCall off;
+  off.grid_mode = "off";
+  auto descriptors = client_->Align("site", **submap_, off);
+  ASSERT_TRUE(descriptors.ok()) << descriptors.status();
+  EXPECT_EQ(descriptors->diagnostics.grid_candidates(), 0u);
+  EXPECT_GT(descriptors->diagnostics.correspondences(), 0u);
+
+  client::AlignCall bad;
+  bad.grid_mode = "sometimes";
+  const absl::Status refused = client_->Align("site", **submap_, bad).status();
+  EXPECT_EQ(refused.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(wire::ErrorReason(refused), wire::reason::kBadParams);
+  std::vector<v1::AlignRequest> raw = Stream("site", **submap_);
+  raw.front().mutable_header()->mutable_params()->set_grid_mode(static_cast<v1::GridMode>(42));
+  const absl::Status st = wire::FromGrpcStatus(RawAlign(raw));
+  EXPECT_EQ(st.code(), absl::StatusCode::kInvalidArgument) << st;
+  EXPECT_EQ(wire::ErrorReason(st), wire::reason::kBadParams);
+}
+
 TEST_F(ServiceTest, AlignRecoversTheTruthAndMatchesTheLibrary) {
   client::AlignCall call;
   call.request_id = "test-42";

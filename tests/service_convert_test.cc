@@ -217,6 +217,22 @@ TEST(ConvertTest, AlignRequestRoundTripsWithTheMapOffset) {
             absl::StatusCode::kInvalidArgument);
 }
 
+TEST(ConvertTest, GridModeRoundTripsAndUnknownValuesAreRefused) {
+  v1::AlignParams p;
+  auto none = wire::GridModeFromProto(p);
+  ASSERT_TRUE(none.ok());
+  EXPECT_FALSE(none->has_value());  // the preset's
+  for (const CrossViewMode m : {CrossViewMode::kAuto, CrossViewMode::kOnly, CrossViewMode::kOff}) {
+    p.set_grid_mode(wire::GridModeToProto(m));
+    auto back = wire::GridModeFromProto(p);
+    ASSERT_TRUE(back.ok()) << back.status();
+    ASSERT_TRUE(back->has_value());
+    EXPECT_EQ(**back, m);
+  }
+  p.set_grid_mode(static_cast<v1::GridMode>(42));  // a newer client's value
+  EXPECT_EQ(wire::GridModeFromProto(p).status().code(), absl::StatusCode::kInvalidArgument);
+}
+
 TEST(ConvertTest, PosesAndResultsRoundTrip) {
   AlignResult r;
   Hypothesis h;

@@ -7,7 +7,8 @@ usage: python3 -m mapalign [--server HOST:PORT] [--token T | --token-file F] [--
   upload --map-id ID --map FILE                     (.pcd or .ply)
   align --map-id ID --submap FILE [--preset P] [--voxel-size M] [--max-hypotheses N]
         [--min-confidence C] [--seed N] [--estimator ransac|fgr|clique] [--gravity X,Y,Z]
-        [--prior X,Y,Z,R] [--timeout S] [--json]    --json prints what `mapalign-client align
+        [--prior X,Y,Z,R] [--grid auto|only|off] [--timeout S] [--json]
+                                                    --json prints what `mapalign-client align
                                                     --json` prints
 Exit codes as mapalign-client's: 0 done, 2 bad input (flags, file, or refused by the server as
 invalid, unknown or unauthorised), 3 the server or the network failed.
@@ -66,6 +67,7 @@ def _parser():
     a.add_argument("--estimator", choices=["ransac", "fgr", "clique"])
     a.add_argument("--gravity", type=_numbers(3))
     a.add_argument("--prior", type=_numbers(4))
+    a.add_argument("--grid", choices=["auto", "only", "off"])
     a.add_argument("--timeout", type=float, default=120.0)
     a.add_argument("--json", action="store_true")
     return ap
@@ -111,7 +113,7 @@ def _run(args):
             r = c.align(points, args.map_id, preset=args.preset, voxel_size=args.voxel_size,
                         max_hypotheses=args.max_hypotheses, min_confidence=args.min_confidence,
                         seed=args.seed, estimator=args.estimator, gravity=args.gravity,
-                        prior=args.prior)
+                        prior=args.prior, grid=args.grid)
             if args.json:
                 print(json.dumps(r.to_json(), separators=(",", ":"), sort_keys=True))
                 return 0

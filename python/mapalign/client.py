@@ -391,7 +391,7 @@ class Client:
 
     @staticmethod
     def _params(preset=None, voxel_size=None, max_hypotheses=None, min_confidence=None, seed=None,
-                estimator=None, gravity=None, prior=None):
+                estimator=None, gravity=None, prior=None, grid=None):
         p = pb.AlignParams(preset=preset or "", voxel_size=voxel_size or 0.0,
                            max_hypotheses=max_hypotheses or 0)
         if estimator:
@@ -400,6 +400,12 @@ class Client:
                 p.estimator_kind = pb.Estimator.Value(name)
             else:  # the server refuses it, naming the accepted ones
                 p.estimator = str(estimator)
+        if grid:
+            name = "GRID_MODE_" + str(grid).upper()
+            if name not in pb.GridMode.keys() or name == "GRID_MODE_UNSPECIFIED":
+                raise MapAlignError(grpc.StatusCode.INVALID_ARGUMENT,
+                                    f"grid: expected auto, only or off, got {grid!r}")
+            p.grid_mode = pb.GridMode.Value(name)
         if min_confidence is not None:
             p.min_confidence = float(min_confidence)
         if seed is not None:
@@ -420,7 +426,8 @@ class Client:
 
         params: preset, voxel_size [m], max_hypotheses, min_confidence [0,1], seed, estimator
         ("ransac", "fgr", "clique"), gravity (x, y, z in the sub-map frame), prior (x, y, z, radius
-        in the map file's frame [m]). Raises MapAlignError (INVALID_ARGUMENT for a bad sub-map,
+        in the map file's frame [m]), grid ("auto", "only": the cross-view grid alone, the
+        descriptor stages skipped, or "off"; unset: the preset's). Raises MapAlignError (INVALID_ARGUMENT for a bad sub-map,
         NOT_FOUND for an unknown map, ...)."""
         pts, _ = wire.as_points(points)
         if len(pts) == 0:

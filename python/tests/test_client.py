@@ -178,6 +178,14 @@ def test_bad_input_raises_with_the_status(server):
             c.align(np.random.default_rng(1).normal(size=(2000, 3)), "site", estimator="teaser")
         assert e.value.code == grpc.StatusCode.INVALID_ARGUMENT
         assert "ransac, fgr, clique" in str(e.value)
+        # The grid mode goes as the wire enum; an unknown one is refused before sending.
+        with pytest.raises(mapalign.MapAlignError) as e:
+            c.align(np.random.default_rng(1).normal(size=(2000, 3)), "site", grid="sometimes")
+        assert e.value.code == grpc.StatusCode.INVALID_ARGUMENT
+        assert "auto, only or off" in str(e.value)
+        pb = mapalign.client.pb
+        assert c._params(grid="only").grid_mode == pb.GRID_MODE_ONLY
+        assert c._params().grid_mode == pb.GRID_MODE_UNSPECIFIED
         with pytest.raises(ValueError):
             c.align(np.zeros((5, 2)), "site")
     with mapalign.Client("127.0.0.1:1", timeout=5) as c:
