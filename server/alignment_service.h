@@ -18,7 +18,8 @@ struct RequestedAlignment {
 };
 
 /// The request's alignment. Errors: FAILED_PRECONDITION (PARAMS_MISMATCH) when the feature
-/// parameters differ from the map's; INVALID_ARGUMENT (BAD_PARAMS) for bad values.
+/// parameters differ from the map's, or for grid_mode ONLY on a map indexed without the grid;
+/// INVALID_ARGUMENT (BAD_PARAMS) for bad values.
 absl::StatusOr<RequestedAlignment> RequestAlignment(const v1::AlignParams& p,
                                                     const MapSnapshot& map,
                                                     const ServerOptions& server);

@@ -23,6 +23,7 @@
 #include "core/sim/scene.h"
 #include "core/util/version.h"
 #include "proto/convert.h"
+#include "server/alignment_service.h"
 #include "server/server.h"
 #include "tests/metrics_scrape.h"
 #include "tests/test_paths.h"
@@ -327,6 +328,25 @@ TEST_F(ServiceTest, AlignTakesTheGridMode) {
   const absl::Status refused = client_->Align("site", **submap_, bad).status();
   EXPECT_EQ(refused.code(), absl::StatusCode::kInvalidArgument);
   EXPECT_EQ(wire::ErrorReason(refused), wire::reason::kBadParams);
+  // ONLY on a map indexed without the grid (a paper preset's): refused before anything runs.
+  auto fpfh = MakePreset("fpfh");
+  ASSERT_TRUE(fpfh.ok()) << fpfh.status();
+  auto index = MapIndex::Build(**submap_, *fpfh);
+  ASSERT_TRUE(index.ok()) << index.status();
+  ASSERT_EQ(index->bev(), nullptr);
+  server::MapSnapshot no_grid;
+  no_grid.id = "no-grid";
+  no_grid.state = server::MapState::kReady;
+  no_grid.info = index->info();
+  no_grid.index = std::make_shared<const MapIndex>(std::move(*index));
+  v1::AlignParams params;
+  EXPECT_TRUE(server::RequestAlignment(params, no_grid, server::ServerOptions()).ok());
+  params.set_grid_mode(v1::GRID_MODE_ONLY);
+  const absl::Status mismatch =
+      server::RequestAlignment(params, no_grid, server::ServerOptions()).status();
+  EXPECT_EQ(mismatch.code(), absl::StatusCode::kFailedPrecondition) << mismatch;
+  EXPECT_EQ(wire::ErrorReason(mismatch), wire::reason::kParamsMismatch);
+
   std::vector<v1::AlignRequest> raw = Stream("site", **submap_);
   raw.front().mutable_header()->mutable_params()->set_grid_mode(static_cast<v1::GridMode>(42));
   const absl::Status st = wire::FromGrpcStatus(RawAlign(raw));
