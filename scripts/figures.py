@@ -67,6 +67,8 @@ GENERATED = {
     "docs/eval/crossview/tables.md":
         "python3 scripts/crossview_table.py docs/eval/crossview --with docs/eval/crossview-presets "
         "--with docs/eval/crossview-peer --stdout",
+    "docs/eval/crossview-grid/tables.md":
+        "python3 scripts/crossview_table.py docs/eval/crossview-grid --stdout",
 }
 for _d in ["outdoor", "indoor", "autzen", "issue8-outdoor", "issue8-indoor", "issue8-autzen"]:
     GENERATED[f"docs/eval/{_d}/tables.md"] = \
