@@ -6,7 +6,7 @@ add_executable(mapalign_pipeline_bench pipeline_bench.cc)
 target_link_libraries(mapalign_pipeline_bench PRIVATE mapalign::core benchmark::benchmark)
 mapalign_set_warnings(mapalign_pipeline_bench)
 
-# Cross-view diagnostics for one sub-map with a known pose (docs/evaluation.md, issue #16).
+# Cross-view diagnostics for one sub-map with a known pose (docs/evaluation.md).
 add_executable(mapalign_crossview_probe crossview_probe.cc)
 target_link_libraries(mapalign_crossview_probe PRIVATE mapalign::core nlohmann_json::nlohmann_json)
 mapalign_set_warnings(mapalign_crossview_probe)

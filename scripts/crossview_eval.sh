@@ -1,10 +1,10 @@
 #!/bin/bash
-# The cross-view evaluation (issue #16): ground LiDAR runs over a real airborne tile, registered
-# into the tile itself (airborne LiDAR), into a photogrammetry-like map of it, and into synthetic
-# aerial sites (the outdoor site's camera-made map, and the same site surveyed by airborne LiDAR:
-# "als", a seed the confidence model's fit never saw); the new default against the same preset
-# without the grid search (the previous default); then negatives (sub-maps registered into another
-# site's map).
+# The cross-view evaluation (docs/evaluation.md): ground LiDAR runs over a real airborne tile,
+# registered into the tile itself (airborne LiDAR), into a photogrammetry-like map of it, and into
+# synthetic aerial sites (the outdoor site's camera-made map, and the same site surveyed by
+# airborne LiDAR: "als", a seed the confidence model's fit never saw); the default against the
+# same preset without the grid search; then negatives (sub-maps registered into another site's
+# map).
 # Raw results go to OUT (default docs/eval/crossview); scripts/crossview_table.py renders them.
 #
 # The same sub-maps then go to the paper's 11 presets (OUT-presets/, PRESETS=0 skips) and to the

@@ -1,5 +1,5 @@
 #!/bin/bash
-# Cross-view diagnostics (docs/evaluation.md, issue #16): for sub-maps of the tile runs made by
+# Cross-view diagnostics (docs/evaluation.md): for sub-maps of the tile runs made by
 # scripts/crossview_eval.sh, how the grid score and the 3-D pre-score rank the right pose, and how
 # the grids agree at it (bench/crossview_probe.cc). Writes OUT/<run>-k<K>.txt.
 #

@@ -1,6 +1,6 @@
 #!/usr/bin/python3
-"""Ranking study of the cross-view candidates (issue #16): how often each rule for ranking the
-refined candidates of one sub-map puts a right one (3 m / 5 deg) first.
+"""Ranking study of the cross-view candidates (docs/evaluation.md): how often each rule for
+ranking the refined candidates of one sub-map puts a right one (3 m / 5 deg) first.
 
 The candidates come from `mapalign eval --all-candidates` (every grid candidate refined in full,
 every distinct hypothesis returned with its scores); `extract` turns those results.json files into

@@ -1,8 +1,8 @@
 #!/usr/bin/python3
 """Tables of docs/evaluation.md, "Odometry drift and map scale error", from `mapalign eval` runs.
 
-Each results.json is one outdoor run (the same seed and trials): the issue #8 run without error,
-the drift run and the scale run; a row per configuration (PRESETS) and run.
+Each results.json is one outdoor run (the same seed and trials): the run without drift or scale
+error, the drift run and the scale run; a row per configuration (PRESETS) and run.
 usage: python3 scripts/drift_table.py --table II|trials RESULTS.json...
   II      Table II cells (first reliable k) for each set-up
   trials  success share per k on the full map (complex), successes and wrong answers over every

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The load table of docs/benchmarks.md (issue #6): mapalign-load against a real mapalign-server on
+# The load table of docs/benchmarks.md: mapalign-load against a real mapalign-server on
 # loopback for every concurrency C and sub-map size, one server start per cell (warm from the
 # feature cache) so that its peak memory (VmHWM) is the cell's own.
 #   bash scripts/load_bench.sh            # ~10 min on 2 cores; writes out/load-bench/{table.md,*.json}

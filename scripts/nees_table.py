@@ -1,7 +1,7 @@
 #!/usr/bin/python3
-"""Consistency of the hypotheses' covariance (issue #17): the NEES e^T cov^-1 e of each right best
-answer (3 m / 5 deg) of `mapalign eval` runs. A consistent 6-DoF covariance gives a NEES that
-follows chi-square with 6 degrees of freedom: median 5.35, 95 % of them under 12.59.
+"""Consistency of the hypotheses' covariance (docs/evaluation.md): the NEES e^T cov^-1 e of each
+right best answer (3 m / 5 deg) of `mapalign eval` runs. A consistent 6-DoF covariance gives a
+NEES that follows chi-square with 6 degrees of freedom: median 5.35, 95 % of them under 12.59.
 
 usage: python3 scripts/nees_table.py EVAL_DIR...   (each with a results.json)
 """
