@@ -427,8 +427,9 @@ class Client:
         params: preset, voxel_size [m], max_hypotheses, min_confidence [0,1], seed, estimator
         ("ransac", "fgr", "clique"), gravity (x, y, z in the sub-map frame), prior (x, y, z, radius
         in the map file's frame [m]), grid ("auto", "only": the cross-view grid alone, the
-        descriptor stages skipped, or "off"; unset: the preset's). Raises MapAlignError (INVALID_ARGUMENT for a bad sub-map,
-        NOT_FOUND for an unknown map, ...)."""
+        descriptor stages skipped, or "off"; unset: the preset's). Raises MapAlignError
+        (INVALID_ARGUMENT for a bad sub-map or an unknown grid mode, NOT_FOUND for an unknown map,
+        ...)."""
         pts, _ = wire.as_points(points)
         if len(pts) == 0:
             raise MapAlignError(grpc.StatusCode.INVALID_ARGUMENT, "the sub-map has no finite point")
