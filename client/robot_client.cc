@@ -21,6 +21,16 @@
 namespace mapalign::client {
 namespace {
 
+// The wire enum a grid-mode name ("auto", "only", "off") stands for; none for another name.
+std::optional<v1::GridMode> GridModeByName(const std::string& name) {
+  v1::GridMode mode = v1::GRID_MODE_UNSPECIFIED;
+  if (!v1::GridMode_Parse("GRID_MODE_" + absl::AsciiStrToUpper(name), &mode) ||
+      mode == v1::GRID_MODE_UNSPECIFIED) {
+    return std::nullopt;
+  }
+  return mode;
+}
+
 // The request's AlignParams from the call's options.
 void FillParams(const AlignCall& call, v1::AlignParams* p) {
   p->set_preset(call.preset);
@@ -39,10 +49,8 @@ void FillParams(const AlignCall& call, v1::AlignParams* p) {
       p->set_estimator(call.estimator);
     }
   }
-  v1::GridMode grid = v1::GRID_MODE_UNSPECIFIED;
-  if (!call.grid_mode.empty() &&
-      v1::GridMode_Parse("GRID_MODE_" + absl::AsciiStrToUpper(call.grid_mode), &grid)) {
-    p->set_grid_mode(grid);
+  if (!call.grid_mode.empty()) {
+    if (auto grid = GridModeByName(call.grid_mode)) p->set_grid_mode(*grid);
   }
   wire::AlignRequestToProto(AlignRequestOf(call), p);
 }
@@ -71,8 +79,7 @@ AlignRequest AlignRequestOf(const AlignCall& call) {
 
 absl::Status ValidateCall(const AlignCall& call) {
   absl::Status s = ValidateAlignRequest(AlignRequestOf(call));
-  if (s.ok() && !call.grid_mode.empty() && call.grid_mode != "auto" && call.grid_mode != "only" &&
-      call.grid_mode != "off") {
+  if (s.ok() && !call.grid_mode.empty() && !GridModeByName(call.grid_mode)) {
     s = absl::InvalidArgumentError(
         absl::StrCat("grid: expected auto, only or off, got '", call.grid_mode, "'"));
   }

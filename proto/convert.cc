@@ -220,18 +220,6 @@ v1::Estimator EstimatorToProto(EstimatorKind kind) {
   return v1::ESTIMATOR_UNSPECIFIED;
 }
 
-v1::GridMode GridModeToProto(CrossViewMode mode) {
-  switch (mode) {
-    case CrossViewMode::kAuto:
-      return v1::GRID_MODE_AUTO;
-    case CrossViewMode::kOnly:
-      return v1::GRID_MODE_ONLY;
-    case CrossViewMode::kOff:
-      return v1::GRID_MODE_OFF;
-  }
-  return v1::GRID_MODE_UNSPECIFIED;
-}
-
 absl::StatusOr<std::optional<CrossViewMode>> GridModeFromProto(const v1::AlignParams& params) {
   switch (params.grid_mode()) {
     case v1::GRID_MODE_UNSPECIFIED:

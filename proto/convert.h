@@ -92,9 +92,6 @@ v1::Estimator EstimatorToProto(EstimatorKind kind);
 /// that differ.
 absl::StatusOr<std::optional<EstimatorKind>> EstimatorFromProto(const v1::AlignParams& params);
 
-/// The wire enum of `mode`.
-v1::GridMode GridModeToProto(CrossViewMode mode);
-
 /// The cross-view mode `params` asks for, or none (the preset's). Errors: INVALID_ARGUMENT for an
 /// unknown enum value.
 absl::StatusOr<std::optional<CrossViewMode>> GridModeFromProto(const v1::AlignParams& params);

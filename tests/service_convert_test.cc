@@ -217,17 +217,21 @@ TEST(ConvertTest, AlignRequestRoundTripsWithTheMapOffset) {
             absl::StatusCode::kInvalidArgument);
 }
 
-TEST(ConvertTest, GridModeRoundTripsAndUnknownValuesAreRefused) {
+TEST(ConvertTest, GridModeFromTheWireAndUnknownValuesAreRefused) {
   v1::AlignParams p;
   auto none = wire::GridModeFromProto(p);
   ASSERT_TRUE(none.ok());
   EXPECT_FALSE(none->has_value());  // the preset's
-  for (const CrossViewMode m : {CrossViewMode::kAuto, CrossViewMode::kOnly, CrossViewMode::kOff}) {
-    p.set_grid_mode(wire::GridModeToProto(m));
+  const std::pair<v1::GridMode, CrossViewMode> modes[] = {
+      {v1::GRID_MODE_AUTO, CrossViewMode::kAuto},
+      {v1::GRID_MODE_ONLY, CrossViewMode::kOnly},
+      {v1::GRID_MODE_OFF, CrossViewMode::kOff}};
+  for (const auto& [wire_mode, mode] : modes) {
+    p.set_grid_mode(wire_mode);
     auto back = wire::GridModeFromProto(p);
     ASSERT_TRUE(back.ok()) << back.status();
     ASSERT_TRUE(back->has_value());
-    EXPECT_EQ(**back, m);
+    EXPECT_EQ(**back, mode);
   }
   p.set_grid_mode(static_cast<v1::GridMode>(42));  // a newer client's value
   EXPECT_EQ(wire::GridModeFromProto(p).status().code(), absl::StatusCode::kInvalidArgument);
