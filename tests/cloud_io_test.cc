@@ -193,6 +193,11 @@ TEST_F(CloudIoTest, CorruptAndEmptyFilesAreInvalidWithThePath) {
       {"nosize.pcd",
        "VEMSION M.7\nFIELDS x y z\n4 4\nTYPE F A F\nCOU3T 1 1 1\nWIDTH 6\nHEIGHT 1\n"
        "POINTS 4FDATA binary\n0123456789ab"},
+      // A header whose COUNT promises gigabytes for 3 points: PCL allocates them before reading
+      // (tests/fuzz/fuzz_pcd found it: out of memory).
+      {"hugecount.pcd",
+       "VERSION .7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1888888888 1 1\nWIDTH 3\n"
+       "HEIGHT 1\nPOINTS 3\nDATA binary\n0123456789ab"},
       {"badcount.pcd",
        "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 2\nHEIGHT 3\n"
        "POINTS 1\nDATA binary\n0123456789ab"},

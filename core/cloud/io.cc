@@ -150,10 +150,15 @@ absl::Status MalformedPcd(const std::string& path, absl::string_view why) {
 }
 
 // What a PCD header declares, as far as CheckPcdHeader needs it.
+// Bytes of one PCD point at most (PCL's point_step): generous for descriptor clouds (SHOT: 352
+// floats), and small enough that the bound below cannot overflow.
+constexpr std::uint64_t kMaxPcdPointBytes = 1 << 20;
+
 struct PcdHeader {
   std::vector<std::string> fields, sizes, types, counts;
   std::uint64_t width = 0, height = 1, points = 0;
   bool has_width = false, has_points = false, has_data = false;
+  std::string data;  ///< ascii, binary or binary_compressed
 };
 
 // Takes the header line `key values...` into *header. Errors: a malformed value or an unknown key.
@@ -184,6 +189,7 @@ absl::Status ParsePcdLine(const std::string& key, const std::vector<std::string>
         (values[0] != "ascii" && values[0] != "binary" && values[0] != "binary_compressed")) {
       return MalformedPcd(path, "DATA");
     }
+    header->data = values[0];
     header->has_data = true;
   } else if (key != "VERSION" && key != "VIEWPOINT") {
     // Cut: the "key" of a garbage file can be megabytes long, and it ends up in logs.
@@ -214,8 +220,10 @@ absl::Status ParsePcdHeader(std::istringstream* lines, const std::string& path, 
 }
 
 // Checks that the header's fields agree in number with their sizes, types and counts, that each
-// field's type is one PCL reads, and that WIDTH, DATA and POINTS are consistent.
-absl::Status CheckPcdFields(const PcdHeader& header, const std::string& path) {
+// field's type is one PCL reads, that WIDTH, DATA and POINTS are consistent, and that the points
+// it promises fit in a file of file_bytes.
+absl::Status CheckPcdFields(const PcdHeader& header, std::uint64_t file_bytes,
+                            const std::string& path) {
   const std::vector<std::string>& fields = header.fields;
   if (fields.empty()) return MalformedPcd(path, "no FIELDS");
   if (header.sizes.size() != fields.size() || header.types.size() != fields.size()) {
@@ -224,6 +232,7 @@ absl::Status CheckPcdFields(const PcdHeader& header, const std::string& path) {
   if (!header.counts.empty() && header.counts.size() != fields.size()) {
     return MalformedPcd(path, "COUNT");
   }
+  std::uint64_t point_bytes = 0;  // PCL's point_step
   for (std::size_t i = 0; i < fields.size(); ++i) {
     const std::string& t = header.types[i];
     const std::string& z = header.sizes[i];
@@ -235,10 +244,26 @@ absl::Status CheckPcdFields(const PcdHeader& header, const std::string& path) {
     if (!header.counts.empty() && (!ParseCount(header.counts[i], &count) || count == 0)) {
       return MalformedPcd(path, "COUNT");
     }
+    point_bytes += count * static_cast<std::uint64_t>(z[0] - '0');
+    if (point_bytes > kMaxPcdPointBytes) return MalformedPcd(path, "COUNT");
   }
   if (!header.has_width || !header.has_data) return MalformedPcd(path, "no WIDTH or DATA");
   if (header.has_points && header.points != header.width * header.height) {
     return MalformedPcd(path, "POINTS != WIDTH * HEIGHT");
+  }
+  // PCL allocates the whole cloud from the header before it reads any point, so a header that
+  // promises more than the file can hold would allocate gigabytes. Binary points are stored as
+  // they are; an ascii value takes at least 2 characters for at most 8 bytes; LZF expands at
+  // most about 100-fold.
+  const std::uint64_t bound = header.data == "binary"  ? file_bytes
+                              : header.data == "ascii" ? 4 * file_bytes
+                                                       : 128 * file_bytes;
+  if (header.height > 0 && header.width > UINT64_MAX / header.height) {
+    return MalformedPcd(path, "WIDTH * HEIGHT");
+  }
+  const std::uint64_t points = header.width * header.height;
+  if (points > 0 && point_bytes > bound / points) {
+    return MalformedPcd(path, "more points than the file holds");
   }
   return absl::OkStatus();
 }
@@ -278,7 +303,10 @@ absl::Status CheckPcdHeader(const std::string& path) {
   std::istringstream lines(head);
   PcdHeader header;
   if (absl::Status s = ParsePcdHeader(&lines, path, &header); !s.ok()) return s;
-  if (absl::Status s = CheckPcdFields(header, path); !s.ok()) return s;
+  std::error_code ec;
+  const std::uint64_t file_bytes = std::filesystem::file_size(path, ec);
+  if (ec) return absl::InvalidArgumentError(absl::StrCat("cannot stat ", path, ": ", ec.message()));
+  if (absl::Status s = CheckPcdFields(header, file_bytes, path); !s.ok()) return s;
   return CheckPcdDataStart(&lines, path);
 }
 
