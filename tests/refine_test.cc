@@ -3,6 +3,7 @@
 #include <pcl/registration/icp.h>
 
 #include <cmath>
+#include <limits>
 #include <vector>
 
 #include "core/cloud/filters.h"
@@ -137,6 +138,68 @@ TEST_F(RefineTest, ScoreIsFullOnItselfAndLowWhenShifted) {
   Eigen::Isometry3d far = Eigen::Isometry3d::Identity();
   far.translation() = Eigen::Vector3d(0, 0, 30.0);
   EXPECT_EQ(surface_->Score(*cloud_, far, 0.05).matched, 0);
+}
+
+// Score's counts against a brute-force nearest neighbour: the search is bounded by the distances
+// it counts, and a point exactly at a bound is still counted.
+TEST(Score, EqualsABruteForceNearestNeighbour) {
+  auto map = std::make_shared<Cloud>();
+  auto normals = std::make_shared<NormalCloud>();
+  for (int i = 0; i < 30; ++i) {  // a plane at z = 0 and a wall at x = 0, 1 m apart
+    for (int j = 0; j < 30; ++j) {
+      map->push_back(PointT(1.0f * i, 1.0f * j, 0.0f));
+      normals->push_back(pcl::Normal(0.0f, 0.0f, 1.0f));
+      map->push_back(PointT(0.0f, 1.0f * i, 1.0f + 1.0f * j));
+      normals->push_back(pcl::Normal(1.0f, 0.0f, 0.0f));
+    }
+  }
+  auto surface = MapSurface::Build(map, normals);
+  ASSERT_TRUE(surface.ok()) << surface.status();
+  Cloud source;
+  // Exactly at the inlier distance (0.5 m) and at the near distance (2.5 x 0.5 m) of a point.
+  source.push_back(PointT(10.0f, 10.0f, 0.5f));
+  source.push_back(PointT(10.0f, 10.0f, 1.25f));
+  for (int k = 0; k < 400; ++k) {  // spread over and beyond both surfaces
+    source.push_back(PointT(std::fmod(0.37f * k, 32.0f) - 1.0f, std::fmod(0.53f * k, 31.0f),
+                            std::fmod(0.29f * k, 4.0f) - 0.5f));
+  }
+  const double inlier = 0.5, near = 2.5;
+  int matched = 0, near_count = 0, on_plane = 0, structure = 0;
+  for (const PointT& q : source) {
+    double best = std::numeric_limits<double>::infinity();
+    std::size_t at = 0;
+    for (std::size_t i = 0; i < map->size(); ++i) {
+      const double d = ((*map)[i].getVector3fMap() - q.getVector3fMap()).squaredNorm();
+      if (d < best) {
+        best = d;
+        at = i;
+      }
+    }
+    const Eigen::Vector3f n = (*normals)[at].getNormalVector3fMap();
+    if (best <= near * near * inlier * inlier) {
+      ++near_count;
+      if (std::abs(n.dot(q.getVector3fMap() - (*map)[at].getVector3fMap())) <= inlier) ++on_plane;
+    }
+    if (best <= inlier * inlier) {
+      ++matched;
+      if (std::abs(n.z()) < 0.7071f) ++structure;
+    }
+  }
+  const OverlapScore s = (*surface)->Score(source, Eigen::Isometry3d::Identity(), inlier, near);
+  const double n = static_cast<double>(source.size());
+  EXPECT_EQ(s.matched, matched);
+  EXPECT_DOUBLE_EQ(s.near, std::max(near_count, matched) / n);
+  EXPECT_DOUBLE_EQ(s.plane_overlap, on_plane / n);
+  EXPECT_DOUBLE_EQ(s.structure, structure / n);
+  EXPECT_GT(matched, 2);
+  EXPECT_LT(near_count, static_cast<int>(source.size()));  // some are beyond either bound
+  // The two placed points: the first within the inlier distance, the second only near.
+  Cloud two;
+  two.push_back(source[0]);
+  two.push_back(source[1]);
+  const OverlapScore t = (*surface)->Score(two, Eigen::Isometry3d::Identity(), inlier, near);
+  EXPECT_EQ(t.matched, 1);
+  EXPECT_DOUBLE_EQ(t.near, 1.0);
 }
 
 // On a scene of boxes every direction is constrained: a small, symmetric, positive definite

@@ -8,6 +8,7 @@
 #include <algorithm>
 #include <cmath>
 #include <flann/flann.hpp>
+#include <limits>
 
 #include "absl/strings/str_cat.h"
 #include "core/refine/pose_covariance.h"
@@ -18,10 +19,35 @@ using PointN = pcl::PointNormal;
 
 namespace {
 
+// The nearest point within a bound, for FLANN's tree search: a point replaces the best only when
+// strictly nearer (as FLANN's own k = 1 result set), and the bound prunes the search from the
+// start.
+class NearestWithin : public flann::ResultSet<float> {
+ public:
+  explicit NearestWithin(float bound) : best_(bound) {}
+  bool full() const override { return true; }
+  void addPoint(float dist, std::size_t index) override {
+    if (dist < best_) {
+      best_ = dist;
+      index_ = index;
+    }
+  }
+  float worstDist() const override { return best_; }
+  std::size_t index() const { return index_; }
+  float dist() const { return best_; }
+  bool found() const { return index_ != kNone; }
+
+  static constexpr std::size_t kNone = static_cast<std::size_t>(-1);
+
+ private:
+  float best_;
+  std::size_t index_ = kNone;
+};
+
 // Nearest map point of each query, by a FLANN kd-tree built as PCL's KdTreeFLANN builds its own
 // (the xyz rows of the same cloud, at most 15 points per leaf, exact search), so the answers are
-// PCL's, ties included; but one batch call for all queries, on `threads` cores, instead of one
-// call per query through PCL's wrapper (which copies each query and opens an OpenMP region).
+// PCL's, ties included; but one batch for all queries, on `threads` cores, instead of one call
+// per query through PCL's wrapper (which copies each query and opens an OpenMP region).
 class NearestPoints {
  public:
   explicit NearestPoints(const pcl::PointCloud<PointN>& cloud) : xyz_(cloud.size() * 3) {
@@ -35,20 +61,31 @@ class NearestPoints {
     index_->buildIndex();
   }
 
-  // For each of the n queries (xyz, row-major): the nearest point's index and squared distance.
-  // Inside an active parallel region the search runs on the calling thread.
-  void Find(std::vector<float>& queries, int threads, std::vector<std::size_t>* index,
-            std::vector<float>* sq_distance) const {
-    const std::size_t n = queries.size() / 3;
-    index->assign(n, 0);
-    sq_distance->assign(n, 0.0f);
-    if (n == 0) return;
-    flann::Matrix<float> q(queries.data(), n, 3);
-    flann::Matrix<std::size_t> mi(index->data(), n, 1);
-    flann::Matrix<float> md(sq_distance->data(), n, 1);
-    flann::SearchParams params(flann::FLANN_CHECKS_UNLIMITED, 0.0f);
-    params.cores = threads;
-    index_->knnSearch(q, mi, md, 1, params);
+  // For each of the n queries (xyz, row-major): the nearest point's index and squared distance,
+  // when that distance is at most max_distance [m] (or a little more); else the index is
+  // NearestWithin::kNone and the distance infinite. The bound only prunes the tree's search,
+  // whose order it does not change: a point within it is the unbounded search's answer, ties
+  // included (the first found). Inside an active parallel region the search runs on the calling
+  // thread.
+  void Find(const std::vector<float>& queries, int threads, double max_distance,
+            std::vector<std::size_t>* index, std::vector<float>* sq_distance) const {
+    const int n = static_cast<int>(queries.size() / 3);
+    index->assign(n, NearestWithin::kNone);
+    sq_distance->assign(n, std::numeric_limits<float>::infinity());
+    // A point strictly inside the bound is found; the callers keep one at exactly their distance,
+    // so the bound is a little wider (they test their own), and above 0 for a query on a point.
+    const auto widen = [](float sq) { return sq * (1.0f + 1e-5f) + 1e-12f; };
+    const float bound = widen(static_cast<float>(max_distance * max_distance));
+    const flann::SearchParams params(flann::FLANN_CHECKS_UNLIMITED, 0.0f);
+#pragma omp parallel for schedule(static) num_threads(threads)
+    for (int i = 0; i < n; ++i) {
+      NearestWithin result(bound);
+      index_->findNeighbors(result, &queries[3 * static_cast<std::size_t>(i)], params);
+      if (result.found()) {
+        (*index)[i] = result.index();
+        (*sq_distance)[i] = result.dist();
+      }
+    }
   }
 
  private:
@@ -80,7 +117,7 @@ class ParallelCorrespondenceEstimation
     }
     std::vector<std::size_t> match;
     std::vector<float> dist;
-    nearest_->Find(queries, threads_, &match, &dist);
+    nearest_->Find(queries, threads_, max_distance, &match, &dist);
     correspondences.clear();
     correspondences.reserve(n);
     for (std::size_t i = 0; i < n; ++i) {
@@ -222,7 +259,9 @@ absl::StatusOr<Eigen::Matrix<double, 6, 6>> MapSurface::Covariance(
   std::vector<float> queries = Transformed(source, T_target_source);
   std::vector<std::size_t> idx;
   std::vector<float> d;
-  if (!source.empty()) impl_->nearest->Find(queries, omp_get_max_threads(), &idx, &d);
+  if (!source.empty()) {
+    impl_->nearest->Find(queries, omp_get_max_threads(), params.max_distance, &idx, &d);
+  }
   const double max_sq = params.max_distance * params.max_distance;
   const Eigen::Vector3d origin = T_target_source.translation();
   Eigen::Matrix<double, 6, 6> H = Eigen::Matrix<double, 6, 6>::Zero();
@@ -262,7 +301,8 @@ OverlapScore MapSurface::Score(const Cloud& source, const Eigen::Isometry3d& T_t
   std::vector<float> queries = Transformed(source, T_target_source);
   std::vector<std::size_t> idx;
   std::vector<float> d;
-  impl_->nearest->Find(queries, omp_get_max_threads(), &idx, &d);
+  impl_->nearest->Find(queries, omp_get_max_threads(),
+                       std::max(inlier_distance, near_factor * inlier_distance), &idx, &d);
   for (int i = 0; i < n; ++i) {  // in order: the same sums on any number of threads
     near += d[i] <= near_sq ? 1 : 0;
     if (d[i] <= near_sq) {
