@@ -171,6 +171,23 @@ struct Raster {
   std::size_t observed() const { return cells.size(); }
 };
 
+// A raster's observed cells alone (what the fine level's scoring reads): far smaller than the
+// raster, so that the refinement can keep one per yaw.
+struct SparseRaster {
+  int size = 0;               // S, as the raster's
+  std::vector<int> cells;     // the observed cells' indices, in the raster's order
+  std::vector<float> height;  // their heights
+};
+
+SparseRaster Sparse(const Raster& r) {
+  SparseRaster s;
+  s.size = r.size;
+  s.cells = r.cells;
+  s.height.reserve(r.cells.size());
+  for (int k : r.cells) s.height.push_back(r.height[k]);
+  return s;
+}
+
 // One resolution of the map side: its grid and the grid's spectrum, padded so that a sub-map
 // raster of (2 half + 1)^2 cells correlates without wrapping around.
 struct Level {
@@ -276,19 +293,10 @@ Raster Rasterise(const Level& l, const std::vector<Eigen::Vector3f>& pts,
   return r;
 }
 
-// Normalised correlation of the raster with the level's grid when raster cell 0 lies on map cell
-// (ux, uy), over the cells both observe, times the share of the raster's cells that the map
-// observes there (`overlap`).
-double Ncc(const Level& l, const Raster& r, int ux, int uy, double* overlap) {
+// The sums of a normalised correlation: over the cells both the raster and the map observe.
+struct NccSums {
   double n = 0, sa = 0, sb = 0, saa = 0, sbb = 0, sab = 0;
-  const BevGrid& g = l.grid;
-  for (int k : r.cells) {
-    const int mx = k % r.size + ux;
-    const int my = k / r.size + uy;
-    if (mx < 0 || my < 0 || mx >= g.nx || my >= g.ny) continue;
-    const double b = g.height[mx + static_cast<std::size_t>(g.nx) * my];
-    if (std::isnan(b)) continue;
-    const double a = r.height[k];
+  void Add(double a, double b) {
     n += 1;
     sa += a;
     sb += b;
@@ -296,12 +304,67 @@ double Ncc(const Level& l, const Raster& r, int ux, int uy, double* overlap) {
     sbb += b * b;
     sab += a * b;
   }
-  *overlap = r.cells.empty() ? 0.0 : n / static_cast<double>(r.cells.size());
-  if (n < 3) return 0.0;
-  const double va = saa - sa * sa / n;
-  const double vb = sbb - sb * sb / n;
-  if (va <= 1e-9 || vb <= 1e-9) return 0.0;
-  return (sab - sa * sb / n) / std::sqrt(va * vb) * *overlap;
+  // The correlation times the share of the raster's `cells` observed cells that the map
+  // observes (`overlap`).
+  double Score(std::size_t cells, double* overlap) const {
+    *overlap = cells == 0 ? 0.0 : n / static_cast<double>(cells);
+    if (n < 3) return 0.0;
+    const double va = saa - sa * sa / n;
+    const double vb = sbb - sb * sb / n;
+    if (va <= 1e-9 || vb <= 1e-9) return 0.0;
+    return (sab - sa * sb / n) / std::sqrt(va * vb) * *overlap;
+  }
+};
+
+// Normalised correlation of the raster with the level's grid when raster cell 0 lies on map cell
+// (ux, uy), over the cells both observe, times the share of the raster's cells that the map
+// observes there (`overlap`).
+double Ncc(const Level& l, const Raster& r, int ux, int uy, double* overlap) {
+  NccSums sums;
+  const BevGrid& g = l.grid;
+  for (int k : r.cells) {
+    const int mx = k % r.size + ux;
+    const int my = k / r.size + uy;
+    if (mx < 0 || my < 0 || mx >= g.nx || my >= g.ny) continue;
+    const double b = g.height[mx + static_cast<std::size_t>(g.nx) * my];
+    if (std::isnan(b)) continue;
+    sums.Add(r.height[k], b);
+  }
+  return sums.Score(r.cells.size(), overlap);
+}
+
+// Ncc at every shift (ux + dx, uy + dy), |dx|, |dy| <= reach, in one pass over the raster's
+// cells: score[(dx + reach) + (2 reach + 1) (dy + reach)] and the same for overlap. Each shift's
+// sums are taken in the cells' order, so every score equals Ncc's.
+void NccWindow(const Level& l, const SparseRaster& r, int ux, int uy, int reach,
+               std::vector<double>* score, std::vector<double>* overlap) {
+  const int w = 2 * reach + 1;
+  std::vector<NccSums> sums(static_cast<std::size_t>(w) * w);
+  const BevGrid& g = l.grid;
+  for (std::size_t i = 0; i < r.cells.size(); ++i) {
+    const int k = r.cells[i];
+    const int bx = k % r.size + ux;
+    const int by = k / r.size + uy;
+    const double a = r.height[i];
+    for (int dy = -reach; dy <= reach; ++dy) {
+      const int my = by + dy;
+      if (my < 0 || my >= g.ny) continue;
+      const float* row = &g.height[static_cast<std::size_t>(g.nx) * my];
+      NccSums* out = &sums[static_cast<std::size_t>(w) * (dy + reach)];
+      for (int dx = -reach; dx <= reach; ++dx) {
+        const int mx = bx + dx;
+        if (mx < 0 || mx >= g.nx) continue;
+        const double b = row[mx];
+        if (std::isnan(b)) continue;
+        out[dx + reach].Add(a, b);
+      }
+    }
+  }
+  score->resize(sums.size());
+  overlap->resize(sums.size());
+  for (std::size_t i = 0; i < sums.size(); ++i) {
+    (*score)[i] = sums[i].Score(r.cells.size(), &(*overlap)[i]);
+  }
 }
 
 // Merges points into columns of `side` [m] (highest height, lowest terrain, at the column's
@@ -671,12 +734,51 @@ std::vector<Peak> Distinct(std::vector<Peak> peaks, const Level& l, const BevSea
   return out;
 }
 
+// Fine yaw steps on either side of a coarse peak's yaw.
+int FineSteps(const BevSearchParams& params) {
+  return std::max(1, static_cast<int>(std::ceil(params.yaw_step / params.fine_yaw_step)));
+}
+
+// The j-th fine yaw about a coarse peak's [rad] (one expression, so that equal yaws are equal
+// doubles: FineRasters finds a raster by its yaw).
+double FineYaw(const Peak& c, int j, const BevSearchParams& params) {
+  return c.yaw + j * params.fine_yaw_step;
+}
+
+// The fine level's rasters of every yaw the refinement of some peaks reads, each made once (the
+// peaks of one coarse yaw bin read the same yaws).
+class FineRasters {
+ public:
+  FineRasters(const Level& fine, const BevSubmap& sub, const std::vector<Peak>& peaks,
+              const BevSearchParams& params, int threads) {
+    const int steps = FineSteps(params);
+    for (const Peak& c : peaks) {
+      for (int j = -steps; j <= steps; ++j) yaws_.push_back(FineYaw(c, j, params));
+    }
+    std::sort(yaws_.begin(), yaws_.end());
+    yaws_.erase(std::unique(yaws_.begin(), yaws_.end()), yaws_.end());
+    rasters_.resize(yaws_.size());
+#pragma omp parallel for schedule(dynamic) num_threads(threads)
+    for (int i = 0; i < static_cast<int>(yaws_.size()); ++i) {
+      rasters_[i] = Sparse(Rasterise(fine, sub.points, sub.height, sub.terrain, yaws_[i]));
+    }
+  }
+
+  // The raster at `yaw`, one of the FineYaw values of the peaks it was made for.
+  const SparseRaster& At(double yaw) const {
+    return rasters_[std::lower_bound(yaws_.begin(), yaws_.end(), yaw) - yaws_.begin()];
+  }
+
+ private:
+  std::vector<double> yaws_;  // sorted, distinct
+  std::vector<SparseRaster> rasters_;
+};
+
 // The fine level's best pose near a coarse peak: yaw within one coarse step, shift within
 // `reach` fine cells of the coarse position; sub-cell offsets from a parabola through the
 // neighbouring scores.
-Peak RefinePeak(const Level& fine, const Level& coarse, const Peak& c,
-                const std::vector<Eigen::Vector3f>& pts, const std::vector<float>& hag,
-                const std::vector<float>& terrain, const BevSearchParams& params) {
+Peak RefinePeak(const Level& fine, const Level& coarse, const Peak& c, const FineRasters& rasters,
+                const BevSearchParams& params) {
   const Eigen::Vector2d centre = CentreInMap(coarse, c.ux, c.uy);
   // Raster cell 0 of the fine level on map cell u puts the centre at CentreInMap(fine, u).
   const int cx =
@@ -686,22 +788,20 @@ Peak RefinePeak(const Level& fine, const Level& coarse, const Peak& c,
       static_cast<int>(std::lround((centre.y() - fine.grid.origin.y()) / fine.grid.cell)) -
       fine.half;
   const int reach = 3;
-  const int steps =
-      std::max(1, static_cast<int>(std::ceil(params.yaw_step / params.fine_yaw_step)));
+  const int steps = FineSteps(params);
   Peak best = c;
   best.score = -1.0;
-  std::vector<double> window((2 * reach + 1) * (2 * reach + 1));
+  std::vector<double> window, overlaps;
   for (int j = -steps; j <= steps; ++j) {
-    const double yaw = c.yaw + j * params.fine_yaw_step;
-    const Raster r = Rasterise(fine, pts, hag, terrain, yaw);
+    const double yaw = FineYaw(c, j, params);
+    NccWindow(fine, rasters.At(yaw), cx, cy, reach, &window, &overlaps);
     for (int dy = -reach; dy <= reach; ++dy) {
       for (int dx = -reach; dx <= reach; ++dx) {
-        double ov = 0;
-        const double s = Ncc(fine, r, cx + dx, cy + dy, &ov);
-        window[(dx + reach) + (2 * reach + 1) * (dy + reach)] = s;
+        const std::size_t at = (dx + reach) + (2 * reach + 1) * (dy + reach);
+        const double s = window[at];
         if (s > best.score) {
           best.score = s;
-          best.overlap = ov;
+          best.overlap = overlaps[at];
           best.yaw = yaw;
           best.ux = cx + dx;
           best.uy = cy + dy;
@@ -771,13 +871,11 @@ std::vector<std::vector<Peak>> CoarseSearch(const Level& coarse, const BevSubmap
 // a positive score and enough overlap kept.
 std::vector<Peak> RefineTop(const Level& fine, const Level& coarse, const std::vector<Peak>& top,
                             const BevSubmap& sub, const BevSearchParams& p, int threads) {
-  const std::vector<Eigen::Vector3f>& pts = sub.points;
-  const std::vector<float>& hag = sub.height;
-  const std::vector<float>& terrain = sub.terrain;
+  const FineRasters rasters(fine, sub, top, p, threads);
   std::vector<Peak> refined(top.size());
 #pragma omp parallel for schedule(dynamic) num_threads(threads)
   for (int i = 0; i < static_cast<int>(top.size()); ++i) {
-    refined[i] = RefinePeak(fine, coarse, top[i], pts, hag, terrain, p);
+    refined[i] = RefinePeak(fine, coarse, top[i], rasters, p);
   }
   std::vector<Peak> good;
   for (const Peak& q : refined) {
