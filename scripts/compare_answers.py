@@ -4,7 +4,8 @@
 
     python3 scripts/compare_answers.py BEFORE_DIR AFTER_DIR [--ignore FIELD,FIELD...]
 
-BEFORE_DIR and AFTER_DIR hold one sub-directory per run (the same names in both). Prints one line
+BEFORE_DIR and AFTER_DIR hold one sub-directory per run (the same names in both; other entries
+are skipped). Prints one line
 per run ("same" or "DIFFER", and the differing trials' fields); exits with the number of runs that
 differ. A refactor that must not change behaviour is checked by running the same `mapalign eval`
 commands (same seeds) with the build before and after it. --ignore leaves out fields that only
@@ -30,6 +31,8 @@ def main(a, b, ignore=()):
     bad = 0
     skip = SKIP | set(ignore)
     for run in sorted(os.listdir(a)):
+        if not os.path.isfile(os.path.join(a, run, "results.json")):
+            continue  # not a run (a table, the negatives' CSV)
         ta = strip(json.load(open(os.path.join(a, run, "results.json")))["trials"], skip)
         tb = strip(json.load(open(os.path.join(b, run, "results.json")))["trials"], skip)
         same = ta == tb
