@@ -153,6 +153,7 @@ tools::ToolSpec ClientSpec() {
         {"concurrency", "C", "threads calling at once, 1..256 (default 1)"},
         kPresetOpt,
         kVoxelOpt,
+        kGridOpt,
         kUnitsOpt}},
       {"localize",
        "replays a simulated run scan by scan in a Localize session",
@@ -271,6 +272,10 @@ int Bench(RobotClient& client, const std::string& id, const tools::Args& a,
   AlignCall call;
   call.preset = a.Get("preset").value_or("");
   call.voxel_size = *voxel;
+  call.grid_mode = a.Get("grid").value_or("");
+  if (absl::Status s = ValidateCall(call); !s.ok()) {
+    return Fail(absl::InvalidArgumentError(absl::StrCat("--", s.message())), false);
+  }
   std::mutex mu;
   std::vector<double> round_trip, pipeline, receive, queue;
   absl::Status first_error;

@@ -21,16 +21,6 @@
 namespace mapalign::client {
 namespace {
 
-// The wire enum a grid-mode name ("auto", "only", "off") stands for; none for another name.
-std::optional<v1::GridMode> GridModeByName(const std::string& name) {
-  v1::GridMode mode = v1::GRID_MODE_UNSPECIFIED;
-  if (!v1::GridMode_Parse("GRID_MODE_" + absl::AsciiStrToUpper(name), &mode) ||
-      mode == v1::GRID_MODE_UNSPECIFIED) {
-    return std::nullopt;
-  }
-  return mode;
-}
-
 // The request's AlignParams from the call's options.
 void FillParams(const AlignCall& call, v1::AlignParams* p) {
   p->set_preset(call.preset);
@@ -75,6 +65,15 @@ AlignRequest AlignRequestOf(const AlignCall& call) {
   r.submap_gravity = call.gravity;
   r.prior = call.prior;
   return r;
+}
+
+std::optional<v1::GridMode> GridModeByName(const std::string& name) {
+  v1::GridMode mode = v1::GRID_MODE_UNSPECIFIED;
+  if (!v1::GridMode_Parse("GRID_MODE_" + absl::AsciiStrToUpper(name), &mode) ||
+      mode == v1::GRID_MODE_UNSPECIFIED) {
+    return std::nullopt;
+  }
+  return mode;
 }
 
 absl::Status ValidateCall(const AlignCall& call) {

@@ -112,6 +112,10 @@ struct AlignCall {
 /// The gravity and prior of `call` as a core request (what ValidateAlignRequest checks).
 AlignRequest AlignRequestOf(const AlignCall& call);
 
+/// The wire enum a grid-mode name ("auto", "only", "off", any case) stands for; none for another
+/// name (and for "unspecified").
+std::optional<v1::GridMode> GridModeByName(const std::string& name);
+
 /// What the client checks of `call` before sending it: ValidateAlignRequest's checks and a known
 /// grid_mode. Errors: INVALID_ARGUMENT with reason BAD_PARAMS.
 absl::Status ValidateCall(const AlignCall& call);

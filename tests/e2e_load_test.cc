@@ -154,6 +154,17 @@ TEST_F(E2eLoadTest, BoundedRunHasNoFailuresAndCorrectAnswers) {
   // Four in flight on two workers: the server's queue time shows, and the pipeline did run.
   EXPECT_GT(j["server_align_ms"]["p50"].get<double>(), 1.0);
 
+  // A per-call grid mode reaches the server as a valid request: without the grid (the descriptors
+  // alone solve this pair) every Align and Localize answer is still right.
+  const CommandRun off =
+      Load(port, "--map-id site --submap " + dir_ + "/sub.pcd --concurrency 2 --requests 4 " +
+                     "--mix align=0.5,localize=0.5 --grid off --truth " + dir_ + "/truth.json " +
+                     "--json " + dir_ + "/off.json --quiet --timeout 240 --max-time 480");
+  ASSERT_EQ(off.exit_code, 0) << off.err;
+  const auto jo = ReadJson(dir_ + "/off.json");
+  EXPECT_EQ(jo["status_codes"]["OK"], 4) << jo.dump(2);
+  EXPECT_EQ(jo["truth"]["correct"], 4) << jo.dump(2);
+
   EXPECT_TRUE(server.Alive());
   ExpectHealthy(port);
   EXPECT_EQ(server.Stop(), 0) << server.Log();
@@ -209,9 +220,9 @@ TEST_F(E2eLoadTest, RefusesRemoteTargetsAndUnboundedRuns) {
       dir_ + "/remote.err");
   EXPECT_EQ(r.exit_code, 2);
   EXPECT_NE(r.err.find("not a loopback address"), std::string::npos) << r.err;
-  for (const std::string bad :
-       {"--requests 100001", "--duration 601", "--concurrency 257", "--concurrency 0",
-        "--mix align=0,localize=0", "--mix foo=1", "--points 10", "--max-time 1000"}) {
+  for (const std::string bad : {"--requests 100001", "--duration 601", "--concurrency 257",
+                                "--concurrency 0", "--mix align=0,localize=0", "--mix foo=1",
+                                "--points 10", "--max-time 1000", "--grid sometimes"}) {
     r = RunCommand(std::string(MAPALIGN_LOAD_PATH) +
                        " --server 127.0.0.1:1 --map-id site --points 1000 " + bad,
                    dir_ + "/bad.err");

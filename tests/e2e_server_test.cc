@@ -162,6 +162,16 @@ TEST_F(E2eTest, ClientAlignMatchesOfflineRegister) {
   ASSERT_EQ(grid_only.exit_code, 0) << grid_only.err;
   EXPECT_EQ(nlohmann::json::parse(grid_only.out)["diagnostics"]["correspondences"], 0)
       << grid_only.out;
+  // `bench` takes the same grid modes (refused before any call for another name).
+  const CommandRun bench_bad =
+      Client(port, "bench --map-id site --grid sometimes --submap " + dir_ + "/sub.pcd --repeat 1");
+  EXPECT_EQ(bench_bad.exit_code, 2) << bench_bad.err;
+  EXPECT_NE(bench_bad.err.find("--grid: expected auto, only or off"), std::string::npos)
+      << bench_bad.err;
+  const CommandRun bench_grid =
+      Client(port, "bench --map-id site --grid only --submap " + dir_ + "/sub.pcd --repeat 2");
+  ASSERT_EQ(bench_grid.exit_code, 0) << bench_grid.err;
+  EXPECT_EQ(nlohmann::json::parse(bench_grid.out)["errors"], 0) << bench_grid.out;
   const CommandRun other =
       Client(port, "align --map-id site --preset shot --submap " + dir_ + "/sub.pcd");
   EXPECT_EQ(other.exit_code, 3) << other.err;  // FAILED_PRECONDITION: the map's parameters differ

@@ -265,7 +265,7 @@ TEST(ToolHelp, LoadHelpListsEveryFlagAndAnExample) {
   const ToolRun h = RunBinary(MAPALIGN_LOAD_PATH, "--help");
   EXPECT_EQ(h.exit_code, 0) << h.err;
   for (const char* want : {"--map-id", "REQUIRED", "--concurrency", "[1 - 256]", "--token-file",
-                           "Example:", "Exit codes:"}) {
+                           "--grid", "Example:", "Exit codes:"}) {
     EXPECT_NE(h.out.find(want), std::string::npos) << want << "\n" << h.out;
   }
 }

@@ -145,6 +145,10 @@ void Declare(CLI::App* app, RunOptions* o, RawFlags* raw) {
       ->default_str("2");
   app->add_option("--preset", o->preset, "per-call preset (must match the map's; default: it)");
   app->add_option("--voxel-size", raw->voxel_size, "per-call voxel size [m] (default: the map's)");
+  app->add_option("--grid", o->grid_mode,
+                  "per-call cross-view search: auto, only (the grid alone, descriptor stages "
+                  "skipped) or off (default: the preset's)")
+      ->check(CLI::IsMember({"auto", "only", "off"}));
   app->add_option("--truth", raw->truth,
                   "FILE: JSON [16 numbers] or {\"T_map_submap\": [16]}; counts the answers within "
                   "--tolerance of it");

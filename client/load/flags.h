@@ -46,6 +46,7 @@ struct RunOptions {
   int localize_scans = 2;
   std::string preset;
   double voxel_size = 0.0;
+  std::string grid_mode;  ///< "", "auto", "only" or "off" ("": the preset's)
   std::optional<Eigen::Isometry3d> truth;
   double tol_translation = 1.0;
   double tol_rotation_deg = 5.0;

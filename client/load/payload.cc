@@ -7,6 +7,7 @@
 #include <utility>
 
 #include "absl/strings/str_cat.h"
+#include "client/robot_client.h"
 #include "core/cloud/io.h"
 #include "core/sim/scene.h"
 #include "proto/wire.h"
@@ -65,6 +66,7 @@ Payload MakePayload(const Cloud& cloud, const Eigen::Vector3d& offset, const Run
   v1::AlignParams params;
   params.set_preset(o.preset);
   params.set_voxel_size(o.voxel_size);
+  if (auto grid = client::GridModeByName(o.grid_mode)) params.set_grid_mode(*grid);
   v1::AlignRequest header;
   header.mutable_header()->set_map_id(o.map_id);
   *header.mutable_header()->mutable_params() = params;

@@ -4,6 +4,7 @@
 #include <memory>
 #include <utility>
 
+#include "client/robot_client.h"
 #include "core/eval/metrics.h"
 #include "proto/wire.h"
 
@@ -87,6 +88,9 @@ class LocalizeReactor final
     st->set_session_id(id);
     st->mutable_params()->set_preset(c->options().preset);
     st->mutable_params()->set_voxel_size(c->options().voxel_size);
+    if (auto grid = client::GridModeByName(c->options().grid_mode)) {
+      st->mutable_params()->set_grid_mode(*grid);
+    }
   }
   void Start() {
     c_->Register(&ctx_);
