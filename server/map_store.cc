@@ -224,7 +224,17 @@ void MapStore::Process(const Job& job) {
   if (out.index == nullptr) {
     if (absl::Status s = BuildIndex(job.id, **cloud, *align, &out); !s.ok()) return fail(s);
   }
+  const std::shared_ptr<const MapIndex> index = out.index;
   SettleReady(job.id, hash, **cloud, t0, std::move(out));
+  // The descriptor index is built on first use; build it now, after READY, so that requests
+  // without the descriptor stages are answered meanwhile and a first one with them waits for
+  // this build only, not for its own after a queue.
+  const auto t_warm = Clock::now();
+  if (absl::Status s = index->WarmUp(); !s.ok()) {
+    spdlog::warn("map_id={} descriptor index: {}", job.id, std::string(s.message()));
+  } else {
+    spdlog::info("map_id={} descriptor index built ms={:.0f}", job.id, MsSince(t_warm));
+  }
 }
 
 absl::StatusOr<CloudPtr> MapStore::ReadCloud(const Job& job, Clock::time_point t0,

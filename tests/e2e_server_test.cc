@@ -152,22 +152,20 @@ TEST_F(E2eTest, ClientAlignMatchesOfflineRegister) {
   EXPECT_EQ(std::count(missing.err.begin(), missing.err.end(), '\n'), 1) << missing.err;
   const CommandRun no_flag = Client(port, "align --map-id site");
   EXPECT_EQ(no_flag.exit_code, 2);
-  const CommandRun bad_grid =
-      Client(port, "align --map-id site --grid sometimes --submap " + dir_ + "/sub.pcd");
-  EXPECT_EQ(bad_grid.exit_code, 2) << bad_grid.err;
-  EXPECT_NE(bad_grid.err.find("--grid: expected auto, only or off"), std::string::npos)
-      << bad_grid.err;
+  // `align` and `bench` refuse an unknown grid mode before any call.
+  for (const std::string command : {"align", "bench"}) {
+    const CommandRun bad_grid =
+        Client(port, command + " --map-id site --grid sometimes --submap " + dir_ + "/sub.pcd");
+    EXPECT_EQ(bad_grid.exit_code, 2) << command << ": " << bad_grid.err;
+    EXPECT_NE(bad_grid.err.find("--grid: expected auto, only or off"), std::string::npos)
+        << command << ": " << bad_grid.err;
+  }
   const CommandRun grid_only =
       Client(port, "align --map-id site --grid only --json --submap " + dir_ + "/sub.pcd");
   ASSERT_EQ(grid_only.exit_code, 0) << grid_only.err;
   EXPECT_EQ(nlohmann::json::parse(grid_only.out)["diagnostics"]["correspondences"], 0)
       << grid_only.out;
-  // `bench` takes the same grid modes (refused before any call for another name).
-  const CommandRun bench_bad =
-      Client(port, "bench --map-id site --grid sometimes --submap " + dir_ + "/sub.pcd --repeat 1");
-  EXPECT_EQ(bench_bad.exit_code, 2) << bench_bad.err;
-  EXPECT_NE(bench_bad.err.find("--grid: expected auto, only or off"), std::string::npos)
-      << bench_bad.err;
+  // `bench` takes the same grid modes.
   const CommandRun bench_grid =
       Client(port, "bench --map-id site --grid only --submap " + dir_ + "/sub.pcd --repeat 2");
   ASSERT_EQ(bench_grid.exit_code, 0) << bench_grid.err;

@@ -7,6 +7,8 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <thread>
+#include <vector>
 
 #include "core/eval/metrics.h"
 #include "core/pipeline/aligner.h"
@@ -432,6 +434,39 @@ TEST_F(PipelineTest, IndexRoundTripsThroughAFile) {
   const CloudPtr sub = TransformCloud(*FixtureSubmap(3), RandomTransform(21, 5.0));
   ExpectSameAnswer(Align(*index_, *sub, *options_), Align(*loaded, *sub, *options_));
   std::filesystem::remove(path);
+}
+
+// The descriptor index is built on first use: several threads asking for it at once of a loaded
+// index (none built yet) get one and the same tree, and their alignments equal those of an index
+// whose tree was built before any request (WarmUp, as the server does).
+TEST_F(PipelineTest, DescriptorIndexBuiltOnFirstUseOnceForAllThreads) {
+  const std::string path = ::testing::TempDir() + "/pipeline_test_lazy.idx";
+  ASSERT_TRUE(index_->Save(path).ok());
+  auto lazy = MapIndex::Load(path);
+  auto warm = MapIndex::Load(path);
+  std::filesystem::remove(path);
+  ASSERT_TRUE(lazy.ok() && warm.ok());
+  ASSERT_TRUE(warm->WarmUp().ok());
+  const CloudPtr sub = TransformCloud(*FixtureSubmap(3), RandomTransform(21, 5.0));
+  AlignParams one = *options_;
+  one.threads = 1;
+  std::vector<absl::StatusOr<AlignResult>> answers(3, absl::UnknownError("not run"));
+  std::vector<const DescriptorIndex*> trees(3, nullptr);
+  std::vector<std::thread> threads;
+  for (int t = 0; t < 3; ++t) {
+    threads.emplace_back([&, t] {
+      auto tree = lazy->descriptor_index();
+      if (tree.ok()) trees[t] = *tree;
+      answers[t] = Align(*lazy, *sub, one);
+    });
+  }
+  for (auto& t : threads) t.join();
+  ASSERT_NE(trees[0], nullptr);
+  EXPECT_EQ(trees[0], trees[1]);
+  EXPECT_EQ(trees[0], trees[2]);
+  EXPECT_EQ(trees[0]->size(), lazy->info().descriptors);
+  const auto expected = Align(*warm, *sub, one);
+  for (const auto& a : answers) ExpectSameAnswer(expected, a);
 }
 
 TEST_F(PipelineTest, CorruptOrTruncatedIndexIsDataLoss) {

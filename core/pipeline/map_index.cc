@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iterator>
+#include <mutex>
 
 #include "absl/strings/str_cat.h"
 #include "core/pipeline/presets.h"
@@ -18,9 +19,13 @@ namespace mapalign {
 struct MapIndex::State {
   MapIndexInfo info;
   SideFeatures features;
-  DescriptorIndex descriptor_index;
   std::shared_ptr<const MapSurface> surface;
   std::optional<BevMap> bev;
+  // FLANN's k-means tree over the descriptors: not saved, so a loaded index builds it on first
+  // use (seconds on a large map, and a request without the descriptor stages, `--grid only`,
+  // does not need it); Build builds it at once.
+  mutable std::once_flag descriptor_once;
+  mutable absl::StatusOr<DescriptorIndex> descriptor_index{absl::UnknownError("not built")};
 };
 
 namespace {
@@ -236,15 +241,12 @@ absl::StatusOr<MapIndex> MapIndex::FromFeatures(SideFeatures features, MapIndexI
     return absl::InvalidArgumentError("the map yields no descriptor (too small or featureless?)");
   }
   auto state = std::make_shared<State>();
-  auto index = DescriptorIndex::Build(features.descriptors);
-  if (!index.ok()) return index.status();
   auto surface = MapSurface::Build(features.cloud, features.normals);
   if (!surface.ok()) return surface.status();
   info.voxel_points = features.cloud->size();
   info.descriptors = features.descriptors.size();
   info.bev_cell = bev ? bev->grid().cell : 0.0;
   state->bev = std::move(bev);
-  state->descriptor_index = std::move(*index);
   state->surface = *surface;
   state->features = std::move(features);
   state->info = std::move(info);
@@ -291,12 +293,27 @@ absl::StatusOr<MapIndex> MapIndex::Build(const Cloud& map, const AlignParams& pa
     info.build_timings.preprocessing += internal::MsSince(t_bev);
   }
   info.build_timings.total = internal::MsSince(t0);
-  return FromFeatures(std::move(*features), std::move(info), std::move(bev));
+  auto out = FromFeatures(std::move(*features), std::move(info), std::move(bev));
+  if (!out.ok()) return out.status();
+  // A built index is whole: whoever builds one times the map side, and its requests are their own.
+  if (absl::Status s = out->WarmUp(); !s.ok()) return s;
+  return out;
 }
 
 const MapIndexInfo& MapIndex::info() const { return state_->info; }
 const SideFeatures& MapIndex::features() const { return state_->features; }
-const DescriptorIndex& MapIndex::descriptor_index() const { return state_->descriptor_index; }
+absl::StatusOr<const DescriptorIndex*> MapIndex::descriptor_index() const {
+  if (!state_) return absl::FailedPreconditionError("empty map index");
+  const State& s = *state_;
+  // The tree does not depend on the thread that builds it (DescriptorIndex::Build seeds its own
+  // generator), so a lazy build is the eager one.
+  std::call_once(s.descriptor_once,
+                 [&s] { s.descriptor_index = DescriptorIndex::Build(s.features.descriptors); });
+  if (!s.descriptor_index.ok()) return s.descriptor_index.status();
+  return &*s.descriptor_index;
+}
+
+absl::Status MapIndex::WarmUp() const { return descriptor_index().status(); }
 const MapSurface& MapIndex::surface() const { return *state_->surface; }
 const BevMap* MapIndex::bev() const { return state_->bev ? &*state_->bev : nullptr; }
 

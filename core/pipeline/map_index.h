@@ -31,8 +31,9 @@ struct MapIndexInfo {
   double bev_cell = 0.0;       ///< the cross-view grid's cell [m]; 0: the index has no grid
 };
 
-/// Map points, normals, descriptors, their FLANN index and the ICP surface. Immutable once built;
-/// copies share state and are safe to use from several threads.
+/// Map points, normals, descriptors, their FLANN index and the ICP surface. Immutable once built
+/// (a loaded index builds its descriptor index on first use); copies share state and are safe to
+/// use from several threads.
 class MapIndex {
  public:
   /// Computes the map side of `params` for `map` (finite points; threads and seed as
@@ -46,13 +47,21 @@ class MapIndex {
   /// Errors: INTERNAL when it cannot be written.
   absl::Status Save(const std::string& path) const;
 
-  /// Reads an index written by Save. Errors: NOT_FOUND when missing; DATA_LOSS when the file is
+  /// Reads an index written by Save; its descriptor index is built on first use (WarmUp builds it
+  /// now). Errors: NOT_FOUND when missing; DATA_LOSS when the file is
   /// truncated, corrupt or of another format version.
   static absl::StatusOr<MapIndex> Load(const std::string& path);
 
   const MapIndexInfo& info() const;
   const SideFeatures& features() const;
-  const DescriptorIndex& descriptor_index() const;
+  /// FLANN's index over the descriptors; of a loaded index, built on the first call (the k-means
+  /// tree: seconds on a large map; the same tree whichever thread builds it, and concurrent
+  /// callers wait for the one build). Errors: DescriptorIndex::Build's, FAILED_PRECONDITION for an
+  /// empty MapIndex.
+  absl::StatusOr<const DescriptorIndex*> descriptor_index() const;
+  /// Builds now what is otherwise built on first use (the descriptor index). Errors: as
+  /// descriptor_index.
+  absl::Status WarmUp() const;
   const MapSurface& surface() const;
   /// The cross-view grid (CrossViewParams), or null when built with CrossViewMode::kOff.
   const BevMap* bev() const;

@@ -22,12 +22,16 @@ absl::StatusOr<MatchStageResult> MatchSubmap(const MapIndex& map, const Descript
       inside[i] = InPriorRegion(*params.prior, target.positions[i].cast<double>()) ? 1 : 0;
       out.prior_map_descriptors += inside[i];
     }
-    auto m = MatchInRegion(submap, target, map.descriptor_index(), inside, params.prior_candidates,
-                           params.matching);
+    auto index = map.descriptor_index();
+    if (!index.ok()) return index.status();
+    auto m =
+        MatchInRegion(submap, target, **index, inside, params.prior_candidates, params.matching);
     if (!m.ok()) return m.status();
     matches = std::move(*m);
   } else if (submap.size() > 0) {
-    auto m = MatchDescriptors(submap, target, map.descriptor_index(), params.matching);
+    auto index = map.descriptor_index();
+    if (!index.ok()) return index.status();
+    auto m = MatchDescriptors(submap, target, **index, params.matching);
     if (!m.ok()) return m.status();
     matches = std::move(*m);
   }

@@ -258,6 +258,12 @@ int Register(const Args& a) {
                           index->info().descriptor_radius);
     // Offsets of recentred map files are not stored in the index: such maps are indexed in the
     // recentred frame, stated in `mapalign index` output.
+    // A loaded index builds its descriptor tree on first use: here, unless the request skips the
+    // descriptor stages, so that the request's times are its own (as the server's, which builds
+    // it after the map is READY).
+    if (options.ok() && options->crossview.mode != CrossViewMode::kOnly) {
+      if (absl::Status s = index->WarmUp(); !s.ok()) return Fail(s);
+    }
   } else {
     auto map = LoadCloud(*a.Get("map"), *load);
     if (!map.ok()) return Fail(map.status());
