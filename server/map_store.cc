@@ -225,10 +225,12 @@ void MapStore::Process(const Job& job) {
     if (absl::Status s = BuildIndex(job.id, **cloud, *align, &out); !s.ok()) return fail(s);
   }
   const std::shared_ptr<const MapIndex> index = out.index;
+  const bool from_cache = out.from_cache;
   SettleReady(job.id, hash, **cloud, t0, std::move(out));
-  // The descriptor index is built on first use; build it now, after READY, so that requests
-  // without the descriptor stages are answered meanwhile and a first one with them waits for
-  // this build only, not for its own after a queue.
+  // A cached index builds its descriptor tree on first use (a built one has it); build it now,
+  // after READY, so that requests without the descriptor stages are answered meanwhile and a
+  // first one with them waits for this build only, not for its own after a queue.
+  if (!from_cache) return;
   const auto t_warm = Clock::now();
   if (absl::Status s = index->WarmUp(); !s.ok()) {
     spdlog::warn("map_id={} descriptor index: {}", job.id, std::string(s.message()));
