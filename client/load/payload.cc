@@ -63,13 +63,12 @@ Payload MakePayload(const Cloud& cloud, const Eigen::Vector3d& offset, const Run
   Payload pl;
   pl.points = cloud.size();
   pl.offset = offset;
-  v1::AlignParams params;
-  params.set_preset(o.preset);
-  params.set_voxel_size(o.voxel_size);
-  if (auto grid = client::GridModeByName(o.grid_mode)) params.set_grid_mode(*grid);
+  pl.params.set_preset(o.preset);
+  pl.params.set_voxel_size(o.voxel_size);
+  if (auto grid = client::GridModeByName(o.grid_mode)) pl.params.set_grid_mode(*grid);
   v1::AlignRequest header;
   header.mutable_header()->set_map_id(o.map_id);
-  *header.mutable_header()->mutable_params() = params;
+  *header.mutable_header()->mutable_params() = pl.params;
   *header.mutable_header()->mutable_cloud() = wire::MakeCloudHeader(cloud);
   pl.align.push_back(std::move(header));
   wire::ForEachChunk(cloud, wire::kDefaultChunkPoints, [&](std::string&& bytes) {

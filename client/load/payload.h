@@ -16,8 +16,9 @@ namespace mapalign::load {
 struct Payload {
   std::size_t points = 0;                            ///< in the sub-map
   Eigen::Vector3d offset = Eigen::Vector3d::Zero();  // LoadCloud's recentring of the file
-  std::vector<v1::AlignRequest> align;               // header, then chunks
-  std::vector<v1::LocalizeRequest> scans;            // one message per scan (identity odometry)
+  v1::AlignParams params;  ///< every call's (Align and Localize): --preset, --voxel-size, --grid
+  std::vector<v1::AlignRequest> align;     // header, then chunks
+  std::vector<v1::LocalizeRequest> scans;  // one message per scan (identity odometry)
 };
 
 /// One payload per --points size (or the whole --submap). Errors: those of LoadCloud;

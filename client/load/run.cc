@@ -4,7 +4,6 @@
 #include <memory>
 #include <utility>
 
-#include "client/robot_client.h"
 #include "core/eval/metrics.h"
 #include "proto/wire.h"
 
@@ -86,11 +85,7 @@ class LocalizeReactor final
     auto* st = start_.mutable_start();
     st->set_map_id(c->options().map_id);
     st->set_session_id(id);
-    st->mutable_params()->set_preset(c->options().preset);
-    st->mutable_params()->set_voxel_size(c->options().voxel_size);
-    if (auto grid = client::GridModeByName(c->options().grid_mode)) {
-      st->mutable_params()->set_grid_mode(*grid);
-    }
+    *st->mutable_params() = pl.params;
   }
   void Start() {
     c_->Register(&ctx_);
