@@ -143,6 +143,15 @@ TEST(Gravity, RecoversTheTiltOfASubmap) {
   EXPECT_LT(std::acos(std::min(1.0, g->up.dot(true_up))), 1.5 * kDeg);
   EXPECT_NEAR(g->tilt, 8.0 * kDeg, 1.5 * kDeg);
   EXPECT_GT(g->ground_normals, 100);
+  // From a sample of the normals (every n-th point's, their neighbourhoods from all points): the
+  // same up within a fraction of a degree, and counts of the points the sample stands for.
+  GravityParams few;
+  few.max_normals = 1000;
+  auto s = EstimateGravity(*sub, few);
+  ASSERT_TRUE(s.ok()) << s.status();
+  EXPECT_LT(std::acos(std::min(1.0, s->up.dot(g->up))), 0.3 * kDeg);
+  EXPECT_LT(std::acos(std::min(1.0, s->up_ground.dot(g->up_ground))), 0.3 * kDeg);
+  EXPECT_NEAR(s->ground_normals, g->ground_normals, 0.2 * g->ground_normals);
 }
 
 TEST(Gravity, BadInputAndNoGround) {
@@ -152,6 +161,9 @@ TEST(Gravity, BadInputAndNoGround) {
   Cloud one;
   one.push_back(PointT(0, 0, 0));
   EXPECT_EQ(EstimateGravity(one, bad).status().code(), absl::StatusCode::kInvalidArgument);
+  GravityParams no_normals;
+  no_normals.max_normals = 0;
+  EXPECT_EQ(EstimateGravity(one, no_normals).status().code(), absl::StatusCode::kInvalidArgument);
   // A single wall: no ground within the allowed tilt of +z.
   Cloud wall;
   for (double x = 0; x < 20; x += 0.2) {

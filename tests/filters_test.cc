@@ -139,6 +139,38 @@ TEST(EstimateNormalsTest, TiltedPlaneHasItsNormal) {
   }
 }
 
+// query_stride: every n-th point's normal, bit for bit the one all points get (its neighbours
+// are still searched among all points), and NaN in place for the others.
+TEST(EstimateNormalsTest, StrideGivesEveryNthNormalInPlace) {
+  auto cloud = std::make_shared<Cloud>();
+  std::mt19937 rng(3);
+  AddPlane(*cloud, 20, 0.05f, 0.0f, 0.0f, rng);
+  AddPlane(*cloud, 20, 0.05f, 0.3f, 0.0f, rng);
+  NormalParams all = Np(0.2, 0, 0);
+  NormalParams some = all;
+  some.query_stride = 3;
+  absl::StatusOr<NormalCloudPtr> full = EstimateNormals(cloud, all);
+  absl::StatusOr<NormalCloudPtr> strided = EstimateNormals(cloud, some);
+  ASSERT_TRUE(full.ok()) << full.status();
+  ASSERT_TRUE(strided.ok()) << strided.status();
+  ASSERT_EQ((*strided)->size(), cloud->size());
+  for (std::size_t i = 0; i < cloud->size(); ++i) {
+    const pcl::Normal& a = (**full)[i];
+    const pcl::Normal& b = (**strided)[i];
+    if (i % 3 == 0) {
+      ASSERT_TRUE(std::isfinite(a.normal_x));
+      EXPECT_EQ(a.normal_x, b.normal_x);
+      EXPECT_EQ(a.normal_y, b.normal_y);
+      EXPECT_EQ(a.normal_z, b.normal_z);
+      EXPECT_EQ(a.curvature, b.curvature);
+    } else {
+      EXPECT_TRUE(std::isnan(b.normal_x) && std::isnan(b.curvature)) << i;
+    }
+  }
+  some.query_stride = 0;
+  EXPECT_EQ(EstimateNormals(cloud, some).status().code(), absl::StatusCode::kInvalidArgument);
+}
+
 TEST(EstimateNormalsTest, IsolatedPointGetsNaNNormalInPlace) {
   auto cloud = std::make_shared<Cloud>();
   std::mt19937 rng(1);

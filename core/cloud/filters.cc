@@ -15,6 +15,7 @@
 #include <cmath>
 #include <cstdint>
 #include <exception>
+#include <flann/flann.hpp>
 #include <functional>
 #include <limits>
 #include <memory>
@@ -150,30 +151,51 @@ absl::StatusOr<CloudPtr> RemoveStatisticalOutliers(const CloudConstPtr& cloud,
   const int n = static_cast<int>(cloud->size());
   std::vector<float> distances(n, 0.0f);
   std::vector<char> valid(n, 0);
+  // The tree PCL's KdTreeFLANN builds (the finite points' xyz, at most 15 per leaf) and its k
+  // search (unlimited checks, FLANN's simple k result set), so the distances and their order are
+  // PCL's; but FLANN is called directly, which saves PCL's per-query copy and the OpenMP region
+  // FLANN opens for each query (most of this filter's time on a large sub-map).
+  std::vector<float> xyz;
+  xyz.reserve(3 * cloud->size());
+  for (const PointT& p : cloud->points) {
+    if (!IsFinite(p)) continue;
+    xyz.insert(xyz.end(), {p.x, p.y, p.z});
+  }
+  const std::size_t finite = xyz.size() / 3;
   try {
-    pcl::search::KdTree<PointT> tree(/*sorted=*/false);
-    tree.setInputCloud(WithHonestDenseFlag(cloud));
-    const int k = std::min(params.mean_k + 1, n);
-    const int threads = params.threads > 0 ? params.threads : omp_get_max_threads();
+    if (finite > 0) {
+      flann::KDTreeSingleIndex<flann::L2_Simple<float>> tree(
+          flann::Matrix<float>(xyz.data(), finite, 3), flann::KDTreeSingleIndexParams(15));
+      tree.buildIndex();
+      const int k = static_cast<int>(std::min<std::size_t>(params.mean_k + 1, finite));
+      const flann::SearchParams search(flann::FLANN_CHECKS_UNLIMITED, 0.0f);
+      const int threads = params.threads > 0 ? params.threads : omp_get_max_threads();
 #pragma omp parallel num_threads(threads)
-    {
-      pcl::Indices idx(k);
-      std::vector<float> d2(k);
+      {
+        flann::KNNSimpleResultSet<float> result(k);
+        std::vector<std::size_t> idx(k);
+        std::vector<float> d2(k);
 #pragma omp for schedule(static)
-      for (int i = 0; i < n; ++i) {
-        if (!IsFinite((*cloud)[i])) continue;
-        const int found = tree.nearestKSearch((*cloud)[i], k, idx, d2);
-        if (found < 2) continue;
-        // The query point is among the results (its own nearest, at distance 0): leave out the
-        // smallest distance.
-        double sum = 0.0;
-        float smallest = std::numeric_limits<float>::max();
-        for (int j = 0; j < found; ++j) {
-          sum += std::sqrt(d2[j]);
-          smallest = std::min(smallest, d2[j]);
+        for (int i = 0; i < n; ++i) {
+          const PointT& q = (*cloud)[i];
+          if (!IsFinite(q)) continue;
+          const float query[3] = {q.x, q.y, q.z};
+          result.clear();
+          tree.findNeighbors(result, query, search);
+          const int found = k;  // PCL's count: every one of the k is found (checks unlimited)
+          result.copy(idx.data(), d2.data(), found, /*sorted=*/true);
+          if (found < 2) continue;
+          // The query point is among the results (its own nearest, at distance 0): leave out the
+          // smallest distance.
+          double sum = 0.0;
+          float smallest = std::numeric_limits<float>::max();
+          for (int j = 0; j < found; ++j) {
+            sum += std::sqrt(d2[j]);
+            smallest = std::min(smallest, d2[j]);
+          }
+          distances[i] = static_cast<float>((sum - std::sqrt(smallest)) / (found - 1));
+          valid[i] = 1;
         }
-        distances[i] = static_cast<float>((sum - std::sqrt(smallest)) / (found - 1));
-        valid[i] = 1;
       }
     }
   } catch (const std::exception& e) {
@@ -244,11 +266,22 @@ absl::StatusOr<NormalCloudPtr> EstimateNormals(const CloudConstPtr& cloud,
     return absl::InvalidArgumentError(
         absl::StrCat("normal estimation: threads must be >= 0, got ", params.threads));
   }
+  if (params.query_stride < 1) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("normal estimation: query_stride must be >= 1, got ", params.query_stride));
+  }
   auto normals = std::make_shared<NormalCloud>();
+  auto queries = std::make_shared<pcl::Indices>();
+  if (params.query_stride > 1) {
+    for (std::size_t i = 0; i < cloud->size(); i += params.query_stride) {
+      queries->push_back(static_cast<pcl::index_t>(i));
+    }
+  }
   try {
     pcl::NormalEstimationOMP<PointT, pcl::Normal> ne(params.threads == 0 ? omp_get_max_threads()
                                                                          : params.threads);
     ne.setInputCloud(WithHonestDenseFlag(cloud));
+    if (!queries->empty()) ne.setIndices(queries);
     ne.setSearchMethod(std::make_shared<pcl::search::KdTree<PointT>>());
     if (params.k > 0) {
       ne.setKSearch(params.k);
@@ -259,6 +292,15 @@ absl::StatusOr<NormalCloudPtr> EstimateNormals(const CloudConstPtr& cloud,
     ne.compute(*normals);
   } catch (const std::exception& e) {
     return PclFailure("normal estimation", e);
+  }
+  if (!queries->empty() && normals->size() == queries->size()) {
+    // Back in place: NaN for the points that were not queried.
+    pcl::Normal none;
+    none.normal_x = none.normal_y = none.normal_z = none.curvature =
+        std::numeric_limits<float>::quiet_NaN();
+    auto full = std::make_shared<NormalCloud>(cloud->width, cloud->height, none);
+    for (std::size_t i = 0; i < queries->size(); ++i) (*full)[(*queries)[i]] = (*normals)[i];
+    normals = full;
   }
   if (normals->size() != cloud->size()) {
     return absl::InternalError("normal estimation: output size differs from input");

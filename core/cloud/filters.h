@@ -49,6 +49,9 @@ struct NormalParams {
   NormalOrientation orientation = NormalOrientation::kViewpoint;
   /// Sensor positions in the cloud's frame [m] (a robot's scan origins); empty: the origin.
   std::vector<Eigen::Vector3f> viewpoints;
+  /// Only every query_stride-th point gets a normal (the others NaN), its neighbours still taken
+  /// from every point: for callers that need a sample of the surface's normals, not all of them.
+  int query_stride = 1;
 };
 
 /// Estimates unit normals; points whose neighbourhood is too small get a NaN normal (kept in place,

@@ -1,6 +1,7 @@
 #include "core/crossview/gravity.h"
 
 #include <Eigen/Eigenvalues>
+#include <algorithm>
 #include <cmath>
 
 #include "core/cloud/filters.h"
@@ -16,7 +17,7 @@ absl::StatusOr<GravityEstimate> EstimateGravity(const Cloud& cloud, const Gravit
   if (cloud.empty()) return absl::InvalidArgumentError("gravity: empty cloud");
   if (!(p.voxel > 0) || !(p.normal_radius > 0) || !(p.band > 0 && p.band < M_PI / 4) ||
       !(p.wall_band > 0 && p.wall_band < M_PI / 4) || !(p.max_tilt > 0 && p.max_tilt < M_PI / 2) ||
-      p.iterations < 1 || !(p.wall_weight >= 0)) {
+      p.iterations < 1 || !(p.wall_weight >= 0) || p.max_normals < 1) {
     return absl::InvalidArgumentError("gravity: bad parameters");
   }
   auto thin = VoxelDownsample(cloud, p.voxel);
@@ -24,6 +25,9 @@ absl::StatusOr<GravityEstimate> EstimateGravity(const Cloud& cloud, const Gravit
   NormalParams np;
   np.radius = p.normal_radius;
   np.threads = p.threads;
+  // Each sampled normal stands for `stride` points.
+  const int stride = static_cast<int>(((*thin)->size() + p.max_normals - 1) / p.max_normals);
+  np.query_stride = std::max(1, stride);
   auto normals = EstimateNormals(*thin, np);
   if (!normals.ok()) return normals.status();
 
@@ -61,12 +65,15 @@ absl::StatusOr<GravityEstimate> EstimateGravity(const Cloud& cloud, const Gravit
           ++nw;
         }
       }
-      if (ng < kMinGroundNormals) {
+      // The points the sampled normals stand for.
+      const int ground_points = ng * np.query_stride;
+      const int wall_points = nw * np.query_stride;
+      if (ground_points < kMinGroundNormals) {
         return absl::FailedPreconditionError(
             "gravity: too few planar ground normals within the allowed tilt of +z");
       }
       Eigen::Matrix3d M = G / ng;
-      const bool walls = wall_weight > 0 && nw >= p.min_wall_normals;
+      const bool walls = wall_weight > 0 && wall_points >= p.min_wall_normals;
       if (walls) M -= wall_weight * W / nw;
       Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(M);
       Eigen::Vector3d u = es.eigenvectors().col(2);  // largest eigenvalue
@@ -75,8 +82,8 @@ absl::StatusOr<GravityEstimate> EstimateGravity(const Cloud& cloud, const Gravit
         return absl::FailedPreconditionError("gravity: the estimate leaves the allowed tilt of +z");
       }
       up = u.normalized();
-      est.ground_normals = ng;
-      if (wall_weight > 0) est.wall_normals = walls ? nw : 0;
+      est.ground_normals = ground_points;
+      if (wall_weight > 0) est.wall_normals = walls ? wall_points : 0;
     }
     *out = up;
     return absl::OkStatus();

@@ -30,7 +30,13 @@ struct GravityParams {
   double wall_weight = 4.0;
   int min_wall_normals = 100;  ///< fewer wall normals: the ground alone decides
   int iterations = 3;          ///< re-classify ground and walls against the new up this often
-  int threads = 0;             ///< 0: all cores
+  /// At most this many points of the thinned sub-map get a normal (an even subset; their
+  /// neighbourhoods use every point): the estimate is a mean over normals, which a few thousand
+  /// fix, while a normal for every point of a large sub-map would be most of its time. Counts
+  /// (min_wall_normals, ground_normals, wall_normals) are of the points the sampled normals
+  /// stand for.
+  int max_normals = 6000;
+  int threads = 0;  ///< 0: all cores
 };
 
 /// Where up is in the sub-map frame, and what decided it.
