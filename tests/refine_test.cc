@@ -8,6 +8,7 @@
 
 #include "core/cloud/filters.h"
 #include "core/eval/metrics.h"
+#include "core/refine/cycle_convergence.h"
 #include "core/refine/icp.h"
 #include "core/sim/scene.h"
 
@@ -129,6 +130,66 @@ TEST_F(RefineTest, EqualsPclsOwnIcpBitForBit) {
   EXPECT_TRUE(ours->T_target_source.linear() == r);
   EXPECT_TRUE(ours->T_target_source.translation() == Eigen::Vector3d(m.topRightCorner<3, 1>()));
   EXPECT_GT((ours->T_target_source.translation() - init.translation()).norm(), 0.05);  // it moved
+}
+
+// CycleAwareConvergence, driven as PCL's ICP drives it: the iteration count and this step's
+// transformation by reference, one hasConverged() per iteration.
+struct ConvergenceDriver {
+  int iterations = 0;
+  Eigen::Matrix4f step = Eigen::Matrix4f::Identity();
+  pcl::Correspondences pairs{pcl::Correspondence(0, 0, 1.0f)};
+  CycleAwareConvergence criteria{iterations, step, pairs};
+
+  ConvergenceDriver() {
+    criteria.setMaximumIterations(30);
+    criteria.setTranslationThreshold(1e-6);  // as IcpParams' transformation_epsilon
+    criteria.setRotationThreshold(1.0 - 1e-6);
+    criteria.setRelativeMSE(-std::numeric_limits<double>::max());  // as PCL's ICP
+  }
+  // Runs steps until converged; the iteration it stopped at.
+  int Run(const std::vector<Eigen::Matrix4f>& steps) {
+    iterations = 0;
+    for (std::size_t i = 0;; ++i) {
+      step = steps[i % steps.size()];
+      ++iterations;
+      pairs[0].distance = 1.0f + 0.01f * iterations;  // the MSE keeps changing
+      if (criteria.hasConverged()) return iterations;
+    }
+  }
+};
+
+Eigen::Matrix4f Shift(float x, float yaw) {
+  Eigen::Matrix4f m = Eigen::Matrix4f::Identity();
+  m.topLeftCorner<3, 3>() = Eigen::AngleAxisf(yaw, Eigen::Vector3f::UnitZ()).matrix();
+  m(0, 3) = x;
+  return m;
+}
+
+TEST(CycleAwareConvergenceTest, StopsWhenThePoseComesBack) {
+  ConvergenceDriver d;
+  // There and back: at the start again after 2 steps.
+  EXPECT_EQ(d.Run({Shift(0.05f, 0.002f), Shift(0.05f, 0.002f).inverse()}), 2);
+  EXPECT_EQ(d.criteria.getConvergenceState(),
+            pcl::registration::DefaultConvergenceCriteria<float>::CONVERGENCE_CRITERIA_TRANSFORM);
+  // A cycle of three poses after a first move: back at the first pose after step 4.
+  const Eigen::Matrix4f a = Shift(0.04f, 0.0f), b = Shift(-0.02f, 0.003f);
+  EXPECT_EQ(d.Run({Shift(0.3f, 0.0f), a, b, (b * a).inverse(), a, b, (b * a).inverse()}), 4);
+  // Again in a second align(): the history starts anew.
+  EXPECT_EQ(d.Run({Shift(0.05f, 0.0f), Shift(0.05f, 0.0f).inverse()}), 2);
+}
+
+TEST(CycleAwareConvergenceTest, KeepsGoingWhileThePoseMoves) {
+  ConvergenceDriver d;
+  // A steady slide never comes back: PCL's iteration limit ends it.
+  EXPECT_EQ(d.Run({Shift(0.02f, 0.0005f)}), 30);
+  EXPECT_EQ(d.criteria.getConvergenceState(),
+            pcl::registration::DefaultConvergenceCriteria<float>::CONVERGENCE_CRITERIA_ITERATIONS);
+  // A cycle longer than the history is not seen either.
+  std::vector<Eigen::Matrix4f> ring(CycleAwareConvergence::kHistory + 2, Shift(0.02f, 0.0f));
+  ring.back() = Shift(-0.02f * (ring.size() - 1), 0.0f);
+  EXPECT_EQ(d.Run(ring), 30);
+  // A step within the thresholds is PCL's own convergence.
+  EXPECT_EQ(d.Run({Shift(0.05f, 0.0f), Shift(0.0005f, 0.0f)}), 2);
 }
 
 TEST_F(RefineTest, ScoreIsFullOnItselfAndLowWhenShifted) {

@@ -17,6 +17,21 @@ namespace {
 constexpr std::size_t kPrescorePoints = 500;
 constexpr std::size_t kScorePoints = 2000;
 
+// A pass that only has to bring a pose within the reach (correspondence distance) of the pass
+// after it stops once its step is under this share of that reach; the last pass converges fully
+// (IcpParams::transformation_epsilon). Point-to-point ICP creeps: on the tile's grid candidates
+// the first pass moves 1-3 cm an iteration for most of its 30, against the 1.2 m reach of the
+// wide pass after it; with this share it stops after 6-9 iterations, the wide pass (2 cm of the
+// narrow pass's 0.4 m) after 16-18 instead of 28.
+constexpr double kReachShare = 0.05;
+
+// `pass` stopping within kReachShare of `next_reach` [m].
+IcpParams UntilWithin(IcpParams pass, double next_reach) {
+  const double step = kReachShare * next_reach;
+  pass.transformation_epsilon = std::max(pass.transformation_epsilon, step * step);
+  return pass;
+}
+
 // Every n-th point so that at most max_points remain (deterministic).
 CloudPtr Thin(const Cloud& cloud, std::size_t max_points) {
   auto out = std::make_shared<Cloud>();
@@ -90,7 +105,7 @@ void GridPrePasses(const Context& c, Work& w) {
     // Point-to-point: slower to converge but well-posed where point-to-plane is not (the ground
     // constrains neither x, y nor yaw).
     pre.point_to_plane = false;
-    if (!CoarsePass(c, w, i, pre)) return;
+    if (!CoarsePass(c, w, i, UntilWithin(pre, c.icp.max_correspondence_distance))) return;
     // ICP's wide pass too, before the pre-score: after the first pass alone the pre-score left
     // right poses out of the refined few (tile sub-maps of 11 scans or more: 26 of 48 right with
     // 8 refined, 27 with 16; with the wide pass first, 32 with 8; docs/eval/crossview-ablation/).
@@ -248,6 +263,7 @@ absl::StatusOr<RefineResult> RefineAndScore(const MapIndex& map, const RefineInp
                inputs.probes.icp_coarse.get() != inputs.probes.icp.get();
   c.wide = c.icp;
   c.wide.fine_correspondence_distance = 0.0;
+  if (c.two_pass) c.wide = UntilWithin(c.wide, c.icp.fine_correspondence_distance);
   c.trust_t = params.crossview.trust_cells * map.info().bev_cell;
   c.trust_r = params.crossview.trust_rotation;
 

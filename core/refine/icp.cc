@@ -11,6 +11,7 @@
 #include <limits>
 
 #include "absl/strings/str_cat.h"
+#include "core/refine/cycle_convergence.h"
 #include "core/refine/pose_covariance.h"
 
 namespace mapalign {
@@ -137,6 +138,16 @@ class ParallelCorrespondenceEstimation
   int threads_;
 };
 
+// PCL's ICP (Base: point-to-point or point-to-plane) with CycleAwareConvergence.
+template <typename Base>
+class CycleAwareIcp : public Base {
+ public:
+  CycleAwareIcp() {
+    this->convergence_criteria_ = std::make_shared<CycleAwareConvergence>(
+        this->nr_iterations_, this->transformation_, *this->correspondences_);
+  }
+};
+
 }  // namespace
 
 struct MapSurface::Impl {
@@ -195,9 +206,10 @@ absl::StatusOr<IcpResult> MapSurface::Refine(const Cloud& source, const Eigen::I
   try {
     std::unique_ptr<pcl::IterativeClosestPoint<PointN, PointN>> icp;
     if (params.point_to_plane) {
-      icp = std::make_unique<pcl::IterativeClosestPointWithNormals<PointN, PointN>>();
+      icp =
+          std::make_unique<CycleAwareIcp<pcl::IterativeClosestPointWithNormals<PointN, PointN>>>();
     } else {
-      icp = std::make_unique<pcl::IterativeClosestPoint<PointN, PointN>>();
+      icp = std::make_unique<CycleAwareIcp<pcl::IterativeClosestPoint<PointN, PointN>>>();
     }
     icp->setCorrespondenceEstimation(std::make_shared<ParallelCorrespondenceEstimation>(
         impl_->nearest.get(), params.threads > 0 ? params.threads : omp_get_max_threads()));
@@ -208,6 +220,7 @@ absl::StatusOr<IcpResult> MapSurface::Refine(const Cloud& source, const Eigen::I
     icp->setMaxCorrespondenceDistance(params.max_correspondence_distance);
     icp->setMaximumIterations(params.max_iterations);
     icp->setTransformationEpsilon(params.transformation_epsilon);
+    icp->setTransformationRotationEpsilon(1.0 - params.rotation_epsilon);
     icp->align(aligned, init.matrix().cast<float>());
     result.converged = icp->hasConverged();
     if (params.fine_correspondence_distance > 0) {

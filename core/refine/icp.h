@@ -13,8 +13,12 @@ namespace mapalign {
 struct IcpParams {
   double max_correspondence_distance = 1.0;  ///< pairs farther apart are ignored [m]
   int max_iterations = 30;
-  double transformation_epsilon = 1e-6;  ///< stop when the update is this small [m^2-ish, PCL]
-  bool point_to_plane = true;            ///< false: point-to-point
+  /// Stop when a step's translation is under the square root of this [m^2] (PCL's
+  /// transformation epsilon) and its rotation under rotation_epsilon.
+  double transformation_epsilon = 1e-6;
+  /// A step's rotation counts as small when its angle's cosine exceeds 1 - this (1e-6: 0.08 deg).
+  double rotation_epsilon = 1e-6;
+  bool point_to_plane = true;  ///< false: point-to-point
   /// > 0: a second pass at this distance after the first converges [m]. A wide first pass pulls in
   /// a coarse pose; on partial overlap it then slides to gain overlap, and a narrow pass that only
   /// sees the true overlap takes that back.
