@@ -128,6 +128,62 @@ absl::StatusOr<CloudPtr> VoxelDownsample(const Cloud& cloud, double leaf_size) {
   return out;
 }
 
+namespace {
+
+// For each finite point of `cloud`, the mean distance to its mean_k nearest other points
+// (*distances, and *valid = 1; both sized to the cloud). The tree PCL's KdTreeFLANN builds (the
+// finite points' xyz, at most 15 per leaf) and its k search (unlimited checks, FLANN's simple k
+// result set), so the distances and their order are PCL's; but FLANN is called directly, which
+// saves PCL's per-query copy and the OpenMP region FLANN opens for each query (most of the
+// filter's time on a large sub-map). Throws what FLANN throws.
+void MeanNeighbourDistances(const Cloud& cloud, int mean_k, int threads_wanted,
+                            std::vector<float>* distances, std::vector<char>* valid) {
+  std::vector<float> xyz;
+  xyz.reserve(3 * cloud.size());
+  for (const PointT& p : cloud.points) {
+    if (!IsFinite(p)) continue;
+    xyz.insert(xyz.end(), {p.x, p.y, p.z});
+  }
+  const std::size_t finite = xyz.size() / 3;
+  if (finite == 0) return;
+  flann::KDTreeSingleIndex<flann::L2_Simple<float>> tree(
+      flann::Matrix<float>(xyz.data(), finite, 3), flann::KDTreeSingleIndexParams(15));
+  tree.buildIndex();
+  // PCL's count: k clamped to the tree's size, and every one of them found (checks unlimited).
+  const int k = static_cast<int>(std::min<std::size_t>(mean_k + 1, finite));
+  if (k < 2) return;
+  const flann::SearchParams search(flann::FLANN_CHECKS_UNLIMITED, 0.0f);
+  const int threads = threads_wanted > 0 ? threads_wanted : omp_get_max_threads();
+  const int n = static_cast<int>(cloud.size());
+#pragma omp parallel num_threads(threads)
+  {
+    flann::KNNSimpleResultSet<float> result(k);
+    std::vector<std::size_t> idx(k);
+    std::vector<float> d2(k);
+#pragma omp for schedule(static)
+    for (int i = 0; i < n; ++i) {
+      const PointT& q = cloud[i];
+      if (!IsFinite(q)) continue;
+      const float query[3] = {q.x, q.y, q.z};
+      result.clear();
+      tree.findNeighbors(result, query, search);
+      result.copy(idx.data(), d2.data(), k, /*sorted=*/true);
+      // The query point is among the results (its own nearest, at distance 0): leave out the
+      // smallest distance.
+      double sum = 0.0;
+      float smallest = std::numeric_limits<float>::max();
+      for (int j = 0; j < k; ++j) {
+        sum += std::sqrt(d2[j]);
+        smallest = std::min(smallest, d2[j]);
+      }
+      (*distances)[i] = static_cast<float>((sum - std::sqrt(smallest)) / (k - 1));
+      (*valid)[i] = 1;
+    }
+  }
+}
+
+}  // namespace
+
 absl::StatusOr<CloudPtr> RemoveStatisticalOutliers(const CloudConstPtr& cloud,
                                                    const OutlierParams& params) {
   if (cloud == nullptr) return absl::InvalidArgumentError("outlier removal: null cloud");
@@ -151,53 +207,8 @@ absl::StatusOr<CloudPtr> RemoveStatisticalOutliers(const CloudConstPtr& cloud,
   const int n = static_cast<int>(cloud->size());
   std::vector<float> distances(n, 0.0f);
   std::vector<char> valid(n, 0);
-  // The tree PCL's KdTreeFLANN builds (the finite points' xyz, at most 15 per leaf) and its k
-  // search (unlimited checks, FLANN's simple k result set), so the distances and their order are
-  // PCL's; but FLANN is called directly, which saves PCL's per-query copy and the OpenMP region
-  // FLANN opens for each query (most of this filter's time on a large sub-map).
-  std::vector<float> xyz;
-  xyz.reserve(3 * cloud->size());
-  for (const PointT& p : cloud->points) {
-    if (!IsFinite(p)) continue;
-    xyz.insert(xyz.end(), {p.x, p.y, p.z});
-  }
-  const std::size_t finite = xyz.size() / 3;
   try {
-    if (finite > 0) {
-      flann::KDTreeSingleIndex<flann::L2_Simple<float>> tree(
-          flann::Matrix<float>(xyz.data(), finite, 3), flann::KDTreeSingleIndexParams(15));
-      tree.buildIndex();
-      const int k = static_cast<int>(std::min<std::size_t>(params.mean_k + 1, finite));
-      const flann::SearchParams search(flann::FLANN_CHECKS_UNLIMITED, 0.0f);
-      const int threads = params.threads > 0 ? params.threads : omp_get_max_threads();
-#pragma omp parallel num_threads(threads)
-      {
-        flann::KNNSimpleResultSet<float> result(k);
-        std::vector<std::size_t> idx(k);
-        std::vector<float> d2(k);
-#pragma omp for schedule(static)
-        for (int i = 0; i < n; ++i) {
-          const PointT& q = (*cloud)[i];
-          if (!IsFinite(q)) continue;
-          const float query[3] = {q.x, q.y, q.z};
-          result.clear();
-          tree.findNeighbors(result, query, search);
-          const int found = k;  // PCL's count: every one of the k is found (checks unlimited)
-          result.copy(idx.data(), d2.data(), found, /*sorted=*/true);
-          if (found < 2) continue;
-          // The query point is among the results (its own nearest, at distance 0): leave out the
-          // smallest distance.
-          double sum = 0.0;
-          float smallest = std::numeric_limits<float>::max();
-          for (int j = 0; j < found; ++j) {
-            sum += std::sqrt(d2[j]);
-            smallest = std::min(smallest, d2[j]);
-          }
-          distances[i] = static_cast<float>((sum - std::sqrt(smallest)) / (found - 1));
-          valid[i] = 1;
-        }
-      }
-    }
+    MeanNeighbourDistances(*cloud, params.mean_k, params.threads, &distances, &valid);
   } catch (const std::exception& e) {
     return PclFailure("outlier removal", e);
   }
