@@ -14,8 +14,9 @@ namespace mapalign {
 /// a few iterations before. On a sparse map the nearest neighbours of some poses flip between two
 /// or a few sets, and ICP cycles among their solutions until max_iterations; stopping there gives
 /// one of the cycle's poses, as the iteration limit would, sooner. (Tile sub-maps of the
-/// evaluation: the point-to-plane passes of the grid candidates ran 28-29 of their 30 iterations
-/// on average, 22-26 with this rule; the point-to-point passes creep rather than cycle.)
+/// evaluation, every pass at 1 mm and 0.08 deg: the point-to-plane passes of the grid candidates
+/// ran 28-29 of their 30 iterations on average, 22-26 with this rule; the point-to-point passes
+/// creep rather than cycle, which refine_stage.cc's reach-based stop handles.)
 class CycleAwareConvergence : public pcl::registration::DefaultConvergenceCriteria<float> {
  public:
   using Base = pcl::registration::DefaultConvergenceCriteria<float>;
