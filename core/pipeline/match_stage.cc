@@ -16,22 +16,20 @@ absl::StatusOr<MatchStageResult> MatchSubmap(const MapIndex& map, const Descript
   MatchStageResult out;
   const DescriptorSet& target = map.features().descriptors;
   std::vector<DescriptorMatch> matches;
-  if (submap.size() > 0 && params.prior) {
-    std::vector<char> inside(target.size(), 0);
-    for (std::size_t i = 0; i < inside.size(); ++i) {
-      inside[i] = InPriorRegion(*params.prior, target.positions[i].cast<double>()) ? 1 : 0;
-      out.prior_map_descriptors += inside[i];
+  if (submap.size() > 0) {
+    auto index = map.descriptor_index();
+    if (!index.ok()) return index.status();
+    absl::StatusOr<std::vector<DescriptorMatch>> m;
+    if (params.prior) {
+      std::vector<char> inside(target.size(), 0);
+      for (std::size_t i = 0; i < inside.size(); ++i) {
+        inside[i] = InPriorRegion(*params.prior, target.positions[i].cast<double>()) ? 1 : 0;
+        out.prior_map_descriptors += inside[i];
+      }
+      m = MatchInRegion(submap, target, **index, inside, params.prior_candidates, params.matching);
+    } else {
+      m = MatchDescriptors(submap, target, **index, params.matching);
     }
-    auto index = map.descriptor_index();
-    if (!index.ok()) return index.status();
-    auto m =
-        MatchInRegion(submap, target, **index, inside, params.prior_candidates, params.matching);
-    if (!m.ok()) return m.status();
-    matches = std::move(*m);
-  } else if (submap.size() > 0) {
-    auto index = map.descriptor_index();
-    if (!index.ok()) return index.status();
-    auto m = MatchDescriptors(submap, target, **index, params.matching);
     if (!m.ok()) return m.status();
     matches = std::move(*m);
   }
