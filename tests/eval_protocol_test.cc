@@ -11,6 +11,7 @@
 #include <string>
 
 #include "core/cloud/io.h"
+#include "core/eval/metrics.h"
 #include "core/eval/protocol.h"
 #include "core/eval/sessions.h"
 #include "core/sim/scenario.h"
@@ -191,12 +192,36 @@ TEST(EvaluationTest, SessionsReplayLocalizeAndTrackTheBelief) {
   auto report = RunSessions(run, p);
   ASSERT_TRUE(report.ok()) << report.status();
   ASSERT_EQ(report->sessions.size(), 2u);
+  std::size_t listed = 0;
   for (const SessionOutcome& s : report->sessions) {
     ASSERT_EQ(s.steps.size(), 3u);
     for (std::size_t i = 0; i < s.steps.size(); ++i) {
       const SessionStep& st = s.steps[i];
       EXPECT_EQ(st.k, static_cast<int>(i) + 1);
       EXPECT_GT(st.submap_points, 0u);
+      // The sub-map grows: the first alignment's data is all new, a later one's partly.
+      if (i == 0) {
+        EXPECT_EQ(st.new_share, 1.0);
+      } else {
+        EXPECT_GT(st.new_share, 0.0);
+        EXPECT_LT(st.new_share, 1.0);
+      }
+      // Every listed hypothesis is judged as the best one is, most probable first.
+      for (std::size_t j = 0; j < st.listed.size(); ++j) {
+        const ListedHypothesis& h = st.listed[j];
+        if (j > 0) {
+          EXPECT_LE(h.probability, st.listed[j - 1].probability);
+        }
+        const PoseError e = ComputePoseError(h.T_map_odom, run.T_map_odom);
+        EXPECT_EQ(h.e_t, e.translation);
+        EXPECT_EQ(h.e_r, e.rotation);
+        EXPECT_EQ(h.right, IsSuccess(e, p.max_translation_error, p.max_rotation_error));
+      }
+      listed += st.listed.size();
+      if (!st.listed.empty()) {
+        EXPECT_EQ(st.listed[0].probability, st.single.probability);
+        EXPECT_EQ(st.listed[0].right, st.single.right);
+      }
       ASSERT_EQ(st.tracked.size(), p.new_data_exponents.size());
       for (const ShownAnswer& t : st.tracked) {
         EXPECT_GE(t.probability, 0.0);
@@ -210,6 +235,7 @@ TEST(EvaluationTest, SessionsReplayLocalizeAndTrackTheBelief) {
       EXPECT_EQ(t.right, s.steps[0].single.right);
     }
   }
+  EXPECT_GT(listed, 0u);
   p.new_data_exponents = {2.0};
   EXPECT_EQ(RunSessions(run, p).status().code(), absl::StatusCode::kInvalidArgument);
   p.new_data_exponents = {1.0};

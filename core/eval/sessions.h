@@ -43,10 +43,23 @@ struct ShownAnswer {
   bool right = false;        ///< within the thresholds (false when there is no answer)
 };
 
+/// One hypothesis of an alignment, in the odometry frame, judged against the truth.
+struct ListedHypothesis {
+  Eigen::Isometry3d T_map_odom = Eigen::Isometry3d::Identity();
+  double probability = 0.0;  ///< the alignment's own [0, 1]
+  double e_t = 0.0;          ///< translation error [m]
+  double e_r = 0.0;          ///< rotation error [rad]
+  bool right = false;        ///< within the thresholds
+};
+
 /// One alignment of a session.
 struct SessionStep {
   int k = 0;
   std::size_t submap_points = 0;
+  double new_share = 1.0;  ///< share of the sub-map the previous alignment did not see [0, 1]
+  /// Every distinct hypothesis of the alignment, most probable first: what a tracker rule can be
+  /// replayed on offline.
+  std::vector<ListedHypothesis> listed;
   ShownAnswer single;                ///< the alignment alone
   std::vector<ShownAnswer> tracked;  ///< per new_data_exponents entry
   double align_ms = 0.0;

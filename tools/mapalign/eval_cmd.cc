@@ -180,8 +180,18 @@ int SessionsCommand(const EvalRun& run, const EvalParams& e, int sessions,
     for (const auto& st : s.steps) {
       nlohmann::json tracked = nlohmann::json::array();
       for (const auto& t : st.tracked) tracked.push_back(shown(t));
+      nlohmann::json listed = nlohmann::json::array();
+      for (const auto& h : st.listed) {
+        listed.push_back({{"T_map_odom", MatrixToJson(h.T_map_odom)},
+                          {"probability", h.probability},
+                          {"e_t", h.e_t},
+                          {"e_r_deg", h.e_r / kDeg},
+                          {"right", h.right}});
+      }
       steps.push_back({{"k", st.k},
                        {"submap_points", st.submap_points},
+                       {"new_share", st.new_share},
+                       {"listed", listed},
                        {"align_ms", st.align_ms},
                        {"single", shown(st.single)},
                        {"tracked", tracked}});
