@@ -2,8 +2,11 @@
 # Localize sessions replayed offline (core/eval/sessions.h): runs with odometry
 # drift, one growing sub-map aligned every 4 scans under one unknown pose per session, each answer
 # judged alone and as the session's accumulated belief for three tracker settings. Two sets, kept
-# apart: `fit` (the simulated sites, seeds 1-3) chooses the setting, `test` (seeds 4-5, and ground
-# runs over the real airborne tile) reports it. scripts/sessions_table.py renders the results.
+# apart: `fit` (the simulated sites, seeds 1-3, their maps from cameras and, "als", the outdoor
+# site's from an airborne LiDAR survey) chooses the setting, `test` (seeds 4-5, and ground runs
+# over the real airborne tile) reports it. Every alignment's hypotheses are recorded, so that
+# other tracker rules can be replayed offline (scripts/session_pooling.py).
+# scripts/sessions_table.py renders the results.
 # Raw results go to OUT/<set>/<run>/sessions.json (default docs/results/sessions).
 #
 # usage: bash scripts/sessions_eval.sh [OUT]   (env: BUILD_DIR, RUNS_DIR, SESSIONS, ONLY=fit|test,
@@ -37,12 +40,14 @@ if [ "$ONLY" != test ]; then
   for s in 1 2 3; do
     sim "outdoor-$s" --scene outdoor --seed "$s" "${DRIFT[@]}" && sessions fit "outdoor-$s"
     sim "indoor-$s" --scene indoor --seed "$s" "${DRIFT[@]}" && sessions fit "indoor-$s"
+    sim "als-$s" --scene outdoor --uav-map lidar --seed "$s" "${DRIFT[@]}" && sessions fit "als-$s"
   done
 fi
 if [ "$ONLY" != fit ]; then
   for s in 4 5; do
     sim "outdoor-$s" --scene outdoor --seed "$s" "${DRIFT[@]}" && sessions test "outdoor-$s"
     sim "indoor-$s" --scene indoor --seed "$s" "${DRIFT[@]}" && sessions test "indoor-$s"
+    sim "als-$s" --scene outdoor --uav-map lidar --seed "$s" "${DRIFT[@]}" && sessions test "als-$s"
   done
   [ -f "$TILE" ] || { echo "tile missing: $TILE" >&2; exit 2; }
   for s in 1 2 3; do
