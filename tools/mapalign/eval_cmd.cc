@@ -144,6 +144,42 @@ int SubmapCommand(const Args& a) {
   return 0;
 }
 
+namespace {
+
+// The replayed sessions as JSON: every step's hypotheses, its answer alone and as tracked.
+nlohmann::json SessionsToJson(const SessionReport& report) {
+  const auto shown = [](const ShownAnswer& s) {
+    return nlohmann::json{{"probability", s.probability}, {"right", s.right}};
+  };
+  nlohmann::json list = nlohmann::json::array();
+  for (const auto& s : report.sessions) {
+    nlohmann::json steps = nlohmann::json::array();
+    for (const auto& st : s.steps) {
+      nlohmann::json tracked = nlohmann::json::array();
+      for (const auto& t : st.tracked) tracked.push_back(shown(t));
+      nlohmann::json listed = nlohmann::json::array();
+      for (const auto& h : st.listed) {
+        listed.push_back({{"T_map_odom", MatrixToJson(h.T_map_odom)},
+                          {"probability", h.probability},
+                          {"e_t", h.e_t},
+                          {"e_r_deg", h.e_r / kDeg},
+                          {"right", h.right}});
+      }
+      steps.push_back({{"k", st.k},
+                       {"submap_points", st.submap_points},
+                       {"new_share", st.new_share},
+                       {"listed", listed},
+                       {"align_ms", st.align_ms},
+                       {"single", shown(st.single)},
+                       {"tracked", tracked}});
+    }
+    list.push_back({{"session", s.session}, {"steps", steps}});
+  }
+  return list;
+}
+
+}  // namespace
+
 // `eval --sessions N`: Localize sessions replayed (core/eval/sessions.h) with the protocol's
 // parameters (the first configuration's preset, k-step, seed, perturbation, local voxel);
 // writes OUT/sessions.json. `progress` is finished before anything is printed.
@@ -171,33 +207,7 @@ int SessionsCommand(const EvalRun& run, const EvalParams& e, int sessions,
   auto report = RunSessions(run, p);
   progress->Finish();
   if (!report.ok()) return ReportFailure(report.status());
-  const auto shown = [](const ShownAnswer& s) {
-    return nlohmann::json{{"probability", s.probability}, {"right", s.right}};
-  };
-  nlohmann::json list = nlohmann::json::array();
-  for (const auto& s : report->sessions) {
-    nlohmann::json steps = nlohmann::json::array();
-    for (const auto& st : s.steps) {
-      nlohmann::json tracked = nlohmann::json::array();
-      for (const auto& t : st.tracked) tracked.push_back(shown(t));
-      nlohmann::json listed = nlohmann::json::array();
-      for (const auto& h : st.listed) {
-        listed.push_back({{"T_map_odom", MatrixToJson(h.T_map_odom)},
-                          {"probability", h.probability},
-                          {"e_t", h.e_t},
-                          {"e_r_deg", h.e_r / kDeg},
-                          {"right", h.right}});
-      }
-      steps.push_back({{"k", st.k},
-                       {"submap_points", st.submap_points},
-                       {"new_share", st.new_share},
-                       {"listed", listed},
-                       {"align_ms", st.align_ms},
-                       {"single", shown(st.single)},
-                       {"tracked", tracked}});
-    }
-    list.push_back({{"session", s.session}, {"steps", steps}});
-  }
+  const nlohmann::json list = SessionsToJson(*report);
   nlohmann::json j = {
       {"format", "mapalign-sessions"},
       {"version", 1},
