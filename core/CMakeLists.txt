@@ -78,7 +78,7 @@ mapalign_library(NAME sim
 
 # Cross-view registration on bird's-eye-view height grids (Eigen's FFT) and gravity estimation.
 mapalign_library(NAME crossview
-  SOURCES crossview/gravity.cc crossview/bev.cc
+  SOURCES crossview/gravity.cc crossview/bev.cc crossview/ncc_window.cc
   PUBLIC_DEPS mapalign::cloud absl::status absl::statusor Eigen3::Eigen
   PRIVATE_DEPS absl::strings absl::flat_hash_map OpenMP::OpenMP_CXX)
 

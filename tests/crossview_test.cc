@@ -9,6 +9,7 @@
 
 #include "core/crossview/bev.h"
 #include "core/crossview/gravity.h"
+#include "core/crossview/ncc_window.h"
 #include "core/pipeline/aligner.h"
 #include "core/pipeline/map_index.h"
 #include "core/pipeline/presets.h"
@@ -274,6 +275,95 @@ TEST(BevSearch, BadInput) {
   bad = {};
   bad.fine_yaw_step = 2 * bad.yaw_step;
   EXPECT_EQ(SearchBev(*map, *prepared, bad).status().code(), absl::StatusCode::kInvalidArgument);
+}
+
+// The shift sums of one row offset the plain way: cell by cell, shift by shift.
+ShiftSums ReferenceShiftSums(const RasterCells& c, const std::vector<float>& grid, int nx, int ny,
+                             int ux, int uy, int dy, int reach) {
+  ShiftSums s;
+  for (std::size_t i = 0; i < c.a.size(); ++i) {
+    for (int dx = -reach; dx <= reach; ++dx) {
+      const int mx = c.x[i] + ux + dx, my = c.y[i] + uy + dy;
+      if (mx < 0 || my < 0 || mx >= nx || my >= ny) continue;
+      const double b = grid[mx + static_cast<std::size_t>(nx) * my];
+      if (std::isnan(b)) continue;
+      const double a = c.a[i];
+      const int l = dx + reach;
+      s.n[l] += 1;
+      s.sa[l] += a;
+      s.saa[l] += a * a;
+      s.sb[l] += b;
+      s.sbb[l] += b * b;
+      s.sab[l] += a * b;
+    }
+  }
+  return s;
+}
+
+// Both kernels give the plain sums bit for bit: every reach, shifts that put cells over every
+// edge of the grid, unobserved (NaN) map cells, negative map values.
+TEST(ShiftSums, BothKernelsGiveThePlainSumsBitForBit) {
+  if (!HasVectorisedShiftSums()) {
+    std::printf("[  NOTE    ] no AVX2 on this CPU: only the scalar kernel is checked\n");
+  }
+  std::mt19937_64 rng(7);
+  std::uniform_real_distribution<float> value(-3.0f, 9.0f), unit(0.0f, 1.0f);
+  const int nx = 23, ny = 17;
+  std::vector<float> grid(static_cast<std::size_t>(nx) * ny);
+  for (float& v : grid) v = unit(rng) < 0.2f ? NAN : value(rng);
+  RasterCells cells;
+  std::uniform_int_distribution<int> cx(0, 14), cy(0, 10);
+  for (int i = 0; i < 300; ++i) {
+    cells.x.push_back(cx(rng));
+    cells.y.push_back(cy(rng));
+    cells.a.push_back(std::max(0.0f, value(rng)));
+  }
+  const ShiftGrid g{grid.data(), nx, ny};
+  int compared = 0;
+  for (int reach = 0; reach <= kMaxShiftReach; ++reach) {
+    for (int ux = -16; ux <= 12; ux += 2) {
+      for (int uy = -12; uy <= 9; uy += 3) {
+        for (int dy = -reach; dy <= reach; ++dy) {
+          const ShiftSums want = ReferenceShiftSums(cells, grid, nx, ny, ux, uy, dy, reach);
+          for (const bool vectorised : {false, true}) {
+            ShiftSums got;
+            SumShiftsOfRow(cells, g, ux, uy, dy, reach, vectorised, &got);
+            ASSERT_EQ(std::memcmp(&want, &got, sizeof want), 0)
+                << "reach " << reach << " shift " << ux << "," << uy << "," << dy << " vectorised "
+                << vectorised;
+            ++compared;
+          }
+        }
+      }
+    }
+  }
+  EXPECT_GT(compared, 1000);
+}
+
+// The search with the vector kernel and without: the same candidates, bit for bit.
+TEST(BevSearch, VectorisedSearchGivesTheSameCandidates) {
+  const auto town = Town(2);
+  auto grid = BuildBevGrid(*AerialMap(town), 1.0);
+  ASSERT_TRUE(grid.ok());
+  auto map = BevMap::Build(std::move(*grid), {}, 50.0);
+  ASSERT_TRUE(map.ok()) << map.status();
+  const CloudPtr sub = Transformed(*GroundView(town, 5.0, -6.0, 35.0), SubFromMap(0.7, 0.0));
+  auto prepared = PrepareBevSubmap(*map, *sub, SubFromMap(0.7, 0.0) * Eigen::Vector3d(5, -6, 0));
+  ASSERT_TRUE(prepared.ok()) << prepared.status();
+  BevSearchParams p;
+  p.vectorised = false;
+  auto plain = SearchBev(*map, *prepared, p);
+  p.vectorised = true;
+  auto fast = SearchBev(*map, *prepared, p);
+  ASSERT_TRUE(plain.ok() && fast.ok());
+  ASSERT_FALSE(plain->empty());
+  ASSERT_EQ(plain->size(), fast->size());
+  for (std::size_t i = 0; i < plain->size(); ++i) {
+    EXPECT_EQ((*plain)[i].score, (*fast)[i].score);
+    EXPECT_EQ((*plain)[i].overlap, (*fast)[i].overlap);
+    EXPECT_EQ((*plain)[i].yaw, (*fast)[i].yaw);
+    EXPECT_TRUE((*plain)[i].T_map_aligned.matrix() == (*fast)[i].T_map_aligned.matrix());
+  }
 }
 
 // The pipeline: the default preset with no gravity given and a tilted, turned sub-map.

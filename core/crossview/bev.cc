@@ -9,6 +9,7 @@
 
 #include "absl/container/flat_hash_map.h"
 #include "absl/strings/str_cat.h"
+#include "core/crossview/ncc_window.h"
 
 namespace mapalign {
 namespace {
@@ -174,17 +175,21 @@ struct Raster {
 // A raster's observed cells alone (what the fine level's scoring reads): far smaller than the
 // raster, so that the refinement can keep one per yaw.
 struct SparseRaster {
-  int size = 0;               // S, as the raster's
-  std::vector<int> cells;     // the observed cells' indices, in the raster's order
-  std::vector<float> height;  // their heights
+  int size = 0;       // S, as the raster's
+  RasterCells cells;  // the observed cells, in the raster's order
 };
 
 SparseRaster Sparse(const Raster& r) {
   SparseRaster s;
   s.size = r.size;
-  s.cells = r.cells;
-  s.height.reserve(r.cells.size());
-  for (int k : r.cells) s.height.push_back(r.height[k]);
+  s.cells.x.reserve(r.cells.size());
+  s.cells.y.reserve(r.cells.size());
+  s.cells.a.reserve(r.cells.size());
+  for (int k : r.cells) {
+    s.cells.x.push_back(k % r.size);
+    s.cells.y.push_back(k / r.size);
+    s.cells.a.push_back(r.height[k]);
+  }
   return s;
 }
 
@@ -333,37 +338,30 @@ double Ncc(const Level& l, const Raster& r, int ux, int uy, double* overlap) {
   return sums.Score(r.cells.size(), overlap);
 }
 
-// Ncc at every shift (ux + dx, uy + dy), |dx|, |dy| <= reach, in one pass over the raster's
-// cells: score[(dx + reach) + (2 reach + 1) (dy + reach)] and the same for overlap. Each shift's
-// sums are taken in the cells' order, so every score equals Ncc's.
-void NccWindow(const Level& l, const SparseRaster& r, int ux, int uy, int reach,
+// Ncc at every shift (ux + dx, uy + dy), |dx|, |dy| <= reach <= kMaxShiftReach, one row offset
+// dy at a time (SumShiftsOfRow; `vectorised` as there): score[(dx + reach) + (2 reach + 1)
+// (dy + reach)] and the same for overlap. Each shift's sums are taken in the cells' order, so
+// every score equals Ncc's.
+void NccWindow(const Level& l, const SparseRaster& r, int ux, int uy, int reach, bool vectorised,
                std::vector<double>* score, std::vector<double>* overlap) {
   const int w = 2 * reach + 1;
-  std::vector<NccSums> sums(static_cast<std::size_t>(w) * w);
-  const BevGrid& g = l.grid;
-  for (std::size_t i = 0; i < r.cells.size(); ++i) {
-    const int k = r.cells[i];
-    const int bx = k % r.size + ux;
-    const int by = k / r.size + uy;
-    const double a = r.height[i];
-    for (int dy = -reach; dy <= reach; ++dy) {
-      const int my = by + dy;
-      if (my < 0 || my >= g.ny) continue;
-      const float* row = &g.height[static_cast<std::size_t>(g.nx) * my];
-      NccSums* out = &sums[static_cast<std::size_t>(w) * (dy + reach)];
-      for (int dx = -reach; dx <= reach; ++dx) {
-        const int mx = bx + dx;
-        if (mx < 0 || mx >= g.nx) continue;
-        const double b = row[mx];
-        if (std::isnan(b)) continue;
-        out[dx + reach].Add(a, b);
-      }
+  const ShiftGrid grid{l.grid.height.data(), l.grid.nx, l.grid.ny};
+  score->resize(static_cast<std::size_t>(w) * w);
+  overlap->resize(score->size());
+  for (int dy = -reach; dy <= reach; ++dy) {
+    ShiftSums row;
+    SumShiftsOfRow(r.cells, grid, ux, uy, dy, reach, vectorised, &row);
+    for (int dx = 0; dx < w; ++dx) {
+      NccSums sums;
+      sums.n = row.n[dx];
+      sums.sa = row.sa[dx];
+      sums.saa = row.saa[dx];
+      sums.sb = row.sb[dx];
+      sums.sbb = row.sbb[dx];
+      sums.sab = row.sab[dx];
+      const std::size_t at = dx + static_cast<std::size_t>(w) * (dy + reach);
+      (*score)[at] = sums.Score(r.cells.a.size(), &(*overlap)[at]);
     }
-  }
-  score->resize(sums.size());
-  overlap->resize(sums.size());
-  for (std::size_t i = 0; i < sums.size(); ++i) {
-    (*score)[i] = sums[i].Score(r.cells.size(), &(*overlap)[i]);
   }
 }
 
@@ -787,14 +785,14 @@ Peak RefinePeak(const Level& fine, const Level& coarse, const Peak& c, const Fin
   const int cy =
       static_cast<int>(std::lround((centre.y() - fine.grid.origin.y()) / fine.grid.cell)) -
       fine.half;
-  const int reach = 3;
+  const int reach = kMaxShiftReach;
   const int steps = FineSteps(params);
   Peak best = c;
   best.score = -1.0;
   std::vector<double> window, overlaps;
   for (int j = -steps; j <= steps; ++j) {
     const double yaw = FineYaw(c, j, params);
-    NccWindow(fine, rasters.At(yaw), cx, cy, reach, &window, &overlaps);
+    NccWindow(fine, rasters.At(yaw), cx, cy, reach, params.vectorised, &window, &overlaps);
     for (int dy = -reach; dy <= reach; ++dy) {
       for (int dx = -reach; dx <= reach; ++dx) {
         const std::size_t at = (dx + reach) + (2 * reach + 1) * (dy + reach);

@@ -92,6 +92,9 @@ struct BevSearchParams {
   /// Share of the sub-map's observed cells that must fall on observed map cells.
   double min_overlap = 0.5;
   int threads = 0;  ///< 0: all cores
+  /// The fine level's sums with the CPU's AVX2 unit when it has one (ncc_window.h): the same
+  /// candidates bit for bit, faster; false: the scalar code.
+  bool vectorised = true;
 };
 
 /// One candidate pose of the gravity-aligned sub-map in the map.
