@@ -43,14 +43,15 @@ void SumScalar(const RasterCells& c, const ShiftGrid& g, int ux, int uy, int dy,
 // lane beyond the window) adds exact zeros here (a is finite), which leaves every sum as it was,
 // and no FMA is allowed (target "avx2" alone), so each sum is the scalar kernel's bit for bit.
 __attribute__((target("avx2"))) void SumAvx2(const RasterCells& c, const ShiftGrid& g, int ux,
-                                              int uy, int dy, int reach, ShiftSums* out) {
+                                             int uy, int dy, int reach, ShiftSums* out) {
   const int width = 2 * reach + 1;
-  __m256d n0 = _mm256_loadu_pd(out->n), n1 = _mm256_loadu_pd(out->n + 4);
-  __m256d sa0 = _mm256_loadu_pd(out->sa), sa1 = _mm256_loadu_pd(out->sa + 4);
-  __m256d saa0 = _mm256_loadu_pd(out->saa), saa1 = _mm256_loadu_pd(out->saa + 4);
-  __m256d sb0 = _mm256_loadu_pd(out->sb), sb1 = _mm256_loadu_pd(out->sb + 4);
-  __m256d sbb0 = _mm256_loadu_pd(out->sbb), sbb1 = _mm256_loadu_pd(out->sbb + 4);
-  __m256d sab0 = _mm256_loadu_pd(out->sab), sab1 = _mm256_loadu_pd(out->sab + 4);
+  // The six sums, lanes 0-3 and 4-7 of each.
+  double* const sums[6] = {out->n, out->sa, out->saa, out->sb, out->sbb, out->sab};
+  __m256d acc[12];
+  for (int s = 0; s < 6; ++s) {
+    acc[2 * s] = _mm256_loadu_pd(sums[s]);
+    acc[2 * s + 1] = _mm256_loadu_pd(sums[s] + 4);
+  }
   // Lanes inside the window.
   alignas(32) float lane_on[8];
   for (int l = 0; l < 8; ++l) lane_on[l] = l < width ? 1.0f : 0.0f;
@@ -82,31 +83,25 @@ __attribute__((target("avx2"))) void SumAvx2(const RasterCells& c, const ShiftGr
     const double ad = c.a[i];
     const __m256d a = _mm256_set1_pd(ad);
     const __m256d aa = _mm256_set1_pd(ad * ad);
-    n0 = _mm256_add_pd(n0, m0);
-    n1 = _mm256_add_pd(n1, m1);
-    sa0 = _mm256_add_pd(sa0, _mm256_mul_pd(a, m0));
-    sa1 = _mm256_add_pd(sa1, _mm256_mul_pd(a, m1));
-    saa0 = _mm256_add_pd(saa0, _mm256_mul_pd(aa, m0));
-    saa1 = _mm256_add_pd(saa1, _mm256_mul_pd(aa, m1));
-    sb0 = _mm256_add_pd(sb0, b0);
-    sb1 = _mm256_add_pd(sb1, b1);
-    sbb0 = _mm256_add_pd(sbb0, _mm256_mul_pd(b0, b0));
-    sbb1 = _mm256_add_pd(sbb1, _mm256_mul_pd(b1, b1));
-    sab0 = _mm256_add_pd(sab0, _mm256_mul_pd(a, b0));
-    sab1 = _mm256_add_pd(sab1, _mm256_mul_pd(a, b1));
+    // The terms in the sums' order: 1, a, a^2, b, b^2, a b (masked: exact zeros).
+    const __m256d term[12] = {m0,
+                              m1,
+                              _mm256_mul_pd(a, m0),
+                              _mm256_mul_pd(a, m1),
+                              _mm256_mul_pd(aa, m0),
+                              _mm256_mul_pd(aa, m1),
+                              b0,
+                              b1,
+                              _mm256_mul_pd(b0, b0),
+                              _mm256_mul_pd(b1, b1),
+                              _mm256_mul_pd(a, b0),
+                              _mm256_mul_pd(a, b1)};
+    for (int t = 0; t < 12; ++t) acc[t] = _mm256_add_pd(acc[t], term[t]);
   }
-  _mm256_storeu_pd(out->n, n0);
-  _mm256_storeu_pd(out->n + 4, n1);
-  _mm256_storeu_pd(out->sa, sa0);
-  _mm256_storeu_pd(out->sa + 4, sa1);
-  _mm256_storeu_pd(out->saa, saa0);
-  _mm256_storeu_pd(out->saa + 4, saa1);
-  _mm256_storeu_pd(out->sb, sb0);
-  _mm256_storeu_pd(out->sb + 4, sb1);
-  _mm256_storeu_pd(out->sbb, sbb0);
-  _mm256_storeu_pd(out->sbb + 4, sbb1);
-  _mm256_storeu_pd(out->sab, sab0);
-  _mm256_storeu_pd(out->sab + 4, sab1);
+  for (int s = 0; s < 6; ++s) {
+    _mm256_storeu_pd(sums[s], acc[2 * s]);
+    _mm256_storeu_pd(sums[s] + 4, acc[2 * s + 1]);
+  }
 }
 #endif
 
