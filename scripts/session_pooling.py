@@ -143,6 +143,18 @@ def table(title, runs):
         results.append((name, scans, wrong))
         print(f"| {name} | {n} | {reached} | {scans} | {wrong} |")
     print()
+    if len(runs) > 1:  # the same by run: right reached / wrong shown at >= ACCEPT
+        print("By run (sessions with a right answer at >= 0.5 / wrong answers shown at >= 0.5):")
+        print()
+        print("| answer shown to the robot | " + " | ".join(r for r, _ in runs) + " |")
+        print("|---|" + "---|" * len(runs))
+        for name, answers in rows:
+            cells = []
+            for r in runs:
+                _, reached, _, wrong = outcome([r], answers)
+                cells.append(f"{reached} / {wrong}")
+            print(f"| {name} | " + " | ".join(cells) + " |")
+        print()
     return results
 
 
