@@ -163,12 +163,13 @@ std::vector<float> RobustTerrain(const std::vector<float>& low, int nx, int ny, 
   return out;
 }
 
-// The sub-map rasterised at one yaw: S x S cells centred on the sub-map's centre.
+// The sub-map rasterised at one yaw: S x S cells centred on the sub-map's centre. Only the
+// observed cells' values are read.
 struct Raster {
   int size = 0;                // S: the raster is S x S cells
-  std::vector<float> height;   // max clamped height above terrain, NaN unobserved
-  std::vector<float> terrain;  // min terrain under the cell's points, NaN unobserved
-  std::vector<int> cells;      // the observed cells' indices
+  std::vector<float> height;   // max clamped height above terrain, -inf unobserved
+  std::vector<float> terrain;  // min terrain under the cell's points, +inf unobserved
+  std::vector<int> cells;      // the observed cells' indices, in order of their first point
   std::size_t observed() const { return cells.size(); }
 };
 
@@ -268,14 +269,20 @@ BevGrid Coarsen(const BevGrid& g) {
   return c;
 }
 
-// The sub-map's points (relative to its centre, xy) at yaw `yaw` on a level's raster.
+// The sub-map's points (relative to its centre, xy) at yaw `yaw` on a level's raster. Without a
+// branch on whether a cell is new (about one point in four opens one): every point takes the
+// max / min into its cell (from -inf / +inf, so a cell's first point sets it, as the values are
+// finite), and is appended to the observed cells, which only move on for a new one.
 Raster Rasterise(const Level& l, const std::vector<Eigen::Vector3f>& pts,
                  const std::vector<float>& hag, const std::vector<float>& terrain, double yaw) {
+  constexpr float kInf = std::numeric_limits<float>::infinity();
   Raster r;
   r.size = 2 * l.half + 1;
   const int S = r.size;
-  r.height.assign(static_cast<std::size_t>(S) * S, kNaN);
-  r.terrain.assign(r.height.size(), kNaN);
+  r.height.assign(static_cast<std::size_t>(S) * S, -kInf);
+  r.terrain.assign(r.height.size(), kInf);
+  r.cells.resize(r.height.size() + 1);
+  std::size_t observed = 0;
   const float c = static_cast<float>(std::cos(yaw));
   const float s = static_cast<float>(std::sin(yaw));
   const float inv = static_cast<float>(1.0 / l.grid.cell);
@@ -286,15 +293,12 @@ Raster Rasterise(const Level& l, const std::vector<Eigen::Vector3f>& pts,
     const int iy = static_cast<int>(std::floor(qy * inv)) + l.half;
     if (ix < 0 || iy < 0 || ix >= S || iy >= S) continue;
     const int k = ix + S * iy;
-    if (std::isnan(r.height[k])) {
-      r.cells.push_back(k);
-      r.height[k] = hag[i];
-      r.terrain[k] = terrain[i];
-    } else {
-      r.height[k] = std::max(r.height[k], hag[i]);
-      r.terrain[k] = std::min(r.terrain[k], terrain[i]);
-    }
+    r.cells[observed] = k;
+    observed += r.height[k] == -kInf;
+    r.height[k] = std::max(r.height[k], hag[i]);
+    r.terrain[k] = std::min(r.terrain[k], terrain[i]);
   }
+  r.cells.resize(observed);
   return r;
 }
 
