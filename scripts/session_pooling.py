@@ -6,8 +6,8 @@ The deployed rule (HypothesisTracker, core/pipeline/hypothesis_tracker.cc) multi
 track's belief by the alignment's probability for it, "none" by the alignment's "none", tempered
 by the weight w = new_share ^ exponent. That takes an alignment's posterior for its likelihood,
 so the prior is counted at every update: consistent answers at 0.01 never add up. The rule
-replayed beside it counts the prior once: with N placements a priori equally likely (one each
-of N), an alignment's likelihood of a listed placement is N times its probability, of an unlisted
+replayed beside it counts the prior once: with N placements a priori equally likely (1 / N
+each), an alignment's likelihood of a listed placement is N times its probability, of an unlisted
 one its "none" probability, so a track gains w (log N + log p) an update, "none" w log p_none,
 and a new track starts at its 1 / N share of "none". log N = 0 is the deployed rule; this script
 checks that its replay gives the recorded beliefs (to 1e-9) and exits 1 when it does not.
