@@ -155,6 +155,21 @@ def table(title, runs):
                 cells.append(f"{reached} / {wrong}")
             print(f"| {name} | " + " | ".join(cells) + " |")
         print()
+        print("Each alignment alone, by run: steps whose best answer is right, and the "
+              "probabilities of the best answers, right and wrong:")
+        print()
+        print("| run | steps | best answer right | right: probability, min-max | "
+              "wrong: probability, min-max |")
+        print("|---|---|---|---|---|")
+
+        def span(v):
+            return f"{min(v):.2f}-{max(v):.2f}" if v else "-"
+        for r, d in runs:
+            steps = [x["single"] for s in d["sessions"] for x in s["steps"]]
+            right = [x["probability"] for x in steps if x["right"]]
+            wrong = [x["probability"] for x in steps if not x["right"] and x["probability"] > 0]
+            print(f"| {r} | {len(steps)} | {len(right)} | {span(right)} | {span(wrong)} |")
+        print()
     return results
 
 
