@@ -122,13 +122,14 @@ SessionStep RunStep(const SessionContext& c, std::size_t i, const Eigen::Isometr
   step.align_ms =
       std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
   const std::vector<Hypothesis> in_odom = HypothesesInOdom(result, T_sub_odom);
-  if (!in_odom.empty()) step.single = Judge(c, in_odom[0].T_map_submap, in_odom[0].confidence);
   for (const Hypothesis& h : in_odom) {
     const PoseError e = ComputePoseError(h.T_map_submap, c.run.T_map_odom);
     step.listed.push_back(
         {h.T_map_submap, h.confidence, e.translation, e.rotation,
          IsSuccess(e, c.params.max_translation_error, c.params.max_rotation_error)});
   }
+  // The alignment alone shows its most probable hypothesis.
+  if (!step.listed.empty()) step.single = {step.listed[0].probability, step.listed[0].right};
   // The sub-map only grows here: what is new is what the previous one lacked.
   const double prev = i == 0 ? 0.0 : static_cast<double>(c.local[i - 1]->size());
   step.new_share = 1.0 - prev / std::max<double>(1.0, step.submap_points);
