@@ -50,6 +50,47 @@ TEST_F(RefineTest, IcpRemovesASmallPerturbation) {
   EXPECT_NEAR(r->T_target_source.linear().determinant(), 1.0, 1e-9);
 }
 
+TEST_F(RefineTest, StopsWhenThePoseLeavesTheRegion) {
+  Eigen::Isometry3d start = Eigen::Isometry3d::Identity();
+  start.translation() = Eigen::Vector3d(0.3, -0.2, 0.1);
+  for (bool point_to_plane : {true, false}) {
+    for (double fine : {0.0, 0.3}) {
+      IcpParams p;
+      p.max_correspondence_distance = 0.6;
+      p.fine_correspondence_distance = fine;
+      p.point_to_plane = point_to_plane;
+      p.threads = 1;
+      auto free = surface_->Refine(*cloud_, start, p);
+      ASSERT_TRUE(free.ok()) << free.status();
+      EXPECT_FALSE(free->left_region);
+      // A region that holds everywhere: the same pose, bit for bit.
+      IcpParams everywhere = p;
+      everywhere.region = [](const Eigen::Isometry3d&) { return true; };
+      auto same = surface_->Refine(*cloud_, start, everywhere);
+      ASSERT_TRUE(same.ok()) << same.status();
+      EXPECT_FALSE(same->left_region);
+      EXPECT_TRUE(same->T_target_source.matrix() == free->T_target_source.matrix());
+      EXPECT_EQ(same->converged, free->converged);
+      // The region ends 5 cm from the start: ICP (which moves the pose ~0.37 m to the truth) stops
+      // at the first pose past it, reports it, and does not converge.
+      IcpParams near = p;
+      int seen = 0;
+      near.region = [&](const Eigen::Isometry3d& T) {
+        ++seen;
+        return (T.translation() - start.translation()).norm() <= 0.05;
+      };
+      auto stopped = surface_->Refine(*cloud_, start, near);
+      ASSERT_TRUE(stopped.ok()) << stopped.status();
+      EXPECT_TRUE(stopped->left_region);
+      EXPECT_FALSE(stopped->converged);
+      EXPECT_GT((stopped->T_target_source.translation() - start.translation()).norm(), 0.05);
+      EXPECT_LT((stopped->T_target_source.translation() - start.translation()).norm(), 0.3);
+      EXPECT_GE(seen, 1);
+      EXPECT_LT(seen, 30);
+    }
+  }
+}
+
 TEST_F(RefineTest, TheSamePoseOnAnyNumberOfThreads) {
   // The correspondence search runs on `threads` cores, or on the calling thread inside a parallel
   // region; the correspondences and hence the pose must not depend on it, bit for bit.

@@ -81,15 +81,30 @@ bool Trusted(const Context& c, const Work& w, std::size_t i, const Eigen::Isomet
                                              c.in.submap.centroid, c.trust_t, c.trust_r);
 }
 
+// `pass` for candidate i: a grid candidate's ICP stops once it leaves the trust region (its pose
+// would not be kept). On the tile's sub-maps most narrow passes that ran to the iteration limit
+// were sliding out of it along the ground.
+IcpParams InRegion(const Context& c, const Work& w, std::size_t i, IcpParams pass) {
+  if (i >= w.n_descriptor) {
+    pass.region = [&c, &w, i](const Eigen::Isometry3d& T) { return Trusted(c, w, i, T); };
+  }
+  return pass;
+}
+
+// Whether ICP's result r for candidate i is kept.
+bool Kept(const Context& c, const Work& w, std::size_t i, const IcpResult& r) {
+  return !r.left_region && Trusted(c, w, i, r.T_target_source);
+}
+
 // One ICP pass of candidate i on the coarse probe from its current pose, kept when it stays in
 // the trust region; false (and errors[i] set) when ICP fails.
 bool CoarsePass(const Context& c, Work& w, std::size_t i, const IcpParams& pass) {
-  auto r = c.map.surface().Refine(*c.in.probes.icp_coarse, w.poses[i], pass);
+  auto r = c.map.surface().Refine(*c.in.probes.icp_coarse, w.poses[i], InRegion(c, w, i, pass));
   if (!r.ok()) {
     w.errors[i] = r.status();
     return false;
   }
-  if (Trusted(c, w, i, r->T_target_source)) w.poses[i] = r->T_target_source;
+  if (Kept(c, w, i, *r)) w.poses[i] = r->T_target_source;
   return true;
 }
 
@@ -183,12 +198,12 @@ void RefineAndScoreOne(const Context& c, Work& w, std::size_t i, ScoredCandidate
       pass.max_correspondence_distance = c.icp.fine_correspondence_distance;
       pass.fine_correspondence_distance = 0.0;
     }
-    auto r = c.map.surface().Refine(*probes.icp, T, pass);
+    auto r = c.map.surface().Refine(*probes.icp, T, InRegion(c, w, i, pass));
     if (!r.ok()) {
       w.errors[i] = r.status();
       return;
     }
-    if (Trusted(c, w, i, r->T_target_source)) T = r->T_target_source;
+    if (Kept(c, w, i, *r)) T = r->T_target_source;
   }
   out->T_map_submap = T;
   out->inliers = CountInliers(c.in.pairs, T, c.in.inlier_threshold);

@@ -6,6 +6,7 @@
 #include <Eigen/Core>
 #include <algorithm>
 #include <array>
+#include <functional>
 
 namespace mapalign {
 
@@ -29,9 +30,16 @@ class CycleAwareConvergence : public pcl::registration::DefaultConvergenceCriter
       pose_ = Eigen::Matrix4f::Identity();
       history_[0] = pose_;
       seen_ = 1;
+      left_ = false;
     }
-    if (Base::hasConverged()) return true;
+    const bool converged = Base::hasConverged();
     pose_ = transformation_ * pose_;  // relative to the align()'s starting pose
+    if (region_ && !region_(pose_ * start_)) {
+      left_ = true;  // ends the iterations; MapSurface::Refine reports it as no convergence
+      convergence_state_ = CONVERGENCE_CRITERIA_ITERATIONS;
+      return true;
+    }
+    if (converged) return true;
     // The poses two to kHistory steps back (one step back is PCL's own test).
     for (int back = 2; back <= std::min(seen_, kHistory); ++back) {
       if (Near(history_[(seen_ - back) % kHistory], pose_)) {
@@ -43,6 +51,15 @@ class CycleAwareConvergence : public pcl::registration::DefaultConvergenceCriter
     ++seen_;
     return false;
   }
+
+  /// From the next align() on, which starts at `start` (the absolute pose of its guess): stop
+  /// once the absolute pose fails `region` (empty: never). left_region() then says so.
+  void SetRegion(const Eigen::Matrix4f& start, std::function<bool(const Eigen::Matrix4f&)> region) {
+    start_ = start;
+    region_ = std::move(region);
+  }
+  /// Whether the last align() stopped because the pose left the region.
+  bool left_region() const { return left_; }
 
   static constexpr int kHistory = 8;  ///< poses remembered
 
@@ -59,6 +76,9 @@ class CycleAwareConvergence : public pcl::registration::DefaultConvergenceCriter
   std::array<Eigen::Matrix4f, kHistory> history_{};
   Eigen::Matrix4f pose_ = Eigen::Matrix4f::Identity();
   int seen_ = 0;  // poses of this align() so far (history_ holds the last kHistory)
+  Eigen::Matrix4f start_ = Eigen::Matrix4f::Identity();
+  std::function<bool(const Eigen::Matrix4f&)> region_;
+  bool left_ = false;
 };
 
 }  // namespace mapalign

@@ -8,6 +8,7 @@
 #include <algorithm>
 #include <cmath>
 #include <flann/flann.hpp>
+#include <functional>
 #include <limits>
 
 #include "absl/strings/str_cat.h"
@@ -142,11 +143,52 @@ class ParallelCorrespondenceEstimation
 template <typename Base>
 class CycleAwareIcp : public Base {
  public:
-  CycleAwareIcp() {
-    this->convergence_criteria_ = std::make_shared<CycleAwareConvergence>(
-        this->nr_iterations_, this->transformation_, *this->correspondences_);
+  CycleAwareIcp()
+      : criteria_(std::make_shared<CycleAwareConvergence>(
+            this->nr_iterations_, this->transformation_, *this->correspondences_)) {
+    this->convergence_criteria_ = criteria_;
   }
+  CycleAwareConvergence& criteria() { return *criteria_; }
+
+ private:
+  std::shared_ptr<CycleAwareConvergence> criteria_;
 };
+
+// PCL's ICP of the requested kind, and its stopping rule.
+struct Icp {
+  std::unique_ptr<pcl::IterativeClosestPoint<PointN, PointN>> icp;
+  CycleAwareConvergence* criteria = nullptr;
+};
+
+Icp MakeIcp(bool point_to_plane) {
+  Icp out;
+  if (point_to_plane) {
+    auto icp =
+        std::make_unique<CycleAwareIcp<pcl::IterativeClosestPointWithNormals<PointN, PointN>>>();
+    out.criteria = &icp->criteria();
+    out.icp = std::move(icp);
+  } else {
+    auto icp = std::make_unique<CycleAwareIcp<pcl::IterativeClosestPoint<PointN, PointN>>>();
+    out.criteria = &icp->criteria();
+    out.icp = std::move(icp);
+  }
+  return out;
+}
+
+// ICP's align() from `guess`, stopping where params.region rejects the pose.
+void Align(const Icp& icp, const IcpParams& params, const Eigen::Matrix4f& guess,
+           pcl::PointCloud<PointN>* aligned) {
+  std::function<bool(const Eigen::Matrix4f&)> region;
+  if (params.region) {
+    region = [&params](const Eigen::Matrix4f& m) {
+      Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+      T.matrix() = m.cast<double>();
+      return params.region(T);
+    };
+  }
+  icp.criteria->SetRegion(guess, std::move(region));
+  icp.icp->align(*aligned, guess);
+}
 
 }  // namespace
 
@@ -204,13 +246,8 @@ absl::StatusOr<IcpResult> MapSurface::Refine(const Cloud& source, const Eigen::I
   pcl::PointCloud<PointN> aligned;
   IcpResult result;
   try {
-    std::unique_ptr<pcl::IterativeClosestPoint<PointN, PointN>> icp;
-    if (params.point_to_plane) {
-      icp =
-          std::make_unique<CycleAwareIcp<pcl::IterativeClosestPointWithNormals<PointN, PointN>>>();
-    } else {
-      icp = std::make_unique<CycleAwareIcp<pcl::IterativeClosestPoint<PointN, PointN>>>();
-    }
+    const Icp made = MakeIcp(params.point_to_plane);
+    pcl::IterativeClosestPoint<PointN, PointN>* icp = made.icp.get();
     icp->setCorrespondenceEstimation(std::make_shared<ParallelCorrespondenceEstimation>(
         impl_->nearest.get(), params.threads > 0 ? params.threads : omp_get_max_threads()));
     icp->setInputSource(src);
@@ -221,14 +258,17 @@ absl::StatusOr<IcpResult> MapSurface::Refine(const Cloud& source, const Eigen::I
     icp->setMaximumIterations(params.max_iterations);
     icp->setTransformationEpsilon(params.transformation_epsilon);
     icp->setTransformationRotationEpsilon(1.0 - params.rotation_epsilon);
-    icp->align(aligned, init.matrix().cast<float>());
+    Align(made, params, init.matrix().cast<float>(), &aligned);
     result.converged = icp->hasConverged();
-    if (params.fine_correspondence_distance > 0) {
+    result.left_region = made.criteria->left_region();
+    if (params.fine_correspondence_distance > 0 && !result.left_region) {
       const Eigen::Matrix4f coarse = icp->getFinalTransformation();
       icp->setMaxCorrespondenceDistance(params.fine_correspondence_distance);
-      icp->align(aligned, coarse);
+      Align(made, params, coarse, &aligned);
       result.converged = result.converged && icp->hasConverged();
+      result.left_region = made.criteria->left_region();
     }
+    if (result.left_region) result.converged = false;
     Eigen::Matrix4d m = icp->getFinalTransformation().cast<double>();
     // Re-orthonormalise: the float chain leaves the rotation slightly off SO(3).
     Eigen::JacobiSVD<Eigen::Matrix3d> svd(m.topLeftCorner<3, 3>(),

@@ -2,6 +2,7 @@
 #pragma once
 
 #include <Eigen/Geometry>
+#include <functional>
 #include <memory>
 
 #include "absl/status/statusor.h"
@@ -26,12 +27,17 @@ struct IcpParams {
   /// Threads for the correspondence search (0: OpenMP's default). Inside an active parallel
   /// region (several candidates refined at once) the search runs on the calling thread.
   int threads = 0;
+  /// When set, whether a pose (T_target_source) is one the caller would use: ICP stops at the
+  /// first iteration whose pose it rejects (IcpResult::left_region), since iterating on from there
+  /// only matters to a caller that keeps the pose anyway. Unset (the default): no such stop.
+  std::function<bool(const Eigen::Isometry3d&)> region;
 };
 
 /// Result of ICP: the refined pose and whether PCL reports convergence.
 struct IcpResult {
   Eigen::Isometry3d T_target_source = Eigen::Isometry3d::Identity();
   bool converged = false;
+  bool left_region = false;  ///< stopped because IcpParams::region rejected the pose
 };
 
 /// How well a transformed source cloud lies on the target surface.
