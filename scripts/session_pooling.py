@@ -9,8 +9,11 @@ so the prior is counted at every update: consistent answers at 0.01 never add up
 replayed beside it counts the prior once: with N placements a priori equally likely (1 / N
 each), an alignment's likelihood of a listed placement is N times its probability, of an unlisted
 one its "none" probability, so a track gains w (log N + log p) an update, "none" w log p_none,
-and a new track starts at its 1 / N share of "none". log N = 0 is the deployed rule; this script
-checks that its replay gives the recorded beliefs (to 1e-9) and exits 1 when it does not.
+and a new track starts at its 1 / N share of "none". log N = 0 is the deployed Bayes rule; the
+deployed tracker also shows a placement that stays put at STABLE_P or more (its stable_* rule,
+scripts/session_stability.py), which this replay applies to the deployed rule's rows. The script
+checks that its replay of the deployed tracker gives the recorded beliefs (to 1e-9) and exits 1
+when it does not.
 
 usage: python3 scripts/session_pooling.py DIR   (DIR/fit/<run>/sessions.json, DIR/test/...)
 Prints Markdown: per set, the robot's answers alone, under the deployed rule, and under the
@@ -27,6 +30,10 @@ import sessions_table as st
 FLOOR = 1e-6  # kFloor of hypothesis_tracker.cc
 MATCH_T, MATCH_R = 3.0, math.radians(5.0)  # HypothesisTrackerParams' match gate
 MAX_TRACKS = 16
+# HypothesisTrackerParams' stability rule (scripts/session_stability.py derives it).
+STABLE_N, STABLE_T, STABLE_R = 4, 1.2, math.radians(2.46)
+DEPLOYED_EXPONENT = 0.5  # HypothesisTrackerParams::new_data_exponent
+STABLE_MARGIN, STABLE_P = 2.0, 0.97
 POOLING = [(4.0, 1.0), (8.0, 1.0), (12.0, 1.0), (4.0, 0.5), (8.0, 0.5), (12.0, 0.5)]
 
 
@@ -67,9 +74,44 @@ def normalise(tracks, log_none):
     return log_none - total
 
 
-def replay(steps, log_n, exponent):
-    """The answer shown after each step: (probability, right) of the most probable track."""
-    tracks, log_none, shown = [], 0.0, []
+def near_within(a, b, max_t, max_r):
+    """IsNearDuplicate at max_t [m] and max_r [rad]."""
+    d = np.linalg.inv(a) @ b
+    c = min(1.0, max(-1.0, (np.trace(d[:3, :3]) - 1.0) / 2.0))
+    return np.linalg.norm(a[:3, 3] - b[:3, 3]) < max_t and math.acos(c) < max_r
+
+
+def stable_track(recent, tracks):
+    """HypothesisTracker::UpdateStability: the index of the track that the last STABLE_N
+    alignments' best answers, each leading its second by STABLE_MARGIN, stay put on (-1: none).
+    `recent`: (leads, T) of each alignment so far."""
+    if STABLE_N <= 0 or len(recent) < STABLE_N:
+        return -1
+    window = recent[-STABLE_N:]
+    latest = window[-1][1]
+    if not all(ok and near_within(T, latest, STABLE_T, STABLE_R) for ok, T in window):
+        return -1
+    for j, t in enumerate(tracks):
+        if np.array_equal(t["T"], latest):
+            return j
+    return -1
+
+
+def leads(hyps):
+    """(leads, T): this alignment's best hypothesis and whether it leads its second by the
+    margin (the first of equal bests is the best, as in the C++)."""
+    if not hyps:
+        return False, None
+    b = max(range(len(hyps)), key=lambda i: (hyps[i][1], -i))
+    second = max([p for i, (_, p, _) in enumerate(hyps) if i != b], default=0.0)
+    ok = hyps[b][1] > 0 and hyps[b][1] >= STABLE_MARGIN * second
+    return ok, hyps[b][0]
+
+
+def replay(steps, log_n, exponent, stable=False):
+    """The answer shown after each step: (probability, right) of the most probable track; with
+    `stable`, the deployed tracker's raise of a placement that stays put."""
+    tracks, log_none, shown, recent = [], 0.0, [], []
     for i, s in enumerate(steps):
         hyps = [(np.array(h["T_map_odom"], dtype=float).reshape(4, 4), h["probability"],
                  h["right"]) for h in s["listed"]]
@@ -89,7 +131,13 @@ def replay(steps, log_n, exponent):
                 tracks.append({"T": T, "right": right,
                                "log": log_none - log_n + w * (log_n + math.log(max(FLOOR, p)))})
         log_none = normalise(tracks, log_none + l_none)
-        shown.append((math.exp(tracks[0]["log"]), tracks[0]["right"]) if tracks else (0.0, False))
+        recent.append(leads(hyps))
+        j = stable_track(recent, tracks) if stable else -1
+        if j >= 0 and math.exp(tracks[j]["log"]) < STABLE_P:
+            shown.append((STABLE_P, tracks[j]["right"]))  # the others scaled under 1 - STABLE_P
+        else:
+            shown.append((math.exp(tracks[0]["log"]), tracks[0]["right"]) if tracks
+                         else (0.0, False))
     return shown
 
 
@@ -99,7 +147,8 @@ def check_deployed(runs):
     for _, d in runs:
         for e_i, e in enumerate(d["new_data_exponents"]):
             for s in d["sessions"]:
-                for (p, right), step in zip(replay(s["steps"], 0.0, e), s["steps"]):
+                for (p, right), step in zip(replay(s["steps"], 0.0, e, stable=True),
+                                            s["steps"]):
                     rec = step["tracked"][e_i]
                     worst = max(worst, abs(p - rec["probability"]))
                     if right != rec["right"]:
@@ -130,10 +179,10 @@ def table(title, runs):
     print("| answer shown to the robot | sessions | right at >= 0.5 reached | scans in all "
           "(never: last k + step) | wrong shown at >= 0.5 |")
     print("|---|---|---|---|---|")
-    exps = runs[0][1]["new_data_exponents"]
     rows = [("alignment alone",
              lambda s: [(x["single"]["probability"], x["single"]["right"]) for x in s["steps"]]),
-            (f"deployed rule, exponent {exps[0]:g}", lambda s: replay(s["steps"], 0.0, exps[0]))]
+            (f"deployed rule, exponent {DEPLOYED_EXPONENT:g}",
+             lambda s: replay(s["steps"], 0.0, DEPLOYED_EXPONENT, stable=True))]
     for log_n, e in POOLING:
         rows.append((f"prior counted once, log N {log_n:g}, exponent {e:g}",
                      lambda s, log_n=log_n, e=e: replay(s["steps"], log_n, e)))

@@ -1,20 +1,30 @@
 #!/usr/bin/python3
-"""Whether a Localize session's answer that stays put is a right one: replayed offline on the
-sessions of scripts/sessions_eval.sh (every hypothesis of every alignment recorded).
+"""Whether a Localize session's answer that stays put is a right one, and the rule the tracker
+takes from it (HypothesisTrackerParams' stable_*), replayed offline on the sessions of
+scripts/sessions_eval.sh (every hypothesis of every alignment recorded).
 
 A robot's sub-map grows with every update, so successive alignments share most of their data and
 are not independent; but a wrong placement that fits one sub-map often stops fitting when it
-grows, and the best answer moves. The rule replayed here shows the best answer as sure (in the
-tables: at >= 0.5) when the alignment itself gives it 0.5 or more, or when the best answers of
-the last n alignments are one placement (each within the tracker's 3 m / 5 deg gate of the
-latest, in T_map_odom). It is an analysis: nothing in the product uses it.
+grows, and the best answer moves. The rule shows the best answer as sure (in the tables: at
+>= 0.5) when the alignment itself gives it 0.5 or more, or when the best answers of the last n
+alignments lie within a gate of the latest one, each at least MARGIN times as probable as its
+alignment's second (two equal placements are not settled by repetition).
+
+The gate and n come from the fit set alone: the gate is the 95th percentile of a right best
+answer's move (translation, rotation) from one alignment to the next; n the fewest alignments
+that show no wrong answer there. The probability shown, the one-sided 95 % lower bound of the
+share of right answers among those the rule makes sure on the fit set, rounded down to 0.01.
+The script checks that the tracker's constants (session_pooling.py's STABLE_*, the C++
+defaults) are these, and exits 1 when they are not.
 
 usage: python3 scripts/session_stability.py DIR   (DIR/fit/<run>/sessions.json, DIR/test/...)
-Prints Markdown: per set, for the alignment alone and for n = 2..MAX_N, the sessions that reach
-a right answer shown as sure, the scans that takes in all (a session that never does counts its
-last k plus one step) and the wrong answers shown as sure; then, by test run, the longest run of
-one wrong placement as the best answer.
+Prints Markdown: the derived rule; per set, for the alignment alone and for n = 2..MAX_N at the
+tracker's match gate (3 m / 5 deg) and at the derived one, the sessions that reach a right answer
+shown as sure, the scans that takes in all (a session that never does counts its last k plus one
+step) and the wrong answers shown as sure; then, by run, the longest run of one wrong placement
+as the best answer.
 """
+import math
 import os
 import sys
 
@@ -24,59 +34,107 @@ import session_pooling as sp
 import sessions_table as st
 
 MAX_N = 6
+MARGIN = 2.0  # the best at least twice as probable as the second
+TRACKER_GATE = (sp.MATCH_T, sp.MATCH_R)
 
 
 def bests(session):
-    """Each step's best listed hypothesis: (T_map_odom, probability, right), or None."""
+    """Each step's best listed hypothesis: (T_map_odom, probability, right, leads), or None;
+    `leads`: at least MARGIN times its second (session_pooling.leads)."""
     out = []
     for step in session["steps"]:
-        if not step["listed"]:
+        hyps = [(np.array(h["T_map_odom"], dtype=float).reshape(4, 4), h["probability"],
+                 h["right"]) for h in step["listed"]]
+        if not hyps:
             out.append(None)
             continue
-        h = max(step["listed"], key=lambda x: x["probability"])
-        out.append((np.array(h["T_map_odom"], dtype=float).reshape(4, 4), h["probability"],
-                    h["right"]))
+        b = max(range(len(hyps)), key=lambda i: (hyps[i][1], -i))
+        second = max([p for i, (_, p, _) in enumerate(hyps) if i != b], default=0.0)
+        ok = hyps[b][1] > 0 and hyps[b][1] >= MARGIN * second
+        out.append(hyps[b] + (ok,))
     return out
 
 
-def stable(best, i, n):
-    """Whether the best answers of steps i-n+1..i are one placement (n <= 1: always)."""
-    if n <= 1:
-        return best[i] is not None
+def move(a, b):
+    """(translation [m], rotation [rad]) from pose a to pose b."""
+    d = np.linalg.inv(a) @ b
+    c = min(1.0, max(-1.0, (np.trace(d[:3, :3]) - 1.0) / 2.0))
+    return np.linalg.norm(a[:3, 3] - b[:3, 3]), math.acos(c)
+
+
+def stable(best, i, n, gate):
+    """Whether the best answers of steps i-n+1..i lie within `gate` of step i's, each leading."""
     if i + 1 < n or best[i] is None:
         return False
-    return all(best[j] is not None and sp.near(best[j][0], best[i][0])
-               for j in range(i - n + 1, i))
+    return all(best[j] is not None and best[j][3] and
+               sp.near_within(best[j][0], best[i][0], *gate) for j in range(i - n + 1, i + 1))
 
 
-def shown(session, n):
-    """(sure, right) after each step: the alignment's own best at >= ACCEPT, or n-stable."""
+def shown(session, n, gate):
+    """(sure, right, by the rule) after each step (n = 0: the alignment's own >= ACCEPT alone)."""
     best = bests(session)
     out = []
     for i, b in enumerate(best):
         if b is None:
-            out.append((False, False))
+            out.append((False, False, False))
             continue
-        sure = b[1] >= st.ACCEPT or (n > 0 and stable(best, i, n))
-        out.append((sure, b[2]))
+        by_rule = n > 0 and stable(best, i, n, gate)
+        out.append((b[1] >= st.ACCEPT or by_rule, b[2], by_rule))
     return out
 
 
-def outcome(runs, n):
-    """(sessions, reached, scans in all, wrong shown as sure) under rule n (0: alignment alone)."""
+def outcome(runs, n, gate):
+    """(sessions, reached, scans in all, wrong shown as sure) under rule n at `gate`."""
     count = reached = scans = wrong = 0
     for _, d in runs:
         step_k = d["params"]["k_step"]
         for s in d["sessions"]:
             count += 1
             first = None
-            for (sure, right), step in zip(shown(s, n), s["steps"]):
+            for (sure, right, _), step in zip(shown(s, n, gate), s["steps"]):
                 wrong += sure and not right
                 if first is None and sure and right:
                     first = step["k"]
             reached += first is not None
             scans += first if first is not None else s["steps"][-1]["k"] + step_k
     return count, reached, scans, wrong
+
+
+def derive(fit):
+    """The gate, n and shown probability from the fit set (the module's docstring)."""
+    moves = []
+    for _, d in fit:
+        for s in d["sessions"]:
+            b = bests(s)
+            moves += [move(b[i - 1][0], b[i][0]) for i in range(1, len(b))
+                      if b[i] is not None and b[i - 1] is not None and b[i][2] and b[i - 1][2]]
+    moves = np.array(moves)
+    gate = (round(float(np.percentile(moves[:, 0], 95)), 2),
+            math.radians(round(math.degrees(float(np.percentile(moves[:, 1], 95))), 2)))
+    n = min(k for k in range(2, MAX_N + 1) if outcome(fit, k, gate)[3] == 0)
+    made_sure = [(right) for _, d in fit for s in d["sessions"]
+                 for _, right, by_rule in shown(s, n, gate) if by_rule]
+    k, total = sum(made_sure), len(made_sure)
+    # One-sided 95 % lower bound (Clopper-Pearson; k = total: 0.05^(1/total)).
+    lower = 0.05 ** (1.0 / total) if k == total else float("nan")
+    return gate, n, math.floor(lower * 100) / 100, k, total, len(moves)
+
+
+def table(title, runs, gate_derived):
+    print(f"**{title}** ({', '.join(r for r, _ in runs)})")
+    print()
+    print("| answer shown as sure | sessions | right reached | scans in all | wrong shown |")
+    print("|---|---|---|---|---|")
+    rows = [("alignment at >= 0.5 alone", 0, TRACKER_GATE)]
+    for label, gate in (("the tracker's 3 m / 5 deg", TRACKER_GATE),
+                        (f"{gate_derived[0]:g} m / {math.degrees(gate_derived[1]):g} deg",
+                         gate_derived)):
+        rows += [(f"or the same leading answer {n} alignments running, within {label}", n, gate)
+                 for n in range(2, MAX_N + 1)]
+    for name, n, gate in rows:
+        count, reached, scans, wrong = outcome(runs, n, gate)
+        print(f"| {name} | {count} | {reached} | {scans} | {wrong} |")
+    print()
 
 
 def longest_wrong(d):
@@ -88,31 +146,12 @@ def longest_wrong(d):
         for i, b in enumerate(best):
             if b is None or b[2]:
                 run = 0
-            elif run > 0 and best[i - 1] is not None and not best[i - 1][2] and \
-                    sp.near(best[i - 1][0], b[0]):
+            elif run > 0 and not best[i - 1][2] and sp.near(best[i - 1][0], b[0]):
                 run += 1
             else:
                 run = 1
             longest = max(longest, run)
     return longest
-
-
-def table(title, runs):
-    print(f"**{title}** ({', '.join(r for r, _ in runs)})")
-    print()
-    print("| answer shown as sure | sessions | right reached | scans in all | wrong shown |")
-    print("|---|---|---|---|---|")
-    rows = []
-    for n in range(0, MAX_N + 1):
-        if n == 1:
-            continue
-        name = "alignment at >= 0.5 alone" if n == 0 else \
-            f"or the same best answer {n} alignments running"
-        count, reached, scans, wrong = outcome(runs, n)
-        rows.append((n, scans, wrong))
-        print(f"| {name} | {count} | {reached} | {scans} | {wrong} |")
-    print()
-    return rows
 
 
 def main(argv):
@@ -125,23 +164,27 @@ def main(argv):
                                   for s in d["sessions"] for x in s["steps"]):
         print(f"no sessions with hypothesis lists under {argv[0]}", file=sys.stderr)
         return 2
-    fitted = table("fit: the simulated sites, seeds 1-3", fit)
+    gate, n, p, k, total, moves = derive(fit)
+    print(f"Derived on the fit set: the gate {gate[0]:g} m / {math.degrees(gate[1]):g} deg (the "
+          f"95th percentile of {moves} moves of a right best answer between alignments), "
+          f"{n} alignments running, probability {p:.2f} ({k} of {total} answers the rule made "
+          f"sure there were right).")
+    print()
+    deployed = (sp.STABLE_N, sp.STABLE_T, sp.STABLE_R, sp.STABLE_MARGIN, sp.STABLE_P)
+    if deployed != (n, gate[0], gate[1], MARGIN, p) and \
+            not np.allclose(deployed, (n, gate[0], gate[1], MARGIN, p), rtol=0, atol=1e-9):
+        print(f"the tracker's rule {deployed} is not the derived one", file=sys.stderr)
+        return 1
+    table("fit: the simulated sites, seeds 1-3", fit, gate)
     for g in sorted({r.split("-")[0] for r, _ in test}):
-        table(f"test: {g}", [(r, d) for r, d in test if r.split("-")[0] == g])
+        table(f"test: {g}", [(r, d) for r, d in test if r.split("-")[0] == g], gate)
     print("The longest run of one wrong placement as the best answer, in consecutive "
-          "alignments, by run:")
+          "alignments (within 3 m / 5 deg of each other), by run:")
     print()
     runs = fit + test
     print("| " + " | ".join(r for r, _ in runs) + " |")
     print("|" + "---|" * len(runs))
     print("| " + " | ".join(str(longest_wrong(d)) for _, d in runs) + " |")
-    print()
-    base = fitted[0][1]
-    safe = [r for r in fitted if r[2] == 0]
-    n, scans, _ = min(safe, key=lambda r: r[1])
-    rule = "the alignment alone" if n == 0 else f"n = {n}"
-    print(f"Fewest scans on the fit set with no wrong answer shown: {rule} ({scans} scans in all "
-          f"against {base}, {100.0 * (1 - scans / base):.0f} % fewer).")
     return 0
 
 

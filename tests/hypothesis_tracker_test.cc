@@ -3,6 +3,8 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
+
 namespace mapalign {
 namespace {
 
@@ -64,6 +66,60 @@ TEST(HypothesisTracker, TwoEqualPlacementsStayHalfEach) {
   ASSERT_EQ(b.size(), 2u);
   EXPECT_GT(b[1].probability, 0.3);
   EXPECT_LE(b[0].probability + b[1].probability, 1.0 + 1e-12);
+  // The same leader five times running: repetition does not settle a tie.
+  EXPECT_FALSE(b[0].stable);
+  EXPECT_FALSE(b[1].stable);
+}
+
+TEST(HypothesisTracker, APlacementThatStaysPutIsShownSure) {
+  // An airborne map's right answer: always first, but at 0.02 (the alignment is not sure); its
+  // pose moves 0.3 m an update (drift, a growing sub-map). The Bayes belief stays low.
+  HypothesisTracker t;  // the defaults: 4 alignments running, within 1.26 m / 2.53 deg
+  for (int i = 0; i < 3; ++i) {
+    t.Update({At(0.3 * i, 0.02), At(80, 0.005)}, 0.3);
+    EXPECT_FALSE(t.Belief()[0].stable) << i;
+    EXPECT_LT(t.Belief()[0].probability, 0.1) << i;
+  }
+  t.Update({At(0.9, 0.02), At(120, 0.008)}, 0.3);
+  auto b = t.Belief();
+  ASSERT_EQ(b.size(), 3u);
+  EXPECT_TRUE(b[0].stable);
+  EXPECT_NEAR(b[0].T_map_odom.translation().x(), 0.9, 1e-12);
+  EXPECT_DOUBLE_EQ(b[0].probability, 0.97);
+  double total = t.none();
+  for (const auto& h : b) total += h.probability;
+  EXPECT_NEAR(total, 1.0, 1e-9) << "the others and none make room";
+  EXPECT_FALSE(b[1].stable);
+  EXPECT_LT(b[1].probability, 0.03);
+
+  // It moves 2 m: no longer within the gate of the earlier ones.
+  t.Update({At(2.9, 0.02)}, 0.3);
+  b = t.Belief();
+  EXPECT_FALSE(b[0].stable);
+  EXPECT_LT(b[0].probability, 0.5);
+
+  // Off: the Bayes belief as it is.
+  HypothesisTrackerParams off;
+  off.stable_alignments = 0;
+  HypothesisTracker u(off);
+  for (int i = 0; i < 6; ++i) u.Update({At(0.3 * i, 0.02)}, 0.3);
+  EXPECT_FALSE(u.Belief()[0].stable);
+  EXPECT_LT(u.Belief()[0].probability, 0.1);
+}
+
+TEST(HypothesisTracker, AStablePlacementMustLeadEveryAlignmentByTheMargin) {
+  HypothesisTracker t;
+  t.Update({At(0, 0.02), At(80, 0.005)}, 0.3);
+  t.Update({At(0, 0.02), At(80, 0.015)}, 0.3);  // the second is within 2x
+  t.Update({At(0, 0.02), At(80, 0.005)}, 0.3);
+  t.Update({At(0, 0.02), At(80, 0.005)}, 0.3);
+  EXPECT_FALSE(t.Belief()[0].stable);
+  t.Update({At(0, 0.02), At(80, 0.005)}, 0.3);  // the last four: the one within 2x among them
+  EXPECT_FALSE(t.Belief()[0].stable);
+  t.Update({At(0, 0.02), At(80, 0.005)}, 0.3);  // four leading alignments running
+  EXPECT_TRUE(t.Belief()[0].stable);
+  t.Update({}, 0.3);  // an alignment that finds nothing breaks the run
+  EXPECT_FALSE(t.Belief()[0].stable);
 }
 
 TEST(HypothesisTracker, AWrongEarlyLeaderIsReplaced) {
@@ -112,6 +168,20 @@ TEST(HypothesisTracker, ValidateRefusesBadParameters) {
   p = {};
   p.max_tracks = 0;
   EXPECT_EQ(HypothesisTracker::Validate(p).code(), absl::StatusCode::kInvalidArgument);
+  p = {};
+  p.stable_alignments = -1;
+  EXPECT_EQ(HypothesisTracker::Validate(p).code(), absl::StatusCode::kInvalidArgument);
+  p = {};
+  p.stable_probability = 1.0;
+  EXPECT_EQ(HypothesisTracker::Validate(p).code(), absl::StatusCode::kInvalidArgument);
+  p = {};
+  p.stable_margin = 0.5;
+  EXPECT_EQ(HypothesisTracker::Validate(p).code(), absl::StatusCode::kInvalidArgument);
+  p = {};
+  p.stable_translation = std::nan("");
+  EXPECT_EQ(HypothesisTracker::Validate(p).code(), absl::StatusCode::kInvalidArgument);
+  p.stable_alignments = 0;  // off: the gate is not read
+  EXPECT_TRUE(HypothesisTracker::Validate(p).ok());
 }
 
 }  // namespace

@@ -79,6 +79,18 @@ absl::Status HypothesisTracker::Validate(const HypothesisTrackerParams& p) {
     return absl::InvalidArgumentError("tracker: new_data_exponent must be in [0, 1]");
   }
   if (p.max_tracks < 1) return absl::InvalidArgumentError("tracker: max_tracks must be >= 1");
+  if (p.stable_alignments < 0) {
+    return absl::InvalidArgumentError("tracker: stable_alignments must be >= 0");
+  }
+  if (p.stable_alignments > 0 &&
+      (!(p.stable_translation > 0) || !std::isfinite(p.stable_translation) ||
+       !(p.stable_rotation > 0) || !std::isfinite(p.stable_rotation) || !(p.stable_margin >= 1) ||
+       !std::isfinite(p.stable_margin) ||
+       !(p.stable_probability > 0 && p.stable_probability < 1))) {
+    return absl::InvalidArgumentError(
+        "tracker: stable_translation and stable_rotation must be > 0, stable_margin >= 1 and "
+        "stable_probability in (0, 1)");
+  }
   return absl::OkStatus();
 }
 
@@ -121,8 +133,70 @@ void HypothesisTracker::Update(const std::vector<Hypothesis>& hypotheses, double
   none_ = none_before * l_none;
 
   NormaliseBelief(params_.max_tracks, &tracks_, &none_);
+  UpdateStability(hypotheses);
 }
 
-std::vector<TrackedHypothesis> HypothesisTracker::Belief() const { return tracks_; }
+void HypothesisTracker::UpdateStability(const std::vector<Hypothesis>& hypotheses) {
+  stable_track_ = -1;
+  const int n = params_.stable_alignments;
+  if (n <= 0) return;
+  // This alignment's best and whether it leads its second by the margin.
+  const Hypothesis* best = nullptr;
+  double second = 0.0;
+  for (const Hypothesis& h : hypotheses) {
+    if (best == nullptr || h.confidence > best->confidence) {
+      if (best != nullptr) second = std::max(second, best->confidence);
+      best = &h;
+    } else {
+      second = std::max(second, h.confidence);
+    }
+  }
+  const bool leads =
+      best != nullptr && best->confidence > 0 && best->confidence >= params_.stable_margin * second;
+  recent_best_.emplace_back(leads, leads ? best->T_map_submap : Eigen::Isometry3d::Identity());
+  if (recent_best_.size() > static_cast<std::size_t>(n)) recent_best_.erase(recent_best_.begin());
+  if (recent_best_.size() < static_cast<std::size_t>(n)) return;
+  const Eigen::Isometry3d& latest = recent_best_.back().second;
+  for (const auto& [ok, T] : recent_best_) {
+    if (!ok || !IsNearDuplicate(T, latest, params_.stable_translation, params_.stable_rotation)) {
+      return;
+    }
+  }
+  // The track the latest best continued or started follows its pose exactly.
+  for (std::size_t j = 0; j < tracks_.size(); ++j) {
+    if (tracks_[j].T_map_odom.matrix() == latest.matrix()) {
+      stable_track_ = static_cast<int>(j);
+      return;
+    }
+  }
+}
+
+double HypothesisTracker::ShownScale() const {
+  if (stable_track_ < 0) return 1.0;
+  const double p = tracks_[stable_track_].probability;
+  if (p >= params_.stable_probability) return 1.0;
+  return (1.0 - params_.stable_probability) / (1.0 - p);
+}
+
+std::vector<TrackedHypothesis> HypothesisTracker::Belief() const {
+  std::vector<TrackedHypothesis> shown = tracks_;
+  if (stable_track_ < 0) return shown;
+  const double scale = ShownScale();
+  for (std::size_t j = 0; j < shown.size(); ++j) {
+    if (static_cast<int>(j) == stable_track_) {
+      shown[j].stable = true;
+      shown[j].probability = std::max(shown[j].probability, params_.stable_probability);
+    } else {
+      shown[j].probability *= scale;
+    }
+  }
+  std::stable_sort(shown.begin(), shown.end(),
+                   [](const TrackedHypothesis& a, const TrackedHypothesis& b) {
+                     return a.probability > b.probability;
+                   });
+  return shown;
+}
+
+double HypothesisTracker::none() const { return none_ * ShownScale(); }
 
 }  // namespace mapalign

@@ -7,6 +7,7 @@
 #include <Eigen/Geometry>
 #include <cmath>
 #include <cstddef>
+#include <utility>
 #include <vector>
 
 #include "absl/status/status.h"
@@ -24,8 +25,26 @@ struct HypothesisTrackerParams {
   /// fully, as if independent; 1 in proportion to its new data. Successive alignments of a
   /// growing sub-map share most of their data, so counting each fully would be overconfident.
   /// [0, 1]; chosen by the session evaluation (docs/evaluation.md, "Localize sessions").
-  double new_data_exponent = 1.0;
+  double new_data_exponent = 0.5;
   int max_tracks = 16;  ///< the weakest tracks beyond this are dropped (their belief to "none")
+
+  /// A placement that stays put. Successive alignments share most of their data, so their
+  /// probabilities cannot simply multiply; but a wrong placement that fits one sub-map mostly
+  /// stops fitting when it grows, and the best answer moves. So when the best hypothesis of each
+  /// of the last `stable_alignments` alignments lies within stable_translation / stable_rotation
+  /// of the latest one, and in each of them is at least `stable_margin` times as probable as the
+  /// alignment's second (two equal placements are not settled by repetition), the belief shown
+  /// gives that placement at least `stable_probability`, the other tracks and "none" scaled down
+  /// to make room; the Bayes belief underneath is unchanged. 0 alignments: off. The defaults come
+  /// from the fit set of the session evaluation (scripts/session_stability.py,
+  /// docs/evaluation.md "Localize sessions"): the gate is the 95th percentile of a right answer's
+  /// move between alignments there; 4 alignments, the fewest that showed no wrong answer; 0.97
+  /// under the 95 % lower bound of the share of such answers that were right (138 of 138).
+  int stable_alignments = 4;
+  double stable_translation = 1.2;               ///< [m]
+  double stable_rotation = 2.46 * M_PI / 180.0;  ///< [rad]
+  double stable_margin = 2.0;                    ///< best / second best probability, >= 1
+  double stable_probability = 0.97;              ///< (0, 1)
 };
 
 /// One placement the session believes in.
@@ -34,6 +53,9 @@ struct TrackedHypothesis {
   double probability = 0.0;  ///< belief that this placement is right [0, 1]
   int updates = 0;           ///< alignments that listed it
   Hypothesis latest;         ///< the latest matched hypothesis (evidence, covariance)
+  /// The best answer of the last stable_alignments alignments, staying put: `probability` is
+  /// then at least HypothesisTrackerParams::stable_probability.
+  bool stable = false;
 };
 
 /// The belief over placements of one session. Not thread-safe (one session, one tracker).
@@ -55,18 +77,28 @@ class HypothesisTracker {
   /// in "none". Each track then follows its latest matched pose (odometry drift).
   void Update(const std::vector<Hypothesis>& hypotheses, double new_share);
 
-  /// The tracks, most probable first; their probabilities add up to at most 1 (the rest: none).
+  /// The tracks as shown, most probable first; their probabilities add up to at most 1 (the
+  /// rest: none). A stable placement (TrackedHypothesis::stable) is raised as the parameters say.
   std::vector<TrackedHypothesis> Belief() const;
 
-  /// The belief in "none of the tracks" [0, 1] (1 before any update).
-  double none() const { return none_; }
+  /// The belief in "none of the tracks" as shown [0, 1] (1 before any update).
+  double none() const;
   int updates() const { return updates_; }
 
  private:
+  // Records this alignment's best and finds the stable track, if any.
+  void UpdateStability(const std::vector<Hypothesis>& hypotheses);
+  // The factor of every shown probability but the stable track's (1: none is stable).
+  double ShownScale() const;
+
   HypothesisTrackerParams params_;
-  std::vector<TrackedHypothesis> tracks_;
+  std::vector<TrackedHypothesis> tracks_;  // the Bayes belief
   double none_ = 1.0;
   int updates_ = 0;
+  // Each recent alignment's best hypothesis (T_map_odom), when it had one that led its second by
+  // stable_margin; the latest last, at most stable_alignments.
+  std::vector<std::pair<bool, Eigen::Isometry3d>> recent_best_;
+  int stable_track_ = -1;  // index in tracks_ of the stable placement, -1: none
 };
 
 }  // namespace mapalign
