@@ -15,7 +15,8 @@ scripts/session_stability.py), which this replay applies to the deployed rule's 
 checks that its replay of the deployed tracker gives the recorded beliefs (to 1e-9) and exits 1
 when it does not.
 
-usage: python3 scripts/session_pooling.py DIR   (DIR/fit/<run>/sessions.json, DIR/test/...)
+usage: python3 scripts/session_pooling.py DIR   (DIR/fit/<run>/sessions.json, DIR/test/...,
+       DIR/holdout/... when there)
 Prints Markdown: per set, the robot's answers alone, under the deployed rule, and under the
 rule that counts the prior once for each log N and exponent of POOLING.
 """
@@ -228,7 +229,8 @@ def main(argv):
         return 2
     fit = st.load(os.path.join(argv[0], "fit"))
     test = st.load(os.path.join(argv[0], "test"))
-    runs = fit + test
+    holdout = st.load(os.path.join(argv[0], "holdout"))
+    runs = fit + test + holdout
     if not runs or any("listed" not in x for _, d in runs for s in d["sessions"]
                        for x in s["steps"]):
         print(f"no sessions with hypothesis lists under {argv[0]}", file=sys.stderr)
@@ -239,8 +241,9 @@ def main(argv):
               file=sys.stderr)
         return 1
     fitted = table("fit: the simulated sites, seeds 1-3", fit)
-    for g in sorted({r.split("-")[0] for r, _ in test}):
-        table(f"test: {g}", [(r, d) for r, d in test if r.split("-")[0] == g])
+    for set_name, set_runs in (("test", test), ("holdout", holdout)):
+        for g in sorted({r.split("-")[0] for r, _ in set_runs}):
+            table(f"{set_name}: {g}", [(r, d) for r, d in set_runs if r.split("-")[0] == g])
     # As sessions_table.py chooses: the fewest scans in all among the rows with no wrong answer.
     base = fitted[0][1]
     name, scans, _ = min((r for r in fitted if r[2] == 0), key=lambda r: r[1])

@@ -17,7 +17,8 @@ share of right answers among those the rule makes sure on the fit set, rounded d
 The script checks that the tracker's constants (session_pooling.py's STABLE_*, the C++
 defaults) are these, and exits 1 when they are not.
 
-usage: python3 scripts/session_stability.py DIR   (DIR/fit/<run>/sessions.json, DIR/test/...)
+usage: python3 scripts/session_stability.py DIR   (DIR/fit/<run>/sessions.json, DIR/test/...,
+       DIR/holdout/... when there)
 Prints Markdown: the derived rule; per set, for the alignment alone and for n = 2..MAX_N at the
 tracker's match gate (3 m / 5 deg) and at the derived one, the sessions that reach a right answer
 shown as sure, the scans that takes in all (a session that never does counts its last k plus one
@@ -175,13 +176,15 @@ def main(argv):
             not np.allclose(deployed, (n, gate[0], gate[1], MARGIN, p), rtol=0, atol=1e-9):
         print(f"the tracker's rule {deployed} is not the derived one", file=sys.stderr)
         return 1
+    holdout = st.load(os.path.join(argv[0], "holdout"))
     table("fit: the simulated sites, seeds 1-3", fit, gate)
-    for g in sorted({r.split("-")[0] for r, _ in test}):
-        table(f"test: {g}", [(r, d) for r, d in test if r.split("-")[0] == g], gate)
+    for set_name, set_runs in (("test", test), ("holdout", holdout)):
+        for g in sorted({r.split("-")[0] for r, _ in set_runs}):
+            table(f"{set_name}: {g}", [(r, d) for r, d in set_runs if r.split("-")[0] == g], gate)
     print("The longest run of one wrong placement as the best answer, in consecutive "
           "alignments (within 3 m / 5 deg of each other), by run:")
     print()
-    runs = fit + test
+    runs = fit + test + holdout
     print("| " + " | ".join(r for r, _ in runs) + " |")
     print("|" + "---|" * len(runs))
     print("| " + " | ".join(str(longest_wrong(d)) for _, d in runs) + " |")

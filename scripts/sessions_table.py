@@ -3,8 +3,9 @@
 right answer at >= 0.5, and wrong answers shown at >= 0.5, for each alignment alone and for the
 session's accumulated belief under each tracker setting (new_data_exponent).
 
-usage: python3 scripts/sessions_table.py DIR   (DIR/fit/<run>/sessions.json, DIR/test/<run>/...)
-Prints Markdown: one table per set, then the setting the fit set chooses: the one with the fewest
+usage: python3 scripts/sessions_table.py DIR   (DIR/fit/<run>/sessions.json, DIR/test/<run>/...,
+       DIR/holdout/<run>/... when there)
+Prints Markdown: one table per set and map kind, then the setting the fit set chooses: the one with the fewest
 scans in all (a session never right counts as its last k plus one step) among those that showed no
 wrong answer at >= 0.5, the most conservative (largest exponent) on a tie.
 """
@@ -83,9 +84,9 @@ def main(argv):
         print(f"no sessions under {root}/fit", file=sys.stderr)
         return 2
     table("fit: the simulated sites, seeds 1-3", fit)
-    groups = sorted({r.split("-")[0] for r, _ in test})
-    for g in groups:
-        table(f"test: {g}", [(r, d) for r, d in test if r.split("-")[0] == g])
+    for name, runs in (("test", test), ("holdout", load(os.path.join(root, "holdout")))):
+        for g in sorted({r.split("-")[0] for r, _ in runs}):
+            table(f"{name}: {g}", [(r, d) for r, d in runs if r.split("-")[0] == g])
     exps = fit[0][1]["new_data_exponents"]
     base = cost(stats(fit, None)[1])
     best = None
