@@ -119,6 +119,7 @@ void HypothesisToProto(const Hypothesis& h, v1::Hypothesis* p) {
   p->set_plane_fitness(h.plane_fitness);
   p->set_above_top(h.above_top);
   p->set_above_top_support(h.above_top_support);
+  p->set_settled(h.settled);
   if (h.has_covariance) {
     for (int r = 0; r < 6; ++r) {
       for (int c = 0; c < 6; ++c) p->add_covariance(h.covariance(r, c));
@@ -142,6 +143,7 @@ absl::StatusOr<Hypothesis> HypothesisFromProto(const v1::Hypothesis& p) {
   h.plane_fitness = p.plane_fitness();
   h.above_top = p.above_top();
   h.above_top_support = p.above_top_support();
+  h.settled = p.settled();
   if (p.covariance_size() == 36) {
     for (int k = 0; k < 36; ++k) h.covariance(k / 6, k % 6) = p.covariance(k);
     h.has_covariance = h.covariance.allFinite();

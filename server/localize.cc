@@ -269,6 +269,7 @@ class LocalizeReactor final
       Hypothesis h = t.latest;
       h.T_map_submap = t.T_map_odom;
       h.confidence = t.probability;
+      h.settled = t.stable;
       result->hypotheses.push_back(h);
     }
     svc_->metrics->Answer("Localize",

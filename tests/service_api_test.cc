@@ -734,19 +734,20 @@ TEST_F(ServiceTest, FarFromOriginFilesAnswerInTheFilesFrame) {
 
 // A robot drives through the site: four scans, each in its own sensor frame, with odometry poses
 // in an odometry frame that is an unknown rigid motion away from the map.
-TEST_F(ServiceTest, LocalizeConvergesOnASimulatedRun) {
-  const Eigen::Isometry3d T_map_odom = RandomTransform(23, 6.0);
+// `n` scans of the test site along a line in x (each a 9 m crop in its own frame), with their
+// odometry poses under T_map_odom.
+std::vector<client::LocalizeScan> SiteScans(const Eigen::Isometry3d& T_map_odom, int n) {
   std::vector<client::LocalizeScan> scans;
-  const double xs[] = {-6.0, -2.0, 2.0, 6.0};
-  for (int i = 0; i < 4; ++i) {
+  for (int i = 0; i < n; ++i) {
+    const double x = -6.0 + 12.0 * i / std::max(1, n - 1);
     SceneParams sp = Site();
     sp.noise_seed = 100 + i;
     sp.spacing = 0.15;
-    sp.crop_centre = Eigen::Vector2d(xs[i], -0.5 * i);
+    sp.crop_centre = Eigen::Vector2d(x, -0.5 * i);
     sp.crop_radius = 9.0;
     auto crop = MakeStructuredScene(sp);
-    ASSERT_TRUE(crop.ok());
-    const Eigen::Isometry3d T_map_scan = Eigen::Translation3d(xs[i], -0.5 * i, 0.5) *
+    if (!crop.ok()) return {};
+    const Eigen::Isometry3d T_map_scan = Eigen::Translation3d(x, -0.5 * i, 0.5) *
                                          Eigen::AngleAxisd(0.3 * i, Eigen::Vector3d::UnitZ());
     client::LocalizeScan scan;
     scan.seq = static_cast<std::uint64_t>(i);
@@ -755,6 +756,13 @@ TEST_F(ServiceTest, LocalizeConvergesOnASimulatedRun) {
     scan.points = ToPoints(*TransformCloud(**crop, T_map_scan.inverse()));
     scans.push_back(scan);
   }
+  return scans;
+}
+
+TEST_F(ServiceTest, LocalizeConvergesOnASimulatedRun) {
+  const Eigen::Isometry3d T_map_odom = RandomTransform(23, 6.0);
+  const std::vector<client::LocalizeScan> scans = SiteScans(T_map_odom, 4);
+  ASSERT_EQ(scans.size(), 4u);
   std::size_t next = 0;
   std::vector<client::LocalizeUpdate> updates;
   const absl::Status s = client_->Localize(
@@ -774,6 +782,48 @@ TEST_F(ServiceTest, LocalizeConvergesOnASimulatedRun) {
   const PoseError e = ComputePoseError(last.hypotheses[0].T_map_submap, T_map_odom);
   EXPECT_LT(e.translation, 3.0);
   EXPECT_LT(e.rotation, 5.0 * M_PI / 180.0);
+}
+
+// The tracker's stability rule on the wire: a scan is sent only once the previous one's update
+// has arrived, so that each update aligns one more scan; the same leading answer for 4 updates
+// running is then `settled`, first, at >= 0.97, and never before the 4th update.
+TEST_F(ServiceTest, LocalizeSettlesAPlacementThatStaysPut) {
+  const Eigen::Isometry3d T_map_odom = RandomTransform(29, 6.0);
+  const std::vector<client::LocalizeScan> scans = SiteScans(T_map_odom, 6);
+  ASSERT_EQ(scans.size(), 6u);
+  std::mutex mu;
+  std::condition_variable cv;
+  std::size_t next = 0;
+  std::vector<client::LocalizeUpdate> updates;
+  const absl::Status s = client_->Localize(
+      "site",
+      [&]() -> std::optional<client::LocalizeScan> {
+        std::unique_lock<std::mutex> lock(mu);
+        // Bounded: an update that never comes fails the count below, not the test's time.
+        cv.wait_for(lock, std::chrono::seconds(30), [&] { return updates.size() >= next; });
+        if (next >= scans.size()) return std::nullopt;
+        return scans[next++];
+      },
+      [&](const client::LocalizeUpdate& u) {
+        std::lock_guard<std::mutex> lock(mu);
+        updates.push_back(u);
+        cv.notify_all();
+      });
+  ASSERT_TRUE(s.ok()) << s;
+  ASSERT_EQ(updates.size(), scans.size());
+  for (std::size_t i = 0; i < updates.size(); ++i) {
+    ASSERT_FALSE(updates[i].hypotheses.empty()) << i;
+    const Hypothesis& best = updates[i].hypotheses[0];
+    const PoseError e = ComputePoseError(best.T_map_submap, T_map_odom);
+    EXPECT_LT(e.translation, 3.0) << i;
+    EXPECT_EQ(best.settled, i >= 3) << i;
+    if (best.settled) {
+      EXPECT_GE(best.confidence, 0.97 - 1e-12) << i;
+    }
+    for (std::size_t k = 1; k < updates[i].hypotheses.size(); ++k) {
+      EXPECT_FALSE(updates[i].hypotheses[k].settled) << i << " " << k;
+    }
+  }
 }
 
 TEST_F(ServiceTest, LocalizeRejectsBadSessions) {

@@ -250,12 +250,14 @@ TEST(ConvertTest, PosesAndResultsRoundTrip) {
   h.plane_fitness = 0.7;
   h.above_top = 0.05;
   h.above_top_support = 0.9;
+  h.settled = true;
   for (int k = 0; k < 36; ++k) h.covariance(k / 6, k % 6) = 0.001 * (k + 1);
   h.has_covariance = true;
   r.hypotheses.push_back(h);
   Hypothesis d = h;
   d.from_grid = false;
   d.has_covariance = false;
+  d.settled = false;
   r.hypotheses.push_back(d);
   r.timings_ms.matching = 12.5;
   r.timings_ms.total = 99.0;
@@ -282,6 +284,8 @@ TEST(ConvertTest, PosesAndResultsRoundTrip) {
   EXPECT_DOUBLE_EQ(back->hypotheses[0].plane_fitness, 0.7);
   EXPECT_DOUBLE_EQ(back->hypotheses[0].above_top, 0.05);
   EXPECT_DOUBLE_EQ(back->hypotheses[0].above_top_support, 0.9);
+  EXPECT_TRUE(back->hypotheses[0].settled);
+  EXPECT_FALSE(back->hypotheses[1].settled);
   EXPECT_DOUBLE_EQ(back->timings_ms.matching, 12.5);
   EXPECT_EQ(back->diagnostics.correspondences, 321u);
   EXPECT_TRUE(back->diagnostics.gravity_estimated);

@@ -96,6 +96,10 @@ struct Hypothesis {
   /// fewer than 12 sub-map points lie on the map, or after ResultFromProto of a reply without one).
   Eigen::Matrix<double, 6, 6> covariance = Eigen::Matrix<double, 6, 6>::Zero();
   bool has_covariance = false;
+  /// Localize only: the session shows this placement sure because it stayed put over its last
+  /// alignments (HypothesisTrackerParams' stable_* rule), so `confidence` is that rule's
+  /// probability rather than the Bayes belief.
+  bool settled = false;
 };
 
 }  // namespace mapalign

@@ -187,17 +187,23 @@ class Hypothesis:
     covariance: Optional[np.ndarray]
     above_top: float = 0.0
     above_top_support: float = 0.0
+    # Localize only: shown sure because the session's best answer stayed put (the tracker's rule);
+    # `confidence` is then that rule's probability.
+    settled: bool = False
 
     def to_json(self, pose_key="T_map_submap"):
         """The dict `mapalign-client align --json` prints for a hypothesis."""
-        return {pose_key: [float(x) for x in self.T.reshape(16)],
-                "confidence": self.confidence, "inliers": self.inliers, "fitness": self.fitness,
-                "structure": self.structure, "agreement": self.agreement, "rmse": self.rmse,
-                "source": self.source, "grid_score": self.grid_score,
-                "plane_fitness": self.plane_fitness, "above_top": self.above_top,
-                "above_top_support": self.above_top_support,
-                "covariance": None if self.covariance is None else
-                [float(x) for x in self.covariance.reshape(36)]}
+        out = {pose_key: [float(x) for x in self.T.reshape(16)],
+               "confidence": self.confidence, "inliers": self.inliers, "fitness": self.fitness,
+               "structure": self.structure, "agreement": self.agreement, "rmse": self.rmse,
+               "source": self.source, "grid_score": self.grid_score,
+               "plane_fitness": self.plane_fitness, "above_top": self.above_top,
+               "above_top_support": self.above_top_support,
+               "covariance": None if self.covariance is None else
+               [float(x) for x in self.covariance.reshape(36)]}
+        if self.settled:
+            out["settled"] = True
+        return out
 
 
 class AlignResult(list):
@@ -231,7 +237,7 @@ def _hypothesis(h, post=None):
                       rmse=h.rmse, structure=h.structure, agreement=h.agreement,
                       source=_SOURCES.get(h.source, "descriptors"), grid_score=h.grid_score,
                       plane_fitness=h.plane_fitness, covariance=cov, above_top=h.above_top,
-                      above_top_support=h.above_top_support)
+                      above_top_support=h.above_top_support, settled=h.settled)
 
 
 def _timings(t):

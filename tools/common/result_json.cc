@@ -46,6 +46,7 @@ std::string HypothesisText(std::size_t rank, const Hypothesis& h, const Eigen::I
                 rank, h.confidence, h.from_grid ? "grid" : "descriptors", h.inliers, h.fitness,
                 h.agreement, h.structure, h.rmse);
   std::string out = line;
+  if (h.settled) out += "   settled: its best answer stayed put over the session's alignments\n";
   for (int row = 0; row < 4; ++row) {
     std::snprintf(line, sizeof line, "   %12.6f %12.6f %12.6f %14.6f\n", T(row, 0), T(row, 1),
                   T(row, 2), T(row, 3));
@@ -56,19 +57,21 @@ std::string HypothesisText(std::size_t rank, const Hypothesis& h, const Eigen::I
 
 nlohmann::json HypothesisToJson(const Hypothesis& h, const std::string& pose_key,
                                 const Eigen::Isometry3d& pose) {
-  return {{pose_key, MatrixToJson(pose)},
-          {"confidence", h.confidence},
-          {"inliers", h.inliers},
-          {"fitness", h.fitness},
-          {"structure", h.structure},
-          {"agreement", h.agreement},
-          {"rmse", h.rmse},
-          {"source", h.from_grid ? "grid" : "descriptors"},
-          {"grid_score", h.grid_score},
-          {"plane_fitness", h.plane_fitness},
-          {"above_top", h.above_top},
-          {"above_top_support", h.above_top_support},
-          {"covariance", CovarianceToJson(h)}};
+  nlohmann::json j = {{pose_key, MatrixToJson(pose)},
+                      {"confidence", h.confidence},
+                      {"inliers", h.inliers},
+                      {"fitness", h.fitness},
+                      {"structure", h.structure},
+                      {"agreement", h.agreement},
+                      {"rmse", h.rmse},
+                      {"source", h.from_grid ? "grid" : "descriptors"},
+                      {"grid_score", h.grid_score},
+                      {"plane_fitness", h.plane_fitness},
+                      {"above_top", h.above_top},
+                      {"above_top_support", h.above_top_support},
+                      {"covariance", CovarianceToJson(h)}};
+  if (h.settled) j["settled"] = true;  // Localize only
+  return j;
 }
 
 nlohmann::json TimingsToJson(const StageTimings& t) {
