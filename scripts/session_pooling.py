@@ -21,7 +21,6 @@ Prints Markdown: per set, the robot's answers alone, under the deployed rule, an
 rule that counts the prior once for each log N and exponent of POOLING.
 """
 import math
-import os
 import sys
 
 import numpy as np
@@ -227,9 +226,7 @@ def main(argv):
     if len(argv) != 1:
         print(__doc__, file=sys.stderr)
         return 2
-    fit = st.load(os.path.join(argv[0], "fit"))
-    test = st.load(os.path.join(argv[0], "test"))
-    holdout = st.load(os.path.join(argv[0], "holdout"))
+    fit, test, holdout = st.load_sets(argv[0])
     runs = fit + test + holdout
     if not runs or any("listed" not in x for _, d in runs for s in d["sessions"]
                        for x in s["steps"]):
@@ -242,8 +239,8 @@ def main(argv):
         return 1
     fitted = table("fit: the simulated sites, seeds 1-3", fit)
     for set_name, set_runs in (("test", test), ("holdout", holdout)):
-        for g in sorted({r.split("-")[0] for r, _ in set_runs}):
-            table(f"{set_name}: {g}", [(r, d) for r, d in set_runs if r.split("-")[0] == g])
+        for title, group in st.by_kind(set_name, set_runs):
+            table(title, group)
     # As sessions_table.py chooses: the fewest scans in all among the rows with no wrong answer.
     base = fitted[0][1]
     name, scans, _ = min((r for r in fitted if r[2] == 0), key=lambda r: r[1])

@@ -26,7 +26,6 @@ step) and the wrong answers shown as sure; then, by run, the longest run of one 
 as the best answer.
 """
 import math
-import os
 import sys
 
 import numpy as np
@@ -159,9 +158,8 @@ def main(argv):
     if len(argv) != 1:
         print(__doc__, file=sys.stderr)
         return 2
-    fit = st.load(os.path.join(argv[0], "fit"))
-    test = st.load(os.path.join(argv[0], "test"))
-    if not fit or not test or any("listed" not in x for _, d in fit + test
+    fit, test, holdout = st.load_sets(argv[0])
+    if not fit or not test or any("listed" not in x for _, d in fit + test + holdout
                                   for s in d["sessions"] for x in s["steps"]):
         print(f"no sessions with hypothesis lists under {argv[0]}", file=sys.stderr)
         return 2
@@ -176,11 +174,10 @@ def main(argv):
             not np.allclose(deployed, (n, gate[0], gate[1], MARGIN, p), rtol=0, atol=1e-9):
         print(f"the tracker's rule {deployed} is not the derived one", file=sys.stderr)
         return 1
-    holdout = st.load(os.path.join(argv[0], "holdout"))
     table("fit: the simulated sites, seeds 1-3", fit, gate)
     for set_name, set_runs in (("test", test), ("holdout", holdout)):
-        for g in sorted({r.split("-")[0] for r, _ in set_runs}):
-            table(f"{set_name}: {g}", [(r, d) for r, d in set_runs if r.split("-")[0] == g], gate)
+        for title, group in st.by_kind(set_name, set_runs):
+            table(title, group, gate)
     print("The longest run of one wrong placement as the best answer, in consecutive "
           "alignments (within 3 m / 5 deg of each other), by run:")
     print()

@@ -26,6 +26,17 @@ def load(set_dir):
     return runs
 
 
+def load_sets(root):
+    """The fit, test and holdout sets under root (a set that is not there: empty)."""
+    return tuple(load(os.path.join(root, s)) for s in ("fit", "test", "holdout"))
+
+
+def by_kind(set_name, runs):
+    """(title, runs) for each map kind (a run name's prefix) of one set, in name order."""
+    for g in sorted({r.split("-")[0] for r, _ in runs}):
+        yield f"{set_name}: {g}", [(r, d) for r, d in runs if r.split("-")[0] == g]
+
+
 def modes(runs):
     exps = runs[0][1]["new_data_exponents"]
     return [("alignment alone", None)] + [(f"session belief, exponent {e:g}", i)
@@ -79,14 +90,14 @@ def main(argv):
         print(__doc__, file=sys.stderr)
         return 2
     root = argv[0]
-    fit, test = load(os.path.join(root, "fit")), load(os.path.join(root, "test"))
+    fit, test, holdout = load_sets(root)
     if not fit:
         print(f"no sessions under {root}/fit", file=sys.stderr)
         return 2
     table("fit: the simulated sites, seeds 1-3", fit)
-    for name, runs in (("test", test), ("holdout", load(os.path.join(root, "holdout")))):
-        for g in sorted({r.split("-")[0] for r, _ in runs}):
-            table(f"{name}: {g}", [(r, d) for r, d in runs if r.split("-")[0] == g])
+    for set_name, runs in (("test", test), ("holdout", holdout)):
+        for title, group in by_kind(set_name, runs):
+            table(title, group)
     exps = fit[0][1]["new_data_exponents"]
     base = cost(stats(fit, None)[1])
     best = None
