@@ -37,11 +37,22 @@ STABLE_MARGIN, STABLE_P = 2.0, 0.97
 POOLING = [(4.0, 1.0), (8.0, 1.0), (12.0, 1.0), (4.0, 0.5), (8.0, 0.5), (12.0, 0.5)]
 
 
-def near(a, b):
-    """IsNearDuplicate (core/pipeline/hypotheses.cc) at the tracker's gate."""
+def move(a, b):
+    """(translation [m], rotation [rad]) from pose a to pose b."""
     d = np.linalg.inv(a) @ b
     c = min(1.0, max(-1.0, (np.trace(d[:3, :3]) - 1.0) / 2.0))
-    return np.linalg.norm(a[:3, 3] - b[:3, 3]) < MATCH_T and math.acos(c) < MATCH_R
+    return np.linalg.norm(a[:3, 3] - b[:3, 3]), math.acos(c)
+
+
+def near_within(a, b, max_t, max_r):
+    """IsNearDuplicate (core/pipeline/hypotheses.cc) at max_t [m] and max_r [rad]."""
+    t, r = move(a, b)
+    return t < max_t and r < max_r
+
+
+def near(a, b):
+    """IsNearDuplicate at the tracker's match gate."""
+    return near_within(a, b, MATCH_T, MATCH_R)
 
 
 def match(hyps, tracks):
@@ -74,13 +85,6 @@ def normalise(tracks, log_none):
     return log_none - total
 
 
-def near_within(a, b, max_t, max_r):
-    """IsNearDuplicate at max_t [m] and max_r [rad]."""
-    d = np.linalg.inv(a) @ b
-    c = min(1.0, max(-1.0, (np.trace(d[:3, :3]) - 1.0) / 2.0))
-    return np.linalg.norm(a[:3, 3] - b[:3, 3]) < max_t and math.acos(c) < max_r
-
-
 def stable_track(recent, tracks):
     """HypothesisTracker::UpdateStability: the index of the track that the last STABLE_N
     alignments' best answers, each leading its second by STABLE_MARGIN, stay put on (-1: none).
@@ -97,15 +101,15 @@ def stable_track(recent, tracks):
     return -1
 
 
-def leads(hyps):
-    """(leads, T): this alignment's best hypothesis and whether it leads its second by the
-    margin (the first of equal bests is the best, as in the C++)."""
+def leads(hyps, margin=STABLE_MARGIN):
+    """(leads, best): this alignment's best hypothesis (T, p, right; None without one) and
+    whether it is at least `margin` times as probable as its second (the first of equal bests is
+    the best, as in the C++)."""
     if not hyps:
         return False, None
     b = max(range(len(hyps)), key=lambda i: (hyps[i][1], -i))
     second = max([p for i, (_, p, _) in enumerate(hyps) if i != b], default=0.0)
-    ok = hyps[b][1] > 0 and hyps[b][1] >= STABLE_MARGIN * second
-    return ok, hyps[b][0]
+    return hyps[b][1] > 0 and hyps[b][1] >= margin * second, hyps[b]
 
 
 def replay(steps, log_n, exponent, stable=False):
@@ -131,7 +135,8 @@ def replay(steps, log_n, exponent, stable=False):
                 tracks.append({"T": T, "right": right,
                                "log": log_none - log_n + w * (log_n + math.log(max(FLOOR, p)))})
         log_none = normalise(tracks, log_none + l_none)
-        recent.append(leads(hyps))
+        ok, best = leads(hyps)
+        recent.append((ok, best[0] if best else None))
         j = stable_track(recent, tracks) if stable else -1
         if j >= 0 and math.exp(tracks[j]["log"]) < STABLE_P:
             shown.append((STABLE_P, tracks[j]["right"]))  # the others scaled under 1 - STABLE_P

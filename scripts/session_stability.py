@@ -45,21 +45,9 @@ def bests(session):
     for step in session["steps"]:
         hyps = [(np.array(h["T_map_odom"], dtype=float).reshape(4, 4), h["probability"],
                  h["right"]) for h in step["listed"]]
-        if not hyps:
-            out.append(None)
-            continue
-        b = max(range(len(hyps)), key=lambda i: (hyps[i][1], -i))
-        second = max([p for i, (_, p, _) in enumerate(hyps) if i != b], default=0.0)
-        ok = hyps[b][1] > 0 and hyps[b][1] >= MARGIN * second
-        out.append(hyps[b] + (ok,))
+        ok, best = sp.leads(hyps, MARGIN)
+        out.append(best + (ok,) if best else None)
     return out
-
-
-def move(a, b):
-    """(translation [m], rotation [rad]) from pose a to pose b."""
-    d = np.linalg.inv(a) @ b
-    c = min(1.0, max(-1.0, (np.trace(d[:3, :3]) - 1.0) / 2.0))
-    return np.linalg.norm(a[:3, 3] - b[:3, 3]), math.acos(c)
 
 
 def stable(best, i, n, gate):
@@ -106,7 +94,7 @@ def derive(fit):
     for _, d in fit:
         for s in d["sessions"]:
             b = bests(s)
-            moves += [move(b[i - 1][0], b[i][0]) for i in range(1, len(b))
+            moves += [sp.move(b[i - 1][0], b[i][0]) for i in range(1, len(b))
                       if b[i] is not None and b[i - 1] is not None and b[i][2] and b[i - 1][2]]
     moves = np.array(moves)
     gate = (round(float(np.percentile(moves[:, 0], 95)), 2),

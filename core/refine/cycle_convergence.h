@@ -4,6 +4,7 @@
 #include <pcl/registration/default_convergence_criteria.h>
 
 #include <Eigen/Core>
+#include <Eigen/Geometry>
 #include <algorithm>
 #include <array>
 #include <functional>
@@ -34,7 +35,7 @@ class CycleAwareConvergence : public pcl::registration::DefaultConvergenceCriter
     }
     const bool converged = Base::hasConverged();
     pose_ = transformation_ * pose_;  // relative to the align()'s starting pose
-    if (region_ && !region_(pose_ * start_)) {
+    if (region_ != nullptr && *region_ && !(*region_)(Absolute())) {
       left_ = true;  // ends the iterations; MapSurface::Refine reports it as no convergence
       convergence_state_ = CONVERGENCE_CRITERIA_ITERATIONS;
       return true;
@@ -53,10 +54,12 @@ class CycleAwareConvergence : public pcl::registration::DefaultConvergenceCriter
   }
 
   /// From the next align() on, which starts at `start` (the absolute pose of its guess): stop
-  /// once the absolute pose fails `region` (empty: never). left_region() then says so.
-  void SetRegion(const Eigen::Matrix4f& start, std::function<bool(const Eigen::Matrix4f&)> region) {
+  /// once the absolute pose fails `*region` (null or empty: never; it must outlive the align()).
+  /// left_region() then says so.
+  void SetRegion(const Eigen::Matrix4f& start,
+                 const std::function<bool(const Eigen::Isometry3d&)>* region) {
     start_ = start;
-    region_ = std::move(region);
+    region_ = region;
   }
   /// Whether the last align() stopped because the pose left the region.
   bool left_region() const { return left_; }
@@ -64,6 +67,13 @@ class CycleAwareConvergence : public pcl::registration::DefaultConvergenceCriter
   static constexpr int kHistory = 8;  ///< poses remembered
 
  private:
+  // The pose in the frame the align()'s guess was given in.
+  Eigen::Isometry3d Absolute() const {
+    Eigen::Isometry3d T;
+    T.matrix() = (pose_ * start_).cast<double>();
+    return T;
+  }
+
   // Whether rigid poses a and b differ by less than the thresholds PCL applies to one step.
   bool Near(const Eigen::Matrix4f& a, const Eigen::Matrix4f& b) const {
     const Eigen::Matrix3f r = a.topLeftCorner<3, 3>().transpose() * b.topLeftCorner<3, 3>();
@@ -77,7 +87,7 @@ class CycleAwareConvergence : public pcl::registration::DefaultConvergenceCriter
   Eigen::Matrix4f pose_ = Eigen::Matrix4f::Identity();
   int seen_ = 0;  // poses of this align() so far (history_ holds the last kHistory)
   Eigen::Matrix4f start_ = Eigen::Matrix4f::Identity();
-  std::function<bool(const Eigen::Matrix4f&)> region_;
+  const std::function<bool(const Eigen::Isometry3d&)>* region_ = nullptr;
   bool left_ = false;
 };
 

@@ -8,7 +8,6 @@
 #include <algorithm>
 #include <cmath>
 #include <flann/flann.hpp>
-#include <functional>
 #include <limits>
 
 #include "absl/strings/str_cat.h"
@@ -178,15 +177,7 @@ Icp MakeIcp(bool point_to_plane) {
 // ICP's align() from `guess`, stopping where params.region rejects the pose.
 void Align(const Icp& icp, const IcpParams& params, const Eigen::Matrix4f& guess,
            pcl::PointCloud<PointN>* aligned) {
-  std::function<bool(const Eigen::Matrix4f&)> region;
-  if (params.region) {
-    region = [&params](const Eigen::Matrix4f& m) {
-      Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
-      T.matrix() = m.cast<double>();
-      return params.region(T);
-    };
-  }
-  icp.criteria->SetRegion(guess, std::move(region));
+  icp.criteria->SetRegion(guess, &params.region);
   icp.icp->align(*aligned, guess);
 }
 
