@@ -422,11 +422,28 @@ TEST_F(CrossViewAlign, RegistersATiltedSubmapWithoutGravityGiven) {
 
 TEST_F(CrossViewAlign, NegativeCandidateCountsAreInvalid) {
   const CloudPtr sub = GroundView(*town_, 12.0, -6.0, 35.0);
-  for (int which = 0; which < 2; ++which) {
+  for (int which = 0; which < 3; ++which) {
     AlignParams o = *options_;
-    (which == 0 ? o.crossview.refine_candidates : o.crossview.prescore_candidates) = -1;
+    int* count[] = {&o.crossview.refine_candidates, &o.crossview.prescore_candidates,
+                    &o.crossview.wide_candidates};
+    *count[which] = -1;
     EXPECT_EQ(Align(*index_, *sub, o).status().code(), absl::StatusCode::kInvalidArgument) << which;
   }
+}
+
+// The wide pass goes to at least the narrow pass's few: fewer asked for is as many.
+TEST_F(CrossViewAlign, TheWidePassReachesAtLeastTheNarrowFew) {
+  const CloudPtr sub = GroundView(*town_, 12.0, -6.0, 35.0);
+  AlignParams o = *options_;
+  o.crossview.wide_candidates = o.crossview.refine_candidates;
+  auto as_many = Align(*index_, *sub, o);
+  o.crossview.wide_candidates = 0;
+  auto none = Align(*index_, *sub, o);
+  ASSERT_TRUE(as_many.ok()) << as_many.status();
+  ASSERT_TRUE(none.ok()) << none.status();
+  ASSERT_FALSE(none->hypotheses.empty());
+  ASSERT_EQ(none->hypotheses.size(), as_many->hypotheses.size());
+  EXPECT_TRUE(none->hypotheses[0].T_map_submap.isApprox(as_many->hypotheses[0].T_map_submap, 0.0));
 }
 
 TEST_F(CrossViewAlign, OnlyModeNeedsAGridAndTheIndexKeepsItOnDisk) {

@@ -147,6 +147,7 @@ absl::StatusOr<AlignParams> ConfigParams(const EvalConfig& config, const PresetO
   if (params.max_hypotheses > 0) o->hypotheses.max_hypotheses = params.max_hypotheses;
   if (params.all_candidates) {
     o->crossview.refine_candidates = o->crossview.prescore_candidates;
+    o->crossview.wide_candidates = o->crossview.prescore_candidates;
     o->hypotheses.max_hypotheses = 64;
   }
   if (config.estimator) {

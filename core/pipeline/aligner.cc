@@ -37,10 +37,11 @@ absl::Status Validate(const MapIndex& map, const Cloud& submap, const AlignParam
     return absl::InvalidArgumentError("prior_candidates must be 1..64");
   }
   if (o.crossview.refine_candidates < 0 || o.crossview.prescore_candidates < 0 ||
-      !(o.crossview.icp_distance_cells > 0) || !std::isfinite(o.crossview.min_extent)) {
+      o.crossview.wide_candidates < 0 || !(o.crossview.icp_distance_cells > 0) ||
+      !std::isfinite(o.crossview.min_extent)) {
     return absl::InvalidArgumentError(
-        "crossview: refine_candidates and prescore_candidates must be >= 0, icp_distance_cells > "
-        "0, min_extent finite");
+        "crossview: refine_candidates, wide_candidates and prescore_candidates must be >= 0, "
+        "icp_distance_cells > 0, min_extent finite");
   }
   return absl::OkStatus();
 }

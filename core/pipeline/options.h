@@ -111,12 +111,16 @@ struct CrossViewParams {
   GravityParams gravity;
   /// The search's best this-many candidates get ICP's first pass (point-to-point at
   /// icp_distance_cells grid cells, which pulls in the grid's quantisation; on the small pre-score
-  /// probe), its wide pass and a 3-D pre-score; the best refine_candidates of them by that score
-  /// get the narrow pass. In the Autzen tile's suburb of similar houses the grid score ranked the
-  /// right pose 9th and 21st, the 3-D score after the first pass first
-  /// (docs/eval/crossview-probe/). Measured: wider first passes (4 cells, then halved) let
-  /// ground-dominated sub-maps slide off on the Autzen runs.
+  /// probe) and a 3-D pre-score; the best wide_candidates of them by that score get ICP's wide
+  /// pass and the pre-score again; the best refine_candidates of those get the narrow pass. In the
+  /// Autzen tile's suburb of similar houses the grid score ranked the right pose 9th and 21st, the
+  /// 3-D score after the first pass first (docs/eval/crossview-probe/). Measured: wider first
+  /// passes (4 cells, then halved) let ground-dominated sub-maps slide off on the Autzen runs.
   int prescore_candidates = 48;
+  /// At least refine_candidates. Half of the 48: on the cross-view evaluation's 110 grid-alone
+  /// registrations the same successes as the wide pass for all 48, and no answer turned between
+  /// right and wrong (docs/benchmarks.md, "Per request, the wide pass for the best half").
+  int wide_candidates = 24;
   int refine_candidates = 8;
   double icp_distance_cells = 2.0;
   /// ICP may move a grid candidate at most this many cells (at the sub-map's centroid) and this far

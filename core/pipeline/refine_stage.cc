@@ -108,32 +108,48 @@ bool CoarsePass(const Context& c, Work& w, std::size_t i, const IcpParams& pass)
   return true;
 }
 
-// The grid candidates' first passes. A grid candidate is off by up to a cell and a yaw bin: a
-// pass at a few cells pulls it into the wide pass's reach.
-void GridPrePasses(const Context& c, Work& w) {
-  const double distance = std::max(c.icp.max_correspondence_distance,
-                                   c.params.crossview.icp_distance_cells * c.map.info().bev_cell);
-  const auto pre_pass = [&](std::size_t i) {
-    IcpParams pre = c.icp;
-    pre.max_correspondence_distance = distance;
-    pre.fine_correspondence_distance = 0.0;
-    // Point-to-point: slower to converge but well-posed where point-to-plane is not (the ground
-    // constrains neither x, y nor yaw).
-    pre.point_to_plane = false;
-    if (!CoarsePass(c, w, i, UntilWithin(pre, c.icp.max_correspondence_distance))) return;
-    // ICP's wide pass too, before the pre-score: after the first pass alone the pre-score left
-    // right poses out of the refined few (tile sub-maps of 11 scans or more: 26 of 48 right with
-    // 8 refined, 27 with 16; with the wide pass first, 32 with 8; docs/eval/crossview-ablation/).
-    if (c.two_pass) CoarsePass(c, w, i, c.wide);
-  };
+// Runs pass(i) for every grid candidate i, one candidate per thread.
+template <typename Pass>
+void ForEachGridCandidate(const Context& c, const Work& w, const Pass& pass) {
   const int begin = static_cast<int>(w.n_descriptor);
   const int end = static_cast<int>(w.poses.size());
 #pragma omp parallel for schedule(dynamic) num_threads(c.threads)
-  for (int i = begin; i < end; ++i) pre_pass(static_cast<std::size_t>(i));
+  for (int i = begin; i < end; ++i) pass(static_cast<std::size_t>(i));
 }
 
-// The grid candidates' 3-D pre-score (after the first and the wide pass): the share of the small
-// probe on the map's tangent planes. Only the best `keep` go on to the narrow pass.
+// The grid candidates' first passes. A grid candidate is off by up to a cell and a yaw bin: a
+// pass at a few cells pulls it into the wide pass's reach.
+void GridFirstPasses(const Context& c, Work& w) {
+  IcpParams pre = c.icp;
+  pre.max_correspondence_distance =
+      std::max(c.icp.max_correspondence_distance,
+               c.params.crossview.icp_distance_cells * c.map.info().bev_cell);
+  pre.fine_correspondence_distance = 0.0;
+  // Point-to-point: slower to converge but well-posed where point-to-plane is not (the ground
+  // constrains neither x, y nor yaw).
+  pre.point_to_plane = false;
+  pre = UntilWithin(pre, c.icp.max_correspondence_distance);
+  ForEachGridCandidate(c, w, [&](std::size_t i) { CoarsePass(c, w, i, pre); });
+}
+
+// ICP's wide pass for the grid candidates left, before the pre-score that picks the narrow
+// pass's few: after the first pass alone that pre-score left right poses out of the refined few
+// (tile sub-maps of 11 scans or more: 26 of 48 right with 8 refined, 27 with 16; with the wide
+// pass first, 32 with 8; docs/eval/crossview-ablation/).
+void GridWidePasses(const Context& c, Work& w) {
+  if (c.two_pass) ForEachGridCandidate(c, w, [&](std::size_t i) { CoarsePass(c, w, i, c.wide); });
+}
+
+// The first error among the candidates' passes, or OK.
+absl::Status FirstError(const Work& w) {
+  for (const auto& e : w.errors) {
+    if (!e.ok()) return e;
+  }
+  return absl::OkStatus();
+}
+
+// The grid candidates' 3-D pre-score: the share of the small probe on the map's tangent planes.
+// Only the best `keep` stay.
 void KeepBestGrid(const Context& c, Work& w, std::size_t keep) {
   if (w.grid_start.size() <= keep) return;
   const HypothesisParams& hp = c.params.hypotheses;
@@ -291,11 +307,19 @@ absl::StatusOr<RefineResult> RefineAndScore(const MapIndex& map, const RefineInp
   w.grid_start = grid_poses;
   w.errors.assign(w.poses.size(), absl::OkStatus());
 
-  if (params.refine && !grid_poses.empty()) GridPrePasses(c, w);
-  for (const auto& e : w.errors) {
-    if (!e.ok()) return e;
+  // The grid candidates: the first pass for all, the wide pass for the best wide_candidates by
+  // the pre-score after it, the narrow pass for the best refine_candidates after that.
+  const CrossViewParams& cv = params.crossview;
+  const auto narrow_keep = static_cast<std::size_t>(std::max(0, cv.refine_candidates));
+  if (params.refine && !grid_poses.empty()) {
+    GridFirstPasses(c, w);
+    if (auto e = FirstError(w); !e.ok()) return e;
+    KeepBestGrid(c, w,
+                 std::max(narrow_keep, static_cast<std::size_t>(std::max(0, cv.wide_candidates))));
+    GridWidePasses(c, w);
+    if (auto e = FirstError(w); !e.ok()) return e;
   }
-  KeepBestGrid(c, w, static_cast<std::size_t>(std::max(0, params.crossview.refine_candidates)));
+  KeepBestGrid(c, w, narrow_keep);
   const std::vector<char> keep = WidePassAndDeduplicate(c, w, &out.stats.duplicate_candidates);
   const std::size_t n = w.poses.size();
   out.stats.candidates = n - out.stats.duplicate_candidates;
@@ -316,9 +340,7 @@ absl::StatusOr<RefineResult> RefineAndScore(const MapIndex& map, const RefineInp
   for (std::size_t i = 0; i < n; ++i) {
     if (keep[i]) out.scored.push_back(std::move(scored[i]));
   }
-  for (const auto& e : w.errors) {
-    if (!e.ok()) return e;
-  }
+  if (auto e = FirstError(w); !e.ok()) return e;
   return out;
 }
 
