@@ -39,10 +39,10 @@ struct HypothesisTrackerParams {
   /// from the fit set of the session evaluation (scripts/session_stability.py,
   /// docs/evaluation.md "Localize sessions"): the gate is the 95th percentile of a right answer's
   /// move between alignments there; 4 alignments, the fewest that showed no wrong answer; 0.97
-  /// under the 95 % lower bound of the share of such answers that were right (138 of 138).
+  /// under the 95 % lower bound of the share of such answers that were right (135 of 135).
   int stable_alignments = 4;
-  double stable_translation = 1.2;               ///< [m]
-  double stable_rotation = 2.46 * M_PI / 180.0;  ///< [rad]
+  double stable_translation = 1.06;              ///< [m]
+  double stable_rotation = 2.39 * M_PI / 180.0;  ///< [rad]
   double stable_margin = 2.0;                    ///< best / second best probability, >= 1
   double stable_probability = 0.97;              ///< (0, 1)
 };
