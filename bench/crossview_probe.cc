@@ -2,7 +2,10 @@
 // pre-score rank the right pose among the search's candidates, and how the grids agree at it.
 // It repeats the steps of Align's grid path (default preset: gravity from the sub-map, the search,
 // ICP's first and wide passes, the 3-D pre-score) outside Align, so that each score can be printed
-// per candidate. A diagnostic for docs/evaluation.md, not a benchmark of speed.
+// per candidate. Every candidate gets both passes here (Align gives the wide pass only to the best
+// CrossViewParams::wide_candidates after the first), without Align's trust region and early stops:
+// it ranks every candidate as the wide pass would leave it. A diagnostic for docs/evaluation.md,
+// not a benchmark of speed.
 //
 // usage: mapalign_crossview_probe MAP_INDEX SUBMAP.pcd TRUTH.json
 //   MAP_INDEX: from `mapalign index --map M --out FILE` (default preset, grid on);
