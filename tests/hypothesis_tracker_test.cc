@@ -4,6 +4,9 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstddef>
+#include <functional>
+#include <vector>
 
 namespace mapalign {
 namespace {
@@ -159,29 +162,25 @@ TEST(HypothesisTracker, KeepsAtMostMaxTracks) {
 
 TEST(HypothesisTracker, ValidateRefusesBadParameters) {
   EXPECT_TRUE(HypothesisTracker::Validate({}).ok());
-  HypothesisTrackerParams p;
-  p.new_data_exponent = 1.5;
-  EXPECT_EQ(HypothesisTracker::Validate(p).code(), absl::StatusCode::kInvalidArgument);
-  p = {};
-  p.match_translation = 0.0;
-  EXPECT_EQ(HypothesisTracker::Validate(p).code(), absl::StatusCode::kInvalidArgument);
-  p = {};
-  p.max_tracks = 0;
-  EXPECT_EQ(HypothesisTracker::Validate(p).code(), absl::StatusCode::kInvalidArgument);
-  p = {};
-  p.stable_alignments = -1;
-  EXPECT_EQ(HypothesisTracker::Validate(p).code(), absl::StatusCode::kInvalidArgument);
-  p = {};
-  p.stable_probability = 1.0;
-  EXPECT_EQ(HypothesisTracker::Validate(p).code(), absl::StatusCode::kInvalidArgument);
-  p = {};
-  p.stable_margin = 0.5;
-  EXPECT_EQ(HypothesisTracker::Validate(p).code(), absl::StatusCode::kInvalidArgument);
-  p = {};
-  p.stable_translation = std::nan("");
-  EXPECT_EQ(HypothesisTracker::Validate(p).code(), absl::StatusCode::kInvalidArgument);
-  p.stable_alignments = 0;  // off: the gate is not read
-  EXPECT_TRUE(HypothesisTracker::Validate(p).ok());
+  // Each one bad parameter on the defaults.
+  const std::vector<std::function<void(HypothesisTrackerParams&)>> bad = {
+      [](HypothesisTrackerParams& p) { p.new_data_exponent = 1.5; },
+      [](HypothesisTrackerParams& p) { p.match_translation = 0.0; },
+      [](HypothesisTrackerParams& p) { p.max_tracks = 0; },
+      [](HypothesisTrackerParams& p) { p.stable_alignments = -1; },
+      [](HypothesisTrackerParams& p) { p.stable_probability = 1.0; },
+      [](HypothesisTrackerParams& p) { p.stable_margin = 0.5; },
+      [](HypothesisTrackerParams& p) { p.stable_translation = std::nan(""); },
+  };
+  for (std::size_t i = 0; i < bad.size(); ++i) {
+    HypothesisTrackerParams p;
+    bad[i](p);
+    EXPECT_EQ(HypothesisTracker::Validate(p).code(), absl::StatusCode::kInvalidArgument) << i;
+  }
+  HypothesisTrackerParams off;
+  off.stable_translation = std::nan("");
+  off.stable_alignments = 0;  // off: the gate is not read
+  EXPECT_TRUE(HypothesisTracker::Validate(off).ok());
 }
 
 }  // namespace
