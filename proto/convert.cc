@@ -161,6 +161,8 @@ void ResultToProto(const AlignResult& result, v1::AlignResponse* out) {
   pd->set_grid_refined(d.grid_refined);
   pd->set_overlap_distance(d.overlap_distance);
   pd->set_least_above_top(d.least_above_top);
+  pd->set_descriptors_skipped(d.descriptors_skipped);
+  pd->set_submap_vertical_share(d.submap_vertical_share);
 }
 
 absl::StatusOr<AlignResult> ResultFromProto(const v1::AlignResponse& response) {
@@ -187,6 +189,8 @@ AlignDiagnostics DiagnosticsFromProto(const v1::AlignDiagnostics& d) {
   r.grid_refined = d.grid_refined();
   r.overlap_distance = d.overlap_distance();
   r.least_above_top = d.least_above_top();
+  r.descriptors_skipped = d.descriptors_skipped();
+  r.submap_vertical_share = d.submap_vertical_share();
   return r;
 }
 

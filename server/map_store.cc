@@ -334,9 +334,9 @@ void MapStore::SettleReady(const std::string& id, std::uint64_t hash, const Clou
   }
   spdlog::info(
       "map_id={} state=READY from_cache={} points={} voxel_points={} descriptors={} "
-      "build_ms={:.0f} load_ms={:.0f}",
+      "vertical_share={:.3f} build_ms={:.0f} load_ms={:.0f}",
       id, out.from_cache, out.info.input_points, out.info.voxel_points, out.info.descriptors,
-      out.info.build_timings.total, out.load_ms);
+      out.info.vertical_share, out.info.build_timings.total, out.load_ms);
   Settle(id, std::move(out));
 }
 

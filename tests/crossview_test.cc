@@ -454,6 +454,7 @@ TEST_F(CrossViewAlign, OnlyModeNeedsAGridAndTheIndexKeepsItOnDisk) {
   ASSERT_TRUE(loaded.ok()) << loaded.status();
   ASSERT_NE(loaded->bev(), nullptr);
   EXPECT_EQ(loaded->info().bev_cell, index_->info().bev_cell);
+  EXPECT_EQ(loaded->info().vertical_share, index_->info().vertical_share);
   // Bit for bit, NaN (unobserved) included.
   const auto& a = loaded->bev()->grid().height;
   const auto& b = index_->bev()->grid().height;
@@ -474,6 +475,108 @@ TEST_F(CrossViewAlign, OnlyModeNeedsAGridAndTheIndexKeepsItOnDisk) {
   o->crossview.mode = CrossViewMode::kOnly;
   EXPECT_EQ(Align(*plain, *GroundView(*town_, 0, 0, 30), *o).status().code(),
             absl::StatusCode::kFailedPrecondition);
+}
+
+// A map seen from above (roofs and terrain) sends wide sub-maps to the grid alone in kAuto, with
+// the answer of kOnly; a narrow sub-map, or the rule turned off, keeps the descriptor stages.
+TEST_F(CrossViewAlign, AMapSeenFromAboveSearchesWideSubmapsOnTheGridAlone) {
+  const CrossViewParams& cv = options_->crossview;
+  EXPECT_LT(index_->info().vertical_share, 0.1);
+  ASSERT_TRUE(IsTopDownMap(*index_, cv));
+  const CloudPtr wide = GroundView(*town_, 12.0, -6.0, 35.0);
+  AlignParams o = *options_;
+  o.hypotheses.min_confidence = 0.0;
+  auto automatic = Align(*index_, *wide, o);
+  ASSERT_TRUE(automatic.ok()) << automatic.status();
+  EXPECT_TRUE(automatic->diagnostics.descriptors_skipped);
+  EXPECT_EQ(automatic->diagnostics.descriptors, 0u);
+  ASSERT_FALSE(automatic->hypotheses.empty());
+  o.crossview.mode = CrossViewMode::kOnly;
+  auto only = Align(*index_, *wide, o);
+  ASSERT_TRUE(only.ok()) << only.status();
+  EXPECT_FALSE(only->diagnostics.descriptors_skipped);  // asked for, not chosen
+  ASSERT_EQ(only->hypotheses.size(), automatic->hypotheses.size());
+  EXPECT_TRUE(
+      only->hypotheses[0].T_map_submap.isApprox(automatic->hypotheses[0].T_map_submap, 0.0));
+
+  o.crossview.mode = CrossViewMode::kAuto;
+  o.crossview.top_down_vertical_share = 0.0;  // never
+  auto never = Align(*index_, *wide, o);
+  ASSERT_TRUE(never.ok()) << never.status();
+  EXPECT_FALSE(never->diagnostics.descriptors_skipped);
+  EXPECT_GT(never->diagnostics.descriptors, 0u);
+
+  o.crossview.top_down_vertical_share = cv.top_down_vertical_share;
+  const CloudPtr narrow = GroundView(*town_, 12.0, -6.0, 8.0);  // 16 m across: no grid search
+  auto small = Align(*index_, *narrow, o);
+  ASSERT_TRUE(small.ok()) << small.status();
+  EXPECT_FALSE(small->diagnostics.descriptors_skipped);
+  EXPECT_GT(small->diagnostics.descriptors, 0u);
+
+  o.crossview.top_down_vertical_share = 1.5;
+  EXPECT_EQ(Align(*index_, *wide, o).status().code(), absl::StatusCode::kInvalidArgument);
+}
+
+// What the grid alone cannot take keeps the descriptors: a crop of the map itself (seen from
+// above too, turned and tilted), and a ground view with no ground to take gravity from.
+TEST_F(CrossViewAlign, ViewsLikeTheMapsAndViewsWithoutGroundKeepTheDescriptors) {
+  AlignParams o = *options_;
+  o.hypotheses.min_confidence = 0.0;
+  auto crop = std::make_shared<Cloud>();
+  const CloudPtr map = AerialMap(*town_);
+  for (const PointT& p : *map) {
+    if (std::hypot(p.x - 10.0f, p.y + 5.0f) < 30.0f) crop->push_back(p);
+  }
+  auto aerial = Align(*index_, *Transformed(*crop, SubFromMap(0.7, 25.0 * kDeg)), o);
+  ASSERT_TRUE(aerial.ok()) << aerial.status();
+  EXPECT_FALSE(aerial->diagnostics.descriptors_skipped);
+  EXPECT_GT(aerial->diagnostics.descriptors, 0u);
+  EXPECT_LE(aerial->diagnostics.submap_vertical_share,
+            o.crossview.view_contrast * index_->info().vertical_share);
+
+  auto walls = std::make_shared<Cloud>();
+  const CloudPtr view = GroundView(*town_, 12.0, -6.0, 35.0);
+  for (const PointT& p : *view) {
+    if (p.z > Terrain(p.x, p.y) + 0.2) walls->push_back(p);
+  }
+  auto no_ground = Align(*index_, *walls, o);
+  ASSERT_TRUE(no_ground.ok()) << no_ground.status();
+  EXPECT_GT(no_ground->diagnostics.submap_vertical_share,
+            o.crossview.view_contrast * index_->info().vertical_share);
+  EXPECT_EQ(no_ground->diagnostics.grid_candidates, 0u);
+  EXPECT_FALSE(no_ground->diagnostics.descriptors_skipped);
+  EXPECT_GT(no_ground->diagnostics.descriptors, 0u);
+}
+
+// A room (a floor and four walls twice its area) is not seen from above.
+TEST(CrossViewMaps, TheVerticalShareOfARoomIsItsWalls) {
+  std::mt19937_64 rng(3);
+  auto room = std::make_shared<Cloud>();
+  const auto add = [&](double x, double y, double z) {
+    room->push_back(PointT(static_cast<float>(x) + Jitter(rng), static_cast<float>(y) + Jitter(rng),
+                           static_cast<float>(z) + Jitter(rng)));
+  };
+  for (double a = 0.25; a < 20.0; a += 0.5) {
+    for (double b = 0.25; b < 20.0; b += 0.5) add(a, b, 0.0);
+    for (double z = 0.25; z < 10.0; z += 0.5) {
+      add(a, 0.0, z);
+      add(a, 20.0, z);
+      add(0.0, a, z);
+      add(20.0, a, z);
+    }
+  }
+  PresetOverrides ov;
+  ov.voxel_size = 0.5;
+  ov.descriptor_radius = 1.0;
+  auto o = MakePreset("default", ov);
+  ASSERT_TRUE(o.ok());
+  auto index = MapIndex::Build(*room, *o);
+  ASSERT_TRUE(index.ok()) << index.status();
+  // 800 m^2 of walls, 400 of floor; the normals at the edges lean.
+  EXPECT_NEAR(index->info().vertical_share, 2.0 / 3.0, 0.08);
+  EXPECT_FALSE(IsTopDownMap(*index, o->crossview));
+  o->crossview.mode = CrossViewMode::kOnly;  // the rule is kAuto's
+  EXPECT_FALSE(IsTopDownMap(*index, o->crossview));
 }
 
 TEST(CrossViewPresets, OnlyTheDefaultSearchesTheGrid) {

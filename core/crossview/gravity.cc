@@ -10,8 +10,56 @@ namespace mapalign {
 namespace {
 
 constexpr int kMinGroundNormals = 30;
+// VerticalShare thins the cloud to this many points per normal before its voxel filter.
+constexpr std::size_t kSubsetPerNormal = 10;
 
 }  // namespace
+
+absl::StatusOr<double> VerticalShare(const Cloud& cloud, const GravityParams& p, int max_normals) {
+  if (cloud.empty()) return absl::InvalidArgumentError("vertical share: empty cloud");
+  if (!(p.voxel > 0) || !(p.normal_radius > 0) || max_normals < 1) {
+    return absl::InvalidArgumentError("vertical share: bad parameters");
+  }
+  // An even subset first (a large sub-map's voxel filter would cost more than its normals): its
+  // neighbourhoods at normal_radius still hold tens of points.
+  const std::size_t keep = static_cast<std::size_t>(max_normals) * kSubsetPerNormal;
+  const std::size_t step = std::max<std::size_t>(1, (cloud.size() + keep - 1) / keep);
+  Cloud subset;
+  subset.reserve(cloud.size() / step + 1);
+  for (std::size_t i = 0; i < cloud.size(); i += step) {
+    const PointT& q = cloud[i];
+    if (std::isfinite(q.x) && std::isfinite(q.y) && std::isfinite(q.z)) subset.push_back(q);
+  }
+  if (subset.empty()) return absl::InvalidArgumentError("vertical share: no finite point");
+  auto thin = VoxelDownsample(subset, p.voxel);
+  if (!thin.ok()) return thin.status();
+  NormalParams np;
+  np.radius = p.normal_radius;
+  np.threads = p.threads;
+  np.query_stride = std::max<int>(1, static_cast<int>(((*thin)->size() + max_normals - 1) /
+                                                      static_cast<std::size_t>(max_normals)));
+  auto normals = EstimateNormals(*thin, np);
+  if (!normals.ok()) return normals.status();
+  // Up: the normals' dominant axis (the ground's, or a roof-and-ground crop's), whatever the
+  // cloud's frame.
+  std::vector<Eigen::Vector3d> n;
+  Eigen::Matrix3d M = Eigen::Matrix3d::Zero();
+  for (const pcl::Normal& q : (*normals)->points) {
+    if (!std::isfinite(q.normal_x) || !std::isfinite(q.normal_y) || !std::isfinite(q.normal_z)) {
+      continue;
+    }
+    n.emplace_back(q.normal_x, q.normal_y, q.normal_z);
+    M += n.back() * n.back().transpose();
+  }
+  if (n.empty()) return 0.0;
+  const Eigen::Vector3d up =
+      Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(M).eigenvectors().col(2);
+  std::size_t vertical = 0;
+  for (const Eigen::Vector3d& v : n) {
+    if (std::abs(v.dot(up)) < 0.5) ++vertical;
+  }
+  return static_cast<double>(vertical) / static_cast<double>(n.size());
+}
 
 absl::StatusOr<GravityEstimate> EstimateGravity(const Cloud& cloud, const GravityParams& p) {
   if (cloud.empty()) return absl::InvalidArgumentError("gravity: empty cloud");

@@ -51,6 +51,17 @@ struct GravityEstimate {
   int wall_normals = 0;    ///< ... as walls (used when >= min_wall_normals)
 };
 
+/// The share of `cloud`'s normals (any frame) within 30 deg of perpendicular to
+/// their dominant axis (up, for a cloud whose ground or roofs are most of it): walls, trunks and
+/// fronts, which a ground robot sees and a map seen from above mostly lacks.
+/// An even subset of the cloud (ten points per normal wanted) is thinned to params.voxel, and at
+/// most `max_normals` of its points (an even subset) get a normal at params.normal_radius;
+/// non-finite points are left out. 0 when no normal is found. Errors: INVALID_ARGUMENT for an
+/// empty cloud or a subset with no finite point, voxel or normal_radius <= 0, max_normals < 1,
+/// and VoxelDownsample's.
+absl::StatusOr<double> VerticalShare(const Cloud& cloud, const GravityParams& params,
+                                     int max_normals);
+
 /// Estimates up from `cloud` (finite points, sub-map frame, +z roughly up). Errors:
 /// INVALID_ARGUMENT for an empty cloud or bad parameters; FAILED_PRECONDITION when too few planar
 /// ground normals are found within max_tilt of +z (no ground to go by).

@@ -3,10 +3,12 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <limits>
 #include <optional>
 #include <utility>
 
 #include "absl/strings/str_cat.h"
+#include "core/crossview/gravity.h"
 #include "core/pipeline/presets.h"
 #include "core/pipeline/stage_util.h"
 
@@ -38,10 +40,13 @@ absl::Status Validate(const MapIndex& map, const Cloud& submap, const AlignParam
   }
   if (o.crossview.refine_candidates < 0 || o.crossview.prescore_candidates < 0 ||
       o.crossview.wide_candidates < 0 || !(o.crossview.icp_distance_cells > 0) ||
-      !std::isfinite(o.crossview.min_extent)) {
+      !std::isfinite(o.crossview.min_extent) ||
+      !(o.crossview.top_down_vertical_share >= 0 && o.crossview.top_down_vertical_share <= 1) ||
+      !(o.crossview.view_contrast >= 0) || o.crossview.view_normals < 1) {
     return absl::InvalidArgumentError(
         "crossview: refine_candidates, wide_candidates and prescore_candidates must be >= 0, "
-        "icp_distance_cells > 0, min_extent finite");
+        "icp_distance_cells > 0, min_extent finite, top_down_vertical_share in [0, 1], "
+        "view_contrast >= 0, view_normals >= 1");
   }
   return absl::OkStatus();
 }
@@ -169,13 +174,15 @@ void RecordPrepared(const PreparedSubmap& sub, std::size_t submap_points, AlignR
   diag.descriptors = sub.features.descriptors.size();
 }
 
-// The cross-view search of `sub` in `map`'s grid, its diagnostics and time recorded in *result.
+// The cross-view search of `sub` in `map`'s grid in `mode`, its diagnostics and time recorded in
+// *result.
 absl::StatusOr<GridSearch> RunGridSearch(const MapIndex& map, const PreparedSubmap& sub,
-                                         const AlignParams& options, bool gravity_given,
-                                         AlignResult* result) {
+                                         const AlignParams& options, CrossViewMode mode,
+                                         bool gravity_given, AlignResult* result) {
   const auto t0 = Clock::now();
   GridSearchParams gp;
   gp.crossview = options.crossview;
+  gp.crossview.mode = mode;
   gp.gravity_given = gravity_given;
   gp.threads = options.threads;
   auto grid = SearchGrid(map, sub, gp);
@@ -189,7 +196,47 @@ absl::StatusOr<GridSearch> RunGridSearch(const MapIndex& map, const PreparedSubm
   return grid;
 }
 
+// The larger side of the xy bounding box of `submap`'s finite points, rotated by R [m].
+double SubmapExtent(const Cloud& submap, const Eigen::Matrix3f& R) {
+  Eigen::Vector2f lo(std::numeric_limits<float>::max(), std::numeric_limits<float>::max());
+  Eigen::Vector2f hi = -lo;
+  for (const PointT& p : submap.points) {
+    const Eigen::Vector3f q = R * p.getVector3fMap();
+    if (!q.allFinite()) continue;
+    lo = lo.cwiseMin(q.head<2>());
+    hi = hi.cwiseMax(q.head<2>());
+  }
+  return hi.x() >= lo.x() ? static_cast<double>((hi - lo).maxCoeff()) : 0.0;
+}
+
+// The search mode of this request: kAuto becomes kOnly on a map seen from above for a sub-map the
+// search takes (as wide as CrossViewParams::min_extent, in the frame the search works in) that
+// is a ground view (CrossViewParams::view_contrast). Sets diag->submap_vertical_share.
+CrossViewMode ModeFor(const MapIndex& map, const Cloud& submap, const AlignParams& o,
+                      const AlignRequest& request, AlignDiagnostics* diag) {
+  const CrossViewParams& cv = o.crossview;
+  if (!IsTopDownMap(map, cv)) return cv.mode;
+  Eigen::Matrix3f R = Eigen::Matrix3f::Identity();
+  if (request.submap_gravity) {
+    auto g = GravityAlignment(*request.submap_gravity);
+    if (!g.ok()) return cv.mode;  // PrepareSubmap reports it
+    R = g->cast<float>();
+  }
+  if (SubmapExtent(submap, R) < cv.min_extent) return cv.mode;
+  GravityParams gp = cv.gravity;
+  if (gp.threads == 0) gp.threads = o.threads;
+  auto share = VerticalShare(submap, gp, cv.view_normals);
+  if (!share.ok()) return cv.mode;  // the stages after report what is wrong with the sub-map
+  diag->submap_vertical_share = *share;
+  return *share > cv.view_contrast * map.info().vertical_share ? CrossViewMode::kOnly : cv.mode;
+}
+
 }  // namespace
+
+bool IsTopDownMap(const MapIndex& map, const CrossViewParams& crossview) {
+  return crossview.mode == CrossViewMode::kAuto && map.bev() != nullptr &&
+         map.info().vertical_share < crossview.top_down_vertical_share;
+}
 
 absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
                                   const AlignParams& tuning, const AlignRequest& request) {
@@ -201,14 +248,39 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
   diag.overlap_distance = options.hypotheses.overlap_distance;
   if (absl::Status s = Validate(map, submap, options, request); !s.ok()) return s;
   if (absl::Status s = Check(); !s.ok()) return s;
-  const CrossViewMode grid_mode = options.crossview.mode;
+  const auto t_mode = Clock::now();
+  const CrossViewMode grid_mode = ModeFor(map, submap, options, request, &diag);
+  const double mode_ms = MsSince(t_mode);
+  diag.descriptors_skipped = grid_mode != options.crossview.mode;
 
   auto prepared =
       PrepareSubmap(submap, PrepareParamsFor(options, request, grid_mode != CrossViewMode::kOnly));
   if (!prepared.ok()) return prepared.status();
-  const PreparedSubmap& sub = *prepared;
-  RecordPrepared(sub, submap.size(), &result);
+  RecordPrepared(*prepared, submap.size(), &result);
+  result.timings_ms.preprocessing += mode_ms;  // the sub-map's vertical share
   if (absl::Status s = Check(); !s.ok()) return s;
+
+  // The cross-view search, whose candidates join the descriptors' after their pre-selection.
+  const bool gravity_given = request.submap_gravity.has_value();
+  GridSearch grid;
+  if (grid_mode != CrossViewMode::kOff && map.bev() != nullptr) {
+    auto g = RunGridSearch(map, *prepared, options, grid_mode, gravity_given, &result);
+    if (!g.ok()) return g.status();
+    grid = std::move(*g);
+    if (absl::Status s = Check(); !s.ok()) return s;
+  }
+  if (diag.descriptors_skipped && grid.poses.empty()) {
+    // Nothing for the grid alone to refine (no ground to take gravity from, no peak): the
+    // descriptor stages after all.
+    diag.descriptors_skipped = false;
+    const double before_ms = result.timings_ms.preprocessing;
+    prepared = PrepareSubmap(submap, PrepareParamsFor(options, request, true));
+    if (!prepared.ok()) return prepared.status();
+    RecordPrepared(*prepared, submap.size(), &result);
+    result.timings_ms.preprocessing += before_ms;
+    if (absl::Status s = Check(); !s.ok()) return s;
+  }
+  const PreparedSubmap& sub = *prepared;
 
   auto matched = MatchSubmap(map, sub.features.descriptors, MatchParamsFor(options, request));
   if (!matched.ok()) return matched.status();
@@ -219,21 +291,11 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
   if (absl::Status s = Check(); !s.ok()) return s;
 
   auto t0 = Clock::now();
-  const bool gravity_given = request.submap_gravity.has_value();
   auto estimated = Estimate(pairs, EstimatorParamsFor(options, gravity_given));
   if (!estimated.ok()) return estimated.status();
   if (options.estimator == EstimatorKind::kClique) diag.clique = estimated->stats.clique;
-  result.timings_ms.estimation = MsSince(t0);
+  result.timings_ms.estimation += MsSince(t0);
   if (absl::Status s = Check(); !s.ok()) return s;
-
-  // The cross-view search, whose candidates join the descriptors' after their pre-selection.
-  GridSearch grid;
-  if (grid_mode != CrossViewMode::kOff && map.bev() != nullptr) {
-    auto g = RunGridSearch(map, sub, options, gravity_given, &result);
-    if (!g.ok()) return g.status();
-    grid = std::move(*g);
-    if (absl::Status s = Check(); !s.ok()) return s;
-  }
 
   t0 = Clock::now();
   const Probes probes = MakeProbes(*sub.geometry, options.icp_points, options.icp_coarse_points);

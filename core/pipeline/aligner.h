@@ -37,6 +37,12 @@ struct AlignDiagnostics {
   /// RankStats::least_above_top of the ranking (the confidence model's free-space feature is
   /// each hypothesis's excess over it).
   double least_above_top = 0.0;
+  /// kAuto on a map seen from above (CrossViewParams::top_down_vertical_share): the sub-map went
+  /// to the grid alone, without the descriptor stages.
+  bool descriptors_skipped = false;
+  /// VerticalShare of the sub-map, when the map was seen from above and the sub-map wide enough
+  /// for the search (else 0).
+  double submap_vertical_share = 0.0;
   BevSearchStats grid;  ///< the cross-view search (when it ran)
   CliqueStats clique;   ///< the clique estimator's graph and search (when it ran)
 };
@@ -57,6 +63,10 @@ struct AlignResult {
 /// request.deadline (both checked between stages). With the cross-view search on
 /// (CrossViewParams) and no submap_gravity, gravity is estimated from the sub-map for the search
 /// alone (diagnostics.gravity_estimated); the descriptor stages keep their 6-DoF search.
+/// Whether `map` was seen from above for `crossview` (kAuto, a grid, and a vertical share under
+/// CrossViewParams::top_down_vertical_share): there kAuto searches wide sub-maps on the grid alone.
+bool IsTopDownMap(const MapIndex& map, const CrossViewParams& crossview);
+
 absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
                                   const AlignParams& params, const AlignRequest& request = {});
 

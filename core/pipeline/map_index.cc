@@ -1,6 +1,7 @@
 #include "core/pipeline/map_index.h"
 
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
@@ -224,6 +225,17 @@ absl::StatusOr<std::optional<BevMap>> ReadBev(Reader* r, const std::string& path
   return std::optional<BevMap>(std::move(*b));
 }
 
+// MapIndexInfo::vertical_share of `normals`: |n_z| < sin 30 deg.
+double VerticalShare(const NormalCloud& normals) {
+  std::size_t finite = 0, vertical = 0;
+  for (const pcl::Normal& n : normals.points) {
+    if (!std::isfinite(n.normal_z)) continue;
+    ++finite;
+    if (std::abs(n.normal_z) < 0.5f) ++vertical;
+  }
+  return finite > 0 ? static_cast<double>(vertical) / static_cast<double>(finite) : 0.0;
+}
+
 }  // namespace
 
 std::uint64_t MapIndex::HashCloud(const Cloud& cloud) {
@@ -246,6 +258,7 @@ absl::StatusOr<MapIndex> MapIndex::FromFeatures(SideFeatures features, MapIndexI
   info.voxel_points = features.cloud->size();
   info.descriptors = features.descriptors.size();
   info.bev_cell = bev ? bev->grid().cell : 0.0;
+  info.vertical_share = features.normals ? VerticalShare(*features.normals) : 0.0;
   state->bev = std::move(bev);
   state->surface = *surface;
   state->features = std::move(features);

@@ -29,6 +29,10 @@ struct MapIndexInfo {
   std::size_t descriptors = 0;
   StageTimings build_timings;  ///< how long the map side took to compute [ms]
   double bev_cell = 0.0;       ///< the cross-view grid's cell [m]; 0: the index has no grid
+  /// Share of the map's finite normals within 30 deg of horizontal (walls, trunks, fronts), from
+  /// the index's normals (computed on build and on load, not stored): low for a map seen from
+  /// above (CrossViewParams::top_down_vertical_share).
+  double vertical_share = 0.0;
 };
 
 /// Map points, normals, descriptors, their FLANN index and the ICP surface. Immutable once built

@@ -136,6 +136,19 @@ struct CrossViewParams {
   /// descriptors solve (same-sensor scans, dense sites), to lose. Above 1: every candidate.
   double confident_probability = 0.9;
   int rival_candidates = 4;
+  /// kAuto: a map whose MapIndexInfo::vertical_share is under this was seen from above (airborne
+  /// LiDAR, drone photogrammetry: roofs, crowns and ground, walls only where obliques saw them),
+  /// and a sub-map the search takes (min_extent across or more) that shows more than view_contrast
+  /// times the map's vertical share (VerticalShare: a ground robot's view, with the walls and
+  /// trunks such a map shows little of) skips the descriptor stages, as in kOnly: its descriptors
+  /// have little to match there. A sub-map seen from above too (another flight's crop) keeps
+  /// them. Maps seen from above measured 0.003-0.12, maps made on the ground 0.27-0.58, ground
+  /// robots' sub-maps of the tile 0.13-0.42 (docs/evaluation.md, "Maps seen from above"); 0:
+  /// never.
+  double top_down_vertical_share = 0.2;
+  double view_contrast = 2.0;
+  /// VerticalShare of the sub-map on at most this many normals (an even subset).
+  int view_normals = 2000;
 };
 
 /// The tuning of a registration: every stage's parameters, filled by a preset (MakePreset). What a

@@ -461,6 +461,8 @@ class Client:
                            "correspondences": d.correspondences, "candidates": d.candidates,
                            "duplicate_candidates": 0, "grid_candidates": d.grid_candidates,
                            "grid_refined": d.grid_refined,
+                           "descriptors_skipped": d.descriptors_skipped,
+                           "submap_vertical_share": d.submap_vertical_share,
                            "gravity_estimated": d.gravity_estimated,
                            "gravity_tilt_deg": d.gravity_tilt_deg,
                            "overlap_distance": d.overlap_distance,

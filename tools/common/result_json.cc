@@ -108,6 +108,8 @@ nlohmann::json ResultToJson(const AlignResult& result, const std::string& preset
             {"duplicate_candidates", d.duplicate_candidates},
             {"grid_candidates", d.grid_candidates},
             {"grid_refined", d.grid_refined},
+            {"descriptors_skipped", d.descriptors_skipped},
+            {"submap_vertical_share", d.submap_vertical_share},
             {"gravity_estimated", d.gravity_estimated},
             {"gravity_tilt_deg", d.gravity_tilt * 180.0 / M_PI}}}};
 }

@@ -343,10 +343,14 @@ int Index(const Args& a) {
   const auto& i = index->info();
   std::printf(
       "indexed %zu points (%zu after voxel %.3f m%s): %zu key-points, %zu %s descriptors in %.0f "
-      "ms\n",
+      "ms; vertical share %.3f%s\n",
       i.input_points, i.voxel_points, i.voxel_size,
       a.Has("voxel-size") ? "" : ", chosen from the map's spacing", i.keypoints, i.descriptors,
-      std::string(DescriptorKindName(options->features.descriptor)).c_str(), i.build_timings.total);
+      std::string(DescriptorKindName(options->features.descriptor)).c_str(), i.build_timings.total,
+      i.vertical_share,
+      IsTopDownMap(*index, options->crossview)
+          ? " (seen from above: the grid alone for wide sub-maps)"
+          : "");
   if (map->offset.norm() > 0) {
     std::printf(
         "note: the map was recentred by (%.3f, %.3f, %.3f) m; poses from this index are in the "
