@@ -174,6 +174,18 @@ void RecordPrepared(const PreparedSubmap& sub, std::size_t submap_points, AlignR
   diag.descriptors = sub.features.descriptors.size();
 }
 
+// The sub-map prepared (with its descriptors or not), its sizes in result's diagnostics and its
+// time, plus extra_ms, in result's preprocessing.
+absl::StatusOr<PreparedSubmap> Prepare(const Cloud& submap, const AlignParams& options,
+                                       const AlignRequest& request, bool descriptors,
+                                       double extra_ms, AlignResult* result) {
+  auto prepared = PrepareSubmap(submap, PrepareParamsFor(options, request, descriptors));
+  if (!prepared.ok()) return prepared.status();
+  RecordPrepared(*prepared, submap.size(), result);
+  result->timings_ms.preprocessing += extra_ms;
+  return prepared;
+}
+
 // The cross-view search of `sub` in `map`'s grid in `mode`, its diagnostics and time recorded in
 // *result.
 absl::StatusOr<GridSearch> RunGridSearch(const MapIndex& map, const PreparedSubmap& sub,
@@ -253,11 +265,10 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
   const double mode_ms = MsSince(t_mode);
   diag.descriptors_skipped = grid_mode != options.crossview.mode;
 
+  // mode_ms: the sub-map's vertical share.
   auto prepared =
-      PrepareSubmap(submap, PrepareParamsFor(options, request, grid_mode != CrossViewMode::kOnly));
+      Prepare(submap, options, request, grid_mode != CrossViewMode::kOnly, mode_ms, &result);
   if (!prepared.ok()) return prepared.status();
-  RecordPrepared(*prepared, submap.size(), &result);
-  result.timings_ms.preprocessing += mode_ms;  // the sub-map's vertical share
   if (absl::Status s = Check(); !s.ok()) return s;
 
   // The cross-view search, whose candidates join the descriptors' after their pre-selection.
@@ -273,11 +284,8 @@ absl::StatusOr<AlignResult> Align(const MapIndex& map, const Cloud& submap,
     // Nothing for the grid alone to refine (no ground to take gravity from, no peak): the
     // descriptor stages after all.
     diag.descriptors_skipped = false;
-    const double before_ms = result.timings_ms.preprocessing;
-    prepared = PrepareSubmap(submap, PrepareParamsFor(options, request, true));
+    prepared = Prepare(submap, options, request, true, result.timings_ms.preprocessing, &result);
     if (!prepared.ok()) return prepared.status();
-    RecordPrepared(*prepared, submap.size(), &result);
-    result.timings_ms.preprocessing += before_ms;
     if (absl::Status s = Check(); !s.ok()) return s;
   }
   const PreparedSubmap& sub = *prepared;
