@@ -31,7 +31,7 @@ FLOOR = 1e-6  # kFloor of hypothesis_tracker.cc
 MATCH_T, MATCH_R = 3.0, math.radians(5.0)  # HypothesisTrackerParams' match gate
 MAX_TRACKS = 16
 # HypothesisTrackerParams' stability rule (scripts/session_stability.py derives it).
-STABLE_N, STABLE_T, STABLE_R = 4, 1.06, math.radians(2.39)
+STABLE_N, STABLE_T, STABLE_R = 4, 1.01, math.radians(2.39)
 DEPLOYED_EXPONENT = 0.5  # HypothesisTrackerParams::new_data_exponent
 STABLE_MARGIN, STABLE_P = 2.0, 0.97
 POOLING = [(4.0, 1.0), (8.0, 1.0), (12.0, 1.0), (4.0, 0.5), (8.0, 0.5), (12.0, 0.5)]

@@ -77,7 +77,7 @@ TEST(HypothesisTracker, TwoEqualPlacementsStayHalfEach) {
 TEST(HypothesisTracker, APlacementThatStaysPutIsShownSure) {
   // An airborne map's right answer: always first, but at 0.02 (the alignment is not sure); its
   // pose moves 0.3 m an update (drift, a growing sub-map). The Bayes belief stays low.
-  HypothesisTracker t;  // the defaults: 4 alignments running, within 1.06 m / 2.39 deg
+  HypothesisTracker t;  // the defaults: 4 alignments running, within 1.01 m / 2.39 deg
   for (int i = 0; i < 3; ++i) {
     t.Update({At(0.3 * i, 0.02), At(80, 0.005)}, 0.3);
     EXPECT_FALSE(t.Belief()[0].stable) << i;

@@ -41,7 +41,7 @@ struct HypothesisTrackerParams {
   /// move between alignments there; 4 alignments, the fewest that showed no wrong answer; 0.97
   /// under the 95 % lower bound of the share of such answers that were right (135 of 135).
   int stable_alignments = 4;
-  double stable_translation = 1.06;              ///< [m]
+  double stable_translation = 1.01;              ///< [m]
   double stable_rotation = 2.39 * M_PI / 180.0;  ///< [rad]
   double stable_margin = 2.0;                    ///< best / second best probability, >= 1
   double stable_probability = 0.97;              ///< (0, 1)
