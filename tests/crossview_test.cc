@@ -507,6 +507,13 @@ TEST_F(CrossViewAlign, AMapSeenFromAboveSearchesWideSubmapsOnTheGridAlone) {
   EXPECT_GT(never->diagnostics.descriptors, 0u);
 
   o.crossview.top_down_vertical_share = cv.top_down_vertical_share;
+  AlignRequest with_prior;  // only the descriptors read a prior
+  with_prior.prior = PositionPrior{Eigen::Vector3d(12.0, -6.0, 0.0), 60.0};
+  auto prior = Align(*index_, *wide, o, with_prior);
+  ASSERT_TRUE(prior.ok()) << prior.status();
+  EXPECT_FALSE(prior->diagnostics.descriptors_skipped);
+  EXPECT_GT(prior->diagnostics.descriptors, 0u);
+
   const CloudPtr narrow = GroundView(*town_, 12.0, -6.0, 8.0);  // 16 m across: no grid search
   auto small = Align(*index_, *narrow, o);
   ASSERT_TRUE(small.ok()) << small.status();

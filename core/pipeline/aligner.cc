@@ -223,11 +223,12 @@ double SubmapExtent(const Cloud& submap, const Eigen::Matrix3f& R) {
 
 // The search mode of this request: kAuto becomes kOnly on a map seen from above for a sub-map the
 // search takes (as wide as CrossViewParams::min_extent, in the frame the search works in) that
-// is a ground view (CrossViewParams::view_contrast). Sets diag->submap_vertical_share.
+// is a ground view (CrossViewParams::view_contrast). A request with a position prior keeps the
+// descriptors: only their matching reads the prior. Sets diag->submap_vertical_share.
 CrossViewMode ModeFor(const MapIndex& map, const Cloud& submap, const AlignParams& o,
                       const AlignRequest& request, AlignDiagnostics* diag) {
   const CrossViewParams& cv = o.crossview;
-  if (!IsTopDownMap(map, cv)) return cv.mode;
+  if (!IsTopDownMap(map, cv) || request.prior) return cv.mode;
   Eigen::Matrix3f R = Eigen::Matrix3f::Identity();
   if (request.submap_gravity) {
     auto g = GravityAlignment(*request.submap_gravity);

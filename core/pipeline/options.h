@@ -141,9 +141,10 @@ struct CrossViewParams {
   /// and a sub-map the search takes (min_extent across or more) that shows more than view_contrast
   /// times the map's vertical share (VerticalShare: a ground robot's view, with the walls and
   /// trunks such a map shows little of) skips the descriptor stages, as in kOnly: its descriptors
-  /// have little to match there. A sub-map seen from above too (another flight's crop) keeps
-  /// them. Maps seen from above measured 0.003-0.12, maps made on the ground 0.26-0.58
-  /// (docs/evaluation.md, "Maps seen from above"); 0: never.
+  /// have little to match there. A sub-map seen from above too (another flight's crop), and a
+  /// request with a position prior (only the descriptors' matching reads it), keep them. Maps seen
+  /// from above measured 0.003-0.12, maps made on the ground 0.26-0.58 (docs/evaluation.md, "Maps
+  /// seen from above"); 0: never.
   double top_down_vertical_share = 0.2;
   double view_contrast = 2.0;  ///< a ground view shows more than this times the map's share
   /// VerticalShare of the sub-map on at most this many normals (an even subset).
