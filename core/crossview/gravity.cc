@@ -40,11 +40,13 @@ absl::StatusOr<double> VerticalShare(const Cloud& cloud, const GravityParams& p,
                                                       static_cast<std::size_t>(max_normals)));
   auto normals = EstimateNormals(*thin, np);
   if (!normals.ok()) return normals.status();
-  // Up: the normals' dominant axis (the ground's, or a roof-and-ground crop's), whatever the
-  // cloud's frame.
+  return HorizontalNormalShare(**normals);
+}
+
+double HorizontalNormalShare(const NormalCloud& normals, const Eigen::Vector3d* up) {
   std::vector<Eigen::Vector3d> n;
   Eigen::Matrix3d M = Eigen::Matrix3d::Zero();
-  for (const pcl::Normal& q : (*normals)->points) {
+  for (const pcl::Normal& q : normals.points) {
     if (!std::isfinite(q.normal_x) || !std::isfinite(q.normal_y) || !std::isfinite(q.normal_z)) {
       continue;
     }
@@ -52,11 +54,13 @@ absl::StatusOr<double> VerticalShare(const Cloud& cloud, const GravityParams& p,
     M += n.back() * n.back().transpose();
   }
   if (n.empty()) return 0.0;
-  const Eigen::Vector3d up =
-      Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(M).eigenvectors().col(2);
+  // Without `up`: the normals' dominant axis (the ground's, or a roof-and-ground crop's),
+  // whatever the cloud's frame.
+  const Eigen::Vector3d axis =
+      up != nullptr ? *up : Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(M).eigenvectors().col(2);
   std::size_t vertical = 0;
   for (const Eigen::Vector3d& v : n) {
-    if (std::abs(v.dot(up)) < 0.5) ++vertical;
+    if (std::abs(v.dot(axis)) < 0.5) ++vertical;
   }
   return static_cast<double>(vertical) / static_cast<double>(n.size());
 }

@@ -62,6 +62,10 @@ struct GravityEstimate {
 absl::StatusOr<double> VerticalShare(const Cloud& cloud, const GravityParams& params,
                                      int max_normals);
 
+/// The share of `normals` (non-finite ones left out) within 30 deg of perpendicular to `up` (unit;
+/// null: their dominant axis): walls, trunks and fronts. 0 when none is finite.
+double HorizontalNormalShare(const NormalCloud& normals, const Eigen::Vector3d* up = nullptr);
+
 /// Estimates up from `cloud` (finite points, sub-map frame, +z roughly up). Errors:
 /// INVALID_ARGUMENT for an empty cloud or bad parameters; FAILED_PRECONDITION when too few planar
 /// ground normals are found within max_tilt of +z (no ground to go by).

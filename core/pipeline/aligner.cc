@@ -3,7 +3,6 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
-#include <limits>
 #include <optional>
 #include <utility>
 
@@ -208,19 +207,6 @@ absl::StatusOr<GridSearch> RunGridSearch(const MapIndex& map, const PreparedSubm
   return grid;
 }
 
-// The larger side of the xy bounding box of `submap`'s finite points, rotated by R [m].
-double SubmapExtent(const Cloud& submap, const Eigen::Matrix3f& R) {
-  Eigen::Vector2f lo(std::numeric_limits<float>::max(), std::numeric_limits<float>::max());
-  Eigen::Vector2f hi = -lo;
-  for (const PointT& p : submap.points) {
-    const Eigen::Vector3f q = R * p.getVector3fMap();
-    if (!q.allFinite()) continue;
-    lo = lo.cwiseMin(q.head<2>());
-    hi = hi.cwiseMax(q.head<2>());
-  }
-  return hi.x() >= lo.x() ? static_cast<double>((hi - lo).maxCoeff()) : 0.0;
-}
-
 // The search mode of this request: kAuto becomes kOnly on a map seen from above for a sub-map the
 // search takes (as wide as CrossViewParams::min_extent, in the frame the search works in) that
 // is a ground view (CrossViewParams::view_contrast). A request with a position prior keeps the
@@ -235,7 +221,7 @@ CrossViewMode ModeFor(const MapIndex& map, const Cloud& submap, const AlignParam
     if (!g.ok()) return cv.mode;  // PrepareSubmap reports it
     R = g->cast<float>();
   }
-  if (SubmapExtent(submap, R) < cv.min_extent) return cv.mode;
+  if (XyExtent(submap, R) < cv.min_extent) return cv.mode;
   GravityParams gp = cv.gravity;
   if (gp.threads == 0) gp.threads = o.threads;
   auto share = VerticalShare(submap, gp, cv.view_normals);

@@ -14,6 +14,18 @@ constexpr double kSameGravity = 1.5 * M_PI / 180.0;
 
 }  // namespace
 
+double XyExtent(const Cloud& cloud, const Eigen::Matrix3f& R) {
+  Eigen::Vector2f lo(std::numeric_limits<float>::max(), std::numeric_limits<float>::max());
+  Eigen::Vector2f hi = -lo;
+  for (const PointT& p : cloud.points) {
+    const Eigen::Vector3f q = R * p.getVector3fMap();
+    if (!q.allFinite()) continue;
+    lo = lo.cwiseMin(q.head<2>());
+    hi = hi.cwiseMax(q.head<2>());
+  }
+  return hi.x() >= lo.x() ? static_cast<double>((hi - lo).maxCoeff()) : 0.0;
+}
+
 double GridSearch::Score(const MapIndex& map, const Eigen::Isometry3d& T_map_geometry) const {
   double best = 0.0;
   for (const Frame& f : frames) {
@@ -30,13 +42,7 @@ absl::StatusOr<GridSearch> SearchGrid(const MapIndex& map, const PreparedSubmap&
   const Cloud& geometry = *submap.geometry;
   const int wanted = std::max(cv.refine_candidates, cv.prescore_candidates);
   if (map.bev() == nullptr || geometry.empty() || cv.refine_candidates == 0) return out;
-  Eigen::Vector2f lo(std::numeric_limits<float>::max(), std::numeric_limits<float>::max());
-  Eigen::Vector2f hi = -lo;
-  for (const PointT& p : geometry.points) {
-    lo = lo.cwiseMin(Eigen::Vector2f(p.x, p.y));
-    hi = hi.cwiseMax(Eigen::Vector2f(p.x, p.y));
-  }
-  if (cv.mode == CrossViewMode::kAuto && (hi - lo).maxCoeff() < cv.min_extent) return out;
+  if (cv.mode == CrossViewMode::kAuto && XyExtent(geometry) < cv.min_extent) return out;
   // The aligned frames (gravity -z) to search. Given gravity has already rotated `geometry`;
   // estimated gravity gives one or two (walls and ground, ground alone) when they disagree.
   std::vector<Eigen::Matrix3d> rotations;

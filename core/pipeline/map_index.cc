@@ -10,6 +10,7 @@
 #include <mutex>
 
 #include "absl/strings/str_cat.h"
+#include "core/crossview/gravity.h"
 #include "core/pipeline/presets.h"
 #include "core/pipeline/stage_util.h"
 #include "core/util/file.h"
@@ -225,17 +226,6 @@ absl::StatusOr<std::optional<BevMap>> ReadBev(Reader* r, const std::string& path
   return std::optional<BevMap>(std::move(*b));
 }
 
-// MapIndexInfo::vertical_share of `normals`: |n_z| < sin 30 deg.
-double VerticalShare(const NormalCloud& normals) {
-  std::size_t finite = 0, vertical = 0;
-  for (const pcl::Normal& n : normals.points) {
-    if (!std::isfinite(n.normal_z)) continue;
-    ++finite;
-    if (std::abs(n.normal_z) < 0.5f) ++vertical;
-  }
-  return finite > 0 ? static_cast<double>(vertical) / static_cast<double>(finite) : 0.0;
-}
-
 }  // namespace
 
 std::uint64_t MapIndex::HashCloud(const Cloud& cloud) {
@@ -258,7 +248,8 @@ absl::StatusOr<MapIndex> MapIndex::FromFeatures(SideFeatures features, MapIndexI
   info.voxel_points = features.cloud->size();
   info.descriptors = features.descriptors.size();
   info.bev_cell = bev ? bev->grid().cell : 0.0;
-  info.vertical_share = features.normals ? VerticalShare(*features.normals) : 0.0;
+  const Eigen::Vector3d up = Eigen::Vector3d::UnitZ();  // the map is gravity-aligned
+  info.vertical_share = features.normals ? HorizontalNormalShare(*features.normals, &up) : 0.0;
   state->bev = std::move(bev);
   state->surface = *surface;
   state->features = std::move(features);

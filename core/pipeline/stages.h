@@ -126,6 +126,10 @@ struct GridSearch {
   double Score(const MapIndex& map, const Eigen::Isometry3d& T_map_geometry) const;
 };
 
+/// The larger side of the xy bounding box of `cloud`'s finite points rotated by R [m]; 0 for none.
+/// What kAuto compares with CrossViewParams::min_extent.
+double XyExtent(const Cloud& cloud, const Eigen::Matrix3f& R = Eigen::Matrix3f::Identity());
+
 /// Searches the map's grid for `sub` (its geometry) over (x, y, yaw), in one or two
 /// gravity-aligned frames (given gravity; or estimated, from walls and ground and from the ground
 /// alone when they disagree). No candidates when the map has no grid, the sub-map is too narrow
